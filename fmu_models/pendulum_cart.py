@@ -1,0 +1,136 @@
+"""Pendulum hanging from a cart driven by a horizontal force, reduced to the state [phi, phidot].
+
+Model (point mass ``m`` on a massless rod of length ``l``, cart mass ``M``, frictionless cart,
+viscous pivot damping torque ``-c phidot``, horizontal force ``u`` on the cart; ``phi = 0`` is
+hanging straight down). The Lagrangian of the full system with cart position ``s`` gives
+
+    (M + m) s'' + m l cos(phi) phi'' - m l sin(phi) phi'^2 = u
+    m l cos(phi) s'' + m l^2 phi''  + m g l sin(phi)       = -c phi'
+
+and eliminating ``s''`` (the cart position and velocity do not enter the pendulum dynamics)
+
+    phi'' = [ -(g/l) sin(phi) - c phi' / (m l^2) - cos(phi) (u + m l phi'^2 sin(phi)) / (l (M + m)) ]
+            / (1 - m cos^2(phi) / (M + m))
+
+which is the form used by Bruder, Bombara & Wood (IJRR 2025) for their pendulum-on-a-cart
+benchmark. :data:`TRUE_PARAMS` and :data:`TEMPLATE_PARAMS` are that paper's true plant and its
+wrong-parameter template model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .ode import ODEPlant
+
+__all__ = ["PendulumCart", "PendulumCartParams", "TRUE_PARAMS", "TEMPLATE_PARAMS"]
+
+
+@dataclass(frozen=True)
+class PendulumCartParams:
+    """Physical parameters of the pendulum on a cart (SI units).
+
+    Attributes
+    ----------
+    m : float
+        Pendulum bob mass (kg), > 0.
+    M : float
+        Cart mass (kg), > 0.
+    c : float
+        Viscous pivot damping coefficient (N m s / rad), >= 0.
+    l : float
+        Rod length, pivot to bob (m), > 0.
+    g : float
+        Gravitational acceleration (m / s^2).
+    """
+
+    m: float = 1.0
+    M: float = 1.0
+    c: float = 0.2
+    l: float = 1.0
+    g: float = 9.81
+
+    def __post_init__(self):
+        for name in ("m", "M", "l"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"PendulumCartParams.{name} must be > 0, got {getattr(self, name)!r}")
+        if not float(self.c) >= 0:
+            raise ValueError(f"PendulumCartParams.c must be >= 0, got {self.c!r}")
+
+
+#: The "true" plant of the benchmark: m = M = 1 kg, c = 0.2, l = 1 m, g = 9.81 m/s^2.
+TRUE_PARAMS = PendulumCartParams(m=1.0, M=1.0, c=0.2, l=1.0, g=9.81)
+#: The wrong-parameter template model: m = 0.9 kg, M = 1.1 kg, c = 1.0 (l and g as the true plant).
+TEMPLATE_PARAMS = PendulumCartParams(m=0.9, M=1.1, c=1.0, l=1.0, g=9.81)
+
+
+class PendulumCart(ODEPlant):
+    """Pendulum-on-a-cart plant, state ``x = [phi (rad), phidot (rad/s)]``, input ``u = [F (N)]``.
+
+    Parameters
+    ----------
+    params : PendulumCartParams, default TRUE_PARAMS
+    dt : float, default 0.02
+        Sample period (s).
+    n_substeps : int, default 10
+        RK4 sub-steps per sample period.
+
+    Notes
+    -----
+    ``PendulumCart.true()`` and ``PendulumCart.template()`` build the two benchmark variants.
+    Parameter vector order: ``(m, M, c, l, g)``.
+    """
+
+    name = "pendulum_cart"
+    n_x = 2
+    n_u = 1
+    state_names = ("phi", "phidot")
+    params_type = PendulumCartParams
+    default_x0 = (0.0, 0.0)
+
+    @classmethod
+    def true(cls, dt: float = 0.02, n_substeps: int = 10) -> "PendulumCart":
+        """The benchmark's true plant (:data:`TRUE_PARAMS`)."""
+        return cls(TRUE_PARAMS, dt=dt, n_substeps=n_substeps)
+
+    @classmethod
+    def template(cls, dt: float = 0.02, n_substeps: int = 10) -> "PendulumCart":
+        """The wrong-parameter template model (:data:`TEMPLATE_PARAMS`)."""
+        return cls(TEMPLATE_PARAMS, dt=dt, n_substeps=n_substeps)
+
+    @staticmethod
+    def rhs_expr(x, u, p):
+        phi, phidot = x[0], x[1]
+        m, M, c, l, g = p[0], p[1], p[2], p[3], p[4]
+        F = u[0]
+        s, co = ca.sin(phi), ca.cos(phi)
+        num = -(g / l) * s - c * phidot / (m * l**2) - co * (F + m * l * phidot**2 * s) / (l * (M + m))
+        den = 1 - m * co**2 / (M + m)
+        return ca.vertcat(phidot, num / den)
+
+    def energy(self, x):
+        """Mechanical energy (J) of the reduced system when the total horizontal momentum is zero.
+
+        With ``u = 0`` the cart momentum ``p_s = (M+m) s' + m l cos(phi) phi'`` is conserved and the
+        total energy is ``p_s^2 / (2 (M+m)) + E(phi, phi')`` with
+
+            E = 1/2 m l^2 phi'^2 (1 - m cos^2(phi) / (M+m)) - m g l cos(phi),
+
+        so ``E`` is conserved by the reduced ODE when ``u = 0`` and ``c = 0``.
+
+        Parameters
+        ----------
+        x : array (..., 2)
+
+        Returns
+        -------
+        array (...,)
+        """
+        x = np.asarray(x, dtype=float)
+        q = self.params
+        phi, phidot = x[..., 0], x[..., 1]
+        kin = 0.5 * q.m * q.l**2 * phidot**2 * (1 - q.m * np.cos(phi) ** 2 / (q.M + q.m))
+        return kin - q.m * q.g * q.l * np.cos(phi)

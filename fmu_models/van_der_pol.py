@@ -1,0 +1,83 @@
+"""Van der Pol oscillator with an additive input on the velocity equation.
+
+    x1' = x2
+    x2' = mu (1 - x1^2) x2 - x1 + b u
+
+With the default zero input (or ``b = 0``) this is the classic oscillator used by Bruder,
+Bombara & Wood (IJRR 2025), whose Koopman models carry a constant dummy input ``u = 1`` that does
+not enter the dynamics; build that case with ``VanDerPolParams(mu, input_gain=0.0)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .ode import ODEPlant
+
+__all__ = ["VanDerPol", "VanDerPolParams", "MU_TEMPLATE"]
+
+#: Template damping of the benchmark's approximate model (the value [17]'s code uses; the HYBRID
+#: paper rounds it to 0.72).
+MU_TEMPLATE = 0.7243503618806217
+
+
+@dataclass(frozen=True)
+class VanDerPolParams:
+    """Parameters of the Van der Pol oscillator (dimensionless time units, here seconds).
+
+    Attributes
+    ----------
+    mu : float
+        Nonlinear damping, >= 0.
+    input_gain : float
+        Gain ``b`` of the input on x2' (1 / s^2 per input unit). 0 makes the input a dummy.
+    """
+
+    mu: float = 1.0
+    input_gain: float = 1.0
+
+    def __post_init__(self):
+        if not float(self.mu) >= 0:
+            raise ValueError(f"VanDerPolParams.mu must be >= 0, got {self.mu!r}")
+        if not abs(float(self.input_gain)) < float("inf"):
+            raise ValueError(f"VanDerPolParams.input_gain must be finite, got {self.input_gain!r}")
+
+
+class VanDerPol(ODEPlant):
+    """Van der Pol plant, state ``x = [x1, x2]``, input ``u = [u]`` (default zero).
+
+    Parameters
+    ----------
+    params : VanDerPolParams, default VanDerPolParams()
+    dt : float, default 0.02
+        Sample period (s).
+    n_substeps : int, default 10
+        RK4 sub-steps per sample period.
+
+    Notes
+    -----
+    Parameter vector order: ``(mu, input_gain)``.
+    """
+
+    name = "van_der_pol"
+    n_x = 2
+    n_u = 1
+    state_names = ("x1", "x2")
+    params_type = VanDerPolParams
+    default_x0 = (1.0, 0.0)
+
+    @staticmethod
+    def rhs_expr(x, u, p):
+        mu, b = p[0], p[1]
+        return ca.vertcat(x[1], mu * (1 - x[0] ** 2) * x[1] - x[0] + b * u[0])
+
+    def simulate(self, u_seq=None, x0=None, n_steps: int | None = None):
+        """As :meth:`ODEPlant.simulate`; ``u_seq=None`` means zero input for ``n_steps`` samples."""
+        if u_seq is None:
+            if n_steps is None:
+                raise ValueError("van_der_pol.simulate: give u_seq or n_steps")
+                u_seq = np.zeros((int(n_steps), self.n_u))
+        return super().simulate(u_seq, x0)
