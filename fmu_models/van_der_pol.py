@@ -79,5 +79,5 @@ class VanDerPol(ODEPlant):
         if u_seq is None:
             if n_steps is None:
                 raise ValueError("van_der_pol.simulate: give u_seq or n_steps")
-                u_seq = np.zeros((int(n_steps), self.n_u))
+            u_seq = np.zeros((int(n_steps), self.n_u))
         return super().simulate(u_seq, x0)
