@@ -1,0 +1,89 @@
+"""Declarative hyper-parameter checks (scikit-learn style) and array checks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from numbers import Integral, Real
+
+import numpy as np
+
+__all__ = ["InvalidParameterError", "Interval", "Options", "Optional", "validate_params", "check_array"]
+
+
+class InvalidParameterError(ValueError, TypeError):
+    """A hyper-parameter is outside its allowed set (subclasses ValueError and TypeError)."""
+
+
+@dataclass(frozen=True)
+class Interval:
+    """Real (or integer) numbers between ``low`` and ``high``; ``closed`` in
+    {"both", "left", "right", "neither"}; ``None`` bounds are unbounded."""
+
+    low: float | None
+    high: float | None
+    closed: str = "both"
+    integer: bool = False
+
+    def accepts(self, value) -> bool:
+        kind = Integral if self.integer else Real
+        if isinstance(value, bool) or not isinstance(value, kind) or not np.isfinite(value):
+            return False
+        lo_ok = self.low is None or (value >= self.low if self.closed in ("both", "left") else value > self.low)
+        hi_ok = self.high is None or (value <= self.high if self.closed in ("both", "right") else value < self.high)
+        return lo_ok and hi_ok
+
+    def __str__(self) -> str:
+        left = "[" if self.closed in ("both", "left") else "("
+        right = "]" if self.closed in ("both", "right") else ")"
+        kind = "an integer" if self.integer else "a number"
+        lo = "-inf" if self.low is None else self.low
+        hi = "inf" if self.high is None else self.high
+        return f"{kind} in {left}{lo}, {hi}{right}"
+
+
+@dataclass(frozen=True)
+class Options:
+    """One of a fixed set of values."""
+
+    values: tuple
+
+    def accepts(self, value) -> bool:
+        return any(value is v or (type(value) is type(v) and value == v) for v in self.values)
+
+    def __str__(self) -> str:
+        return "one of " + ", ".join(repr(v) for v in self.values)
+
+
+@dataclass(frozen=True)
+class Optional:
+    """``None`` or anything ``inner`` accepts."""
+
+    inner: object
+
+    def accepts(self, value) -> bool:
+        return value is None or self.inner.accepts(value)
+
+    def __str__(self) -> str:
+        return f"None or {self.inner}"
+
+
+def validate_params(owner: str, params: dict, constraints: dict) -> None:
+    """Raise :class:`InvalidParameterError` for the first parameter its constraint rejects."""
+    for name, constraint in constraints.items():
+        if name in params and not constraint.accepts(params[name]):
+            raise InvalidParameterError(
+                f"The {name!r} parameter of {owner} must be {constraint}. Got {params[name]!r} instead."
+            )
+
+
+def check_array(name: str, value, shape_tail: tuple, *, ndim: tuple = (1, 2), finite: bool = True) -> np.ndarray:
+    """Convert to a float array, check its number of dimensions and trailing shape."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim not in ndim:
+        raise ValueError(f"{name}: expected {' or '.join(map(str, ndim))} dimensions, got shape {arr.shape}")
+    tail = arr.shape[arr.ndim - len(shape_tail):] if shape_tail else ()
+    if tuple(tail) != tuple(shape_tail):
+        raise ValueError(f"{name}: expected trailing shape {tuple(shape_tail)}, got {arr.shape}")
+    if finite and not np.isfinite(arr).all():
+        raise ValueError(f"{name}: contains NaN or infinity")
+    return arr

@@ -1,0 +1,214 @@
+"""Rollout metrics of the paper (Sec. III-C and IV-B), as plain functions of arrays.
+
+Conventions: ``x_true`` and ``x_pred`` are (n_traj, T, n_x) arrays in physical units, aligned
+sample by sample (``x_pred[:, 0]`` is the shared initial state). A predicted trajectory that
+failed is NaN from its first non-finite sample on (see :func:`anchortools.rollouts.rollout_map`).
+
+Aggregate errors (:func:`state_rmse`, :func:`backbone_rmse`, ...) are computed over the
+trajectories that completed the horizon; report them next to :func:`completion_rate`. They are
+NaN when no trajectory completed. The paired benchmark metrics (:func:`shared_prefix_rmse`,
+Eq. 17) compare methods over the interval on which all of them are finite.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .layout import StateLayout
+from .rollouts import first_failure
+
+__all__ = [
+    "completion_rate",
+    "state_rmse",
+    "state_rmse_raw",
+    "backbone_rmse",
+    "tip_rmse",
+    "tip_orientation_rmse_deg",
+    "project_to_so3",
+    "rotation_angle",
+    "backbone_error_over_time",
+    "median_band",
+    "error_along_arc",
+    "time_averaged_error",
+    "shared_prefix_rmse",
+    "catastrophic_rate",
+    "win_rate",
+    "stable_subset_rmse",
+    "score_rollouts",
+]
+
+
+def _pair(x_true, x_pred):
+    x_true = np.asarray(x_true, dtype=float)
+    x_pred = np.asarray(x_pred, dtype=float)
+    if x_true.shape != x_pred.shape or x_true.ndim != 3:
+        raise ValueError(f"expected x_true and x_pred of equal shape (n_traj, T, n_x), got {x_true.shape} and {x_pred.shape}")
+    return x_true, x_pred
+
+
+def _completed(x_pred) -> np.ndarray:
+    return first_failure(x_pred) == x_pred.shape[1]
+
+
+def completion_rate(x_pred) -> float:
+    """Fraction of trajectories that stay finite over the whole horizon."""
+    return float(np.mean(_completed(np.asarray(x_pred, dtype=float))))
+
+
+def _rms(err) -> float:
+    return float(np.sqrt(np.mean(err**2))) if err.size else float("nan")
+
+
+def state_rmse(x_true, x_pred, std, eps: float = 1e-8) -> float:
+    """Normalised full-state RMSE: sqrt(mean (x - x_hat)^2 / (sigma_d + eps)^2) (Sec. III-C).
+
+    ``std`` (n_x,) is the per-dimension standard deviation of the valid training set."""
+    x_true, x_pred = _pair(x_true, x_pred)
+    ok = _completed(x_pred)
+    return _rms((x_true[ok] - x_pred[ok]) / (np.asarray(std, dtype=float) + eps))
+
+
+def state_rmse_raw(x_true, x_pred) -> float:
+    """Full-state RMSE in raw units (how the authors' artifact computes its "state RMSE")."""
+    x_true, x_pred = _pair(x_true, x_pred)
+    ok = _completed(x_pred)
+    return _rms(x_true[ok] - x_pred[ok])
+
+
+def backbone_rmse(x_true, x_pred, layout: StateLayout, s_len: float = 100.0) -> float:
+    """RMSE_bb = s_len sqrt(1 / (N_test T 3N) sum ||p - p_hat||^2) over backbone points."""
+    x_true, x_pred = _pair(x_true, x_pred)
+    ok = _completed(x_pred)
+    return s_len * _rms(layout.positions(x_true[ok]) - layout.positions(x_pred[ok]))
+
+
+def tip_rmse(x_true, x_pred, layout: StateLayout, s_len: float = 100.0) -> float:
+    """Tip position RMSE, s_len sqrt(1 / (N_test T 3) sum ||p_tip - p_tip_hat||^2)."""
+    x_true, x_pred = _pair(x_true, x_pred)
+    ok = _completed(x_pred)
+    return s_len * _rms(layout.tip_position(x_true[ok]) - layout.tip_position(x_pred[ok]))
+
+
+def project_to_so3(M) -> np.ndarray:
+    """Nearest rotation (Frobenius norm) to each 3x3 matrix in M (..., 3, 3), by SVD."""
+    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=float))
+    d = np.sign(np.linalg.det(U @ Vt))
+    U = U.copy()
+    U[..., :, -1] *= d[..., None]
+    return U @ Vt
+
+
+def rotation_angle(R_a, R_b) -> np.ndarray:
+    """Geodesic angle (rad) between rotations, 2 arcsin(||R_a - R_b||_F / (2 sqrt 2)),
+    accurate also for small angles."""
+    diff = np.linalg.norm(np.asarray(R_a) - np.asarray(R_b), axis=(-2, -1))
+    return 2.0 * np.arcsin(np.clip(diff / (2.0 * np.sqrt(2.0)), 0.0, 1.0))
+
+
+def tip_orientation_rmse_deg(x_true, x_pred, layout: StateLayout) -> float:
+    """RMS geodesic angle (degrees) between true and predicted tip rotations; predicted
+    matrices are first projected onto SO(3)."""
+    x_true, x_pred = _pair(x_true, x_pred)
+    ok = _completed(x_pred)
+    angles = rotation_angle(layout.tip_rotation(x_true[ok]), project_to_so3(layout.tip_rotation(x_pred[ok])))
+    return float(np.degrees(_rms(angles)))
+
+
+def backbone_error_over_time(x_true, x_pred, layout: StateLayout, s_len: float = 100.0) -> np.ndarray:
+    """e_k^(i) = s_len sqrt(||p_k - p_hat_k||^2 / 3N): (n_traj, T), NaN after a failure."""
+    x_true, x_pred = _pair(x_true, x_pred)
+    d = layout.positions(x_true) - layout.positions(x_pred)
+    return s_len * np.sqrt(np.mean(d**2, axis=(-2, -1)))
+
+
+def median_band(e) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Median and 25-75 % band across trajectories (axis 0), ignoring failed (NaN) entries."""
+    e = np.asarray(e, dtype=float)
+    if np.isnan(e).all(axis=0).any():
+        out = np.full((3,) + e.shape[1:], np.nan)
+        cols = ~np.isnan(e).all(axis=0)
+        out[:, cols] = np.nanpercentile(e[:, cols], [50, 25, 75], axis=0)
+        return out[0], out[1], out[2]
+    med, q25, q75 = np.nanpercentile(e, [50, 25, 75], axis=0)
+    return med, q25, q75
+
+
+def error_along_arc(x_true, x_pred, layout: StateLayout, s_len: float = 100.0) -> np.ndarray:
+    """Position RMSE of every sample point over completed trajectories and time: (n_points,)."""
+    x_true, x_pred = _pair(x_true, x_pred)
+    ok = _completed(x_pred)
+    d = layout.positions(x_true[ok]) - layout.positions(x_pred[ok])
+    if d.shape[0] == 0:
+        return np.full(layout.n_points, np.nan)
+    return s_len * np.sqrt(np.mean(d**2, axis=(0, 1, 3)))
+
+
+def time_averaged_error(e) -> np.ndarray:
+    """Per-trajectory time average e_bar^(i) of an (n_traj, T) error (NaN if it failed)."""
+    return np.mean(np.asarray(e, dtype=float), axis=1)
+
+
+def shared_prefix_rmse(x_true, predictions) -> tuple[np.ndarray, np.ndarray]:
+    """Paired RMSE over the common finite interval (Eq. 17).
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+    predictions : sequence of arrays (n_traj, T, n_x), one per method
+
+    Returns
+    -------
+    rmse : array (n_methods, n_traj)
+        RMSE of each method over k in [0, K_common(i)), all state entries, raw units.
+    k_common : int array (n_traj,)
+        min over methods of the first non-finite step (or T).
+    """
+    preds = [_pair(x_true, p)[1] for p in predictions]
+    x_true = np.asarray(x_true, dtype=float)
+    k_common = np.min([first_failure(p) for p in preds], axis=0)
+    rmse = np.full((len(preds), x_true.shape[0]), np.nan)
+    for m, p in enumerate(preds):
+        for i, k in enumerate(k_common):
+            rmse[m, i] = _rms(x_true[i, :k] - p[i, :k])
+    return rmse, k_common
+
+
+def catastrophic_rate(rmse, completed, threshold: float = 100.0) -> float:
+    """Share of trials that did not complete or whose shared-prefix RMSE exceeds ``threshold``."""
+    rmse = np.asarray(rmse, dtype=float)
+    completed = np.asarray(completed, dtype=bool)
+    return float(np.mean(~completed | ~(rmse <= threshold)))
+
+
+def win_rate(rmse_a, rmse_b) -> float:
+    """Share of trials where method a has the strictly lower shared-prefix RMSE."""
+    return float(np.mean(np.asarray(rmse_a) < np.asarray(rmse_b)))
+
+
+def stable_subset_rmse(x_true, predictions) -> tuple[np.ndarray, int]:
+    """Mean full-horizon RMSE of every method over the trajectories all methods complete.
+
+    Returns (mean RMSE per method (n_methods,), number of such trajectories)."""
+    preds = [_pair(x_true, p)[1] for p in predictions]
+    x_true = np.asarray(x_true, dtype=float)
+    both = np.all([_completed(p) for p in preds], axis=0)
+    if not both.any():
+        return np.full(len(preds), np.nan), 0
+    per = np.array([np.sqrt(np.mean((x_true[both] - p[both]) ** 2, axis=(1, 2))) for p in preds])
+    return per.mean(axis=1), int(both.sum())
+
+
+def score_rollouts(x_true, x_pred, layout: StateLayout, std, eps: float = 1e-8, s_len: float = 100.0) -> dict:
+    """The Table I figures of one predictor: state RMSE (normalised and raw), backbone, tip and
+    tip-orientation RMSE (where the layout has positions / rotations) and completion rate."""
+    scores = {
+        "state_rmse": state_rmse(x_true, x_pred, std, eps),
+        "state_rmse_raw": state_rmse_raw(x_true, x_pred),
+    }
+    if layout.has("p"):
+        scores["backbone_rmse_cm"] = backbone_rmse(x_true, x_pred, layout, s_len)
+        scores["tip_rmse_cm"] = tip_rmse(x_true, x_pred, layout, s_len)
+    if layout.has("R"):
+        scores["tip_orientation_rmse_deg"] = tip_orientation_rmse_deg(x_true, x_pred, layout)
+    scores["completion_rate"] = completion_rate(x_pred)
+    return scores

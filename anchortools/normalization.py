@@ -1,0 +1,52 @@
+"""z-score normalisation fit on valid training data."""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
+
+__all__ = ["ZScore", "DEFAULT_EPS"]
+
+#: The paper's epsilon in (x - mu) / (sigma + eps): keeps constant dimensions (e.g. the clamped
+#: base point of the rod) finite.
+DEFAULT_EPS = 1e-8
+
+
+class ZScore(BaseEstimator):
+    """``z = (v - mean_) / scale_`` with ``scale_ = std + eps`` per dimension.
+
+    Parameters
+    ----------
+    eps : float, default=1e-8
+        Added to every standard deviation (> 0).
+
+    Attributes
+    ----------
+    mean_, std_, scale_ : arrays (d,)
+    """
+
+    def __init__(self, eps: float = DEFAULT_EPS):
+        self.eps = eps
+
+    def fit(self, V, y=None):
+        """Fit on samples V of shape (..., d); leading axes are pooled."""
+        eps = float(self.eps)
+        if not np.isfinite(eps) or eps <= 0:
+            raise ValueError(f"ZScore: eps must be a finite number > 0, got {self.eps!r}")
+        V = np.asarray(V, dtype=float)
+        V = V.reshape(-1, V.shape[-1])
+        if V.shape[0] == 0 or not np.isfinite(V).all():
+            raise ValueError("ZScore: needs at least one sample and finite values")
+        self.mean_ = V.mean(axis=0)
+        self.std_ = V.std(axis=0)
+        self.scale_ = self.std_ + eps
+        return self
+
+    def transform(self, V) -> np.ndarray:
+        check_is_fitted(self, "mean_")
+        return (np.asarray(V, dtype=float) - self.mean_) / self.scale_
+
+    def inverse_transform(self, Z) -> np.ndarray:
+        check_is_fitted(self, "mean_")
+        return np.asarray(Z, dtype=float) * self.scale_ + self.mean_

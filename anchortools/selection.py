@@ -1,0 +1,86 @@
+"""Hyper-parameter selection by one-step validation RMSE over a small grid (Sec. III-B).
+
+Only the validation trajectories (a split of the *training* trajectories) are scored; the
+test set never enters selection.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from .data import Equilibria, Trajectories
+from .predictors import make_predictor
+
+__all__ = ["one_step_rmse", "SelectionResult", "select_hyperparameters"]
+
+
+def one_step_rmse(predictor, trajectories: Trajectories) -> float:
+    """RMSE of one-step predictions of all transitions of ``trajectories``, in the predictor's
+    normalised state coordinates (so every state dimension weighs alike)."""
+    x0, u0, x1 = trajectories.transitions()
+    err = predictor.x_scaler_.transform(predictor.step(x0, u0)) - predictor.x_scaler_.transform(x1)
+    return float(np.sqrt(np.mean(err**2)))
+
+
+@dataclass(frozen=True)
+class SelectionResult:
+    """Outcome of :func:`select_hyperparameters`.
+
+    Attributes
+    ----------
+    best_params : dict
+        The grid point with the lowest validation score (merged with the fixed parameters).
+    best_score : float
+    table : list of (dict, float)
+        Every grid point and its score, in grid order.
+    """
+
+    best_params: dict
+    best_score: float
+    table: list
+
+    def to_dict(self) -> dict:
+        return {
+            "best_params": _jsonable(self.best_params),
+            "best_score": self.best_score,
+            "table": [{"params": _jsonable(p), "one_step_rmse": s} for p, s in self.table],
+        }
+
+
+def _jsonable(params: dict) -> dict:
+    from .features import Lift
+
+    return {k: (v.to_spec() if isinstance(v, Lift) else v) for k, v in params.items()}
+
+
+def select_hyperparameters(
+    name: str,
+    grid: dict,
+    *,
+    equilibria: Equilibria | None,
+    train: Trajectories,
+    validation: Trajectories,
+    fixed: dict | None = None,
+) -> SelectionResult:
+    """Fit ``make_predictor(name, **fixed, **point)`` on ``train`` for every point of the grid
+    (the Cartesian product of ``grid``'s value lists) and keep the lowest one-step RMSE on
+    ``validation``. A grid point whose fit fails numerically scores +inf."""
+    fixed = dict(fixed or {})
+    if not grid:
+        raise ValueError("select_hyperparameters: the grid is empty")
+    keys = list(grid)
+    table = []
+    for values in itertools.product(*(grid[k] for k in keys)):
+        params = {**fixed, **dict(zip(keys, values))}
+        predictor = make_predictor(name, **params)
+        try:
+            predictor.fit(equilibria=equilibria, trajectories=train)
+            score = one_step_rmse(predictor, validation)
+        except (np.linalg.LinAlgError, FloatingPointError):
+            score = float("inf")
+        table.append((params, score if np.isfinite(score) else float("inf")))
+    best_params, best_score = min(table, key=lambda row: row[1])
+    return SelectionResult(best_params=best_params, best_score=best_score, table=table)
