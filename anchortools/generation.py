@@ -1,0 +1,817 @@
+"""Parallel, resumable generation of the paper's data sets (Sec. III, III-A).
+
+:func:`generate_dataset` makes D2 (equilibria under constant commands sampled uniformly over the
+input box) and D1 (training trajectories under :data:`~anchortools.inputs.TRAIN` commands, OOD
+test trajectories under :data:`~anchortools.inputs.OOD` commands) with any plant that follows
+:class:`fmu_models.base.Plant`, and writes them with :mod:`anchortools.datasets`.
+
+Determinism
+    Every sample has its own random stream,
+    ``numpy.random.SeedSequence(seed, spawn_key=(stream, index))`` with stream 0 for D2 sample
+    ``index``, 1 for training trajectory ``index`` and 2 for test trajectory ``index`` (the same
+    streams as ``SeedSequence(seed).spawn(3)[stream].spawn(index + 1)[index]``). Inputs are drawn
+    in the parent; a task is a fixed chunk of D2 samples (``equilibria_per_task``) or one
+    trajectory, and a plant that has a ``reset()`` method is reset before every task, so the
+    data do not depend on the number of workers, the executor or the completion order.
+
+Parallelism
+    Tasks run through any :class:`concurrent.futures.Executor`: by default a process pool of
+    ``workers`` processes (``spawn`` start method); ``workers=1`` runs in this process; a
+    ``dask.distributed`` ``Client.get_executor()`` works as well. The plant is given as a
+    picklable zero-argument factory (:class:`PlantSpec`, a :func:`functools.partial`, a class);
+    each worker thread builds its plant once and reuses it.
+
+Resumption
+    Each finished task is written atomically (temporary file + :func:`os.replace`) to
+    ``DIR/.parts/``, next to ``manifest.json`` holding the generation configuration. A restart
+    with the same configuration reuses every finished part and computes only the rest; a restart
+    with a different configuration refuses with a :class:`ValueError`. The final HDF5 files are
+    assembled at the end, each written atomically, and ``.parts`` is removed afterwards (unless
+    ``keep_parts``). A lock file ``DIR/.generate.lock`` stops two generations in one directory.
+
+Exclusion
+    An equilibrium whose solve did not converge (or gave a non-finite state, or raised a
+    ``RuntimeError``/``ArithmeticError``) is stored as a NaN state row; a trajectory is NaN from
+    its first failed sample on. The loaders exclude and count them; the counts and reasons are
+    stored in the files' ``counts`` attributes and printed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import errno
+import functools
+import hashlib
+import importlib
+import json
+import multiprocessing
+import os
+import re
+import shutil
+import sys
+import threading
+import time
+import warnings
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .datasets import FILE_D2, FILE_TEST, FILE_TRAIN, FORMAT, write_equilibria_file, write_trajectories_file
+from .inputs import OOD, TRAIN, U_MAX, WaveformDistribution, sample_constant_inputs
+from .layout import StateLayout
+
+__all__ = [
+    "GenerationPreset",
+    "PRESETS",
+    "PlantSpec",
+    "PLANTS",
+    "plant_factory_from_name",
+    "GenerationReport",
+    "generate_dataset",
+    "task_seed",
+    "SEED_DERIVATION",
+]
+
+SEED_DERIVATION = (
+    "numpy.random.SeedSequence(seed, spawn_key=(stream, index)); stream 0: D2 sample index, "
+    "1: D1 training trajectory index, 2: D1 test trajectory index"
+)
+_STREAMS = {"d2": 0, "train": 1, "test": 2}
+_PARTS = ".parts"
+_LOCK = ".generate.lock"
+
+
+# ---------------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class GenerationPreset:
+    """Sizes and input distributions of a data set.
+
+    Parameters
+    ----------
+    name : str
+    n_equilibria : int
+        D2 size (constant commands).
+    n_train, n_test : int
+        Number of D1 training / OOD test trajectories.
+    n_steps : int
+        Samples per trajectory, T (>= 2).
+    dt : float
+        Sample period (s); must equal the plant's ``dt``.
+    train_inputs, test_inputs : WaveformDistribution
+        Command distributions of the training and test trajectories.
+    u_max : float
+        Half-width of the D2 input box (m).
+    equilibria_per_task : int
+        D2 samples per task (and per part file).
+    """
+
+    name: str
+    n_equilibria: int
+    n_train: int
+    n_test: int
+    n_steps: int
+    dt: float = 0.03
+    train_inputs: WaveformDistribution = TRAIN
+    test_inputs: WaveformDistribution = OOD
+    u_max: float = U_MAX
+    equilibria_per_task: int = 40
+
+    def __post_init__(self):
+        for name in ("n_equilibria", "n_train", "n_test"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"GenerationPreset.{name} must be >= 1, got {getattr(self, name)!r}")
+        if int(self.n_steps) < 2:
+            raise ValueError(f"GenerationPreset.n_steps must be >= 2, got {self.n_steps!r}")
+        if int(self.equilibria_per_task) < 1:
+            raise ValueError(f"GenerationPreset.equilibria_per_task must be >= 1, got {self.equilibria_per_task!r}")
+        if not (np.isfinite(self.dt) and self.dt > 0 and np.isfinite(self.u_max) and self.u_max > 0):
+            raise ValueError(f"GenerationPreset needs dt > 0 and u_max > 0, got {self.dt!r}, {self.u_max!r}")
+        if self.train_inputs.n_u != self.test_inputs.n_u:
+            raise ValueError("GenerationPreset: train and test input distributions have different n_u")
+
+    @property
+    def n_u(self) -> int:
+        return self.train_inputs.n_u
+
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["train_inputs"] = self.train_inputs.to_dict()
+        d["test_inputs"] = self.test_inputs.to_dict()
+        return d
+
+
+#: ``paper``: the sizes of Sec. III (D2 of 4520, D1 of 30 training and 20 OOD test trajectories
+#: of T = 200 at 0.03 s). ``quick``: 240 equilibria and 4 + 3 trajectories of T = 100 (3 s),
+#: about 5 % of the paper's work: roughly a minute with the continuum arm on 2 cores (its static
+#: solves take about 0.1 s each, a dynamic sample a few ms).
+PRESETS: dict[str, GenerationPreset] = {
+    "paper": GenerationPreset("paper", n_equilibria=4520, n_train=30, n_test=20, n_steps=200, dt=0.03,
+                              equilibria_per_task=40),
+    "quick": GenerationPreset("quick", n_equilibria=240, n_train=4, n_test=3, n_steps=100, dt=0.03,
+                              equilibria_per_task=20),
+}
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """Picklable plant factory: ``PlantSpec("module:Callable", {"arg": 1})()`` imports
+    ``module.Callable`` and returns ``Callable(arg=1)``.
+
+    Parameters
+    ----------
+    target : str
+        ``"module:attribute"`` (attribute may be dotted).
+    kwargs : dict
+        JSON-able keyword arguments.
+    """
+
+    target: str = "fmu_models:ContinuumArm"
+    kwargs: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not isinstance(self.target, str) or ":" not in self.target:
+            raise ValueError(f"PlantSpec.target must be 'module:attribute', got {self.target!r}")
+
+    def resolve(self):
+        module, _, attr = self.target.partition(":")
+        try:
+            obj = importlib.import_module(module)
+        except ImportError as exc:
+            raise ImportError(f"cannot import the plant module {module!r} of {self.target!r}: {exc}") from exc
+        for part in attr.split("."):
+            try:
+                obj = getattr(obj, part)
+            except AttributeError:
+                raise ImportError(f"module {module!r} has no attribute {attr!r} (plant {self.target!r})") from None
+        return obj
+
+    def __call__(self):
+        return self.resolve()(**dict(self.kwargs))
+
+    def to_dict(self) -> dict:
+        return {"target": self.target, "kwargs": dict(self.kwargs)}
+
+
+#: Plant names accepted by ``anchortools generate --plant``.
+PLANTS: dict[str, PlantSpec] = {"continuum-arm": PlantSpec("fmu_models:ContinuumArm")}
+
+
+def plant_factory_from_name(name: str) -> PlantSpec:
+    """A registered plant name (:data:`PLANTS`) or ``"module:callable"`` (a zero-argument
+    factory or class) to a :class:`PlantSpec`."""
+    if name in PLANTS:
+        return PLANTS[name]
+    if ":" in name:
+        return PlantSpec(name)
+    raise ValueError(f"unknown plant {name!r}: use one of {sorted(PLANTS)} or 'module:callable'")
+
+
+def task_seed(seed: int, stream: str, index: int) -> np.random.SeedSequence:
+    """The seed sequence of sample ``index`` of ``stream`` (``"d2"``, ``"train"``, ``"test"``)."""
+    return np.random.SeedSequence(int(seed), spawn_key=(_STREAMS[stream], int(index)))
+
+
+# ---------------------------------------------------------------------------- tasks (run in workers)
+@dataclass(frozen=True, eq=False)
+class _Task:
+    kind: str  # "d2", "train" or "test"
+    index: int  # D2 chunk index, or trajectory index
+    u: np.ndarray  # (n, n_u) D2 commands, or (T, n_u) trajectory commands
+
+    @property
+    def part_name(self) -> str:
+        return f"{self.kind}_{self.index:05d}.npz"
+
+
+_local = threading.local()
+
+
+def _factory_description(factory) -> dict:
+    if isinstance(factory, PlantSpec):
+        return {"spec": factory.to_dict()}
+    if isinstance(factory, functools.partial):
+        return {
+            "partial": _factory_description(factory.func),
+            "args": [_stable_repr(a) for a in factory.args],
+            "kwargs": {k: _stable_repr(v) for k, v in sorted(factory.keywords.items())},
+        }
+    if hasattr(factory, "__qualname__") and hasattr(factory, "__module__"):
+        return {"callable": f"{factory.__module__}:{factory.__qualname__}"}
+    return {"repr": _stable_repr(factory)}
+
+
+def _stable_repr(obj) -> str:
+    return re.sub(r" at 0x[0-9a-fA-F]+", "", repr(obj))
+
+
+def _plant_for(factory):
+    """This thread's plant of ``factory`` (built once per thread)."""
+    cache = getattr(_local, "plants", None)
+    if cache is None:
+        cache = _local.plants = {}
+    key = json.dumps(_factory_description(factory), sort_keys=True)
+    if key not in cache:
+        cache[key] = factory()
+    return cache[key]
+
+
+_SOLVER_ERRORS = (RuntimeError, ArithmeticError, np.linalg.LinAlgError)
+
+
+def _run_task(factory, task: _Task) -> dict:
+    """Compute one task; returns numpy arrays only (they go into a part file)."""
+    plant = _plant_for(factory)
+    n_x = int(plant.n_x)
+    if callable(getattr(plant, "reset", None)):
+        plant.reset()
+    if task.kind == "d2":
+        n = task.u.shape[0]
+        x = np.full((n, n_x), np.nan)
+        converged = np.zeros(n, dtype=bool)
+        residual = np.full(n, np.nan)
+        reason = []
+        for j in range(n):
+            try:
+                res = plant.equilibrium(task.u[j])
+            except _SOLVER_ERRORS as exc:
+                reason.append(f"error: {type(exc).__name__}: {exc}"[:300])
+                continue
+            xj = np.asarray(res.x, dtype=float).reshape(-1)
+            if xj.shape != (n_x,):
+                raise ValueError(f"plant {plant.name!r}: equilibrium returned {xj.shape[0]} states, n_x = {n_x}")
+            converged[j] = bool(res.converged)
+            residual[j] = float(res.residual)
+            if not converged[j]:
+                reason.append("not converged")
+            elif not np.isfinite(xj).all():
+                reason.append("non-finite state")
+            else:
+                x[j] = xj
+                reason.append("")
+        return {"x": x, "converged": converged, "residual": residual, "reason": np.array(reason, dtype=str)}
+
+    T = task.u.shape[0]
+    try:
+        res = plant.simulate(task.u)
+    except _SOLVER_ERRORS as exc:
+        return {"x": np.full((T, n_x), np.nan), "converged": np.zeros(T, dtype=bool), "residual": np.full(T, np.nan),
+                "reason": np.array(f"error: {type(exc).__name__}: {exc}"[:300]), "first_failed": np.array(0)}
+    x = np.array(res.x, dtype=float)
+    if x.shape != (T, n_x):
+        raise ValueError(f"plant {plant.name!r}: simulate returned x of shape {x.shape}, expected {(T, n_x)}")
+    converged = np.asarray(res.converged, dtype=bool).reshape(T)
+    residual = np.asarray(res.residual, dtype=float).reshape(T)
+    bad = ~converged | ~np.isfinite(x).all(axis=1)
+    first = int(np.argmax(bad)) if bad.any() else -1
+    reason = ""
+    if first >= 0:
+        reason = (f"sample {first} not converged (residual {residual[first]:.3g})" if not converged[first]
+                  else f"non-finite state at sample {first}")
+        x[first:] = np.nan
+    return {"x": x, "converged": converged, "residual": residual, "reason": np.array(reason),
+            "first_failed": np.array(first)}
+
+
+# ---------------------------------------------------------------------------- helpers (parent)
+def _versions() -> dict:
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for pkg in ("anchortools", "numpy", "h5py", "casadi"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def _jsonable(obj):
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    return _stable_repr(obj)
+
+
+def _describe_plant(plant, factory) -> dict:
+    info = {
+        "name": str(getattr(plant, "name", type(plant).__name__)),
+        "class": f"{type(plant).__module__}.{type(plant).__qualname__}",
+        "factory": _factory_description(factory),
+        "n_x": int(plant.n_x),
+        "n_u": int(plant.n_u),
+        "dt": float(plant.dt),
+    }
+    try:
+        info["param_names"] = [str(n) for n in plant.param_names]
+        info["param_vector"] = [float(v) for v in np.asarray(plant.param_vector(), dtype=float).reshape(-1)]
+    except (NotImplementedError, AttributeError, TypeError):
+        pass
+    if dataclasses.is_dataclass(getattr(plant, "params", None)):
+        info["params"] = _jsonable(plant.params)
+    return info
+
+
+def _config_hash(config: dict) -> str:
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _differences(a, b, prefix="") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            key = f"{prefix}.{k}" if prefix else str(k)
+            if k not in a or k not in b:
+                out.append(f"{key}: stored {a.get(k, '<absent>')!r}, requested {b.get(k, '<absent>')!r}")
+            else:
+                out.extend(_differences(a[k], b[k], key))
+        return out
+    return [] if a == b else [f"{prefix}: stored {a!r}, requested {b!r}"]
+
+
+def _write_part(path: Path, arrays: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _read_part(path: Path, task: _Task, config_hash: str) -> dict | None:
+    """The part's arrays, or None (with a warning) if it is unreadable or not this task's."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except Exception as exc:  # zipfile/OSError/ValueError: corrupt part, recompute it
+        warnings.warn(f"{path}: unreadable part ({type(exc).__name__}: {exc}); recomputing it", stacklevel=3)
+        return None
+    if str(data.get("config_hash", "")) != config_hash:
+        raise ValueError(f"{path}: part belongs to another generation (hash {data.get('config_hash')}, "
+                         f"expected {config_hash}); delete {path.parent} to start afresh")
+    if not np.array_equal(data.get("u"), task.u):
+        raise ValueError(
+            f"{path}: part was computed for other inputs than this run draws for {task.kind} {task.index} "
+            f"(the input sampler changed?); delete {path.parent} to start afresh"
+        )
+    return data
+
+
+def _make_tasks(preset: GenerationPreset, seed: int) -> list[_Task]:
+    n_u = preset.n_u
+    u2 = np.stack([sample_constant_inputs(np.random.default_rng(task_seed(seed, "d2", j)), 1, preset.u_max, n_u)[0]
+                   for j in range(preset.n_equilibria)])
+    tasks = []
+    step = preset.equilibria_per_task
+    for c, start in enumerate(range(0, preset.n_equilibria, step)):
+        tasks.append(_Task("d2", c, u2[start:start + step]))
+    for kind, dist, n in (("train", preset.train_inputs, preset.n_train), ("test", preset.test_inputs, preset.n_test)):
+        for i in range(n):
+            rng = np.random.default_rng(task_seed(seed, kind, i))
+            u, _ = dist.sample_inputs(rng, preset.n_steps, preset.dt)
+            tasks.append(_Task(kind, i, u))
+    return tasks
+
+
+def _waveforms(preset: GenerationPreset, seed: int, kind: str) -> list[dict]:
+    dist, n = (preset.train_inputs, preset.n_train) if kind == "train" else (preset.test_inputs, preset.n_test)
+    return [dist.sample(np.random.default_rng(task_seed(seed, kind, i))).to_dict() for i in range(n)]
+
+
+class _DirLock:
+    def __init__(self, directory: Path):
+        self.path = directory / _LOCK
+        self.fh = None
+
+    def __enter__(self):
+        import fcntl
+
+        self.fh = open(self.path, "a")
+        try:
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            self.fh.close()
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                raise RuntimeError(f"{self.path.parent}: another generation is running in this directory") from None
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        try:
+            self.path.unlink()
+        except OSError:
+            pass
+        self.fh.close()
+
+
+def _run(tasks, factory, executor, workers, handle) -> None:
+    """Run ``tasks``, calling ``handle(task, result)`` in this thread as each one finishes."""
+    if not tasks:
+        return
+    if executor is None and workers <= 1:
+        for task in tasks:
+            handle(task, _run_task(factory, task))
+        return
+    own = executor is None
+    if own:
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    futures = {}
+    try:
+        for task in tasks:
+            futures[executor.submit(_run_task, factory, task)] = task
+        for fut in as_completed(futures):
+            task = futures[fut]
+            try:
+                result = fut.result()
+            except Exception as exc:
+                raise RuntimeError(f"generation task {task.kind} {task.index} failed: {type(exc).__name__}: {exc}") from exc
+            handle(task, result)
+    finally:
+        for fut in futures:
+            fut.cancel()
+        if own:
+            executor.shutdown(wait=True, cancel_futures=True)
+
+
+# ---------------------------------------------------------------------------- report
+@dataclass(frozen=True)
+class GenerationReport:
+    """What :func:`generate_dataset` did.
+
+    Attributes
+    ----------
+    out_dir : Path
+    files : tuple of Path
+        The three data-set files.
+    counts : dict
+        Per file name: ``n_total``, ``n_used``, ``n_excluded``, ``excluded`` (indices) and
+        ``reasons`` (reason -> count), as stored in the files.
+    n_tasks, n_computed, n_reused : int
+        Tasks in the generation, computed by this call, and reused from ``DIR/.parts``.
+    seconds : float
+        Wall time of this call.
+    already_complete : bool
+        True if ``out_dir`` already held this data set and nothing was done.
+    """
+
+    out_dir: Path
+    files: tuple[Path, ...]
+    counts: dict
+    n_tasks: int
+    n_computed: int
+    n_reused: int
+    seconds: float
+    already_complete: bool = False
+
+    def summary(self) -> str:
+        head = (f"data set in {self.out_dir} already complete" if self.already_complete else
+                f"generated data set in {self.out_dir} in {self.seconds:.1f} s "
+                f"({self.n_computed} tasks computed, {self.n_reused} reused of {self.n_tasks})")
+        lines = [head]
+        for name, what, verb in ((FILE_D2, "equilibria", "converged"), (FILE_TRAIN, "trajectories", "finite"),
+                                 (FILE_TEST, "trajectories", "finite")):
+            c = self.counts.get(name, {})
+            line = f"  {name}: {c.get('n_used', '?')}/{c.get('n_total', '?')} {what} {verb}"
+            if c.get("n_excluded"):
+                reasons = ", ".join(f"{v} {k}" for k, v in sorted(c.get("reasons", {}).items()))
+                line += f", {c['n_excluded']} excluded ({reasons})"
+            lines.append(line)
+        return "\n".join(lines)
+
+
+def _reason_key(reason: str) -> str:
+    if reason.startswith("error: "):
+        return reason.split(":")[1].strip()  # exception type
+    if "not converged" in reason:
+        return "not converged"
+    if "non-finite" in reason:
+        return "non-finite state"
+    return reason
+
+
+def _counts(reasons: list[str], extra: dict | None = None) -> dict:
+    excluded = [i for i, r in enumerate(reasons) if r]
+    tally: dict[str, int] = {}
+    for r in reasons:
+        if r:
+            tally[_reason_key(r)] = tally.get(_reason_key(r), 0) + 1
+    out = {"n_total": len(reasons), "n_used": len(reasons) - len(excluded), "n_excluded": len(excluded),
+           "excluded": excluded, "reasons": tally}
+    out.update(extra or {})
+    return out
+
+
+# ---------------------------------------------------------------------------- the entry point
+def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int | None = None, seed: int = 0,
+                     executor: Executor | None = None, progress: bool = True,
+                     keep_parts: bool = False) -> GenerationReport:
+    """Generate (or resume generating) a data set in ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Target directory (created). Receives ``D2_dataset.h5``, ``D1_train.h5``, ``D1_test.h5``.
+    preset : {"quick", "paper"} or GenerationPreset
+        Sizes and input distributions (:data:`PRESETS`).
+    plant_factory : callable, optional
+        Picklable zero-argument callable returning a :class:`fmu_models.base.Plant`; default
+        ``PlantSpec("fmu_models:ContinuumArm")``.
+    workers : int, optional
+        Worker processes of the default process pool (default: the number of CPUs); 1 runs in
+        this process. Ignored when ``executor`` is given.
+    seed : int
+        Master seed (>= 0); see the module docstring for the per-sample streams.
+    executor : concurrent.futures.Executor, optional
+        Where to run the tasks (e.g. a ``dask.distributed`` ``Client.get_executor()``); it is
+        not shut down.
+    progress : bool
+        Show a tqdm progress bar (stderr) and print the summary (stdout).
+    keep_parts : bool
+        Keep ``DIR/.parts`` after the final files are written.
+
+    Returns
+    -------
+    GenerationReport
+
+    Raises
+    ------
+    ValueError
+        Bad arguments, a plant that does not match the preset, or ``out_dir`` holding a (partial
+        or complete) generation with other parameters.
+    RuntimeError
+        A task failed with an unexpected error (finished parts are kept: rerun to resume), or
+        another generation holds the directory's lock.
+    """
+    t0 = time.perf_counter()
+    if isinstance(preset, str):
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}: use one of {sorted(PRESETS)} or a GenerationPreset")
+        preset = PRESETS[preset]
+    elif not isinstance(preset, GenerationPreset):
+        raise ValueError(f"preset must be a name or a GenerationPreset, got {type(preset).__name__}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    seed = int(seed)
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if int(workers) < 1:
+        raise ValueError(f"workers must be >= 1, got {workers!r}")
+    workers = int(workers)
+    factory = PlantSpec() if plant_factory is None else plant_factory
+    if not callable(factory):
+        raise ValueError(f"plant_factory must be callable (a zero-argument plant factory), got {factory!r}")
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plant = _plant_for(factory)  # this thread's plant: describes the plant, and runs tasks when workers == 1
+    plant_info = _describe_plant(plant, factory)
+    if plant_info["n_u"] != preset.n_u:
+        raise ValueError(f"plant {plant_info['name']!r} has n_u = {plant_info['n_u']} inputs, preset "
+                         f"{preset.name!r} draws {preset.n_u}")
+    if abs(plant_info["dt"] - preset.dt) > 1e-12 * preset.dt:
+        raise ValueError(f"plant {plant_info['name']!r} samples at dt = {plant_info['dt']} s, preset "
+                         f"{preset.name!r} needs dt = {preset.dt} s")
+    try:
+        layout = plant.state_layout()
+    except NotImplementedError:
+        layout = StateLayout.flat(plant_info["n_x"])
+    if layout.n_x != plant_info["n_x"]:
+        raise ValueError(f"plant {plant_info['name']!r}: state layout has n_x={layout.n_x}, plant n_x={plant_info['n_x']}")
+
+    config = {
+        "format": FORMAT,
+        "preset": _jsonable(preset.to_dict()),
+        "seed": seed,
+        "seed_derivation": SEED_DERIVATION,
+        "plant": _jsonable(plant_info),
+        "layout": layout.to_dict(),
+    }
+    chash = _config_hash(config)
+    versions = _versions()
+    finals = [out / FILE_D2, out / FILE_TRAIN, out / FILE_TEST]
+    parts = out / _PARTS
+
+    with _DirLock(out):
+        for stale in out.glob(".*.h5.tmp-*"):
+            stale.unlink()
+        existing = [p for p in finals if p.exists()]
+        if existing:
+            stored = _stored_generation(existing)
+            if any(g != chash for g in stored.values()):
+                diffs = _differences(_stored_config(existing[0]), config)
+                raise ValueError(
+                    f"{out} already holds data-set files from a different generation "
+                    f"({', '.join(f'{p.name}: {g}' for p, g in stored.items())}; requested {chash}). "
+                    f"Differences: {'; '.join(diffs[:8]) or 'unknown'}. Use another directory or remove them."
+                )
+            if len(existing) == 3:
+                # Final files are written only once every part is done: the data set is complete
+                # (a kill may have interrupted the removal of .parts).
+                if parts.exists() and not keep_parts:
+                    shutil.rmtree(parts)
+                counts = _stored_counts(finals)
+                report = GenerationReport(out, tuple(finals), counts, 0, 0, 0, time.perf_counter() - t0, True)
+                if progress:
+                    print(report.summary())
+                return report
+
+        parts.mkdir(exist_ok=True)
+        _check_manifest(parts, config, chash, versions)
+        for stale in parts.glob(".*.tmp-*"):
+            stale.unlink()
+
+        tasks = _make_tasks(preset, seed)
+        done: dict[str, dict] = {}
+        for task in tasks:
+            path = parts / task.part_name
+            if path.exists():
+                data = _read_part(path, task, chash)
+                if data is not None:
+                    done[task.part_name] = data
+        n_reused = len(done)
+        pending = [t for t in tasks if t.part_name not in done]
+
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tasks), initial=n_reused, desc=f"generate {preset.name}", unit="task",
+                   disable=not progress, file=sys.stderr, dynamic_ncols=True)
+
+        def handle(task, result):
+            arrays = dict(result)
+            arrays["u"] = task.u
+            arrays["config_hash"] = np.array(chash)
+            _write_part(parts / task.part_name, arrays)
+            done[task.part_name] = arrays
+            bar.update(1)
+
+        try:
+            _run(pending, factory, executor, workers, handle)
+        finally:
+            bar.close()
+
+        counts = _assemble(out, preset, seed, tasks, done, config, chash, versions, layout)
+        if not keep_parts:
+            shutil.rmtree(parts)
+
+    report = GenerationReport(out, tuple(finals), counts, len(tasks), len(pending), n_reused,
+                              time.perf_counter() - t0)
+    if progress:
+        print(report.summary())
+    return report
+
+
+def _stored_generation(paths) -> dict:
+    import h5py
+
+    out = {}
+    for p in paths:
+        try:
+            with h5py.File(p, "r") as f:
+                g = f.attrs.get("generation")
+            out[p] = json.loads(g) if g is not None else "<not written by anchortools>"
+        except (OSError, ValueError):
+            out[p] = "<unreadable>"
+    return out
+
+
+def _stored_config(path) -> dict:
+    """The generation configuration as far as it can be rebuilt from a final file's attributes."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = {k: json.loads(f.attrs[k]) for k in ("parameters", "seeds", "plant", "layout") if k in f.attrs}
+            fmt = f.attrs.get("format")
+    except (OSError, ValueError):
+        return {"<unreadable>": str(path)}
+    return {
+        "format": fmt.decode() if isinstance(fmt, bytes) else fmt,
+        "preset": attrs.get("parameters", {}).get("preset"),
+        "seed": attrs.get("seeds", {}).get("master"),
+        "seed_derivation": attrs.get("seeds", {}).get("derivation"),
+        "plant": attrs.get("plant"),
+        "layout": attrs.get("layout"),
+    }
+
+
+def _stored_counts(paths) -> dict:
+    import h5py
+
+    out = {}
+    for p in paths:
+        with h5py.File(p, "r") as f:
+            out[p.name] = json.loads(f.attrs.get("counts", "{}"))
+    return out
+
+
+def _check_manifest(parts: Path, config: dict, chash: str, versions: dict) -> None:
+    manifest = parts / "manifest.json"
+    if manifest.exists():
+        try:
+            stored = json.loads(manifest.read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{manifest}: unreadable generation manifest ({exc}); delete {parts} to start afresh") from None
+        if stored.get("hash") != chash:
+            diffs = _differences(stored.get("config", {}), config)
+            raise ValueError(
+                f"{parts.parent} holds an unfinished generation with different parameters; refusing to mix "
+                f"data. Differences: {'; '.join(diffs[:8]) or 'configuration hash'}. Rerun with the stored "
+                f"parameters to resume, or use another directory (or delete {parts})."
+            )
+        if stored.get("versions") != versions:
+            warnings.warn(f"{parts.parent}: resuming a generation started with software versions "
+                          f"{stored.get('versions')}; now {versions}", stacklevel=3)
+        return
+    tmp = parts / ".manifest.json.tmp"
+    tmp.write_text(json.dumps({"hash": chash, "config": config, "versions": versions}, indent=1, sort_keys=True))
+    os.replace(tmp, manifest)
+
+
+def _assemble(out: Path, preset, seed, tasks, done, config, chash, versions, layout) -> dict:
+    n_x = layout.n_x
+    common = {
+        "parameters": {"preset": config["preset"]},
+        "seeds": {"master": seed, "derivation": SEED_DERIVATION},
+        "plant": config["plant"],
+        "versions": versions,
+        "generation": chash,
+        "layout": layout.to_dict(),
+    }
+    # D2
+    d2 = [t for t in tasks if t.kind == "d2"]
+    u2 = np.concatenate([t.u for t in d2])
+    x2 = np.concatenate([done[t.part_name]["x"] for t in d2]).reshape(-1, n_x)
+    conv2 = np.concatenate([done[t.part_name]["converged"] for t in d2])
+    res2 = np.concatenate([done[t.part_name]["residual"] for t in d2])
+    reasons2 = [str(r) for t in d2 for r in done[t.part_name]["reason"]]
+    errors = sorted({r for r in reasons2 if r.startswith("error: ")})[:5]
+    counts = {FILE_D2: _counts(reasons2, {"n_not_converged": int((~conv2).sum()), "errors": errors})}
+    write_equilibria_file(out / FILE_D2, u2, x2, dict(common, counts=counts[FILE_D2]), converged=conv2, residual=res2)
+    # D1
+    for kind, name in (("train", FILE_TRAIN), ("test", FILE_TEST)):
+        tr = [t for t in tasks if t.kind == kind]
+        x = np.stack([done[t.part_name]["x"] for t in tr])
+        u = np.stack([t.u for t in tr])
+        conv = np.stack([done[t.part_name]["converged"] for t in tr])
+        res = np.stack([done[t.part_name]["residual"] for t in tr])
+        reasons = [str(done[t.part_name]["reason"]) for t in tr]
+        failures = [{"index": t.index, "reason": str(done[t.part_name]["reason"]),
+                     "first_failed_sample": int(done[t.part_name]["first_failed"])} for t in tr if reasons[t.index]]
+        counts[name] = _counts(reasons, {"failures": failures})
+        attrs = dict(common, counts=counts[name], waveforms=_waveforms(preset, seed, kind))
+        write_trajectories_file(out / name, x, u, preset.dt, attrs, converged=conv, residual=res)
+    return counts
