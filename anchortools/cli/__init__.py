@@ -12,7 +12,7 @@ import importlib
 import sys
 
 #: Command modules, in the order they appear in ``anchortools --help``.
-COMMAND_MODULES = ["demo"]
+COMMAND_MODULES = ["demo", "generate", "data"]
 
 
 def build_parser() -> argparse.ArgumentParser:

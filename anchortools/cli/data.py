@@ -1,0 +1,37 @@
+"""``anchortools data info DIR``: what a data set holds."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("data", help="inspect data sets", description="Inspect data-set directories.")
+    sub = p.add_subparsers(dest="data_command", metavar="ACTION")
+    info = sub.add_parser(
+        "info",
+        help="print what a data set holds",
+        description=("Print the files, shapes, used/excluded counts, dt, state layout, parameters, seeds and "
+                     "software versions of a data set (ours or in the paper authors' layout)."),
+    )
+    info.add_argument("dir", metavar="DIR", help="data-set directory")
+    info.add_argument("--json", action="store_true", help="print the metadata as JSON")
+    info.set_defaults(func=run_info)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def run_info(args: argparse.Namespace) -> int:
+    from ..datasets import load_dataset
+
+    try:
+        ds = load_dataset(args.dir)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"anchortools data info: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(ds.metadata, indent=1, sort_keys=True))
+    else:
+        print(ds.summary())
+    return 0

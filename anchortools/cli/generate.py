@@ -1,0 +1,46 @@
+"""``anchortools generate``: make (or resume making) the paper's data sets."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "generate",
+        help="generate the D2 equilibria and D1 train/OOD-test trajectories (resumable)",
+        description=(
+            "Generate the paper's data sets (D2: constant commands and their equilibria; D1: training "
+            "and OOD test trajectories) into DIR as D2_dataset.h5, D1_train.h5 and D1_test.h5. "
+            "Finished work is kept in DIR/.parts: rerun the same command after an interruption to resume."
+        ),
+    )
+    p.add_argument("--preset", choices=("quick", "paper"), default="quick",
+                   help="quick: 240 equilibria, 4 + 3 trajectories of T = 100; paper: 4520, 30 + 20 of T = 200 "
+                        "(default: quick)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes (default: number of CPUs; 1 runs in this process)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="master seed (default: 0)")
+    p.add_argument("--plant", default="continuum-arm", metavar="NAME",
+                   help="plant: 'continuum-arm' (fmu_models.ContinuumArm, default) or 'module:callable', a "
+                        "zero-argument factory of a fmu_models.base.Plant")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--keep-parts", action="store_true", help="keep DIR/.parts after the files are written")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..generation import generate_dataset, plant_factory_from_name
+
+    try:
+        factory = plant_factory_from_name(args.plant)
+        report = generate_dataset(args.out, args.preset, plant_factory=factory, workers=args.workers,
+                                  seed=args.seed, progress=not args.no_progress, keep_parts=args.keep_parts)
+    except (ValueError, RuntimeError, ImportError, FileNotFoundError) as exc:
+        print(f"anchortools generate: error: {exc}", file=sys.stderr)
+        return 2
+    if args.no_progress:
+        print(report.summary())
+    return 0
