@@ -20,6 +20,7 @@ Files written by anchortools additionally carry
   excluded, non-converged, failure reasons), ``parameters``, ``seeds``, ``plant``,
   ``versions``, ``generation`` (hash of the generation configuration, equal in all three files
   of one data set) and, for D1, ``waveforms`` (per-trajectory command parameters);
+* Fletcher-32 checksums on every array, so damage after writing is detected on reading;
 * extra datasets ``D2_converged`` / ``D2_residual`` (N,) and ``D1_converged`` /
   ``D1_residual`` (n_traj, T), which readers of the authors' layout ignore.
 
@@ -102,7 +103,9 @@ def _set_attrs(f, attrs: dict | None) -> None:
 
 
 def _dataset(f, name, data, dtype=float):
-    return f.create_dataset(name, data=np.asarray(data, dtype=dtype), track_times=False)
+    # Fletcher-32 checksums: a file damaged after writing fails to read instead of giving garbage.
+    data = np.asarray(data, dtype=dtype)
+    return f.create_dataset(name, data=data, track_times=False, fletcher32=data.size > 0)
 
 
 def write_equilibria_file(path, u, x, attrs: dict | None = None, converged=None, residual=None) -> None:

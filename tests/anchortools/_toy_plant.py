@@ -14,7 +14,9 @@ Failure switches (all off by default), decided by the first tendon's command ``u
 * ``raise_equilibrium_above``: ``equilibrium`` raises ``RuntimeError`` instead.
 
 ``delay`` sleeps that many seconds per call (to make generation slow enough to be killed);
-``log`` appends one line per call to that file (to see what a resumed run recomputed).
+``log`` appends one line per call to that file (to see what a resumed run recomputed). Both
+default to the environment variables ``TOY_PLANT_DELAY`` and ``TOY_PLANT_LOG``, so that they do
+not enter the plant's description (and hence the generation configuration).
 """
 
 from __future__ import annotations
@@ -35,14 +37,14 @@ class ToyPlant(Plant):
     n_u = 3
 
     def __init__(self, dt=0.03, freq=2.4, zeta=0.08, gain=10.0, fail_equilibrium_above=None,
-                 fail_simulation_above=None, raise_equilibrium_above=None, delay=0.0, log=None):
+                 fail_simulation_above=None, raise_equilibrium_above=None, delay=None, log=None):
         self.dt = float(dt)
         self.freq, self.zeta, self.gain = float(freq), float(zeta), float(gain)
         self.fail_equilibrium_above = fail_equilibrium_above
         self.fail_simulation_above = fail_simulation_above
         self.raise_equilibrium_above = raise_equilibrium_above
-        self.delay = float(delay)
-        self.log = log
+        self.delay = float(os.environ.get("TOY_PLANT_DELAY", 0.0) if delay is None else delay)
+        self.log = os.environ.get("TOY_PLANT_LOG") if log is None else log
         w = 2 * np.pi * self.freq
         a = np.zeros((9, 9))
         a[0:3, 3:6] = np.eye(3)
