@@ -1,0 +1,311 @@
+"""The tendon-driven continuum arm plant (:class:`ContinuumArm`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from anchortools.layout import StateLayout
+
+from ..base import EquilibriumResult, Plant, SimulationResult
+from .closed_form import constant_curvature
+from .compiled import compiled
+from .model import N_Y, RodModel
+from .params import PARAM_NAMES, U_MAX, ContinuumArmParams
+
+__all__ = ["ContinuumArm", "RodSimulationResult"]
+
+_LOCK = threading.Lock()
+_MODELS: dict = {}  # structural key -> (RodModel, {"static", "step_full"}, is_compiled), per process
+
+
+def _model_for(params: ContinuumArmParams, use_compiled: bool):
+    key = (tuple(sorted(params.structural_key().items())), use_compiled)
+    with _LOCK:
+        if key not in _MODELS:
+            model = RodModel(params)
+            funcs = [model.static, model.step_full]
+            ok = False
+            if use_compiled:
+                mode = params.input_mode[:4]
+                prefix = f"rod_{mode}_{params.scheme}_n{params.n_nodes}_s{params.n_substeps}"
+                funcs, ok = compiled(prefix, funcs)
+            _MODELS[key] = (model, dict(zip(("static", "step_full"), funcs)), ok)
+        return _MODELS[key]
+
+
+@dataclass(frozen=True)
+class RodSimulationResult(SimulationResult):
+    """:class:`SimulationResult` plus the arm's per-sample extras.
+
+    ``info`` keys: ``tension`` (T, 3) N, ``slack`` (T, 3) m, ``tendon_length`` (T, 3) m (path
+    length inside the arm), ``iterations`` (T,) Newton updates, ``retried`` (T,) bool (step
+    solved only by the input-continuation retry), ``sim_state`` (n_s,) after the last good
+    step, ``failed_at`` index of the first failed sample or None.
+    """
+
+    info: dict = field(default_factory=dict)
+
+
+class ContinuumArm(Plant):
+    """Tendon-driven Cosserat-rod continuum arm (Till/Aloi/Rucker 2019 dynamics with
+    Rucker & Webster 2011 tendon loads; see :mod:`fmu_models.rod.model`).
+
+    Parameters
+    ----------
+    params : ContinuumArmParams, optional
+        Defaults to ``ContinuumArmParams()`` (the notes' recommended arm).
+    compile : bool, default True
+        Run the hot loops in generated, compiled C (cached on disk, see
+        :mod:`fmu_models.rod.compiled`); False, or no compiler, uses CasADi's VM.
+
+    State x (144,) = 6 points s = 0, L/5, ..., L, each [p (3), R (9, column-major), n (3, world),
+    m (3, world), q (3, body), omega (3, body)]; see :meth:`state_layout`. Input u (3,):
+    tendon pull-in (m, in [-0.025, 0.025], positive pulls) or tension (N, >= 0) by
+    ``params.input_mode``. One instance per worker process is cheap: the CasADi model and the
+    compiled library are built once per process and structural configuration, and the
+    instance pickles as its parameters.
+    """
+
+    name = "continuum_arm"
+    n_x = 144
+    n_u = 3
+
+    def __init__(self, params: ContinuumArmParams | None = None, compile: bool = True):
+        if params is None:
+            params = ContinuumArmParams()
+        if not isinstance(params, ContinuumArmParams):
+            raise ValueError(f"ContinuumArm: params must be a ContinuumArmParams, got {type(params).__name__}")
+        self.params = params
+        self.dt = float(params.dt)
+        self._use_compiled = bool(compile)
+        self._p = params.vector()
+        self._model, self._funcs, self.is_compiled = _model_for(params, self._use_compiled)
+
+    def __getstate__(self):
+        return {"params": self.params, "compile": self._use_compiled}
+
+    def __setstate__(self, state):
+        self.__init__(state["params"], state["compile"])
+
+    def __repr__(self):
+        return f"ContinuumArm({self.params!r})"
+
+    # ------------------------------------------------------------------ contract
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return PARAM_NAMES
+
+    def param_vector(self) -> np.ndarray:
+        return self._p.copy()
+
+    def state_layout(self) -> StateLayout:
+        return StateLayout.cosserat(6, self.params.length)
+
+    @property
+    def n_sim_state(self) -> int:
+        """Length of the step Function's ``sim_state`` (warm start + BDF-alpha history)."""
+        return self._model.n_sim
+
+    def step_function(self, compiled: bool = False):
+        """CasADi Function ``step(sim_state, u, params) -> (sim_state_next, x, residual_norm)``.
+
+        ``compiled=False`` gives the symbolic Function (code-generatable, self-contained: no
+        callbacks); ``compiled=True`` the loaded compiled library of the same Function
+        (``step_full``, whose first three outputs are the contract's), or the symbolic one if
+        no compiler exists. A step is valid only if ``residual_norm <= params.tol`` and x is
+        finite. ``sim_state = [shooting unknowns, history y_h, last solution z]``; get an
+        initial one from ``equilibrium(u, keep_state=True).info["sim_state"]``.
+        """
+        return self._funcs["step_full"] if compiled else self._model.step
+
+    # ------------------------------------------------------------------ input checks
+    def _check_u(self, u, what: str = "u") -> np.ndarray:
+        try:
+            u = np.asarray(u, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"ContinuumArm: {what} must be numeric, got {u!r}") from exc
+        if u.shape[-1:] != (3,):
+            raise ValueError(f"ContinuumArm: {what} must have 3 entries (one per tendon) in its last axis, got shape {u.shape}")
+        if not np.isfinite(u).all():
+            raise ValueError(f"ContinuumArm: {what} holds NaN or infinite values")
+        if self.params.input_mode == "displacement":
+            if np.abs(u).max(initial=0.0) > U_MAX * (1 + 1e-12):
+                raise ValueError(
+                    f"ContinuumArm: {what} = tendon displacement out of range [-{U_MAX}, {U_MAX}] m "
+                    f"(max |u| = {np.abs(u).max():.6g} m)"
+                )
+        elif u.min(initial=0.0) < 0:
+            raise ValueError(f"ContinuumArm: {what} = tendon tension must be >= 0 N (min {u.min():.6g})")
+        return u
+
+    # ------------------------------------------------------------------ statics
+    def _static(self, G0, u, p):
+        out = self._funcs["static"](G0, u, p)
+        G, x, res, aux, Y, H, it = (np.asarray(o, dtype=float) for o in out)
+        res = float(np.asarray(res).item())
+        ok = res <= self.params.tol and np.isfinite(x).all() and np.isfinite(G).all()
+        return ok, G.ravel(), x.ravel(), res, aux.ravel(), Y, H.ravel(), int(it.item())
+
+    def seed(self, u) -> np.ndarray:
+        """Shooting unknowns of the exact no-gravity solution (the default static seed)."""
+        return constant_curvature(self.params, self._check_u(u)).shooting
+
+    def equilibrium(self, u, seed=None, *, keep_state: bool = False) -> EquilibriumResult:
+        """Static equilibrium under the constant input ``u`` (3,).
+
+        Newton shooting from ``seed`` (shooting unknowns, or an EquilibriumResult whose
+        ``info["shooting"]`` is used), else from the exact no-gravity solution. If that fails,
+        the loads (gravity, tip force and moment) are ramped in 4 and then 16 stages from the
+        no-gravity solution, each stage warm-started by the previous one.
+
+        Returns
+        -------
+        EquilibriumResult
+            ``x`` (144,) (NaN if not converged), ``converged``, ``residual`` (scaled inf-norm),
+            ``info``: ``tension`` (3, N), ``slack`` (3, m), ``tendon_length`` (3, m, inside
+            the arm), ``shooting`` (warm start for later solves), ``iterations`` (Newton
+            updates, all stages), ``stages`` (1 = direct); with ``keep_state=True`` also
+            ``sim_state`` (a rest state for :meth:`simulate`) and ``nodes`` (n_nodes, 27:
+            p, R, v, u, q, omega, l at every grid node).
+        """
+        u = self._check_u(u)
+        if isinstance(seed, EquilibriumResult):
+            seed = seed.info.get("shooting")
+        if seed is not None:
+            G0 = np.asarray(seed, dtype=float).reshape(-1)
+            if G0.shape != (self._model.n_g,) or not np.isfinite(G0).all():
+                raise ValueError(f"ContinuumArm.equilibrium: seed must be {self._model.n_g} finite numbers, got {seed!r}")
+        else:
+            G0 = self.seed(u)
+        total_it = 0
+        ok, G, x, res, aux, Y, H, it = self._static(G0, u, self._p)
+        total_it += it
+        stages = 1
+        if not ok:
+            loads = [PARAM_NAMES.index(n) for n in PARAM_NAMES if n.startswith(("gravity", "tip_force", "tip_moment"))]
+            for n_stage in (4, 16):
+                G = self.seed(u)
+                for lam in np.linspace(0, 1, n_stage + 1)[1:]:
+                    p = self._p.copy()
+                    p[loads] *= lam
+                    ok, G, x, res, aux, Y, H, it = self._static(G, u, p)
+                    total_it += it
+                    if not ok:
+                        break
+                stages = n_stage
+                if ok:
+                    break
+        info = {
+            "tension": aux[0:3].copy(),
+            "slack": aux[3:6].copy(),
+            "tendon_length": aux[6:9].copy(),
+            "shooting": G.copy(),
+            "iterations": total_it,
+            "stages": stages,
+        }
+        if not ok:
+            x = np.full(self.n_x, np.nan)
+            for k in ("tension", "slack", "tendon_length"):
+                info[k] = np.full(3, np.nan)
+        elif keep_state:
+            info["sim_state"] = self._model.initial_sim_state(G, H, self.params.alpha, self.dt)
+            info["nodes"] = np.asarray(Y).reshape(N_Y, -1, order="F").T.copy()
+        return EquilibriumResult(x=x, converged=bool(ok), residual=res, info=info)
+
+    # ------------------------------------------------------------------ dynamics
+    def _step(self, S, u):
+        out = self._funcs["step_full"](S, u, self._p)
+        S1, x, res, aux, _, it = (np.asarray(o, dtype=float) for o in (out[0], out[1], out[2], out[3], 0, out[5]))
+        res = float(np.asarray(res).item())
+        ok = res <= self.params.tol and np.isfinite(x).all() and np.isfinite(S1).all()
+        return ok, S1.ravel(), x.ravel(), res, aux.ravel(), int(it.item())
+
+    def _step_retry(self, S, u_prev, u):
+        """Same implicit step, solved again with the Newton warm start carried along a
+        continuation of the input from ``u_prev`` to ``u`` (the equation solved at the end is
+        unchanged; only the path of the iterates differs)."""
+        ng = self._model.n_g
+        for n in (4, 16):
+            G = S[:ng].copy()
+            ok = False
+            total = 0
+            for lam in np.linspace(0, 1, n + 1)[1:]:
+                trial = S.copy()
+                trial[:ng] = G
+                ok, S1, x, res, aux, it = self._step(trial, u_prev + lam * (u - u_prev))
+                total += it
+                if not ok:
+                    break
+                G = S1[:ng]
+            if ok:
+                return ok, S1, x, res, aux, total
+        return ok, S1, x, res, aux, total
+
+    def simulate(self, u_seq, x0=None) -> RodSimulationResult:
+        """Simulate T samples under the inputs ``u_seq`` (T, 3), u[k] held from t_k to t_{k+1}.
+
+        Starts at rest in ``equilibrium(u_seq[0])`` unless ``x0`` is given: an
+        EquilibriumResult computed with ``keep_state=True``, possibly by another arm of the
+        same grid (e.g. one with a tip load, to simulate releasing it). Each sample is one implicit
+        BDF-alpha step (``n_substeps`` sub-steps) solved by the compiled step Function; a step
+        that does not converge is retried once with an input continuation of its Newton warm
+        start, and if that fails too, that sample and all later ones are NaN and flagged
+        (``converged`` False).
+        """
+        u_seq = self._check_u(u_seq, "u_seq")
+        if u_seq.ndim != 2:
+            raise ValueError(f"ContinuumArm.simulate: u_seq must have shape (T, 3), got {u_seq.shape}")
+        T = u_seq.shape[0]
+        X = np.full((T, self.n_x), np.nan)
+        conv = np.zeros(T, dtype=bool)
+        resid = np.full(T, np.nan)
+        tens, slack, tlen = (np.full((T, 3), np.nan) for _ in range(3))
+        iters = np.zeros(T, dtype=int)
+        retried = np.zeros(T, dtype=bool)
+        info = {"tension": tens, "slack": slack, "tendon_length": tlen, "iterations": iters, "retried": retried,
+                "sim_state": None, "failed_at": None}
+        if T == 0:
+            return RodSimulationResult(x=X, u=u_seq, converged=conv, residual=resid, dt=self.dt, info=info)
+        if x0 is None:
+            eq = self.equilibrium(u_seq[0], keep_state=True)
+            if not eq.converged:
+                info["failed_at"] = 0
+                return RodSimulationResult(x=X, u=u_seq, converged=conv, residual=resid, dt=self.dt, info=info)
+            S = eq.info["sim_state"]
+            X[0], resid[0] = eq.x, eq.residual
+            tens[0], slack[0], tlen[0] = eq.info["tension"], eq.info["slack"], eq.info["tendon_length"]
+        else:
+            if not isinstance(x0, EquilibriumResult) or "sim_state" not in x0.info:
+                raise ValueError(
+                    "ContinuumArm.simulate: x0 must be an EquilibriumResult computed with keep_state=True "
+                    "(e.g. arm_with_tip_load.equilibrium(u, keep_state=True) for a released load)"
+                )
+            S = np.asarray(x0.info["sim_state"], dtype=float)
+            if S.shape != (self._model.n_sim,) or not np.isfinite(S).all() or not x0.converged:
+                raise ValueError(
+                    f"ContinuumArm.simulate: x0 holds no converged sim_state of length {self._model.n_sim} "
+                    "(same n_nodes, scheme, input mode and n_substeps needed)"
+                )
+            X[0], resid[0] = x0.x, x0.residual
+            for key, arr in (("tension", tens), ("slack", slack), ("tendon_length", tlen)):
+                arr[0] = x0.info[key]
+        conv[0] = True
+        for k in range(T - 1):
+            ok, S1, x, res, aux, it = self._step(S, u_seq[k])
+            if not ok:
+                ok, S1, x, res, aux, it2 = self._step_retry(S, u_seq[max(k - 1, 0)], u_seq[k])
+                it += it2
+                retried[k + 1] = True
+            iters[k + 1], resid[k + 1] = it, res
+            if not ok:
+                info["failed_at"] = k + 1
+                break
+            S = S1
+            X[k + 1], conv[k + 1] = x, True
+            tens[k + 1], slack[k + 1], tlen[k + 1] = aux[0:3], aux[3:6], aux[6:9]
+        info["sim_state"] = S
+        return RodSimulationResult(x=X, u=u_seq, converged=conv, residual=resid, dt=self.dt, info=info)

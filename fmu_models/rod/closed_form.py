@@ -1,0 +1,85 @@
+"""Exact constant-curvature solution of the arm without gravity or external loads.
+
+With straight tendons parallel to the backbone and no distributed or tip loads, every tendon
+tangent stays parallel to the backbone tangent and the full Cosserat model is solved by a
+constant-curvature arc (rod notes §2.4)::
+
+    u = (1/EI) sum_j tau_j (e3 x r_j),   v = (1 - sum_j tau_j / EA) e3,
+    l_j = L (1 - sum tau / EA - u . (e3 x r_j))   (tendon path length in the arm).
+
+Under displacement control the three length constraints with compliance and slack,
+``l_q + l_j + beta_j = (L + l_q - Delta_j)(1 + c tau_j)``, are the linear complementarity
+problem ``beta = M tau - Delta, tau >= 0, beta >= 0, tau . beta = 0`` with
+``M_jk = L/EA + (L rho_t^2 / EI) cos(theta_j - theta_k) + c l*_j delta_jk``. M is a Gram
+matrix plus a positive diagonal (a P-matrix), so the solution is unique; it is found by
+trying the 8 taut/slack patterns. Used as the seed of every static solve.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from .params import ContinuumArmParams
+
+__all__ = ["ConstantCurvature", "constant_curvature"]
+
+
+class ConstantCurvature:
+    """Result of :func:`constant_curvature`.
+
+    Attributes
+    ----------
+    tension : (3,) N;  slack : (3,) m;  curvature : (3,) body u (1/m);  stretch : v3 (-)
+    shooting : (9,) or (6,) the static shooting unknowns [n_b(0), u(0), gamma] of this solution
+    """
+
+    def __init__(self, tension, slack, curvature, stretch, shooting):
+        self.tension = tension
+        self.slack = slack
+        self.curvature = curvature
+        self.stretch = stretch
+        self.shooting = shooting
+
+
+def _lcp_matrix(params: ContinuumArmParams, u) -> np.ndarray:
+    L, EA, EI = params.length, params.EA, params.EI
+    th = np.asarray(params.tendon_angles)
+    lstar = L + params.tendon_base_length - np.asarray(u)
+    M = L / EA + (L * params.tendon_offset**2 / EI) * np.cos(th[:, None] - th[None, :])
+    return M + np.diag(params.tendon_compliance * lstar)
+
+
+def constant_curvature(params: ContinuumArmParams, u) -> ConstantCurvature:
+    """Exact no-gravity solution for input ``u`` (m in displacement mode, N in tension mode)."""
+    u = np.asarray(u, dtype=float).reshape(3)
+    if params.input_mode == "tension":
+        tau = u.copy()
+        slack = np.zeros(3)
+    else:
+        M = _lcp_matrix(params, u)
+        best = None
+        for taut in itertools.product((True, False), repeat=3):
+            idx = np.flatnonzero(taut)
+            tau = np.zeros(3)
+            if idx.size:
+                tau[idx] = np.linalg.solve(M[np.ix_(idx, idx)], u[idx])
+            beta = M @ tau - u
+            beta[idx] = 0.0
+            viol = max(-tau.min(), -beta.min(), 0.0)
+            if best is None or viol < best[0]:
+                best = (viol, tau, beta)
+        _, tau, beta = best
+        tau = np.maximum(tau, 0.0)
+        slack = np.maximum(beta, 0.0)
+    r = params.tendon_positions()
+    e3 = np.array([0.0, 0.0, 1.0])
+    curv = sum(tau[j] * np.cross(e3, r[j]) for j in range(3)) / params.EI
+    stretch = 1.0 - tau.sum() / params.EA
+    n_b0 = np.array([0.0, 0.0, -tau.sum()])
+    G = np.concatenate([n_b0, curv])
+    if params.input_mode != "tension":
+        gamma = np.where(tau > 0, tau, -1e3 * slack)
+        G = np.concatenate([G, gamma])
+    return ConstantCurvature(tau, slack, curv, stretch, G)

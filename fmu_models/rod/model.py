@@ -1,0 +1,465 @@
+"""CasADi expressions of the tendon-driven Cosserat rod (Till, Aloi & Rucker 2019 with
+Rucker & Webster 2011 tendon loads), written once and used for statics, dynamics and C code.
+
+Frames and fields
+-----------------
+World = base frame, origin at the clamped base, e3 along the unbent backbone. Per arc-length
+grid node the integrated state ``y`` (27 numbers) is::
+
+    p (3, world, m) | R (9, column-major: columns = body axes in world) |
+    v (3, body shear/extension strain, v* = e3) | u (3, body curvature/torsion, 1/m) |
+    q (3, body linear velocity, m/s) | omega (3, body angular velocity, rad/s) |
+    l (3, integrated tendon path lengths from the base plate, m)
+
+The 24-variable output point is ``[p, R, n, m, q, omega]`` with n = R n_b and m = R m_b the
+*backbone* internal force and moment in world components (n_b = K_se (v - e3) + B_se v_t,
+m_b = K_bt u + B_bt u_t); the tendon tension is not included in n, m.
+
+Tendon loads
+------------
+With the tendons massless and frictionless (constant tension along each tendon), the
+composite cross-section (backbone + tendons) carries N_b = n_b + sum_i tau_i t_i and
+M_b = m_b + sum_i tau_i r_i x t_i (body frame), t_i = w_i / |w_i| the unit tendon tangent,
+w_i = v + u x r_i. The composite obeys the plain rod balance laws, and differentiating
+(N_b, M_b) in s gives exactly Rucker & Webster's 6x6 system
+``J [v_s; u_s] = rhs`` with J = d(N_b, M_b)/d(v, u) (the K + A, G, G^T, K + H blocks of the notes
+plus c0 B from the damping), built here by symbolic differentiation. The tip boundary
+condition is then simply N_b(L) = R^T F_tip, M_b(L) = R^T M_tip.
+
+Time discretisation (BDF-alpha)
+-------------------------------
+y_t = c0 y + y_h for v, u, q, omega; the history is kept at every arc-length evaluation point
+(each RK4 stage, see :class:`RodModel`) in ``z = [v, u, q, omega, v_s, u_s]`` (18 numbers; v_s,
+u_s for the s-derivative of the damping terms).
+Statics is the same ODE with c0 = 0, zero history and q = omega = 0.
+
+Shooting
+--------
+Newton with a forward-difference Jacobian (relative increment 1e-7, as Till), written as
+nested conditional CasADi Functions so the generated C stops once converged. Unknowns G = [n_b(0) (N), u(0) (1/m), gamma (3)] (gamma only in displacement mode). Tendon
+tension and slack from one unknown each: tau = pos(gamma) N, beta = pos(-gamma) mm with
+pos(x) = (x + sqrt(x^2 + eps^2)) / 2 (eps = ``slack_smoothing``). That is Till's linear split
+(unit slope on either side, which plain Newton needs; the squared split has zero slope at
+the switch and stalls) rounded off over |gamma| < eps so the residual is C-infinity:
+tau >= 0 and beta >= 0 hold exactly, tau * beta = eps^2/4 (2.5e-9 N mm at the default).
+Residual (scaled): tip force (N), tip moment / L (N), tendon length error (mm)::
+
+    l_q + l_i(L) + beta_i - (L + l_q - u_i) (1 + c tau_i) = 0
+
+(l_i(L) is the path length inside the arm, l_q the free length behind the base plate).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .params import PARAM_NAMES, ContinuumArmParams
+
+__all__ = ["RodModel", "bdf_coefficients", "N_Y", "N_Z"]
+
+N_Y = 27  # integrated state per grid point
+N_Z = 18  # BDF-alpha history variables per evaluation point
+N_P = len(PARAM_NAMES)
+_IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
+MM = 1e3  # unit of the tendon length residual and of the slack unknowns: mm
+FD_STEP = 1e-7  # relative forward-difference increment of the shooting Jacobian
+
+# Layout of the derived-constant vector handed to the pointwise Functions (computed once per
+# shooting from the parameter vector so sin/cos and section properties are not re-evaluated
+# at every arc-length stage).
+_DC = {"Kse": 3, "Kbt": 3, "Bse": 3, "Bbt": 3, "Cd": 3, "rhoA": 1, "rhoJ": 3, "g": 3, "rxy": 6, "tau": 3, "c0": 1, "h": 1}
+_DC_OFF = {}
+_o = 0
+for _k, _s in _DC.items():
+    _DC_OFF[_k] = (_o, _o + _s)
+    _o += _s
+N_DC = _o
+
+
+def _dc(dc, name):
+    a, b = _DC_OFF[name]
+    return dc[a] if b - a == 1 else dc[a:b]
+
+
+def _pget(p, name, size=1):
+    i = _IDX[name]
+    return p[i] if size == 1 else p[i : i + size]
+
+
+def bdf_coefficients(h, alpha):
+    """(c0, c1, c2, d1) of BDF-alpha with step h: y_t(t_i) = c0 y_i + c1 y_{i-1} + c2 y_{i-2}
+    + d1 y_t(t_{i-1}). Works on numbers and CasADi expressions."""
+    c0 = (1.5 + alpha) / (h * (1 + alpha))
+    c1 = -2 / h
+    c2 = (0.5 + alpha) / (h * (1 + alpha))
+    d1 = alpha / (1 + alpha)
+    return c0, c1, c2, d1
+
+
+def _hat(a):
+    return ca.vertcat(ca.horzcat(0, -a[2], a[1]), ca.horzcat(a[2], 0, -a[0]), ca.horzcat(-a[1], a[0], 0))
+
+
+def _ldl_solve(J, b):
+    """x = J^{-1} b for a symmetric positive definite 6x6 SX matrix (LDL^T, lower triangle)."""
+    n = J.shape[0]
+    L = [[None] * n for _ in range(n)]
+    d = [None] * n
+    for j in range(n):
+        s = J[j, j]
+        for k in range(j):
+            s = s - L[j][k] * L[j][k] * d[k]
+        d[j] = s
+        for i in range(j + 1, n):
+            s = J[i, j]
+            for k in range(j):
+                s = s - L[i][k] * L[j][k] * d[k]
+            L[i][j] = s / d[j]
+    z = [None] * n
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s = s - L[i][k] * z[k]
+        z[i] = s
+    x = [None] * n
+    for i in reversed(range(n)):
+        s = z[i] / d[i]
+        for k in range(i + 1, n):
+            s = s - L[k][i] * x[k]
+        x[i] = s
+    return ca.vertcat(*x)
+
+
+class RodModel:
+    """Builds the CasADi Functions of one structural configuration.
+
+    Parameters
+    ----------
+    params : ContinuumArmParams
+        Only its structural entries (input mode, grid, scheme, sub-steps, smoothing and solver
+        settings) are baked into the Functions; every physical value enters through the flat
+        parameter vector ``p`` (31,).
+
+    History layout
+    --------------
+    The BDF-alpha history is stored at every point where the arc-length integrator evaluates
+    the right-hand side: the 4 RK4 stages of each of the n - 1 intervals (1 stage for Euler)
+    plus the tip, 18 numbers each, ``H = [vec(H_int) (18 n_stage x (n - 1), column-major), z_tip]``.
+    Storing the stage values (instead of interpolating node values to the midpoints) makes a
+    rod at rest an exact fixed point of the time stepper: a long constant input settles onto
+    the static solution of the same grid, not onto an O(ds^2)-shifted one.
+
+    Functions (code-generatable; n = n_nodes, n_g = 9 or 6 shooting unknowns, n_h = len(H))
+    -------------------------------------------------------------------------------------
+    static : (G0[n_g], u[3], p[31]) -> (G[n_g], x[144], res, aux[9], Y[27 x n], H[n_h], iters)
+        Static Newton solve from the guess G0. ``aux`` = [tau (N), beta (m), l(L) (m)].
+    step_full : (sim_state[n_s], u[3], p[31]) -> (sim_state_next, x[144], res, aux[9], Y, iters)
+        One sample period (n_substeps implicit BDF-alpha steps). ``res`` is the largest scaled
+        residual inf-norm over the sub-steps (+inf if NaN), ``iters`` the total Newton updates.
+    step : (sim_state, u, p) -> (sim_state_next, x[144], residual_norm), the plant contract.
+
+    ``sim_state = [G (n_g), H_h (n_h, history y_h), H_prev (n_h, last solution z)]``.
+    """
+
+    def __init__(self, params: ContinuumArmParams):
+        self.params = params
+        self.n = params.n_nodes
+        self.tension_mode = params.input_mode == "tension"
+        self.n_g = 6 if self.tension_mode else 9
+        self.n_stage = 4 if params.scheme == "rk4" else 1
+        self.n_h = N_Z * self.n_stage * (self.n - 1) + N_Z
+        self.n_sim = self.n_g + 2 * self.n_h
+        self.out_nodes = [k * (self.n - 1) // 5 for k in range(6)]
+        self.eps = params.slack_smoothing
+        self._rhs = {dyn: self._build_rhs(dyn) for dyn in (False, True)}
+        self._sweep = {dyn: self._build_interval(dyn).mapaccum(f"rod_sweep_{'dyn' if dyn else 'sta'}", self.n - 1) for dyn in (False, True)}
+        self._wrench = self._build_wrench()
+        self._out_point = self._build_out_point()
+        self.static = self._build_static()
+        self.step_full = self._build_step()
+        S, U, P = ca.MX.sym("sim_state", self.n_sim), ca.MX.sym("u", 3), ca.MX.sym("params", N_P)
+        outs = self.step_full(S, U, P)
+        self.step = ca.Function(
+            "rod_step", [S, U, P], list(outs[:3]), ["sim_state", "u", "params"], ["sim_state_next", "x", "residual_norm"]
+        )
+
+    # ------------------------------------------------------------------ pointwise pieces
+    def _tendon_split(self, gamma):
+        """tau (N) >= 0 and beta (m) >= 0 from the unknowns gamma (3)."""
+        root = ca.sqrt(gamma**2 + self.eps**2)
+        return 0.5 * (gamma + root), 0.5 * (root - gamma) / MM
+
+    @staticmethod
+    def _derived(p, tau, c0, n):
+        rho = _pget(p, "density")
+        r = _pget(p, "radius")
+        E, G = _pget(p, "youngs_modulus"), _pget(p, "shear_modulus")
+        A, I = ca.pi * r**2, ca.pi * r**4 / 4
+        rt, th = _pget(p, "tendon_offset"), _pget(p, "tendon_angle_1", 3)
+        rxy = ca.vertcat(*[ca.vertcat(rt * ca.cos(th[i]), rt * ca.sin(th[i])) for i in range(3)])
+        dc = ca.vertcat(
+            ca.vertcat(G * A, G * A, E * A),
+            ca.vertcat(E * I, E * I, 2 * G * I),
+            _pget(p, "B_se_1", 3),
+            _pget(p, "B_bt_1", 3),
+            _pget(p, "drag_1", 3),
+            rho * A,
+            rho * ca.vertcat(I, I, 2 * I),
+            _pget(p, "gravity_x", 3),
+            rxy,
+            tau,
+            c0,
+            _pget(p, "length") / (n - 1),
+        )
+        assert dc.shape[0] == N_DC
+        return dc
+
+    @staticmethod
+    def _constitutive(v, u, vt, ut, dc):
+        """Backbone (n_b, m_b), composite (N_b, M_b) body wrenches and tendon vectors w_i."""
+        Kse, Kbt, Bse, Bbt = (_dc(dc, k) for k in ("Kse", "Kbt", "Bse", "Bbt"))
+        tau, rxy = _dc(dc, "tau"), _dc(dc, "rxy")
+        n_b = Kse * (v - ca.DM([0, 0, 1])) + Bse * vt
+        m_b = Kbt * u + Bbt * ut
+        Nb, Mb, ws = n_b, m_b, []
+        for i in range(3):
+            ri = ca.vertcat(rxy[2 * i], rxy[2 * i + 1], 0)
+            w = v + ca.cross(u, ri)
+            t = w / ca.norm_2(w)
+            Nb = Nb + tau[i] * t
+            Mb = Mb + tau[i] * ca.cross(ri, t)
+            ws.append(w)
+        return n_b, m_b, Nb, Mb, ws
+
+    def _build_rhs(self, dynamic: bool):
+        """(y, zh, dc) -> (y_s, z): the arc-length ODE at one point and its history variables
+        z = [v, u, q, omega, v_s, u_s] (18)."""
+        y, zh, dc = ca.SX.sym("y", N_Y), ca.SX.sym("zh", N_Z), ca.SX.sym("dc", N_DC)
+        c0 = _dc(dc, "c0")
+        R = ca.reshape(y[3:12], 3, 3)
+        v, u, q, om = y[12:15], y[15:18], y[18:21], y[21:24]
+        if dynamic:
+            vh, uh, qh, omh, vsh, ush = (zh[3 * k : 3 * k + 3] for k in range(6))
+            vt, ut, qt, omt = c0 * v + vh, c0 * u + uh, c0 * q + qh, c0 * om + omh
+        else:
+            vt = ut = ca.SX.zeros(3)
+        n_b, m_b, Nb, Mb, ws = self._constitutive(v, u, vt, ut, dc)
+        rhoA = _dc(dc, "rhoA")
+        rhsF = -ca.cross(u, Nb) - rhoA * (R.T @ _dc(dc, "g"))
+        rhsM = -ca.cross(u, Mb) - ca.cross(v, Nb)
+        if dynamic:
+            rhoJ = _dc(dc, "rhoJ")
+            rhsF += rhoA * (ca.cross(om, q) + qt) + _dc(dc, "Cd") * q * ca.fabs(q) - _dc(dc, "Bse") * vsh
+            rhsM += ca.cross(om, rhoJ * om) + rhoJ * omt - _dc(dc, "Bbt") * ush
+        # d(N_b, M_b)/d(v, u) is symmetric positive definite (K + c0 B + sum of PSD tendon terms)
+        Jac = ca.jacobian(ca.vertcat(Nb, Mb), ca.vertcat(v, u))
+        vu_s = _ldl_solve(Jac, ca.vertcat(rhsF, rhsM))
+        if dynamic:
+            q_s = vt - ca.cross(u, q) + ca.cross(om, v)
+            om_s = ut - ca.cross(u, om)
+        else:
+            q_s = om_s = ca.SX.zeros(3)
+        l_s = ca.vertcat(*[ca.norm_2(wi) for wi in ws])
+        ys = ca.vertcat(R @ v, ca.reshape(R @ _hat(u), 9, 1), vu_s, q_s, om_s, l_s)
+        z = ca.vertcat(y[12:24], vu_s)
+        return ca.Function("rod_rhs_dyn" if dynamic else "rod_rhs_sta", [y, zh, dc], [ys, z])
+
+    def _build_interval(self, dynamic: bool):
+        """(y, zh_stages, dc) -> (y_right, z_stages) over one arc-length interval."""
+        rhs = self._rhs[dynamic]
+        y, zh, dc = ca.SX.sym("y", N_Y), ca.SX.sym("zh", N_Z * self.n_stage), ca.SX.sym("dc", N_DC)
+        h = _dc(dc, "h")
+        if self.n_stage == 1:
+            k1, z1 = rhs(y, zh, dc)
+            return ca.Function("rod_interval", [y, zh, dc], [y + h * k1, z1])
+        k1, z1 = rhs(y, zh[0:18], dc)
+        k2, z2 = rhs(y + 0.5 * h * k1, zh[18:36], dc)
+        k3, z3 = rhs(y + 0.5 * h * k2, zh[36:54], dc)
+        k4, z4 = rhs(y + h * k3, zh[54:72], dc)
+        yn = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return ca.Function("rod_interval_" + ("dyn" if dynamic else "sta"), [y, zh, dc], [yn, ca.vertcat(z1, z2, z3, z4)])
+
+    def _build_wrench(self):
+        """(y, zh, dc) -> (N_b, M_b) composite body wrench at one point."""
+        y, zh, dc = ca.SX.sym("y", N_Y), ca.SX.sym("zh", N_Z), ca.SX.sym("dc", N_DC)
+        c0 = _dc(dc, "c0")
+        v, u = y[12:15], y[15:18]
+        _, _, Nb, Mb, _ = self._constitutive(v, u, c0 * v + zh[0:3], c0 * u + zh[3:6], dc)
+        return ca.Function("rod_wrench", [y, zh, dc], [Nb, Mb])
+
+    def _build_out_point(self):
+        """(y, zh, dc) -> the 24 output variables [p, R, n, m, q, omega] of one node."""
+        y, zh, dc = ca.SX.sym("y", N_Y), ca.SX.sym("zh", N_Z), ca.SX.sym("dc", N_DC)
+        c0 = _dc(dc, "c0")
+        R = ca.reshape(y[3:12], 3, 3)
+        v, u = y[12:15], y[15:18]
+        n_b, m_b, _, _, _ = self._constitutive(v, u, c0 * v + zh[0:3], c0 * u + zh[3:6], dc)
+        return ca.Function("rod_out_point", [y, zh, dc], [ca.vertcat(y[0:12], R @ n_b, R @ m_b, y[18:24])])
+
+    # ------------------------------------------------------------------ shooting
+    def _split_history(self, H):
+        ns = N_Z * self.n_stage
+        Hint = ca.reshape(H[: ns * (self.n - 1)], ns, self.n - 1)
+        return Hint, H[ns * (self.n - 1) :]
+
+    def _shoot(self, G, u_in, p, H, c0, dynamic: bool):
+        """Integrate base to tip for the unknowns G.
+
+        Returns (residual (n_g), Y (27 x n), Z (n_h, the new history variables), aux (9), dc).
+        """
+        if self.tension_mode:
+            tau, beta = u_in, ca.MX.zeros(3)
+        else:
+            tau, beta = self._tendon_split(G[6:9])
+        dc = self._derived(p, tau, c0, self.n)
+        Hint, htip = self._split_history(H)
+        Kse, Bse = _dc(dc, "Kse"), _dc(dc, "Bse")
+        v0 = (G[0:3] + Kse * ca.DM([0, 0, 1]) - Bse * Hint[0:3, 0]) / (Kse + c0 * Bse)
+        y0 = ca.vertcat(ca.MX.zeros(3), ca.DM(np.eye(3).reshape(-1, order="F")), v0, G[3:6], ca.MX.zeros(9))
+        Ynext, Zint = self._sweep[dynamic](y0, Hint, dc)
+        Y = ca.horzcat(y0, Ynext)
+        yL = Y[:, -1]
+        _, ztip = self._rhs[dynamic](yL, htip, dc)
+        Nb, Mb = self._wrench(yL, htip, dc)
+        R = ca.reshape(yL[3:12], 3, 3)
+        L = _pget(p, "length")
+        res = [Nb - R.T @ _pget(p, "tip_force_x", 3), (Mb - R.T @ _pget(p, "tip_moment_x", 3)) / L]
+        lL = yL[24:27]
+        if not self.tension_mode:
+            lq = _pget(p, "tendon_base_length")
+            res.append(MM * (lL + lq + beta - (L + lq - u_in) * (1 + _pget(p, "tendon_compliance") * tau)))
+        return ca.vertcat(*res), Y, ca.vertcat(ca.vec(Zint), ztip), ca.vertcat(tau, beta, lL), dc
+
+    def _outputs(self, Y, H, dc):
+        Hint, htip = self._split_history(H)
+        pts = []
+        for k in self.out_nodes:
+            zh = htip if k == self.n - 1 else Hint[0:N_Z, k]
+            pts.append(self._out_point(Y[:, k], zh, dc))
+        return ca.vertcat(*pts)
+
+    @staticmethod
+    def _safe_norm(r):
+        """inf-norm of r, +inf if r holds a NaN (norm_inf alone would skip it)."""
+        return ca.if_else(ca.norm_2(r) < 1e300, ca.norm_inf(r), ca.inf)
+
+    @staticmethod
+    def _safe_norm2(r):
+        return ca.if_else(ca.norm_2(r) < 1e300, ca.norm_2(r), ca.inf)
+
+    def _newton(self, name, resid):
+        """Newton with a forward-difference Jacobian and a backtracking line search on |r|_2,
+        written as nested conditional Functions so the generated C stops evaluating once the
+        residual inf-norm is below ``tol`` (no loops or callbacks: plain C, FMU-ready).
+
+        resid : Function (G, A) -> r. Returns a Function (G0, A) -> (G, n_updates).
+        Line search: step lengths 1, 1/2, ..., 2^-10, first one with an Armijo decrease of
+        |r|_2 (NaN counts as no decrease); the last one is taken regardless so the iteration can
+        leave a local minimum of |r|_2. Typical warm-started steps take full steps only.
+        """
+        ng, na = self.n_g, resid.size1_in(1)
+        sym = lambda n, k=1: ca.MX.sym(n, k)  # noqa: E731
+        # Jacobian and Newton direction
+        G, A, r = sym("G", ng), sym("A", na), sym("r", ng)
+        hcol = FD_STEP * (1 + ca.fabs(G))
+        Rp = resid.map(ng)(ca.repmat(G, 1, ng) + ca.diag(hcol), A)
+        J = (Rp - ca.repmat(r, 1, ng)) / ca.repmat(hcol.T, ng, 1)
+        Js, rs = ca.SX.sym("J", ng, ng), ca.SX.sym("r", ng)
+        lin = ca.Function(f"{name}_lin", [Js, rs], [ca.solve(Js, rs)])
+        direction = ca.Function(f"{name}_dir", [G, r, A], [-lin(J, r)])
+        # line search chain
+        n_ls = 11
+        ls = None
+        for j in reversed(range(n_ls)):
+            G, d, nr, A = sym("G", ng), sym("d", ng), sym("nr"), sym("A", na)
+            lam = 0.5**j
+            Gt = G + lam * d
+            rt = resid(Gt, A)
+            if ls is None:
+                ls = ca.Function(f"{name}_ls{j}", [G, d, nr, A], [Gt, rt])
+                continue
+            Gt_, rt_ = sym("Gt", ng), sym("rt", ng)
+            accept = ca.Function(f"{name}_acc{j}", [Gt_, rt_, G, d, nr, A], [Gt_, rt_])
+            reject = ca.Function(f"{name}_rej{j}", [Gt_, rt_, G, d, nr, A], list(ls(G, d, nr, A)))
+            branch = ca.Function.if_else(f"{name}_lsbr{j}", accept, reject)
+            ok = self._safe_norm2(rt) < (1 - 1e-4 * lam) * nr
+            ls = ca.Function(f"{name}_ls{j}", [G, d, nr, A], list(branch(ok, Gt, rt, G, d, nr, A)))
+        # Newton levels, innermost first
+        tol = self.params.tol
+        K = self.params.max_iter
+        level = None
+        for k in reversed(range(K + 1)):
+            G, r, A = sym("G", ng), sym("r", ng), sym("A", na)
+            if k == K:
+                level = ca.Function(f"{name}_{k}", [G, r, A], [G, ca.MX(k)])
+                continue
+            stop = ca.Function(f"{name}_stop{k}", [G, r, A], [G, ca.MX(k)])
+            G1, r1 = ls(G, direction(G, r, A), self._safe_norm2(r), A)
+            go = ca.Function(f"{name}_go{k}", [G, r, A], list(level(G1, r1, A)))
+            branch = ca.Function.if_else(f"{name}_br{k}", stop, go)
+            level = ca.Function(f"{name}_{k}", [G, r, A], list(branch(self._safe_norm(r) < tol, G, r, A)))
+        G, A = sym("G", ng), sym("A", na)
+        return ca.Function(name, [G, A], list(level(G, resid(G, A), A)))
+
+    def _build_static(self):
+        n, ng = self.n, self.n_g
+        G, U, P = ca.MX.sym("G", ng), ca.MX.sym("u", 3), ca.MX.sym("params", N_P)
+        H = ca.MX.zeros(self.n_h)
+        res, *_ = self._shoot(G, U, P, H, 0, False)
+        A = ca.vertcat(U, P)
+        resid = ca.Function("rod_static_residual", [G, A], [res])
+        solver = self._newton("rod_static_newton", resid)
+        G0 = ca.MX.sym("G0", ng)
+        Gs, iters = solver(G0, A)
+        res, Y, Z, aux, dc = self._shoot(Gs, U, P, H, 0, False)
+        x = self._outputs(Y, H, dc)
+        return ca.Function(
+            "rod_static",
+            [G0, U, P],
+            [Gs, x, self._safe_norm(res), aux, Y, Z, iters],
+            ["G0", "u", "params"],
+            ["G", "x", "residual_norm", "aux", "Y", "H", "iters"],
+        )
+
+    def _build_step(self):
+        ng, nh = self.n_g, self.n_h
+        G, U, P, Hh, c0s = ca.MX.sym("G", ng), ca.MX.sym("u", 3), ca.MX.sym("params", N_P), ca.MX.sym("Hh", nh), ca.MX.sym("c0")
+        res, *_ = self._shoot(G, U, P, Hh, c0s, True)
+        A = ca.vertcat(U, P, Hh, c0s)
+        resid = ca.Function("rod_step_residual", [G, A], [res])
+        solver = self._newton("rod_step_newton", resid)
+
+        S = ca.MX.sym("sim_state", self.n_sim)
+        Gk, hh, zprev = S[:ng], S[ng : ng + nh], S[ng + nh :]
+        h = _pget(P, "dt") / self.params.n_substeps
+        c0, c1, c2, d1 = bdf_coefficients(h, _pget(P, "alpha"))
+        worst, total = ca.MX(0), ca.MX(0)
+        for _ in range(self.params.n_substeps):
+            Gk, it = solver(Gk, ca.vertcat(U, P, hh, c0))
+            res, Y, Z, aux, dc = self._shoot(Gk, U, P, hh, c0, True)
+            x = self._outputs(Y, hh, dc)
+            e = self._safe_norm(res)
+            worst = ca.if_else(e > worst, e, worst)
+            total = total + it
+            hh, zprev = (c1 + c0 * d1) * Z + c2 * zprev + d1 * hh, Z
+        S_next = ca.vertcat(Gk, hh, zprev)
+        return ca.Function(
+            "rod_step_full",
+            [S, U, P],
+            [S_next, x, worst, aux, Y, total],
+            ["sim_state", "u", "params"],
+            ["sim_state_next", "x", "residual_norm", "aux", "Y", "iters"],
+        )
+
+    # ------------------------------------------------------------------ helpers for Python
+    def initial_sim_state(self, G, H, alpha: float, dt: float) -> np.ndarray:
+        """sim_state of a rod at rest in the static configuration with unknowns G and history
+        variables H (the ``H`` output of :attr:`static`): y_h = (c1 + c2) z and z_prev = z, so
+        every BDF-alpha rate y_t = c0 z + y_h starts at zero (c0 + c1 + c2 = 0)."""
+        _, c1, c2, _ = bdf_coefficients(dt / self.params.n_substeps, alpha)
+        H = np.asarray(H, dtype=float).reshape(-1)
+        G = np.asarray(G, dtype=float).reshape(-1)
+        if H.shape != (self.n_h,) or G.shape != (self.n_g,):
+            raise ValueError(f"initial_sim_state: expected G ({self.n_g},) and H ({self.n_h},), got {G.shape}, {H.shape}")
+        return np.concatenate([G, (c1 + c2) * H, H])
