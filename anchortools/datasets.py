@@ -581,16 +581,48 @@ def describe(ds: Dataset) -> str:
     lines.append(f"layout: n_x={lay.n_x}, {lay.n_points} points x [{fields}], "
                  f"arc length {list(lay.arc_length) if lay.arc_length else '-'}")
     if "parameters" in md:
-        lines.append("parameters: " + json.dumps(md["parameters"], sort_keys=True))
-    if "seeds" in md:
-        lines.append("seeds: " + json.dumps(md["seeds"], sort_keys=True))
-    if "plant" in md:
-        lines.append("plant: " + json.dumps(md["plant"], sort_keys=True))
+        lines.extend(_describe_parameters(md["parameters"]))
+    seeds = md.get("seeds")
+    if isinstance(seeds, dict) and "master" in seeds:
+        lines.append(f"seeds: master {seeds['master']}; per sample {seeds.get('derivation', '?')}")
+    elif seeds is not None:
+        lines.append("seeds: " + json.dumps(seeds, sort_keys=True))
+    plant = md.get("plant")
+    if isinstance(plant, dict) and "name" in plant:
+        lines.append(f"plant: {plant['name']} ({plant.get('class', '?')}), n_x {plant.get('n_x')}, "
+                     f"n_u {plant.get('n_u')}, dt {plant.get('dt')} s, factory "
+                     f"{json.dumps(plant.get('factory'), sort_keys=True)}")
+        if plant.get("param_names") and plant.get("param_vector"):
+            pairs = ", ".join(f"{n}={v:.6g}" for n, v in zip(plant["param_names"], plant["param_vector"]))
+            lines.append(f"plant parameters: {pairs}")
+    elif plant is not None:
+        lines.append("plant: " + json.dumps(plant, sort_keys=True))
     if "versions" in md:
         lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in sorted(md["versions"].items())))
     for a in md.get("assumptions", []):
         lines.append(f"assumption: {a}")
     return "\n".join(lines)
+
+
+def _describe_parameters(params: dict) -> list[str]:
+    preset = params.get("preset") if isinstance(params, dict) else None
+    try:
+        lines = [
+            f"preset: {preset['name']} (D2 {preset['n_equilibria']} over [-{preset['u_max']}, {preset['u_max']}] m, "
+            f"D1 {preset['n_train']} train + {preset['n_test']} test of T = {preset['n_steps']}, dt = {preset['dt']} s, "
+            f"{preset['equilibria_per_task']} equilibria per task)"
+        ]
+        for key in ("train_inputs", "test_inputs"):
+            d = preset[key]
+            lowpass = f"low-pass tau_f = {d['tau_f']} s" if d["use_lowpass"] else "no low-pass"
+            lines.append(
+                f"{key.replace('_', ' ')}: a in [{d['amplitude'][0]}, {d['amplitude'][1]}] m, "
+                f"f in [{d['frequency'][0]}, {d['frequency'][1]}] Hz, phase in [{d['phase'][0]}, {d['phase'][1]}] "
+                f"cycles, waveforms {d['waveforms']}, ramp {d['t_ramp']} s, {lowpass}, saturation {d['u_max']} m"
+            )
+        return lines
+    except (KeyError, TypeError, IndexError):
+        return ["parameters: " + json.dumps(params, sort_keys=True)]
 
 
 def describe_dataset(directory) -> str:

@@ -271,7 +271,7 @@ def test_cli_generate_and_data_info(tmp_path):
     info = _cli("data", "info", str(out))
     assert info.returncode == 0, info.stderr
     for piece in ("D1_train.h5: D1_converged (4, 100)", "used 240/240 equilibria, excluded 0", "dt: 0.03 s",
-                  '"master": 2', "versions: anchortools"):
+                  "seeds: master 2", "plant parameters: freq=2.4", "versions: anchortools"):
         assert piece in info.stdout
     clash = _cli("generate", "--preset", "quick", "--out", str(out), "--workers", "1", "--seed", "3",
                  "--plant", "_toy_plant:ToyPlant", "--no-progress")
