@@ -26,6 +26,9 @@ def register(subparsers) -> None:
     p.add_argument("--plant", default="continuum-arm", metavar="NAME",
                    help="plant: 'continuum-arm' (fmu_models.ContinuumArm, default) or 'module:callable', a "
                         "zero-argument factory of a fmu_models.base.Plant")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run the tasks on the dask.distributed scheduler at ADDRESS (e.g. tcp://host:8786) "
+                        "instead of local processes; needs the optional dask[distributed] dependency")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--keep-parts", action="store_true", help="keep DIR/.parts after the files are written")
     p.set_defaults(func=run)
@@ -34,13 +37,29 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..generation import generate_dataset, plant_factory_from_name
 
+    client = None
     try:
         factory = plant_factory_from_name(args.plant)
+        executor = None
+        if args.dask:
+            try:
+                from distributed import Client
+            except ImportError:
+                raise ImportError("--dask needs dask.distributed: pip install 'dask[distributed]'") from None
+            try:
+                client = Client(args.dask, timeout=30)
+            except (OSError, TimeoutError) as exc:
+                raise RuntimeError(f"cannot connect to the dask scheduler at {args.dask}: {exc}") from None
+            executor = client.get_executor()
         report = generate_dataset(args.out, args.preset, plant_factory=factory, workers=args.workers,
-                                  seed=args.seed, progress=not args.no_progress, keep_parts=args.keep_parts)
+                                  seed=args.seed, executor=executor, progress=not args.no_progress,
+                                  keep_parts=args.keep_parts)
     except (ValueError, RuntimeError, ImportError, FileNotFoundError) as exc:
         print(f"anchortools generate: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if client is not None:
+            client.close()
     if args.no_progress:
         print(report.summary())
     return 0

@@ -278,3 +278,16 @@ def test_cli_generate_and_data_info(tmp_path):
     assert clash.returncode == 2 and "different generation" in clash.stderr and "seed: stored 2" in clash.stderr
     missing = _cli("data", "info", str(tmp_path / "nothing"))
     assert missing.returncode == 2 and "not found" in missing.stderr
+
+
+def test_cli_on_a_dask_scheduler(tmp_path, reference):
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "d"
+    # Scheduler and worker threads live in this process (loopback only); the CLI connects to it.
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        res = _cli("generate", "--out", str(out), "--dask", cluster.scheduler_address, "--no-progress",
+                   "--plant", "_toy_plant:ToyPlant", "--seed", "4")
+    assert res.returncode == 0, res.stderr
+    assert "D2_dataset.h5: 240/240 equilibria converged" in res.stdout
+    assert load_dataset(out).metadata["seeds"]["master"] == 4
