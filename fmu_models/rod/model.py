@@ -265,6 +265,15 @@ class RodModel:
         z = ca.vertcat(y[12:24], vu_s)
         return ca.Function("rod_rhs_dyn" if dynamic else "rod_rhs_sta", [y, zh, dc], [ys, z])
 
+    @staticmethod
+    def _reorthonormalize(y):
+        """R <- R (3 I - R^T R) / 2: one Newton step toward the polar factor. RK4 does not keep R
+        on SO(3) (defect ~1e-7 at ds = 2 cm, 90 deg bends); this squares the defect each node
+        (~1e-14) without changing the order of accuracy."""
+        R = ca.reshape(y[3:12], 3, 3)
+        R = 0.5 * R @ (3 * ca.DM.eye(3) - R.T @ R)
+        return ca.vertcat(y[0:3], ca.reshape(R, 9, 1), y[12:])
+
     def _build_interval(self, dynamic: bool):
         """(y, zh_stages, dc) -> (y_right, z_stages) over one arc-length interval."""
         rhs = self._rhs[dynamic]
@@ -272,12 +281,13 @@ class RodModel:
         h = _dc(dc, "h")
         if self.n_stage == 1:
             k1, z1 = rhs(y, zh, dc)
-            return ca.Function("rod_interval", [y, zh, dc], [y + h * k1, z1])
+            return ca.Function("rod_interval", [y, zh, dc], [self._reorthonormalize(y + h * k1), z1])
         k1, z1 = rhs(y, zh[0:18], dc)
         k2, z2 = rhs(y + 0.5 * h * k1, zh[18:36], dc)
         k3, z3 = rhs(y + 0.5 * h * k2, zh[36:54], dc)
         k4, z4 = rhs(y + h * k3, zh[54:72], dc)
         yn = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        yn = self._reorthonormalize(yn)
         return ca.Function("rod_interval_" + ("dyn" if dynamic else "sta"), [y, zh, dc], [yn, ca.vertcat(z1, z2, z3, z4)])
 
     def _build_wrench(self):
