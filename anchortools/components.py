@@ -312,9 +312,18 @@ class NeuralPrior(BaseEstimator):
             n_iter_no_change=self.n_iter_no_change,
             random_state=self.random_state,
         )
+        # Outputs (nearly) constant on D2 -- every velocity at rest, round-off-level entries --
+        # are copied, not learned: scikit-learn's early stopping scores the mean R^2 over
+        # outputs, which a constant target turns into -inf and so into noise. X is in the
+        # normalised units of D1, so "nearly" means a spread below 1e-6 training deviations.
+        spread = X.max(axis=0) - X.min(axis=0)
+        self.varying_ = spread > 1e-6
+        self.constant_ = np.where(self.varying_, 0.0, X.mean(axis=0))
+        if not self.varying_.any():
+            raise ValueError("NeuralPrior.fit: every output is constant on the training data")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)  # max_iter is a budget here
-            mlp.fit(U, X)
+            mlp.fit(U, X[:, self.varying_])
         self.coefs_ = [np.asarray(w) for w in mlp.coefs_]
         self.intercepts_ = [np.asarray(b) for b in mlp.intercepts_]
         self.n_iter_ = int(mlp.n_iter_)
@@ -322,14 +331,20 @@ class NeuralPrior(BaseEstimator):
         self.n_features_in_, self.n_outputs_ = U.shape[1], X.shape[1]
         return self
 
+    def _scatter(self, varying_part, constant_part):
+        out = np.broadcast_to(constant_part, varying_part.shape[:-1] + (self.n_outputs_,)).copy()
+        out[..., self.varying_] = varying_part
+        return out
+
     def predict(self, U) -> np.ndarray:
+        """f_theta(u) for U (N, n_u) -> (N, n_x)."""
         check_is_fitted(self, "coefs_")
         a = np.asarray(U, dtype=float)
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             a = a @ W + b
             if i < len(self.coefs_) - 1:
                 a = _relu(a)
-        return a
+        return self._scatter(a, self.constant_)
 
     def output_box(self, lo, hi):
         """Interval bound propagation through the network: a rigorous (if loose) per-output
@@ -340,7 +355,7 @@ class NeuralPrior(BaseEstimator):
             lo, hi = _affine_box(W, b, lo, hi)
             if i < len(self.coefs_) - 1:
                 lo, hi = _relu(lo), _relu(hi)
-        return lo, hi
+        return self._scatter(lo, self.constant_), self._scatter(hi, self.constant_)
 
     def norm_bound(self, lo, hi) -> tuple[float, bool]:
         return _box_norm(*self.output_box(lo, hi)), False
@@ -350,6 +365,7 @@ class NeuralPrior(BaseEstimator):
         out = {}
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             out[f"W{i}"], out[f"b{i}"] = W, b
+        out["varying"], out["constant"] = self.varying_.astype(float), self.constant_
         out["n_iter"], out["validation_score"] = np.array(self.n_iter_), np.array(self.validation_score_)
         return out
 
@@ -358,14 +374,18 @@ class NeuralPrior(BaseEstimator):
         try:
             self.coefs_ = [arrays[f"W{i}"] for i in range(n_layers)]
             self.intercepts_ = [arrays[f"b{i}"] for i in range(n_layers)]
+            self.varying_ = arrays["varying"].astype(bool)
+            self.constant_ = arrays["constant"]
         except KeyError as exc:
-            raise ValueError(f"NeuralPrior: stored network lacks layer array {exc}") from exc
+            raise ValueError(f"NeuralPrior: stored network lacks array {exc}") from exc
         width = n_features_in
         for W, b in zip(self.coefs_, self.intercepts_):
             if W.ndim != 2 or W.shape[0] != width or b.shape != (W.shape[1],):
                 raise ValueError("NeuralPrior: stored layer shapes are inconsistent")
             width = W.shape[1]
-        self.n_features_in_, self.n_outputs_ = n_features_in, width
+        if self.varying_.shape != self.constant_.shape or int(self.varying_.sum()) != width:
+            raise ValueError("NeuralPrior: stored output mask does not match the network")
+        self.n_features_in_, self.n_outputs_ = n_features_in, self.varying_.size
         self.n_iter_ = int(arrays.get("n_iter", 0))
         self.validation_score_ = float(arrays.get("validation_score", np.nan))
         return self

@@ -1,0 +1,77 @@
+"""``anchortools demo``: the core pipeline on the built-in synthetic arm.
+
+Generates D2 and training/OOD-test trajectories from :mod:`anchortools.synthetic`, selects
+hyper-parameters on a validation split, fits the five predictors, rolls them out on the OOD
+test set and prints Table I and the Prop. 1 certificates.
+"""
+
+from __future__ import annotations
+
+#: Data-set sizes, and the MLP of the neural anchors (quick: a smaller one, to finish in seconds).
+PRESETS = {
+    "quick": {
+        "data": {"n_equilibria": 1000, "n_train": 30, "n_test": 20, "n_steps": 200},
+        "mlp": {"hidden_layer_sizes": (64, 128), "max_iter": 100},
+    },
+    "paper": {
+        "data": {"n_equilibria": 4520, "n_train": 30, "n_test": 20, "n_steps": 200},
+        "mlp": {},
+    },
+}
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="fit and score the five predictors on the built-in synthetic arm",
+        description=__doc__,
+        epilog="example: anchortools demo --preset quick --out runs/demo",
+    )
+    p.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="data-set size (default: quick)")
+    p.add_argument("--seed", type=int, default=0, help="seed of data and splits (default: 0)")
+    p.add_argument("--out", default=None, help="folder for results.json and the fitted predictors (optional)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import json
+    import sys
+    import time
+    from pathlib import Path
+
+    from ..study import StudyConfig, format_table, run_study
+    from ..synthetic import make_synthetic_dataset
+
+    t0 = time.perf_counter()
+    preset = PRESETS[args.preset]
+    equilibria, train, test = make_synthetic_dataset(seed=args.seed, **preset["data"])
+    config = StudyConfig(seed=args.seed)
+    for name in ("neural_prior", "neural_hybrid"):
+        config.fixed[name].update(preset["mlp"])
+    print(
+        f"synthetic arm: D2 {equilibria.count_text()} equilibria, D1 {train.count_text()} training and "
+        f"{test.count_text()} OOD test trajectories of T = {test.n_steps} (dt = {test.dt} s)"
+    )
+    result = run_study(
+        equilibria, train, test, config,
+        progress=lambda msg: print(f"  {msg}", file=sys.stderr, flush=True),
+    )
+    print("\nOOD rollout scores (state RMSE normalised by training std; positions in cm):")
+    print(format_table(result.summary["table1"]))
+    print("\nStability certificate (Prop. 1, normalised coordinates):")
+    for name, cert in result.summary["certificates"].items():
+        exact = "exact" if cert["L_R_exact"] else "bound"
+        print(
+            f"  {name:<18} L_R = {cert['L_R']:.3f} ({exact}), (1-beta)(1+L_R) = {cert['contraction_factor']:.3f}"
+            f" -> (11) {'holds' if cert['condition_11_holds'] else 'fails'}; bound (9) = {cert['bound_9']:.1f},"
+            f" rollouts within it: {cert['rollout_check']['holds']}"
+        )
+    print(f"\ntotal {time.perf_counter() - t0:.1f} s")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, predictor in result.predictors.items():
+            predictor.save(out / f"{name}.npz")
+        (out / "results.json").write_text(json.dumps(result.summary, indent=2, default=float))
+        print(f"wrote {out / 'results.json'} and {len(result.predictors)} predictor files")
+    return 0
