@@ -99,7 +99,8 @@ def _set_attrs(f, attrs: dict | None) -> None:
     for key, value in (attrs or {}).items():
         if key == "format":
             continue
-        f.attrs[key] = json.dumps(value, sort_keys=True, allow_nan=True)
+        # Key order is kept (not sorted): the order of a StateLayout's fields is its storage order.
+        f.attrs[key] = json.dumps(value, allow_nan=True)
 
 
 def _dataset(f, name, data, dtype=float):

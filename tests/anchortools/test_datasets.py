@@ -106,6 +106,9 @@ def test_our_files_round_trip_with_metadata(tmp_path):
     ds = load_dataset(tmp_path)
     assert ds.metadata["source"] == "anchortools" and ds.metadata["assumptions"] == []
     assert ds.layout == layout  # the stored layout, not the assumed one
+    # Field order is storage order (dict equality ignores it, so check it explicitly).
+    assert list(ds.layout.fields) == ["p", "R", "n", "m", "q", "omega"]
+    np.testing.assert_array_equal(ds.layout.field_index("p"), layout.field_index("p"))
     assert ds.metadata["seeds"] == {"master": 3} and ds.metadata["plant"] == {"name": "arm"}
     assert ds.metadata["counts"]["D2_dataset.h5"]["n_excluded"] == 2
     assert ds.equilibria.count_text() == f"{N - 2}/{N}"

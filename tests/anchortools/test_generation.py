@@ -291,3 +291,17 @@ def test_cli_on_a_dask_scheduler(tmp_path, reference):
     assert res.returncode == 0, res.stderr
     assert "D2_dataset.h5: 240/240 equilibria converged" in res.stdout
     assert load_dataset(out).metadata["seeds"]["master"] == 4
+
+
+@pytest.mark.slow
+def test_small_generation_with_the_continuum_arm(tmp_path):
+    """The real plant (first run may compile its C code): a small data set, 1 vs 2 workers."""
+    pytest.importorskip("fmu_models.rod")
+    preset = GenerationPreset("arm-small", n_equilibria=40, n_train=2, n_test=2, n_steps=30, equilibria_per_task=10)
+    a = generate_dataset(tmp_path / "a", preset, workers=1, seed=1, progress=False)
+    generate_dataset(tmp_path / "b", preset, workers=2, seed=1, progress=False)
+    assert _bytes(tmp_path / "a") == _bytes(tmp_path / "b")
+    ds = load_dataset(tmp_path / "a")
+    assert ds.layout.n_x == 144 and list(ds.layout.fields) == ["p", "R", "n", "m", "q", "omega"]
+    assert ds.metadata["plant"]["class"].endswith("ContinuumArm")
+    assert a.counts["D2_dataset.h5"]["n_total"] == 40 and ds.train.n_steps == 30
