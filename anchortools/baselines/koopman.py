@@ -31,9 +31,9 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 from sklearn.base import clone
+from sklearn.exceptions import NotFittedError
 from sklearn.utils.validation import check_is_fitted
 
-from ..data import Trajectories
 from ..features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift
 from .lifted import LiftedLinearPredictor, fit_state_lift, spectral_radius
 from .snapshots import snapshot_pairs, time_ordered_split
@@ -458,7 +458,7 @@ class ResidualKoopman(LiftedLinearPredictor):
         try:
             check_is_fitted(self.prior, "koopman_")
             prior = self.prior
-        except Exception:  # NotFittedError
+        except NotFittedError:
             prior = clone(self.prior).fit(trajectories)
         if (prior.n_x_, prior.n_u_) != (x0.shape[1], u0.shape[1]) or not np.isclose(prior.dt_, dt, rtol=1e-12):
             raise ValueError(f"{owner}: prior has (n_x, n_u, dt) = {(prior.n_x_, prior.n_u_, prior.dt_)}, "
