@@ -191,6 +191,27 @@ class ODEPlant(Plant):
         out = np.asarray(self.rhs_function()(x2.T, u2.T, self.param_vector())).T
         return out[0] if single else out
 
+    def one_step(self, x, u) -> np.ndarray:
+        """Vectorised one-sample map (the RK4/ZOH step at the plant's parameters).
+
+        Parameters
+        ----------
+        x : array (N, n_x)
+        u : array (N, n_u)
+
+        Returns
+        -------
+        array (N, n_x): the states one sample period later (non-finite where the step overflows).
+        """
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if x.ndim != 2 or x.shape[1] != self.n_x or u.shape != (x.shape[0], self.n_u):
+            raise ValueError(f"{self.name}.one_step: expected x (N, {self.n_x}) and u (N, {self.n_u}), "
+                             f"got {x.shape} and {u.shape}")
+        with np.errstate(all="ignore"):
+            out = self.step_function()(x.T, u.T, self.param_vector())[1]
+        return np.asarray(out).reshape(self.n_x, -1).T
+
     def _check_x0(self, x0) -> np.ndarray:
         x0 = np.asarray(self.default_x0 if x0 is None else x0, dtype=float).reshape(-1)
         if x0.shape != (self.n_x,):

@@ -181,7 +181,8 @@ def vdp_protocol_errors(seed, modes=("faithful",), mus=MUS_17, sigma=0.025):
                 models[mode] = ResidualKoopman(kp, mode=mode).fit(data)
             for name, model in models.items():
                 pred = model.rollout(val[None, 0], ones(299))[0]
-                errors[name][s, ii - 1] = np.mean(np.linalg.norm(pred - val, axis=1))
+                with np.errstate(over="ignore"):  # a divergent-but-finite rollout
+                    errors[name][s, ii - 1] = np.mean(np.linalg.norm(pred - val, axis=1))
     return errors, kp
 
 
@@ -190,7 +191,11 @@ def test_vdp_direct_encoding_and_edmd_match_notes():
     m = 300 falling to 0.219 at m = 1100; K_c between. Measured here with fresh data, data seeds
     0..5: K_p 0.36-0.41; K_d 1.07-1.41 at m = 300 (one seed had a divergent rollout for one
     system) and 0.13-0.29 at m = 1100; faithful K_c 0.32-0.60 at m = 300, 0.11-0.24 at m = 1100.
-    Tolerances below cover that spread (seed 2 is tested; the slow test pools seeds 1-5)."""
+    Tolerances below cover that spread (seed 2 is tested; the slow test pools seeds 1-5).
+    Pooled over seeds 0..5 (mean over systems, then seeds), m = 300, 400, ..., 1100:
+    K_p 0.381 (all m); K_d 1.20 0.77 0.51 0.34 0.30 0.26 0.24 0.22 0.21;
+    K_c faithful 0.40 0.44 0.42 0.31 0.28 0.26 0.22 0.20 0.19;
+    K_c paper_described 0.40 0.44 0.45 0.32 0.33 0.29 0.28 0.25 0.24."""
     errors, kp = vdp_protocol_errors(seed=2)
     p, d, c = (errors[k].mean(axis=0) for k in ("K_p", "K_d", "faithful"))
     assert np.ptp(p) == 0  # the physics model does not see data

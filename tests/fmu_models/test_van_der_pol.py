@@ -104,3 +104,15 @@ def test_bad_input_errors():
     assert res.converged[0] and not res.ok
     first_bad = int(np.argmin(res.converged))
     assert np.isnan(res.x[first_bad:]).all() and np.isfinite(res.x[:first_bad]).all()
+
+
+def test_one_step_is_vectorised_simulate_step():
+    plant = VanDerPol(VanDerPolParams(mu=0.4, input_gain=1.5))
+    rng = np.random.default_rng(4)
+    x, u = rng.uniform(-2, 2, (6, 2)), rng.uniform(-1, 1, (6, 1))
+    nxt = plant.one_step(x, u)
+    assert nxt.shape == (6, 2)
+    for i in range(6):
+        np.testing.assert_allclose(nxt[i], plant.simulate(np.vstack([u[i], u[i]]), x[i]).x[1], atol=1e-15)
+    with pytest.raises(ValueError, match="one_step"):
+        plant.one_step(x, u[:3])
