@@ -314,3 +314,30 @@ class _NonPolynomialLift(Lift):
 
     def _transform_selected(self, Zs):
         return np.hstack([Zs, np.sin(Zs[:, :1])])
+
+
+@pytest.mark.slow
+def test_pendulum_cart_direct_encoding_slow():
+    """[17]'s pendulum-cart prior: Hermite degree 6 (27 + 1 features), 1e6 Monte Carlo samples over
+    x in [-10, 10]^2, u in [-10, 10], template m = 0.9, M = 1.1, c = 1.0. The notes report
+    max |eig| = 1.0 and a finite 30 s ramp rollout. Measured (seeds 0, 1, 2): max |eig| 1.0079,
+    1.0000, 1.0000; under ramps |F| <= 1 (waypoints every 2 s) 10, 8 and 10 of 10 rollouts of 30 s
+    stay finite (median mean-error 0.35, 0.25, 0.35); under |F| <= 10 only 4-10 of 10 do."""
+    from fmu_models import PendulumCart
+
+    template, true = PendulumCart.template(), PendulumCart.true()
+    kp = DirectEncodingKoopman(template.rhs_function(), template.param_vector(), lift=HermiteLift(6),
+                               state_box=(-10, 10), input_box=(-10, 10), n_samples=1_000_000, dt=DT,
+                               random_state=2).fit()
+    assert kp.n_features_ == 28
+    assert abs(kp.spectral_radius_ - 1.0) < 0.01
+    rng = np.random.default_rng(0)
+    t, tw = np.arange(1501) * DT, np.arange(0, 32, 2.0)
+    u = np.stack([np.interp(t, tw, rng.uniform(-1, 1, tw.size)) for _ in range(10)])[:, :, None]
+    x0 = np.stack([rng.uniform(-np.pi / 2, 0, 10), np.zeros(10)], axis=1)
+    truth = true.simulate_batch(u, x0)
+    pred = kp.rollout(x0, u[:, :-1])
+    finite = np.isfinite(pred).all(axis=(1, 2))
+    assert finite.sum() >= 8
+    err = np.mean(np.linalg.norm(pred[finite] - truth[finite], axis=2), axis=1)
+    assert np.median(err) < 0.6
