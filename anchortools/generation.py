@@ -143,14 +143,17 @@ class GenerationPreset:
 
 
 #: ``paper``: the sizes of Sec. III (D2 of 4520, D1 of 30 training and 20 OOD test trajectories
-#: of T = 200 at 0.03 s). ``quick``: 240 equilibria and 4 + 3 trajectories of T = 100 (3 s),
-#: about 5 % of the paper's work: roughly a minute with the continuum arm on 2 cores (its static
-#: solves take about 0.1 s each, a dynamic sample a few ms).
+#: of T = 200 at 0.03 s). ``quick``: 452 equilibria (10 % of D2, the smallest fraction of the
+#: paper's D2 sweep, which it found as good as the full set) and 6 training + 4 test trajectories
+#: of the full length T = 200, so downstream code sees the paper's shapes (a 6-trajectory
+#: training set still splits into fit / validation / held-in test). Measured with the compiled
+#: continuum arm on this 2-core machine: quick about 5 s, paper about 22 s (2 workers); the
+#: budget for quick is "about a minute" should the plant become slower.
 PRESETS: dict[str, GenerationPreset] = {
     "paper": GenerationPreset("paper", n_equilibria=4520, n_train=30, n_test=20, n_steps=200, dt=0.03,
                               equilibria_per_task=40),
-    "quick": GenerationPreset("quick", n_equilibria=240, n_train=4, n_test=3, n_steps=100, dt=0.03,
-                              equilibria_per_task=20),
+    "quick": GenerationPreset("quick", n_equilibria=452, n_train=6, n_test=4, n_steps=200, dt=0.03,
+                              equilibria_per_task=40),
 }
 
 

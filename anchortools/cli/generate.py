@@ -17,7 +17,7 @@ def register(subparsers) -> None:
         ),
     )
     p.add_argument("--preset", choices=("quick", "paper"), default="quick",
-                   help="quick: 240 equilibria, 4 + 3 trajectories of T = 100; paper: 4520, 30 + 20 of T = 200 "
+                   help="quick: 452 equilibria, 6 + 4 trajectories of T = 200; paper: 4520, 30 + 20 of T = 200 "
                         "(default: quick)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--workers", type=int, default=None, metavar="N",

@@ -266,11 +266,11 @@ def test_cli_generate_and_data_info(tmp_path):
     res = _cli("generate", "--preset", "quick", "--out", str(out), "--workers", "1", "--seed", "2",
                "--plant", "_toy_plant:ToyPlant", "--no-progress")
     assert res.returncode == 0, res.stderr
-    assert "D2_dataset.h5: 240/240 equilibria converged" in res.stdout
-    assert "D1_test.h5: 3/3 trajectories finite" in res.stdout
+    assert "D2_dataset.h5: 452/452 equilibria converged" in res.stdout
+    assert "D1_test.h5: 4/4 trajectories finite" in res.stdout
     info = _cli("data", "info", str(out))
     assert info.returncode == 0, info.stderr
-    for piece in ("D1_train.h5: D1_converged (4, 100)", "used 240/240 equilibria, excluded 0", "dt: 0.03 s",
+    for piece in ("D1_train.h5: D1_converged (6, 200)", "used 452/452 equilibria, excluded 0", "dt: 0.03 s",
                   "seeds: master 2", "plant parameters: freq=2.4", "versions: anchortools"):
         assert piece in info.stdout
     clash = _cli("generate", "--preset", "quick", "--out", str(out), "--workers", "1", "--seed", "3",
@@ -289,7 +289,7 @@ def test_cli_on_a_dask_scheduler(tmp_path, reference):
         res = _cli("generate", "--out", str(out), "--dask", cluster.scheduler_address, "--no-progress",
                    "--plant", "_toy_plant:ToyPlant", "--seed", "4")
     assert res.returncode == 0, res.stderr
-    assert "D2_dataset.h5: 240/240 equilibria converged" in res.stdout
+    assert "D2_dataset.h5: 452/452 equilibria converged" in res.stdout
     assert load_dataset(out).metadata["seeds"]["master"] == 4
 
 
