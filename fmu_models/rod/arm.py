@@ -42,8 +42,8 @@ class RodSimulationResult(SimulationResult):
     """:class:`SimulationResult` plus the arm's per-sample extras.
 
     ``info`` keys: ``tension`` (T, 3) N, ``slack`` (T, 3) m, ``tendon_length`` (T, 3) m (path
-    length inside the arm), ``iterations`` (T,) Newton updates, ``retried`` (T,) bool (step
-    solved only by the input-continuation retry), ``sim_state`` (n_s,) after the last good
+    length inside the arm), ``iterations`` (T,) Newton updates, ``retried`` (T,) bool (the direct
+    solve failed and the continuation retry was run), ``sim_state`` (n_s,) after the last good
     step, ``failed_at`` index of the first failed sample or None.
     """
 
@@ -224,26 +224,26 @@ class ContinuumArm(Plant):
         ok = res <= self.params.tol and np.isfinite(x).all() and np.isfinite(S1).all()
         return ok, S1.ravel(), x.ravel(), res, aux.ravel(), int(it.item())
 
-    def _step_retry(self, S, u_prev, u):
-        """Same implicit step, solved again with the Newton warm start carried along a
-        continuation of the input from ``u_prev`` to ``u`` (the equation solved at the end is
-        unchanged; only the path of the iterates differs)."""
+    def _step_retry(self, S_prev, u_prev, S, u):
+        """Solve the step from ``S`` under ``u`` again by continuation from the previous step's
+        equation, whose solution is known (it is the warm start in ``S``): the history and the
+        input are blended, (1 - lam) (S_prev, u_prev) + lam (S, u), lam = 1/n .. 1, each stage
+        warm-started by the last. The equation solved at lam = 1 is exactly the step's, so
+        the result is the same step; only the path of the Newton iterates differs."""
         ng = self._model.n_g
+        out = None
         for n in (4, 16):
             G = S[:ng].copy()
-            ok = False
-            total = 0
             for lam in np.linspace(0, 1, n + 1)[1:]:
-                trial = S.copy()
+                trial = (1 - lam) * S_prev + lam * S
                 trial[:ng] = G
-                ok, S1, x, res, aux, it = self._step(trial, u_prev + lam * (u - u_prev))
-                total += it
-                if not ok:
+                out = self._step(trial if lam < 1 else np.concatenate([G, S[ng:]]), (1 - lam) * u_prev + lam * u)
+                if not out[0]:
                     break
-                G = S1[:ng]
-            if ok:
-                return ok, S1, x, res, aux, total
-        return ok, S1, x, res, aux, total
+                G = out[1][:ng]
+            if out[0]:
+                return out
+        return out
 
     def simulate(self, u_seq, x0=None) -> RodSimulationResult:
         """Simulate T samples under the inputs ``u_seq`` (T, 3), u[k] held from t_k to t_{k+1}.
@@ -252,8 +252,8 @@ class ContinuumArm(Plant):
         EquilibriumResult computed with ``keep_state=True``, possibly by another arm of the
         same grid (e.g. one with a tip load, to simulate releasing it). Each sample is one implicit
         BDF-alpha step (``n_substeps`` sub-steps) solved by the compiled step Function; a step
-        that does not converge is retried once with an input continuation of its Newton warm
-        start, and if that fails too, that sample and all later ones are NaN and flagged
+        that does not converge is solved again by continuation from the previous step's
+        equation (:meth:`_step_retry`), and if that fails too, that sample and all later ones are NaN and flagged
         (``converged`` False).
         """
         u_seq = self._check_u(u_seq, "u_seq")
@@ -294,17 +294,18 @@ class ContinuumArm(Plant):
             for key, arr in (("tension", tens), ("slack", slack), ("tendon_length", tlen)):
                 arr[0] = x0.info[key]
         conv[0] = True
+        S_prev, u_prev = S, u_seq[0]  # a rest state is the solution of its own step
         for k in range(T - 1):
             ok, S1, x, res, aux, it = self._step(S, u_seq[k])
             if not ok:
-                ok, S1, x, res, aux, it2 = self._step_retry(S, u_seq[max(k - 1, 0)], u_seq[k])
+                ok, S1, x, res, aux, it2 = self._step_retry(S_prev, u_prev, S, u_seq[k])
                 it += it2
                 retried[k + 1] = True
             iters[k + 1], resid[k + 1] = it, res
             if not ok:
                 info["failed_at"] = k + 1
                 break
-            S = S1
+            S_prev, u_prev, S = S, u_seq[k], S1
             X[k + 1], conv[k + 1] = x, True
             tens[k + 1], slack[k + 1], tlen[k + 1] = aux[0:3], aux[3:6], aux[6:9]
         info["sim_state"] = S
