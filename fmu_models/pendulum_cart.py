@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .base import EquilibriumResult
 from .ode import ODEPlant
 
 __all__ = ["PendulumCart", "PendulumCartParams", "TRUE_PARAMS", "TEMPLATE_PARAMS"]
@@ -110,6 +111,27 @@ class PendulumCart(ODEPlant):
         num = -(g / l) * s - c * phidot / (m * l**2) - co * (F + m * l * phidot**2 * s) / (l * (M + m))
         den = 1 - m * co**2 / (M + m)
         return ca.vertcat(phidot, num / den)
+
+    def equilibrium(self, u, seed=None) -> EquilibriumResult:
+        """Steady state of [phi, phidot] under a constant force ``u`` (N).
+
+        The cart then accelerates uniformly and the pendulum trails at the angle with
+        ``phi'' = 0``: ``(M + m) g sin(phi) = -u cos(phi)``, i.e. ``phi = atan(-u / ((M + m) g))``
+        (the hanging branch, |phi| < pi/2; stable for c > 0). ``seed`` is unused (closed form).
+
+        Returns
+        -------
+        EquilibriumResult with x = [phi, 0]; info holds the cart acceleration (m/s^2).
+        """
+        u = np.asarray(u, dtype=float).reshape(-1)
+        if u.shape != (1,) or not np.isfinite(u).all():
+            raise ValueError(f"{self.name}.equilibrium: u must be one finite force, got {u!r}")
+        q = self.params
+        phi = float(np.arctan(-u[0] / ((q.M + q.m) * q.g)))
+        x = np.array([phi, 0.0])
+        residual = float(np.abs(self.rhs(x, u)).max())
+        return EquilibriumResult(x=x, converged=True, residual=residual,
+                                 info={"cart_acceleration": float(u[0] / (q.M + q.m))})
 
     def energy(self, x):
         """Mechanical energy (J) of the reduced system when the total horizontal momentum is zero.

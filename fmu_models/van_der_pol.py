@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .base import EquilibriumResult
 from .ode import ODEPlant
 
 __all__ = ["VanDerPol", "VanDerPolParams", "MU_TEMPLATE"]
@@ -73,6 +74,17 @@ class VanDerPol(ODEPlant):
     def rhs_expr(x, u, p):
         mu, b = p[0], p[1]
         return ca.vertcat(x[1], mu * (1 - x[0] ** 2) * x[1] - x[0] + b * u[0])
+
+    def equilibrium(self, u, seed=None) -> EquilibriumResult:
+        """Fixed point under a constant input: ``x = [b u, 0]`` (unstable for mu > 0; a centre for
+        mu = 0). ``seed`` is unused (closed form)."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        if u.shape != (1,) or not np.isfinite(u).all():
+            raise ValueError(f"{self.name}.equilibrium: u must be one finite number, got {u!r}")
+        x = np.array([self.params.input_gain * u[0], 0.0])
+        residual = float(np.abs(self.rhs(x, u)).max())
+        return EquilibriumResult(x=x, converged=True, residual=residual,
+                                 info={"stable": bool(self.params.mu < 0)})
 
     def simulate(self, u_seq=None, x0=None, n_steps: int | None = None):
         """As :meth:`ODEPlant.simulate`; ``u_seq=None`` means zero input for ``n_steps`` samples."""

@@ -198,3 +198,18 @@ def test_bad_input_errors():
     res = plant.simulate(np.array([[0.0], [np.nan], [0.0], [0.0]]), [0.1, 0.0])
     assert res.converged.tolist() == [True, True, False, False]
     assert np.isfinite(res.x[:2]).all() and np.isnan(res.x[2:]).all() and not res.ok
+
+
+def test_equilibrium_under_constant_force():
+    plant = PendulumCart.true()
+    for F in (-10.0, -1.0, 0.0, 2.5):
+        eq = plant.equilibrium([F])
+        assert eq.converged and eq.residual < 1e-14
+        assert abs(eq.x[0]) < np.pi / 2 and eq.x[1] == 0.0
+        np.testing.assert_allclose(plant.rhs(eq.x, [F]), 0.0, atol=1e-14)
+    # damped (c > 0): a constant force settles there from rest at phi = 0
+    F = 3.0
+    x = plant.simulate(np.full((3001, 1), F), [0.0, 0.0]).x
+    np.testing.assert_allclose(x[-1], plant.equilibrium([F]).x, atol=1e-5)  # 60 s of decay
+    with pytest.raises(ValueError, match="one finite force"):
+        plant.equilibrium([1.0, 2.0])

@@ -116,3 +116,12 @@ def test_one_step_is_vectorised_simulate_step():
         np.testing.assert_allclose(nxt[i], plant.simulate(np.vstack([u[i], u[i]]), x[i]).x[1], atol=1e-15)
     with pytest.raises(ValueError, match="one_step"):
         plant.one_step(x, u[:3])
+
+
+def test_equilibrium():
+    plant = VanDerPol(VanDerPolParams(mu=0.5, input_gain=2.0))
+    eq = plant.equilibrium([0.3])
+    np.testing.assert_allclose(eq.x, [0.6, 0.0])
+    assert eq.converged and eq.residual < 1e-15 and not eq.info["stable"]
+    with pytest.raises(ValueError, match="one finite number"):
+        plant.equilibrium([np.nan])
