@@ -1,0 +1,135 @@
+"""Dynamic known answers of the continuum arm (rod notes §3 C5/C5', §7.5).
+
+* Free vibration after releasing a small tip load (no gravity, no damping, no tendon load):
+  at dt = 2 ms the first bending frequency is Euler-Bernoulli's 1.8751^2/(2 pi L^2) sqrt(EI/rho A).
+* At dt = 0.03 s the fitted frequency shift and decay equal those of the principal root of the
+  BDF-alpha recursion applied to y' = i w y: (i w - c0) z^2 - (c1 + d1 i w) z - c2 = 0.
+* A long constant input settles onto ``equilibrium(u)``; R stays orthonormal; the tendon length
+  constraints hold at every sample; a failed step is flagged and NaN from there on.
+"""
+
+import numpy as np
+import pytest
+from scipy.optimize import curve_fit
+
+from fmu_models import ContinuumArm, ContinuumArmParams
+
+FREE = dict(input_mode="tension", gravity=(0.0, 0.0, 0.0), drag=(0.0, 0.0, 0.0), B_bt=(0.0, 0.0, 0.0))
+
+
+def _released(dt, alpha, T):
+    """Tip x(t) (T,) of the arm released at rest from a small transverse tip load."""
+    P = ContinuumArmParams(dt=dt, alpha=alpha, **FREE)
+    load = 0.01 * P.EI / P.length**2
+    loaded = ContinuumArm(ContinuumArmParams(dt=dt, alpha=alpha, tip_force=(load, 0, 0), **FREE))
+    eq = loaded.equilibrium([0.0, 0.0, 0.0], keep_state=True)
+    res = ContinuumArm(P).simulate(np.zeros((T, 3)), x0=eq)
+    assert res.ok, res.info["failed_at"]
+    return np.arange(T) * dt, res.x[:, -24], P
+
+
+def _fit(t, x):
+    """Frequency (Hz) and damping ratio of a damped sinusoid fitted to x(t)."""
+
+    def model(t, A, s, w, ph, c):
+        return A * np.exp(-s * t) * np.cos(w * t + ph) + c
+
+    i0 = np.argmax(np.abs(np.diff(np.sign(x - x.mean()))) > 0)  # first zero crossing: period guess
+    w0 = np.pi / (2 * max(t[i0], t[1]))
+    p, _ = curve_fit(model, t, x, p0=[x[0], 0.0, w0, 0.0, 0.0], maxfev=20000)
+    _, s, w, _, _ = p
+    return abs(w) / (2 * np.pi), s / np.hypot(s, w)
+
+
+def _principal_root(f, dt, alpha):
+    c0 = (1.5 + alpha) / (dt * (1 + alpha))
+    c1 = -2 / dt
+    c2 = (0.5 + alpha) / (dt * (1 + alpha))
+    d1 = alpha / (1 + alpha)
+    w = 2 * np.pi * f
+    z = np.roots([1j * w - c0, -(c1 + d1 * 1j * w), -c2])
+    z = z[np.argmin(np.abs(z - np.exp(1j * w * dt)))]
+    return np.angle(z) / (2 * np.pi * dt), -np.log(abs(z)) / np.hypot(np.log(abs(z)), np.angle(z))
+
+
+@pytest.fixture(scope="module")
+def small_dt_fit():
+    t, x, P = _released(0.002, -0.2, 500)  # 1 s, about 2.4 periods
+    return _fit(t, x), P
+
+
+def test_first_bending_frequency_matches_beam_theory(small_dt_fit):
+    (f, zeta), P = small_dt_fit
+    f_beam = 1.87510407**2 / (2 * np.pi * P.length**2) * np.sqrt(P.EI / (P.density * P.area))
+    assert f_beam == pytest.approx(2.40, abs=0.01)  # notes §6
+    assert f == pytest.approx(f_beam, rel=0.01)  # measured -0.02 %
+    assert abs(zeta) < 1e-3  # no physical damping, BDF-alpha damping ~ (w dt)^3 here
+
+
+def test_principal_root_formula_matches_the_notes():
+    # notes §3 C5': alpha = -0.2, f1 = 3.542 Hz, dt = 0.03 gives -7.96 % and zeta 2.23 %
+    fn, zn = _principal_root(3.542, 0.03, -0.2)
+    assert (fn - 3.542) / 3.542 == pytest.approx(-0.0796, abs=5e-4)
+    assert zn == pytest.approx(0.0223, abs=5e-4)
+
+
+@pytest.mark.parametrize("alpha", [-0.3, 0.0])
+def test_bdf_alpha_dispersion_at_sample_period(small_dt_fit, alpha):
+    (f_ref, _), _ = small_dt_fit
+    t, x, _ = _released(0.03, alpha, 200)
+    f, zeta = _fit(t[5:], x[5:])  # skip the quickly damped higher modes
+    fn, zn = _principal_root(f_ref, 0.03, alpha)
+    assert (fn - f_ref) / f_ref < -0.02  # the shift is real (3.4 % at alpha -0.3, 5.5 % at 0) ...
+    assert (f - f_ref) / f_ref == pytest.approx((fn - f_ref) / f_ref, abs=0.005)  # ... and predicted
+    assert zeta == pytest.approx(zn, abs=0.005)
+    assert zn > 0.004
+
+
+def test_constant_input_settles_onto_equilibrium():
+    arm = ContinuumArm()  # recommended arm: gravity, Kelvin-Voigt damping, drag
+    ua, ub = np.array([0.02, -0.01, 0.0]), np.array([-0.005, 0.02, 0.01])
+    ramp = np.linspace(0, 1, 11)[:, None]
+    U = np.vstack([ua + ramp * (ub - ua), np.tile(ub, (400, 1))])  # 0.3 s ramp, 12 s hold
+    res = arm.simulate(U)
+    assert res.ok and res.converged.all() and np.all(res.residual <= arm.params.tol)
+    eq = arm.equilibrium(ub)
+    lay = arm.state_layout()
+    L = arm.params.length
+    np.testing.assert_allclose(lay.positions(res.x[-1]), lay.positions(eq.x), atol=1e-6 * L)
+    np.testing.assert_allclose(res.info["tension"][-1], eq.info["tension"], rtol=1e-5, atol=1e-6)
+    assert np.abs(res.x[-1, lay.field_index("q")]).max() < 1e-5  # at rest
+    # the motion was real: the tip travelled far from both equilibria on the way
+    assert np.abs(lay.tip_position(res.x) - lay.tip_position(eq.x)).max() > 0.05
+    # R orthonormal at every sample and point
+    Rs = lay.rotations(res.x)
+    defect = np.abs(np.einsum("...ji,...jl->...il", Rs, Rs) - np.eye(3)).max()
+    assert defect < 1e-12
+    # tendon length constraints l + beta = (L - u)(1 + c tau), tau >= 0, beta >= 0, at every
+    # sample; sample k + 1 is the implicit step under u[k] (held from t_k to t_{k+1})
+    c = arm.params.tendon_compliance
+    u_acting = np.vstack([U[:1], U[:-1]])
+    lhs = res.info["tendon_length"] + res.info["slack"]
+    rhs = (L - u_acting) * (1 + c * res.info["tension"])
+    np.testing.assert_allclose(lhs, rhs, rtol=0, atol=1e-3 * arm.params.tol)  # residual is in mm
+    assert np.all(res.info["tension"] >= 0) and np.all(res.info["slack"] >= 0)
+
+
+def test_first_sample_is_the_equilibrium_and_rest_is_a_fixed_point():
+    arm = ContinuumArm()
+    u = np.array([0.01, 0.0, -0.01])
+    res = arm.simulate(np.tile(u, (5, 1)))
+    eq = arm.equilibrium(u)
+    np.testing.assert_allclose(res.x[0], eq.x, atol=1e-12)
+    np.testing.assert_allclose(res.x[1:], np.tile(eq.x, (4, 1)), atol=1e-9)
+    assert (res.info["iterations"][1:] == 0).all()  # the rest state solves the step exactly
+
+
+def test_failed_step_is_flagged_and_nan_afterwards():
+    arm = ContinuumArm(ContinuumArmParams(input_mode="tension"))
+    U = np.zeros((6, 3))
+    U[2, 0] = 1e4  # curvature 1.5e4 /m: no shooting solution reachable
+    res = arm.simulate(U)
+    assert res.converged.tolist() == [True, True, True, False, False, False]
+    assert res.info["failed_at"] == 3
+    assert np.isfinite(res.x[:3]).all() and np.isnan(res.x[3:]).all()
+    assert not res.ok and not (res.residual[3] <= arm.params.tol)
