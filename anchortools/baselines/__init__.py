@@ -1,7 +1,26 @@
 """Baseline predictors for the benchmarks: Bruder et al.'s residual Koopman family and DMDc.
 
 Every model has the toolkit's predictor interface: hyper-parameters in ``__init__``,
-``fit(trajectories, ...) -> self``, ``step(x, u)`` and ``rollout(x0, u)``.
+``fit(trajectories, ...) -> self``, ``step(x, u)`` and ``rollout(x0, u)`` (NaN from the first
+non-finite step of a trajectory on).
+
+Example (Van der Pol as in Bruder, Bombara & Wood, IJRR 2025: template mu = 0.724, constant
+dummy input u = 1 that the template ignores)::
+
+    from fmu_models import VanDerPol, VanDerPolParams
+    from anchortools.features import HermiteLift
+    from anchortools.baselines import DirectEncodingKoopman, ResidualKoopman
+
+    template = VanDerPol(VanDerPolParams(mu=0.7243503618806217, input_gain=0.0))
+    prior = DirectEncodingKoopman(template.rhs_function(), template.param_vector(),
+                                  lift=HermiteLift(3), state_box=(-2.5, 2.5), input_box=(0, 1),
+                                  n_samples=10_000, random_state=0)
+    kc = ResidualKoopman(prior, mode="faithful").fit(train)        # train: Trajectories, u = 1
+    kc.gamma_, kc.prior_spectral_radius_, kc.summary()               # logged quantities
+    x_hat = kc.rollout(x0, u)            # K_c;  kc.prior_.rollout(...) K_p;  kc.data_model_ K_d
+
+``mode="paper_described"`` takes ``ridge`` (a value or a list searched with gamma) and
+``gamma_grid``; ``fit(train, validation=val)`` uses a separate validation set for gamma.
 """
 
 from .dmdc import DMDc
