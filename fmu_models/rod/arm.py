@@ -19,7 +19,7 @@ from .params import PARAM_NAMES, U_MAX, ContinuumArmParams
 __all__ = ["ContinuumArm", "RodSimulationResult"]
 
 _LOCK = threading.Lock()
-_MODELS: dict = {}  # structural key -> (RodModel, {"static", "step_full"}, is_compiled), per process
+_MODELS: dict = {}  # structural key -> (RodModel, {"static", "step_full", "step"}, is_compiled), per process
 
 
 def _model_for(params: ContinuumArmParams, use_compiled: bool):
@@ -27,13 +27,13 @@ def _model_for(params: ContinuumArmParams, use_compiled: bool):
     with _LOCK:
         if key not in _MODELS:
             model = RodModel(params)
-            funcs = [model.static, model.step_full]
+            funcs = [model.static, model.step_full, model.step]
             ok = False
             if use_compiled:
                 mode = params.input_mode[:4]
                 prefix = f"rod_{mode}_{params.scheme}_n{params.n_nodes}_s{params.n_substeps}"
                 funcs, ok = compiled(prefix, funcs)
-            _MODELS[key] = (model, dict(zip(("static", "step_full"), funcs)), ok)
+            _MODELS[key] = (model, dict(zip(("static", "step_full", "step"), funcs)), ok)
         return _MODELS[key]
 
 
@@ -114,13 +114,14 @@ class ContinuumArm(Plant):
         """CasADi Function ``step(sim_state, u, params) -> (sim_state_next, x, residual_norm)``.
 
         ``compiled=False`` gives the symbolic Function (code-generatable, self-contained: no
-        callbacks); ``compiled=True`` the loaded compiled library of the same Function
-        (``step_full``, whose first three outputs are the contract's), or the symbolic one if
-        no compiler exists. A step is valid only if ``residual_norm <= params.tol`` and x is
+        callbacks); ``compiled=True`` the same Function loaded from the compiled library, or
+        the symbolic one if no compiler exists. (``simulate`` runs the compiled
+        ``rod_step_full``, which also returns tendon tension/slack/length, the node states and
+        the Newton update count.) A step is valid only if ``residual_norm <= params.tol`` and x is
         finite. ``sim_state = [shooting unknowns, history y_h, last solution z]``; get an
         initial one from ``equilibrium(u, keep_state=True).info["sim_state"]``.
         """
-        return self._funcs["step_full"] if compiled else self._model.step
+        return self._funcs["step"] if compiled else self._model.step
 
     # ------------------------------------------------------------------ input checks
     def _check_u(self, u, what: str = "u") -> np.ndarray:
