@@ -28,6 +28,8 @@ Resumption
     with a different configuration refuses with a :class:`ValueError`. The final HDF5 files are
     assembled at the end, each written atomically, and ``.parts`` is removed afterwards (unless
     ``keep_parts``). A lock file ``DIR/.generate.lock`` stops two generations in one directory.
+    The configuration includes a fingerprint of the plant's source files, so a resumed run never
+    mixes data from two versions of the simulator.
 
 Exclusion
     An equilibrium whose solve did not converge (or gave a non-finite state, or raised a
@@ -346,6 +348,20 @@ def _jsonable(obj):
     return _stable_repr(obj)
 
 
+def _source_fingerprint(obj) -> str | None:
+    """SHA-256 (16 hex digits) of the Python sources next to the module defining ``type(obj)``:
+    a plant whose code changed is a different plant, even at the same version number."""
+    module = sys.modules.get(type(obj).__module__)
+    path = getattr(module, "__file__", None)
+    if not path:
+        return None
+    digest = hashlib.sha256()
+    for src in sorted(Path(path).parent.glob("*.py")):
+        digest.update(src.name.encode())
+        digest.update(src.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def _describe_plant(plant, factory) -> dict:
     info = {
         "name": str(getattr(plant, "name", type(plant).__name__)),
@@ -354,6 +370,7 @@ def _describe_plant(plant, factory) -> dict:
         "n_x": int(plant.n_x),
         "n_u": int(plant.n_u),
         "dt": float(plant.dt),
+        "source_sha256": _source_fingerprint(plant),
     }
     try:
         info["param_names"] = [str(n) for n in plant.param_names]

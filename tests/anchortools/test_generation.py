@@ -305,3 +305,18 @@ def test_small_generation_with_the_continuum_arm(tmp_path):
     assert ds.layout.n_x == 144 and list(ds.layout.fields) == ["p", "R", "n", "m", "q", "omega"]
     assert ds.metadata["plant"]["class"].endswith("ContinuumArm")
     assert a.counts["D2_dataset.h5"]["n_total"] == 40 and ds.train.n_steps == 30
+
+
+def test_refuses_to_resume_after_the_plant_code_changed(tmp_path, monkeypatch):
+    pkg = tmp_path / "src"
+    pkg.mkdir()
+    (pkg / "toy_copy.py").write_text((HERE / "_toy_plant.py").read_text())
+    monkeypatch.syspath_prepend(str(pkg))
+    spec = PlantSpec("toy_copy:ToyPlant")
+    generate_dataset(tmp_path / "d", TINY, plant_factory=spec, workers=1, seed=SEED, progress=False, keep_parts=True)
+    for name in FILES:
+        (tmp_path / "d" / name).unlink()
+    with open(pkg / "toy_copy.py", "a") as fh:
+        fh.write("\n# a change to the simulator\n")
+    with pytest.raises(ValueError, match="different parameters.*plant.source_sha256"):
+        generate_dataset(tmp_path / "d", TINY, plant_factory=spec, workers=1, seed=SEED, progress=False)
