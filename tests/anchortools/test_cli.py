@@ -1,0 +1,30 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from anchortools import load_predictor
+from anchortools.cli import main
+
+
+def test_demo_end_to_end(tmp_path):
+    """The README's main command on the quick preset: prints Table I, writes the results."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "anchortools", "demo", "--preset", "quick", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    for name in ("equilibrium_prior", "neural_prior", "residual", "hybrid", "neural_hybrid"):
+        assert name in proc.stdout
+        load_predictor(tmp_path / f"{name}.npz")
+    summary = json.loads((tmp_path / "results.json").read_text())
+    assert set(summary) >= {"dataset", "hyperparameters", "table1", "certificates", "timings"}
+    assert summary["table1"]["hybrid"]["completion_rate"] == 1.0
+
+
+def test_help_and_unknown_command(capsys):
+    assert main([]) == 2
+    with pytest.raises(SystemExit):
+        main(["frobnicate"])
+    assert "invalid choice" in capsys.readouterr().err

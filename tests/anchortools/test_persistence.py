@@ -1,0 +1,86 @@
+"""Round trips of every predictor, and refusal of corrupt, foreign and unsafe files."""
+
+import json
+import pickle
+
+import numpy as np
+import pytest
+
+from anchortools import PREDICTORS, FileFormatError, load_predictor, make_predictor
+from anchortools.features import HermiteLift, IdentityLift
+
+
+@pytest.mark.parametrize("name", list(PREDICTORS))
+def test_round_trip_is_bit_identical(name, linear_data, tmp_path):
+    equilibria, train = linear_data
+    extra = {"hidden_layer_sizes": (8, 8), "max_iter": 20} if name.startswith("neural") else {}
+    p = make_predictor(name, clip_x=6.0, **extra).fit(equilibria=equilibria, trajectories=train)
+    p.save(tmp_path / "m.npz")
+    q = load_predictor(tmp_path / "m.npz")
+    assert type(q) is type(p) and q.get_params()["clip_x"] == 6.0
+    x0, u = train.x[:, 0], train.u[:, :30]
+    assert np.array_equal(q.rollout(x0, u), p.rollout(x0, u))
+    assert q.certificate().to_dict() == p.certificate().to_dict()
+
+
+def test_round_trip_with_composite_lift(linear_data, tmp_path):
+    equilibria, train = linear_data
+    lift = HermiteLift(2, columns=[0, 1, 2]) + IdentityLift()
+    p = make_predictor("hybrid", lift_z=lift).fit(equilibria=equilibria, trajectories=train)
+    p.save(tmp_path / "h.npz")
+    q = load_predictor(tmp_path / "h.npz")
+    assert np.array_equal(q.step(train.x[:, 0], train.u[:, 0]), p.step(train.x[:, 0], train.u[:, 0]))
+
+
+@pytest.fixture
+def saved(linear_data, tmp_path):
+    equilibria, train = linear_data
+    path = tmp_path / "good.npz"
+    make_predictor("hybrid").fit(equilibria=equilibria, trajectories=train).save(path)
+    return path
+
+
+def _rewrite(path, out, mutate_header=None, drop=None, replace=None):
+    with np.load(path, allow_pickle=False) as data:
+        contents = {k: data[k] for k in data.files}
+    header = json.loads(contents["__header__"].tobytes())
+    if mutate_header:
+        mutate_header(header)
+    contents["__header__"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+    if drop:
+        contents.pop(drop)
+    contents.update(replace or {})
+    np.savez(out, **contents)
+    return out
+
+
+def test_corrupt_truncated_foreign_and_unsafe_files(saved, tmp_path):
+    cases = {}
+    (tmp_path / "random.npz").write_bytes(np.random.default_rng(0).bytes(500))
+    cases["random.npz"] = "not a readable"
+    (tmp_path / "truncated.npz").write_bytes(saved.read_bytes()[: saved.stat().st_size // 2])
+    cases["truncated.npz"] = "not a readable"
+    np.savez(tmp_path / "foreign.npz", a=np.zeros(3))
+    cases["foreign.npz"] = "no __header__"
+    with open(tmp_path / "pickled.npz", "wb") as fh:  # a pickle payload must never be loaded
+        np.savez(fh, __header__=np.array([{"format": "x"}], dtype=object))
+    cases["pickled.npz"] = "not a readable"
+    (tmp_path / "plain.pkl").write_bytes(pickle.dumps({"kind": "hybrid"}))
+    cases["plain.pkl"] = "not a readable"
+    _rewrite(saved, tmp_path / "version.npz", lambda h: h.update(format_version=99))
+    cases["version.npz"] = "version 99"
+    _rewrite(saved, tmp_path / "format.npz", lambda h: h.update(format="something.else"))
+    cases["format.npz"] = "foreign file"
+    _rewrite(saved, tmp_path / "kind.npz", lambda h: h.update(kind="transformer"))
+    cases["kind.npz"] = "unknown predictor kind"
+    _rewrite(saved, tmp_path / "missing.npz", drop="residual/coef")
+    cases["missing.npz"] = "'residual/coef' is missing"
+    _rewrite(saved, tmp_path / "shape.npz", replace={"prior/coef": np.zeros((5, 5))})
+    cases["shape.npz"] = "wrong shape"
+    _rewrite(saved, tmp_path / "param.npz", lambda h: h["params"].update(beta=7.0))
+    cases["param.npz"] = "beta"
+    for name, match in cases.items():
+        with pytest.raises(FileFormatError, match=match):
+            load_predictor(tmp_path / name)
+    with pytest.raises(FileNotFoundError):
+        load_predictor(tmp_path / "absent.npz")

@@ -1,0 +1,31 @@
+import numpy as np
+import pytest
+
+from anchortools import Trajectories, make_predictor
+from anchortools.selection import one_step_rmse, select_hyperparameters
+
+
+def test_one_step_rmse_is_zero_for_an_exact_model(linear_data):
+    equilibria, train = linear_data
+    p = make_predictor("hybrid", lambda_p=1e-10, lambda_r=1e-10).fit(equilibria=equilibria, trajectories=train)
+    assert one_step_rmse(p, train) < 1e-9
+
+
+def test_selection_prefers_the_unbiased_penalty_and_ignores_test_data(linear_data):
+    equilibria, train = linear_data
+    fit, val = train.split([0.75, 0.25], seed=0)
+    result = select_hyperparameters(
+        "hybrid", {"lambda_r": [1e-8, 1e3]}, equilibria=equilibria, train=fit, validation=val, fixed={"beta": 0.5}
+    )
+    assert result.best_params == {"beta": 0.5, "lambda_r": 1e-8}
+    assert [row[0]["lambda_r"] for row in result.table] == [1e-8, 1e3]
+    assert result.table[0][1] < result.table[1][1]
+    assert result.to_dict()["best_params"]["lambda_r"] == 1e-8
+
+
+def test_selection_errors(linear_data):
+    equilibria, train = linear_data
+    with pytest.raises(ValueError, match="grid is empty"):
+        select_hyperparameters("hybrid", {}, equilibria=equilibria, train=train, validation=train)
+    with pytest.raises(ValueError, match="no parameter"):
+        select_hyperparameters("hybrid", {"gamma": [1]}, equilibria=equilibria, train=train, validation=train)

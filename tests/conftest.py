@@ -1,0 +1,49 @@
+"""Shared fixtures: a stable linear plant with known equilibria and dynamics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from anchortools import Equilibria, Trajectories
+
+
+@dataclass
+class LinearPlant:
+    """x+ = A x + B u with spectral radius 0.8; its equilibria are x_eq = (I - A)^-1 B u."""
+
+    A: np.ndarray
+    B: np.ndarray
+
+    @property
+    def M(self):
+        return np.linalg.solve(np.eye(self.A.shape[0]) - self.A, self.B)
+
+    def simulate(self, x0, u):
+        """States x_0 .. x_T for inputs u (n, T, n_u): (n, T + 1, n_x)."""
+        xs = [x0]
+        for k in range(u.shape[1]):
+            xs.append(xs[-1] @ self.A.T + u[:, k] @ self.B.T)
+        return np.stack(xs, axis=1)
+
+
+@pytest.fixture(scope="session")
+def linear_plant():
+    rng = np.random.default_rng(42)
+    n_x, n_u = 6, 2
+    A = rng.normal(size=(n_x, n_x))
+    A *= 0.8 / np.max(np.abs(np.linalg.eigvals(A)))
+    return LinearPlant(A, rng.normal(size=(n_x, n_u)))
+
+
+@pytest.fixture(scope="session")
+def linear_data(linear_plant):
+    """(equilibria, training trajectories) of the linear plant."""
+    rng = np.random.default_rng(7)
+    u_eq = rng.uniform(-1, 1, size=(200, 2))
+    equilibria = Equilibria(u_eq, u_eq @ linear_plant.M.T)
+    u = rng.uniform(-1, 1, size=(8, 60, 2))
+    x = linear_plant.simulate(rng.normal(size=(8, 6)), u[:, :-1])
+    return equilibria, Trajectories(x, u, dt=0.1)
