@@ -1,0 +1,92 @@
+"""Benchmark of the continuum-arm simulator (one process, one core).
+
+Prints the median wall time of a static solve (seeded from the exact no-gravity solution,
+random inputs over the box), of one dynamic sample step (dt = 0.03 s, Eq.-16-like training
+waveforms), and the real-time factor RTF = dt / (time per sample); goal RTF >= 10.
+
+    /work/venv/bin/python benchmarks/bench_rod.py [--trajectories 5] [--statics 200]
+        [--n-nodes 21] [--compile/--no-compile] [--threads-check]
+
+Pin to one core with ``taskset -c 0`` for a clean figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from fmu_models import ContinuumArm, ContinuumArmParams
+
+
+def waveform(rng, T, dt, amp=(0.005, 0.025), freq=(0.2, 1.5)):
+    """Ramped, saturated sum-of-sines commands (T, 3) in the spirit of the paper's Eq. 16."""
+    t = np.arange(T) * dt
+    ramp = np.minimum(1.0, t / 0.5)
+    a = rng.uniform(*amp, 3)
+    f = rng.uniform(*freq, 3)
+    ph = rng.uniform(0, 2 * np.pi, 3)
+    u = ramp[:, None] * a * np.sin(2 * np.pi * f * t[:, None] + ph)
+    return np.clip(u, -0.025, 0.025)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trajectories", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--statics", type=int, default=200)
+    ap.add_argument("--n-nodes", type=int, default=21)
+    ap.add_argument("--no-compile", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    t0 = time.perf_counter()
+    arm = ContinuumArm(ContinuumArmParams(n_nodes=args.n_nodes), compile=not args.no_compile)
+    t_init = time.perf_counter() - t0
+    rng = np.random.default_rng(args.seed)
+    print(f"continuum arm: n_nodes={arm.params.n_nodes} scheme={arm.params.scheme} compiled={arm.is_compiled} "
+          f"(set-up incl. codegen/cache load {t_init:.2f} s)")
+
+    # statics
+    U = rng.uniform(-0.025, 0.025, (args.statics, 3))
+    times, its, ok = [], [], 0
+    for u in U:
+        t = time.perf_counter()
+        eq = arm.equilibrium(u)
+        times.append(time.perf_counter() - t)
+        its.append(eq.info["iterations"])
+        ok += eq.converged
+    print(f"static solve: median {1e3 * np.median(times):.3f} ms (mean {1e3 * np.mean(times):.3f} ms, "
+          f"max {1e3 * np.max(times):.1f} ms), median Newton updates {np.median(its):.0f}, "
+          f"converged {ok}/{len(U)}")
+
+    # dynamics
+    step_times, iters, retried, failed = [], [], 0, 0
+    for _ in range(args.trajectories):
+        u_seq = waveform(rng, args.steps, arm.dt)
+        S = arm.equilibrium(u_seq[0], keep_state=True).info["sim_state"]
+        step = arm._funcs["step_full"]
+        p = arm.param_vector()
+        for k in range(args.steps - 1):
+            t = time.perf_counter()
+            out = step(S, u_seq[k], p)
+            step_times.append(time.perf_counter() - t)
+            S = np.asarray(out[0]).ravel()
+            iters.append(int(out[5]))
+            if not float(out[2]) <= arm.params.tol:
+                failed += 1
+                break
+        t = time.perf_counter()
+        res = arm.simulate(u_seq)
+        el = time.perf_counter() - t
+        retried += int(res.info["retried"].sum())
+        print(f"  simulate({args.steps} samples): {el:.3f} s wall, ok={res.ok}, retried steps {int(res.info['retried'].sum())}")
+    med = float(np.median(step_times))
+    print(f"dynamic sample step (dt = {arm.dt} s): median {1e3 * med:.3f} ms (mean {1e3 * np.mean(step_times):.3f} ms), "
+          f"mean Newton updates {np.mean(iters):.2f}, direct-solve failures {failed}")
+    print(f"real-time factor: {arm.dt / med:.1f} (median step), {arm.dt / np.mean(step_times):.1f} (mean step); goal >= 10")
+
+
+if __name__ == "__main__":
+    main()
