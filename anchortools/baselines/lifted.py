@@ -12,7 +12,9 @@ import numpy as np
 from sklearn.base import BaseEstimator, clone
 from sklearn.utils.validation import check_is_fitted
 
+from .._validation import check_array
 from ..features import HermiteLift, Lift, make_lift
+from ..rollouts import rollout_map
 
 __all__ = ["LiftedLinearPredictor", "fit_state_lift", "spectral_radius"]
 
@@ -66,11 +68,12 @@ class LiftedLinearPredictor(BaseEstimator):
         self._check_fitted()
         return self.koopman_.shape[0]
 
-    def _check_xu(self, x, u, owner):
-        x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float)
-        if x.ndim != 2 or x.shape[1] != self.n_x_:
-            raise ValueError(f"{owner}: x must have shape (n, {self.n_x_}), got {x.shape}")
+    def _check_xu(self, x, u, what):
+        owner = f"{type(self).__name__}.{what}"
+        x = check_array(f"{owner}: x", x, (self.n_x_,), ndim=(2,) if what == "rollout" else (1, 2))
+        u = check_array(f"{owner}: u", u, (self.n_u_,), ndim=(x.ndim + (what == "rollout"),))
+        if u.shape[0] != x.shape[0] and x.ndim == 2:
+            raise ValueError(f"{owner}: x has {x.shape[0]} rows but u has {u.shape[0]}")
         return x, u
 
     # ------------------------------------------------------------------ prediction
@@ -79,23 +82,18 @@ class LiftedLinearPredictor(BaseEstimator):
 
         Parameters
         ----------
-        x : array (n, n_x)
+        x : array (n, n_x) or (n_x,)
             States, physical units.
-        u : array (n, n_u)
+        u : array (n, n_u) or (n_u,)
             Inputs held over the step.
 
         Returns
         -------
-        array (n, n_x): predicted next states (NaN/inf where the lift overflows).
+        array of the shape of ``x``: predicted next states (inf/NaN where the lift overflows).
         """
         self._check_fitted()
-        name = f"{type(self).__name__}.step"
-        x, u = self._check_xu(x, u, name)
-        if u.shape != (x.shape[0], self.n_u_):
-            raise ValueError(f"{name}: u must have shape ({x.shape[0]}, {self.n_u_}), got {u.shape}")
-        if not (np.isfinite(x).all() and np.isfinite(u).all()):
-            raise ValueError(f"{name}: x and u must be finite (got NaN or infinity)")
-        return self._step_unchecked(x, u)
+        x, u = self._check_xu(x, u, "step")
+        return self._step_unchecked(np.atleast_2d(x), np.atleast_2d(u)).reshape(x.shape)
 
     def _step_unchecked(self, x, u):
         with np.errstate(all="ignore"):
@@ -118,25 +116,5 @@ class LiftedLinearPredictor(BaseEstimator):
             trajectory's prediction is non-finite, all its entries are NaN.
         """
         self._check_fitted()
-        name = f"{type(self).__name__}.rollout"
-        x0, u = self._check_xu(x0, u, name)
-        if u.ndim != 3 or u.shape[0] != x0.shape[0] or u.shape[2] != self.n_u_:
-            raise ValueError(f"{name}: u must have shape ({x0.shape[0]}, T, {self.n_u_}), got {u.shape}")
-        if not (np.isfinite(x0).all() and np.isfinite(u).all()):
-            raise ValueError(f"{name}: x0 and u must be finite (got NaN or infinity)")
-        n, T = u.shape[:2]
-        out = np.full((n, T + 1, self.n_x_), np.nan)
-        out[:, 0] = x0
-        alive = np.ones(n, dtype=bool)
-        x = x0.copy()
-        for k in range(T):
-            if not alive.any():
-                break
-            with np.errstate(all="ignore"):
-                nxt = self._step_unchecked(x[alive], u[alive, k])
-            ok = np.isfinite(nxt).all(axis=1)
-            idx = np.flatnonzero(alive)
-            out[idx[ok], k + 1] = nxt[ok]
-            alive[idx[~ok]] = False
-            x = out[:, k + 1]
-        return out
+        x0, u = self._check_xu(x0, u, "rollout")
+        return rollout_map(self._step_unchecked, x0, u)

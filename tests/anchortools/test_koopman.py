@@ -288,16 +288,19 @@ def test_bad_input_errors():
         with pytest.raises(NotFittedError):
             model.step(np.zeros((1, 2)), np.zeros((1, 1)))
     model = EDMDKoopman().fit(data)
-    with pytest.raises(ValueError, match=r"u must have shape \(2, T, 1\)"):
+    with pytest.raises(ValueError, match="x has 2 rows but u has 3"):
         model.rollout(np.zeros((2, 2)), np.zeros((3, 5, 1)))
-    with pytest.raises(ValueError, match=r"x must have shape \(n, 2\)"):
+    with pytest.raises(ValueError, match=r"x: expected trailing shape \(2,\)"):
         model.rollout(np.zeros((2, 3)), np.zeros((2, 5, 1)))
-    with pytest.raises(ValueError, match=r"u must have shape \(1, 1\)"):
+    with pytest.raises(ValueError, match=r"u: expected trailing shape \(1,\)"):
         model.step(np.zeros((1, 2)), np.zeros((1, 2)))
-    with pytest.raises(ValueError, match="must be finite"):
+    with pytest.raises(ValueError, match="NaN or infinity"):
         model.rollout(np.array([[np.nan, 0.0]]), np.zeros((1, 5, 1)))
-    with pytest.raises(ValueError, match="must be finite"):
+    with pytest.raises(ValueError, match="NaN or infinity"):
         model.step(np.zeros((1, 2)), np.array([[np.inf]]))
+    with pytest.raises(ValueError, match="expected 3 dimensions"):
+        model.rollout(np.zeros((2, 2)), np.zeros((2, 1)))
+    np.testing.assert_allclose(model.step(np.ones(2), np.ones(1)), model.step(np.ones((1, 2)), np.ones((1, 1)))[0])
     x = data.x.copy()
     x[0, 3, 0] = np.nan  # Trajectories drops (and counts) the trajectory; the fit still works
     assert EDMDKoopman().fit(Trajectories(x, data.u, DT)).n_pairs_ == 3 * 100
