@@ -146,7 +146,7 @@ def _elastica(alpha):
             th = th0 - t * t
             return 2 * t * num(th) / np.sqrt(np.sin(th0) - np.sin(th))
 
-        return quad(f, 0, np.sqrt(th0), epsabs=1e-14, epsrel=1e-13, limit=200)[0]
+        return quad(f, 0, np.sqrt(th0), epsabs=1e-12, epsrel=1e-10, limit=200)[0]
 
     th0 = brentq(lambda t: integral(t, lambda th: 1.0) - np.sqrt(2 * alpha), 1e-6, np.pi / 2 - 1e-3, xtol=1e-15)
     axial = np.sqrt(2 * np.sin(th0) / alpha)
