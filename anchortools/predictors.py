@@ -201,19 +201,23 @@ class AnchoredPredictor(BaseEstimator):
     def _clip_x(self, xs):
         return xs if self.clip_x is None else np.clip(xs, -self.clip_x, self.clip_x)
 
-    def _anchor(self, xs, us):
-        """x_bar = (1 - beta) x + beta P(u) (Eq. 2); the identity without an anchor."""
+    def _anchor(self, xs, us, prior_values=None):
+        """x_bar = (1 - beta) x + beta P(u) (Eq. 2); the identity without an anchor.
+        ``prior_values`` are P(us) when already known."""
         if not self._prior:
             return xs
-        b = self._beta
-        return (1.0 - b) * xs + b * self.prior_.predict(us)
+        pu = self.prior_.predict(us) if prior_values is None else prior_values
+        return (1.0 - self._beta) * xs + self._beta * pu
 
-    def step_normalized(self, xs, us) -> np.ndarray:
-        """One step in normalised coordinates: xs (m, n_x), us (m, n_u) -> (m, n_x)."""
-        xbar = self._anchor(xs, us)
+    def _update(self, xs, us, prior_values=None):
+        xbar = self._anchor(xs, us, prior_values)
         if self.residual_ is not None:
             xbar = xbar + self.residual_.predict(np.hstack([xbar, us]))
         return self._clip_x(xbar)
+
+    def step_normalized(self, xs, us) -> np.ndarray:
+        """One step in normalised coordinates: xs (m, n_x), us (m, n_u) -> (m, n_x)."""
+        return self._update(xs, us)
 
     # ------------------------------------------------------------------ public prediction API
     def _check_inputs(self, x, u, what):
@@ -235,7 +239,15 @@ class AnchoredPredictor(BaseEstimator):
 
     def rollout_normalized(self, xs0, us) -> np.ndarray:
         """Rollout in normalised coordinates: xs0 (n, n_x), us (n, T, n_u) -> (n, T + 1, n_x)."""
-        return rollout_map(self.step_normalized, self._clip_x(xs0), us)
+        if not self._prior:
+            return rollout_map(self._update, self._clip_x(xs0), us)
+        # P(u) does not depend on the state: evaluate it for the whole input sequence at once
+        # and carry it beside u through the loop.
+        n_u = us.shape[2]
+        pu = self.prior_.predict(us.reshape(-1, n_u)).reshape(us.shape[:2] + (-1,))
+        return rollout_map(
+            lambda x, a: self._update(x, a[:, :n_u], a[:, n_u:]), self._clip_x(xs0), np.concatenate([us, pu], axis=2)
+        )
 
     def rollout(self, x0, u) -> np.ndarray:
         """Open-loop rollout in physical units.
