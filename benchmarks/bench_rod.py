@@ -62,7 +62,7 @@ def main(argv=None):
           f"converged {ok}/{len(U)}")
 
     # dynamics
-    step_times, iters, retried, failed = [], [], 0, 0
+    step_times, iters, jacs, retried, failed = [], [], [], 0, 0
     for _ in range(args.trajectories):
         u_seq = waveform(rng, args.steps, arm.dt)
         S = arm.equilibrium(u_seq[0], keep_state=True).info["sim_state"]
@@ -74,6 +74,7 @@ def main(argv=None):
             step_times.append(time.perf_counter() - t)
             S = np.asarray(out[0]).ravel()
             iters.append(int(out[5]))
+            jacs.append(int(out[6]))
             if not float(out[2]) <= arm.params.tol:
                 failed += 1
                 break
@@ -84,7 +85,7 @@ def main(argv=None):
         print(f"  simulate({args.steps} samples): {el:.3f} s wall, ok={res.ok}, retried steps {int(res.info['retried'].sum())}")
     med = float(np.median(step_times))
     print(f"dynamic sample step (dt = {arm.dt} s): median {1e3 * med:.3f} ms (mean {1e3 * np.mean(step_times):.3f} ms), "
-          f"mean Newton updates {np.mean(iters):.2f}, direct-solve failures {failed}")
+          f"mean solver levels {np.mean(iters):.2f}, mean fresh Jacobians {np.mean(jacs):.2f}, direct-solve failures {failed}")
     print(f"real-time factor: {arm.dt / med:.1f} (median step), {arm.dt / np.mean(step_times):.1f} (mean step); goal >= 10")
 
 

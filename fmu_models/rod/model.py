@@ -35,8 +35,12 @@ Statics is the same ODE with c0 = 0, zero history and q = omega = 0.
 
 Shooting
 --------
-Newton with a forward-difference Jacobian (relative increment 1e-7, as Till), written as
-nested conditional CasADi Functions so the generated C stops once converged. Unknowns G = [n_b(0) (N), u(0) (1/m), gamma (3)] (gamma only in displacement mode). Tendon
+Newton-chord iterations with a forward-difference Jacobian (relative increment 1e-7, as
+Till) that is reused across iterations and time steps while it contracts well, and a line
+search when fresh; written as nested conditional CasADi Functions so the generated C stops
+once converged (see :meth:`RodModel._newton`).
+
+Unknowns G = [n_b(0) (N), u(0) (1/m), gamma (3)] (gamma only in displacement mode). Tendon
 tension and slack from one unknown each: tau = pos(gamma) N, beta = pos(-gamma) mm with
 pos(x) = (x + sqrt(x^2 + eps^2)) / 2 (eps = ``slack_smoothing``). That is Till's linear split
 (unit slope on either side, which plain Newton needs; the squared split has zero slope at
@@ -154,12 +158,14 @@ class RodModel:
     -------------------------------------------------------------------------------------
     static : (G0[n_g], u[3], p[31]) -> (G[n_g], x[144], res, aux[9], Y[27 x n], H[n_h], iters)
         Static Newton solve from the guess G0. ``aux`` = [tau (N), beta (m), l(L) (m)].
-    step_full : (sim_state[n_s], u[3], p[31]) -> (sim_state_next, x[144], res, aux[9], Y, iters)
+    step_full : (sim_state[n_s], u[3], p[31]) -> (sim_state_next, x[144], res, aux[9], Y, iters, jacobians)
         One sample period (n_substeps implicit BDF-alpha steps). ``res`` is the largest scaled
-        residual inf-norm over the sub-steps (+inf if NaN), ``iters`` the total Newton updates.
+        residual inf-norm over the sub-steps (+inf if NaN), ``iters`` the solver levels used
+        (chord or Newton steps and Jacobian refreshes), ``jacobians`` the fresh Jacobians.
     step : (sim_state, u, p) -> (sim_state_next, x[144], residual_norm), the plant contract.
 
-    ``sim_state = [G (n_g), H_h (n_h, history y_h), H_prev (n_h, last solution z)]``.
+    ``sim_state = [G (n_g), J (n_g^2, last shooting Jacobian, column-major; zeros = none),
+    H_h (n_h, history y_h), H_prev (n_h, last solution z)]``.
     """
 
     def __init__(self, params: ContinuumArmParams):
@@ -169,7 +175,7 @@ class RodModel:
         self.n_g = 6 if self.tension_mode else 9
         self.n_stage = 4 if params.scheme == "rk4" else 1
         self.n_h = N_Z * self.n_stage * (self.n - 1) + N_Z
-        self.n_sim = self.n_g + 2 * self.n_h
+        self.n_sim = self.n_g + self.n_g**2 + 2 * self.n_h
         self.out_nodes = [k * (self.n - 1) // 5 for k in range(6)]
         self.eps = params.slack_smoothing
         self._rhs = {dyn: self._build_rhs(dyn) for dyn in (False, True)}
@@ -359,29 +365,37 @@ class RodModel:
         return ca.if_else(ca.norm_2(r) < 1e300, ca.norm_2(r), ca.inf)
 
     def _newton(self, name, resid):
-        """Newton with a forward-difference Jacobian and a backtracking line search on |r|_2,
-        written as nested conditional Functions so the generated C stops evaluating once the
-        residual inf-norm is below ``tol`` (no loops or callbacks: plain C, FMU-ready).
+        """Newton-chord solver as nested conditional Functions (plain C when generated: no
+        loops, no callbacks; the C stops evaluating once converged).
 
-        resid : Function (G, A) -> r. Returns a Function (G0, A) -> (G, n_updates).
-        Line search: step lengths 1, 1/2, ..., 2^-10, first one with an Armijo decrease of
-        |r|_2 (NaN counts as no decrease); the last one is taken regardless so the iteration can
-        leave a local minimum of |r|_2. Typical warm-started steps take full steps only.
+        resid : Function (G, A) -> r (n_g). Returns a Function
+        ``(G0, J0, A) -> (G, n_levels, J, n_jacobians)``.
+
+        Each level first checks ``|r|_inf < tol``. Otherwise:
+
+        * with a Jacobian J that is *stale* (from an earlier iterate, or ``J0`` from the
+          previous time step) it tries the chord step ``G - J^{-1} r`` and keeps it if |r|_2
+          drops by 4x; if not, it evaluates a fresh forward-difference Jacobian at G (relative
+          increment 1e-7) and goes on;
+        * with a *fresh* J it takes the Newton step with a backtracking line search on |r|_2
+          (lengths 1, 1/2, ..., 2^-10, Armijo; NaN is no decrease; the last length is taken
+          regardless, to leave local minima of |r|_2).
+
+        A zero ``J0`` makes the first chord step NaN, i.e. forces a fresh Jacobian. Reusing J
+        across iterations and time steps cuts the cost of a warm-started dynamic step from
+        about 2 Jacobians (18 shooting sweeps) to a few sweeps when the motion is smooth.
         """
         ng, na = self.n_g, resid.size1_in(1)
-        sym = lambda n, k=1: ca.MX.sym(n, k)  # noqa: E731
-        # Jacobian and Newton direction
+        sym = lambda n, r=1, c=1: ca.MX.sym(n, r, c)  # noqa: E731
         G, A, r = sym("G", ng), sym("A", na), sym("r", ng)
         hcol = FD_STEP * (1 + ca.fabs(G))
         Rp = resid.map(ng)(ca.repmat(G, 1, ng) + ca.diag(hcol), A)
-        J = (Rp - ca.repmat(r, 1, ng)) / ca.repmat(hcol.T, ng, 1)
+        jac = ca.Function(f"{name}_jac", [G, r, A], [(Rp - ca.repmat(r, 1, ng)) / ca.repmat(hcol.T, ng, 1)])
         Js, rs = ca.SX.sym("J", ng, ng), ca.SX.sym("r", ng)
-        lin = ca.Function(f"{name}_lin", [Js, rs], [ca.solve(Js, rs)])
-        direction = ca.Function(f"{name}_dir", [G, r, A], [-lin(J, r)])
+        lin = ca.Function(f"{name}_lin", [Js, rs], [-ca.solve(Js, rs)])
         # line search chain
-        n_ls = 11
         ls = None
-        for j in reversed(range(n_ls)):
+        for j in reversed(range(11)):
             G, d, nr, A = sym("G", ng), sym("d", ng), sym("nr"), sym("A", na)
             lam = 0.5**j
             Gt = G + lam * d
@@ -395,22 +409,37 @@ class RodModel:
             branch = ca.Function.if_else(f"{name}_lsbr{j}", accept, reject)
             ok = self._safe_norm2(rt) < (1 - 1e-4 * lam) * nr
             ls = ca.Function(f"{name}_ls{j}", [G, d, nr, A], list(branch(ok, Gt, rt, G, d, nr, A)))
-        # Newton levels, innermost first
+        # levels, innermost first; signature (G, r, J, fresh, A) -> (G, level, J, n_jac)
         tol = self.params.tol
         K = self.params.max_iter
         level = None
         for k in reversed(range(K + 1)):
-            G, r, A = sym("G", ng), sym("r", ng), sym("A", na)
+            G, r, J, fr, A = sym("G", ng), sym("r", ng), sym("J", ng, ng), sym("fresh"), sym("A", na)
+            args = [G, r, J, A]
             if k == K:
-                level = ca.Function(f"{name}_{k}", [G, r, A], [G, ca.MX(k)])
+                level = ca.Function(f"{name}_{k}", [G, r, J, fr, A], [G, ca.MX(k), J, ca.MX(0)])
                 continue
-            stop = ca.Function(f"{name}_stop{k}", [G, r, A], [G, ca.MX(k)])
-            G1, r1 = ls(G, direction(G, r, A), self._safe_norm2(r), A)
-            go = ca.Function(f"{name}_go{k}", [G, r, A], list(level(G1, r1, A)))
-            branch = ca.Function.if_else(f"{name}_br{k}", stop, go)
-            level = ca.Function(f"{name}_{k}", [G, r, A], list(branch(self._safe_norm(r) < tol, G, r, A)))
-        G, A = sym("G", ng), sym("A", na)
-        return ca.Function(name, [G, A], list(level(G, resid(G, A), A)))
+            stop = ca.Function(f"{name}_stop{k}", args, [G, ca.MX(k), J, ca.MX(0)])
+            # fresh Jacobian: damped Newton step
+            G1, r1 = ls(G, lin(J, r), self._safe_norm2(r), A)
+            newton = ca.Function(f"{name}_newton{k}", args, list(level(G1, r1, J, 0, A)))
+            # stale Jacobian: chord step, or refresh
+            Gt = G + lin(J, r)
+            rt = resid(Gt, A)
+            Gt_, rt_ = sym("Gt", ng), sym("rt", ng)
+            keep = ca.Function(f"{name}_keep{k}", [Gt_, rt_, G, r, J, A], list(level(Gt_, rt_, J, 0, A)))
+            Gk, itk, Jk, njk = level(G, r, jac(G, r, A), 1, A)
+            refresh = ca.Function(f"{name}_refresh{k}", [Gt_, rt_, G, r, J, A], [Gk, itk, Jk, njk + 1])
+            chord_br = ca.Function.if_else(f"{name}_chordbr{k}", keep, refresh)
+            contracts = self._safe_norm2(rt) < 0.25 * self._safe_norm2(r)
+            chord = ca.Function(f"{name}_chord{k}", args, list(chord_br(contracts, Gt, rt, G, r, J, A)))
+            go = ca.Function.if_else(f"{name}_gobr{k}", newton, chord)
+            go_f = ca.Function(f"{name}_go{k}", [G, r, J, fr, A], list(go(fr, G, r, J, A)))
+            stop_f = ca.Function(f"{name}_stopf{k}", [G, r, J, fr, A], list(stop(G, r, J, A)))
+            br = ca.Function.if_else(f"{name}_br{k}", stop_f, go_f)
+            level = ca.Function(f"{name}_{k}", [G, r, J, fr, A], list(br(self._safe_norm(r) < tol, G, r, J, fr, A)))
+        G, J, A = sym("G", ng), sym("J", ng, ng), sym("A", na)
+        return ca.Function(name, [G, J, A], list(level(G, resid(G, A), J, 0, A)))
 
     def _build_static(self):
         n, ng = self.n, self.n_g
@@ -421,7 +450,7 @@ class RodModel:
         resid = ca.Function("rod_static_residual", [G, A], [res])
         solver = self._newton("rod_static_newton", resid)
         G0 = ca.MX.sym("G0", ng)
-        Gs, iters = solver(G0, A)
+        Gs, iters, _, _ = solver(G0, ca.MX.zeros(ng, ng), A)
         res, Y, Z, aux, dc = self._shoot(Gs, U, P, H, 0, False)
         x = self._outputs(Y, H, dc)
         return ca.Function(
@@ -441,25 +470,27 @@ class RodModel:
         solver = self._newton("rod_step_newton", resid)
 
         S = ca.MX.sym("sim_state", self.n_sim)
-        Gk, hh, zprev = S[:ng], S[ng : ng + nh], S[ng + nh :]
+        nj = ng * ng
+        Gk, Jk = S[:ng], ca.reshape(S[ng : ng + nj], ng, ng)
+        hh, zprev = S[ng + nj : ng + nj + nh], S[ng + nj + nh :]
         h = _pget(P, "dt") / self.params.n_substeps
         c0, c1, c2, d1 = bdf_coefficients(h, _pget(P, "alpha"))
-        worst, total = ca.MX(0), ca.MX(0)
+        worst, total, njac = ca.MX(0), ca.MX(0), ca.MX(0)
         for _ in range(self.params.n_substeps):
-            Gk, it = solver(Gk, ca.vertcat(U, P, hh, c0))
+            Gk, it, Jk, nji = solver(Gk, Jk, ca.vertcat(U, P, hh, c0))
             res, Y, Z, aux, dc = self._shoot(Gk, U, P, hh, c0, True)
             x = self._outputs(Y, hh, dc)
             e = self._safe_norm(res)
             worst = ca.if_else(e > worst, e, worst)
-            total = total + it
+            total, njac = total + it, njac + nji
             hh, zprev = (c1 + c0 * d1) * Z + c2 * zprev + d1 * hh, Z
-        S_next = ca.vertcat(Gk, hh, zprev)
+        S_next = ca.vertcat(Gk, ca.vec(Jk), hh, zprev)
         return ca.Function(
             "rod_step_full",
             [S, U, P],
-            [S_next, x, worst, aux, Y, total],
+            [S_next, x, worst, aux, Y, total, njac],
             ["sim_state", "u", "params"],
-            ["sim_state_next", "x", "residual_norm", "aux", "Y", "iters"],
+            ["sim_state_next", "x", "residual_norm", "aux", "Y", "iters", "jacobians"],
         )
 
     # ------------------------------------------------------------------ helpers for Python
@@ -472,4 +503,4 @@ class RodModel:
         G = np.asarray(G, dtype=float).reshape(-1)
         if H.shape != (self.n_h,) or G.shape != (self.n_g,):
             raise ValueError(f"initial_sim_state: expected G ({self.n_g},) and H ({self.n_h},), got {G.shape}, {H.shape}")
-        return np.concatenate([G, (c1 + c2) * H, H])
+        return np.concatenate([G, np.zeros(self.n_g**2), (c1 + c2) * H, H])

@@ -68,11 +68,26 @@ def test_uncompiled_arm_gives_the_same_equilibrium(arm):
 
 def test_nan_state_reports_infinite_residual(arm):
     # fast-Newton-style solvers can return NaN "successfully": the step must say so
+    ng = arm._model.n_g
     S = arm.equilibrium([0.0, 0.0, 0.0], keep_state=True).info["sim_state"].copy()
-    S[arm._model.n_g + 5] = np.nan
+    S[ng + ng * ng + 5] = np.nan  # a NaN in the BDF-alpha history
     for f in (arm.step_function(), arm.step_function(compiled=True)):
         r = float(np.asarray(f(S, [0.0, 0.0, 0.0], arm.param_vector())[2]).item())
         assert r == np.inf
+
+
+def test_stored_jacobian_is_only_a_warm_start(arm):
+    ng = arm._model.n_g
+    S = arm.equilibrium([0.0, 0.0, 0.0], keep_state=True).info["sim_state"]
+    f = arm.step_function(compiled=True)
+    u, p = [0.004, -0.002, 0.0], arm.param_vector()
+    ref = [np.asarray(o).ravel() for o in f(S, u, p)]
+    for junk in (np.nan, 0.0, 1e3):
+        S2 = S.copy()
+        S2[ng : ng + ng * ng] = junk  # no, zero or a wrong Jacobian: the solver refreshes it
+        out = [np.asarray(o).ravel() for o in f(S2, u, p)]
+        assert out[2][0] <= arm.params.tol
+        np.testing.assert_allclose(out[1], ref[1], rtol=1e-7, atol=1e-9)
 
 
 def test_step_function_generates_self_contained_c(tmp_path, arm):
@@ -98,6 +113,23 @@ def test_compile_cache_builds_once_and_atomically(tmp_path, monkeypatch):
     f2 = ca.Function("cache_probe", [x], [ca.cos(x)])
     cmod.compiled("probe", [f2])
     assert len(list((tmp_path / "casadi").glob("probe_*.so"))) == 2  # new source, new key
+
+
+def test_concurrent_processes_share_one_build(tmp_path):
+    code = (
+        "import casadi as ca, sys;"
+        "from fmu_models.rod import compiled as c;"
+        "x = ca.SX.sym('x');"
+        "(g,), ok = c.compiled('race', [ca.Function('race_probe', [x], [x * x + 1])]);"
+        "sys.stdout.write(str(ok) + ' ' + str(float(g(3.0))))"
+    )
+    env = dict(os.environ, ANCHORTOOLS_CACHE=str(tmp_path))
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE) for _ in range(3)]
+    outs = [p.communicate()[0].decode() for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    assert outs == ["True 10.0"] * 3
+    assert len(list((tmp_path / "casadi").glob("race_*.so"))) == 1
+    assert not list((tmp_path / "casadi").glob(".build_*"))  # no temporary files left
 
 
 def test_no_compiler_falls_back_to_casadi(tmp_path, monkeypatch):

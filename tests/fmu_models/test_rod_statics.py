@@ -154,12 +154,18 @@ def _elastica(alpha):
     return defl, axial
 
 
+# bracketing the tip angle probes near pi/2, where quad reports (harmless) roundoff
+pytestmark_quad = pytest.mark.filterwarnings("ignore::scipy.integrate.IntegrationWarning")
+
+
+@pytestmark_quad
 def test_elastica_oracle_matches_the_notes():
     for alpha, d, x in [(1, 0.301721, 0.943567), (2, 0.493457, 0.839358), (5, 0.713792, 0.612372)]:
         defl, axial = _elastica(alpha)
         assert defl == pytest.approx(d, abs=2e-6) and axial == pytest.approx(x, abs=2e-6)
 
 
+@pytestmark_quad
 @pytest.mark.parametrize("alpha", [1.0, 2.0, 5.0])
 def test_large_deflection_elastica(alpha):
     base = ContinuumArmParams(input_mode="tension", **NO_G)
