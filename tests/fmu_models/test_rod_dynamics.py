@@ -133,3 +133,13 @@ def test_failed_step_is_flagged_and_nan_afterwards():
     assert res.info["failed_at"] == 3
     assert np.isfinite(res.x[:3]).all() and np.isnan(res.x[3:]).all()
     assert not res.ok and not (res.residual[3] <= arm.params.tol)
+
+
+def test_substeps_equal_a_finer_sample_period():
+    # n_substeps = 2 at dt = 0.03 is the same recursion as dt = 0.015 with each input held twice
+    t = np.arange(40) * 0.03
+    U = 0.015 * np.stack([np.sin(2 * np.pi * t), np.sin(2 * np.pi * 0.7 * t + 1), np.sin(2 * np.pi * 1.3 * t + 2)], 1)
+    coarse = ContinuumArm(ContinuumArmParams(n_substeps=2)).simulate(U)
+    fine = ContinuumArm(ContinuumArmParams(dt=0.015)).simulate(np.repeat(U, 2, axis=0))
+    assert coarse.ok and fine.ok
+    np.testing.assert_allclose(coarse.x, fine.x[::2], rtol=1e-9, atol=1e-9)

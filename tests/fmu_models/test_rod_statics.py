@@ -63,6 +63,16 @@ def test_tension_input_constant_curvature_and_tip(tension_arm):
     assert _orth_defect(nodes) < 1e-12
 
 
+def test_euler_scheme_tip_error_within_the_first_order_bound():
+    P = ContinuumArmParams(scheme="euler", n_nodes=51, input_mode="tension", **NO_G)
+    eq = ContinuumArm(P).equilibrium([2.0, 0.0, 0.0])
+    kappa, v3, L = 2.0 * P.tendon_offset / P.EI, 1 - 2.0 / P.EA, P.length
+    tip = np.array([v3 * (1 - np.cos(kappa * L)) / kappa, 0.0, v3 * np.sin(kappa * L) / kappa])
+    err = np.abs(eq.x[-24:-21] - tip).max()
+    assert err < kappa * L * L / (2 * (P.n_nodes - 1))  # notes: theta L / (2 (N - 1))
+    assert err > 1e-3 * L  # first order: visibly worse than RK4 (9e-8 L at 21 nodes)
+
+
 # ----------------------------------------------------------------------------- C2
 def test_displacement_one_tendon_with_slack(disp_arm):
     P = disp_arm.params
