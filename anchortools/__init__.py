@@ -24,6 +24,8 @@ from .predictors import (
     HybridPredictor,
     NeuralHybridPredictor,
     NeuralPriorPredictor,
+    PhysicsHybridPredictor,
+    PhysicsPriorPredictor,
     ResidualPredictor,
     make_predictor,
 )
@@ -47,6 +49,8 @@ __all__ = [
     "NeuralPrior",
     "NeuralPriorPredictor",
     "PREDICTORS",
+    "PhysicsHybridPredictor",
+    "PhysicsPriorPredictor",
     "QuadraticLift",
     "Residual",
     "ResidualPredictor",

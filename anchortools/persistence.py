@@ -6,9 +6,10 @@ The entry ``__header__`` is a uint8 array holding UTF-8 JSON::
     {"format": "anchortools.predictor", "format_version": 1, "anchortools_version": "...",
      "kind": "hybrid", "params": {...}, "n_x": 144, "n_u": 3, "arrays": {"name": [shape], ...}}
 
-Every other entry is a float array named ``<component>/<field>`` (``x_scaler/mean``,
+Every other entry is a numeric array named ``<component>/<field>`` (``x_scaler/mean``,
 ``prior/coef``, ``residual/intercept``, ``boxes/input_lo``, ...). Lifts are stored as their
-JSON spec inside ``params``. A file that is not a zip archive, lacks the header, has another
+JSON spec inside ``params``; a physics prior (a CasADi Function) as its serialised SX graph,
+``prior/function`` (uint8). A file that is not a zip archive, lacks the header, has another
 format string or version, an unknown predictor kind or arrays of the wrong shape raises
 :class:`FileFormatError`; nothing in the file is ever executed.
 """
@@ -37,7 +38,9 @@ def _jsonable_params(predictor) -> dict:
 
     out = {}
     for key, value in predictor.get_params(deep=False).items():
-        if isinstance(value, (Lift, str, dict)) and key.startswith("lift_"):
+        if key == "prior_step":  # a CasADi Function: stored serialised among the arrays
+            value = None
+        elif isinstance(value, (Lift, str, dict)) and key.startswith("lift_"):
             value = make_lift(value).to_spec()
         elif isinstance(value, tuple):
             value = list(value)
@@ -62,7 +65,7 @@ def _component_arrays(predictor) -> dict[str, np.ndarray]:
     for part in ("prior", "residual"):
         component = getattr(predictor, f"{part}_")
         if component is not None:
-            arrays.update({f"{part}/{k}": np.asarray(v, dtype=float) for k, v in component._arrays().items()})
+            arrays.update({f"{part}/{k}": np.asarray(v) for k, v in component._arrays().items()})
     return arrays
 
 
@@ -153,7 +156,12 @@ def load_predictor(path):
         predictor.state_box_ = (arrays["boxes/state_lo"], arrays["boxes/state_hi"])
         predictor.shrink_factor_ = float(arrays["fit/shrink_factor"])
         predictor.prior_ = predictor.residual_ = None
-        if cls._prior:
+        if cls._prior == "physics":
+            from .physics import OneStepPrior
+
+            predictor.prior_ = OneStepPrior.deserialize(arrays["prior/function"])
+            predictor.prior_step = predictor.prior_.function
+        elif cls._prior:
             prior = predictor._make_prior()
             predictor.prior_ = prior._restore(_part(arrays, "prior"), n_u)
         if cls._has_residual:

@@ -10,6 +10,8 @@ name                   one-step update                                        pa
 ``residual``           x+ = x + R([x; u])                                     Eq. 13
 ``hybrid``             x+ = x_bar + R([x_bar; u])                             Eq. 2, 6
 ``neural_hybrid``      x+ = x_bar + R([x_bar; u]),  x_bar with f_theta        Eq. 15
+``physics_prior``      x+ = F(x, u), a template model's one-step map          IV-B
+``physics_hybrid``     x+ = x_bar + R([x_bar; u]),  x_bar = F(x, u)           IV-B
 =====================  =====================================================  ==========
 
 HYBRID's residual is trained *prior-consistently*: on anchored training states
@@ -39,7 +41,10 @@ __all__ = [
     "ResidualPredictor",
     "HybridPredictor",
     "NeuralHybridPredictor",
+    "PhysicsPriorPredictor",
+    "PhysicsHybridPredictor",
     "PREDICTORS",
+    "TABLE1_PREDICTORS",
     "make_predictor",
 ]
 
@@ -68,14 +73,15 @@ _CONSTRAINTS = {
 class AnchoredPredictor(BaseEstimator):
     """Shared machinery of the five predictors; use a subclass or :func:`make_predictor`.
 
-    Subclasses set ``name``, ``_prior`` (``"ridge"``, ``"neural"`` or None) and
-    ``_has_residual``, and declare their hyper-parameters in ``__init__``.
+    Subclasses set ``name``, ``_prior`` (``"ridge"`` or ``"neural"`` for an equilibrium anchor,
+    ``"physics"`` for a one-step-map anchor, None for no anchor) and ``_has_residual``, and
+    declare their hyper-parameters in ``__init__``.
 
     Attributes (after ``fit``)
     --------------------------
     x_scaler_, u_scaler_ : ZScore
         State and input normalisation fitted on the valid training trajectories.
-    prior_ : EquilibriumPrior or NeuralPrior or None
+    prior_ : EquilibriumPrior, NeuralPrior, OneStepPrior or None
     residual_ : Residual or None
     input_box_, state_box_ : tuple (lo, hi)
         Normalised training input box U and the state set S used by :meth:`certificate`.
@@ -90,8 +96,12 @@ class AnchoredPredictor(BaseEstimator):
 
     # ------------------------------------------------------------------ fitting
     @property
+    def _equilibrium_anchor(self) -> bool:
+        return self._prior in ("ridge", "neural")
+
+    @property
     def _beta(self) -> float:
-        return float(self.beta) if self._prior else 0.0
+        return float(self.beta) if self._equilibrium_anchor else 0.0
 
     def _validate_params(self):
         params = self.get_params(deep=False)
@@ -121,9 +131,9 @@ class AnchoredPredictor(BaseEstimator):
         self._validate_params()
         if not isinstance(trajectories, Trajectories):
             raise ValueError(f"{type(self).__name__}.fit needs trajectories=Trajectories(...), got {trajectories!r}")
-        if self._prior and not isinstance(equilibria, Equilibria):
+        if self._equilibrium_anchor and not isinstance(equilibria, Equilibria):
             raise ValueError(f"{type(self).__name__}.fit needs equilibria=Equilibria(...), got {equilibria!r}")
-        if self._prior and (equilibria.n_x, equilibria.n_u) != (trajectories.n_x, trajectories.n_u):
+        if self._equilibrium_anchor and (equilibria.n_x, equilibria.n_u) != (trajectories.n_x, trajectories.n_u):
             raise ValueError(
                 f"equilibria have (n_x, n_u) = {(equilibria.n_x, equilibria.n_u)} but trajectories have "
                 f"{(trajectories.n_x, trajectories.n_u)}"
@@ -134,7 +144,14 @@ class AnchoredPredictor(BaseEstimator):
 
         u_boxes = [self._norm_u(trajectories.u.reshape(-1, self.n_u_))]
         self.prior_ = None
-        if self._prior:
+        if self._prior == "physics":
+            self.prior_ = self._make_prior()
+            if (self.prior_.n_x, self.prior_.n_u) != (self.n_x_, self.n_u_):
+                raise ValueError(
+                    f"physics prior maps (n_x, n_u) = {(self.prior_.n_x, self.prior_.n_u)} but the trajectories "
+                    f"have {(self.n_x_, self.n_u_)}"
+                )
+        elif self._prior:
             us_eq = self._norm_u(equilibria.u)
             xs_eq = self._clip_x(self.x_scaler_.transform(equilibria.x))
             self.prior_ = self._make_prior().fit(us_eq, xs_eq)
@@ -153,12 +170,16 @@ class AnchoredPredictor(BaseEstimator):
             self.residual_ = Residual(self.lift_z, self.lambda_r, self.fit_intercept, self.clip_r)
             self.residual_.fit(np.hstack([xbar, us0]), xs1 - xbar)
         self.state_box_ = self._state_box(xbar)
-        if self._has_residual and self._prior and self.enforce_stability and self._beta < 1:
+        if self._has_residual and self._equilibrium_anchor and self.enforce_stability and self._beta < 1:
             target = self.stability_margin * self._beta / (1 - self._beta)
             self.shrink_factor_ = self.residual_.enforce_lipschitz(target, *self._z_box(), self._state_mask())
         return self
 
     def _make_prior(self):
+        if self._prior == "physics":
+            from .physics import OneStepPrior
+
+            return OneStepPrior(self.prior_step)
         if self._prior == "ridge":
             return EquilibriumPrior(self.lift_u, self.lambda_p, self.fit_intercept)
         return NeuralPrior(
@@ -178,7 +199,7 @@ class AnchoredPredictor(BaseEstimator):
         if self.clip_x is None:
             return xbar_train.min(axis=0), xbar_train.max(axis=0)
         c = float(self.clip_x)
-        if not self._prior:
+        if not self._equilibrium_anchor:
             return np.full(self.n_x_, -c), np.full(self.n_x_, c)
         plo, phi = self.prior_.output_box(*self.input_box_)
         b = self._beta
@@ -202,10 +223,13 @@ class AnchoredPredictor(BaseEstimator):
         return xs if self.clip_x is None else np.clip(xs, -self.clip_x, self.clip_x)
 
     def _anchor(self, xs, us, prior_values=None):
-        """x_bar = (1 - beta) x + beta P(u) (Eq. 2); the identity without an anchor.
-        ``prior_values`` are P(us) when already known."""
+        """x_bar = (1 - beta) x + beta P(u) (Eq. 2); F(x, u) for a physics prior; the identity
+        without an anchor. ``prior_values`` are P(us) when already known."""
         if not self._prior:
             return xs
+        if self._prior == "physics":
+            x = self.x_scaler_.inverse_transform(xs)
+            return self.x_scaler_.transform(self.prior_.predict(x, self.u_scaler_.inverse_transform(us)))
         pu = self.prior_.predict(us) if prior_values is None else prior_values
         return (1.0 - self._beta) * xs + self._beta * pu
 
@@ -239,7 +263,7 @@ class AnchoredPredictor(BaseEstimator):
 
     def rollout_normalized(self, xs0, us) -> np.ndarray:
         """Rollout in normalised coordinates: xs0 (n, n_x), us (n, T, n_u) -> (n, T + 1, n_x)."""
-        if not self._prior:
+        if not self._equilibrium_anchor:
             return rollout_map(self._update, self._clip_x(xs0), us)
         # P(u) does not depend on the state: evaluate it for the whole input sequence at once
         # and carry it beside u through the loop.
@@ -275,6 +299,10 @@ class AnchoredPredictor(BaseEstimator):
     def certificate(self) -> Certificate:
         """Prop. 1 figures over the training input box (see :class:`Certificate`)."""
         check_is_fitted(self, "x_scaler_")
+        if self._prior == "physics":
+            raise ValueError(
+                f"{type(self).__name__}: Prop. 1 covers the equilibrium anchor; a physics-prior anchor has no certificate"
+            )
         beta = self._beta
         M_P, M_P_exact = self.prior_.norm_bound(*self.input_box_) if self.prior_ is not None else (0.0, True)
         L_R, L_exact, M_R = 0.0, True, 0.0
@@ -530,7 +558,67 @@ class NeuralHybridPredictor(AnchoredPredictor):
         self.stability_margin = stability_margin
 
 
-#: Predictor classes by name, in the paper's Table I order.
+class PhysicsPriorPredictor(AnchoredPredictor):
+    """PHYSICS PRIOR: the template model alone, ``x+ = F(x, u)`` (the benchmarks' prior).
+
+    Parameters
+    ----------
+    prior_step : casadi.Function
+        One-step map ``(x, u) -> x_next`` in physical units (see
+        :func:`anchortools.physics.prior_from_plant`).
+    clip_u, clip_x : float > 0 or None, default=None
+    eps : float > 0, default=1e-8
+    """
+
+    name = "physics_prior"
+    _prior = "physics"
+
+    def __init__(self, prior_step=None, *, clip_u=None, clip_x=None, eps=DEFAULT_EPS):
+        self.prior_step = prior_step
+        self.clip_u = clip_u
+        self.clip_x = clip_x
+        self.eps = eps
+
+
+class PhysicsHybridPredictor(AnchoredPredictor):
+    """HYBRID with a physics-prior anchor (Sec. IV-B): ``x_bar = F(x, u)``, then the lifted
+    residual ``x+ = x_bar + R([x_bar; u])`` trained on ``x_{k+1} - F(x_k, u_k)``.
+
+    Parameters
+    ----------
+    prior_step : casadi.Function
+        One-step map ``(x, u) -> x_next`` of the template model, physical units.
+    lambda_r, lift_z, fit_intercept, clip_r, clip_u, clip_x, eps
+        As in :class:`HybridPredictor`.
+    """
+
+    name = "physics_hybrid"
+    _prior = "physics"
+    _has_residual = True
+
+    def __init__(
+        self,
+        prior_step=None,
+        *,
+        lambda_r=1.0,
+        lift_z="identity",
+        fit_intercept=True,
+        clip_r=None,
+        clip_u=None,
+        clip_x=None,
+        eps=DEFAULT_EPS,
+    ):
+        self.prior_step = prior_step
+        self.lambda_r = lambda_r
+        self.lift_z = lift_z
+        self.fit_intercept = fit_intercept
+        self.clip_r = clip_r
+        self.clip_u = clip_u
+        self.clip_x = clip_x
+        self.eps = eps
+
+
+#: Predictor classes by name, in the paper's Table I order (then the physics-prior pair).
 PREDICTORS: dict[str, type[AnchoredPredictor]] = {
     cls.name: cls
     for cls in (
@@ -539,8 +627,13 @@ PREDICTORS: dict[str, type[AnchoredPredictor]] = {
         ResidualPredictor,
         HybridPredictor,
         NeuralHybridPredictor,
+        PhysicsPriorPredictor,
+        PhysicsHybridPredictor,
     )
 }
+
+#: The five predictors of the paper's Table I.
+TABLE1_PREDICTORS = ("equilibrium_prior", "neural_prior", "residual", "hybrid", "neural_hybrid")
 
 
 def make_predictor(name: str, **params) -> AnchoredPredictor:

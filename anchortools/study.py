@@ -17,7 +17,7 @@ import numpy as np
 from .certificate import check_rollout_bound
 from .data import Equilibria, Trajectories
 from .metrics import score_rollouts
-from .predictors import PREDICTORS, make_predictor
+from .predictors import PREDICTORS, TABLE1_PREDICTORS, make_predictor
 from .rollouts import rollout_trajectories
 from .selection import select_hyperparameters
 
@@ -67,7 +67,7 @@ class StudyConfig:
         Length scale of the reported position errors (100: metres to centimetres).
     """
 
-    predictors: tuple = tuple(PREDICTORS)
+    predictors: tuple = TABLE1_PREDICTORS
     grids: dict = field(default_factory=_default_grids)
     fixed: dict = field(default_factory=_default_fixed)
     validation_fraction: float = 0.2

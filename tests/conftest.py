@@ -21,6 +21,14 @@ class LinearPlant:
     def M(self):
         return np.linalg.solve(np.eye(self.A.shape[0]) - self.A, self.B)
 
+    def one_step_function(self, A=None):
+        """CasADi Function (x, u) -> A x + B u (the plant's own A unless another is given)."""
+        import casadi as ca
+
+        A = self.A if A is None else A
+        x, u = ca.SX.sym("x", self.A.shape[0]), ca.SX.sym("u", self.B.shape[1])
+        return ca.Function("linear_prior", [x, u], [ca.DM(A) @ x + ca.DM(self.B) @ u])
+
     def simulate(self, x0, u):
         """States x_0 .. x_T for inputs u (n, T, n_u): (n, T + 1, n_x)."""
         xs = [x0]

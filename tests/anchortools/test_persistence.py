@@ -11,16 +11,34 @@ from anchortools.features import HermiteLift, IdentityLift
 
 
 @pytest.mark.parametrize("name", list(PREDICTORS))
-def test_round_trip_is_bit_identical(name, linear_data, tmp_path):
+def test_round_trip_is_bit_identical(name, linear_plant, linear_data, tmp_path):
     equilibria, train = linear_data
     extra = {"hidden_layer_sizes": (8, 8), "max_iter": 20} if name.startswith("neural") else {}
+    if name.startswith("physics"):
+        extra = {"prior_step": linear_plant.one_step_function(0.8 * linear_plant.A)}
     p = make_predictor(name, clip_x=6.0, **extra).fit(equilibria=equilibria, trajectories=train)
     p.save(tmp_path / "m.npz")
     q = load_predictor(tmp_path / "m.npz")
     assert type(q) is type(p) and q.get_params()["clip_x"] == 6.0
     x0, u = train.x[:, 0], train.u[:, :30]
     assert np.array_equal(q.rollout(x0, u), p.rollout(x0, u))
-    assert q.certificate().to_dict() == p.certificate().to_dict()
+    if not name.startswith("physics"):
+        assert q.certificate().to_dict() == p.certificate().to_dict()
+
+
+def test_a_stored_prior_must_be_a_pure_sx_graph(linear_plant, linear_data, tmp_path):
+    import casadi as ca
+
+    _, train = linear_data
+    path = tmp_path / "phys.npz"
+    make_predictor("physics_hybrid", prior_step=linear_plant.one_step_function()).fit(trajectories=train).save(path)
+    x, u = ca.MX.sym("x", 6), ca.MX.sym("u", 2)
+    mx = ca.Function("mx", [x, u], [x])  # an MX graph may call external code: refused
+    blob = np.frombuffer(mx.serialize().encode(), dtype=np.uint8)
+    _rewrite(path, tmp_path / "mx.npz", lambda h: h["arrays"].update({"prior/function": [blob.size]}),
+             replace={"prior/function": blob})
+    with pytest.raises(FileFormatError, match="only SXFunction"):
+        load_predictor(tmp_path / "mx.npz")
 
 
 def test_round_trip_with_composite_lift(linear_data, tmp_path):

@@ -11,11 +11,13 @@ from anchortools.selection import one_step_rmse
 EXACT = {"lambda_p": 1e-10, "lambda_r": 1e-10}
 
 
-def _params(name, **extra):
+def _params(name, plant, **extra):
     keys = make_predictor(name)._get_param_names()
     params = {k: v for k, v in EXACT.items() if k in keys}
     if name.startswith("neural"):
         params.update(hidden_layer_sizes=(16,), max_iter=30)
+    if name.startswith("physics"):
+        params.update(prior_step=plant.one_step_function(plant.A * 0.9))
     return {**params, **extra}
 
 
@@ -59,9 +61,9 @@ def test_residual_uses_eq13_and_hybrid_is_prior_consistent(linear_data):
 
 
 @pytest.mark.parametrize("name", list(PREDICTORS))
-def test_common_interface(name, linear_data):
+def test_common_interface(name, linear_plant, linear_data):
     equilibria, train = linear_data
-    p = make_predictor(name, **_params(name))
+    p = make_predictor(name, **_params(name, linear_plant))
     assert p.fit(equilibria=equilibria, trajectories=train) is p
     x0, u = train.x[:3, 0], train.u[:3, :10]
     out = p.rollout(x0, u)
@@ -69,6 +71,30 @@ def test_common_interface(name, linear_data):
     assert np.allclose(out[:, 1], p.step(x0, u[:, 0]))
     assert p.step(x0[0], u[0, 0]).shape == (6,)
     assert np.isfinite(one_step_rmse(p, train))
+
+
+def test_physics_anchor_exact_template_and_residual_correction(linear_plant, linear_data):
+    _, train = linear_data
+    rng = np.random.default_rng(8)
+    x0, useq = rng.normal(size=(5, 6)), rng.uniform(-1, 1, size=(5, 200, 2))
+    truth = linear_plant.simulate(x0, useq)
+    exact = make_predictor("physics_prior", prior_step=linear_plant.one_step_function()).fit(trajectories=train)
+    assert np.abs(exact.rollout(x0, useq) - truth).max() < 1e-10
+    # a wrong template (A scaled by 0.7) is corrected exactly by the linear residual
+    wrong = linear_plant.one_step_function(0.7 * linear_plant.A)
+    prior_only = make_predictor("physics_prior", prior_step=wrong).fit(trajectories=train)
+    hybrid = make_predictor("physics_hybrid", prior_step=wrong, lambda_r=1e-10).fit(trajectories=train)
+    assert np.abs(prior_only.rollout(x0, useq) - truth).max() > 0.1
+    assert np.abs(hybrid.rollout(x0, useq) - truth).max() < 1e-8
+    with pytest.raises(ValueError, match="no certificate"):
+        hybrid.certificate()
+    with pytest.raises(ValueError, match="casadi.Function"):
+        make_predictor("physics_hybrid").fit(trajectories=train)
+    with pytest.raises(ValueError, match="physics prior maps"):
+        import casadi as ca
+
+        x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+        make_predictor("physics_prior", prior_step=ca.Function("f", [x, u], [x])).fit(trajectories=train)
 
 
 def test_neural_prior_fits_a_nonlinear_equilibrium_map():
