@@ -143,3 +143,33 @@ def test_substeps_equal_a_finer_sample_period():
     fine = ContinuumArm(ContinuumArmParams(dt=0.015)).simulate(np.repeat(U, 2, axis=0))
     assert coarse.ok and fine.ok
     np.testing.assert_allclose(coarse.x, fine.x[::2], rtol=1e-9, atol=1e-9)
+
+
+def test_velocity_outputs_are_the_body_frame_rates_of_the_pose():
+    # q and omega are integrated in arc length from compatibility equations, p and R from the
+    # strains: they must agree with the BDF-alpha time rates of the sampled p and R,
+    # p_t = R q and R^T R_t = hat(omega), up to the O(dt^2) time-discretisation mismatch.
+    dt, alpha = 0.002, -0.2
+    P = ContinuumArmParams(dt=dt, alpha=alpha, **FREE)
+    load = 0.5 * P.EI / P.length**2
+    loaded = ContinuumArm(ContinuumArmParams(dt=dt, alpha=alpha, tip_force=(load, 0, 0.5 * load), **FREE))
+    arm = ContinuumArm(P)
+    res = arm.simulate(np.zeros((150, 3)), x0=loaded.equilibrium([0.0, 0.0, 0.0], keep_state=True))
+    assert res.ok
+    lay = arm.state_layout()
+    p, R, q, w = lay.positions(res.x), lay.rotations(res.x), lay.get(res.x, "q"), lay.get(res.x, "omega")
+    c0 = (1.5 + alpha) / (dt * (1 + alpha))
+    c1, c2, d1 = -2 / dt, (0.5 + alpha) / (dt * (1 + alpha)), alpha / (1 + alpha)
+    pt, Rt = np.zeros_like(p), np.zeros_like(R)
+    for i in range(1, len(p)):
+        j = max(i - 2, 0)  # the rest state before t = 0 repeats x[0]
+        pt[i] = c0 * p[i] + c1 * p[i - 1] + c2 * p[j] + d1 * pt[i - 1]
+        Rt[i] = c0 * R[i] + c1 * R[i - 1] + c2 * R[j] + d1 * Rt[i - 1]
+    Rq = np.einsum("kpij,kpj->kpi", R, q)
+    assert np.abs(Rq).max() > 0.05  # a real motion (m/s)
+    assert np.abs(pt - Rq)[:, 1:].max() < 1e-3 * np.abs(Rq).max()  # measured 2.5e-4
+    W = np.einsum("kpji,kpjl->kpil", R, Rt)
+    w_fd = np.stack([W[..., 2, 1], W[..., 0, 2], W[..., 1, 0]], -1)
+    assert np.abs(w_fd - w)[:, 1:].max() < 2e-4 * np.abs(w).max()  # measured 2.3e-5
+    np.testing.assert_array_equal(q[:, 0], 0.0)  # clamped base
+    np.testing.assert_array_equal(w[:, 0], 0.0)
