@@ -1,0 +1,78 @@
+"""Small helpers shared by the reports: JSON without NaN, Markdown tables, PNG figures.
+
+Reports consume results (dicts and arrays); nothing here knows about predictors or plants.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["json_safe", "write_json", "markdown_table", "new_figure", "save_figure", "fmt"]
+
+
+def json_safe(obj):
+    """Plain-Python copy of ``obj`` for JSON: numpy scalars and arrays become numbers and
+    lists, tuples become lists, and every non-finite float becomes ``None`` (JSON has no NaN;
+    a ``None`` in a results file means "failed / undefined", never silently a number)."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def write_json(path, data) -> None:
+    """Write ``json_safe(data)`` atomically (strict JSON: ``allow_nan=False``)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))
+    os.replace(tmp, path)
+
+
+def fmt(value, spec: str = ".3f", missing: str = "failed") -> str:
+    """Format a number, or ``missing`` for None / NaN / inf."""
+    if value is None or (isinstance(value, (float, np.floating)) and not np.isfinite(value)):
+        return missing
+    if isinstance(value, str):
+        return value
+    return format(value, spec)
+
+
+def markdown_table(headers, rows) -> str:
+    """A GitHub-flavoured Markdown table from a header list and rows of cell strings."""
+    lines = ["| " + " | ".join(map(str, headers)) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(map(str, row)) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def new_figure(*args, **kwargs):
+    """``matplotlib.pyplot.subplots`` on the non-interactive Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(*args, **kwargs)
+
+
+def save_figure(fig, out_dir, name: str, dpi: int = 120) -> str:
+    """Save ``fig`` as ``out_dir/name.png``, close it, and return the file name (for Markdown)."""
+    import matplotlib.pyplot as plt
+
+    fname = f"{name}.png"
+    fig.savefig(Path(out_dir) / fname, dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return fname
