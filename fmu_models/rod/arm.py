@@ -213,7 +213,7 @@ class ContinuumArm(Plant):
             for k in ("tension", "slack", "tendon_length"):
                 info[k] = np.full(3, np.nan)
         elif keep_state:
-            info["sim_state"] = self._model.initial_sim_state(G, H, self.params.alpha, self.dt)
+            info["sim_state"] = self._model.initial_sim_state(G, H, u, self.params.alpha, self.dt)
             info["nodes"] = np.asarray(Y).reshape(N_Y, -1, order="F").T.copy()
         return EquilibriumResult(x=x, converged=bool(ok), residual=res, info=info)
 
@@ -233,7 +233,7 @@ class ContinuumArm(Plant):
         the result is the same step; only the path of the Newton iterates differs."""
         ng = self._model.n_g
         out = None
-        for n in (4, 16):
+        for n in (16, 64):  # the step Function itself already tried 4 stages
             G = S[:ng].copy()
             for lam in np.linspace(0, 1, n + 1)[1:]:
                 trial = (1 - lam) * S_prev + lam * S

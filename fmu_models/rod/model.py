@@ -165,7 +165,9 @@ class RodModel:
     step : (sim_state, u, p) -> (sim_state_next, x[144], residual_norm), the plant contract.
 
     ``sim_state = [G (n_g), J (n_g^2, last shooting Jacobian, column-major; zeros = none),
-    H_h (n_h, history y_h), H_prev (n_h, last solution z)]``.
+    H_h (n_h, history y_h), H_prev (n_h, last solution z), H_h of the previous step (n_h),
+    u of the previous step (3)]``; the last two define the previous step's equation, from
+    which a failed step is solved again by continuation (:meth:`_build_retry`).
     """
 
     def __init__(self, params: ContinuumArmParams):
@@ -175,7 +177,7 @@ class RodModel:
         self.n_g = 6 if self.tension_mode else 9
         self.n_stage = 4 if params.scheme == "rk4" else 1
         self.n_h = N_Z * self.n_stage * (self.n - 1) + N_Z
-        self.n_sim = self.n_g + self.n_g**2 + 2 * self.n_h
+        self.n_sim = self.n_g + self.n_g**2 + 3 * self.n_h + 3
         self.out_nodes = [k * (self.n - 1) // 5 for k in range(6)]
         self.eps = params.slack_smoothing
         self._rhs = {dyn: self._build_rhs(dyn) for dyn in (False, True)}
@@ -469,22 +471,25 @@ class RodModel:
         resid = ca.Function("rod_step_residual", [G, A], [res])
         solver = self._newton("rod_step_newton", resid)
 
+        retry = self._build_retry(solver, resid)
         S = ca.MX.sym("sim_state", self.n_sim)
         nj = ng * ng
-        Gk, Jk = S[:ng], ca.reshape(S[ng : ng + nj], ng, ng)
-        hh, zprev = S[ng + nj : ng + nj + nh], S[ng + nj + nh :]
+        o = np.cumsum([0, ng, nj, nh, nh, nh, 3])
+        Gk, Jk = S[o[0] : o[1]], ca.reshape(S[o[1] : o[2]], ng, ng)
+        hh, zprev, hh_prev, u_prev = S[o[2] : o[3]], S[o[3] : o[4]], S[o[4] : o[5]], S[o[5] : o[6]]
         h = _pget(P, "dt") / self.params.n_substeps
         c0, c1, c2, d1 = bdf_coefficients(h, _pget(P, "alpha"))
         worst, total, njac = ca.MX(0), ca.MX(0), ca.MX(0)
         for _ in range(self.params.n_substeps):
-            Gk, it, Jk, nji = solver(Gk, Jk, ca.vertcat(U, P, hh, c0))
+            Gk, it, Jk, nji = retry(Gk, Jk, U, P, hh, hh_prev, u_prev, c0)
             res, Y, Z, aux, dc = self._shoot(Gk, U, P, hh, c0, True)
             x = self._outputs(Y, hh, dc)
             e = self._safe_norm(res)
             worst = ca.if_else(e > worst, e, worst)
             total, njac = total + it, njac + nji
+            hh_prev, u_prev = hh, U
             hh, zprev = (c1 + c0 * d1) * Z + c2 * zprev + d1 * hh, Z
-        S_next = ca.vertcat(Gk, ca.vec(Jk), hh, zprev)
+        S_next = ca.vertcat(Gk, ca.vec(Jk), hh, zprev, hh_prev, u_prev)
         return ca.Function(
             "rod_step_full",
             [S, U, P],
@@ -493,14 +498,42 @@ class RodModel:
             ["sim_state_next", "x", "residual_norm", "aux", "Y", "iters", "jacobians"],
         )
 
+    def _build_retry(self, solver, resid, n_stages: int = 4):
+        """(G, J, u, p, hh, hh_prev, u_prev, c0) -> (G, levels, J, n_jac): the implicit step
+        solved from the warm start G; if that fails (residual above tol or NaN), solved again
+        by continuation from the previous step's equation (history hh_prev, input u_prev),
+        whose solution G is: (1 - lam) (hh_prev, u_prev) + lam (hh, u), lam = 1/4 .. 1, each
+        stage warm-started by the last. The final equation is the step's own, so a success
+        is the same step; only the path of the iterates differs."""
+        ng, nh = self.n_g, self.n_h
+        G, J, U, P = ca.MX.sym("G", ng), ca.MX.sym("J", ng, ng), ca.MX.sym("u", 3), ca.MX.sym("p", N_P)
+        hh, hp, up, c0 = ca.MX.sym("hh", nh), ca.MX.sym("hh_prev", nh), ca.MX.sym("u_prev", 3), ca.MX.sym("c0")
+        G1, it1, J1, nj1 = solver(G, J, ca.vertcat(U, P, hh, c0))
+        ins = [G, J, U, P, hh, hp, up, c0]
+        G1s, J1s, it1s, nj1s = ca.MX.sym("G1", ng), ca.MX.sym("J1", ng, ng), ca.MX.sym("it1"), ca.MX.sym("nj1")
+        extra = [G1s, J1s, it1s, nj1s]
+        keep = ca.Function("rod_step_keep", extra + ins, [G1s, it1s, J1s, nj1s])
+        Gc, Jc, itc, njc = G, J, it1s, nj1s
+        for lam in np.linspace(0, 1, n_stages + 1)[1:]:
+            lam = float(lam)
+            Gc, it, Jc, nj = solver(Gc, Jc, ca.vertcat((1 - lam) * up + lam * U, P, (1 - lam) * hp + lam * hh, c0))
+            itc, njc = itc + it, njc + nj
+        again = ca.Function("rod_step_continuation", extra + ins, [Gc, itc, Jc, njc])
+        branch = ca.Function.if_else("rod_step_retry_br", keep, again)
+        ok = self._safe_norm(resid(G1, ca.vertcat(U, P, hh, c0))) <= self.params.tol
+        return ca.Function("rod_step_retry", ins, list(branch(ok, G1, J1, it1, nj1, *ins)))
+
     # ------------------------------------------------------------------ helpers for Python
-    def initial_sim_state(self, G, H, alpha: float, dt: float) -> np.ndarray:
-        """sim_state of a rod at rest in the static configuration with unknowns G and history
-        variables H (the ``H`` output of :attr:`static`): y_h = (c1 + c2) z and z_prev = z, so
-        every BDF-alpha rate y_t = c0 z + y_h starts at zero (c0 + c1 + c2 = 0)."""
+    def initial_sim_state(self, G, H, u, alpha: float, dt: float) -> np.ndarray:
+        """sim_state of a rod at rest in the static configuration with unknowns G, history
+        variables H (the ``H`` output of :attr:`static`) and input u: y_h = (c1 + c2) z and
+        z_prev = z, so every BDF-alpha rate y_t = c0 z + y_h starts at zero (c0 + c1 + c2 = 0);
+        a rest state solves its own step, so it is also the "previous step" (hh_prev, u_prev)."""
         _, c1, c2, _ = bdf_coefficients(dt / self.params.n_substeps, alpha)
         H = np.asarray(H, dtype=float).reshape(-1)
         G = np.asarray(G, dtype=float).reshape(-1)
-        if H.shape != (self.n_h,) or G.shape != (self.n_g,):
-            raise ValueError(f"initial_sim_state: expected G ({self.n_g},) and H ({self.n_h},), got {G.shape}, {H.shape}")
-        return np.concatenate([G, np.zeros(self.n_g**2), (c1 + c2) * H, H])
+        u = np.asarray(u, dtype=float).reshape(-1)
+        if H.shape != (self.n_h,) or G.shape != (self.n_g,) or u.shape != (3,):
+            raise ValueError(f"initial_sim_state: expected G ({self.n_g},), H ({self.n_h},), u (3,), got {G.shape}, {H.shape}, {u.shape}")
+        hh = (c1 + c2) * H
+        return np.concatenate([G, np.zeros(self.n_g**2), hh, H, hh, u])
