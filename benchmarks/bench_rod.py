@@ -1,11 +1,12 @@
 """Benchmark of the continuum-arm simulator (one process, one core).
 
 Prints the median wall time of a static solve (seeded from the exact no-gravity solution,
-random inputs over the box), of one dynamic sample step (dt = 0.03 s, Eq.-16-like training
-waveforms), and the real-time factor RTF = dt / (time per sample); goal RTF >= 10.
+random inputs over the box), of one dynamic sample step (dt = 0.03 s, the data sets'
+training and OOD waveforms of :mod:`anchortools.inputs`, or plain ramped sines without it),
+and the real-time factor RTF = dt / (time per sample); goal RTF >= 10.
 
     /work/venv/bin/python benchmarks/bench_rod.py [--trajectories 5] [--statics 200]
-        [--n-nodes 21] [--compile/--no-compile] [--threads-check]
+        [--steps 200] [--n-nodes 21] [--no-compile] [--seed 0]
 
 Pin to one core with ``taskset -c 0`` for a clean figure.
 """
@@ -58,35 +59,47 @@ def main(argv=None):
         its.append(eq.info["iterations"])
         ok += eq.converged
     print(f"static solve: median {1e3 * np.median(times):.3f} ms (mean {1e3 * np.mean(times):.3f} ms, "
-          f"max {1e3 * np.max(times):.1f} ms), median Newton updates {np.median(its):.0f}, "
+          f"max {1e3 * np.max(times):.1f} ms), median solver levels {np.median(its):.0f}, "
           f"converged {ok}/{len(U)}")
 
-    # dynamics
-    step_times, iters, jacs, retried, failed = [], [], [], 0, 0
-    for _ in range(args.trajectories):
-        u_seq = waveform(rng, args.steps, arm.dt)
-        S = arm.equilibrium(u_seq[0], keep_state=True).info["sim_state"]
-        step = arm._funcs["step_full"]
-        p = arm.param_vector()
-        for k in range(args.steps - 1):
+    # dynamics: the data sets' waveform distributions when the core library provides them
+    try:
+        from anchortools.inputs import OOD, TRAIN
+
+        dists = [("train", lambda: TRAIN.sample_inputs(rng, args.steps, arm.dt)[0]),
+                 ("ood", lambda: OOD.sample_inputs(rng, args.steps, arm.dt)[0])]
+    except ImportError:
+        dists = [("sines", lambda: waveform(rng, args.steps, arm.dt))]
+    step = arm._funcs["step_full"]
+    p = arm.param_vector()
+    all_times = []
+    for label, draw in dists:
+        step_times, iters, jacs, failed, retried, wall = [], [], [], 0, 0, 0.0
+        for _ in range(args.trajectories):
+            u_seq = draw()
+            S = arm.equilibrium(u_seq[0], keep_state=True).info["sim_state"]
+            for k in range(args.steps - 1):
+                t = time.perf_counter()
+                out = step(S, u_seq[k], p)
+                step_times.append(time.perf_counter() - t)
+                S = np.asarray(out[0]).ravel()
+                iters.append(int(out[5]))
+                jacs.append(int(out[6]))
+                if not float(out[2]) <= arm.params.tol:
+                    failed += 1
+                    break
             t = time.perf_counter()
-            out = step(S, u_seq[k], p)
-            step_times.append(time.perf_counter() - t)
-            S = np.asarray(out[0]).ravel()
-            iters.append(int(out[5]))
-            jacs.append(int(out[6]))
-            if not float(out[2]) <= arm.params.tol:
-                failed += 1
-                break
-        t = time.perf_counter()
-        res = arm.simulate(u_seq)
-        el = time.perf_counter() - t
-        retried += int(res.info["retried"].sum())
-        print(f"  simulate({args.steps} samples): {el:.3f} s wall, ok={res.ok}, retried steps {int(res.info['retried'].sum())}")
-    med = float(np.median(step_times))
-    print(f"dynamic sample step (dt = {arm.dt} s): median {1e3 * med:.3f} ms (mean {1e3 * np.mean(step_times):.3f} ms), "
-          f"mean solver levels {np.mean(iters):.2f}, mean fresh Jacobians {np.mean(jacs):.2f}, direct-solve failures {failed}")
-    print(f"real-time factor: {arm.dt / med:.1f} (median step), {arm.dt / np.mean(step_times):.1f} (mean step); goal >= 10")
+            res = arm.simulate(u_seq)
+            wall += time.perf_counter() - t
+            retried += int(res.info["retried"].sum())
+        med = float(np.median(step_times))
+        all_times += step_times
+        print(f"dynamic sample step, {label} inputs ({args.trajectories} x {args.steps} samples, dt = {arm.dt} s): "
+              f"median {1e3 * med:.3f} ms, mean {1e3 * np.mean(step_times):.3f} ms; mean solver levels {np.mean(iters):.2f}, "
+              f"fresh Jacobians {np.mean(jacs):.2f}; step failures {failed}; simulate() {1e3 * wall / (args.trajectories * args.steps):.3f} ms/sample "
+              f"with {retried} retried steps")
+    med = float(np.median(all_times))
+    print(f"real-time factor: {arm.dt / med:.1f} (median step), {arm.dt / np.mean(all_times):.1f} (mean step); goal >= 10")
 
 
 if __name__ == "__main__":

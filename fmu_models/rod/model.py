@@ -68,6 +68,7 @@ N_P = len(PARAM_NAMES)
 _IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
 MM = 1e3  # unit of the tendon length residual and of the slack unknowns: mm
 FD_STEP = 1e-7  # relative forward-difference increment of the shooting Jacobian
+CHORD_RATIO = 0.5  # a chord step is kept if it at least halves |r|_2, else J is refreshed
 
 # Layout of the derived-constant vector handed to the pointwise Functions (computed once per
 # shooting from the parameter vector so sin/cos and section properties are not re-evaluated
@@ -377,7 +378,7 @@ class RodModel:
 
         * with a Jacobian J that is *stale* (from an earlier iterate, or ``J0`` from the
           previous time step) it tries the chord step ``G - J^{-1} r`` and keeps it if |r|_2
-          drops by 4x; if not, it evaluates a fresh forward-difference Jacobian at G (relative
+          at least halves; if not, it evaluates a fresh forward-difference Jacobian at G (relative
           increment 1e-7) and goes on;
         * with a *fresh* J it takes the Newton step with a backtracking line search on |r|_2
           (lengths 1, 1/2, ..., 2^-10, Armijo; NaN is no decrease; the last length is taken
@@ -433,7 +434,7 @@ class RodModel:
             Gk, itk, Jk, njk = level(G, r, jac(G, r, A), 1, A)
             refresh = ca.Function(f"{name}_refresh{k}", [Gt_, rt_, G, r, J, A], [Gk, itk, Jk, njk + 1])
             chord_br = ca.Function.if_else(f"{name}_chordbr{k}", keep, refresh)
-            contracts = self._safe_norm2(rt) < 0.25 * self._safe_norm2(r)
+            contracts = self._safe_norm2(rt) < CHORD_RATIO * self._safe_norm2(r)
             chord = ca.Function(f"{name}_chord{k}", args, list(chord_br(contracts, Gt, rt, G, r, J, A)))
             go = ca.Function.if_else(f"{name}_gobr{k}", newton, chord)
             go_f = ca.Function(f"{name}_go{k}", [G, r, J, fr, A], list(go(fr, G, r, J, A)))
