@@ -1,0 +1,662 @@
+"""Rerun recordings (``.rrd``) of rollouts, for inspection by eye in the Rerun viewer, offline.
+
+This module consumes rollout *results* (plain arrays); predictors know nothing about it.
+
+:func:`record_rollouts` writes one recording per trajectory of a continuum arm (a state layout
+with positions ``p``). Each file's ``recording_id`` is the trajectory's name and it holds, on the
+timelines ``step`` (sequence, sample index k) and ``time`` (duration, k dt):
+
+=========================================  ========================================================
+entity                                     content
+=========================================  ========================================================
+``/world/truth/backbone``                  ``LineStrips3D``, one strip of ``n_points`` points a step
+``/world/<predictor>/backbone``            the same for every predictor (finite steps only)
+``/world/<source>/tip_path``               static ``LineStrips3D``: the whole tip path
+``/world/<source>/frames``                 ``Arrows3D`` body frames at the points (``frames=True``)
+``/inputs/u<j>``                           ``Scalars``: input j (physical units)
+``/errors/<predictor>/tip_cm``             ``Scalars``: tip position error ||p_tip - p_tip_hat|| (cm)
+``/errors/<predictor>/shape_rmse_cm``      ``Scalars``: backbone RMSE over the points (cm)
+``/__properties/{dataset,predictors,...}`` recording properties (data set, hyper-parameters,
+                                           software versions, failure steps)
+=========================================  ========================================================
+
+and a default blueprint: one 3D view holding ground truth and every prediction, beside it the
+error and input plots.
+
+:func:`record_state_trajectories` does the same for plants with a few states (the 2-D benchmark
+plants): state time series per source and a phase portrait of the first two states.
+
+Everything is logged in batches with ``send_columns``. Nothing spawns a viewer or opens a socket
+unless ``spawn=True`` / ``serve=True``; see :func:`rerun_env` for how Rerun's usage analytics are
+kept off for the viewer and CLI processes this module starts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .data import Trajectories
+from .layout import StateLayout
+from .rollouts import first_failure
+
+__all__ = [
+    "RecordingOptions",
+    "record_rollouts",
+    "record_state_trajectories",
+    "rollout_entity_paths",
+    "open_viewer",
+    "rerun_env",
+    "ANALYTICS_OFF_ENV",
+    "RecordingError",
+]
+
+#: Environment that keeps Rerun's usage analytics off. Rerun 0.41 (``re_analytics``, native
+#: pipeline) skips analytics whenever ``CI`` is set (to any value) unless
+#: ``FORCE_RERUN_ANALYTICS`` is set; ``rerun analytics disable`` (a config file) is the
+#: user-wide alternative. Only the ``rerun`` executable (viewer, server, CLI) records events;
+#: writing ``.rrd`` files from Python records none.
+ANALYTICS_OFF_ENV: dict[str, str] = {"CI": "1"}
+
+#: Sample period assumed by the recordings when none is given (s); the data sets' default.
+DEFAULT_DT = 0.03
+
+_TRUTH = "truth"
+_PALETTE = (
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+)
+_TRUTH_COLOR = (20, 20, 20)
+_AXIS_COLORS = ((230, 40, 40), (40, 200, 40), (40, 80, 230))  # body x, y, z
+
+
+class RecordingError(ValueError):
+    """The results cannot be recorded as given (shapes, names, output folder)."""
+
+
+@dataclass(frozen=True)
+class RecordingOptions:
+    """How recordings look and what they hold.
+
+    Parameters
+    ----------
+    application_id : str
+        Rerun application id of every recording.
+    frames : bool
+        Log the body frames (3 arrows per sample point and step) of every source; they make up
+        about two thirds of a file, hence off by default.
+    frame_axis_length : float
+        Length of a frame arrow (m).
+    backbone_radius : float
+        Radius of the backbone lines (m).
+    tip_radius : float
+        Radius of the tip paths (m).
+    s_len : float
+        Factor from metres to the error unit (100: errors in cm, as in :mod:`anchortools.metrics`).
+    """
+
+    application_id: str = "anchortools"
+    frames: bool = False
+    frame_axis_length: float = 0.015
+    backbone_radius: float = 0.002
+    tip_radius: float = 0.001
+    s_len: float = 100.0
+
+
+# ---------------------------------------------------------------------------- analytics, viewer
+def rerun_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Environment for a ``rerun`` subprocess (viewer, ``rerun rrd verify`` ...) with usage
+    analytics off: ``base`` (default ``os.environ``) plus :data:`ANALYTICS_OFF_ENV`.
+    A ``CI`` already set is kept (Rerun only checks that it is set)."""
+    env = dict(os.environ if base is None else base)
+    for key, value in ANALYTICS_OFF_ENV.items():
+        env.setdefault(key, value)
+    return env
+
+
+@contextmanager
+def _analytics_off():
+    """Set :data:`ANALYTICS_OFF_ENV` in this process while the block runs (for code that starts
+    Rerun's native parts in-process or through ``os.environ``)."""
+    added = [k for k in ANALYTICS_OFF_ENV if k not in os.environ]
+    os.environ.update({k: ANALYTICS_OFF_ENV[k] for k in added})
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+def rerun_command() -> list[str]:
+    """The ``rerun`` executable of the installed rerun-sdk, as an argv prefix."""
+    return [sys.executable, "-m", "rerun"]
+
+
+def open_viewer(paths: Sequence[os.PathLike | str], *, serve: bool = False,
+                bind: str = "127.0.0.1") -> subprocess.Popen:
+    """Open recordings in a Rerun viewer (``serve=False``: a native window, needs a display) or
+    serve them to a web browser (``serve=True``: ``rerun --serve-web`` bound to ``bind``).
+
+    Analytics are off in the started process (:func:`rerun_env`). Returns the running process;
+    the caller decides whether to wait for it.
+    """
+    argv = rerun_command() + [str(p) for p in paths]
+    if serve:
+        argv += ["--serve-web", "--bind", bind]
+    with _analytics_off():
+        return subprocess.Popen(argv, env=rerun_env())
+
+
+# ---------------------------------------------------------------------------- checks
+def _entity_name(name: str) -> str:
+    """A predictor name usable as one entity-path part."""
+    clean = re.sub(r"[^A-Za-z0-9_\-]", "_", str(name)).strip("_")
+    if not clean:
+        raise RecordingError(f"predictor name {name!r} has no usable character for an entity path")
+    return clean
+
+
+def _check_predictions(predictions: Mapping[str, np.ndarray], shape: tuple[int, ...]) -> dict[str, np.ndarray]:
+    """Predictions as float arrays of ``shape`` keyed by entity-safe names."""
+    if not isinstance(predictions, Mapping):
+        raise RecordingError(f"predictions must be a dict name -> array, got {type(predictions).__name__}")
+    out: dict[str, np.ndarray] = {}
+    for name, arr in predictions.items():
+        key = _entity_name(name)
+        if key == _TRUTH:
+            raise RecordingError(f"predictor name {name!r} is reserved for the ground truth")
+        if key in out:
+            raise RecordingError(f"predictor names collide after cleaning for entity paths: {key!r}")
+        arr = np.asarray(arr, dtype=float)
+        if arr.shape != shape:
+            raise RecordingError(
+                f"predictions[{name!r}] has shape {arr.shape}; expected {shape} (aligned with trajectories.x)"
+            )
+        out[key] = arr
+    return out
+
+
+def _check_indices(indices, n_traj: int) -> list[int]:
+    if indices is None:
+        return list(range(n_traj))
+    idx = [int(i) for i in np.atleast_1d(indices)]
+    if not idx:
+        raise RecordingError("no trajectory selected to record")
+    bad = [i for i in idx if not 0 <= i < n_traj]
+    if bad:
+        raise RecordingError(f"trajectory indices {bad} out of range: there are {n_traj} trajectories (0..{n_traj - 1})")
+    return idx
+
+
+def _check_names(names, indices: list[int]) -> list[str]:
+    if names is None:
+        width = max(2, len(str(max(indices))))
+        return [f"traj_{i:0{width}d}" for i in indices]
+    names = [str(n) for n in names]
+    if len(names) != len(indices):
+        raise RecordingError(f"{len(names)} names for {len(indices)} recorded trajectories")
+    for n in names:
+        if not n or re.search(r"[/\\\0]", n) or n in (".", ".."):
+            raise RecordingError(f"trajectory name {n!r} cannot be a file name")
+    if len(set(names)) != len(names):
+        raise RecordingError(f"trajectory names must be unique, got {names}")
+    return names
+
+
+def _prepare_out_dir(out_dir) -> Path:
+    """Create ``out_dir`` and prove it writable, or raise :class:`RecordingError` naming why."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise RecordingError(f"output folder {out} exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise RecordingError(f"output folder {out} is not writable: {exc.strerror or exc}") from None
+    return out
+
+
+# ---------------------------------------------------------------------------- properties
+def _jsonish(value):
+    if isinstance(value, (np.generic,)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    return repr(value)
+
+
+def _any_values(d: Mapping) -> "object":
+    """``rr.AnyValues`` of a flat view of ``d``: bool/int/float/str values as they are, anything
+    else as a JSON string."""
+    import rerun as rr
+
+    fields = {}
+    for key, value in d.items():
+        key = re.sub(r"[^A-Za-z0-9_]", "_", str(key)) or "_"
+        if isinstance(value, np.generic):
+            value = value.item()
+        if isinstance(value, (bool, int, float, str)):
+            fields[key] = value
+        elif value is None:
+            fields[key] = "null"
+        else:
+            fields[key] = json.dumps(value, default=_jsonish, sort_keys=True)
+    return rr.AnyValues(**fields)
+
+
+def software_versions() -> dict[str, str]:
+    """Versions of Python, anchortools, rerun-sdk and numpy."""
+    import rerun as rr
+
+    from . import __version__
+
+    return {"python": platform.python_version(), "anchortools": __version__,
+            "rerun_sdk": rr.__version__, "numpy": np.__version__}
+
+
+def _send_properties(rec, *, name: str, index: int, dt: float, metadata, predictor_params, failures) -> None:
+    rec.send_recording_name(name)
+    info = {"trajectory": name, "trajectory_index": index, "dt_s": dt}
+    info.update(dict(metadata or {}))
+    rec.send_property("dataset", _any_values(info))
+    params = {k: v for k, v in (predictor_params or {}).items()}
+    if params:
+        rec.send_property("predictors", _any_values(params))
+    if failures:
+        rec.send_property("failed_at_step", _any_values(failures))
+    rec.send_property("software", _any_values(software_versions()))
+
+
+# ---------------------------------------------------------------------------- logging helpers
+def _color(i: int) -> tuple[int, int, int]:
+    return _PALETTE[i % len(_PALETTE)]
+
+
+def _time_columns(steps: np.ndarray, dt: float) -> list:
+    import rerun as rr
+
+    return [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("time", duration=steps * dt)]
+
+
+def _send_backbone(rec, path: str, points: np.ndarray, steps: np.ndarray, dt: float, color, radius: float) -> None:
+    """One line strip per step; ``points`` (n_steps, n_points, 3) in m."""
+    import rerun as rr
+
+    rec.log(path, rr.LineStrips3D.from_fields(colors=[color], radii=[radius]), static=True)
+    strips = np.ascontiguousarray(points, dtype=np.float32)
+    rec.send_columns(path, indexes=_time_columns(steps, dt),
+                     columns=rr.LineStrips3D.columns(strips=strips).partition(np.ones(len(steps), dtype=int)))
+
+
+def _send_tip_path(rec, path: str, tips: np.ndarray, color, radius: float) -> None:
+    import rerun as rr
+
+    rec.log(path, rr.LineStrips3D([np.asarray(tips, dtype=np.float32)], colors=[color], radii=[radius]), static=True)
+
+
+def _send_frames(rec, path: str, points: np.ndarray, rotations: np.ndarray, steps: np.ndarray, dt: float,
+                 length: float) -> None:
+    """Arrows along the body axes: ``points`` (n, P, 3), ``rotations`` (n, P, 3, 3) whose columns
+    are the body axes in world coordinates."""
+    import rerun as rr
+
+    n, n_points = points.shape[:2]
+    origins = np.repeat(points[:, :, None, :], 3, axis=2).reshape(-1, 3)
+    vectors = (length * np.swapaxes(rotations, -1, -2)).reshape(-1, 3)  # row a = axis a
+    colors = np.tile(np.asarray(_AXIS_COLORS, dtype=np.uint8), (n_points, 1))
+    rec.log(path, rr.Arrows3D.from_fields(colors=colors), static=True)
+    rec.send_columns(path, indexes=_time_columns(steps, dt),
+                     columns=rr.Arrows3D.columns(origins=origins.astype(np.float32),
+                                                 vectors=vectors.astype(np.float32))
+                     .partition(np.full(n, 3 * n_points, dtype=int)))
+
+
+def _send_scalars(rec, path: str, values: np.ndarray, steps: np.ndarray, dt: float, label: str, color) -> None:
+    import rerun as rr
+
+    rec.log(path, rr.SeriesLines(names=[label], colors=[color]), static=True)
+    rec.send_columns(path, indexes=_time_columns(steps, dt), columns=rr.Scalars.columns(scalars=values))
+
+
+def _finite_steps(x: np.ndarray) -> np.ndarray:
+    """Steps 0 .. K-1 before the first non-finite sample of one trajectory ``x`` (T, n_x)."""
+    return np.arange(int(first_failure(x[None])[0]))
+
+
+def _write(path: Path, rec_id: str, options: RecordingOptions, blueprint, fill) -> None:
+    """Write one recording through a temporary sibling, replaced into ``path`` when complete."""
+    import rerun as rr
+
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    rec = rr.RecordingStream(options.application_id, recording_id=rec_id)
+    try:
+        rec.save(tmp, default_blueprint=blueprint)
+        fill(rec)
+        rec.flush()
+    finally:
+        rec.disconnect()
+    if not tmp.is_file():
+        raise RecordingError(f"Rerun wrote no file for {path} (is the folder writable?)")
+    os.replace(tmp, path)
+
+
+def _check_viewer(spawn: bool, serve: bool) -> None:
+    if spawn and serve:
+        raise RecordingError("choose one of spawn (native viewer) and serve (web viewer), not both")
+
+
+def _after_writing(paths: list[Path], spawn: bool, serve: bool) -> None:
+    if spawn or serve:
+        open_viewer(paths, serve=serve)
+
+
+# ---------------------------------------------------------------------------- continuum arm
+def rollout_entity_paths(predictor_names: Sequence[str], *, n_u: int, frames: bool = False) -> dict[str, str]:
+    """Entity path -> archetype of a rollout recording, for tests and tools reading the files.
+
+    Parameters
+    ----------
+    predictor_names : sequence of str
+        Names as given to :func:`record_rollouts` (they are cleaned the same way).
+    n_u : int
+        Number of inputs.
+    frames : bool
+        Whether the recording holds body frames.
+    """
+    out = {}
+    for src in [_TRUTH] + [_entity_name(n) for n in predictor_names]:
+        out[f"/world/{src}/backbone"] = "LineStrips3D"
+        out[f"/world/{src}/tip_path"] = "LineStrips3D"
+        if frames:
+            out[f"/world/{src}/frames"] = "Arrows3D"
+        if src != _TRUTH:
+            out[f"/errors/{src}/tip_cm"] = "Scalars"
+            out[f"/errors/{src}/shape_rmse_cm"] = "Scalars"
+    for j in range(n_u):
+        out[f"/inputs/u{j}"] = "Scalars"
+    return out
+
+
+def rollout_blueprint():
+    """3D view of truth and predictions in one scene, with the tip-error, shape-RMSE and input
+    plots stacked beside it."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/world", name="backbones: truth and predictions"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/errors", contents="$origin/*/tip_cm", name="tip error (cm)"),
+                rrb.TimeSeriesView(origin="/errors", contents="$origin/*/shape_rmse_cm", name="shape RMSE (cm)"),
+                rrb.TimeSeriesView(origin="/inputs", name="inputs u(t)"),
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="expanded"),
+        collapse_panels=False,
+    )
+
+
+def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, index, metadata, predictor_params):
+    """Log one trajectory: ``x_true`` (T, n_x), ``u`` (T, n_u), ``preds`` name -> (T, n_x)."""
+    sources = {_TRUTH: x_true, **preds}
+    colors = {_TRUTH: _TRUTH_COLOR, **{k: _color(i) for i, k in enumerate(preds)}}
+    failures = {}
+    for src, x in sources.items():
+        steps = _finite_steps(x)
+        if len(steps) < x.shape[0]:
+            failures[src] = int(len(steps))
+        if len(steps) == 0:
+            continue
+        pts = layout.positions(x[steps])
+        _send_backbone(rec, f"/world/{src}/backbone", pts, steps, dt, colors[src], options.backbone_radius)
+        _send_tip_path(rec, f"/world/{src}/tip_path", pts[:, -1], colors[src], options.tip_radius)
+        if options.frames and layout.has("R"):
+            _send_frames(rec, f"/world/{src}/frames", pts, layout.rotations(x[steps]), steps, dt,
+                         options.frame_axis_length)
+        if src == _TRUTH:
+            continue
+        diff = pts - layout.positions(x_true[steps])
+        tip = options.s_len * np.linalg.norm(diff[:, -1], axis=-1)
+        shape = options.s_len * np.sqrt(np.mean(diff**2, axis=(-2, -1)))
+        _send_scalars(rec, f"/errors/{src}/tip_cm", tip, steps, dt, f"{src} tip", colors[src])
+        _send_scalars(rec, f"/errors/{src}/shape_rmse_cm", shape, steps, dt, f"{src} shape", colors[src])
+    steps = np.arange(u.shape[0])
+    for j in range(u.shape[1]):
+        _send_scalars(rec, f"/inputs/u{j}", u[:, j], steps, dt, f"u{j}", _color(j))
+    _send_properties(rec, name=name, index=index, dt=dt, metadata=metadata,
+                     predictor_params=predictor_params, failures=failures)
+
+
+def record_rollouts(
+    out_dir,
+    trajectories: Trajectories,
+    predictions: Mapping[str, np.ndarray],
+    *,
+    layout: StateLayout | None = None,
+    dt: float | None = None,
+    indices: Sequence[int] | None = None,
+    names: Sequence[str] | None = None,
+    metadata: Mapping | None = None,
+    predictor_params: Mapping[str, Mapping] | None = None,
+    frames: bool | None = None,
+    options: RecordingOptions = RecordingOptions(),
+    spawn: bool = False,
+    serve: bool = False,
+) -> list[Path]:
+    """Write one ``.rrd`` recording per trajectory of rollouts of a continuum arm.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Folder for the recordings (created). File ``<name>.rrd`` per trajectory.
+    trajectories : Trajectories
+        Ground truth: ``x`` (n_traj, T, n_x) and inputs ``u`` (n_traj, T, n_u).
+    predictions : dict of str to array (n_traj, T, n_x)
+        Predicted states of each predictor, aligned with ``trajectories.x`` (as from
+        :func:`anchortools.rollouts.rollout_trajectories`); NaN after a failure, in which case
+        only the steps before it are logged and ``failed_at_step`` is recorded.
+    layout : StateLayout, optional
+        Where positions (and rotations) sit in the state; default ``trajectories.layout``.
+        Must have the field ``p``.
+    dt : float, optional
+        Sample period (s) for the ``time`` timeline; default ``trajectories.dt``.
+    indices : sequence of int, optional
+        Trajectories to record (default all).
+    names : sequence of str, optional
+        Recording id and file stem of each recorded trajectory; default ``traj_<index>``.
+    metadata : dict, optional
+        Data-set description stored as the ``dataset`` property (e.g. ``Dataset.metadata``).
+    predictor_params : dict of str to dict, optional
+        Hyper-parameters of each predictor, stored as the ``predictors`` property.
+    frames : bool, optional
+        Also log body frames (overrides ``options.frames``).
+    options : RecordingOptions
+    spawn, serve : bool
+        After writing, open the files in a native viewer / serve them to a web browser on
+        127.0.0.1 (see :func:`open_viewer`). Off by default: nothing opens a window or socket.
+
+    Returns
+    -------
+    list of Path
+        The written files, in the order of ``indices``.
+
+    Raises
+    ------
+    RecordingError
+        Misaligned predictions, a layout without positions, bad indices or names, or an output
+        folder that cannot be written.
+    """
+    if not isinstance(trajectories, Trajectories):
+        raise RecordingError(f"trajectories must be a Trajectories, got {type(trajectories).__name__}")
+    layout = trajectories.layout if layout is None else layout
+    if layout.n_x != trajectories.n_x:
+        raise RecordingError(f"layout has n_x={layout.n_x} but the trajectories have n_x={trajectories.n_x}")
+    if not layout.has("p"):
+        raise RecordingError(
+            "the state layout has no positions 'p': use record_state_trajectories for plants without a backbone"
+        )
+    if frames is not None:
+        options = RecordingOptions(**{**options.__dict__, "frames": bool(frames)})
+    _check_viewer(spawn, serve)
+    dt = _check_dt(trajectories.dt if dt is None else dt)
+    preds = _check_predictions(predictions, trajectories.x.shape)
+    idx = _check_indices(indices, trajectories.n_traj)
+    rec_names = _check_names(names, idx)
+    out = _prepare_out_dir(out_dir)
+    blueprint = rollout_blueprint()
+    paths = []
+    for i, name in zip(idx, rec_names):
+        path = out / f"{name}.rrd"
+
+        def fill(rec, i=i, name=name):
+            _fill_rollout(rec, x_true=trajectories.x[i], u=trajectories.u[i], preds={k: v[i] for k, v in preds.items()},
+                          layout=layout, dt=dt, options=options, name=name, index=i, metadata=metadata,
+                          predictor_params=predictor_params)
+
+        _write(path, name, options, blueprint, fill)
+        paths.append(path)
+    _after_writing(paths, spawn, serve)
+    return paths
+
+
+def _check_dt(dt) -> float:
+    dt = float(dt)
+    if not np.isfinite(dt) or dt <= 0:
+        raise RecordingError(f"dt must be a positive number of seconds, got {dt!r}")
+    return dt
+
+
+# ---------------------------------------------------------------------------- 2-D plants
+def state_entity_paths(predictor_names: Sequence[str], state_names: Sequence[str], *, n_u: int) -> dict[str, str]:
+    """Entity path -> archetype of a :func:`record_state_trajectories` recording."""
+    out = {}
+    for src in [_TRUTH] + [_entity_name(n) for n in predictor_names]:
+        for s in state_names:
+            out[f"/states/{src}/{s}"] = "Scalars"
+        if len(state_names) >= 2:
+            out[f"/phase/{src}/path"] = "LineStrips2D"
+            out[f"/phase/{src}/state"] = "Points2D"
+    for j in range(n_u):
+        out[f"/inputs/u{j}"] = "Scalars"
+    return out
+
+
+def state_blueprint(state_names: Sequence[str]):
+    """Phase portrait (first two states) beside one time-series plot per state and the inputs."""
+    import rerun.blueprint as rrb
+
+    plots = [rrb.TimeSeriesView(origin="/states", contents=f"$origin/*/{s}", name=s) for s in state_names]
+    plots.append(rrb.TimeSeriesView(origin="/inputs", name="inputs u(t)"))
+    views = [rrb.Vertical(*plots)]
+    if len(state_names) >= 2:
+        views.insert(0, rrb.Spatial2DView(origin="/phase", name=f"phase portrait ({state_names[0]}, {state_names[1]})"))
+    return rrb.Blueprint(rrb.Horizontal(*views), rrb.TimePanel(state="expanded"), collapse_panels=False)
+
+
+def _fill_states(rec, *, x_true, u, preds, state_names, dt, name, index, metadata, predictor_params):
+    import rerun as rr
+
+    sources = {_TRUTH: x_true, **preds}
+    colors = {_TRUTH: _TRUTH_COLOR, **{k: _color(i) for i, k in enumerate(preds)}}
+    failures = {}
+    for src, x in sources.items():
+        steps = _finite_steps(x)
+        if len(steps) < x.shape[0]:
+            failures[src] = int(len(steps))
+        if len(steps) == 0:
+            continue
+        for d, s in enumerate(state_names):
+            _send_scalars(rec, f"/states/{src}/{s}", x[steps, d], steps, dt, f"{src} {s}", colors[src])
+        if len(state_names) >= 2:
+            xy = np.ascontiguousarray(x[steps, :2], dtype=np.float32)
+            rec.log(f"/phase/{src}/path", rr.LineStrips2D([xy], colors=[colors[src]]), static=True)
+            rec.log(f"/phase/{src}/state", rr.Points2D.from_fields(colors=[colors[src]], radii=[-3.0]), static=True)
+            rec.send_columns(f"/phase/{src}/state", indexes=_time_columns(steps, dt),
+                             columns=rr.Points2D.columns(positions=xy).partition(np.ones(len(steps), dtype=int)))
+    steps = np.arange(u.shape[0])
+    for j in range(u.shape[1]):
+        _send_scalars(rec, f"/inputs/u{j}", u[:, j], steps, dt, f"u{j}", _color(j))
+    _send_properties(rec, name=name, index=index, dt=dt, metadata=metadata,
+                     predictor_params=predictor_params, failures=failures)
+
+
+def record_state_trajectories(
+    out_dir,
+    trajectories: Trajectories,
+    predictions: Mapping[str, np.ndarray] | None = None,
+    *,
+    state_names: Sequence[str] | None = None,
+    dt: float | None = None,
+    indices: Sequence[int] | None = None,
+    names: Sequence[str] | None = None,
+    metadata: Mapping | None = None,
+    predictor_params: Mapping[str, Mapping] | None = None,
+    options: RecordingOptions = RecordingOptions(),
+    spawn: bool = False,
+    serve: bool = False,
+) -> list[Path]:
+    """Write one ``.rrd`` per trajectory of a plant with a small state (e.g. the 2-D benchmark
+    plants): every state as a time series per source, and the phase portrait of the first two
+    states (static path plus a moving point) on the ``step`` and ``time`` timelines.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Folder for the recordings (created).
+    trajectories : Trajectories
+        Ground truth, ``x`` (n_traj, T, n_x) and ``u`` (n_traj, T, n_u).
+    predictions : dict of str to array (n_traj, T, n_x), optional
+        Predicted states aligned with ``trajectories.x``; NaN after a failure.
+    state_names : sequence of str, optional
+        One name per state (entity-path parts); default ``trajectories.layout.state_names`` or
+        ``x0, x1, ...``.
+    dt, indices, names, metadata, predictor_params, options, spawn, serve
+        As in :func:`record_rollouts`.
+
+    Returns
+    -------
+    list of Path
+    """
+    if not isinstance(trajectories, Trajectories):
+        raise RecordingError(f"trajectories must be a Trajectories, got {type(trajectories).__name__}")
+    n_x = trajectories.n_x
+    if state_names is None:
+        state_names = trajectories.layout.state_names or tuple(f"x{d}" for d in range(n_x))
+    state_names = [_entity_name(s) for s in state_names]
+    if len(state_names) != n_x or len(set(state_names)) != n_x:
+        raise RecordingError(f"need {n_x} distinct state names, got {state_names}")
+    _check_viewer(spawn, serve)
+    dt = _check_dt(trajectories.dt if dt is None else dt)
+    preds = _check_predictions(predictions or {}, trajectories.x.shape)
+    idx = _check_indices(indices, trajectories.n_traj)
+    rec_names = _check_names(names, idx)
+    out = _prepare_out_dir(out_dir)
+    blueprint = state_blueprint(state_names)
+    paths = []
+    for i, name in zip(idx, rec_names):
+        path = out / f"{name}.rrd"
+
+        def fill(rec, i=i, name=name):
+            _fill_states(rec, x_true=trajectories.x[i], u=trajectories.u[i], preds={k: v[i] for k, v in preds.items()},
+                         state_names=state_names, dt=dt, name=name, index=i, metadata=metadata,
+                         predictor_params=predictor_params)
+
+        _write(path, name, options, blueprint, fill)
+        paths.append(path)
+    _after_writing(paths, spawn, serve)
+    return paths
