@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 from dataclasses import dataclass, field
 
@@ -42,9 +41,10 @@ class RodSimulationResult(SimulationResult):
     """:class:`SimulationResult` plus the arm's per-sample extras.
 
     ``info`` keys: ``tension`` (T, 3) N, ``slack`` (T, 3) m, ``tendon_length`` (T, 3) m (path
-    length inside the arm), ``iterations`` (T,) Newton updates, ``retried`` (T,) bool (the direct
-    solve failed and the continuation retry was run), ``sim_state`` (n_s,) after the last good
-    step, ``failed_at`` index of the first failed sample or None.
+    length inside the arm), ``iterations`` (T,) solver levels used by the step (chord/Newton
+    steps and Jacobian refreshes), ``retried`` (T,) bool (the step Function failed and the
+    Python-side continuation retry ran), ``sim_state`` (n_s,) after the last good step,
+    ``failed_at`` index of the first failed sample or None.
     """
 
     info: dict = field(default_factory=dict)
@@ -117,9 +117,11 @@ class ContinuumArm(Plant):
         callbacks); ``compiled=True`` the same Function loaded from the compiled library, or
         the symbolic one if no compiler exists. (``simulate`` runs the compiled
         ``rod_step_full``, which also returns tendon tension/slack/length, the node states and
-        the Newton update count.) A step is valid only if ``residual_norm <= params.tol`` and x is
-        finite. ``sim_state = [shooting unknowns, history y_h, last solution z]``; get an
-        initial one from ``equilibrium(u, keep_state=True).info["sim_state"]``.
+        solver counts.) A step is valid only if ``residual_norm <= params.tol`` and x is
+        finite. ``sim_state`` (:attr:`n_sim_state` numbers) = [shooting unknowns, last shooting
+        Jacobian, BDF-alpha history, last solution, previous history, previous input], see
+        :class:`~fmu_models.rod.model.RodModel`; get an initial one from
+        ``equilibrium(u, keep_state=True).info["sim_state"]``.
         """
         return self._funcs["step"] if compiled else self._model.step
 
@@ -168,8 +170,8 @@ class ContinuumArm(Plant):
         EquilibriumResult
             ``x`` (144,) (NaN if not converged), ``converged``, ``residual`` (scaled inf-norm),
             ``info``: ``tension`` (3, N), ``slack`` (3, m), ``tendon_length`` (3, m, inside
-            the arm), ``shooting`` (warm start for later solves), ``iterations`` (Newton
-            updates, all stages), ``stages`` (1 = direct); with ``keep_state=True`` also
+            the arm), ``shooting`` (warm start for later solves), ``iterations`` (solver levels
+            used, all stages), ``stages`` (1 = direct); with ``keep_state=True`` also
             ``sim_state`` (a rest state for :meth:`simulate`) and ``nodes`` (n_nodes, 27:
             p, R, v, u, q, omega, l at every grid node).
         """
@@ -250,12 +252,18 @@ class ContinuumArm(Plant):
         """Simulate T samples under the inputs ``u_seq`` (T, 3), u[k] held from t_k to t_{k+1}.
 
         Starts at rest in ``equilibrium(u_seq[0])`` unless ``x0`` is given: an
-        EquilibriumResult computed with ``keep_state=True``, possibly by another arm of the
-        same grid (e.g. one with a tip load, to simulate releasing it). Each sample is one implicit
+        EquilibriumResult computed with ``keep_state=True``, possibly by another arm with the
+        same structure, dt and alpha (e.g. one with a tip load, to simulate releasing it). Each sample is one implicit
         BDF-alpha step (``n_substeps`` sub-steps) solved by the compiled step Function; a step
         that does not converge is solved again by continuation from the previous step's
-        equation (:meth:`_step_retry`), and if that fails too, that sample and all later ones are NaN and flagged
-        (``converged`` False).
+        equation (:meth:`_step_retry`, 16 then 64 stages, after the 4 stages the step Function
+        tries itself), and if that fails too, that sample and all later ones are NaN and
+        flagged (``converged`` False).
+
+        Returns
+        -------
+        RodSimulationResult
+            x (T, 144), u (T, 3), converged (T,), residual (T,), dt, info (see the class).
         """
         u_seq = self._check_u(u_seq, "u_seq")
         if u_seq.ndim != 2:

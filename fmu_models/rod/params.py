@@ -9,9 +9,11 @@ Defaults are the recommended set of the project's rod notes (§6): a nitinol bac
 to L = 0.4 m with spacer-disk mass folded into the density, three tendons at 15 mm and 120 deg,
 Kelvin-Voigt bending damping with a 10 ms time constant, gravity along -x of the base frame.
 One deliberate change: the default grid is RK4 with 21 nodes (ds = 2 cm) instead of 41. RK4
-is fourth order in arc length, so the tip error of the analytic cases stays below about 1e-6 L
-at 21 nodes (the notes measured 1.6e-6 L already at 11 nodes), while the cost per step halves;
-that buys the real-time factor. Use ``n_nodes=41`` for the notes' resolution.
+is fourth order in arc length: at 21 nodes the constant-curvature tip error is 9e-8 L, random
+equilibria over the input box differ from an 81-node reference by at most 1.0e-7 m (41 nodes:
+5.9e-9 m) and a 6 s OOD-like rollout by at most 2.8e-6 m (41 nodes: 1.7e-7 m), far below the
+centimetre errors the predictors are judged on, while each step costs half. Use
+``n_nodes=41`` for the notes' resolution.
 """
 
 from __future__ import annotations
