@@ -290,7 +290,8 @@ class RodModel:
         h = _dc(dc, "h")
         if self.n_stage == 1:
             k1, z1 = rhs(y, zh, dc)
-            return ca.Function("rod_interval", [y, zh, dc], [self._reorthonormalize(y + h * k1), z1])
+            name = "rod_interval_" + ("dyn" if dynamic else "sta")
+            return ca.Function(name, [y, zh, dc], [self._reorthonormalize(y + h * k1), z1])
         k1, z1 = rhs(y, zh[0:18], dc)
         k2, z2 = rhs(y + 0.5 * h * k1, zh[18:36], dc)
         k3, z3 = rhs(y + 0.5 * h * k2, zh[36:54], dc)
