@@ -239,22 +239,27 @@ def _jsonish(value):
     return repr(value)
 
 
+def _property_text(value) -> str:
+    """A property value as text: strings as they are, everything else as JSON."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, str):
+        return value
+    return json.dumps(value, default=_jsonish, sort_keys=True)
+
+
 def _any_values(d: Mapping) -> "object":
-    """``rr.AnyValues`` of a flat view of ``d``: bool/int/float/str values as they are, anything
-    else as a JSON string."""
+    """``rr.AnyValues`` of ``d`` with every value as text (JSON for non-strings).
+
+    Text throughout because Rerun fixes the Arrow type of a dynamic component name for the
+    whole process at its first use: a key holding an int in one recording and a dict in the next
+    would otherwise be dropped with a warning."""
     import rerun as rr
 
     fields = {}
     for key, value in d.items():
         key = re.sub(r"[^A-Za-z0-9_]", "_", str(key)) or "_"
-        if isinstance(value, np.generic):
-            value = value.item()
-        if isinstance(value, (bool, int, float, str)):
-            fields[key] = value
-        elif value is None:
-            fields[key] = "null"
-        else:
-            fields[key] = json.dumps(value, default=_jsonish, sort_keys=True)
+        fields[key] = _property_text(value)
     return rr.AnyValues(**fields)
 
 
@@ -268,15 +273,15 @@ def software_versions() -> dict[str, str]:
             "rerun_sdk": rr.__version__, "numpy": np.__version__}
 
 
-def _send_properties(rec, *, name: str, index: int, dt: float, metadata, predictor_params, failures) -> None:
+def _send_properties(rec, *, name: str, dt: float, metadata, predictor_params, failures) -> None:
     rec.send_recording_name(name)
-    info = {"trajectory": name, "trajectory_index": index, "dt_s": dt}
+    info = {"trajectory": name, "dt_s": dt}
     info.update(dict(metadata or {}))
     rec.send_property("dataset", _any_values(info))
     params = {k: v for k, v in (predictor_params or {}).items()}
     if params:
         rec.send_property("predictors", _any_values(params))
-    if failures:
+    if failures:  # source -> number of finite steps before its first non-finite one
         rec.send_property("failed_at_step", _any_values(failures))
     rec.send_property("software", _any_values(software_versions()))
 
@@ -411,7 +416,7 @@ def rollout_blueprint():
     )
 
 
-def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, index, metadata, predictor_params):
+def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, metadata, predictor_params):
     """Log one trajectory: ``x_true`` (T, n_x), ``u`` (T, n_u), ``preds`` name -> (T, n_x)."""
     sources = {_TRUTH: x_true, **preds}
     colors = {_TRUTH: _TRUTH_COLOR, **{k: _color(i) for i, k in enumerate(preds)}}
@@ -438,7 +443,7 @@ def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, index, me
     steps = np.arange(u.shape[0])
     for j in range(u.shape[1]):
         _send_scalars(rec, f"/inputs/u{j}", u[:, j], steps, dt, f"u{j}", _color(j))
-    _send_properties(rec, name=name, index=index, dt=dt, metadata=metadata,
+    _send_properties(rec, name=name, dt=dt, metadata=metadata,
                      predictor_params=predictor_params, failures=failures)
 
 
@@ -525,7 +530,7 @@ def record_rollouts(
 
         def fill(rec, i=i, name=name):
             _fill_rollout(rec, x_true=trajectories.x[i], u=trajectories.u[i], preds={k: v[i] for k, v in preds.items()},
-                          layout=layout, dt=dt, options=options, name=name, index=i, metadata=metadata,
+                          layout=layout, dt=dt, options=options, name=name, metadata=metadata,
                           predictor_params=predictor_params)
 
         _write(path, name, options, blueprint, fill)
@@ -568,7 +573,7 @@ def state_blueprint(state_names: Sequence[str]):
     return rrb.Blueprint(rrb.Horizontal(*views), rrb.TimePanel(state="expanded"), collapse_panels=False)
 
 
-def _fill_states(rec, *, x_true, u, preds, state_names, dt, name, index, metadata, predictor_params):
+def _fill_states(rec, *, x_true, u, preds, state_names, dt, name, metadata, predictor_params):
     import rerun as rr
 
     sources = {_TRUTH: x_true, **preds}
@@ -591,7 +596,7 @@ def _fill_states(rec, *, x_true, u, preds, state_names, dt, name, index, metadat
     steps = np.arange(u.shape[0])
     for j in range(u.shape[1]):
         _send_scalars(rec, f"/inputs/u{j}", u[:, j], steps, dt, f"u{j}", _color(j))
-    _send_properties(rec, name=name, index=index, dt=dt, metadata=metadata,
+    _send_properties(rec, name=name, dt=dt, metadata=metadata,
                      predictor_params=predictor_params, failures=failures)
 
 
@@ -653,7 +658,7 @@ def record_state_trajectories(
 
         def fill(rec, i=i, name=name):
             _fill_states(rec, x_true=trajectories.x[i], u=trajectories.u[i], preds={k: v[i] for k, v in preds.items()},
-                         state_names=state_names, dt=dt, name=name, index=i, metadata=metadata,
+                         state_names=state_names, dt=dt, name=name, metadata=metadata,
                          predictor_params=predictor_params)
 
         _write(path, name, options, blueprint, fill)

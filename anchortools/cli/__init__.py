@@ -13,7 +13,7 @@ import os
 import sys
 
 #: Command modules, in the order they appear in ``anchortools --help``.
-COMMAND_MODULES = ["demo", "generate", "data", "reproduce"]
+COMMAND_MODULES = ["demo", "generate", "data", "reproduce", "record"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,169 @@
+"""``anchortools record``: Rerun recordings of saved predictors' rollouts on a data set's test split.
+
+Loads the data set and every predictor file, rolls each predictor out open loop on the OOD test
+trajectories and writes one ``.rrd`` per trajectory into the output folder (see
+:mod:`anchortools.recording` for what a recording holds). Open them with ``rerun DIR/*.rrd``.
+Nothing opens a window or a socket unless ``--spawn`` or ``--serve`` is given; Rerun's usage
+analytics are off for this command and the viewer it starts.
+"""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "record",
+        help="write Rerun .rrd recordings of predictor rollouts on the test trajectories",
+        description=__doc__,
+        epilog="example: anchortools record --data data/quick --model runs/demo/hybrid.npz "
+               "runs/demo/residual.npz --out runs/rrd --traj 0 3",
+    )
+    p.add_argument("--data", required=True, metavar="DATA_DIR", help="data-set folder (D2/D1 HDF5 files)")
+    p.add_argument("--model", required=True, nargs="+", metavar="MODEL_FILE",
+                   help="saved predictor file(s) (.npz); each is named by its file stem")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for the .rrd files (created)")
+    p.add_argument("--traj", type=int, nargs="+", default=None, metavar="I",
+                   help="indices of the test trajectories to record (default: all)")
+    p.add_argument("--frames", action="store_true", help="also record body frames at the sample points (larger files)")
+    view = p.add_mutually_exclusive_group()
+    view.add_argument("--spawn", action="store_true", help="open the recordings in a native Rerun viewer (needs a display)")
+    view.add_argument("--serve", action="store_true",
+                      help="serve the recordings to a web browser on 127.0.0.1 until interrupted")
+    p.set_defaults(func=run)
+
+
+class _UsageError(Exception):
+    """A problem with the command's arguments or inputs, reported without a traceback."""
+
+
+def _check_model_files(paths) -> list:
+    from pathlib import Path
+
+    files = [Path(p) for p in paths]
+    missing = [str(f) for f in files if not f.is_file()]
+    if missing:
+        raise _UsageError(f"model file(s) not found: {', '.join(missing)}")
+    stems = [f.stem for f in files]
+    dup = sorted({s for s in stems if stems.count(s) > 1})
+    if dup:
+        raise _UsageError(f"model files share the name(s) {dup}; predictors are named by file stem, rename one")
+    return files
+
+
+def _load_test_set(data_dir):
+    from pathlib import Path
+
+    from ..datasets import FILE_TEST, load_dataset, read_trajectories_file
+
+    data = Path(data_dir)
+    if not data.is_dir():
+        raise _UsageError(f"data-set folder {data} not found")
+    if not (data / FILE_TEST).is_file():
+        raise _UsageError(f"data set {data} has no test trajectories ({FILE_TEST} is missing); "
+                          f"record needs the test split")
+    try:
+        n_test = read_trajectories_file(data / FILE_TEST)[0].shape[0]
+    except (OSError, ValueError):
+        n_test = None  # unreadable: load_dataset below says why
+    if n_test == 0:
+        raise _UsageError(f"data set {data} has no test trajectories ({FILE_TEST} holds 0); "
+                          f"record needs the test split")
+    try:
+        ds = load_dataset(data)
+    except (FileNotFoundError, ValueError) as exc:
+        raise _UsageError(f"cannot load data set {data}: {exc}") from None
+    return ds
+
+
+def _load_predictors(files, n_x: int, n_u: int) -> dict:
+    from .. import load_predictor
+
+    predictors = {}
+    for f in files:
+        try:
+            pred = load_predictor(f)
+        except (OSError, ValueError) as exc:
+            raise _UsageError(f"cannot load model file {f}: {exc}") from None
+        if (pred.n_x_, pred.n_u_) != (n_x, n_u):
+            raise _UsageError(f"model {f} was fitted for n_x={pred.n_x_}, n_u={pred.n_u_} but the data set has "
+                              f"n_x={n_x}, n_u={n_u}")
+        predictors[f.stem] = pred
+    return predictors
+
+
+def _select(test, traj):
+    if traj is None:
+        return test, list(range(test.n_traj))
+    bad = [i for i in traj if not 0 <= i < test.n_traj]
+    if bad:
+        raise _UsageError(f"--traj {bad} out of range: the data set has {test.n_traj} usable test trajectories "
+                          f"(0..{test.n_traj - 1})")
+    return test.subset(list(traj)), list(traj)
+
+
+def _predictor_params(files, predictors) -> dict:
+    from ..persistence import _jsonable_params
+
+    return {name: {"kind": pred.name, "file": str(f), **_jsonable_params(pred)}
+            for f, (name, pred) in zip(files, predictors.items())}
+
+
+def run(args) -> int:
+    import os
+    import sys
+    import time
+
+    # Rerun's usage analytics off for this process and every rerun process it starts
+    # (anchortools.recording.ANALYTICS_OFF_ENV: Rerun skips analytics when CI is set).
+    from ..recording import ANALYTICS_OFF_ENV
+
+    for key, value in ANALYTICS_OFF_ENV.items():
+        os.environ.setdefault(key, value)
+    try:
+        return _record(args, time.perf_counter())
+    except _UsageError as exc:
+        print(f"anchortools record: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _record(args, t0) -> int:
+    import time
+
+    from ..recording import RecordingError, open_viewer, record_rollouts, record_state_trajectories
+    from ..rollouts import rollout_trajectories
+
+    files = _check_model_files(args.model)
+    ds = _load_test_set(args.data)
+    test, indices = _select(ds.test, args.traj)
+    predictors = _load_predictors(files, ds.layout.n_x, test.n_u)
+    predictions = {name: rollout_trajectories(p, test) for name, p in predictors.items()}
+    width = max(2, len(str(ds.test.n_traj - 1)))
+    common = dict(
+        names=[f"traj_{i:0{width}d}" for i in indices],
+        metadata={"path": str(ds.path), "test_indices": indices, **ds.metadata},
+        predictor_params=_predictor_params(files, predictors),
+    )
+    try:
+        if ds.layout.has("p"):
+            paths = record_rollouts(args.out, test, predictions, layout=ds.layout, frames=args.frames, **common)
+        else:
+            paths = record_state_trajectories(args.out, test, predictions, **common)
+    except RecordingError as exc:
+        raise _UsageError(str(exc)) from None
+    size = sum(p.stat().st_size for p in paths)
+    print(f"recorded {len(paths)} trajectories x ({len(predictors)} predictors + truth) of T = {test.n_steps} "
+          f"into {args.out}: {size / 1e6:.2f} MB in {time.perf_counter() - t0:.1f} s")
+    for p in paths:
+        print(f"  {p}")
+    if args.spawn or args.serve:
+        proc = open_viewer(paths, serve=args.serve)
+        if args.serve:
+            print("serving on 127.0.0.1 (the address is printed by rerun above); Ctrl-C to stop")
+            try:
+                proc.wait()
+            except KeyboardInterrupt:
+                proc.terminate()
+                proc.wait()
+    else:
+        print(f"open with: rerun {args.out}/*.rrd")
+    return 0
