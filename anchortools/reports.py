@@ -17,8 +17,9 @@ __all__ = ["json_safe", "write_json", "markdown_table", "new_figure", "save_figu
 
 def json_safe(obj):
     """Plain-Python copy of ``obj`` for JSON: numpy scalars and arrays become numbers and
-    lists, tuples become lists, and every non-finite float becomes ``None`` (JSON has no NaN;
-    a ``None`` in a results file means "failed / undefined", never silently a number)."""
+    lists, tuples become lists, lifts their spec, other objects their repr, and every non-finite
+    float becomes ``None`` (JSON has no NaN; a ``None`` in a results file means "failed /
+    undefined", never silently a number)."""
     if isinstance(obj, dict):
         return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -31,7 +32,11 @@ def json_safe(obj):
         return int(obj)
     if isinstance(obj, (np.floating, float)):
         return float(obj) if math.isfinite(obj) else None
-    return obj
+    if obj is None or isinstance(obj, str):
+        return obj
+    if hasattr(obj, "to_spec"):  # lifts
+        return json_safe(obj.to_spec())
+    return repr(obj)  # anything else (e.g. a CasADi Function among parameters) by its description
 
 
 def write_json(path, data) -> None:

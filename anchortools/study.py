@@ -28,9 +28,11 @@ def _default_grids() -> dict:
     return {
         "equilibrium_prior": {"lambda_p": [1e-3, 1e-1]},
         "neural_prior": {},
-        "residual": {"lambda_r": [0.1, 1.0, 10.0]},
-        "hybrid": {"lambda_r": [0.1, 1.0, 10.0]},
-        "neural_hybrid": {"lambda_r": [1.0]},
+        # the paper's clip_r = 2 is a candidate, not a given: whether saturating the residual at 2
+        # normalised units helps depends on the plant's scales, so validation decides
+        "residual": {"lambda_r": [0.1, 1.0, 10.0], "clip_r": [2.0, None]},
+        "hybrid": {"lambda_r": [0.1, 1.0, 10.0], "clip_r": [2.0, None]},
+        "neural_hybrid": {"lambda_r": [1.0], "clip_r": [2.0, None]},
     }
 
 
