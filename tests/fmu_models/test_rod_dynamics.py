@@ -17,13 +17,14 @@ from fmu_models import ContinuumArm, ContinuumArmParams
 FREE = dict(input_mode="tension", gravity=(0.0, 0.0, 0.0), drag=(0.0, 0.0, 0.0), B_bt=(0.0, 0.0, 0.0))
 
 
-def _released(dt, alpha, T):
-    """Tip x(t) (T,) of the arm released at rest from a small transverse tip load."""
+def _released(dt, alpha, T, tension=0.0):
+    """Tip x(t) (T,) of the arm released at rest from a small transverse tip load, all three
+    tendons held at ``tension`` (N)."""
     P = ContinuumArmParams(dt=dt, alpha=alpha, **FREE)
     load = 0.01 * P.EI / P.length**2
     loaded = ContinuumArm(ContinuumArmParams(dt=dt, alpha=alpha, tip_force=(load, 0, 0), **FREE))
-    eq = loaded.equilibrium([0.0, 0.0, 0.0], keep_state=True)
-    res = ContinuumArm(P).simulate(np.zeros((T, 3)), x0=eq)
+    eq = loaded.equilibrium([tension] * 3, keep_state=True)
+    res = ContinuumArm(P).simulate(np.full((T, 3), tension), x0=eq)
     assert res.ok, res.info["failed_at"]
     return np.arange(T) * dt, res.x[:, -24], P
 
@@ -64,6 +65,18 @@ def test_first_bending_frequency_matches_beam_theory(small_dt_fit):
     assert f_beam == pytest.approx(2.40, abs=0.01)  # notes §6
     assert f == pytest.approx(f_beam, rel=0.01)  # measured -0.02 %
     assert abs(zeta) < 1e-3  # no physical damping, BDF-alpha damping ~ (w dt)^3 here
+
+
+def test_equal_tendon_tension_does_not_soften_the_arm(small_dt_fit):
+    # 3 x 20 N is 380 x the buckling load pi^2 EI / (4 L^2) = 0.157 N of a fixed-direction end
+    # force; routed along the backbone the tendons load it internally, so the first mode stays
+    # (a model with the tension as an external end force would buckle or lose its frequency)
+    (f0, _), P = small_dt_fit
+    assert 60.0 > 300 * np.pi**2 * P.EI / (4 * P.length**2)
+    t, x, _ = _released(0.002, -0.2, 500, tension=20.0)
+    f, zeta = _fit(t, x)
+    assert f == pytest.approx(f0, rel=0.005)  # measured +0.07 %
+    assert abs(zeta) < 1e-3
 
 
 def test_principal_root_formula_matches_the_notes():
