@@ -264,3 +264,19 @@ def test_non_converged_equilibrium_is_flagged_nan():
     assert not eq.converged
     assert np.isnan(eq.x).all() and np.isnan(eq.info["tension"]).all()
     assert eq.residual > arm.params.tol
+
+
+def test_heavy_gravity_needs_and_gets_load_continuation():
+    # gravity number about 11 (8x the default): Newton from the no-gravity seed fails for a
+    # pulled tendon, the staged ramp of the loads succeeds; the answer balances the weight
+    arm = ContinuumArm(ContinuumArmParams(gravity=(-80.0, 0.0, 0.0)))
+    P = arm.params
+    eq = arm.equilibrium([0.025, 0.0, 0.0], keep_state=True)
+    assert eq.converged and eq.info["stages"] == 4
+    nodes = eq.info["nodes"]
+    v, u = nodes[0, 12:15], nodes[0, 15:18]
+    r = P.tendon_positions()
+    pull = sum(t * (v + np.cross(u, r[i])) / np.linalg.norm(v + np.cross(u, r[i])) for i, t in enumerate(eq.info["tension"]))
+    weight = P.density * P.area * P.length * np.array(P.gravity)
+    np.testing.assert_allclose(eq.x[12:15] + pull, weight, rtol=0, atol=2e-6 * np.linalg.norm(weight))
+    assert arm.equilibrium([0.025, 0.0, 0.0], seed=eq).info["iterations"] == 0
