@@ -124,6 +124,21 @@ def _properties(path: Path) -> dict[str, dict[str, str]]:
     return out
 
 
+def _blueprint_views(path: Path) -> set[tuple[str, str, str]]:
+    """(view class, origin, contents query) of every view of the file's default blueprint."""
+    reader = RrdReader(path)
+    (bp,) = reader.blueprints()
+    fields: dict[str, dict] = {}
+    for chunk in reader.stream(store=bp):
+        rb = chunk.to_record_batch()
+        for name in rb.schema.names:
+            if name.startswith(("ViewBlueprint:", "ViewContents:")):
+                view = chunk.entity_path.removesuffix("/ViewContents")
+                fields.setdefault(view, {})[name.split(":")[1]] = rb.column(name).to_pylist()[0][0]
+    return {(f["class_identifier"], f["space_origin"], f["query"])
+            for f in fields.values() if "class_identifier" in f}
+
+
 def _temporal_entities(chunks: dict) -> set[str]:
     return {e for e, cs in chunks.items() if not e.startswith("/__properties")}
 
@@ -140,7 +155,12 @@ def test_rollout_recording_round_trip(arm, tmp_path):
         reader = RrdReader(path)
         (store,) = reader.recordings()
         assert (store.application_id, store.recording_id) == ("anchortools", f"traj_{i:02d}")
-        assert len(reader.blueprints()) == 1
+        assert _blueprint_views(path) == {  # truth and predictions in one 3D scene, plots beside
+            ("3D", "/world", "$origin/**"),
+            ("TimeSeries", "/errors", "$origin/*/tip_cm"),
+            ("TimeSeries", "/errors", "$origin/*/shape_rmse_cm"),
+            ("TimeSeries", "/inputs", "$origin/**"),
+        }
         chunks = _chunks(path)
         assert _temporal_entities(chunks) == set(rollout_entity_paths(preds, n_u=3))
 
@@ -222,6 +242,12 @@ def test_state_trajectories_of_a_2d_plant(tmp_path):
     pred[0, 30:] = np.nan
     paths = record_state_trajectories(tmp_path, traj, {"koopman": pred}, names=["run_a", "run_b"])
     assert [RrdReader(p).recordings()[0].recording_id for p in paths] == ["run_a", "run_b"]
+    assert _blueprint_views(paths[0]) == {
+        ("2D", "/phase", "$origin/**"),
+        ("TimeSeries", "/states", "$origin/*/phi"),
+        ("TimeSeries", "/states", "$origin/*/phidot"),
+        ("TimeSeries", "/inputs", "$origin/**"),
+    }
     chunks = _chunks(paths[0])
     assert _temporal_entities(chunks) == set(state_entity_paths(["koopman"], ["phi", "phidot"], n_u=1))
     steps, secs, phi = _scalars(chunks["/states/koopman/phi"])
