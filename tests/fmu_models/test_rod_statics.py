@@ -266,17 +266,27 @@ def test_non_converged_equilibrium_is_flagged_nan():
     assert eq.residual > arm.params.tol
 
 
-def test_heavy_gravity_needs_and_gets_load_continuation():
-    # gravity number about 11 (8x the default): Newton from the no-gravity seed fails for a
-    # pulled tendon, the staged ramp of the loads succeeds; the answer balances the weight
-    arm = ContinuumArm(ContinuumArmParams(gravity=(-80.0, 0.0, 0.0)))
+def _balance_error(arm, eq):
+    """|n(0) + tendon pulls at the base - weight| of a converged equilibrium (N)."""
     P = arm.params
-    eq = arm.equilibrium([0.025, 0.0, 0.0], keep_state=True)
-    assert eq.converged and eq.info["stages"] == 4
     nodes = eq.info["nodes"]
     v, u = nodes[0, 12:15], nodes[0, 15:18]
     r = P.tendon_positions()
     pull = sum(t * (v + np.cross(u, r[i])) / np.linalg.norm(v + np.cross(u, r[i])) for i, t in enumerate(eq.info["tension"]))
     weight = P.density * P.area * P.length * np.array(P.gravity)
-    np.testing.assert_allclose(eq.x[12:15] + pull, weight, rtol=0, atol=2e-6 * np.linalg.norm(weight))
-    assert arm.equilibrium([0.025, 0.0, 0.0], seed=eq).info["iterations"] == 0
+    return np.linalg.norm(eq.x[12:15] + pull - weight) / np.linalg.norm(weight)
+
+
+def test_heavy_gravity_needs_and_gets_load_continuation():
+    # gravity number about 11 (8x the default): Newton from the no-gravity seed fails for a
+    # pulled tendon, the staged ramp of the loads succeeds, and the answer balances the weight
+    # up to the O(ds^4) discretisation error (which shrinks 16x per halving of ds)
+    errs = []
+    for n in (21, 41):
+        arm = ContinuumArm(ContinuumArmParams(gravity=(-80.0, 0.0, 0.0), n_nodes=n))
+        eq = arm.equilibrium([0.025, 0.0, 0.0], keep_state=True)
+        assert eq.converged and (eq.info["stages"] == 4 or n == 41)  # 41 nodes: direct solve works
+        assert arm.equilibrium([0.025, 0.0, 0.0], seed=eq).info["iterations"] == 0
+        errs.append(_balance_error(arm, eq))
+    assert errs[0] < 3e-5  # measured 1.0e-5 of the weight at 21 nodes
+    assert errs[1] < errs[0] / 8  # measured 16x
