@@ -1,0 +1,48 @@
+"""FMU packaging of the catalogue plants (FMI 2.0 / 3.0 Co-Simulation, FMI 3.0 Model Exchange).
+
+The same CasADi Functions the native simulators use are generated to C and wrapped by the
+project's own FMI layer (``c/``: ``fmu_core`` + ``fmi2_api`` / ``fmi3_api``)::
+
+    from fmu_models.packaging import build_fmu
+    path = build_fmu("van_der_pol", "/tmp/fmus", fmi_version=3, kind="cs")
+
+* :mod:`.spec`              -- :class:`FMUSpec`: variables, bounds, init/step/out/rhs Functions
+* :mod:`.model_description` -- modelDescription.xml and buildDescription.xml
+* :mod:`.build`             -- code generation, gcc, reference result, zip
+* :mod:`.validate`          -- checks of a built FMU (XML validation, exported symbols)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .build import BuildOptions, build_fmu_from_spec
+from .spec import FMUSpec, Variable, fmu_spec
+
+__all__ = ["build_fmu", "BuildOptions", "FMUSpec", "Variable", "fmu_spec"]
+
+
+def build_fmu(plant_name: str, out_dir, fmi_version: int = 2, kind: str = "cs", *, plant=None,
+              options: BuildOptions = BuildOptions()) -> Path:
+    """Build the FMU of a catalogue plant and return the path of the ``.fmu`` file.
+
+    Parameters
+    ----------
+    plant_name : str
+        A name of :data:`fmu_models.catalog.PLANTS`.
+    out_dir : path
+        Output folder (created); the file is ``<plant>_fmi<v>_<kind>.fmu``.
+    fmi_version : {2, 3}
+    kind : {"cs", "me"}
+        Co-Simulation (every plant) or Model Exchange (FMI 3, ODE plants).
+    plant : Plant, optional
+        A configured instance to package instead of the catalogue default (same name); its
+        parameters become the parameter start values.
+    """
+    from ..catalog import make_plant
+
+    if plant is None:
+        plant = make_plant(plant_name)
+    elif plant.name != plant_name:
+        raise ValueError(f"plant instance is {plant.name!r}, not {plant_name!r}")
+    return build_fmu_from_spec(fmu_spec(plant), plant, out_dir, fmi_version=fmi_version, kind=kind, options=options)
