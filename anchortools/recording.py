@@ -186,6 +186,26 @@ def _check_predictions(predictions: Mapping[str, np.ndarray], shape: tuple[int, 
     return out
 
 
+def _as_trajectories(trajectories, dt, layout) -> Trajectories:
+    """``trajectories`` as a :class:`Trajectories`: given as one, or as a pair ``(x, u)`` of arrays
+    (n_traj, T, n_x) and (n_traj, T, n_u), with sample period ``dt`` (default 0.03 s)."""
+    if isinstance(trajectories, Trajectories):
+        return trajectories
+    if not (isinstance(trajectories, (tuple, list)) and len(trajectories) == 2):
+        raise RecordingError(
+            f"trajectories must be a Trajectories or a pair (x, u) of arrays, got {type(trajectories).__name__}"
+        )
+    x, u = trajectories
+    try:
+        traj = Trajectories(x, u, DEFAULT_DT if dt is None else dt, layout)
+    except ValueError as exc:
+        raise RecordingError(f"ground truth: {exc}") from None
+    if traj.n_excluded:
+        raise RecordingError(f"ground truth trajectories {list(traj.excluded)} hold NaN or infinite values; "
+                             f"drop them (and their predictions) before recording")
+    return traj
+
+
 def _check_indices(indices, n_traj: int) -> list[int]:
     if indices is None:
         return list(range(n_traj))
@@ -469,8 +489,9 @@ def record_rollouts(
     ----------
     out_dir : path-like
         Folder for the recordings (created). File ``<name>.rrd`` per trajectory.
-    trajectories : Trajectories
-        Ground truth: ``x`` (n_traj, T, n_x) and inputs ``u`` (n_traj, T, n_u).
+    trajectories : Trajectories or (x, u)
+        Ground truth: states ``x`` (n_traj, T, n_x) and inputs ``u`` (n_traj, T, n_u), as a
+        :class:`~anchortools.data.Trajectories` or a pair of arrays (all finite).
     predictions : dict of str to array (n_traj, T, n_x)
         Predicted states of each predictor, aligned with ``trajectories.x`` (as from
         :func:`anchortools.rollouts.rollout_trajectories`); NaN after a failure, in which case
@@ -479,7 +500,8 @@ def record_rollouts(
         Where positions (and rotations) sit in the state; default ``trajectories.layout``.
         Must have the field ``p``.
     dt : float, optional
-        Sample period (s) for the ``time`` timeline; default ``trajectories.dt``.
+        Sample period (s) for the ``time`` timeline; default ``trajectories.dt`` (0.03 s for a
+        pair of arrays).
     indices : sequence of int, optional
         Trajectories to record (default all).
     names : sequence of str, optional
@@ -506,8 +528,7 @@ def record_rollouts(
         Misaligned predictions, a layout without positions, bad indices or names, or an output
         folder that cannot be written.
     """
-    if not isinstance(trajectories, Trajectories):
-        raise RecordingError(f"trajectories must be a Trajectories, got {type(trajectories).__name__}")
+    trajectories = _as_trajectories(trajectories, dt, layout)
     layout = trajectories.layout if layout is None else layout
     if layout.n_x != trajectories.n_x:
         raise RecordingError(f"layout has n_x={layout.n_x} but the trajectories have n_x={trajectories.n_x}")
@@ -623,8 +644,8 @@ def record_state_trajectories(
     ----------
     out_dir : path-like
         Folder for the recordings (created).
-    trajectories : Trajectories
-        Ground truth, ``x`` (n_traj, T, n_x) and ``u`` (n_traj, T, n_u).
+    trajectories : Trajectories or (x, u)
+        Ground truth, ``x`` (n_traj, T, n_x) and ``u`` (n_traj, T, n_u) (see :func:`record_rollouts`).
     predictions : dict of str to array (n_traj, T, n_x), optional
         Predicted states aligned with ``trajectories.x``; NaN after a failure.
     state_names : sequence of str, optional
@@ -637,8 +658,7 @@ def record_state_trajectories(
     -------
     list of Path
     """
-    if not isinstance(trajectories, Trajectories):
-        raise RecordingError(f"trajectories must be a Trajectories, got {type(trajectories).__name__}")
+    trajectories = _as_trajectories(trajectories, dt, None)
     n_x = trajectories.n_x
     if state_names is None:
         state_names = trajectories.layout.state_names or tuple(f"x{d}" for d in range(n_x))

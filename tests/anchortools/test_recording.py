@@ -260,6 +260,29 @@ def test_state_trajectories_of_a_2d_plant(tmp_path):
     assert np.diff(path.flatten().offsets.to_numpy()).tolist() == [30]
 
 
+def test_state_recording_of_the_van_der_pol_plant(tmp_path):
+    """A real benchmark plant and a fitted predictor, the ground truth given as plain arrays."""
+    from fmu_models.van_der_pol import VanDerPol
+
+    plant = VanDerPol()
+    rng = np.random.default_rng(1)
+    u = rng.uniform(-0.5, 0.5, size=(4, 40, 1))
+    x = plant.simulate_batch(u, rng.uniform(-1.5, 1.5, size=(4, 2)))
+    train = Trajectories(x[:3], u[:3], plant.dt)
+    pred = rollout_trajectories(make_predictor("residual").fit(trajectories=train), Trajectories(x[3:], u[3:], plant.dt))
+    (path,) = record_state_trajectories(tmp_path, (x[3:], u[3:]), {"residual": pred}, dt=plant.dt,
+                                        state_names=plant.state_names, names=["vdp"])
+    chunks = _chunks(path)
+    assert _temporal_entities(chunks) == set(state_entity_paths(["residual"], plant.state_names, n_u=1))
+    n_ok = int(np.isfinite(pred[0]).all(axis=1).sum())
+    steps, secs, x2 = _scalars(chunks["/states/residual/x2"])
+    np.testing.assert_array_equal(steps, np.arange(n_ok))
+    np.testing.assert_array_equal(x2, pred[0, :n_ok, 1])
+    np.testing.assert_allclose(secs, np.arange(n_ok) * plant.dt, atol=1e-9)
+    rb, pos = _column(chunks["/phase/truth/state"], "Points2D:positions")
+    np.testing.assert_array_equal(_vectors_per_row_2d(pos), x[3].astype(np.float32))
+
+
 def _vectors_per_row_2d(col: pa.Array) -> np.ndarray:
     assert (np.diff(col.offsets.to_numpy()) == 1).all()
     return np.asarray(col.flatten().flatten().to_numpy(zero_copy_only=False)).reshape(len(col), 2)
@@ -276,6 +299,10 @@ def test_misaligned_predictions_and_bad_arguments_are_named(arm, tmp_path):
         record_rollouts(tmp_path, traj, preds, indices=[5])
     with pytest.raises(RecordingError, match="no positions 'p'"):
         record_rollouts(tmp_path, Trajectories(traj.x, traj.u, DT), {})
+    with pytest.raises(RecordingError, match=r"ground truth trajectories \[1\] hold NaN"):
+        record_rollouts(tmp_path, (preds["drifty"], traj.u), {}, layout=traj.layout)
+    with pytest.raises(RecordingError, match="a Trajectories or a pair"):
+        record_rollouts(tmp_path, traj.x, preds)
     with pytest.raises(RecordingError, match="not both"):
         record_rollouts(tmp_path, traj, preds, spawn=True, serve=True)
     assert list(tmp_path.iterdir()) == []  # nothing written, no viewer started
@@ -355,16 +382,50 @@ def test_cli_records_the_test_rollouts(tiny_dataset, tmp_path):
         assert props["dataset"]["path"] == str(data)
 
 
+def test_cli_records_a_flat_state_data_set(linear_data, tmp_path):
+    """A data set without backbone positions (flat layout) gets state series and phase portraits."""
+    equilibria, train = linear_data
+    data = tmp_path / "data"
+    data.mkdir()
+    attrs = {"layout": train.layout.to_dict(), "generation": "flat"}
+    write_equilibria_file(data / FILE_D2, equilibria.u, equilibria.x, attrs)
+    write_trajectories_file(data / FILE_TRAIN, train.x[:6], train.u[:6], train.dt, attrs)
+    write_trajectories_file(data / FILE_TEST, train.x[6:], train.u[6:], train.dt, attrs)
+    model = tmp_path / "hybrid.npz"
+    make_predictor("hybrid").fit(equilibria=equilibria, trajectories=train.subset(slice(0, 6))).save(model)
+    proc = subprocess.run([sys.executable, "-m", "anchortools", "record", "--data", str(data), "--model", str(model),
+                           "--out", str(tmp_path / "rrd")], capture_output=True, text=True, timeout=120, env=rerun_env())
+    assert proc.returncode == 0, proc.stderr
+    paths = sorted((tmp_path / "rrd").iterdir())
+    assert [p.name for p in paths] == ["traj_00.rrd", "traj_01.rrd"]
+    names = [f"x{d}" for d in range(6)]
+    chunks = _chunks(paths[1])
+    assert _temporal_entities(chunks) == set(state_entity_paths(["hybrid"], names, n_u=2))
+    _, secs, x5 = _scalars(chunks["/states/truth/x5"])
+    np.testing.assert_array_equal(x5, train.x[7, :, 5])
+    np.testing.assert_allclose(secs, np.arange(train.n_steps) * train.dt, atol=1e-9)
+
+
 def _run_cli(capsys, *argv) -> tuple[int, str]:
     rc = main(["record", *map(str, argv)])
     return rc, capsys.readouterr().err
 
 
-def test_cli_errors_name_the_problem(tiny_dataset, tmp_path, capsys):
+def test_cli_errors_name_the_problem(tiny_dataset, linear_data, tmp_path, capsys):
     data, models, test, attrs = tiny_dataset
     out = tmp_path / "out"
     rc, err = _run_cli(capsys, "--data", data, "--model", tmp_path / "missing.npz", "--out", out)
     assert rc == 2 and "model file(s) not found" in err and "missing.npz" in err
+
+    other = tmp_path / "other.npz"
+    make_predictor("residual").fit(trajectories=linear_data[1]).save(other)
+    rc, err = _run_cli(capsys, "--data", data, "--model", other, "--out", out)
+    assert rc == 2 and "fitted for n_x=6, n_u=2" in err and "n_x=144, n_u=3" in err
+
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a predictor")
+    rc, err = _run_cli(capsys, "--data", data, "--model", junk, "--out", out)
+    assert rc == 2 and "cannot load model file" in err and "junk.npz" in err
 
     no_test = tmp_path / "no_test"
     no_test.mkdir()
