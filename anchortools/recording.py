@@ -39,8 +39,7 @@ import platform
 import re
 import subprocess
 import sys
-from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -52,24 +51,32 @@ from .rollouts import first_failure
 
 __all__ = [
     "RecordingOptions",
+    "RecordingError",
     "record_rollouts",
     "record_state_trajectories",
     "rollout_entity_paths",
+    "state_entity_paths",
+    "rollout_blueprint",
+    "state_blueprint",
+    "software_versions",
     "open_viewer",
+    "rerun_command",
     "rerun_env",
     "ANALYTICS_OFF_ENV",
-    "RecordingError",
 ]
 
 #: Environment that keeps Rerun's usage analytics off. Rerun 0.41 (``re_analytics``, native
 #: pipeline) skips analytics whenever ``CI`` is set (to any value) unless
 #: ``FORCE_RERUN_ANALYTICS`` is set; ``rerun analytics disable`` (a config file) is the
-#: user-wide alternative. Only the ``rerun`` executable (viewer, server, CLI) records events;
-#: writing ``.rrd`` files from Python records none.
+#: user-wide alternative. Observed with 0.41.0: the ``rerun`` executable (viewer, server, CLI
+#: such as ``rerun rrd verify``) queues events under ``~/.local/share/rerun/analytics`` unless one
+#: of the two is in effect; writing ``.rrd`` files from Python queues none.
 ANALYTICS_OFF_ENV: dict[str, str] = {"CI": "1"}
 
 #: Sample period assumed by the recordings when none is given (s); the data sets' default.
 DEFAULT_DT = 0.03
+#: Error curves are in cm (as in :mod:`anchortools.metrics`); positions are in m.
+_CM_PER_M = 100.0
 
 _TRUTH = "truth"
 _PALETTE = (
@@ -93,16 +100,14 @@ class RecordingOptions:
     application_id : str
         Rerun application id of every recording.
     frames : bool
-        Log the body frames (3 arrows per sample point and step) of every source; they make up
-        about two thirds of a file, hence off by default.
+        Log the body frames (3 arrows per sample point and step) of every source; they more
+        than double the file size, hence off by default.
     frame_axis_length : float
         Length of a frame arrow (m).
     backbone_radius : float
         Radius of the backbone lines (m).
     tip_radius : float
         Radius of the tip paths (m).
-    s_len : float
-        Factor from metres to the error unit (100: errors in cm, as in :mod:`anchortools.metrics`).
     """
 
     application_id: str = "anchortools"
@@ -110,7 +115,6 @@ class RecordingOptions:
     frame_axis_length: float = 0.015
     backbone_radius: float = 0.002
     tip_radius: float = 0.001
-    s_len: float = 100.0
 
 
 # ---------------------------------------------------------------------------- analytics, viewer
@@ -122,19 +126,6 @@ def rerun_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
     for key, value in ANALYTICS_OFF_ENV.items():
         env.setdefault(key, value)
     return env
-
-
-@contextmanager
-def _analytics_off():
-    """Set :data:`ANALYTICS_OFF_ENV` in this process while the block runs (for code that starts
-    Rerun's native parts in-process or through ``os.environ``)."""
-    added = [k for k in ANALYTICS_OFF_ENV if k not in os.environ]
-    os.environ.update({k: ANALYTICS_OFF_ENV[k] for k in added})
-    try:
-        yield
-    finally:
-        for k in added:
-            os.environ.pop(k, None)
 
 
 def rerun_command() -> list[str]:
@@ -153,8 +144,7 @@ def open_viewer(paths: Sequence[os.PathLike | str], *, serve: bool = False,
     argv = rerun_command() + [str(p) for p in paths]
     if serve:
         argv += ["--serve-web", "--bind", bind]
-    with _analytics_off():
-        return subprocess.Popen(argv, env=rerun_env())
+    return subprocess.Popen(argv, env=rerun_env())
 
 
 # ---------------------------------------------------------------------------- checks
@@ -456,8 +446,8 @@ def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, metadata,
         if src == _TRUTH:
             continue
         diff = pts - layout.positions(x_true[steps])
-        tip = options.s_len * np.linalg.norm(diff[:, -1], axis=-1)
-        shape = options.s_len * np.sqrt(np.mean(diff**2, axis=(-2, -1)))
+        tip = _CM_PER_M * np.linalg.norm(diff[:, -1], axis=-1)
+        shape = _CM_PER_M * np.sqrt(np.mean(diff**2, axis=(-2, -1)))
         _send_scalars(rec, f"/errors/{src}/tip_cm", tip, steps, dt, f"{src} tip", colors[src])
         _send_scalars(rec, f"/errors/{src}/shape_rmse_cm", shape, steps, dt, f"{src} shape", colors[src])
     steps = np.arange(u.shape[0])
@@ -537,7 +527,7 @@ def record_rollouts(
             "the state layout has no positions 'p': use record_state_trajectories for plants without a backbone"
         )
     if frames is not None:
-        options = RecordingOptions(**{**options.__dict__, "frames": bool(frames)})
+        options = replace(options, frames=bool(frames))
     _check_viewer(spawn, serve)
     dt = _check_dt(trajectories.dt if dt is None else dt)
     preds = _check_predictions(predictions, trajectories.x.shape)

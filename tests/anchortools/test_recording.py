@@ -288,6 +288,25 @@ def _vectors_per_row_2d(col: pa.Array) -> np.ndarray:
     return np.asarray(col.flatten().flatten().to_numpy(zero_copy_only=False)).reshape(len(col), 2)
 
 
+def test_viewer_only_when_asked_and_without_analytics(arm, tmp_path, monkeypatch):
+    """No process is started by default; spawn / serve start ``rerun`` on the written files with
+    CI set (analytics off), serve bound to 127.0.0.1. Popen is replaced: no viewer really starts."""
+    import anchortools.recording as recording
+
+    started = []
+    monkeypatch.setattr(recording.subprocess, "Popen", lambda argv, env: started.append((argv, env)))
+    monkeypatch.delenv("CI")
+    traj, preds = arm
+    paths = record_rollouts(tmp_path / "a", traj, preds, indices=[0, 1])
+    assert started == []
+    record_rollouts(tmp_path / "b", traj, preds, indices=[0], spawn=True)
+    record_state_trajectories(tmp_path / "c", (traj.x[:, :, :2], traj.u), {}, serve=True)
+    (spawn_argv, spawn_env), (serve_argv, serve_env) = started
+    assert spawn_argv == [sys.executable, "-m", "rerun", str(tmp_path / "b" / "traj_00.rrd")]
+    assert serve_argv[-3:] == ["--serve-web", "--bind", "127.0.0.1"] and len(serve_argv) == 3 + 3 + 3
+    assert spawn_env["CI"] == serve_env["CI"] == "1" and "CI" not in os.environ
+
+
 # ---------------------------------------------------------------------------- errors
 def test_misaligned_predictions_and_bad_arguments_are_named(arm, tmp_path):
     traj, preds = arm
