@@ -1,0 +1,104 @@
+"""The continuum reproduction end to end on a small data set, its resumption, and a regression
+pin of its headline numbers."""
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from anchortools import generate_dataset
+from anchortools.reproduction.continuum import ContinuumConfig, reproduce_continuum
+
+SMOKE = ContinuumConfig(
+    "smoke",
+    data_preset="quick",
+    mlp={"hidden_layer_sizes": (16,), "max_iter": 30},
+    d2_fractions=(0.1, 1.0),
+    d2_seeds=1,
+    betas=(0.5,),
+    beta_seeds=1,
+    n_train_values=(2, 5),
+    n_train_seeds=1,
+    lifts=(),
+    baselines=("dmdc", "edmdc"),
+)
+
+#: Headline numbers of SMOKE on the quick data set (seed 0), pinned to catch silent changes.
+#: Regenerate deliberately (and say why in the commit) if a change is meant to alter results.
+PINNED = {
+    "equilibrium_prior": {"backbone_rmse_cm": 2.3952, "tip_rmse_cm": 4.3937},
+    "residual": {"backbone_rmse_cm": 6.1729, "tip_rmse_cm": 11.7466},
+    "hybrid": {"backbone_rmse_cm": 6.1976, "tip_rmse_cm": 11.7992},
+}
+
+
+@pytest.fixture(scope="module")
+def quick_data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("quick_data")
+    generate_dataset(out, preset="quick", workers=1, seed=0, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def smoke_run(quick_data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke")
+    results = reproduce_continuum(out, data_dir=quick_data, config=SMOKE, progress=False)
+    return out, results
+
+
+def _numbers(obj, path=""):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _numbers(v, f"{path}.{k}")
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _numbers(v, f"{path}[{i}]")
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        yield path, obj
+
+
+def test_files_structure_and_sanity(smoke_run):
+    out, results = smoke_run
+    on_disk = json.loads((out / "results.json").read_text())  # strict JSON: no NaN tokens
+    assert set(on_disk) >= {"dataset", "hyperparameters", "table1", "claims", "sweeps", "baselines", "certificates", "timings"}
+    for path, value in _numbers(on_disk):
+        assert math.isfinite(value), path
+    d = on_disk["dataset"]
+    assert d["train"]["used"] <= d["train"]["total"] and d["test"]["used"] <= d["test"]["total"]
+    assert sum(d["fit_validation_split"]) == d["train"]["used"]
+    assert set(on_disk["table1"]) == {"equilibrium_prior", "neural_prior", "residual", "hybrid", "neural_hybrid"}
+    for name, row in on_disk["table1"].items():
+        assert set(row) >= {"state_rmse", "state_rmse_raw", "backbone_rmse_cm", "tip_rmse_cm", "tip_orientation_rmse_deg",
+                            "completion_rate"}
+        # a number or an explicit null (failed), never missing
+        assert row["completion_rate"] == 1.0 or row["backbone_rmse_cm"] is None or row["completion_rate"] < 1.0
+    assert set(on_disk["sweeps"]) == {"d2_fraction", "beta", "n_train", "lift"}
+    assert len(on_disk["sweeps"]["d2_fraction"]["runs"]) == 2
+    assert on_disk["baselines"]["dmdc"]["status"] == "ok"
+    report = (out / "report.md").read_text()
+    for png in ("fig4a_error_over_time", "fig4b_error_along_arc", "fig4c_tip_coordinates", "fig4d_boxplots",
+                "fig5a_backbone_snapshots", "fig5e_tip_paths", "fig_sweeps"):
+        assert (out / f"{png}.png").stat().st_size > 1000 and f"{png}.png" in report
+    assert "Table I" in report and "(15.32)" in report  # the paper's numbers beside ours
+
+
+def test_resume_reuses_finished_stages(smoke_run, quick_data):
+    out, results = smoke_run
+    stage = Path(out) / ".stages" / "main.json"
+    before = stage.stat().st_mtime_ns
+    again = reproduce_continuum(out, data_dir=quick_data, config=SMOKE, progress=False)
+    assert stage.stat().st_mtime_ns == before
+    assert again["table1"] == results["table1"]
+
+
+def test_regression_pins(smoke_run):
+    _, results = smoke_run
+    for name, pins in PINNED.items():
+        for key, value in pins.items():
+            assert results["table1"][name][key] == pytest.approx(value, rel=0.02), (name, key)
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match="unknown preset"):
+        reproduce_continuum(tmp_path, preset="huge")
