@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import casadi as ca
 import numpy as np
 
 from fmu_models import ContinuumArm, ContinuumArmParams
@@ -70,22 +71,23 @@ def main(argv=None):
                  ("ood", lambda: OOD.sample_inputs(rng, args.steps, arm.dt)[0])]
     except ImportError:
         dists = [("sines", lambda: waveform(rng, args.steps, arm.dt))]
-    step = arm._funcs["step_full"]
-    p = arm.param_vector()
+    step = arm._funcs["step_full"]  # what simulate() runs, with the state kept as casadi.DM
+    p = ca.DM(arm.param_vector())
     all_times = []
     for label, draw in dists:
         step_times, iters, jacs, failed, retried, wall = [], [], [], 0, 0, 0.0
         for _ in range(args.trajectories):
             u_seq = draw()
-            S = arm.equilibrium(u_seq[0], keep_state=True).info["sim_state"]
+            S = ca.DM(arm.equilibrium(u_seq[0], keep_state=True).info["sim_state"])
             for k in range(args.steps - 1):
                 t = time.perf_counter()
-                out = step(S, u_seq[k], p)
+                out = step.call([S, ca.DM(u_seq[k]), p])
+                x = out[1].full()
                 step_times.append(time.perf_counter() - t)
-                S = np.asarray(out[0]).ravel()
+                S = out[0]
                 iters.append(int(out[5]))
                 jacs.append(int(out[6]))
-                if not float(out[2]) <= arm.params.tol:
+                if not (float(out[2]) <= arm.params.tol and np.isfinite(x).all()):
                     failed += 1
                     break
             t = time.perf_counter()

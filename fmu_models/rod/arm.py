@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from anchortools.layout import StateLayout
@@ -83,6 +84,7 @@ class ContinuumArm(Plant):
         self.dt = float(params.dt)
         self._use_compiled = bool(compile)
         self._p = params.vector()
+        self._p_dm = ca.DM(self._p)
         self._model, self._funcs, self.is_compiled = _model_for(params, self._use_compiled)
 
     def __getstate__(self):
@@ -147,11 +149,12 @@ class ContinuumArm(Plant):
 
     # ------------------------------------------------------------------ statics
     def _static(self, G0, u, p):
-        out = self._funcs["static"](G0, u, p)
-        G, x, res, aux, Y, H, it = (np.asarray(o, dtype=float) for o in out)
-        res = float(np.asarray(res).item())
+        """One compiled static solve; Y and H stay casadi.DM (converted only if kept)."""
+        out = self._funcs["static"].call([ca.DM(G0), ca.DM(u), p if isinstance(p, ca.DM) else ca.DM(p)])
+        G, x, aux = (o.full().ravel() for o in (out[0], out[1], out[3]))
+        res = float(out[2])
         ok = res <= self.params.tol and np.isfinite(x).all() and np.isfinite(G).all()
-        return ok, G.ravel(), x.ravel(), res, aux.ravel(), Y, H.ravel(), int(it.item())
+        return ok, G, x, res, aux, out[4], out[5], int(out[6])
 
     def seed(self, u) -> np.ndarray:
         """Shooting unknowns of the exact no-gravity solution (the default static seed)."""
@@ -185,7 +188,7 @@ class ContinuumArm(Plant):
         else:
             G0 = self.seed(u)
         total_it = 0
-        ok, G, x, res, aux, Y, H, it = self._static(G0, u, self._p)
+        ok, G, x, res, aux, Y, H, it = self._static(G0, u, self._p_dm)
         total_it += it
         stages = 1
         if not ok:
@@ -215,17 +218,19 @@ class ContinuumArm(Plant):
             for k in ("tension", "slack", "tendon_length"):
                 info[k] = np.full(3, np.nan)
         elif keep_state:
-            info["sim_state"] = self._model.initial_sim_state(G, H, u, self.params.alpha, self.dt)
-            info["nodes"] = np.asarray(Y).reshape(N_Y, -1, order="F").T.copy()
+            info["sim_state"] = self._model.initial_sim_state(G, H.full().ravel(), u, self.params.alpha, self.dt)
+            info["nodes"] = Y.full().reshape(N_Y, -1, order="F").T.copy()
         return EquilibriumResult(x=x, converged=bool(ok), residual=res, info=info)
 
     # ------------------------------------------------------------------ dynamics
     def _step(self, S, u):
-        out = self._funcs["step_full"](S, u, self._p)
-        S1, x, res, aux, _, it = (np.asarray(o, dtype=float) for o in (out[0], out[1], out[2], out[3], 0, out[5]))
-        res = float(np.asarray(res).item())
-        ok = res <= self.params.tol and np.isfinite(x).all() and np.isfinite(S1).all()
-        return ok, S1.ravel(), x.ravel(), res, aux.ravel(), int(it.item())
+        """One compiled step. ``S`` stays a casadi.DM between steps: converting the ~4.5k
+        numbers to and from numpy costs more than the solve of a smooth step."""
+        out = self._funcs["step_full"].call([S, ca.DM(u), self._p_dm])
+        res = float(out[2])
+        x = out[1].full().ravel()
+        ok = res <= self.params.tol and np.isfinite(x).all()
+        return ok, out[0], x, res, out[3].full().ravel(), int(out[5])
 
     def _step_retry(self, S_prev, u_prev, S, u):
         """Solve the step from ``S`` under ``u`` again by continuation from the previous step's
@@ -234,16 +239,19 @@ class ContinuumArm(Plant):
         warm-started by the last. The equation solved at lam = 1 is exactly the step's, so
         the result is the same step; only the path of the Newton iterates differs."""
         ng = self._model.n_g
+        S_prev, S = (np.asarray(v.full() if isinstance(v, ca.DM) else v, dtype=float).ravel() for v in (S_prev, S))
         out = None
         for n in (16, 64):  # the step Function itself already tried 4 stages
             G = S[:ng].copy()
             for lam in np.linspace(0, 1, n + 1)[1:]:
                 trial = (1 - lam) * S_prev + lam * S
                 trial[:ng] = G
-                out = self._step(trial if lam < 1 else np.concatenate([G, S[ng:]]), (1 - lam) * u_prev + lam * u)
+                if lam == 1:
+                    trial = np.concatenate([G, S[ng:]])
+                out = self._step(ca.DM(trial), (1 - lam) * u_prev + lam * u)
                 if not out[0]:
                     break
-                G = out[1][:ng]
+                G = out[1].full().ravel()[:ng]
             if out[0]:
                 return out
         return out
@@ -284,7 +292,7 @@ class ContinuumArm(Plant):
             if not eq.converged:
                 info["failed_at"] = 0
                 return RodSimulationResult(x=X, u=u_seq, converged=conv, residual=resid, dt=self.dt, info=info)
-            S = eq.info["sim_state"]
+            S = ca.DM(eq.info["sim_state"])
             X[0], resid[0] = eq.x, eq.residual
             tens[0], slack[0], tlen[0] = eq.info["tension"], eq.info["slack"], eq.info["tendon_length"]
         else:
@@ -299,6 +307,7 @@ class ContinuumArm(Plant):
                     f"ContinuumArm.simulate: x0 holds no converged sim_state of length {self._model.n_sim} "
                     "(same n_nodes, scheme, input mode and n_substeps needed)"
                 )
+            S = ca.DM(S)
             X[0], resid[0] = x0.x, x0.residual
             for key, arr in (("tension", tens), ("slack", slack), ("tendon_length", tlen)):
                 arr[0] = x0.info[key]
@@ -317,5 +326,5 @@ class ContinuumArm(Plant):
             S_prev, u_prev, S = S, u_seq[k], S1
             X[k + 1], conv[k + 1] = x, True
             tens[k + 1], slack[k + 1], tlen[k + 1] = aux[0:3], aux[3:6], aux[6:9]
-        info["sim_state"] = S
+        info["sim_state"] = S.full().ravel()
         return RodSimulationResult(x=X, u=u_seq, converged=conv, residual=resid, dt=self.dt, info=info)
