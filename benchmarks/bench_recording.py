@@ -40,13 +40,20 @@ def make_results(n_traj: int = 19, n_steps: int = 200, seed: int = 0):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", action="store_true", help="also log body frames (about 3x the bytes)")
-    ap.add_argument("--repeat", type=int, default=3, help="timed repetitions (default 3); the best is reported")
+    ap.add_argument("--repeat", type=int, default=3, help="timed repetitions (default 3); every one must meet the target")
     ap.add_argument("--out", default=None, help="folder to write into (default: a temporary one, removed)")
     args = ap.parse_args(argv)
 
     test, preds = make_results()
+    t0 = time.perf_counter()
+    import rerun  # noqa: F401  (imported lazily by anchortools.recording; timed apart, once per process)
+    import rerun.blueprint  # noqa: F401
+
+    t_import = time.perf_counter() - t0
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"{test.n_traj} trajectories x ({len(preds)} predictors + truth) x {test.n_steps} steps x "
-          f"{test.layout.n_points} points, frames={'on' if args.frames else 'off'}, cpus={os.cpu_count()}")
+          f"{test.layout.n_points} points, frames={'on' if args.frames else 'off'}, cpus={os.cpu_count()}, load average {load:.1f}; "
+          f"import rerun {t_import:.2f} s (not counted)")
     times, size, n_files = [], 0, 0
     for r in range(args.repeat):
         with tempfile.TemporaryDirectory(prefix="bench_recording_") as tmp:
@@ -57,11 +64,11 @@ def main(argv=None) -> int:
             times.append(time.perf_counter() - t0)
             size, n_files = sum(p.stat().st_size for p in paths), len(paths)
         print(f"  run {r + 1}: {times[-1]:.3f} s")
-    best = min(times)
+    worst = max(times)
     print(f"wrote {n_files} files, {size / 1e6:.2f} MB total ({size / n_files / 1e3:.0f} kB per file); "
-          f"best {best:.3f} s, median {float(np.median(times)):.3f} s; target < {TARGET_S:.1f} s: "
-          f"{'met' if best < TARGET_S else 'MISSED'}")
-    return 0 if best < TARGET_S else 1
+          f"best {min(times):.3f} s, median {float(np.median(times)):.3f} s, worst {worst:.3f} s; "
+          f"target < {TARGET_S:.1f} s for every run: {'met' if worst < TARGET_S else 'MISSED'}")
+    return 0 if worst < TARGET_S else 1
 
 
 if __name__ == "__main__":
