@@ -71,8 +71,9 @@ def test_files_structure_and_sanity(smoke_run):
     for name, row in on_disk["table1"].items():
         assert set(row) >= {"state_rmse", "state_rmse_raw", "backbone_rmse_cm", "tip_rmse_cm", "tip_orientation_rmse_deg",
                             "completion_rate"}
-        # a number or an explicit null (failed), never missing
-        assert row["completion_rate"] == 1.0 or row["backbone_rmse_cm"] is None or row["completion_rate"] < 1.0
+        # every figure a finite number, or an explicit null when no rollout completed
+        assert all(v is None or math.isfinite(v) for v in row.values()), name
+        assert row["backbone_rmse_cm"] is not None or row["completion_rate"] == 0.0, name
     assert set(on_disk["sweeps"]) == {"d2_fraction", "beta", "n_train", "lift"}
     assert len(on_disk["sweeps"]["d2_fraction"]["runs"]) == 2
     assert on_disk["baselines"]["dmdc"]["status"] == "ok"
