@@ -59,11 +59,15 @@ def test_compiled_and_casadi_steps_agree(arm):
     np.testing.assert_allclose(res.x[-1], x_vm, rtol=1e-10, atol=1e-12)
 
 
-def test_uncompiled_arm_gives_the_same_equilibrium(arm):
+def test_uncompiled_arm_gives_the_same_results(arm):
     slow = ContinuumArm(compile=False)
     assert not slow.is_compiled
     u = [0.02, -0.005, 0.01]
     np.testing.assert_allclose(slow.equilibrium(u).x, arm.equilibrium(u).x, rtol=1e-10, atol=1e-12)
+    U = _inputs(6)
+    a, b = slow.simulate(U), arm.simulate(U)
+    assert a.ok and b.ok
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-10, atol=1e-12)
 
 
 def test_nan_state_reports_infinite_residual(arm):
