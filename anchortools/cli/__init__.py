@@ -13,7 +13,7 @@ import os
 import sys
 
 #: Command modules, in the order they appear in ``anchortools --help``.
-COMMAND_MODULES = ["demo", "generate", "data", "reproduce", "record"]
+COMMAND_MODULES = ["demo", "generate", "data", "reproduce", "record", "fmu", "cosim"]
 
 
 def build_parser() -> argparse.ArgumentParser:

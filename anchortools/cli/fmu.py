@@ -1,0 +1,55 @@
+"""``anchortools fmu``: list the plants and build their FMUs.
+
+``anchortools fmu list`` prints the catalogue's plant names, one a line.
+``anchortools fmu build PLANT --out DIR [--fmi 2|3] [--kind cs|me]`` builds
+``DIR/<PLANT>_fmi<v>_<kind>.fmu`` from the plant's CasADi Functions (Co-Simulation for every
+plant, Model Exchange for the ODE plants with FMI 3) and prints its path.
+"""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "fmu",
+        help="list the plants and build their FMUs (FMI 2.0/3.0)",
+        description=__doc__,
+        epilog="example: anchortools fmu build van_der_pol --out fmus --fmi 3 --kind cs",
+    )
+    sub = p.add_subparsers(dest="fmu_command", metavar="ACTION")
+    ls = sub.add_parser("list", help="print the plant names, one a line")
+    ls.set_defaults(func=run_list)
+    b = sub.add_parser("build", help="build one FMU")
+    b.add_argument("plant", metavar="PLANT", help="plant name (see `anchortools fmu list`)")
+    b.add_argument("--out", required=True, help="output folder")
+    b.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default: 2)")
+    b.add_argument("--kind", choices=("cs", "me"), default="cs",
+                   help="cs = Co-Simulation (default), me = Model Exchange (FMI 3, ODE plants)")
+    b.set_defaults(func=run_build)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def run_list(args) -> int:
+    from fmu_models.catalog import plant_names
+
+    for name in plant_names():
+        print(name)
+    return 0
+
+
+def run_build(args) -> int:
+    import sys
+
+    from fmu_models.catalog import plant_names
+    from fmu_models.packaging import build_fmu
+
+    if args.plant not in plant_names():
+        print(f"anchortools fmu build: unknown plant {args.plant!r}; known: {', '.join(plant_names())}", file=sys.stderr)
+        return 2
+    try:
+        path = build_fmu(args.plant, args.out, fmi_version=args.fmi, kind=args.kind)
+    except ValueError as exc:
+        print(f"anchortools fmu build: {exc}", file=sys.stderr)
+        return 2
+    print(path)
+    return 0

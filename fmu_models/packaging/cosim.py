@@ -1,0 +1,182 @@
+"""Run any Co-Simulation or Model-Exchange FMU with FMPy and keep the result as a trajectory.
+
+:func:`run_fmu` simulates one FMU (ours or anyone's) under an input signal and returns a
+:class:`CosimResult`; :func:`write_cosim_result` stores it as a D1 trajectory file
+(:func:`anchortools.datasets.write_trajectories_file`), so data sets and evaluations can be
+made from FMUs like from any native simulator.
+
+State columns: for an anchortools FMU the plant state ``x`` (the output variables before the
+inputs); for another FMU every output variable, unless ``state_names`` selects them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CosimResult", "run_fmu", "read_input_csv", "fmu_state_names", "write_cosim_result"]
+
+
+@dataclass(frozen=True)
+class CosimResult:
+    """Outcome of :func:`run_fmu`.
+
+    Attributes
+    ----------
+    time : array (T,)
+        Output times (s), time[0] = start time, time[-1] = stop time.
+    x : array (T, n_x)
+        State (output) columns named by ``state_names``.
+    u : array (T, n_u)
+        The inputs as applied at each output time (zero columns if the FMU has none).
+    outputs : dict
+        Every recorded variable name -> array (T,).
+    info : dict
+        FMU metadata: ``model_name``, ``fmi_version``, ``kind``, ``token``, ``fmu``.
+    """
+
+    time: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    state_names: tuple
+    input_names: tuple
+    outputs: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+
+def _variables(md):
+    return list(md.modelVariables)
+
+
+def fmu_state_names(md) -> tuple:
+    """Default state columns of a model description (see the module docstring)."""
+    vs = _variables(md)
+    outs = [v for v in vs if v.causality == "output"]
+    if "anchortools" in (md.generationTool or ""):
+        first_in = min((v.valueReference for v in vs if v.causality in ("input", "parameter")), default=None)
+        if first_in is not None:
+            outs = [v for v in outs if v.valueReference < first_in]
+    return tuple(v.name for v in outs)
+
+
+def read_input_csv(path, input_names) -> np.ndarray:
+    """A structured array (``time`` + input columns) from a CSV with a header row.
+
+    The header names the columns (``time`` first, then FMU input names, optionally quoted);
+    times must be non-decreasing.
+    """
+    path = Path(path)
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    if len(lines) < 2:
+        raise ValueError(f"{path}: an input CSV needs a header and at least one row")
+    header = [h.strip().strip('"') for h in lines[0].split(",")]
+    if header[0] != "time":
+        raise ValueError(f"{path}: the first column must be 'time', got {header[0]!r}")
+    unknown = [h for h in header[1:] if h not in input_names]
+    if unknown:
+        raise ValueError(f"{path}: columns {unknown} are not inputs of the FMU (inputs: {list(input_names)})")
+    try:
+        data = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    except ValueError as exc:
+        raise ValueError(f"{path}: non-numeric entry ({exc})") from None
+    if data.shape[1] != len(header):
+        raise ValueError(f"{path}: rows have {data.shape[1]} columns, the header {len(header)}")
+    if np.any(np.diff(data[:, 0]) < 0) or not np.isfinite(data).all():
+        raise ValueError(f"{path}: times must be non-decreasing and all values finite")
+    sig = np.zeros(data.shape[0], dtype=[(h, float) for h in header])
+    for i, h in enumerate(header):
+        sig[h] = data[:, i]
+    return sig
+
+
+def run_fmu(fmu, *, stop_time: float | None = None, output_interval: float | None = None, input_signal=None,
+            start_values: dict | None = None, state_names=None, start_time: float = 0.0) -> CosimResult:
+    """Simulate ``fmu`` with :func:`fmpy.simulate_fmu`.
+
+    Parameters
+    ----------
+    fmu : path
+        A ``.fmu`` file (Co-Simulation preferred when it supports both).
+    stop_time, output_interval : float, optional
+        Defaults from the FMU's DefaultExperiment (stepSize for the interval).
+    input_signal : structured array, optional
+        ``time`` plus input columns (see :func:`read_input_csv`); inputs not given keep their
+        start values.
+    start_values : dict, optional
+        Variable name -> start value (parameters, start states, inputs).
+    state_names : sequence of str, optional
+        State columns (default :func:`fmu_state_names`).
+
+    Raises
+    ------
+    RuntimeError
+        If the simulation stops before ``stop_time`` (a Discard of an FMI 2 FMU makes FMPy
+        return a truncated result without raising).
+    """
+    import fmpy
+
+    fmu = str(fmu)
+    md = fmpy.read_model_description(fmu)
+    kind = "cs" if md.coSimulation is not None else "me"
+    exp = md.defaultExperiment
+    if stop_time is None:
+        stop_time = float(exp.stopTime) if exp is not None and exp.stopTime is not None else 1.0
+    if output_interval is None and exp is not None and exp.stepSize is not None:
+        output_interval = float(exp.stepSize)
+    names = {v.name for v in _variables(md)}
+    states = tuple(state_names) if state_names is not None else fmu_state_names(md)
+    missing = [n for n in states if n not in names]
+    if missing:
+        raise ValueError(f"{fmu}: no variables {missing}")
+    inputs = tuple(v.name for v in _variables(md) if v.causality == "input")
+    extra = tuple(v.name for v in _variables(md) if v.causality == "output" and v.name not in states)
+    res = fmpy.simulate_fmu(
+        fmu, start_time=start_time, stop_time=stop_time, output_interval=output_interval,
+        fmi_type="CoSimulation" if kind == "cs" else "ModelExchange",
+        input=input_signal, start_values=dict(start_values or {}), output=list(states + inputs + extra),
+    )
+    t = np.asarray(res["time"], dtype=float)
+    if t.size == 0 or not np.isclose(t[-1], stop_time, rtol=0, atol=1e-9 * max(1.0, abs(stop_time))):
+        raise RuntimeError(f"{fmu}: the simulation stopped at t = {t[-1] if t.size else start_time} s before the "
+                           f"stop time {stop_time} s (the FMU discarded a step; see its log)")
+    x = np.column_stack([res[n] for n in states]) if states else np.zeros((t.size, 0))
+    u = np.column_stack([res[n] for n in inputs]) if inputs else np.zeros((t.size, 0))
+    info = {"model_name": md.modelName, "fmi_version": md.fmiVersion, "kind": kind,
+            "token": md.guid, "fmu": Path(fmu).name}
+    return CosimResult(time=t, x=x, u=u, state_names=states, input_names=inputs,
+                       outputs={n: np.asarray(res[n], dtype=float) for n in states + inputs + extra}, info=info)
+
+
+def write_cosim_result(result: CosimResult, path, start_values: dict | None = None) -> Path:
+    """Store ``result`` as a one-trajectory D1 file (x (1, T, n_x), u (1, T, n_u), dt).
+
+    The sample period is the (uniform) output interval; the file's ``plant`` attribute names
+    the FMU, its variables and the start values, and a 144-state arm result gets the Cosserat
+    layout.
+    """
+    from anchortools.datasets import write_trajectories_file
+    from anchortools.layout import StateLayout
+
+    t = result.time
+    dts = np.diff(t)
+    if dts.size == 0 or not np.allclose(dts, dts[0], rtol=1e-9, atol=0):
+        raise ValueError("write_cosim_result: the output times are not uniform; a trajectory needs one sample period")
+    if result.x.shape[1] == 0:
+        raise ValueError("write_cosim_result: the FMU result has no state columns")
+    u = result.u if result.u.shape[1] else np.zeros((t.size, 1))
+    if result.x.shape[1] == 144 and result.info.get("model_name") == "continuum_arm":
+        layout = StateLayout.cosserat(6, float((start_values or {}).get("length", 0.4)))
+    else:
+        layout = StateLayout.flat(result.x.shape[1], result.state_names)
+    attrs = {
+        "layout": layout.to_dict(),
+        "plant": {"source": "fmu", **result.info, "state_names": list(result.state_names),
+                  "input_names": list(result.input_names) or ["(none: zero column)"],
+                  "start_values": {k: float(v) for k, v in (start_values or {}).items()}},
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_trajectories_file(path, result.x[None], u[None], float(dts[0]), attrs=attrs)
+    return path
