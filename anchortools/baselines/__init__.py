@@ -26,6 +26,9 @@ dummy input u = 1 that the template ignores)::
 from .dmdc import DMDc
 from .koopman import DEFAULT_GAMMA_GRID, DirectEncodingKoopman, EDMDKoopman, ResidualKoopman, edmd_operator
 from .lifted import LiftedLinearPredictor, spectral_radius
+from .mlp import MLPDynamics
+from .n4sid import N4SID
+from .sindy import SINDYc
 
 __all__ = [
     "DEFAULT_GAMMA_GRID",
@@ -33,7 +36,10 @@ __all__ = [
     "DirectEncodingKoopman",
     "EDMDKoopman",
     "LiftedLinearPredictor",
+    "MLPDynamics",
+    "N4SID",
     "ResidualKoopman",
+    "SINDYc",
     "edmd_operator",
     "spectral_radius",
 ]

@@ -1,0 +1,132 @@
+"""MLP direct-dynamics baseline: a ReLU network of ``[x_k; u_k]`` predicts the next state.
+
+The authors' artifact evaluates one (two hidden layers of 512) that the paper does not report.
+On z-scored coordinates (varying state dimensions ``z``, input ``v``; see
+:mod:`anchortools.baselines._normalised`) the default is the **residual (increment) form**
+
+    z_{k+1} = z_k + s_d * f([z_k; v_k]) + m_d,
+
+with the increments ``z_{k+1} - z_k`` z-scored by their own training mean ``m_d`` and standard
+deviation ``s_d`` before training: at 30 ms sampling the increments are much smaller than the
+state, so learning them (rather than the state itself, ``residual=False``) keeps the identity
+part exact and gives every output a unit-scale target.
+
+The network is trained by :class:`anchortools.components.NeuralPrior`, i.e. scikit-learn's
+``MLPRegressor`` (Adam, early stopping on a random validation fraction of the transitions,
+seeded), and predicts by a plain numpy forward pass of its stored weights (no pickle).
+scikit-learn is a core dependency, so this baseline needs no extra.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import validate_params
+from ..components import NeuralPrior
+from ..normalization import DEFAULT_EPS, ZScore
+from ._normalised import NormalisedStatePredictor
+
+__all__ = ["MLPDynamics"]
+
+
+class MLPDynamics(NormalisedStatePredictor):
+    """MLP one-step model ``x_{k+1} = F(x_k, u_k)`` (see the module docstring).
+
+    Parameters
+    ----------
+    hidden_layer_sizes : tuple of int, default (512, 512)
+        As in the authors' artifact.
+    residual : bool, default True
+        Learn the (normalised) increment ``z_{k+1} - z_k``; False learns ``z_{k+1}`` directly.
+    alpha : float, default 1e-4
+        L2 weight penalty (>= 0).
+    learning_rate_init : float, default 1e-3
+    max_iter : int, default 200
+        Maximum epochs.
+    batch_size : int, default 128
+    validation_fraction : float, default 0.1
+        Fraction of the transitions held out for early stopping.
+    n_iter_no_change : int, default 10
+        Early-stopping patience (epochs).
+    random_state : int, default 0
+
+    Attributes
+    ----------
+    network_ : NeuralPrior
+        The fitted network (``coefs_``, ``intercepts_``, ``n_iter_``, ``validation_score_``):
+        input ``[z; v]`` (n_y + n_u), output the normalised target (n_y).
+    target_scaler_ : ZScore or None
+        Normalisation of the increments (``residual=True``).
+    n_iter_ : int
+        Epochs run.
+    validation_score_ : float
+        Best validation R^2 (on the normalised targets).
+    x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_
+        See :class:`~anchortools.baselines._normalised.NormalisedStatePredictor`.
+    """
+
+    _fitted_attr = "network_"
+
+    def __init__(self, hidden_layer_sizes=(512, 512), residual=True, alpha=1e-4, learning_rate_init=1e-3,
+                 max_iter=200, batch_size=128, validation_fraction=0.1, n_iter_no_change=10, random_state=0):
+        self.hidden_layer_sizes = hidden_layer_sizes
+        self.residual = residual
+        self.alpha = alpha
+        self.learning_rate_init = learning_rate_init
+        self.max_iter = max_iter
+        self.batch_size = batch_size
+        self.validation_fraction = validation_fraction
+        self.n_iter_no_change = n_iter_no_change
+        self.random_state = random_state
+
+    def _network(self) -> NeuralPrior:
+        owner = type(self).__name__
+        params = self.get_params(deep=False)
+        validate_params(owner, params, NeuralPrior._parameter_constraints)
+        if not isinstance(self.residual, (bool, np.bool_)):
+            raise ValueError(f"{owner}: residual must be True or False, got {self.residual!r}")
+        try:
+            sizes = tuple(self.hidden_layer_sizes)
+        except TypeError:
+            sizes = ()
+        if not sizes or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1 for s in sizes):
+            raise ValueError(f"{owner}: hidden_layer_sizes must be a non-empty tuple of positive integers, "
+                             f"got {self.hidden_layer_sizes!r}")
+        return NeuralPrior(hidden_layer_sizes=sizes, alpha=self.alpha, learning_rate_init=self.learning_rate_init,
+                           max_iter=self.max_iter, batch_size=self.batch_size,
+                           validation_fraction=self.validation_fraction, n_iter_no_change=self.n_iter_no_change,
+                           random_state=self.random_state)
+
+    def fit(self, trajectories=None, equilibria=None):
+        """Train on all one-step transitions.
+
+        Parameters
+        ----------
+        trajectories : Trajectories or sequence of Trajectories
+            Training trajectories, physical units.
+        equilibria : ignored
+            Accepted for the toolkit's common ``fit`` signature.
+
+        Returns
+        -------
+        self
+        """
+        network = self._network()
+        sets = self._fit_normalisation(trajectories, type(self).__name__)
+        z0, v0, z1 = self._pairs(sets)
+        if self.residual:
+            self.target_scaler_ = ZScore(DEFAULT_EPS).fit(z1 - z0)
+            target = self.target_scaler_.transform(z1 - z0)
+        else:
+            self.target_scaler_ = None
+            target = z1
+        network.fit(np.hstack([z0, v0]), target)
+        self.n_iter_, self.validation_score_ = network.n_iter_, network.validation_score_
+        self.network_ = network
+        return self
+
+    def _step_normalised(self, z, v):
+        out = self.network_.predict(np.hstack([z, v]))
+        if self.target_scaler_ is None:
+            return out
+        return z + self.target_scaler_.inverse_transform(out)
