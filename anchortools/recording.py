@@ -9,6 +9,7 @@ timelines ``step`` (sequence, sample index k) and ``time`` (duration, k dt):
 =========================================  ========================================================
 entity                                     content
 =========================================  ========================================================
+``/world``                                 static ``ViewCoordinates`` (right-handed, ``up_axis`` up)
 ``/world/truth/backbone``                  ``LineStrips3D``, one strip of ``n_points`` points a step
 ``/world/<predictor>/backbone``            the same for every predictor (finite steps only)
 ``/world/<source>/tip_path``               static ``LineStrips3D``: the whole tip path
@@ -87,6 +88,11 @@ _TRUTH_COLOR = (20, 20, 20)
 _AXIS_COLORS = ((230, 40, 40), (40, 200, 40), (40, 80, 230))  # body x, y, z
 
 
+#: ``up_axis`` -> name of the right-handed ``rr.ViewCoordinates`` constant with that axis up.
+_UP_AXES = {"+x": "RIGHT_HAND_X_UP", "-x": "RIGHT_HAND_X_DOWN", "+y": "RIGHT_HAND_Y_UP",
+            "-y": "RIGHT_HAND_Y_DOWN", "+z": "RIGHT_HAND_Z_UP", "-z": "RIGHT_HAND_Z_DOWN"}
+
+
 class RecordingError(ValueError):
     """The results cannot be recorded as given (shapes, names, output folder)."""
 
@@ -108,6 +114,10 @@ class RecordingOptions:
         Radius of the backbone lines (m).
     tip_radius : float
         Radius of the tip paths (m).
+    up_axis : {"+x", "-x", "+y", "-y", "+z", "-z"}
+        World axis the 3D view shows as up. Default ``"+x"``: the continuum arm's gravity points
+        along -x of its base frame (``fmu_models.rod.params.ContinuumArmParams.gravity``) and the arm
+        extends along +z.
     """
 
     application_id: str = "anchortools"
@@ -115,6 +125,15 @@ class RecordingOptions:
     frame_axis_length: float = 0.015
     backbone_radius: float = 0.002
     tip_radius: float = 0.001
+    up_axis: str = "+x"
+
+    def __post_init__(self):
+        if self.up_axis not in _UP_AXES:
+            raise ValueError(f"RecordingOptions.up_axis must be one of {sorted(_UP_AXES)}, got {self.up_axis!r}")
+        for name in ("frame_axis_length", "backbone_radius", "tip_radius"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"RecordingOptions.{name} must be a positive length in m, got {value!r}")
 
 
 # ---------------------------------------------------------------------------- analytics, viewer
@@ -301,6 +320,12 @@ def _color(i: int) -> tuple[int, int, int]:
     return _PALETTE[i % len(_PALETTE)]
 
 
+def _view_coordinates(up_axis: str):
+    import rerun as rr
+
+    return getattr(rr.ViewCoordinates, _UP_AXES[up_axis])
+
+
 def _time_columns(steps: np.ndarray, dt: float) -> list:
     import rerun as rr
 
@@ -392,7 +417,7 @@ def rollout_entity_paths(predictor_names: Sequence[str], *, n_u: int, frames: bo
     frames : bool
         Whether the recording holds body frames.
     """
-    out = {}
+    out = {"/world": "ViewCoordinates"}
     for src in [_TRUTH] + [_entity_name(n) for n in predictor_names]:
         out[f"/world/{src}/backbone"] = "LineStrips3D"
         out[f"/world/{src}/tip_path"] = "LineStrips3D"
@@ -428,6 +453,9 @@ def rollout_blueprint():
 
 def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, metadata, predictor_params):
     """Log one trajectory: ``x_true`` (T, n_x), ``u`` (T, n_u), ``preds`` name -> (T, n_x)."""
+    import rerun as rr
+
+    rec.log("/world", _view_coordinates(options.up_axis), static=True)
     sources = {_TRUTH: x_true, **preds}
     colors = {_TRUTH: _TRUTH_COLOR, **{k: _color(i) for i, k in enumerate(preds)}}
     failures = {}

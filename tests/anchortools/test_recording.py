@@ -327,6 +327,19 @@ def test_misaligned_predictions_and_bad_arguments_are_named(arm, tmp_path):
     assert list(tmp_path.iterdir()) == []  # nothing written, no viewer started
 
 
+def test_options_are_checked_and_the_up_axis_is_stored(arm, tmp_path):
+    from anchortools.recording import RecordingOptions
+
+    with pytest.raises(ValueError, match="up_axis must be one of"):
+        RecordingOptions(up_axis="up")
+    with pytest.raises(ValueError, match="backbone_radius must be a positive length"):
+        RecordingOptions(backbone_radius=-1.0)
+    traj, preds = arm
+    (path,) = record_rollouts(tmp_path, traj, {}, indices=[0], options=RecordingOptions(up_axis="+z"))
+    _, col = _column(_chunks(path)["/world"], "ViewCoordinates:xyz")
+    assert col.to_pylist() == [[[3, 5, 1]]]  # one row, one value: (Right, Forward, Up), z up
+
+
 def test_unwritable_output_folder_is_a_clear_error(arm, tmp_path):
     traj, preds = arm
     a_file = tmp_path / "taken"
