@@ -613,13 +613,25 @@ def run_van_der_pol(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, di
 
 
 # ============================================================================ figures
+def hardest_trials(truth, preds: dict, keys, n: int = 3) -> np.ndarray:
+    """Indices of the ``n`` test trials with the largest error of any of ``keys`` (a failed
+    rollout counts as infinite error), hardest first -- the trials worth plotting."""
+    worst = np.zeros(truth.shape[0])
+    for k in keys:
+        with np.errstate(invalid="ignore"):
+            r = np.sqrt(np.mean((preds[k] - truth) ** 2, axis=(1, 2)))
+        worst = np.maximum(worst, np.where(np.isfinite(r), r, np.inf))
+    return np.argsort(-worst, kind="stable")[:n]
+
+
 def figure_pendulum(example: dict, bound: float, out_dir) -> str:
-    """phi(t) of the first three test trajectories: truth, HYBRID and both K_c modes."""
+    """phi(t) of the three hardest test trajectories: truth, HYBRID and both K_c modes."""
     from ..reports import new_figure, save_figure
 
     fig, axes = new_figure(3, 1, figsize=(8, 7), sharex=True)
     t = example["t"]
-    for i, ax in enumerate(np.atleast_1d(axes)):
+    trials = hardest_trials(example["truth"], example["preds"], ("hybrid", "kc_paper_described", "kc_faithful"))
+    for i, ax in zip(trials, np.atleast_1d(axes)):
         ax.plot(t, example["truth"][i, :, 0], "k-", lw=1.5, label="ground truth")
         ax.plot(t, example["preds"]["hybrid"][i, :, 0], "C0-", lw=1, label="HYBRID")
         ax.plot(t, example["preds"]["kc_paper_described"][i, :, 0], "C3--", lw=1, label="K_c paper_described")
@@ -628,18 +640,20 @@ def figure_pendulum(example: dict, bound: float, out_dir) -> str:
         ax.set_ylim(-lim, lim)
         ax.set_ylabel(f"phi (rad), trial {i}")
     axes[0].legend(loc="upper right", fontsize=7, ncol=2)
-    axes[0].set_title(f"pendulum-cart, |F| <= {bound:g} N (curves end where a rollout failed)")
+    axes[0].set_title(f"pendulum-cart, |F| <= {bound:g} N: the 3 hardest test trials (curves end where a rollout "
+                      f"failed)", fontsize=9)
     axes[-1].set_xlabel("t (s)")
     return save_figure(fig, out_dir, f"pendulum_cart_F{bound:g}_rollouts")
 
 
-def figure_phase_portrait(example: dict, title: str, name: str, out_dir) -> str:
-    """Fig. 6 (i)/(j): (x1, x2) trajectories of truth, HYBRID and K_c."""
+def figure_phase_portrait(example: dict, title: str, name: str, out_dir, n_show: int = 4) -> str:
+    """Fig. 6 (i)/(j): (x1, x2) trajectories of truth, HYBRID and K_c (the first ``n_show`` test
+    trials, unselected)."""
     from ..reports import new_figure, save_figure
 
     fig, ax = new_figure(figsize=(6, 6))
     truth, preds = example["truth"], example["preds"]
-    for i in range(truth.shape[0]):
+    for i in range(min(n_show, truth.shape[0])):
         lab = i == 0
         ax.plot(truth[i, :, 0], truth[i, :, 1], "k-", lw=1.5, label="ground truth" if lab else None)
         ax.plot(preds["hybrid"][i, :, 0], preds["hybrid"][i, :, 1], "C0-", lw=1, label="HYBRID" if lab else None)
@@ -648,12 +662,13 @@ def figure_phase_portrait(example: dict, title: str, name: str, out_dir) -> str:
         ax.plot(preds["kc_faithful"][i, :, 0], preds["kc_faithful"][i, :, 1], "C2:", lw=1,
                 label="K_c faithful" if lab else None)
         ax.plot(*truth[i, 0], "ko", ms=3)
-    lim = 1.3 * np.nanmax(np.abs(truth))
+    lim = 1.3 * np.nanmax(np.abs(truth[:n_show]))
     ax.set_xlim(-lim, lim)
     ax.set_ylim(-lim, lim)
     ax.set_xlabel("x1")
     ax.set_ylabel("x2")
-    ax.set_title(f"{title} (mu = {example['mu']:.3f}, m = {example['m']})")
+    ax.set_title(f"{title}\nsystem 1 (mu = {example['mu']:.3f}), m = {example['m']}, first {n_show} test trials",
+                 fontsize=9)
     ax.legend(loc="upper right", fontsize=7)
     return save_figure(fig, out_dir, name)
 
@@ -793,28 +808,100 @@ def comparison_notes(results: dict) -> list:
     return notes
 
 
-ANALYSIS = """\
+def _completion_totals(results: dict, key: str) -> tuple[int, int]:
+    """(completed, total) test rollouts of method ``key`` over every pendulum-cart and Van der Pol cell."""
+    done = total = 0
+    for case in results["pendulum_cart"]["cases"].values():
+        for h in case["horizons"].values():
+            done += round(h["solo"][key]["completion_rate"] * h["n_test"])
+            total += h["n_test"]
+    n_test = results["config"]["van_der_pol"]["n_test"]
+    for sys_log in results["van_der_pol"]["systems"]:
+        for cell in sys_log["cells"]:
+            for test in cell["tests"].values():
+                done += round(test["solo"][key]["completion_rate"] * n_test)
+                total += n_test
+    return done, total
+
+
+def analysis_points(results: dict) -> list:
+    """Short, number-backed analysis of the differences (computed, so it stays true for any preset)."""
+    pts = []
+    sat, tot = _completion_totals(results, "hybrid")
+    uns, _ = _completion_totals(results, "hybrid_unclipped")
+    kc_pd, _ = _completion_totals(results, "kc_paper_described")
+    kc_f, _ = _completion_totals(results, "kc_faithful")
+    pts.append(
+        f"**HYBRID's robustness here rests on its saturation.** Over all {tot} test rollouts of this run, HYBRID "
+        f"completed {sat}; without the saturation (same grid, same selection) it completed {uns}, against {kc_pd} for "
+        f"K_c paper_described and {kc_f} for K_c faithful. clip_x = 8 bounds HYBRID's normalised state, so it cannot "
+        "diverge and its shared-prefix RMSE cannot exceed 100; a 0 % catastrophic rate is then guaranteed by "
+        "construction and says nothing about accuracy. Where the saturation was active, the trajectory is bounded but "
+        "can be badly wrong: compare the stable-subset mean with the median in the Table II rows.")
+    case = results["pendulum_cart"]["cases"].get("F1")
+    if case:
+        last = list(case["horizons"])[-1]
+        h = case["horizons"][last]
+        hyb, tmpl = h["solo"]["hybrid"]["median_rmse_completed"], h["solo"]["physics_prior"]["median_rmse_completed"]
+        sel = case["hybrid_selection"]["hybrid"]["best_params"]
+        pts.append(
+            f"**The residual barely corrects the template on the pendulum-cart.** At |F| <= 1 and {last}, HYBRID's median "
+            f"RMSE is {hyb:.3f} against {tmpl:.3f} for the template model alone (selected lift_z = {sel['lift_z']}, "
+            f"lambda_r = {sel['lambda_r']:g}). At dt = 0.02 s the one-step mismatch of the template (mostly its damping, "
+            "c = 1.0 instead of 0.2) is about as large as the measurement noise (sigma = 0.025) on both the regressor and "
+            "the target, so the one-step ridge fit is dominated by errors in variables and learns little of the "
+            "mismatch; one-step validation RMSE, which is itself noise-dominated, cannot tell the candidates apart.")
+        paper = PAPER_TABLE2.get("4s")
+        if paper and "4s" in case["horizons"]:
+            c4 = case["horizons"]["4s"]["pairs"]["hybrid"]
+            pts.append(
+                f"**K_c fails less often on the pendulum-cart than in the paper.** At 4 s the paper's K_c completes "
+                f"{100 * paper['kc']['completion_rate']:.0f} %; ours completes "
+                f"{100 * c4['kc_paper_described']['baseline']['completion_rate']:.0f} % (paper_described) and "
+                f"{100 * c4['kc_faithful']['baseline']['completion_rate']:.0f} % (faithful). Our K_p has spectral radius "
+                f"{results['pendulum_cart']['kp']['spectral_radius']:.4f} (above 1 means a slowly growing mode, which can "
+                "let long K_c/K_p rollouts run away); the paper reports neither its K_p's spectrum, nor its K_r ridge, "
+                "nor gamma, so we cannot tell which ingredient makes its K_c fail within 4 s.")
+    vdp = results["van_der_pol"]
+    ood = vdp["tests"]["ood"]["methods"]
+    per_sys = []
+    for s in vdp["systems"]:
+        n = sum(c["tests"]["ood"]["solo"]["kc_paper_described"]["n_catastrophic"]
+                + c["tests"]["ood"]["solo"]["kc_faithful"]["n_catastrophic"] for c in s["cells"])
+        per_sys.append((s["mu"], n))
+    bad = [f"mu = {mu:.3f} ({n})" for mu, n in per_sys if n]
+    pts.append(
+        f"**Van der Pol: K_c fails more often than the paper's 4.44 %.** Highest OOD rate over m: "
+        f"{100 * max(ood['kc_paper_described']['catastrophic_rate']):.2f} % (paper_described), "
+        f"{100 * max(ood['kc_faithful']['catastrophic_rate']):.2f} % (faithful); ID: "
+        f"{100 * max(vdp['tests']['id']['methods']['kc_paper_described']['catastrophic_rate']):.2f} % / "
+        f"{100 * max(vdp['tests']['id']['methods']['kc_faithful']['catastrophic_rate']):.2f} %. The OOD failures "
+        f"(both modes, summed over m) come from the systems {', '.join(bad) if bad else '(none)'}: with small mu the "
+        "limit cycle attracts slowly, OOD trajectories stay at radius up to 3 sqrt(2), outside both the training data "
+        "(|x| <= 2) and K_p's projection box (2.5), where the cubic Hermite lift of K_d / K_r extrapolates. The "
+        "paper's rate depends on its (unstated) number of systems, test trajectories and mu draws; with 9 x 10 trials "
+        "one trial is 1.11 %, so 4.44 % is 4 trials.")
+    return pts
+
+
+CONTEXT = """\
 * **Units and scale of the pendulum-cart RMSE.** Our RMSEs are in raw state units (rad, rad/s)
   over both state entries, against clean ground truth. The paper's HYBRID medians (3.8 at 4 s,
   46 at 30 s) are far larger than a pendulum whose angle starts in [-pi/2, 0] and is driven by
   |F| <= 1 N can produce for a bounded prediction (the true phidot stays within a few rad/s), so
   the paper's numbers are most likely computed on a different scale, state or set-up that the
-  text does not describe (e.g. other units, un-normalised lifted coordinates or a different
-  force/initial-state range). We do not try to match those magnitudes; the comparison that
-  carries over is qualitative: who completes, who diverges, who is more accurate when both are
-  stable.
+  text does not describe. We do not try to match those magnitudes; what carries over is
+  qualitative: who completes, who diverges, who is more accurate when both are stable.
 * **Which K_c.** The paper's text describes the `paper_described` mode (ridge K_r, gamma by
   one-step validation RMSE); the source paper's own recipe (`faithful`: K_r = K_d - K_p, gamma in
-  closed form clipped to [0, 1]) is reported beside it. Their behaviour differs mostly through
-  gamma: a large gamma brings K_c close to K_d, whose Hermite lift extrapolates badly outside the
-  training data, while gamma near 0 leaves K_c close to K_p.
-* **Why K_c fails where it fails.** K_p is a Galerkin projection over a finite box with a
-  diagonal Gram matrix and Monte Carlo quadrature; its spectral radius is at or slightly above 1
-  (logged above), so any persistent excitation can grow slowly, and the degree-6 (pendulum) or
-  degree-3 (Van der Pol) Hermite lift turns moderate state errors into huge lifted values once a
-  rollout leaves the box. HYBRID integrates the template ODE itself, which is dissipative for the
-  pendulum (c = 1.0 > 0.2) and has the right limit-cycle structure for Van der Pol, and the
-  residual only corrects a one-step mismatch of size O(dt).
+  closed form clipped to [0, 1]) is reported beside it. A large gamma brings K_c close to K_d,
+  whose Hermite lift extrapolates badly outside the training data; gamma near 0 leaves K_c close
+  to K_p.
+* **Assumptions the paper leaves open** (all logged in `results.json`): dt = 0.02 s and training
+  noise sigma = 0.025 for the pendulum-cart (as [17]); pendulum training data drawn under the same
+  force bound as the test (10 trajectories of 30 s, 9 fit / 1 validation); phi0 ~ U[-pi/2, 0],
+  phidot0 = 0; Van der Pol pairs pooled per system, shuffled, split 90/10, m = nested prefixes of
+  the shuffled fit pool; `n_test` test trajectories per system; catastrophic also when not completed.
 """
 
 
@@ -908,7 +995,8 @@ def build_report(results: dict, figures: dict) -> str:
     lines += ["## Where our numbers differ from the paper's", ""]
     notes = comparison_notes(results)
     lines += [f"* {n}" for n in notes] if notes else ["* No cell differs beyond the stated tolerances."]
-    lines += ["", "Analysis:", "", ANALYSIS]
+    lines += ["", "Analysis (computed from this run):", ""] + [f"* {pt}" for pt in analysis_points(results)]
+    lines += ["", "Context:", "", CONTEXT]
     return "\n".join(lines)
 
 
