@@ -48,6 +48,7 @@ import numpy as np
 
 from .data import Trajectories
 from .layout import StateLayout
+from .metrics import backbone_error_over_time
 from .rollouts import first_failure
 
 __all__ = [
@@ -451,6 +452,14 @@ def rollout_blueprint():
     )
 
 
+def _error_curves(x_true: np.ndarray, x_pred: np.ndarray, layout: StateLayout) -> tuple[np.ndarray, np.ndarray]:
+    """Tip error ||p_tip - p_tip_hat|| and shape RMSE (:func:`~anchortools.metrics.backbone_error_over_time`)
+    per step, both (n_steps,) in cm, of states (n_steps, n_x)."""
+    tip = _CM_PER_M * np.linalg.norm(layout.tip_position(x_pred) - layout.tip_position(x_true), axis=-1)
+    shape = backbone_error_over_time(x_true[None], x_pred[None], layout, s_len=_CM_PER_M)[0]
+    return tip, shape
+
+
 def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, metadata, predictor_params):
     """Log one trajectory: ``x_true`` (T, n_x), ``u`` (T, n_u), ``preds`` name -> (T, n_x)."""
     import rerun as rr
@@ -473,9 +482,7 @@ def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, metadata,
                          options.frame_axis_length)
         if src == _TRUTH:
             continue
-        diff = pts - layout.positions(x_true[steps])
-        tip = _CM_PER_M * np.linalg.norm(diff[:, -1], axis=-1)
-        shape = _CM_PER_M * np.sqrt(np.mean(diff**2, axis=(-2, -1)))
+        tip, shape = _error_curves(x_true[steps], x[steps], layout)
         _send_scalars(rec, f"/errors/{src}/tip_cm", tip, steps, dt, f"{src} tip", colors[src])
         _send_scalars(rec, f"/errors/{src}/shape_rmse_cm", shape, steps, dt, f"{src} shape", colors[src])
     steps = np.arange(u.shape[0])
