@@ -56,7 +56,11 @@ def completion_rate(x_pred) -> float:
 
 
 def _rms(err) -> float:
-    return float(np.sqrt(np.mean(err**2))) if err.size else float("nan")
+    """Root mean square; inf (not a warning) for finite errors too large to square."""
+    if not err.size:
+        return float("nan")
+    with np.errstate(over="ignore"):
+        return float(np.sqrt(np.mean(err**2)))
 
 
 def state_rmse(x_true, x_pred, std, eps: float = 1e-8) -> float:
