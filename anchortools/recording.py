@@ -27,6 +27,8 @@ error and input plots.
 :func:`record_state_trajectories` does the same for plants with a few states (the 2-D benchmark
 plants): state time series per source and a phase portrait of the first two states.
 
+:func:`record_results` picks one of the two from the state layout (for callers handling both).
+
 Everything is logged in batches with ``send_columns``. Nothing spawns a viewer or opens a socket
 unless ``spawn=True`` / ``serve=True``; see :func:`rerun_env` for how Rerun's usage analytics are
 kept off for the viewer and CLI processes this module starts.
@@ -56,6 +58,7 @@ __all__ = [
     "RecordingError",
     "record_rollouts",
     "record_state_trajectories",
+    "record_results",
     "rollout_entity_paths",
     "state_entity_paths",
     "rollout_blueprint",
@@ -710,3 +713,30 @@ def record_state_trajectories(
         paths.append(path)
     _after_writing(paths, spawn, serve)
     return paths
+
+
+# ---------------------------------------------------------------------------- either
+def record_results(out_dir, trajectories, predictions: Mapping[str, np.ndarray], *,
+                   layout: StateLayout | None = None, dt: float | None = None, frames: bool | None = None,
+                   **kwargs) -> list[Path]:
+    """:func:`record_rollouts` when the state layout has backbone positions ``p``, else
+    :func:`record_state_trajectories` (where ``frames`` does not apply). For callers that handle
+    both kinds of plant, such as ``anchortools reproduce --record``.
+
+    Parameters
+    ----------
+    out_dir, trajectories, predictions, layout, dt, frames
+        As in :func:`record_rollouts`.
+    **kwargs
+        ``indices``, ``names``, ``metadata``, ``predictor_params``, ``options``, ``spawn``,
+        ``serve`` (both functions), ``state_names`` (states only).
+
+    Returns
+    -------
+    list of Path
+    """
+    traj = _as_trajectories(trajectories, dt, layout)
+    layout = traj.layout if layout is None else layout
+    if layout.has("p"):
+        return record_rollouts(out_dir, traj, predictions, layout=layout, dt=dt, frames=frames, **kwargs)
+    return record_state_trajectories(out_dir, traj, predictions, dt=dt, **kwargs)

@@ -129,7 +129,7 @@ def run(args) -> int:
 def _record(args, t0) -> int:
     import time
 
-    from ..recording import RecordingError, open_viewer, record_rollouts, record_state_trajectories
+    from ..recording import RecordingError, open_viewer, record_results
     from ..rollouts import rollout_trajectories
 
     files = _check_model_files(args.model)
@@ -144,10 +144,7 @@ def _record(args, t0) -> int:
         predictor_params=_predictor_params(files, predictors),
     )
     try:
-        if ds.layout.has("p"):
-            paths = record_rollouts(args.out, test, predictions, layout=ds.layout, frames=args.frames, **common)
-        else:
-            paths = record_state_trajectories(args.out, test, predictions, **common)
+        paths = record_results(args.out, test, predictions, layout=ds.layout, frames=args.frames, **common)
     except RecordingError as exc:
         raise _UsageError(str(exc)) from None
     size = sum(p.stat().st_size for p in paths)
