@@ -139,6 +139,25 @@ def _run(cmd, cwd):
         raise RuntimeError(f"FMU build step failed: {' '.join(map(str, cmd))}\n{proc.stderr[-6000:]}")
 
 
+def object_cache_dir() -> Path:
+    """Cache of compiled generated-CasADi objects, ``$ANCHORTOOLS_CACHE/fmu_objects`` (default
+    ``~/.cache/anchortools/fmu_objects``), keyed by the source text and the compile command."""
+    root = os.environ.get("ANCHORTOOLS_CACHE")
+    return (Path(root) if root else Path.home() / ".cache" / "anchortools") / "fmu_objects"
+
+
+def _cached_object(cmd, flags, src: Path, out: Path, cwd) -> None:
+    """Compile ``src`` with ``cmd + [out]`` unless an object of the same source and ``flags`` is cached."""
+    key = hashlib.sha256(src.read_bytes() + b"\0" + " ".join(flags).encode() + b"\0" + ca.__version__.encode()).hexdigest()[:20]
+    cached = object_cache_dir() / f"{key}.o"
+    if not cached.exists():
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cached.with_name(f".{key}.{os.getpid()}.o")
+        _run([*cmd, str(tmp)], cwd=cwd)
+        os.replace(tmp, cached)  # atomic: concurrent builds at worst compile twice
+    shutil.copyfile(cached, out)
+
+
 def compile_binary(src_dir: Path, out_so: Path, fmi_version: int, options: BuildOptions) -> None:
     """Compile the sources in ``src_dir`` into the shared library ``out_so``."""
     inc = ["-I", str(src_dir), "-I", str(fmi_headers_dir())]
@@ -147,8 +166,12 @@ def compile_binary(src_dir: Path, out_so: Path, fmi_version: int, options: Build
         objs = []
         for f in (*C_SOURCES, f"fmi{fmi_version}_api.c"):
             flags = options.casadi_flags if f == "plant_casadi.c" else options.wrapper_flags
+            cmd = [options.cc, *common, *flags, *inc, "-c", str(src_dir / f), "-o"]
             o = Path(obj) / (f[:-2] + ".o")
-            _run([options.cc, *common, *flags, *inc, "-c", str(src_dir / f), "-o", str(o)], cwd=obj)
+            if f == "plant_casadi.c":  # large and independent of the FMI version and token: cached
+                _cached_object(cmd, [options.cc, *common, *flags], src_dir / f, o, obj)
+            else:
+                _run([*cmd, str(o)], cwd=obj)
             objs.append(str(o))
         out_so.parent.mkdir(parents=True, exist_ok=True)
         _run([options.cc, "-shared", "-o", str(out_so), *objs, "-lm"], cwd=obj)

@@ -1,0 +1,168 @@
+"""Helpers for testing built FMUs: per-process build cache, low-level instances with a captured
+log, exported-symbol listing, input signals and native references.
+
+Used by ``tests/fmu_models/test_fmu_*.py`` (session-scoped fixtures call :func:`cached_fmu`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import re
+import shutil
+import subprocess
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from . import build_fmu
+from .build import fmi_headers_dir
+
+__all__ = ["cached_fmu", "unzipped", "open_instance", "exported_symbols", "fmi_function_names",
+           "input_signal", "held_inputs", "native_ode"]
+
+_BUILD_DIR = None
+
+
+def _build_dir() -> Path:
+    global _BUILD_DIR
+    if _BUILD_DIR is None:
+        _BUILD_DIR = Path(tempfile.mkdtemp(prefix="anchortools_test_fmus_"))
+    return _BUILD_DIR
+
+
+@functools.lru_cache(maxsize=None)
+def cached_fmu(plant: str, fmi_version: int, kind: str = "cs") -> Path:
+    """Build once per process (a temporary folder removed by nobody but the OS's tmp cleaner)."""
+    return build_fmu(plant, _build_dir() / f"{plant}_{fmi_version}_{kind}", fmi_version=fmi_version, kind=kind)
+
+
+@functools.lru_cache(maxsize=None)
+def unzipped(fmu: Path) -> Path:
+    """The FMU extracted once per process."""
+    d = Path(tempfile.mkdtemp(prefix="anchortools_unzipped_", dir=_build_dir()))
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(d)
+    return d
+
+
+def open_instance(fmu: Path, log: list | None = None, name: str = "instance", guid: str | None = None):
+    """An instantiated FMPy FMU2Slave/FMU3Slave/FMU3Model; log messages are appended to ``log``
+    as ``(status, category, message)``."""
+    import fmpy
+    from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    from fmpy.fmi3 import FMU3Model, FMU3Slave
+
+    md = fmpy.read_model_description(str(fmu))
+    kw = dict(guid=guid or md.guid, unzipDirectory=str(unzipped(fmu)), instanceName=name)
+    sink = log if log is not None else []
+    if md.fmiVersion == "2.0":
+        kw["modelIdentifier"] = md.coSimulation.modelIdentifier
+        inst = FMU2Slave(**kw)
+
+        def logger(env, instance_name, status, category, message):
+            sink.append((int(status), category.decode(), message.decode()))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = defaultCallbacks.allocateMemory
+        cb.freeMemory = defaultCallbacks.freeMemory
+        inst._test_callbacks = cb
+        inst.instantiate(callbacks=cb)
+        return inst
+
+    def log3(env, status, category, message):
+        sink.append((int(status), category.decode(), message.decode()))
+
+    if md.coSimulation is not None:
+        kw["modelIdentifier"] = md.coSimulation.modelIdentifier
+        inst = FMU3Slave(**kw)
+    else:
+        kw["modelIdentifier"] = md.modelExchange.modelIdentifier
+        inst = FMU3Model(**kw)
+    inst.instantiate(logMessage=log3)
+    return inst
+
+
+def exported_symbols(fmu: Path) -> set[str]:
+    """Names of the defined dynamic symbols of the FMU's binary (``nm -D --defined-only``)."""
+    so = next(unzipped(fmu).glob("binaries/*/*.so"))
+    out = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
+    return {line.split()[-1] for line in out.splitlines() if line.strip()}
+
+
+def fmi_function_names(fmi_version: int) -> set[str]:
+    """FMI functions of the standard headers: all 75 of FMI 3; the common and Co-Simulation
+    functions of FMI 2."""
+    if fmi_version == 3:
+        text = (fmi_headers_dir() / "fmi3Functions.h").read_text()
+        return set(re.findall(r"FMI3_Export\s+(fmi3\w+)TYPE", text))
+    text = (fmi_headers_dir() / "fmi2Functions.h").read_text()
+    names = re.findall(r"FMI2_Export\s+(fmi2\w+)TYPE", text)
+    me_only = {"fmi2EnterEventMode", "fmi2NewDiscreteStates", "fmi2EnterContinuousTimeMode", "fmi2CompletedIntegratorStep",
+               "fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetDerivatives", "fmi2GetEventIndicators",
+               "fmi2GetContinuousStates", "fmi2GetNominalsOfContinuousStates"}
+    return set(names) - me_only
+
+
+def input_signal(names, t, u) -> np.ndarray:
+    """Structured FMPy input signal: ``time`` plus one column per input name."""
+    sig = np.zeros(len(t), dtype=[("time", float)] + [(n, float) for n in names])
+    sig["time"] = t
+    u = np.asarray(u, dtype=float).reshape(len(t), -1)
+    for i, n in enumerate(names):
+        sig[n] = u[:, i]
+    return sig
+
+
+def held_inputs(u, dt: float, comm_times) -> np.ndarray:
+    """The per-sample inputs an FMU sees when FMPy applies ``u`` (sampled at k dt) only at the
+    communication times: sample k gets the value of the last communication point <= k dt."""
+    u = np.asarray(u, dtype=float)
+    idx = np.rint(np.asarray(comm_times) / dt).astype(int)
+    out = np.empty_like(u)
+    for j, k0 in enumerate(idx):
+        k1 = idx[j + 1] if j + 1 < len(idx) else len(u)
+        out[k0:k1] = u[k0]
+    return out
+
+
+def native_ode(plant_name: str, overrides: dict | None = None):
+    """The catalogue ODE plant with some parameters replaced (same dt and sub-steps)."""
+    from ..catalog import make_plant
+
+    plant = make_plant(plant_name)
+    if overrides:
+        params = dataclasses.replace(plant.params, **overrides)
+        plant = type(plant)(params, dt=plant.dt, n_substeps=plant.n_substeps)
+    return plant
+
+
+def rebuild_from_sources(fmu: Path, out_dir: Path, cc: str = "gcc") -> Path:
+    """Compile the FMU's embedded ``sources/`` again with strict flags and repack it; the new
+    binary replaces the shipped one (checks that the sources are complete and warning-clean)."""
+    import fmpy
+
+    md = fmpy.read_model_description(str(fmu))
+    version = int(md.fmiVersion[0])
+    mid = (md.coSimulation or md.modelExchange).modelIdentifier
+    root = Path(tempfile.mkdtemp(prefix="anchortools_rebuild_", dir=_build_dir()))
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(root)
+    src = root / "sources"
+    so = next(root.glob("binaries/*/*.so"))
+    so.unlink()
+    files = sorted(str(p) for p in src.glob("*.c"))
+    subprocess.run([cc, "-shared", "-fPIC", "-O2", "-std=c99", "-fvisibility=hidden", "-ffp-contract=off",
+                    "-DCASADI_SYMBOL_EXPORT=", "-Werror=implicit-function-declaration", "-I", str(src),
+                    "-I", str(fmi_headers_dir()), *files, "-o", str(so), "-lm"], check=True, capture_output=True)
+    assert so.name == f"{mid}.so" and version in (2, 3)
+    out = Path(out_dir) / f"rebuilt_{Path(fmu).name}"
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for f in sorted(root.rglob("*")):
+            if f.is_file():
+                z.write(f, f.relative_to(root).as_posix())
+    shutil.rmtree(root, ignore_errors=True)
+    return out
