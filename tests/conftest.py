@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from anchortools import Equilibria, Trajectories
+
+# rerun-sdk 0.41 sends no usage analytics when CI is set (there is no dedicated switch): the
+# project's own test runs never phone home, even from subprocesses.
+os.environ.setdefault("CI", "1")
 
 
 @dataclass
