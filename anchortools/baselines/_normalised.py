@@ -135,14 +135,24 @@ class NormalisedStatePredictor(BaseEstimator):
     def _step_normalised(self, z, v):  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _step_unchecked(self, x, u):
+    def _to_normalised(self, x):
+        """Varying z-scored state coordinates of physical states x (..., n_x) -> (..., n_y)."""
         sc = self.x_scaler_
         with np.errstate(all="ignore"):
-            z = ((x - sc.mean_) / sc.scale_)[:, self.varying_]
-            z_next = self._step_normalised(z, self.u_scaler_.transform(u))
-            out = np.broadcast_to(sc.mean_, x.shape).copy()
-            out[:, self.varying_] = z_next * sc.scale_[self.varying_] + sc.mean_[self.varying_]
+            return ((x - sc.mean_) / sc.scale_)[..., self.varying_]
+
+    def _to_physical(self, z):
+        """Physical states (..., n_x) from varying normalised coordinates z (..., n_y); the
+        constant dimensions take their training value."""
+        sc = self.x_scaler_
+        out = np.broadcast_to(sc.mean_, z.shape[:-1] + sc.mean_.shape).copy()
+        with np.errstate(all="ignore"):
+            out[..., self.varying_] = z * sc.scale_[self.varying_] + sc.mean_[self.varying_]
         return out
+
+    def _step_unchecked(self, x, u):
+        with np.errstate(all="ignore"):
+            return self._to_physical(self._step_normalised(self._to_normalised(x), self.u_scaler_.transform(u)))
 
     def step(self, x, u) -> np.ndarray:
         """One-step prediction.

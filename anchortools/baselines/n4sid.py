@@ -11,15 +11,17 @@ transitions ``(x_k, u_k, x_{k+1})``; the offsets ``c`` and ``e`` make the model 
 affine system, which a linear plant ``x+ = A x + B u`` becomes after z-scoring (the means move).
 
 **Initialisation from x0.** The OOD protocol gives only the initial state, so the rollout starts
-from the least-squares state estimate ``s_0 = C^+ (z_0 - e)``. With ``C`` of full column rank
-(always for ``n = n_y``: ``C`` is square and invertible) ``C^+ C = I``, hence carrying ``s`` is
-the same as re-projecting the predicted output every step, and the model is the affine map of
-the normalised state
+from the least-squares state estimate ``s_0 = C^+ (z_0 - e)`` and then carries the latent state,
+``z_k = C s_k + e``. With ``C`` of full column rank (``n <= n_y``; for ``n = n_y`` ``C`` is square)
+``C^+ C = I``, so this equals iterating the affine map of the normalised state
 
     z_{k+1} = C A C^+ (z_k - e) + C B v_k + C c + e,
 
-which :meth:`N4SID.step` applies (``A_y_``, ``B_y_``, ``c_y_``). A Kalman warm-up on a measured
-prefix is not used: the protocol has no prefix.
+which is what :meth:`N4SID.step` evaluates (latent factors applied in turn). The rollout does
+not re-project every step: when ``C`` is ill-conditioned (high orders on data that are not a
+low-order linear system; cond(C) ~ 1e11 on the quick arm data at full order) the product
+``C A C^+`` formed in floating point can have spurious unstable eigenvalues although ``A`` is
+stable. A Kalman warm-up on a measured prefix is not used: the protocol has no prefix.
 
 **Algorithm.** Block Hankel matrices with ``i`` block rows are built *per trajectory* and their
 columns concatenated, so no column straddles two trajectories. The oblique projection
@@ -43,6 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..rollouts import rollout_map
 from ._normalised import NormalisedStatePredictor, check_int
 from .lifted import spectral_radius
 
@@ -50,6 +53,8 @@ __all__ = ["N4SID"]
 
 #: Upper end of the automatic choice of block rows.
 MAX_AUTO_BLOCK_ROWS = 10
+#: The automatic choice keeps at least this many Hankel windows per projection regressor.
+WINDOWS_PER_REGRESSOR = 5
 
 
 def _hankel(w: np.ndarray, start: int, rows: int, cols: int) -> np.ndarray:
@@ -83,9 +88,12 @@ class N4SID(NormalisedStatePredictor):
         None (default): ``n = n_y``, a full-order model with an invertible ``C``.
     block_rows : int, optional
         Block rows ``i >= 1`` of the Hankel matrices (past and future horizon, samples; every
-        trajectory needs ``T >= 2 i + 1``). None (default): the largest ``i <= 10`` whose
-        projection regression has at least twice as many Hankel windows (columns) as regressors
-        (``i (2 n_u + n_y)``). An explicit value needs at least as many windows as regressors.
+        trajectory needs ``T >= 2 i + 1``). With the full state as output ``i = 1`` already
+        suffices for exact recovery of a linear plant; larger ``i`` averages over a longer past
+        (helps with noise) but the projection regression has ``i (2 n_u + n_y)`` regressors.
+        None (default): the largest ``i <= 10`` with at least ``5`` Hankel windows (columns) per
+        regressor (``i = 1`` on the quick arm data, where ``i = 1`` also rolls out best). An
+        explicit value needs at least as many windows as regressors.
 
     Attributes
     ----------
@@ -96,8 +104,8 @@ class N4SID(NormalisedStatePredictor):
     C_ : array (n_y, n)
     e_ : array (n_y,)
         Output map ``z = C s + e`` onto the varying normalised state dimensions.
-    A_y_, B_y_, c_y_ : arrays (n_y, n_y), (n_y, n_u), (n_y,)
-        The equivalent affine map of the normalised state used by ``step``.
+    C_pinv_ : array (n, n_y)
+        ``C^+``, the initial-state estimator.
     singular_values_ : array
         Singular values of ``O_i`` (for choosing ``order``).
     order_, block_rows_ : int
@@ -110,7 +118,7 @@ class N4SID(NormalisedStatePredictor):
         See :class:`~anchortools.baselines._normalised.NormalisedStatePredictor`.
     """
 
-    _fitted_attr = "A_y_"
+    _fitted_attr = "C_pinv_"
 
     def __init__(self, order=None, block_rows=None):
         self.order = order
@@ -146,11 +154,11 @@ class N4SID(NormalisedStatePredictor):
 
         if block_rows is None:
             ok = [i for i in range(1, MAX_AUTO_BLOCK_ROWS + 1)
-                  if 2 * i + 1 <= t_min and n_windows(i) >= 2 * _n_regressors(i, n_y, n_u)]
+                  if 2 * i + 1 <= t_min and n_windows(i) >= WINDOWS_PER_REGRESSOR * _n_regressors(i, n_y, n_u)]
             if not ok:
+                need = WINDOWS_PER_REGRESSOR * _n_regressors(1, n_y, n_u)
                 raise ValueError(f"{owner}: too little data: even block_rows=1 needs trajectories of >= 3 samples "
-                                 f"and >= {2 * _n_regressors(1, n_y, n_u)} Hankel windows (have T_min={t_min}, "
-                                 f"{n_windows(1)} windows)")
+                                 f"and >= {need} Hankel windows (have T_min={t_min}, {n_windows(1)} windows)")
             i = ok[-1]
         else:
             i = block_rows
@@ -187,15 +195,46 @@ class N4SID(NormalisedStatePredictor):
         C_pinv = np.linalg.pinv(C)
 
         A, B, c = ABc[:, :n], ABc[:, n:n + n_u], ABc[:, -1]
-        CA_pinv = C @ A @ C_pinv
         self.A_, self.B_, self.c_, self.C_, self.e_ = A, B, c, C, e
         self.singular_values_ = s
         self.order_, self.block_rows_, self.n_windows_ = n, i, int(X.shape[1])
         self.spectral_radius_ = spectral_radius(A)
-        self.B_y_ = C @ B
-        self.c_y_ = C @ c + e - CA_pinv @ e
-        self.A_y_ = CA_pinv
+        self.C_pinv_ = C_pinv
         return self
 
+    # ------------------------------------------------------------------ prediction
+    def _to_latent(self, z):
+        return (z - self.e_) @ self.C_pinv_.T
+
+    def _latent_step(self, s, v):
+        return s @ self.A_.T + v @ self.B_.T + self.c_
+
     def _step_normalised(self, z, v):
-        return z @ self.A_y_.T + v @ self.B_y_.T + self.c_y_
+        return self._latent_step(self._to_latent(z), v) @ self.C_.T + self.e_
+
+    def rollout(self, x0, u) -> np.ndarray:
+        """Open-loop rollout carrying the latent state, vectorised over trajectories.
+
+        Parameters
+        ----------
+        x0 : array (n, n_x)
+            Initial states, physical units; the latent start is ``s_0 = C^+ (z_0 - e)``.
+        u : array (n, T, n_u)
+            Inputs; ``u[:, k]`` is held from step k to k + 1.
+
+        Returns
+        -------
+        array (n, T + 1, n_x)
+            ``[:, 0]`` is ``x0``. Never raises on divergence: from the first step at which a
+            trajectory's prediction is non-finite, all its entries are NaN.
+        """
+        self._check_fitted()
+        x0, u = self._check_xu(x0, u, "rollout")
+        with np.errstate(all="ignore"):
+            s0 = self._to_latent(self._to_normalised(x0))
+            latent = rollout_map(self._latent_step, s0, self.u_scaler_.transform(u))
+            out = self._to_physical(latent @ self.C_.T + self.e_)
+        out[:, 0] = x0
+        failed = np.logical_or.accumulate(~np.isfinite(out).all(axis=2), axis=1)
+        out[failed] = np.nan
+        return out

@@ -118,6 +118,31 @@ def test_n4sid_reduced_order_and_constant_dimension():
     assert small.A_.shape == (1, 1) and np.isfinite(small.rollout(x[:, 0], d.u[:, :-1])).all()
 
 
+@pytest.mark.parametrize("cls", [N4SID, SINDYc, MLPDynamics])
+def test_rollout_iterates_step(cls):
+    """The rollout (N4SID: carrying the latent state) equals iterating the one-step map."""
+    if cls is SINDYc:
+        pytest.importorskip("pysindy")
+    A6, B6 = random_stable(4, 2, seed=5, radius=0.9)
+    data = linear_data(A6, B6, n_traj=4, T=60, seed=6, x_offset=1.0)
+    kwargs = {"hidden_layer_sizes": (16,), "max_iter": 20, "batch_size": 32} if cls is MLPDynamics else {}
+    model = cls(**kwargs).fit(trajectories=data)
+    pred = model.rollout(data.x[:, 0], data.u[:, :20])
+    x = data.x[:, 0]
+    for k in range(20):
+        x = model.step(x, data.u[:, k])
+        np.testing.assert_allclose(pred[:, k + 1], x, rtol=1e-9, atol=1e-9)
+
+
+def test_n4sid_automatic_block_rows():
+    """Largest i <= 10 with >= 5 Hankel windows per regressor i (2 n_u + n_y)."""
+    assert N4SID().fit(trajectories=linear_data(A, B, n_traj=5, T=80)).block_rows_ == 10
+    # 2 x 30 samples, 4 i regressors: i = 2 gives 2 * 27 = 54 windows >= 5 * 8; i = 3 gives 50 < 60
+    assert N4SID().fit(trajectories=linear_data(A, B, n_traj=2, T=30)).block_rows_ == 2
+    with pytest.raises(ValueError, match="too little data: even block_rows=1"):
+        N4SID().fit(trajectories=linear_data(A, B, n_traj=1, T=8))
+
+
 # ---------------------------------------------------------------------------- MLP
 def test_mlp_learns_a_small_smooth_plant():
     """Stable linear 2-state plant, 8 x 200 transitions, a (64, 64) network: 50-step rollouts
@@ -227,5 +252,6 @@ def test_bad_data_and_unfitted_use(cls, train):
 
 def test_missing_pysindy_is_reported(monkeypatch, train):
     monkeypatch.setitem(sys.modules, "pysindy", None)  # makes "import pysindy" raise ImportError
-    with pytest.raises(ImportError, match=r'SINDYc needs the optional library .*pip install "anchortools\[baselines\]"'):
+    hint = r'SINDYc needs the optional library .*pip install "anchortools\[baselines\]"'
+    with pytest.raises(ImportError, match=hint):
         SINDYc().fit(trajectories=train)
