@@ -433,6 +433,25 @@ def solo_scores(x_true, pred, threshold: float) -> dict:
             "median_rmse_completed": float(np.median(r[completed])) if completed.any() else float("nan")}
 
 
+def saturated_trials(model, pred) -> np.ndarray:
+    """Trials (bool (n,)) on which a HYBRID rollout touched its normalised state bound clip_x:
+    bounded by construction there, but not a prediction any more."""
+    clip = getattr(model, "clip_x", None)
+    if clip is None:
+        return np.zeros(pred.shape[0], bool)
+    xs = model.x_scaler_.transform(pred.reshape(-1, pred.shape[2])).reshape(pred.shape)
+    with np.errstate(invalid="ignore"):
+        return np.any(np.abs(xs) >= float(clip) * (1 - 1e-9), axis=(1, 2))
+
+
+def score_all_solo(truth, preds: dict, models: dict, threshold: float) -> dict:
+    """:func:`solo_scores` of every method; HYBRID variants also count their saturated trials."""
+    out = {k: solo_scores(truth, p, threshold) for k, p in preds.items()}
+    for k in HYBRIDS:
+        out[k]["n_saturated"] = int(saturated_trials(models[k], preds[k]).sum())
+    return out
+
+
 # ============================================================================ pendulum-cart
 def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]:
     """Both forcing cases of the pendulum-cart benchmark.
@@ -469,7 +488,8 @@ def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]
         x0 = np.stack([rng.uniform(*p.phi0_box, p.n_train), np.zeros(p.n_train)], axis=1)
         x = add_noise(rng, true_plant.simulate_batch(u, x0), p.noise_std)
         train = Trajectories(x, u, p.dt)
-        fit, val = train.subset(slice(0, p.n_train - p.n_validation)), train.subset(slice(p.n_train - p.n_validation, None))
+        n_fit = p.n_train - p.n_validation
+        fit, val = train.subset(slice(0, n_fit)), train.subset(slice(n_fit, None))
         hybrids, hlog = fit_hybrid_variants(prior_step, cfg.hybrid_grid, fit, val)
         models, klog = fit_koopman_family(kp, p.kc_ridges, fit, val)
         models = {**hybrids, **models, "physics_prior": physics}
@@ -489,7 +509,7 @@ def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]
             case["horizons"][hkey] = {
                 "n_test": p.n_test, "n_steps": n_steps,
                 "pairs": all_pairs(truth, preds, cfg.catastrophic_threshold),
-                "solo": {k: solo_scores(truth, v, cfg.catastrophic_threshold) for k, v in preds.items()},
+                "solo": score_all_solo(truth, preds, models, cfg.catastrophic_threshold),
             }
             if hi == len(p.horizons_s) - 1:
                 examples[key] = {"t": np.arange(n_steps + 1) * p.dt, "u": ut[:, :, 0], "truth": truth, "preds": preds}
@@ -540,6 +560,7 @@ def run_van_der_pol(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, di
     m_values = [int(m) for m in v.m_values]
     counts = {t: {k: np.zeros(len(m_values), int) for k in METHODS} for t in tests}
     paired = {t: {b: [[] for _ in m_values] for b in METHODS} for t in tests}
+    saturated = {t: np.zeros(len(m_values), int) for t in tests}
     systems, examples = [], {}
     for s in range(v.n_systems):
         rng = _rng(seed, 2, s, 0)
@@ -575,7 +596,7 @@ def run_van_der_pol(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, di
                     **{h: {k: hlog[h][k] for k in ("best_params", "validation_one_step_rmse")} for h in HYBRIDS}}
             for name, (xt0, ut, truth) in test_data.items():
                 preds = rollout_all(models, xt0, ut[:, :-1], cfg.divergence_bound)
-                solo = {k: solo_scores(truth, p, cfg.catastrophic_threshold) for k, p in preds.items()}
+                solo = score_all_solo(truth, preds, models, cfg.catastrophic_threshold)
                 pairs = all_pairs(truth, preds, cfg.catastrophic_threshold)
                 for b in BASELINES:
                     paired[name][b][j].append(pairs["hybrid"][b])
@@ -584,6 +605,7 @@ def run_van_der_pol(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, di
                 for h in HYBRIDS:
                     counts[name][h][j] += pairs[h]["kc_paper_described"]["hybrid"]["n_catastrophic"]
                     paired[name][h][j].append(pairs[h]["kc_paper_described"])
+                saturated[name][j] += solo["hybrid"]["n_saturated"]
                 cell["tests"][name] = {"solo": solo}
                 if s == 0 and j == len(m_values) - 1:
                     examples[name] = {"truth": truth, "preds": preds, "mu": mu, "m": m}
@@ -595,7 +617,8 @@ def run_van_der_pol(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, di
     n_trials = v.n_systems * v.n_test
     summary = {}
     for name in tests:
-        summary[name] = {"n_trials_per_m": n_trials, "m": m_values, "methods": {}}
+        summary[name] = {"n_trials_per_m": n_trials, "m": m_values, "methods": {},
+                         "hybrid_n_saturated": saturated[name].tolist()}
         for k in METHODS:
             c = counts[name][k]
             entry = {"n_catastrophic": c.tolist(), "catastrophic_rate": (c / n_trials).tolist()}
@@ -709,11 +732,15 @@ def table2_rows(horizons: dict, with_paper: bool, hybrid: str = "hybrid") -> lis
         pd_, fa = h["pairs"][hybrid]["kc_paper_described"], h["pairs"][hybrid]["kc_faithful"]
         paper = PAPER_TABLE2.get(hkey) if with_paper else None
         rows.append([f"**horizon {hkey} (n = {h['n_test']})**", "", "", "", "", ""])
-        for label, key, f in (("completion rate", "completion_rate", _pct), ("catastrophic rate", "catastrophic_rate", _pct),
+        for label, key, f in (("completion rate", "completion_rate", _pct),
+                              ("catastrophic rate", "catastrophic_rate", _pct),
                               ("shared-prefix RMSE (median)", "median_rmse", fmt),
                               ("win rate (shared prefix)", "win_rate", _pct)):
-            rows.append([label, f(pd_["hybrid"][key]), f(pd_["baseline"][key]), f(fa["hybrid"][key]), f(fa["baseline"][key]),
-                         f"{f(paper['hybrid'][key])} / {f(paper['kc'][key])}" if paper else "-"])
+            ours = [f(pair[side][key]) for pair in (pd_, fa) for side in ("hybrid", "baseline")]
+            rows.append([label, *ours, f"{f(paper['hybrid'][key])} / {f(paper['kc'][key])}" if paper else "-"])
+        n_sat = h["solo"][hybrid]["n_saturated"]
+        rows.append(["HYBRID trials at its state bound clip_x", f"{n_sat} / {h['n_test']}", "-",
+                     f"{n_sat} / {h['n_test']}", "-", "not reported"])
         rows.append([f"stable-subset RMSE (mean; n = {pd_['stable_n']} / {fa['stable_n']})",
                      fmt(pd_["hybrid"]["stable_rmse"]), fmt(pd_["baseline"]["stable_rmse"]),
                      fmt(fa["hybrid"]["stable_rmse"]), fmt(fa["baseline"]["stable_rmse"]),
@@ -750,8 +777,8 @@ def vdp_rows(block: dict) -> list:
     rows = []
     for k in METHODS:
         e = block["methods"][k]
-        rows.append([METHODS[k]] + [f"{100 * r:.2f} % ({c})" for r, c in zip(e["catastrophic_rate"], e["n_catastrophic"])]
-                    + [fmt(max(e["catastrophic_rate"]) * 100, ".2f") + " %"])
+        cells = [f"{100 * r:.2f} % ({c})" for r, c in zip(e["catastrophic_rate"], e["n_catastrophic"])]
+        rows.append([METHODS[k], *cells, fmt(max(e["catastrophic_rate"]) * 100, ".2f") + " %"])
     return rows
 
 
@@ -791,7 +818,8 @@ def comparison_notes(results: dict) -> list:
             pair = h["pairs"]["hybrid"]["kc_paper_described"]
             for side, pside in (("hybrid", "hybrid"), ("baseline", "kc")):
                 who = "HYBRID" if side == "hybrid" else "K_c (paper_described)"
-                for key, label, tol in (("completion_rate", "completion", 0.05), ("catastrophic_rate", "catastrophic rate", 0.05),
+                for key, label, tol in (("completion_rate", "completion", 0.05),
+                                        ("catastrophic_rate", "catastrophic rate", 0.05),
                                         ("median_rmse", "median shared-prefix RMSE", None)):
                     ours, theirs = pair[side][key], paper[pside][key]
                     close = abs(ours - theirs) <= (tol if tol is not None else 0.25 * abs(theirs))
@@ -824,6 +852,13 @@ def _completion_totals(results: dict, key: str) -> tuple[int, int]:
     return done, total
 
 
+def _saturated_total(results: dict) -> int:
+    n = sum(h["solo"]["hybrid"]["n_saturated"] for case in results["pendulum_cart"]["cases"].values()
+            for h in case["horizons"].values())
+    return n + sum(t["solo"]["hybrid"]["n_saturated"] for s in results["van_der_pol"]["systems"]
+                   for c in s["cells"] for t in c["tests"].values())
+
+
 def analysis_points(results: dict) -> list:
     """Short, number-backed analysis of the differences (computed, so it stays true for any preset)."""
     pts = []
@@ -831,13 +866,16 @@ def analysis_points(results: dict) -> list:
     uns, _ = _completion_totals(results, "hybrid_unclipped")
     kc_pd, _ = _completion_totals(results, "kc_paper_described")
     kc_f, _ = _completion_totals(results, "kc_faithful")
+    n_sat = _saturated_total(results)
     pts.append(
         f"**HYBRID's robustness here rests on its saturation.** Over all {tot} test rollouts of this run, HYBRID "
-        f"completed {sat}; without the saturation (same grid, same selection) it completed {uns}, against {kc_pd} for "
+        f"completed {sat}, and {n_sat} of them touched the state bound clip_x; without the saturation (same grid, "
+        f"same selection) it completed {uns}, against {kc_pd} for "
         f"K_c paper_described and {kc_f} for K_c faithful. clip_x = 8 bounds HYBRID's normalised state, so it cannot "
         "diverge and its shared-prefix RMSE cannot exceed 100; a 0 % catastrophic rate is then guaranteed by "
-        "construction and says nothing about accuracy. Where the saturation was active, the trajectory is bounded but "
-        "can be badly wrong: compare the stable-subset mean with the median in the Table II rows.")
+        "construction and says nothing about accuracy. A trial that touched the bound is bounded but is no longer a "
+        "prediction (in the pendulum-cart figures such a HYBRID rollout sits flat at the bound); compare the "
+        "stable-subset mean with the median in the Table II rows.")
     case = results["pendulum_cart"]["cases"].get("F1")
     if case:
         last = list(case["horizons"])[-1]
@@ -980,11 +1018,13 @@ def build_report(results: dict, figures: dict) -> str:
         block = vdp["tests"][name]
         lines += [f"### {label}; rate (count) out of {block['n_trials_per_m']} trials per m", ""]
         lines += [markdown_table(["method"] + [f"m = {m}" for m in block["m"]] + ["max"], vdp_rows(block)), ""]
+        lines += ["HYBRID trials that touched its state bound clip_x, per m: "
+                  + ", ".join(map(str, block["hybrid_n_saturated"])) + ".", ""]
         lines += [f"Median paired shared-prefix RMSE ({label}; HYBRID's from its pair with K_c paper_described):", ""]
         lines += [markdown_table(["method"] + [f"m = {m}" for m in block["m"]], vdp_rmse_rows(block)), ""]
     lines += ["The HYBRID variants' catastrophic counts are taken in their pair with K_c paper_described; the "
-              "baselines' in their pair with (saturated) HYBRID. Paper: K_c up to 4.44 %, HYBRID 0 % (test set of Fig. 6 k not stated; "
-              "OOD is the harder one).", ""]
+              "baselines' in their pair with (saturated) HYBRID. Paper: K_c up to 4.44 %, HYBRID 0 % (the test set "
+              "of Fig. 6 k is not stated; OOD is the harder one).", ""]
     lines += ["Per m over systems: gamma mean (min-max) and largest spectral radius of K_c, both modes; HYBRID's "
               "selected lift_z/lambda_r per system:", ""]
     lines += [markdown_table(["m", "gamma pd", "rho(K_c) pd", "gamma faithful", "rho(K_c) faithful",
@@ -1065,8 +1105,9 @@ def reproduce_benchmarks(out_dir, preset: str = "quick", seed: int = 0, progress
     for key, ex in pend_examples.items():
         figures[key] = figure_pendulum(ex, pend["cases"][key]["force_bound"], out)
     if "id" in vdp_examples:
-        figures["vdp_id"] = figure_phase_portrait(vdp_examples["id"], "Van der Pol ID (Fig. 6 i)", "van_der_pol_phase_id", out)
-        figures["vdp_ood"] = figure_phase_portrait(vdp_examples["ood"], "Van der Pol OOD (Fig. 6 j)", "van_der_pol_phase_ood", out)
+        for key, label in (("id", "ID (Fig. 6 i)"), ("ood", "OOD (Fig. 6 j)")):
+            figures[f"vdp_{key}"] = figure_phase_portrait(vdp_examples[key], f"Van der Pol {label}",
+                                                         f"van_der_pol_phase_{key}", out)
     figures["vdp_k"] = figure_catastrophic_vs_m(vdp, out)
     results = {
         "preset": label,

@@ -110,6 +110,7 @@ def test_pendulum_counts_are_consistent(quick_run):
                         assert s["completion_rate"] == pytest.approx(np.mean(s["completed"]))
                     # win rates of the two sides add to at most 1 (ties count for neither)
                     assert pair["hybrid"]["win_rate"] + pair["baseline"]["win_rate"] <= 1 + 1e-12
+                assert 0 <= h["solo"][hyb]["n_saturated"] <= n
                 # the same HYBRID rollout in every pair
                 completions = {h["pairs"][hyb][b]["hybrid"]["completion_rate"] for b in bm.BASELINES}
                 assert len(completions) == 1
@@ -153,7 +154,10 @@ def test_runs_are_logged(quick_run):
     for case in results["pendulum_cart"]["cases"].values():
         assert {"gamma", "ridge", "spectral_radius_Kc", "spectral_radius_Kp"} <= set(case["koopman"]["faithful"])
         assert "lift_z" in case["hybrid_selection"]["hybrid"]["best_params"]
-        assert len(case["hybrid_selection"]["hybrid"]["grid"]) == len(bm.HybridGrid().lambda_r) * len(bm.HybridGrid().lift_z)
+        grid = bm.HybridGrid()
+        assert len(case["hybrid_selection"]["hybrid"]["grid"]) == len(grid.lambda_r) * len(grid.lift_z)
+        assert case["hybrid_selection"]["hybrid"]["best_params"]["clip_x"] == dict(grid.fixed)["clip_x"]
+        assert "clip_x" not in case["hybrid_selection"]["hybrid_unclipped"]["best_params"]
 
 
 def test_report_states_protocol_and_comparison(quick_run):
@@ -227,6 +231,21 @@ def test_mark_divergence_fails_from_the_first_large_state():
     out = bm.mark_divergence(x, 1e6)
     assert np.isnan(out[0, 2:]).all() and np.isfinite(out[0, :2]).all()
     assert np.isnan(out[1, 3:]).all() and np.isfinite(out[1, :3]).all()
+
+
+def test_saturated_trials_flags_rollouts_at_the_state_bound():
+    from anchortools import Trajectories, make_predictor
+    from anchortools.physics import prior_from_plant
+    from fmu_models import VanDerPol, VanDerPolParams
+
+    plant = VanDerPol(VanDerPolParams(mu=0.5, input_gain=0.0))
+    u = np.ones((2, 51, 1))
+    train = Trajectories(plant.simulate_batch(u, np.array([[1.0, 0.0], [-1.0, 0.5]])), u, plant.dt)
+    model = make_predictor("physics_hybrid", prior_step=prior_from_plant(plant), clip_x=2.0).fit(trajectories=train)
+    pred = model.rollout(np.array([[0.5, 0.0], [50.0, 0.0]]), np.ones((2, 10, 1)))
+    assert bm.saturated_trials(model, pred).tolist() == [False, True]
+    unclipped = make_predictor("physics_hybrid", prior_step=prior_from_plant(plant)).fit(trajectories=train)
+    assert not bm.saturated_trials(unclipped, pred).any()
 
 
 def test_presets_differ_only_where_the_report_says():
