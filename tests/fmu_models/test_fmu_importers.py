@@ -1,0 +1,69 @@
+"""Independent importers and checkers of the FMI 2.0 Co-Simulation FMUs.
+
+* libcosim (Open Simulation Platform, C++; ``libcosimpy``), in a child process, at a fixed step
+  with per-step input overrides, must agree with FMPy (it has its own FMI loader and master);
+* ``fmutool -check`` (fmu-manipulation-toolbox) is a second XSD + semantic validator, for
+  FMI 2 and FMI 3 FMUs.
+
+Both packages are optional: the tests skip when they are missing.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+
+from fmu_models.packaging.importers import libcosim_available, run_libcosim  # noqa: E402
+from fmu_models.packaging.testing import cached_fmu, input_signal  # noqa: E402
+
+needs_libcosim = pytest.mark.skipif(not libcosim_available(), reason="libcosimpy not installed")
+CASES = {
+    "van_der_pol": (0.02, 80, ["u"], ["x1", "x2"], {"mu": 1.7}),
+    "pendulum_cart": (0.02, 80, ["u"], ["phi", "phidot", "tip.p[1]", "tip.p[2]"], {"l": 0.7, "phi": 0.4}),
+    "continuum_arm": (0.03, 12, ["u1", "u2", "u3"], [f"point{k}.p[{i}]" for k in (3, 5) for i in (1, 2, 3)]
+                      + ["tip.p[1]", "tip.p[3]", "point5.omega[2]"], {"tip_force_y": 0.01}),
+}
+
+
+def _inputs(names, n):
+    k = np.arange(n + 1)
+    cols = [0.01 * np.sin(0.4 * k + j) if len(names) > 1 else 0.7 * np.sin(0.2 * k) for j in range(len(names))]
+    return np.column_stack(cols)
+
+
+@needs_libcosim
+@pytest.mark.parametrize("plant", sorted(CASES))
+def test_libcosim_agrees_with_fmpy(plant):
+    dt, n, in_names, record, start = CASES[plant]
+    fmu = cached_fmu(plant, 2, "cs")
+    U = _inputs(in_names, n)
+    # the initial inputs as start values: libcosim overrides inputs only from the first step on,
+    # FMPy applies them before initialization (the arm starts at rest under them)
+    start = {**start, **{nm: float(U[0, j]) for j, nm in enumerate(in_names)}}
+    t_lc, v_lc = run_libcosim(fmu, dt, n, record, inputs={nm: U[:n, j] for j, nm in enumerate(in_names)},
+                              start_values=start)
+    res = fmpy.simulate_fmu(str(fmu), stop_time=n * dt, output_interval=dt, start_values=start,
+                            input=input_signal(in_names, np.arange(n + 1) * dt, U), output=record)
+    assert res["time"][-1] == pytest.approx(n * dt)
+    v_fp = np.column_stack([res[r] for r in record])[1:]
+    assert np.allclose(t_lc, res["time"][1:], rtol=0, atol=1e-12)
+    assert np.abs(v_lc - v_fp).max() <= 1e-12 * max(1.0, np.abs(v_fp).max())
+
+
+@pytest.mark.skipif(shutil.which("fmutool") is None and not (Path(sys.executable).parent / "fmutool").exists(),
+                    reason="fmu-manipulation-toolbox not installed")
+@pytest.mark.parametrize("plant,version", [("van_der_pol", 2), ("van_der_pol", 3), ("pendulum_cart", 2),
+                                           ("continuum_arm", 2), ("continuum_arm", 3)])
+def test_fmutool_check_reports_compliance(plant, version):
+    exe = shutil.which("fmutool") or str(Path(sys.executable).parent / "fmutool")
+    out = subprocess.run([exe, "-input", str(cached_fmu(plant, version, "cs")), "-check"], capture_output=True,
+                         text=True, timeout=120)
+    text = out.stdout + out.stderr
+    assert f"compliant with FMI-{version}.0" in text and f"No semantic error against the FMI-{version} standard" in text, text
