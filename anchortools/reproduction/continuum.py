@@ -79,6 +79,8 @@ class ContinuumConfig:
         Residual lifts of the lift ablation (besides identity).
     baselines : tuple of str
         Extra baselines (see :data:`BASELINES`).
+    baseline_params : dict
+        Per baseline, constructor overrides (e.g. a smaller MLP for the quick preset).
     fit_fraction : float
         Share of the training trajectories each seeded sweep run fits on (the artifact uses 70 %).
     seed : int
@@ -95,6 +97,7 @@ class ContinuumConfig:
     n_train_seeds: int = 5
     lifts: tuple = ("quadratic",)
     baselines: tuple = ("dmdc", "edmdc", "n4sid", "sindyc", "mlp")
+    baseline_params: dict = field(default_factory=dict)
     fit_fraction: float = 0.7
     seed: int = 0
 
@@ -104,7 +107,8 @@ class ContinuumConfig:
 
 PRESETS = {
     "quick": ContinuumConfig(
-        "quick", mlp={"hidden_layer_sizes": (64, 128), "max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2
+        "quick", mlp={"hidden_layer_sizes": (64, 128), "max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2,
+        baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}},
     ),
     "paper": ContinuumConfig("paper"),
 }
@@ -266,12 +270,12 @@ BASELINES = {
 }
 
 
-def _make_baseline(name: str):
+def _make_baseline(name: str, overrides: dict):
     import importlib
 
     module, cls, kwargs = BASELINES[name]
     mod = importlib.import_module(f"anchortools.baselines.{module}")
-    kwargs = dict(kwargs)
+    kwargs = {**kwargs, **overrides}
     if kwargs.get("lift") == "identity":
         from ..features import IdentityLift
 
@@ -285,7 +289,7 @@ def run_baselines(ds, config, std, progress) -> dict:
     out = {}
     for name in config.baselines:
         try:
-            model = _make_baseline(name)
+            model = _make_baseline(name, config.baseline_params.get(name, {}))
         except (ImportError, AttributeError) as exc:
             out[name] = {"status": "skipped", "reason": f"{type(exc).__name__}: {exc}"}
             progress()
