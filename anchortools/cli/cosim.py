@@ -49,6 +49,7 @@ def run(args) -> int:
 
     import fmpy
     import numpy as np
+    from fmpy.fmi1 import FMICallException
 
     from fmu_models.packaging.cosim import read_input_csv, run_fmu, write_cosim_result
 
@@ -82,7 +83,10 @@ def run(args) -> int:
                 signal[n] = u[:, i]
         result = run_fmu(args.fmu, stop_time=stop, output_interval=interval, input_signal=signal, start_values=start)
         path = write_cosim_result(result, args.out, start_values=start)
-    except (ValueError, RuntimeError, FileNotFoundError) as exc:
+    except FMICallException as exc:  # the FMU refused a call; it logged why above
+        print(f"anchortools cosim: the FMU refused the run: {exc}", file=sys.stderr)
+        return 1
+    except (ValueError, RuntimeError, FileNotFoundError, KeyError) as exc:
         print(f"anchortools cosim: {exc}", file=sys.stderr)
         return 1
     print(f"{path}: {result.time.size} samples of {result.x.shape[1]} states, dt = {result.time[1] - result.time[0]:g} s, "

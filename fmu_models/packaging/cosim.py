@@ -142,7 +142,17 @@ def run_fmu(fmu, *, stop_time: float | None = None, output_interval: float | Non
         raise RuntimeError(f"{fmu}: the simulation stopped at t = {t[-1] if t.size else start_time} s before the "
                            f"stop time {stop_time} s (the FMU discarded a step; see its log)")
     x = np.column_stack([res[n] for n in states]) if states else np.zeros((t.size, 0))
-    u = np.column_stack([res[n] for n in inputs]) if inputs else np.zeros((t.size, 0))
+    # u[k] must be the input acting from t_k on (the D1 convention). FMPy records each sample after
+    # the step that ends there, i.e. with the input of the interval before it, so the applied
+    # values are re-evaluated from the signal the way FMPy applies them (linear interpolation
+    # at communication points); inputs without a signal keep their initial value.
+    cols = []
+    for n in inputs:
+        if input_signal is not None and n in input_signal.dtype.names:
+            cols.append(np.interp(t, input_signal["time"], input_signal[n]))
+        else:
+            cols.append(np.full(t.size, float(res[n][0])))
+    u = np.column_stack(cols) if inputs else np.zeros((t.size, 0))
     info = {"model_name": md.modelName, "fmi_version": md.fmiVersion, "kind": kind,
             "token": md.guid, "fmu": Path(fmu).name}
     return CosimResult(time=t, x=x, u=u, state_names=states, input_names=inputs,

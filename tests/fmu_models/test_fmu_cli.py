@@ -1,0 +1,46 @@
+"""``anchortools fmu list|build`` and ``anchortools cosim`` end to end (ODE plant; the arm's CLI
+path is the same code)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fmpy")
+
+from anchortools.cli import main  # noqa: E402
+from anchortools.datasets import read_trajectories_file  # noqa: E402
+
+
+def test_fmu_list_prints_the_plants(capsys):
+    assert main(["fmu", "list"]) == 0
+    assert capsys.readouterr().out.split() == ["continuum_arm", "pendulum_cart", "van_der_pol"]
+
+
+def test_build_then_cosim_stores_a_trajectory_equal_to_the_native_run(tmp_path, capsys):
+    from fmu_models.packaging.testing import native_ode
+
+    assert main(["fmu", "build", "van_der_pol", "--out", str(tmp_path), "--fmi", "3", "--kind", "cs"]) == 0
+    fmu = tmp_path / "van_der_pol_fmi3_cs.fmu"
+    assert capsys.readouterr().out.strip() == str(fmu) and fmu.exists()
+    csv = tmp_path / "in.csv"
+    t = np.arange(101) * 0.02
+    csv.write_text('"time","u"\n' + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, np.sin(3 * t))))
+    out = tmp_path / "run" / "D1_fmu.h5"
+    assert main(["cosim", str(fmu), "--input", str(csv), "--stop-time", "2.0", "--set", "mu=0.5", "--out", str(out)]) == 0
+    x, u, dt, info = read_trajectories_file(out)
+    assert x.shape == (1, 101, 2) and u.shape == (1, 101, 1) and dt == pytest.approx(0.02)
+    assert info["attrs"]["plant"]["model_name"] == "van_der_pol" and info["attrs"]["plant"]["start_values"] == {"mu": 0.5}
+    ref = native_ode("van_der_pol", {"mu": 0.5}).simulate(np.sin(3 * t)[:, None])
+    assert np.abs(x[0] - ref.x).max() <= 1e-12 and np.allclose(u[0, :, 0], np.sin(3 * t), atol=1e-15)
+    # a waveform input, and refusals with clear messages
+    out2 = tmp_path / "wave.h5"
+    assert main(["cosim", str(fmu), "--waveform", "0.5,0.3,0,2", "--stop-time", "1.0", "--out", str(out2)]) == 0
+    assert read_trajectories_file(out2)[0].shape == (1, 51, 2)
+    capsys.readouterr()
+    assert main(["cosim", str(fmu), "--waveform", "1,1,0,1", "--waveform", "1,1,0,1", "--out", str(out2)]) == 1
+    assert "one --waveform per input" in capsys.readouterr().err
+    assert main(["cosim", str(fmu), "--set", "mu=-1", "--out", str(out2)]) == 1  # refused by the FMU
+    assert main(["fmu", "build", "continuum_arm", "--out", str(tmp_path), "--fmi", "2", "--kind", "me"]) == 2
+    assert "Model Exchange" in capsys.readouterr().err
+    assert main(["fmu", "build", "nope", "--out", str(tmp_path)]) == 2
