@@ -241,7 +241,7 @@ class ContinuumArm(Plant):
         ng = self._model.n_g
         S_prev, S = (np.asarray(v.full() if isinstance(v, ca.DM) else v, dtype=float).ravel() for v in (S_prev, S))
         out = None
-        for n in (16, 64):  # the step Function itself already tried 4 stages
+        for n in (64,):  # the step Function itself already tried 16 stages
             G = S[:ng].copy()
             for lam in np.linspace(0, 1, n + 1)[1:]:
                 trial = (1 - lam) * S_prev + lam * S
@@ -264,7 +264,7 @@ class ContinuumArm(Plant):
         same structure, dt and alpha (e.g. one with a tip load, to simulate releasing it). Each sample is one implicit
         BDF-alpha step (``n_substeps`` sub-steps) solved by the compiled step Function; a step
         that does not converge is solved again by continuation from the previous step's
-        equation (:meth:`_step_retry`, 16 then 64 stages, after the 4 stages the step Function
+        equation (:meth:`_step_retry`, 64 stages, after the 16 stages the step Function
         tries itself), and if that fails too, that sample and all later ones are NaN and
         flagged (``converged`` False).
 

@@ -500,11 +500,11 @@ class RodModel:
             ["sim_state_next", "x", "residual_norm", "aux", "Y", "iters", "jacobians"],
         )
 
-    def _build_retry(self, solver, resid, n_stages: int = 4):
+    def _build_retry(self, solver, resid, n_stages: int = 16):
         """(G, J, u, p, hh, hh_prev, u_prev, c0) -> (G, levels, J, n_jac): the implicit step
         solved from the warm start G; if that fails (residual above tol or NaN), solved again
         by continuation from the previous step's equation (history hh_prev, input u_prev),
-        whose solution G is: (1 - lam) (hh_prev, u_prev) + lam (hh, u), lam = 1/4 .. 1, each
+        whose solution G is: (1 - lam) (hh_prev, u_prev) + lam (hh, u), lam = 1/16 .. 1, each
         stage warm-started by the last. The final equation is the step's own, so a success
         is the same step; only the path of the iterates differs."""
         ng, nh = self.n_g, self.n_h
