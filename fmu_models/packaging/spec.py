@@ -200,6 +200,12 @@ def _ode_spec(plant: ODEPlant) -> FMUSpec:
 
 
 # ---------------------------------------------------------------------------------------- continuum arm
+#: Arm parameters fixed after initialization: the geometry of the grid and tendons and the time
+#: discretisation (the BDF-alpha history in the state is only valid for the dt and alpha it was
+#: built with). Material, damping, drag, tendon compliance and loads are tunable between steps.
+_ARM_FIXED = frozenset({"length", "radius", "tendon_offset", "tendon_base_length", "dt", "alpha"})
+
+
 def _arm_param_variables(arm) -> tuple:
     from ..rod.params import PARAM_NAMES
 
@@ -220,7 +226,7 @@ def _arm_param_variables(arm) -> tuple:
                                    else "N m^2 s" if name.startswith("B_bt") else "kg/m^2" if name.startswith("drag")
                                    else "m/s^2" if name.startswith("gravity") else "N" if name.startswith("tip_force")
                                    else "N m")
-        tunable = name.startswith(("gravity", "tip_force", "tip_moment"))
+        tunable = name not in _ARM_FIXED and not name.startswith("tendon_angle")
         desc = f"{name.replace('_', ' ')} ({unit})" + ("" if tunable else "; fixed after initialization")
         if name == "dt":
             desc = "sample period (s): every communication step must be a multiple of it; fixed after initialization"

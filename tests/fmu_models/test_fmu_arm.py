@@ -158,7 +158,7 @@ def _set(inst, version, vrs, vals):
 def test_api_state_refusals_and_failures(arm_fmus, vr, version):
     fmu = arm_fmus[version]
     x_vrs = [vr[n] for n in _names(vr)]
-    u1, E, fx, dtv = vr["u1"], vr["youngs_modulus"], vr["tip_force_x"], vr["dt"]
+    u1, fx, dtv = vr["u1"], vr["tip_force_x"], vr["dt"]
     log = []
     a, b = open_instance(fmu, log, name="a"), open_instance(fmu, name="b")
     try:
@@ -185,8 +185,8 @@ def test_api_state_refusals_and_failures(arm_fmus, vr, version):
         xa = np.concatenate([run(a, 1, 0.03 * k) for k in range(8)])
         xb = run(b, 8)
         assert np.abs(xa - xb).max() > 1e-6  # b carries its tip force; a is unaffected
-        with pytest.raises(FMICallException):  # a fixed parameter cannot change in step mode
-            _set(a, version, [E], [40e9])
+        with pytest.raises(FMICallException):  # a fixed parameter (geometry) cannot change in step mode
+            _set(a, version, [vr["radius"]], [0.8e-3])
         with pytest.raises(FMICallException):  # not a multiple of dt
             a.doStep(currentCommunicationPoint=8 * 0.03, communicationStepSize=0.04)
         # FMU state and its serialisation replay bit-identically
@@ -246,3 +246,40 @@ def test_api_state_refusals_and_failures(arm_fmus, vr, version):
             except FMICallException:
                 pass
             inst.freeInstance()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_tunable_parameters_change_between_steps_as_the_native_step(arm_fmus, vr, arm, seed_fn, version):
+    """Material stiffness and a tip load changed after 4 samples: the FMU equals the native
+    compiled contract step fed with the changed parameter vector from then on."""
+    from fmu_models.rod.params import PARAM_NAMES
+
+    inst = open_instance(arm_fmus[version])
+    x_vrs = [vr[n] for n in _names(vr)]
+    u = np.array([0.006, 0.0, 0.002])
+    try:
+        _set(inst, version, [vr["u1"], vr["u2"], vr["u3"]], list(u))
+        _start(inst, version)
+        got = [_get(inst, version, x_vrs)]
+        for k in range(8):
+            if k == 4:
+                _set(inst, version, [vr["youngs_modulus"], vr["tip_force_y"]], [45e9, 0.01])
+            inst.doStep(currentCommunicationPoint=k * 0.03, communicationStepSize=0.03)
+            got.append(_get(inst, version, x_vrs))
+    finally:
+        inst.terminate()
+        inst.freeInstance()
+    p = arm.param_vector()
+    eq = arm.equilibrium(u, seed=np.asarray(seed_fn(u, p)).ravel(), keep_state=True)
+    step = arm.step_function(compiled=True)
+    S, ref = eq.info["sim_state"], [eq.x]
+    for k in range(8):
+        if k == 4:
+            p = p.copy()
+            p[PARAM_NAMES.index("youngs_modulus")], p[PARAM_NAMES.index("tip_force_y")] = 45e9, 0.01
+        S, x, res = step(S, u, p)
+        assert float(res) <= arm.params.tol
+        ref.append(np.asarray(x).ravel())
+    got, ref = np.array(got), np.array(ref)
+    assert np.abs(got - ref).max() <= 1e-12
+    assert np.abs(got[-1] - got[4]).max() > 1e-5  # the change acts
