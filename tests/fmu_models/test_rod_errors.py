@@ -85,3 +85,17 @@ def test_tension_mode_rejects_negative_tension():
 
 def test_limits_of_the_input_box_are_allowed(arm):
     assert arm.equilibrium([0.025, -0.025, 0.025]).converged
+
+
+def test_params_round_trip_through_json():
+    import json
+
+    p = ContinuumArmParams(gravity=(0.0, 0.0, -9.81), B_bt=(1e-4, 1e-4, 8e-5), input_mode="tension")
+    assert ContinuumArmParams.from_dict(json.loads(json.dumps(p.to_dict()))) == p
+    with pytest.raises(ValueError, match="unknown fields.*colour"):
+        ContinuumArmParams.from_dict({"colour": "red"})
+    # derived entries of the flat vector: G from nu, B_bt from the damping time
+    q = ContinuumArmParams()
+    v = dict(zip(ContinuumArm(q).param_names, q.vector()))
+    assert v["shear_modulus"] == pytest.approx(54e9 / 2.6)
+    assert v["B_bt_1"] == pytest.approx(0.01 * 54e9 * np.pi * 0.7e-3**4 / 4)
