@@ -283,3 +283,24 @@ def test_tunable_parameters_change_between_steps_as_the_native_step(arm_fmus, vr
     got, ref = np.array(got), np.array(ref)
     assert np.abs(got - ref).max() <= 1e-12
     assert np.abs(got[-1] - got[4]).max() > 1e-5  # the change acts
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_calculated_values_are_available_in_initialization_mode(arm_fmus, vr, version):
+    inst = open_instance(arm_fmus[version])
+    tip = [vr["tip.p[1]"], vr["tip.p[2]"], vr["tip.p[3]"]]
+    try:
+        if version == 2:
+            inst.setupExperiment(startTime=0.0)
+            inst.enterInitializationMode()
+        else:
+            inst.enterInitializationMode(startTime=0.0)
+        straight = _get(inst, version, tip)
+        _set(inst, version, [vr["u1"]], [0.01])  # a new start input invalidates the solve
+        bent = _get(inst, version, tip)
+        inst.exitInitializationMode()
+        assert np.array_equal(_get(inst, version, tip), bent)
+        assert abs(bent[0] - straight[0]) > 1e-3 and straight[2] > 0.39
+    finally:
+        inst.terminate()
+        inst.freeInstance()

@@ -210,15 +210,21 @@ static const char *vr_kind(unsigned int vr)
     return "derivative";
 }
 
+static int initial_solve(Core *c);
+
 int core_get(Core *c, const unsigned int vr[], size_t nvr, double values[])
 {
     size_t i;
+    int needs_init = 0;
     for (i = 0; i < nvr; i++) {
         if (vr[i] >= N_VARS) {
             core_logf(c, ST_ERROR, "logStatusError", "get: unknown value reference %u (valid: 0..%d)", vr[i], N_VARS - 1);
             return ST_ERROR;
         }
+        if ((vr[i] >= VR_X && vr[i] < VR_U) || vr[i] >= VR_Y) needs_init = 1;
     }
+    /* calculated values are available in Initialization Mode: solve for them on demand */
+    if (needs_init && (c->st.mode & M_INIT) && !c->st.init_valid && initial_solve(c) != ST_OK) return ST_ERROR;
     if (FMU_IS_ME && !c->st.derived_valid && (c->st.mode & (M_INIT | M_EVENT | M_CONT | M_TERMINATED))) {
         if (update_outputs(c)) {
             core_logf(c, ST_ERROR, "logStatusError", "evaluation of the outputs failed");
@@ -287,8 +293,14 @@ int core_set(Core *c, const unsigned int vr[], size_t nvr, const double values[]
     size_t i;
     for (i = 0; i < nvr; i++)
         if (!check_set(c, vr[i], values[i])) return ST_ERROR; /* nothing is changed on a refusal */
+    if ((c->st.mode & M_INIT) && c->st.init_valid && !X_START_SETTABLE) {
+        /* a new input or parameter invalidates the initial solve; the state goes back to its
+           (unused) start values so a get cannot return the stale solution */
+        memcpy(c->st.v + VR_X, CFG_X_START, sizeof CFG_X_START);
+    }
     for (i = 0; i < nvr; i++) c->st.v[vr[i]] = values[i];
     c->st.derived_valid = 0;
+    c->st.init_valid = 0;
     if (c->st.mode & M_STEP) {
         if (update_outputs(c)) {
             core_logf(c, ST_ERROR, "logStatusError", "evaluation of the outputs failed");
@@ -312,7 +324,7 @@ int core_enter_init(Core *c, double start_time)
     return ST_OK;
 }
 
-int core_exit_init(Core *c)
+static int initial_solve(Core *c)
 {
     double res = 0.0;
     if (call_init(c, c->S_try, c->x_try, &res) != 0 || !(res <= STEP_TOL) || !all_finite(c->S_try, N_S) ||
@@ -328,6 +340,13 @@ int core_exit_init(Core *c)
         core_logf(c, ST_ERROR, "logStatusError", "evaluation of the outputs failed");
         return ST_ERROR;
     }
+    c->st.init_valid = 1;
+    return ST_OK;
+}
+
+int core_exit_init(Core *c)
+{
+    if (!c->st.init_valid && initial_solve(c) != ST_OK) return ST_ERROR;
     c->st.mode = FMU_IS_ME ? M_EVENT : M_STEP;
     return ST_OK;
 }

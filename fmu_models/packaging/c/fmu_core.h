@@ -53,6 +53,7 @@ typedef struct {
     int mode;
     int terminated;
     int derived_valid; /* y and der(x) are up to date with v (Model Exchange) */
+    int init_valid;    /* Initialization Mode: S, x and y hold the initial solve of the current inputs and parameters */
 } CoreState;
 
 typedef struct {
