@@ -15,12 +15,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("reproduce", help="reproduce a study of the paper (results.json, report.md, figures)")
     studies = p.add_subparsers(dest="study", metavar="STUDY", required=True)
     for name, module in STUDIES.items():
-        try:
-            mod = importlib.import_module(f"anchortools.reproduction.{module}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"anchortools.reproduction.{module}":
-                raise
-            continue  # not built yet
+        mod = importlib.import_module(f"anchortools.reproduction.{module}")
         sp = studies.add_parser(name, help=mod.__doc__.strip().splitlines()[0], description=mod.__doc__)
         mod.add_arguments(sp)
         sp.set_defaults(func=mod.run)
