@@ -109,10 +109,10 @@ def _arm_with(arm, name, value):
 
     p = arm.params
     base = dict(shear_modulus=p.G, B_bt=p.B_bt_resolved)
-    if name[-2:] in ("_x", "_y", "_z"):
-        field = name[:-2]
-        vec = list(getattr(p, field))
-        vec["xyz".index(name[-1])] = value
+    if name[-2:] in ("_x", "_y", "_z", "_1", "_2", "_3"):
+        field = name[:-2] + ("s" if name.startswith("tendon_angle") else "")
+        vec = list(base.get(field, getattr(p, field)))
+        vec["xyz123".index(name[-1]) % 3] = value
         base[field] = tuple(vec)
     else:
         base[name] = value
@@ -304,3 +304,25 @@ def test_calculated_values_are_available_in_initialization_mode(arm_fmus, vr, ve
     finally:
         inst.terminate()
         inst.freeInstance()
+
+
+#: A changed value for every arm parameter but dt (tested above: it changes the sample grid).
+ALL_CHANGES = {"length": 0.45, "radius": 0.75e-3, "youngs_modulus": 45e9, "shear_modulus": 15e9, "density": 20000.0,
+               "tendon_offset": 0.018, "tendon_angle_1": 0.2, "tendon_angle_2": 2.2, "tendon_angle_3": 4.0,
+               "tendon_base_length": 0.05, "tendon_compliance": 3e-3, "B_se_1": 1e-2, "B_se_2": 1e-2, "B_se_3": 1e-2,
+               "B_bt_1": 2e-4, "B_bt_2": 2e-4, "B_bt_3": 1e-4, "drag_1": 0.5, "drag_2": 0.5, "drag_3": 0.5,
+               "gravity_x": -4.0, "gravity_y": 2.0, "gravity_z": -3.0, "tip_force_x": 0.01, "tip_force_y": 0.01,
+               "tip_force_z": -0.05, "tip_moment_x": 1e-3, "tip_moment_y": 1e-3, "tip_moment_z": 1e-3, "alpha": -0.1}
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_every_parameter_changes_the_result_as_natively(arm_fmus, vr, arm, seed_fn, version):
+    from fmu_models.rod.params import PARAM_NAMES
+
+    assert set(ALL_CHANGES) == set(PARAM_NAMES) - {"dt"}
+    _, base_X, _ = _fmu_run(arm_fmus[version], vr, 5, 0.03)
+    for name, value in ALL_CHANGES.items():
+        res, X, held = _fmu_run(arm_fmus[version], vr, 5, 0.03, start_values={name: value})
+        ref = _native(_arm_with(arm, name, value), seed_fn, held, res)
+        assert np.abs(X - ref).max() <= 1e-12, name
+        assert np.abs(X - base_X).max() > 0, f"{name} has no effect"
