@@ -27,6 +27,9 @@ def register(subparsers) -> None:
     p.add_argument("--output-interval", type=float, default=None, help="output interval in s (default: the FMU's step size)")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    help="start value of a parameter, start state or input (repeatable)")
+    p.add_argument("--states", default=None, metavar="NAMES",
+                   help="comma-separated variables stored as the state (default: the FMU's outputs, or its "
+                        "continuous states if it has none; for anchortools FMUs the plant state)")
     p.add_argument("--out", required=True, help="output HDF5 file")
     p.set_defaults(func=run)
 
@@ -81,7 +84,9 @@ def run(args) -> int:
             signal["time"] = t
             for i, n in enumerate(inputs):
                 signal[n] = u[:, i]
-        result = run_fmu(args.fmu, stop_time=stop, output_interval=interval, input_signal=signal, start_values=start)
+        states = [n.strip() for n in args.states.split(",") if n.strip()] if args.states else None
+        result = run_fmu(args.fmu, stop_time=stop, output_interval=interval, input_signal=signal, start_values=start,
+                         state_names=states)
         path = write_cosim_result(result, args.out, start_values=start)
     except FMICallException as exc:  # the FMU refused a call; it logged why above
         print(f"anchortools cosim: the FMU refused the run: {exc}", file=sys.stderr)

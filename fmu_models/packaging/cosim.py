@@ -6,7 +6,8 @@
 made from FMUs like from any native simulator.
 
 State columns: for an anchortools FMU the plant state ``x`` (the output variables before the
-inputs); for another FMU every output variable, unless ``state_names`` selects them.
+inputs); for another FMU every output variable, or its continuous states if it has no outputs,
+unless ``state_names`` selects them.
 """
 
 from __future__ import annotations
@@ -58,6 +59,8 @@ def fmu_state_names(md) -> tuple:
         first_in = min((v.valueReference for v in vs if v.causality in ("input", "parameter")), default=None)
         if first_in is not None:
             outs = [v for v in outs if v.valueReference < first_in]
+    if not outs:  # no outputs (e.g. a Model-Exchange FMU with local states): its continuous states
+        outs = [d.variable.derivative for d in (md.derivatives or []) if d.variable.derivative is not None]
     return tuple(v.name for v in outs)
 
 

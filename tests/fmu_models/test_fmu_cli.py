@@ -3,6 +3,9 @@ path is the same code)."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -44,3 +47,44 @@ def test_build_then_cosim_stores_a_trajectory_equal_to_the_native_run(tmp_path, 
     assert main(["fmu", "build", "continuum_arm", "--out", str(tmp_path), "--fmi", "2", "--kind", "me"]) == 2
     assert "Model Exchange" in capsys.readouterr().err
     assert main(["fmu", "build", "nope", "--out", str(tmp_path)]) == 2
+
+
+def _casadi_exported_vdp(tmp_path):
+    """A foreign FMU: Van der Pol exported by CasADi's own DaeBuilder FMU exporter (FMI 3 ME, its
+    own C wrapper), with the notes' patch (flat naming) so that it validates."""
+    import casadi as ca
+
+    from fmu_models.packaging.build import fmi_headers_dir
+
+    cwd = Path.cwd()
+    os.chdir(tmp_path)
+    try:
+        dae = ca.DaeBuilder("vdp_casadi")
+        x1 = dae.add("x1", dict(start=1.0, initial="exact"))
+        x2 = dae.add("x2", dict(start=0.0, initial="exact"))
+        mu = dae.add("mu", "parameter", "tunable", dict(start=1.0))
+        u = dae.add("u", "input", dict(start=0.0))
+        dae.eq(dae.der(x1), x2)
+        dae.eq(dae.der(x2), mu * (1 - x1**2) * x2 - x1 + u)
+        files = dae.export_fmu({"no_warning": True})
+        md = Path("modelDescription.xml")
+        md.write_text(md.read_text().replace('variableNamingConvention="structured"', 'variableNamingConvention="flat"'))
+        files = dae.compile_fmu(files, {"include_dirs": [str(fmi_headers_dir())]})
+        return Path(dae.pack_fmu(files, {"path": str(tmp_path / "vdp_casadi.fmu")}))
+    finally:
+        os.chdir(cwd)
+
+
+def test_cosim_runs_a_foreign_model_exchange_fmu(tmp_path, capsys):
+    from scipy.integrate import solve_ivp
+
+    fmu = _casadi_exported_vdp(tmp_path)
+    out = tmp_path / "foreign.h5"
+    assert main(["cosim", str(fmu), "--stop-time", "3.0", "--output-interval", "0.05", "--set", "mu=0.7",
+                 "--set", "u=0.2", "--out", str(out)]) == 0
+    x, u, dt, info = read_trajectories_file(out)
+    assert x.shape == (1, 61, 2) and dt == pytest.approx(0.05)
+    assert info["attrs"]["plant"]["state_names"] == ["x1", "x2"] and info["attrs"]["plant"]["kind"] == "me"
+    ref = solve_ivp(lambda t, s: [s[1], 0.7 * (1 - s[0] ** 2) * s[1] - s[0] + 0.2], (0, 3), [1.0, 0.0],
+                    t_eval=np.arange(61) * 0.05, rtol=1e-11, atol=1e-11)
+    assert np.abs(x[0] - ref.y.T).max() < 1e-3  # FMPy's default CVode tolerance (1e-5)
