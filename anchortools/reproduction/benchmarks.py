@@ -486,7 +486,8 @@ def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]
         rng = _rng(seed, 1, ci, 0)
         u = piecewise_linear_force(rng, p.n_train, n_tr, p.dt, bound, p.waypoint_spacing_s)
         x0 = np.stack([rng.uniform(*p.phi0_box, p.n_train), np.zeros(p.n_train)], axis=1)
-        x = add_noise(rng, true_plant.simulate_batch(u, x0), p.noise_std)
+        x_clean = true_plant.simulate_batch(u, x0)
+        x = add_noise(rng, x_clean, p.noise_std)
         train = Trajectories(x, u, p.dt)
         n_fit = p.n_train - p.n_validation
         fit, val = train.subset(slice(0, n_fit)), train.subset(slice(n_fit, None))
@@ -497,7 +498,9 @@ def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]
                  f"{hlog['hybrid']['best_params']}, gamma paper_described {klog['paper_described']['gamma']:.3g}, "
                  f"faithful {klog['faithful']['gamma']:.3g}")
         case = {"force_bound": bound, "hybrid_selection": hlog, "koopman": klog,
-                "n_fit": fit.n_traj, "n_validation": val.n_traj, "horizons": {}}
+                "n_fit": fit.n_traj, "n_validation": val.n_traj,
+                "template_mismatch_rms": template_mismatch_rms(true_plant, template, x_clean, u).tolist(),
+                "horizons": {}}
         for hi, horizon in enumerate(p.horizons_s):
             n_steps = _n_steps(horizon, p.dt)
             rng = _rng(seed, 1, ci, 1 + hi)
@@ -518,6 +521,23 @@ def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]
                      f", K_c {pair['baseline']['completion_rate']:.0%}")
         results["cases"][key] = case
     return results, examples
+
+
+def template_mismatch_rms(true_plant, template, x, u) -> np.ndarray:
+    """RMS over the clean training samples of ``F_true(x, u) - F_template(x, u)`` per state entry:
+    what the residual has to learn (a diagnostic for the report; never used for fitting).
+
+    Parameters
+    ----------
+    x : array (n, T, n_x)  clean training states
+    u : array (n, T, n_u)  their inputs
+
+    Returns
+    -------
+    array (n_x,)
+    """
+    X, U = x[:, :-1].reshape(-1, x.shape[2]), u[:, :-1].reshape(-1, u.shape[2])
+    return np.sqrt(np.mean((true_plant.one_step(X, U) - template.one_step(X, U)) ** 2, axis=0))
 
 
 class _PhysicsPriorModel:
@@ -701,7 +721,8 @@ def figure_catastrophic_vs_m(vdp: dict, out_dir) -> str:
     from ..reports import new_figure, save_figure
 
     fig, axes = new_figure(1, 2, figsize=(10, 4), sharey=True)
-    styles = {"hybrid": "C0o-", "kc_paper_described": "C3s--", "kc_faithful": "C2^:", "kp": "C7x-", "kd": "C1d-"}
+    styles = {"hybrid": "C0o-", "hybrid_unclipped": "C9v-.", "kc_paper_described": "C3s--", "kc_faithful": "C2^:",
+              "kp": "C7x-", "kd": "C1d-"}
     for ax, name in zip(axes, ("id", "ood")):
         block = vdp["tests"][name]
         for k, st in styles.items():
@@ -882,13 +903,16 @@ def analysis_points(results: dict) -> list:
         h = case["horizons"][last]
         hyb, tmpl = h["solo"]["hybrid"]["median_rmse_completed"], h["solo"]["physics_prior"]["median_rmse_completed"]
         sel = case["hybrid_selection"]["hybrid"]["best_params"]
+        mis, noise = case["template_mismatch_rms"], results["config"]["pendulum"]["noise_std"]
         pts.append(
             f"**The residual barely corrects the template on the pendulum-cart.** At |F| <= 1 and {last}, HYBRID's median "
             f"RMSE is {hyb:.3f} against {tmpl:.3f} for the template model alone (selected lift_z = {sel['lift_z']}, "
-            f"lambda_r = {sel['lambda_r']:g}). At dt = 0.02 s the one-step mismatch of the template (mostly its damping, "
-            "c = 1.0 instead of 0.2) is about as large as the measurement noise (sigma = 0.025) on both the regressor and "
-            "the target, so the one-step ridge fit is dominated by errors in variables and learns little of the "
-            "mismatch; one-step validation RMSE, which is itself noise-dominated, cannot tell the candidates apart.")
+            f"lambda_r = {sel['lambda_r']:g}). The one-step mismatch the residual has to learn (true minus template map "
+            f"on the clean training states, mostly the template's damping c = 1.0 instead of 0.2) has RMS "
+            f"{mis[0]:.2g} rad in phi and {mis[1]:.2g} rad/s in phidot, at or below the measurement noise "
+            f"(sigma = {noise:g}) that sits on both the regressor and the target; the one-step ridge fit is then "
+            "dominated by errors in variables and learns little of the mismatch, and the one-step validation RMSE, "
+            "itself noise-dominated, barely separates the candidates (see the grid in results.json).")
         paper = PAPER_TABLE2.get("4s")
         if paper and "4s" in case["horizons"]:
             c4 = case["horizons"]["4s"]["pairs"]["hybrid"]
