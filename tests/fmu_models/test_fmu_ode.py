@@ -300,3 +300,24 @@ def test_sources_rebuild_with_strict_flags_and_give_identical_results(ode_fmus, 
         a, _ = _run(fmu, "pendulum_cart", 1.0, DT)
         b, _ = _run(rebuilt, "pendulum_cart", 1.0, DT)
         assert np.array_equal(_x(a, "pendulum_cart"), _x(b, "pendulum_cart"))
+
+
+@pytest.mark.skipif(__import__("shutil").which("cmake") is None, reason="cmake not installed")
+def test_fmi3_source_fmu_rebuilds_with_fmpy_cmake(ode_fmus, tmp_path):
+    """The FMI 3 FMUs are source FMUs: FMPy's CMake build of sources/buildDescription.xml gives a
+    binary with the same results."""
+    import zipfile
+
+    from fmpy.build import build_platform_binary
+
+    fmu = ode_fmus["van_der_pol", 3]
+    root = tmp_path / "unz"
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(root)
+    so = next(root.glob("binaries/*/*.so"))
+    so.unlink()
+    build_platform_binary(str(root.resolve()))
+    assert so.exists()
+    a, _ = _run(fmu, "van_der_pol", 1.0, DT)
+    b, _ = _run(root, "van_der_pol", 1.0, DT)
+    assert np.abs(_x(a, "van_der_pol") - _x(b, "van_der_pol")).max() <= 1e-13
