@@ -1,6 +1,10 @@
 """Second, independent FMU importers, each run in a child process (a crash there cannot take
 the caller down; libcosim segfaults on FMI 3 FMUs).
 
+:func:`run_c_master` runs an FMI 2.0 Co-Simulation FMU with the project's minimal pure-C master
+(``c/master_fmi2.c``: dlopen + the FMI call sequence, no Python in the host), compiled once per
+process.
+
 :func:`run_libcosim` drives an FMI 2.0 Co-Simulation FMU with libcosim (the C++ co-simulation
 library of the Open Simulation Platform, through the ``libcosimpy`` wheel), at a fixed step,
 with per-step input overrides, and returns the recorded variables.
@@ -11,14 +15,19 @@ from stdin and writing a JSON result to stdout.
 
 from __future__ import annotations
 
+import functools
 import json
+import os
+import shutil
 import subprocess
 import sys
+import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_libcosim", "libcosim_available"]
+__all__ = ["run_libcosim", "libcosim_available", "run_c_master", "c_master"]
 
 
 def libcosim_available() -> bool:
@@ -58,6 +67,58 @@ def run_libcosim(fmu, step_size: float, n_steps: int, record, inputs=None, start
         raise RuntimeError(f"libcosim child failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     return np.asarray(out["time"], dtype=float), np.asarray(out["values"], dtype=float)
+
+
+@functools.lru_cache(maxsize=None)
+def c_master() -> Path:
+    """Path of the compiled C master (built once per process into a temporary folder)."""
+    from .build import C_DIR, fmi_headers_dir
+
+    out = Path(tempfile.mkdtemp(prefix="anchortools_c_master_")) / "master_fmi2"
+    cmd = [os.environ.get("CC", "gcc"), "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-O2", "-Wall", "-Wextra", "-Werror",
+           "-I", str(fmi_headers_dir()), str(C_DIR / "master_fmi2.c"), "-o", str(out), "-ldl"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"building the C master failed:\n{proc.stderr[-3000:]}")
+    return out
+
+
+def run_c_master(fmu, step_size: float, n_steps: int, record, start_values=None, inputs=None, quiet: bool = False,
+                 timeout: float = 300.0) -> tuple[np.ndarray, np.ndarray]:
+    """Simulate an FMI 2.0 CS FMU with the C master.
+
+    ``inputs``: dict name -> array (n_steps,), value k set before step k (else inputs keep their
+    start values).
+
+    Returns ``(time (n_steps + 1,), values (n_steps + 1, len(record)))``; with ``quiet`` only the
+    last row. Raises RuntimeError with the FMU's log if a call fails.
+    """
+    import fmpy
+
+    fmu = Path(fmu)
+    md = fmpy.read_model_description(str(fmu))
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        raise ValueError(f"{fmu}: the C master runs FMI 2.0 Co-Simulation FMUs only")
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unz = Path(tempfile.mkdtemp(prefix="anchortools_c_master_fmu_"))
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(unz)
+    so = unz / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    sets = ",".join(f"{vr[k]}={float(v)!r}" for k, v in (start_values or {}).items()) or "-"
+    outs = ",".join(str(vr[n]) for n in record)
+    in_names = list(inputs or {})
+    ins = ",".join(str(vr[n]) for n in in_names) or "-"
+    stdin = ""
+    if in_names:
+        table = np.column_stack([np.asarray(inputs[n], dtype=float).ravel()[:n_steps] for n in in_names])
+        stdin = "\n".join(" ".join(repr(float(v)) for v in row) for row in table) + "\n"
+    cmd = [str(c_master()), str(so), md.guid, repr(float(step_size)), str(int(n_steps)), sets, outs, ins] + (["quiet"] if quiet else [])
+    proc = subprocess.run(cmd, input=stdin, capture_output=True, text=True, timeout=timeout)
+    shutil.rmtree(unz, ignore_errors=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"C master failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+    rows = np.array([[float(v) for v in line.split(",")] for line in proc.stdout.split()])
+    return rows[:, 0], rows[:, 1:]
 
 
 def _libcosim_child(job: dict) -> dict:

@@ -67,3 +67,22 @@ def test_fmutool_check_reports_compliance(plant, version):
                          text=True, timeout=120)
     text = out.stdout + out.stderr
     assert f"compliant with FMI-{version}.0" in text and f"No semantic error against the FMI-{version} standard" in text, text
+
+
+@pytest.mark.parametrize("plant", ["van_der_pol", "continuum_arm"])
+def test_pure_c_master_agrees_with_fmpy_bit_for_bit(plant):
+    """The project's minimal C master (no Python in the host) against FMPy, with inputs."""
+    from fmu_models.packaging.importers import run_c_master
+
+    dt, n = {"van_der_pol": (0.02, 100), "continuum_arm": (0.03, 10)}[plant]
+    record = {"van_der_pol": ["x1", "x2"], "continuum_arm": ["tip.p[1]", "tip.p[3]", "point3.q[1]"]}[plant]
+    start = {"van_der_pol": {"mu": 1.3, "u": 0.2, "x2": 0.5}, "continuum_arm": {"tip_force_y": 0.02}}[plant]
+    fmu = cached_fmu(plant, 2, "cs")
+    in_names = ["u"] if plant == "van_der_pol" else ["u1", "u2", "u3"]
+    U = _inputs(in_names, n)
+    start = {**start, **{nm: float(U[0, j]) for j, nm in enumerate(in_names)}}
+    t, v = run_c_master(fmu, dt, n, record, start_values=start, inputs={nm: U[:n, j] for j, nm in enumerate(in_names)})
+    res = fmpy.simulate_fmu(str(fmu), stop_time=n * dt, output_interval=dt, start_values=start, output=record,
+                            input=input_signal(in_names, np.arange(n + 1) * dt, U))
+    assert np.allclose(t, res["time"], rtol=0, atol=1e-12)
+    assert np.array_equal(v, np.column_stack([res[r] for r in record]))
