@@ -326,3 +326,22 @@ def test_every_parameter_changes_the_result_as_natively(arm_fmus, vr, arm, seed_
         ref = _native(_arm_with(arm, name, value), seed_fn, held, res)
         assert np.abs(X - ref).max() <= 1e-12, name
         assert np.abs(X - base_X).max() > 0, f"{name} has no effect"
+
+
+def test_fmu_initial_state_is_the_native_rest_state(arm, seed_fn):
+    """The FMU's init Function (seed, static solve, load ramps, sim_state assembly) against
+    ``ContinuumArm.equilibrium(..., keep_state=True)`` from the same seed: guards the sim_state
+    layout the FMU assembles itself (``RodModel.initial_sim_state``)."""
+    from fmu_models.packaging.spec import fmu_spec
+
+    spec = fmu_spec(arm)
+    p = arm.param_vector()
+    for u in (np.zeros(3), np.array([0.01, -0.004, 0.0]), np.array([0.0, 0.02, 0.02])):
+        S0, x0, res = (np.asarray(o, dtype=float).ravel() for o in spec.init(np.zeros(arm.n_x), u, p))
+        eq = arm.equilibrium(u, seed=np.asarray(seed_fn(u, p)).ravel(), keep_state=True)
+        native_S = np.asarray(eq.info["sim_state"], dtype=float).ravel()
+        assert S0.shape == native_S.shape == (arm.n_sim_state,)
+        assert np.abs(S0 - native_S).max() <= 1e-12 * max(1.0, np.abs(native_S).max())
+        assert np.abs(x0 - eq.x).max() <= 1e-12 and res[0] <= arm.params.tol
+        seed_np = arm.seed(u)
+        assert np.abs(np.asarray(seed_fn(u, p)).ravel() - seed_np).max() <= 1e-12 * max(1.0, np.abs(seed_np).max())
