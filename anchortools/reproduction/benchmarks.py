@@ -1129,8 +1129,8 @@ def reproduce_benchmarks(out_dir, preset: str = "quick", seed: int = 0, progress
     for key, ex in pend_examples.items():
         figures[key] = figure_pendulum(ex, pend["cases"][key]["force_bound"], out)
     if "id" in vdp_examples:
-        for key, label in (("id", "ID (Fig. 6 i)"), ("ood", "OOD (Fig. 6 j)")):
-            figures[f"vdp_{key}"] = figure_phase_portrait(vdp_examples[key], f"Van der Pol {label}",
+        for key, title in (("id", "ID (Fig. 6 i)"), ("ood", "OOD (Fig. 6 j)")):
+            figures[f"vdp_{key}"] = figure_phase_portrait(vdp_examples[key], f"Van der Pol {title}",
                                                          f"van_der_pol_phase_{key}", out)
     figures["vdp_k"] = figure_catastrophic_vs_m(vdp, out)
     results = {
