@@ -345,3 +345,17 @@ def test_fmu_initial_state_is_the_native_rest_state(arm, seed_fn):
         assert np.abs(x0 - eq.x).max() <= 1e-12 and res[0] <= arm.params.tol
         seed_np = arm.seed(u)
         assert np.abs(np.asarray(seed_fn(u, p)).ravel() - seed_np).max() <= 1e-12 * max(1.0, np.abs(seed_np).max())
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_reference_result_inside_fmu_equals_default_run(arm_fmus, version):
+    import zipfile
+
+    with zipfile.ZipFile(arm_fmus[version]) as z:
+        text = z.read("resources/reference/continuum_arm_ref.csv").decode().splitlines()
+    header = [h.strip('"') for h in text[0].split(",")]
+    ref = np.loadtxt(text[1:], delimiter=",")
+    assert header[1:4] == ["point0.p[1]", "point0.p[2]", "point0.p[3]"] and header[-3:] == ["tip.p[1]", "tip.p[2]", "tip.p[3]"]
+    res = fmpy.simulate_fmu(str(arm_fmus[version]), output=header[1:])
+    got = np.column_stack([res["time"]] + [res[n] for n in header[1:]])
+    assert got.shape == ref.shape == (31, 148) and np.abs(got - ref).max() <= 1e-12
