@@ -1,12 +1,14 @@
 """Sec. IV-B benchmarks: pendulum-cart (Table II) and Van der Pol (Fig. 6 i-k) against residual Koopman.
 
 HYBRID here is the physics-prior HYBRID (``physics_hybrid``: the template model's one-step RK4
-map as the anchor, a ridge residual on ``[x_bar; u]``), compared with Bruder, Bombara & Wood's
-residual Koopman model ``K_c = K_p + gamma K_r`` in both of its modes (``faithful`` to the source
-paper, ``paper_described`` as the HYBRID paper describes it), and with ``K_p`` and ``K_d`` alone.
-Every method is fitted on the same fit split and tuned on the same validation split (one-step
-RMSE); test rollouts never enter selection. ``anchortools reproduce benchmarks --preset quick``
-runs a reduced protocol in about a minute; ``--preset paper`` the full one.
+map as the anchor, a ridge residual on ``[x_bar; u]``, with the core study's saturation
+clip_r = 2, clip_x = clip_u = 8 in normalised units; an unsaturated variant is reported as an
+ablation), compared with Bruder, Bombara & Wood's residual Koopman model ``K_c = K_p + gamma K_r``
+in both of its modes (``faithful`` to the source paper, ``paper_described`` as the HYBRID paper
+describes it), and with ``K_p``, ``K_d`` and the template model alone. Every method is fitted on
+the same fit split and tuned on the same validation split (one-step RMSE); test rollouts never
+enter selection. ``anchortools reproduce benchmarks --preset quick`` runs a reduced protocol in
+about a minute; ``--preset paper`` the full one (about 5-7 minutes on 2 cores).
 """
 
 from __future__ import annotations
@@ -990,7 +992,9 @@ def build_report(results: dict, figures: dict) -> str:
         "* RMSE = sqrt(mean over steps and state entries of the squared error), raw units, against clean states.",
         "* Hyper-parameters are chosen on validation data only: HYBRID by `select_hyperparameters` (one-step RMSE in "
         f"normalised coordinates) over lambda_r in {cfg['hybrid_grid']['lambda_r']} x lift_z in "
-        f"{cfg['hybrid_grid']['lift_z']}; K_c paper_described by one-step state RMSE over ridge in "
+        f"{cfg['hybrid_grid']['lift_z']}, with the core study's saturation held fixed ("
+        + ", ".join(f"{k} = {val:g}" for k, val in cfg["hybrid_grid"]["fixed"])
+        + "; the ablation drops it); K_c paper_described by one-step state RMSE over ridge in "
         f"{list(p['kc_ridges'])} x gamma in {{0, 0.05, ..., 1, 1.5, 2}}; K_c faithful by [17]'s closed-form gamma on "
         "the same validation data. Test rollouts never enter selection.",
         f"* **Pendulum-cart:** dt = {p['dt']} s, RK4 with {p['n_substeps']} sub-steps (truth and template); true "
