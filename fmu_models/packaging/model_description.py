@@ -59,6 +59,25 @@ def _rows(spec: FMUSpec, kind: str):
     return rows
 
 
+def me_dependencies(spec: FMUSpec) -> dict[int, list[int]]:
+    """Model Exchange: value reference of each output and derivative -> the value references of
+    the states and inputs it depends on, from the Jacobian sparsity of ``out`` and ``rhs``
+    (a state output depends on itself only)."""
+    n_x, n_u, n_p, n_y = spec.n_x, spec.n_u, spec.n_p, spec.n_y
+    vr_x, vr_u = list(range(1, 1 + n_x)), list(range(1 + n_x, 1 + n_x + n_u))
+    vr_y0 = 1 + n_x + n_u + n_p
+    vr_der0 = vr_y0 + n_y
+    deps = {vr: [vr] for vr in vr_x}
+    if n_y:
+        jy = spec.out.sparsity_jac(0, 0)  # y wrt x
+        for i in range(n_y):
+            deps[vr_y0 + i] = [vr_x[j] for j in range(n_x) if jy.has_nz(i, j)]
+    jx, ju = spec.rhs.sparsity_jac(0, 0), spec.rhs.sparsity_jac(1, 0)
+    for i in range(n_x):
+        deps[vr_der0 + i] = [vr_x[j] for j in range(n_x) if jx.has_nz(i, j)] + [vr_u[j] for j in range(n_u) if ju.has_nz(i, j)]
+    return deps
+
+
 def model_description_xml(spec: FMUSpec, fmi_version: int, kind: str, token: str, sources=C_SOURCES) -> str:
     """The modelDescription.xml text.
 
@@ -128,12 +147,14 @@ def model_description_xml(spec: FMUSpec, fmi_version: int, kind: str, token: str
         L.append(f"    <Float64 name={quoteattr(name)} valueReference=\"{vr}\" description={quoteattr(desc)} "
                  f"causality=\"{caus}\" variability=\"{var}\"{a}{st}{bounds}{d}/>\n")
     L.append("  </ModelVariables>\n  <ModelStructure>\n")
+    deps = me_dependencies(spec) if kind == "me" else {}
     for r in outputs:
-        L.append(f'    <Output valueReference="{r[1]}"' + (' dependencies=""' if kind == "cs" else "") + "/>\n")
+        d = " ".join(map(str, deps[r[1]])) if kind == "me" else ""
+        L.append(f'    <Output valueReference="{r[1]}" dependencies="{d}"/>\n')
     if kind == "me":
         for r in rows:
             if r[8] is not None:
-                L.append(f'    <ContinuousStateDerivative valueReference="{r[1]}"/>\n')
+                L.append(f'    <ContinuousStateDerivative valueReference="{r[1]}" dependencies="{" ".join(map(str, deps[r[1]]))}"/>\n')
     for r in initial_unknowns:
         L.append(f'    <InitialUnknown valueReference="{r[1]}"/>\n')
     L.append("  </ModelStructure>\n</fmiModelDescription>\n")

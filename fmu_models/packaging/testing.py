@@ -29,13 +29,16 @@ _BUILD_DIR = None
 def _build_dir() -> Path:
     global _BUILD_DIR
     if _BUILD_DIR is None:
+        import atexit
+
         _BUILD_DIR = Path(tempfile.mkdtemp(prefix="anchortools_test_fmus_"))
+        atexit.register(shutil.rmtree, _BUILD_DIR, True)
     return _BUILD_DIR
 
 
 @functools.lru_cache(maxsize=None)
 def cached_fmu(plant: str, fmi_version: int, kind: str = "cs") -> Path:
-    """Build once per process (a temporary folder removed by nobody but the OS's tmp cleaner)."""
+    """Build once per process, into a temporary folder removed when the process exits."""
     return build_fmu(plant, _build_dir() / f"{plant}_{fmi_version}_{kind}", fmi_version=fmi_version, kind=kind)
 
 

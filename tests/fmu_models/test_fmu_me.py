@@ -135,3 +135,38 @@ def test_low_level_derivatives_state_and_refusals(me_fmus, plant):
     s = FMU3Slave(guid=md.guid, unzipDirectory=str(unzipped(fmu)), modelIdentifier=md.modelExchange.modelIdentifier)
     with pytest.raises(Exception):  # a Model-Exchange FMU refuses Co-Simulation
         s.instantiate(logMessage=lambda *a: None)
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_declared_dependencies_match_the_fmu_numerically(me_fmus, plant):
+    """Perturb each state and input of the running FMU: exactly the declared derivatives and
+    outputs change."""
+    fmu = me_fmus[plant]
+    md = fmpy.read_model_description(str(fmu))
+    declared = {u.variable.valueReference: {d.valueReference for d in (u.dependencies or [])}
+                for u in list(md.outputs) + list(md.derivatives)}
+    inputs = [v.valueReference for v in md.modelVariables if v.causality == "input"]
+    knowns = inputs + [1, 2]
+    m = open_instance(fmu)
+    try:
+        m.enterInitializationMode(startTime=0.0)
+        m.exitInitializationMode()
+        m.updateDiscreteStates()
+        m.enterContinuousTimeMode()
+        rng = np.random.default_rng(1)
+        vals = {k: float(v) for k, v in zip(knowns, rng.uniform(0.3, 0.9, len(knowns)))}
+
+        def apply(v):
+            m.setFloat64(inputs, [v[k] for k in inputs])
+            m.setContinuousStates((ctypes.c_double * 2)(v[1], v[2]), 2)
+
+        unknowns = sorted(declared)
+        apply(vals)
+        base = np.array(m.getFloat64(unknowns))
+        for k in knowns:
+            apply({**vals, k: vals[k] + 1e-3})
+            changed = {vr for vr, a, b in zip(unknowns, base, m.getFloat64(unknowns)) if a != b}
+            assert changed == {vr for vr in unknowns if k in declared[vr]}, k
+    finally:
+        m.terminate()
+        m.freeInstance()
