@@ -945,6 +945,22 @@ def analysis_points(results: dict) -> list:
         "(|x| <= 2) and K_p's projection box (2.5), where the cubic Hermite lift of K_d / K_r extrapolates. The "
         "paper's rate depends on its (unstated) number of systems, test trajectories and mu draws; with 9 x 10 trials "
         "one trial is 1.11 %, so 4.44 % is 4 trials.")
+    acc, kc_better, cells = [], 0, 0
+    for name in ("id", "ood"):
+        meth = vdp["tests"][name]["methods"]
+        h = np.array(meth["hybrid"]["median_shared_prefix_rmse"], dtype=float)
+        kc = np.array(meth["kc_paper_described"]["median_shared_prefix_rmse"], dtype=float)
+        tm = np.array(meth["physics_prior"]["median_shared_prefix_rmse"], dtype=float)
+        kc_better, cells = kc_better + int(np.sum(kc < h)), cells + h.size
+        acc.append(f"{name.upper()}: K_c paper_described has the lower median in {int(np.sum(kc < h))} of {h.size} "
+                   f"values of m, the template alone beats HYBRID in {int(np.sum(tm < h))} of {h.size}")
+    pts.append(
+        "**Van der Pol accuracy.** Median paired shared-prefix RMSE over all trials of a given m: "
+        + "; ".join(acc) + ". "
+        + ("So on this benchmark HYBRID's advantage, where there is one, is robustness (and that through the "
+           "saturation), not accuracy; its residual is fitted to noisy one-step pairs as on the pendulum-cart."
+           if kc_better > cells / 2 else
+           "HYBRID is the more accurate of the two in most cells, as well as the more robust."))
     return pts
 
 
