@@ -19,7 +19,7 @@ from pathlib import Path
 from .build import BuildOptions, build_fmu_from_spec
 from .spec import FMUSpec, Variable, fmu_spec
 
-__all__ = ["build_fmu", "BuildOptions", "FMUSpec", "Variable", "fmu_spec"]
+__all__ = ["build_fmu", "build_fmu_from_spec", "BuildOptions", "FMUSpec", "Variable", "fmu_spec"]
 
 
 def build_fmu(plant_name: str, out_dir, fmi_version: int = 2, kind: str = "cs", *, plant=None,

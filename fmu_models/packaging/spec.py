@@ -156,15 +156,19 @@ _ODE_INPUTS = {"pendulum_cart": ("horizontal force on the cart (N)",), "van_der_
 
 def _ode_spec(plant: ODEPlant) -> FMUSpec:
     name = plant.name
-    meta = _ODE_PARAMS[name]
     p0 = plant.param_vector()
+    # plants without an entry in the tables get plain names and no bounds
+    meta = {n: _ODE_PARAMS.get(name, {}).get(n, (f"parameter {n}", -INF, INF, False)) for n in plant.param_names}
+    state_names = plant.state_names or tuple(f"x{i + 1}" for i in range(plant.n_x))
+    state_desc = _ODE_STATES.get(name, tuple(f"state {n}" for n in state_names))
+    input_names = ("u",) if plant.n_u == 1 else tuple(f"u{i + 1}" for i in range(plant.n_u))
+    input_desc = _ODE_INPUTS.get(name, tuple(f"input {n}" for n in input_names))
     params = tuple(
         Variable(n, float(v), meta[n][0], min=meta[n][1], max=meta[n][2], min_open=meta[n][3], tunable=True)
         for n, v in zip(plant.param_names, p0)
     )
-    states = tuple(Variable(n, float(v), d) for n, v, d in zip(plant.state_names, plant.default_x0, _ODE_STATES[name]))
-    inputs = tuple(Variable(n, 0.0, d) for n, d in zip(("u",) if plant.n_u == 1 else [f"u{i+1}" for i in range(plant.n_u)],
-                                                        _ODE_INPUTS[name]))
+    states = tuple(Variable(n, float(v), d) for n, v, d in zip(state_names, plant.default_x0, state_desc))
+    inputs = tuple(Variable(n, 0.0, d) for n, d in zip(input_names, input_desc))
     x, u, p = ca.SX.sym("x_start", plant.n_x), ca.SX.sym("u", plant.n_u), ca.SX.sym("params", len(p0))
     init = ca.Function(f"{name}_init", [x, u, p], [x, x, ca.SX(1, 1)], ["x_start", "u", "params"], ["S0", "x0", "residual_norm"])
     xs = ca.SX.sym("x", plant.n_x)
@@ -180,7 +184,7 @@ def _ode_spec(plant: ODEPlant) -> FMUSpec:
     return FMUSpec(
         plant_name=name,
         model_identifier=name,
-        description=f"anchortools plant {name}: {type(plant).__doc__.splitlines()[0]} "
+        description=f"anchortools plant {name}: {(type(plant).__doc__ or '').strip().splitlines()[0] if type(plant).__doc__ else name} "
                     f"Sampled with RK4 ({plant.n_substeps} sub-steps) and zero-order hold, dt = {plant.dt} s.",
         dt=float(plant.dt),
         dt_param=-1,
@@ -392,6 +396,6 @@ def fmu_spec(plant: Plant) -> FMUSpec:
 
     if isinstance(plant, ContinuumArm):
         return _arm_spec(plant)
-    if isinstance(plant, ODEPlant) and plant.name in _ODE_PARAMS:
+    if isinstance(plant, ODEPlant):
         return _ode_spec(plant)
     raise ValueError(f"no FMU description for plant {getattr(plant, 'name', plant)!r}")

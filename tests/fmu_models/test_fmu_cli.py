@@ -88,3 +88,41 @@ def test_cosim_runs_a_foreign_model_exchange_fmu(tmp_path, capsys):
     ref = solve_ivp(lambda t, s: [s[1], 0.7 * (1 - s[0] ** 2) * s[1] - s[0] + 0.2], (0, 3), [1.0, 0.0],
                     t_eval=np.arange(61) * 0.05, rtol=1e-11, atol=1e-11)
     assert np.abs(x[0] - ref.y.T).max() < 1e-3  # FMPy's default CVode tolerance (1e-5)
+
+
+def test_any_ode_plant_packages_without_extra_metadata(tmp_path):
+    """A later ODE plant (here a damped linear oscillator defined in the test) builds, validates
+    and simulates as natively, with default variable descriptions and no bounds."""
+    from dataclasses import dataclass
+
+    import casadi as ca
+    import fmpy
+    from fmpy.validation import validate_fmu
+
+    from fmu_models.ode import ODEPlant
+    from fmu_models.packaging import build_fmu_from_spec, fmu_spec
+
+    @dataclass(frozen=True)
+    class OscParams:
+        k: float = 4.0
+        d: float = 0.3
+
+    class Oscillator(ODEPlant):
+        name = "oscillator"
+        n_x, n_u = 2, 1
+        state_names = ("q", "v")
+        params_type = OscParams
+        default_x0 = (1.0, 0.0)
+
+        @staticmethod
+        def rhs_expr(x, u, p):
+            return ca.vertcat(x[1], -p[0] * x[0] - p[1] * x[1] + u[0])
+
+    plant = Oscillator()
+    for version, kind in ((2, "cs"), (3, "me")):
+        fmu = build_fmu_from_spec(fmu_spec(plant), plant, tmp_path, fmi_version=version, kind=kind)
+        assert validate_fmu(str(fmu)) == []
+    res = fmpy.simulate_fmu(str(tmp_path / "oscillator_fmi2_cs.fmu"), stop_time=1.0, start_values={"k": 9.0},
+                            output=["q", "v"])
+    ref = Oscillator(OscParams(k=9.0)).simulate(np.zeros((51, 1))).x
+    assert np.abs(np.column_stack([res["q"], res["v"]]) - ref).max() <= 1e-12
