@@ -59,9 +59,9 @@ def rollout_error(model, data):
 
 
 # ---------------------------------------------------------------------------- exact recovery
-@pytest.mark.parametrize("make", [lambda: N4SID(), lambda: N4SID(block_rows=1), lambda: N4SID(block_rows=5),
+@pytest.mark.parametrize("make", [lambda: N4SID(), lambda: N4SID(block_rows=None), lambda: N4SID(block_rows=5),
                                   lambda: SINDYc(), lambda: SINDYc(threshold=0.0, ridge=0.0)],
-                         ids=["n4sid", "n4sid-i1", "n4sid-i5", "sindyc", "sindyc-lstsq"])
+                         ids=["n4sid", "n4sid-auto", "n4sid-i5", "sindyc", "sindyc-lstsq"])
 def test_linear_plant_recovered_exactly(make, train, test_set):
     if "SINDY" in type(make()).__name__:
         pytest.importorskip("pysindy")
@@ -81,7 +81,7 @@ def test_n4sid_larger_plant_offsets_and_several_sets():
     A6, B6 = random_stable(6, 2, seed=3)
     sets = [linear_data(A6, B6, n_traj=4, T=60, seed=1, x_offset=5.0),
             linear_data(A6, B6, n_traj=2, T=90, seed=2, x_offset=-3.0)]
-    model = N4SID().fit(trajectories=sets)
+    model = N4SID(block_rows=3).fit(trajectories=sets)
     assert model.order_ == 6 and model.A_.shape == (6, 6)
     np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(model.A_)), np.sort_complex(np.linalg.eigvals(A6)),
                                atol=1e-8)
@@ -136,11 +136,11 @@ def test_rollout_iterates_step(cls):
 
 def test_n4sid_automatic_block_rows():
     """Largest i <= 10 with >= 5 Hankel windows per regressor i (2 n_u + n_y)."""
-    assert N4SID().fit(trajectories=linear_data(A, B, n_traj=5, T=80)).block_rows_ == 10
+    assert N4SID(block_rows=None).fit(trajectories=linear_data(A, B, n_traj=5, T=80)).block_rows_ == 10
     # 2 x 30 samples, 4 i regressors: i = 2 gives 2 * 27 = 54 windows >= 5 * 8; i = 3 gives 50 < 60
-    assert N4SID().fit(trajectories=linear_data(A, B, n_traj=2, T=30)).block_rows_ == 2
+    assert N4SID(block_rows=None).fit(trajectories=linear_data(A, B, n_traj=2, T=30)).block_rows_ == 2
     with pytest.raises(ValueError, match="too little data: even block_rows=1"):
-        N4SID().fit(trajectories=linear_data(A, B, n_traj=1, T=8))
+        N4SID(block_rows=None).fit(trajectories=linear_data(A, B, n_traj=1, T=8))
 
 
 # ---------------------------------------------------------------------------- MLP
