@@ -9,8 +9,12 @@ process.
 library of the Open Simulation Platform, through the ``libcosimpy`` wheel), at a fixed step,
 with per-step input overrides, and returns the recorded variables.
 
-Child entry point: ``python -m fmu_models.packaging.importers libcosim`` reading a JSON job
-from stdin and writing a JSON result to stdout.
+:func:`run_container` wraps a Co-Simulation FMU (FMI 2 or 3) into an FMU container of
+fmu-manipulation-toolbox (``fmucontainer``, whose own C runtime is then the importer of our FMU)
+and runs the container with FMPy in a child process.
+
+Child entry points: ``python -m fmu_models.packaging.importers libcosim|container`` reading a
+JSON job from stdin and writing a JSON result to stdout.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_libcosim", "libcosim_available", "run_c_master", "c_master"]
+__all__ = ["run_libcosim", "libcosim_available", "run_c_master", "c_master", "run_container", "fmucontainer_exe"]
 
 
 def libcosim_available() -> bool:
@@ -154,11 +158,69 @@ def _libcosim_child(job: dict) -> dict:
     return {"time": times, "values": values}
 
 
+def fmucontainer_exe() -> str | None:
+    """The ``fmucontainer`` executable (next to the running Python, or on PATH), or None."""
+    cand = Path(sys.executable).parent / "fmucontainer"
+    return str(cand) if cand.exists() else shutil.which("fmucontainer")
+
+
+def run_container(fmu, step_size: float, stop_time: float, inputs, outputs, signal=None,
+                  timeout: float = 300.0) -> dict:
+    """Wrap ``fmu`` into an fmu-manipulation-toolbox container (same FMI version, step
+    ``step_size``) exposing ``inputs`` and ``outputs``, and simulate the container with FMPy in a
+    child process. ``signal``: dict name -> (times, values) of the inputs. Returns name -> array,
+    with ``time``."""
+    import fmpy
+
+    exe = fmucontainer_exe()
+    if exe is None:
+        raise RuntimeError("fmucontainer (fmu-manipulation-toolbox) is not installed")
+    md = fmpy.read_model_description(str(fmu))
+    version = md.fmiVersion[0]
+    work = Path(tempfile.mkdtemp(prefix="anchortools_container_"))
+    try:
+        shutil.copyfile(fmu, work / "plant.fmu")
+        rows = ["rule;from_fmu;from_port;to_fmu;to_port", "FMU;plant.fmu;;;"]
+        rows += [f"INPUT;;{n};plant.fmu;{n}" for n in inputs] + [f"OUTPUT;plant.fmu;{n};;{n}" for n in outputs]
+        (work / "container.csv").write_text("\n".join(rows) + "\n")
+        proc = subprocess.run([exe, "-container", f"container.csv:{step_size!r}", "-fmi", version, "-fmu-directory", str(work)],
+                              cwd=work, capture_output=True, text=True, timeout=timeout)
+        if proc.returncode != 0 or not (work / "container.fmu").exists():
+            raise RuntimeError(f"fmucontainer failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+        job = {"fmu": str(work / "container.fmu"), "stop_time": float(stop_time), "interval": float(step_size),
+               "outputs": list(outputs), "signal": {k: [list(map(float, t)), list(map(float, v))] for k, (t, v) in (signal or {}).items()}}
+        proc = subprocess.run([sys.executable, "-m", "fmu_models.packaging.importers", "container"], input=json.dumps(job),
+                              capture_output=True, text=True, timeout=timeout)
+        if proc.returncode != 0:
+            raise RuntimeError(f"container run failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+        out = json.loads(proc.stdout.strip().splitlines()[-1])
+        return {k: np.asarray(v, dtype=float) for k, v in out.items()}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _container_child(job: dict) -> dict:
+    import fmpy
+
+    signal = None
+    if job["signal"]:
+        names = list(job["signal"])
+        t = np.asarray(job["signal"][names[0]][0])
+        signal = np.zeros(t.size, dtype=[("time", float)] + [(n, float) for n in names])
+        signal["time"] = t
+        for n in names:
+            signal[n] = job["signal"][n][1]
+    res = fmpy.simulate_fmu(job["fmu"], stop_time=job["stop_time"], output_interval=job["interval"], input=signal,
+                            output=job["outputs"])
+    return {"time": res["time"].tolist(), **{n: res[n].tolist() for n in job["outputs"]}}
+
+
 def _main(argv) -> int:
-    if argv[:1] != ["libcosim"]:
-        print("usage: python -m fmu_models.packaging.importers libcosim < job.json", file=sys.stderr)
+    if argv[:1] not in (["libcosim"], ["container"]):
+        print("usage: python -m fmu_models.packaging.importers libcosim|container < job.json", file=sys.stderr)
         return 2
-    result = _libcosim_child(json.loads(sys.stdin.read()))
+    job = json.loads(sys.stdin.read())
+    result = _libcosim_child(job) if argv[0] == "libcosim" else _container_child(job)
     sys.stdout.write("\n" + json.dumps(result) + "\n")
     return 0
 

@@ -86,3 +86,24 @@ def test_pure_c_master_agrees_with_fmpy_bit_for_bit(plant):
                             input=input_signal(in_names, np.arange(n + 1) * dt, U))
     assert np.allclose(t, res["time"], rtol=0, atol=1e-12)
     assert np.array_equal(v, np.column_stack([res[r] for r in record]))
+
+
+@pytest.mark.skipif(__import__("fmu_models.packaging.importers", fromlist=["x"]).fmucontainer_exe() is None,
+                    reason="fmu-manipulation-toolbox not installed")
+@pytest.mark.parametrize("plant,version", [("van_der_pol", 2), ("van_der_pol", 3), ("continuum_arm", 2)])
+def test_fmu_container_runtime_agrees_with_fmpy(plant, version):
+    """fmu-manipulation-toolbox's container (its own C runtime loads and steps our FMU), run by
+    FMPy in a child process, against FMPy on our FMU directly."""
+    from fmu_models.packaging.importers import run_container
+
+    dt, n, in_names, record, _ = CASES[plant]
+    n = min(n, 40)
+    fmu = cached_fmu(plant, version, "cs")
+    t = np.arange(n + 1) * dt
+    U = _inputs(in_names, n)
+    got = run_container(fmu, dt, n * dt, in_names, record, signal={nm: (t, U[:, j]) for j, nm in enumerate(in_names)})
+    res = fmpy.simulate_fmu(str(fmu), stop_time=n * dt, output_interval=dt, input=input_signal(in_names, t, U),
+                            output=record)
+    assert got["time"][-1] == pytest.approx(n * dt) and got["time"].shape == res["time"].shape
+    for r in record:
+        assert np.abs(got[r] - res[r]).max() <= 1e-12 * max(1.0, np.abs(res[r]).max()), r
