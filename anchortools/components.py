@@ -226,6 +226,23 @@ def _relu(a):
     return np.maximum(a, 0.0)
 
 
+#: Fitted MLP weights by (hyper-parameters, data digest): NEURAL PRIOR, NEURAL HYBRID and every
+#: grid point of their selection train the identical, seeded network on the same D2, so it is
+#: trained once per process. Small, so it never holds more than a few networks.
+_MLP_CACHE: dict = {}
+_MLP_CACHE_SIZE = 4
+
+
+def _digest(*arrays) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+        h.update(str(a.shape).encode())
+    return h.hexdigest()
+
+
 class NeuralPrior(BaseEstimator):
     """Neural equilibrium map ``f_theta(u)``: a ReLU MLP trained on D2 with scikit-learn's
     ``MLPRegressor`` (Adam, validation-based early stopping, seeded). Prediction is a plain
@@ -295,10 +312,21 @@ class NeuralPrior(BaseEstimator):
         return sizes
 
     def fit(self, U, X):
-        from sklearn.neural_network import MLPRegressor
-
         sizes = self._check_params()
         U, X = _check_xy(type(self).__name__, U, X)
+        key = (repr(sorted(self.get_params(deep=False).items())), _digest(U, X))
+        if key not in _MLP_CACHE:
+            self._train(U, X, sizes)
+            if len(_MLP_CACHE) >= _MLP_CACHE_SIZE:
+                _MLP_CACHE.pop(next(iter(_MLP_CACHE)))
+            _MLP_CACHE[key] = self._arrays()
+        else:
+            self._restore({k: v.copy() for k, v in _MLP_CACHE[key].items()}, U.shape[1])
+        return self
+
+    def _train(self, U, X, sizes):
+        from sklearn.neural_network import MLPRegressor
+
         mlp = MLPRegressor(
             hidden_layer_sizes=sizes,
             activation="relu",
@@ -329,7 +357,6 @@ class NeuralPrior(BaseEstimator):
         self.n_iter_ = int(mlp.n_iter_)
         self.validation_score_ = float(mlp.best_validation_score_)
         self.n_features_in_, self.n_outputs_ = U.shape[1], X.shape[1]
-        return self
 
     def _scatter(self, varying_part, constant_part):
         out = np.broadcast_to(constant_part, varying_part.shape[:-1] + (self.n_outputs_,)).copy()

@@ -110,9 +110,15 @@ def test_neural_prior_fits_a_nonlinear_equilibrium_map():
     truth = np.stack([np.sin(2 * test_u[:, 0]), test_u[:, 0] * test_u[:, 1], np.zeros(200)], axis=1)
     assert np.sqrt(np.mean((pred - truth) ** 2)) < 0.05
     assert np.ptp(pred[:, 2]) == 0 and abs(pred[0, 2]) < 1e-12  # the constant output is copied, not learned
+    from anchortools import components
+
+    components._MLP_CACHE.clear()  # a real second training run, not the per-process cache
     again = make_predictor("neural_prior", beta=1.0, hidden_layer_sizes=(64, 64), max_iter=300, random_state=1)
     again.fit(equilibria=Equilibria(u, x_eq), trajectories=train)
     assert np.array_equal(again.step(np.zeros((200, 3)), test_u), pred)  # seeded
+    other = make_predictor("neural_prior", beta=1.0, hidden_layer_sizes=(64, 64), max_iter=300, random_state=2)
+    other.fit(equilibria=Equilibria(u, x_eq), trajectories=train)
+    assert not np.array_equal(other.step(np.zeros((200, 3)), test_u), pred)  # the cache keys on the seed
 
 
 def test_divergent_rollout_is_marked_not_raised(recwarn):
