@@ -432,7 +432,8 @@ def solo_scores(x_true, pred, threshold: float) -> dict:
     bad = ~completed | ~(r <= threshold)
     return {"completion_rate": float(completed.mean()), "n_catastrophic": int(bad.sum()),
             "catastrophic_rate": float(bad.mean()),
-            "median_rmse_completed": float(np.median(r[completed])) if completed.any() else float("nan")}
+            "median_rmse_completed": float(np.median(r[completed])) if completed.any() else float("nan"),
+            "rmse": r.tolist()}
 
 
 def saturated_trials(model, pred) -> np.ndarray:
@@ -503,6 +504,7 @@ def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]
                 "n_fit": fit.n_traj, "n_validation": val.n_traj,
                 "template_mismatch_rms": template_mismatch_rms(true_plant, template, x_clean, u).tolist(),
                 "horizons": {}}
+        test_sets = {}
         for hi, horizon in enumerate(p.horizons_s):
             n_steps = _n_steps(horizon, p.dt)
             rng = _rng(seed, 1, ci, 1 + hi)
@@ -518,11 +520,43 @@ def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]
             }
             if hi == len(p.horizons_s) - 1:
                 examples[key] = {"t": np.arange(n_steps + 1) * p.dt, "u": ut[:, :, 0], "truth": truth, "preds": preds}
+            test_sets[hkey] = (xt0, ut, truth)
             pair = case["horizons"][hkey]["pairs"]["hybrid"]["kc_paper_described"]
             progress(f"pendulum-cart |F| <= {bound:g}, {hkey}: completion HYBRID {pair['hybrid']['completion_rate']:.0%}"
                      f", K_c {pair['baseline']['completion_rate']:.0%}")
+        clean = Trajectories(x_clean, u, p.dt)
+        case["noise_free_hybrid"] = noise_free_hybrid(prior_step, cfg.hybrid_grid, clean.subset(slice(0, n_fit)),
+                                                      clean.subset(slice(n_fit, None)), test_sets,
+                                                      cfg.divergence_bound)
         results["cases"][key] = case
     return results, examples
+
+
+def noise_free_hybrid(prior_step, grid: HybridGrid, fit, validation, tests: dict, bound: float) -> dict:
+    """Diagnostic: HYBRID fitted and selected exactly as in the benchmark, but on the noise-free
+    version of the same training data, rolled out on the same tests.
+
+    Parameters
+    ----------
+    fit, validation : Trajectories
+        Clean counterparts of the benchmark's fit and validation data.
+    tests : dict
+        name -> (x0 (n, n_x), u (n, T, n_u), truth (n, T + 1, n_x)).
+
+    Returns
+    -------
+    dict with the selected parameters and, per test, completion rate and per-trial full-horizon
+    RMSE (NaN where the rollout failed).
+    """
+    model, log = fit_hybrid(prior_step, grid, fit, validation)
+    out = {"best_params": log["best_params"], "tests": {}}
+    for name, (x0, u, truth) in tests.items():
+        pred = mark_divergence(model.rollout(x0, u[:, :-1]), bound)
+        with np.errstate(invalid="ignore"):
+            r = np.sqrt(np.mean((pred - truth) ** 2, axis=(1, 2)))
+        out["tests"][name] = {"completion_rate": float(np.isfinite(r).mean()), "rmse": r.tolist(),
+                              "n_saturated": int(saturated_trials(model, pred).sum())}
+    return out
 
 
 def template_mismatch_rms(true_plant, template, x, u) -> np.ndarray:
@@ -590,7 +624,8 @@ def run_van_der_pol(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, di
         plant = VanDerPol(VanDerPolParams(mu=mu, input_gain=0.0), dt=v.dt, n_substeps=v.n_substeps)
         n_tr = _n_steps(v.train_duration_s, v.dt)
         u = np.full((v.n_train_traj, n_tr + 1, 1), v.dummy_input)
-        x = add_noise(rng, plant.simulate_batch(u, rng.uniform(*v.train_box, (v.n_train_traj, 2))), v.noise_std)
+        x_clean = plant.simulate_batch(u, rng.uniform(*v.train_box, (v.n_train_traj, 2)))
+        x = add_noise(rng, x_clean, v.noise_std)
         x0, x1 = x[:, :-1].reshape(-1, 2), x[:, 1:].reshape(-1, 2)
         order = rng.permutation(x0.shape[0])
         n_val = int(round(v.validation_fraction * order.size))
@@ -632,6 +667,11 @@ def run_van_der_pol(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, di
                 if s == 0 and j == len(m_values) - 1:
                     examples[name] = {"truth": truth, "preds": preds, "mu": mu, "m": m}
             sys_log["cells"].append(cell)
+        c0, c1 = x_clean[:, :-1].reshape(-1, 2), x_clean[:, 1:].reshape(-1, 2)
+        m = m_values[-1]
+        sys_log["noise_free_hybrid"] = {"m": m, **noise_free_hybrid(
+            prior_step, cfg.hybrid_grid, _pairs_as_trajectories(c0[fit_idx[:m]], ones(m), c1[fit_idx[:m]], v.dt),
+            _pairs_as_trajectories(c0[val_idx], ones(n_val), c1[val_idx], v.dt), test_data, cfg.divergence_bound)}
         systems.append(sys_log)
         progress(f"Van der Pol system {s + 1}/{v.n_systems} (mu = {mu:.3f}): {len(m_values)} values of m done; "
                  f"OOD K_c catastrophic so far {int(counts['ood']['kc_paper_described'].sum())} (paper_described), "
@@ -790,6 +830,17 @@ def extra_baselines_rows(horizons: dict) -> list:
     return rows
 
 
+def noise_free_row(case: dict, hkey: str) -> list:
+    """The "Every method" table row of the noise-free HYBRID diagnostic."""
+    from ..reports import fmt
+
+    d = case["noise_free_hybrid"]["tests"][hkey]
+    r = np.array(d["rmse"], dtype=float)
+    med = float(np.median(r[np.isfinite(r)])) if np.isfinite(r).any() else float("nan")
+    return [hkey, "HYBRID fitted on noise-free training data (diagnostic)", _pct(d["completion_rate"]), "-", fmt(med),
+            "-", "-"]
+
+
 EXTRA_HEADERS = ["horizon", "method", "completion", "catastrophic (own horizon)", "RMSE median (completed)",
                  "HYBRID win rate vs it", "[17] mean Eucl. error (completed)"]
 
@@ -809,6 +860,28 @@ def vdp_rmse_rows(block: dict) -> list:
     from ..reports import fmt
 
     return [[METHODS[k]] + [fmt(x) for x in block["methods"][k]["median_shared_prefix_rmse"]] for k in METHODS]
+
+
+def _pooled_median(values) -> float:
+    r = np.array([x for x in values if x is not None], dtype=float)
+    r = r[np.isfinite(r)]
+    return float(np.median(r)) if r.size else float("nan")
+
+
+def vdp_noise_free_rows(vdp: dict) -> list:
+    """Per test set: pooled median RMSE at the largest m of HYBRID (noisy / noise-free data),
+    the template alone and K_c paper_described."""
+    from ..reports import fmt
+
+    rows = []
+    for name in ("id", "ood"):
+        solo = [s["cells"][-1]["tests"][name]["solo"] for s in vdp["systems"]]
+        clean = [x for s in vdp["systems"] for x in s["noise_free_hybrid"]["tests"][name]["rmse"]]
+        rows.append([name.upper(), *(fmt(_pooled_median([x for d in solo for x in d[k]["rmse"]]))
+                                     for k in ("hybrid",)), fmt(_pooled_median(clean)),
+                     *(fmt(_pooled_median([x for d in solo for x in d[k]["rmse"]]))
+                       for k in ("physics_prior", "kc_paper_described"))])
+    return rows
 
 
 def vdp_koopman_log_rows(vdp: dict) -> list:
@@ -906,6 +979,7 @@ def analysis_points(results: dict) -> list:
         hyb, tmpl = h["solo"]["hybrid"]["median_rmse_completed"], h["solo"]["physics_prior"]["median_rmse_completed"]
         sel = case["hybrid_selection"]["hybrid"]["best_params"]
         mis, noise = case["template_mismatch_rms"], results["config"]["pendulum"]["noise_std"]
+        nf = _pooled_median(case["noise_free_hybrid"]["tests"][last]["rmse"])
         pts.append(
             f"**The residual barely corrects the template on the pendulum-cart.** At |F| <= 1 and {last}, HYBRID's median "
             f"RMSE is {hyb:.3f} against {tmpl:.3f} for the template model alone (selected lift_z = {sel['lift_z']}, "
@@ -914,7 +988,9 @@ def analysis_points(results: dict) -> list:
             f"{mis[0]:.2g} rad in phi and {mis[1]:.2g} rad/s in phidot, at or below the measurement noise "
             f"(sigma = {noise:g}) that sits on both the regressor and the target; the one-step ridge fit is then "
             "dominated by errors in variables and learns little of the mismatch, and the one-step validation RMSE, "
-            "itself noise-dominated, barely separates the candidates (see the grid in results.json).")
+            "itself noise-dominated, barely separates the candidates (see the grid in results.json). Fitted and "
+            "selected the same way on the noise-free version of the same training data, HYBRID's median RMSE at "
+            f"{last} is {nf:.3f}: the structure works, the noisy one-step fit is what limits it.")
         paper = PAPER_TABLE2.get("4s")
         if paper and "4s" in case["horizons"]:
             c4 = case["horizons"]["4s"]["pairs"]["hybrid"]
@@ -958,7 +1034,8 @@ def analysis_points(results: dict) -> list:
         "**Van der Pol accuracy.** Median paired shared-prefix RMSE over all trials of a given m: "
         + "; ".join(acc) + ". "
         + ("So on this benchmark HYBRID's advantage, where there is one, is robustness (and that through the "
-           "saturation), not accuracy; its residual is fitted to noisy one-step pairs as on the pendulum-cart."
+           "saturation), not accuracy; its residual is fitted to noisy one-step pairs as on the pendulum-cart "
+           "(see the noise-free diagnostic table above)."
            if kc_better > cells / 2 else
            "HYBRID is the more accurate of the two in most cells, as well as the more robust."))
     return pts
@@ -1054,7 +1131,8 @@ def build_report(results: dict, figures: dict) -> str:
         lines += [markdown_table(TABLE2_HEADERS, table2_rows(case["horizons"], key == "F1", "hybrid_unclipped")), ""]
         lines += ["Every method on the same test trials (catastrophic here over its own full horizon; win rate and "
                   "[17]'s mean Euclidean error from the pair with HYBRID):", ""]
-        lines += [markdown_table(EXTRA_HEADERS, extra_baselines_rows(case["horizons"])), ""]
+        rows = extra_baselines_rows(case["horizons"]) + [noise_free_row(case, hk) for hk in case["horizons"]]
+        lines += [markdown_table(EXTRA_HEADERS, rows), ""]
         if key in figures:
             lines += [f"![pendulum-cart |F| <= {bound:g}]({figures[key]})", ""]
     lines += ["## Van der Pol: catastrophic-rollout rate vs m (Fig. 6 k)", ""]
@@ -1073,6 +1151,11 @@ def build_report(results: dict, figures: dict) -> str:
               "selected lift_z/lambda_r per system:", ""]
     lines += [markdown_table(["m", "gamma pd", "rho(K_c) pd", "gamma faithful", "rho(K_c) faithful",
                               "HYBRID lift/lambda per system"], vdp_koopman_log_rows(vdp)), ""]
+    lines += ["Diagnostic at the largest m: median full-horizon RMSE over all trials (completed ones) of HYBRID fitted "
+              "on the noisy training pairs (the benchmark) and on their noise-free version (same split, grid and "
+              "selection), beside the template alone and K_c paper_described:", ""]
+    lines += [markdown_table(["test", "HYBRID (noisy data)", "HYBRID (noise-free data)", "template alone",
+                              "K_c paper_described"], vdp_noise_free_rows(vdp)), ""]
     for k in ("vdp_id", "vdp_ood", "vdp_k"):
         if k in figures:
             lines += [f"![{k}]({figures[k]})", ""]

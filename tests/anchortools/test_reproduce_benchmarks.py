@@ -158,6 +158,12 @@ def test_runs_are_logged(quick_run):
         assert len(case["hybrid_selection"]["hybrid"]["grid"]) == len(grid.lambda_r) * len(grid.lift_z)
         assert case["hybrid_selection"]["hybrid"]["best_params"]["clip_x"] == dict(grid.fixed)["clip_x"]
         assert "clip_x" not in case["hybrid_selection"]["hybrid_unclipped"]["best_params"]
+        assert len(case["template_mismatch_rms"]) == 2
+        assert set(case["noise_free_hybrid"]["tests"]) == set(case["horizons"])
+    for s in results["van_der_pol"]["systems"]:
+        nf = s["noise_free_hybrid"]
+        assert nf["m"] == v["m_values"][-1] and set(nf["tests"]) == {"id", "ood"}
+        assert all(len(t["rmse"]) == v["n_test"] for t in nf["tests"].values())
 
 
 def test_report_states_protocol_and_comparison(quick_run):
@@ -165,7 +171,7 @@ def test_report_states_protocol_and_comparison(quick_run):
     report = (out / "report.md").read_text()
     for text in ("Reduced protocol (quick preset)", "**Catastrophic** = the rollout did not complete",
                  "paper: HYBRID / K_c", "3.835 / 4.144", "Where our numbers differ from the paper's",
-                 "spectral radius", "Ablation"):
+                 "spectral radius", "Ablation", "noise-free", "Analysis (computed from this run)"):
         assert text in report, text
     for name in results["figures"].values():
         assert f"({name})" in report
