@@ -151,8 +151,6 @@ def _libcosim_child(job: dict) -> dict:
             manip.slave_real_values(idx, [refs[n] for n in in_names], [job["inputs"][n][k] for n in in_names])
         if not ex.step(1):
             raise RuntimeError(f"libcosim step {k} failed")
-        if k == 0:
-            pass
         times.append((k + 1) * job["step_ns"] * 1e-9)
         values.append(list(obs.last_real_values(idx, rec)))
     return {"time": times, "values": values}
