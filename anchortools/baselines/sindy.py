@@ -17,6 +17,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ._normalised import NormalisedStatePredictor, check_int, check_real, require_optional
 from .lifted import spectral_radius
@@ -37,6 +38,9 @@ class SINDYc(NormalisedStatePredictor):
         default); the final coefficients are an unregularised refit on the support.
     max_iter : int, default 20
         Maximum STLSQ iterations.
+    unbias : bool, default True
+        Refit the kept coefficients by unregularised least squares (pysindy's default); False
+        keeps the ridge solution on the support (sequentially thresholded ridge regression).
 
     Attributes
     ----------
@@ -56,10 +60,11 @@ class SINDYc(NormalisedStatePredictor):
 
     _fitted_attr = "coefficients_"
 
-    def __init__(self, threshold=1e-3, ridge=0.05, max_iter=20):
+    def __init__(self, threshold=1e-3, ridge=0.05, max_iter=20, unbias=True):
         self.threshold = threshold
         self.ridge = ridge
         self.max_iter = max_iter
+        self.unbias = unbias
 
     def fit(self, trajectories=None, equilibria=None):
         """Fit on all one-step transitions.
@@ -79,6 +84,8 @@ class SINDYc(NormalisedStatePredictor):
         threshold = check_real(owner, "threshold", self.threshold, low=0)
         ridge = check_real(owner, "ridge", self.ridge, low=0)
         max_iter = check_int(owner, "max_iter", self.max_iter)
+        if not isinstance(self.unbias, (bool, np.bool_)):
+            raise ValueError(f"{owner}: unbias must be True or False, got {self.unbias!r}")
         ps = require_optional("pysindy", owner, "pysindy>=2")
         if not hasattr(ps, "DiscreteSINDy"):
             raise ImportError(f"{owner} needs pysindy >= 2 (DiscreteSINDy); found {getattr(ps, '__version__', '?')}")
@@ -86,11 +93,13 @@ class SINDYc(NormalisedStatePredictor):
         z0, v0, z1 = self._pairs(sets)
         n_y, n_u = z0.shape[1], v0.shape[1]
         model = ps.DiscreteSINDy(
-            optimizer=ps.STLSQ(threshold=threshold, alpha=ridge, max_iter=max_iter),
+            optimizer=ps.STLSQ(threshold=threshold, alpha=ridge, max_iter=max_iter, unbias=bool(self.unbias)),
             feature_library=ps.PolynomialLibrary(degree=1, include_bias=True),
         )
         names = [f"z{j}" for j in range(n_y)] + [f"v{j}" for j in range(n_u)]
-        with warnings.catch_warnings():
+        # STLSQ solves one small regression per state and iteration; multi-threaded BLAS only
+        # adds overhead there (60 s instead of 2 s on the quick arm data on 2 busy cores).
+        with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
             # pysindy warns when the threshold removes every term of an equation; that is a
             # legitimate (if poor) model here, reported by n_nonzero_.
             warnings.simplefilter("ignore", UserWarning)

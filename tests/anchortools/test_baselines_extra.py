@@ -75,6 +75,18 @@ def test_linear_plant_recovered_exactly(make, train, test_set):
     assert model.spectral_radius_ == pytest.approx(np.max(np.abs(np.linalg.eigvals(A))), abs=1e-8)
 
 
+def test_sindyc_sparsity(train):
+    """STLSQ zeroes the true zero (B[0] = 0) and, with a large threshold, every small term."""
+    pytest.importorskip("pysindy")
+    model = SINDYc().fit(trajectories=train)
+    assert model.B_[0, 0] == 0.0 and model.n_nonzero_ == 7  # [c, A, B] of a 2-state plant: 8 - 1
+    coarse = SINDYc(threshold=0.2).fit(trajectories=train)
+    kept = coarse.coefficients_[coarse.coefficients_ != 0]
+    assert np.all(np.abs(kept) >= 0.2) and coarse.n_nonzero_ < 7
+    ridge_only = SINDYc(threshold=0.0, unbias=False).fit(trajectories=train)
+    assert np.abs(ridge_only.A_ - model.A_).max() > 1e-8  # the ridge solution is biased
+
+
 def test_n4sid_larger_plant_offsets_and_several_sets():
     """6 states, 2 inputs, states far from zero (the z-scored model is affine), two trajectory
     sets of different lengths; the latent model is similar to (A, B)."""
@@ -204,6 +216,7 @@ def test_divergence_is_marked_not_raised():
     (SINDYc(ridge=-1.0), "ridge must be >= 0"),
     (SINDYc(threshold=float("nan")), "threshold must be a finite number"),
     (SINDYc(max_iter=0), "max_iter must be an integer >= 1"),
+    (SINDYc(unbias=1), "unbias must be True or False"),
     (MLPDynamics(alpha=-1.0), "'alpha' parameter of MLPDynamics"),
     (MLPDynamics(validation_fraction=1.5), "'validation_fraction' parameter of MLPDynamics"),
     (MLPDynamics(hidden_layer_sizes=(0,)), "hidden_layer_sizes must be"),
