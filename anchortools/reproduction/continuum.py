@@ -332,7 +332,7 @@ def _data_fingerprint(ds) -> str:
 
 
 def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None, config: ContinuumConfig | None = None,
-                        progress: bool = True, figures: bool = True) -> dict:
+                        progress: bool = True, figures: bool = True, record: bool = False) -> dict:
     """Run the study and write ``results.json``, ``report.md`` and figures into ``out_dir``.
 
     Parameters
@@ -346,6 +346,8 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         Processes for data generation.
     config : ContinuumConfig, optional
         A custom protocol (e.g. a reduced one for tests).
+    record : bool
+        Also write one Rerun recording per test trajectory into ``out_dir/recordings``.
 
     Returns
     -------
@@ -433,6 +435,15 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         from .continuum_report import write_report
 
         write_report(out, results, ds, predictions)
+    if record:
+        from ..recording import record_results
+
+        paths = record_results(
+            out / "recordings", ds.test, predictions, layout=ds.layout, dt=ds.dt,
+            metadata={"data": str(data_dir), "preset": config.name},
+            predictor_params={k: v["best_params"] for k, v in results["hyperparameters"].items()},
+        )
+        _log(f"wrote {len(paths)} Rerun recordings to {out / 'recordings'}")
     return json_safe(results)
 
 
@@ -456,13 +467,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--data", default=None, help="existing data set folder (default: generate into OUT/data)")
     parser.add_argument("--workers", type=int, default=None, help="processes for data generation")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
 
 
 def run(args) -> int:
     from ..study import format_table
 
     results = reproduce_continuum(args.out, args.preset, data_dir=args.data, workers=args.workers,
-                                  progress=not args.no_progress)
+                                  progress=not args.no_progress, record=args.record)
     d = results["dataset"]
     print(f"data: D2 {d['equilibria']['used']}/{d['equilibria']['total']}, train {d['train']['used']}/"
           f"{d['train']['total']}, test {d['test']['used']}/{d['test']['total']}")

@@ -88,9 +88,11 @@ def test_resume_reuses_finished_stages(smoke_run, quick_data):
     out, results = smoke_run
     stage = Path(out) / ".stages" / "main.json"
     before = stage.stat().st_mtime_ns
-    again = reproduce_continuum(out, data_dir=quick_data, config=SMOKE, progress=False)
+    again = reproduce_continuum(out, data_dir=quick_data, config=SMOKE, progress=False, record=True)
     assert stage.stat().st_mtime_ns == before
     assert again["table1"] == results["table1"]
+    # --record: one Rerun recording per test trajectory
+    assert len(list((Path(out) / "recordings").glob("*.rrd"))) == results["dataset"]["test"]["used"]
 
 
 def test_regression_pins(smoke_run):
