@@ -877,10 +877,10 @@ def vdp_noise_free_rows(vdp: dict) -> list:
     for name in ("id", "ood"):
         solo = [s["cells"][-1]["tests"][name]["solo"] for s in vdp["systems"]]
         clean = [x for s in vdp["systems"] for x in s["noise_free_hybrid"]["tests"][name]["rmse"]]
-        rows.append([name.upper(), *(fmt(_pooled_median([x for d in solo for x in d[k]["rmse"]]))
-                                     for k in ("hybrid",)), fmt(_pooled_median(clean)),
-                     *(fmt(_pooled_median([x for d in solo for x in d[k]["rmse"]]))
-                       for k in ("physics_prior", "kc_paper_described"))])
+        med = {k: _pooled_median([x for d in solo for x in d[k]["rmse"]])
+               for k in ("hybrid", "physics_prior", "kc_paper_described")}
+        rows.append([name.upper(), fmt(med["hybrid"], ".3g"), fmt(_pooled_median(clean), ".3g"),
+                     fmt(med["physics_prior"], ".3g"), fmt(med["kc_paper_described"], ".3g")])
     return rows
 
 
