@@ -2,14 +2,16 @@
 
 The authors' artifact evaluates one (two hidden layers of 512) that the paper does not report.
 On z-scored coordinates (varying state dimensions ``z``, input ``v``; see
-:mod:`anchortools.baselines._normalised`) the default is the **residual (increment) form**
+:mod:`anchortools.baselines._normalised`) the default is the **direct form**
 
-    z_{k+1} = z_k + s_d * f([z_k; v_k]) + m_d,
+    z_{k+1} = f([z_k; v_k]),
 
-with the increments ``z_{k+1} - z_k`` z-scored by their own training mean ``m_d`` and standard
-deviation ``s_d`` before training: at 30 ms sampling the increments are much smaller than the
-state, so learning them (rather than the state itself, ``residual=False``) keeps the identity
-part exact and gives every output a unit-scale target.
+every output already of unit scale. ``residual=True`` learns the increment instead,
+``z_{k+1} = z_k + s_d f([z_k; v_k]) + m_d`` with the increments z-scored by their training mean
+``m_d`` and deviation ``s_d``. The choice was made on a validation split of the paper-preset arm
+training data (24/6 trajectories, 512 x 512, seed 0): direct state RMSE 0.93 (backbone 1.3 cm),
+increment form 6.4 (8.2 cm): its one-step errors accumulate without the restoring pull that the
+direct map has to learn explicitly.
 
 The network is trained by :class:`anchortools.components.NeuralPrior`, i.e. scikit-learn's
 ``MLPRegressor`` (Adam, early stopping on a random validation fraction of the transitions,
@@ -36,8 +38,8 @@ class MLPDynamics(NormalisedStatePredictor):
     ----------
     hidden_layer_sizes : tuple of int, default (512, 512)
         As in the authors' artifact.
-    residual : bool, default True
-        Learn the (normalised) increment ``z_{k+1} - z_k``; False learns ``z_{k+1}`` directly.
+    residual : bool, default False
+        True: learn the (normalised) increment ``z_{k+1} - z_k``; False: ``z_{k+1}`` directly.
     alpha : float, default 1e-4
         L2 weight penalty (>= 0).
     learning_rate_init : float, default 1e-3
@@ -67,7 +69,7 @@ class MLPDynamics(NormalisedStatePredictor):
 
     _fitted_attr = "network_"
 
-    def __init__(self, hidden_layer_sizes=(512, 512), residual=True, alpha=1e-4, learning_rate_init=1e-3,
+    def __init__(self, hidden_layer_sizes=(512, 512), residual=False, alpha=1e-4, learning_rate_init=1e-3,
                  max_iter=200, batch_size=128, validation_fraction=0.1, n_iter_no_change=10, random_state=0):
         self.hidden_layer_sizes = hidden_layer_sizes
         self.residual = residual

@@ -4,8 +4,16 @@ The model is ``z_{k+1} = Xi [1; z_k; v_k]`` on z-scored coordinates (varying sta
 ``z``, input ``v``; see :mod:`anchortools.baselines._normalised`): a degree-1 polynomial library
 with a constant term, which an affine map needs because z-scoring moves the means, and sparsity
 by sequentially thresholded least squares (STLSQ): coefficients below ``threshold`` (in
-normalised units) are zeroed, the rest refitted, until the support settles; pysindy's final
-unregularised refit on the support (``unbias``) makes the kept coefficients plain least squares.
+normalised units) are zeroed and the rest refitted with the ridge penalty, until the support
+settles (sequentially thresholded ridge regression, pysindy's ``STLSQ`` with ``unbias=False``).
+
+pysindy's default final step, an unregularised refit on the support (``unbias=True``), makes
+the kept coefficients plain least squares, hence exact on noise-free linear data, but on the arm
+it diverged for every threshold > 0: the 130 regressors are nearly collinear (condition number
+~5e9 on the quick data), and the refit on a thresholded support produced spectral radii of
+140-430. On a validation split of the paper-preset training data (24/6 trajectories) the ridge
+solution was stable for every threshold tried (state RMSE 0.81 for thresholds 0, 1e-4, 1e-3;
+0.89 for 1e-2), the unbiased one only at threshold 0 (0.80). Hence ``unbias=False`` by default.
 
 pysindy (>= 2, tested 2.1.0 on numpy 2.4) is an optional dependency, imported in ``fit``:
 ``pip install "anchortools[baselines]"``. Prediction is a plain numpy product with the extracted
@@ -34,13 +42,13 @@ class SINDYc(NormalisedStatePredictor):
         STLSQ threshold (>= 0) on coefficient magnitudes, normalised units; 0 gives plain
         (ridge) least squares.
     ridge : float, default 0.05
-        STLSQ ridge penalty ``alpha`` (>= 0) used while selecting the support (pysindy's
-        default); the final coefficients are an unregularised refit on the support.
+        STLSQ ridge penalty ``alpha`` (>= 0), pysindy's default.
     max_iter : int, default 20
         Maximum STLSQ iterations.
-    unbias : bool, default True
-        Refit the kept coefficients by unregularised least squares (pysindy's default); False
-        keeps the ridge solution on the support (sequentially thresholded ridge regression).
+    unbias : bool, default False
+        True: refit the kept coefficients by unregularised least squares (pysindy's default;
+        exact on noise-free linear data, diverged on the arm, see above); False: keep the ridge
+        solution on the support.
 
     Attributes
     ----------
@@ -60,7 +68,7 @@ class SINDYc(NormalisedStatePredictor):
 
     _fitted_attr = "coefficients_"
 
-    def __init__(self, threshold=1e-3, ridge=0.05, max_iter=20, unbias=True):
+    def __init__(self, threshold=1e-3, ridge=0.05, max_iter=20, unbias=False):
         self.threshold = threshold
         self.ridge = ridge
         self.max_iter = max_iter

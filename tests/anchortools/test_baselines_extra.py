@@ -1,8 +1,11 @@
 """Extra baselines of issue 4: N4SID, linear SINDYc and the MLP direct-dynamics model.
 
 * N4SID and SINDYc recover a linear plant x+ = A x + B u exactly (rollout error < 1e-8 on fresh
-  inputs and initial states; the data are noise-free, so only round-off remains);
-* the MLP learns a small smooth (linear, stable) plant to a stated tolerance;
+  inputs and initial states; the data are noise-free, so only round-off remains). SINDYc is
+  exact with pysindy's unregularised refit (``unbias=True``) or without ridge; its default keeps
+  the ridge solution (stable on the arm) and is checked against a stated, looser tolerance;
+* the MLP (direct and increment forms) learns a small smooth (linear, stable) plant to a stated
+  tolerance;
 * divergence is marked with NaN, not raised; bad hyper-parameters and inputs, unfitted use and a
   missing optional library give clear errors.
 """
@@ -60,8 +63,8 @@ def rollout_error(model, data):
 
 # ---------------------------------------------------------------------------- exact recovery
 @pytest.mark.parametrize("make", [lambda: N4SID(), lambda: N4SID(block_rows=None), lambda: N4SID(block_rows=5),
-                                  lambda: SINDYc(), lambda: SINDYc(threshold=0.0, ridge=0.0)],
-                         ids=["n4sid", "n4sid-auto", "n4sid-i5", "sindyc", "sindyc-lstsq"])
+                                  lambda: SINDYc(unbias=True), lambda: SINDYc(threshold=0.0, ridge=0.0)],
+                         ids=["n4sid", "n4sid-auto", "n4sid-i5", "sindyc-unbiased", "sindyc-lstsq"])
 def test_linear_plant_recovered_exactly(make, train, test_set):
     if "SINDY" in type(make()).__name__:
         pytest.importorskip("pysindy")
@@ -75,16 +78,18 @@ def test_linear_plant_recovered_exactly(make, train, test_set):
     assert model.spectral_radius_ == pytest.approx(np.max(np.abs(np.linalg.eigvals(A))), abs=1e-8)
 
 
-def test_sindyc_sparsity(train):
-    """STLSQ zeroes the true zero (B[0] = 0) and, with a large threshold, every small term."""
+def test_sindyc_default_is_thresholded_ridge(train, test_set):
+    """The default keeps the ridge solution (alpha = 0.05) on the support: biased, so the stated
+    tolerance is 1e-2 on a 200-step rollout of states of size ~1.5 (measured 2.2e-3) and 1e-3 on
+    one step (1.5e-4); the true zero (B[0] = 0) is still found exactly."""
     pytest.importorskip("pysindy")
     model = SINDYc().fit(trajectories=train)
     assert model.B_[0, 0] == 0.0 and model.n_nonzero_ == 7  # [c, A, B] of a 2-state plant: 8 - 1
-    coarse = SINDYc(threshold=0.2).fit(trajectories=train)
+    assert 1e-8 < rollout_error(model, test_set) < 1e-2
+    assert np.abs(model.step(test_set.x[:, 3], test_set.u[:, 3]) - test_set.x[:, 4]).max() < 1e-3
+    coarse = SINDYc(threshold=0.2, unbias=True).fit(trajectories=train)
     kept = coarse.coefficients_[coarse.coefficients_ != 0]
     assert np.all(np.abs(kept) >= 0.2) and coarse.n_nonzero_ < 7
-    ridge_only = SINDYc(threshold=0.0, unbias=False).fit(trajectories=train)
-    assert np.abs(ridge_only.A_ - model.A_).max() > 1e-8  # the ridge solution is biased
 
 
 def test_n4sid_larger_plant_offsets_and_several_sets():
@@ -156,12 +161,14 @@ def test_n4sid_automatic_block_rows():
 
 
 # ---------------------------------------------------------------------------- MLP
-def test_mlp_learns_a_small_smooth_plant():
+@pytest.mark.parametrize("residual", [False, True], ids=["direct", "increment"])
+def test_mlp_learns_a_small_smooth_plant(residual):
     """Stable linear 2-state plant, 8 x 200 transitions, a (64, 64) network: 50-step rollouts
     on fresh inputs within 5 % of the state range (RMSE) and one-step errors within 2 %."""
     train = linear_data(A, B, n_traj=8, T=200, seed=11)
     fresh = linear_data(A, B, n_traj=3, T=51, seed=12)
-    model = MLPDynamics(hidden_layer_sizes=(64, 64), max_iter=300, random_state=0).fit(trajectories=train)
+    kwargs = {"hidden_layer_sizes": (64, 64), "max_iter": 300, "random_state": 0, "residual": residual}
+    model = MLPDynamics(**kwargs).fit(trajectories=train)
     scale = np.ptp(train.x.reshape(-1, 2), axis=0)
     pred = model.rollout(fresh.x[:, 0], fresh.u[:, :-1])
     rmse = np.sqrt(np.mean((pred - fresh.x) ** 2, axis=(0, 1)))
@@ -170,14 +177,16 @@ def test_mlp_learns_a_small_smooth_plant():
     assert np.all(np.sqrt(np.mean((one - fresh.x[:, 1:].reshape(-1, 2)) ** 2, axis=0)) < 0.02 * scale)
     assert model.n_iter_ >= 1 and model.validation_score_ > 0.99
     # plain numpy forward pass of the stored weights, seeded training
-    again = MLPDynamics(hidden_layer_sizes=(64, 64), max_iter=300, random_state=0).fit(trajectories=train)
+    again = MLPDynamics(**kwargs).fit(trajectories=train)
     np.testing.assert_array_equal(again.rollout(fresh.x[:, 0], fresh.u[:, :-1]), pred)
 
 
-def test_mlp_direct_form_and_architecture():
+def test_mlp_forms_and_architecture():
     train = linear_data(A, B, n_traj=3, T=60, seed=13)
-    model = MLPDynamics(hidden_layer_sizes=(16,), residual=False, max_iter=5, batch_size=32).fit(trajectories=train)
-    assert model.target_scaler_ is None
+    model = MLPDynamics(hidden_layer_sizes=(16,), max_iter=5, batch_size=32).fit(trajectories=train)
+    assert model.target_scaler_ is None  # direct form by default
+    inc = MLPDynamics(hidden_layer_sizes=(16,), residual=True, max_iter=5, batch_size=32).fit(trajectories=train)
+    assert inc.target_scaler_ is not None
     assert [w.shape for w in model.network_.coefs_] == [(3, 16), (16, 2)]
     assert MLPDynamics().hidden_layer_sizes == (512, 512)
 
@@ -189,7 +198,7 @@ def test_divergence_is_marked_not_raised():
     data = linear_data(A_unstable, B, n_traj=3, T=40)
     u = np.zeros((2, 4000, 1))
     x0 = np.array([[1.0, 1.0], [0.0, 0.0]])
-    for model in (N4SID(), SINDYc()):
+    for model in (N4SID(), SINDYc(unbias=True)):
         model.fit(trajectories=data)
         pred = model.rollout(x0, u)
         assert pred.shape == (2, 4001, 2)
