@@ -176,7 +176,11 @@ def test_mlp_learns_a_small_smooth_plant(residual):
     one = model.step(fresh.x[:, :-1].reshape(-1, 2), fresh.u[:, :-1].reshape(-1, 1))
     assert np.all(np.sqrt(np.mean((one - fresh.x[:, 1:].reshape(-1, 2)) ** 2, axis=0)) < 0.02 * scale)
     assert model.n_iter_ >= 1 and model.validation_score_ > 0.99
-    # plain numpy forward pass of the stored weights, seeded training
+    # plain numpy forward pass of the stored weights, seeded training (retrained, not taken
+    # from NeuralPrior's per-process cache of identical fits)
+    from anchortools import components
+
+    components._MLP_CACHE.clear()
     again = MLPDynamics(**kwargs).fit(trajectories=train)
     np.testing.assert_array_equal(again.rollout(fresh.x[:, 0], fresh.u[:, :-1]), pred)
 
