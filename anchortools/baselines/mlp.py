@@ -10,12 +10,13 @@ every output already of unit scale. ``residual=True`` learns the increment inste
 ``z_{k+1} = z_k + s_d f([z_k; v_k]) + m_d`` with the increments z-scored by their training mean
 ``m_d`` and deviation ``s_d``. The choice was made on a validation split of the paper-preset arm
 training data (24/6 trajectories, 512 x 512, seed 0): direct state RMSE 0.93 (backbone 1.3 cm),
-increment form 6.4 (8.2 cm): its one-step errors accumulate without the restoring pull that the
-direct map has to learn explicitly.
+increment form 6.4 (8.2 cm); on the OOD test sets the increment form diverged to ~1e3 (not
+analysed further).
 
 The network is trained by :class:`anchortools.components.NeuralPrior`, i.e. scikit-learn's
 ``MLPRegressor`` (Adam, early stopping on a random validation fraction of the transitions,
-seeded), and predicts by a plain numpy forward pass of its stored weights (no pickle).
+seeded; an identical fit on identical data is reused within a process, NeuralPrior's cache),
+and predicts by a plain numpy forward pass of its stored weights (no pickle).
 scikit-learn is a core dependency, so this baseline needs no extra.
 """
 
