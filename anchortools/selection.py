@@ -13,6 +13,7 @@ import numpy as np
 
 from .data import Equilibria, Trajectories
 from .predictors import make_predictor
+from .reports import json_safe
 
 __all__ = ["one_step_rmse", "SelectionResult", "select_hyperparameters"]
 
@@ -43,17 +44,12 @@ class SelectionResult:
     table: list
 
     def to_dict(self) -> dict:
-        return {
-            "best_params": _jsonable(self.best_params),
+        """JSON-ready (lifts as specs, other objects such as a CasADi prior by their repr)."""
+        return json_safe({
+            "best_params": self.best_params,
             "best_score": self.best_score,
-            "table": [{"params": _jsonable(p), "one_step_rmse": s} for p, s in self.table],
-        }
-
-
-def _jsonable(params: dict) -> dict:
-    from .features import Lift
-
-    return {k: (v.to_spec() if isinstance(v, Lift) else v) for k, v in params.items()}
+            "table": [{"params": p, "one_step_rmse": s} for p, s in self.table],
+        })
 
 
 def select_hyperparameters(

@@ -23,6 +23,18 @@ def test_selection_prefers_the_unbiased_penalty_and_ignores_test_data(linear_dat
     assert result.to_dict()["best_params"]["lambda_r"] == 1e-8
 
 
+def test_selection_summary_is_json_even_with_a_physics_prior(linear_plant, linear_data):
+    import json
+
+    _, train = linear_data
+    fit, val = train.split([0.75, 0.25], seed=0)
+    result = select_hyperparameters(
+        "physics_hybrid", {"lambda_r": [1e-6, 1.0]}, equilibria=None, train=fit, validation=val,
+        fixed={"prior_step": linear_plant.one_step_function()},
+    )
+    assert "Function" in json.loads(json.dumps(result.to_dict()))["best_params"]["prior_step"]
+
+
 def test_selection_errors(linear_data):
     equilibria, train = linear_data
     with pytest.raises(ValueError, match="grid is empty"):
