@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from anchortools import make_predictor
+from anchortools import components, make_predictor
 from anchortools.rollouts import rollout_trajectories
 from anchortools.synthetic import make_synthetic_dataset
 
@@ -45,7 +45,12 @@ def main(argv=None):
     for name in ("equilibrium_prior", "neural_prior", "residual", "hybrid", "neural_hybrid"):
         repeat = args.repeat if name in LINEAR else 1
         predictor = make_predictor(name)
-        t_fit = best_time(lambda: predictor.fit(equilibria=eq, trajectories=train), repeat)
+
+        def fit():
+            components._MLP_CACHE.clear()  # time real training, not the per-process cache
+            predictor.fit(equilibria=eq, trajectories=train)
+
+        t_fit = best_time(fit, repeat)
         t_roll = best_time(lambda: rollout_trajectories(predictor, test), args.repeat)
         print(f"{name:<18}{t_fit:>10.3f}{1e3 * t_roll:>22.1f}")
         if name in LINEAR:
