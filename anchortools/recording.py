@@ -320,6 +320,14 @@ def _send_properties(rec, *, name: str, dt: float, metadata, predictor_params, f
 
 
 # ---------------------------------------------------------------------------- logging helpers
+def _send_inputs_and_properties(rec, u: np.ndarray, dt: float, **properties) -> None:
+    """The input channels u_j(t) as scalar series, then the property record."""
+    steps = np.arange(u.shape[0])
+    for j in range(u.shape[1]):
+        _send_scalars(rec, f"/inputs/u{j}", u[:, j], steps, dt, f"u{j}", _color(j))
+    _send_properties(rec, dt=dt, **properties)
+
+
 def _color(i: int) -> tuple[int, int, int]:
     return _PALETTE[i % len(_PALETTE)]
 
@@ -488,11 +496,8 @@ def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, metadata,
         tip, shape = _error_curves(x_true[steps], x[steps], layout)
         _send_scalars(rec, f"/errors/{src}/tip_cm", tip, steps, dt, f"{src} tip", colors[src])
         _send_scalars(rec, f"/errors/{src}/shape_rmse_cm", shape, steps, dt, f"{src} shape", colors[src])
-    steps = np.arange(u.shape[0])
-    for j in range(u.shape[1]):
-        _send_scalars(rec, f"/inputs/u{j}", u[:, j], steps, dt, f"u{j}", _color(j))
-    _send_properties(rec, name=name, dt=dt, metadata=metadata,
-                     predictor_params=predictor_params, failures=failures)
+    _send_inputs_and_properties(rec, u, dt, name=name, metadata=metadata, predictor_params=predictor_params,
+                                failures=failures)
 
 
 def record_rollouts(
@@ -642,11 +647,8 @@ def _fill_states(rec, *, x_true, u, preds, state_names, dt, name, metadata, pred
             rec.log(f"/phase/{src}/state", rr.Points2D.from_fields(colors=[colors[src]], radii=[-3.0]), static=True)
             rec.send_columns(f"/phase/{src}/state", indexes=_time_columns(steps, dt),
                              columns=rr.Points2D.columns(positions=xy).partition(np.ones(len(steps), dtype=int)))
-    steps = np.arange(u.shape[0])
-    for j in range(u.shape[1]):
-        _send_scalars(rec, f"/inputs/u{j}", u[:, j], steps, dt, f"u{j}", _color(j))
-    _send_properties(rec, name=name, dt=dt, metadata=metadata,
-                     predictor_params=predictor_params, failures=failures)
+    _send_inputs_and_properties(rec, u, dt, name=name, metadata=metadata, predictor_params=predictor_params,
+                                failures=failures)
 
 
 def record_state_trajectories(
