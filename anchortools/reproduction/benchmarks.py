@@ -1192,7 +1192,7 @@ def _software() -> dict:
 
 
 def reproduce_benchmarks(out_dir, preset: str = "quick", seed: int = 0, progress: bool = True,
-                         config: BenchmarkConfig | None = None) -> dict:
+                         config: BenchmarkConfig | None = None, record: bool = False) -> dict:
     """Run both benchmarks and write ``results.json``, ``report.md`` and the PNG figures.
 
     Parameters
@@ -1207,6 +1207,9 @@ def reproduce_benchmarks(out_dir, preset: str = "quick", seed: int = 0, progress
         Per-stage lines on stderr.
     config : BenchmarkConfig, optional
         A custom protocol (e.g. a further-reduced one for tests).
+    record : bool
+        Also write Rerun recordings (state time series and phase portraits) of the example
+        rollouts into ``out_dir/recordings``.
 
     Returns
     -------
@@ -1251,8 +1254,32 @@ def reproduce_benchmarks(out_dir, preset: str = "quick", seed: int = 0, progress
     }
     write_json(out / "results.json", results)
     (out / "report.md").write_text(build_report(results, figures))
+    if record:
+        n = record_examples(out / "recordings", pend_examples, vdp_examples, config)
+        log(f"wrote {n} Rerun recordings to {out / 'recordings'}")
     log(f"wrote {out / 'results.json'}, {out / 'report.md'} and {len(figures)} figures")
     return results
+
+
+def record_examples(rec_dir: Path, pend_examples: dict, vdp_examples: dict, config: BenchmarkConfig) -> int:
+    """Rerun recordings of the figures' example rollouts: one folder per pendulum forcing case
+    and Van der Pol test set, one ``.rrd`` per trial. Returns the number of files written."""
+    from ..recording import record_state_trajectories
+
+    sets = []
+    for key, ex in pend_examples.items():
+        u = ex["u"][..., None]
+        if u.shape[1] == ex["truth"].shape[1] - 1:  # the last sample has no input of its own
+            u = np.concatenate([u, u[:, -1:]], axis=1)
+        sets.append((f"pendulum_cart_{key}", ex, u, ("phi", "phidot"), config.pendulum.dt))
+    for key, ex in vdp_examples.items():
+        u = np.zeros(ex["truth"].shape[:2] + (1,))  # the autonomous oscillator: zero input
+        sets.append((f"van_der_pol_{key}", ex, u, ("x1", "x2"), config.van_der_pol.dt))
+    n = 0
+    for name, ex, u, state_names, dt in sets:
+        n += len(record_state_trajectories(rec_dir / name, (ex["truth"], u), ex["preds"], state_names=state_names,
+                                           dt=dt, metadata={"benchmark": name}))
+    return n
 
 
 def add_arguments(parser) -> None:
@@ -1261,6 +1288,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, help="output folder for results.json, report.md and figures")
     parser.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    parser.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
     parser.epilog = "example: anchortools reproduce benchmarks --preset quick --out runs/benchmarks"
 
 
@@ -1270,7 +1298,8 @@ def run(args) -> int:
     if args.seed < 0:
         print(f"error: --seed must be >= 0, got {args.seed}", file=sys.stderr)
         return 2
-    results = reproduce_benchmarks(args.out, preset=args.preset, seed=args.seed, progress=not args.quiet)
+    results = reproduce_benchmarks(args.out, preset=args.preset, seed=args.seed, progress=not args.quiet,
+                                   record=args.record)
     for key, case in results["pendulum_cart"]["cases"].items():
         print(f"\nPendulum-cart |F| <= {case['force_bound']:g} N" + (" (Table II)" if key == "F1" else " (stress test)"))
         print(markdown_table(TABLE2_HEADERS, table2_rows(case["horizons"], with_paper=key == "F1")))

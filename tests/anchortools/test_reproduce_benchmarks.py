@@ -298,3 +298,21 @@ def test_cli_rejects_bad_arguments(capsys):
     assert "--out" in capsys.readouterr().err
     assert main(["reproduce", "benchmarks", "--out", "/tmp/unused", "--seed", "-3"]) == 2
     assert "--seed must be >= 0" in capsys.readouterr().err
+
+
+def test_record_examples_writes_verifiable_recordings(tmp_path):
+    from anchortools.recording import rerun_command, rerun_env
+    from anchortools.reproduction.benchmarks import PRESETS, record_examples
+
+    rng = np.random.default_rng(0)
+    truth = rng.normal(size=(2, 6, 2))
+    preds = {"hybrid": truth + 0.1, "kc_faithful": np.where(np.arange(6)[None, :, None] < 4, truth, np.nan)}
+    pend = {"moderate": {"u": rng.normal(size=(2, 5)), "truth": truth, "preds": preds}}
+    vdp = {"ood": {"truth": truth, "preds": preds, "mu": 0.5, "m": 300}}
+    n = record_examples(tmp_path, pend, vdp, PRESETS["quick"])
+    files = sorted(tmp_path.rglob("*.rrd"))
+    assert n == len(files) == 4
+    assert {f.parent.name for f in files} == {"pendulum_cart_moderate", "van_der_pol_ood"}
+    proc = subprocess.run(rerun_command() + ["rrd", "verify", *map(str, files)], capture_output=True, text=True,
+                          env=rerun_env())
+    assert proc.returncode == 0, proc.stderr
