@@ -1,3 +1,11 @@
-"""Export of fitted predictors as CasADi Functions, and MPC built on them."""
+"""Export of fitted predictors as CasADi Functions, and MPC built on them.
 
-__all__: list[str] = []
+* :func:`to_casadi` -- ``F(x, u) -> x_next`` equal to ``predictor.step``;
+* :func:`rollout_function` -- its N-step ``mapaccum`` unroll;
+* :class:`TrackingMPC` -- output-tracking MPC on that model.
+"""
+
+from .casadi_export import lift_expression, rollout_function, to_casadi
+from .mpc import MPCConfig, TrackingMPC
+
+__all__ = ["MPCConfig", "TrackingMPC", "lift_expression", "rollout_function", "to_casadi"]
