@@ -115,12 +115,13 @@ class AnchoredPredictor(BaseEstimator):
                 make_lift(params[key])  # unknown names fail here, before any work
 
     def fit(self, equilibria: Equilibria | None = None, trajectories: Trajectories | None = None):
-        """Fit on static equilibria (D2, for predictors with an anchor) and trajectories (D1).
+        """Fit on static equilibria (D2, for an equilibrium anchor) and trajectories (D1).
 
         Parameters
         ----------
         equilibria : Equilibria
-            Required by the four anchored predictors; ignored by ``residual``.
+            Required by the four predictors with an equilibrium anchor; ignored by ``residual``
+            and the physics-prior predictors.
         trajectories : Trajectories
             Always required: it fixes the normalisation and trains the residual.
 
