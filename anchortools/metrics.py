@@ -34,6 +34,7 @@ __all__ = [
     "catastrophic_rate",
     "win_rate",
     "stable_subset_rmse",
+    "tip_lag",
     "score_rollouts",
 ]
 
@@ -200,6 +201,29 @@ def stable_subset_rmse(x_true, predictions) -> tuple[np.ndarray, int]:
         return np.full(len(preds), np.nan), 0
     per = np.array([np.sqrt(np.mean((x_true[both] - p[both]) ** 2, axis=(1, 2))) for p in preds])
     return per.mean(axis=1), int(both.sum())
+
+
+def tip_lag(x_true, x_pred, layout: StateLayout, dt: float, max_lag: float = 1.0) -> np.ndarray:
+    """Delay (s) of the predicted tip motion behind the true one, per trajectory: the shift
+    0 <= k dt <= max_lag maximising the summed cross-correlation of the mean-removed tip
+    coordinates, ``sum_c sum_t true_c(t) pred_c(t + k)``. NaN for failed trajectories.
+
+    Returns
+    -------
+    array (n_traj,)
+    """
+    x_true, x_pred = _pair(x_true, x_pred)
+    a = layout.tip_position(x_true)
+    b = layout.tip_position(x_pred)
+    a = a - a.mean(axis=1, keepdims=True)
+    b = b - np.nanmean(b, axis=1, keepdims=True)
+    n_lags = min(int(round(max_lag / dt)), x_true.shape[1] - 2)
+    lags = np.full(x_true.shape[0], np.nan)
+    for i in np.flatnonzero(_completed(x_pred)):
+        T = a.shape[1]
+        scores = [np.sum(a[i, : T - k] * b[i, k:]) / (T - k) for k in range(n_lags + 1)]
+        lags[i] = int(np.argmax(scores)) * dt
+    return lags
 
 
 def score_rollouts(x_true, x_pred, layout: StateLayout, std, eps: float = 1e-8, s_len: float = 100.0) -> dict:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..data import Trajectories
-from ..metrics import score_rollouts
+from ..metrics import score_rollouts, tip_lag
 from ..predictors import make_predictor
 from ..reports import json_safe, write_json
 from ..rollouts import rollout_trajectories
@@ -423,6 +423,7 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         "table1": main["table1"],
         "claims": claims(main["table1"]),
         "in_distribution": main["in_distribution"],
+        "tip_lag_s": {name: _median_or_none(tip_lag(ds.test.x, pred, ds.layout, ds.dt)) for name, pred in predictions.items()},
         "sweeps": sweeps,
         "baselines": baselines["models"],
         "certificates": main["certificates"],
@@ -445,6 +446,11 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         )
         _log(f"wrote {len(paths)} Rerun recordings to {out / 'recordings'}")
     return json_safe(results)
+
+
+def _median_or_none(values):
+    values = np.asarray(values, dtype=float)
+    return float(np.nanmedian(values)) if np.isfinite(values).any() else None
 
 
 def _versions() -> dict:

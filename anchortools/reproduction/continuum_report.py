@@ -204,6 +204,14 @@ def _analysis(results) -> str:
             f"cm in distribution): the growth from one to the other measures how much each learner loses under the "
             "actuation shift."
         )
+    lag = results.get("tip_lag_s", {})
+    if lag.get("hybrid") is not None and lag.get("equilibrium_prior") is not None:
+        lines.append(
+            "Timing of the predicted motion (median over test trajectories of the delay that best aligns the predicted "
+            "with the true tip path): " + ", ".join(f"{LABELS.get(n, n)} {fmt(v, '.2f')} s" for n, v in lag.items())
+            + ". A predictor that lags the truth by more than the priors do has learned dynamics slower than the "
+            "arm's response to the faster OOD commands, which its training commands hardly excite."
+        )
     raw_prior = t.get("equilibrium_prior", {}).get("state_rmse_raw")
     if raw_prior is not None:
         lines.append(

@@ -101,3 +101,14 @@ def test_score_rollouts_keys_and_shape_errors():
         "state_rmse", "state_rmse_raw", "completion_rate"}
     with pytest.raises(ValueError, match="equal shape"):
         M.state_rmse_raw(np.zeros((1, 3, 2)), np.zeros((1, 4, 2)))
+
+
+def test_tip_lag_of_a_delayed_copy():
+    T, dt, delay = 200, 0.03, 7
+    t = np.arange(T + delay) * dt
+    x = _states(n=1, T=T + delay)
+    tip = LAYOUT.field_index("p", 5)
+    x[0, :, tip[0]] = np.sin(2 * np.pi * 0.9 * t) + 0.3 * np.sin(2 * np.pi * 2.1 * t)
+    truth, pred = x[:, delay:], x[:, :T]  # the prediction shows the same motion 7 samples later
+    assert M.tip_lag(truth, pred, LAYOUT, dt)[0] == pytest.approx(delay * dt)
+    assert M.tip_lag(truth, truth, LAYOUT, dt)[0] == 0.0
