@@ -315,9 +315,16 @@ def _dataset(out: Path, data_dir, config: ContinuumConfig, workers):
     from ..datasets import load_dataset
     from ..generation import generate_dataset
 
-    data_dir = Path(data_dir) if data_dir else out / "data"
-    complete = all((data_dir / f).is_file() for f in ("D2_dataset.h5", "D1_train.h5", "D1_test.h5"))
-    if not complete:
+    files = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")
+    if data_dir is not None:  # a data set the user names must exist: a typo never triggers a generation
+        missing = [f for f in files if not (Path(data_dir) / f).is_file()]
+        if missing:
+            raise FileNotFoundError(
+                f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to generate one into {out / 'data'}"
+            )
+        return load_dataset(data_dir), Path(data_dir)
+    data_dir = out / "data"
+    if not all((data_dir / f).is_file() for f in files):
         _log(f"generating the '{config.data_preset}' data set in {data_dir}")
         report = generate_dataset(data_dir, preset=config.data_preset, workers=workers, seed=config.seed)
         _log(report.summary())
@@ -470,7 +477,8 @@ def _versions() -> dict:
 def add_arguments(parser) -> None:
     parser.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="study size (default: quick)")
     parser.add_argument("--out", required=True, help="output folder (results.json, report.md, figures)")
-    parser.add_argument("--data", default=None, help="existing data set folder (default: generate into OUT/data)")
+    parser.add_argument("--data", default=None,
+                        help="an existing data set folder, ours or the paper authors' (default: generate into OUT/data)")
     parser.add_argument("--workers", type=int, default=None, help="processes for data generation")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
@@ -479,6 +487,9 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from ..study import format_table
 
+    if args.data is not None and not Path(args.data).is_dir():
+        print(f"anchortools reproduce continuum: error: --data {args.data} is not a folder", file=sys.stderr)
+        return 2
     results = reproduce_continuum(args.out, args.preset, data_dir=args.data, workers=args.workers,
                                   progress=not args.no_progress, record=args.record)
     d = results["dataset"]

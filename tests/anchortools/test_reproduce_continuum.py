@@ -105,3 +105,7 @@ def test_regression_pins(smoke_run):
 def test_bad_arguments(tmp_path):
     with pytest.raises(ValueError, match="unknown preset"):
         reproduce_continuum(tmp_path, preset="huge")
+    (tmp_path / "partial").mkdir()
+    with pytest.raises(FileNotFoundError, match="missing D2_dataset.h5, D1_train.h5, D1_test.h5"):
+        reproduce_continuum(tmp_path / "out", data_dir=tmp_path / "partial", config=SMOKE)
+    assert not (tmp_path / "partial" / ".parts").exists()  # nothing was generated there
