@@ -636,6 +636,8 @@ def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int |
         raise ValueError(f"plant_factory must be callable (a zero-argument plant factory), got {factory!r}")
 
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"output path {out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     plant = _plant_for(factory)  # this thread's plant: describes the plant, and runs tasks when workers == 1
     plant_info = _describe_plant(plant, factory)

@@ -45,6 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. `anchortools data info DIR | head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    except (ValueError, OSError) as exc:
+        # bad input (arguments, files, parameters): one line, not a traceback, unless asked for
+        if os.environ.get("ANCHORTOOLS_TRACEBACK"):
+            raise
+        print(f"anchortools {args.command}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

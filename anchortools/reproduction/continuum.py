@@ -368,6 +368,8 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
             raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
         config = PRESETS[preset]
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"output path {out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     ds, data_dir = _dataset(out, data_dir, config, workers)
