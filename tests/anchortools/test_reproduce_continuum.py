@@ -109,3 +109,24 @@ def test_bad_arguments(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing D2_dataset.h5, D1_train.h5, D1_test.h5"):
         reproduce_continuum(tmp_path / "out", data_dir=tmp_path / "partial", config=SMOKE)
     assert not (tmp_path / "partial" / ".parts").exists()  # nothing was generated there
+
+
+#: Table I of `anchortools reproduce continuum --preset quick` (the README's main command) on the
+#: data it generates (paper-sized, seed 0): the headline numbers a change must not alter silently.
+QUICK_PINNED = {
+    "equilibrium_prior": {"backbone_rmse_cm": 2.3303, "tip_rmse_cm": 4.2746, "state_rmse": 4.9520},
+    "neural_prior": {"backbone_rmse_cm": 1.7545, "tip_rmse_cm": 3.0695},
+    "residual": {"backbone_rmse_cm": 7.1201, "tip_rmse_cm": 13.6970, "state_rmse": 6.2238},
+    "hybrid": {"backbone_rmse_cm": 6.2987, "tip_rmse_cm": 12.0109, "state_rmse": 5.8271},
+    "neural_hybrid": {"backbone_rmse_cm": 1.8360, "tip_rmse_cm": 3.2637},
+}
+
+
+def test_quick_preset_headline_numbers(tmp_path):
+    """The full quick preset, data generation included (about a minute on 2 idle cores)."""
+    results = reproduce_continuum(tmp_path, "quick", workers=2, progress=False, figures=False)
+    assert results["dataset"]["equilibria"] == {"used": 4520, "total": 4520}
+    for name, pins in QUICK_PINNED.items():
+        for key, value in pins.items():
+            assert results["table1"][name][key] == pytest.approx(value, rel=0.02), (name, key)
+    assert all(row["completion_rate"] == 1.0 for row in results["table1"].values())
