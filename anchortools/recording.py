@@ -384,6 +384,20 @@ def _send_scalars(rec, path: str, values: np.ndarray, steps: np.ndarray, dt: flo
     rec.send_columns(path, indexes=_time_columns(steps, dt), columns=rr.Scalars.columns(scalars=values))
 
 
+def _finite_sources(x_true: np.ndarray, preds: Mapping[str, np.ndarray], failures: dict):
+    """Yield ``(name, x, finite_steps, color)`` for the truth and every prediction that has at
+    least one finite step; ``failures[name]`` receives the first failed step of each one that
+    stopped early."""
+    sources = {_TRUTH: x_true, **preds}
+    colors = {_TRUTH: _TRUTH_COLOR, **{k: _color(i) for i, k in enumerate(preds)}}
+    for src, x in sources.items():
+        steps = _finite_steps(x)
+        if len(steps) < x.shape[0]:
+            failures[src] = int(len(steps))
+        if len(steps):
+            yield src, x, steps, colors[src]
+
+
 def _finite_steps(x: np.ndarray) -> np.ndarray:
     """Steps 0 .. K-1 before the first non-finite sample of one trajectory ``x`` (T, n_x)."""
     return np.arange(int(first_failure(x[None])[0]))
@@ -476,26 +490,19 @@ def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, metadata,
     import rerun as rr
 
     rec.log("/world", _view_coordinates(options.up_axis), static=True)
-    sources = {_TRUTH: x_true, **preds}
-    colors = {_TRUTH: _TRUTH_COLOR, **{k: _color(i) for i, k in enumerate(preds)}}
     failures = {}
-    for src, x in sources.items():
-        steps = _finite_steps(x)
-        if len(steps) < x.shape[0]:
-            failures[src] = int(len(steps))
-        if len(steps) == 0:
-            continue
+    for src, x, steps, color in _finite_sources(x_true, preds, failures):
         pts = layout.positions(x[steps])
-        _send_backbone(rec, f"/world/{src}/backbone", pts, steps, dt, colors[src], options.backbone_radius)
-        _send_tip_path(rec, f"/world/{src}/tip_path", pts[:, -1], colors[src], options.tip_radius)
+        _send_backbone(rec, f"/world/{src}/backbone", pts, steps, dt, color, options.backbone_radius)
+        _send_tip_path(rec, f"/world/{src}/tip_path", pts[:, -1], color, options.tip_radius)
         if options.frames and layout.has("R"):
             _send_frames(rec, f"/world/{src}/frames", pts, layout.rotations(x[steps]), steps, dt,
                          options.frame_axis_length)
         if src == _TRUTH:
             continue
         tip, shape = _error_curves(x_true[steps], x[steps], layout)
-        _send_scalars(rec, f"/errors/{src}/tip_cm", tip, steps, dt, f"{src} tip", colors[src])
-        _send_scalars(rec, f"/errors/{src}/shape_rmse_cm", shape, steps, dt, f"{src} shape", colors[src])
+        _send_scalars(rec, f"/errors/{src}/tip_cm", tip, steps, dt, f"{src} tip", color)
+        _send_scalars(rec, f"/errors/{src}/shape_rmse_cm", shape, steps, dt, f"{src} shape", color)
     _send_inputs_and_properties(rec, u, dt, name=name, metadata=metadata, predictor_params=predictor_params,
                                 failures=failures)
 
@@ -630,21 +637,14 @@ def state_blueprint(state_names: Sequence[str]):
 def _fill_states(rec, *, x_true, u, preds, state_names, dt, name, metadata, predictor_params):
     import rerun as rr
 
-    sources = {_TRUTH: x_true, **preds}
-    colors = {_TRUTH: _TRUTH_COLOR, **{k: _color(i) for i, k in enumerate(preds)}}
     failures = {}
-    for src, x in sources.items():
-        steps = _finite_steps(x)
-        if len(steps) < x.shape[0]:
-            failures[src] = int(len(steps))
-        if len(steps) == 0:
-            continue
+    for src, x, steps, color in _finite_sources(x_true, preds, failures):
         for d, s in enumerate(state_names):
-            _send_scalars(rec, f"/states/{src}/{s}", x[steps, d], steps, dt, f"{src} {s}", colors[src])
+            _send_scalars(rec, f"/states/{src}/{s}", x[steps, d], steps, dt, f"{src} {s}", color)
         if len(state_names) >= 2:
             xy = np.ascontiguousarray(x[steps, :2], dtype=np.float32)
-            rec.log(f"/phase/{src}/path", rr.LineStrips2D([xy], colors=[colors[src]]), static=True)
-            rec.log(f"/phase/{src}/state", rr.Points2D.from_fields(colors=[colors[src]], radii=[-3.0]), static=True)
+            rec.log(f"/phase/{src}/path", rr.LineStrips2D([xy], colors=[color]), static=True)
+            rec.log(f"/phase/{src}/state", rr.Points2D.from_fields(colors=[color], radii=[-3.0]), static=True)
             rec.send_columns(f"/phase/{src}/state", indexes=_time_columns(steps, dt),
                              columns=rr.Points2D.columns(positions=xy).partition(np.ones(len(steps), dtype=int)))
     _send_inputs_and_properties(rec, u, dt, name=name, metadata=metadata, predictor_params=predictor_params,
