@@ -11,8 +11,8 @@ The core objects, in the order data flows through them::
 
 from .certificate import Certificate
 from .components import EquilibriumPrior, NeuralPrior, Residual
-from .data import Equilibria, Trajectories
-from .datasets import Dataset, load_dataset
+from .samples import Equilibria, Trajectories
+from .dataset_files import Dataset, load_dataset
 from .features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift
 from .generation import generate_dataset
 from .layout import StateLayout

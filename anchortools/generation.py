@@ -3,7 +3,7 @@
 :func:`generate_dataset` makes D2 (equilibria under constant commands sampled uniformly over the
 input box) and D1 (training trajectories under :data:`~anchortools.inputs.TRAIN` commands, OOD
 test trajectories under :data:`~anchortools.inputs.OOD` commands) with any plant that follows
-:class:`fmu_models.base.Plant`, and writes them with :mod:`anchortools.datasets`.
+:class:`fmu_models.base.Plant`, and writes them with :mod:`anchortools.dataset_files`.
 
 Determinism
     Every sample has its own random stream,
@@ -60,7 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .datasets import FILE_D2, FILE_TEST, FILE_TRAIN, FORMAT, write_equilibria_file, write_trajectories_file
+from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, FORMAT, write_equilibria_file, write_trajectories_file
 from .inputs import OOD, TRAIN, U_MAX, WaveformDistribution, sample_constant_inputs
 from .layout import StateLayout
 

@@ -29,7 +29,7 @@ from sklearn.utils.validation import check_is_fitted
 from ._validation import Interval, Optional, Options, check_array, validate_params
 from .certificate import Certificate
 from .components import EquilibriumPrior, NeuralPrior, Residual
-from .data import Equilibria, Trajectories
+from .samples import Equilibria, Trajectories
 from .features import Lift, make_lift
 from .normalization import DEFAULT_EPS, ZScore
 from .rollouts import rollout_map

@@ -48,7 +48,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .data import Trajectories
+from .samples import Trajectories
 from .layout import StateLayout
 from .metrics import backbone_error_over_time
 from .rollouts import first_failure
@@ -531,7 +531,7 @@ def record_rollouts(
         Folder for the recordings (created). File ``<name>.rrd`` per trajectory.
     trajectories : Trajectories or (x, u)
         Ground truth: states ``x`` (n_traj, T, n_x) and inputs ``u`` (n_traj, T, n_u), as a
-        :class:`~anchortools.data.Trajectories` or a pair of arrays (all finite).
+        :class:`~anchortools.samples.Trajectories` or a pair of arrays (all finite).
     predictions : dict of str to array (n_traj, T, n_x)
         Predicted states of each predictor, aligned with ``trajectories.x`` (as from
         :func:`anchortools.rollouts.rollout_trajectories`); NaN after a failure, in which case

@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from .data import Trajectories
+from .samples import Trajectories
 
 __all__ = ["rollout_map", "first_failure", "rollout_trajectories"]
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .data import Equilibria, Trajectories
+from .samples import Equilibria, Trajectories
 from .predictors import make_predictor
 from .reports import json_safe
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .certificate import check_rollout_bound
-from .data import Equilibria, Trajectories
+from .samples import Equilibria, Trajectories
 from .metrics import score_rollouts
 from .predictors import PREDICTORS, TABLE1_PREDICTORS, make_predictor
 from .rollouts import rollout_trajectories

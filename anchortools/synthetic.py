@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .data import Equilibria, Trajectories
+from .samples import Equilibria, Trajectories
 from .layout import StateLayout
 
 __all__ = ["SyntheticArmParams", "SyntheticArm", "make_synthetic_dataset"]

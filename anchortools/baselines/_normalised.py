@@ -21,7 +21,7 @@ from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from .._validation import check_array
-from ..data import Trajectories
+from ..samples import Trajectories
 from ..normalization import DEFAULT_EPS, ZScore
 from ..rollouts import rollout_map
 from .snapshots import snapshot_pairs

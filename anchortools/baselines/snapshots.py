@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..data import Trajectories
+from ..samples import Trajectories
 
 __all__ = ["snapshot_pairs", "time_ordered_split"]
 

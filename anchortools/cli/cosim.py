@@ -4,7 +4,7 @@ The input is a CSV (``--input``: header ``time,<input names>``) or a waveform pe
 (``--waveform A,F,PHI,M``, repeated in input order: amplitude, frequency (Hz), phase (cycles)
 and waveform index 1-3 of :func:`anchortools.inputs.command`, ramped over ``--t-ramp``), or
 none (inputs keep their start values). The result is written as a one-trajectory D1 HDF5 file
-(``--out``, e.g. ``run/D1_fmu.h5``) readable by :func:`anchortools.datasets.read_trajectories_file`.
+(``--out``, e.g. ``run/D1_fmu.h5``) readable by :func:`anchortools.dataset_files.read_trajectories_file`.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ def register(subparsers) -> None:
 
 
 def run_info(args: argparse.Namespace) -> int:
-    from ..datasets import load_dataset
+    from ..dataset_files import load_dataset
 
     try:
         ds = load_dataset(args.dir)

@@ -53,7 +53,7 @@ def _check_model_files(paths) -> list:
 def _load_test_set(data_dir):
     from pathlib import Path
 
-    from ..datasets import FILE_TEST, load_dataset, read_trajectories_file
+    from ..dataset_files import FILE_TEST, load_dataset, read_trajectories_file
 
     data = Path(data_dir)
     if not data.is_dir():

@@ -285,7 +285,7 @@ def mean_euclidean_error(x_true, x_pred) -> np.ndarray:
 
 def _pairs_as_trajectories(x0, u0, x1, dt):
     """One-step transitions as two-sample trajectories (so pooled, shuffled pairs can be fitted)."""
-    from ..data import Trajectories
+    from ..samples import Trajectories
 
     return Trajectories(np.stack([x0, x1], axis=1), np.stack([u0, u0], axis=1), dt)
 
@@ -466,7 +466,7 @@ def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]
     """
     from fmu_models import PendulumCart
 
-    from ..data import Trajectories
+    from ..samples import Trajectories
     from ..physics import prior_from_plant
 
     p = cfg.pendulum

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import Trajectories
+from ..samples import Trajectories
 from ..metrics import score_rollouts, tip_lag
 from ..predictors import make_predictor
 from ..reports import json_safe, write_json
@@ -312,7 +312,7 @@ def run_baselines(ds, config, std, progress) -> dict:
 
 # ---------------------------------------------------------------------------- driver
 def _dataset(out: Path, data_dir, config: ContinuumConfig, workers):
-    from ..datasets import load_dataset
+    from ..dataset_files import load_dataset
     from ..generation import generate_dataset
 
     files = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")

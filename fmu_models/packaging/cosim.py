@@ -2,7 +2,7 @@
 
 :func:`run_fmu` simulates one FMU (ours or anyone's) under an input signal and returns a
 :class:`CosimResult`; :func:`write_cosim_result` stores it as a D1 trajectory file
-(:func:`anchortools.datasets.write_trajectories_file`), so data sets and evaluations can be
+(:func:`anchortools.dataset_files.write_trajectories_file`), so data sets and evaluations can be
 made from FMUs like from any native simulator.
 
 State columns: for an anchortools FMU the plant state ``x`` (the output variables before the
@@ -169,7 +169,7 @@ def write_cosim_result(result: CosimResult, path, start_values: dict | None = No
     the FMU, its variables and the start values, and a 144-state arm result gets the Cosserat
     layout.
     """
-    from anchortools.datasets import write_trajectories_file
+    from anchortools.dataset_files import write_trajectories_file
     from anchortools.layout import StateLayout
 
     t = result.time

@@ -14,7 +14,7 @@ import pytest
 
 from anchortools import StateLayout, Trajectories, make_predictor
 from anchortools.cli import main
-from anchortools.datasets import FILE_D2, FILE_TEST, FILE_TRAIN, write_equilibria_file, write_trajectories_file
+from anchortools.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, write_equilibria_file, write_trajectories_file
 from anchortools.recording import (
     RecordingError,
     record_rollouts,

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("fmpy")
 
 from anchortools.cli import main  # noqa: E402
-from anchortools.datasets import read_trajectories_file  # noqa: E402
+from anchortools.dataset_files import read_trajectories_file  # noqa: E402
 
 
 def test_fmu_list_prints_the_plants(capsys):

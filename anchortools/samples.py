@@ -1,4 +1,4 @@
-"""Data containers: dynamic trajectories (the paper's D1) and static equilibria (D2).
+"""In-memory sample sets: dynamic trajectories (the paper's D1) and static equilibria (D2).
 
 Axis convention, used everywhere in the package:
 

@@ -24,8 +24,8 @@ Files written by anchortools additionally carry
 * extra datasets ``D2_converged`` / ``D2_residual`` (N,) and ``D1_converged`` /
   ``D1_residual`` (n_traj, T), which readers of the authors' layout ignore.
 
-Failed samples are stored as NaN rows of the states, so that :class:`~anchortools.data.Equilibria`
-and :class:`~anchortools.data.Trajectories` exclude and count them on load. Nothing is pickled.
+Failed samples are stored as NaN rows of the states, so that :class:`~anchortools.samples.Equilibria`
+and :class:`~anchortools.samples.Trajectories` exclude and count them on load. Nothing is pickled.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import Equilibria, Trajectories
+from .samples import Equilibria, Trajectories
 from .layout import StateLayout
 
 __all__ = [
