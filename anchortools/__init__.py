@@ -3,58 +3,48 @@
 The core objects, in the order data flows through them::
 
     Equilibria, Trajectories, StateLayout      data (D2, D1) and the state's structure
-    make_predictor(name, **params)             the five predictors of the paper
-    predictor.fit(equilibria=..., trajectories=...).rollout(x0, u)
+    AnchoredPredictor(anchor=, residual=)      a predictor from components
+    make_predictor(name, **params)             the paper's predictors as presets
+    predictor.fit(trajectories, equilibria).rollout(x0, u), predictor.score(test)
     anchortools.metrics, predictor.certificate()
-    predictor.save(path) / load_predictor(path)
+    save_predictor(predictor, path) / load_predictor(path)
 """
 
+from . import metrics
+from .anchors import EquilibriumPrior, NeuralPrior, OneStepPrior, prior_from_plant
 from .certificate import Certificate
-from .components import EquilibriumPrior, NeuralPrior, Residual
-from .samples import Equilibria, Trajectories
 from .dataset_files import Dataset, load_dataset
+from .estimator import Predictor
 from .features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift
 from .generation import generate_dataset
 from .layout import StateLayout
 from .normalization import ZScore
-from .persistence import FileFormatError, load_predictor
-from .predictors import (
-    PREDICTORS,
-    EquilibriumPriorPredictor,
-    HybridPredictor,
-    NeuralHybridPredictor,
-    NeuralPriorPredictor,
-    PhysicsHybridPredictor,
-    PhysicsPriorPredictor,
-    ResidualPredictor,
-    make_predictor,
-)
+from .persistence import FileFormatError, load_predictor, save_predictor
+from .predictors import PRESETS, TABLE1_PREDICTORS, AnchoredPredictor, make_predictor, preset_name
+from .residual import Residual
 from .ridge import ridge_regression
 from .rollouts import rollout_trajectories
-
-__version__ = "0.1.0"
+from .samples import Equilibria, Trajectories
+from .version import __version__
 
 __all__ = [
+    "AnchoredPredictor",
     "Certificate",
     "ConcatLift",
     "Dataset",
     "Equilibria",
     "EquilibriumPrior",
-    "EquilibriumPriorPredictor",
     "FileFormatError",
     "HermiteLift",
-    "HybridPredictor",
     "IdentityLift",
-    "NeuralHybridPredictor",
     "NeuralPrior",
-    "NeuralPriorPredictor",
-    "PREDICTORS",
-    "PhysicsHybridPredictor",
-    "PhysicsPriorPredictor",
+    "OneStepPrior",
+    "PRESETS",
+    "Predictor",
     "QuadraticLift",
     "Residual",
-    "ResidualPredictor",
     "StateLayout",
+    "TABLE1_PREDICTORS",
     "Trajectories",
     "ZScore",
     "__version__",
@@ -62,6 +52,10 @@ __all__ = [
     "load_dataset",
     "load_predictor",
     "make_predictor",
+    "metrics",
+    "preset_name",
+    "prior_from_plant",
     "ridge_regression",
     "rollout_trajectories",
+    "save_predictor",
 ]

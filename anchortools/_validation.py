@@ -7,7 +7,7 @@ from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["InvalidParameterError", "Interval", "Options", "Optional", "validate_params", "check_array"]
+__all__ = ["InvalidParameterError", "Interval", "Options", "Optional", "InstanceOf", "validate_params", "check_array"]
 
 
 class InvalidParameterError(ValueError, TypeError):
@@ -65,6 +65,19 @@ class Optional:
 
     def __str__(self) -> str:
         return f"None or {self.inner}"
+
+
+@dataclass(frozen=True)
+class InstanceOf:
+    """An instance of one of ``types``."""
+
+    types: tuple
+
+    def accepts(self, value) -> bool:
+        return isinstance(value, self.types)
+
+    def __str__(self) -> str:
+        return "an instance of " + " or ".join(t.__name__ for t in self.types)
 
 
 def validate_params(owner: str, params: dict, constraints: dict) -> None:

@@ -6,7 +6,8 @@ scikit-learn transformer contract: ``fit(Z)`` records the input width, ``transfo
 
     HermiteLift(3, columns=[0, 1]) + IdentityLift(columns=[2])   # z = [psi(x); u]
 
-Besides evaluation, each lift provides what the stability certificate needs over a box
+Every fitted lift also evaluates on a CasADi column vector (:meth:`Lift.casadi`), so that
+exported predictors (:mod:`export`) rebuild it exactly. Besides evaluation, each lift provides what the stability certificate needs over a box
 ``lo <= z <= hi``: an enclosing interval of every feature (:meth:`Lift.feature_box`) and a
 bound on the norm of every feature's gradient with respect to a subset of the inputs
 (:meth:`Lift.gradient_bounds`). Linear lifts also expose their constant Jacobian
@@ -18,6 +19,7 @@ from __future__ import annotations
 import itertools
 from math import comb
 
+import casadi as ca
 import numpy as np
 from numpy.polynomial import Polynomial
 from numpy.polynomial import hermite as _herm
@@ -89,6 +91,13 @@ class Lift(TransformerMixin, BaseEstimator):
         check_is_fitted(self, "n_features_in_")
         Z = _check_2d(Z, self.n_features_in_, owner=type(self).__name__)
         return self._transform_selected(Z[:, self.columns_])
+
+    def casadi(self, z):
+        """The fitted lift of a CasADi column vector ``z`` (d_in x 1, SX or MX) -> (d_out x 1)."""
+        check_is_fitted(self, "n_features_in_")
+        if z.shape != (self.n_features_in_, 1):
+            raise ValueError(f"{type(self).__name__}.casadi: expected a ({self.n_features_in_}, 1) vector, got {z.shape}")
+        return self._casadi_selected(ca.vertcat(*[z[int(c)] for c in self.columns_]))
 
     # ------------------------------------------------------------------ bounds
     def feature_box(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
@@ -164,6 +173,18 @@ class IdentityLift(Lift):
 
     def _linear_map_selected(self):
         return np.eye(self.n_output_features_)
+
+    def _casadi_selected(self, zs):
+        return zs
+
+
+def _horner(poly: Polynomial, z):
+    """A numpy polynomial evaluated on a CasADi expression by Horner's rule."""
+    coefs = poly.coef
+    out = ca.DM(float(coefs[-1]))
+    for c in coefs[-2::-1]:
+        out = out * z + float(c)
+    return out
 
 
 class _ProductBasis(Lift):
@@ -259,6 +280,17 @@ class _ProductBasis(Lift):
             total += np.where(active, g, 0.0) ** 2
         return np.sqrt(total)
 
+    def _casadi_selected(self, zs):
+        table = [[_horner(poly, zs[c]) for poly in self._polys] for c in range(zs.shape[0])]
+        feats = []
+        for cols, pows in zip(self.factor_columns_, self.factor_powers_):
+            f = ca.DM(self._scale)
+            for col, power in zip(cols, pows):
+                if power:
+                    f = f * table[col][power]
+            feats.append(f)
+        return ca.vertcat(*feats)
+
     def _linear_map_selected(self):
         if int(self.degree) == 1 and self._scale == 1.0:
             return np.eye(self.n_output_features_)
@@ -342,6 +374,9 @@ class ConcatLift(Lift):
 
     def _gradient_bounds_selected(self, lo, hi, mask):
         return np.concatenate([lift.gradient_bounds(lo, hi, mask) for lift in self.lifts_])
+
+    def _casadi_selected(self, z):
+        return ca.vertcat(*[lift.casadi(z) for lift in self.lifts_])
 
     @property
     def linear_map_(self):

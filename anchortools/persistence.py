@@ -1,16 +1,20 @@
 """Saving and loading fitted predictors without pickle.
 
-File format (``.npz``, version 1): a NumPy zip archive read with ``allow_pickle=False``.
+File format (``.npz``, version 2): a NumPy zip archive read with ``allow_pickle=False``.
 The entry ``__header__`` is a uint8 array holding UTF-8 JSON::
 
-    {"format": "anchortools.predictor", "format_version": 1, "anchortools_version": "...",
-     "kind": "hybrid", "params": {...}, "n_x": 144, "n_u": 3, "arrays": {"name": [shape], ...}}
+    {"format": "anchortools.predictor", "format_version": 2, "anchortools_version": "...",
+     "preset": "hybrid" or null, "params": {"beta": 0.5, ...},
+     "anchor": {"type": "EquilibriumPrior", "params": {...}} or null,
+     "residual": {"type": "Residual", "params": {...}} or null,
+     "n_x": 144, "n_u": 3, "dt": 0.03, "layout": {...}, "arrays": {"name": [shape], ...}}
 
-Every other entry is a numeric array named ``<component>/<field>`` (``x_scaler/mean``,
-``prior/coef``, ``residual/intercept``, ``boxes/input_lo``, ...). Lifts are stored as their
-JSON spec inside ``params``; a physics prior (a CasADi Function) as its serialised SX graph,
-``prior/function`` (uint8). A file that is not a zip archive, lacks the header, has another
-format string or version, an unknown predictor kind or arrays of the wrong shape raises
+Every other entry is a numeric array named ``<part>/<field>`` (``x_scaler/mean``,
+``anchor/coef``, ``residual/intercept``, ``boxes/input_lo``, ...); the header lists each with
+its shape. Lifts are stored as their JSON spec; a one-step anchor (a CasADi Function) as its
+serialised SX graph, ``anchor/function`` (uint8). A file that is not a zip archive, lacks the
+header, has another format string or version, an unknown component type, or arrays that are
+missing, unlisted, non-finite or of shapes that do not fit the predictor raises
 :class:`FileFormatError`; nothing in the file is ever executed.
 """
 
@@ -18,29 +22,46 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 import zipfile
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
+from sklearn.utils.validation import check_is_fitted
 
-__all__ = ["FileFormatError", "save_predictor", "load_predictor", "FORMAT", "FORMAT_VERSION"]
+from .anchors import EquilibriumPrior, NeuralPrior, OneStepPrior
+from .features import lift_from_spec, make_lift
+from .layout import StateLayout
+from .normalization import ZScore
+from .predictors import AnchoredPredictor, preset_name
+from .residual import Residual
+from .version import __version__
+
+__all__ = ["FileFormatError", "save_predictor", "load_predictor", "describe_predictor", "FORMAT", "FORMAT_VERSION"]
 
 FORMAT = "anchortools.predictor"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+
+#: Component classes by the name stored in the header.
+COMPONENTS = {cls.__name__: cls for cls in (EquilibriumPrior, NeuralPrior, OneStepPrior, Residual)}
 
 
 class FileFormatError(ValueError):
-    """A file is corrupt, truncated, of a foreign format or of an unsupported version."""
+    """A file is corrupt, truncated, tampered with, of a foreign format or of an unsupported version."""
 
 
-def _jsonable_params(predictor) -> dict:
-    from .features import Lift, make_lift
-
+def _json_params(estimator) -> dict:
+    """Hyper-parameters as JSON values (components apart): lifts as specs, tuples as lists; a
+    CasADi Function (stored among the arrays) and a cache directory (a property of this
+    machine) as null."""
     out = {}
-    for key, value in predictor.get_params(deep=False).items():
-        if key == "prior_step":  # a CasADi Function: stored serialised among the arrays
+    for key, value in estimator.get_params(deep=False).items():
+        if key in ("anchor", "residual"):
+            continue
+        if key == "memory" or isinstance(value, ca.Function):
             value = None
-        elif isinstance(value, (Lift, str, dict)) and key.startswith("lift_"):
+        elif key == "lift":
             value = make_lift(value).to_spec()
         elif isinstance(value, tuple):
             value = list(value)
@@ -50,7 +71,23 @@ def _jsonable_params(predictor) -> dict:
     return out
 
 
-def _component_arrays(predictor) -> dict[str, np.ndarray]:
+def _component_header(component) -> dict | None:
+    return None if component is None else {"type": type(component).__name__, "params": _json_params(component)}
+
+
+def describe_predictor(predictor: AnchoredPredictor) -> dict:
+    """JSON-ready structure of a predictor: its preset name (or None), its own parameters and
+    each component's type and parameters (the parts of the saved header that describe it)."""
+    fitted = hasattr(predictor, "x_scaler_")
+    return {
+        "preset": preset_name(predictor),
+        "params": _json_params(predictor),
+        "anchor": _component_header(predictor.anchor_ if fitted else predictor.anchor),
+        "residual": _component_header(predictor.residual_ if fitted else predictor.residual),
+    }
+
+
+def _arrays(predictor: AnchoredPredictor) -> dict[str, np.ndarray]:
     arrays = {
         "x_scaler/mean": predictor.x_scaler_.mean_,
         "x_scaler/std": predictor.x_scaler_.std_,
@@ -61,41 +98,55 @@ def _component_arrays(predictor) -> dict[str, np.ndarray]:
         "boxes/state_lo": predictor.state_box_[0],
         "boxes/state_hi": predictor.state_box_[1],
         "fit/shrink_factor": np.array(predictor.shrink_factor_),
+        "fit/state_std": predictor.state_std_,
     }
-    for part in ("prior", "residual"):
+    for part in ("anchor", "residual"):
         component = getattr(predictor, f"{part}_")
         if component is not None:
-            arrays.update({f"{part}/{k}": np.asarray(v) for k, v in component._arrays().items()})
+            arrays.update({f"{part}/{k}": np.asarray(v) for k, v in component.get_arrays().items()})
     return arrays
 
 
-def save_predictor(predictor, path) -> None:
-    """Write a fitted predictor to ``path`` atomically (temporary file, then rename)."""
-    from sklearn.utils.validation import check_is_fitted
+def save_predictor(predictor: AnchoredPredictor, path) -> None:
+    """Write a fitted predictor to ``path``, atomically (a temporary file in the same folder,
+    then a rename), so an interrupted save never leaves a partial file behind.
 
-    from . import __version__
-
+    Parameters
+    ----------
+    predictor : AnchoredPredictor
+        Fitted.
+    path : str or path
+        Destination, conventionally ``*.npz``.
+    """
+    if not isinstance(predictor, AnchoredPredictor):
+        raise ValueError(f"save_predictor saves an AnchoredPredictor, got {type(predictor).__name__}")
     check_is_fitted(predictor, "x_scaler_")
-    arrays = _component_arrays(predictor)
+    arrays = _arrays(predictor)
     header = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "anchortools_version": __version__,
-        "kind": predictor.name,
-        "params": _jsonable_params(predictor),
+        **describe_predictor(predictor),
         "n_x": int(predictor.n_x_),
         "n_u": int(predictor.n_u_),
+        "dt": float(predictor.dt_),
+        "layout": predictor.layout_.to_dict(),
         "arrays": {k: list(np.shape(v)) for k, v in arrays.items()},
     }
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, __header__=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **arrays)
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, __header__=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **arrays)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise OSError(f"could not write the predictor to {path}: {exc.strerror or exc}") from exc
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
-def _read(path) -> tuple[dict, dict]:
-    path = Path(path)
+def _read(path: Path) -> tuple[dict, dict]:
     if not path.is_file():
         raise FileNotFoundError(f"no predictor file at {path}")
     try:
@@ -113,66 +164,101 @@ def _read(path) -> tuple[dict, dict]:
         raise FileFormatError(f"{path}: foreign file (format {header.get('format') if isinstance(header, dict) else None!r})")
     if header.get("format_version") != FORMAT_VERSION:
         raise FileFormatError(
-            f"{path}: format version {header.get('format_version')!r} is not supported (expected {FORMAT_VERSION})"
+            f"{path}: format version {header.get('format_version')!r} is not supported (expected {FORMAT_VERSION}; "
+            "fit and save the predictor again)"
         )
-    for name, shape in dict(header.get("arrays", {})).items():
-        if name not in contents or list(contents[name].shape) != list(shape):
-            raise FileFormatError(f"{path}: array {name!r} is missing or has the wrong shape")
+    listed = header.get("arrays")
+    if not isinstance(listed, dict) or set(listed) != set(contents):
+        raise FileFormatError(f"{path}: the header's array list does not match the arrays in the file")
+    for name, shape in listed.items():
+        if not isinstance(shape, list) or list(contents[name].shape) != shape:
+            raise FileFormatError(f"{path}: array {name!r} has the wrong shape")
         if contents[name].dtype.kind not in "fiub" or not np.isfinite(contents[name]).all():
             raise FileFormatError(f"{path}: array {name!r} is not a finite numeric array")
     return header, contents
 
 
-def load_predictor(path):
-    """Restore any predictor written by :func:`save_predictor` (or ``predictor.save``)."""
-    from .features import lift_from_spec
-    from .normalization import ZScore
-    from .predictors import PREDICTORS
+def _params(header: dict, what: str) -> dict:
+    params = header.get("params")
+    if not isinstance(params, dict):
+        raise ValueError(f"{what} params must be a JSON object")
+    params = dict(params)
+    if "lift" in params:
+        params["lift"] = lift_from_spec(params["lift"])
+    if "hidden_layer_sizes" in params:
+        if not isinstance(params["hidden_layer_sizes"], list):
+            raise ValueError("hidden_layer_sizes must be a list")
+        params["hidden_layer_sizes"] = tuple(params["hidden_layer_sizes"])
+    return params
 
+
+def _component(header, part: str, arrays: dict, n_in: int, n_out: int):
+    if header is None:
+        return None
+    if not isinstance(header, dict) or header.get("type") not in COMPONENTS:
+        raise ValueError(f"unknown {part} {header!r}; known: {sorted(COMPONENTS)}")
+    cls = COMPONENTS[header["type"]]
+    if (part == "residual") != (cls is Residual):
+        raise ValueError(f"a {cls.__name__} cannot be the {part}")
+    component = cls(**_params(header, part))
+    own = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith(part + "/")}
+    return component.set_arrays(own, n_in, n_out)
+
+
+def _scaler(arrays: dict, name: str, n: int, eps: float) -> ZScore:
+    scaler = ZScore(eps)
+    scaler.mean_, scaler.std_ = arrays[f"{name}/mean"], arrays[f"{name}/std"]
+    if scaler.mean_.shape != (n,) or scaler.std_.shape != (n,) or (scaler.std_ < 0).any():
+        raise ValueError(f"{name} must hold {n} means and {n} non-negative deviations")
+    scaler.scale_ = scaler.std_ + float(eps)
+    return scaler
+
+
+def load_predictor(path) -> AnchoredPredictor:
+    """Restore a predictor written by :func:`save_predictor`.
+
+    Parameters
+    ----------
+    path : str or path
+
+    Returns
+    -------
+    AnchoredPredictor
+        Fitted, predicting exactly as the saved one did.
+    """
+    path = Path(path)
     header, arrays = _read(path)
-    kind = header.get("kind")
-    if kind not in PREDICTORS:
-        raise FileFormatError(f"{path}: unknown predictor kind {kind!r}; known: {list(PREDICTORS)}")
-    cls = PREDICTORS[kind]
-    params = dict(header.get("params", {}))
-    for key in list(params):
-        if key.startswith("lift_"):
-            params[key] = lift_from_spec(params[key])
-        if key == "hidden_layer_sizes":
-            params[key] = tuple(params[key])
     try:
-        predictor = cls(**params)
+        n_x, n_u = header["n_x"], header["n_u"]
+        if not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in (n_x, n_u)):
+            raise ValueError("n_x and n_u must be positive integers")
+        anchor_header, residual_header = header.get("anchor"), header.get("residual")
+        anchor_io = (n_x, n_u) if (anchor_header or {}).get("type") == "OneStepPrior" else (n_u, n_x)
+        predictor = AnchoredPredictor(
+            anchor=_component(anchor_header, "anchor", arrays, *anchor_io),
+            residual=_component(residual_header, "residual", arrays, n_x + n_u, n_x),
+            **_params(header, "predictor"),
+        )
         predictor._validate_params()
-        n_x, n_u = int(header["n_x"]), int(header["n_u"])
+        predictor.anchor_, predictor.residual_ = predictor.anchor, predictor.residual
         predictor.n_x_, predictor.n_u_ = n_x, n_u
-        for name, n in (("x_scaler", n_x), ("u_scaler", n_u)):
-            scaler = ZScore(predictor.eps)
-            scaler.mean_, scaler.std_ = arrays[f"{name}/mean"], arrays[f"{name}/std"]
-            if scaler.mean_.shape != (n,) or scaler.std_.shape != (n,):
-                raise ValueError(f"{name} has the wrong size")
-            scaler.scale_ = scaler.std_ + float(predictor.eps)
-            setattr(predictor, f"{name}_", scaler)
-        predictor.input_box_ = (arrays["boxes/input_lo"], arrays["boxes/input_hi"])
-        predictor.state_box_ = (arrays["boxes/state_lo"], arrays["boxes/state_hi"])
+        predictor.dt_ = float(header["dt"])
+        if not np.isfinite(predictor.dt_) or predictor.dt_ <= 0:
+            raise ValueError(f"dt must be > 0, got {predictor.dt_}")
+        predictor.layout_ = StateLayout.from_dict(header["layout"])
+        if predictor.layout_.n_x != n_x:
+            raise ValueError(f"the layout describes {predictor.layout_.n_x} states, not {n_x}")
+        predictor.x_scaler_ = _scaler(arrays, "x_scaler", n_x, predictor.eps)
+        predictor.u_scaler_ = _scaler(arrays, "u_scaler", n_u, predictor.eps)
+        predictor.state_std_ = arrays["fit/state_std"]
+        for name, n in (("input", n_u), ("state", n_x)):
+            lo, hi = arrays[f"boxes/{name}_lo"], arrays[f"boxes/{name}_hi"]
+            if lo.shape != (n,) or hi.shape != (n,) or (hi < lo).any():
+                raise ValueError(f"the {name} box must be {n} intervals lo <= hi")
+            setattr(predictor, f"{name}_box_", (lo, hi))
+        if predictor.state_std_.shape != (n_x,):
+            raise ValueError(f"fit/state_std must hold {n_x} values")
         predictor.shrink_factor_ = float(arrays["fit/shrink_factor"])
-        predictor.prior_ = predictor.residual_ = None
-        if cls._prior == "physics":
-            from .physics import OneStepPrior
-
-            predictor.prior_ = OneStepPrior.deserialize(arrays["prior/function"])
-            predictor.prior_step = predictor.prior_.function
-        elif cls._prior:
-            prior = predictor._make_prior()
-            predictor.prior_ = prior._restore(_part(arrays, "prior"), n_u)
-        if cls._has_residual:
-            from .components import Residual
-
-            residual = Residual(predictor.lift_z, predictor.lambda_r, predictor.fit_intercept, predictor.clip_r)
-            predictor.residual_ = residual._restore(_part(arrays, "residual"), n_x + n_u)
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise FileFormatError(f"{path}: inconsistent predictor file ({type(exc).__name__}: {exc})") from exc
     return predictor
-
-
-def _part(arrays: dict, prefix: str) -> dict:
-    return {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith(prefix + "/")}

@@ -2,14 +2,23 @@
 
 Solves ``W = argmin ||X W - Y||_F^2 + alpha ||W||_F^2`` (the paper's Eq. 1 and 5; no 1/N
 factor), with an optional unpenalised intercept obtained by centring X and Y.
+:class:`LiftedRidge` is the estimator ``phi(v) @ coef_ + intercept_`` behind the equilibrium
+anchor and the residual.
 """
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import scipy.linalg
+from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
 
-__all__ = ["ridge_regression"]
+from ._validation import InstanceOf, Interval, Options, validate_params
+from .features import Lift, make_lift
+from .intervals import affine_box
+
+__all__ = ["ridge_regression", "LiftedRidge", "check_xy"]
 
 #: Above this many samples *and* features the SVD is replaced by a Cholesky solve.
 _SVD_LIMIT = 1500
@@ -83,3 +92,80 @@ def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method:
 
     b = (y_mean - x_mean @ W) if fit_intercept else np.zeros(Y.shape[1])
     return W, b
+
+
+def check_xy(owner: str, X, Y) -> tuple[np.ndarray, np.ndarray]:
+    """Training inputs X (N, d) and targets Y (N, m) as finite float arrays; ValueError otherwise."""
+    X = np.asarray(X, dtype=float)
+    Y = np.asarray(Y, dtype=float)
+    if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0]:
+        raise ValueError(f"{owner}.fit: expected X (N, d) and Y (N, m) with equal N, got {X.shape} and {Y.shape}")
+    if not (np.isfinite(X).all() and np.isfinite(Y).all()):
+        raise ValueError(f"{owner}.fit: training data contain NaN or infinity")
+    return X, Y
+
+
+class LiftedRidge(BaseEstimator):
+    """``phi(v) @ coef_ + intercept_``, fitted by ridge regression on lifted features.
+
+    Subclasses declare ``lift``, ``alpha`` and ``fit_intercept`` in ``__init__``.
+
+    Attributes
+    ----------
+    lift_ : Lift
+        The fitted lift phi.
+    coef_ : array (d_phi, m)
+    intercept_ : array (m,)
+    n_features_in_, n_outputs_ : int
+    """
+
+    _parameter_constraints = {
+        "lift": InstanceOf((Lift, str, dict)),
+        "alpha": Interval(0, None, "left"),
+        "fit_intercept": Options((True, False)),
+    }
+
+    def _validate_params(self) -> None:
+        validate_params(type(self).__name__, self.get_params(deep=False), self._parameter_constraints)
+        make_lift(self.lift)  # an unknown lift name fails here, before any work
+
+    def fit(self, X, Y):
+        """Fit on inputs X (N, d) and targets Y (N, m). Returns self."""
+        self._validate_params()
+        X, Y = check_xy(type(self).__name__, X, Y)
+        self.lift_ = make_lift(self.lift).fit(X)
+        self.coef_, self.intercept_ = ridge_regression(self.lift_.transform(X), Y, self.alpha, fit_intercept=self.fit_intercept)
+        self.n_features_in_ = X.shape[1]
+        self.n_outputs_ = Y.shape[1]
+        return self
+
+    def _linear_predict(self, X):
+        check_is_fitted(self, "coef_")
+        return self.lift_.transform(np.asarray(X, dtype=float)) @ self.coef_ + self.intercept_
+
+    def _linear_box(self, lo, hi):
+        return affine_box(self.coef_, self.intercept_, *self.lift_.feature_box(lo, hi))
+
+    def _linear_casadi(self, v):
+        check_is_fitted(self, "coef_")
+        return ca.mtimes(ca.DM(self.coef_).T, self.lift_.casadi(v)) + ca.DM(self.intercept_)
+
+    def get_arrays(self) -> dict:
+        """The fitted arrays by name (``coef``, ``intercept``), for saving."""
+        check_is_fitted(self, "coef_")
+        return {"coef": self.coef_, "intercept": self.intercept_}
+
+    def set_arrays(self, arrays: dict, n_features_in: int, n_outputs: int):
+        """Restore a fit from :meth:`get_arrays` output; ValueError if the shapes do not fit the
+        lift of ``n_features_in`` inputs and ``n_outputs`` outputs. Returns self."""
+        self._validate_params()
+        lift = make_lift(self.lift).fit_width(n_features_in)
+        coef, intercept = np.asarray(arrays["coef"], dtype=float), np.asarray(arrays["intercept"], dtype=float)
+        if coef.shape != (lift.n_output_features_, n_outputs) or intercept.shape != (n_outputs,):
+            raise ValueError(
+                f"{type(self).__name__}: stored coefficients {coef.shape} and intercept {intercept.shape} do not "
+                f"fit lift {lift.to_spec()} of {n_features_in} inputs and {n_outputs} outputs"
+            )
+        self.lift_, self.coef_, self.intercept_ = lift, coef, intercept
+        self.n_features_in_, self.n_outputs_ = n_features_in, n_outputs
+        return self

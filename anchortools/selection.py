@@ -60,20 +60,38 @@ def select_hyperparameters(
     train: Trajectories,
     validation: Trajectories,
     fixed: dict | None = None,
+    extra: dict | None = None,
 ) -> SelectionResult:
-    """Fit ``make_predictor(name, **fixed, **point)`` on ``train`` for every point of the grid
-    (the Cartesian product of ``grid``'s value lists) and keep the lowest one-step RMSE on
-    ``validation``. A grid point whose fit fails numerically scores +inf."""
+    """Fit ``make_predictor(name, **fixed, **point, **extra)`` on ``train`` for every point of
+    the grid (the Cartesian product of ``grid``'s value lists) and keep the lowest one-step RMSE
+    on ``validation``. A grid point whose fit fails numerically scores +inf.
+
+    Parameters
+    ----------
+    name : str
+        A preset of :func:`~anchortools.make_predictor`.
+    grid : dict
+        Parameter name -> candidate values.
+    equilibria : Equilibria or None
+        D2, for presets with an equilibrium anchor.
+    train, validation : Trajectories
+        Fit and validation trajectories (both splits of the training data).
+    fixed : dict, optional
+        Parameters held fixed; reported with the grid point.
+    extra : dict, optional
+        Settings that are not hyper-parameters (e.g. ``anchor__memory``): passed on, not reported.
+    """
     fixed = dict(fixed or {})
+    extra = dict(extra or {})
     if not grid:
         raise ValueError("select_hyperparameters: the grid is empty")
     keys = list(grid)
     table = []
     for values in itertools.product(*(grid[k] for k in keys)):
         params = {**fixed, **dict(zip(keys, values))}
-        predictor = make_predictor(name, **params)
+        predictor = make_predictor(name, **params, **extra)
         try:
-            predictor.fit(equilibria=equilibria, trajectories=train)
+            predictor.fit(train, equilibria)
             score = one_step_rmse(predictor, validation)
         except (np.linalg.LinAlgError, FloatingPointError):
             score = float("inf")

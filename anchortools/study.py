@@ -16,8 +16,9 @@ import numpy as np
 
 from .certificate import check_rollout_bound
 from .samples import Equilibria, Trajectories
+from .anchors import NeuralPrior
 from .metrics import score_rollouts
-from .predictors import PREDICTORS, TABLE1_PREDICTORS, make_predictor
+from .predictors import PRESETS, TABLE1_PREDICTORS, make_predictor
 from .rollouts import rollout_trajectories
 from .selection import select_hyperparameters
 
@@ -26,13 +27,13 @@ __all__ = ["StudyConfig", "StudyResult", "run_study", "format_table"]
 
 def _default_grids() -> dict:
     return {
-        "equilibrium_prior": {"lambda_p": [1e-3, 1e-1]},
+        "equilibrium_prior": {"anchor__alpha": [1e-3, 1e-1]},
         "neural_prior": {},
         # the paper's clip_r = 2 is a candidate, not a given: whether saturating the residual at 2
         # normalised units helps depends on the plant's scales, so validation decides
-        "residual": {"lambda_r": [0.1, 1.0, 10.0], "clip_r": [2.0, None]},
-        "hybrid": {"lambda_r": [0.1, 1.0, 10.0], "clip_r": [2.0, None]},
-        "neural_hybrid": {"lambda_r": [1.0], "clip_r": [2.0, None]},
+        "residual": {"residual__alpha": [0.1, 1.0, 10.0], "residual__clip": [2.0, None]},
+        "hybrid": {"residual__alpha": [0.1, 1.0, 10.0], "residual__clip": [2.0, None]},
+        "neural_hybrid": {"residual__alpha": [1.0], "residual__clip": [2.0, None]},
     }
 
 
@@ -43,9 +44,9 @@ def _default_fixed() -> dict:
     return {
         "equilibrium_prior": {"beta": 0.5, **common},
         "neural_prior": {"beta": 0.5, **common},
-        "residual": {"clip_r": 2.0, **common},
-        "hybrid": {"beta": 0.5, "lambda_p": 1e-3, "clip_r": 2.0, **common},
-        "neural_hybrid": {"beta": 0.5, "clip_r": 2.0, **common},
+        "residual": {"residual__clip": 2.0, **common},
+        "hybrid": {"beta": 0.5, "anchor__alpha": 1e-3, "residual__clip": 2.0, **common},
+        "neural_hybrid": {"beta": 0.5, "residual__clip": 2.0, **common},
     }
 
 
@@ -56,11 +57,15 @@ class StudyConfig:
     Attributes
     ----------
     predictors : tuple of str
-        Which of :data:`anchortools.PREDICTORS` to evaluate.
+        Which of :data:`anchortools.PRESETS` to evaluate.
     grids : dict
-        Per predictor, a dict of hyper-parameter name -> candidate values (may be empty).
+        Per predictor, a dict of hyper-parameter name (nested, e.g. ``residual__alpha``) ->
+        candidate values (may be empty).
     fixed : dict
         Per predictor, hyper-parameters held fixed.
+    memory : str or None
+        Directory where neural anchors keep their fitted weights (``NeuralPrior(memory=)``),
+        so that identical networks are trained once; not a hyper-parameter, not reported.
     validation_fraction : float
         Share of the training trajectories held out for selection.
     seed : int
@@ -75,11 +80,12 @@ class StudyConfig:
     validation_fraction: float = 0.2
     seed: int = 0
     s_len: float = 100.0
+    memory: str | None = None
 
     def __post_init__(self):
-        unknown = set(self.predictors) - set(PREDICTORS)
+        unknown = set(self.predictors) - set(PRESETS)
         if unknown:
-            raise ValueError(f"StudyConfig: unknown predictors {sorted(unknown)}; choose from {list(PREDICTORS)}")
+            raise ValueError(f"StudyConfig: unknown predictors {sorted(unknown)}; choose from {list(PRESETS)}")
         if not 0 < self.validation_fraction < 1:
             raise ValueError(f"StudyConfig: validation_fraction must be in (0, 1), got {self.validation_fraction}")
 
@@ -100,6 +106,11 @@ class StudyResult:
     predictors: dict
     predictions: dict
     summary: dict
+
+
+def _memory(name: str, directory: str | None) -> dict:
+    """``anchor__memory`` for a preset with a neural anchor, when a directory is given."""
+    return {"anchor__memory": directory} if directory is not None and PRESETS[name][0] is NeuralPrior else {}
 
 
 def run_study(
@@ -134,16 +145,17 @@ def run_study(
         t0 = time.perf_counter()
         fixed = dict(config.fixed.get(name, {}))
         grid = dict(config.grids.get(name, {}))
+        memory = _memory(name, config.memory)
         if int(np.prod([len(v) for v in grid.values()])) > 1:
             selection = select_hyperparameters(
-                name, grid, equilibria=equilibria, train=fit_part, validation=val_part, fixed=fixed
+                name, grid, equilibria=equilibria, train=fit_part, validation=val_part, fixed=fixed, extra=memory
             )
             params, sel = selection.best_params, selection.to_dict()
         else:  # nothing to choose: no selection fits
             params = {**fixed, **{k: v[0] for k, v in grid.items()}}
             sel = {"best_params": params, "table": []}
         t1 = time.perf_counter()
-        predictor = make_predictor(name, **params).fit(equilibria=equilibria, trajectories=train)
+        predictor = make_predictor(name, **params, **memory).fit(train, equilibria)
         t2 = time.perf_counter()
         pred = rollout_trajectories(predictor, test)
         t3 = time.perf_counter()

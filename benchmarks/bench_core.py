@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from anchortools import components, make_predictor
+from anchortools import make_predictor
 from anchortools.rollouts import rollout_trajectories
 from anchortools.synthetic import make_synthetic_dataset
 
@@ -47,8 +47,7 @@ def main(argv=None):
         predictor = make_predictor(name)
 
         def fit():
-            components._MLP_CACHE.clear()  # time real training, not the per-process cache
-            predictor.fit(equilibria=eq, trajectories=train)
+            predictor.fit(train, eq)
 
         t_fit = best_time(fit, repeat)
         t_roll = best_time(lambda: rollout_trajectories(predictor, test), args.repeat)

@@ -5,7 +5,7 @@
 * :class:`TrackingMPC` -- output-tracking MPC on that model.
 """
 
-from .casadi_export import lift_expression, rollout_function, to_casadi
+from .casadi_export import rollout_function, to_casadi
 from .mpc import MPCConfig, TrackingMPC
 
-__all__ = ["MPCConfig", "TrackingMPC", "lift_expression", "rollout_function", "to_casadi"]
+__all__ = ["MPCConfig", "TrackingMPC", "rollout_function", "to_casadi"]

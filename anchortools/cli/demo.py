@@ -11,7 +11,7 @@ from __future__ import annotations
 PRESETS = {
     "quick": {
         "data": {"n_equilibria": 1000, "n_train": 30, "n_test": 20, "n_steps": 200},
-        "mlp": {"hidden_layer_sizes": (64, 128), "max_iter": 100},
+        "mlp": {"anchor__hidden_layer_sizes": (64, 128), "anchor__max_iter": 100},
     },
     "paper": {
         "data": {"n_equilibria": 4520, "n_train": 30, "n_test": 20, "n_steps": 200},
@@ -39,6 +39,7 @@ def run(args) -> int:
     import time
     from pathlib import Path
 
+    from ..persistence import save_predictor
     from ..study import StudyConfig, format_table, run_study
     from ..synthetic import make_synthetic_dataset
 
@@ -71,7 +72,7 @@ def run(args) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         for name, predictor in result.predictors.items():
-            predictor.save(out / f"{name}.npz")
+            save_predictor(predictor, out / f"{name}.npz")
         (out / "results.json").write_text(json.dumps(result.summary, indent=2, default=float))
         print(f"wrote {out / 'results.json'} and {len(result.predictors)} predictor files")
     return 0

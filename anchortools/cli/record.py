@@ -102,9 +102,9 @@ def _select(test, traj):
 
 
 def _predictor_params(files, predictors) -> dict:
-    from ..persistence import _jsonable_params
+    from ..persistence import describe_predictor
 
-    return {name: {"kind": pred.name, "file": str(f), **_jsonable_params(pred)}
+    return {name: {"file": str(f), **describe_predictor(pred)}
             for f, (name, pred) in zip(files, predictors.items())}
 
 

@@ -58,7 +58,7 @@ PAPER = {
 
 #: Fixed HYBRID settings of the sweeps (Sec. III-B): beta 0.5, linear features, lambda_P 1e-3,
 #: lambda_R 1, clip_r 2; plus the artifact's normalised state/input saturation at 8.
-SWEEP_PARAMS = {"beta": 0.5, "lambda_p": 1e-3, "lambda_r": 1.0, "clip_r": 2.0, "clip_x": 8.0, "clip_u": 8.0}
+SWEEP_PARAMS = {"beta": 0.5, "anchor__alpha": 1e-3, "residual__alpha": 1.0, "residual__clip": 2.0, "clip_x": 8.0, "clip_u": 8.0}
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ class ContinuumConfig:
     data_preset : str
         Generation preset of :func:`anchortools.generate_dataset` used when no data are given.
     mlp : dict
-        Overrides of the neural anchors' MLP (size, epochs).
+        Overrides of the neural anchors' MLP (``anchor__hidden_layer_sizes``, ``anchor__max_iter``).
     d2_fractions, d2_seeds : D2-fraction sweep (fraction of D2 kept, seeds per fraction).
     betas, beta_seeds : beta sweep.
     n_train_values, n_train_seeds : data-efficiency sweep over training trajectories.
@@ -107,7 +107,7 @@ class ContinuumConfig:
 
 PRESETS = {
     "quick": ContinuumConfig(
-        "quick", mlp={"hidden_layer_sizes": (64, 128), "max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2,
+        "quick", mlp={"anchor__hidden_layer_sizes": (64, 128), "anchor__max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2,
         baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}},
     ),
     "paper": ContinuumConfig("paper"),
@@ -196,7 +196,7 @@ def in_distribution_scores(ds, hyperparameters: dict, study: StudyConfig) -> dic
     out = {}
     for name in ("equilibrium_prior", "residual", "hybrid"):
         if name in hyperparameters:
-            p = make_predictor(name, **hyperparameters[name]["best_params"]).fit(equilibria=ds.equilibria, trajectories=fit)
+            p = make_predictor(name, **hyperparameters[name]["best_params"]).fit(fit, ds.equilibria)
             out[name] = _score(p, val)
     return out
 
@@ -232,7 +232,7 @@ def sweep_n_train(ds, config, progress) -> dict:
             order = np.random.default_rng(seed).permutation(ds.train.n_traj)[:n]
             fit = ds.train.subset(order)
             for name in ("residual", "hybrid"):
-                params = {k: v for k, v in SWEEP_PARAMS.items() if name == "hybrid" or k in ("lambda_r", "clip_r", "clip_x", "clip_u")}
+                params = {k: v for k, v in SWEEP_PARAMS.items() if name == "hybrid" or k in ("residual__alpha", "residual__clip", "clip_x", "clip_u")}
                 p = make_predictor(name, **params).fit(equilibria=ds.equilibria, trajectories=fit)
                 rows.append({"predictor": name, "n_train": n, "n_transitions": n * (fit.n_steps - 1), "seed": seed,
                              **_score(p, ds.test)})
@@ -245,7 +245,7 @@ def sweep_lift(ds, config, progress) -> dict:
     rows = []
     for lift in ("identity",) + tuple(config.lifts):
         t0 = time.perf_counter()
-        p = make_predictor("hybrid", **{**SWEEP_PARAMS, "lift_z": lift}).fit(equilibria=ds.equilibria, trajectories=ds.train)
+        p = make_predictor("hybrid", **{**SWEEP_PARAMS, "residual__lift": lift}).fit(equilibria=ds.equilibria, trajectories=ds.train)
         rows.append({"lift_z": lift, "n_features": int(p.residual_.lift_.n_output_features_),
                      "fit_s": time.perf_counter() - t0, **_score(p, ds.test)})
         progress()
@@ -382,7 +382,7 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     main = stages.get("main")
     if main is None or not stages.arrays_path("main").is_file():
         _log("Table I: selecting hyper-parameters on validation data and fitting the five predictors")
-        study = StudyConfig(seed=config.seed)
+        study = StudyConfig(seed=config.seed, memory=str(out / ".stages" / "mlp"))
         for name in ("neural_prior", "neural_hybrid"):
             study.fixed[name].update(config.mlp)
         t0 = time.perf_counter()

@@ -18,7 +18,7 @@ from export import MPCConfig, TrackingMPC
 def main(quick: bool = False) -> float:
     arm = SyntheticArm()
     equilibria, train, _ = make_synthetic_dataset(n_equilibria=400, n_train=12, n_test=1, n_steps=100)
-    hybrid = at.make_predictor("hybrid", beta=0.5, lambda_r=1.0).fit(equilibria=equilibria, trajectories=train)
+    hybrid = at.make_predictor("hybrid", beta=0.5, residual__alpha=1.0).fit(train, equilibria)
 
     # a reachable target: the tip at rest under a command inside the box
     u_star = np.array([0.012, -0.004, 0.0])

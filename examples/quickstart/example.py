@@ -9,7 +9,6 @@
 import numpy as np
 
 import anchortools as at
-from anchortools.metrics import score_rollouts
 from anchortools.synthetic import make_synthetic_dataset
 
 
@@ -18,16 +17,16 @@ def main(quick: bool = False) -> dict:
     equilibria, train, test = make_synthetic_dataset(n_equilibria=400, n_train=12, n_test=6, n_steps=n_steps)
 
     # %% fit the anchor on D2 and the residual on D1; roll out on the OOD test inputs
-    hybrid = at.make_predictor("hybrid", beta=0.5, lambda_r=1.0, clip_x=8.0, clip_u=8.0)
-    hybrid.fit(equilibria=equilibria, trajectories=train)
+    hybrid = at.make_predictor("hybrid", beta=0.5, residual__alpha=1.0, clip_x=8.0, clip_u=8.0)
+    hybrid.fit(train, equilibria)
     x_pred = hybrid.rollout(test.x[:, 0], test.u[:, :-1])  # (6, T, 144), physical units
-    scores = score_rollouts(test.x, x_pred, test.layout, hybrid.x_scaler_.std_)
+    scores = hybrid.score(test)  # Table I metrics of the same rollouts
     print({k: round(v, 3) for k, v in scores.items()})
 
     # %% the Prop. 1 certificate; enforce_stability=True makes condition (11) hold by construction
     print("plain:", hybrid.certificate().to_dict())
     stable = at.make_predictor("hybrid", beta=0.5, enforce_stability=True, clip_x=8.0, clip_u=8.0)
-    certificate = stable.fit(equilibria=equilibria, trajectories=train).certificate()
+    certificate = stable.fit(train, equilibria).certificate()
     print("enforced:", certificate.to_dict())
 
     # %% save and load (a pickle-free .npz)
@@ -35,7 +34,7 @@ def main(quick: bool = False) -> dict:
     from pathlib import Path
 
     with tempfile.TemporaryDirectory() as tmp:
-        hybrid.save(Path(tmp) / "hybrid.npz")
+        at.save_predictor(hybrid, Path(tmp) / "hybrid.npz")
         again = at.load_predictor(Path(tmp) / "hybrid.npz")
         assert np.array_equal(again.rollout(test.x[:, 0], test.u[:, :-1]), x_pred)
 

@@ -8,7 +8,13 @@ import pytest
 from anchortools import Equilibria, Trajectories, make_predictor
 from anchortools.certificate import check_rollout_bound
 
-EXACT = {"lambda_p": 1e-10, "lambda_r": 1e-10}
+def _normalised_rollout(p, xs0, us):
+    """A rollout in the predictor's normalised coordinates (those of the certificate)."""
+    x = p.rollout(p.x_scaler_.inverse_transform(xs0), p.u_scaler_.inverse_transform(us))
+    return p.x_scaler_.transform(x)
+
+
+EXACT = {"anchor__alpha": 1e-10, "residual__alpha": 1e-10}
 
 
 def _data(A, B, seed=0):
@@ -45,8 +51,8 @@ def test_condition_holds_and_rollouts_contract():
     assert cert.condition_holds and cert.contraction_factor < 1
     # contraction, checked numerically: two rollouts under the same input approach each other
     u = rng.uniform(-1, 1, size=(1, 60, 2))
-    xa = p.rollout_normalized(rng.normal(size=(1, 4)) * 3, p._norm_u(u[0])[None])
-    xb = p.rollout_normalized(rng.normal(size=(1, 4)), p._norm_u(u[0])[None])
+    xa = _normalised_rollout(p, rng.normal(size=(1, 4)) * 3, p._norm_u(u[0])[None])
+    xb = _normalised_rollout(p, rng.normal(size=(1, 4)), p._norm_u(u[0])[None])
     d = np.linalg.norm(xa - xb, axis=2)[0]
     k = np.arange(d.size)
     assert np.all(d <= cert.contraction_factor**k * d[0] * (1 + 1e-9) + 1e-12)
@@ -69,25 +75,25 @@ def test_enforce_stability_guarantees_condition_11(linear_data):
     assert cert.lipschitz == pytest.approx(0.9 * 0.5 / 0.5, rel=1e-9)  # clipped to the target exactly
     assert p.shrink_factor_ < 1
     # with a nonlinear lift the whole residual is scaled below the (bound) target
-    q = make_predictor("hybrid", beta=0.5, lift_z="quadratic", enforce_stability=True, clip_x=4.0)
+    q = make_predictor("hybrid", beta=0.5, residual__lift="quadratic", enforce_stability=True, clip_x=4.0)
     cert_q = q.fit(equilibria=equilibria, trajectories=train).certificate()
     assert not cert_q.lipschitz_exact and cert_q.condition_holds
 
 
 def test_bound_9_holds_on_rollouts_with_clipped_states(linear_data):
     equilibria, train = linear_data
-    p = make_predictor("hybrid", beta=0.5, clip_x=3.0, clip_r=1.0).fit(equilibria=equilibria, trajectories=train)
+    p = make_predictor("hybrid", beta=0.5, clip_x=3.0, residual__clip=1.0).fit(equilibria=equilibria, trajectories=train)
     cert = p.certificate()
     assert cert.state_set == "clip" and np.isfinite(cert.bound)
     assert cert.bound == pytest.approx(cert.M_P + cert.M_R / 0.5)
     rng = np.random.default_rng(2)
     lo, hi = cert.input_box
     us = rng.uniform(lo, hi, size=(20, 300, 2))
-    xs = p.rollout_normalized(rng.uniform(-3, 3, size=(20, 6)), us)
+    xs = _normalised_rollout(p, rng.uniform(-3, 3, size=(20, 6)), us)
     assert check_rollout_bound(cert, xs)["holds"]
     # M_P is the exact maximum of ||P|| over the input box: attained at a vertex
     vertices = np.array(list(itertools.product(*zip(lo, hi))))
-    assert cert.M_P_exact and cert.M_P == pytest.approx(np.linalg.norm(p.prior_.predict(vertices), axis=1).max())
+    assert cert.M_P_exact and cert.M_P == pytest.approx(np.linalg.norm(p.anchor_.predict(vertices), axis=1).max())
     # and M_R bounds ||R|| on random points of the state box x input box
     zlo, zhi = p._z_box()
     z = rng.uniform(zlo, zhi, size=(5000, 8))
@@ -96,7 +102,7 @@ def test_bound_9_holds_on_rollouts_with_clipped_states(linear_data):
 
 def test_nonlinear_lipschitz_bound_dominates_sampled_slopes(linear_data):
     equilibria, train = linear_data
-    p = make_predictor("hybrid", lift_z="quadratic", clip_x=3.0).fit(equilibria=equilibria, trajectories=train)
+    p = make_predictor("hybrid", residual__lift="quadratic", clip_x=3.0).fit(equilibria=equilibria, trajectories=train)
     cert = p.certificate()
     zlo, zhi = p._z_box()
     rng = np.random.default_rng(3)
@@ -111,11 +117,11 @@ def test_nonlinear_lipschitz_bound_dominates_sampled_slopes(linear_data):
 
 def test_neural_prior_bound_encloses_samples(linear_data):
     equilibria, train = linear_data
-    p = make_predictor("neural_prior", hidden_layer_sizes=(16, 16), max_iter=50).fit(equilibria=equilibria, trajectories=train)
+    p = make_predictor("neural_prior", anchor__hidden_layer_sizes=(16, 16), anchor__max_iter=50).fit(equilibria=equilibria, trajectories=train)
     cert = p.certificate()
     lo, hi = cert.input_box
     u = np.random.default_rng(4).uniform(lo, hi, size=(5000, 2))
-    assert np.linalg.norm(p.prior_.predict(u), axis=1).max() <= cert.M_P
+    assert np.linalg.norm(p.anchor_.predict(u), axis=1).max() <= cert.M_P
     assert cert.lipschitz == 0 and cert.contraction_factor == pytest.approx(0.5)
 
 

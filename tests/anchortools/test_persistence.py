@@ -6,20 +6,24 @@ import pickle
 import numpy as np
 import pytest
 
-from anchortools import PREDICTORS, FileFormatError, load_predictor, make_predictor
+from anchortools import PRESETS, FileFormatError, load_predictor, make_predictor, save_predictor
 from anchortools.features import HermiteLift, IdentityLift
+from anchortools.persistence import describe_predictor
 
 
-@pytest.mark.parametrize("name", list(PREDICTORS))
+@pytest.mark.parametrize("name", list(PRESETS))
 def test_round_trip_is_bit_identical(name, linear_plant, linear_data, tmp_path):
     equilibria, train = linear_data
-    extra = {"hidden_layer_sizes": (8, 8), "max_iter": 20} if name.startswith("neural") else {}
+    extra = {"anchor__hidden_layer_sizes": (8, 8), "anchor__max_iter": 20} if name.startswith("neural") else {}
     if name.startswith("physics"):
-        extra = {"prior_step": linear_plant.one_step_function(0.8 * linear_plant.A)}
-    p = make_predictor(name, clip_x=6.0, **extra).fit(equilibria=equilibria, trajectories=train)
-    p.save(tmp_path / "m.npz")
+        extra = {"anchor__function": linear_plant.one_step_function(0.8 * linear_plant.A)}
+    p = make_predictor(name, clip_x=6.0, **extra).fit(train, equilibria)
+    save_predictor(p, tmp_path / "m.npz")
     q = load_predictor(tmp_path / "m.npz")
-    assert type(q) is type(p) and q.get_params()["clip_x"] == 6.0
+    assert q.get_params()["clip_x"] == 6.0 and q.dt_ == train.dt and q.layout_ == train.layout
+    assert describe_predictor(q) == describe_predictor(p) and describe_predictor(q)["preset"] == name
+    assert np.array_equal(q.state_std_, p.state_std_)
+    assert list(tmp_path.iterdir()) == [tmp_path / "m.npz"]  # no temporary file left behind
     x0, u = train.x[:, 0], train.u[:, :30]
     assert np.array_equal(q.rollout(x0, u), p.rollout(x0, u))
     if not name.startswith("physics"):
@@ -31,12 +35,12 @@ def test_a_stored_prior_must_be_a_pure_sx_graph(linear_plant, linear_data, tmp_p
 
     _, train = linear_data
     path = tmp_path / "phys.npz"
-    make_predictor("physics_hybrid", prior_step=linear_plant.one_step_function()).fit(trajectories=train).save(path)
+    save_predictor(make_predictor("physics_hybrid", anchor__function=linear_plant.one_step_function()).fit(train), path)
     x, u = ca.MX.sym("x", 6), ca.MX.sym("u", 2)
     mx = ca.Function("mx", [x, u], [x])  # an MX graph may call external code: refused
     blob = np.frombuffer(mx.serialize().encode(), dtype=np.uint8)
-    _rewrite(path, tmp_path / "mx.npz", lambda h: h["arrays"].update({"prior/function": [blob.size]}),
-             replace={"prior/function": blob})
+    _rewrite(path, tmp_path / "mx.npz", lambda h: h["arrays"].update({"anchor/function": [blob.size]}),
+             replace={"anchor/function": blob})
     with pytest.raises(FileFormatError, match="only SXFunction"):
         load_predictor(tmp_path / "mx.npz")
 
@@ -44,8 +48,8 @@ def test_a_stored_prior_must_be_a_pure_sx_graph(linear_plant, linear_data, tmp_p
 def test_round_trip_with_composite_lift(linear_data, tmp_path):
     equilibria, train = linear_data
     lift = HermiteLift(2, columns=[0, 1, 2]) + IdentityLift()
-    p = make_predictor("hybrid", lift_z=lift).fit(equilibria=equilibria, trajectories=train)
-    p.save(tmp_path / "h.npz")
+    p = make_predictor("hybrid", residual__lift=lift).fit(train, equilibria)
+    save_predictor(p, tmp_path / "h.npz")
     q = load_predictor(tmp_path / "h.npz")
     assert np.array_equal(q.step(train.x[:, 0], train.u[:, 0]), p.step(train.x[:, 0], train.u[:, 0]))
 
@@ -54,7 +58,7 @@ def test_round_trip_with_composite_lift(linear_data, tmp_path):
 def saved(linear_data, tmp_path):
     equilibria, train = linear_data
     path = tmp_path / "good.npz"
-    make_predictor("hybrid").fit(equilibria=equilibria, trajectories=train).save(path)
+    save_predictor(make_predictor("hybrid").fit(train, equilibria), path)
     return path
 
 
@@ -89,14 +93,34 @@ def test_corrupt_truncated_foreign_and_unsafe_files(saved, tmp_path):
     cases["version.npz"] = "version 99"
     _rewrite(saved, tmp_path / "format.npz", lambda h: h.update(format="something.else"))
     cases["format.npz"] = "foreign file"
-    _rewrite(saved, tmp_path / "kind.npz", lambda h: h.update(kind="transformer"))
-    cases["kind.npz"] = "unknown predictor kind"
+    _rewrite(saved, tmp_path / "kind.npz", lambda h: h["anchor"].update(type="Transformer"))
+    cases["kind.npz"] = "unknown anchor"
+    _rewrite(saved, tmp_path / "swap.npz", lambda h: h.update(anchor=h["residual"]))
+    cases["swap.npz"] = "a Residual cannot be the anchor"
     _rewrite(saved, tmp_path / "missing.npz", drop="residual/coef")
-    cases["missing.npz"] = "'residual/coef' is missing"
-    _rewrite(saved, tmp_path / "shape.npz", replace={"prior/coef": np.zeros((5, 5))})
+    cases["missing.npz"] = "array list does not match"
+    _rewrite(saved, tmp_path / "unlisted.npz", lambda h: h["arrays"].pop("residual/coef"))
+    cases["unlisted.npz"] = "array list does not match"
+    _rewrite(saved, tmp_path / "shape.npz", replace={"anchor/coef": np.zeros((5, 5))})
     cases["shape.npz"] = "wrong shape"
+    # consistent header, but an output width that no longer fits the state: refused, not broadcast
+    _rewrite(saved, tmp_path / "width.npz", lambda h: h["arrays"].update({"residual/coef": [8, 1], "residual/intercept": [1]}),
+             replace={"residual/coef": np.zeros((8, 1)), "residual/intercept": np.zeros(1)})
+    cases["width.npz"] = "do not fit lift"
+    _rewrite(saved, tmp_path / "std.npz", replace={"x_scaler/std": -np.ones(6)})
+    cases["std.npz"] = "non-negative deviations"
+    _rewrite(saved, tmp_path / "nan.npz", replace={"anchor/coef": np.full((2, 6), np.nan)})
+    cases["nan.npz"] = "not a finite numeric array"
     _rewrite(saved, tmp_path / "param.npz", lambda h: h["params"].update(beta=7.0))
     cases["param.npz"] = "beta"
+    _rewrite(saved, tmp_path / "params.npz", lambda h: h.update(params=[1, 2]))
+    cases["params.npz"] = "params must be a JSON object"
+    _rewrite(saved, tmp_path / "arrays.npz", lambda h: h.update(arrays=3))
+    cases["arrays.npz"] = "array list does not match"
+    _rewrite(saved, tmp_path / "lift.npz", lambda h: h["residual"]["params"].update(lift={"name": "cubic"}))
+    cases["lift.npz"] = "unknown lift"
+    _rewrite(saved, tmp_path / "layout.npz", lambda h: h["layout"].update(n_x=12))
+    cases["layout.npz"] = "layout"
     for name, match in cases.items():
         with pytest.raises(FileFormatError, match=match):
             load_predictor(tmp_path / name)

@@ -12,7 +12,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from anchortools import StateLayout, Trajectories, make_predictor
+from anchortools import StateLayout, Trajectories, make_predictor, save_predictor
 from anchortools.cli import main
 from anchortools.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, write_equilibria_file, write_trajectories_file
 from anchortools.recording import (
@@ -380,7 +380,7 @@ def tiny_dataset(tmp_path_factory):
     models = []
     for name in ("hybrid", "residual"):
         path = root / f"{name}.npz"
-        make_predictor(name).fit(equilibria=equilibria, trajectories=train).save(path)
+        save_predictor(make_predictor(name).fit(train, equilibria), path)
         models.append(path)
     return data, models, test, attrs
 
@@ -424,7 +424,7 @@ def test_cli_records_a_flat_state_data_set(linear_data, tmp_path):
     write_trajectories_file(data / FILE_TRAIN, train.x[:6], train.u[:6], train.dt, attrs)
     write_trajectories_file(data / FILE_TEST, train.x[6:], train.u[6:], train.dt, attrs)
     model = tmp_path / "hybrid.npz"
-    make_predictor("hybrid").fit(equilibria=equilibria, trajectories=train.subset(slice(0, 6))).save(model)
+    save_predictor(make_predictor("hybrid").fit(train.subset(slice(0, 6)), equilibria), model)
     proc = subprocess.run([sys.executable, "-m", "anchortools", "record", "--data", str(data), "--model", str(model),
                            "--out", str(tmp_path / "rrd")], capture_output=True, text=True, timeout=120, env=rerun_env())
     assert proc.returncode == 0, proc.stderr
@@ -450,7 +450,7 @@ def test_cli_errors_name_the_problem(tiny_dataset, linear_data, tmp_path, capsys
     assert rc == 2 and "model file(s) not found" in err and "missing.npz" in err
 
     other = tmp_path / "other.npz"
-    make_predictor("residual").fit(trajectories=linear_data[1]).save(other)
+    save_predictor(make_predictor("residual").fit(linear_data[1]), other)
     rc, err = _run_cli(capsys, "--data", data, "--model", other, "--out", out)
     assert rc == 2 and "fitted for n_x=6, n_u=2" in err and "n_x=144, n_u=3" in err
 

@@ -7,7 +7,7 @@ from anchortools.selection import one_step_rmse, select_hyperparameters
 
 def test_one_step_rmse_is_zero_for_an_exact_model(linear_data):
     equilibria, train = linear_data
-    p = make_predictor("hybrid", lambda_p=1e-10, lambda_r=1e-10).fit(equilibria=equilibria, trajectories=train)
+    p = make_predictor("hybrid", anchor__alpha=1e-10, residual__alpha=1e-10).fit(equilibria=equilibria, trajectories=train)
     assert one_step_rmse(p, train) < 1e-9
 
 
@@ -15,12 +15,12 @@ def test_selection_prefers_the_unbiased_penalty_and_ignores_test_data(linear_dat
     equilibria, train = linear_data
     fit, val = train.split([0.75, 0.25], seed=0)
     result = select_hyperparameters(
-        "hybrid", {"lambda_r": [1e-8, 1e3]}, equilibria=equilibria, train=fit, validation=val, fixed={"beta": 0.5}
+        "hybrid", {"residual__alpha": [1e-8, 1e3]}, equilibria=equilibria, train=fit, validation=val, fixed={"beta": 0.5}
     )
-    assert result.best_params == {"beta": 0.5, "lambda_r": 1e-8}
-    assert [row[0]["lambda_r"] for row in result.table] == [1e-8, 1e3]
+    assert result.best_params == {"beta": 0.5, "residual__alpha": 1e-8}
+    assert [row[0]["residual__alpha"] for row in result.table] == [1e-8, 1e3]
     assert result.table[0][1] < result.table[1][1]
-    assert result.to_dict()["best_params"]["lambda_r"] == 1e-8
+    assert result.to_dict()["best_params"]["residual__alpha"] == 1e-8
 
 
 def test_selection_summary_is_json_even_with_a_physics_prior(linear_plant, linear_data):
@@ -29,10 +29,10 @@ def test_selection_summary_is_json_even_with_a_physics_prior(linear_plant, linea
     _, train = linear_data
     fit, val = train.split([0.75, 0.25], seed=0)
     result = select_hyperparameters(
-        "physics_hybrid", {"lambda_r": [1e-6, 1.0]}, equilibria=None, train=fit, validation=val,
-        fixed={"prior_step": linear_plant.one_step_function()},
+        "physics_hybrid", {"residual__alpha": [1e-6, 1.0]}, equilibria=None, train=fit, validation=val,
+        fixed={"anchor__function": linear_plant.one_step_function()},
     )
-    assert "Function" in json.loads(json.dumps(result.to_dict()))["best_params"]["prior_step"]
+    assert "Function" in json.loads(json.dumps(result.to_dict()))["best_params"]["anchor__function"]
 
 
 def test_selection_errors(linear_data):

@@ -12,10 +12,10 @@ def test_study_selects_on_validation_only_and_scores_everything(monkeypatch):
 
     real = study.select_hyperparameters
 
-    def spy(name, grid, *, equilibria, train, validation, fixed):
+    def spy(name, grid, *, equilibria, train, validation, fixed, extra):
         seen.append((train.x.shape[0], validation.x.shape[0]))
         assert not any(np.array_equal(v, t) for v in validation.x for t in test.x)
-        return real(name, grid, equilibria=equilibria, train=train, validation=validation, fixed=fixed)
+        return real(name, grid, equilibria=equilibria, train=train, validation=validation, fixed=fixed, extra=extra)
 
     monkeypatch.setattr(study, "select_hyperparameters", spy)
     config = StudyConfig(predictors=("equilibrium_prior", "residual", "hybrid"))

@@ -4,16 +4,16 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from anchortools import PREDICTORS, HermiteLift, IdentityLift, make_predictor
+from anchortools import PRESETS, HermiteLift, IdentityLift, make_predictor
 from export import MPCConfig, TrackingMPC, rollout_function, to_casadi
 
 CASES = [
     ("equilibrium_prior", {"clip_x": 2.0, "clip_u": 1.0}),
-    ("neural_prior", {"hidden_layer_sizes": (8, 8), "max_iter": 20}),
-    ("residual", {"clip_r": 0.05}),
-    ("hybrid", {"clip_x": 2.0, "clip_u": 1.0, "clip_r": 0.05}),
-    ("hybrid", {"lift_z": HermiteLift(2, columns=[0, 1, 2, 6]) + IdentityLift(), "lift_u": "quadratic"}),
-    ("neural_hybrid", {"hidden_layer_sizes": (8,), "max_iter": 20, "lift_z": "quadratic"}),
+    ("neural_prior", {"anchor__hidden_layer_sizes": (8, 8), "anchor__max_iter": 20}),
+    ("residual", {"residual__clip": 0.05}),
+    ("hybrid", {"clip_x": 2.0, "clip_u": 1.0, "residual__clip": 0.05}),
+    ("hybrid", {"residual__lift": HermiteLift(2, columns=[0, 1, 2, 6]) + IdentityLift(), "anchor__lift": "quadratic"}),
+    ("neural_hybrid", {"anchor__hidden_layer_sizes": (8,), "anchor__max_iter": 20, "residual__lift": "quadratic"}),
     ("physics_hybrid", {}),
     ("physics_prior", {}),
 ]
@@ -25,13 +25,13 @@ def fitted(linear_plant, linear_data):
     out = []
     for name, params in CASES:
         if name.startswith("physics"):
-            params = {**params, "prior_step": linear_plant.one_step_function(0.8 * linear_plant.A)}
+            params = {**params, "anchor__function": linear_plant.one_step_function(0.8 * linear_plant.A)}
         out.append(make_predictor(name, **params).fit(equilibria=equilibria, trajectories=train))
     return out
 
 
 def test_every_predictor_kind_is_covered():
-    assert {name for name, _ in CASES} == set(PREDICTORS)
+    assert {name for name, _ in CASES} == set(PRESETS)
 
 
 @pytest.mark.parametrize("i", range(len(CASES)), ids=[f"{n}-{k}" for k, (n, _) in enumerate(CASES)])
@@ -60,7 +60,7 @@ def test_rollout_function_and_save_load(fitted, linear_data, tmp_path, i):
 
 def test_mpc_tracks_a_reachable_output_on_the_true_plant(linear_plant, linear_data):
     equilibria, train = linear_data
-    p = make_predictor("hybrid", lambda_p=1e-10, lambda_r=1e-10).fit(equilibria=equilibria, trajectories=train)
+    p = make_predictor("hybrid", anchor__alpha=1e-10, residual__alpha=1e-10).fit(equilibria=equilibria, trajectories=train)
     u_star = np.array([0.3, -0.2])
     y_ref = (linear_plant.M @ u_star)[:2]  # outputs 0 and 1 of the steady state under u*
     mpc = TrackingMPC(p, outputs=[0, 1], u_min=-1.0, u_max=1.0, config=MPCConfig(horizon=10, r=0.0, s=1e-6))
