@@ -8,54 +8,63 @@ The core objects, in the order data flows through them::
     predictor.fit(trajectories, equilibria).rollout(x0, u), predictor.score(test)
     anchortools.metrics, predictor.certificate()
     save_predictor(predictor, path) / load_predictor(path)
+
+The names below are imported on first use (PEP 562), so that ``import anchortools`` -- and the
+command line, which lives in this package -- starts without loading scikit-learn or CasADi.
 """
 
-from . import metrics
-from .anchors import EquilibriumPrior, NeuralPrior, OneStepPrior, prior_from_plant
-from .certificate import Certificate
-from .dataset_files import Dataset, load_dataset
-from .estimator import Predictor
-from .features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift
-from .generation import generate_dataset
-from .layout import StateLayout
-from .normalization import ZScore
-from .persistence import FileFormatError, load_predictor, save_predictor
-from .predictors import PRESETS, TABLE1_PREDICTORS, AnchoredPredictor, make_predictor, preset_name
-from .residual import Residual
-from .ridge import ridge_regression
-from .rollouts import rollout_trajectories
-from .samples import Equilibria, Trajectories
+from __future__ import annotations
+
+import importlib
+
 from .version import __version__
 
-__all__ = [
-    "AnchoredPredictor",
-    "Certificate",
-    "ConcatLift",
-    "Dataset",
-    "Equilibria",
-    "EquilibriumPrior",
-    "FileFormatError",
-    "HermiteLift",
-    "IdentityLift",
-    "NeuralPrior",
-    "OneStepPrior",
-    "PRESETS",
-    "Predictor",
-    "QuadraticLift",
-    "Residual",
-    "StateLayout",
-    "TABLE1_PREDICTORS",
-    "Trajectories",
-    "ZScore",
-    "__version__",
-    "generate_dataset",
-    "load_dataset",
-    "load_predictor",
-    "make_predictor",
-    "metrics",
-    "preset_name",
-    "prior_from_plant",
-    "ridge_regression",
-    "rollout_trajectories",
-    "save_predictor",
-]
+#: Public name -> the module that defines it.
+_EXPORTS = {
+    "AnchoredPredictor": "predictors",
+    "Certificate": "certificate",
+    "ConcatLift": "features",
+    "Dataset": "dataset_files",
+    "Equilibria": "samples",
+    "EquilibriumPrior": "anchors",
+    "FileFormatError": "persistence",
+    "HermiteLift": "features",
+    "IdentityLift": "features",
+    "NeuralPrior": "anchors",
+    "OneStepPrior": "anchors",
+    "PRESETS": "predictors",
+    "Predictor": "estimator",
+    "QuadraticLift": "features",
+    "Residual": "residual",
+    "StateLayout": "layout",
+    "TABLE1_PREDICTORS": "predictors",
+    "Trajectories": "samples",
+    "ZScore": "normalization",
+    "generate_dataset": "generation",
+    "load_dataset": "dataset_files",
+    "load_predictor": "persistence",
+    "make_predictor": "predictors",
+    "preset_name": "predictors",
+    "prior_from_plant": "anchors",
+    "ridge_regression": "ridge",
+    "rollout_trajectories": "rollouts",
+    "save_predictor": "persistence",
+}
+_SUBMODULES = ("baselines", "metrics", "recording", "reports", "selection", "study", "synthetic", "inputs")
+
+__all__ = sorted([*_EXPORTS, "__version__", *_SUBMODULES])
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module 'anchortools' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return __all__

@@ -6,8 +6,9 @@ from dataclasses import dataclass
 from numbers import Integral, Real
 
 import numpy as np
+from sklearn.exceptions import NotFittedError
 
-__all__ = ["InvalidParameterError", "Interval", "Options", "Optional", "InstanceOf", "validate_params", "check_array"]
+__all__ = ["InvalidParameterError", "Interval", "Options", "Optional", "InstanceOf", "validate_params", "check_array", "require_fitted"]
 
 
 class InvalidParameterError(ValueError, TypeError):
@@ -100,3 +101,13 @@ def check_array(name: str, value, shape_tail: tuple, *, ndim: tuple = (1, 2), fi
     if finite and not np.isfinite(arr).all():
         raise ValueError(f"{name}: contains NaN or infinity")
     return arr
+
+
+def require_fitted(estimator, attribute: str) -> None:
+    """Raise scikit-learn's ``NotFittedError`` unless ``attribute`` is set: the check of
+    ``check_is_fitted`` at the cost of one attribute lookup, for methods called every step."""
+    if not hasattr(estimator, attribute):
+        raise NotFittedError(
+            f"This {type(estimator).__name__} instance is not fitted yet. Call 'fit' with appropriate arguments "
+            "before using this estimator."
+        )

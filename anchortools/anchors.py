@@ -27,7 +27,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 from sklearn.utils.validation import check_is_fitted
 
-from ._validation import InstanceOf, Interval, Optional, validate_params
+from ._validation import InstanceOf, Interval, Optional, require_fitted, validate_params
 from .intervals import affine_box, box_norm, box_vertices
 from .ridge import LiftedRidge, check_xy
 
@@ -267,7 +267,7 @@ class NeuralPrior(BaseEstimator):
 
     def predict(self, U) -> np.ndarray:
         """f_theta(u) for U (N, n_u) -> (N, n_x)."""
-        check_is_fitted(self, "coefs_")
+        require_fitted(self, "coefs_")
         a = np.asarray(U, dtype=float)
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             a = a @ W + b
@@ -397,7 +397,7 @@ class OneStepPrior(BaseEstimator):
 
     def predict(self, x, u) -> np.ndarray:
         """F for every row: x (m, n_x), u (m, n_u) -> (m, n_x), physical units."""
-        check_is_fitted(self, "function_")
+        require_fitted(self, "function_")
         m = x.shape[0]
         if m not in self._maps:
             self._maps[m] = self.function_.map(m)

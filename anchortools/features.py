@@ -26,6 +26,8 @@ from numpy.polynomial import hermite as _herm
 from sklearn.base import BaseEstimator, TransformerMixin, clone
 from sklearn.utils.validation import check_is_fitted
 
+from ._validation import require_fitted
+
 __all__ = [
     "Lift",
     "IdentityLift",
@@ -88,7 +90,7 @@ class Lift(TransformerMixin, BaseEstimator):
         self._fit_columns(cols.size)
 
     def transform(self, Z) -> np.ndarray:
-        check_is_fitted(self, "n_features_in_")
+        require_fitted(self, "n_features_in_")
         Z = _check_2d(Z, self.n_features_in_, owner=type(self).__name__)
         return self._transform_selected(Z[:, self.columns_])
 

@@ -220,7 +220,7 @@ class AnchoredPredictor(Predictor):
     def _update(self, xs, us, prior_values=None):
         xbar = self._anchor(xs, us, prior_values)
         if self.residual_ is not None:
-            xbar = xbar + self.residual_.predict(np.hstack([xbar, us]))
+            xbar = xbar + self.residual_.predict(np.concatenate([xbar, us], axis=1))
         return self._clip_x(xbar)
 
     # ------------------------------------------------------------------ physical-unit maps

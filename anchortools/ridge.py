@@ -14,7 +14,7 @@ import scipy.linalg
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
-from ._validation import InstanceOf, Interval, Options, validate_params
+from ._validation import InstanceOf, Interval, Options, require_fitted, validate_params
 from .features import Lift, make_lift
 from .intervals import affine_box
 
@@ -140,7 +140,7 @@ class LiftedRidge(BaseEstimator):
         return self
 
     def _linear_predict(self, X):
-        check_is_fitted(self, "coef_")
+        require_fitted(self, "coef_")
         return self.lift_.transform(np.asarray(X, dtype=float)) @ self.coef_ + self.intercept_
 
     def _linear_box(self, lo, hi):

@@ -42,10 +42,18 @@ def rollout_map(step: Callable[[np.ndarray, np.ndarray], np.ndarray], x0, u) -> 
     x = x0.copy()
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for k in range(T):
-            if not alive.any():
+            if alive.all():  # the usual case: no gather, no scatter
+                nxt = step(x, u[:, k])
+                if np.isfinite(nxt).all():
+                    x = nxt
+                    out[:, k + 1] = nxt
+                    continue
+                idx = np.arange(n)
+            elif alive.any():
+                idx = np.flatnonzero(alive)
+                nxt = step(x[idx], u[idx, k])
+            else:
                 break
-            idx = np.flatnonzero(alive)
-            nxt = step(x[idx], u[idx, k])
             ok = np.isfinite(nxt).all(axis=1)
             x[idx[ok]] = nxt[ok]
             out[idx[ok], k + 1] = nxt[ok]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import validate_params
-from ..components import NeuralPrior
+from ..anchors import NeuralPrior
 from ..normalization import DEFAULT_EPS, ZScore
 from ._normalised import NormalisedStatePredictor
 
