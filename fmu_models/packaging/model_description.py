@@ -11,7 +11,7 @@ from xml.sax.saxutils import quoteattr
 
 from .spec import FMUSpec, Variable
 
-__all__ = ["model_description_xml", "build_description_xml", "C_SOURCES"]
+__all__ = ["model_description_xml", "build_description_xml", "value_reference_blocks", "C_SOURCES"]
 
 #: The project's C sources of every FMU, in compile order (plant_casadi.c is generated).
 C_SOURCES = ("fmu_core.c", "plant_casadi.c")
@@ -32,41 +32,64 @@ def _bounds(v: Variable) -> str:
 
 
 def _rows(spec: FMUSpec, kind: str):
-    """(name, vr, causality, variability, initial or None, start or None, bounds, description, derivative_of)."""
-    rows = [("time", 0, "independent", "continuous", None, None, "", "simulation time (s)", None)]
-    vr = 1
-    x_vr = {}
+    """(name, vr, causality, variability, initial or None, start or None, bounds, description, derivative_of).
+
+    The value references are :meth:`FMUSpec.value_references` (Model Exchange appends der(x)); the
+    C core takes its layout from the same rows (:func:`value_reference_blocks`)."""
+    ref = spec.value_references()
+    if len(ref) != 1 + spec.n_x + spec.n_u + spec.n_p + spec.n_y:
+        raise ValueError(f"{spec.plant_name}: variable names are not unique")
+    rows = [("time", ref["time"], "independent", "continuous", None, None, "", "simulation time (s)", None)]
     for v in spec.states:
         init = "exact" if spec.x_start_settable else "calculated"
-        rows.append((v.name, vr, "output", "continuous", init, v.start if spec.x_start_settable else None, "", v.description, None))
-        x_vr[v.name] = vr
-        vr += 1
+        rows.append((v.name, ref[v.name], "output", "continuous", init, v.start if spec.x_start_settable else None, "",
+                     v.description, None))
     for v in spec.inputs:
-        rows.append((v.name, vr, "input", "continuous", None, v.start, _bounds(v), v.description, None))
-        vr += 1
+        rows.append((v.name, ref[v.name], "input", "continuous", None, v.start, _bounds(v), v.description, None))
     for v in spec.params:
-        rows.append((v.name, vr, "parameter", "tunable" if v.tunable else "fixed", "exact", v.start, _bounds(v),
+        rows.append((v.name, ref[v.name], "parameter", "tunable" if v.tunable else "fixed", "exact", v.start, _bounds(v),
                      v.description + (" (> min)" if v.min_open else ""), None))
-        vr += 1
     for v in spec.outputs:
-        rows.append((v.name, vr, "output", "continuous", "calculated", None, "", v.description, None))
-        vr += 1
+        rows.append((v.name, ref[v.name], "output", "continuous", "calculated", None, "", v.description, None))
     if kind == "me":
+        vr = max(ref.values()) + 1
         for v in spec.states:
             rows.append((f"der({v.name})", vr, "local", "continuous", "calculated", None, "",
-                         f"time derivative of {v.name}", x_vr[v.name]))
+                         f"time derivative of {v.name}", ref[v.name]))
             vr += 1
     return rows
+
+
+def value_reference_blocks(spec: FMUSpec, kind: str) -> dict[str, tuple[int, int]]:
+    """Block -> (first value reference, length) for TIME, X, U, P, Y and DER (length 0 for
+    Co-Simulation), from the rows of the model description. The C core stores the variables in
+    one array indexed by value reference, so each block must be contiguous and all of them must
+    cover 0..N_VARS-1 exactly."""
+    rows = _rows(spec, kind)
+    groups = {"TIME": rows[:1]}
+    k = 1
+    for key, n in (("X", spec.n_x), ("U", spec.n_u), ("P", spec.n_p), ("Y", spec.n_y), ("DER", spec.n_x if kind == "me" else 0)):
+        groups[key] = rows[k:k + n]
+        k += n
+    blocks, end = {}, 0
+    for key, rs in groups.items():
+        vrs = [r[1] for r in rs]
+        first = vrs[0] if vrs else end
+        if vrs != list(range(first, first + len(vrs))) or first != end:
+            raise ValueError(f"{spec.plant_name}: the value references of block {key} are not contiguous after {end}: {vrs}")
+        blocks[key] = (first, len(vrs))
+        end = first + len(vrs)
+    return blocks
 
 
 def me_dependencies(spec: FMUSpec) -> dict[int, list[int]]:
     """Model Exchange: value reference of each output and derivative -> the value references of
     the states and inputs it depends on, from the Jacobian sparsity of ``out`` and ``rhs``
     (a state output depends on itself only)."""
-    n_x, n_u, n_p, n_y = spec.n_x, spec.n_u, spec.n_p, spec.n_y
-    vr_x, vr_u = list(range(1, 1 + n_x)), list(range(1 + n_x, 1 + n_x + n_u))
-    vr_y0 = 1 + n_x + n_u + n_p
-    vr_der0 = vr_y0 + n_y
+    n_x, n_u, n_y = spec.n_x, spec.n_u, spec.n_y
+    b = value_reference_blocks(spec, "me")
+    vr_x, vr_u = list(range(b["X"][0], b["X"][0] + n_x)), list(range(b["U"][0], b["U"][0] + n_u))
+    vr_y0, vr_der0 = b["Y"][0], b["DER"][0]
     deps = {vr: [vr] for vr in vr_x}
     if n_y:
         jy = spec.out.sparsity_jac(0, 0)  # y wrt x

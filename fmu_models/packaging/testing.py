@@ -6,6 +6,7 @@ Used by ``tests/fmu_models/test_fmu_*.py`` (session-scoped fixtures call :func:`
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import re
@@ -87,6 +88,36 @@ def open_instance(fmu: Path, log: list | None = None, name: str = "instance", gu
         inst = FMU3Model(**kw)
     inst.instantiate(logMessage=log3)
     return inst
+
+
+class Refusal:
+    """What :func:`refused` saw: the FMI status of the refused call."""
+
+    status: int | None = None
+
+
+@contextlib.contextmanager
+def refused(inst, status: int = 3):
+    """The FMI call in the block must fail with ``status`` (Error). An Error puts the instance in
+    the Error state, so the FMU state saved before the block is set again afterwards (besides a
+    reset the way back from an Error the standard allows) and the instance goes on as before."""
+    from fmpy.fmi1 import FMICallException
+
+    v2 = type(inst).__name__.startswith("FMU2")
+    get, put, free = ((inst.getFMUstate, inst.setFMUstate, inst.freeFMUstate) if v2
+                      else (inst.getFMUState, inst.setFMUState, inst.freeFMUState))
+    saved, seen = get(), Refusal()
+    try:
+        yield seen
+    except FMICallException as e:
+        seen.status = e.status
+    finally:
+        put(saved)
+        free(saved)
+    if seen.status is None:
+        raise AssertionError("the call was not refused")
+    if seen.status != status:
+        raise AssertionError(f"the call was refused with status {seen.status}, expected {status}")
 
 
 def exported_symbols(fmu: Path) -> set[str]:

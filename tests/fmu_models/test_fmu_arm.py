@@ -20,6 +20,7 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from fmu_models.packaging.testing import (  # noqa: E402
+    refused,
     cached_fmu,
     exported_symbols,
     fmi_function_names,
@@ -162,13 +163,13 @@ def test_api_state_refusals_and_failures(arm_fmus, vr, version):
     log = []
     a, b = open_instance(fmu, log, name="a"), open_instance(fmu, name="b")
     try:
-        with pytest.raises(FMICallException):  # tendon pull-in out of range
+        with refused(a):  # tendon pull-in out of range
             _set(a, version, [u1], [0.03])
-        with pytest.raises(FMICallException):  # non-physical parameters
+        with refused(a):  # non-physical parameters
             _set(a, version, [vr["radius"]], [0.0])
-        with pytest.raises(FMICallException):
+        with refused(a):
             _set(a, version, [vr["alpha"]], [0.2])
-        with pytest.raises(FMICallException):  # the state is calculated, not a start value
+        with refused(a):  # the state is calculated, not a start value
             _set(a, version, [x_vrs[0]], [0.0])
         _set(b, version, [fx], [0.01])
         _start(a, version)
@@ -185,9 +186,9 @@ def test_api_state_refusals_and_failures(arm_fmus, vr, version):
         xa = np.concatenate([run(a, 1, 0.03 * k) for k in range(8)])
         xb = run(b, 8)
         assert np.abs(xa - xb).max() > 1e-6  # b carries its tip force; a is unaffected
-        with pytest.raises(FMICallException):  # a fixed parameter (geometry) cannot change in step mode
+        with refused(a):  # a fixed parameter (geometry) cannot change in step mode
             _set(a, version, [vr["radius"]], [0.8e-3])
-        with pytest.raises(FMICallException):  # not a multiple of dt
+        with refused(a):  # not a multiple of dt
             a.doStep(currentCommunicationPoint=8 * 0.03, communicationStepSize=0.04)
         # FMU state and its serialisation replay bit-identically
         s = a.getFMUstate() if version == 2 else a.getFMUState()
@@ -226,7 +227,7 @@ def test_api_state_refusals_and_failures(arm_fmus, vr, version):
         _start(a, version)
         a.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.03)
         assert _get(a, version, [0])[0] == pytest.approx(0.03, abs=1e-15)
-        with pytest.raises(FMICallException):
+        with refused(a):
             a.doStep(currentCommunicationPoint=0.03, communicationStepSize=0.02)
         # an impossible start (huge tip load): initialization fails with a message
         a.reset()

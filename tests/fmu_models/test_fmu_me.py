@@ -21,6 +21,7 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from fmu_models.packaging.testing import (  # noqa: E402
+    refused,
     cached_fmu,
     exported_symbols,
     fmi_function_names,
@@ -113,15 +114,15 @@ def test_low_level_derivatives_state_and_refusals(me_fmus, plant):
         m.setFMUState(m.deserializeFMUState(blob))
         m.getContinuousStates(buf, 2)
         assert buf[:2] == [-3.0, 0.7]
-        with pytest.raises(FMICallException):  # wrong number of states
+        with refused(m):  # wrong number of states
             m.getContinuousStates(buf, 3)
-        with pytest.raises(FMICallException):  # a fixed-during-integration parameter: only in event mode
+        with refused(m):  # a fixed-during-integration parameter: only in event mode
             m.setFloat64([4], [0.9])
         m.enterEventMode()
         m.setFloat64([4], [0.9])  # tunable parameters change in event mode
         der_vr = next(v.valueReference for v in fmpy.read_model_description(str(fmu)).modelVariables
                       if v.name.startswith("der("))
-        with pytest.raises(FMICallException):  # derivatives are not settable
+        with refused(m):  # derivatives are not settable
             m.setFloat64([der_vr], [0.0])
         assert any("not settable" in msg for _, _, msg in log)
     finally:

@@ -16,6 +16,7 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from fmu_models.packaging.testing import (  # noqa: E402
+    refused,
     cached_fmu,
     exported_symbols,
     fmi_function_names,
@@ -191,7 +192,7 @@ def test_instances_reset_and_fmu_state(ode_fmus, plant, version):
         restored = a.deSerializeFMUstate(blob) if version == 2 else a.deserializeFMUState(blob)
         (a.setFMUstate if version == 2 else a.setFMUState)(restored)
         assert np.array_equal(_steps(a, version, 20, t0=20 * DT, u=lambda k: ua(k + 20)), first)
-        with pytest.raises(FMICallException):  # a truncated blob is refused
+        with refused(a):  # a truncated blob is refused
             a.deSerializeFMUstate(blob[:-1]) if version == 2 else a.deserializeFMUState(blob[:-1])
         for s in (state, restored):
             (a.freeFMUstate if version == 2 else a.freeFMUState)(s)
@@ -207,24 +208,24 @@ def test_refusals(ode_fmus, plant, version):
     log = []
     inst = open_instance(fmu, log)
     try:
-        with pytest.raises(FMICallException):  # doStep before initialization
+        with refused(inst):  # doStep before initialization
             inst.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
-        with pytest.raises(FMICallException):  # unknown value reference
+        with refused(inst):  # unknown value reference
             _get(inst, version, [99])
-        with pytest.raises(FMICallException):
+        with refused(inst):
             _set(inst, version, [99], [1.0])
-        with pytest.raises(FMICallException):  # a parameter outside its range (mu < 0, masses <= 0)
+        with refused(inst):  # a parameter outside its range (mu < 0, masses <= 0)
             _set(inst, version, [4], [-1.0])
-        with pytest.raises(FMICallException):  # NaN input
+        with refused(inst):  # NaN input
             _set(inst, version, [3], [float("nan")])
         _start(inst, version)
-        with pytest.raises(FMICallException):  # states are outputs after initialization
+        with refused(inst):  # states are outputs after initialization
             _set(inst, version, [1], [0.0])
-        with pytest.raises(FMICallException):  # time is not settable
+        with refused(inst):  # time is not settable
             _set(inst, version, [0], [0.0])
-        with pytest.raises(FMICallException):  # wrong communication point
+        with refused(inst):  # wrong communication point
             inst.doStep(currentCommunicationPoint=0.5, communicationStepSize=DT)
-        with pytest.raises(FMICallException):  # not a multiple of the sample period
+        with refused(inst):  # not a multiple of the sample period
             inst.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.75 * DT)
         _set(inst, version, [4], [0.5])  # parameters are tunable between steps
         inst.doStep(currentCommunicationPoint=0.0, communicationStepSize=2 * DT)
@@ -279,7 +280,7 @@ def test_failed_step_is_discarded_with_a_message_and_the_state_kept(ode_fmus, ve
             from fmpy.fmi2 import fmi2Terminated
 
             assert inst.getBooleanStatus(fmi2Terminated)
-        with pytest.raises(FMICallException):  # no further steps after a failure
+        with refused(inst):  # no further steps after a failure
             inst.doStep(currentCommunicationPoint=t, communicationStepSize=DT)
     finally:
         inst.terminate()

@@ -1,22 +1,64 @@
 /* anchortools FMI 2.0 Co-Simulation layer over fmu_core. Written for anchortools.
- * Defines the common and the Co-Simulation functions of FMI 2.0 (no Model Exchange). */
+ * Defines the common and the Co-Simulation functions of FMI 2.0 (no Model Exchange).
+ * A source build with -DFMI2_FUNCTION_PREFIX=<modelIdentifier>_ (or -DFMU_PREFIXED) names them
+ * <modelIdentifier>_fmi2..., so that several source FMUs link into one program. */
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
 #include "fmu_core.h"
+#if defined(FMU_PREFIXED) && !defined(FMI2_FUNCTION_PREFIX)
+#define FMI2_FUNCTION_PREFIX CORE_PASTE(MODEL_IDENTIFIER, )
+#endif
+#include "fmi2Functions.h"
 
 typedef struct {
     fmi2CallbackFunctions cb;
 } Api2;
 
-#define ALL_MODES (M_INSTANTIATED | M_INIT | M_STEP | M_TERMINATED | M_ERROR)
+/* Allowed states per function: FMI 2.0.4 section 4.2.4 (Co-Simulation state table). */
+#define ANY_STATE (M_INSTANTIATED | M_INIT | M_STEP | M_STEP_DISCARDED | M_TERMINATED | M_ERROR)
+#define MASK_fmi2SetDebugLogging ANY_STATE
+#define MASK_fmi2SetupExperiment M_INSTANTIATED
+#define MASK_fmi2EnterInitializationMode M_INSTANTIATED
+#define MASK_fmi2ExitInitializationMode M_INIT
+#define MASK_fmi2Terminate (M_STEP | M_STEP_DISCARDED)
+#define MASK_fmi2Reset ANY_STATE
+#define MASK_fmi2GetReal (M_INIT | M_STEP | M_STEP_DISCARDED | M_TERMINATED | M_ERROR)
+#define MASK_fmi2GetInteger MASK_fmi2GetReal
+#define MASK_fmi2GetBoolean MASK_fmi2GetReal
+#define MASK_fmi2GetString MASK_fmi2GetReal
+#define MASK_fmi2SetReal (M_INSTANTIATED | M_INIT | M_STEP)
+#define MASK_fmi2SetInteger MASK_fmi2SetReal
+#define MASK_fmi2SetBoolean MASK_fmi2SetReal
+#define MASK_fmi2SetString MASK_fmi2SetReal
+#define MASK_fmi2GetFMUstate ANY_STATE
+#define MASK_fmi2SetFMUstate ANY_STATE
+#define MASK_fmi2FreeFMUstate ANY_STATE
+#define MASK_fmi2SerializedFMUstateSize ANY_STATE
+#define MASK_fmi2SerializeFMUstate ANY_STATE
+#define MASK_fmi2DeSerializeFMUstate ANY_STATE
+#define MASK_fmi2GetDirectionalDerivative (M_INIT | M_STEP | M_STEP_DISCARDED | M_TERMINATED | M_ERROR)
+#define MASK_fmi2SetRealInputDerivatives (M_INSTANTIATED | M_INIT | M_STEP)
+#define MASK_fmi2GetRealOutputDerivatives (M_STEP | M_STEP_DISCARDED | M_TERMINATED | M_ERROR)
+#define MASK_fmi2DoStep M_STEP
+#define MASK_fmi2CancelStep 0 /* only in stepInProgress, which this FMU never enters */
+#define MASK_fmi2GetStatus (M_STEP | M_STEP_DISCARDED | M_TERMINATED)
+#define MASK_fmi2GetRealStatus MASK_fmi2GetStatus
+#define MASK_fmi2GetIntegerStatus MASK_fmi2GetStatus
+#define MASK_fmi2GetBooleanStatus MASK_fmi2GetStatus
+#define MASK_fmi2GetStringStatus MASK_fmi2GetStatus
+
 #define CORE(comp) ((Core *)(comp))
-#define REQUIRE(fname, allowed)                                          \
-    do {                                                                 \
-        if (!c) return fmi2Error;                                        \
-        if (!core_check_mode(CORE(c), fname, allowed)) return fmi2Error; \
+/* Start of every function with an instance: refuse a NULL instance or a call in a wrong state. */
+#define ASSERT_STATE(F)                                                \
+    do {                                                               \
+        if (!c || !core_allowed(CORE(c), #F, MASK_##F)) return fmi2Error; \
     } while (0)
+#define ASSERT_NOT_NULL(F, p)                                                 \
+    do {                                                                      \
+        if (!core_not_null(CORE(c), #F, #p, (const void *)(p))) return fmi2Error; \
+    } while (0)
+#define RETURN(status) return (fmi2Status)core_status(CORE(c), (status))
 
 /* The FMI 2 logger takes a printf format: pass the message with every '%' doubled. */
 static void log_fmi2(void *inst, int status, const char *category, const char *message)
@@ -42,7 +84,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 {
     (void)nCategories;
     (void)categories;
-    if (!c) return fmi2Error;
+    ASSERT_STATE(fmi2SetDebugLogging);
     CORE(c)->logging_on = loggingOn ? 1 : 0;
     return fmi2OK;
 }
@@ -91,10 +133,10 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 {
     (void)toleranceDefined;
     (void)tolerance;
-    REQUIRE("fmi2SetupExperiment", M_INSTANTIATED);
+    ASSERT_STATE(fmi2SetupExperiment);
     if (stopTimeDefined && !(stopTime >= startTime)) {
         core_logf(CORE(c), ST_ERROR, "logStatusError", "stopTime %g is before startTime %g", stopTime, startTime);
-        return fmi2Error;
+        RETURN(ST_ERROR);
     }
     CORE(c)->st.t_start = startTime;
     CORE(c)->st.v[VR_TIME] = startTime;
@@ -103,103 +145,77 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
-    REQUIRE("fmi2EnterInitializationMode", M_INSTANTIATED);
-    return (fmi2Status)core_enter_init(CORE(c), CORE(c)->st.t_start);
+    ASSERT_STATE(fmi2EnterInitializationMode);
+    RETURN(core_enter_init(CORE(c), CORE(c)->st.t_start));
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    REQUIRE("fmi2ExitInitializationMode", M_INIT);
-    return (fmi2Status)core_exit_init(CORE(c));
+    ASSERT_STATE(fmi2ExitInitializationMode);
+    RETURN(core_exit_init(CORE(c)));
 }
 
 fmi2Status fmi2Terminate(fmi2Component c)
 {
-    REQUIRE("fmi2Terminate", M_STEP | M_ERROR);
+    ASSERT_STATE(fmi2Terminate);
     CORE(c)->st.mode = M_TERMINATED;
     return fmi2OK;
 }
 
 fmi2Status fmi2Reset(fmi2Component c)
 {
-    REQUIRE("fmi2Reset", ALL_MODES);
+    ASSERT_STATE(fmi2Reset);
     core_reset(CORE(c));
     return fmi2OK;
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
-    REQUIRE("fmi2GetReal", ALL_MODES & ~M_ERROR);
-    return (fmi2Status)core_get(CORE(c), vr, nvr, value);
+    ASSERT_STATE(fmi2GetReal);
+    if (nvr == 0) return fmi2OK;
+    ASSERT_NOT_NULL(fmi2GetReal, vr);
+    ASSERT_NOT_NULL(fmi2GetReal, value);
+    RETURN(core_get(CORE(c), vr, nvr, value));
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
-    REQUIRE("fmi2SetReal", M_INSTANTIATED | M_INIT | M_STEP);
-    return (fmi2Status)core_set(CORE(c), vr, nvr, value);
-}
-
-static fmi2Status no_such_type(fmi2Component c, const char *fname, size_t nvr)
-{
-    if (!c) return fmi2Error;
+    ASSERT_STATE(fmi2SetReal);
     if (nvr == 0) return fmi2OK;
-    core_logf(CORE(c), ST_ERROR, "logStatusError", "%s: this FMU has no variables of that type", fname);
-    return fmi2Error;
+    ASSERT_NOT_NULL(fmi2SetReal, vr);
+    ASSERT_NOT_NULL(fmi2SetReal, value);
+    RETURN(core_set(CORE(c), vr, nvr, value));
 }
 
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
-{
-    (void)vr;
-    (void)value;
-    return no_such_type(c, "fmi2GetInteger", nvr);
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
-{
-    (void)vr;
-    (void)value;
-    return no_such_type(c, "fmi2GetBoolean", nvr);
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
-{
-    (void)vr;
-    (void)value;
-    return no_such_type(c, "fmi2GetString", nvr);
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
-{
-    (void)vr;
-    (void)value;
-    return no_such_type(c, "fmi2SetInteger", nvr);
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
-{
-    (void)vr;
-    (void)value;
-    return no_such_type(c, "fmi2SetBoolean", nvr);
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
-{
-    (void)vr;
-    (void)value;
-    return no_such_type(c, "fmi2SetString", nvr);
-}
+/* Variables of every other type: this FMU has none. */
+#define NO_SUCH_TYPE(F, CONST, T)                                                                  \
+    fmi2Status F(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, CONST T value[])      \
+    {                                                                                              \
+        (void)vr;                                                                                  \
+        (void)value;                                                                               \
+        if (!c || !core_allowed(CORE(c), #F, MASK_##F)) return fmi2Error; /* F not expanded */     \
+        if (nvr == 0) return fmi2OK;                                                               \
+        core_logf(CORE(c), ST_ERROR, "logStatusError", "%s: this FMU has no variables of that type", #F); \
+        RETURN(ST_ERROR);                                                                          \
+    }
+NO_SUCH_TYPE(fmi2GetInteger, , fmi2Integer)
+NO_SUCH_TYPE(fmi2GetBoolean, , fmi2Boolean)
+NO_SUCH_TYPE(fmi2GetString, , fmi2String)
+NO_SUCH_TYPE(fmi2SetInteger, const, fmi2Integer)
+NO_SUCH_TYPE(fmi2SetBoolean, const, fmi2Boolean)
+NO_SUCH_TYPE(fmi2SetString, const, fmi2String)
 
 /* ------------------------------------------------------------------ FMU state */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     CoreState *s;
-    REQUIRE("fmi2GetFMUstate", ALL_MODES & ~M_ERROR);
-    if (!FMUstate) return fmi2Error;
+    ASSERT_STATE(fmi2GetFMUstate);
+    ASSERT_NOT_NULL(fmi2GetFMUstate, FMUstate);
     s = (CoreState *)*FMUstate;
     if (!s) s = (CoreState *)malloc(sizeof(CoreState));
     if (!s) {
         core_logf(CORE(c), ST_ERROR, "logStatusError", "fmi2GetFMUstate: out of memory");
-        return fmi2Error;
+        RETURN(ST_ERROR);
     }
     memcpy(s, &CORE(c)->st, sizeof *s);
     *FMUstate = (fmi2FMUstate)s;
@@ -208,18 +224,15 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
-    REQUIRE("fmi2SetFMUstate", ALL_MODES & ~M_ERROR);
-    if (!FMUstate) {
-        core_logf(CORE(c), ST_ERROR, "logStatusError", "fmi2SetFMUstate: NULL state");
-        return fmi2Error;
-    }
+    ASSERT_STATE(fmi2SetFMUstate);
+    ASSERT_NOT_NULL(fmi2SetFMUstate, FMUstate);
     memcpy(&CORE(c)->st, FMUstate, sizeof(CoreState));
     return fmi2OK;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    if (!c) return fmi2Error;
+    ASSERT_STATE(fmi2FreeFMUstate);
     if (FMUstate && *FMUstate) {
         free(*FMUstate);
         *FMUstate = NULL;
@@ -230,18 +243,20 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     (void)FMUstate;
-    if (!c || !size) return fmi2Error;
+    ASSERT_STATE(fmi2SerializedFMUstateSize);
+    ASSERT_NOT_NULL(fmi2SerializedFMUstateSize, size);
     *size = core_serialized_size();
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
 {
-    if (!c) return fmi2Error;
-    if (!FMUstate || size != core_serialized_size()) {
-        core_logf(CORE(c), ST_ERROR, "logStatusError", "fmi2SerializeFMUstate: NULL state or wrong buffer size %lu",
-                  (unsigned long)size);
-        return fmi2Error;
+    ASSERT_STATE(fmi2SerializeFMUstate);
+    ASSERT_NOT_NULL(fmi2SerializeFMUstate, FMUstate);
+    ASSERT_NOT_NULL(fmi2SerializeFMUstate, serializedState);
+    if (size != core_serialized_size()) {
+        core_logf(CORE(c), ST_ERROR, "logStatusError", "fmi2SerializeFMUstate: wrong buffer size %lu", (unsigned long)size);
+        RETURN(ST_ERROR);
     }
     core_serialize((const CoreState *)FMUstate, (unsigned char *)serializedState);
     return fmi2OK;
@@ -250,10 +265,15 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate *FMUstate)
 {
     CoreState tmp, *s;
-    if (!c || !FMUstate) return fmi2Error;
-    if (core_deserialize(CORE(c), (const unsigned char *)serializedState, size, &tmp) != ST_OK) return fmi2Error;
+    ASSERT_STATE(fmi2DeSerializeFMUstate);
+    ASSERT_NOT_NULL(fmi2DeSerializeFMUstate, serializedState);
+    ASSERT_NOT_NULL(fmi2DeSerializeFMUstate, FMUstate);
+    if (core_deserialize(CORE(c), (const unsigned char *)serializedState, size, &tmp) != ST_OK) RETURN(ST_ERROR);
     s = (CoreState *)(*FMUstate ? *FMUstate : malloc(sizeof(CoreState)));
-    if (!s) return fmi2Error;
+    if (!s) {
+        core_logf(CORE(c), ST_ERROR, "logStatusError", "fmi2DeSerializeFMUstate: out of memory");
+        RETURN(ST_ERROR);
+    }
     memcpy(s, &tmp, sizeof tmp);
     *FMUstate = (fmi2FMUstate)s;
     return fmi2OK;
@@ -269,8 +289,9 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     (void)nKnown;
     (void)dvKnown;
     (void)dvUnknown;
-    if (c) core_logf(CORE(c), ST_ERROR, "logStatusError", "fmi2GetDirectionalDerivative is not supported");
-    return fmi2Error;
+    ASSERT_STATE(fmi2GetDirectionalDerivative);
+    core_logf(CORE(c), ST_ERROR, "logStatusError", "fmi2GetDirectionalDerivative is not supported");
+    RETURN(ST_ERROR);
 }
 
 /* ------------------------------------------------------------------ Co-Simulation */
@@ -280,10 +301,10 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
     (void)vr;
     (void)order;
     (void)value;
-    if (!c) return fmi2Error;
+    ASSERT_STATE(fmi2SetRealInputDerivatives);
     if (nvr == 0) return fmi2OK;
     core_logf(CORE(c), ST_ERROR, "logStatusError", "input derivatives are not supported (canInterpolateInputs=false)");
-    return fmi2Error;
+    RETURN(ST_ERROR);
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[],
@@ -292,10 +313,10 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     (void)vr;
     (void)order;
     (void)value;
-    if (!c) return fmi2Error;
+    ASSERT_STATE(fmi2GetRealOutputDerivatives);
     if (nvr == 0) return fmi2OK;
     core_logf(CORE(c), ST_ERROR, "logStatusError", "output derivatives are not supported (maxOutputDerivativeOrder=0)");
-    return fmi2Error;
+    RETURN(ST_ERROR);
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
@@ -303,56 +324,56 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
 {
     double last = 0.0;
     (void)noSetFMUStatePriorToCurrentPoint;
-    REQUIRE("fmi2DoStep", M_STEP);
-    return (fmi2Status)core_do_step(CORE(c), currentCommunicationPoint, communicationStepSize, &last);
+    ASSERT_STATE(fmi2DoStep);
+    RETURN(core_do_step(CORE(c), currentCommunicationPoint, communicationStepSize, &last));
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)
 {
-    if (c) core_logf(CORE(c), ST_ERROR, "logStatusError", "fmi2CancelStep: doStep never returns fmi2Pending");
-    return fmi2Error;
+    ASSERT_STATE(fmi2CancelStep);
+    return fmi2OK;
 }
 
+/* Status inquiries answer Discard for the kinds this FMU cannot report (not an error). */
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
 {
-    if (!c || !value) return fmi2Error;
-    if (s == fmi2DoStepStatus) {
-        *value = CORE(c)->st.terminated ? fmi2Discard : fmi2OK;
-        return fmi2OK;
-    }
-    return fmi2Discard;
+    ASSERT_STATE(fmi2GetStatus);
+    ASSERT_NOT_NULL(fmi2GetStatus, value);
+    if (s != fmi2DoStepStatus) return fmi2Discard;
+    *value = CORE(c)->st.mode == M_STEP_DISCARDED ? fmi2Discard : fmi2OK;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
-    if (!c || !value) return fmi2Error;
-    if (s == fmi2LastSuccessfulTime) {
-        *value = CORE(c)->st.v[VR_TIME];
-        return fmi2OK;
-    }
-    return fmi2Discard;
+    ASSERT_STATE(fmi2GetRealStatus);
+    ASSERT_NOT_NULL(fmi2GetRealStatus, value);
+    if (s != fmi2LastSuccessfulTime) return fmi2Discard;
+    *value = CORE(c)->st.v[VR_TIME];
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
 {
     (void)s;
     (void)value;
-    return c ? fmi2Discard : fmi2Error;
+    ASSERT_STATE(fmi2GetIntegerStatus);
+    return fmi2Discard;
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
-    if (!c || !value) return fmi2Error;
-    if (s == fmi2Terminated) {
-        *value = CORE(c)->st.terminated ? fmi2True : fmi2False;
-        return fmi2OK;
-    }
-    return fmi2Discard;
+    ASSERT_STATE(fmi2GetBooleanStatus);
+    ASSERT_NOT_NULL(fmi2GetBooleanStatus, value);
+    if (s != fmi2Terminated) return fmi2Discard;
+    *value = CORE(c)->st.mode == M_STEP_DISCARDED ? fmi2True : fmi2False;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
 {
     (void)s;
     (void)value;
-    return c ? fmi2Discard : fmi2Error;
+    ASSERT_STATE(fmi2GetStringStatus);
+    return fmi2Discard;
 }

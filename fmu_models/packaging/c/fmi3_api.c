@@ -5,21 +5,67 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi3Functions.h"
 #include "fmu_core.h"
+/* A source build with -DFMI3_FUNCTION_PREFIX=<modelIdentifier>_ (or -DFMU_PREFIXED) names the
+   functions <modelIdentifier>_fmi3..., so that several source FMUs link into one program. */
+#if defined(FMU_PREFIXED) && !defined(FMI3_FUNCTION_PREFIX)
+#define FMI3_FUNCTION_PREFIX CORE_PASTE(MODEL_IDENTIFIER, )
+#endif
+#include "fmi3Functions.h"
 
 typedef struct {
     fmi3InstanceEnvironment env;
     fmi3LogMessageCallback log;
 } Api3;
 
-#define ALL_MODES (M_INSTANTIATED | M_INIT | M_STEP | M_EVENT | M_CONT | M_TERMINATED | M_ERROR)
+/* Allowed states per function: FMI 3.0 state machines (sections 3.2 and 4.2). After an Error
+   only fmi3SetFMUState, fmi3Reset and fmi3FreeInstance (and FMU-state housekeeping) are allowed.
+   ME and CS are one source; the functions of the other interface are allowed in no state. */
+#define ANY_STATE (M_INSTANTIATED | M_INIT | M_STEP | M_STEP_DISCARDED | M_EVENT | M_CONT | M_TERMINATED)
+#define ME_ONLY(mask) (FMU_IS_ME ? (mask) : 0)
+#define CS_ONLY(mask) (FMU_IS_ME ? 0 : (mask))
+#define MASK_fmi3SetDebugLogging (ANY_STATE | M_ERROR)
+#define MASK_fmi3EnterInitializationMode M_INSTANTIATED
+#define MASK_fmi3ExitInitializationMode M_INIT
+#define MASK_fmi3EnterEventMode ME_ONLY(M_EVENT | M_CONT)
+#define MASK_fmi3Terminate (M_EVENT | M_CONT | M_STEP | M_STEP_DISCARDED)
+#define MASK_fmi3Reset (ANY_STATE | M_ERROR)
+#define MASK_fmi3GetFloat64 (M_INIT | M_EVENT | M_CONT | M_STEP | M_STEP_DISCARDED | M_TERMINATED)
+#define MASK_fmi3SetFloat64 (M_INSTANTIATED | M_INIT | M_EVENT | M_CONT | M_STEP)
+#define MASK_GET MASK_fmi3GetFloat64 /* the getters and setters of the types this FMU has none of */
+#define MASK_SET MASK_fmi3SetFloat64
+#define MASK_fmi3GetFMUState ANY_STATE
+#define MASK_fmi3SetFMUState (ANY_STATE | M_ERROR)
+#define MASK_fmi3FreeFMUState (ANY_STATE | M_ERROR)
+#define MASK_fmi3SerializedFMUStateSize (ANY_STATE | M_ERROR)
+#define MASK_fmi3SerializeFMUState (ANY_STATE | M_ERROR)
+#define MASK_fmi3DeserializeFMUState (ANY_STATE | M_ERROR)
+#define MASK_UNSUPPORTED ANY_STATE /* the call is refused anyway, with its own message */
+#define MASK_fmi3DoStep CS_ONLY(M_STEP)
+#define MASK_fmi3EnterContinuousTimeMode ME_ONLY(M_EVENT)
+#define MASK_fmi3UpdateDiscreteStates ME_ONLY(M_EVENT)
+#define MASK_fmi3CompletedIntegratorStep ME_ONLY(M_CONT)
+#define MASK_fmi3SetTime ME_ONLY(M_EVENT | M_CONT)
+#define MASK_fmi3SetContinuousStates ME_ONLY(M_EVENT | M_CONT)
+#define MASK_fmi3GetContinuousStateDerivatives ME_ONLY(M_INIT | M_EVENT | M_CONT | M_TERMINATED)
+#define MASK_fmi3GetEventIndicators ME_ONLY(M_INIT | M_EVENT | M_CONT | M_TERMINATED)
+#define MASK_fmi3GetContinuousStates ME_ONLY(M_INIT | M_EVENT | M_CONT | M_TERMINATED)
+#define MASK_fmi3GetNominalsOfContinuousStates ME_ONLY(M_INSTANTIATED | M_INIT | M_EVENT | M_CONT | M_TERMINATED)
+#define MASK_fmi3GetNumberOfEventIndicators ANY_STATE
+#define MASK_fmi3GetNumberOfContinuousStates ANY_STATE
+
 #define CORE(inst) ((Core *)(inst))
-#define REQUIRE(fname, allowed)                                      \
-    do {                                                             \
-        if (!instance) return fmi3Error;                             \
-        if (!core_check_mode(CORE(instance), fname, allowed)) return fmi3Error; \
+/* Start of every function with an instance: refuse a NULL instance or a call in a wrong state. */
+#define CHECK_STATE(name, mask)                                                         \
+    do {                                                                                \
+        if (!instance || !core_allowed(CORE(instance), name, mask)) return fmi3Error; \
     } while (0)
+#define ASSERT_STATE(F) CHECK_STATE(#F, MASK_##F)
+#define ASSERT_NOT_NULL(F, p)                                                          \
+    do {                                                                               \
+        if (!core_not_null(CORE(instance), #F, #p, (const void *)(p))) return fmi3Error; \
+    } while (0)
+#define RETURN(status) return (fmi3Status)core_status(CORE(instance), (status))
 
 static void log_fmi3(void *inst, int status, const char *category, const char *message)
 {
@@ -64,7 +110,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
 {
     (void)nCategories;
     (void)categories;
-    if (!instance) return fmi3Error;
+    ASSERT_STATE(fmi3SetDebugLogging);
     CORE(instance)->logging_on = loggingOn ? 1 : 0;
     return fmi3OK;
 }
@@ -129,37 +175,37 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 {
     (void)toleranceDefined;
     (void)tolerance;
-    REQUIRE("fmi3EnterInitializationMode", M_INSTANTIATED);
+    ASSERT_STATE(fmi3EnterInitializationMode);
     if (stopTimeDefined && !(stopTime >= startTime)) {
         core_logf(CORE(instance), ST_ERROR, "logStatusError", "stopTime %g is before startTime %g", stopTime, startTime);
-        return fmi3Error;
+        RETURN(ST_ERROR);
     }
-    return (fmi3Status)core_enter_init(CORE(instance), startTime);
+    RETURN(core_enter_init(CORE(instance), startTime));
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
 {
-    REQUIRE("fmi3ExitInitializationMode", M_INIT);
-    return (fmi3Status)core_exit_init(CORE(instance));
+    ASSERT_STATE(fmi3ExitInitializationMode);
+    RETURN(core_exit_init(CORE(instance)));
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance)
 {
-    REQUIRE("fmi3EnterEventMode", FMU_IS_ME ? (M_CONT | M_EVENT) : 0);
+    ASSERT_STATE(fmi3EnterEventMode);
     CORE(instance)->st.mode = M_EVENT;
     return fmi3OK;
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance)
 {
-    REQUIRE("fmi3Terminate", M_INIT | M_STEP | M_EVENT | M_CONT | M_ERROR);
+    ASSERT_STATE(fmi3Terminate);
     CORE(instance)->st.mode = M_TERMINATED;
     return fmi3OK;
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance)
 {
-    REQUIRE("fmi3Reset", ALL_MODES);
+    ASSERT_STATE(fmi3Reset);
     core_reset(CORE(instance));
     return fmi3OK;
 }
@@ -168,32 +214,38 @@ fmi3Status fmi3Reset(fmi3Instance instance)
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                           fmi3Float64 values[], size_t nValues)
 {
-    REQUIRE("fmi3GetFloat64", ALL_MODES & ~M_ERROR);
+    ASSERT_STATE(fmi3GetFloat64);
     if (nValues != nValueReferences) {
         core_logf(CORE(instance), ST_ERROR, "logStatusError", "fmi3GetFloat64: nValues != nValueReferences (all variables are scalars)");
-        return fmi3Error;
+        RETURN(ST_ERROR);
     }
-    return (fmi3Status)core_get(CORE(instance), valueReferences, nValueReferences, values);
+    if (nValueReferences == 0) return fmi3OK;
+    ASSERT_NOT_NULL(fmi3GetFloat64, valueReferences);
+    ASSERT_NOT_NULL(fmi3GetFloat64, values);
+    RETURN(core_get(CORE(instance), valueReferences, nValueReferences, values));
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                           const fmi3Float64 values[], size_t nValues)
 {
-    REQUIRE("fmi3SetFloat64", M_INSTANTIATED | M_INIT | M_STEP | M_EVENT | M_CONT);
+    ASSERT_STATE(fmi3SetFloat64);
     if (nValues != nValueReferences) {
         core_logf(CORE(instance), ST_ERROR, "logStatusError", "fmi3SetFloat64: nValues != nValueReferences (all variables are scalars)");
-        return fmi3Error;
+        RETURN(ST_ERROR);
     }
-    return (fmi3Status)core_set(CORE(instance), valueReferences, nValueReferences, values);
+    if (nValueReferences == 0) return fmi3OK;
+    ASSERT_NOT_NULL(fmi3SetFloat64, valueReferences);
+    ASSERT_NOT_NULL(fmi3SetFloat64, values);
+    RETURN(core_set(CORE(instance), valueReferences, nValueReferences, values));
 }
 
 /* Variables of every other type: this FMU has none. */
-static fmi3Status no_such_type(fmi3Instance instance, const char *fname, size_t nvr)
+static fmi3Status no_such_type(fmi3Instance instance, const char *fname, int mask, size_t nvr)
 {
-    if (!instance) return fmi3Error;
+    CHECK_STATE(fname, mask);
     if (nvr == 0) return fmi3OK;
     core_logf(CORE(instance), ST_ERROR, "logStatusError", "%s: this FMU has no variables of that type", fname);
-    return fmi3Error;
+    RETURN(ST_ERROR);
 }
 
 #define NO_GET(T, CT)                                                                                             \
@@ -203,7 +255,7 @@ static fmi3Status no_such_type(fmi3Instance instance, const char *fname, size_t 
         (void)valueReferences;                                                                                    \
         (void)values;                                                                                             \
         (void)nValues;                                                                                            \
-        return no_such_type(instance, "fmi3Get" #T, nValueReferences);                                          \
+        return no_such_type(instance, "fmi3Get" #T, MASK_GET, nValueReferences);                                          \
     }
 #define NO_SET(T, CT)                                                                                             \
     fmi3Status fmi3Set##T(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, \
@@ -212,7 +264,7 @@ static fmi3Status no_such_type(fmi3Instance instance, const char *fname, size_t 
         (void)valueReferences;                                                                                    \
         (void)values;                                                                                             \
         (void)nValues;                                                                                            \
-        return no_such_type(instance, "fmi3Set" #T, nValueReferences);                                          \
+        return no_such_type(instance, "fmi3Set" #T, MASK_SET, nValueReferences);                                          \
     }
 NO_GET(Float32, fmi3Float32)
 NO_GET(Int8, fmi3Int8)
@@ -244,7 +296,7 @@ fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueRe
     (void)valueSizes;
     (void)values;
     (void)nValues;
-    return no_such_type(instance, "fmi3GetBinary", nValueReferences);
+    return no_such_type(instance, "fmi3GetBinary", MASK_GET, nValueReferences);
 }
 
 fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -254,7 +306,7 @@ fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueRe
     (void)valueSizes;
     (void)values;
     (void)nValues;
-    return no_such_type(instance, "fmi3SetBinary", nValueReferences);
+    return no_such_type(instance, "fmi3SetBinary", MASK_SET, nValueReferences);
 }
 
 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -262,7 +314,7 @@ fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueRef
 {
     (void)valueReferences;
     (void)values;
-    return no_such_type(instance, "fmi3GetClock", nValueReferences);
+    return no_such_type(instance, "fmi3GetClock", MASK_GET, nValueReferences);
 }
 
 fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -270,14 +322,15 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueRef
 {
     (void)valueReferences;
     (void)values;
-    return no_such_type(instance, "fmi3SetClock", nValueReferences);
+    return no_such_type(instance, "fmi3SetClock", MASK_SET, nValueReferences);
 }
 
 /* ------------------------------------------------------------------ unsupported capabilities */
 static fmi3Status unsupported(fmi3Instance instance, const char *fname)
 {
-    if (instance) core_logf(CORE(instance), ST_ERROR, "logStatusError", "%s is not supported by this FMU", fname);
-    return fmi3Error;
+    CHECK_STATE(fname, MASK_UNSUPPORTED);
+    core_logf(CORE(instance), ST_ERROR, "logStatusError", "%s is not supported by this FMU", fname);
+    RETURN(ST_ERROR);
 }
 
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference, size_t *nDependencies)
@@ -327,7 +380,7 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReferenc
     (void)valueReferences;
     (void)intervals;
     (void)qualifiers;
-    return no_such_type(instance, "fmi3GetIntervalDecimal", nValueReferences);
+    return no_such_type(instance, "fmi3GetIntervalDecimal", MASK_GET, nValueReferences);
 }
 
 fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -337,7 +390,7 @@ fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReferen
     (void)counters;
     (void)resolutions;
     (void)qualifiers;
-    return no_such_type(instance, "fmi3GetIntervalFraction", nValueReferences);
+    return no_such_type(instance, "fmi3GetIntervalFraction", MASK_GET, nValueReferences);
 }
 
 fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -345,7 +398,7 @@ fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference v
 {
     (void)valueReferences;
     (void)shifts;
-    return no_such_type(instance, "fmi3GetShiftDecimal", nValueReferences);
+    return no_such_type(instance, "fmi3GetShiftDecimal", MASK_GET, nValueReferences);
 }
 
 fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -354,7 +407,7 @@ fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
     (void)valueReferences;
     (void)counters;
     (void)resolutions;
-    return no_such_type(instance, "fmi3GetShiftFraction", nValueReferences);
+    return no_such_type(instance, "fmi3GetShiftFraction", MASK_GET, nValueReferences);
 }
 
 fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -362,7 +415,7 @@ fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReferenc
 {
     (void)valueReferences;
     (void)intervals;
-    return no_such_type(instance, "fmi3SetIntervalDecimal", nValueReferences);
+    return no_such_type(instance, "fmi3SetIntervalDecimal", MASK_SET, nValueReferences);
 }
 
 fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -371,7 +424,7 @@ fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReferen
     (void)valueReferences;
     (void)counters;
     (void)resolutions;
-    return no_such_type(instance, "fmi3SetIntervalFraction", nValueReferences);
+    return no_such_type(instance, "fmi3SetIntervalFraction", MASK_SET, nValueReferences);
 }
 
 fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -379,7 +432,7 @@ fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference v
 {
     (void)valueReferences;
     (void)shifts;
-    return no_such_type(instance, "fmi3SetShiftDecimal", nValueReferences);
+    return no_such_type(instance, "fmi3SetShiftDecimal", MASK_SET, nValueReferences);
 }
 
 fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -388,7 +441,7 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
     (void)valueReferences;
     (void)counters;
     (void)resolutions;
-    return no_such_type(instance, "fmi3SetShiftFraction", nValueReferences);
+    return no_such_type(instance, "fmi3SetShiftFraction", MASK_SET, nValueReferences);
 }
 
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) { return unsupported(instance, "fmi3EvaluateDiscreteStates"); }
@@ -416,14 +469,14 @@ fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference 
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
     CoreState *s;
-    REQUIRE("fmi3GetFMUState", ALL_MODES & ~M_ERROR);
-    if (!FMUState) return fmi3Error;
+    ASSERT_STATE(fmi3GetFMUState);
+    ASSERT_NOT_NULL(fmi3GetFMUState, FMUState);
     s = (CoreState *)*FMUState;
     if (!s) {
         s = (CoreState *)malloc(sizeof(CoreState));
         if (!s) {
             core_logf(CORE(instance), ST_ERROR, "logStatusError", "fmi3GetFMUState: out of memory");
-            return fmi3Error;
+            RETURN(ST_ERROR);
         }
     }
     memcpy(s, &CORE(instance)->st, sizeof *s);
@@ -433,18 +486,15 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 {
-    REQUIRE("fmi3SetFMUState", ALL_MODES & ~M_ERROR);
-    if (!FMUState) {
-        core_logf(CORE(instance), ST_ERROR, "logStatusError", "fmi3SetFMUState: NULL state");
-        return fmi3Error;
-    }
+    ASSERT_STATE(fmi3SetFMUState);
+    ASSERT_NOT_NULL(fmi3SetFMUState, FMUState);
     memcpy(&CORE(instance)->st, FMUState, sizeof(CoreState));
     return fmi3OK;
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
-    if (!instance) return fmi3Error;
+    ASSERT_STATE(fmi3FreeFMUState);
     if (FMUState && *FMUState) {
         free(*FMUState);
         *FMUState = NULL;
@@ -455,18 +505,20 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
 {
     (void)FMUState;
-    if (!instance || !size) return fmi3Error;
+    ASSERT_STATE(fmi3SerializedFMUStateSize);
+    ASSERT_NOT_NULL(fmi3SerializedFMUStateSize, size);
     *size = core_serialized_size();
     return fmi3OK;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size)
 {
-    if (!instance) return fmi3Error;
-    if (!FMUState || size != core_serialized_size()) {
-        core_logf(CORE(instance), ST_ERROR, "logStatusError", "fmi3SerializeFMUState: NULL state or wrong buffer size %lu",
-                  (unsigned long)size);
-        return fmi3Error;
+    ASSERT_STATE(fmi3SerializeFMUState);
+    ASSERT_NOT_NULL(fmi3SerializeFMUState, FMUState);
+    ASSERT_NOT_NULL(fmi3SerializeFMUState, serializedState);
+    if (size != core_serialized_size()) {
+        core_logf(CORE(instance), ST_ERROR, "logStatusError", "fmi3SerializeFMUState: wrong buffer size %lu", (unsigned long)size);
+        RETURN(ST_ERROR);
     }
     core_serialize((const CoreState *)FMUState, serializedState);
     return fmi3OK;
@@ -475,10 +527,15 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, f
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size, fmi3FMUState *FMUState)
 {
     CoreState tmp, *s;
-    if (!instance || !FMUState) return fmi3Error;
-    if (core_deserialize(CORE(instance), serializedState, size, &tmp) != ST_OK) return fmi3Error;
+    ASSERT_STATE(fmi3DeserializeFMUState);
+    ASSERT_NOT_NULL(fmi3DeserializeFMUState, serializedState);
+    ASSERT_NOT_NULL(fmi3DeserializeFMUState, FMUState);
+    if (core_deserialize(CORE(instance), serializedState, size, &tmp) != ST_OK) RETURN(ST_ERROR);
     s = (CoreState *)(*FMUState ? *FMUState : malloc(sizeof(CoreState)));
-    if (!s) return fmi3Error;
+    if (!s) {
+        core_logf(CORE(instance), ST_ERROR, "logStatusError", "fmi3DeserializeFMUState: out of memory");
+        RETURN(ST_ERROR);
+    }
     memcpy(s, &tmp, sizeof tmp);
     *FMUState = (fmi3FMUState)s;
     return fmi3OK;
@@ -492,19 +549,19 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     double last = 0.0;
     int st;
     (void)noSetFMUStatePriorToCurrentPoint;
-    REQUIRE("fmi3DoStep", FMU_IS_ME ? 0 : M_STEP);
+    ASSERT_STATE(fmi3DoStep);
     st = core_do_step(CORE(instance), currentCommunicationPoint, communicationStepSize, &last);
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
     if (terminateSimulation) *terminateSimulation = st == ST_DISCARD ? fmi3True : fmi3False;
     if (lastSuccessfulTime) *lastSuccessfulTime = last;
-    return (fmi3Status)st;
+    RETURN(st);
 }
 
 /* ------------------------------------------------------------------ Model Exchange */
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
 {
-    REQUIRE("fmi3EnterContinuousTimeMode", FMU_IS_ME ? M_EVENT : 0);
+    ASSERT_STATE(fmi3EnterContinuousTimeMode);
     CORE(instance)->st.mode = M_CONT;
     return fmi3OK;
 }
@@ -513,7 +570,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *nominalsOfContinuousStatesChanged, fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime)
 {
-    REQUIRE("fmi3UpdateDiscreteStates", FMU_IS_ME ? M_EVENT : 0);
+    ASSERT_STATE(fmi3UpdateDiscreteStates);
     if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
@@ -527,7 +584,7 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetF
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
 {
     (void)noSetFMUStatePriorToCurrentPoint;
-    REQUIRE("fmi3CompletedIntegratorStep", FMU_IS_ME ? M_CONT : 0);
+    ASSERT_STATE(fmi3CompletedIntegratorStep);
     if (enterEventMode) *enterEventMode = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     return fmi3OK;
@@ -535,59 +592,65 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetF
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
 {
-    REQUIRE("fmi3SetTime", FMU_IS_ME ? (M_EVENT | M_CONT) : 0);
-    return (fmi3Status)core_set_time(CORE(instance), time);
+    ASSERT_STATE(fmi3SetTime);
+    RETURN(core_set_time(CORE(instance), time));
 }
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[], size_t nContinuousStates)
 {
-    REQUIRE("fmi3SetContinuousStates", FMU_IS_ME ? (M_EVENT | M_CONT) : 0);
-    return (fmi3Status)core_set_states(CORE(instance), continuousStates, nContinuousStates);
+    ASSERT_STATE(fmi3SetContinuousStates);
+    ASSERT_NOT_NULL(fmi3SetContinuousStates, continuousStates);
+    RETURN(core_set_states(CORE(instance), continuousStates, nContinuousStates));
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t nContinuousStates)
 {
-    REQUIRE("fmi3GetContinuousStateDerivatives", FMU_IS_ME ? (M_INIT | M_EVENT | M_CONT | M_TERMINATED) : 0);
-    return (fmi3Status)core_get_derivatives(CORE(instance), derivatives, nContinuousStates);
+    ASSERT_STATE(fmi3GetContinuousStateDerivatives);
+    ASSERT_NOT_NULL(fmi3GetContinuousStateDerivatives, derivatives);
+    RETURN(core_get_derivatives(CORE(instance), derivatives, nContinuousStates));
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators)
 {
     (void)eventIndicators;
-    if (!instance) return fmi3Error;
+    ASSERT_STATE(fmi3GetEventIndicators);
     if (nEventIndicators == 0) return fmi3OK;
     core_logf(CORE(instance), ST_ERROR, "logStatusError", "fmi3GetEventIndicators: this FMU has no event indicators");
-    return fmi3Error;
+    RETURN(ST_ERROR);
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates)
 {
-    REQUIRE("fmi3GetContinuousStates", FMU_IS_ME ? (M_INIT | M_EVENT | M_CONT | M_TERMINATED) : 0);
-    return (fmi3Status)core_get_states(CORE(instance), continuousStates, nContinuousStates);
+    ASSERT_STATE(fmi3GetContinuousStates);
+    ASSERT_NOT_NULL(fmi3GetContinuousStates, continuousStates);
+    RETURN(core_get_states(CORE(instance), continuousStates, nContinuousStates));
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates)
 {
     size_t i;
-    REQUIRE("fmi3GetNominalsOfContinuousStates", FMU_IS_ME ? ALL_MODES & ~M_ERROR : 0);
+    ASSERT_STATE(fmi3GetNominalsOfContinuousStates);
     if (nContinuousStates != N_X) {
         core_logf(CORE(instance), ST_ERROR, "logStatusError", "fmi3GetNominalsOfContinuousStates: expected %d states", N_X);
-        return fmi3Error;
+        RETURN(ST_ERROR);
     }
+    ASSERT_NOT_NULL(fmi3GetNominalsOfContinuousStates, nominals);
     for (i = 0; i < nContinuousStates; i++) nominals[i] = 1.0;
     return fmi3OK;
 }
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)
 {
-    if (!instance || !nEventIndicators) return fmi3Error;
+    ASSERT_STATE(fmi3GetNumberOfEventIndicators);
+    ASSERT_NOT_NULL(fmi3GetNumberOfEventIndicators, nEventIndicators);
     *nEventIndicators = 0;
     return fmi3OK;
 }
 
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates)
 {
-    if (!instance || !nContinuousStates) return fmi3Error;
+    ASSERT_STATE(fmi3GetNumberOfContinuousStates);
+    ASSERT_NOT_NULL(fmi3GetNumberOfContinuousStates, nContinuousStates);
     *nContinuousStates = FMU_IS_ME ? N_X : 0;
     return fmi3OK;
 }

@@ -14,7 +14,7 @@
 #define CAT_(a, b) a##b
 #define CAT(a, b) CAT_(a, b)
 
-static const char SNAPSHOT_MAGIC[8] = {'A', 'T', 'F', 'M', 'U', 'S', 'T', '1'};
+static const char SNAPSHOT_MAGIC[8] = {'A', 'T', 'F', 'M', 'U', 'S', 'T', '2'};
 
 /* ------------------------------------------------------------------ helpers */
 static char *copy_string(const char *s)
@@ -61,19 +61,37 @@ static const char *mode_name(int mode)
     case M_INSTANTIATED: return "Instantiated";
     case M_INIT: return "Initialization Mode";
     case M_STEP: return "Step Mode";
+    case M_STEP_DISCARDED: return "Step Discarded";
     case M_EVENT: return "Event Mode";
     case M_CONT: return "Continuous-Time Mode";
     case M_TERMINATED: return "Terminated";
     case M_ERROR: return "Error";
+    case M_FATAL: return "Fatal";
     default: return "unknown";
     }
 }
 
-int core_check_mode(Core *c, const char *function, int allowed)
+int core_status(Core *c, int status)
+{
+    if (status == ST_FATAL) c->st.mode = M_FATAL;
+    else if (status == ST_ERROR && c->st.mode != M_FATAL) c->st.mode = M_ERROR;
+    return status;
+}
+
+int core_allowed(Core *c, const char *function, int mask)
 {
     if (!c) return 0;
-    if (c->st.mode & allowed) return 1;
+    if (c->st.mode & mask) return 1;
     core_logf(c, ST_ERROR, "logStatusError", "%s must not be called in state %s", function, mode_name(c->st.mode));
+    core_status(c, ST_ERROR);
+    return 0;
+}
+
+int core_not_null(Core *c, const char *function, const char *what, const void *p)
+{
+    if (p) return 1;
+    core_logf(c, ST_ERROR, "logStatusError", "%s: %s must not be NULL", function, what);
+    core_status(c, ST_ERROR);
     return 0;
 }
 
@@ -246,10 +264,6 @@ static int check_set(Core *c, unsigned int vr, double value)
         core_logf(c, ST_ERROR, "logStatusError", "set: value reference %u is the %s, which is not settable", vr, vr_kind(vr));
         return 0;
     }
-    if (mode & (M_TERMINATED | M_ERROR)) {
-        core_logf(c, ST_ERROR, "logStatusError", "set: not allowed in state %s", mode_name(mode));
-        return 0;
-    }
     if (!isfinite(value)) {
         core_logf(c, ST_ERROR, "logStatusError", "set: value reference %u (%s) must be finite", vr, vr_kind(vr));
         return 0;
@@ -358,10 +372,6 @@ int core_do_step(Core *c, double t, double h, double *last_successful_time)
     double tol_t = 1e-6 * dt;
     long long n, k;
     *last_successful_time = now;
-    if (c->st.terminated) {
-        core_logf(c, ST_ERROR, "logStatusError", "doStep: the simulation was terminated by an earlier failed step");
-        return ST_ERROR;
-    }
     if (!isfinite(t) || fabs(t - now) > tol_t) {
         core_logf(c, ST_ERROR, "logStatusError", "doStep: currentCommunicationPoint %.17g differs from the FMU time %.17g", t, now);
         return ST_ERROR;
@@ -381,7 +391,7 @@ int core_do_step(Core *c, double t, double h, double *last_successful_time)
         /* CasADi arguments and results must not alias: step S_try -> S_next, then copy back */
         int rc = call_step(c, c->S_try, c->S_next, c->x_try, &res);
         if (rc != 0 || !(res <= STEP_TOL) || !all_finite(c->S_next, N_S) || !all_finite(c->x_try, N_X)) {
-            c->st.terminated = 1;
+            c->st.mode = M_STEP_DISCARDED;
             core_logf(c, ST_DISCARD, "logStatusDiscard",
                       "doStep: sample %lld at t = %.17g s failed (solver residual %g, tolerance %g%s); "
                       "the state is left at t = %.17g s",
