@@ -163,8 +163,37 @@ def test_fmi2_after_an_error_do_step_is_refused_until_a_saved_state_is_restored(
         assert a.call("fmi2SetFMUstate", state) == OK
         assert a.step(0.0) == OK
         assert a.call("fmi2FreeFMUstate", byref(state)) == OK
-        # a failed step (Discard) is stepFailed: no further step, but fmi2Terminate is allowed
-        assert a.set([1], [0.0]) == ERROR  # states are outputs after initialization
+    finally:
+        a.free()
+
+
+def _to_step_failed(a: FMI2) -> float:
+    """RK4 on Van der Pol with mu = 1e6 from x1 = 30 overflows within a few steps: step until
+    Discard (stepFailed); returns the time of the failed step."""
+    assert a.set([1, 4], [30.0, 1e6]) == OK
+    a.start()
+    t = 0.0
+    for _ in range(50):
+        st = a.step(t)
+        if st != OK:
+            assert st == DISCARD
+            return t
+        t += a.dt
+    raise AssertionError("no step failed")
+
+
+def test_fmi2_a_discarded_step_is_step_failed_where_terminate_and_getters_are_allowed(fmus):
+    a = FMI2(fmus[2])
+    try:
+        t = _to_step_failed(a)
+        terminated = c_int(0)
+        assert a.call("fmi2GetBooleanStatus", 3, byref(terminated)) == OK and terminated.value == 1  # fmi2Terminated
+        assert a.get([1])[0] == OK
+        assert a.call("fmi2Terminate") == OK
+        assert a.call("fmi2Reset") == OK
+        t = _to_step_failed(a)
+        assert a.step(t) == ERROR and a.said("fmi2DoStep must not be called in state Step Discarded")
+        assert a.call("fmi2Terminate") == ERROR  # the refused step was an Error: the instance is in Error now
         assert a.call("fmi2Reset") == OK
     finally:
         a.free()

@@ -27,7 +27,7 @@ typedef struct {
 #define MASK_fmi3SetDebugLogging (ANY_STATE | M_ERROR)
 #define MASK_fmi3EnterInitializationMode M_INSTANTIATED
 #define MASK_fmi3ExitInitializationMode M_INIT
-#define MASK_fmi3EnterEventMode ME_ONLY(M_EVENT | M_CONT)
+#define MASK_fmi3EnterEventMode ME_ONLY(M_CONT)
 #define MASK_fmi3Terminate (M_EVENT | M_CONT | M_STEP | M_STEP_DISCARDED)
 #define MASK_fmi3Reset (ANY_STATE | M_ERROR)
 #define MASK_fmi3GetFloat64 (M_INIT | M_EVENT | M_CONT | M_STEP | M_STEP_DISCARDED | M_TERMINATED)
@@ -46,7 +46,7 @@ typedef struct {
 #define MASK_fmi3UpdateDiscreteStates ME_ONLY(M_EVENT)
 #define MASK_fmi3CompletedIntegratorStep ME_ONLY(M_CONT)
 #define MASK_fmi3SetTime ME_ONLY(M_EVENT | M_CONT)
-#define MASK_fmi3SetContinuousStates ME_ONLY(M_EVENT | M_CONT)
+#define MASK_fmi3SetContinuousStates ME_ONLY(M_CONT)
 #define MASK_fmi3GetContinuousStateDerivatives ME_ONLY(M_INIT | M_EVENT | M_CONT | M_TERMINATED)
 #define MASK_fmi3GetEventIndicators ME_ONLY(M_INIT | M_EVENT | M_CONT | M_TERMINATED)
 #define MASK_fmi3GetContinuousStates ME_ONLY(M_INIT | M_EVENT | M_CONT | M_TERMINATED)
