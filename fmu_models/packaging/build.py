@@ -11,6 +11,11 @@ Layout of a built FMU (FMI 2 ``binaries/linux64``, FMI 3 ``binaries/x86_64-linux
 
 The instantiation token is a hash of the sources and the model description, so a rebuilt FMU of
 changed code never accepts another's token.
+
+The binaries export the plain FMI names. Compiled from ``sources/`` with ``-DFMU_PREFIXED`` (or
+the standard ``-DFMI2_FUNCTION_PREFIX=<model_identifier>_`` / ``FMI3_FUNCTION_PREFIX``), the FMI
+functions are named ``<model_identifier>_fmi2DoStep`` etc.; the wrapper's and CasADi's own
+symbols always carry the model identifier, so the sources of several FMUs link into one program.
 """
 
 from __future__ import annotations

@@ -20,13 +20,13 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from fmu_models.packaging.testing import (  # noqa: E402
-    refused,
     cached_fmu,
     exported_symbols,
     fmi_function_names,
     held_inputs,
     input_signal,
     open_instance,
+    refused,
 )
 
 VERSIONS = (2, 3)

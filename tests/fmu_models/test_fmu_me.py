@@ -17,16 +17,15 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 integrate = pytest.importorskip("scipy.integrate")
 
-from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from fmu_models.packaging.testing import (  # noqa: E402
-    refused,
     cached_fmu,
     exported_symbols,
     fmi_function_names,
     native_ode,
     open_instance,
+    refused,
 )
 
 PLANTS = ("pendulum_cart", "van_der_pol")

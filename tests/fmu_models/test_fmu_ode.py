@@ -16,7 +16,6 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from fmu_models.packaging.testing import (  # noqa: E402
-    refused,
     cached_fmu,
     exported_symbols,
     fmi_function_names,
@@ -25,6 +24,7 @@ from fmu_models.packaging.testing import (  # noqa: E402
     native_ode,
     open_instance,
     rebuild_from_sources,
+    refused,
 )
 
 PLANTS = ("pendulum_cart", "van_der_pol")

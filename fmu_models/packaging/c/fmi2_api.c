@@ -10,6 +10,9 @@
 #define FMI2_FUNCTION_PREFIX CORE_PASTE(MODEL_IDENTIFIER, )
 #endif
 #include "fmi2Functions.h"
+#if defined(FMI2_FUNCTION_PREFIX) && !defined(fmi2Paste)
+#error "this fmi2Functions.h ignores FMI2_FUNCTION_PREFIX: compile with the standard FMI 2 headers"
+#endif
 
 typedef struct {
     fmi2CallbackFunctions cb;
