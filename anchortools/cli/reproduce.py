@@ -1,18 +1,114 @@
-"""``anchortools reproduce STUDY``: regenerate a study of the paper, with its report."""
+"""``anchortools reproduce STUDY``: regenerate a study of the paper, with its report.
+
+Studies: ``continuum`` (:mod:`anchortools.reproduction.continuum`) and ``benchmarks``
+(:mod:`anchortools.reproduction.benchmarks`). The study modules are imported when a study runs.
+"""
 
 from __future__ import annotations
 
-import importlib
+import argparse
+import sys
+from pathlib import Path
 
-#: Studies, each implemented by the module of :mod:`anchortools.reproduction` of that name.
+from ..reproduction.benchmarks_config import PRESETS as BENCHMARK_PRESETS
+
+#: Studies, in the order of ``anchortools reproduce --help``.
 STUDIES = ("continuum", "benchmarks")
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("reproduce", help="reproduce a study of the paper (results.json, report.md, figures)")
     studies = p.add_subparsers(dest="study", metavar="STUDY", required=True)
-    for name in STUDIES:
-        mod = importlib.import_module(f"anchortools.reproduction.{name}")
-        sp = studies.add_parser(name, help=mod.__doc__.strip().splitlines()[0], description=mod.__doc__)
-        mod.add_arguments(sp)
-        sp.set_defaults(func=mod.run)
+    _add_continuum(studies)
+    _add_benchmarks(studies)
+
+
+# ---------------------------------------------------------------------------- continuum
+def _add_continuum(studies) -> None:
+    p = studies.add_parser(
+        "continuum",
+        help="Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines).",
+        description=(
+            "Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines): "
+            "generate the data set if it is missing, select hyper-parameters on a validation split, fit the five "
+            "predictors, roll them out on the OOD test set, run the sweeps and the extra baselines, and write "
+            "OUT/results.json, OUT/report.md and the figures. Finished stages are kept in OUT/.stages: rerun the "
+            "same command after an interruption to resume."
+        ),
+    )
+    # the choices of reproduction.continuum.PRESETS (not imported here: the study module is heavy)
+    p.add_argument("--preset", choices=("paper", "quick"), default="quick", help="study size (default: quick)")
+    p.add_argument("--out", required=True, help="output folder (results.json, report.md, figures)")
+    p.add_argument("--data", default=None,
+                   help="an existing data set folder, ours or the paper authors' (default: generate into OUT/data)")
+    p.add_argument("--workers", type=int, default=None, help="processes for data generation")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
+    p.set_defaults(func=run_continuum)
+
+
+def run_continuum(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ..reproduction.continuum import reproduce_continuum
+    from ..study import format_table
+
+    if args.data is not None and not Path(args.data).is_dir():
+        print(f"anchortools reproduce continuum: error: --data {args.data} is not a folder", file=sys.stderr)
+        return 2
+    results = reproduce_continuum(args.out, args.preset, data_dir=args.data, workers=args.workers,
+                                  progress=not args.no_progress, record=args.record)
+    d = results["dataset"]
+    print(f"data: D2 {d['equilibria']['used']}/{d['equilibria']['total']}, train {d['train']['used']}/"
+          f"{d['train']['total']}, test {d['test']['used']}/{d['test']['total']}")
+    print(format_table({k: {m: (np.nan if v is None else v) for m, v in row.items()} for k, row in results["table1"].items()}))
+    for name, c in results["claims"].items():
+        measured = "n/a" if c["measured"] is None else f"{100 * c['measured']:+.1f} %"
+        print(f"  {name}: measured {measured}, paper {100 * c['paper']:.0f} %")
+    print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'report.md'} "
+          f"in {results['timings']['total_s']:.0f} s")
+    return 0
+
+
+# ---------------------------------------------------------------------------- benchmarks
+def _add_benchmarks(studies) -> None:
+    p = studies.add_parser(
+        "benchmarks",
+        help="Sec. IV-B benchmarks: pendulum-cart (Table II) and Van der Pol (Fig. 6 i-k) against residual Koopman.",
+        description=(
+            "Sec. IV-B benchmarks: pendulum-cart (Table II) and Van der Pol (Fig. 6 i-k). The physics-prior HYBRID "
+            "(with the core study's saturation; an unsaturated ablation beside it) against Bruder, Bombara & Wood's "
+            "residual Koopman model K_c in both of its modes, K_p, K_d and the template model alone, all fitted on "
+            "the same fit split and tuned on the same validation split. --preset quick runs a reduced protocol in "
+            "about a minute; --preset paper the full one (about 5-7 minutes on 2 cores)."
+        ),
+        epilog="example: anchortools reproduce benchmarks --preset quick --out runs/benchmarks",
+    )
+    p.add_argument("--preset", choices=sorted(BENCHMARK_PRESETS), default="quick",
+                   help="protocol size: quick (~1-2 min, reduced) or paper (full protocol); default quick")
+    p.add_argument("--out", required=True, help="output folder for results.json, report.md and figures")
+    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
+    p.set_defaults(func=run_benchmarks)
+
+
+def run_benchmarks(args: argparse.Namespace) -> int:
+    from ..reports import markdown_table
+    from ..reproduction.benchmarks import reproduce_benchmarks
+    from ..reproduction.benchmarks_tables import TABLE2_HEADERS, table2_rows, vdp_rows
+
+    if args.seed < 0:
+        print(f"error: --seed must be >= 0, got {args.seed}", file=sys.stderr)
+        return 2
+    results = reproduce_benchmarks(args.out, preset=args.preset, seed=args.seed, progress=not args.quiet,
+                                   record=args.record)
+    for key, case in results["pendulum_cart"]["cases"].items():
+        print(f"\nPendulum-cart |F| <= {case['force_bound']:g} N" + (" (Table II)" if key == "F1" else " (stress test)"))
+        print(markdown_table(TABLE2_HEADERS, table2_rows(case["horizons"], with_paper=key == "F1")))
+    for name in ("ood", "id"):
+        block = results["van_der_pol"]["tests"][name]
+        print(f"\nVan der Pol {name.upper()}: catastrophic rate (count) of {block['n_trials_per_m']} trials per m")
+        print(markdown_table(["method"] + [f"m = {m}" for m in block["m"]] + ["max"], vdp_rows(block)))
+    print(f"\ntotal {results['timings']['total_s']:.1f} s; wrote {Path(args.out) / 'report.md'}")
+    return 0

@@ -1,5 +1,10 @@
 """One-command reproductions of the paper's studies (``anchortools reproduce ...``).
 
-Each module exposes ``add_arguments(parser)`` and ``run(args) -> int`` for the CLI, plus a
-library function that does the work and returns the results dict it wrote.
+Each study has a library function that does the work and returns the results dict it wrote:
+:func:`~anchortools.reproduction.continuum.reproduce_continuum` (protocol in ``continuum``,
+figures and report in ``continuum_report``) and
+:func:`~anchortools.reproduction.benchmarks.reproduce_benchmarks` (protocol in ``benchmarks``,
+with ``benchmarks_config``, ``benchmarks_data``, ``benchmarks_fitting``, ``benchmarks_scoring``;
+outputs in ``benchmarks_figures``, ``benchmarks_tables``, ``benchmarks_report``). Their command
+line lives in :mod:`anchortools.cli.reproduce`.
 """

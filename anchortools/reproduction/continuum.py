@@ -16,7 +16,7 @@ import hashlib
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +28,7 @@ from ..reports import json_safe, write_json
 from ..rollouts import rollout_trajectories
 from ..study import StudyConfig, run_study
 
-__all__ = ["ContinuumConfig", "PRESETS", "PAPER", "reproduce_continuum", "add_arguments", "run"]
+__all__ = ["ContinuumConfig", "PRESETS", "PAPER", "reproduce_continuum"]
 
 #: The paper's Table I (OOD, N_test = 19): state RMSE, backbone cm, tip cm, tip orientation deg.
 #: Its "state RMSE" equals the authors' artifact's *raw* figure (see artifact notes).
@@ -473,34 +473,3 @@ def _versions() -> dict:
         except PackageNotFoundError:
             out[pkg] = None
     return out
-
-
-# ---------------------------------------------------------------------------- CLI
-def add_arguments(parser) -> None:
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="study size (default: quick)")
-    parser.add_argument("--out", required=True, help="output folder (results.json, report.md, figures)")
-    parser.add_argument("--data", default=None,
-                        help="an existing data set folder, ours or the paper authors' (default: generate into OUT/data)")
-    parser.add_argument("--workers", type=int, default=None, help="processes for data generation")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    parser.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
-
-
-def run(args) -> int:
-    from ..study import format_table
-
-    if args.data is not None and not Path(args.data).is_dir():
-        print(f"anchortools reproduce continuum: error: --data {args.data} is not a folder", file=sys.stderr)
-        return 2
-    results = reproduce_continuum(args.out, args.preset, data_dir=args.data, workers=args.workers,
-                                  progress=not args.no_progress, record=args.record)
-    d = results["dataset"]
-    print(f"data: D2 {d['equilibria']['used']}/{d['equilibria']['total']}, train {d['train']['used']}/"
-          f"{d['train']['total']}, test {d['test']['used']}/{d['test']['total']}")
-    print(format_table({k: {m: (np.nan if v is None else v) for m, v in row.items()} for k, row in results["table1"].items()}))
-    for name, c in results["claims"].items():
-        measured = "n/a" if c["measured"] is None else f"{100 * c['measured']:+.1f} %"
-        print(f"  {name}: measured {measured}, paper {100 * c['paper']:.0f} %")
-    print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'report.md'} "
-          f"in {results['timings']['total_s']:.0f} s")
-    return 0

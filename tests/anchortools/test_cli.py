@@ -36,3 +36,14 @@ def test_bad_input_is_one_line_not_a_traceback(tmp_path, capsys):
     assert main(["reproduce", "continuum", "--out", str(a_file)]) == 2
     err = capsys.readouterr().err
     assert "is not a folder" in err and "Traceback" not in err
+
+
+def test_reproduce_preset_choices_are_the_studies_presets():
+    from anchortools.cli import build_parser
+    from anchortools.reproduction import benchmarks_config, continuum
+
+    reproduce = next(a for a in build_parser()._subparsers._group_actions[0].choices.items() if a[0] == "reproduce")[1]
+    studies = reproduce._subparsers._group_actions[0].choices
+    for name, presets in (("continuum", continuum.PRESETS), ("benchmarks", benchmarks_config.PRESETS)):
+        preset = next(a for a in studies[name]._actions if a.dest == "preset")
+        assert sorted(preset.choices) == sorted(presets), name

@@ -12,6 +12,9 @@ import pytest
 
 from anchortools.cli import main
 from anchortools.reproduction import benchmarks as bm
+from anchortools.reproduction import benchmarks_config as cfgs
+from anchortools.reproduction import benchmarks_data as bdata
+from anchortools.reproduction import benchmarks_scoring as scoring
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +76,8 @@ def test_headline_numbers_are_present(quick_run):
     _, results, _ = quick_run
     for case in results["pendulum_cart"]["cases"].values():
         for h in case["horizons"].values():
-            for hyb in bm.HYBRIDS:
-                for b in bm.BASELINES:
+            for hyb in cfgs.HYBRIDS:
+                for b in cfgs.BASELINES:
                     pair = h["pairs"][hyb][b]
                     for side in ("hybrid", "baseline"):
                         for key in ("completion_rate", "catastrophic_rate", "median_rmse", "win_rate"):
@@ -95,9 +98,9 @@ def test_pendulum_counts_are_consistent(quick_run):
         for h in case["horizons"].values():
             n = h["n_test"]
             assert n == p["n_test"] and h["n_steps"] * p["dt"] in p["horizons_s"]
-            assert set(h["solo"]) == set(bm.METHODS)
-            for hyb in bm.HYBRIDS:
-                for b in bm.BASELINES:
+            assert set(h["solo"]) == set(cfgs.METHODS)
+            for hyb in cfgs.HYBRIDS:
+                for b in cfgs.BASELINES:
                     pair = h["pairs"][hyb][b]
                     assert len(pair["k_common"]) == n and max(pair["k_common"]) <= h["n_steps"] + 1
                     both = np.array(pair["hybrid"]["completed"]) & np.array(pair["baseline"]["completed"])
@@ -112,7 +115,7 @@ def test_pendulum_counts_are_consistent(quick_run):
                     assert pair["hybrid"]["win_rate"] + pair["baseline"]["win_rate"] <= 1 + 1e-12
                 assert 0 <= h["solo"][hyb]["n_saturated"] <= n
                 # the same HYBRID rollout in every pair
-                completions = {h["pairs"][hyb][b]["hybrid"]["completion_rate"] for b in bm.BASELINES}
+                completions = {h["pairs"][hyb][b]["hybrid"]["completion_rate"] for b in cfgs.BASELINES}
                 assert len(completions) == 1
 
 
@@ -136,7 +139,7 @@ def test_van_der_pol_counts_are_consistent(quick_run):
     for name in ("id", "ood"):
         block = vdp["tests"][name]
         assert block["n_trials_per_m"] == n_trials and block["m"] == list(v["m_values"])
-        assert set(block["methods"]) == set(bm.METHODS)
+        assert set(block["methods"]) == set(cfgs.METHODS)
         for entry in block["methods"].values():
             assert len(entry["n_catastrophic"]) == len(v["m_values"])
             for c, r in zip(entry["n_catastrophic"], entry["catastrophic_rate"]):
@@ -154,7 +157,7 @@ def test_runs_are_logged(quick_run):
     for case in results["pendulum_cart"]["cases"].values():
         assert {"gamma", "ridge", "spectral_radius_Kc", "spectral_radius_Kp"} <= set(case["koopman"]["faithful"])
         assert "lift_z" in case["hybrid_selection"]["hybrid"]["best_params"]
-        grid = bm.HybridGrid()
+        grid = cfgs.HybridGrid()
         assert len(case["hybrid_selection"]["hybrid"]["grid"]) == len(grid.lambda_r) * len(grid.lift_z)
         assert case["hybrid_selection"]["hybrid"]["best_params"]["clip_x"] == dict(grid.fixed)["clip_x"]
         assert "clip_x" not in case["hybrid_selection"]["hybrid_unclipped"]["best_params"]
@@ -215,7 +218,7 @@ def test_quick_headline_numbers_regression(quick_run):
 # ---------------------------------------------------------------------------- helpers
 def test_piecewise_linear_force_waypoints_and_bounds():
     rng = np.random.default_rng(3)
-    u = bm.piecewise_linear_force(rng, 4, 200, 0.02, 1.5, 2.0)
+    u = bdata.piecewise_linear_force(rng, 4, 200, 0.02, 1.5, 2.0)
     assert u.shape == (4, 201, 1) and np.abs(u).max() <= 1.5
     # linear between waypoints (every 100 samples): second differences vanish inside a segment
     d2 = np.diff(u[:, :, 0], 2, axis=1)
@@ -226,7 +229,7 @@ def test_piecewise_linear_force_waypoints_and_bounds():
 
 def test_noise_spares_the_initial_state():
     x = np.zeros((3, 50, 2))
-    y = bm.add_noise(np.random.default_rng(0), x, 0.1)
+    y = bdata.add_noise(np.random.default_rng(0), x, 0.1)
     assert np.all(y[:, 0] == 0) and 0.08 < y[:, 1:].std() < 0.12
 
 
@@ -234,7 +237,7 @@ def test_mark_divergence_fails_from_the_first_large_state():
     x = np.ones((2, 5, 2))
     x[0, 2] = 1e7
     x[1, 3] = np.inf
-    out = bm.mark_divergence(x, 1e6)
+    out = scoring.mark_divergence(x, 1e6)
     assert np.isnan(out[0, 2:]).all() and np.isfinite(out[0, :2]).all()
     assert np.isnan(out[1, 3:]).all() and np.isfinite(out[1, :3]).all()
 
@@ -249,13 +252,13 @@ def test_saturated_trials_flags_rollouts_at_the_state_bound():
     train = Trajectories(plant.simulate_batch(u, np.array([[1.0, 0.0], [-1.0, 0.5]])), u, plant.dt)
     model = make_predictor("physics_hybrid", prior_step=prior_from_plant(plant), clip_x=2.0).fit(trajectories=train)
     pred = model.rollout(np.array([[0.5, 0.0], [50.0, 0.0]]), np.ones((2, 10, 1)))
-    assert bm.saturated_trials(model, pred).tolist() == [False, True]
+    assert scoring.saturated_trials(model, pred).tolist() == [False, True]
     unclipped = make_predictor("physics_hybrid", prior_step=prior_from_plant(plant)).fit(trajectories=train)
-    assert not bm.saturated_trials(unclipped, pred).any()
+    assert not scoring.saturated_trials(unclipped, pred).any()
 
 
 def test_presets_differ_only_where_the_report_says():
-    quick, paper = bm.PRESETS["quick"], bm.PRESETS["paper"]
+    quick, paper = cfgs.PRESETS["quick"], cfgs.PRESETS["paper"]
     assert paper.reductions == () and len(quick.reductions) == 2
     assert paper.van_der_pol.m_values == tuple(range(300, 1200, 100)) and paper.van_der_pol.n_systems == 9
     assert paper.pendulum.kp_samples == 1_000_000 and paper.pendulum.n_test == 10
@@ -280,10 +283,10 @@ def test_bad_arguments_give_clear_errors(tmp_path):
 
 
 def test_van_der_pol_m_larger_than_the_fit_pool_is_refused(tmp_path):
-    cfg = bm.BenchmarkConfig(
-        pendulum=bm.PendulumProtocol(kp_samples=1000, force_bounds=(1.0,), horizons_s=(0.2,), n_train=2,
+    cfg = cfgs.BenchmarkConfig(
+        pendulum=cfgs.PendulumProtocol(kp_samples=1000, force_bounds=(1.0,), horizons_s=(0.2,), n_train=2,
                                      train_duration_s=1.0, n_test=2),
-        van_der_pol=bm.VanDerPolProtocol(n_systems=1, n_train_traj=1, train_duration_s=2.0, m_values=(300,)),
+        van_der_pol=cfgs.VanDerPolProtocol(n_systems=1, n_train_traj=1, train_duration_s=2.0, m_values=(300,)),
     )
     with pytest.raises(ValueError, match="m = 300 exceeds the 90 fit pairs"):
         bm.reproduce_benchmarks(tmp_path, config=cfg, progress=False)
@@ -302,7 +305,8 @@ def test_cli_rejects_bad_arguments(capsys):
 
 def test_record_examples_writes_verifiable_recordings(tmp_path):
     from anchortools.recording import rerun_command, rerun_env
-    from anchortools.reproduction.benchmarks import PRESETS, record_examples
+    from anchortools.reproduction.benchmarks import record_examples
+    from anchortools.reproduction.benchmarks_config import PRESETS
 
     rng = np.random.default_rng(0)
     truth = rng.normal(size=(2, 6, 2))
