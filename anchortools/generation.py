@@ -48,7 +48,6 @@ import importlib
 import json
 import multiprocessing
 import os
-import re
 import shutil
 import sys
 import threading
@@ -63,6 +62,8 @@ import numpy as np
 from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, FORMAT, write_equilibria_file, write_trajectories_file
 from .inputs import OOD, TRAIN, U_MAX, WaveformDistribution, sample_constant_inputs
 from .layout import StateLayout
+from .reports import json_safe, stable_repr
+from .versions import package_versions
 
 __all__ = [
     "GenerationPreset",
@@ -239,16 +240,12 @@ def _factory_description(factory) -> dict:
     if isinstance(factory, functools.partial):
         return {
             "partial": _factory_description(factory.func),
-            "args": [_stable_repr(a) for a in factory.args],
-            "kwargs": {k: _stable_repr(v) for k, v in sorted(factory.keywords.items())},
+            "args": [stable_repr(a) for a in factory.args],
+            "kwargs": {k: stable_repr(v) for k, v in sorted(factory.keywords.items())},
         }
     if hasattr(factory, "__qualname__") and hasattr(factory, "__module__"):
         return {"callable": f"{factory.__module__}:{factory.__qualname__}"}
-    return {"repr": _stable_repr(factory)}
-
-
-def _stable_repr(obj) -> str:
-    return re.sub(r" at 0x[0-9a-fA-F]+", "", repr(obj))
+    return {"repr": stable_repr(factory)}
 
 
 def _plant_for(factory):
@@ -320,34 +317,6 @@ def _run_task(factory, task: _Task) -> dict:
 
 
 # ---------------------------------------------------------------------------- helpers (parent)
-def _versions() -> dict:
-    from importlib import metadata
-
-    out = {"python": sys.version.split()[0]}
-    for pkg in ("anchortools", "numpy", "h5py", "casadi"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
-
-
-def _jsonable(obj):
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if obj is None or isinstance(obj, (bool, int, float, str)):
-        return obj
-    return _stable_repr(obj)
-
-
 def _source_fingerprint(obj) -> str | None:
     """SHA-256 (16 hex digits) of the Python sources next to the module defining ``type(obj)``:
     a plant whose code changed is a different plant, even at the same version number."""
@@ -378,7 +347,7 @@ def _describe_plant(plant, factory) -> dict:
     except (NotImplementedError, AttributeError, TypeError):
         pass
     if dataclasses.is_dataclass(getattr(plant, "params", None)):
-        info["params"] = _jsonable(plant.params)
+        info["params"] = json_safe(plant.params)
     return info
 
 
@@ -656,14 +625,14 @@ def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int |
 
     config = {
         "format": FORMAT,
-        "preset": _jsonable(preset.to_dict()),
+        "preset": json_safe(preset.to_dict()),
         "seed": seed,
         "seed_derivation": SEED_DERIVATION,
-        "plant": _jsonable(plant_info),
+        "plant": json_safe(plant_info),
         "layout": layout.to_dict(),
     }
     chash = _config_hash(config)
-    versions = _versions()
+    versions = package_versions("python", "anchortools", "numpy", "h5py", "casadi")
     finals = [out / FILE_D2, out / FILE_TRAIN, out / FILE_TEST]
     parts = out / _PARTS
 

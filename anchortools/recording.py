@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import re
 import subprocess
 import sys
@@ -48,10 +47,13 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from .dataset_files import DEFAULT_DT
+from .reports import json_safe
 from .samples import Trajectories
 from .layout import StateLayout
 from .metrics import backbone_error_over_time
 from .rollouts import first_failure
+from .versions import package_versions
 
 __all__ = [
     "RecordingOptions",
@@ -78,8 +80,6 @@ __all__ = [
 #: of the two is in effect; writing ``.rrd`` files from Python queues none.
 ANALYTICS_OFF_ENV: dict[str, str] = {"CI": "1"}
 
-#: Sample period assumed by the recordings when none is given (s); the data sets' default.
-DEFAULT_DT = 0.03
 #: Error curves are in cm (as in :mod:`anchortools.metrics`); positions are in m.
 _CM_PER_M = 100.0
 
@@ -262,23 +262,13 @@ def _prepare_out_dir(out_dir) -> Path:
 
 
 # ---------------------------------------------------------------------------- properties
-def _jsonish(value):
-    if isinstance(value, (np.generic,)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    return repr(value)
-
-
 def _property_text(value) -> str:
     """A property value as text: strings as they are, everything else as JSON."""
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, str):
         return value
-    return json.dumps(value, default=_jsonish, sort_keys=True)
+    return json.dumps(json_safe(value), sort_keys=True)
 
 
 def _any_values(d: Mapping) -> "object":
@@ -296,14 +286,9 @@ def _any_values(d: Mapping) -> "object":
     return rr.AnyValues(**fields)
 
 
-def software_versions() -> dict[str, str]:
+def software_versions() -> dict[str, str | None]:
     """Versions of Python, anchortools, rerun-sdk and numpy."""
-    import rerun as rr
-
-    from . import __version__
-
-    return {"python": platform.python_version(), "anchortools": __version__,
-            "rerun_sdk": rr.__version__, "numpy": np.__version__}
+    return package_versions("python", "anchortools", "rerun_sdk", "numpy")
 
 
 def _send_properties(rec, *, name: str, dt: float, metadata, predictor_params, failures) -> None:

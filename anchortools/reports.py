@@ -1,25 +1,33 @@
-"""Small helpers shared by the reports: JSON without NaN, Markdown tables, PNG figures.
+"""Small helpers shared by the reports: JSON (the one converter), Markdown tables, PNG figures.
 
 Reports consume results (dicts and arrays); nothing here knows about predictors or plants.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["json_safe", "write_json", "markdown_table", "new_figure", "save_figure", "fmt"]
+__all__ = ["json_safe", "stable_repr", "write_json", "markdown_table", "new_figure", "save_figure", "fmt"]
 
 
 def json_safe(obj):
-    """Plain-Python copy of ``obj`` for JSON: numpy scalars and arrays become numbers and
-    lists, tuples become lists, lifts their spec, other objects their repr, and every non-finite
-    float becomes ``None`` (JSON has no NaN; a ``None`` in a results file means "failed /
-    undefined", never silently a number)."""
+    """Plain-Python copy of ``obj`` for JSON: the one converter of anchortools' results,
+    metadata and properties.
+
+    Dataclass instances become dicts of their fields, numpy scalars and arrays numbers and
+    lists, tuples lists, paths strings, lifts their spec, other objects their repr (without
+    memory addresses, so it is stable between runs), and every non-finite float becomes ``None``
+    (JSON has no NaN; a ``None`` in a results file means "failed / undefined", never silently a
+    number)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: json_safe(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
         return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -34,9 +42,16 @@ def json_safe(obj):
         return float(obj) if math.isfinite(obj) else None
     if obj is None or isinstance(obj, str):
         return obj
+    if isinstance(obj, Path):
+        return str(obj)
     if hasattr(obj, "to_spec"):  # lifts
         return json_safe(obj.to_spec())
-    return repr(obj)  # anything else (e.g. a CasADi Function among parameters) by its description
+    return stable_repr(obj)  # anything else (e.g. a CasADi Function among parameters) by its description
+
+
+def stable_repr(obj) -> str:
+    """``repr(obj)`` without memory addresses (`` at 0x7f...``)."""
+    return re.sub(r" at 0x[0-9a-fA-F]+", "", repr(obj))
 
 
 def write_json(path, data) -> None:

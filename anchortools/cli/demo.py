@@ -34,11 +34,11 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    import json
     import sys
     import time
     from pathlib import Path
 
+    from ..reports import write_json
     from ..study import StudyConfig, format_table, run_study
     from ..synthetic import make_synthetic_dataset
 
@@ -72,6 +72,6 @@ def run(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         for name, predictor in result.predictors.items():
             predictor.save(out / f"{name}.npz")
-        (out / "results.json").write_text(json.dumps(result.summary, indent=2, default=float))
+        write_json(out / "results.json", result.summary)
         print(f"wrote {out / 'results.json'} and {len(result.predictors)} predictor files")
     return 0

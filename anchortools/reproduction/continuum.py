@@ -27,6 +27,7 @@ from ..predictors import make_predictor
 from ..reports import json_safe, write_json
 from ..rollouts import rollout_trajectories
 from ..study import StudyConfig, run_study
+from ..versions import package_versions
 
 __all__ = ["ContinuumConfig", "PRESETS", "PAPER", "reproduce_continuum"]
 
@@ -438,7 +439,7 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         "certificates": main["certificates"],
         "timings": {**timings, "per_predictor": main["timings"]},
         "paper": PAPER,
-        "software": _versions(),
+        "software": package_versions("python", "anchortools", "numpy", "scipy", "scikit-learn", "casadi", "h5py"),
     }
     write_json(out / "results.json", results)
     if figures:
@@ -460,16 +461,3 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
 def _median_or_none(values):
     values = np.asarray(values, dtype=float)
     return float(np.nanmedian(values)) if np.isfinite(values).any() else None
-
-
-def _versions() -> dict:
-    import platform
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for pkg in ("anchortools", "numpy", "scipy", "scikit-learn", "casadi", "h5py"):
-        try:
-            out[pkg] = version(pkg)
-        except PackageNotFoundError:
-            out[pkg] = None
-    return out
