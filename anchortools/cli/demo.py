@@ -34,12 +34,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    import json
     import sys
     import time
     from pathlib import Path
 
     from ..persistence import save_predictor
+    from ..reports import write_json
     from ..study import StudyConfig, format_table, run_study
     from ..synthetic import make_synthetic_dataset
 
@@ -73,6 +73,6 @@ def run(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         for name, predictor in result.predictors.items():
             save_predictor(predictor, out / f"{name}.npz")
-        (out / "results.json").write_text(json.dumps(result.summary, indent=2, default=float))
+        write_json(out / "results.json", result.summary)
         print(f"wrote {out / 'results.json'} and {len(result.predictors)} predictor files")
     return 0
