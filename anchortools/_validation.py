@@ -7,7 +7,18 @@ from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["InvalidParameterError", "Interval", "Options", "Optional", "validate_params", "check_array"]
+__all__ = [
+    "InvalidParameterError",
+    "Interval",
+    "Options",
+    "Optional",
+    "AnyOf",
+    "InstanceOf",
+    "Callable",
+    "Sequence",
+    "validate_params",
+    "check_array",
+]
 
 
 class InvalidParameterError(ValueError, TypeError):
@@ -65,6 +76,63 @@ class Optional:
 
     def __str__(self) -> str:
         return f"None or {self.inner}"
+
+
+@dataclass(frozen=True)
+class AnyOf:
+    """Anything one of ``options`` (constraints) accepts."""
+
+    options: tuple
+
+    def accepts(self, value) -> bool:
+        return any(option.accepts(value) for option in self.options)
+
+    def __str__(self) -> str:
+        return " or ".join(str(option) for option in self.options)
+
+
+@dataclass(frozen=True)
+class InstanceOf:
+    """An instance of ``types`` (a class or a tuple of classes), described as ``description``."""
+
+    types: type | tuple
+    description: str = ""
+
+    def accepts(self, value) -> bool:
+        return isinstance(value, self.types)
+
+    def __str__(self) -> str:
+        if self.description:
+            return self.description
+        types = self.types if isinstance(self.types, tuple) else (self.types,)
+        return "an instance of " + " or ".join(t.__name__ for t in types)
+
+
+@dataclass(frozen=True)
+class Callable:
+    """A callable (function, CasADi Function, ...)."""
+
+    def accepts(self, value) -> bool:
+        return callable(value)
+
+    def __str__(self) -> str:
+        return "a callable"
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """A list, tuple or 1-D array of at least ``min_len`` items, each accepted by ``inner``."""
+
+    inner: object
+    min_len: int = 1
+
+    def accepts(self, value) -> bool:
+        if not isinstance(value, (list, tuple, np.ndarray)) or np.ndim(value) != 1 or len(value) < self.min_len:
+            return False
+        return all(self.inner.accepts(item) for item in value)
+
+    def __str__(self) -> str:
+        return f"a sequence of at least {self.min_len} item(s), each {self.inner}"
 
 
 def validate_params(owner: str, params: dict, constraints: dict) -> None:

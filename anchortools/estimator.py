@@ -17,6 +17,8 @@ step on. Before ``fit``, ``step``/``rollout``/``score`` raise ``NotFittedError``
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
@@ -61,10 +63,12 @@ class Predictor(BaseEstimator):
     Subclasses declare their hyper-parameters in ``__init__`` and their checks in
     ``_parameter_constraints``, and implement
 
-    ``_fit(sets, equilibria)``
+    ``_fit(sets, equilibria, *, ...)``
         Fit on the checked training sets (a list of :class:`Trajectories`) and the equilibria
         (or None); ``n_x_``, ``n_u_``, ``dt_``, ``layout_`` and ``state_std_`` are already set.
-        The attribute named by ``_fitted_attr`` must be set last.
+        The attribute named by ``_fitted_attr`` must be set last. Extra fit data (e.g. a
+        separate validation set) are keyword-only parameters of ``_fit``; ``fit`` passes them
+        through and rejects any keyword ``_fit`` does not declare.
     ``_step(x, u)``
         The unchecked one-step map in physical units, (m, n_x), (m, n_u) -> (m, n_x); it may
         return inf or NaN.
@@ -84,7 +88,7 @@ class Predictor(BaseEstimator):
     def _validate_params(self) -> None:
         validate_params(type(self).__name__, self.get_params(deep=False), self._parameter_constraints)
 
-    def fit(self, trajectories, equilibria: Equilibria | None = None):
+    def fit(self, trajectories, equilibria: Equilibria | None = None, **fit_params):
         """Fit on dynamic trajectories (D1) and, for an equilibrium anchor, static equilibria (D2).
 
         Parameters
@@ -93,18 +97,26 @@ class Predictor(BaseEstimator):
             Training trajectories (several sets must share n_x, n_u and dt).
         equilibria : Equilibria, optional
             Required when :attr:`requires_equilibria` is True, otherwise ignored.
+        **fit_params
+            Keyword-only data a subclass's ``_fit`` declares (e.g. ``validation``); any other
+            keyword is a TypeError.
 
         Returns
         -------
         self
         """
+        owner = type(self).__name__
+        accepted = inspect.signature(self._fit).parameters
+        for name in fit_params:
+            if name not in accepted or accepted[name].kind is not inspect.Parameter.KEYWORD_ONLY:
+                raise TypeError(f"{owner}.fit got an unexpected keyword argument {name!r}")
         self._validate_params()
-        sets = check_fit_data(type(self).__name__, trajectories, equilibria, needs_equilibria=self.requires_equilibria)
+        sets = check_fit_data(owner, trajectories, equilibria, needs_equilibria=self.requires_equilibria)
         self.n_x_, self.n_u_ = sets[0].n_x, sets[0].n_u
         self.dt_ = float(sets[0].dt)
         self.layout_ = sets[0].layout
         self.state_std_ = ZScore().fit(np.concatenate([s.x.reshape(-1, s.n_x) for s in sets])).std_
-        self._fit(sets, equilibria)
+        self._fit(sets, equilibria, **fit_params)
         return self
 
     def _fit(self, sets: list[Trajectories], equilibria: Equilibria | None) -> None:  # pragma: no cover

@@ -1,8 +1,9 @@
 """Baseline predictors for the benchmarks: Bruder et al.'s residual Koopman family and DMDc.
 
-Every model has the toolkit's predictor interface: hyper-parameters in ``__init__``,
-``fit(trajectories, ...) -> self``, ``step(x, u)`` and ``rollout(x0, u)`` (NaN from the first
-non-finite step of a trajectory on).
+Every model is an :class:`anchortools.estimator.Predictor`: hyper-parameters in ``__init__``
+(checked in ``fit`` against ``_parameter_constraints``), ``fit(trajectories, equilibria=None)
+-> self`` (equilibria are ignored by every baseline), ``step(x, u)``, ``rollout(x0, u)`` (NaN from
+the first non-finite step of a trajectory on) and ``score(trajectories)``, all in physical units.
 
 Example (Van der Pol as in Bruder, Bombara & Wood, IJRR 2025: template mu = 0.724, constant
 dummy input u = 1 that the template ignores)::
@@ -20,7 +21,7 @@ dummy input u = 1 that the template ignores)::
     x_hat = kc.rollout(x0, u)            # K_c;  kc.prior_.rollout(...) K_p;  kc.data_model_ K_d
 
 ``mode="paper_described"`` takes ``ridge`` (a value or a list searched with gamma) and
-``gamma_grid``; ``fit(train, validation=val)`` uses a separate validation set for gamma.
+``gamma_grid``; ``fit(train, validation=val)`` (keyword only) uses a separate validation set for gamma.
 """
 
 from .dmdc import DMDc

@@ -7,12 +7,11 @@ leading ``rank`` singular directions as in Proctor et al.'s DMDc). With ``rank=N
 
 from __future__ import annotations
 
-from numbers import Integral
-
 import numpy as np
 
+from .._validation import Interval, Optional
 from ..features import IdentityLift
-from .koopman import _check_real, edmd_operator
+from .koopman import edmd_operator
 from .lifted import LiftedLinearPredictor, spectral_radius
 from .snapshots import snapshot_pairs
 
@@ -38,26 +37,32 @@ class DMDc(LiftedLinearPredictor):
         ``[[A, B], [0, I]]``.
     spectral_radius_ : float
         max |eig(A)|.
-    n_x_, n_u_, dt_, n_pairs_
+    n_pairs_ : int
+        Snapshot pairs used.
+    n_x_, n_u_, dt_, layout_, state_std_
+        See :class:`anchortools.estimator.Predictor`.
     """
+
+    _parameter_constraints = {
+        "rank": Optional(Interval(1, None, "left", integer=True)),
+        "ridge": Interval(0, None, "left"),
+    }
 
     def __init__(self, rank=None, ridge=0.0):
         self.rank = rank
         self.ridge = ridge
 
-    def fit(self, trajectories, y=None):
-        """Fit on all snapshot pairs (Trajectories or a sequence of them). Returns self."""
+    def _fit(self, sets, equilibria):
         owner = type(self).__name__
-        ridge = _check_real(owner, "ridge", self.ridge, low=0)
-        x0, u0, x1, dt = snapshot_pairs(trajectories, owner)
-        n_x, n_u = x0.shape[1], u0.shape[1]
+        x0, u0, x1, _ = snapshot_pairs(sets, owner)
+        n_x, n_u = self.n_x_, self.n_u_
         omega = np.hstack([x0, u0])
         if self.rank is None:
-            AB = edmd_operator(omega, x1, ridge)
+            AB = edmd_operator(omega, x1, float(self.ridge))
         else:
-            if isinstance(self.rank, bool) or not isinstance(self.rank, Integral) or not 1 <= self.rank <= n_x + n_u:
+            if self.rank > n_x + n_u:
                 raise ValueError(f"{owner}: rank must be an integer in [1, {n_x + n_u}] or None, got {self.rank!r}")
-            if ridge != 0:
+            if self.ridge != 0:
                 raise ValueError(f"{owner}: use either rank truncation or ridge, not both")
             U, s, Vt = np.linalg.svd(omega, full_matrices=False)
             r = int(self.rank)
@@ -66,8 +71,7 @@ class DMDc(LiftedLinearPredictor):
         K = np.zeros((n_x + n_u, n_x + n_u))
         K[:n_x] = AB
         K[n_x:, n_x:] = np.eye(n_u)
-        self.koopman_ = K
         self.lift_ = IdentityLift().fit_width(n_x)
-        self.n_x_, self.n_u_, self.dt_, self.n_pairs_ = n_x, n_u, dt, x0.shape[0]
+        self.n_pairs_ = x0.shape[0]
         self.spectral_radius_ = spectral_radius(self.A_)
-        return self
+        self.koopman_ = K

@@ -25,8 +25,6 @@ The hyper-parameters follow scikit-learn conventions (stored as given, validated
 
 from __future__ import annotations
 
-from numbers import Integral, Real
-
 import casadi as ca
 import numpy as np
 from scipy.linalg import expm
@@ -34,8 +32,11 @@ from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 from sklearn.utils.validation import check_is_fitted
 
+from .._validation import AnyOf, Callable, InstanceOf, Interval, Optional, Options, Sequence
+from ..estimator import check_fit_data
 from ..features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift
-from .lifted import LiftedLinearPredictor, fit_state_lift, spectral_radius
+from ..layout import StateLayout
+from .lifted import LIFT_CONSTRAINT, LiftedLinearPredictor, fit_state_lift, spectral_radius
 from .snapshots import snapshot_pairs, time_ordered_split
 
 __all__ = ["DirectEncodingKoopman", "EDMDKoopman", "ResidualKoopman", "DEFAULT_GAMMA_GRID", "edmd_operator"]
@@ -45,16 +46,6 @@ DEFAULT_GAMMA_GRID = tuple(np.round(np.arange(0, 21) * 0.05, 10).tolist()) + (1.
 
 
 # ---------------------------------------------------------------------------- small helpers
-def _check_real(owner, name, value, low=None, low_open=False, allow_none=False):
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value):
-        raise ValueError(f"{owner}: {name} must be a finite number, got {value!r}")
-    if low is not None and (value <= low if low_open else value < low):
-        raise ValueError(f"{owner}: {name} must be {'>' if low_open else '>='} {low}, got {value!r}")
-    return float(value)
-
-
 def _lift_degree(lift) -> int:
     """Polynomial degree of a (fitted) lift; direct encoding needs it for exact derivatives."""
     if isinstance(lift, ConcatLift):
@@ -86,6 +77,7 @@ def lift_time_derivative(lift, x, v, degree: int) -> np.ndarray:
     Parameters
     ----------
     lift : fitted Lift
+        The state lift psi.
     x, v : arrays (N, n_x)
         Points and directions (here ``v = f(x, u)``).
     degree : int
@@ -108,7 +100,8 @@ def lift_time_derivative(lift, x, v, degree: int) -> np.ndarray:
 
 
 def _as_vector_field(vector_field, params, owner):
-    """Numpy callable ``f(x (N, n_x), u (N, n_u)) -> (N, n_x)`` and the (n_x, n_u) it implies, if known."""
+    """Numpy callable ``f(x (N, n_x), u (N, n_u)) -> (N, n_x)`` and the (n_x, n_u) it implies, if
+    known; ``vector_field`` is a callable (checked by the parameter constraints)."""
     if isinstance(vector_field, ca.Function):
         if vector_field.n_in() not in (2, 3) or vector_field.n_out() < 1:
             raise ValueError(f"{owner}: a CasADi vector field must be rhs(x, u[, params]) -> xdot, "
@@ -129,12 +122,9 @@ def _as_vector_field(vector_field, params, owner):
             return np.asarray(F(x.T, u.T, *args)).reshape(F.size1_out(0), -1).T
 
         return f, (F.size1_in(0), F.size1_in(1))
-    if callable(vector_field):
-        if params is not None:
-            raise ValueError(f"{owner}: vector_field_params is only for a CasADi Function vector field")
-        return vector_field, None
-    raise TypeError(f"{owner}: vector_field must be a callable f(x, u) or a CasADi Function, "
-                    f"got {type(vector_field).__name__}")
+    if params is not None:
+        raise ValueError(f"{owner}: vector_field_params is only for a CasADi Function vector field")
+    return vector_field, None
 
 
 def _box(owner, name, box, n):
@@ -232,36 +222,41 @@ class DirectEncodingKoopman(LiftedLinearPredictor):
         self.random_state = random_state
         self.chunk_size = chunk_size
 
-    def fit(self, trajectories=None, y=None):
+    _parameter_constraints = {
+        "vector_field": Callable(),
+        "lift": LIFT_CONSTRAINT,
+        "n_samples": Interval(1, None, "left", integer=True),
+        "weight": Options(("hermite", "uniform")),
+        "gram": Options(("diagonal", "full")),
+        "dt": Optional(Interval(0, None, "neither")),
+        "random_state": Optional(Interval(0, None, "left", integer=True)),
+        "chunk_size": Interval(1, None, "left", integer=True),
+    }
+
+    def fit(self, trajectories=None, equilibria=None):
         """Build K_p. Data are used only for (n_x, n_u, dt); they are optional when ``dt`` is set
         and the sizes follow from a CasADi vector field or array-valued boxes.
 
         Parameters
         ----------
-        trajectories : Trajectories or sequence of Trajectories, optional
+        trajectories : Trajectories or list of Trajectories, optional
+            Training trajectories; without them the model has no ``state_std_`` and cannot
+            :meth:`score`, and ``layout_`` is flat.
+        equilibria : ignored
+            Accepted for the common ``fit`` signature.
 
         Returns
         -------
         self
         """
+        if trajectories is not None or equilibria is not None:
+            return super().fit(trajectories, equilibria)
         owner = type(self).__name__
-        f, dims = _as_vector_field(self.vector_field, self.vector_field_params, owner)
-        if self.weight not in ("hermite", "uniform"):
-            raise ValueError(f"{owner}: weight must be 'hermite' or 'uniform', got {self.weight!r}")
-        if self.gram not in ("diagonal", "full"):
-            raise ValueError(f"{owner}: gram must be 'diagonal' or 'full', got {self.gram!r}")
-        for name in ("n_samples", "chunk_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, Integral) or v < 1:
-                raise ValueError(f"{owner}: {name} must be a positive integer, got {v!r}")
-        dt = _check_real(owner, "dt", self.dt, low=0, low_open=True, allow_none=True)
-        if trajectories is not None:
-            x0, u0, _, data_dt = snapshot_pairs(trajectories, owner)
-            n_x, n_u = x0.shape[1], u0.shape[1]
-            if dt is not None and not np.isclose(dt, data_dt, rtol=1e-12, atol=0):
-                raise ValueError(f"{owner}: dt={dt} disagrees with the trajectories' dt={data_dt}")
-            dt = data_dt
-        elif dims is not None:
+        self._validate_params()
+        _, dims = _as_vector_field(self.vector_field, self.vector_field_params, owner)
+        if self.dt is None:
+            raise ValueError(f"{owner}: dt is unknown; set dt or pass trajectories")
+        if dims is not None:
             n_x, n_u = dims
         else:
             lo_x, lo_u = np.atleast_1d(self.state_box[0]), np.atleast_1d(self.input_box[0])
@@ -269,10 +264,25 @@ class DirectEncodingKoopman(LiftedLinearPredictor):
             if n_x == 1 and np.ndim(self.state_box[0]) == 0:
                 raise ValueError(f"{owner}: cannot infer n_x without trajectories; pass trajectories, a CasADi "
                                  f"vector field or array-valued boxes")
-        if dims is not None and dims != (n_x, n_u):
-            raise ValueError(f"{owner}: the vector field has (n_x, n_u) = {dims}, the data {(n_x, n_u)}")
-        if dt is None:
-            raise ValueError(f"{owner}: dt is unknown; set dt or pass trajectories")
+        self.n_x_, self.n_u_, self.dt_ = int(n_x), int(n_u), float(self.dt)
+        self.layout_, self.state_std_ = StateLayout.flat(self.n_x_), None
+        self._encode()
+        return self
+
+    def _fit(self, sets, equilibria):
+        owner = type(self).__name__
+        _, dims = _as_vector_field(self.vector_field, self.vector_field_params, owner)
+        if self.dt is not None and not np.isclose(self.dt, self.dt_, rtol=1e-12, atol=0):
+            raise ValueError(f"{owner}: dt={self.dt} disagrees with the trajectories' dt={self.dt_}")
+        if dims is not None and dims != (self.n_x_, self.n_u_):
+            raise ValueError(f"{owner}: the vector field has (n_x, n_u) = {dims}, the data {(self.n_x_, self.n_u_)}")
+        self._encode()
+
+    def _encode(self):
+        """Monte Carlo Galerkin projection of the generator for the recorded n_x_, n_u_, dt_."""
+        owner = type(self).__name__
+        f, _ = _as_vector_field(self.vector_field, self.vector_field_params, owner)
+        n_x, n_u, dt = self.n_x_, self.n_u_, self.dt_
         xlo, xhi = _box(owner, "state_box", self.state_box, n_x)
         ulo, uhi = _box(owner, "input_box", self.input_box, n_u)
         lift = fit_state_lift(self.lift, n_x, owner)
@@ -308,12 +318,27 @@ class DirectEncodingKoopman(LiftedLinearPredictor):
         else:
             G = np.linalg.solve(gram.T, num.T).T  # num @ inv(gram)
         self.lift_ = lift
-        self.n_x_, self.n_u_, self.dt_ = n_x, n_u, float(dt)
         self.generator_ = G
-        self.koopman_ = expm(G * dt)
-        self.spectral_radius_ = spectral_radius(self.koopman_)
-        return self
+        K = expm(G * dt)
+        self.spectral_radius_ = spectral_radius(K)
+        self.koopman_ = K
 
+    def score(self, trajectories) -> dict:
+        """The paper's metrics of open-loop rollouts (see :meth:`anchortools.estimator.Predictor.score`).
+
+        Parameters
+        ----------
+        trajectories : Trajectories
+            Test trajectories.
+
+        Returns
+        -------
+        dict
+        """
+        if getattr(self, "state_std_", 0) is None:
+            raise ValueError(f"{type(self).__name__}.score needs a prior fitted on trajectories (fit(trajectories)); "
+                             f"this one was built from dt alone and has no training deviations state_std_")
+        return super().score(trajectories)
 
 # ---------------------------------------------------------------------------- K_d
 class EDMDKoopman(LiftedLinearPredictor):
@@ -339,18 +364,17 @@ class EDMDKoopman(LiftedLinearPredictor):
         self.lift = lift
         self.ridge = ridge
 
-    def fit(self, trajectories, y=None):
-        """Fit on all snapshot pairs of ``trajectories`` (Trajectories or a sequence of them). Returns self."""
+    _parameter_constraints = {"lift": LIFT_CONSTRAINT, "ridge": Interval(0, None, "left")}
+
+    def _fit(self, sets, equilibria):
         owner = type(self).__name__
-        ridge = _check_real(owner, "ridge", self.ridge, low=0)
-        x0, u0, x1, dt = snapshot_pairs(trajectories, owner)
-        self.lift_ = fit_state_lift(self.lift, x0.shape[1], owner)
-        self.n_x_, self.n_u_, self.dt_ = x0.shape[1], u0.shape[1], dt
+        x0, u0, x1, _ = snapshot_pairs(sets, owner)
+        self.lift_ = fit_state_lift(self.lift, self.n_x_, owner)
         alpha, beta = _lifted_pairs(self.lift_, x0, u0, x1)
-        self.koopman_ = edmd_operator(alpha, beta, ridge)
+        K = edmd_operator(alpha, beta, float(self.ridge))
         self.n_pairs_ = x0.shape[0]
-        self.spectral_radius_ = spectral_radius(self.koopman_)
-        return self
+        self.spectral_radius_ = spectral_radius(K)
+        self.koopman_ = K
 
 
 def _lifted_pairs(lift, x0, u0, x1):
@@ -411,6 +435,14 @@ class ResidualKoopman(LiftedLinearPredictor):
         self.gamma_grid = gamma_grid
         self.validation_fraction = validation_fraction
 
+    _parameter_constraints = {
+        "prior": InstanceOf(DirectEncodingKoopman),
+        "mode": Options(("faithful", "paper_described")),
+        "ridge": Optional(AnyOf((Interval(0, None, "left"), Sequence(Interval(0, None, "left"))))),
+        "gamma_grid": Optional(Sequence(Interval(0, None, "left"))),
+        "validation_fraction": Interval(0, 1, "neither"),
+    }
+
     def _ridges(self, owner):
         if self.mode == "faithful":
             if self.ridge not in (None, 0, 0.0):
@@ -418,24 +450,18 @@ class ResidualKoopman(LiftedLinearPredictor):
                                  f"least squares (got ridge={self.ridge!r})")
             return [0.0]
         values = [1e-6] if self.ridge is None else (list(self.ridge) if np.ndim(self.ridge) else [self.ridge])
-        if not values:
-            raise ValueError(f"{owner}: ridge must not be an empty sequence")
-        return [_check_real(owner, "ridge", v, low=0) for v in values]
+        return [float(v) for v in values]
 
-    def _gammas(self, owner):
-        grid = DEFAULT_GAMMA_GRID if self.gamma_grid is None else self.gamma_grid
-        if np.ndim(grid) != 1 or len(grid) == 0:
-            raise ValueError(f"{owner}: gamma_grid must be a non-empty sequence, got {grid!r}")
-        return [_check_real(owner, "gamma_grid entry", g, low=0) for g in grid]
-
-    def fit(self, trajectories, validation=None):
+    def fit(self, trajectories, equilibria=None, *, validation=None):
         """Fit K_p (if needed), K_d, K_r and gamma.
 
         Parameters
         ----------
-        trajectories : Trajectories or sequence of Trajectories
+        trajectories : Trajectories or list of Trajectories
             Training data.
-        validation : Trajectories or sequence of Trajectories, optional
+        equilibria : ignored
+            Accepted for the common ``fit`` signature.
+        validation : Trajectories or list of Trajectories, optional
             Separate data for gamma. When None, the last ``validation_fraction`` of the training
             pairs (time order) is held out for gamma ([17]'s 90/10 split).
 
@@ -443,26 +469,24 @@ class ResidualKoopman(LiftedLinearPredictor):
         -------
         self
         """
-        owner = type(self).__name__
-        if self.mode not in ("faithful", "paper_described"):
-            raise ValueError(f"{owner}: mode must be 'faithful' or 'paper_described', got {self.mode!r}")
-        if not isinstance(self.prior, DirectEncodingKoopman):
-            raise TypeError(f"{owner}: prior must be a DirectEncodingKoopman, got {type(self.prior).__name__}")
-        ridges = self._ridges(owner)
-        gammas = self._gammas(owner) if self.mode == "paper_described" else None
-        _check_real(owner, "validation_fraction", self.validation_fraction, low=0, low_open=True)
-        if not self.validation_fraction < 1:
-            raise ValueError(f"{owner}: validation_fraction must be < 1, got {self.validation_fraction!r}")
+        return super().fit(trajectories, equilibria, validation=validation)
 
-        x0, u0, x1, dt = snapshot_pairs(trajectories, owner)
+    def _fit(self, sets, equilibria, *, validation=None):
+        owner = type(self).__name__
+        ridges = self._ridges(owner)
+        gammas = None
+        if self.mode == "paper_described":
+            gammas = [float(g) for g in (DEFAULT_GAMMA_GRID if self.gamma_grid is None else self.gamma_grid)]
+        x0, u0, x1, dt = snapshot_pairs(sets, owner)
+        n_x, n_u = self.n_x_, self.n_u_
         try:
             check_is_fitted(self.prior, "koopman_")
             prior = self.prior
         except NotFittedError:
-            prior = clone(self.prior).fit(trajectories)
-        if (prior.n_x_, prior.n_u_) != (x0.shape[1], u0.shape[1]) or not np.isclose(prior.dt_, dt, rtol=1e-12):
+            prior = clone(self.prior).fit(sets)
+        if (prior.n_x_, prior.n_u_) != (n_x, n_u) or not np.isclose(prior.dt_, dt, rtol=1e-12):
             raise ValueError(f"{owner}: prior has (n_x, n_u, dt) = {(prior.n_x_, prior.n_u_, prior.dt_)}, "
-                             f"the data {(x0.shape[1], u0.shape[1], dt)}")
+                             f"the data {(n_x, n_u, dt)}")
         lift = prior.lift_
         alpha, beta = _lifted_pairs(lift, x0, u0, x1)
         if validation is None:
@@ -470,19 +494,25 @@ class ResidualKoopman(LiftedLinearPredictor):
             a_fit, b_fit, a_val, b_val = alpha[i_fit], beta[i_fit], alpha[i_val], beta[i_val]
             a_all, b_all = alpha, beta
         else:
-            vx0, vu0, vx1, vdt = snapshot_pairs(validation, f"{owner} (validation)")
-            if vx0.shape[1:] != x0.shape[1:] or vu0.shape[1:] != u0.shape[1:] or not np.isclose(vdt, dt, rtol=1e-12):
+            try:
+                vsets = check_fit_data(owner, validation, None, needs_equilibria=False)
+            except ValueError as exc:
+                raise ValueError(f"validation data: {exc}") from None
+            v = vsets[0]
+            if (v.n_x, v.n_u) != (n_x, n_u) or not np.isclose(v.dt, dt, rtol=1e-12):
                 raise ValueError(f"{owner}: validation data disagree with the training data on (n_x, n_u, dt)")
+            vx0, vu0, vx1, _ = snapshot_pairs(vsets, owner)
             a_fit, b_fit = alpha, beta
             a_val, b_val = _lifted_pairs(lift, vx0, vu0, vx1)
             a_all, b_all = np.vstack([alpha, a_val]), np.vstack([beta, b_val])
         Kp = prior.koopman_
-        n_x = x0.shape[1]
 
         data_model = EDMDKoopman(lift=prior.lift, ridge=0.0)
-        data_model.lift_, data_model.n_x_, data_model.n_u_, data_model.dt_ = lift, n_x, u0.shape[1], dt
-        data_model.koopman_ = edmd_operator(a_all, b_all, 0.0)
+        for name in ("n_x_", "n_u_", "dt_", "layout_", "state_std_"):
+            setattr(data_model, name, getattr(self, name))
+        data_model.lift_ = lift
         data_model.n_pairs_ = a_all.shape[0]
+        data_model.koopman_ = edmd_operator(a_all, b_all, 0.0)
         data_model.spectral_radius_ = spectral_radius(data_model.koopman_)
 
         def val_rmse(K):
@@ -514,20 +544,24 @@ class ResidualKoopman(LiftedLinearPredictor):
         self.prior_ = prior
         self.data_model_ = data_model
         self.lift_ = lift
-        self.n_x_, self.n_u_, self.dt_ = n_x, u0.shape[1], dt
         self.koopman_prior_ = Kp
         self.koopman_residual_ = Kr
         self.gamma_ = float(gamma)
         self.ridge_ = ridge
         self.validation_rmse_ = table
-        self.koopman_ = Kp + self.gamma_ * Kr
-        self.spectral_radius_ = spectral_radius(self.koopman_)
         self.prior_spectral_radius_ = prior.spectral_radius_
         self.n_fit_pairs_, self.n_validation_pairs_ = a_fit.shape[0], a_val.shape[0]
-        return self
+        K = Kp + self.gamma_ * Kr
+        self.spectral_radius_ = spectral_radius(K)
+        self.koopman_ = K
 
     def summary(self) -> dict:
-        """JSON-ready log entry: mode, gamma, ridge, spectral radii, pair counts, prior box/samples."""
+        """JSON-ready log entry: mode, gamma, ridge, spectral radii, pair counts, prior box/samples.
+
+        Returns
+        -------
+        dict
+        """
         check_is_fitted(self, "koopman_")
         p = self.prior_
         return {

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import validate_params
+from .._validation import InstanceOf, Interval, Sequence
 from ..components import NeuralPrior
 from ..normalization import DEFAULT_EPS, ZScore
 from ._normalised import NormalisedStatePredictor
@@ -64,11 +64,16 @@ class MLPDynamics(NormalisedStatePredictor):
         Epochs run.
     validation_score_ : float
         Best validation R^2 (on the normalised targets).
-    x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_
+    x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_, layout_, state_std_
         See :class:`~anchortools.baselines._normalised.NormalisedStatePredictor`.
     """
 
     _fitted_attr = "network_"
+    _parameter_constraints = {
+        **NeuralPrior._parameter_constraints,
+        "hidden_layer_sizes": Sequence(Interval(1, None, "left", integer=True)),
+        "residual": InstanceOf((bool, np.bool_), "True or False"),
+    }
 
     def __init__(self, hidden_layer_sizes=(512, 512), residual=False, alpha=1e-4, learning_rate_init=1e-3,
                  max_iter=200, batch_size=128, validation_fraction=0.1, n_iter_no_change=10, random_state=0):
@@ -82,40 +87,12 @@ class MLPDynamics(NormalisedStatePredictor):
         self.n_iter_no_change = n_iter_no_change
         self.random_state = random_state
 
-    def _network(self) -> NeuralPrior:
-        owner = type(self).__name__
-        params = self.get_params(deep=False)
-        validate_params(owner, params, NeuralPrior._parameter_constraints)
-        if not isinstance(self.residual, (bool, np.bool_)):
-            raise ValueError(f"{owner}: residual must be True or False, got {self.residual!r}")
-        try:
-            sizes = tuple(self.hidden_layer_sizes)
-        except TypeError:
-            sizes = ()
-        if not sizes or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1 for s in sizes):
-            raise ValueError(f"{owner}: hidden_layer_sizes must be a non-empty tuple of positive integers, "
-                             f"got {self.hidden_layer_sizes!r}")
-        return NeuralPrior(hidden_layer_sizes=sizes, alpha=self.alpha, learning_rate_init=self.learning_rate_init,
-                           max_iter=self.max_iter, batch_size=self.batch_size,
-                           validation_fraction=self.validation_fraction, n_iter_no_change=self.n_iter_no_change,
-                           random_state=self.random_state)
-
-    def fit(self, trajectories=None, equilibria=None):
-        """Train on all one-step transitions.
-
-        Parameters
-        ----------
-        trajectories : Trajectories or sequence of Trajectories
-            Training trajectories, physical units.
-        equilibria : ignored
-            Accepted for the toolkit's common ``fit`` signature.
-
-        Returns
-        -------
-        self
-        """
-        network = self._network()
-        sets = self._fit_normalisation(trajectories, type(self).__name__)
+    def _fit(self, sets, equilibria):
+        network = NeuralPrior(hidden_layer_sizes=tuple(self.hidden_layer_sizes), alpha=self.alpha,
+                              learning_rate_init=self.learning_rate_init, max_iter=self.max_iter,
+                              batch_size=self.batch_size, validation_fraction=self.validation_fraction,
+                              n_iter_no_change=self.n_iter_no_change, random_state=self.random_state)
+        sets = self._fit_normalisation(sets)
         z0, v0, z1 = self._pairs(sets)
         if self.residual:
             self.target_scaler_ = ZScore(DEFAULT_EPS).fit(z1 - z0)
@@ -126,7 +103,6 @@ class MLPDynamics(NormalisedStatePredictor):
         network.fit(np.hstack([z0, v0]), target)
         self.n_iter_, self.validation_score_ = network.n_iter_, network.validation_score_
         self.network_ = network
-        return self
 
     def _step_normalised(self, z, v):
         out = self.network_.predict(np.hstack([z, v]))

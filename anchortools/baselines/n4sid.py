@@ -45,8 +45,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validation import Interval, Optional
 from ..rollouts import rollout_map
-from ._normalised import NormalisedStatePredictor, check_int
+from ._normalised import NormalisedStatePredictor
 from .lifted import spectral_radius
 
 __all__ = ["N4SID"]
@@ -117,34 +118,25 @@ class N4SID(NormalisedStatePredictor):
         max |eig(A)|.
     n_windows_ : int
         Hankel columns used (windows of 2 i samples inside one trajectory).
-    x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_
+    x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_, layout_, state_std_
         See :class:`~anchortools.baselines._normalised.NormalisedStatePredictor`.
     """
 
     _fitted_attr = "C_pinv_"
+    _parameter_constraints = {
+        "order": Optional(Interval(1, None, "left", integer=True)),
+        "block_rows": Optional(Interval(1, None, "left", integer=True)),
+    }
 
     def __init__(self, order=None, block_rows=1):
         self.order = order
         self.block_rows = block_rows
 
-    def fit(self, trajectories=None, equilibria=None):
-        """Identify the model.
-
-        Parameters
-        ----------
-        trajectories : Trajectories or sequence of Trajectories
-            Training trajectories, physical units; every trajectory needs ``T >= 2 i + 1`` samples.
-        equilibria : ignored
-            Accepted for the toolkit's common ``fit`` signature.
-
-        Returns
-        -------
-        self
-        """
+    def _fit(self, sets, equilibria):
         owner = type(self).__name__
-        order = check_int(owner, "order", self.order, allow_none=True)
-        block_rows = check_int(owner, "block_rows", self.block_rows, low=1, allow_none=True)
-        sets = self._fit_normalisation(trajectories, owner)
+        order = None if self.order is None else int(self.order)
+        block_rows = None if self.block_rows is None else int(self.block_rows)
+        sets = self._fit_normalisation(sets)
         n_y, n_u = int(self.varying_.sum()), self.n_u_
         n = n_y if order is None else order
         if n > n_y:
@@ -203,7 +195,6 @@ class N4SID(NormalisedStatePredictor):
         self.order_, self.block_rows_, self.n_windows_ = n, i, int(X.shape[1])
         self.spectral_radius_ = spectral_radius(A)
         self.C_pinv_ = C_pinv
-        return self
 
     # ------------------------------------------------------------------ prediction
     def _to_latent(self, z):
@@ -215,28 +206,11 @@ class N4SID(NormalisedStatePredictor):
     def _step_normalised(self, z, v):
         return self._latent_step(self._to_latent(z), v) @ self.C_.T + self.e_
 
-    def rollout(self, x0, u) -> np.ndarray:
-        """Open-loop rollout carrying the latent state, vectorised over trajectories.
-
-        Parameters
-        ----------
-        x0 : array (n, n_x)
-            Initial states, physical units; the latent start is ``s_0 = C^+ (z_0 - e)``.
-        u : array (n, T, n_u)
-            Inputs; ``u[:, k]`` is held from step k to k + 1.
-
-        Returns
-        -------
-        array (n, T + 1, n_x)
-            ``[:, 0]`` is ``x0``. Never raises on divergence: from the first step at which a
-            trajectory's prediction is non-finite, all its entries are NaN.
-        """
-        self._check_fitted()
-        x0, u = self._check_xu(x0, u, "rollout")
-        with np.errstate(all="ignore"):
-            s0 = self._to_latent(self._to_normalised(x0))
-            latent = rollout_map(self._latent_step, s0, self.u_scaler_.transform(u))
-            out = self._to_physical(latent @ self.C_.T + self.e_)
+    def _rollout(self, x0, u):
+        """Carry the latent state from ``s_0 = C^+ (z_0 - e)`` (not re-projected every step)."""
+        s0 = self._to_latent(self._to_normalised(x0))
+        latent = rollout_map(self._latent_step, s0, self.u_scaler_.transform(u))
+        out = self._to_physical(latent @ self.C_.T + self.e_)
         out[:, 0] = x0
         failed = np.logical_or.accumulate(~np.isfinite(out).all(axis=2), axis=1)
         out[failed] = np.nan

@@ -15,7 +15,7 @@ it diverged for every threshold > 0: the 130 regressors are nearly collinear (co
 solution was stable for every threshold tried (state RMSE 0.81 for thresholds 0, 1e-4, 1e-3;
 0.89 for 1e-2), the unbiased one only at threshold 0 (0.80). Hence ``unbias=False`` by default.
 
-pysindy (>= 2, tested 2.1.0 on numpy 2.4) is an optional dependency, imported in ``fit``:
+pysindy (>= 2, tested 2.1.0 on numpy 2.4) is an optional dependency, imported when fitting:
 ``pip install "anchortools[baselines]"``. Prediction is a plain numpy product with the extracted
 coefficients (pysindy's ``simulate`` is neither vectorised over trajectories nor needed).
 """
@@ -27,7 +27,8 @@ import warnings
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ._normalised import NormalisedStatePredictor, check_int, check_real, require_optional
+from .._validation import InstanceOf, Interval
+from ._normalised import NormalisedStatePredictor, require_optional
 from .lifted import spectral_radius
 
 __all__ = ["SINDYc"]
@@ -62,11 +63,17 @@ class SINDYc(NormalisedStatePredictor):
         Non-zero coefficients.
     spectral_radius_ : float
         max |eig(A)|.
-    x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_
+    x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_, layout_, state_std_
         See :class:`~anchortools.baselines._normalised.NormalisedStatePredictor`.
     """
 
     _fitted_attr = "coefficients_"
+    _parameter_constraints = {
+        "threshold": Interval(0, None, "left"),
+        "ridge": Interval(0, None, "left"),
+        "max_iter": Interval(1, None, "left", integer=True),
+        "unbias": InstanceOf((bool, np.bool_), "True or False"),
+    }
 
     def __init__(self, threshold=1e-3, ridge=0.05, max_iter=20, unbias=False):
         self.threshold = threshold
@@ -74,30 +81,13 @@ class SINDYc(NormalisedStatePredictor):
         self.max_iter = max_iter
         self.unbias = unbias
 
-    def fit(self, trajectories=None, equilibria=None):
-        """Fit on all one-step transitions.
-
-        Parameters
-        ----------
-        trajectories : Trajectories or sequence of Trajectories
-            Training trajectories, physical units.
-        equilibria : ignored
-            Accepted for the toolkit's common ``fit`` signature.
-
-        Returns
-        -------
-        self
-        """
+    def _fit(self, sets, equilibria):
         owner = type(self).__name__
-        threshold = check_real(owner, "threshold", self.threshold, low=0)
-        ridge = check_real(owner, "ridge", self.ridge, low=0)
-        max_iter = check_int(owner, "max_iter", self.max_iter)
-        if not isinstance(self.unbias, (bool, np.bool_)):
-            raise ValueError(f"{owner}: unbias must be True or False, got {self.unbias!r}")
+        threshold, ridge, max_iter = float(self.threshold), float(self.ridge), int(self.max_iter)
         ps = require_optional("pysindy", owner, "pysindy>=2")
         if not hasattr(ps, "DiscreteSINDy"):
             raise ImportError(f"{owner} needs pysindy >= 2 (DiscreteSINDy); found {getattr(ps, '__version__', '?')}")
-        sets = self._fit_normalisation(trajectories, owner)
+        sets = self._fit_normalisation(sets)
         z0, v0, z1 = self._pairs(sets)
         n_y, n_u = z0.shape[1], v0.shape[1]
         model = ps.DiscreteSINDy(
@@ -124,7 +114,6 @@ class SINDYc(NormalisedStatePredictor):
         self.n_nonzero_ = int(np.count_nonzero(coef))
         self.spectral_radius_ = spectral_radius(self.A_)
         self.coefficients_ = coef
-        return self
 
     def _step_normalised(self, z, v):
         return z @ self.A_.T + v @ self.B_.T + self.c_
