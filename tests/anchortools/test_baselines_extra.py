@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 
 import numpy as np
@@ -220,25 +221,26 @@ def test_divergence_is_marked_not_raised():
 
 # ---------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize("model, message", [
-    (N4SID(order=0), "order must be an integer >= 1"),
+    (N4SID(order=0), "'order' parameter of N4SID must be None or an integer in [1, inf)"),
     (N4SID(order=3), "order=3 exceeds the 2 varying state dimensions"),
-    (N4SID(block_rows=0), "block_rows must be an integer >= 1"),
-    (N4SID(block_rows=2.5), "block_rows must be an integer"),
+    (N4SID(block_rows=0), "'block_rows' parameter of N4SID"),
+    (N4SID(block_rows=2.5), "'block_rows' parameter of N4SID must be None or an integer"),
     (N4SID(block_rows=40), "block_rows=40 needs trajectories of >= 81 samples"),
-    (SINDYc(threshold=-1e-3), "threshold must be >= 0"),
-    (SINDYc(ridge=-1.0), "ridge must be >= 0"),
-    (SINDYc(threshold=float("nan")), "threshold must be a finite number"),
-    (SINDYc(max_iter=0), "max_iter must be an integer >= 1"),
-    (SINDYc(unbias=1), "unbias must be True or False"),
+    (SINDYc(threshold=-1e-3), "'threshold' parameter of SINDYc must be a number in [0, inf)"),
+    (SINDYc(ridge=-1.0), "'ridge' parameter of SINDYc"),
+    (SINDYc(threshold=float("nan")), "'threshold' parameter of SINDYc"),
+    (SINDYc(max_iter=0), "'max_iter' parameter of SINDYc must be an integer"),
+    (SINDYc(unbias=1), "'unbias' parameter of SINDYc must be True or False"),
     (MLPDynamics(alpha=-1.0), "'alpha' parameter of MLPDynamics"),
     (MLPDynamics(validation_fraction=1.5), "'validation_fraction' parameter of MLPDynamics"),
-    (MLPDynamics(hidden_layer_sizes=(0,)), "hidden_layer_sizes must be"),
-    (MLPDynamics(residual="yes"), "residual must be True or False"),
+    (MLPDynamics(hidden_layer_sizes=(0,)), "'hidden_layer_sizes' parameter of MLPDynamics"),
+    (MLPDynamics(hidden_layer_sizes=()), "'hidden_layer_sizes' parameter of MLPDynamics"),
+    (MLPDynamics(residual="yes"), "'residual' parameter of MLPDynamics must be True or False"),
 ])
 def test_bad_hyper_parameters(model, message, train):
     if isinstance(model, SINDYc):
         pytest.importorskip("pysindy")
-    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ValueError, match=re.escape(message)):
         model.fit(trajectories=train)
 
 
@@ -258,8 +260,8 @@ def test_bad_data_and_unfitted_use(cls, train):
     with pytest.raises(NotFittedError):
         cls(**kwargs).rollout(train.x[:, 0], train.u)
     with pytest.raises(ValueError, match="fit needs trajectories"):
-        cls(**kwargs).fit()
-    with pytest.raises(TypeError, match="trajectories must be an anchortools.Trajectories"):
+        cls(**kwargs).fit(None)
+    with pytest.raises(ValueError, match="fit needs trajectories"):
         cls(**kwargs).fit(trajectories=train.x)
     model = cls(**kwargs).fit(trajectories=train)
     x0, u = train.x[:, 0], train.u[:, :10]

@@ -15,6 +15,7 @@ from scipy.linalg import logm
 from sklearn.exceptions import NotFittedError
 
 from anchortools import Trajectories
+from anchortools._validation import InvalidParameterError
 from anchortools.baselines import DMDc, DirectEncodingKoopman, EDMDKoopman, ResidualKoopman
 from anchortools.baselines.koopman import lift_time_derivative
 from anchortools.features import HermiteLift, IdentityLift, Lift, QuadraticLift
@@ -252,19 +253,29 @@ def test_bad_input_errors():
     data = linear_data(A, B)
     Ac, Bc = continuous_template(A, B, DT)
     prior = DirectEncodingKoopman(linear_field(Ac, Bc), lift=IdentityLift(), input_box=(-1, 1))
-    with pytest.raises(ValueError, match="mode must be 'faithful' or 'paper_described'"):
+    with pytest.raises(ValueError, match="'mode' parameter of ResidualKoopman must be one of 'faithful', 'paper_described'"):
         ResidualKoopman(prior, mode="exact").fit(data)
-    with pytest.raises(ValueError, match="ridge must be >= 0"):
+    with pytest.raises(InvalidParameterError, match="'ridge' parameter of EDMDKoopman must be a number in"):
         EDMDKoopman(ridge=-1.0).fit(data)
-    with pytest.raises(ValueError, match="ridge must be >= 0"):
+    with pytest.raises(InvalidParameterError, match="'ridge' parameter of ResidualKoopman"):
         ResidualKoopman(prior, mode="paper_described", ridge=[1e-3, -1.0]).fit(data)
     with pytest.raises(ValueError, match="ridge applies to mode='paper_described' only"):
         ResidualKoopman(prior, mode="faithful", ridge=1e-3).fit(data)
-    with pytest.raises(ValueError, match="gamma_grid entry must be >= 0"):
+    with pytest.raises(InvalidParameterError, match="'gamma_grid' parameter of ResidualKoopman"):
         ResidualKoopman(prior, mode="paper_described", gamma_grid=[0.5, -1]).fit(data)
     with pytest.raises(ValueError, match="rank must be an integer"):
         DMDc(rank=5).fit(data)
-    with pytest.raises(ValueError, match="weight must be"):
+    with pytest.raises(InvalidParameterError, match="'rank' parameter of DMDc"):
+        DMDc(rank=0).fit(data)
+    with pytest.raises(ValueError, match="either rank truncation or ridge"):
+        DMDc(rank=2, ridge=1e-3).fit(data)
+    with pytest.raises(InvalidParameterError, match="'validation_fraction' parameter of ResidualKoopman"):
+        ResidualKoopman(prior, validation_fraction=1.0).fit(data)
+    with pytest.raises(InvalidParameterError, match="'prior' parameter of ResidualKoopman"):
+        ResidualKoopman(EDMDKoopman()).fit(data)
+    with pytest.raises(InvalidParameterError, match="'lift' parameter of EDMDKoopman"):
+        EDMDKoopman(lift=3).fit(data)
+    with pytest.raises(ValueError, match="'weight' parameter of DirectEncodingKoopman must be"):
         DirectEncodingKoopman(linear_field(Ac, Bc), weight="gauss", dt=DT).fit(data)
     with pytest.raises(ValueError, match="state_box needs finite bounds"):
         DirectEncodingKoopman(linear_field(Ac, Bc), state_box=(1, -1)).fit(data)
@@ -274,14 +285,23 @@ def test_bad_input_errors():
         DirectEncodingKoopman(VanDerPol().rhs_function(), [1.0, 1.0]).fit()
     with pytest.raises(ValueError, match="pass vector_field_params"):
         DirectEncodingKoopman(VanDerPol().rhs_function(), dt=DT).fit()
-    with pytest.raises(TypeError, match="vector_field must be a callable"):
+    with pytest.raises(TypeError, match="'vector_field' parameter of DirectEncodingKoopman must be a callable"):
         DirectEncodingKoopman("f", dt=DT).fit(data)
     with pytest.raises(ValueError, match="first n_x=2 features"):
         EDMDKoopman(lift=HermiteLift(3, columns=[1])).fit(data)
     with pytest.raises(ValueError, match="polynomial lift"):
         DirectEncodingKoopman(linear_field(Ac, Bc), lift=_NonPolynomialLift(), input_box=(-1, 1)).fit(data)
-    with pytest.raises(TypeError, match="Trajectories"):
+    with pytest.raises(ValueError, match="EDMDKoopman.fit needs trajectories=Trajectories"):
         EDMDKoopman().fit(np.zeros((2, 10, 2)))
+    with pytest.raises(ValueError, match="validation data disagree"):
+        ResidualKoopman(prior).fit(data, validation=linear_data(A, np.zeros((2, 2))))
+    with pytest.raises(ValueError, match="validation data: ResidualKoopman.fit needs trajectories"):
+        ResidualKoopman(prior).fit(data, validation=data.x)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'validation'"):
+        EDMDKoopman().fit(data, validation=data)
+    with pytest.raises(ValueError, match="no training deviations"):
+        DirectEncodingKoopman(linear_field(Ac, Bc), lift=IdentityLift(), state_box=([-2, -2], [2, 2]),
+                              input_box=([-1], [1]), n_samples=100, dt=DT).fit().score(data)
     for model in (EDMDKoopman(), DMDc(), ResidualKoopman(prior), prior):
         with pytest.raises(NotFittedError):
             model.rollout(np.zeros((1, 2)), np.zeros((1, 5, 1)))
