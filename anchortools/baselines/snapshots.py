@@ -54,7 +54,20 @@ def snapshot_pairs(trajectories, owner: str = "fit") -> tuple[np.ndarray, np.nda
 
 def time_ordered_split(n: int, validation_fraction: float) -> tuple[np.ndarray, np.ndarray]:
     """Indices of the first ``1 - validation_fraction`` and the last ``validation_fraction`` of
-    ``n`` pairs (each part non-empty)."""
+    ``n`` pairs (each part non-empty).
+
+    Parameters
+    ----------
+    n : int
+        Number of pairs (>= 2).
+    validation_fraction : float
+        Share of the pairs for the validation part, in (0, 1).
+
+    Returns
+    -------
+    fit, validation : int arrays
+        Indices of the two parts.
+    """
     n_val = int(round(validation_fraction * n))
     n_val = min(max(n_val, 1), n - 1)
     if n < 2:
