@@ -4,7 +4,8 @@
 ``Predictor(**hyper_parameters)``         parameters only, checked in ``fit`` against
                                           ``_parameter_constraints``
 ``fit(trajectories, equilibria=None)``    returns ``self``; records ``n_x_``, ``n_u_``,
-                                          ``dt_`` (s), ``layout_`` and ``state_std_``
+                                          ``dt_`` (s), ``layout_`` and ``state_std_``;
+                                          extra fit data keyword-only (``validation=``)
 ``step(x, u)``                            ``(n, n_x), (n, n_u) -> (n, n_x)`` (or 1-D)
 ``rollout(x0, u)``                        ``(n, n_x), (n, T, n_u) -> (n, T + 1, n_x)``
 ``score(trajectories)``                   the paper's metrics of the open-loop rollouts

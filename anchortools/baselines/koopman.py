@@ -204,7 +204,11 @@ class DirectEncodingKoopman(LiftedLinearPredictor):
         Projected generator G (its u rows are zero).
     spectral_radius_ : float
         max |eig(K_p)|.
-    lift_ : fitted state lift; n_x_, n_u_, dt_.
+    lift_ : Lift
+        The fitted state lift.
+    n_x_, n_u_, dt_, layout_, state_std_
+        See :class:`anchortools.estimator.Predictor`; without trajectories ``dt_`` is ``dt``,
+        ``layout_`` flat and ``state_std_`` None.
     """
 
     def __init__(self, vector_field, vector_field_params=None, lift=None, state_box=(-2.5, 2.5),
@@ -357,7 +361,12 @@ class EDMDKoopman(LiftedLinearPredictor):
     ----------
     koopman_ : array (d, d)
     spectral_radius_ : float
-    lift_, n_x_, n_u_, dt_, n_pairs_
+    lift_ : Lift
+        The fitted state lift.
+    n_pairs_ : int
+        Snapshot pairs used.
+    n_x_, n_u_, dt_, layout_, state_std_
+        See :class:`anchortools.estimator.Predictor`.
     """
 
     def __init__(self, lift=None, ridge=0.0):
@@ -404,8 +413,8 @@ class ResidualKoopman(LiftedLinearPredictor):
     gamma_grid : sequence of float, optional
         ``paper_described`` only: candidate gammas (>= 0), default :data:`DEFAULT_GAMMA_GRID`.
     validation_fraction : float, default 0.1
-        Share of the pairs, taken from the end in time order, used to fit gamma when no separate
-        ``validation`` set is passed to ``fit``.
+        Share of the pairs, in (0, 1), taken from the end in time order, used to fit gamma when
+        no separate ``validation`` set is passed to ``fit``.
 
     Attributes
     ----------
@@ -422,7 +431,8 @@ class ResidualKoopman(LiftedLinearPredictor):
     prior_ : DirectEncodingKoopman
         The fitted prior (use it for "K_p alone").
     data_model_ : EDMDKoopman
-        EDMD on all training pairs, fit + validation (use it for "K_d alone").
+        EDMD on all training pairs, fit + validation (use it for "K_d alone"); it shares this
+        model's ``n_x_``, ``n_u_``, ``dt_``, ``layout_`` and ``state_std_``.
     spectral_radius_, prior_spectral_radius_ : float
         max |eig| of K_c and of K_p.
     n_fit_pairs_, n_validation_pairs_ : int

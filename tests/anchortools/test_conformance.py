@@ -11,7 +11,6 @@ from __future__ import annotations
 import importlib
 import inspect
 import pkgutil
-import re
 from typing import Callable, NamedTuple
 
 import numpy as np
