@@ -8,7 +8,19 @@ from numbers import Integral, Real
 import numpy as np
 from sklearn.exceptions import NotFittedError
 
-__all__ = ["InvalidParameterError", "Interval", "Options", "Optional", "InstanceOf", "validate_params", "check_array", "require_fitted"]
+__all__ = [
+    "InvalidParameterError",
+    "Interval",
+    "Options",
+    "Optional",
+    "AnyOf",
+    "InstanceOf",
+    "Callable",
+    "Sequence",
+    "validate_params",
+    "check_array",
+    "require_fitted",
+]
 
 
 class InvalidParameterError(ValueError, TypeError):
@@ -69,16 +81,60 @@ class Optional:
 
 
 @dataclass(frozen=True)
-class InstanceOf:
-    """An instance of one of ``types``."""
+class AnyOf:
+    """Anything one of ``options`` (constraints) accepts."""
 
-    types: tuple
+    options: tuple
+
+    def accepts(self, value) -> bool:
+        return any(option.accepts(value) for option in self.options)
+
+    def __str__(self) -> str:
+        return " or ".join(str(option) for option in self.options)
+
+
+@dataclass(frozen=True)
+class InstanceOf:
+    """An instance of ``types`` (a class or a tuple of classes), described as ``description``."""
+
+    types: type | tuple
+    description: str = ""
 
     def accepts(self, value) -> bool:
         return isinstance(value, self.types)
 
     def __str__(self) -> str:
-        return "an instance of " + " or ".join(t.__name__ for t in self.types)
+        if self.description:
+            return self.description
+        types = self.types if isinstance(self.types, tuple) else (self.types,)
+        return "an instance of " + " or ".join(t.__name__ for t in types)
+
+
+@dataclass(frozen=True)
+class Callable:
+    """A callable (function, CasADi Function, ...)."""
+
+    def accepts(self, value) -> bool:
+        return callable(value)
+
+    def __str__(self) -> str:
+        return "a callable"
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """A list, tuple or 1-D array of at least ``min_len`` items, each accepted by ``inner``."""
+
+    inner: object
+    min_len: int = 1
+
+    def accepts(self, value) -> bool:
+        if not isinstance(value, (list, tuple, np.ndarray)) or np.ndim(value) != 1 or len(value) < self.min_len:
+            return False
+        return all(self.inner.accepts(item) for item in value)
+
+    def __str__(self) -> str:
+        return f"a sequence of at least {self.min_len} item(s), each {self.inner}"
 
 
 def validate_params(owner: str, params: dict, constraints: dict) -> None:

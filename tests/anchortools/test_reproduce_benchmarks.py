@@ -156,7 +156,7 @@ def test_runs_are_logged(quick_run):
     assert results["pendulum_cart"]["kp"]["spectral_radius"] > 0.9
     for case in results["pendulum_cart"]["cases"].values():
         assert {"gamma", "ridge", "spectral_radius_Kc", "spectral_radius_Kp"} <= set(case["koopman"]["faithful"])
-        assert "lift_z" in case["hybrid_selection"]["hybrid"]["best_params"]
+        assert "residual__lift" in case["hybrid_selection"]["hybrid"]["best_params"]
         grid = cfgs.HybridGrid()
         assert len(case["hybrid_selection"]["hybrid"]["grid"]) == len(grid.lambda_r) * len(grid.lift_z)
         assert case["hybrid_selection"]["hybrid"]["best_params"]["clip_x"] == dict(grid.fixed)["clip_x"]
@@ -244,16 +244,16 @@ def test_mark_divergence_fails_from_the_first_large_state():
 
 def test_saturated_trials_flags_rollouts_at_the_state_bound():
     from anchortools import Trajectories, make_predictor
-    from anchortools.physics import prior_from_plant
+    from anchortools.anchors import prior_from_plant
     from fmu_models import VanDerPol, VanDerPolParams
 
     plant = VanDerPol(VanDerPolParams(mu=0.5, input_gain=0.0))
     u = np.ones((2, 51, 1))
     train = Trajectories(plant.simulate_batch(u, np.array([[1.0, 0.0], [-1.0, 0.5]])), u, plant.dt)
-    model = make_predictor("physics_hybrid", prior_step=prior_from_plant(plant), clip_x=2.0).fit(trajectories=train)
+    model = make_predictor("physics_hybrid", anchor__function=prior_from_plant(plant), clip_x=2.0).fit(trajectories=train)
     pred = model.rollout(np.array([[0.5, 0.0], [50.0, 0.0]]), np.ones((2, 10, 1)))
     assert scoring.saturated_trials(model, pred).tolist() == [False, True]
-    unclipped = make_predictor("physics_hybrid", prior_step=prior_from_plant(plant)).fit(trajectories=train)
+    unclipped = make_predictor("physics_hybrid", anchor__function=prior_from_plant(plant)).fit(trajectories=train)
     assert not scoring.saturated_trials(unclipped, pred).any()
 
 
