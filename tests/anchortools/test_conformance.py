@@ -13,12 +13,13 @@ import inspect
 import pkgutil
 from typing import Callable, NamedTuple
 
+import casadi as ca
 import numpy as np
 import pytest
 from sklearn.base import BaseEstimator, clone
 from sklearn.exceptions import NotFittedError
 
-from anchortools import Trajectories
+from anchortools import PRESETS, Trajectories, make_predictor, save_predictor
 from anchortools._validation import InvalidParameterError
 from anchortools.baselines import DMDc, DirectEncodingKoopman, EDMDKoopman, MLPDynamics, N4SID, ResidualKoopman, SINDYc
 from anchortools.estimator import Predictor
@@ -34,7 +35,7 @@ class Spec(NamedTuple):
     id: str
     factory: Callable  # factory(linear_plant) -> unfitted estimator
     needs_equilibria: bool  # fit(trajectories, equilibria) rather than fit(trajectories)
-    supports_save: bool  # predictor.save(path) / anchortools.persistence.load_predictor(path)
+    supports_save: bool  # anchortools.save_predictor(model, path) / load_predictor(path)
     bad_param: tuple  # (name, value) that the parameter constraints reject
     requires: str | None = None  # optional library, skipped when missing
 
@@ -50,7 +51,17 @@ def _prior(plant):
                                  input_box=(-1.0, 1.0), n_samples=500, gram="full")
 
 
+def _preset(name):
+    """A preset of make_predictor, small enough to fit in a second (physics: a 0.9 A template)."""
+    params = {"anchor__hidden_layer_sizes": (16,), "anchor__max_iter": 20} if name.startswith("neural") else {}
+    return lambda plant: make_predictor(
+        name, **params, **({"anchor__function": plant.one_step_function(0.9 * plant.A)} if name.startswith("physics") else {})
+    )
+
+
 ESTIMATORS: list[Spec] = [
+    *[Spec(name, _preset(name), PRESETS[name][0] is not None and PRESETS[name][0].requires_equilibria, True,
+           ("beta", 0.0)) for name in PRESETS],
     Spec("dmdc", lambda plant: DMDc(), False, False, ("ridge", -1.0)),
     Spec("dmdc-rank", lambda plant: DMDc(rank=5), False, False, ("rank", 0)),
     Spec("edmdc-identity", lambda plant: EDMDKoopman(lift=IdentityLift()), False, False, ("ridge", float("nan"))),
@@ -100,6 +111,8 @@ def _same(a, b) -> bool:
         return type(a) is type(b) and _same_params(a.get_params(deep=False), b.get_params(deep=False))
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.array_equal(a, b)
+    if isinstance(a, ca.Function) and isinstance(b, ca.Function):  # immutable graphs: equal if they serialise alike
+        return a.serialize() == b.serialize()
     return a is b or a == b
 
 
@@ -209,15 +222,15 @@ def test_save_load_round_trip(spec, fitted, test_data, tmp_path):
     if not spec.supports_save:
         pytest.skip(f"{spec.id} has no persistence (baselines are refitted, not saved)")
     est, _ = fitted
-    est.save(tmp_path / "model")
-    loaded = load_predictor(tmp_path / "model")
+    save_predictor(est, tmp_path / "model.npz")
+    loaded = load_predictor(tmp_path / "model.npz")
     x0, u = test_data.x[:, 0], test_data.u[:, :-1]
     np.testing.assert_array_equal(loaded.rollout(x0, u), est.rollout(x0, u))
 
 
 # ---------------------------------------------------------------------------- documentation
 #: Packages (walked recursively) whose public API must document every parameter.
-DOCUMENTED_MODULES = ["anchortools.baselines"]
+DOCUMENTED_MODULES = ["anchortools", "export", "fmu_models"]
 
 
 def _modules(names):
@@ -225,15 +238,23 @@ def _modules(names):
         module = importlib.import_module(name)
         yield module
         for info in pkgutil.walk_packages(getattr(module, "__path__", []), prefix=f"{name}."):
-            yield importlib.import_module(info.name)
+            if not info.name.endswith(".__main__"):  # running it would start the command line
+                yield importlib.import_module(info.name)
 
 
 def _public_callables(module_names):
-    """(qualified name, object) of every public function, class and method defined in the modules."""
+    """(qualified name, object) of every public function, class and method defined in the modules:
+    the names of a module's ``__all__`` (all names without a leading underscore where it has
+    none), in modules whose own name has no leading underscore."""
     seen = set()
     for module in _modules(module_names):
+        if any(part.startswith("_") for part in module.__name__.split(".")):
+            continue
+        public = getattr(module, "__all__", None)
         for name, obj in vars(module).items():
-            if name.startswith("_") or getattr(obj, "__module__", None) != module.__name__ or id(obj) in seen:
+            if name.startswith("_") or (public is not None and name not in public):
+                continue
+            if getattr(obj, "__module__", None) != module.__name__ or id(obj) in seen:
                 continue
             if inspect.isfunction(obj):
                 seen.add(id(obj))
