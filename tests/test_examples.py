@@ -6,9 +6,14 @@ from pathlib import Path
 import pytest
 
 EXAMPLES = sorted((Path(__file__).parents[1] / "examples").glob("*/example.py"))
+#: Examples that take more than a few seconds run in the slow step; the default run covers their
+#: code paths with cheaper tests (mpc_tip_tracking: TrackingMPC closing the loop on a plant in
+#: tests/export/test_casadi_export.py::test_mpc_tracks_a_reachable_output_on_the_true_plant).
+SLOW = {"mpc_tip_tracking"}
 
 
-@pytest.mark.parametrize("path", EXAMPLES, ids=[p.parent.name for p in EXAMPLES])
+@pytest.mark.parametrize("path", [pytest.param(p, id=p.parent.name, marks=[pytest.mark.slow] * (p.parent.name in SLOW))
+                                  for p in EXAMPLES])
 def test_example_runs(path):
     spec = importlib.util.spec_from_file_location(f"example_{path.parent.name}", path)
     module = importlib.util.module_from_spec(spec)

@@ -8,8 +8,10 @@ from anchortools import load_predictor
 from anchortools.cli import main
 
 
+@pytest.mark.slow
 def test_demo_end_to_end(tmp_path):
-    """The README's main command on the quick preset: prints Table I, writes the results."""
+    """``anchortools demo --preset quick`` in a fresh process: prints Table I, writes the results.
+    The default run covers the same command on a tiny preset (test_demo_on_a_tiny_preset)."""
     proc = subprocess.run(
         [sys.executable, "-m", "anchortools", "demo", "--preset", "quick", "--out", str(tmp_path)],
         capture_output=True, text=True, timeout=600,
@@ -21,6 +23,30 @@ def test_demo_end_to_end(tmp_path):
     summary = json.loads((tmp_path / "results.json").read_text())
     assert set(summary) >= {"dataset", "hyperparameters", "table1", "certificates", "timings"}
     assert summary["table1"]["hybrid"]["completion_rate"] == 1.0
+
+
+TINY_DEMO = {
+    "data": {"n_equilibria": 150, "n_train": 6, "n_test": 3, "n_steps": 40},
+    "mlp": {"hidden_layer_sizes": (8,), "max_iter": 20},
+}
+
+
+def test_demo_on_a_tiny_preset(tmp_path, capsys, monkeypatch):
+    """The demo command (parsing, study, Table I, certificates, written files) in process, on a
+    tiny synthetic data set and MLP so that it takes seconds."""
+    from anchortools.cli import demo
+
+    monkeypatch.setitem(demo.PRESETS, "quick", TINY_DEMO)
+    assert main(["demo", "--preset", "quick", "--out", str(tmp_path), "--seed", "1"]) == 0
+    stdout = capsys.readouterr().out
+    assert "synthetic arm: D2 150/150 equilibria, D1 6/6 training and 3/3 OOD test trajectories of T = 40" in stdout
+    assert "Stability certificate" in stdout and "wrote" in stdout
+    for name in ("equilibrium_prior", "neural_prior", "residual", "hybrid", "neural_hybrid"):
+        assert name in stdout
+        load_predictor(tmp_path / f"{name}.npz")
+    summary = json.loads((tmp_path / "results.json").read_text())
+    assert set(summary) >= {"dataset", "hyperparameters", "table1", "certificates", "timings"}
+    assert set(summary["table1"]) == {"equilibrium_prior", "neural_prior", "residual", "hybrid", "neural_hybrid"}
 
 
 def test_help_and_unknown_command(capsys):

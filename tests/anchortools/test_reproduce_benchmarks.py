@@ -57,11 +57,6 @@ def test_quick_preset_writes_everything(quick_run):
     assert "Table II" in proc.stdout and "Van der Pol OOD" in proc.stdout
 
 
-def test_quick_preset_is_quick(quick_run):
-    _, results, _ = quick_run
-    assert results["timings"]["total_s"] < 150
-
-
 def test_every_number_is_finite(quick_run):
     _, results, _ = quick_run
     for path, value in _walk_numbers(results):

@@ -122,8 +122,12 @@ QUICK_PINNED = {
 }
 
 
+@pytest.mark.slow
 def test_quick_preset_headline_numbers(tmp_path):
-    """The full quick preset, data generation included (about a minute on 2 idle cores)."""
+    """The full quick preset, data generation included (3-4 minutes on 2 loaded cores, so in
+    the slow step). Fast coverage of the same path: ``smoke_run`` generates the quick data set
+    with the real arm and runs the whole study on it (reduced sweeps), pinned by
+    ``test_regression_pins``; its wall time is printed by ``benchmarks/bench_reproduce.py``."""
     results = reproduce_continuum(tmp_path, "quick", workers=2, progress=False, figures=False)
     assert results["dataset"]["equilibria"] == {"used": 4520, "total": 4520}
     for name, pins in QUICK_PINNED.items():
