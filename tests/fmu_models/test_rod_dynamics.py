@@ -117,14 +117,58 @@ def test_constant_input_settles_onto_equilibrium():
     Rs = lay.rotations(res.x)
     defect = np.abs(np.einsum("...ji,...jl->...il", Rs, Rs) - np.eye(3)).max()
     assert defect < 1e-12
-    # tendon length constraints l + beta = (L - u)(1 + c tau), tau >= 0, beta >= 0, at every
-    # sample; sample k + 1 is the implicit step under u[k] (held from t_k to t_{k+1})
+    # tendon length constraints l + beta = (L - u)(1 + c tau) at every sample; sample k + 1 is
+    # the implicit step under u[k] (held from t_k to t_{k+1})
     c = arm.params.tendon_compliance
     u_acting = np.vstack([U[:1], U[:-1]])
     lhs = res.info["tendon_length"] + res.info["slack"]
     rhs = (L - u_acting) * (1 + c * res.info["tension"])
     np.testing.assert_allclose(lhs, rhs, rtol=0, atol=1e-3 * arm.params.tol)  # residual is in mm
-    assert np.all(res.info["tension"] >= 0) and np.all(res.info["slack"] >= 0)
+    # complementarity at every sample: tension * slack = 0 (to the smoothing, model.py), and
+    # each tendon taut (tau > 1 mN, no slack) or slack (beta > 1 um, no tension), never neither
+    tau, slack = res.info["tension"], res.info["slack"]
+    assert np.all(tau * slack < 1e-10)  # N m
+    taut, loose = tau > 1e-3, slack > 1e-6
+    assert np.all(taut ^ loose)
+    assert np.all(slack[taut] < 1e-10) and np.all(tau[loose] < 1e-6)
+    # here every tendon stays taut (the others' pull shortens the backbone more than the 10 mm
+    # and 5 mm pushes pay out); test_a_pushed_tendon_goes_slack_and_taut_again has the switch
+    assert taut.all()
+
+
+def _check_complementarity(res, U, arm):
+    """Every sample: length constraint, tension * slack = 0 and taut xor slack; returns taut (T, 3)."""
+    L, c = arm.params.length, arm.params.tendon_compliance
+    u_acting = np.vstack([U[:1], U[:-1]])
+    np.testing.assert_allclose(res.info["tendon_length"] + res.info["slack"],
+                               (L - u_acting) * (1 + c * res.info["tension"]), rtol=0, atol=1e-3 * arm.params.tol)
+    tau, slack = res.info["tension"], res.info["slack"]
+    assert np.all(tau * slack < 1e-10)  # N m
+    taut, loose = tau > 1e-3, slack > 1e-6
+    assert np.all(taut ^ loose)
+    assert np.all(slack[taut] < 1e-10) and np.all(tau[loose] < 1e-6)
+    return taut
+
+
+def test_a_pushed_tendon_goes_slack_and_taut_again():
+    """Tendons 2 and 3 pushed out by 25 mm while tendon 1 pulls: they go slack in motion (the
+    backbone bends toward tendon 1, so their paths shorten), carry no tension while slack, and
+    take load again once pulled back; the tensions at the slack rest match the equilibrium."""
+    arm = ContinuumArm()
+    taut_u, slack_u = np.array([0.025, 0.0, 0.0]), np.array([0.025, -0.025, -0.025])
+    ramp = np.linspace(0, 1, 6)[:, None]
+    U = np.vstack([taut_u + ramp * (slack_u - taut_u), np.tile(slack_u, (60, 1)),
+                   slack_u + ramp * (taut_u - slack_u), np.tile(taut_u, (20, 1))])
+    res = arm.simulate(U)
+    assert res.ok
+    taut = _check_complementarity(res, U, arm)
+    assert taut[0].all() and taut[-1].all()
+    assert taut[:, 0].all()  # the pulling tendon never lets go
+    gone = ~taut[:, 1:].any(axis=1)  # samples with tendons 2 and 3 both slack
+    assert gone[6:66].sum() > 30 and not gone[-20:].any()
+    np.testing.assert_array_equal(taut[:, 1], taut[:, 2])  # symmetric commands, symmetric state
+    eq = arm.equilibrium(slack_u)
+    np.testing.assert_allclose(res.info["tension"][65], eq.info["tension"], rtol=0.05, atol=1e-6)
 
 
 def test_first_sample_is_the_equilibrium_and_rest_is_a_fixed_point():

@@ -35,6 +35,54 @@ def tension_arm():
     return ContinuumArm(ContinuumArmParams(input_mode="tension", drag=(0, 0, 0), **NO_G))
 
 
+#: A tendon is taut above this tension (N) and slack above this slack (m); the smooth split of the
+#: model (tau * beta = eps^2 / 4, model.py) leaves at most ~1e-7 N or ~1e-10 m on the other side.
+TAUT_N, SLACK_M = 1e-3, 1e-6
+
+
+def _base_moment_error(arm, eq):
+    """|m(0) + tendon moments at the base - moment of the weight about the base| (N m) and the
+    size of the largest of those three terms, of a converged equilibrium (no tip load)."""
+    P = arm.params
+    nodes = eq.info["nodes"]
+    s = np.linspace(0, P.length, P.n_nodes)
+    weight_moment = simpson(np.cross(nodes[:, 0:3], P.density * P.area * np.array(P.gravity)), x=s, axis=0)
+    v, u = nodes[0, 12:15], nodes[0, 15:18]
+    r = P.tendon_positions()
+    tendons = sum(t * np.cross(r[i], (v + np.cross(u, r[i])) / np.linalg.norm(v + np.cross(u, r[i])))
+                  for i, t in enumerate(eq.info["tension"]))
+    m0 = eq.x[15:18]
+    scale = max(np.linalg.norm(weight_moment), np.linalg.norm(tendons), np.linalg.norm(m0))
+    return np.linalg.norm(m0 + tendons - weight_moment), scale
+
+
+def _check_tendons(arm, eq, u):
+    """Complementarity of tension and slack at a displacement-mode equilibrium under commands
+    ``u``, and the tensions' consistency with the base force and moment balance; returns which
+    tendons are taut.
+
+    * tension * slack = 0 (to the smoothing) for every tendon, and every tendon is either taut
+      (tension > TAUT_N, slack ~ 0) or slack (slack > SLACK_M, tension ~ 0), never both nor neither;
+    * a pulled tendon (u_i > 0) is taut (a pushed one may be either: the others' pull shortens
+      the backbone under it too; callers state which they expect);
+    * the tensions balance the base: n(0) + sum tau_i t_i = weight (composite force) and
+      m(0) + sum tau_i r_i x t_i = int p x w ds (composite moment about the base), so a wrong
+      split of the load among the tendons fails here.
+    """
+    tau, slack = eq.info["tension"], eq.info["slack"]
+    assert np.all(tau * slack < 1e-10), (tau, slack)  # N m
+    taut, loose = tau > TAUT_N, slack > SLACK_M
+    assert np.all(taut ^ loose), (u, tau, slack)
+    assert np.all(slack[taut] < 1e-10) and np.all(tau[loose] < 1e-6), (u, tau, slack)
+    u = np.asarray(u)
+    assert np.all(taut[u > 0]), (u, tau, slack)
+    if np.any(arm.params.gravity):
+        assert _balance_error(arm, eq) < 2e-6  # relative to the weight
+    err, scale = _base_moment_error(arm, eq)
+    assert err < 1e-6 * scale, (u, err, scale)
+    return taut
+
+
 # ----------------------------------------------------------------------------- C1
 def test_tension_input_constant_curvature_and_tip(tension_arm):
     P = tension_arm.params
@@ -83,13 +131,12 @@ def test_displacement_one_tendon_with_slack(disp_arm):
     assert tau1 == pytest.approx(2.71206, rel=1e-5)  # notes §3 C2
     # released tendons at 120 deg: path L (1 - tau/EA + kappa rt / 2), slack = l* - path
     slack = (L + d) - L * (1 - tau1 / EA + 0.5 * tau1 * rt**2 / EI)
-    eq = disp_arm.equilibrium([d, -d, -d])
+    eq = disp_arm.equilibrium([d, -d, -d], keep_state=True)
     assert eq.converged
     np.testing.assert_allclose(eq.info["tension"][0], tau1, rtol=1e-8)
     np.testing.assert_allclose(eq.info["slack"][1:], slack, rtol=1e-8)
     assert eq.info["slack"][0] < 1e-9 and np.all(eq.info["tension"][1:] < 1e-8)
-    assert np.all(eq.info["tension"] >= 0) and np.all(eq.info["slack"] >= 0)
-    assert np.all(eq.info["tension"] * eq.info["slack"] < 1e-10)  # complementarity (N m)
+    _check_tendons(disp_arm, eq, [d, -d, -d])  # complementarity, taut/slack split, base balance
     theta = tau1 * rt / EI * L
     assert theta == pytest.approx(1.598, abs=1e-3)
 
@@ -248,14 +295,22 @@ def test_base_reaction_with_realistic_gravity_and_taut_tendons():
 # ----------------------------------------------------------------------------- solver behaviour
 def test_default_arm_equilibria_converge_from_the_closed_form_seed():
     arm = ContinuumArm()
+    taut = {}
     for u in [(0.025, -0.025, -0.025), (0.025, 0, 0), (0.025, 0.025, 0.025), (-0.025, -0.025, -0.025), (0.01, 0, -0.01), (0, 0, 0)]:
         eq = arm.equilibrium(u, keep_state=True)
         assert eq.converged and eq.residual <= arm.params.tol and np.isfinite(eq.x).all(), u
-        assert np.all(eq.info["tension"] >= 0) and np.all(eq.info["slack"] >= 0)
+        taut[u] = _check_tendons(arm, eq, u).tolist()
         assert _orth_defect(eq.info["nodes"]) < 1e-12
         again = arm.equilibrium(u, seed=eq)
         assert again.info["iterations"] == 0
         np.testing.assert_allclose(again.x, eq.x, atol=1e-12)
+
+
+    # which tendons carry load is physics, not construction: a zero command is taut when the
+    # others' pull (or gravity's sag toward -x, tendon 1's side) shortens the backbone under it
+    assert taut == {(0.025, -0.025, -0.025): [True, False, False], (0.025, 0, 0): [True, True, True],
+                    (0.025, 0.025, 0.025): [True, True, True], (-0.025, -0.025, -0.025): [False, False, False],
+                    (0.01, 0, -0.01): [True, True, False], (0, 0, 0): [True, False, False]}
 
 
 def test_non_converged_equilibrium_is_flagged_nan():
