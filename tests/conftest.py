@@ -17,10 +17,32 @@ os.environ.setdefault("CI", "1")
 
 @dataclass
 class LinearPlant:
-    """x+ = A x + B u with spectral radius 0.8; its equilibria are x_eq = (I - A)^-1 B u."""
+    """x+ = A x + B u; its equilibria are x_eq = (I - A)^-1 B u.
+
+    The one linear-plant generator of the tests: the ``linear_plant`` fixture (6 states,
+    2 inputs, spectral radius 0.8), modules with their own small plant (``LinearPlant(A, B)``,
+    ``LinearPlant.random(...)``, imported with ``from conftest import LinearPlant``) and the toy
+    oscillator of the data-set tests (``_toy_plant``) all step through :meth:`simulate`.
+    """
 
     A: np.ndarray
     B: np.ndarray
+
+    @classmethod
+    def random(cls, n_x=6, n_u=2, seed=42, radius=0.8):
+        """Normal random (A, B), A scaled to the spectral radius ``radius``."""
+        rng = np.random.default_rng(seed)
+        A = rng.normal(size=(n_x, n_x))
+        A *= radius / np.max(np.abs(np.linalg.eigvals(A)))
+        return cls(A, rng.normal(size=(n_x, n_u)))
+
+    def trajectories(self, n_traj=4, T=101, seed=0, dt=0.02, x_offset=0.0):
+        """Trajectories of T samples under inputs U[-1, 1] (the last one unused) from initial
+        states U[-1.5, 1.5] + ``x_offset``."""
+        rng = np.random.default_rng(seed)
+        u = rng.uniform(-1, 1, (n_traj, T, self.B.shape[1]))
+        x0 = rng.uniform(-1.5, 1.5, (n_traj, self.A.shape[0])) + x_offset
+        return Trajectories(self.simulate(x0, u[:, :-1]), u, dt)
 
     @property
     def M(self):
@@ -44,11 +66,7 @@ class LinearPlant:
 
 @pytest.fixture(scope="session")
 def linear_plant():
-    rng = np.random.default_rng(42)
-    n_x, n_u = 6, 2
-    A = rng.normal(size=(n_x, n_x))
-    A *= 0.8 / np.max(np.abs(np.linalg.eigvals(A)))
-    return LinearPlant(A, rng.normal(size=(n_x, n_u)))
+    return LinearPlant.random(6, 2, seed=42, radius=0.8)
 
 
 @pytest.fixture(scope="session")

@@ -3,7 +3,8 @@
 
 Three decoupled damped oscillators ``y_i'' = -w^2 (y_i - g u_i) - 2 zeta w y_i'`` with the state
 ``x = [y_1, y_2, y_3, v_1, v_2, v_3]`` (n_x = 6), sampled exactly under a zero-order-held input.
-Equilibrium: ``y = g u``, ``v = 0``.
+Equilibrium: ``y = g u``, ``v = 0`` (= ``self.discrete.M @ u``). The sampled oscillator is a
+:class:`conftest.LinearPlant`, the tests' one linear-plant generator.
 
 Failure switches (all off by default), decided by the first tendon's command ``u_1``:
 
@@ -28,6 +29,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from anchortools.layout import StateLayout
+from conftest import LinearPlant  # tests/ is on sys.path (pytest's rootdir conftest; _env in subprocesses)
 from fmu_models.base import EquilibriumResult, Plant, SimulationResult
 
 
@@ -52,7 +54,8 @@ class ToyPlant(Plant):
         a[3:6, 3:6] = -2 * self.zeta * w * np.eye(3)
         a[3:6, 6:9] = w**2 * self.gain * np.eye(3)
         e = expm(a * self.dt)
-        self._ad, self._bd = e[:6, :6], e[:6, 6:]
+        #: the exact zero-order-hold sampling, stepped by the tests' one linear plant
+        self.discrete = LinearPlant(e[:6, :6], e[:6, 6:])
 
     @property
     def param_names(self):
@@ -89,10 +92,8 @@ class ToyPlant(Plant):
         if self.delay:
             time.sleep(self.delay)
         T = u_seq.shape[0]
-        x = np.empty((T, 6))
-        x[0] = np.concatenate([self.gain * u_seq[0], np.zeros(3)]) if x0 is None else x0
-        for k in range(T - 1):
-            x[k + 1] = self._ad @ x[k] + self._bd @ u_seq[k]
+        start = np.concatenate([self.gain * u_seq[0], np.zeros(3)]) if x0 is None else np.asarray(x0, dtype=float)
+        x = self.discrete.simulate(start[None], u_seq[None, :-1])[0]
         converged = np.ones(T, dtype=bool)
         if self.fail_simulation_above is not None:
             bad = np.flatnonzero(u_seq[:, 0] > self.fail_simulation_above)

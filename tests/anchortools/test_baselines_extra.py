@@ -19,29 +19,21 @@ import pytest
 from sklearn.exceptions import NotFittedError
 
 from anchortools import Trajectories
+from conftest import LinearPlant
 from anchortools.baselines import MLPDynamics, N4SID, SINDYc
 
 DT = 0.02
-A = np.array([[0.95, 0.1], [-0.2, 0.9]])
-B = np.array([[0.0], [0.5]])
+PLANT = LinearPlant(np.array([[0.95, 0.1], [-0.2, 0.9]]), np.array([[0.0], [0.5]]))
+A, B = PLANT.A, PLANT.B
 
 
 def linear_data(A, B, n_traj=4, T=101, seed=0, x_offset=0.0):
-    rng = np.random.default_rng(seed)
-    n_x, n_u = B.shape
-    x = np.zeros((n_traj, T, n_x))
-    u = rng.uniform(-1, 1, (n_traj, T, n_u))
-    x[:, 0] = rng.uniform(-1.5, 1.5, (n_traj, n_x)) + x_offset
-    for k in range(T - 1):
-        x[:, k + 1] = x[:, k] @ A.T + u[:, k] @ B.T
-    return Trajectories(x, u, DT)
+    return LinearPlant(A, B).trajectories(n_traj, T, seed, dt=DT, x_offset=x_offset)
 
 
 def random_stable(n_x, n_u, seed, radius=0.95):
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n_x, n_x))
-    A *= radius / np.max(np.abs(np.linalg.eigvals(A)))
-    return A, rng.normal(size=(n_x, n_u))
+    plant = LinearPlant.random(n_x, n_u, seed, radius)
+    return plant.A, plant.B
 
 
 @pytest.fixture(scope="module")

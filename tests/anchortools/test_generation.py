@@ -35,7 +35,8 @@ def _bytes(d: Path) -> dict:
 
 def _env(**extra) -> dict:
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(HERE), env.get("PYTHONPATH", "")])
+    # _toy_plant (here) steps through conftest.LinearPlant (in tests/)
+    env["PYTHONPATH"] = os.pathsep.join([str(HERE), str(HERE.parent), env.get("PYTHONPATH", "")])
     env.update({k: str(v) for k, v in extra.items()})
     return env
 
@@ -46,6 +47,14 @@ def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("reference")
     report = generate_dataset(out, TINY, plant_factory=FAILING, workers=1, seed=SEED, progress=False)
     return out, report
+
+
+def test_toy_equilibrium_is_the_fixed_point_of_its_sampled_dynamics():
+    plant = ToyPlant()
+    u = np.array([0.01, -0.02, 0.005])
+    np.testing.assert_allclose(plant.discrete.M @ u, plant.equilibrium(u).x, atol=1e-12)
+    sim = plant.simulate(np.tile(u, (5, 1)))
+    np.testing.assert_allclose(sim.x, np.tile(plant.equilibrium(u).x, (5, 1)), atol=1e-12)
 
 
 def test_presets():

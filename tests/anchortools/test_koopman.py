@@ -15,6 +15,7 @@ from scipy.linalg import logm
 from sklearn.exceptions import NotFittedError
 
 from anchortools import Trajectories
+from conftest import LinearPlant
 from anchortools.baselines import DMDc, DirectEncodingKoopman, EDMDKoopman, ResidualKoopman
 from anchortools.baselines.koopman import lift_time_derivative
 from anchortools.features import HermiteLift, IdentityLift, Lift, QuadraticLift
@@ -22,26 +23,16 @@ from fmu_models import VanDerPol, VanDerPolParams
 from fmu_models.van_der_pol import MU_TEMPLATE
 
 DT = 0.02
-A = np.array([[0.95, 0.1], [-0.2, 0.9]])
-B = np.array([[0.0], [0.5]])
+PLANT = LinearPlant(np.array([[0.95, 0.1], [-0.2, 0.9]]), np.array([[0.0], [0.5]]))
+A, B = PLANT.A, PLANT.B
 
 
 def linear_data(A, B, n_traj=4, T=101, seed=0):
-    rng = np.random.default_rng(seed)
-    n_x, n_u = B.shape
-    x = np.zeros((n_traj, T, n_x))
-    u = rng.uniform(-1, 1, (n_traj, T, n_u))
-    x[:, 0] = rng.uniform(-1.5, 1.5, (n_traj, n_x))
-    for k in range(T - 1):
-        x[:, k + 1] = x[:, k] @ A.T + u[:, k] @ B.T
-    return Trajectories(x, u, DT)
+    return LinearPlant(A, B).trajectories(n_traj, T, seed, dt=DT)
 
 
 def linear_rollout(A, B, x0, u):
-    out = [x0]
-    for k in range(u.shape[1]):
-        out.append(out[-1] @ A.T + u[:, k] @ B.T)
-    return np.stack(out, axis=1)
+    return LinearPlant(A, B).simulate(x0, u)
 
 
 def continuous_template(A, B, dt):
