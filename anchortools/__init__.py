@@ -9,13 +9,14 @@ The core objects, in the order data flows through them::
     predictor.save(path) / load_predictor(path)
 """
 
+from fmu_models.layout import StateLayout
+
 from .certificate import Certificate
 from .components import EquilibriumPrior, NeuralPrior, Residual
 from .samples import Equilibria, Trajectories
 from .dataset_files import Dataset, load_dataset
 from .features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift
 from .generation import generate_dataset
-from .layout import StateLayout
 from .normalization import ZScore
 from .persistence import FileFormatError, load_predictor
 from .predictors import (

@@ -13,10 +13,10 @@ and (n_x, N) / (n_u, N) for D2, and a missing ``dt`` (then 0.03 s). Their files 
 layout; a 144-dimensional state is then taken to be ``StateLayout.cosserat(6, 0.4)`` and the
 metadata says so.
 
-Files written by anchortools additionally carry
+Files written by anchortools (:mod:`fmu_models.dataset_writers`, the one writer) additionally carry
 
 * HDF5 attributes, each a JSON string: ``format`` (``"anchortools-dataset/1"``, plain string),
-  ``layout`` (the :class:`~anchortools.layout.StateLayout` dict), ``counts`` (samples given,
+  ``layout`` (the :class:`~fmu_models.layout.StateLayout` dict), ``counts`` (samples given,
   excluded, non-converged, failure reasons), ``parameters``, ``seeds``, ``plant``,
   ``versions``, ``generation`` (hash of the generation configuration, equal in all three files
   of one data set) and, for D1, ``waveforms`` (per-trajectory command parameters);
@@ -31,14 +31,16 @@ and :class:`~anchortools.samples.Trajectories` exclude and count them on load. N
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import h5py
 import numpy as np
 
+from fmu_models.dataset_writers import FORMAT, write_equilibria_file, write_trajectories_file
+from fmu_models.layout import StateLayout
+
 from .samples import Equilibria, Trajectories
-from .layout import StateLayout
 
 __all__ = [
     "Dataset",
@@ -58,8 +60,6 @@ __all__ = [
 FILE_D2 = "D2_dataset.h5"
 FILE_TRAIN = "D1_train.h5"
 FILE_TEST = "D1_test.h5"
-#: Value of the ``format`` attribute of files written by anchortools.
-FORMAT = "anchortools-dataset/1"
 #: Sample period assumed when a D1 file has no ``dt`` (the authors' default), s.
 DEFAULT_DT = 0.03
 #: Arm length assumed for the layout of 144-dimensional states without a stored layout, m.
@@ -68,122 +68,8 @@ DEFAULT_ARM_LENGTH = 0.4
 _JSON_ATTRS = ("layout", "counts", "parameters", "seeds", "plant", "versions", "generation", "waveforms")
 
 
-# ---------------------------------------------------------------------------- writing
-def _h5py():
-    try:
-        import h5py
-    except ImportError as exc:  # pragma: no cover - h5py is a core dependency
-        raise ImportError("anchortools data sets need h5py (pip install h5py)") from exc
-    return h5py
-
-
-def _write_atomic(path: Path, fill) -> None:
-    """Write an HDF5 file through a temporary sibling and ``os.replace`` it into place, so that
-    ``path`` is either absent, the old file or the complete new one."""
-    h5py = _h5py()
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with h5py.File(tmp, "w", libver="earliest", track_order=False) as f:
-            fill(f)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def _set_attrs(f, attrs: dict | None) -> None:
-    f.attrs["format"] = FORMAT
-    for key, value in (attrs or {}).items():
-        if key == "format":
-            continue
-        # Key order is kept (not sorted): the order of a StateLayout's fields is its storage order.
-        f.attrs[key] = json.dumps(value, allow_nan=True)
-
-
-def _dataset(f, name, data, dtype=float):
-    # Fletcher-32 checksums: a file damaged after writing fails to read instead of giving garbage.
-    data = np.asarray(data, dtype=dtype)
-    return f.create_dataset(name, data=data, track_times=False, fletcher32=data.size > 0)
-
-
-def write_equilibria_file(path, u, x, attrs: dict | None = None, converged=None, residual=None) -> None:
-    """Write a D2 file (atomically).
-
-    Parameters
-    ----------
-    path : path-like
-        Target file, e.g. ``DIR / "D2_dataset.h5"``.
-    u : array (N, n_u)
-        Constant commands (m).
-    x : array (N, n_x)
-        Equilibria; NaN rows for samples that failed.
-    attrs : dict, optional
-        Metadata; each value is stored as a JSON-string attribute.
-    converged : bool array (N,), optional
-    residual : array (N,), optional
-    """
-    u = np.asarray(u, dtype=float)
-    x = np.asarray(x, dtype=float)
-    if u.ndim != 2 or x.ndim != 2 or u.shape[0] != x.shape[0]:
-        raise ValueError(f"write_equilibria_file: need u (N, n_u) and x (N, n_x), got {u.shape} and {x.shape}")
-
-    def fill(f):
-        _dataset(f, "D2_inputs", u)
-        _dataset(f, "D2_states", x)
-        if converged is not None:
-            _dataset(f, "D2_converged", converged, dtype=np.uint8)
-        if residual is not None:
-            _dataset(f, "D2_residual", residual)
-        _set_attrs(f, attrs)
-
-    _write_atomic(Path(path), fill)
-
-
-def write_trajectories_file(path, x, u, dt: float, attrs: dict | None = None, converged=None,
-                            residual=None) -> None:
-    """Write a D1 file (atomically).
-
-    Parameters
-    ----------
-    path : path-like
-        Target file, e.g. ``DIR / "D1_train.h5"``.
-    x : array (n_traj, T, n_x)
-        States; a failed trajectory is NaN from its first failed sample on.
-    u : array (n_traj, T, n_u)
-        Commands (m).
-    dt : float
-        Sample period (s).
-    attrs : dict, optional
-        Metadata; each value is stored as a JSON-string attribute.
-    converged : bool array (n_traj, T), optional
-    residual : array (n_traj, T), optional
-    """
-    x = np.asarray(x, dtype=float)
-    u = np.asarray(u, dtype=float)
-    if x.ndim != 3 or u.ndim != 3 or x.shape[:2] != u.shape[:2]:
-        raise ValueError(
-            f"write_trajectories_file: need x (n_traj, T, n_x) and u (n_traj, T, n_u), got {x.shape} and {u.shape}"
-        )
-
-    def fill(f):
-        _dataset(f, "D1_states", x)
-        _dataset(f, "D1_inputs", u)
-        f.create_dataset("dt", data=float(dt), track_times=False)
-        if converged is not None:
-            _dataset(f, "D1_converged", converged, dtype=np.uint8)
-        if residual is not None:
-            _dataset(f, "D1_residual", residual)
-        _set_attrs(f, attrs)
-
-    _write_atomic(Path(path), fill)
-
-
 # ---------------------------------------------------------------------------- reading
 def _open(path: Path):
-    h5py = _h5py()
     if not path.exists():
         raise FileNotFoundError(f"{path}: file not found")
     if not path.is_file():

@@ -60,9 +60,10 @@ from pathlib import Path
 
 import numpy as np
 
+from fmu_models.layout import StateLayout
+
 from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, FORMAT, write_equilibria_file, write_trajectories_file
 from .inputs import OOD, TRAIN, U_MAX, WaveformDistribution, sample_constant_inputs
-from .layout import StateLayout
 
 __all__ = [
     "GenerationPreset",

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .layout import StateLayout
+from fmu_models.layout import StateLayout
+
 from .rollouts import first_failure
 
 __all__ = [

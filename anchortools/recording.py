@@ -48,8 +48,9 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from fmu_models.layout import StateLayout
+
 from .samples import Trajectories
-from .layout import StateLayout
 from .metrics import backbone_error_over_time
 from .rollouts import first_failure
 

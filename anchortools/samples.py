@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .layout import StateLayout
+from fmu_models.layout import StateLayout
 
 __all__ = ["Trajectories", "Equilibria"]
 

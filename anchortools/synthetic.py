@@ -21,8 +21,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from fmu_models.layout import StateLayout
+
 from .samples import Equilibria, Trajectories
-from .layout import StateLayout
 
 __all__ = ["SyntheticArmParams", "SyntheticArm", "make_synthetic_dataset"]
 

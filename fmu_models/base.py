@@ -105,7 +105,7 @@ class Plant(ABC):
 
     @abstractmethod
     def state_layout(self):
-        """:class:`anchortools.StateLayout` of the output state ``x``."""
+        """:class:`~fmu_models.layout.StateLayout` of the output state ``x``."""
 
     @abstractmethod
     def simulate(self, u_seq, x0=None) -> SimulationResult:

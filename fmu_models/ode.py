@@ -24,7 +24,7 @@ from abc import abstractmethod
 import casadi as ca
 import numpy as np
 
-from anchortools.layout import StateLayout
+from .layout import StateLayout
 
 from .base import Plant, SimulationResult
 

@@ -2,7 +2,7 @@
 
 :func:`run_fmu` simulates one FMU (ours or anyone's) under an input signal and returns a
 :class:`CosimResult`; :func:`write_cosim_result` stores it as a D1 trajectory file
-(:func:`anchortools.dataset_files.write_trajectories_file`), so data sets and evaluations can be
+(:func:`fmu_models.dataset_writers.write_trajectories_file`), so data sets and evaluations can be
 made from FMUs like from any native simulator.
 
 State columns: for an anchortools FMU the plant state ``x`` (the output variables before the
@@ -16,6 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from ..dataset_writers import write_trajectories_file
+from ..layout import StateLayout
 
 __all__ = ["CosimResult", "run_fmu", "read_input_csv", "fmu_state_names", "write_cosim_result"]
 
@@ -169,9 +172,6 @@ def write_cosim_result(result: CosimResult, path, start_values: dict | None = No
     the FMU, its variables and the start values, and a 144-state arm result gets the Cosserat
     layout.
     """
-    from anchortools.dataset_files import write_trajectories_file
-    from anchortools.layout import StateLayout
-
     t = result.time
     dts = np.diff(t)
     if dts.size == 0 or not np.allclose(dts, dts[0], rtol=1e-9, atol=0):

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from anchortools.layout import StateLayout
+from ..layout import StateLayout
 
 from ..base import EquilibriumResult, Plant, SimulationResult
 from .closed_form import constant_curvature

@@ -27,7 +27,7 @@ import time
 import numpy as np
 from scipy.linalg import expm
 
-from anchortools.layout import StateLayout
+from fmu_models.layout import StateLayout
 from fmu_models.base import EquilibriumResult, Plant, SimulationResult
 
 

@@ -1,0 +1,163 @@
+"""The package graph is one-way and acyclic: ``fmu_models`` <- ``anchortools`` <- ``export``.
+
+Every module of the three packages is parsed with :mod:`ast`; every ``import`` statement counts,
+at module level or inside a function (relative imports resolved). Asserted:
+
+* ``fmu_models`` imports nothing from ``anchortools`` or ``export``;
+* ``anchortools`` imports nothing from ``export``;
+* no import cycle between the packages, nor between the modules of one package (strongly
+  connected components of the module graph of more than one module).
+
+Importing ``a.b.c`` is an edge to the module ``a.b.c`` only (not to the package ``__init__``
+files on the way), so a package that re-exports its submodules is not a cycle by itself.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("fmu_models", "anchortools", "export")
+
+#: anchortools-internal cycles that another branch is removing; empty this set when it lands.
+#: Each entry is the sorted tuple of the modules of one strongly connected component. Never
+#: add fmu_models or export modules here.
+KNOWN_CYCLES_BEING_REMOVED: set[tuple[str, ...]] = {
+    # predictors.save -> persistence (function level) -> predictors.PREDICTORS (function level),
+    # and persistence -> "from . import __version__" -> the package __init__ -> persistence
+    ("anchortools", "anchortools.persistence", "anchortools.predictors"),
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            out[_module_name(path)] = path
+    return out
+
+
+def _targets(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """Modules of the three packages that module ``name`` imports anywhere in its source."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
+
+    def resolve(dotted: str) -> str | None:
+        # the longest prefix that is one of our modules ("a.b.func" -> "a.b")
+        parts = dotted.split(".")
+        for k in range(len(parts), 0, -1):
+            cand = ".".join(parts[:k])
+            if cand in modules:
+                return cand
+        return None
+
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                stem = ".".join(base + ([node.module] if node.module else []))
+            else:
+                stem = node.module
+            names = [f"{stem}.{a.name}" for a in node.names] + [stem]
+            # "from pkg import name": the submodule pkg.name if it is one, else pkg itself
+            names = [n for n in names[:-1] if n in modules] or [stem]
+        else:
+            continue
+        for n in names:
+            target = resolve(n)
+            if target is not None and target != name:
+                found.add(target)
+    return found
+
+
+def _graph() -> dict[str, set[str]]:
+    modules = _modules()
+    return {name: _targets(name, path, modules) for name, path in modules.items()}
+
+
+def _strongly_connected(graph: dict[str, set[str]]) -> list[tuple[str, ...]]:
+    """Components of more than one node (Tarjan, iterative), each sorted."""
+    index, low, on_stack, stack, out = {}, {}, set(), [], []
+    counter = 0
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = counter
+                    counter += 1
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(graph.get(child, ())))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    comp.append(w)
+                    if w == node:
+                        break
+                if len(comp) > 1:
+                    out.append(tuple(sorted(comp)))
+    return out
+
+
+def _top(module: str) -> str:
+    return module.split(".")[0]
+
+
+def test_the_graph_sees_every_kind_of_import():
+    graph = _graph()
+    assert "fmu_models.layout" in graph["anchortools.samples"]  # absolute, module level
+    assert "fmu_models.base" in graph["fmu_models.rod.arm"]  # relative, two levels
+    assert "fmu_models.catalog" in graph["anchortools.cli.fmu"]  # inside a function
+
+
+def test_fmu_models_imports_neither_anchortools_nor_export():
+    bad = sorted((m, t) for m, ts in _graph().items() if _top(m) == "fmu_models" for t in ts
+                 if _top(t) in ("anchortools", "export"))
+    assert bad == []
+
+
+def test_anchortools_does_not_import_export():
+    bad = sorted((m, t) for m, ts in _graph().items() if _top(m) == "anchortools" for t in ts if _top(t) == "export")
+    assert bad == []
+
+
+def test_no_cycle_between_packages():
+    graph = _graph()
+    packages = {p: {_top(t) for m, ts in graph.items() if _top(m) == p for t in ts} - {p} for p in PACKAGES}
+    assert _strongly_connected(packages) == []
+
+
+def test_no_cycle_between_modules():
+    cycles = set(_strongly_connected(_graph()))
+    assert all(_top(m) == "anchortools" for c in KNOWN_CYCLES_BEING_REMOVED for m in c)
+    assert sorted(cycles - KNOWN_CYCLES_BEING_REMOVED) == []
+    # a known cycle that is gone must leave the list, so it cannot come back unnoticed
+    assert sorted(KNOWN_CYCLES_BEING_REMOVED - cycles) == []
