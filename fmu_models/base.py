@@ -1,7 +1,7 @@
 """The contract every plant in :mod:`fmu_models` follows.
 
 A plant is written once as CasADi expressions and exposed through CasADi Functions, so the
-same definition drives the native simulator, compiled C code and (later) the FMU:
+same definition drives the native simulator, compiled C code and the FMU:
 
 ``step(sim_state, u, params) -> (sim_state_next, x, residual_norm)``
     One sample period. ``sim_state`` is whatever the simulator must carry between samples
@@ -114,3 +114,8 @@ class Plant(ABC):
     def equilibrium(self, u, seed=None) -> EquilibriumResult:
         """Steady state under the constant input ``u`` (plants that have one)."""
         raise NotImplementedError(f"plant {self.name!r} defines no equilibrium solver")
+
+    def fmu_interface(self):
+        """:class:`~fmu_models.fmu_interface.FMUInterface`: the variables and the init/out (and
+        rhs) Functions of the plant's FMU (plants that can be packaged)."""
+        raise NotImplementedError(f"plant {self.name!r} declares no FMU interface")

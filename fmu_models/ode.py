@@ -12,8 +12,9 @@ plain SX arithmetic (no ``integrator``/``rootfinder`` plugin), so both generate 
     ``x == sim_state_next``; ``residual_norm`` is identically 0 (explicit scheme).
 
 :class:`ODEPlant` implements the rest of :class:`fmu_models.base.Plant` on top of these
-(simulation, parameter vector, flat state layout), so a concrete plant only supplies its
-parameter dataclass and its right-hand side.
+(simulation, parameter vector, flat state layout, FMU interface), so a concrete plant only
+supplies its parameter dataclass and its right-hand side, plus, for its FMU, the descriptions
+of its variables and any extra outputs.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import numpy as np
 from .layout import StateLayout
 
 from .base import Plant, SimulationResult
+from .fmu_interface import FMUInterface, Variable
 
 __all__ = ["ODEPlant", "rk4_step", "make_rhs_function", "make_step_function"]
 
@@ -103,7 +105,9 @@ class ODEPlant(Plant):
 
     Subclasses set the class attributes ``name``, ``n_x``, ``n_u``, ``state_names``,
     ``params_type`` (a frozen dataclass whose fields, in order, are the parameter vector) and
-    ``default_x0``, and implement :meth:`rhs_expr`.
+    ``default_x0``, and implement :meth:`rhs_expr`. For their FMU they may set
+    ``state_descriptions``, ``input_descriptions`` and ``parameter_variables`` and override
+    :meth:`fmu_outputs`; what they leave out gets plain names and no bounds.
 
     Parameters
     ----------
@@ -118,6 +122,14 @@ class ODEPlant(Plant):
     state_names: tuple[str, ...] = ()
     params_type: type = type(None)
     default_x0: tuple[float, ...] = ()
+    #: FMU descriptions (with units) of the state entries and of the inputs, in order.
+    state_descriptions: tuple[str, ...] = ()
+    input_descriptions: tuple[str, ...] = ()
+    #: FMU parameter variables by name (description with unit, bounds); their start values
+    #: are the instance's parameters.
+    parameter_variables: tuple[Variable, ...] = ()
+    #: Stop time (s) of the reference result packed into the FMU.
+    reference_stop_time: float = 10.0
 
     def __init__(self, params=None, dt: float = 0.02, n_substeps: int = 10):
         params = self.params_type() if params is None else params
@@ -167,6 +179,55 @@ class ODEPlant(Plant):
 
     def state_layout(self) -> StateLayout:
         return StateLayout.flat(self.n_x, self.state_names)
+
+    # ------------------------------------------------------------------ FMU
+    def fmu_outputs(self, x, p):
+        """Extra FMU outputs computed from the state: ``(y, variables)`` with ``y`` an SX column
+        of the symbols ``x`` (n_x) and ``p`` (n_p), one :class:`Variable` per entry. None by default."""
+        return ca.SX(0, 1), ()
+
+    def fmu_interface(self) -> FMUInterface:
+        """The FMU of the plant: states (start values settable, default :attr:`default_x0`),
+        inputs, tunable parameters (start = this instance's values), :meth:`fmu_outputs`,
+        ``init`` passing the start state through (``S0 = x0 = x_start``, residual 0) and the
+        right-hand side for Model Exchange."""
+        name = self.name
+        declared = {v.name: v for v in self.parameter_variables}
+        params = tuple(
+            dataclasses.replace(declared.get(n, Variable(n, description=f"parameter {n}")), start=float(v), tunable=True)
+            for n, v in zip(self.param_names, self.param_vector())
+        )
+        state_names = self.state_names or tuple(f"x{i + 1}" for i in range(self.n_x))
+        state_desc = self.state_descriptions or tuple(f"state {n}" for n in state_names)
+        input_names = ("u",) if self.n_u == 1 else tuple(f"u{i + 1}" for i in range(self.n_u))
+        input_desc = self.input_descriptions or tuple(f"input {n}" for n in input_names)
+        states = tuple(Variable(n, float(v), d) for n, v, d in zip(state_names, self.default_x0, state_desc))
+        inputs = tuple(Variable(n, 0.0, d) for n, d in zip(input_names, input_desc))
+        n_p = len(params)
+        x, u, p = ca.SX.sym("x_start", self.n_x), ca.SX.sym("u", self.n_u), ca.SX.sym("params", n_p)
+        init = ca.Function(f"{name}_init", [x, u, p], [x, x, ca.SX(1, 1)], ["x_start", "u", "params"],
+                           ["S0", "x0", "residual_norm"])
+        xs = ca.SX.sym("x", self.n_x)
+        y, outputs = self.fmu_outputs(xs, p)
+        out = ca.Function(f"{name}_out", [xs, p], [y], ["x", "params"], ["y"])
+        doc = (type(self).__doc__ or "").strip()
+        summary = doc.splitlines()[0] if doc else name
+        return FMUInterface(
+            description=f"anchortools plant {name}: {summary} "
+                        f"Sampled with RK4 ({self.n_substeps} sub-steps) and zero-order hold, dt = {self.dt} s.",
+            states=states,
+            inputs=inputs,
+            params=params,
+            outputs=tuple(outputs),
+            init=init,
+            out=out,
+            rhs=self.rhs_function(),
+            x_start_settable=True,
+            n_sim=self.n_x,
+            tol=1e-8,
+            dt_param=-1,
+            reference_stop_time=float(self.reference_stop_time),
+        )
 
     # ------------------------------------------------------------------ numeric helpers
     def rhs(self, x, u=None) -> np.ndarray:

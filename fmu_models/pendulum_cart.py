@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from .base import EquilibriumResult
+from .fmu_interface import Variable
 from .ode import ODEPlant
 
 __all__ = ["PendulumCart", "PendulumCartParams", "TRUE_PARAMS", "TEMPLATE_PARAMS"]
@@ -91,6 +92,15 @@ class PendulumCart(ODEPlant):
     state_names = ("phi", "phidot")
     params_type = PendulumCartParams
     default_x0 = (0.0, 0.0)
+    state_descriptions = ("pendulum angle from hanging down (rad)", "pendulum angular rate (rad/s)")
+    input_descriptions = ("horizontal force on the cart (N)",)
+    parameter_variables = (
+        Variable("m", description="pendulum bob mass (kg)", min=0.0, min_open=True),
+        Variable("M", description="cart mass (kg)", min=0.0, min_open=True),
+        Variable("c", description="viscous pivot damping (N m s/rad)", min=0.0),
+        Variable("l", description="rod length, pivot to bob (m)", min=0.0, min_open=True),
+        Variable("g", description="gravitational acceleration (m/s^2)"),
+    )
 
     @classmethod
     def true(cls, dt: float = 0.02, n_substeps: int = 10) -> "PendulumCart":
@@ -111,6 +121,13 @@ class PendulumCart(ODEPlant):
         num = -(g / l) * s - c * phidot / (m * l**2) - co * (F + m * l * phidot**2 * s) / (l * (M + m))
         den = 1 - m * co**2 / (M + m)
         return ca.vertcat(phidot, num / den)
+
+    def fmu_outputs(self, x, p):
+        """The bob position relative to the pivot, ``(l sin(phi), -l cos(phi))`` (m)."""
+        l = p[self.param_names.index("l")]
+        y = ca.vertcat(l * ca.sin(x[0]), -l * ca.cos(x[0]))
+        return y, (Variable("tip.p[1]", 0.0, "bob position relative to the pivot, horizontal (m)"),
+                   Variable("tip.p[2]", 0.0, "bob position relative to the pivot, vertical, up positive (m)"))
 
     def equilibrium(self, u, seed=None) -> EquilibriumResult:
         """Steady state of [phi, phidot] under a constant force ``u`` (N).

@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from .base import EquilibriumResult
+from .fmu_interface import Variable
 from .ode import ODEPlant
 
 __all__ = ["VanDerPol", "VanDerPolParams", "MU_TEMPLATE"]
@@ -69,6 +70,12 @@ class VanDerPol(ODEPlant):
     state_names = ("x1", "x2")
     params_type = VanDerPolParams
     default_x0 = (1.0, 0.0)
+    state_descriptions = ("position x1 (-)", "velocity x2 (-)")
+    input_descriptions = ("input u on x2' (-)",)
+    parameter_variables = (
+        Variable("mu", description="nonlinear damping (-)", min=0.0),
+        Variable("input_gain", description="gain b of the input on x2' (1/s^2 per input unit)"),
+    )
 
     @staticmethod
     def rhs_expr(x, u, p):

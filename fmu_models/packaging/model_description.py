@@ -1,6 +1,7 @@
 """modelDescription.xml (FMI 2.0 and 3.0) and buildDescription.xml for an :class:`FMUSpec`.
 
-Value references: 0 time | x | u | p | y | der(x) (Model Exchange), the layout of the C core.
+Value references come from :meth:`FMUSpec.value_reference_blocks` (0 time | x | u | p | y |
+der(x) for Model Exchange, the layout of the C core).
 All variables are scalar Float64 (FMI 2 ``Real``).
 """
 
@@ -33,29 +34,20 @@ def _bounds(v: Variable) -> str:
 
 def _rows(spec: FMUSpec, kind: str):
     """(name, vr, causality, variability, initial or None, start or None, bounds, description, derivative_of)."""
-    rows = [("time", 0, "independent", "continuous", None, None, "", "simulation time (s)", None)]
-    vr = 1
-    x_vr = {}
-    for v in spec.states:
-        init = "exact" if spec.x_start_settable else "calculated"
-        rows.append((v.name, vr, "output", "continuous", init, v.start if spec.x_start_settable else None, "", v.description, None))
-        x_vr[v.name] = vr
-        vr += 1
-    for v in spec.inputs:
-        rows.append((v.name, vr, "input", "continuous", None, v.start, _bounds(v), v.description, None))
-        vr += 1
-    for v in spec.params:
-        rows.append((v.name, vr, "parameter", "tunable" if v.tunable else "fixed", "exact", v.start, _bounds(v),
+    vr = spec.value_reference_blocks(kind)
+    rows = [("time", vr["time"][0], "independent", "continuous", None, None, "", "simulation time (s)", None)]
+    init = "exact" if spec.x_start_settable else "calculated"
+    for v, r in zip(spec.states, vr["x"]):
+        rows.append((v.name, r, "output", "continuous", init, v.start if spec.x_start_settable else None, "", v.description, None))
+    for v, r in zip(spec.inputs, vr["u"]):
+        rows.append((v.name, r, "input", "continuous", None, v.start, _bounds(v), v.description, None))
+    for v, r in zip(spec.params, vr["p"]):
+        rows.append((v.name, r, "parameter", "tunable" if v.tunable else "fixed", "exact", v.start, _bounds(v),
                      v.description + (" (> min)" if v.min_open else ""), None))
-        vr += 1
-    for v in spec.outputs:
-        rows.append((v.name, vr, "output", "continuous", "calculated", None, "", v.description, None))
-        vr += 1
-    if kind == "me":
-        for v in spec.states:
-            rows.append((f"der({v.name})", vr, "local", "continuous", "calculated", None, "",
-                         f"time derivative of {v.name}", x_vr[v.name]))
-            vr += 1
+    for v, r in zip(spec.outputs, vr["y"]):
+        rows.append((v.name, r, "output", "continuous", "calculated", None, "", v.description, None))
+    for v, r, rx in zip(spec.states, vr.get("der", ()), vr["x"]):
+        rows.append((f"der({v.name})", r, "local", "continuous", "calculated", None, "", f"time derivative of {v.name}", rx))
     return rows
 
 
@@ -63,18 +55,17 @@ def me_dependencies(spec: FMUSpec) -> dict[int, list[int]]:
     """Model Exchange: value reference of each output and derivative -> the value references of
     the states and inputs it depends on, from the Jacobian sparsity of ``out`` and ``rhs``
     (a state output depends on itself only)."""
-    n_x, n_u, n_p, n_y = spec.n_x, spec.n_u, spec.n_p, spec.n_y
-    vr_x, vr_u = list(range(1, 1 + n_x)), list(range(1 + n_x, 1 + n_x + n_u))
-    vr_y0 = 1 + n_x + n_u + n_p
-    vr_der0 = vr_y0 + n_y
+    n_x, n_u = spec.n_x, spec.n_u
+    blocks = spec.value_reference_blocks("me")
+    vr_x, vr_u = list(blocks["x"]), list(blocks["u"])
     deps = {vr: [vr] for vr in vr_x}
-    if n_y:
+    if spec.n_y:
         jy = spec.out.sparsity_jac(0, 0)  # y wrt x
-        for i in range(n_y):
-            deps[vr_y0 + i] = [vr_x[j] for j in range(n_x) if jy.has_nz(i, j)]
+        for i, vr in enumerate(blocks["y"]):
+            deps[vr] = [vr_x[j] for j in range(n_x) if jy.has_nz(i, j)]
     jx, ju = spec.rhs.sparsity_jac(0, 0), spec.rhs.sparsity_jac(1, 0)
-    for i in range(n_x):
-        deps[vr_der0 + i] = [vr_x[j] for j in range(n_x) if jx.has_nz(i, j)] + [vr_u[j] for j in range(n_u) if ju.has_nz(i, j)]
+    for i, vr in enumerate(blocks["der"]):
+        deps[vr] = [vr_x[j] for j in range(n_x) if jx.has_nz(i, j)] + [vr_u[j] for j in range(n_u) if ju.has_nz(i, j)]
     return deps
 
 

@@ -11,10 +11,13 @@ import numpy as np
 from ..layout import StateLayout
 
 from ..base import EquilibriumResult, Plant, SimulationResult
-from .closed_form import constant_curvature
+from ..fmu_interface import FMUInterface
+from . import fmu_variables
+from .closed_form import constant_curvature, constant_curvature_function
 from .compiled import compiled
 from .model import N_Y, RodModel
-from .params import PARAM_NAMES, U_MAX, ContinuumArmParams
+from .params import LOAD_PARAMS, LOAD_RAMP_STAGES, PARAM_NAMES, U_MAX, ContinuumArmParams
+from .rest_state import rest_state_function
 
 __all__ = ["ContinuumArm", "RodSimulationResult"]
 
@@ -160,6 +163,43 @@ class ContinuumArm(Plant):
         """Shooting unknowns of the exact no-gravity solution (the default static seed)."""
         return constant_curvature(self.params, self._check_u(u)).shooting
 
+    def seed_function(self) -> ca.Function:
+        """SX Function ``continuum_arm_seed(u[3], params[31]) -> G0``: :meth:`seed` in CasADi
+        (equal to rounding), for generated code."""
+        return constant_curvature_function(self.params)
+
+    def rest_state_function(self) -> ca.Function:
+        """MX Function ``continuum_arm_init(x_start[144], u[3], params[31]) -> (S0[n_s], x0[144],
+        residual_norm)``: :meth:`equilibrium` with ``keep_state=True`` from :meth:`seed_function`'s
+        seed, as one Function (see :mod:`fmu_models.rod.rest_state`)."""
+        return rest_state_function(self._model, self.params)
+
+    # ------------------------------------------------------------------ FMU
+    def fmu_interface(self) -> FMUInterface:
+        """The arm's FMU: the 144 state entries and the tip position as outputs, the tendon
+        inputs, the 31 parameters (start = this arm's values), starting at rest in the
+        equilibrium of the start inputs (:meth:`rest_state_function`); Co-Simulation only."""
+        prm = self.params
+        layout = self.state_layout()
+        out, outputs = fmu_variables.tip_outputs(layout)
+        return FMUInterface(
+            description="anchortools plant continuum_arm: tendon-driven Cosserat-rod continuum arm, implicit "
+                        f"BDF-alpha in time with Newton shooting in arc length ({prm.n_nodes} nodes, {prm.scheme}), "
+                        f"input mode {prm.input_mode}; starts at rest in the equilibrium of the start inputs.",
+            states=fmu_variables.state_variables(layout),
+            inputs=fmu_variables.input_variables(prm.input_mode),
+            params=fmu_variables.parameter_variables(self._p),
+            outputs=outputs,
+            init=self.rest_state_function(),
+            out=out,
+            rhs=None,
+            x_start_settable=False,
+            n_sim=int(self.n_sim_state),
+            tol=float(prm.tol),
+            dt_param=PARAM_NAMES.index("dt"),
+            reference_stop_time=round(30 * prm.dt, 12),
+        )
+
     def equilibrium(self, u, seed=None, *, keep_state: bool = False) -> EquilibriumResult:
         """Static equilibrium under the constant input ``u`` (3,).
 
@@ -192,12 +232,11 @@ class ContinuumArm(Plant):
         total_it += it
         stages = 1
         if not ok:
-            loads = [PARAM_NAMES.index(n) for n in PARAM_NAMES if n.startswith(("gravity", "tip_force", "tip_moment"))]
-            for n_stage in (4, 16):
+            for n_stage in LOAD_RAMP_STAGES:
                 G = self.seed(u)
                 for lam in np.linspace(0, 1, n_stage + 1)[1:]:
                     p = self._p.copy()
-                    p[loads] *= lam
+                    p[list(LOAD_PARAMS)] *= lam
                     ok, G, x, res, aux, Y, H, it = self._static(G, u, p)
                     total_it += it
                     if not ok:

@@ -12,18 +12,21 @@ Under displacement control the three length constraints with compliance and slac
 problem ``beta = M tau - Delta, tau >= 0, beta >= 0, tau . beta = 0`` with
 ``M_jk = L/EA + (L rho_t^2 / EI) cos(theta_j - theta_k) + c l*_j delta_jk``. M is a Gram
 matrix plus a positive diagonal (a P-matrix), so the solution is unique; it is found by
-trying the 8 taut/slack patterns. Used as the seed of every static solve.
+trying the 8 taut/slack patterns. Used as the seed of every static solve, by the simulator
+(:func:`constant_curvature`, numpy) and inside the FMU (:func:`constant_curvature_function`).
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 
+import casadi as ca
 import numpy as np
 
-from .params import ContinuumArmParams
+from .params import PARAM_NAMES, ContinuumArmParams
 
-__all__ = ["ConstantCurvature", "constant_curvature"]
+__all__ = ["ConstantCurvature", "constant_curvature", "constant_curvature_function"]
 
 
 class ConstantCurvature:
@@ -83,3 +86,59 @@ def constant_curvature(params: ContinuumArmParams, u) -> ConstantCurvature:
         gamma = np.where(tau > 0, tau, -1e3 * slack)
         G = np.concatenate([G, gamma])
     return ConstantCurvature(tau, slack, curv, stretch, G)
+
+
+def constant_curvature_function(params: ContinuumArmParams) -> ca.Function:
+    """SX Function ``continuum_arm_seed(u[3], params[31]) -> G0[n_g]``: the shooting unknowns of
+    :func:`constant_curvature` written in CasADi (same LCP by the 8 taut/slack patterns), so that
+    generated C code (the FMU) computes its own start guess. Only ``params.input_mode`` is baked
+    in; every physical value comes from the parameter vector (:data:`PARAM_NAMES` order).
+    Agrees with :func:`constant_curvature` to rounding (~1e-15); the simulator keeps the numpy
+    version, whose results the data sets pin."""
+    ix = {n: i for i, n in enumerate(PARAM_NAMES)}
+    u, p = ca.SX.sym("u", 3), ca.SX.sym("params", len(PARAM_NAMES))
+    L, r, E = p[ix["length"]], p[ix["radius"]], p[ix["youngs_modulus"]]
+    EA = E * (math.pi * r**2)
+    EI = E * (math.pi * r**4 / 4.0)
+    rho = p[ix["tendon_offset"]]
+    th = [p[ix[f"tendon_angle_{j}"]] for j in (1, 2, 3)]
+    tension_mode = params.input_mode == "tension"
+    if tension_mode:
+        tau = u
+    else:
+        lstar = L + p[ix["tendon_base_length"]] - u
+        M = ca.SX(3, 3)
+        for j in range(3):
+            for k in range(3):
+                M[j, k] = L / EA + (L * rho**2 / EI) * ca.cos(th[j] - th[k]) + (p[ix["tendon_compliance"]] * lstar[j] if j == k else 0)
+        best_viol, best_tau, best_beta = None, None, None
+        for taut in itertools.product((True, False), repeat=3):
+            idx = [j for j in range(3) if taut[j]]
+            tau_c = ca.SX.zeros(3)
+            if idx:
+                sol = ca.solve(M[idx, idx], u[idx])
+                for a, j in enumerate(idx):
+                    tau_c[j] = sol[a]
+            beta = ca.mtimes(M, tau_c) - u
+            for j in idx:
+                beta[j] = 0
+            viol = ca.fmax(ca.fmax(-ca.mmin(tau_c), -ca.mmin(beta)), 0)
+            if best_viol is None:
+                best_viol, best_tau, best_beta = viol, tau_c, beta
+            else:
+                better = viol < best_viol
+                best_tau = ca.if_else(better, tau_c, best_tau)
+                best_beta = ca.if_else(better, beta, best_beta)
+                best_viol = ca.if_else(better, viol, best_viol)
+        tau = ca.fmax(best_tau, 0)
+        slack = ca.fmax(best_beta, 0)
+    curv = ca.SX.zeros(3)
+    for j in range(3):
+        rj = ca.vertcat(rho * ca.cos(th[j]), rho * ca.sin(th[j]), 0)
+        curv += tau[j] * ca.vertcat(-rj[1], rj[0], 0)
+    curv = curv / EI
+    n_b0 = ca.vertcat(0, 0, -ca.sum1(tau))
+    G = ca.vertcat(n_b0, curv)
+    if not tension_mode:
+        G = ca.vertcat(G, ca.if_else(tau > 0, tau, -1e3 * slack))
+    return ca.Function("continuum_arm_seed", [u, p], [G], ["u", "params"], ["G0"])

@@ -526,16 +526,21 @@ class RodModel:
         return ca.Function("rod_step_retry", ins, list(branch(ok, G1, J1, it1, nj1, *ins)))
 
     # ------------------------------------------------------------------ helpers for Python
-    def initial_sim_state(self, G, H, u, alpha: float, dt: float) -> np.ndarray:
-        """sim_state of a rod at rest in the static configuration with unknowns G, history
-        variables H (the ``H`` output of :attr:`static`) and input u: y_h = (c1 + c2) z and
-        z_prev = z, so every BDF-alpha rate y_t = c0 z + y_h starts at zero (c0 + c1 + c2 = 0);
-        a rest state solves its own step, so it is also the "previous step" (hh_prev, u_prev)."""
+    def rest_sim_state(self, G, H, u, dt, alpha):
+        """sim_state (n_s,) of a rod at rest in the static configuration with unknowns G (n_g),
+        history variables H (n_h, the ``H`` output of :attr:`static`) and input u (3): y_h =
+        (c1 + c2) z and z_prev = z, so every BDF-alpha rate y_t = c0 z + y_h starts at zero
+        (c0 + c1 + c2 = 0); a rest state solves its own step, so it is also the "previous step"
+        (hh_prev, u_prev). Works on numbers (a casadi.DM results) and on MX/SX symbols (dt in s)."""
         _, c1, c2, _ = bdf_coefficients(dt / self.params.n_substeps, alpha)
+        hh = (c1 + c2) * H
+        return ca.vertcat(G, ca.DM.zeros(self.n_g**2), hh, H, hh, u)
+
+    def initial_sim_state(self, G, H, u, alpha: float, dt: float) -> np.ndarray:
+        """:meth:`rest_sim_state` of numbers, as a numpy array (n_s,)."""
         H = np.asarray(H, dtype=float).reshape(-1)
         G = np.asarray(G, dtype=float).reshape(-1)
         u = np.asarray(u, dtype=float).reshape(-1)
         if H.shape != (self.n_h,) or G.shape != (self.n_g,) or u.shape != (3,):
             raise ValueError(f"initial_sim_state: expected G ({self.n_g},), H ({self.n_h},), u (3,), got {G.shape}, {H.shape}, {u.shape}")
-        hh = (c1 + c2) * H
-        return np.concatenate([G, np.zeros(self.n_g**2), hh, H, hh, u])
+        return np.asarray(self.rest_sim_state(G, H, u, float(dt), float(alpha))).ravel()

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-__all__ = ["ContinuumArmParams", "PARAM_NAMES", "U_MAX"]
+__all__ = ["ContinuumArmParams", "PARAM_NAMES", "U_MAX", "LOAD_PARAMS", "LOAD_RAMP_STAGES"]
 
 #: Bound of the tendon-displacement input (m): u in [-U_MAX, U_MAX], positive pulls.
 U_MAX = 0.025
@@ -62,6 +62,14 @@ PARAM_NAMES: tuple[str, ...] = (
     "dt",
     "alpha",
 )
+
+#: Indices in the parameter vector of the external loads (gravity, tip force, tip moment): the
+#: quantities an equilibrium solve ramps from zero when the direct solve fails.
+LOAD_PARAMS: tuple[int, ...] = tuple(
+    i for i, n in enumerate(PARAM_NAMES) if n.startswith(("gravity", "tip_force", "tip_moment"))
+)
+#: Numbers of equal load-ramp stages tried, in order, after a failed direct equilibrium solve.
+LOAD_RAMP_STAGES: tuple[int, ...] = (4, 16)
 
 _INPUT_MODES = ("displacement", "tension")
 _SCHEMES = ("rk4", "euler")

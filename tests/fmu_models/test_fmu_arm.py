@@ -46,9 +46,7 @@ def arm():
 
 @pytest.fixture(scope="session")
 def seed_fn(arm):
-    from fmu_models.packaging.spec import _arm_seed_function
-
-    return _arm_seed_function(arm)
+    return arm.seed_function()
 
 
 @pytest.fixture(scope="session")
@@ -331,7 +329,7 @@ def test_every_parameter_changes_the_result_as_natively(arm_fmus, vr, arm, seed_
 def test_fmu_initial_state_is_the_native_rest_state(arm, seed_fn):
     """The FMU's init Function (seed, static solve, load ramps, sim_state assembly) against
     ``ContinuumArm.equilibrium(..., keep_state=True)`` from the same seed: guards the sim_state
-    layout the FMU assembles itself (``RodModel.initial_sim_state``)."""
+    layout the FMU assembles (``RodModel.rest_sim_state``)."""
     from fmu_models.packaging.spec import fmu_spec
 
     spec = fmu_spec(arm)

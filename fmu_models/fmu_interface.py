@@ -1,0 +1,92 @@
+"""What a plant declares about its FMU: scalar variables and the CasADi Functions behind them.
+
+Every plant returns an :class:`FMUInterface` from ``Plant.fmu_interface()``;
+:func:`fmu_models.packaging.spec.fmu_spec` adds the plant's name, sample period and step
+Function and packages it. Value references are not declared here: they follow from the order
+of the variables (see :meth:`fmu_models.packaging.spec.FMUSpec.value_reference_blocks`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+__all__ = ["Variable", "FMUInterface", "INF"]
+
+INF = float("inf")
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One scalar Float64 FMU variable.
+
+    Attributes
+    ----------
+    name : str
+        FMI name (structured naming convention).
+    start : float
+        Start value (ignored for calculated outputs).
+    description : str
+        Text for the model description, including the unit.
+    min, max : float
+        Closed bounds (``-inf``/``inf`` = none); the FMU refuses values outside.
+    min_open : bool
+        The lower bound itself is excluded (``value > min``).
+    tunable : bool
+        Parameters only: may be changed between communication steps (else fixed after
+        initialization).
+    """
+
+    name: str
+    start: float = 0.0
+    description: str = ""
+    min: float = -INF
+    max: float = INF
+    min_open: bool = False
+    tunable: bool = True
+
+
+@dataclass(frozen=True)
+class FMUInterface:
+    """The plant-specific part of an FMU.
+
+    Attributes
+    ----------
+    description : str
+        The model description's ``description`` text.
+    states, inputs, params, outputs : tuple of Variable
+        x (n_x, the plant's output state), u (n_u), p (n_p, the plant's parameter vector in
+        order, start = the instance's values), y (n_y, extra outputs computed from x).
+    init : casadi.Function
+        ``init(x_start[n_x], u[n_u], params[n_p]) -> (S0[n_s], x0[n_x], residual_norm)``: the
+        simulator state at the start time from the start values.
+    out : casadi.Function
+        ``out(x[n_x], params[n_p]) -> y[n_y]``.
+    rhs : casadi.Function or None
+        ``rhs(x, u, params) -> xdot`` for Model Exchange (None: Co-Simulation only).
+    x_start_settable : bool
+        The start values of x are FMU start values (ODE plants) rather than calculated by init.
+    n_sim : int
+        Length of the simulator state S (n_s).
+    tol : float
+        Acceptance bound on the step and init residuals.
+    dt_param : int
+        Index of the parameter holding the sample period (s), or -1 if it is not a parameter.
+    reference_stop_time : float
+        Stop time (s) of the reference result packed into the FMU.
+    """
+
+    description: str
+    states: tuple
+    inputs: tuple
+    params: tuple
+    outputs: tuple
+    init: ca.Function
+    out: ca.Function
+    rhs: ca.Function | None
+    x_start_settable: bool
+    n_sim: int
+    tol: float
+    dt_param: int
+    reference_stop_time: float
