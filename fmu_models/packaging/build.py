@@ -19,7 +19,6 @@ import hashlib
 import math
 import os
 import shutil
-import subprocess
 import tempfile
 import uuid
 import zipfile
@@ -27,8 +26,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
+import fmpy
 import numpy as np
 
+from .. import compile_cache
 from .model_description import C_SOURCES, build_description_xml, model_description_xml
 from .spec import FMUSpec
 
@@ -46,8 +47,9 @@ class BuildOptions:
 
     Attributes
     ----------
-    cc : str
-        C compiler (default $CC or gcc).
+    cc : str or None
+        C compiler; None (default) takes :func:`fmu_models.compile_cache.find_compiler`
+        ($CC, else gcc, else cc).
     opt : str
         Optimisation flag for all sources.
     wrapper_flags : tuple of str
@@ -56,7 +58,7 @@ class BuildOptions:
         Flags for the generated CasADi source (``-ffp-contract=off`` as the native compiled step).
     """
 
-    cc: str = os.environ.get("CC", "gcc")
+    cc: str | None = None
     opt: str = "-O2"
     wrapper_flags: tuple = ("-Wall", "-Wextra", "-Werror", "-Werror=implicit-function-declaration")
     casadi_flags: tuple = ("-Werror=implicit-function-declaration", "-Wno-unused-parameter", "-ffp-contract=off")
@@ -64,8 +66,6 @@ class BuildOptions:
 
 def fmi_headers_dir() -> Path:
     """FMPy's copy of the FMI 2/3 headers (used at build time, not vendored)."""
-    import fmpy
-
     d = Path(fmpy.__file__).resolve().parent / "c-code"
     if not (d / "fmi3Functions.h").exists():
         raise RuntimeError(f"FMI headers not found in {d}")
@@ -133,48 +133,35 @@ def reference_result(spec: FMUSpec, plant) -> tuple[str, str]:
     return "\n".join(lines) + "\n", opt
 
 
-def _run(cmd, cwd):
-    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"FMU build step failed: {' '.join(map(str, cmd))}\n{proc.stderr[-6000:]}")
-
-
-def object_cache_dir() -> Path:
-    """Cache of compiled generated-CasADi objects, ``$ANCHORTOOLS_CACHE/fmu_objects`` (default
-    ``~/.cache/anchortools/fmu_objects``), keyed by the source text and the compile command."""
-    root = os.environ.get("ANCHORTOOLS_CACHE")
-    return (Path(root) if root else Path.home() / ".cache" / "anchortools") / "fmu_objects"
-
-
-def _cached_object(cmd, flags, src: Path, out: Path, cwd) -> None:
-    """Compile ``src`` with ``cmd + [out]`` unless an object of the same source and ``flags`` is cached."""
-    key = hashlib.sha256(src.read_bytes() + b"\0" + " ".join(flags).encode() + b"\0" + ca.__version__.encode()).hexdigest()[:20]
-    cached = object_cache_dir() / f"{key}.o"
-    if not cached.exists():
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cached.with_name(f".{key}.{os.getpid()}.o")
-        _run([*cmd, str(tmp)], cwd=cwd)
-        os.replace(tmp, cached)  # atomic: concurrent builds at worst compile twice
+def _cached_object(cmd, flags, src: Path, out: Path) -> None:
+    """Compile ``src`` with ``cmd + [object]`` unless an object of the same source and ``flags``
+    is in the compile cache (``<cache root>/fmu_objects``), then copy it to ``out``."""
+    key = compile_cache.cache_key(src.read_bytes(), " ".join(flags), length=20)
+    cached = compile_cache.cache_dir("fmu_objects") / f"{key}.o"
+    compile_cache.cached_build(cached, lambda tmp: compile_cache.run_compiler([*cmd, tmp]))
     shutil.copyfile(cached, out)
 
 
 def compile_binary(src_dir: Path, out_so: Path, fmi_version: int, options: BuildOptions) -> None:
     """Compile the sources in ``src_dir`` into the shared library ``out_so``."""
+    cc = options.cc or compile_cache.find_compiler()
+    if cc is None:
+        raise RuntimeError("building an FMU needs a C compiler: none found (set $CC)")
     inc = ["-I", str(src_dir), "-I", str(fmi_headers_dir())]
     common = [options.opt, "-std=c99", "-fPIC", "-fvisibility=hidden", "-DCASADI_SYMBOL_EXPORT="]
     with tempfile.TemporaryDirectory(prefix="anchortools_fmu_obj_") as obj:
         objs = []
         for f in (*C_SOURCES, f"fmi{fmi_version}_api.c"):
             flags = options.casadi_flags if f == "plant_casadi.c" else options.wrapper_flags
-            cmd = [options.cc, *common, *flags, *inc, "-c", str(src_dir / f), "-o"]
+            cmd = [cc, *common, *flags, *inc, "-c", str(src_dir / f), "-o"]
             o = Path(obj) / (f[:-2] + ".o")
             if f == "plant_casadi.c":  # large and independent of the FMI version and token: cached
-                _cached_object(cmd, [options.cc, *common, *flags], src_dir / f, o, obj)
+                _cached_object(cmd, [cc, *common, *flags], src_dir / f, o)
             else:
-                _run([*cmd, str(o)], cwd=obj)
+                compile_cache.run_compiler([*cmd, o], cwd=obj)
             objs.append(str(o))
         out_so.parent.mkdir(parents=True, exist_ok=True)
-        _run([options.cc, "-shared", "-o", str(out_so), *objs, "-lm"], cwd=obj)
+        compile_cache.run_compiler([cc, "-shared", "-o", out_so, *objs, "-lm"], cwd=obj)
 
 
 def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kind: str = "cs",

@@ -1,13 +1,10 @@
-"""C code generation and a compile cache for CasADi Functions.
+"""Compiled CasADi Functions of the rod, built through the one compile cache.
 
-:func:`compiled` generates C for a set of Functions, builds a shared library once per
-source hash and loads it with ``casadi.external``. The cache directory is
-``$ANCHORTOOLS_CACHE/casadi`` (default ``~/.cache/anchortools/casadi``); each library is
-``<prefix>_<sha256[:16]>.so``, keyed by the generated source and the compiler flags, so
-different parameter *values* share one build (they are Function inputs) and a change of the
-model or of its structure gives a new one. The build writes to a unique temporary file in
-the same directory and renames it into place (atomic on POSIX), so concurrent worker
-processes may at worst compile the same library twice but never load a half-written one.
+:func:`compiled` generates C for a set of Functions, builds a shared library once per source
+(:func:`fmu_models.compile_cache.cached_build`, under ``<cache root>/casadi``) and loads it
+with ``casadi.external``. Each library is ``<prefix>_<key>.so``, keyed by the generated source
+and the compiler flags, so different parameter *values* share one build (they are Function
+inputs) and a change of the model or of its structure gives a new one.
 
 If no C compiler is found (or the build fails) the uncompiled Functions are returned, i.e.
 CasADi's own virtual machine evaluates them: slower, same results.
@@ -15,34 +12,19 @@ CasADi's own virtual machine evaluates them: slower, same results.
 
 from __future__ import annotations
 
-import hashlib
 import os
-import shutil
-import subprocess
 import tempfile
 import warnings
 from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["compiled", "cache_dir", "find_compiler"]
+from .. import compile_cache
 
+__all__ = ["compiled", "library_path", "CFLAGS"]
+
+#: -ffp-contract=off: no fused multiply-adds, so the compiled Functions round as CasADi's VM does.
 CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off")
-
-
-def cache_dir() -> Path:
-    """Directory holding the compiled libraries (created on demand)."""
-    root = os.environ.get("ANCHORTOOLS_CACHE")
-    base = Path(root) if root else Path.home() / ".cache" / "anchortools"
-    return base / "casadi"
-
-
-def find_compiler() -> str | None:
-    """Path of the C compiler ($CC, else gcc, else cc), or None."""
-    for cand in (os.environ.get("CC"), "gcc", "cc"):
-        if cand and shutil.which(cand):
-            return shutil.which(cand)
-    return None
 
 
 def _generate(prefix: str, functions) -> str:
@@ -57,28 +39,15 @@ def _generate(prefix: str, functions) -> str:
 def library_path(prefix: str, functions) -> tuple[Path, str]:
     """(cache path, generated source) of the library for ``functions``."""
     src = _generate(prefix, functions)
-    key = hashlib.sha256((src + "\0" + " ".join(CFLAGS) + "\0" + ca.__version__).encode()).hexdigest()[:16]
-    return cache_dir() / f"{prefix}_{key}.so", src
+    key = compile_cache.cache_key(src, " ".join(CFLAGS))
+    return compile_cache.cache_dir("casadi") / f"{prefix}_{key}.so", src
 
 
-def build(path: Path, src: str, compiler: str) -> None:
-    """Compile ``src`` into ``path`` via a temporary file and an atomic rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_c = tempfile.mkstemp(suffix=".c", dir=path.parent, prefix=".build_")
-    tmp_so = tmp_c[:-2] + ".so"
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(src)
-        proc = subprocess.run([compiler, *CFLAGS, tmp_c, "-o", tmp_so, "-lm"], capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise RuntimeError(f"C compilation of {path.name} failed:\n{proc.stderr[-4000:]}")
-        os.replace(tmp_so, path)
-    finally:
-        for f in (tmp_c, tmp_so):
-            try:
-                os.unlink(f)
-            except FileNotFoundError:
-                pass
+def _build(src: str, compiler: str, out: Path) -> None:
+    with tempfile.TemporaryDirectory(prefix="anchortools_cc_") as tmp:
+        c_file = Path(tmp) / f"{out.stem}.c"
+        c_file.write_text(src)
+        compile_cache.run_compiler([compiler, *CFLAGS, c_file, "-o", out, "-lm"])
 
 
 def compiled(prefix: str, functions, *, required: bool = False) -> tuple[list, bool]:
@@ -90,14 +59,14 @@ def compiled(prefix: str, functions, *, required: bool = False) -> tuple[list, b
     functions = list(functions)
     path, src = library_path(prefix, functions)
     if not path.exists():
-        compiler = find_compiler()
+        compiler = compile_cache.find_compiler()
         if compiler is None:
             if required:
                 raise RuntimeError("no C compiler found (set $CC) for the compiled rod Functions")
             warnings.warn("no C compiler found: the rod model runs in CasADi's virtual machine (slow)", RuntimeWarning, stacklevel=3)
             return functions, False
         try:
-            build(path, src, compiler)
+            compile_cache.cached_build(path, lambda tmp: _build(src, compiler, tmp))
         except RuntimeError:
             if required:
                 raise

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from fmu_models import ContinuumArm, ContinuumArmParams, Plant
+from fmu_models import compile_cache
 from fmu_models.rod import compiled as cmod
 
 
@@ -138,7 +139,7 @@ def test_concurrent_processes_share_one_build(tmp_path):
 
 def test_no_compiler_falls_back_to_casadi(tmp_path, monkeypatch):
     monkeypatch.setenv("ANCHORTOOLS_CACHE", str(tmp_path))
-    monkeypatch.setattr(cmod, "find_compiler", lambda: None)
+    monkeypatch.setattr(compile_cache, "find_compiler", lambda: None)
     x = ca.SX.sym("x")
     f = ca.Function("nocc_probe", [x], [2 * x])
     with pytest.warns(RuntimeWarning, match="no C compiler"):
