@@ -44,7 +44,6 @@ import dataclasses
 import errno
 import functools
 import hashlib
-import importlib
 import json
 import multiprocessing
 import os
@@ -60,6 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fmu_models import catalog
 from fmu_models.layout import StateLayout
 
 from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, FORMAT, write_equilibria_file, write_trajectories_file
@@ -173,7 +173,7 @@ class PlantSpec:
         JSON-able keyword arguments.
     """
 
-    target: str = "fmu_models:ContinuumArm"
+    target: str = catalog.PLANTS["continuum_arm"]
     kwargs: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -181,17 +181,7 @@ class PlantSpec:
             raise ValueError(f"PlantSpec.target must be 'module:attribute', got {self.target!r}")
 
     def resolve(self):
-        module, _, attr = self.target.partition(":")
-        try:
-            obj = importlib.import_module(module)
-        except ImportError as exc:
-            raise ImportError(f"cannot import the plant module {module!r} of {self.target!r}: {exc}") from exc
-        for part in attr.split("."):
-            try:
-                obj = getattr(obj, part)
-            except AttributeError:
-                raise ImportError(f"module {module!r} has no attribute {attr!r} (plant {self.target!r})") from None
-        return obj
+        return catalog.resolve_target(self.target)
 
     def __call__(self):
         return self.resolve()(**dict(self.kwargs))
@@ -200,18 +190,20 @@ class PlantSpec:
         return {"target": self.target, "kwargs": dict(self.kwargs)}
 
 
-#: Plant names accepted by ``anchortools generate --plant``.
-PLANTS: dict[str, PlantSpec] = {"continuum-arm": PlantSpec("fmu_models:ContinuumArm")}
+#: Plant names accepted by ``anchortools generate --plant``: the catalogue's
+#: (:data:`fmu_models.catalog.PLANTS`), each with its factory target.
+PLANTS: dict[str, PlantSpec] = {name: PlantSpec(target) for name, target in catalog.PLANTS.items()}
 
 
 def plant_factory_from_name(name: str) -> PlantSpec:
-    """A registered plant name (:data:`PLANTS`) or ``"module:callable"`` (a zero-argument
-    factory or class) to a :class:`PlantSpec`."""
+    """A catalogue plant name (:data:`PLANTS`) or ``"module:callable"`` (a zero-argument
+    factory or class) to a :class:`PlantSpec`; anything else is refused with one line naming
+    the plants."""
     if name in PLANTS:
         return PLANTS[name]
     if ":" in name:
         return PlantSpec(name)
-    raise ValueError(f"unknown plant {name!r}: use one of {sorted(PLANTS)} or 'module:callable'")
+    raise ValueError(f"{catalog.unknown_plant_message(name)}, or 'module:callable'")
 
 
 def task_seed(seed: int, stream: str, index: int) -> np.random.SeedSequence:
@@ -590,7 +582,7 @@ def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int |
         Sizes and input distributions (:data:`PRESETS`).
     plant_factory : callable, optional
         Picklable zero-argument callable returning a :class:`fmu_models.base.Plant`; default
-        ``PlantSpec("fmu_models:ContinuumArm")``.
+        ``PLANTS["continuum_arm"]`` (``PlantSpec("fmu_models:ContinuumArm")``).
     workers : int, optional
         Worker processes of the default process pool (default: the number of CPUs); 1 runs in
         this process. Ignored when ``executor`` is given.

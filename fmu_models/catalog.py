@@ -1,42 +1,25 @@
-"""The plant catalogue: every plant the toolkit can simulate and package as an FMU.
+"""The plant catalogue: every plant the toolkit can simulate, generate data with and package as an FMU.
 
-``PLANTS`` maps a plant name to a factory returning a fresh :class:`~fmu_models.base.Plant` with
-its default parameters. ``anchortools fmu list`` prints these names and
-:func:`fmu_models.packaging.build_fmu` accepts them.
+``PLANTS`` maps a plant name to the ``"module:attribute"`` target of a zero-argument factory
+returning a fresh :class:`~fmu_models.base.Plant` with its default parameters. These names are
+the only plant names: ``anchortools fmu list`` prints them, :func:`fmu_models.packaging.build_fmu`
+and ``anchortools generate --plant`` accept them. Targets (not callables) are stored so that a
+factory is picklable by name and recorded as the same text in every data set.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+import importlib
 
 from .base import Plant
 
-__all__ = ["PLANTS", "plant_names", "make_plant"]
+__all__ = ["PLANTS", "plant_names", "plant_target", "make_plant", "resolve_target", "unknown_plant_message"]
 
-
-def _continuum_arm() -> Plant:
-    from .rod import ContinuumArm
-
-    return ContinuumArm()
-
-
-def _pendulum_cart() -> Plant:
-    from .pendulum_cart import PendulumCart
-
-    return PendulumCart.true()
-
-
-def _van_der_pol() -> Plant:
-    from .van_der_pol import VanDerPol
-
-    return VanDerPol()
-
-
-#: Plant name -> factory of the plant with default parameters.
-PLANTS: dict[str, Callable[[], Plant]] = {
-    "continuum_arm": _continuum_arm,
-    "pendulum_cart": _pendulum_cart,
-    "van_der_pol": _van_der_pol,
+#: Plant name -> "module:attribute" of the factory of the plant with default parameters.
+PLANTS: dict[str, str] = {
+    "continuum_arm": "fmu_models:ContinuumArm",
+    "pendulum_cart": "fmu_models:PendulumCart.true",
+    "van_der_pol": "fmu_models:VanDerPol",
 }
 
 
@@ -45,10 +28,40 @@ def plant_names() -> tuple[str, ...]:
     return tuple(sorted(PLANTS))
 
 
+def unknown_plant_message(name: str) -> str:
+    """One line naming the valid plants (and the catalogue spelling of a near miss)."""
+    hint = ""
+    near = str(name).replace("-", "_").lower()
+    if near != name and near in PLANTS:
+        hint = f" (plant names use underscores: {near!r})"
+    return f"unknown plant {name!r}{hint}; known plants: {', '.join(plant_names())}"
+
+
+def plant_target(name: str) -> str:
+    """The ``"module:attribute"`` factory target of a plant; ``KeyError`` naming the known plants."""
+    try:
+        return PLANTS[name]
+    except KeyError:
+        raise KeyError(unknown_plant_message(name)) from None
+
+
+def resolve_target(target: str):
+    """The object ``"module:attribute"`` names (attribute may be dotted); ``ImportError`` if absent."""
+    module, sep, attr = target.partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"a plant factory target must be 'module:attribute', got {target!r}")
+    try:
+        obj = importlib.import_module(module)
+    except ImportError as exc:
+        raise ImportError(f"cannot import the plant module {module!r} of {target!r}: {exc}") from exc
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise ImportError(f"module {module!r} has no attribute {attr!r} (plant {target!r})") from None
+    return obj
+
+
 def make_plant(name: str) -> Plant:
     """A fresh plant by catalogue name; raises ``KeyError`` naming the known plants."""
-    try:
-        factory = PLANTS[name]
-    except KeyError:
-        raise KeyError(f"unknown plant {name!r}; known plants: {', '.join(plant_names())}") from None
-    return factory()
+    return resolve_target(plant_target(name))()

@@ -40,11 +40,11 @@ def run_list(args) -> int:
 def run_build(args) -> int:
     import sys
 
-    from fmu_models.catalog import plant_names
+    from fmu_models.catalog import plant_names, unknown_plant_message
     from fmu_models.packaging import build_fmu
 
     if args.plant not in plant_names():
-        print(f"anchortools fmu build: unknown plant {args.plant!r}; known: {', '.join(plant_names())}", file=sys.stderr)
+        print(f"anchortools fmu build: {unknown_plant_message(args.plant)}", file=sys.stderr)
         return 2
     try:
         path = build_fmu(args.plant, args.out, fmi_version=args.fmi, kind=args.kind)

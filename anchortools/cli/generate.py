@@ -23,9 +23,9 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes (default: number of CPUs; 1 runs in this process)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="master seed (default: 0)")
-    p.add_argument("--plant", default="continuum-arm", metavar="NAME",
-                   help="plant: 'continuum-arm' (fmu_models.ContinuumArm, default) or 'module:callable', a "
-                        "zero-argument factory of a fmu_models.base.Plant")
+    p.add_argument("--plant", default="continuum_arm", metavar="NAME",
+                   help="plant: a name of `anchortools fmu list` (default: continuum_arm) or 'module:callable', "
+                        "a zero-argument factory of a fmu_models.base.Plant")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run the tasks on the dask.distributed scheduler at ADDRESS (e.g. tcp://host:8786) "
                         "instead of local processes; needs the optional dask[distributed] dependency")

@@ -126,3 +126,24 @@ def test_any_ode_plant_packages_without_extra_metadata(tmp_path):
                             output=["q", "v"])
     ref = Oscillator(OscParams(k=9.0)).simulate(np.zeros((51, 1))).x
     assert np.abs(np.column_stack([res["q"], res["v"]]) - ref).max() <= 1e-12
+
+
+def test_one_plant_naming_everywhere(tmp_path, capsys):
+    """The catalogue's names are the only plant names: generate and fmu build share them and
+    refuse the old hyphenated spelling in one line that names the plants."""
+    from anchortools.generation import PLANTS, plant_factory_from_name
+    from fmu_models.catalog import PLANTS as CATALOGUE
+    from fmu_models.catalog import make_plant
+
+    assert sorted(PLANTS) == sorted(CATALOGUE)
+    for name in CATALOGUE:
+        assert plant_factory_from_name(name)().name == make_plant(name).name == name
+    with pytest.raises(ValueError, match=r"unknown plant 'continuum-arm' \(plant names use underscores: "
+                                         r"'continuum_arm'\); known plants: continuum_arm, pendulum_cart, van_der_pol"):
+        plant_factory_from_name("continuum-arm")
+    assert main(["generate", "--plant", "continuum-arm", "--out", str(tmp_path / "d"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "known plants: continuum_arm" in err
+    assert main(["fmu", "build", "continuum-arm", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "'continuum_arm'" in err
