@@ -1,4 +1,10 @@
-"""Plant models written once in CasADi (simulators, and later their FMU packaging)."""
+"""Plant models written once in CasADi: native simulators, their FMU interfaces and packaging.
+
+The bottom of the package graph (``fmu_models`` <- ``anchortools`` <- ``export``): nothing here
+imports ``anchortools``. What both sides need lives here: :mod:`.layout` (the state's
+structure), :mod:`.dataset_writers` (the HDF5 data-set format), :mod:`.catalog` (plant names),
+:mod:`.compile_cache` (C compiler and on-disk cache).
+"""
 
 from .base import EquilibriumResult, Plant, SimulationResult
 from .ode import ODEPlant

@@ -6,16 +6,20 @@ project's own FMI layer (``c/``: ``fmu_core`` + ``fmi2_api`` / ``fmi3_api``)::
     from fmu_models.packaging import build_fmu
     path = build_fmu("van_der_pol", "/tmp/fmus", fmi_version=3, kind="cs")
 
-* :mod:`.spec`              -- :class:`FMUSpec`: variables, bounds, init/step/out/rhs Functions
+* :mod:`.spec`              -- :class:`FMUSpec`: the plant's FMU interface + name, dt, step Function
 * :mod:`.model_description` -- modelDescription.xml and buildDescription.xml
-* :mod:`.build`             -- code generation, gcc, reference result, zip
-* :mod:`.validate`          -- checks of a built FMU (XML validation, exported symbols)
+* :mod:`.build`             -- code generation, compiling (through :mod:`fmu_models.compile_cache`),
+  reference result, zip
+* :mod:`.cosim`             -- run any FMU with FMPy and store the result as a D1 trajectory file
+* :mod:`.importers`         -- second, independent FMU importers (C master, libcosim, FMU container)
+* :mod:`.testing`           -- helpers of the FMU tests (build cache, instances, native references)
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from ..catalog import make_plant
 from .build import BuildOptions, build_fmu_from_spec
 from .spec import FMUSpec, Variable, fmu_spec
 
@@ -39,8 +43,6 @@ def build_fmu(plant_name: str, out_dir, fmi_version: int = 2, kind: str = "cs", 
         A configured instance to package instead of the catalogue default (same name); its
         parameters become the parameter start values.
     """
-    from ..catalog import make_plant
-
     if plant is None:
         plant = make_plant(plant_name)
     elif plant.name != plant_name:

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import fmpy
 import numpy as np
 
 from ..dataset_writers import write_trajectories_file
@@ -121,8 +122,6 @@ def run_fmu(fmu, *, stop_time: float | None = None, output_interval: float | Non
         If the simulation stops before ``stop_time`` (a Discard of an FMI 2 FMU makes FMPy
         return a truncated result without raising).
     """
-    import fmpy
-
     fmu = str(fmu)
     md = fmpy.read_model_description(fmu)
     kind = "cs" if md.coSimulation is not None else "me"

@@ -21,13 +21,17 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 import shutil
 import subprocess
 import sys
 import tempfile
 import zipfile
 from pathlib import Path
+
+import fmpy
+
+from ..compile_cache import find_compiler
+from .build import C_DIR, fmi_headers_dir
 
 import numpy as np
 
@@ -76,10 +80,11 @@ def run_libcosim(fmu, step_size: float, n_steps: int, record, inputs=None, start
 @functools.lru_cache(maxsize=None)
 def c_master() -> Path:
     """Path of the compiled C master (built once per process into a temporary folder)."""
-    from .build import C_DIR, fmi_headers_dir
-
+    cc = find_compiler()
+    if cc is None:
+        raise RuntimeError("the C master needs a C compiler: none found (set $CC)")
     out = Path(tempfile.mkdtemp(prefix="anchortools_c_master_")) / "master_fmi2"
-    cmd = [os.environ.get("CC", "gcc"), "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-O2", "-Wall", "-Wextra", "-Werror",
+    cmd = [cc, "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-O2", "-Wall", "-Wextra", "-Werror",
            "-I", str(fmi_headers_dir()), str(C_DIR / "master_fmi2.c"), "-o", str(out), "-ldl"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -97,8 +102,6 @@ def run_c_master(fmu, step_size: float, n_steps: int, record, start_values=None,
     Returns ``(time (n_steps + 1,), values (n_steps + 1, len(record)))``; with ``quiet`` only the
     last row. Raises RuntimeError with the FMU's log if a call fails.
     """
-    import fmpy
-
     fmu = Path(fmu)
     md = fmpy.read_model_description(str(fmu))
     if md.fmiVersion != "2.0" or md.coSimulation is None:
@@ -168,8 +171,6 @@ def run_container(fmu, step_size: float, stop_time: float, inputs, outputs, sign
     ``step_size``) exposing ``inputs`` and ``outputs``, and simulate the container with FMPy in a
     child process. ``signal``: dict name -> (times, values) of the inputs. Returns name -> array,
     with ``time``."""
-    import fmpy
-
     exe = fmucontainer_exe()
     if exe is None:
         raise RuntimeError("fmucontainer (fmu-manipulation-toolbox) is not installed")
@@ -198,8 +199,6 @@ def run_container(fmu, step_size: float, stop_time: float, inputs, outputs, sign
 
 
 def _container_child(job: dict) -> dict:
-    import fmpy
-
     signal = None
     if job["signal"]:
         names = list(job["signal"])

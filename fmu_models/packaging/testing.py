@@ -6,6 +6,7 @@ Used by ``tests/fmu_models/test_fmu_*.py`` (session-scoped fixtures call :func:`
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import functools
 import re
@@ -15,8 +16,13 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+import fmpy
 import numpy as np
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi3 import FMU3Model, FMU3Slave
 
+from ..catalog import make_plant
+from ..compile_cache import find_compiler
 from . import build_fmu
 from .build import fmi_headers_dir
 
@@ -29,8 +35,6 @@ _BUILD_DIR = None
 def _build_dir() -> Path:
     global _BUILD_DIR
     if _BUILD_DIR is None:
-        import atexit
-
         _BUILD_DIR = Path(tempfile.mkdtemp(prefix="anchortools_test_fmus_"))
         atexit.register(shutil.rmtree, _BUILD_DIR, True)
     return _BUILD_DIR
@@ -54,10 +58,6 @@ def unzipped(fmu: Path) -> Path:
 def open_instance(fmu: Path, log: list | None = None, name: str = "instance", guid: str | None = None):
     """An instantiated FMPy FMU2Slave/FMU3Slave/FMU3Model; log messages are appended to ``log``
     as ``(status, category, message)``."""
-    import fmpy
-    from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-    from fmpy.fmi3 import FMU3Model, FMU3Slave
-
     md = fmpy.read_model_description(str(fmu))
     kw = dict(guid=guid or md.guid, unzipDirectory=str(unzipped(fmu)), instanceName=name)
     sink = log if log is not None else []
@@ -134,8 +134,6 @@ def held_inputs(u, dt: float, comm_times) -> np.ndarray:
 
 def native_ode(plant_name: str, overrides: dict | None = None):
     """The catalogue ODE plant with some parameters replaced (same dt and sub-steps)."""
-    from ..catalog import make_plant
-
     plant = make_plant(plant_name)
     if overrides:
         params = dataclasses.replace(plant.params, **overrides)
@@ -143,11 +141,11 @@ def native_ode(plant_name: str, overrides: dict | None = None):
     return plant
 
 
-def rebuild_from_sources(fmu: Path, out_dir: Path, cc: str = "gcc") -> Path:
+def rebuild_from_sources(fmu: Path, out_dir: Path, cc: str | None = None) -> Path:
     """Compile the FMU's embedded ``sources/`` again with strict flags and repack it; the new
-    binary replaces the shipped one (checks that the sources are complete and warning-clean)."""
-    import fmpy
-
+    binary replaces the shipped one (checks that the sources are complete and warning-clean).
+    ``cc`` defaults to :func:`fmu_models.compile_cache.find_compiler`."""
+    cc = cc or find_compiler() or "gcc"
     md = fmpy.read_model_description(str(fmu))
     version = int(md.fmiVersion[0])
     mid = (md.coSimulation or md.modelExchange).modelIdentifier
