@@ -147,3 +147,21 @@ def test_one_plant_naming_everywhere(tmp_path, capsys):
     assert main(["fmu", "build", "continuum-arm", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "'continuum_arm'" in err
+
+
+@pytest.mark.parametrize("plant,version,kind", [("pendulum_cart", 3, "me"), ("pendulum_cart", 2, "cs"),
+                                                ("continuum_arm", 3, "cs")])
+def test_model_description_uses_the_spec_value_references(plant, version, kind):
+    """One source of value references: the XML rows are FMUSpec.value_references(kind)."""
+    import xml.etree.ElementTree as ET
+
+    from fmu_models.catalog import make_plant
+    from fmu_models.packaging import fmu_spec
+    from fmu_models.packaging.model_description import model_description_xml
+
+    spec = fmu_spec(make_plant(plant))
+    root = ET.fromstring(model_description_xml(spec, version, kind, "{0}").encode())
+    tag = "ScalarVariable" if version == 2 else "Float64"
+    got = {v.get("name"): int(v.get("valueReference")) for v in root.iter(tag)}
+    assert got == spec.value_references(kind)
+    assert list(got.values()) == list(range(len(got)))
