@@ -19,7 +19,7 @@ import importlib
 
 from .version import __version__
 
-#: Public name -> the module that defines it.
+#: Public name -> the module that defines it (a submodule of this package unless dotted).
 _EXPORTS = {
     "AnchoredPredictor": "predictors",
     "Certificate": "certificate",
@@ -36,7 +36,7 @@ _EXPORTS = {
     "Predictor": "estimator",
     "QuadraticLift": "features",
     "Residual": "residual",
-    "StateLayout": "layout",
+    "StateLayout": "fmu_models.layout",
     "TABLE1_PREDICTORS": "predictors",
     "Trajectories": "samples",
     "ZScore": "normalization",
@@ -57,7 +57,8 @@ __all__ = sorted([*_EXPORTS, "__version__", *_SUBMODULES])
 
 def __getattr__(name: str):
     if name in _EXPORTS:
-        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        module = _EXPORTS[name]
+        value = getattr(importlib.import_module(module if "." in module else f".{module}", __name__), name)
     elif name in _SUBMODULES:
         value = importlib.import_module(f".{name}", __name__)
     else:

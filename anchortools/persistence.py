@@ -30,9 +30,10 @@ import casadi as ca
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
+from fmu_models.layout import StateLayout
+
 from .anchors import EquilibriumPrior, NeuralPrior, OneStepPrior
 from .features import lift_from_spec, make_lift
-from .layout import StateLayout
 from .normalization import ZScore
 from .predictors import AnchoredPredictor, preset_name
 from .residual import Residual

@@ -47,10 +47,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from fmu_models.layout import StateLayout
+
 from .dataset_files import DEFAULT_DT
 from .reports import json_safe
 from .samples import Trajectories
-from .layout import StateLayout
 from .metrics import backbone_error_over_time
 from .rollouts import first_failure
 from .versions import package_versions

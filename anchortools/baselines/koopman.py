@@ -32,10 +32,11 @@ from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 from sklearn.utils.validation import check_is_fitted
 
+from fmu_models.layout import StateLayout
+
 from .._validation import AnyOf, Callable, InstanceOf, Interval, Optional, Options, Sequence
 from ..estimator import check_fit_data
 from ..features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift
-from ..layout import StateLayout
 from .lifted import LIFT_CONSTRAINT, LiftedLinearPredictor, fit_state_lift, spectral_radius
 from .snapshots import snapshot_pairs, time_ordered_split
 

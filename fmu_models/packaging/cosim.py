@@ -2,7 +2,7 @@
 
 :func:`run_fmu` simulates one FMU (ours or anyone's) under an input signal and returns a
 :class:`CosimResult`; :func:`write_cosim_result` stores it as a D1 trajectory file
-(:func:`anchortools.dataset_files.write_trajectories_file`), so data sets and evaluations can be
+(:func:`fmu_models.dataset_writers.write_trajectories_file`), so data sets and evaluations can be
 made from FMUs like from any native simulator.
 
 State columns: for an anchortools FMU the plant state ``x`` (the output variables before the
@@ -15,7 +15,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import fmpy
 import numpy as np
+
+from ..dataset_writers import write_trajectories_file
+from ..layout import StateLayout
 
 __all__ = ["CosimResult", "run_fmu", "read_input_csv", "fmu_state_names", "write_cosim_result"]
 
@@ -118,8 +122,6 @@ def run_fmu(fmu, *, stop_time: float | None = None, output_interval: float | Non
         If the simulation stops before ``stop_time`` (a Discard of an FMI 2 FMU makes FMPy
         return a truncated result without raising).
     """
-    import fmpy
-
     fmu = str(fmu)
     md = fmpy.read_model_description(fmu)
     kind = "cs" if md.coSimulation is not None else "me"
@@ -169,9 +171,6 @@ def write_cosim_result(result: CosimResult, path, start_values: dict | None = No
     the FMU, its variables and the start values, and a 144-state arm result gets the Cosserat
     layout.
     """
-    from anchortools.dataset_files import write_trajectories_file
-    from anchortools.layout import StateLayout
-
     t = result.time
     dts = np.diff(t)
     if dts.size == 0 or not np.allclose(dts, dts[0], rtol=1e-9, atol=0):

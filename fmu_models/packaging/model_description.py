@@ -1,6 +1,7 @@
 """modelDescription.xml (FMI 2.0 and 3.0) and buildDescription.xml for an :class:`FMUSpec`.
 
-Value references: 0 time | x | u | p | y | der(x) (Model Exchange), the layout of the C core.
+Value references come from :meth:`FMUSpec.value_reference_blocks` (0 time | x | u | p | y |
+der(x) for Model Exchange, the layout of the C core).
 All variables are scalar Float64 (FMI 2 ``Real``).
 """
 
@@ -11,7 +12,7 @@ from xml.sax.saxutils import quoteattr
 
 from .spec import FMUSpec, Variable
 
-__all__ = ["model_description_xml", "build_description_xml", "value_reference_blocks", "C_SOURCES"]
+__all__ = ["model_description_xml", "build_description_xml", "C_SOURCES"]
 
 #: The project's C sources of every FMU, in compile order (plant_casadi.c is generated).
 C_SOURCES = ("fmu_core.c", "plant_casadi.c")
@@ -32,72 +33,39 @@ def _bounds(v: Variable) -> str:
 
 
 def _rows(spec: FMUSpec, kind: str):
-    """(name, vr, causality, variability, initial or None, start or None, bounds, description, derivative_of).
-
-    The value references are :meth:`FMUSpec.value_references` (Model Exchange appends der(x)); the
-    C core takes its layout from the same rows (:func:`value_reference_blocks`)."""
-    ref = spec.value_references()
-    if len(ref) != 1 + spec.n_x + spec.n_u + spec.n_p + spec.n_y:
-        raise ValueError(f"{spec.plant_name}: variable names are not unique")
-    rows = [("time", ref["time"], "independent", "continuous", None, None, "", "simulation time (s)", None)]
-    for v in spec.states:
-        init = "exact" if spec.x_start_settable else "calculated"
-        rows.append((v.name, ref[v.name], "output", "continuous", init, v.start if spec.x_start_settable else None, "",
-                     v.description, None))
-    for v in spec.inputs:
-        rows.append((v.name, ref[v.name], "input", "continuous", None, v.start, _bounds(v), v.description, None))
-    for v in spec.params:
-        rows.append((v.name, ref[v.name], "parameter", "tunable" if v.tunable else "fixed", "exact", v.start, _bounds(v),
+    """(name, vr, causality, variability, initial or None, start or None, bounds, description, derivative_of)."""
+    vr = spec.value_reference_blocks(kind)
+    rows = [("time", vr["time"][0], "independent", "continuous", None, None, "", "simulation time (s)", None)]
+    init = "exact" if spec.x_start_settable else "calculated"
+    for v, r in zip(spec.states, vr["x"]):
+        rows.append((v.name, r, "output", "continuous", init, v.start if spec.x_start_settable else None, "", v.description, None))
+    for v, r in zip(spec.inputs, vr["u"]):
+        rows.append((v.name, r, "input", "continuous", None, v.start, _bounds(v), v.description, None))
+    for v, r in zip(spec.params, vr["p"]):
+        rows.append((v.name, r, "parameter", "tunable" if v.tunable else "fixed", "exact", v.start, _bounds(v),
                      v.description + (" (> min)" if v.min_open else ""), None))
-    for v in spec.outputs:
-        rows.append((v.name, ref[v.name], "output", "continuous", "calculated", None, "", v.description, None))
-    if kind == "me":
-        vr = max(ref.values()) + 1
-        for v in spec.states:
-            rows.append((f"der({v.name})", vr, "local", "continuous", "calculated", None, "",
-                         f"time derivative of {v.name}", ref[v.name]))
-            vr += 1
+    for v, r in zip(spec.outputs, vr["y"]):
+        rows.append((v.name, r, "output", "continuous", "calculated", None, "", v.description, None))
+    for v, r, rx in zip(spec.states, vr.get("der", ()), vr["x"]):
+        rows.append((f"der({v.name})", r, "local", "continuous", "calculated", None, "", f"time derivative of {v.name}", rx))
     return rows
-
-
-def value_reference_blocks(spec: FMUSpec, kind: str) -> dict[str, tuple[int, int]]:
-    """Block -> (first value reference, length) for TIME, X, U, P, Y and DER (length 0 for
-    Co-Simulation), from the rows of the model description. The C core stores the variables in
-    one array indexed by value reference, so each block must be contiguous and all of them must
-    cover 0..N_VARS-1 exactly."""
-    rows = _rows(spec, kind)
-    groups = {"TIME": rows[:1]}
-    k = 1
-    for key, n in (("X", spec.n_x), ("U", spec.n_u), ("P", spec.n_p), ("Y", spec.n_y), ("DER", spec.n_x if kind == "me" else 0)):
-        groups[key] = rows[k:k + n]
-        k += n
-    blocks, end = {}, 0
-    for key, rs in groups.items():
-        vrs = [r[1] for r in rs]
-        first = vrs[0] if vrs else end
-        if vrs != list(range(first, first + len(vrs))) or first != end:
-            raise ValueError(f"{spec.plant_name}: the value references of block {key} are not contiguous after {end}: {vrs}")
-        blocks[key] = (first, len(vrs))
-        end = first + len(vrs)
-    return blocks
 
 
 def me_dependencies(spec: FMUSpec) -> dict[int, list[int]]:
     """Model Exchange: value reference of each output and derivative -> the value references of
     the states and inputs it depends on, from the Jacobian sparsity of ``out`` and ``rhs``
     (a state output depends on itself only)."""
-    n_x, n_u, n_y = spec.n_x, spec.n_u, spec.n_y
-    b = value_reference_blocks(spec, "me")
-    vr_x, vr_u = list(range(b["X"][0], b["X"][0] + n_x)), list(range(b["U"][0], b["U"][0] + n_u))
-    vr_y0, vr_der0 = b["Y"][0], b["DER"][0]
+    n_x, n_u = spec.n_x, spec.n_u
+    blocks = spec.value_reference_blocks("me")
+    vr_x, vr_u = list(blocks["x"]), list(blocks["u"])
     deps = {vr: [vr] for vr in vr_x}
-    if n_y:
+    if spec.n_y:
         jy = spec.out.sparsity_jac(0, 0)  # y wrt x
-        for i in range(n_y):
-            deps[vr_y0 + i] = [vr_x[j] for j in range(n_x) if jy.has_nz(i, j)]
+        for i, vr in enumerate(blocks["y"]):
+            deps[vr] = [vr_x[j] for j in range(n_x) if jy.has_nz(i, j)]
     jx, ju = spec.rhs.sparsity_jac(0, 0), spec.rhs.sparsity_jac(1, 0)
-    for i in range(n_x):
-        deps[vr_der0 + i] = [vr_x[j] for j in range(n_x) if jx.has_nz(i, j)] + [vr_u[j] for j in range(n_u) if ju.has_nz(i, j)]
+    for i, vr in enumerate(blocks["der"]):
+        deps[vr] = [vr_x[j] for j in range(n_x) if jx.has_nz(i, j)] + [vr_u[j] for j in range(n_u) if ju.has_nz(i, j)]
     return deps
 
 

@@ -28,8 +28,8 @@ import time
 import numpy as np
 from scipy.linalg import expm
 
-from anchortools.layout import StateLayout
 from conftest import LinearPlant  # tests/ is on sys.path (pytest's rootdir conftest; _env in subprocesses)
+from fmu_models.layout import StateLayout
 from fmu_models.base import EquilibriumResult, Plant, SimulationResult
 
 

@@ -126,3 +126,42 @@ def test_any_ode_plant_packages_without_extra_metadata(tmp_path):
                             output=["q", "v"])
     ref = Oscillator(OscParams(k=9.0)).simulate(np.zeros((51, 1))).x
     assert np.abs(np.column_stack([res["q"], res["v"]]) - ref).max() <= 1e-12
+
+
+def test_one_plant_naming_everywhere(tmp_path, capsys):
+    """The catalogue's names are the only plant names: generate and fmu build share them and
+    refuse the old hyphenated spelling in one line that names the plants."""
+    from anchortools.generation import PLANTS, plant_factory_from_name
+    from fmu_models.catalog import PLANTS as CATALOGUE
+    from fmu_models.catalog import make_plant
+
+    assert sorted(PLANTS) == sorted(CATALOGUE)
+    for name in CATALOGUE:
+        assert plant_factory_from_name(name)().name == make_plant(name).name == name
+    with pytest.raises(ValueError, match=r"unknown plant 'continuum-arm' \(plant names use underscores: "
+                                         r"'continuum_arm'\); known plants: continuum_arm, pendulum_cart, van_der_pol"):
+        plant_factory_from_name("continuum-arm")
+    assert main(["generate", "--plant", "continuum-arm", "--out", str(tmp_path / "d"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "known plants: continuum_arm" in err
+    assert main(["fmu", "build", "continuum-arm", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "'continuum_arm'" in err
+
+
+@pytest.mark.parametrize("plant,version,kind", [("pendulum_cart", 3, "me"), ("pendulum_cart", 2, "cs"),
+                                                ("continuum_arm", 3, "cs")])
+def test_model_description_uses_the_spec_value_references(plant, version, kind):
+    """One source of value references: the XML rows are FMUSpec.value_references(kind)."""
+    import xml.etree.ElementTree as ET
+
+    from fmu_models.catalog import make_plant
+    from fmu_models.packaging import fmu_spec
+    from fmu_models.packaging.model_description import model_description_xml
+
+    spec = fmu_spec(make_plant(plant))
+    root = ET.fromstring(model_description_xml(spec, version, kind, "{0}").encode())
+    tag = "ScalarVariable" if version == 2 else "Float64"
+    got = {v.get("name"): int(v.get("valueReference")) for v in root.iter(tag)}
+    assert got == spec.value_references(kind)
+    assert list(got.values()) == list(range(len(got)))
