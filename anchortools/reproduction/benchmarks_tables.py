@@ -114,8 +114,8 @@ def vdp_koopman_log_rows(vdp: dict) -> list:
             g = np.array([s["cells"][j]["koopman"][mode]["gamma"] for s in vdp["systems"]])
             rho = np.array([s["cells"][j]["koopman"][mode]["spectral_radius_Kc"] for s in vdp["systems"]], dtype=float)
             row += [f"{g.mean():.3f} ({g.min():.2f}-{g.max():.2f})", f"{np.nanmax(rho):.4f}"]
-        lifts = [s["cells"][j]["hybrid"]["best_params"]["lift_z"] for s in vdp["systems"]]
-        lams = [s["cells"][j]["hybrid"]["best_params"]["lambda_r"] for s in vdp["systems"]]
+        lifts = [s["cells"][j]["hybrid"]["best_params"]["residual__lift"] for s in vdp["systems"]]
+        lams = [s["cells"][j]["hybrid"]["best_params"]["residual__alpha"] for s in vdp["systems"]]
         # the saturated and unsaturated variants share the grid and usually the choice
         row.append(", ".join(f"{a}/{b:g}" for a, b in zip(lifts, lams)))
         rows.append(row)
