@@ -64,20 +64,65 @@ class EquilibriumPrior(LiftedRidge):
         self.fit_intercept = fit_intercept
 
     def predict(self, U) -> np.ndarray:
-        """P(u) for U (N, n_u) -> (N, n_x)."""
+        """P(u) for U (N, n_u) -> (N, n_x).
+
+        Parameters
+        ----------
+        U : array (N, n_u)
+            Inputs, normalised coordinates.
+
+        Returns
+        -------
+        array (N, n_x)
+            Anchor states, normalised coordinates.
+        """
         return self._linear_predict(U)
 
     def casadi(self, u):
-        """P of a CasADi column vector u (n_u x 1) -> (n_x x 1)."""
+        """P of a CasADi column vector u (n_u x 1) -> (n_x x 1).
+
+        Parameters
+        ----------
+        u : casadi.SX or casadi.MX (n_u x 1)
+            Symbolic input, normalised coordinates.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+        """
         return self._linear_casadi(u)
 
     def output_box(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
-        """Per-dimension interval of P over the input box (exact for linear lifts)."""
+        """Per-dimension interval of P over the input box (exact for linear lifts).
+
+        Parameters
+        ----------
+        lo, hi : arrays (n_u,)
+            Lower and upper corners of the input box, normalised coordinates.
+
+        Returns
+        -------
+        lo, hi : arrays (n_x,)
+            Enclosing bounds of every output over the box.
+        """
         return self._linear_box(lo, hi)
 
     def norm_bound(self, lo, hi) -> tuple[float, bool]:
         """(M_P, exact): sup ||P(u)|| over the box. Exact (a vertex maximum, ||P|| being convex)
-        for linear lifts of up to 16 inputs; otherwise the norm of the enclosing output box."""
+        for linear lifts of up to 16 inputs; otherwise the norm of the enclosing output box.
+
+        Parameters
+        ----------
+        lo, hi : arrays (n_u,)
+            Lower and upper corners of the input box, normalised coordinates.
+
+        Returns
+        -------
+        M_P : float
+            Upper bound (or the exact value) of ``sup ||P(u)||`` over the box.
+        exact : bool
+            Whether ``M_P`` is the exact supremum.
+        """
         if self.lift_.linear_map_ is not None and self.n_features_in_ <= 16:
             return float(np.linalg.norm(self.predict(box_vertices(lo, hi)), axis=1).max()), True
         return box_norm(*self.output_box(lo, hi)), False
@@ -211,7 +256,19 @@ class NeuralPrior(BaseEstimator):
         return tuple(int(s) for s in sizes)
 
     def fit(self, U, X):
-        """Fit on inputs U (N, n_u) and equilibrium states X (N, n_x), normalised. Returns self."""
+        """Fit on inputs U (N, n_u) and equilibrium states X (N, n_x), normalised. Returns self.
+
+        Parameters
+        ----------
+        U : array (N, n_u)
+            Constant inputs of the equilibria (D2), normalised coordinates.
+        X : array (N, n_x)
+            Equilibrium states, normalised coordinates.
+
+        Returns
+        -------
+        self
+        """
         sizes = self._validate_params()
         U, X = check_xy(type(self).__name__, U, X)
         memory = None if self.memory is None else _WeightMemory(self.memory)
@@ -266,7 +323,18 @@ class NeuralPrior(BaseEstimator):
         return out
 
     def predict(self, U) -> np.ndarray:
-        """f_theta(u) for U (N, n_u) -> (N, n_x)."""
+        """f_theta(u) for U (N, n_u) -> (N, n_x).
+
+        Parameters
+        ----------
+        U : array (N, n_u)
+            Inputs, normalised coordinates.
+
+        Returns
+        -------
+        array (N, n_x)
+            Anchor states, normalised coordinates.
+        """
         require_fitted(self, "coefs_")
         a = np.asarray(U, dtype=float)
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
@@ -276,7 +344,17 @@ class NeuralPrior(BaseEstimator):
         return self._scatter(a, self.constant_)
 
     def casadi(self, u):
-        """f_theta of a CasADi column vector u (n_u x 1) -> (n_x x 1)."""
+        """f_theta of a CasADi column vector u (n_u x 1) -> (n_x x 1).
+
+        Parameters
+        ----------
+        u : casadi.SX or casadi.MX (n_u x 1)
+            Symbolic input, normalised coordinates.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+        """
         check_is_fitted(self, "coefs_")
         a = u
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
@@ -288,7 +366,18 @@ class NeuralPrior(BaseEstimator):
 
     def output_box(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
         """Interval bound propagation through the network: a rigorous (if loose) per-output
-        interval over the input box."""
+        interval over the input box.
+
+        Parameters
+        ----------
+        lo, hi : arrays (n_u,)
+            Lower and upper corners of the input box, normalised coordinates.
+
+        Returns
+        -------
+        lo, hi : arrays (n_x,)
+            Enclosing bounds of every output over the box.
+        """
         check_is_fitted(self, "coefs_")
         lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
@@ -298,7 +387,20 @@ class NeuralPrior(BaseEstimator):
         return self._scatter(lo, self.constant_), self._scatter(hi, self.constant_)
 
     def norm_bound(self, lo, hi) -> tuple[float, bool]:
-        """(M_P, False): the norm of the interval-propagated output box, an upper bound."""
+        """(M_P, False): the norm of the interval-propagated output box, an upper bound.
+
+        Parameters
+        ----------
+        lo, hi : arrays (n_u,)
+            Lower and upper corners of the input box, normalised coordinates.
+
+        Returns
+        -------
+        M_P : float
+            Upper bound (or the exact value) of ``sup ||P(u)||`` over the box.
+        exact : bool
+            Whether ``M_P`` is the exact supremum.
+        """
         return box_norm(*self.output_box(lo, hi)), False
 
     def get_arrays(self) -> dict:
@@ -313,7 +415,22 @@ class NeuralPrior(BaseEstimator):
 
     def set_arrays(self, arrays: dict, n_features_in: int, n_outputs: int):
         """Restore a fit from :meth:`get_arrays` output; ValueError if the network does not have
-        ``hidden_layer_sizes``, ``n_features_in`` inputs and ``n_outputs`` outputs. Returns self."""
+        ``hidden_layer_sizes``, ``n_features_in`` inputs and ``n_outputs`` outputs. Returns self.
+
+        Parameters
+        ----------
+        arrays : dict
+            ``W<i>``, ``b<i>`` per layer, ``varying`` and ``constant`` (n_outputs,), optionally
+            ``n_iter`` and ``validation_score``.
+        n_features_in : int
+            Number of inputs n_u.
+        n_outputs : int
+            Number of outputs n_x.
+
+        Returns
+        -------
+        self
+        """
         sizes = self._validate_params()
         n_layers = len(sizes) + 1
         try:
@@ -370,7 +487,19 @@ class OneStepPrior(BaseEstimator):
         self.function = function
 
     def fit(self, X=None, y=None):
-        """Check and expand ``function`` (there is nothing to learn; X and y are ignored). Returns self."""
+        """Check and expand ``function`` (there is nothing to learn; X and y are ignored). Returns self.
+
+        Parameters
+        ----------
+        X : None
+            Ignored.
+        y : None
+            Ignored.
+
+        Returns
+        -------
+        self
+        """
         self._set_function(self.function)
         return self
 
@@ -396,7 +525,20 @@ class OneStepPrior(BaseEstimator):
         self._maps = {}
 
     def predict(self, x, u) -> np.ndarray:
-        """F for every row: x (m, n_x), u (m, n_u) -> (m, n_x), physical units."""
+        """F for every row: x (m, n_x), u (m, n_u) -> (m, n_x), physical units.
+
+        Parameters
+        ----------
+        x : array (m, n_x)
+            States, physical units.
+        u : array (m, n_u)
+            Inputs, physical units.
+
+        Returns
+        -------
+        array (m, n_x)
+            Next states, physical units.
+        """
         require_fitted(self, "function_")
         m = x.shape[0]
         if m not in self._maps:
@@ -404,7 +546,20 @@ class OneStepPrior(BaseEstimator):
         return np.asarray(self._maps[m](x.T, u.T)).T.reshape(m, self.n_x_)
 
     def casadi(self, x, u):
-        """F of CasADi column vectors x (n_x x 1) and u (n_u x 1), physical units."""
+        """F of CasADi column vectors x (n_x x 1) and u (n_u x 1), physical units.
+
+        Parameters
+        ----------
+        x : casadi.SX or casadi.MX (n_x x 1)
+            Symbolic state, physical units.
+        u : casadi.SX or casadi.MX (n_u x 1)
+            Symbolic input, physical units.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+            Next state.
+        """
         check_is_fitted(self, "function_")
         return self.function_(x, u)
 
@@ -415,7 +570,21 @@ class OneStepPrior(BaseEstimator):
 
     def set_arrays(self, arrays: dict, n_x: int, n_u: int):
         """Restore from :meth:`get_arrays` output; only an ``SXFunction`` of the given sizes is
-        accepted. Returns self."""
+        accepted. Returns self.
+
+        Parameters
+        ----------
+        arrays : dict
+            ``{"function": uint8 array}``, the serialised CasADi Function.
+        n_x : int
+            Expected state width.
+        n_u : int
+            Expected input width.
+
+        Returns
+        -------
+        self
+        """
         try:
             function = ca.Function.deserialize(np.asarray(arrays["function"], dtype=np.uint8).tobytes().decode())
         except (RuntimeError, UnicodeDecodeError) as exc:
@@ -431,7 +600,20 @@ class OneStepPrior(BaseEstimator):
 
 def prior_from_plant(plant, params=None) -> ca.Function:
     """The one-step map ``(x, u) -> x_next`` of an ODE plant of :mod:`fmu_models` (whose
-    ``sim_state`` is its state), as a CasADi Function with the parameters baked in."""
+    ``sim_state`` is its state), as a CasADi Function with the parameters baked in.
+
+    Parameters
+    ----------
+    plant : fmu_models.ode.ODEPlant
+        The plant; its ``step_function()`` advances one sample period.
+    params : array (n_p,), optional
+        Parameter vector; defaults to ``plant.param_vector()``.
+
+    Returns
+    -------
+    casadi.Function
+        ``(x (n_x,), u (n_u,)) -> x_next (n_x,)``, physical units.
+    """
     step = plant.step_function()
     p = plant.param_vector() if params is None else np.asarray(params, dtype=float)
     x = ca.SX.sym("x", plant.n_x)

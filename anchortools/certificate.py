@@ -23,7 +23,7 @@ __all__ = ["Certificate", "check_rollout_bound"]
 class Certificate:
     """Prop. 1 figures of one fitted predictor.
 
-    Attributes
+    Parameters
     ----------
     beta : float
         Anchoring strength (0 for a predictor without anchor, where Prop. 1 does not apply).
@@ -64,7 +64,20 @@ class Certificate:
     state_set: str
 
     def bound_at(self, k, x0_norm) -> np.ndarray:
-        """Bound (9) on ||x_k|| for steps ``k`` (int or array) from ``||x_0|| = x0_norm``."""
+        """Bound (9) on ||x_k|| for steps ``k`` (int or array) from ``||x_0|| = x0_norm``.
+
+        Parameters
+        ----------
+        k : int or array of int
+            Step indices (>= 0).
+        x0_norm : float or array
+            Euclidean norm of the initial state, normalised coordinates; broadcasts with ``k``.
+
+        Returns
+        -------
+        array
+            Bound on ``||x_k||``, shape of ``k`` broadcast with ``x0_norm``.
+        """
         k = np.asarray(k, dtype=float)
         x0_norm = np.asarray(x0_norm, dtype=float)
         if self.beta == 0:
@@ -93,7 +106,23 @@ def check_rollout_bound(certificate: Certificate, xs_pred, rtol: float = 1e-9) -
     """Check bound (9) on normalised rollouts ``xs_pred`` (n, T + 1, n_x).
 
     Returns the largest ratio ``||x_k|| / bound_k`` over finite samples and whether it is at
-    most ``1 + rtol``."""
+    most ``1 + rtol``.
+
+    Parameters
+    ----------
+    certificate : Certificate
+        The certificate of the predictor that produced the rollouts.
+    xs_pred : array (n, T + 1, n_x)
+        Predicted rollouts in the predictor's normalised coordinates, ``xs_pred[:, 0]`` the
+        initial states.
+    rtol : float, default=1e-9
+        Relative tolerance on the bound.
+
+    Returns
+    -------
+    dict
+        ``{"max_ratio": float, "holds": bool}``; ``max_ratio`` is NaN without finite samples.
+    """
     xs_pred = np.asarray(xs_pred, dtype=float)
     norms = np.linalg.norm(xs_pred, axis=2)
     k = np.arange(xs_pred.shape[1])

@@ -35,7 +35,23 @@ __all__ = ["Predictor", "check_fit_data"]
 
 def check_fit_data(owner: str, trajectories, equilibria, *, needs_equilibria: bool) -> list[Trajectories]:
     """The training trajectory sets as a list (one or several sets of equal n_x, n_u and dt),
-    with the equilibria checked against them; ValueError naming the problem otherwise."""
+    with the equilibria checked against them; ValueError naming the problem otherwise.
+
+    Parameters
+    ----------
+    owner : str
+        Estimator name used in error messages (``"<owner>.fit: ..."``).
+    trajectories : Trajectories or sequence of Trajectories
+        Training trajectories (D1); several sets must share n_x, n_u and dt.
+    equilibria : Equilibria or None
+        Training equilibria (D2), checked for matching n_x and n_u when given.
+    needs_equilibria : bool
+        Whether ``equilibria`` is required (estimators with an equilibrium anchor).
+
+    Returns
+    -------
+    list of Trajectories
+    """
     if isinstance(trajectories, Equilibria) or isinstance(equilibria, Trajectories):
         raise ValueError(f"{owner}.fit takes (trajectories, equilibria=None): the arguments are swapped")
     sets = [trajectories] if isinstance(trajectories, Trajectories) else trajectories

@@ -67,13 +67,35 @@ class Lift(TransformerMixin, BaseEstimator):
 
     # ------------------------------------------------------------------ fitting
     def fit(self, Z, y=None):
-        """Record the input width (``n_features_in_``) and build the basis. Returns self."""
+        """Record the input width (``n_features_in_``) and build the basis. Returns self.
+
+        Parameters
+        ----------
+        Z : array (N, d_in)
+            Samples; only the width d_in is used.
+        y : None
+            Ignored (scikit-learn convention).
+
+        Returns
+        -------
+        self
+        """
         Z = _check_2d(Z, owner=type(self).__name__)
         self._fit_width(Z.shape[1])
         return self
 
     def fit_width(self, n_features_in: int) -> "Lift":
-        """Fit from the input width alone (the basis does not depend on data values)."""
+        """Fit from the input width alone (the basis does not depend on data values).
+
+        Parameters
+        ----------
+        n_features_in : int
+            Input width d_in.
+
+        Returns
+        -------
+        self
+        """
         self._fit_width(int(n_features_in))
         return self
 
@@ -90,12 +112,33 @@ class Lift(TransformerMixin, BaseEstimator):
         self._fit_columns(cols.size)
 
     def transform(self, Z) -> np.ndarray:
+        """The features phi(z) of every row.
+
+        Parameters
+        ----------
+        Z : array (N, d_in)
+            Inputs, of the width the lift was fitted to.
+
+        Returns
+        -------
+        array (N, d_out)
+        """
         require_fitted(self, "n_features_in_")
         Z = _check_2d(Z, self.n_features_in_, owner=type(self).__name__)
         return self._transform_selected(Z[:, self.columns_])
 
     def casadi(self, z):
-        """The fitted lift of a CasADi column vector ``z`` (d_in x 1, SX or MX) -> (d_out x 1)."""
+        """The fitted lift of a CasADi column vector ``z`` (d_in x 1, SX or MX) -> (d_out x 1).
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (d_in x 1)
+            Symbolic input.
+
+        Returns
+        -------
+        casadi expression (d_out x 1)
+        """
         check_is_fitted(self, "n_features_in_")
         if z.shape != (self.n_features_in_, 1):
             raise ValueError(f"{type(self).__name__}.casadi: expected a ({self.n_features_in_}, 1) vector, got {z.shape}")
@@ -103,13 +146,35 @@ class Lift(TransformerMixin, BaseEstimator):
 
     # ------------------------------------------------------------------ bounds
     def feature_box(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
-        """Intervals (flo, fhi), each (d_out,), enclosing every feature over ``lo <= z <= hi``."""
+        """Intervals (flo, fhi), each (d_out,), enclosing every feature over ``lo <= z <= hi``.
+
+        Parameters
+        ----------
+        lo, hi : arrays (d_in,)
+            Lower and upper corners of the box of inputs z.
+
+        Returns
+        -------
+        flo, fhi : arrays (d_out,)
+        """
         check_is_fitted(self, "n_features_in_")
         lo, hi = self._box(lo, hi)
         return self._feature_box_selected(lo[self.columns_], hi[self.columns_])
 
     def gradient_bounds(self, lo, hi, mask) -> np.ndarray:
-        """Upper bounds, (d_out,), of ``||d phi_j / d z_mask||_2`` over the box (``mask``: bool (d_in,))."""
+        """Upper bounds, (d_out,), of ``||d phi_j / d z_mask||_2`` over the box (``mask``: bool (d_in,)).
+
+        Parameters
+        ----------
+        lo, hi : arrays (d_in,)
+            Lower and upper corners of the box of inputs z.
+        mask : bool array (d_in,)
+            The input entries the gradient is taken with respect to.
+
+        Returns
+        -------
+        array (d_out,)
+        """
         check_is_fitted(self, "n_features_in_")
         lo, hi = self._box(lo, hi)
         mask = np.asarray(mask, dtype=bool)
@@ -394,7 +459,19 @@ _LIFTS = {cls.name: cls for cls in (IdentityLift, QuadraticLift, HermiteLift)}
 
 
 def lift_from_spec(spec: dict) -> Lift:
-    """Rebuild an unfitted lift from :meth:`Lift.to_spec` output."""
+    """Rebuild an unfitted lift from :meth:`Lift.to_spec` output.
+
+    Parameters
+    ----------
+    spec : dict
+        ``{"name": ..., **constructor parameters}``; a ``"concat"`` spec holds ``"lifts"``, a
+        list of specs.
+
+    Returns
+    -------
+    Lift
+        Unfitted.
+    """
     if not isinstance(spec, dict) or "name" not in spec:
         raise ValueError(f"not a lift description: {spec!r}")
     kwargs = {k: v for k, v in spec.items() if k != "name"}
@@ -410,7 +487,18 @@ def lift_from_spec(spec: dict) -> Lift:
 
 def make_lift(lift) -> Lift:
     """An unfitted copy of ``lift``, given as a Lift, a name (``"identity"``, ``"quadratic"``,
-    ``"hermite"``) or a spec dict."""
+    ``"hermite"``) or a spec dict.
+
+    Parameters
+    ----------
+    lift : Lift, str or dict
+        A lift (cloned), a registry name or a :meth:`Lift.to_spec` dict.
+
+    Returns
+    -------
+    Lift
+        Unfitted.
+    """
     if isinstance(lift, Lift):
         return clone(lift)
     if isinstance(lift, str):

@@ -52,7 +52,18 @@ def _completed(x_pred) -> np.ndarray:
 
 
 def completion_rate(x_pred) -> float:
-    """Fraction of trajectories that stay finite over the whole horizon."""
+    """Fraction of trajectories that stay finite over the whole horizon.
+
+    Parameters
+    ----------
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+
+    Returns
+    -------
+    float
+        In [0, 1].
+    """
     return float(np.mean(_completed(np.asarray(x_pred, dtype=float))))
 
 
@@ -67,35 +78,110 @@ def _rms(err) -> float:
 def state_rmse(x_true, x_pred, std, eps: float = 1e-8) -> float:
     """Normalised full-state RMSE: sqrt(mean (x - x_hat)^2 / (sigma_d + eps)^2) (Sec. III-C).
 
-    ``std`` (n_x,) is the per-dimension standard deviation of the valid training set."""
+    ``std`` (n_x,) is the per-dimension standard deviation of the valid training set.
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+    std : array (n_x,)
+        Per-dimension standard deviation sigma_d of the valid training states, physical units.
+    eps : float, default=1e-8
+        Added to every standard deviation.
+
+    Returns
+    -------
+    float
+        Dimensionless; NaN when no trajectory completed.
+    """
     x_true, x_pred = _pair(x_true, x_pred)
     ok = _completed(x_pred)
     return _rms((x_true[ok] - x_pred[ok]) / (np.asarray(std, dtype=float) + eps))
 
 
 def state_rmse_raw(x_true, x_pred) -> float:
-    """Full-state RMSE in raw units (how the authors' artifact computes its "state RMSE")."""
+    """Full-state RMSE in raw units (how the authors' artifact computes its "state RMSE").
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+
+    Returns
+    -------
+    float
+        Physical units (mixed across state entries); NaN when no trajectory completed.
+    """
     x_true, x_pred = _pair(x_true, x_pred)
     ok = _completed(x_pred)
     return _rms(x_true[ok] - x_pred[ok])
 
 
 def backbone_rmse(x_true, x_pred, layout: StateLayout, s_len: float = 100.0) -> float:
-    """RMSE_bb = s_len sqrt(1 / (N_test T 3N) sum ||p - p_hat||^2) over backbone points."""
+    """RMSE_bb = s_len sqrt(1 / (N_test T 3N) sum ||p - p_hat||^2) over backbone points.
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+    layout : StateLayout
+        Structure of the state vector (must hold backbone positions ``p``).
+    s_len : float, default=100.0
+        Scale of positions (100 turns metres into centimetres).
+
+    Returns
+    -------
+    float
+        Position units times ``s_len`` (cm by default).
+    """
     x_true, x_pred = _pair(x_true, x_pred)
     ok = _completed(x_pred)
     return s_len * _rms(layout.positions(x_true[ok]) - layout.positions(x_pred[ok]))
 
 
 def tip_rmse(x_true, x_pred, layout: StateLayout, s_len: float = 100.0) -> float:
-    """Tip position RMSE, s_len sqrt(1 / (N_test T 3) sum ||p_tip - p_tip_hat||^2)."""
+    """Tip position RMSE, s_len sqrt(1 / (N_test T 3) sum ||p_tip - p_tip_hat||^2).
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+    layout : StateLayout
+        Structure of the state vector (must hold backbone positions ``p``).
+    s_len : float, default=100.0
+        Scale of positions (100 turns metres into centimetres).
+
+    Returns
+    -------
+    float
+        Position units times ``s_len`` (cm by default).
+    """
     x_true, x_pred = _pair(x_true, x_pred)
     ok = _completed(x_pred)
     return s_len * _rms(layout.tip_position(x_true[ok]) - layout.tip_position(x_pred[ok]))
 
 
 def project_to_so3(M) -> np.ndarray:
-    """Nearest rotation (Frobenius norm) to each 3x3 matrix in M (..., 3, 3), by SVD."""
+    """Nearest rotation (Frobenius norm) to each 3x3 matrix in M (..., 3, 3), by SVD.
+
+    Parameters
+    ----------
+    M : array (..., 3, 3)
+        Matrices to project.
+
+    Returns
+    -------
+    array (..., 3, 3)
+        Rotation matrices (orthogonal, determinant +1).
+    """
     U, _, Vt = np.linalg.svd(np.asarray(M, dtype=float))
     d = np.sign(np.linalg.det(U @ Vt))
     U = U.copy()
@@ -105,14 +191,40 @@ def project_to_so3(M) -> np.ndarray:
 
 def rotation_angle(R_a, R_b) -> np.ndarray:
     """Geodesic angle (rad) between rotations, 2 arcsin(||R_a - R_b||_F / (2 sqrt 2)),
-    accurate also for small angles."""
+    accurate also for small angles.
+
+    Parameters
+    ----------
+    R_a, R_b : arrays (..., 3, 3)
+        Rotation matrices; leading axes broadcast.
+
+    Returns
+    -------
+    array (...)
+        Angles in radians, in [0, pi].
+    """
     diff = np.linalg.norm(np.asarray(R_a) - np.asarray(R_b), axis=(-2, -1))
     return 2.0 * np.arcsin(np.clip(diff / (2.0 * np.sqrt(2.0)), 0.0, 1.0))
 
 
 def tip_orientation_rmse_deg(x_true, x_pred, layout: StateLayout) -> float:
     """RMS geodesic angle (degrees) between true and predicted tip rotations; predicted
-    matrices are first projected onto SO(3)."""
+    matrices are first projected onto SO(3).
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+    layout : StateLayout
+        Structure of the state vector (must hold rotations ``R``).
+
+    Returns
+    -------
+    float
+        Degrees; NaN when no trajectory completed.
+    """
     x_true, x_pred = _pair(x_true, x_pred)
     ok = _completed(x_pred)
     angles = rotation_angle(layout.tip_rotation(x_true[ok]), project_to_so3(layout.tip_rotation(x_pred[ok])))
@@ -120,14 +232,42 @@ def tip_orientation_rmse_deg(x_true, x_pred, layout: StateLayout) -> float:
 
 
 def backbone_error_over_time(x_true, x_pred, layout: StateLayout, s_len: float = 100.0) -> np.ndarray:
-    """e_k^(i) = s_len sqrt(||p_k - p_hat_k||^2 / 3N): (n_traj, T), NaN after a failure."""
+    """e_k^(i) = s_len sqrt(||p_k - p_hat_k||^2 / 3N): (n_traj, T), NaN after a failure.
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+    layout : StateLayout
+        Structure of the state vector (must hold backbone positions ``p``).
+    s_len : float, default=100.0
+        Scale of positions (100 turns metres into centimetres).
+
+    Returns
+    -------
+    array (n_traj, T)
+        Position units times ``s_len`` (cm by default).
+    """
     x_true, x_pred = _pair(x_true, x_pred)
     d = layout.positions(x_true) - layout.positions(x_pred)
     return s_len * np.sqrt(np.mean(d**2, axis=(-2, -1)))
 
 
 def median_band(e) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Median and 25-75 % band across trajectories (axis 0), ignoring failed (NaN) entries."""
+    """Median and 25-75 % band across trajectories (axis 0), ignoring failed (NaN) entries.
+
+    Parameters
+    ----------
+    e : array (n_traj, ...)
+        Errors, e.g. (n_traj, T) from :func:`backbone_error_over_time`.
+
+    Returns
+    -------
+    median, q25, q75 : arrays (...)
+        NaN where every trajectory is NaN.
+    """
     e = np.asarray(e, dtype=float)
     if np.isnan(e).all(axis=0).any():
         out = np.full((3,) + e.shape[1:], np.nan)
@@ -139,7 +279,24 @@ def median_band(e) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def error_along_arc(x_true, x_pred, layout: StateLayout, s_len: float = 100.0) -> np.ndarray:
-    """Position RMSE of every sample point over completed trajectories and time: (n_points,)."""
+    """Position RMSE of every sample point over completed trajectories and time: (n_points,).
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+    layout : StateLayout
+        Structure of the state vector (must hold backbone positions ``p``).
+    s_len : float, default=100.0
+        Scale of positions (100 turns metres into centimetres).
+
+    Returns
+    -------
+    array (n_points,)
+        Position units times ``s_len``; NaN when no trajectory completed.
+    """
     x_true, x_pred = _pair(x_true, x_pred)
     ok = _completed(x_pred)
     d = layout.positions(x_true[ok]) - layout.positions(x_pred[ok])
@@ -149,7 +306,17 @@ def error_along_arc(x_true, x_pred, layout: StateLayout, s_len: float = 100.0) -
 
 
 def time_averaged_error(e) -> np.ndarray:
-    """Per-trajectory time average e_bar^(i) of an (n_traj, T) error (NaN if it failed)."""
+    """Per-trajectory time average e_bar^(i) of an (n_traj, T) error (NaN if it failed).
+
+    Parameters
+    ----------
+    e : array (n_traj, T)
+        Error over time, NaN after a failure.
+
+    Returns
+    -------
+    array (n_traj,)
+    """
     return np.mean(np.asarray(e, dtype=float), axis=1)
 
 
@@ -179,21 +346,62 @@ def shared_prefix_rmse(x_true, predictions) -> tuple[np.ndarray, np.ndarray]:
 
 
 def catastrophic_rate(rmse, completed, threshold: float = 100.0) -> float:
-    """Share of trials that did not complete or whose shared-prefix RMSE exceeds ``threshold``."""
+    """Share of trials that did not complete or whose shared-prefix RMSE exceeds ``threshold``.
+
+    Parameters
+    ----------
+    rmse : array (n_trials,)
+        Shared-prefix RMSE per trial (:func:`shared_prefix_rmse`), raw units.
+    completed : bool array (n_trials,)
+        Whether each trial's rollout completed the horizon.
+    threshold : float, default=100.0
+        RMSE above which (or NaN) a completed trial counts as catastrophic.
+
+    Returns
+    -------
+    float
+        In [0, 1].
+    """
     rmse = np.asarray(rmse, dtype=float)
     completed = np.asarray(completed, dtype=bool)
     return float(np.mean(~completed | ~(rmse <= threshold)))
 
 
 def win_rate(rmse_a, rmse_b) -> float:
-    """Share of trials where method a has the strictly lower shared-prefix RMSE."""
+    """Share of trials where method a has the strictly lower shared-prefix RMSE.
+
+    Parameters
+    ----------
+    rmse_a, rmse_b : arrays (n_trials,)
+        Paired shared-prefix RMSE of methods a and b.
+
+    Returns
+    -------
+    float
+        In [0, 1]; NaN comparisons count as losses.
+    """
     return float(np.mean(np.asarray(rmse_a) < np.asarray(rmse_b)))
 
 
 def stable_subset_rmse(x_true, predictions) -> tuple[np.ndarray, int]:
     """Mean full-horizon RMSE of every method over the trajectories all methods complete.
 
-    Returns (mean RMSE per method (n_methods,), number of such trajectories)."""
+    Returns (mean RMSE per method (n_methods,), number of such trajectories).
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    predictions : sequence of arrays (n_traj, T, n_x)
+        Predicted states of each method, physical units.
+
+    Returns
+    -------
+    rmse : array (n_methods,)
+        Raw units; NaN when no trajectory is completed by all.
+    n : int
+        Number of trajectories every method completes.
+    """
     preds = [_pair(x_true, p)[1] for p in predictions]
     x_true = np.asarray(x_true, dtype=float)
     both = np.all([_completed(p) for p in preds], axis=0)
@@ -207,6 +415,19 @@ def tip_lag(x_true, x_pred, layout: StateLayout, dt: float, max_lag: float = 1.0
     """Delay (s) of the predicted tip motion behind the true one, per trajectory: the shift
     0 <= k dt <= max_lag maximising the summed cross-correlation of the mean-removed tip
     coordinates, ``sum_c sum_t true_c(t) pred_c(t + k)``. NaN for failed trajectories.
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+    layout : StateLayout
+        Structure of the state vector (must hold backbone positions ``p``).
+    dt : float
+        Sample period (s).
+    max_lag : float, default=1.0
+        Largest delay tried (s).
 
     Returns
     -------
@@ -228,7 +449,29 @@ def tip_lag(x_true, x_pred, layout: StateLayout, dt: float, max_lag: float = 1.0
 
 def score_rollouts(x_true, x_pred, layout: StateLayout, std, eps: float = 1e-8, s_len: float = 100.0) -> dict:
     """The Table I figures of one predictor: state RMSE (normalised and raw), backbone, tip and
-    tip-orientation RMSE (where the layout has positions / rotations) and completion rate."""
+    tip-orientation RMSE (where the layout has positions / rotations) and completion rate.
+
+    Parameters
+    ----------
+    x_true : array (n_traj, T, n_x)
+        True states, physical units.
+    x_pred : array (n_traj, T, n_x)
+        Predicted states, physical units, NaN from a failure on.
+    layout : StateLayout
+        Structure of the state vector; decides which position / rotation figures are computed.
+    std : array (n_x,)
+        Per-dimension standard deviation of the valid training states, physical units.
+    eps : float, default=1e-8
+        Added to every standard deviation in :func:`state_rmse`.
+    s_len : float, default=100.0
+        Scale of positions (100 turns metres into centimetres).
+
+    Returns
+    -------
+    dict
+        ``state_rmse``, ``state_rmse_raw``, optionally ``backbone_rmse_cm``, ``tip_rmse_cm``,
+        ``tip_orientation_rmse_deg``, and ``completion_rate``.
+    """
     scores = {
         "state_rmse": state_rmse(x_true, x_pred, std, eps),
         "state_rmse_raw": state_rmse_raw(x_true, x_pred),

@@ -30,7 +30,19 @@ class ZScore(BaseEstimator):
         self.eps = eps
 
     def fit(self, V, y=None):
-        """Fit on samples V of shape (..., d); leading axes are pooled."""
+        """Fit on samples V of shape (..., d); leading axes are pooled.
+
+        Parameters
+        ----------
+        V : array (..., d)
+            Finite samples, physical units; at least one.
+        y : None
+            Ignored (scikit-learn convention).
+
+        Returns
+        -------
+        self : ZScore
+        """
         eps = float(self.eps)
         if not np.isfinite(eps) or eps <= 0:
             raise ValueError(f"ZScore: eps must be a finite number > 0, got {self.eps!r}")
@@ -44,9 +56,33 @@ class ZScore(BaseEstimator):
         return self
 
     def transform(self, V) -> np.ndarray:
+        """Normalise: ``(V - mean_) / scale_``.
+
+        Parameters
+        ----------
+        V : array (..., d)
+            Samples in physical units.
+
+        Returns
+        -------
+        array (..., d)
+            Normalised samples.
+        """
         check_is_fitted(self, "mean_")
         return (np.asarray(V, dtype=float) - self.mean_) / self.scale_
 
     def inverse_transform(self, Z) -> np.ndarray:
+        """Undo :meth:`transform`: ``Z * scale_ + mean_``.
+
+        Parameters
+        ----------
+        Z : array (..., d)
+            Normalised samples.
+
+        Returns
+        -------
+        array (..., d)
+            Samples in physical units.
+        """
         check_is_fitted(self, "mean_")
         return np.asarray(Z, dtype=float) * self.scale_ + self.mean_

@@ -77,7 +77,18 @@ def _component_header(component) -> dict | None:
 
 def describe_predictor(predictor: AnchoredPredictor) -> dict:
     """JSON-ready structure of a predictor: its preset name (or None), its own parameters and
-    each component's type and parameters (the parts of the saved header that describe it)."""
+    each component's type and parameters (the parts of the saved header that describe it).
+
+    Parameters
+    ----------
+    predictor : AnchoredPredictor
+        Fitted or unfitted; a fitted one is described by its fitted components.
+
+    Returns
+    -------
+    dict
+        ``{"preset", "params", "anchor", "residual"}``.
+    """
     fitted = hasattr(predictor, "x_scaler_")
     return {
         "preset": preset_name(predictor),

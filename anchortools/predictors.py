@@ -245,7 +245,20 @@ class AnchoredPredictor(Predictor):
 
     def casadi(self, x, u):
         """The one-step map of CasADi column vectors x (n_x x 1) and u (n_u x 1), physical units,
-        equal to :meth:`step` to round-off (saturations become ``fmin``/``fmax``)."""
+        equal to :meth:`step` to round-off (saturations become ``fmin``/``fmax``).
+
+        Parameters
+        ----------
+        x : casadi.SX or casadi.MX (n_x x 1)
+            Symbolic state, physical units.
+        u : casadi.SX or casadi.MX (n_u x 1)
+            Symbolic input, physical units.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+            Predicted next state, physical units.
+        """
         check_is_fitted(self, "x_scaler_")
         xsc, usc = self.x_scaler_, self.u_scaler_
         xs = _clip_casadi((x - ca.DM(xsc.mean_)) / ca.DM(xsc.scale_), self.clip_x)
@@ -338,7 +351,17 @@ def make_predictor(name: str, **params) -> AnchoredPredictor:
 
 
 def preset_name(predictor) -> str | None:
-    """The :data:`PRESETS` name whose structure ``predictor`` has (None for other estimators)."""
+    """The :data:`PRESETS` name whose structure ``predictor`` has (None for other estimators).
+
+    Parameters
+    ----------
+    predictor : object
+        Any estimator.
+
+    Returns
+    -------
+    str or None
+    """
     if not isinstance(predictor, AnchoredPredictor):
         return None
     structure = (None if predictor.anchor is None else type(predictor.anchor), predictor.residual is not None)

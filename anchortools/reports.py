@@ -25,7 +25,18 @@ def json_safe(obj):
     lists, tuples lists, paths strings, lifts their spec, other objects their repr (without
     memory addresses, so it is stable between runs), and every non-finite float becomes ``None``
     (JSON has no NaN; a ``None`` in a results file means "failed / undefined", never silently a
-    number)."""
+    number).
+
+    Parameters
+    ----------
+    obj : object
+        Any result, metadata or property value.
+
+    Returns
+    -------
+    object
+        Nested dicts, lists, str, int, float, bool and None only.
+    """
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: json_safe(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
@@ -50,12 +61,30 @@ def json_safe(obj):
 
 
 def stable_repr(obj) -> str:
-    """``repr(obj)`` without memory addresses (`` at 0x7f...``)."""
+    """``repr(obj)`` without memory addresses (`` at 0x7f...``).
+
+    Parameters
+    ----------
+    obj : object
+        Any object.
+
+    Returns
+    -------
+    str
+    """
     return re.sub(r" at 0x[0-9a-fA-F]+", "", repr(obj))
 
 
 def write_json(path, data) -> None:
-    """Write ``json_safe(data)`` atomically (strict JSON: ``allow_nan=False``)."""
+    """Write ``json_safe(data)`` atomically (strict JSON: ``allow_nan=False``).
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination file; written via a ``.tmp`` sibling and renamed.
+    data : object
+        Anything :func:`json_safe` accepts.
+    """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))
@@ -63,7 +92,21 @@ def write_json(path, data) -> None:
 
 
 def fmt(value, spec: str = ".3f", missing: str = "failed") -> str:
-    """Format a number, or ``missing`` for None / NaN / inf."""
+    """Format a number, or ``missing`` for None / NaN / inf.
+
+    Parameters
+    ----------
+    value : float, int, str or None
+        The value; strings are returned unchanged.
+    spec : str, default=".3f"
+        A :func:`format` specification.
+    missing : str, default="failed"
+        Text for None and non-finite values.
+
+    Returns
+    -------
+    str
+    """
     if value is None or (isinstance(value, (float, np.floating)) and not np.isfinite(value)):
         return missing
     if isinstance(value, str):
@@ -72,7 +115,20 @@ def fmt(value, spec: str = ".3f", missing: str = "failed") -> str:
 
 
 def markdown_table(headers, rows) -> str:
-    """A GitHub-flavoured Markdown table from a header list and rows of cell strings."""
+    """A GitHub-flavoured Markdown table from a header list and rows of cell strings.
+
+    Parameters
+    ----------
+    headers : sequence
+        Column headers (converted with ``str``).
+    rows : iterable of sequences
+        Table rows, one cell per header (converted with ``str``).
+
+    Returns
+    -------
+    str
+        The table, lines joined by newlines (no trailing newline).
+    """
     lines = ["| " + " | ".join(map(str, headers)) + " |", "|" + "---|" * len(headers)]
     lines += ["| " + " | ".join(map(str, row)) + " |" for row in rows]
     return "\n".join(lines)
@@ -89,7 +145,24 @@ def new_figure(*args, **kwargs):
 
 
 def save_figure(fig, out_dir, name: str, dpi: int = 120) -> str:
-    """Save ``fig`` as ``out_dir/name.png``, close it, and return the file name (for Markdown)."""
+    """Save ``fig`` as ``out_dir/name.png``, close it, and return the file name (for Markdown).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure; closed afterwards.
+    out_dir : str or Path
+        Existing output directory.
+    name : str
+        File name without the ``.png`` suffix.
+    dpi : int, default=120
+        Resolution (dots per inch).
+
+    Returns
+    -------
+    str
+        ``name + ".png"``.
+    """
     import matplotlib.pyplot as plt
 
     fname = f"{name}.png"

@@ -48,29 +48,81 @@ class Residual(LiftedRidge):
         self.clip = clip
 
     def predict(self, Z) -> np.ndarray:
-        """R(z) for Z (N, d_z) -> (N, n_x)."""
+        """R(z) for Z (N, d_z) -> (N, n_x).
+
+        Parameters
+        ----------
+        Z : array (N, d_z)
+            Regressors ``[state; input]``, normalised coordinates.
+
+        Returns
+        -------
+        array (N, n_x)
+            Residual corrections, normalised state coordinates (clipped when ``clip`` is set).
+        """
         out = self._linear_predict(Z)
         return out if self.clip is None else np.clip(out, -self.clip, self.clip)
 
     def casadi(self, z):
-        """R of a CasADi column vector z (d_z x 1) -> (n_x x 1)."""
+        """R of a CasADi column vector z (d_z x 1) -> (n_x x 1).
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (d_z x 1)
+            Symbolic regressor ``[state; input]``, normalised coordinates.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+        """
         r = self._linear_casadi(z)
         return r if self.clip is None else ca.fmin(ca.fmax(r, -float(self.clip)), float(self.clip))
 
     def output_box(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
-        """Per-output interval of R over the regressor box (interval arithmetic)."""
+        """Per-output interval of R over the regressor box (interval arithmetic).
+
+        Parameters
+        ----------
+        lo, hi : arrays (d_z,)
+            Lower and upper corners of the regressor box, normalised coordinates.
+
+        Returns
+        -------
+        lo, hi : arrays (n_x,)
+            Enclosing bounds of every output of R over the box.
+        """
         flo, fhi = self._linear_box(lo, hi)
         if self.clip is not None:
             flo, fhi = np.clip(flo, -self.clip, self.clip), np.clip(fhi, -self.clip, self.clip)
         return flo, fhi
 
     def norm_bound(self, lo, hi) -> float:
-        """M_R: an upper bound of sup ||R(z)|| over the box."""
+        """M_R: an upper bound of sup ||R(z)|| over the box.
+
+        Parameters
+        ----------
+        lo, hi : arrays (d_z,)
+            Lower and upper corners of the regressor box, normalised coordinates.
+
+        Returns
+        -------
+        float
+        """
         return box_norm(*self.output_box(lo, hi))
 
     def state_jacobian(self, state_mask) -> np.ndarray | None:
         """For a linear lift, the constant ``d R / d z_state`` (before the clip) as a
-        (n_state, n_x) matrix; None for a nonlinear lift. ``state_mask``: bool (d_z,)."""
+        (n_state, n_x) matrix; None for a nonlinear lift. ``state_mask``: bool (d_z,).
+
+        Parameters
+        ----------
+        state_mask : bool array (d_z,)
+            True at the regressor entries that are state entries.
+
+        Returns
+        -------
+        array (n_state, n_x) or None
+        """
         check_is_fitted(self, "coef_")
         J = self.lift_.linear_map_
         return None if J is None else J[np.asarray(state_mask, dtype=bool)] @ self.coef_
@@ -79,7 +131,22 @@ class Residual(LiftedRidge):
         """(L_R, exact): Lipschitz constant of R in the state entries ``state_mask`` (bool (d_z,))
         over the box. Exact -- the spectral norm of the constant Jacobian -- for linear lifts
         (saturation only lowers it); otherwise ``||coef_||_2 * ||g||_2`` with g the per-feature
-        gradient bounds, a valid upper bound since ||J|| <= ||J||_F."""
+        gradient bounds, a valid upper bound since ||J|| <= ||J||_F.
+
+        Parameters
+        ----------
+        lo, hi : arrays (d_z,)
+            Lower and upper corners of the regressor box, normalised coordinates.
+        state_mask : bool array (d_z,)
+            True at the regressor entries that are state entries.
+
+        Returns
+        -------
+        L_R : float
+            Lipschitz constant (or upper bound) in the state entries.
+        exact : bool
+            True when ``L_R`` is exact (linear lift).
+        """
         J = self.state_jacobian(state_mask)
         if J is not None:
             return float(np.linalg.norm(J, 2)), True
@@ -90,7 +157,22 @@ class Residual(LiftedRidge):
         """Shrink the coefficients so that ``lipschitz_bound <= target``; returns the factor
         applied (1 when nothing changed). For a linear lift whose state features are plain
         copies of state entries, only the singular values of the state block above ``target``
-        are clipped (the nearest such matrix); otherwise the whole map is scaled."""
+        are clipped (the nearest such matrix); otherwise the whole map is scaled.
+
+        Parameters
+        ----------
+        target : float
+            Largest Lipschitz constant allowed (> 0).
+        lo, hi : arrays (d_z,)
+            Lower and upper corners of the regressor box, normalised coordinates.
+        state_mask : bool array (d_z,)
+            True at the regressor entries that are state entries.
+
+        Returns
+        -------
+        float
+            ``target / L_R`` (before the change), or 1.0 when nothing changed.
+        """
         L, _ = self.lipschitz_bound(lo, hi, state_mask)
         if L <= target:
             return 1.0

@@ -95,7 +95,21 @@ def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method:
 
 
 def check_xy(owner: str, X, Y) -> tuple[np.ndarray, np.ndarray]:
-    """Training inputs X (N, d) and targets Y (N, m) as finite float arrays; ValueError otherwise."""
+    """Training inputs X (N, d) and targets Y (N, m) as finite float arrays; ValueError otherwise.
+
+    Parameters
+    ----------
+    owner : str
+        Class name used in error messages (``"<owner>.fit: ..."``).
+    X : array (N, d)
+        Training inputs.
+    Y : array (N, m)
+        Training targets, same N.
+
+    Returns
+    -------
+    X, Y : float arrays (N, d), (N, m)
+    """
     X = np.asarray(X, dtype=float)
     Y = np.asarray(Y, dtype=float)
     if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0]:
@@ -130,7 +144,19 @@ class LiftedRidge(BaseEstimator):
         make_lift(self.lift)  # an unknown lift name fails here, before any work
 
     def fit(self, X, Y):
-        """Fit on inputs X (N, d) and targets Y (N, m). Returns self."""
+        """Fit on inputs X (N, d) and targets Y (N, m). Returns self.
+
+        Parameters
+        ----------
+        X : array (N, d)
+            Inputs, normalised coordinates.
+        Y : array (N, m)
+            Targets, normalised coordinates.
+
+        Returns
+        -------
+        self
+        """
         self._validate_params()
         X, Y = check_xy(type(self).__name__, X, Y)
         self.lift_ = make_lift(self.lift).fit(X)
@@ -157,7 +183,21 @@ class LiftedRidge(BaseEstimator):
 
     def set_arrays(self, arrays: dict, n_features_in: int, n_outputs: int):
         """Restore a fit from :meth:`get_arrays` output; ValueError if the shapes do not fit the
-        lift of ``n_features_in`` inputs and ``n_outputs`` outputs. Returns self."""
+        lift of ``n_features_in`` inputs and ``n_outputs`` outputs. Returns self.
+
+        Parameters
+        ----------
+        arrays : dict
+            ``{"coef": array (d_phi, n_outputs), "intercept": array (n_outputs,)}``.
+        n_features_in : int
+            Input width d the lift is fitted to.
+        n_outputs : int
+            Number of outputs m.
+
+        Returns
+        -------
+        self
+        """
         self._validate_params()
         lift = make_lift(self.lift).fit_width(n_features_in)
         coef, intercept = np.asarray(arrays["coef"], dtype=float), np.asarray(arrays["intercept"], dtype=float)

@@ -79,5 +79,18 @@ def first_failure(x_pred) -> np.ndarray:
 
 def rollout_trajectories(predictor, trajectories: Trajectories) -> np.ndarray:
     """Open-loop predictions aligned with ``trajectories.x``: start from each ``x[:, 0]`` and
-    apply ``u[:, :T-1]``; returns (n_traj, T, n_x)."""
+    apply ``u[:, :T-1]``; returns (n_traj, T, n_x).
+
+    Parameters
+    ----------
+    predictor : Predictor
+        A fitted predictor with ``rollout(x0, u)``.
+    trajectories : Trajectories
+        Reference trajectories, ``x`` (n_traj, T, n_x) and ``u`` (n_traj, T, n_u), physical units.
+
+    Returns
+    -------
+    array (n_traj, T, n_x)
+        Predicted states, physical units; index 0 is the given initial state.
+    """
     return predictor.rollout(trajectories.x[:, 0], trajectories.u[:, :-1])

@@ -129,7 +129,18 @@ class Trajectories:
 
     # ------------------------------------------------------------------ views
     def subset(self, index) -> "Trajectories":
-        """Trajectories at ``index`` (int array, slice or boolean mask) of the valid ones."""
+        """Trajectories at ``index`` (int array, slice or boolean mask) of the valid ones.
+
+        Parameters
+        ----------
+        index : int, array of int, slice or boolean mask (n_traj,)
+            Selects among the valid (kept) trajectories.
+
+        Returns
+        -------
+        Trajectories
+            The selected trajectories, same ``dt`` and layout.
+        """
         idx = np.arange(self.n_traj)[index]
         return Trajectories(self.x[np.atleast_1d(idx)], self.u[np.atleast_1d(idx)], self.dt, self.layout)
 
@@ -144,7 +155,20 @@ class Trajectories:
         """Seeded random split into parts with the given fractions (summing to at most 1).
 
         Each part gets ``round(fraction * n_traj)`` trajectories (at least one); the last part
-        takes what is left if the fractions sum to one."""
+        takes what is left if the fractions sum to one.
+
+        Parameters
+        ----------
+        fractions : sequence of float
+            Fraction of the trajectories in each part, each > 0, summing to <= 1.
+        seed : int, default=0
+            Seed of the random permutation.
+
+        Returns
+        -------
+        tuple of Trajectories
+            One part per fraction, disjoint.
+        """
         fractions = [float(f) for f in fractions]
         if any(f <= 0 for f in fractions) or sum(fractions) > 1 + 1e-9:
             raise ValueError(f"split fractions must be positive and sum to <= 1, got {fractions}")
@@ -216,7 +240,22 @@ class Equilibria:
 
     def subsample(self, fraction: float, seed: int = 0, minimum: int = 10) -> "Equilibria":
         """Uniform subsample without replacement of ``fraction`` of the samples (at least
-        ``minimum``), as in the paper's D2-fraction sweep."""
+        ``minimum``), as in the paper's D2-fraction sweep.
+
+        Parameters
+        ----------
+        fraction : float
+            Fraction of the samples kept, in (0, 1].
+        seed : int, default=0
+            Seed of the random choice.
+        minimum : int, default=10
+            Smallest number of samples kept (capped at the number available).
+
+        Returns
+        -------
+        Equilibria
+            The subsample, in the original order.
+        """
         if not 0 < fraction <= 1:
             raise ValueError(f"fraction must be in (0, 1], got {fraction}")
         n = min(len(self), max(int(minimum), int(round(fraction * len(self)))))
