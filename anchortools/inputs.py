@@ -57,18 +57,51 @@ P2_PEAK = 1.2146735
 
 # ---------------------------------------------------------------------------- waveforms (Eq. 16)
 def p1(tau):
-    """Sine, ``sin(2 pi tau)``. ``tau``: array of phases (cycles); returns the same shape."""
+    """Sine, ``sin(2 pi tau)``. ``tau``: array of phases (cycles); returns the same shape.
+
+    Parameters
+    ----------
+    tau : float or array
+        Waveform phase (cycles, period 1).
+
+    Returns
+    -------
+    array
+        Same shape as ``tau``, dimensionless.
+    """
     return np.sin(2 * np.pi * np.asarray(tau, dtype=float))
 
 
 def p2(tau):
-    """Sine with its second harmonic, ``sin(2 pi tau) + 0.4 sin(4 pi tau)`` (peak :data:`P2_PEAK`)."""
+    """Sine with its second harmonic, ``sin(2 pi tau) + 0.4 sin(4 pi tau)`` (peak :data:`P2_PEAK`).
+
+    Parameters
+    ----------
+    tau : float or array
+        Waveform phase (cycles, period 1).
+
+    Returns
+    -------
+    array
+        Same shape as ``tau``, dimensionless.
+    """
     tau = np.asarray(tau, dtype=float)
     return np.sin(2 * np.pi * tau) + 0.4 * np.sin(4 * np.pi * tau)
 
 
 def p3(tau):
-    """Triangle wave ``(2/pi) arcsin(sin(2 pi tau))``: 0 at tau = 0, +1 at 1/4, -1 at 3/4, linear between."""
+    """Triangle wave ``(2/pi) arcsin(sin(2 pi tau))``: 0 at tau = 0, +1 at 1/4, -1 at 3/4, linear between.
+
+    Parameters
+    ----------
+    tau : float or array
+        Waveform phase (cycles, period 1).
+
+    Returns
+    -------
+    array
+        Same shape as ``tau``, dimensionless.
+    """
     return (2 / np.pi) * np.arcsin(np.clip(np.sin(2 * np.pi * np.asarray(tau, dtype=float)), -1.0, 1.0))
 
 
@@ -77,7 +110,20 @@ WAVEFORMS = {1: p1, 2: p2, 3: p3}
 
 
 def waveform(m: int, tau):
-    """``p_m(tau)`` for waveform index ``m`` in {1, 2, 3}."""
+    """``p_m(tau)`` for waveform index ``m`` in {1, 2, 3}.
+
+    Parameters
+    ----------
+    m : int
+        Waveform index, 1, 2 or 3 (:data:`WAVEFORMS`).
+    tau : float or array
+        Waveform phase (cycles, period 1).
+
+    Returns
+    -------
+    array
+        Same shape as ``tau``, dimensionless.
+    """
     try:
         return WAVEFORMS[int(m)](tau)
     except KeyError:
@@ -173,7 +219,20 @@ def lowpass(u, dt: float, tau_f: float, y0=0.0) -> np.ndarray:
 
 
 def saturate(u, limit: float = U_MAX) -> np.ndarray:
-    """Clip ``u`` to ``[-limit, limit]`` (m)."""
+    """Clip ``u`` to ``[-limit, limit]`` (m).
+
+    Parameters
+    ----------
+    u : array
+        Tendon displacement commands (m), any shape.
+    limit : float, default=U_MAX
+        Saturation limit (m), > 0.
+
+    Returns
+    -------
+    array
+        Same shape as ``u``.
+    """
     if not (np.isfinite(limit) and limit > 0):
         raise ValueError(f"saturation limit must be a positive finite number, got {limit!r}")
     return np.clip(np.asarray(u, dtype=float), -limit, limit)
@@ -184,7 +243,7 @@ def saturate(u, limit: float = U_MAX) -> np.ndarray:
 class WaveformParams:
     """The randomised parameters of one trajectory's commands, one entry per tendon.
 
-    Attributes
+    Parameters
     ----------
     amplitude : tuple of float
         ``a_i`` (m).
@@ -206,6 +265,17 @@ class WaveformParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> "WaveformParams":
+        """Rebuild from :meth:`to_dict` output.
+
+        Parameters
+        ----------
+        d : dict
+            ``amplitude``, ``frequency``, ``phase`` and ``waveform``, each a list of n_u values.
+
+        Returns
+        -------
+        WaveformParams
+        """
         return cls(
             amplitude=tuple(float(v) for v in d["amplitude"]),
             frequency=tuple(float(v) for v in d["frequency"]),
@@ -291,7 +361,17 @@ class WaveformDistribution:
 
     # ------------------------------------------------------------------ sampling
     def sample(self, rng: np.random.Generator) -> WaveformParams:
-        """Draw one trajectory's parameters from ``rng``."""
+        """Draw one trajectory's parameters from ``rng``.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Source of randomness; advanced by 4 n_u draws.
+
+        Returns
+        -------
+        WaveformParams
+        """
         n = self.n_u
         a = rng.uniform(*self.amplitude, size=n)
         f = rng.uniform(*self.frequency, size=n)
@@ -302,6 +382,15 @@ class WaveformDistribution:
 
     def inputs(self, params: WaveformParams, n_steps: int, dt: float) -> np.ndarray:
         """The sampled, filtered and saturated commands ``u_k``, k = 0 .. n_steps - 1.
+
+        Parameters
+        ----------
+        params : WaveformParams
+            One trajectory's parameters, n_u entries each.
+        n_steps : int
+            Number of samples T (>= 1).
+        dt : float
+            Sample period (s), > 0.
 
         Returns
         -------
@@ -318,7 +407,23 @@ class WaveformDistribution:
         return saturate(u, self.u_max)
 
     def sample_inputs(self, rng: np.random.Generator, n_steps: int, dt: float):
-        """Draw parameters and return ``(u, params)``; ``u`` is (n_steps, n_u) in metres."""
+        """Draw parameters and return ``(u, params)``; ``u`` is (n_steps, n_u) in metres.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Source of randomness.
+        n_steps : int
+            Number of samples T (>= 1).
+        dt : float
+            Sample period (s), > 0.
+
+        Returns
+        -------
+        u : array (n_steps, n_u)
+            Commands (m), within ``[-u_max, u_max]``.
+        params : WaveformParams
+        """
         params = self.sample(rng)
         return self.inputs(params, n_steps, dt), params
 
@@ -331,6 +436,17 @@ class WaveformDistribution:
 
     @classmethod
     def from_dict(cls, d: dict) -> "WaveformDistribution":
+        """Rebuild from :meth:`to_dict` output; ValueError for unknown keys.
+
+        Parameters
+        ----------
+        d : dict
+            Constructor parameters by name (lists become tuples).
+
+        Returns
+        -------
+        WaveformDistribution
+        """
         try:
             return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
         except TypeError as exc:

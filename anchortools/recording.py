@@ -144,7 +144,17 @@ class RecordingOptions:
 def rerun_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Environment for a ``rerun`` subprocess (viewer, ``rerun rrd verify`` ...) with usage
     analytics off: ``base`` (default ``os.environ``) plus :data:`ANALYTICS_OFF_ENV`.
-    A ``CI`` already set is kept (Rerun only checks that it is set)."""
+    A ``CI`` already set is kept (Rerun only checks that it is set).
+
+    Parameters
+    ----------
+    base : mapping of str to str, optional
+        Starting environment; defaults to ``os.environ``. Not modified.
+
+    Returns
+    -------
+    dict of str to str
+    """
     env = dict(os.environ if base is None else base)
     for key, value in ANALYTICS_OFF_ENV.items():
         env.setdefault(key, value)
@@ -163,6 +173,19 @@ def open_viewer(paths: Sequence[os.PathLike | str], *, serve: bool = False,
 
     Analytics are off in the started process (:func:`rerun_env`). Returns the running process;
     the caller decides whether to wait for it.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        ``.rrd`` recordings to open.
+    serve : bool, default=False
+        Serve to a web browser instead of opening a native window.
+    bind : str, default="127.0.0.1"
+        Address the web server binds to (with ``serve=True``).
+
+    Returns
+    -------
+    subprocess.Popen
     """
     argv = rerun_command() + [str(p) for p in paths]
     if serve:
@@ -594,7 +617,22 @@ def _check_dt(dt) -> float:
 
 # ---------------------------------------------------------------------------- 2-D plants
 def state_entity_paths(predictor_names: Sequence[str], state_names: Sequence[str], *, n_u: int) -> dict[str, str]:
-    """Entity path -> archetype of a :func:`record_state_trajectories` recording."""
+    """Entity path -> archetype of a :func:`record_state_trajectories` recording.
+
+    Parameters
+    ----------
+    predictor_names : sequence of str
+        Names of the recorded predictors (sanitised into entity-path parts).
+    state_names : sequence of str
+        Names of the recorded state entries.
+    n_u : int
+        Number of inputs.
+
+    Returns
+    -------
+    dict of str to str
+        Entity path -> Rerun archetype name (``"Scalars"``, ``"LineStrips2D"``, ``"Points2D"``).
+    """
     out = {}
     for src in [_TRUTH] + [_entity_name(n) for n in predictor_names]:
         for s in state_names:
@@ -608,7 +646,17 @@ def state_entity_paths(predictor_names: Sequence[str], state_names: Sequence[str
 
 
 def state_blueprint(state_names: Sequence[str]):
-    """Phase portrait (first two states) beside one time-series plot per state and the inputs."""
+    """Phase portrait (first two states) beside one time-series plot per state and the inputs.
+
+    Parameters
+    ----------
+    state_names : sequence of str
+        Names of the recorded state entries; the portrait needs at least two.
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint
+    """
     import rerun.blueprint as rrb
 
     plots = [rrb.TimeSeriesView(origin="/states", contents=f"$origin/*/{s}", name=s) for s in state_names]

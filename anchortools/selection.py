@@ -20,7 +20,20 @@ __all__ = ["one_step_rmse", "SelectionResult", "select_hyperparameters"]
 
 def one_step_rmse(predictor, trajectories: Trajectories) -> float:
     """RMSE of one-step predictions of all transitions of ``trajectories``, in the predictor's
-    normalised state coordinates (so every state dimension weighs alike)."""
+    normalised state coordinates (so every state dimension weighs alike).
+
+    Parameters
+    ----------
+    predictor : AnchoredPredictor
+        A fitted predictor (needs ``x_scaler_`` and ``step``).
+    trajectories : Trajectories
+        Validation trajectories, physical units.
+
+    Returns
+    -------
+    float
+        Dimensionless RMSE over all transitions and state entries.
+    """
     x0, u0, x1 = trajectories.transitions()
     err = predictor.x_scaler_.transform(predictor.step(x0, u0)) - predictor.x_scaler_.transform(x1)
     return float(np.sqrt(np.mean(err**2)))
@@ -30,11 +43,12 @@ def one_step_rmse(predictor, trajectories: Trajectories) -> float:
 class SelectionResult:
     """Outcome of :func:`select_hyperparameters`.
 
-    Attributes
+    Parameters
     ----------
     best_params : dict
         The grid point with the lowest validation score (merged with the fixed parameters).
     best_score : float
+        Its one-step validation RMSE (normalised coordinates).
     table : list of (dict, float)
         Every grid point and its score, in grid order.
     """

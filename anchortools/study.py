@@ -54,7 +54,7 @@ def _default_fixed() -> dict:
 class StudyConfig:
     """Protocol settings of :func:`run_study`.
 
-    Attributes
+    Parameters
     ----------
     predictors : tuple of str
         Which of :data:`anchortools.PRESETS` to evaluate.
@@ -94,10 +94,12 @@ class StudyConfig:
 class StudyResult:
     """Everything :func:`run_study` measured.
 
-    Attributes
+    Parameters
     ----------
     predictors : dict of name -> fitted predictor
+        Each predictor refitted on all training trajectories with its selected parameters.
     predictions : dict of name -> array (n_test, T, n_x), aligned with ``test.x``
+        Open-loop test rollouts, physical units.
     summary : dict
         JSON-ready: ``dataset`` counts, ``hyperparameters``, ``table1``, ``certificates``,
         ``timings``.
@@ -122,7 +124,25 @@ def run_study(
 ) -> StudyResult:
     """Run the protocol (see the module docstring).
 
-    ``progress``, if given, is called with a short message before each predictor."""
+    ``progress``, if given, is called with a short message before each predictor.
+
+    Parameters
+    ----------
+    equilibria : Equilibria
+        D2, the static equilibria (physical units).
+    train : Trajectories
+        Training trajectories (D1); split into fit and validation parts for selection.
+    test : Trajectories
+        Test (OOD) trajectories; their layout decides the position / rotation metrics.
+    config : StudyConfig, optional
+        Protocol settings; defaults to ``StudyConfig()``.
+    progress : callable (str) -> None, optional
+        Called with a short status message before each predictor.
+
+    Returns
+    -------
+    StudyResult
+    """
     config = config or StudyConfig()
     layout = test.layout
     fit_part, val_part = train.split([1 - config.validation_fraction, config.validation_fraction], seed=config.seed)
@@ -172,7 +192,19 @@ def run_study(
 
 
 def format_table(table1: dict) -> str:
-    """Plain-text Table I."""
+    """Plain-text Table I.
+
+    Parameters
+    ----------
+    table1 : dict
+        Predictor name -> :func:`~anchortools.metrics.score_rollouts` dict
+        (``StudyResult.summary["table1"]``).
+
+    Returns
+    -------
+    str
+        One row per predictor, one column per metric present in any row.
+    """
     cols = [
         ("state_rmse", "State RMSE", "{:.3f}"),
         ("state_rmse_raw", "State (raw)", "{:.3f}"),

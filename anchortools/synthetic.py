@@ -29,7 +29,33 @@ __all__ = ["SyntheticArmParams", "SyntheticArm", "make_synthetic_dataset"]
 
 @dataclass(frozen=True)
 class SyntheticArmParams:
-    """Parameters of :class:`SyntheticArm` (SI units)."""
+    """Parameters of :class:`SyntheticArm` (SI units).
+
+    Parameters
+    ----------
+    length : float, default=0.4
+        Arm length (m).
+    n_points : int, default=6
+        Output sample points, base to tip.
+    gain : float, default=118.0
+        Curvature per metre of effective pull (1/m^2): a 25 mm pull gives about 90 degrees.
+    slack_width : float, default=0.003
+        Smoothing width of the slack nonlinearity (m).
+    frequency : float, default=2.4
+        Natural frequency of the bending mode (Hz).
+    damping_ratio : float, default=0.1
+        Damping ratio zeta of the bending mode (dimensionless).
+    stiffening : float, default=0.05
+        Coefficient a in (1 + a |dkappa|^2) (m^2).
+    bending_stiffness : float, default=0.0102
+        EI (N m^2); only scales the output moments.
+    tendon_stiffness : float, default=800.0
+        Tension per metre of effective pull (N/m); only scales the output forces.
+    dt : float, default=0.03
+        Sample period (s).
+    substeps : int, default=6
+        RK4 steps per sample.
+    """
 
     length: float = 0.4  #: arm length (m)
     n_points: int = 6  #: output sample points, base to tip
@@ -68,7 +94,13 @@ def _arc_coefficients(kappa_s):
 
 
 class SyntheticArm:
-    """The synthetic arm; see the module docstring. ``n_x = 24 n_points``, ``n_u = 3``."""
+    """The synthetic arm; see the module docstring. ``n_x = 24 n_points``, ``n_u = 3``.
+
+    Parameters
+    ----------
+    params : SyntheticArmParams, optional
+        Defaults to ``SyntheticArmParams()``.
+    """
 
     n_u = 3
 
@@ -88,11 +120,33 @@ class SyntheticArm:
         return w * np.logaddexp(0.0, d)
 
     def equilibrium_curvature(self, u) -> np.ndarray:
-        """kappa_eq(u): (..., 3) tendon displacements (m) -> (..., 2) curvature (1/m)."""
+        """kappa_eq(u): (..., 3) tendon displacements (m) -> (..., 2) curvature (1/m).
+
+        Parameters
+        ----------
+        u : array (..., 3)
+            Tendon displacements (m).
+
+        Returns
+        -------
+        array (..., 2)
+            Equilibrium bending vector (1/m), body frame.
+        """
         return self.params.gain * self._pulls(np.asarray(u, dtype=float)) @ self._dirs
 
     def equilibria(self, u) -> np.ndarray:
-        """Equilibrium states for constant inputs u (N, 3) -> (N, n_x)."""
+        """Equilibrium states for constant inputs u (N, 3) -> (N, n_x).
+
+        Parameters
+        ----------
+        u : array (N, 3)
+            Constant tendon displacements (m).
+
+        Returns
+        -------
+        array (N, n_x)
+            Equilibrium states (Cosserat layout, SI units).
+        """
         u = np.asarray(u, dtype=float)
         k = self.equilibrium_curvature(u)
         return self.output(k, np.zeros_like(k), u)
@@ -118,7 +172,18 @@ class SyntheticArm:
 
     def simulate(self, u) -> np.ndarray:
         """States at every sample for inputs u (n, T, 3), starting at rest in the equilibrium
-        of u[:, 0]; returns (n, T, n_x)."""
+        of u[:, 0]; returns (n, T, n_x).
+
+        Parameters
+        ----------
+        u : array (n, T, 3)
+            Tendon displacements (m); ``u[:, k]`` is held from ``t_k`` to ``t_{k+1}``.
+
+        Returns
+        -------
+        array (n, T, n_x)
+            States at ``t_k = k dt`` (Cosserat layout, SI units).
+        """
         u = np.asarray(u, dtype=float)
         if u.ndim != 3 or u.shape[2] != 3:
             raise ValueError(f"SyntheticArm.simulate: u must be (n, T, 3), got {u.shape}")
@@ -147,7 +212,22 @@ class SyntheticArm:
         return p, R
 
     def output(self, k, kd, u) -> np.ndarray:
-        """The 144-vector (..., n_x) for curvature k, its rate kd (..., 2) and input u (..., 3)."""
+        """The 144-vector (..., n_x) for curvature k, its rate kd (..., 2) and input u (..., 3).
+
+        Parameters
+        ----------
+        k : array (..., 2)
+            Bending vector (1/m), body frame.
+        kd : array (..., 2)
+            Its time derivative (1/(m s)).
+        u : array (..., 3)
+            Tendon displacements (m), for the tendon forces.
+
+        Returns
+        -------
+        array (..., n_x)
+            The state packed by ``layout`` (p, R, n, m, q, omega per point).
+        """
         par = self.params
         p, R = self._pose(k)
         eps = 1e-6  # central difference in time for the velocities of the arc
@@ -178,7 +258,29 @@ def make_synthetic_dataset(
     params: SyntheticArmParams | None = None,
 ) -> tuple[Equilibria, Trajectories, Trajectories]:
     """D2 over the input box, training trajectories from the TRAIN waveform distribution and
-    OOD test trajectories from the OOD one (:mod:`anchortools.inputs`)."""
+    OOD test trajectories from the OOD one (:mod:`anchortools.inputs`).
+
+    Parameters
+    ----------
+    n_equilibria : int, default=1000
+        Number of equilibria in D2.
+    n_train : int, default=30
+        Number of training trajectories.
+    n_test : int, default=20
+        Number of test trajectories.
+    n_steps : int, default=200
+        Samples per trajectory T.
+    seed : int, default=0
+        Master seed (three independent streams are spawned from it).
+    params : SyntheticArmParams, optional
+        Arm parameters; defaults to ``SyntheticArmParams()``.
+
+    Returns
+    -------
+    equilibria : Equilibria
+    train : Trajectories
+    test : Trajectories
+    """
     from .inputs import OOD, TRAIN, sample_constant_inputs
 
     arm = SyntheticArm(params)
