@@ -27,7 +27,7 @@ __all__ = ["MPCConfig", "TrackingMPC"]
 class MPCConfig:
     """Weights, horizon and solver of :class:`TrackingMPC`.
 
-    Attributes
+    Parameters
     ----------
     horizon : int
         Prediction steps N (>= 1).
@@ -113,7 +113,25 @@ class TrackingMPC:
 
     def solve(self, x0, y_ref, u_ref=None, u_prev=None) -> np.ndarray:
         """Optimal input sequence (N, n_u) from the measured state ``x0`` (n_x,); the first row
-        is the input to apply. Warm-starts from the previous solution, shifted by one step."""
+        is the input to apply. Warm-starts from the previous solution, shifted by one step.
+
+        Parameters
+        ----------
+        x0 : array (n_x,)
+            Measured state, physical units.
+        y_ref : array (n_y,)
+            Reference of the tracked outputs ``x[outputs]``, physical units.
+        u_ref : array (n_u,), optional
+            Input reference of the ``r`` term; defaults to the middle of the input box.
+        u_prev : array (n_u,), optional
+            Input applied last, for the increment penalty; defaults to the first input of the
+            previous (shifted) solution.
+
+        Returns
+        -------
+        array (N, n_u)
+            Optimal inputs over the horizon, physical units, within ``[u_min, u_max]``.
+        """
         x0 = np.asarray(x0, dtype=float).ravel()
         y_ref = np.asarray(y_ref, dtype=float).ravel()
         if x0.shape != (self.n_x,) or y_ref.shape != (self.outputs.size,):

@@ -60,6 +60,15 @@ class _Progress:
 def run_pendulum(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]:
     """Both forcing cases of the pendulum-cart benchmark.
 
+    Parameters
+    ----------
+    cfg : BenchmarkConfig
+        Protocol settings.
+    seed : int
+        Master seed (every stage derives its own stream from it).
+    progress : callable (str) -> None
+        Called with status messages.
+
     Returns
     -------
     results : dict  (JSON-ready: config, K_p log, per forcing case and horizon the paired scores)
@@ -134,10 +143,16 @@ def noise_free_hybrid(prior_step, grid: HybridGrid, fit, validation, tests: dict
 
     Parameters
     ----------
+    prior_step : casadi.Function
+        The template's one-step map ``(x, u) -> x_next``, physical units.
+    grid : HybridGrid
+        HYBRID's hyper-parameter grid.
     fit, validation : Trajectories
         Clean counterparts of the benchmark's fit and validation data.
     tests : dict
         name -> (x0 (n, n_x), u (n, T, n_u), truth (n, T + 1, n_x)).
+    bound : float
+        Divergence bound on the state norm.
 
     Returns
     -------
@@ -157,6 +172,15 @@ def noise_free_hybrid(prior_step, grid: HybridGrid, fit, validation, tests: dict
 
 def run_van_der_pol(cfg: BenchmarkConfig, seed: int, progress) -> tuple[dict, dict]:
     """The Van der Pol sweep over systems and m.
+
+    Parameters
+    ----------
+    cfg : BenchmarkConfig
+        Protocol settings.
+    seed : int
+        Master seed (every stage derives its own stream from it).
+    progress : callable (str) -> None
+        Called with status messages.
 
     Returns
     -------
@@ -339,7 +363,23 @@ def reproduce_benchmarks(out_dir, preset: str = "quick", seed: int = 0, progress
 
 def record_examples(rec_dir: Path, pend_examples: dict, vdp_examples: dict, config: BenchmarkConfig) -> int:
     """Rerun recordings of the figures' example rollouts: one folder per pendulum forcing case
-    and Van der Pol test set, one ``.rrd`` per trial. Returns the number of files written."""
+    and Van der Pol test set, one ``.rrd`` per trial. Returns the number of files written.
+
+    Parameters
+    ----------
+    rec_dir : Path
+        Output directory of the recordings.
+    pend_examples : dict
+        Forcing case key -> example of :func:`run_pendulum` (``t``, ``u``, ``truth``, ``preds``).
+    vdp_examples : dict
+        Test set key -> example of :func:`run_van_der_pol` (``truth``, ``preds``, ``mu``, ``m``).
+    config : BenchmarkConfig
+        For the sample periods.
+
+    Returns
+    -------
+    int
+    """
     sets = []
     for key, ex in pend_examples.items():
         u = ex["u"][..., None]

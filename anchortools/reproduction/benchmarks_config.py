@@ -70,12 +70,15 @@ BASELINES = tuple(k for k in METHODS if k not in HYBRIDS)
 class HybridGrid:
     """Grid of HYBRID's hyper-parameters, searched by one-step validation RMSE.
 
-    Attributes
+    Parameters
     ----------
     lambda_r : tuple of float
         Ridge weights of the residual.
     lift_z : tuple of str
         Feature lifts of the residual regressor ``[x_bar; u]`` (normalised coordinates).
+    fixed : tuple of (str, object) pairs
+        :func:`~anchortools.make_predictor` parameters held fixed (default: the residual clipped
+        at 2, normalised states and inputs at 8); the ablation ``hybrid_unclipped`` drops them.
     """
 
     lambda_r: tuple = (1e-4, 1e-2, 1.0, 100.0)
@@ -93,7 +96,7 @@ class HybridGrid:
 class PendulumProtocol:
     """Pendulum-cart protocol (state [phi (rad), phidot (rad/s)], force u (N)).
 
-    Attributes
+    Parameters
     ----------
     dt : float
         Sample period (s).
@@ -143,12 +146,16 @@ class PendulumProtocol:
 class VanDerPolProtocol:
     """Van der Pol protocol (state [x1, x2], constant dummy input u = 1 that the plant ignores).
 
-    Attributes
+    Parameters
     ----------
     dt : float
         Sample period (s).
+    n_substeps : int
+        RK4 sub-steps per sample of the true and template simulators.
     n_systems : int
         Systems, one mu ~ U[mu_range] each.
+    mu_range : tuple of float
+        (low, high) of the uniform distribution of the true mu.
     mu_guess : float
         The template's mu (the paper's rounded 0.72).
     n_train_traj, train_duration_s, train_box
@@ -163,6 +170,8 @@ class VanDerPolProtocol:
         Test trajectories per system and test set.
     id_duration_s, id_box, ood_duration_s, ood_box
         In-distribution and out-of-distribution tests: length (s) and x0 box.
+    dummy_input : float
+        The constant input u fed to every model (the plant ignores it).
     hermite_degree, kp_state_box, kp_input_box, kp_samples
         Direct-encoding K_p settings ([17]'s VdP values by default).
     kc_ridges : tuple of float
@@ -197,11 +206,14 @@ class VanDerPolProtocol:
 class BenchmarkConfig:
     """Everything a run depends on besides the seed.
 
-    Attributes
+    Parameters
     ----------
     pendulum : PendulumProtocol
+        Pendulum-cart protocol.
     van_der_pol : VanDerPolProtocol
+        Van der Pol protocol.
     hybrid_grid : HybridGrid
+        HYBRID's hyper-parameter grid.
     catastrophic_threshold : float
         A trial is catastrophic when its shared-prefix RMSE exceeds this or it did not complete.
     divergence_bound : float

@@ -11,18 +11,57 @@ __all__ = ["stage_rng", "steps_in", "piecewise_linear_force", "add_noise", "pair
 
 
 def stage_rng(seed: int, *keys: int) -> np.random.Generator:
-    """Independent generator per stage: the stage's numbers do not depend on other stages."""
+    """Independent generator per stage: the stage's numbers do not depend on other stages.
+
+    Parameters
+    ----------
+    seed : int
+        Master seed of the run.
+    *keys : int
+        Stage identifiers, appended to the seed in the ``SeedSequence`` entropy.
+
+    Returns
+    -------
+    numpy.random.Generator
+    """
     return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
 
 
 def steps_in(duration_s: float, dt: float) -> int:
-    """Number of sample periods ``dt`` (s) in ``duration_s`` (s), rounded."""
+    """Number of sample periods ``dt`` (s) in ``duration_s`` (s), rounded.
+
+    Parameters
+    ----------
+    duration_s : float
+        Duration (s).
+    dt : float
+        Sample period (s).
+
+    Returns
+    -------
+    int
+    """
     return int(round(duration_s / dt))
 
 
 def piecewise_linear_force(rng, n: int, n_steps: int, dt: float, bound: float, spacing_s: float) -> np.ndarray:
     """Random force: waypoints every ``spacing_s`` seconds drawn U[-bound, bound], linearly
     interpolated and clipped, held over each sample period.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the waypoints.
+    n : int
+        Number of signals (trajectories).
+    n_steps : int
+        Sample periods per signal; ``n_steps + 1`` samples are returned.
+    dt : float
+        Sample period (s).
+    bound : float
+        Force bound F (N); waypoints are U[-F, F].
+    spacing_s : float
+        Waypoint spacing (s).
 
     Returns
     -------
@@ -36,7 +75,22 @@ def piecewise_linear_force(rng, n: int, n_steps: int, dt: float, bound: float, s
 
 
 def add_noise(rng, x: np.ndarray, std: float) -> np.ndarray:
-    """Measurement noise on every sample except x0 (as [17])."""
+    """Measurement noise on every sample except x0 (as [17]).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the noise.
+    x : array (n, T + 1, n_x)
+        Clean states, physical units; not modified.
+    std : float
+        Standard deviation of the additive Gaussian noise, state units.
+
+    Returns
+    -------
+    array (n, T + 1, n_x)
+        Noisy copy; ``[:, 0]`` is unchanged.
+    """
     out = x.copy()
     out[:, 1:] += std * rng.standard_normal(out[:, 1:].shape)
     return out
@@ -63,8 +117,12 @@ def template_mismatch_rms(true_plant, template, x, u) -> np.ndarray:
 
     Parameters
     ----------
-    x : array (n, T, n_x)  clean training states
-    u : array (n, T, n_u)  their inputs
+    true_plant, template : plants with ``one_step(X, U)``
+        The true simulator and the template model.
+    x : array (n, T, n_x)
+        Clean training states, physical units.
+    u : array (n, T, n_u)
+        Their inputs, physical units.
 
     Returns
     -------

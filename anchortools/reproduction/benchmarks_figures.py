@@ -13,7 +13,24 @@ __all__ = ["hardest_trials", "figure_pendulum", "figure_phase_portrait", "figure
 
 def hardest_trials(truth, preds: dict, keys, n: int = 3) -> np.ndarray:
     """Indices of the ``n`` test trials with the largest error of any of ``keys`` (a failed
-    rollout counts as infinite error), hardest first -- the trials worth plotting."""
+    rollout counts as infinite error), hardest first -- the trials worth plotting.
+
+    Parameters
+    ----------
+    truth : array (n, T + 1, n_x)
+        True test states.
+    preds : dict of str to array (n, T + 1, n_x)
+        Predicted states per method key (NaN after a failure).
+    keys : iterable of str
+        Method keys of ``preds`` to consider.
+    n : int, default=3
+        Number of trials returned.
+
+    Returns
+    -------
+    int array (n,)
+        Trial indices, hardest first.
+    """
     worst = np.zeros(truth.shape[0])
     for k in keys:
         with np.errstate(invalid="ignore"):
@@ -23,7 +40,23 @@ def hardest_trials(truth, preds: dict, keys, n: int = 3) -> np.ndarray:
 
 
 def figure_pendulum(example: dict, bound: float, out_dir) -> str:
-    """phi(t) of the three hardest test trajectories: truth, HYBRID and both K_c modes."""
+    """phi(t) of the three hardest test trajectories: truth, HYBRID and both K_c modes.
+
+    Parameters
+    ----------
+    example : dict
+        ``t`` (T + 1,) sample times (s), ``u`` (n, T + 1) forces (N), ``truth`` (n, T + 1, 2)
+        and ``preds`` (method key -> (n, T + 1, 2)) states [phi (rad), phidot (rad/s)].
+    bound : float
+        The forcing case's force bound |F| (N), for the title and the file name.
+    out_dir : str or Path
+        Output directory.
+
+    Returns
+    -------
+    str
+        The PNG file name.
+    """
     fig, axes = new_figure(3, 1, figsize=(8, 7), sharex=True)
     t = example["t"]
     trials = hardest_trials(example["truth"], example["preds"], ("hybrid", "kc_paper_described", "kc_faithful"))
@@ -44,7 +77,27 @@ def figure_pendulum(example: dict, bound: float, out_dir) -> str:
 
 def figure_phase_portrait(example: dict, title: str, name: str, out_dir, n_show: int = 4) -> str:
     """Fig. 6 (i)/(j): (x1, x2) trajectories of truth, HYBRID and K_c (the first ``n_show`` test
-    trials, unselected)."""
+    trials, unselected).
+
+    Parameters
+    ----------
+    example : dict
+        ``truth`` (n, T + 1, 2) and ``preds`` (method key -> (n, T + 1, 2)) states, ``mu``
+        (the system's mu) and ``m`` (training pairs).
+    title : str
+        First title line.
+    name : str
+        File name without ``.png``.
+    out_dir : str or Path
+        Output directory.
+    n_show : int, default=4
+        Number of test trials drawn.
+
+    Returns
+    -------
+    str
+        The PNG file name.
+    """
     fig, ax = new_figure(figsize=(6, 6))
     truth, preds = example["truth"], example["preds"]
     for i in range(min(n_show, truth.shape[0])):
@@ -68,7 +121,21 @@ def figure_phase_portrait(example: dict, title: str, name: str, out_dir, n_show:
 
 
 def figure_catastrophic_vs_m(vdp: dict, out_dir) -> str:
-    """Fig. 6 (k): catastrophic-rollout rate vs m, ID and OOD."""
+    """Fig. 6 (k): catastrophic-rollout rate vs m, ID and OOD.
+
+    Parameters
+    ----------
+    vdp : dict
+        The Van der Pol results: ``vdp["tests"][{"id", "ood"}]`` with ``m``, ``n_trials_per_m``
+        and per method ``catastrophic_rate`` (one value per m).
+    out_dir : str or Path
+        Output directory.
+
+    Returns
+    -------
+    str
+        The PNG file name.
+    """
     fig, axes = new_figure(1, 2, figsize=(10, 4), sharey=True)
     styles = {"hybrid": "C0o-", "hybrid_unclipped": "C9v-.", "kc_paper_described": "C3s--", "kc_faithful": "C2^:",
               "kp": "C7x-", "kd": "C1d-"}

@@ -23,7 +23,30 @@ __all__ = ["fit_direct_encoding_prior", "fit_hybrid", "fit_hybrid_variants", "fi
 
 
 def fit_direct_encoding_prior(plant, degree, state_box, input_box, n_samples, dt, seed):
-    """K_p by direct encoding of ``plant``'s vector field (Monte Carlo over the box)."""
+    """K_p by direct encoding of ``plant``'s vector field (Monte Carlo over the box).
+
+    Parameters
+    ----------
+    plant : fmu_models.ode.ODEPlant
+        The template plant (its ``rhs_function()`` and ``param_vector()`` are encoded).
+    degree : int
+        Degree of the Hermite lift.
+    state_box : (float, float)
+        Monte Carlo box of every state entry, raw units.
+    input_box : (float, float)
+        Monte Carlo box of every input entry, raw units.
+    n_samples : int
+        Monte Carlo sample count.
+    dt : float
+        Sample period (s).
+    seed : int
+        Seed of the Monte Carlo samples.
+
+    Returns
+    -------
+    DirectEncodingKoopman
+        Fitted.
+    """
     return DirectEncodingKoopman(plant.rhs_function(), plant.param_vector(), lift=HermiteLift(int(degree)),
                                  state_box=tuple(state_box), input_box=tuple(input_box), n_samples=int(n_samples),
                                  dt=dt, random_state=int(seed)).fit()
@@ -32,6 +55,19 @@ def fit_direct_encoding_prior(plant, degree, state_box, input_box, n_samples, dt
 def fit_hybrid(prior_step, grid: HybridGrid, fit, validation, saturate: bool = True):
     """physics_hybrid with hyper-parameters chosen by one-step validation RMSE (with the grid's
     fixed saturation when ``saturate``, without any for the ablation).
+
+    Parameters
+    ----------
+    prior_step : casadi.Function
+        The template's one-step map ``(x, u) -> x_next``, physical units.
+    grid : HybridGrid
+        Hyper-parameter grid and fixed saturation.
+    fit : Trajectories
+        Fit trajectories, physical units.
+    validation : Trajectories
+        Validation trajectories for the one-step selection.
+    saturate : bool, default=True
+        Apply ``grid.fixed`` (the saturation); False for the unsaturated ablation.
 
     Returns
     -------
@@ -53,7 +89,26 @@ def fit_hybrid(prior_step, grid: HybridGrid, fit, validation, saturate: bool = T
 
 def fit_hybrid_variants(prior_step, grid: HybridGrid, fit, validation):
     """HYBRID with the fixed saturation and the unsaturated ablation: (models, logs) keyed by
-    :data:`HYBRIDS`."""
+    :data:`HYBRIDS`.
+
+    Parameters
+    ----------
+    prior_step : casadi.Function
+        The template's one-step map ``(x, u) -> x_next``, physical units.
+    grid : HybridGrid
+        Hyper-parameter grid and fixed saturation.
+    fit : Trajectories
+        Fit trajectories, physical units.
+    validation : Trajectories
+        Validation trajectories for the one-step selection.
+
+    Returns
+    -------
+    models : dict
+        Key of :data:`HYBRIDS` -> fitted predictor.
+    logs : dict
+        Key -> selection log of :func:`fit_hybrid`.
+    """
     models, logs = {}, {}
     for key, saturate in zip(HYBRIDS, (True, False)):
         models[key], logs[key] = fit_hybrid(prior_step, grid, fit, validation, saturate=saturate)
@@ -62,6 +117,17 @@ def fit_hybrid_variants(prior_step, grid: HybridGrid, fit, validation):
 
 def fit_koopman_family(kp, ridges, fit, validation):
     """K_c in both modes on the same split, and K_d, with their logs.
+
+    Parameters
+    ----------
+    kp : DirectEncodingKoopman
+        The fitted K_p (:func:`fit_direct_encoding_prior`).
+    ridges : sequence of float
+        Ridge values searched by K_c ``paper_described``.
+    fit : Trajectories
+        Fit trajectories, physical units.
+    validation : Trajectories
+        Validation trajectories for the one-step selection.
 
     Returns
     -------
@@ -92,5 +158,22 @@ class PhysicsPriorModel:
 
 
 def rollout_all(models: dict, x0, u, bound: float) -> dict:
-    """Every model's rollout (n, T + 1, n_x), failed from the first step with |x| >= bound."""
+    """Every model's rollout (n, T + 1, n_x), failed from the first step with |x| >= bound.
+
+    Parameters
+    ----------
+    models : dict
+        Method key -> model with ``rollout(x0, u)``.
+    x0 : array (n, n_x)
+        Initial states, physical units.
+    u : array (n, T, n_u)
+        Inputs, physical units.
+    bound : float
+        Divergence bound on the state norm.
+
+    Returns
+    -------
+    dict
+        Method key -> array (n, T + 1, n_x), NaN from the first diverged step on.
+    """
     return {k: mark_divergence(m.rollout(x0, u), bound) for k, m in models.items()}

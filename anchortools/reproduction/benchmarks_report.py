@@ -14,7 +14,19 @@ __all__ = ["build_report", "comparison_notes", "analysis_points"]
 
 
 def comparison_notes(results: dict) -> list:
-    """Measured-vs-paper statements for every Table II cell and Fig. 6 (k) that differ."""
+    """Measured-vs-paper statements for every Table II cell and Fig. 6 (k) that differ.
+
+    Parameters
+    ----------
+    results : dict
+        The run's results, as :func:`~anchortools.reproduction.benchmarks.reproduce_benchmarks` writes
+        them (``pendulum_cart``, ``van_der_pol``, ``config``, ...).
+
+    Returns
+    -------
+    list of str
+        Markdown sentences.
+    """
     notes = []
     case = results["pendulum_cart"]["cases"].get("F1")
     if case:
@@ -67,7 +79,19 @@ def _saturated_total(results: dict) -> int:
 
 
 def analysis_points(results: dict) -> list:
-    """Short, number-backed analysis of the differences (computed, so it stays true for any preset)."""
+    """Short, number-backed analysis of the differences (computed, so it stays true for any preset).
+
+    Parameters
+    ----------
+    results : dict
+        The run's results, as :func:`~anchortools.reproduction.benchmarks.reproduce_benchmarks` writes
+        them (``pendulum_cart``, ``van_der_pol``, ``config``, ...).
+
+    Returns
+    -------
+    list of str
+        Markdown paragraphs.
+    """
     pts = []
     sat, tot = _completion_totals(results, "hybrid")
     uns, _ = _completion_totals(results, "hybrid_unclipped")
@@ -174,6 +198,21 @@ CONTEXT = """\
 
 
 def build_report(results: dict, figures: dict) -> str:
+    """The Markdown report of a benchmark run.
+
+    Parameters
+    ----------
+    results : dict
+        The run's results, as :func:`~anchortools.reproduction.benchmarks.reproduce_benchmarks` writes
+        them (``pendulum_cart``, ``van_der_pol``, ``config``, ...).
+    figures : dict of str to str
+        Figure key -> PNG file name (relative to the report).
+
+    Returns
+    -------
+    str
+        Markdown text.
+    """
     cfg = results["config"]
     pend, vdp = results["pendulum_cart"], results["van_der_pol"]
     p, v = cfg["pendulum"], cfg["van_der_pol"]

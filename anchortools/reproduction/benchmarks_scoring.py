@@ -18,7 +18,19 @@ __all__ = ["mark_divergence", "mean_euclidean_error", "paired_scores", "all_pair
 
 
 def mark_divergence(x_pred: np.ndarray, bound: float) -> np.ndarray:
-    """Copy of a rollout (n, T, n_x) that is NaN from the first step whose state norm is >= bound."""
+    """Copy of a rollout (n, T, n_x) that is NaN from the first step whose state norm is >= bound.
+
+    Parameters
+    ----------
+    x_pred : array (n, T, n_x)
+        Rollouts, raw units; not modified.
+    bound : float
+        Divergence bound on the Euclidean state norm (non-finite states also count).
+
+    Returns
+    -------
+    array (n, T, n_x)
+    """
     out = np.array(x_pred, dtype=float)
     with np.errstate(invalid="ignore", over="ignore"):
         bad = ~(np.linalg.norm(out, axis=2) < bound)
@@ -29,7 +41,20 @@ def mark_divergence(x_pred: np.ndarray, bound: float) -> np.ndarray:
 
 
 def mean_euclidean_error(x_true, x_pred) -> np.ndarray:
-    """[17]'s metric ``mean_t |x_hat_t - x_t|`` per trajectory (NaN when the rollout failed)."""
+    """[17]'s metric ``mean_t |x_hat_t - x_t|`` per trajectory (NaN when the rollout failed).
+
+    Parameters
+    ----------
+    x_true : array (n, T + 1, n_x)
+        Clean true states, raw units.
+    x_pred : array (n, T + 1, n_x)
+        Rollouts, raw units, NaN after a failure.
+
+    Returns
+    -------
+    array (n,)
+        Raw units.
+    """
     return np.mean(np.linalg.norm(x_pred - x_true, axis=2), axis=1)
 
 
@@ -72,12 +97,42 @@ def paired_scores(x_true, pred_hybrid, pred_baseline, threshold: float) -> dict:
 
 
 def all_pairs(x_true, preds: dict, threshold: float) -> dict:
-    """``pairs[h][b]``: :func:`paired_scores` of every HYBRID variant h against every baseline b."""
+    """``pairs[h][b]``: :func:`paired_scores` of every HYBRID variant h against every baseline b.
+
+    Parameters
+    ----------
+    x_true : array (n, T + 1, n_x)
+        Clean true states, raw units.
+    preds : dict of str to array (n, T + 1, n_x)
+        Rollouts per method key (every key of :data:`HYBRIDS` and :data:`BASELINES`).
+    threshold : float
+        Catastrophic shared-prefix RMSE.
+
+    Returns
+    -------
+    dict of dict
+    """
     return {h: {b: paired_scores(x_true, preds[h], preds[b], threshold) for b in BASELINES} for h in HYBRIDS}
 
 
 def solo_scores(x_true, pred, threshold: float) -> dict:
-    """Completion, catastrophic rate (own full horizon) and RMSE of one method alone."""
+    """Completion, catastrophic rate (own full horizon) and RMSE of one method alone.
+
+    Parameters
+    ----------
+    x_true : array (n, T + 1, n_x)
+        Clean true states, raw units.
+    pred : array (n, T + 1, n_x)
+        The method's rollouts, NaN after a failure.
+    threshold : float
+        RMSE above which (or NaN) a trial is catastrophic.
+
+    Returns
+    -------
+    dict
+        ``completion_rate``, ``n_catastrophic``, ``catastrophic_rate``,
+        ``median_rmse_completed`` and per-trial ``rmse``.
+    """
     completed = first_failure(pred) == pred.shape[1]
     with np.errstate(invalid="ignore"):
         r = np.sqrt(np.mean(np.sum((pred - x_true) ** 2, axis=2) / x_true.shape[2], axis=1))
@@ -90,7 +145,19 @@ def solo_scores(x_true, pred, threshold: float) -> dict:
 
 def saturated_trials(model, pred) -> np.ndarray:
     """Trials (bool (n,)) on which a HYBRID rollout touched its normalised state bound clip_x:
-    bounded by construction there, but not a prediction any more."""
+    bounded by construction there, but not a prediction any more.
+
+    Parameters
+    ----------
+    model : AnchoredPredictor or other model
+        The fitted model; without a ``clip_x`` (or with None) no trial is saturated.
+    pred : array (n, T + 1, n_x)
+        Its rollouts, raw units.
+
+    Returns
+    -------
+    bool array (n,)
+    """
     clip = getattr(model, "clip_x", None)
     if clip is None:
         return np.zeros(pred.shape[0], bool)
@@ -100,7 +167,24 @@ def saturated_trials(model, pred) -> np.ndarray:
 
 
 def score_all_solo(truth, preds: dict, models: dict, threshold: float) -> dict:
-    """:func:`solo_scores` of every method; HYBRID variants also count their saturated trials."""
+    """:func:`solo_scores` of every method; HYBRID variants also count their saturated trials.
+
+    Parameters
+    ----------
+    truth : array (n, T + 1, n_x)
+        Clean true states, raw units.
+    preds : dict of str to array (n, T + 1, n_x)
+        Rollouts per method key.
+    models : dict
+        Method key -> fitted model (needed for the keys of :data:`HYBRIDS`).
+    threshold : float
+        Catastrophic RMSE.
+
+    Returns
+    -------
+    dict
+        Method key -> :func:`solo_scores` dict (plus ``n_saturated`` for HYBRID variants).
+    """
     out = {k: solo_scores(truth, p, threshold) for k, p in preds.items()}
     for k in HYBRIDS:
         out[k]["n_saturated"] = int(saturated_trials(models[k], preds[k]).sum())

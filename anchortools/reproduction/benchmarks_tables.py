@@ -23,7 +23,24 @@ TABLE2_HEADERS = ["metric", "HYBRID (vs K_c pd)", "K_c paper_described", "HYBRID
 
 def table2_rows(horizons: dict, with_paper: bool, hybrid: str = "hybrid") -> list:
     """Rows of Table II (a HYBRID variant vs K_c paper_described and vs K_c faithful), ours beside
-    the paper's."""
+    the paper's.
+
+    Parameters
+    ----------
+    horizons : dict
+        Horizon key (e.g. ``"4s"``) -> results of one forcing case and horizon: ``n_test``,
+        ``pairs`` (HYBRID variant -> baseline -> paired scores) and ``solo`` (method -> solo
+        scores).
+    with_paper : bool
+        Add the paper's figures (for the |F| <= 1 case, which the paper reports).
+    hybrid : str, default="hybrid"
+        The HYBRID variant (a key of :data:`HYBRIDS`).
+
+    Returns
+    -------
+    list of list of str
+        Rows matching :data:`TABLE2_HEADERS`.
+    """
     rows = []
     for hkey, h in horizons.items():
         pd_, fa = h["pairs"][hybrid]["kc_paper_described"], h["pairs"][hybrid]["kc_faithful"]
@@ -51,6 +68,20 @@ EXTRA_HEADERS = ["horizon", "method", "completion", "catastrophic (own horizon)"
 
 
 def extra_baselines_rows(horizons: dict) -> list:
+    """Rows of the "every method" table: solo scores, HYBRID's win rate and [17]'s error.
+
+    Parameters
+    ----------
+    horizons : dict
+        Horizon key (e.g. ``"4s"``) -> results of one forcing case and horizon: ``n_test``,
+        ``pairs`` (HYBRID variant -> baseline -> paired scores) and ``solo`` (method -> solo
+        scores).
+
+    Returns
+    -------
+    list of list of str
+        Rows matching :data:`EXTRA_HEADERS`.
+    """
     rows = []
     for hkey, h in horizons.items():
         for k in METHODS:
@@ -63,7 +94,20 @@ def extra_baselines_rows(horizons: dict) -> list:
 
 
 def noise_free_row(case: dict, hkey: str) -> list:
-    """The "Every method" table row of the noise-free HYBRID diagnostic."""
+    """The "Every method" table row of the noise-free HYBRID diagnostic.
+
+    Parameters
+    ----------
+    case : dict
+        One forcing case's results (with ``noise_free_hybrid``).
+    hkey : str
+        Horizon key, e.g. ``"4s"``.
+
+    Returns
+    -------
+    list of str
+        A row matching :data:`EXTRA_HEADERS`.
+    """
     d = case["noise_free_hybrid"]["tests"][hkey]
     r = np.array(d["rmse"], dtype=float)
     med = float(np.median(r[np.isfinite(r)])) if np.isfinite(r).any() else float("nan")
@@ -72,6 +116,17 @@ def noise_free_row(case: dict, hkey: str) -> list:
 
 
 def vdp_rows(block: dict) -> list:
+    """Catastrophic rate (and count) per m of every method, with its maximum over m.
+
+    Parameters
+    ----------
+    block : dict
+        One Van der Pol test set's results: per method of :data:`METHODS`, values per m.
+
+    Returns
+    -------
+    list of list of str
+    """
     rows = []
     for k in METHODS:
         e = block["methods"][k]
@@ -81,6 +136,17 @@ def vdp_rows(block: dict) -> list:
 
 
 def vdp_rmse_rows(block: dict) -> list:
+    """Median shared-prefix RMSE per m of every method.
+
+    Parameters
+    ----------
+    block : dict
+        One Van der Pol test set's results: per method of :data:`METHODS`, values per m.
+
+    Returns
+    -------
+    list of list of str
+    """
     return [[METHODS[k]] + [fmt(x) for x in block["methods"][k]["median_shared_prefix_rmse"]] for k in METHODS]
 
 
@@ -92,7 +158,18 @@ def pooled_median(values) -> float:
 
 def vdp_noise_free_rows(vdp: dict) -> list:
     """Per test set: pooled median RMSE at the largest m of HYBRID (noisy / noise-free data),
-    the template alone and K_c paper_described."""
+    the template alone and K_c paper_described.
+
+    Parameters
+    ----------
+    vdp : dict
+        The Van der Pol results (``systems``, ``tests``).
+
+    Returns
+    -------
+    list of list of str
+        One row per test set (ID, OOD).
+    """
     rows = []
     for name in ("id", "ood"):
         solo = [s["cells"][-1]["tests"][name]["solo"] for s in vdp["systems"]]
@@ -105,7 +182,18 @@ def vdp_noise_free_rows(vdp: dict) -> list:
 
 
 def vdp_koopman_log_rows(vdp: dict) -> list:
-    """Per m: mean (min-max) gamma of both modes and max spectral radius of K_c over systems."""
+    """Per m: mean (min-max) gamma of both modes and max spectral radius of K_c over systems.
+
+    Parameters
+    ----------
+    vdp : dict
+        The Van der Pol results (``systems``, ``tests``).
+
+    Returns
+    -------
+    list of list of str
+        One row per m.
+    """
     rows = []
     m_values = vdp["tests"]["id"]["m"]
     for j, m in enumerate(m_values):

@@ -66,9 +66,10 @@ SWEEP_PARAMS = {"beta": 0.5, "anchor__alpha": 1e-3, "residual__alpha": 1.0, "res
 class ContinuumConfig:
     """What a reproduction runs.
 
-    Attributes
+    Parameters
     ----------
     name : str
+        Label of the protocol (the preset name), stored in the results.
     data_preset : str
         Generation preset of :func:`anchortools.generate_dataset` used when no data are given.
     mlp : dict
@@ -85,6 +86,7 @@ class ContinuumConfig:
     fit_fraction : float
         Share of the training trajectories each seeded sweep run fits on (the artifact uses 70 %).
     seed : int
+        Master seed of the splits and sweeps.
     """
 
     name: str
@@ -346,6 +348,7 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     Parameters
     ----------
     out_dir : path-like
+        Output directory (created; finished stages found there are reused).
     preset : {"quick", "paper"}
         Sweep sizes and MLP size (:data:`PRESETS`); ignored when ``config`` is given.
     data_dir : path-like, optional
@@ -354,6 +357,10 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         Processes for data generation.
     config : ContinuumConfig, optional
         A custom protocol (e.g. a reduced one for tests).
+    progress : bool, default=True
+        Show progress bars and status messages (on stderr).
+    figures : bool, default=True
+        Write the figures and ``report.md`` (False: only ``results.json``).
     record : bool
         Also write one Rerun recording per test trajectory into ``out_dir/recordings``.
 

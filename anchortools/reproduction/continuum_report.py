@@ -223,7 +223,24 @@ def _analysis(results) -> str:
 
 
 def write_report(out, results, ds, predictions) -> Path:
-    """Write all figures and ``report.md``; returns the report path."""
+    """Write all figures and ``report.md``; returns the report path.
+
+    Parameters
+    ----------
+    out : str or Path
+        Output directory.
+    results : dict
+        The run's results (the contents of ``results.json``).
+    ds : Dataset
+        The data set the study ran on (its test trajectories and layout).
+    predictions : dict of str to array (n_test, T, n_x)
+        Test rollouts per predictor, physical units.
+
+    Returns
+    -------
+    Path
+        ``out / "report.md"``.
+    """
     out = Path(out)
     f4 = fig4(out, ds, predictions)
     f5 = fig5(out, ds, predictions)
