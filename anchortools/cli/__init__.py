@@ -35,6 +35,22 @@ def _version() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Parse ``argv`` and run the chosen subcommand.
+
+    Bad input (``ValueError``, ``OSError``) is reported in one line on stderr; set
+    ``ANCHORTOOLS_TRACEBACK`` for the full traceback.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments without the program name; defaults to ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 1 on an error (or a closed output pipe), 2 on bad usage or
+        without a subcommand.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -8,6 +8,13 @@ import sys
 
 
 def register(subparsers) -> None:
+    """Add the ``data`` subcommand to the ``anchortools`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The top-level parser's subcommands; the new parser's ``func`` runs the command.
+    """
     p = subparsers.add_parser("data", help="inspect data sets", description="Inspect data-set directories.")
     sub = p.add_subparsers(dest="data_command", metavar="ACTION")
     info = sub.add_parser(
@@ -23,6 +30,18 @@ def register(subparsers) -> None:
 
 
 def run_info(args: argparse.Namespace) -> int:
+    """Run ``anchortools data info``: print a data set's summary (or its metadata as JSON).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 2 when the folder is not a readable data set.
+    """
     from ..dataset_files import load_dataset
 
     try:

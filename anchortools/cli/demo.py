@@ -21,6 +21,13 @@ PRESETS = {
 
 
 def register(subparsers) -> None:
+    """Add the ``demo`` subcommand to the ``anchortools`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The top-level parser's subcommands; the new parser's ``func`` runs the command.
+    """
     p = subparsers.add_parser(
         "demo",
         help="fit and score the five predictors on the built-in synthetic arm",
@@ -34,6 +41,18 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    """Run ``anchortools demo``: fit, score and certify the predictors on the synthetic arm.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0.
+    """
     import sys
     import time
     from pathlib import Path

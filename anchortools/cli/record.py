@@ -11,6 +11,13 @@ from __future__ import annotations
 
 
 def register(subparsers) -> None:
+    """Add the ``record`` subcommand to the ``anchortools`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The top-level parser's subcommands; the new parser's ``func`` runs the command.
+    """
     p = subparsers.add_parser(
         "record",
         help="write Rerun .rrd recordings of predictor rollouts on the test trajectories",
@@ -109,6 +116,18 @@ def _predictor_params(files, predictors) -> dict:
 
 
 def run(args) -> int:
+    """Run ``anchortools record``: write Rerun recordings of the predictors' test rollouts.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 2 on bad usage (missing files, mismatched predictors).
+    """
     import os
     import sys
     import time

@@ -17,6 +17,13 @@ STUDIES = ("continuum", "benchmarks")
 
 
 def register(subparsers) -> None:
+    """Add the ``reproduce`` subcommand to the ``anchortools`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The top-level parser's subcommands; the new parser's ``func`` runs the command.
+    """
     p = subparsers.add_parser("reproduce", help="reproduce a study of the paper (results.json, report.md, figures)")
     studies = p.add_subparsers(dest="study", metavar="STUDY", required=True)
     _add_continuum(studies)
@@ -48,6 +55,18 @@ def _add_continuum(studies) -> None:
 
 
 def run_continuum(args: argparse.Namespace) -> int:
+    """Run ``anchortools reproduce continuum``: the continuum-arm study; prints Table I.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 2 when ``--data`` is not a folder.
+    """
     import numpy as np
 
     from ..reproduction.continuum import reproduce_continuum
@@ -94,6 +113,18 @@ def _add_benchmarks(studies) -> None:
 
 
 def run_benchmarks(args: argparse.Namespace) -> int:
+    """Run ``anchortools reproduce benchmarks``: the Sec. IV-B benchmarks; prints Table II.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 2 for a negative ``--seed``.
+    """
     from ..reports import markdown_table
     from ..reproduction.benchmarks import reproduce_benchmarks
     from ..reproduction.benchmarks_tables import TABLE2_HEADERS, table2_rows, vdp_rows
