@@ -395,7 +395,7 @@ def _shapes(path: Path, f) -> dict:
 class Dataset:
     """A loaded data set: D2 equilibria, D1 training and OOD test trajectories.
 
-    Attributes
+    Parameters
     ----------
     equilibria : Equilibria
         D2 (non-converged samples excluded and counted).
@@ -409,7 +409,7 @@ class Dataset:
         ``source`` ("anchortools" or "external"), ``files`` (per file: datasets and shapes,
         names used, transposed or not, counts), ``assumptions`` (list of str), and for our
         files ``parameters``, ``seeds``, ``plant``, ``versions``, ``generation``, ``counts``.
-    path : Path
+    path : Path or None, default=None
         The directory it was read from.
     """
 
@@ -627,5 +627,15 @@ def _describe_parameters(params: dict) -> list[str]:
 
 
 def describe_dataset(directory) -> str:
-    """Load ``directory`` and describe it (see :meth:`Dataset.summary`)."""
+    """Load ``directory`` and describe it (see :meth:`Dataset.summary`).
+
+    Parameters
+    ----------
+    directory : str or Path
+        A data-set directory (ours or the authors'), as :func:`load_dataset` reads it.
+
+    Returns
+    -------
+    str
+    """
     return describe(load_dataset(directory))

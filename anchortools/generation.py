@@ -206,7 +206,17 @@ PLANTS: dict[str, PlantSpec] = {"continuum-arm": PlantSpec("fmu_models:Continuum
 
 def plant_factory_from_name(name: str) -> PlantSpec:
     """A registered plant name (:data:`PLANTS`) or ``"module:callable"`` (a zero-argument
-    factory or class) to a :class:`PlantSpec`."""
+    factory or class) to a :class:`PlantSpec`.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`PLANTS`, or ``"module:callable"``.
+
+    Returns
+    -------
+    PlantSpec
+    """
     if name in PLANTS:
         return PLANTS[name]
     if ":" in name:
@@ -215,7 +225,22 @@ def plant_factory_from_name(name: str) -> PlantSpec:
 
 
 def task_seed(seed: int, stream: str, index: int) -> np.random.SeedSequence:
-    """The seed sequence of sample ``index`` of ``stream`` (``"d2"``, ``"train"``, ``"test"``)."""
+    """The seed sequence of sample ``index`` of ``stream`` (``"d2"``, ``"train"``, ``"test"``).
+
+    Parameters
+    ----------
+    seed : int
+        Master seed of the data set.
+    stream : {"d2", "train", "test"}
+        Which part of the data set.
+    index : int
+        D2 chunk index, or trajectory index.
+
+    Returns
+    -------
+    numpy.random.SeedSequence
+        Independent of every other (stream, index).
+    """
     return np.random.SeedSequence(int(seed), spawn_key=(_STREAMS[stream], int(index)))
 
 
@@ -481,9 +506,10 @@ def _run(tasks, factory, executor, workers, handle) -> None:
 class GenerationReport:
     """What :func:`generate_dataset` did.
 
-    Attributes
+    Parameters
     ----------
     out_dir : Path
+        The data-set directory.
     files : tuple of Path
         The three data-set files.
     counts : dict
@@ -494,7 +520,7 @@ class GenerationReport:
     seconds : float
         Wall time of this call.
     already_complete : bool
-        True if ``out_dir`` already held this data set and nothing was done.
+        True if ``out_dir`` already held this data set and nothing was done (default False).
     """
 
     out_dir: Path

@@ -78,7 +78,20 @@ class StateLayout:
     @classmethod
     def cosserat(cls, n_points: int = 6, length: float = 0.4) -> "StateLayout":
         """Layout of the continuum-arm state: ``n_points`` equally spaced points from base
-        (s = 0) to tip (s = length), 24 variables each, fields :data:`COSSERAT_FIELDS`."""
+        (s = 0) to tip (s = length), 24 variables each, fields :data:`COSSERAT_FIELDS`.
+
+        Parameters
+        ----------
+        n_points : int, default=6
+            Number of sample points, base and tip included.
+        length : float, default=0.4
+            Arc length of the rod (m).
+
+        Returns
+        -------
+        StateLayout
+            ``n_x = 24 n_points``.
+        """
         s = np.linspace(0.0, float(length), n_points)
         return cls(
             n_x=24 * n_points,
@@ -90,7 +103,19 @@ class StateLayout:
 
     @classmethod
     def flat(cls, n_x: int, state_names=()) -> "StateLayout":
-        """Layout of a plant whose state has no point structure (e.g. a pendulum)."""
+        """Layout of a plant whose state has no point structure (e.g. a pendulum).
+
+        Parameters
+        ----------
+        n_x : int
+            Length of the state vector.
+        state_names : sequence of str, default=()
+            Optional names of the ``n_x`` state entries.
+
+        Returns
+        -------
+        StateLayout
+        """
         return cls(n_x=int(n_x), state_names=tuple(state_names))
 
     def to_dict(self) -> dict:
@@ -106,6 +131,18 @@ class StateLayout:
 
     @classmethod
     def from_dict(cls, d: dict) -> "StateLayout":
+        """Rebuild from :meth:`to_dict` output; ValueError if ``d`` is not such a description.
+
+        Parameters
+        ----------
+        d : dict
+            ``n_x`` and optionally ``n_points``, ``fields``, ``rotation_order``,
+            ``arc_length``, ``state_names``.
+
+        Returns
+        -------
+        StateLayout
+        """
         try:
             return cls(
                 n_x=int(d["n_x"]),
@@ -124,10 +161,33 @@ class StateLayout:
         return self.n_x // self.n_points
 
     def has(self, name: str) -> bool:
+        """Whether the layout has the field ``name``.
+
+        Parameters
+        ----------
+        name : str
+            Field name, e.g. ``"p"`` or ``"R"``.
+
+        Returns
+        -------
+        bool
+        """
         return name in self.fields
 
     def field_index(self, name: str, point: int | None = None) -> np.ndarray:
-        """Indices into ``x`` of field ``name``: shape (n_points, size), or (size,) for one point."""
+        """Indices into ``x`` of field ``name``: shape (n_points, size), or (size,) for one point.
+
+        Parameters
+        ----------
+        name : str
+            Field name; KeyError if the layout has no such field.
+        point : int, optional
+            One sample point (negative counts from the tip); all points if omitted.
+
+        Returns
+        -------
+        int array (n_points, size) or (size,)
+        """
         if name not in self.fields:
             raise KeyError(f"state layout has no field {name!r}; it has {list(self.fields) or 'none'}")
         start = 0
@@ -146,26 +206,79 @@ class StateLayout:
         return x
 
     def get(self, x, name: str) -> np.ndarray:
-        """Field ``name`` of every point: (..., n_points, size)."""
+        """Field ``name`` of every point: (..., n_points, size).
+
+        Parameters
+        ----------
+        x : array (..., n_x)
+            States, physical units.
+        name : str
+            Field name.
+
+        Returns
+        -------
+        array (..., n_points, size)
+        """
         return self._check(x)[..., self.field_index(name)]
 
     def positions(self, x) -> np.ndarray:
-        """Backbone positions, (..., n_points, 3)."""
+        """Backbone positions, (..., n_points, 3).
+
+        Parameters
+        ----------
+        x : array (..., n_x)
+            States, physical units.
+
+        Returns
+        -------
+        array (..., n_points, 3)
+            Positions (m for the Cosserat layout).
+        """
         return self.get(x, "p")
 
     def rotations(self, x) -> np.ndarray:
-        """Rotation matrices of every point, (..., n_points, 3, 3)."""
+        """Rotation matrices of every point, (..., n_points, 3, 3).
+
+        Parameters
+        ----------
+        x : array (..., n_x)
+            States, physical units.
+
+        Returns
+        -------
+        array (..., n_points, 3, 3)
+        """
         flat = self.get(x, "R")
         mats = flat.reshape(flat.shape[:-1] + (3, 3))
         # Column-major storage: flat[3*j + i] = R[i, j], so the reshaped array is R transposed.
         return np.swapaxes(mats, -1, -2) if self.rotation_order == "F" else mats
 
     def tip_position(self, x) -> np.ndarray:
-        """Position of the last point, (..., 3)."""
+        """Position of the last point, (..., 3).
+
+        Parameters
+        ----------
+        x : array (..., n_x)
+            States, physical units.
+
+        Returns
+        -------
+        array (..., 3)
+        """
         return self.positions(x)[..., -1, :]
 
     def tip_rotation(self, x) -> np.ndarray:
-        """Rotation matrix of the last point, (..., 3, 3)."""
+        """Rotation matrix of the last point, (..., 3, 3).
+
+        Parameters
+        ----------
+        x : array (..., n_x)
+            States, physical units.
+
+        Returns
+        -------
+        array (..., 3, 3)
+        """
         return self.rotations(x)[..., -1, :, :]
 
     def pack(self, **values) -> np.ndarray:

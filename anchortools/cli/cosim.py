@@ -11,6 +11,13 @@ from __future__ import annotations
 
 
 def register(subparsers) -> None:
+    """Add the ``cosim`` subcommand to the ``anchortools`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The top-level parser's subcommands; the new parser's ``func`` runs the command.
+    """
     p = subparsers.add_parser(
         "cosim",
         help="simulate an FMU with FMPy and store the result as a trajectory",
@@ -48,6 +55,18 @@ def _start_values(items) -> dict:
 
 
 def run(args) -> int:
+    """Run ``anchortools cosim``: simulate an FMU with FMPy and save the trajectory.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 1 when the FMU refuses the run or the inputs are bad.
+    """
     import sys
 
     import fmpy

@@ -10,6 +10,13 @@ from __future__ import annotations
 
 
 def register(subparsers) -> None:
+    """Add the ``fmu`` subcommand to the ``anchortools`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The top-level parser's subcommands; the new parser's ``func`` runs the command.
+    """
     p = subparsers.add_parser(
         "fmu",
         help="list the plants and build their FMUs (FMI 2.0/3.0)",
@@ -30,6 +37,18 @@ def register(subparsers) -> None:
 
 
 def run_list(args) -> int:
+    """Run ``anchortools fmu list``: print the catalogue's plant names, one a line.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0.
+    """
     from fmu_models.catalog import plant_names
 
     for name in plant_names():
@@ -38,6 +57,18 @@ def run_list(args) -> int:
 
 
 def run_build(args) -> int:
+    """Run ``anchortools fmu build``: build one plant's FMU and print its path.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 2 for an unknown plant or a failed build.
+    """
     import sys
 
     from fmu_models.catalog import plant_names

@@ -7,6 +7,13 @@ import sys
 
 
 def register(subparsers) -> None:
+    """Add the ``generate`` subcommand to the ``anchortools`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The top-level parser's subcommands; the new parser's ``func`` runs the command.
+    """
     p = subparsers.add_parser(
         "generate",
         help="generate the D2 equilibria and D1 train/OOD-test trajectories (resumable)",
@@ -35,6 +42,18 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``anchortools generate``: generate (or resume) a data set.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 2 on bad arguments or a failed generation.
+    """
     from ..generation import generate_dataset, plant_factory_from_name
 
     client = None
