@@ -31,7 +31,7 @@ __all__ = ["Plant", "SimulationResult", "EquilibriumResult"]
 class SimulationResult:
     """Outcome of :meth:`Plant.simulate`.
 
-    Attributes
+    Parameters
     ----------
     x : array (T, n_x)
         Output states at the samples t_k = k dt, k = 0..T-1 (x[0] is the initial state).
@@ -61,7 +61,7 @@ class SimulationResult:
 class EquilibriumResult:
     """Outcome of :meth:`Plant.equilibrium`.
 
-    Attributes
+    Parameters
     ----------
     x : array (n_x,)
         Equilibrium state (NaN where not converged).
@@ -109,8 +109,33 @@ class Plant(ABC):
 
     @abstractmethod
     def simulate(self, u_seq, x0=None) -> SimulationResult:
-        """Simulate under inputs ``u_seq`` of shape (T, n_u), returning T samples."""
+        """Simulate under inputs ``u_seq`` of shape (T, n_u), returning T samples.
+
+        Parameters
+        ----------
+        u_seq : array (T, n_u)
+            Inputs, physical units; ``u_seq[k]`` acts from t_k to t_{k+1}.
+        x0 : optional
+            Initial condition (plant-specific: a state (n_x,) for ODE plants, a rest state for
+            the rod); plant default if omitted.
+
+        Returns
+        -------
+        SimulationResult
+        """
 
     def equilibrium(self, u, seed=None) -> EquilibriumResult:
-        """Steady state under the constant input ``u`` (plants that have one)."""
+        """Steady state under the constant input ``u`` (plants that have one).
+
+        Parameters
+        ----------
+        u : array (n_u,)
+            Constant input, physical units.
+        seed : optional
+            Starting point of the solver (plant-specific; unused by closed-form plants).
+
+        Returns
+        -------
+        EquilibriumResult
+        """
         raise NotImplementedError(f"plant {self.name!r} defines no equilibrium solver")

@@ -46,7 +46,17 @@ def plant_names() -> tuple[str, ...]:
 
 
 def make_plant(name: str) -> Plant:
-    """A fresh plant by catalogue name; raises ``KeyError`` naming the known plants."""
+    """A fresh plant by catalogue name; raises ``KeyError`` naming the known plants.
+
+    Parameters
+    ----------
+    name : str
+        A catalogue name (see :func:`plant_names`).
+
+    Returns
+    -------
+    Plant
+    """
     try:
         factory = PLANTS[name]
     except KeyError:

@@ -70,6 +70,19 @@ def make_rhs_function(rhs_expr, n_x: int, n_u: int, n_p: int, name: str = "rhs")
     ----------
     rhs_expr : callable
         ``rhs_expr(x, u, p) -> xdot`` on SX column vectors of sizes n_x, n_u, n_p.
+    n_x : int
+        State size.
+    n_u : int
+        Input size.
+    n_p : int
+        Parameter-vector size.
+    name : str, default="rhs"
+        Name of the Function.
+
+    Returns
+    -------
+    casadi.Function
+        ``(x (n_x,), u (n_u,), params (n_p,)) -> xdot (n_x,)``.
     """
     x = ca.SX.sym("x", n_x)
     u = ca.SX.sym("u", n_u)
@@ -83,6 +96,23 @@ def make_step_function(rhs: ca.Function, dt: float, n_substeps: int, name: str =
 
     RK4 with ``n_substeps`` sub-steps over one sample period ``dt`` (s), zero-order hold on ``u``.
     The expression graph is expanded to SX, so it is plain arithmetic and C-generatable.
+
+    Parameters
+    ----------
+    rhs : casadi.Function
+        ``rhs(x, u, params) -> xdot`` (:func:`make_rhs_function`).
+    dt : float
+        Sample period (s).
+    n_substeps : int
+        RK4 sub-steps per sample period.
+    name : str, default="step"
+        Name of the Function.
+
+    Returns
+    -------
+    casadi.Function
+        ``(sim_state (n_x,), u (n_u,), params (n_p,)) -> (sim_state_next, x, residual_norm)``;
+        for an ODE plant the simulator state is the state and the residual is 0.
     """
     n_x, n_u, n_p = rhs.size1_in(0), rhs.size1_in(1), rhs.size1_in(2)
     x = ca.SX.sym("sim_state", n_x)
@@ -141,7 +171,22 @@ class ODEPlant(Plant):
     @abstractmethod
     def rhs_expr(x, u, p):
         """Right-hand side ``xdot = f(x, u, p)`` on CasADi column vectors (p in
-        :attr:`param_names` order)."""
+        :attr:`param_names` order).
+
+        Parameters
+        ----------
+        x : casadi.SX (n_x x 1)
+            State, physical units.
+        u : casadi.SX (n_u x 1)
+            Input, physical units.
+        p : casadi.SX (n_p x 1)
+            Parameters, in :attr:`param_names` order.
+
+        Returns
+        -------
+        casadi.SX (n_x x 1)
+            Time derivative of the state (units per second).
+        """
 
     @property
     def param_names(self) -> tuple[str, ...]:

@@ -34,7 +34,7 @@ __all__ = ["PendulumCart", "PendulumCartParams", "TRUE_PARAMS", "TEMPLATE_PARAMS
 class PendulumCartParams:
     """Physical parameters of the pendulum on a cart (SI units).
 
-    Attributes
+    Parameters
     ----------
     m : float
         Pendulum bob mass (kg), > 0.
@@ -94,16 +94,56 @@ class PendulumCart(ODEPlant):
 
     @classmethod
     def true(cls, dt: float = 0.02, n_substeps: int = 10) -> "PendulumCart":
-        """The benchmark's true plant (:data:`TRUE_PARAMS`)."""
+        """The benchmark's true plant (:data:`TRUE_PARAMS`).
+
+        Parameters
+        ----------
+        dt : float, default=0.02
+            Sample period (s).
+        n_substeps : int, default=10
+            RK4 sub-steps per sample.
+
+        Returns
+        -------
+        PendulumCart
+        """
         return cls(TRUE_PARAMS, dt=dt, n_substeps=n_substeps)
 
     @classmethod
     def template(cls, dt: float = 0.02, n_substeps: int = 10) -> "PendulumCart":
-        """The wrong-parameter template model (:data:`TEMPLATE_PARAMS`)."""
+        """The wrong-parameter template model (:data:`TEMPLATE_PARAMS`).
+
+        Parameters
+        ----------
+        dt : float, default=0.02
+            Sample period (s).
+        n_substeps : int, default=10
+            RK4 sub-steps per sample.
+
+        Returns
+        -------
+        PendulumCart
+        """
         return cls(TEMPLATE_PARAMS, dt=dt, n_substeps=n_substeps)
 
     @staticmethod
     def rhs_expr(x, u, p):
+        """Pendulum angle dynamics of the cart-pendulum, ``[phidot, phiddot]``.
+
+        Parameters
+        ----------
+        x : casadi.SX (2 x 1)
+            State [phi (rad), phidot (rad/s)].
+        u : casadi.SX (1 x 1)
+            Horizontal force on the cart (N).
+        p : casadi.SX (5 x 1)
+            Parameters ``(m, M, c, l, g)``.
+
+        Returns
+        -------
+        casadi.SX (2 x 1)
+            ``[phidot (rad/s), phiddot (rad/s^2)]``.
+        """
         phi, phidot = x[0], x[1]
         m, M, c, l, g = p[0], p[1], p[2], p[3], p[4]
         F = u[0]
@@ -118,6 +158,13 @@ class PendulumCart(ODEPlant):
         The cart then accelerates uniformly and the pendulum trails at the angle with
         ``phi'' = 0``: ``(M + m) g sin(phi) = -u cos(phi)``, i.e. ``phi = atan(-u / ((M + m) g))``
         (the hanging branch, |phi| < pi/2; stable for c > 0). ``seed`` is unused (closed form).
+
+        Parameters
+        ----------
+        u : array (1,)
+            Constant force (N).
+        seed : None
+            Unused.
 
         Returns
         -------

@@ -29,7 +29,7 @@ MU_TEMPLATE = 0.7243503618806217
 class VanDerPolParams:
     """Parameters of the Van der Pol oscillator (dimensionless time units, here seconds).
 
-    Attributes
+    Parameters
     ----------
     mu : float
         Nonlinear damping, >= 0.
@@ -72,12 +72,40 @@ class VanDerPol(ODEPlant):
 
     @staticmethod
     def rhs_expr(x, u, p):
+        """``[x2, mu (1 - x1^2) x2 - x1 + b u]``.
+
+        Parameters
+        ----------
+        x : casadi.SX (2 x 1)
+            State [x1, x2].
+        u : casadi.SX (1 x 1)
+            Input.
+        p : casadi.SX (2 x 1)
+            Parameters ``(mu, input_gain)``.
+
+        Returns
+        -------
+        casadi.SX (2 x 1)
+        """
         mu, b = p[0], p[1]
         return ca.vertcat(x[1], mu * (1 - x[0] ** 2) * x[1] - x[0] + b * u[0])
 
     def equilibrium(self, u, seed=None) -> EquilibriumResult:
         """Fixed point under a constant input: ``x = [b u, 0]`` (unstable for mu > 0; a centre for
-        mu = 0). ``seed`` is unused (closed form)."""
+        mu = 0). ``seed`` is unused (closed form).
+
+        Parameters
+        ----------
+        u : array (1,)
+            Constant input.
+        seed : None
+            Unused.
+
+        Returns
+        -------
+        EquilibriumResult
+            ``x = [b u, 0]``; ``info["stable"]``.
+        """
         u = np.asarray(u, dtype=float).reshape(-1)
         if u.shape != (1,) or not np.isfinite(u).all():
             raise ValueError(f"{self.name}.equilibrium: u must be one finite number, got {u!r}")
@@ -87,7 +115,21 @@ class VanDerPol(ODEPlant):
                                  info={"stable": bool(self.params.mu < 0)})
 
     def simulate(self, u_seq=None, x0=None, n_steps: int | None = None):
-        """As :meth:`ODEPlant.simulate`; ``u_seq=None`` means zero input for ``n_steps`` samples."""
+        """As :meth:`ODEPlant.simulate`; ``u_seq=None`` means zero input for ``n_steps`` samples.
+
+        Parameters
+        ----------
+        u_seq : array (T, 1), optional
+            Inputs; ``u_seq[k]`` acts from t_k to t_{k+1}.
+        x0 : array (2,), optional
+            Initial state (default :attr:`default_x0`).
+        n_steps : int, optional
+            Number of samples T when ``u_seq`` is None.
+
+        Returns
+        -------
+        SimulationResult
+        """
         if u_seq is None:
             if n_steps is None:
                 raise ValueError("van_der_pol.simulate: give u_seq or n_steps")

@@ -49,7 +49,7 @@ PLATFORM = {2: "linux64", 3: "x86_64-linux"}
 class BuildOptions:
     """Compiler settings.
 
-    Attributes
+    Parameters
     ----------
     cc : str
         C compiler (default $CC or gcc).

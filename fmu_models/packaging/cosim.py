@@ -24,7 +24,7 @@ __all__ = ["CosimResult", "run_fmu", "read_input_csv", "fmu_state_names", "write
 class CosimResult:
     """Outcome of :func:`run_fmu`.
 
-    Attributes
+    Parameters
     ----------
     time : array (T,)
         Output times (s), time[0] = start time, time[-1] = stop time.
@@ -32,9 +32,13 @@ class CosimResult:
         State (output) columns named by ``state_names``.
     u : array (T, n_u)
         The inputs as applied at each output time (zero columns if the FMU has none).
-    outputs : dict
+    state_names : tuple of str
+        FMU variable names of the columns of ``x``.
+    input_names : tuple of str
+        FMU variable names of the columns of ``u``.
+    outputs : dict, default={}
         Every recorded variable name -> array (T,).
-    info : dict
+    info : dict, default={}
         FMU metadata: ``model_name``, ``fmi_version``, ``kind``, ``token``, ``fmu``.
     """
 

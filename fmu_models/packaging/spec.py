@@ -38,7 +38,7 @@ INF = float("inf")
 class Variable:
     """One scalar Float64 FMU variable.
 
-    Attributes
+    Parameters
     ----------
     name : str
         FMI name (structured naming convention).
@@ -68,12 +68,15 @@ class Variable:
 class FMUSpec:
     """Everything :mod:`fmu_models.packaging.build` needs to package one plant.
 
-    Attributes
+    Parameters
     ----------
     plant_name, model_identifier, description : str
+        Catalogue name of the plant, FMI model identifier (the binary's name) and description.
     dt : float
         Sample period (s) when it is not a parameter; ``dt_param`` is the index of the
         parameter holding it, or -1.
+    dt_param : int
+        Index into ``params`` of the parameter holding the sample period, or -1.
     tol : float
         Acceptance bound on the step and init residuals.
     states, inputs, params, outputs : tuple of Variable
@@ -84,6 +87,8 @@ class FMUSpec:
     n_sim : int
         Length of the simulator state S.
     init, step, out, rhs : casadi.Function (rhs None without Model Exchange)
+        The plant's simulator Functions: initial simulator state, one step, outputs, and the
+        ODE right-hand side.
     reference_stop_time : float
         Stop time (s) of the reference result packed into each FMU.
     """

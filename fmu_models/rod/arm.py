@@ -46,6 +46,21 @@ class RodSimulationResult(SimulationResult):
     steps and Jacobian refreshes), ``retried`` (T,) bool (the step Function failed and the
     Python-side continuation retry ran), ``sim_state`` (n_s,) after the last good step,
     ``failed_at`` index of the first failed sample or None.
+
+    Parameters
+    ----------
+    x : array (T, 144)
+        Output states at t_k = k dt (NaN from the first failed step on).
+    u : array (T, 3)
+        The inputs applied (u[k] held from t_k to t_{k+1}).
+    converged : bool array (T,)
+        Per-sample success flag.
+    residual : array (T,)
+        Final scaled residual of each step.
+    dt : float
+        Sample period (s).
+    info : dict, default={}
+        The per-sample extras listed above.
     """
 
     info: dict = field(default_factory=dict)
@@ -124,6 +139,15 @@ class ContinuumArm(Plant):
         Jacobian, BDF-alpha history, last solution, previous history, previous input], see
         :class:`~fmu_models.rod.model.RodModel`; get an initial one from
         ``equilibrium(u, keep_state=True).info["sim_state"]``.
+
+        Parameters
+        ----------
+        compiled : bool, default=False
+            Return the compiled Function (when a compiler exists) instead of the symbolic one.
+
+        Returns
+        -------
+        casadi.Function
         """
         return self._funcs["step"] if compiled else self._model.step
 
@@ -157,7 +181,18 @@ class ContinuumArm(Plant):
         return ok, G, x, res, aux, out[4], out[5], int(out[6])
 
     def seed(self, u) -> np.ndarray:
-        """Shooting unknowns of the exact no-gravity solution (the default static seed)."""
+        """Shooting unknowns of the exact no-gravity solution (the default static seed).
+
+        Parameters
+        ----------
+        u : array (3,)
+            Tendon displacements (m), or tensions (N) with ``input_mode="tension"``.
+
+        Returns
+        -------
+        array (n_g,)
+            Shooting unknowns for :meth:`equilibrium`'s ``seed``.
+        """
         return constant_curvature(self.params, self._check_u(u)).shooting
 
     def equilibrium(self, u, seed=None, *, keep_state: bool = False) -> EquilibriumResult:
@@ -167,6 +202,15 @@ class ContinuumArm(Plant):
         ``info["shooting"]`` is used), else from the exact no-gravity solution. If that fails,
         the loads (gravity, tip force and moment) are ramped in 4 and then 16 stages from the
         no-gravity solution, each stage warm-started by the previous one.
+
+        Parameters
+        ----------
+        u : array (3,)
+            Tendon displacements (m), or tensions (N) with ``input_mode="tension"``.
+        seed : array (n_g,) or EquilibriumResult, optional
+            Starting shooting unknowns; default :meth:`seed` of ``u``.
+        keep_state : bool, default=False
+            Also return the simulator rest state and the node states in ``info``.
 
         Returns
         -------
@@ -267,6 +311,14 @@ class ContinuumArm(Plant):
         equation (:meth:`_step_retry`, 64 stages, after the 16 stages the step Function
         tries itself), and if that fails too, that sample and all later ones are NaN and
         flagged (``converged`` False).
+
+        Parameters
+        ----------
+        u_seq : array (T, 3)
+            Tendon displacements (m) or tensions (N), per sample.
+        x0 : EquilibriumResult, optional
+            Initial rest state, computed with ``keep_state=True``; default
+            ``equilibrium(u_seq[0], keep_state=True)``.
 
         Returns
         -------

@@ -29,10 +29,18 @@ __all__ = ["ConstantCurvature", "constant_curvature"]
 class ConstantCurvature:
     """Result of :func:`constant_curvature`.
 
-    Attributes
+    Parameters
     ----------
-    tension : (3,) N;  slack : (3,) m;  curvature : (3,) body u (1/m);  stretch : v3 (-)
-    shooting : (9,) or (6,) the static shooting unknowns [n_b(0), u(0), gamma] of this solution
+    tension : array (3,)
+        Tendon tensions (N).
+    slack : array (3,)
+        Tendon slack (m).
+    curvature : array (3,)
+        Body-frame curvature u (1/m).
+    stretch : float
+        Axial stretch v3 (dimensionless).
+    shooting : array (9,) or (6,)
+        The static shooting unknowns [n_b(0), u(0), gamma] of this solution.
     """
 
     def __init__(self, tension, slack, curvature, stretch, shooting):
@@ -52,7 +60,19 @@ def _lcp_matrix(params: ContinuumArmParams, u) -> np.ndarray:
 
 
 def constant_curvature(params: ContinuumArmParams, u) -> ConstantCurvature:
-    """Exact no-gravity solution for input ``u`` (m in displacement mode, N in tension mode)."""
+    """Exact no-gravity solution for input ``u`` (m in displacement mode, N in tension mode).
+
+    Parameters
+    ----------
+    params : ContinuumArmParams
+        The arm (gravity and tip loads are ignored).
+    u : array (3,)
+        Tendon displacements (m) or tensions (N), per ``params.input_mode``.
+
+    Returns
+    -------
+    ConstantCurvature
+    """
     u = np.asarray(u, dtype=float).reshape(3)
     if params.input_mode == "tension":
         tau = u.copy()

@@ -86,6 +86,23 @@ def compiled(prefix: str, functions, *, required: bool = False) -> tuple[list, b
 
     Returns ``(functions, is_compiled)``. Without a compiler, or if the build fails and
     ``required`` is False, the input Functions are returned with a warning.
+
+    Parameters
+    ----------
+    prefix : str
+        Name prefix of the cached shared library (its file name also carries a digest of the
+        Functions).
+    functions : iterable of casadi.Function
+        The Functions to generate C code for and compile.
+    required : bool, default=False
+        Raise ``RuntimeError`` instead of falling back when no compiler exists or the build
+        fails.
+
+    Returns
+    -------
+    functions : list of casadi.Function
+        Compiled Functions, or the given ones on fallback.
+    is_compiled : bool
     """
     functions = list(functions)
     path, src = library_path(prefix, functions)

@@ -94,7 +94,20 @@ def _pget(p, name, size=1):
 
 def bdf_coefficients(h, alpha):
     """(c0, c1, c2, d1) of BDF-alpha with step h: y_t(t_i) = c0 y_i + c1 y_{i-1} + c2 y_{i-2}
-    + d1 y_t(t_{i-1}). Works on numbers and CasADi expressions."""
+    + d1 y_t(t_{i-1}). Works on numbers and CasADi expressions.
+
+    Parameters
+    ----------
+    h : float or casadi expression
+        Step size (s).
+    alpha : float or casadi expression
+        BDF-alpha parameter (0 gives BDF2).
+
+    Returns
+    -------
+    c0, c1, c2, d1
+        Coefficients, same type as the inputs (c0, c1, c2 in 1/s; d1 dimensionless).
+    """
     c0 = (1.5 + alpha) / (h * (1 + alpha))
     c1 = -2 / h
     c2 = (0.5 + alpha) / (h * (1 + alpha))
@@ -530,7 +543,25 @@ class RodModel:
         """sim_state of a rod at rest in the static configuration with unknowns G, history
         variables H (the ``H`` output of :attr:`static`) and input u: y_h = (c1 + c2) z and
         z_prev = z, so every BDF-alpha rate y_t = c0 z + y_h starts at zero (c0 + c1 + c2 = 0);
-        a rest state solves its own step, so it is also the "previous step" (hh_prev, u_prev)."""
+        a rest state solves its own step, so it is also the "previous step" (hh_prev, u_prev).
+
+        Parameters
+        ----------
+        G : array (n_g,)
+            Static shooting unknowns.
+        H : array (n_h,)
+            History variables of the static solution.
+        u : array (3,)
+            The constant input.
+        alpha : float
+            BDF-alpha parameter.
+        dt : float
+            Sample period (s); the BDF step is ``dt / n_substeps``.
+
+        Returns
+        -------
+        array (n_sim_state,)
+        """
         _, c1, c2, _ = bdf_coefficients(dt / self.params.n_substeps, alpha)
         H = np.asarray(H, dtype=float).reshape(-1)
         G = np.asarray(G, dtype=float).reshape(-1)

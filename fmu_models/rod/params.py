@@ -83,8 +83,14 @@ def _vec3(name: str, value) -> tuple[float, float, float]:
 class ContinuumArmParams:
     """Physical and numerical parameters of :class:`~fmu_models.ContinuumArm` (SI units).
 
-    Geometry and material
-    ---------------------
+    The parameters come in four groups, in this order: geometry and material (``length`` to
+    ``density``); tendons, three straight tendons parallel to the backbone and terminated at
+    the tip plate (``tendon_offset`` to ``tendon_compliance``); damping and loads (``B_se`` to
+    ``tip_moment``); actuation and numerics, structural: they change the generated code
+    (``input_mode`` to ``max_iter``).
+
+    Parameters
+    ----------
     length : float, default 0.40
         Backbone length L (m).
     radius : float, default 0.70e-3
@@ -97,9 +103,6 @@ class ContinuumArmParams:
         G (Pa); overrides ``poisson_ratio``.
     density : float, default 14000
         Effective density (kg/m^3): about twice nitinol, the spacer disks folded in.
-
-    Tendons (three straight tendons, parallel to the backbone, terminated at the tip plate)
-    --------------------------------------------------------------------------------------
     tendon_offset : float, default 0.015
         Distance rho_t of every tendon from the backbone axis (m).
     tendon_angles : 3 floats, default (0, 2 pi/3, 4 pi/3)
@@ -108,9 +111,6 @@ class ContinuumArmParams:
         Tendon length l_q between the base plate and the actuator (m), which also stretches.
     tendon_compliance : float, default 1e-3
         c (1/N): a tendon of rest length l* stretches by l* c tau (series spring 1/(c l*)).
-
-    Damping and loads
-    -----------------
     B_se : 3 floats, default (0, 0, 0)
         Shear/extension Kelvin-Voigt damping diag (N s); 0 as Till recommends.
     B_bt : 3 floats or None, default None
@@ -125,9 +125,6 @@ class ContinuumArmParams:
         unbent arm (Till's convention).
     tip_force, tip_moment : 3 floats each, default zeros
         External point force (N) and moment (N m) on the tip plate, world frame.
-
-    Actuation and numerics (structural: change the generated code)
-    ---------------------------------------------------------------
     input_mode : {"displacement", "tension"}, default "displacement"
         ``displacement``: u is the tendon pull-in (m), in [-0.025, 0.025], positive pulls;
         ``tension``: u is the tendon tension (N), >= 0.
@@ -307,6 +304,17 @@ class ContinuumArmParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ContinuumArmParams":
+        """Rebuild from a dict of fields (lists become tuples); ValueError for unknown keys.
+
+        Parameters
+        ----------
+        d : dict
+            Field name -> value; missing fields take their defaults.
+
+        Returns
+        -------
+        ContinuumArmParams
+        """
         names = {f.name for f in fields(cls)}
         unknown = set(d) - names
         if unknown:
