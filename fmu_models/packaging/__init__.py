@@ -38,6 +38,12 @@ def build_fmu(plant_name: str, out_dir, fmi_version: int = 2, kind: str = "cs", 
     plant : Plant, optional
         A configured instance to package instead of the catalogue default (same name); its
         parameters become the parameter start values.
+    options : BuildOptions, default=BuildOptions()
+        Compiler and flags.
+
+    Returns
+    -------
+    Path
     """
     from ..catalog import make_plant
 

@@ -132,7 +132,20 @@ def generate_casadi(spec: FMUSpec, kind: str, out_dir: Path) -> None:
 
 def reference_result(spec: FMUSpec, plant) -> tuple[str, str]:
     """(ref.csv, ref.opt) texts: the native simulation from the start values with constant start
-    inputs over [0, reference_stop_time] at the sample period (x and y columns)."""
+    inputs over [0, reference_stop_time] at the sample period (x and y columns).
+
+    Parameters
+    ----------
+    spec : FMUSpec
+        The FMU's description (start values, sample period, outputs).
+    plant : Plant
+        The plant simulated natively.
+
+    Returns
+    -------
+    csv, opt : str
+        Contents of ``ref.csv`` and ``ref.opt``.
+    """
     n = int(round(spec.reference_stop_time / spec.dt))
     u = np.tile([v.start for v in spec.inputs], (n + 1, 1))
     res = plant.simulate(u)
@@ -193,7 +206,27 @@ def compile_binary(src_dir: Path, out_so: Path, fmi_version: int, options: Build
 
 def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kind: str = "cs",
                         options: BuildOptions = BuildOptions()) -> Path:
-    """Build ``<out_dir>/<plant>_fmi<v>_<kind>.fmu`` and return its path (see the module docstring)."""
+    """Build ``<out_dir>/<plant>_fmi<v>_<kind>.fmu`` and return its path (see the module docstring).
+
+    Parameters
+    ----------
+    spec : FMUSpec
+        What to package (:func:`~fmu_models.packaging.spec.fmu_spec`).
+    plant : Plant
+        The plant the spec describes (for the reference result).
+    out_dir : str or Path
+        Output folder (created).
+    fmi_version : {2, 3}, default=2
+        FMI version.
+    kind : {"cs", "me"}, default="cs"
+        Co-Simulation, or Model Exchange (FMI 3 and plants with a right-hand side only).
+    options : BuildOptions, default=BuildOptions()
+        Compiler and flags.
+
+    Returns
+    -------
+    Path
+    """
     if fmi_version not in (2, 3):
         raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
     if kind not in ("cs", "me"):

@@ -56,7 +56,18 @@ def _variables(md):
 
 
 def fmu_state_names(md) -> tuple:
-    """Default state columns of a model description (see the module docstring)."""
+    """Default state columns of a model description (see the module docstring).
+
+    Parameters
+    ----------
+    md : fmpy.model_description.ModelDescription
+        The FMU's model description (:func:`fmpy.read_model_description`).
+
+    Returns
+    -------
+    tuple of str
+        Variable names.
+    """
     vs = _variables(md)
     outs = [v for v in vs if v.causality == "output"]
     if "anchortools" in (md.generationTool or ""):
@@ -73,6 +84,18 @@ def read_input_csv(path, input_names) -> np.ndarray:
 
     The header names the columns (``time`` first, then FMU input names, optionally quoted);
     times must be non-decreasing.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    input_names : collection of str
+        The FMU's input names; other columns are an error.
+
+    Returns
+    -------
+    structured array (n_rows,)
+        Fields ``time`` (s) and one per input column.
     """
     path = Path(path)
     lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
@@ -115,6 +138,12 @@ def run_fmu(fmu, *, stop_time: float | None = None, output_interval: float | Non
         Variable name -> start value (parameters, start states, inputs).
     state_names : sequence of str, optional
         State columns (default :func:`fmu_state_names`).
+    start_time : float, default=0.0
+        Start time (s).
+
+    Returns
+    -------
+    CosimResult
 
     Raises
     ------
@@ -172,6 +201,19 @@ def write_cosim_result(result: CosimResult, path, start_values: dict | None = No
     The sample period is the (uniform) output interval; the file's ``plant`` attribute names
     the FMU, its variables and the start values, and a 144-state arm result gets the Cosserat
     layout.
+
+    Parameters
+    ----------
+    result : CosimResult
+        A result with uniform output times and at least one state column.
+    path : str or Path
+        Output file (parent folders are created).
+    start_values : dict, optional
+        Start values used for the run, stored in the file's ``plant`` attribute.
+
+    Returns
+    -------
+    Path
     """
     from anchortools.dataset_files import write_trajectories_file
     from anchortools.layout import StateLayout

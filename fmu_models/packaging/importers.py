@@ -51,11 +51,15 @@ def run_libcosim(fmu, step_size: float, n_steps: int, record, inputs=None, start
     step_size : float
         Fixed step (s); libcosim counts time in integer nanoseconds.
     n_steps : int
+        Number of steps.
     record : sequence of str
         Real variables to record after initialization and after every step.
     inputs : dict name -> array (n_steps,), optional
         Values overridden before each step k.
     start_values : dict name -> float, optional
+        Start values set before initialization.
+    timeout : float, default=120.0
+        Wall-time limit of the child process (s).
 
     Returns
     -------
@@ -96,6 +100,30 @@ def run_c_master(fmu, step_size: float, n_steps: int, record, start_values=None,
 
     Returns ``(time (n_steps + 1,), values (n_steps + 1, len(record)))``; with ``quiet`` only the
     last row. Raises RuntimeError with the FMU's log if a call fails.
+
+    Parameters
+    ----------
+    fmu : path
+        FMI 2.0 Co-Simulation FMU (linux64 binary).
+    step_size : float
+        Communication step (s).
+    n_steps : int
+        Number of steps.
+    record : sequence of str
+        Variables recorded after initialization and after every step.
+    start_values : dict name -> float, optional
+        Start values set before initialization.
+    inputs : dict name -> array (n_steps,), optional
+        Input values, entry k set before step k.
+    quiet : bool, default=False
+        Return only the last row.
+    timeout : float, default=300.0
+        Wall-time limit of the master process (s).
+
+    Returns
+    -------
+    time : array (n_steps + 1,) s
+    values : array (n_steps + 1, len(record))
     """
     import fmpy
 
@@ -167,7 +195,30 @@ def run_container(fmu, step_size: float, stop_time: float, inputs, outputs, sign
     """Wrap ``fmu`` into an fmu-manipulation-toolbox container (same FMI version, step
     ``step_size``) exposing ``inputs`` and ``outputs``, and simulate the container with FMPy in a
     child process. ``signal``: dict name -> (times, values) of the inputs. Returns name -> array,
-    with ``time``."""
+    with ``time``.
+
+    Parameters
+    ----------
+    fmu : path
+        The FMU to wrap.
+    step_size : float
+        Container step and output interval (s).
+    stop_time : float
+        Stop time (s).
+    inputs : sequence of str
+        FMU inputs exposed by the container.
+    outputs : sequence of str
+        FMU outputs exposed and recorded.
+    signal : dict name -> (times, values), optional
+        Input signals (times in s).
+    timeout : float, default=300.0
+        Wall-time limit of each child process (s).
+
+    Returns
+    -------
+    dict of str to array
+        ``time`` and every output, one value per output time.
+    """
     import fmpy
 
     exe = fmucontainer_exe()

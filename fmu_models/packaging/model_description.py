@@ -64,7 +64,19 @@ def value_reference_blocks(spec: FMUSpec, kind: str) -> dict[str, tuple[int, int
     """Block -> (first value reference, length) for TIME, X, U, P, Y and DER (length 0 for
     Co-Simulation), from the rows of the model description. The C core stores the variables in
     one array indexed by value reference, so each block must be contiguous and all of them must
-    cover 0..N_VARS-1 exactly."""
+    cover 0..N_VARS-1 exactly.
+
+    Parameters
+    ----------
+    spec : FMUSpec
+        The FMU's description.
+    kind : {"cs", "me"}
+        Co-Simulation or Model Exchange (which adds the DER block).
+
+    Returns
+    -------
+    dict of str to (int, int)
+    """
     rows = _rows(spec, kind)
     groups = {"TIME": rows[:1]}
     k = 1
@@ -106,10 +118,18 @@ def model_description_xml(spec: FMUSpec, fmi_version: int, kind: str, token: str
 
     Parameters
     ----------
+    spec : FMUSpec
+        The FMU's description.
     fmi_version : 2 or 3
     kind : "cs" or "me" (Model Exchange needs FMI 3 and a plant with ``rhs``)
     token : str
         GUID (FMI 2) / instantiationToken (FMI 3), also compiled into the binary.
+    sources : tuple of str, default=C_SOURCES
+        C source files of the FMU (the FMI API file of the version is added for FMI 3).
+
+    Returns
+    -------
+    str
     """
     if fmi_version not in (2, 3) or kind not in ("cs", "me") or (kind == "me" and (fmi_version != 3 or not spec.supports_me)):
         raise ValueError(f"unsupported FMU variant fmi_version={fmi_version!r}, kind={kind!r} for {spec.plant_name}")
@@ -185,7 +205,19 @@ def model_description_xml(spec: FMUSpec, fmi_version: int, kind: str, token: str
 
 
 def build_description_xml(spec: FMUSpec, sources=C_SOURCES) -> str:
-    """sources/buildDescription.xml (FMI 3): one build configuration compiling the sources."""
+    """sources/buildDescription.xml (FMI 3): one build configuration compiling the sources.
+
+    Parameters
+    ----------
+    spec : FMUSpec
+        The FMU's description (its model identifier).
+    sources : tuple of str, default=C_SOURCES
+        C source files of the FMU (the FMI API file of the version is added for FMI 3).
+
+    Returns
+    -------
+    str
+    """
     files = "".join(f'      <SourceFile name="{f}"/>\n' for f in sources + ("fmi3_api.c",))
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
             '<fmiBuildDescription fmiVersion="3.0">\n'

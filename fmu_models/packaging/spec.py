@@ -396,7 +396,17 @@ def _arm_spec(arm) -> FMUSpec:
 
 def fmu_spec(plant: Plant) -> FMUSpec:
     """The :class:`FMUSpec` of a catalogue plant instance (its current parameters become the
-    start values of the parameter variables)."""
+    start values of the parameter variables).
+
+    Parameters
+    ----------
+    plant : Plant
+        A catalogue plant (an ODE plant or the continuum arm).
+
+    Returns
+    -------
+    FMUSpec
+    """
     from ..rod import ContinuumArm
 
     if isinstance(plant, ContinuumArm):

@@ -54,7 +54,24 @@ def unzipped(fmu: Path) -> Path:
 
 def open_instance(fmu: Path, log: list | None = None, name: str = "instance", guid: str | None = None):
     """An instantiated FMPy FMU2Slave/FMU3Slave/FMU3Model; log messages are appended to ``log``
-    as ``(status, category, message)``."""
+    as ``(status, category, message)``.
+
+    Parameters
+    ----------
+    fmu : Path
+        The ``.fmu`` file (unzipped into a cache).
+    log : list, optional
+        Receives the log messages; a private list if omitted.
+    name : str, default="instance"
+        Instance name.
+    guid : str, optional
+        GUID / instantiation token passed to instantiate; defaults to the model description's
+        (give another to test the FMU's check).
+
+    Returns
+    -------
+    fmpy.fmi2.FMU2Slave, fmpy.fmi3.FMU3Slave or fmpy.fmi3.FMU3Model
+    """
     import fmpy
     from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
     from fmpy.fmi3 import FMU3Model, FMU3Slave
@@ -121,7 +138,17 @@ def refused(inst, status: int = 3):
 
 
 def exported_symbols(fmu: Path) -> set[str]:
-    """Names of the defined dynamic symbols of the FMU's binary (``nm -D --defined-only``)."""
+    """Names of the defined dynamic symbols of the FMU's binary (``nm -D --defined-only``).
+
+    Parameters
+    ----------
+    fmu : Path
+        The ``.fmu`` file.
+
+    Returns
+    -------
+    set of str
+    """
     so = next(unzipped(fmu).glob("binaries/*/*.so"))
     out = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
     return {line.split()[-1] for line in out.splitlines() if line.strip()}
@@ -129,7 +156,17 @@ def exported_symbols(fmu: Path) -> set[str]:
 
 def fmi_function_names(fmi_version: int) -> set[str]:
     """FMI functions of the standard headers: all 75 of FMI 3; the common and Co-Simulation
-    functions of FMI 2."""
+    functions of FMI 2.
+
+    Parameters
+    ----------
+    fmi_version : {2, 3}
+        FMI version.
+
+    Returns
+    -------
+    set of str
+    """
     if fmi_version == 3:
         text = (fmi_headers_dir() / "fmi3Functions.h").read_text()
         return set(re.findall(r"FMI3_Export\s+(fmi3\w+)TYPE", text))
@@ -142,7 +179,21 @@ def fmi_function_names(fmi_version: int) -> set[str]:
 
 
 def input_signal(names, t, u) -> np.ndarray:
-    """Structured FMPy input signal: ``time`` plus one column per input name."""
+    """Structured FMPy input signal: ``time`` plus one column per input name.
+
+    Parameters
+    ----------
+    names : sequence of str
+        FMU input names.
+    t : array (T,)
+        Times (s).
+    u : array (T, n_u)
+        Input values, one column per name.
+
+    Returns
+    -------
+    structured array (T,)
+    """
     sig = np.zeros(len(t), dtype=[("time", float)] + [(n, float) for n in names])
     sig["time"] = t
     u = np.asarray(u, dtype=float).reshape(len(t), -1)
@@ -153,7 +204,21 @@ def input_signal(names, t, u) -> np.ndarray:
 
 def held_inputs(u, dt: float, comm_times) -> np.ndarray:
     """The per-sample inputs an FMU sees when FMPy applies ``u`` (sampled at k dt) only at the
-    communication times: sample k gets the value of the last communication point <= k dt."""
+    communication times: sample k gets the value of the last communication point <= k dt.
+
+    Parameters
+    ----------
+    u : array (T, n_u)
+        Inputs sampled at t_k = k dt.
+    dt : float
+        Sample period (s).
+    comm_times : array (n_comm,)
+        Communication times (s), multiples of ``dt``, the first 0.
+
+    Returns
+    -------
+    array (T, n_u)
+    """
     u = np.asarray(u, dtype=float)
     idx = np.rint(np.asarray(comm_times) / dt).astype(int)
     out = np.empty_like(u)
@@ -164,7 +229,19 @@ def held_inputs(u, dt: float, comm_times) -> np.ndarray:
 
 
 def native_ode(plant_name: str, overrides: dict | None = None):
-    """The catalogue ODE plant with some parameters replaced (same dt and sub-steps)."""
+    """The catalogue ODE plant with some parameters replaced (same dt and sub-steps).
+
+    Parameters
+    ----------
+    plant_name : str
+        Catalogue name of an ODE plant.
+    overrides : dict, optional
+        Parameter field name -> value.
+
+    Returns
+    -------
+    ODEPlant
+    """
     from ..catalog import make_plant
 
     plant = make_plant(plant_name)
