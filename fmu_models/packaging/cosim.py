@@ -28,7 +28,7 @@ __all__ = ["CosimResult", "run_fmu", "read_input_csv", "fmu_state_names", "write
 class CosimResult:
     """Outcome of :func:`run_fmu`.
 
-    Attributes
+    Parameters
     ----------
     time : array (T,)
         Output times (s), time[0] = start time, time[-1] = stop time.
@@ -36,9 +36,13 @@ class CosimResult:
         State (output) columns named by ``state_names``.
     u : array (T, n_u)
         The inputs as applied at each output time (zero columns if the FMU has none).
-    outputs : dict
+    state_names : tuple of str
+        FMU variable names of the columns of ``x``.
+    input_names : tuple of str
+        FMU variable names of the columns of ``u``.
+    outputs : dict, default={}
         Every recorded variable name -> array (T,).
-    info : dict
+    info : dict, default={}
         FMU metadata: ``model_name``, ``fmi_version``, ``kind``, ``token``, ``fmu``.
     """
 
@@ -56,7 +60,18 @@ def _variables(md):
 
 
 def fmu_state_names(md) -> tuple:
-    """Default state columns of a model description (see the module docstring)."""
+    """Default state columns of a model description (see the module docstring).
+
+    Parameters
+    ----------
+    md : fmpy.model_description.ModelDescription
+        The FMU's model description (:func:`fmpy.read_model_description`).
+
+    Returns
+    -------
+    tuple of str
+        Variable names.
+    """
     vs = _variables(md)
     outs = [v for v in vs if v.causality == "output"]
     if "anchortools" in (md.generationTool or ""):
@@ -73,6 +88,18 @@ def read_input_csv(path, input_names) -> np.ndarray:
 
     The header names the columns (``time`` first, then FMU input names, optionally quoted);
     times must be non-decreasing.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    input_names : collection of str
+        The FMU's input names; other columns are an error.
+
+    Returns
+    -------
+    structured array (n_rows,)
+        Fields ``time`` (s) and one per input column.
     """
     path = Path(path)
     lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
@@ -115,6 +142,12 @@ def run_fmu(fmu, *, stop_time: float | None = None, output_interval: float | Non
         Variable name -> start value (parameters, start states, inputs).
     state_names : sequence of str, optional
         State columns (default :func:`fmu_state_names`).
+    start_time : float, default=0.0
+        Start time (s).
+
+    Returns
+    -------
+    CosimResult
 
     Raises
     ------
@@ -170,6 +203,19 @@ def write_cosim_result(result: CosimResult, path, start_values: dict | None = No
     The sample period is the (uniform) output interval; the file's ``plant`` attribute names
     the FMU, its variables and the start values, and a 144-state arm result gets the Cosserat
     layout.
+
+    Parameters
+    ----------
+    result : CosimResult
+        A result with uniform output times and at least one state column.
+    path : str or Path
+        Output file (parent folders are created).
+    start_values : dict, optional
+        Start values used for the run, stored in the file's ``plant`` attribute.
+
+    Returns
+    -------
+    Path
     """
     t = result.time
     dts = np.diff(t)
