@@ -27,7 +27,7 @@ def test_demo_end_to_end(tmp_path):
 
 TINY_DEMO = {
     "data": {"n_equilibria": 150, "n_train": 6, "n_test": 3, "n_steps": 40},
-    "mlp": {"hidden_layer_sizes": (8,), "max_iter": 20},
+    "mlp": {"anchor__hidden_layer_sizes": (8,), "anchor__max_iter": 20},
 }
 
 

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import pytest
+from threadpoolctl import threadpool_limits
 
 from anchortools import generate_dataset
 from anchortools.reproduction.continuum import ContinuumConfig, reproduce_continuum
@@ -13,7 +14,7 @@ from anchortools.reproduction.continuum import ContinuumConfig, reproduce_contin
 SMOKE = ContinuumConfig(
     "smoke",
     data_preset="quick",
-    mlp={"hidden_layer_sizes": (16,), "max_iter": 30},
+    mlp={"anchor__hidden_layer_sizes": (16,), "anchor__max_iter": 30},
     d2_fractions=(0.1, 1.0),
     d2_seeds=1,
     betas=(0.5,),
@@ -134,3 +135,29 @@ def test_quick_preset_headline_numbers(tmp_path):
         for key, value in pins.items():
             assert results["table1"][name][key] == pytest.approx(value, rel=0.02), (name, key)
     assert all(row["completion_rate"] == 1.0 for row in results["table1"].values())
+
+
+def _pinned_numbers(pins, results, path=""):
+    """(path, pinned, measured) for every number of ``pins`` (a sub-tree of ``results``)."""
+    if isinstance(pins, dict):
+        for key, value in pins.items():
+            yield from _pinned_numbers(value, results[key], f"{path}/{key}")
+    else:
+        yield path, pins, results
+
+
+@pytest.mark.slow
+def test_paper_preset_numbers_are_those_before_the_component_refactor(tmp_path):
+    """``reproduce continuum --preset paper`` (data generation included) gives, to 1e-9, the
+    numbers the toolkit gave before predictors were built from components (commit 8faa1b5,
+    ``data/paper_preset_pins.json``): Table I, the claims, the baselines, the in-distribution
+    scores, every sweep summary and the certificates. BLAS runs on 2 threads as it did then
+    (DMDc's ill-conditioned fit depends on the thread count)."""
+    pins = json.loads((Path(__file__).parent / "data" / "paper_preset_pins.json").read_text())
+    pins.pop("_about")
+    with threadpool_limits(2):
+        reproduce_continuum(tmp_path, "paper", workers=2, progress=False, figures=False)
+    results = json.loads((tmp_path / "results.json").read_text())
+    results["claims"] = {k: v["measured"] for k, v in results["claims"].items()}
+    for path, pinned, measured in _pinned_numbers(pins, results):
+        assert measured == pytest.approx(pinned, rel=1e-9, abs=1e-12), path
