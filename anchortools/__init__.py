@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import importlib
 
-from .version import __version__
+from .versions import __version__
 
 #: Public name -> the module that defines it (a submodule of this package unless dotted).
 _EXPORTS = {

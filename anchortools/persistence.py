@@ -37,7 +37,7 @@ from .features import lift_from_spec, make_lift
 from .normalization import ZScore
 from .predictors import AnchoredPredictor, preset_name
 from .residual import Residual
-from .version import __version__
+from .versions import __version__
 
 __all__ = ["FileFormatError", "save_predictor", "load_predictor", "describe_predictor", "FORMAT", "FORMAT_VERSION"]
 

@@ -46,14 +46,16 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
 
 from fmu_models.layout import StateLayout
 
 from .dataset_files import DEFAULT_DT
 from .reports import json_safe
-from .samples import Trajectories
 from .metrics import backbone_error_over_time
 from .rollouts import first_failure
+from .samples import Trajectories
 from .versions import package_versions
 
 __all__ = [
@@ -301,7 +303,6 @@ def _any_values(d: Mapping) -> "object":
     Text throughout because Rerun fixes the Arrow type of a dynamic component name for the
     whole process at its first use: a key holding an int in one recording and a dict in the next
     would otherwise be dropped with a warning."""
-    import rerun as rr
 
     fields = {}
     for key, value in d.items():
@@ -342,20 +343,17 @@ def _color(i: int) -> tuple[int, int, int]:
 
 
 def _view_coordinates(up_axis: str):
-    import rerun as rr
 
     return getattr(rr.ViewCoordinates, _UP_AXES[up_axis])
 
 
 def _time_columns(steps: np.ndarray, dt: float) -> list:
-    import rerun as rr
 
     return [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("time", duration=steps * dt)]
 
 
 def _send_backbone(rec, path: str, points: np.ndarray, steps: np.ndarray, dt: float, color, radius: float) -> None:
     """One line strip per step; ``points`` (n_steps, n_points, 3) in m."""
-    import rerun as rr
 
     rec.log(path, rr.LineStrips3D.from_fields(colors=[color], radii=[radius]), static=True)
     strips = np.ascontiguousarray(points, dtype=np.float32)
@@ -364,7 +362,6 @@ def _send_backbone(rec, path: str, points: np.ndarray, steps: np.ndarray, dt: fl
 
 
 def _send_tip_path(rec, path: str, tips: np.ndarray, color, radius: float) -> None:
-    import rerun as rr
 
     rec.log(path, rr.LineStrips3D([np.asarray(tips, dtype=np.float32)], colors=[color], radii=[radius]), static=True)
 
@@ -373,7 +370,6 @@ def _send_frames(rec, path: str, points: np.ndarray, rotations: np.ndarray, step
                  length: float) -> None:
     """Arrows along the body axes: ``points`` (n, P, 3), ``rotations`` (n, P, 3, 3) whose columns
     are the body axes in world coordinates."""
-    import rerun as rr
 
     n, n_points = points.shape[:2]
     origins = np.repeat(points[:, :, None, :], 3, axis=2).reshape(-1, 3)
@@ -387,7 +383,6 @@ def _send_frames(rec, path: str, points: np.ndarray, rotations: np.ndarray, step
 
 
 def _send_scalars(rec, path: str, values: np.ndarray, steps: np.ndarray, dt: float, label: str, color) -> None:
-    import rerun as rr
 
     rec.log(path, rr.SeriesLines(names=[label], colors=[color]), static=True)
     rec.send_columns(path, indexes=_time_columns(steps, dt), columns=rr.Scalars.columns(scalars=values))
@@ -414,7 +409,6 @@ def _finite_steps(x: np.ndarray) -> np.ndarray:
 
 def _write(path: Path, rec_id: str, options: RecordingOptions, blueprint, fill) -> None:
     """Write one recording through a temporary sibling, replaced into ``path`` when complete."""
-    import rerun as rr
 
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     rec = rr.RecordingStream(options.application_id, recording_id=rec_id)
@@ -469,7 +463,6 @@ def rollout_entity_paths(predictor_names: Sequence[str], *, n_u: int, frames: bo
 def rollout_blueprint():
     """3D view of truth and predictions in one scene, with the tip-error, shape-RMSE and input
     plots stacked beside it."""
-    import rerun.blueprint as rrb
 
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -496,7 +489,6 @@ def _error_curves(x_true: np.ndarray, x_pred: np.ndarray, layout: StateLayout) -
 
 def _fill_rollout(rec, *, x_true, u, preds, layout, dt, options, name, metadata, predictor_params):
     """Log one trajectory: ``x_true`` (T, n_x), ``u`` (T, n_u), ``preds`` name -> (T, n_x)."""
-    import rerun as rr
 
     rec.log("/world", _view_coordinates(options.up_axis), static=True)
     failures = {}
@@ -658,7 +650,6 @@ def state_blueprint(state_names: Sequence[str]):
     -------
     rerun.blueprint.Blueprint
     """
-    import rerun.blueprint as rrb
 
     plots = [rrb.TimeSeriesView(origin="/states", contents=f"$origin/*/{s}", name=s) for s in state_names]
     plots.append(rrb.TimeSeriesView(origin="/inputs", name="inputs u(t)"))
@@ -669,7 +660,6 @@ def state_blueprint(state_names: Sequence[str]):
 
 
 def _fill_states(rec, *, x_true, u, preds, state_names, dt, name, metadata, predictor_params):
-    import rerun as rr
 
     failures = {}
     for src, x, steps, color in _finite_sources(x_true, preds, failures):

@@ -1,12 +1,15 @@
-"""Versions of the software a result was produced with (logged in results files, data sets and
-recordings)."""
+"""Versions: the toolkit's own (``__version__``, the one definition the package, saved files and
+the CLI read) and those of the software a result was produced with (logged in results files,
+data sets and recordings)."""
 
 from __future__ import annotations
 
 import platform
 from importlib import metadata
 
-__all__ = ["package_versions"]
+__all__ = ["__version__", "package_versions"]
+
+__version__ = "0.1.0"
 
 
 def package_versions(*names: str) -> dict:

@@ -20,14 +20,21 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
-from ..samples import Trajectories
+from ..baselines import DMDc, EDMDKoopman, MLPDynamics, N4SID, SINDYc
+from ..dataset_files import load_dataset
+from ..features import IdentityLift
+from ..generation import generate_dataset
 from ..metrics import score_rollouts, tip_lag
 from ..predictors import make_predictor
+from ..recording import record_results
 from ..reports import json_safe, write_json
 from ..rollouts import rollout_trajectories
+from ..samples import Trajectories
 from ..study import StudyConfig, run_study
 from ..versions import package_versions
+from .continuum_report import write_report
 
 __all__ = ["ContinuumConfig", "PRESETS", "PAPER", "reproduce_continuum"]
 
@@ -263,27 +270,19 @@ def _group(rows: list[dict], key: str) -> dict:
     return groups
 
 
-#: Extra baselines: name -> (module of anchortools.baselines, class name, constructor kwargs).
+#: Extra baselines: name -> (class, constructor kwargs).
 BASELINES = {
-    "dmdc": ("dmdc", "DMDc", {}),
-    "edmdc": ("koopman", "EDMDKoopman", {"lift": "identity"}),
-    "n4sid": ("n4sid", "N4SID", {}),
-    "sindyc": ("sindy", "SINDYc", {}),
-    "mlp": ("mlp", "MLPDynamics", {}),
+    "dmdc": (DMDc, {}),
+    "edmdc": (EDMDKoopman, {"lift": IdentityLift()}),
+    "n4sid": (N4SID, {}),
+    "sindyc": (SINDYc, {}),
+    "mlp": (MLPDynamics, {}),
 }
 
 
 def _make_baseline(name: str, overrides: dict):
-    import importlib
-
-    module, cls, kwargs = BASELINES[name]
-    mod = importlib.import_module(f"anchortools.baselines.{module}")
-    kwargs = {**kwargs, **overrides}
-    if kwargs.get("lift") == "identity":
-        from ..features import IdentityLift
-
-        kwargs["lift"] = IdentityLift()
-    return getattr(mod, cls)(**kwargs)
+    cls, kwargs = BASELINES[name]
+    return cls(**{**kwargs, **overrides})
 
 
 def run_baselines(ds, config, std, progress) -> dict:
@@ -291,15 +290,10 @@ def run_baselines(ds, config, std, progress) -> dict:
     a baseline whose optional library is missing is reported as skipped, with the reason."""
     out = {}
     for name in config.baselines:
-        try:
-            model = _make_baseline(name, config.baseline_params.get(name, {}))
-        except (ImportError, AttributeError) as exc:
-            out[name] = {"status": "skipped", "reason": f"{type(exc).__name__}: {exc}"}
-            progress()
-            continue
+        model = _make_baseline(name, config.baseline_params.get(name, {}))
         t0 = time.perf_counter()
         try:
-            model.fit(trajectories=ds.train)
+            model.fit(ds.train)
         except ImportError as exc:
             out[name] = {"status": "skipped", "reason": f"ImportError: {exc}"}
             progress()
@@ -315,9 +309,6 @@ def run_baselines(ds, config, std, progress) -> dict:
 
 # ---------------------------------------------------------------------------- driver
 def _dataset(out: Path, data_dir, config: ContinuumConfig, workers):
-    from ..dataset_files import load_dataset
-    from ..generation import generate_dataset
-
     files = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")
     if data_dir is not None:  # a data set the user names must exist: a typo never triggers a generation
         missing = [f for f in files if not (Path(data_dir) / f).is_file()]
@@ -369,8 +360,6 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     dict
         The contents of ``results.json``.
     """
-    from tqdm.auto import tqdm
-
     if config is None:
         if preset not in PRESETS:
             raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
@@ -450,12 +439,8 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     }
     write_json(out / "results.json", results)
     if figures:
-        from .continuum_report import write_report
-
         write_report(out, results, ds, predictions)
     if record:
-        from ..recording import record_results
-
         paths = record_results(
             out / "recordings", ds.test, predictions, layout=ds.layout, dt=ds.dt,
             metadata={"data": str(data_dir), "preset": config.name},
