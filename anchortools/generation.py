@@ -199,7 +199,23 @@ PLANTS: dict[str, PlantSpec] = {name: PlantSpec(target) for name, target in cata
 def plant_factory_from_name(name: str) -> PlantSpec:
     """A catalogue plant name (:data:`PLANTS`) or ``"module:callable"`` (a zero-argument
     factory or class) to a :class:`PlantSpec`; anything else is refused with one line naming
-    the plants."""
+    the plants.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`PLANTS` (e.g. ``"continuum_arm"``), or ``"module:callable"``.
+
+    Returns
+    -------
+    PlantSpec
+        The catalogue entry, or a new spec with target ``name`` and no keyword arguments.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is neither a catalogue name nor contains ``":"``.
+    """
     if name in PLANTS:
         return PLANTS[name]
     if ":" in name:
@@ -208,7 +224,23 @@ def plant_factory_from_name(name: str) -> PlantSpec:
 
 
 def task_seed(seed: int, stream: str, index: int) -> np.random.SeedSequence:
-    """The seed sequence of sample ``index`` of ``stream`` (``"d2"``, ``"train"``, ``"test"``)."""
+    """The seed sequence of sample ``index`` of ``stream`` (``"d2"``, ``"train"``, ``"test"``).
+
+    Parameters
+    ----------
+    seed : int
+        Master seed of the data set.
+    stream : {"d2", "train", "test"}
+        Which part of the data set the sample belongs to.
+    index : int
+        Equilibrium index (``"d2"``; one constant command each) or trajectory index
+        (``"train"``, ``"test"``).
+
+    Returns
+    -------
+    numpy.random.SeedSequence
+        Independent of the sequence of every other (stream, index) under the same seed.
+    """
     return np.random.SeedSequence(int(seed), spawn_key=(_STREAMS[stream], int(index)))
 
 
@@ -474,9 +506,10 @@ def _run(tasks, factory, executor, workers, handle) -> None:
 class GenerationReport:
     """What :func:`generate_dataset` did.
 
-    Attributes
+    Parameters
     ----------
     out_dir : Path
+        The data-set directory.
     files : tuple of Path
         The three data-set files.
     counts : dict
@@ -487,7 +520,7 @@ class GenerationReport:
     seconds : float
         Wall time of this call.
     already_complete : bool
-        True if ``out_dir`` already held this data set and nothing was done.
+        True if ``out_dir`` already held this data set and nothing was done (default False).
     """
 
     out_dir: Path

@@ -29,7 +29,19 @@ def plant_names() -> tuple[str, ...]:
 
 
 def unknown_plant_message(name: str) -> str:
-    """One line naming the valid plants (and the catalogue spelling of a near miss)."""
+    """One line naming the valid plants (and the catalogue spelling of a near miss).
+
+    Parameters
+    ----------
+    name : str
+        The refused plant name; if it is a catalogue name once hyphens become underscores and
+        it is lower-cased (``"Continuum-Arm"``), that spelling is suggested.
+
+    Returns
+    -------
+    str
+        ``"unknown plant 'NAME' [(hint)]; known plants: a, b, c"``.
+    """
     hint = ""
     near = str(name).replace("-", "_").lower()
     if near != name and near in PLANTS:
@@ -38,7 +50,18 @@ def unknown_plant_message(name: str) -> str:
 
 
 def plant_target(name: str) -> str:
-    """The ``"module:attribute"`` factory target of a plant; ``KeyError`` naming the known plants."""
+    """The ``"module:attribute"`` factory target of a plant; ``KeyError`` naming the known plants.
+
+    Parameters
+    ----------
+    name : str
+        A catalogue plant name (a key of :data:`PLANTS`).
+
+    Returns
+    -------
+    str
+        The factory target, e.g. ``"fmu_models:ContinuumArm"``.
+    """
     try:
         return PLANTS[name]
     except KeyError:
@@ -46,7 +69,26 @@ def plant_target(name: str) -> str:
 
 
 def resolve_target(target: str):
-    """The object ``"module:attribute"`` names (attribute may be dotted); ``ImportError`` if absent."""
+    """The object ``"module:attribute"`` names (attribute may be dotted); ``ImportError`` if absent.
+
+    Parameters
+    ----------
+    target : str
+        ``"module:attribute"``, e.g. ``"fmu_models:PendulumCart.true"``; the module is
+        imported and the dotted attribute path followed from it.
+
+    Returns
+    -------
+    object
+        The named object (for a plant target, a zero-argument factory or class).
+
+    Raises
+    ------
+    ValueError
+        If ``target`` lacks the module, the ``":"`` or the attribute.
+    ImportError
+        If the module cannot be imported or has no such attribute.
+    """
     module, sep, attr = target.partition(":")
     if not sep or not module or not attr:
         raise ValueError(f"a plant factory target must be 'module:attribute', got {target!r}")
@@ -63,5 +105,16 @@ def resolve_target(target: str):
 
 
 def make_plant(name: str) -> Plant:
-    """A fresh plant by catalogue name; raises ``KeyError`` naming the known plants."""
+    """A fresh plant by catalogue name; raises ``KeyError`` naming the known plants.
+
+    Parameters
+    ----------
+    name : str
+        A catalogue plant name (a key of :data:`PLANTS`).
+
+    Returns
+    -------
+    Plant
+        A new instance with the plant's default parameters.
+    """
     return resolve_target(plant_target(name))()

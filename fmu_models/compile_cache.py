@@ -33,7 +33,19 @@ def cache_root() -> Path:
 
 
 def cache_dir(kind: str) -> Path:
-    """Directory of one kind of cached build (``"casadi"``, ``"fmu_objects"``); not created here."""
+    """Directory of one kind of cached build (``"casadi"``, ``"fmu_objects"``); not created here.
+
+    Parameters
+    ----------
+    kind : str
+        Subdirectory of :func:`cache_root`: ``"casadi"`` (rod shared libraries) or
+        ``"fmu_objects"`` (FMU object files).
+
+    Returns
+    -------
+    Path
+        ``cache_root() / kind``.
+    """
     return cache_root() / kind
 
 
@@ -46,13 +58,41 @@ def find_compiler() -> str | None:
 
 
 def cache_key(*parts: bytes | str, length: int = 16) -> str:
-    """Hex SHA-256 prefix of ``parts`` joined by NUL bytes, followed by the CasADi version."""
+    """Hex SHA-256 prefix of ``parts`` joined by NUL bytes, followed by the CasADi version.
+
+    Parameters
+    ----------
+    *parts : bytes or str
+        Everything that determines the entry (source text, compiler command, flags); ``str``
+        is UTF-8 encoded. ``casadi.__version__`` is hashed as a last part.
+    length : int
+        Number of hex digits kept (default 16, i.e. 64 bits).
+
+    Returns
+    -------
+    str
+        The first ``length`` hex digits of the SHA-256 digest.
+    """
     data = b"\0".join(p.encode() if isinstance(p, str) else p for p in (*parts, ca.__version__))
     return hashlib.sha256(data).hexdigest()[:length]
 
 
 def run_compiler(cmd, cwd=None) -> None:
-    """Run a compiler command; a failure raises RuntimeError with the command and its stderr."""
+    """Run a compiler command; a failure raises RuntimeError with the command and its stderr.
+
+    Parameters
+    ----------
+    cmd : sequence of str or Path
+        The command line, compiler first; each item is converted with ``str``.
+    cwd : str or Path, optional
+        Working directory of the compiler (default: the current one).
+
+    Raises
+    ------
+    RuntimeError
+        On a non-zero exit status; the message holds the command and the last 6000
+        characters of its stderr.
+    """
     proc = subprocess.run([str(c) for c in cmd], cwd=cwd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"C compilation failed: {' '.join(map(str, cmd))}\n{proc.stderr[-6000:]}")
@@ -60,7 +100,23 @@ def run_compiler(cmd, cwd=None) -> None:
 
 def cached_build(path: Path, build) -> Path:
     """``path`` in the cache, built first if missing: ``build(tmp)`` must write the file ``tmp``
-    (a unique sibling of ``path``), which is then renamed to ``path``. Returns ``path``."""
+    (a unique sibling of ``path``), which is then renamed to ``path``. Returns ``path``.
+
+    Parameters
+    ----------
+    path : Path or str
+        The cache entry (e.g. ``cache_dir("casadi") / f"{cache_key(...)}.so"``); its parent
+        directory is created if needed.
+    build : callable
+        ``build(tmp: Path) -> None``, writes the entry to ``tmp`` (same directory and suffix as
+        ``path``). Not called if ``path`` already exists. If it raises, ``tmp`` is removed and
+        the exception propagates.
+
+    Returns
+    -------
+    Path
+        ``path``, which now exists.
+    """
     path = Path(path)
     if path.exists():
         return path

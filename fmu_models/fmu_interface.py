@@ -21,21 +21,21 @@ INF = float("inf")
 class Variable:
     """One scalar Float64 FMU variable.
 
-    Attributes
+    Parameters
     ----------
     name : str
         FMI name (structured naming convention).
     start : float
-        Start value (ignored for calculated outputs).
+        Start value, in the variable's unit (default 0.0; ignored for calculated outputs).
     description : str
-        Text for the model description, including the unit.
+        Text for the model description, including the unit (default empty).
     min, max : float
-        Closed bounds (``-inf``/``inf`` = none); the FMU refuses values outside.
+        Closed bounds (default ``-inf``/``inf`` = none); the FMU refuses values outside.
     min_open : bool
-        The lower bound itself is excluded (``value > min``).
+        The lower bound itself is excluded (``value > min``; default False).
     tunable : bool
         Parameters only: may be changed between communication steps (else fixed after
-        initialization).
+        initialization; default True).
     """
 
     name: str
@@ -51,7 +51,7 @@ class Variable:
 class FMUInterface:
     """The plant-specific part of an FMU.
 
-    Attributes
+    Parameters
     ----------
     description : str
         The model description's ``description`` text.

@@ -228,7 +228,22 @@ class ODEPlant(Plant):
     # ------------------------------------------------------------------ FMU
     def fmu_outputs(self, x, p):
         """Extra FMU outputs computed from the state: ``(y, variables)`` with ``y`` an SX column
-        of the symbols ``x`` (n_x) and ``p`` (n_p), one :class:`Variable` per entry. None by default."""
+        of the symbols ``x`` (n_x) and ``p`` (n_p), one :class:`Variable` per entry. None by default.
+
+        Parameters
+        ----------
+        x : casadi.SX (n_x x 1)
+            State symbols, physical units.
+        p : casadi.SX (n_p x 1)
+            Parameter symbols, in :attr:`param_names` order.
+
+        Returns
+        -------
+        y : casadi.SX (n_y x 1)
+            The outputs as expressions of ``x`` and ``p`` (here n_y = 0).
+        variables : tuple of Variable
+            One FMU output variable per entry of ``y``, in order (here empty).
+        """
         return ca.SX(0, 1), ()
 
     def fmu_interface(self) -> FMUInterface:

@@ -163,7 +163,22 @@ class PendulumCart(ODEPlant):
         return ca.vertcat(phidot, num / den)
 
     def fmu_outputs(self, x, p):
-        """The bob position relative to the pivot, ``(l sin(phi), -l cos(phi))`` (m)."""
+        """The bob position relative to the pivot, ``(l sin(phi), -l cos(phi))`` (m).
+
+        Parameters
+        ----------
+        x : casadi.SX (2 x 1)
+            State symbols [phi (rad), phidot (rad/s)].
+        p : casadi.SX (5 x 1)
+            Parameter symbols ``(m, M, c, l, g)``.
+
+        Returns
+        -------
+        y : casadi.SX (2 x 1)
+            ``[l sin(phi), -l cos(phi)]`` (m).
+        variables : tuple of Variable
+            ``tip.p[1]`` (horizontal) and ``tip.p[2]`` (vertical, up positive).
+        """
         l = p[self.param_names.index("l")]
         y = ca.vertcat(l * ca.sin(x[0]), -l * ca.cos(x[0]))
         return y, (Variable("tip.p[1]", 0.0, "bob position relative to the pivot, horizontal (m)"),

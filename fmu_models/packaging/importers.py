@@ -55,16 +55,30 @@ def run_libcosim(fmu, step_size: float, n_steps: int, record, inputs=None, start
     step_size : float
         Fixed step (s); libcosim counts time in integer nanoseconds.
     n_steps : int
+        Number of steps; the run ends at ``n_steps * step_size`` (s).
     record : sequence of str
-        Real variables to record after initialization and after every step.
+        Real variables to record after every step (not after initialization: libcosim
+        overrides inputs only from the first step on).
     inputs : dict name -> array (n_steps,), optional
-        Values overridden before each step k.
+        Values overridden before each step k (``inputs[name][k]`` holds over
+        ``[k, k + 1) * step_size``), in the variables' units.
     start_values : dict name -> float, optional
+        Initial values set before initialization (units of the variables).
+    timeout : float
+        Wall-time limit of the child process (s, default 120); ``subprocess.TimeoutExpired``
+        when exceeded.
 
     Returns
     -------
-    time : array (n_steps + 1,) s
-    values : array (n_steps + 1, len(record))
+    time : array (n_steps,) s
+        ``(k + 1) * step_size`` for k = 0 .. n_steps - 1.
+    values : array (n_steps, len(record))
+        The recorded variables after each step, columns in ``record`` order.
+
+    Raises
+    ------
+    RuntimeError
+        If the child fails (e.g. a variable not in the FMU, a failed step); with its stderr.
     """
     job = {"fmu": str(Path(fmu).resolve()), "step_ns": int(round(step_size * 1e9)), "n_steps": int(n_steps),
            "record": list(record), "inputs": {k: [float(v) for v in np.asarray(a).ravel()] for k, a in (inputs or {}).items()},
@@ -101,6 +115,36 @@ def run_c_master(fmu, step_size: float, n_steps: int, record, start_values=None,
 
     Returns ``(time (n_steps + 1,), values (n_steps + 1, len(record)))``; with ``quiet`` only the
     last row. Raises RuntimeError with the FMU's log if a call fails.
+
+    Parameters
+    ----------
+    fmu : path
+        FMI 2.0 Co-Simulation FMU with a ``binaries/linux64`` library (``ValueError`` for any
+        other FMI version or interface).
+    step_size : float
+        Communication step (s).
+    n_steps : int
+        Number of ``fmi2DoStep`` calls; the run ends at ``n_steps * step_size`` (s).
+    record : sequence of str
+        Real variables read after initialization and after every step.
+    start_values : dict name -> float, optional
+        Values set with ``fmi2SetReal`` after instantiation, before initialization.
+    inputs : dict name -> array (n_steps,), optional
+        Real inputs; entry k is set before step k, i.e. held over ``[k, k + 1) * step_size``.
+        Longer arrays are cut to ``n_steps``.
+    quiet : bool
+        Print (and return) only the last row (default False), e.g. for timing long runs.
+    timeout : float
+        Wall-time limit of the master process (s, default 300); ``subprocess.TimeoutExpired``
+        when exceeded.
+
+    Returns
+    -------
+    time : array (n_steps + 1,) s
+        ``k * step_size`` for k = 0 .. n_steps (shape (1,) with ``quiet``).
+    values : array (n_steps + 1, len(record))
+        The recorded variables, columns in ``record`` order (shape (1, len(record)) with
+        ``quiet``).
     """
     fmu = Path(fmu)
     md = fmpy.read_model_description(str(fmu))
@@ -170,7 +214,39 @@ def run_container(fmu, step_size: float, stop_time: float, inputs, outputs, sign
     """Wrap ``fmu`` into an fmu-manipulation-toolbox container (same FMI version, step
     ``step_size``) exposing ``inputs`` and ``outputs``, and simulate the container with FMPy in a
     child process. ``signal``: dict name -> (times, values) of the inputs. Returns name -> array,
-    with ``time``."""
+    with ``time``.
+
+    Parameters
+    ----------
+    fmu : path
+        Co-Simulation FMU, FMI 2 or 3; the container has the same FMI version.
+    step_size : float
+        Step of the container's internal master and output interval of the run (s).
+    stop_time : float
+        End of the simulation (s); it starts at 0.
+    inputs : sequence of str
+        Input variables of ``fmu`` exposed as container inputs of the same name.
+    outputs : sequence of str
+        Variables of ``fmu`` exposed as container outputs of the same name, and recorded.
+    signal : dict name -> (times, values), optional
+        Input signal per name of ``inputs``: ``times`` (m,) s and ``values`` (m,), given to
+        FMPy as its input table (all names must share the first name's ``times``). Without
+        it the inputs keep their start values.
+    timeout : float
+        Wall-time limit (s, default 300) of each of the ``fmucontainer`` and simulation child
+        processes.
+
+    Returns
+    -------
+    dict of str -> array (n_out,)
+        ``"time"`` (s) and every name of ``outputs``, sampled every ``step_size`` from 0 to
+        ``stop_time`` (n_out = stop_time / step_size + 1).
+
+    Raises
+    ------
+    RuntimeError
+        If ``fmucontainer`` is not installed, fails to build the container, or the run fails.
+    """
     exe = fmucontainer_exe()
     if exe is None:
         raise RuntimeError("fmucontainer (fmu-manipulation-toolbox) is not installed")

@@ -74,10 +74,28 @@ def model_description_xml(spec: FMUSpec, fmi_version: int, kind: str, token: str
 
     Parameters
     ----------
+    spec : FMUSpec
+        The FMU: its variables (value references from :meth:`FMUSpec.value_reference_blocks`
+        of ``kind``), model identifier, description, ``dt`` (s, the default experiment's step)
+        and ``reference_stop_time`` (s, its stop time).
     fmi_version : 2 or 3
     kind : "cs" or "me" (Model Exchange needs FMI 3 and a plant with ``rhs``)
     token : str
         GUID (FMI 2) / instantiationToken (FMI 3), also compiled into the binary.
+    sources : tuple of str
+        File names of the FMU's C sources (default :data:`C_SOURCES`); FMI 2 lists them,
+        followed by ``fmi2_api.c``, under ``<SourceFiles>`` (FMI 3 names its sources in
+        :func:`build_description_xml`).
+
+    Returns
+    -------
+    str
+        The XML text, UTF-8 declaration first.
+
+    Raises
+    ------
+    ValueError
+        For a variant other than FMI 2 CS, FMI 3 CS, or FMI 3 ME of a plant with ``rhs``.
     """
     if fmi_version not in (2, 3) or kind not in ("cs", "me") or (kind == "me" and (fmi_version != 3 or not spec.supports_me)):
         raise ValueError(f"unsupported FMU variant fmi_version={fmi_version!r}, kind={kind!r} for {spec.plant_name}")
@@ -153,7 +171,21 @@ def model_description_xml(spec: FMUSpec, fmi_version: int, kind: str, token: str
 
 
 def build_description_xml(spec: FMUSpec, sources=C_SOURCES) -> str:
-    """sources/buildDescription.xml (FMI 3): one build configuration compiling the sources."""
+    """sources/buildDescription.xml (FMI 3): one build configuration compiling the sources.
+
+    Parameters
+    ----------
+    spec : FMUSpec
+        The FMU; its ``model_identifier`` names the build configuration.
+    sources : tuple of str
+        File names of the FMU's C sources (default :data:`C_SOURCES`), listed in order and
+        followed by ``fmi3_api.c`` (C99, linked with ``libm``).
+
+    Returns
+    -------
+    str
+        The XML text, UTF-8 declaration first.
+    """
     files = "".join(f'      <SourceFile name="{f}"/>\n' for f in sources + ("fmi3_api.c",))
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
             '<fmiBuildDescription fmiVersion="3.0">\n'

@@ -36,12 +36,17 @@ __all__ = ["Variable", "FMUSpec", "fmu_spec"]
 class FMUSpec:
     """Everything :mod:`fmu_models.packaging.build` needs to package one plant.
 
-    Attributes
+    Parameters
     ----------
     plant_name, model_identifier, description : str
+        Catalogue name of the plant, FMI model identifier (names the binary and the C
+        symbols' prefix; :func:`fmu_spec` uses the plant name) and the model description's
+        ``description`` text.
     dt : float
         Sample period (s) when it is not a parameter; ``dt_param`` is the index of the
         parameter holding it, or -1.
+    dt_param : int
+        Index into ``params`` of the parameter holding the sample period (s), or -1.
     tol : float
         Acceptance bound on the step and init residuals.
     states, inputs, params, outputs : tuple of Variable
@@ -52,6 +57,10 @@ class FMUSpec:
     n_sim : int
         Length of the simulator state S.
     init, step, out, rhs : casadi.Function (rhs None without Model Exchange)
+        The Functions the C core calls, signatures as in the module docstring:
+        ``init(x_start[n_x], u[n_u], p[n_p]) -> (S0[n_sim], x0[n_x], residual)``,
+        ``step(S[n_sim], u, p) -> (S1, x1[n_x], residual)`` (one sample period),
+        ``out(x, p) -> y[n_y]`` and ``rhs(x, u, p) -> xdot[n_x]``.
     reference_stop_time : float
         Stop time (s) of the reference result packed into each FMU.
     """
@@ -96,7 +105,19 @@ class FMUSpec:
 
     def value_reference_blocks(self, kind: str = "cs") -> dict[str, range]:
         """Value references of each block: ``time`` (0), ``x``, ``u``, ``p``, ``y`` and, for Model
-        Exchange (``kind="me"``), ``der`` (the derivatives of x), consecutive in that order."""
+        Exchange (``kind="me"``), ``der`` (the derivatives of x), consecutive in that order.
+
+        Parameters
+        ----------
+        kind : {"cs", "me"}
+            Co-Simulation (default) or Model Exchange; only ``"me"`` adds the ``der`` block.
+
+        Returns
+        -------
+        dict of str -> range
+            Block name -> its value references, e.g. ``x = range(1, 1 + n_x)``; empty ranges
+            for empty blocks.
+        """
         sizes = {"time": 1, "x": self.n_x, "u": self.n_u, "p": self.n_p, "y": self.n_y}
         if kind == "me":
             sizes["der"] = self.n_x
@@ -107,7 +128,19 @@ class FMUSpec:
         return out
 
     def value_references(self, kind: str = "cs") -> dict[str, int]:
-        """Variable name -> value reference (``der(<x name>)`` for the Model Exchange derivatives)."""
+        """Variable name -> value reference (``der(<x name>)`` for the Model Exchange derivatives).
+
+        Parameters
+        ----------
+        kind : {"cs", "me"}
+            Co-Simulation (default) or Model Exchange (adds the ``der(...)`` names).
+
+        Returns
+        -------
+        dict of str -> int
+            Every FMU variable's name (``"time"`` first) -> its value reference, from
+            :meth:`value_reference_blocks`.
+        """
         blocks = self.value_reference_blocks(kind)
         names = {"time": ["time"], "x": [v.name for v in self.states], "u": [v.name for v in self.inputs],
                  "p": [v.name for v in self.params], "y": [v.name for v in self.outputs],
@@ -117,7 +150,23 @@ class FMUSpec:
 
 def fmu_spec(plant: Plant) -> FMUSpec:
     """The :class:`FMUSpec` of a plant instance (its current parameters become the start values
-    of the parameter variables); the plant must implement ``fmu_interface()``."""
+    of the parameter variables); the plant must implement ``fmu_interface()``.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant instance; gives its ``name`` (plant and model identifier), ``dt`` (s),
+        ``step_function()`` and ``fmu_interface()``.
+
+    Returns
+    -------
+    FMUSpec
+
+    Raises
+    ------
+    ValueError
+        If the plant's ``fmu_interface()`` raises ``NotImplementedError``.
+    """
     try:
         face = plant.fmu_interface()
     except NotImplementedError as exc:

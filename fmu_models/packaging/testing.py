@@ -58,7 +58,27 @@ def unzipped(fmu: Path) -> Path:
 
 def open_instance(fmu: Path, log: list | None = None, name: str = "instance", guid: str | None = None):
     """An instantiated FMPy FMU2Slave/FMU3Slave/FMU3Model; log messages are appended to ``log``
-    as ``(status, category, message)``."""
+    as ``(status, category, message)``.
+
+    Parameters
+    ----------
+    fmu : Path
+        A built FMU: FMI 2 Co-Simulation, or FMI 3 Co-Simulation or Model Exchange (the class
+        follows from its model description). Extracted once per process (:func:`unzipped`).
+    log : list, optional
+        Receives ``(status: int, category: str, message: str)`` for every log message of the
+        instance; None discards them.
+    name : str
+        Instance name passed to ``instantiate`` (default ``"instance"``).
+    guid : str, optional
+        GUID / instantiation token passed instead of the model description's (to test that
+        the FMU refuses a wrong one).
+
+    Returns
+    -------
+    fmpy.fmi2.FMU2Slave or fmpy.fmi3.FMU3Slave or fmpy.fmi3.FMU3Model
+        Instantiated (not yet initialized); free it with ``freeInstance()``.
+    """
     md = fmpy.read_model_description(str(fmu))
     kw = dict(guid=guid or md.guid, unzipDirectory=str(unzipped(fmu)), instanceName=name)
     sink = log if log is not None else []
@@ -121,7 +141,18 @@ def refused(inst, status: int = 3):
 
 
 def exported_symbols(fmu: Path) -> set[str]:
-    """Names of the defined dynamic symbols of the FMU's binary (``nm -D --defined-only``)."""
+    """Names of the defined dynamic symbols of the FMU's binary (``nm -D --defined-only``).
+
+    Parameters
+    ----------
+    fmu : Path
+        A built FMU; its first ``binaries/*/*.so`` is listed (needs ``nm`` on PATH).
+
+    Returns
+    -------
+    set of str
+        The symbol names.
+    """
     so = next(unzipped(fmu).glob("binaries/*/*.so"))
     out = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
     return {line.split()[-1] for line in out.splitlines() if line.strip()}
@@ -129,7 +160,19 @@ def exported_symbols(fmu: Path) -> set[str]:
 
 def fmi_function_names(fmi_version: int) -> set[str]:
     """FMI functions of the standard headers: all 75 of FMI 3; the common and Co-Simulation
-    functions of FMI 2."""
+    functions of FMI 2.
+
+    Parameters
+    ----------
+    fmi_version : {2, 3}
+        Which standard's ``fmiNFunctions.h`` (from :func:`fmu_models.packaging.build.fmi_headers_dir`)
+        is read; any value other than 3 means FMI 2.
+
+    Returns
+    -------
+    set of str
+        Function names such as ``"fmi3DoStep"``; for FMI 2 without the Model Exchange-only ones.
+    """
     if fmi_version == 3:
         text = (fmi_headers_dir() / "fmi3Functions.h").read_text()
         return set(re.findall(r"FMI3_Export\s+(fmi3\w+)TYPE", text))
@@ -142,7 +185,22 @@ def fmi_function_names(fmi_version: int) -> set[str]:
 
 
 def input_signal(names, t, u) -> np.ndarray:
-    """Structured FMPy input signal: ``time`` plus one column per input name."""
+    """Structured FMPy input signal: ``time`` plus one column per input name.
+
+    Parameters
+    ----------
+    names : sequence of str
+        FMU input variable names, n_u of them.
+    t : array (m,) s
+        Sample times.
+    u : array (m, n_u) or (m,)
+        Input values at ``t``, columns in ``names`` order (reshaped to (m, n_u)).
+
+    Returns
+    -------
+    numpy structured array (m,)
+        Fields ``time`` and one per name, float64, for ``fmpy.simulate_fmu(input=...)``.
+    """
     sig = np.zeros(len(t), dtype=[("time", float)] + [(n, float) for n in names])
     sig["time"] = t
     u = np.asarray(u, dtype=float).reshape(len(t), -1)
@@ -153,7 +211,23 @@ def input_signal(names, t, u) -> np.ndarray:
 
 def held_inputs(u, dt: float, comm_times) -> np.ndarray:
     """The per-sample inputs an FMU sees when FMPy applies ``u`` (sampled at k dt) only at the
-    communication times: sample k gets the value of the last communication point <= k dt."""
+    communication times: sample k gets the value of the last communication point <= k dt.
+
+    Parameters
+    ----------
+    u : array (n, n_u) or (n,)
+        Inputs at the samples ``k dt``, k = 0 .. n - 1.
+    dt : float
+        Sample period (s).
+    comm_times : array (m,) s
+        Communication times of the FMPy run (e.g. ``result["time"]``), ascending, multiples
+        of ``dt``, the first 0 (samples before it are left uninitialized).
+
+    Returns
+    -------
+    array, same shape as ``u``
+        Row k is ``u`` at the last communication point at or before ``k dt``.
+    """
     u = np.asarray(u, dtype=float)
     idx = np.rint(np.asarray(comm_times) / dt).astype(int)
     out = np.empty_like(u)
@@ -164,7 +238,21 @@ def held_inputs(u, dt: float, comm_times) -> np.ndarray:
 
 
 def native_ode(plant_name: str, overrides: dict | None = None):
-    """The catalogue ODE plant with some parameters replaced (same dt and sub-steps)."""
+    """The catalogue ODE plant with some parameters replaced (same dt and sub-steps).
+
+    Parameters
+    ----------
+    plant_name : str
+        Catalogue name of an ODE plant (``"van_der_pol"``, ``"pendulum_cart"``).
+    overrides : dict, optional
+        Field name of the plant's parameter dataclass -> value (physical units, e.g.
+        ``{"mu": 0.5}``); None or empty keeps the defaults.
+
+    Returns
+    -------
+    ODEPlant
+        A new instance with the catalogue plant's ``dt`` and ``n_substeps``.
+    """
     plant = make_plant(plant_name)
     if overrides:
         params = dataclasses.replace(plant.params, **overrides)

@@ -114,7 +114,23 @@ def constant_curvature_function(params: ContinuumArmParams) -> ca.Function:
     generated C code (the FMU) computes its own start guess. Only ``params.input_mode`` is baked
     in; every physical value comes from the parameter vector (:data:`PARAM_NAMES` order).
     Agrees with :func:`constant_curvature` to rounding (~1e-15); the simulator keeps the numpy
-    version, whose results the data sets pin."""
+    version, whose results the data sets pin.
+
+    Parameters
+    ----------
+    params : ContinuumArmParams
+        Only its ``input_mode`` is used (``"tension"``: ``u`` are tendon tensions (N);
+        ``"displacement"``: tendon displacements (m), solved by the LCP).
+
+    Returns
+    -------
+    casadi.Function
+        ``continuum_arm_seed(u[3], params[len(PARAM_NAMES)]) -> G0[n_g]`` with
+        ``G0 = [n_b(0) (3,) N, u(0) (3,) 1/m, gamma]``: body-frame internal force and
+        curvature at the base and, in displacement mode only, ``gamma`` (3,), the tension (N)
+        of a taut tendon or ``-1e3 *`` the slack (m) of a slack one (n_g = 6 in tension mode,
+        9 in displacement mode), as :attr:`ConstantCurvature.shooting`.
+    """
     ix = {n: i for i, n in enumerate(PARAM_NAMES)}
     u, p = ca.SX.sym("u", 3), ca.SX.sym("params", len(PARAM_NAMES))
     L, r, E = p[ix["length"]], p[ix["radius"]], p[ix["youngs_modulus"]]

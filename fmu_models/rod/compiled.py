@@ -37,7 +37,24 @@ def _generate(prefix: str, functions) -> str:
 
 
 def library_path(prefix: str, functions) -> tuple[Path, str]:
-    """(cache path, generated source) of the library for ``functions``."""
+    """(cache path, generated source) of the library for ``functions``.
+
+    Parameters
+    ----------
+    prefix : str
+        Name of the generated C file and prefix of the library's file name.
+    functions : iterable of casadi.Function
+        The Functions to generate C code for (in this order); the path does not depend on
+        their input values, only on the generated source.
+
+    Returns
+    -------
+    path : Path
+        ``<cache root>/casadi/<prefix>_<key>.so``, ``key`` = :func:`fmu_models.compile_cache.cache_key`
+        of the source and :data:`CFLAGS` (the file need not exist yet).
+    source : str
+        The generated C source.
+    """
     src = _generate(prefix, functions)
     key = compile_cache.cache_key(src, " ".join(CFLAGS))
     return compile_cache.cache_dir("casadi") / f"{prefix}_{key}.so", src

@@ -23,7 +23,24 @@ _POINT_FIELDS = {"p": "position (m, base frame)", "R": "rotation matrix entry, c
 
 def state_variables(layout: StateLayout) -> tuple:
     """One variable per entry of x, named ``point<k>.<field>[<i>]`` (i from 1) in storage order,
-    described with the point's arc length (m) and the field's unit and frame."""
+    described with the point's arc length (m) and the field's unit and frame.
+
+    Parameters
+    ----------
+    layout : StateLayout
+        The arm's state layout (:meth:`ContinuumArm.state_layout`): ``n_points`` blocks of the
+        fields ``p``, ``R``, ``n``, ``m``, ``q``, ``omega`` with ``arc_length`` (m) per point.
+
+    Returns
+    -------
+    tuple of Variable (n_x,)
+        Start 0.0, no bounds (the start state is calculated by ``init``).
+
+    Raises
+    ------
+    RuntimeError
+        If the layout's fields do not give ``n_x`` entries.
+    """
     out = []
     for k in range(layout.n_points):
         for field, size in layout.fields.items():
@@ -36,7 +53,19 @@ def state_variables(layout: StateLayout) -> tuple:
 
 
 def input_variables(input_mode: str) -> tuple:
-    """u1..u3: tendon pull-in (m, within +-U_MAX) or tendon tension (N, >= 0)."""
+    """u1..u3: tendon pull-in (m, within +-U_MAX) or tendon tension (N, >= 0).
+
+    Parameters
+    ----------
+    input_mode : {"displacement", "tension"}
+        ``ContinuumArmParams.input_mode``; anything other than ``"displacement"`` gives
+        tensions.
+
+    Returns
+    -------
+    tuple of Variable (3,)
+        Start 0.0; bounds ``[-U_MAX, U_MAX]`` (m) or ``>= 0`` (N).
+    """
     if input_mode == "displacement":
         return tuple(Variable(f"u{j}", 0.0, f"pull-in of tendon {j} (m), positive pulls", min=-U_MAX, max=U_MAX)
                      for j in (1, 2, 3))
@@ -46,7 +75,18 @@ def input_variables(input_mode: str) -> tuple:
 def parameter_variables(p) -> tuple:
     """The 31 parameters (:data:`PARAM_NAMES` order) with start values ``p`` (31,), units,
     bounds (positive lengths and moduli, non-negative damping, alpha in [-0.5, 0]) and
-    tunability (:data:`FIXED_PARAMS` and the tendon angles are fixed)."""
+    tunability (:data:`FIXED_PARAMS` and the tendon angles are fixed).
+
+    Parameters
+    ----------
+    p : array (31,)
+        Parameter vector of the arm (``ContinuumArmParams.vector()``), physical units.
+
+    Returns
+    -------
+    tuple of Variable (31,)
+        Named as :data:`PARAM_NAMES`, descriptions carrying the unit.
+    """
     positive = {"length", "radius", "youngs_modulus", "shear_modulus", "density", "tendon_offset", "dt"}
     nonneg = {"tendon_base_length", "tendon_compliance"} | {f"{k}_{i}" for k in ("B_se", "B_bt", "drag") for i in (1, 2, 3)}
     units = {"length": "m", "radius": "m", "youngs_modulus": "Pa", "shear_modulus": "Pa", "density": "kg/m^3",
@@ -74,7 +114,21 @@ def parameter_variables(p) -> tuple:
 
 def tip_outputs(layout: StateLayout) -> tuple[ca.Function, tuple]:
     """``(out, variables)``: SX Function ``continuum_arm_out(x[n_x], params[31]) -> y[3]``, the tip
-    position (m, base frame), and its variables ``tip.p[1..3]``."""
+    position (m, base frame), and its variables ``tip.p[1..3]``.
+
+    Parameters
+    ----------
+    layout : StateLayout
+        The arm's state layout; gives ``n_x`` and the indices of the last point's ``p``.
+
+    Returns
+    -------
+    out : casadi.Function
+        ``continuum_arm_out(x[n_x], params[31]) -> y[3]``, y = the tip position (m) picked
+        out of x (``params`` is unused).
+    variables : tuple of Variable (3,)
+        ``tip.p[1]``, ``tip.p[2]``, ``tip.p[3]``: x, y, z (m, base frame).
+    """
     xs, p = ca.SX.sym("x", layout.n_x), ca.SX.sym("params", len(PARAM_NAMES))
     tip = layout.tip_position(np.arange(layout.n_x)).astype(int)
     out = ca.Function("continuum_arm_out", [xs, p], [xs[[int(i) for i in tip]]], ["x", "params"], ["y"])

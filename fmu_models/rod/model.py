@@ -94,7 +94,22 @@ def _pget(p, name, size=1):
 
 def bdf_coefficients(h, alpha):
     """(c0, c1, c2, d1) of BDF-alpha with step h: y_t(t_i) = c0 y_i + c1 y_{i-1} + c2 y_{i-2}
-    + d1 y_t(t_{i-1}). Works on numbers and CasADi expressions."""
+    + d1 y_t(t_{i-1}). Works on numbers and CasADi expressions.
+
+    Parameters
+    ----------
+    h : float or casadi expression
+        Time step (s): the sub-step ``dt / n_substeps`` of the rod.
+    alpha : float or casadi expression
+        BDF-alpha parameter in [-0.5, 0] (dimensionless): 0 is BDF2, -0.5 the trapezoidal rule.
+
+    Returns
+    -------
+    c0, c1, c2 : same type as h
+        Coefficients of y_i, y_{i-1}, y_{i-2} (1/s); ``c0 + c1 + c2 = 0``.
+    d1 : same type as alpha
+        Coefficient of the previous rate y_t(t_{i-1}) (dimensionless).
+    """
     c0 = (1.5 + alpha) / (h * (1 + alpha))
     c1 = -2 / h
     c2 = (0.5 + alpha) / (h * (1 + alpha))
@@ -531,13 +546,57 @@ class RodModel:
         history variables H (n_h, the ``H`` output of :attr:`static`) and input u (3): y_h =
         (c1 + c2) z and z_prev = z, so every BDF-alpha rate y_t = c0 z + y_h starts at zero
         (c0 + c1 + c2 = 0); a rest state solves its own step, so it is also the "previous step"
-        (hh_prev, u_prev). Works on numbers (a casadi.DM results) and on MX/SX symbols (dt in s)."""
+        (hh_prev, u_prev). Works on numbers (a casadi.DM results) and on MX/SX symbols (dt in s).
+
+        Parameters
+        ----------
+        G : array or casadi (n_g,)
+            Static shooting unknowns ``[n_b(0) (N), u(0) (1/m), gamma]`` (gamma in
+            displacement mode only), the ``G`` output of :attr:`static`.
+        H : array or casadi (n_h,)
+            History variables z of the static solution, the ``H`` output of :attr:`static`.
+        u : array or casadi (3,)
+            The input held at rest: tendon displacements (m) or tensions (N).
+        dt : float or casadi scalar
+            Sample period (s); the BDF-alpha step is ``dt / params.n_substeps``.
+        alpha : float or casadi scalar
+            BDF-alpha parameter in [-0.5, 0] (see :func:`bdf_coefficients`).
+
+        Returns
+        -------
+        casadi.DM or MX/SX (n_s,)
+            ``[G, zeros(n_g^2), hh, H, hh, u]`` with ``hh = (c1 + c2) H``.
+        """
         _, c1, c2, _ = bdf_coefficients(dt / self.params.n_substeps, alpha)
         hh = (c1 + c2) * H
         return ca.vertcat(G, ca.DM.zeros(self.n_g**2), hh, H, hh, u)
 
     def initial_sim_state(self, G, H, u, alpha: float, dt: float) -> np.ndarray:
-        """:meth:`rest_sim_state` of numbers, as a numpy array (n_s,)."""
+        """:meth:`rest_sim_state` of numbers, as a numpy array (n_s,).
+
+        Parameters
+        ----------
+        G : array (n_g,)
+            Static shooting unknowns (the ``G`` output of :attr:`static`).
+        H : array (n_h,)
+            History variables of the static solution (the ``H`` output of :attr:`static`).
+        u : array (3,)
+            The input held at rest: tendon displacements (m) or tensions (N).
+        alpha : float
+            BDF-alpha parameter in [-0.5, 0] (see :func:`bdf_coefficients`).
+        dt : float
+            Sample period (s).
+
+        Returns
+        -------
+        array (n_s,)
+            The simulator state; n_s = n_g + n_g^2 + 3 n_h + 3.
+
+        Raises
+        ------
+        ValueError
+            If G, H or u (flattened) do not have n_g, n_h, 3 entries.
+        """
         H = np.asarray(H, dtype=float).reshape(-1)
         G = np.asarray(G, dtype=float).reshape(-1)
         u = np.asarray(u, dtype=float).reshape(-1)
