@@ -410,7 +410,7 @@ def test_cli_records_the_test_rollouts(tiny_dataset, tmp_path):
             assert rb.num_rows == test.n_steps
             np.testing.assert_array_equal(_points_per_row(col, 6), test.layout.positions(x_pred[k]).astype(np.float32))
         props = _properties(path)
-        assert '"kind": "hybrid"' in props["predictors"]["hybrid"]
+        assert '"preset": "hybrid"' in props["predictors"]["hybrid"]
         assert props["dataset"]["path"] == str(data)
 
 
