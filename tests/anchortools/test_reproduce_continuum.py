@@ -160,4 +160,7 @@ def test_paper_preset_numbers_are_those_before_the_component_refactor(tmp_path):
     results = json.loads((tmp_path / "results.json").read_text())
     results["claims"] = {k: v["measured"] for k, v in results["claims"].items()}
     for path, pinned, measured in _pinned_numbers(pins, results):
-        assert measured == pytest.approx(pinned, rel=1e-9, abs=1e-12), path
+        if pinned is None:  # JSON null: a bound that is infinite (no anchor)
+            assert measured is None, path
+        else:
+            assert measured == pytest.approx(pinned, rel=1e-9, abs=1e-12), path

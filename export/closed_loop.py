@@ -1,0 +1,221 @@
+"""Closed loops of a controller and a plant, tracking references, and the static-inverse baseline.
+
+Shape convention (as everywhere in :mod:`export`): a state is ``x`` (n_x,), an input ``u``
+(n_u,), a reference over the horizon ``(N, n_y)``; a closed-loop run of T samples stores
+``x`` (T + 1, n_x), ``u`` (T, n_u), ``y`` (T + 1, n_y) and ``y_ref`` (T, n_y).
+
+A *plant* is anything with ``reset(u0) -> x`` and ``step(u) -> x`` (the native
+:class:`fmu_models.rod.ContinuumArm`, or an FMU through
+:class:`fmu_models.packaging.cosim.FMUSimulator`); a *controller* anything with
+``control(x, reference) -> (u, status)`` (the MPC controllers of this package, or
+:class:`StaticInverseFeedforward`), where ``status`` is a dict with at least ``"solved"``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+__all__ = ["ClosedLoopResult", "run_closed_loop", "point_reference", "circle_reference", "StaticInverseFeedforward"]
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """What :func:`run_closed_loop` measured.
+
+    Parameters
+    ----------
+    t : array (T + 1,)
+        Sample times (s).
+    x : array (T + 1, n_x)
+        Plant states, physical units.
+    u : array (T, n_u)
+        Applied inputs.
+    y : array (T + 1, n_y)
+        Tracked outputs of the plant, ``x[:, outputs]``.
+    y_ref : array (T, n_y)
+        Reference the output should follow at ``t[1:]`` (the target of each sample's input).
+    solved : bool array (T,)
+        Whether the controller's solver succeeded at each sample.
+    solve_time_s : array (T,)
+        Wall time of each ``control`` call (s).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    y_ref: np.ndarray
+    solved: np.ndarray
+    solve_time_s: np.ndarray
+
+    def tracking_rmse(self, start: int = 0) -> float:
+        """RMS of ``||y_{k+1} - y_ref_k||`` over samples ``start..T-1`` (output units).
+
+        Parameters
+        ----------
+        start : int
+            First sample counted (e.g. skip the transient for a steady-state figure).
+        """
+        err = self.y[1 + start:] - self.y_ref[start:]
+        return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+
+    def final_error(self) -> float:
+        """``||y_T - y_ref_{T-1}||`` (output units): the steady-state error for a constant target."""
+        return float(np.linalg.norm(self.y[-1] - self.y_ref[-1]))
+
+
+def run_closed_loop(plant, controller, reference, outputs, n_steps: int, horizon: int, u0=None) -> ClosedLoopResult:
+    """Run ``n_steps`` samples of ``u_k = controller(x_k, reference[k + 1 : k + 1 + horizon])``,
+    ``x_{k+1} = plant.step(u_k)`` from ``plant.reset(u0)``.
+
+    Parameters
+    ----------
+    plant : object with ``reset(u0) -> x`` and ``step(u) -> x``
+    controller : object with ``control(x, reference) -> (u, status)``
+    reference : array (n_steps + horizon + 1, n_y)
+        Output reference per sample time ``t_k`` (the last rows repeat as needed for the preview).
+    outputs : array of int (n_y,)
+        State entries that are the tracked outputs.
+    n_steps : int
+        Closed-loop samples T.
+    horizon : int
+        Rows of the reference passed to the controller at each sample (its preview).
+    u0 : array (n_u,), optional
+        Input the plant rests under at the start (default: zeros).
+
+    Returns
+    -------
+    ClosedLoopResult
+    """
+    reference = np.asarray(reference, dtype=float)
+    outputs = np.asarray(outputs, dtype=int)
+    if reference.ndim != 2 or reference.shape[1] != outputs.size:
+        raise ValueError(f"reference must be (T, {outputs.size}), got {reference.shape}")
+    if reference.shape[0] < n_steps + 1:
+        raise ValueError(f"reference has {reference.shape[0]} rows, need at least n_steps + 1 = {n_steps + 1}")
+    padded = np.vstack([reference, np.repeat(reference[-1:], horizon, axis=0)])
+    x = np.asarray(plant.reset(u0), dtype=float)
+    xs, us, solved, times = [x], [], [], []
+    for k in range(n_steps):
+        t0 = time.perf_counter()
+        u, status = controller.control(x, padded[k + 1:k + 1 + horizon])
+        times.append(time.perf_counter() - t0)
+        solved.append(bool(status.get("solved", True)))
+        x = np.asarray(plant.step(u), dtype=float)
+        xs.append(x)
+        us.append(np.asarray(u, dtype=float))
+    X = np.array(xs)
+    dt = float(getattr(plant, "dt", 1.0))
+    return ClosedLoopResult(
+        t=dt * np.arange(n_steps + 1), x=X, u=np.array(us), y=X[:, outputs], y_ref=reference[1:n_steps + 1],
+        solved=np.array(solved), solve_time_s=np.array(times),
+    )
+
+
+def point_reference(plant, u_star, outputs, n_steps: int) -> np.ndarray:
+    """A constant, reachable reference: the outputs of the plant at rest under ``u_star``.
+
+    Parameters
+    ----------
+    plant : object with ``equilibrium(u) -> EquilibriumResult``
+    u_star : array (n_u,)
+    outputs : array of int (n_y,)
+    n_steps : int
+
+    Returns
+    -------
+    array (n_steps + 1, n_y)
+    """
+    eq = plant.equilibrium(np.asarray(u_star, dtype=float))
+    if not eq.converged:
+        raise ValueError(f"no equilibrium under u* = {u_star!r}")
+    return np.repeat(eq.x[np.asarray(outputs, dtype=int)][None], n_steps + 1, axis=0)
+
+
+def circle_reference(plant, amplitude: float, period_s: float, outputs, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """A moving, reachable reference: the rest outputs under the rotating tendon command
+    ``u_i(t) = amplitude cos(2 pi t / period_s + 2 pi i / n_u)`` (for the arm, the tip circles).
+
+    Parameters
+    ----------
+    plant : object with ``equilibrium(u, seed=)`` and ``dt`` (s)
+    amplitude : float
+        Input amplitude (input units; within the plant's bounds).
+    period_s : float
+        Period of one revolution (s).
+    outputs : array of int (n_y,)
+    n_steps : int
+
+    Returns
+    -------
+    reference : array (n_steps + 1, n_y)
+    u_ref : array (n_steps + 1, n_u)
+        The commands that generate it (the exact static inverse of the reference).
+    """
+    n_u = 3
+    t = plant.dt * np.arange(n_steps + 1)
+    u_ref = amplitude * np.cos(2 * np.pi * t[:, None] / period_s + 2 * np.pi * np.arange(n_u)[None] / n_u)
+    rows, seed = [], None
+    for u in u_ref:
+        eq = plant.equilibrium(u, seed=seed)
+        if not eq.converged:
+            raise ValueError(f"no equilibrium under u = {u!r}")
+        rows.append(eq.x[np.asarray(outputs, dtype=int)])
+        seed = eq
+    return np.array(rows), u_ref
+
+
+class StaticInverseFeedforward:
+    """Feed-forward of the exact static inverse: ``u_k`` solves ``y_eq(u) = reference[0]`` (least
+    squares within the input bounds, warm-started from the last solution), where ``y_eq(u)`` are
+    the outputs of the plant's own equilibrium under ``u``. It ignores the measured state: the
+    baseline a learned model's MPC has to beat on a slowly moving target.
+
+    Parameters
+    ----------
+    plant : object with ``equilibrium(u, seed=)``
+        The true plant (a separate instance from the one in the loop).
+    outputs : array of int (n_y,)
+    u_min, u_max : arrays (n_u,)
+        Input bounds.
+    """
+
+    def __init__(self, plant, outputs, u_min, u_max):
+        self.plant = plant
+        self.outputs = np.asarray(outputs, dtype=int)
+        self.u_min, self.u_max = np.asarray(u_min, dtype=float), np.asarray(u_max, dtype=float)
+        self._u = (self.u_min + self.u_max) / 2
+        self._seed = None
+
+    def _outputs(self, u):
+        eq = self.plant.equilibrium(np.clip(u, self.u_min, self.u_max), seed=self._seed)
+        if eq.converged:
+            self._seed = eq
+        return eq.x[self.outputs] if eq.converged else np.full(self.outputs.size, 1e3)
+
+    def control(self, x, reference):
+        """The static inverse of ``reference[0]``.
+
+        Parameters
+        ----------
+        x : array (n_x,)
+            Measured state (unused).
+        reference : array (N, n_y)
+
+        Returns
+        -------
+        u : array (n_u,)
+        status : dict
+            ``solved`` (the residual norm is below 1e-6 of the output scale), ``residual``.
+        """
+        target = np.asarray(reference, dtype=float)[0]
+        fit = least_squares(lambda u: self._outputs(u) - target, self._u, bounds=(self.u_min, self.u_max),
+                            diff_step=1e-6, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        self._u = np.clip(fit.x, self.u_min, self.u_max)
+        residual = float(np.linalg.norm(fit.fun))
+        return self._u.copy(), {"solved": residual <= 1e-6 * max(1.0, float(np.abs(target).max())),
+                                "residual": residual}
