@@ -10,8 +10,8 @@ from .base import EquilibriumResult, Plant, SimulationResult
 from .ode import ODEPlant
 from .pendulum_cart import PendulumCart, PendulumCartParams
 from .van_der_pol import VanDerPol, VanDerPolParams
-from .rod import ContinuumArm, ContinuumArmParams
+from .rod import ContinuumArm, ContinuumArmParams, PlantStepError
 
 __all__ = ["EquilibriumResult", "Plant", "SimulationResult"]
 __all__ += ["ODEPlant", "PendulumCart", "PendulumCartParams", "VanDerPol", "VanDerPolParams"]
-__all__ += ["ContinuumArm", "ContinuumArmParams"]
+__all__ += ["ContinuumArm", "ContinuumArmParams", "PlantStepError"]

@@ -9,7 +9,7 @@
 * :mod:`.arm`         -- :class:`ContinuumArm`, the :class:`~fmu_models.base.Plant`
 """
 
-from .arm import ContinuumArm, RodSimulationResult
+from .arm import ContinuumArm, PlantStepError, RodSimulationResult
 from .params import ContinuumArmParams
 
-__all__ = ["ContinuumArm", "ContinuumArmParams", "RodSimulationResult"]
+__all__ = ["ContinuumArm", "ContinuumArmParams", "PlantStepError", "RodSimulationResult"]

@@ -19,7 +19,32 @@ from .model import N_Y, RodModel
 from .params import LOAD_PARAMS, LOAD_RAMP_STAGES, PARAM_NAMES, U_MAX, ContinuumArmParams
 from .rest_state import rest_state_function
 
-__all__ = ["ContinuumArm", "RodSimulationResult"]
+__all__ = ["ContinuumArm", "PlantStepError", "RodSimulationResult"]
+
+#: Inputs within this relative distance of a bound are clipped onto it rather than rejected.
+BOUND_RTOL = 1e-9
+
+
+class PlantStepError(RuntimeError):
+    """A plant sample that did not converge, even with the rescue (a genuine failure).
+
+    Attributes
+    ----------
+    sample : int
+        Index k of the failed sample: the step from t_k to t_{k+1} (0 = the first step after
+        :meth:`ContinuumArm.reset`).
+    residual : float
+        Final scaled residual inf-norm of the step (inf for NaN).
+    u : array (3,)
+        The input of the failed sample.
+    """
+
+    def __init__(self, message: str, sample: int, residual: float, u):
+        super().__init__(message)
+        self.sample, self.residual, self.u = int(sample), float(residual), np.asarray(u, dtype=float).copy()
+
+    def __reduce__(self):
+        return (type(self), (self.args[0], self.sample, self.residual, self.u))
 
 _LOCK = threading.Lock()
 _MODELS: dict = {}  # structural key -> (RodModel, {"static", "step_full", "step"}, is_compiled), per process
@@ -30,13 +55,13 @@ def _model_for(params: ContinuumArmParams, use_compiled: bool):
     with _LOCK:
         if key not in _MODELS:
             model = RodModel(params)
-            funcs = [model.static, model.step_full, model.step]
+            funcs = [model.static, model.step_full, model.step, model.step_rescue]
             ok = False
             if use_compiled:
                 mode = params.input_mode[:4]
                 prefix = f"rod_{mode}_{params.scheme}_n{params.n_nodes}_s{params.n_substeps}"
                 funcs, ok = compiled(prefix, funcs)
-            _MODELS[key] = (model, dict(zip(("static", "step_full", "step"), funcs)), ok)
+            _MODELS[key] = (model, dict(zip(("static", "step_full", "step", "step_rescue"), funcs)), ok)
         return _MODELS[key]
 
 
@@ -48,7 +73,9 @@ class RodSimulationResult(SimulationResult):
     length inside the arm), ``iterations`` (T,) solver levels used by the step (chord/Newton
     steps and Jacobian refreshes), ``retried`` (T,) bool (the step Function failed and the
     Python-side continuation retry ran), ``sim_state`` (n_s,) after the last good step,
-    ``failed_at`` index of the first failed sample or None.
+    ``failed_at`` index of the first failed sample or None. ``retried[k]`` True means sample
+    k needed the rescue (``rod_step_rescue``: adaptive continuation, see
+    :meth:`ContinuumArm.step`).
 
     Parameters
     ----------
@@ -104,6 +131,9 @@ class ContinuumArm(Plant):
         self._p = params.vector()
         self._p_dm = ca.DM(self._p)
         self._model, self._funcs, self.is_compiled = _model_for(params, self._use_compiled)
+        self._S = None  # one-sample API state (reset/step)
+        self._k = 0
+        self._x = None
 
     def __getstate__(self):
         return {"params": self.params, "compile": self._use_compiled}
@@ -154,25 +184,50 @@ class ContinuumArm(Plant):
         """
         return self._funcs["step"] if compiled else self._model.step
 
+    def robust_step_function(self) -> ca.Function:
+        """CasADi Function ``rod_step_robust(sim_state, u, params) -> (sim_state_next, x,
+        residual_norm)``: :meth:`step_function` with the rescue of :meth:`step` built in (the
+        rescue is evaluated only if the plain step fails). What the FMU calls; equal to
+        :meth:`step` (to rounding of the compiler)."""
+        return self._model.step_robust
+
+    @property
+    def u_min(self) -> np.ndarray:
+        """Lower input bounds (3,): -U_MAX m (displacement mode) or 0 N (tension mode)."""
+        return np.full(3, -U_MAX if self.params.input_mode == "displacement" else 0.0)
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """Upper input bounds (3,): U_MAX m (displacement mode) or +inf N (tension mode)."""
+        return np.full(3, U_MAX if self.params.input_mode == "displacement" else np.inf)
+
     # ------------------------------------------------------------------ input checks
     def _check_u(self, u, what: str = "u") -> np.ndarray:
+        """u as floats, checked against the bounds; values within ``BOUND_RTOL`` (relative) of
+        a bound are clipped onto it, others outside raise ValueError naming the value (repr)."""
         try:
-            u = np.asarray(u, dtype=float)
+            u = np.array(u, dtype=float)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"ContinuumArm: {what} must be numeric, got {u!r}") from exc
         if u.shape[-1:] != (3,):
             raise ValueError(f"ContinuumArm: {what} must have 3 entries (one per tendon) in its last axis, got shape {u.shape}")
         if not np.isfinite(u).all():
             raise ValueError(f"ContinuumArm: {what} holds NaN or infinite values")
-        if self.params.input_mode == "displacement":
-            if np.abs(u).max(initial=0.0) > U_MAX * (1 + 1e-12):
+        lo, hi = self.u_min, self.u_max
+        slack_lo = BOUND_RTOL * np.maximum(np.abs(lo), 1.0 if self.params.input_mode == "tension" else 0.0)
+        slack_hi = BOUND_RTOL * np.abs(hi)
+        bad = (u < lo - slack_lo) | (u > hi + slack_hi)
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            val = float(u[idx])
+            j = idx[-1]
+            if self.params.input_mode == "displacement":
                 raise ValueError(
-                    f"ContinuumArm: {what} = tendon displacement out of range [-{U_MAX}, {U_MAX}] m "
-                    f"(max |u| = {np.abs(u).max():.6g} m)"
+                    f"ContinuumArm: {what}{list(idx)} = {val!r} m: tendon displacement out of range "
+                    f"[{lo[j]!r}, {hi[j]!r}] m"
                 )
-        elif u.min(initial=0.0) < 0:
-            raise ValueError(f"ContinuumArm: {what} = tendon tension must be >= 0 N (min {u.min():.6g})")
-        return u
+            raise ValueError(f"ContinuumArm: {what}{list(idx)} = {val!r} N: tendon tension must be >= 0 N")
+        return np.clip(u, lo, hi)
 
     # ------------------------------------------------------------------ statics
     def _static(self, G0, u, p):
@@ -315,29 +370,122 @@ class ContinuumArm(Plant):
         ok = res <= self.params.tol and np.isfinite(x).all()
         return ok, out[0], x, res, out[3].full().ravel(), int(out[5])
 
-    def _step_retry(self, S_prev, u_prev, S, u):
-        """Solve the step from ``S`` under ``u`` again by continuation from the previous step's
-        equation, whose solution is known (it is the warm start in ``S``): the history and the
-        input are blended, (1 - lam) (S_prev, u_prev) + lam (S, u), lam = 1/n .. 1, each stage
-        warm-started by the last. The equation solved at lam = 1 is exactly the step's, so
-        the result is the same step; only the path of the Newton iterates differs."""
-        ng = self._model.n_g
-        S_prev, S = (np.asarray(v.full() if isinstance(v, ca.DM) else v, dtype=float).ravel() for v in (S_prev, S))
-        out = None
-        for n in (64,):  # the step Function itself already tried 16 stages
-            G = S[:ng].copy()
-            for lam in np.linspace(0, 1, n + 1)[1:]:
-                trial = (1 - lam) * S_prev + lam * S
-                trial[:ng] = G
-                if lam == 1:
-                    trial = np.concatenate([G, S[ng:]])
-                out = self._step(ca.DM(trial), (1 - lam) * u_prev + lam * u)
-                if not out[0]:
-                    break
-                G = out[1].full().ravel()[:ng]
-            if out[0]:
-                return out
-        return out
+    def _step_rescue(self, S, u):
+        """The sample again from ``S`` by the compiled ``rod_step_rescue``: every sub-step solved
+        by adaptive continuation from the previous step's equation (see :meth:`step`)."""
+        out = self._funcs["step_rescue"].call([S, ca.DM(u), self._p_dm])
+        res = float(out[2])
+        x = out[1].full().ravel()
+        ok = res <= self.params.tol and np.isfinite(x).all()
+        return ok, out[0], x, res, out[3].full().ravel(), int(out[5])
+
+    def _advance(self, S, u):
+        """(ok, S1, x, res, aux, iterations, rescued): the fast step, and the rescue only if it
+        failed. The one mechanism behind :meth:`simulate`, :meth:`step` and the FMU's
+        ``rod_step_robust``."""
+        ok, S1, x, res, aux, it = self._step(S, u)
+        if ok:
+            return ok, S1, x, res, aux, it, False
+        ok, S1, x, res, aux, it2 = self._step_rescue(S, u)
+        return ok, S1, x, res, aux, it + it2, True
+
+    # ------------------------------------------------------------------ one-sample API
+    def reset(self, u0=None, x0=None) -> np.ndarray:
+        """Start the one-sample simulator (:meth:`step`) at rest.
+
+        Parameters
+        ----------
+        u0 : array (3,), optional
+            Input held at rest (default zeros); the state is ``equilibrium(u0)``.
+        x0 : EquilibriumResult, optional
+            A rest state computed with ``keep_state=True`` (as ``simulate``'s ``x0``); then u0
+            is ignored.
+
+        Returns
+        -------
+        array (144,)
+            The state at t_0.
+
+        Raises
+        ------
+        PlantStepError
+            If the equilibrium under u0 does not converge (sample -1).
+        """
+        if x0 is None:
+            u0 = np.zeros(3) if u0 is None else self._check_u(u0, "u0")
+            if u0.shape != (3,):
+                raise ValueError(f"ContinuumArm.reset: u0 must have shape (3,), got {u0.shape}")
+            eq = self.equilibrium(u0, keep_state=True)
+            if not eq.converged:
+                raise PlantStepError(f"ContinuumArm.reset: the rest state under u0 = {u0.tolist()!r} did not converge "
+                                     f"(residual {eq.residual!r}, tolerance {self.params.tol!r})", -1, eq.residual, u0)
+            x0 = eq
+        S = self._check_x0(x0, "reset")
+        self._S, self._k, self._x = ca.DM(S), 0, np.array(x0.x, dtype=float)
+        return self._x.copy()
+
+    def step(self, u) -> np.ndarray:
+        """Advance the one-sample simulator by one sample period under the held input ``u``.
+
+        The step is the compiled BDF-alpha step (``n_substeps`` sub-steps, Newton from the warm
+        start plus the step Function's own 16-stage continuation); only if it does not converge
+        the sample is solved again from the same state by the rescue, ``rod_step_rescue``:
+        every sub-step by *adaptive* continuation from the previous step's equation (history
+        and input blended, the increment halved on failure and doubled on success, down to
+        2^-20). The final equation is the step's own (same input, same time grid), so a rescued
+        sample is the same solution up to the Newton tolerance; only the iterates differ.
+        ``simulate`` and the FMU (``rod_step_robust``) use the same mechanism.
+
+        Parameters
+        ----------
+        u : array (3,)
+            Tendon displacements (m) or tensions (N) held from t_k to t_{k+1}; values within
+            1e-9 (relative) of a bound are clipped onto it.
+
+        Returns
+        -------
+        array (144,)
+            The state at t_{k+1}.
+
+        Raises
+        ------
+        PlantStepError
+            If the sample did not converge even with the rescue; the simulator stays at t_k.
+        RuntimeError
+            If :meth:`reset` was not called.
+        """
+        if self._S is None:
+            raise RuntimeError("ContinuumArm.step: call reset() first")
+        u = self._check_u(u)
+        if u.shape != (3,):
+            raise ValueError(f"ContinuumArm.step: u must have shape (3,), got {u.shape}")
+        ok, S1, x, res, _aux, _it, _rescued = self._advance(self._S, u)
+        if not ok:
+            raise PlantStepError(
+                f"ContinuumArm.step: sample {self._k} (t = {self._k * self.dt!r} s -> {(self._k + 1) * self.dt!r} s) "
+                f"failed: residual {res!r} > tolerance {self.params.tol!r} or a non-finite state, "
+                f"even after the adaptive-continuation rescue (u = {u.tolist()!r})", self._k, res, u)
+        self._S, self._k, self._x = S1, self._k + 1, x
+        return x.copy()
+
+    @property
+    def sim_state(self) -> np.ndarray | None:
+        """The one-sample simulator's current ``sim_state`` (n_s,), or None before :meth:`reset`."""
+        return None if self._S is None else self._S.full().ravel()
+
+    def _check_x0(self, x0, who: str) -> np.ndarray:
+        if not isinstance(x0, EquilibriumResult) or "sim_state" not in x0.info:
+            raise ValueError(
+                f"ContinuumArm.{who}: x0 must be an EquilibriumResult computed with keep_state=True "
+                "(e.g. arm_with_tip_load.equilibrium(u, keep_state=True) for a released load)"
+            )
+        S = np.asarray(x0.info["sim_state"], dtype=float)
+        if S.shape != (self._model.n_sim,) or not np.isfinite(S).all() or not x0.converged:
+            raise ValueError(
+                f"ContinuumArm.{who}: x0 holds no converged sim_state of length {self._model.n_sim} "
+                "(same n_nodes, scheme, input mode and n_substeps needed)"
+            )
+        return S
 
     def simulate(self, u_seq, x0=None) -> RodSimulationResult:
         """Simulate T samples under the inputs ``u_seq`` (T, 3), u[k] held from t_k to t_{k+1}.
@@ -347,8 +495,8 @@ class ContinuumArm(Plant):
         same structure, dt and alpha (e.g. one with a tip load, to simulate releasing it). Each sample is one implicit
         BDF-alpha step (``n_substeps`` sub-steps) solved by the compiled step Function; a step
         that does not converge is solved again by continuation from the previous step's
-        equation (:meth:`_step_retry`, 64 stages, after the 16 stages the step Function
-        tries itself), and if that fails too, that sample and all later ones are NaN and
+        equation by the rescue (adaptive continuation, see :meth:`step`; the same mechanism
+        as :meth:`step` and the FMU), and if that fails too, that sample and all later ones are NaN and
         flagged (``converged`` False).
 
         Parameters
@@ -387,34 +535,18 @@ class ContinuumArm(Plant):
             X[0], resid[0] = eq.x, eq.residual
             tens[0], slack[0], tlen[0] = eq.info["tension"], eq.info["slack"], eq.info["tendon_length"]
         else:
-            if not isinstance(x0, EquilibriumResult) or "sim_state" not in x0.info:
-                raise ValueError(
-                    "ContinuumArm.simulate: x0 must be an EquilibriumResult computed with keep_state=True "
-                    "(e.g. arm_with_tip_load.equilibrium(u, keep_state=True) for a released load)"
-                )
-            S = np.asarray(x0.info["sim_state"], dtype=float)
-            if S.shape != (self._model.n_sim,) or not np.isfinite(S).all() or not x0.converged:
-                raise ValueError(
-                    f"ContinuumArm.simulate: x0 holds no converged sim_state of length {self._model.n_sim} "
-                    "(same n_nodes, scheme, input mode and n_substeps needed)"
-                )
-            S = ca.DM(S)
+            S = ca.DM(self._check_x0(x0, "simulate"))
             X[0], resid[0] = x0.x, x0.residual
             for key, arr in (("tension", tens), ("slack", slack), ("tendon_length", tlen)):
                 arr[0] = x0.info[key]
         conv[0] = True
-        S_prev, u_prev = S, u_seq[0]  # a rest state is the solution of its own step
         for k in range(T - 1):
-            ok, S1, x, res, aux, it = self._step(S, u_seq[k])
-            if not ok:
-                ok, S1, x, res, aux, it2 = self._step_retry(S_prev, u_prev, S, u_seq[k])
-                it += it2
-                retried[k + 1] = True
+            ok, S1, x, res, aux, it, retried[k + 1] = self._advance(S, u_seq[k])
             iters[k + 1], resid[k + 1] = it, res
             if not ok:
                 info["failed_at"] = k + 1
                 break
-            S_prev, u_prev, S = S, u_seq[k], S1
+            S = S1
             X[k + 1], conv[k + 1] = x, True
             tens[k + 1], slack[k + 1], tlen[k + 1] = aux[0:3], aux[3:6], aux[6:9]
         info["sim_state"] = S.full().ravel()

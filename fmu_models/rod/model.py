@@ -69,6 +69,12 @@ _IDX = {name: i for i, name in enumerate(PARAM_NAMES)}
 MM = 1e3  # unit of the tendon length residual and of the slack unknowns: mm
 FD_STEP = 1e-7  # relative forward-difference increment of the shooting Jacobian
 CHORD_RATIO = 0.5  # a chord step is kept if it at least halves |r|_2, else J is refreshed
+# Adaptive continuation of the rescue step (:meth:`RodModel._build_adaptive`): first increment,
+# largest increment, smallest increment before giving up, and the number of attempts.
+RESCUE_DLAM0 = 1.0 / 16
+RESCUE_DLAM_MAX = 0.25
+RESCUE_DLAM_MIN = 2.0**-20
+RESCUE_ATTEMPTS = 1024
 
 # Layout of the derived-constant vector handed to the pointwise Functions (computed once per
 # shooting from the parameter vector so sin/cos and section properties are not re-evaluated
@@ -207,6 +213,8 @@ class RodModel:
         self.step = ca.Function(
             "rod_step", [S, U, P], list(outs[:3]), ["sim_state", "u", "params"], ["sim_state_next", "x", "residual_norm"]
         )
+        self.step_rescue = self._build_step(rescue=True)
+        self.step_robust = self._build_robust()
 
     # ------------------------------------------------------------------ pointwise pieces
     def _tendon_split(self, gamma):
@@ -480,16 +488,26 @@ class RodModel:
             ["G", "x", "residual_norm", "aux", "Y", "H", "iters"],
         )
 
-    def _build_step(self):
-        ng, nh = self.n_g, self.n_h
-        G, U, P, Hh, c0s = ca.MX.sym("G", ng), ca.MX.sym("u", 3), ca.MX.sym("params", N_P), ca.MX.sym("Hh", nh), ca.MX.sym("c0")
-        res, *_ = self._shoot(G, U, P, Hh, c0s, True)
-        A = ca.vertcat(U, P, Hh, c0s)
-        resid = ca.Function("rod_step_residual", [G, A], [res])
-        solver = self._newton("rod_step_newton", resid)
+    def _step_solver(self):
+        if not hasattr(self, "_step_solver_cache"):
+            ng, nh = self.n_g, self.n_h
+            G, U, P, Hh, c0s = (ca.MX.sym("G", ng), ca.MX.sym("u", 3), ca.MX.sym("params", N_P), ca.MX.sym("Hh", nh),
+                                ca.MX.sym("c0"))
+            res, *_ = self._shoot(G, U, P, Hh, c0s, True)
+            A = ca.vertcat(U, P, Hh, c0s)
+            resid = ca.Function("rod_step_residual", [G, A], [res])
+            self._step_solver_cache = (self._newton("rod_step_newton", resid), resid)
+        return self._step_solver_cache
 
-        retry = self._build_retry(solver, resid)
-        S = ca.MX.sym("sim_state", self.n_sim)
+    def _build_step(self, rescue: bool = False):
+        """``rod_step_full`` (each sub-step: Newton from the warm start, then the 16-stage
+        continuation of :meth:`_build_retry`), or with ``rescue=True`` ``rod_step_rescue``, the
+        same sample with every sub-step solved by the adaptive continuation of
+        :meth:`_build_adaptive` (same outputs)."""
+        ng, nh = self.n_g, self.n_h
+        solver, resid = self._step_solver()
+        retry = self._build_adaptive(solver) if rescue else self._build_retry(solver, resid)
+        S, U, P = ca.MX.sym("sim_state", self.n_sim), ca.MX.sym("u", 3), ca.MX.sym("params", N_P)
         nj = ng * ng
         o = np.cumsum([0, ng, nj, nh, nh, nh, 3])
         Gk, Jk = S[o[0] : o[1]], ca.reshape(S[o[1] : o[2]], ng, ng)
@@ -508,7 +526,7 @@ class RodModel:
             hh, zprev = (c1 + c0 * d1) * Z + c2 * zprev + d1 * hh, Z
         S_next = ca.vertcat(Gk, ca.vec(Jk), hh, zprev, hh_prev, u_prev)
         return ca.Function(
-            "rod_step_full",
+            "rod_step_rescue" if rescue else "rod_step_full",
             [S, U, P],
             [S_next, x, worst, aux, Y, total, njac],
             ["sim_state", "u", "params"],
@@ -539,6 +557,62 @@ class RodModel:
         branch = ca.Function.if_else("rod_step_retry_br", keep, again)
         ok = self._safe_norm(resid(G1, ca.vertcat(U, P, hh, c0))) <= self.params.tol
         return ca.Function("rod_step_retry", ins, list(branch(ok, G1, J1, it1, nj1, *ins)))
+
+    def _build_adaptive(self, solver):
+        """(G, J, u, p, hh, hh_prev, u_prev, c0) -> (G, levels, J, n_jac), the signature of
+        :meth:`_build_retry`: the implicit step solved by *adaptive* continuation from the
+        previous step's equation (history hh_prev, input u_prev; its solution is the warm start
+        G): the equation at lam is that of (1 - lam) (hh_prev, u_prev) + lam (hh, u). From
+        lam = 0 it tries lam + dlam (dlam = 1/16 first), warm-started by the last converged
+        stage; on convergence lam advances and dlam doubles (at most 1/4), on failure dlam
+        halves and the stage is tried again from the same iterate. It stops when lam = 1
+        converged (a solution of the step's own equation: the same step, only the path of the
+        Newton iterates differs), or gives up when dlam < 2^-20 or after 1024 attempts, in which
+        case G is the last converged stage's and the caller's residual check reports the
+        failure. A fixed-count ``mapaccum`` whose finished iterations are a cheap copy
+        (conditional Function), so the generated C needs no loops of its own."""
+        ng, nh, K = self.n_g, self.n_h, self.params.max_iter
+        nc = 5 + ng + ng * ng
+        X = ca.MX.sym("X", nc)
+        U, P, hh, hp, up, c0 = (ca.MX.sym("u", 3), ca.MX.sym("p", N_P), ca.MX.sym("hh", nh), ca.MX.sym("hh_prev", nh),
+                                ca.MX.sym("u_prev", 3), ca.MX.sym("c0"))
+        lam, dlam, it, nj = X[0], X[1], X[3], X[4]
+        G, J = X[5 : 5 + ng], ca.reshape(X[5 + ng :], ng, ng)
+        lt = ca.fmin(lam + dlam, 1)
+        G1, it1, J1, nj1 = solver(G, J, ca.vertcat((1 - lt) * up + lt * U, P, (1 - lt) * hp + lt * hh, c0))
+        ok = ca.logic_and(it1 < K, ca.norm_2(G1) < 1e300)  # a level below K stopped on |r|_inf < tol
+        dl = ca.if_else(ok, ca.fmin(2 * dlam, RESCUE_DLAM_MAX), 0.5 * dlam)
+        status = ca.if_else(ca.logic_and(ok, lt >= 1), 1, ca.if_else(dl < RESCUE_DLAM_MIN, 2, 0))
+        Xn = ca.vertcat(ca.if_else(ok, lt, lam), dl, status, it + it1, nj + nj1,
+                        ca.if_else(ok, G1, G), ca.if_else(ok, ca.vec(J1), ca.vec(J)))
+        ins = [X, U, P, hh, hp, up, c0]
+        attempt = ca.Function("rod_rescue_attempt", ins, [Xn])
+        done = ca.Function("rod_rescue_done", ins, [X])
+        branch = ca.Function.if_else("rod_rescue_br", attempt, done)
+        body = ca.Function("rod_rescue_body", ins, [branch(X[2] == 0, *ins)])
+        loop = body.mapaccum("rod_rescue_loop", RESCUE_ATTEMPTS)
+        Gs, Js = ca.MX.sym("G", ng), ca.MX.sym("J", ng, ng)
+        X0 = ca.vertcat(0, RESCUE_DLAM0, 0, 0, 0, Gs, ca.vec(Js))
+        Xall = loop(X0, U, P, hh, hp, up, c0)
+        Xl = Xall[:, -1]
+        return ca.Function("rod_step_adaptive", [Gs, Js, U, P, hh, hp, up, c0],
+                           [Xl[5 : 5 + ng], Xl[3], ca.reshape(Xl[5 + ng :], ng, ng), Xl[4]])
+
+    def _build_robust(self):
+        """``rod_step_robust(sim_state, u, params) -> (sim_state_next, x, residual_norm)``: the
+        plant step with its rescue, as one Function (what the FMU calls): ``rod_step_full``,
+        and only if that did not converge (residual above tol, or x not finite)
+        ``rod_step_rescue`` from the same state, evaluated lazily."""
+        S, U, P = ca.MX.sym("sim_state", self.n_sim), ca.MX.sym("u", 3), ca.MX.sym("params", N_P)
+        S1, x1, r1 = (ca.MX.sym(n, *self.step.size_out(i)) for i, n in enumerate(("S1", "x1", "r1")))
+        keep = ca.Function("rod_step_robust_keep", [S1, x1, r1, S, U, P], [S1, x1, r1])
+        outs = self.step_rescue(S, U, P)
+        again = ca.Function("rod_step_robust_again", [S1, x1, r1, S, U, P], list(outs[:3]))
+        branch = ca.Function.if_else("rod_step_robust_br", keep, again)
+        S1, x1, r1 = self.step(S, U, P)
+        ok = ca.logic_and(r1 <= self.params.tol, ca.norm_2(x1) < 1e300)
+        return ca.Function("rod_step_robust", [S, U, P], list(branch(ok, S1, x1, r1, S, U, P)),
+                           ["sim_state", "u", "params"], ["sim_state_next", "x", "residual_norm"])
 
     # ------------------------------------------------------------------ helpers for Python
     def rest_sim_state(self, G, H, u, dt, alpha):
