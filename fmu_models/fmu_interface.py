@@ -75,6 +75,10 @@ class FMUInterface:
         Index of the parameter holding the sample period (s), or -1 if it is not a parameter.
     reference_stop_time : float
         Stop time (s) of the reference result packed into the FMU.
+    step : casadi.Function or None, default None
+        ``step(S, u, params) -> (S1, x1, residual_norm)`` the FMU calls once per sample, when
+        it is not the plant's ``step_function()`` (the continuum arm: its step with the
+        rescue built in, ``rod_step_robust``).
     """
 
     description: str
@@ -90,3 +94,4 @@ class FMUInterface:
     tol: float
     dt_param: int
     reference_stop_time: float
+    step: ca.Function | None = None

@@ -9,7 +9,9 @@ period and step Function. The four Functions have the fixed signatures the C cor
     The simulator state at the start time (ODE plants: ``S0 = x0 = x_start``; the continuum
     arm: its rest state under the start input, :mod:`fmu_models.rod.rest_state`).
 ``step(S[n_s], u, p) -> (S1, x1[n_x], residual)``
-    The plant's own ``step_function()`` (one sample period ``dt``), unchanged.
+    The plant's own ``step_function()`` (one sample period ``dt``), unchanged, unless its
+    FMU interface names another (the continuum arm: ``rod_step_robust``, the step with the
+    rescue of ``ContinuumArm.step`` built in).
 ``out(x, p) -> y[n_y]``
     Extra outputs computed from the state (tip positions).
 ``rhs(x, u, p) -> xdot``
@@ -185,7 +187,7 @@ def fmu_spec(plant: Plant) -> FMUSpec:
         x_start_settable=face.x_start_settable,
         n_sim=face.n_sim,
         init=face.init,
-        step=plant.step_function(),
+        step=face.step if face.step is not None else plant.step_function(),
         out=face.out,
         rhs=face.rhs,
         reference_stop_time=face.reference_stop_time,

@@ -268,7 +268,10 @@ class ContinuumArm(Plant):
     def fmu_interface(self) -> FMUInterface:
         """The arm's FMU: the 144 state entries and the tip position as outputs, the tendon
         inputs, the 31 parameters (start = this arm's values), starting at rest in the
-        equilibrium of the start inputs (:meth:`rest_state_function`); Co-Simulation only."""
+        equilibrium of the start inputs (:meth:`rest_state_function`); Co-Simulation only. Each
+        sample is :meth:`robust_step_function` (the step with the rescue of :meth:`step`), so
+        the FMU completes the same input sequences as :meth:`step` and returns Discard only on
+        a genuine failure."""
         prm = self.params
         layout = self.state_layout()
         out, outputs = fmu_variables.tip_outputs(layout)
@@ -288,6 +291,7 @@ class ContinuumArm(Plant):
             tol=float(prm.tol),
             dt_param=PARAM_NAMES.index("dt"),
             reference_stop_time=round(30 * prm.dt, 12),
+            step=self.robust_step_function(),
         )
 
     def equilibrium(self, u, seed=None, *, keep_state: bool = False) -> EquilibriumResult:
