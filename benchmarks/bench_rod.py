@@ -6,7 +6,11 @@ training and OOD waveforms of :mod:`anchortools.inputs`, or plain ramped sines w
 and the real-time factor RTF = dt / (time per sample); goal RTF >= 10.
 
     /work/venv/bin/python benchmarks/bench_rod.py [--trajectories 5] [--statics 200]
-        [--steps 200] [--n-nodes 21] [--no-compile] [--seed 0]
+        [--steps 200] [--n-nodes 21] [--no-compile] [--seed 0] [--bang-bang 100]
+
+Then, for bang-bang inputs (random +-U_MAX per tendon and sample, and full-range alternating
+steps), the per-sample cost of ``ContinuumArm.step`` including the rescue: median, p99, the
+share of samples that needed the rescue (adaptive continuation) and the real-time factor.
 
 Pin to one core with ``taskset -c 0`` for a clean figure.
 """
@@ -41,6 +45,7 @@ def main(argv=None):
     ap.add_argument("--n-nodes", type=int, default=21)
     ap.add_argument("--no-compile", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--bang-bang", type=int, default=100, help="samples of the bang-bang benchmark (0: skip)")
     args = ap.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -102,6 +107,28 @@ def main(argv=None):
               f"with {retried} retried steps")
     med = float(np.median(all_times))
     print(f"real-time factor: {arm.dt / med:.1f} (median step), {arm.dt / np.mean(all_times):.1f} (mean step); goal >= 10")
+
+    # bang-bang inputs (the closed-loop MPC worst case): the one-sample API arm.step, rescue included
+    if args.bang_bang > 0:
+        for label, U in (("random bang-bang", rng.choice([-0.025, 0.025], size=(args.bang_bang, 3))),
+                         ("alternating full-range", np.array([[0.025, -0.025, 0.025] if k % 2 == 0 else
+                                                              [-0.025, 0.025, -0.025] for k in range(args.bang_bang)]))):
+            arm.reset(U[0])
+            times, rescued, failures = [], 0, 0
+            for u in U:
+                rescued += not arm._step(arm._S, u)[0]  # untimed probe: does the fast path fail?
+                t = time.perf_counter()
+                try:
+                    arm.step(u)
+                except RuntimeError:
+                    failures += 1
+                    break
+                times.append(time.perf_counter() - t)
+            times = np.array(times)
+            print(f"dynamic sample step, {label} inputs ({len(U)} samples, arm.step incl. rescue): median "
+                  f"{1e3 * np.median(times):.3f} ms, p99 {1e3 * np.percentile(times, 99):.1f} ms, max {1e3 * times.max():.1f} ms; "
+                  f"rescued {rescued}/{len(times)} ({100 * rescued / max(len(times), 1):.0f} %), failures {failures}; "
+                  f"real-time factor {arm.dt / np.median(times):.1f} (median step), {arm.dt / times.mean():.2f} (mean step); goal >= 10")
 
 
 if __name__ == "__main__":

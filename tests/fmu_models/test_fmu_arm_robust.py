@@ -55,5 +55,5 @@ def test_fmu_genuine_failure_raises(version):
             sim.step(np.zeros(3))
         with pytest.raises(ValueError, match=repr(0.03)):
             sim.step([0.03, 0.0, 0.0])
-        sim.set_parameters({"tip_force_x": 0.0})
-        assert np.isfinite(sim.reset(np.zeros(3))).all()  # reset recovers after a Discard
+        assert np.isfinite(sim.reset(np.zeros(3))).all()  # reset recovers after a Discard (start parameters)
+        assert np.isfinite(sim.step(np.zeros(3))).all()
