@@ -321,7 +321,7 @@ class FMUSimulator:
         bad = (u < self.u_min - tol) | (u > self.u_max + tol)
         if bad.any():
             j = int(np.argmax(bad))
-            raise ValueError(f"FMUSimulator: {what}[{j}] = {float(u[j])!r} is outside [{self.u_min[j]!r}, {self.u_max[j]!r}]")
+            raise ValueError(f"FMUSimulator: {what}[{j}] = {float(u[j])!r} is outside [{float(self.u_min[j])!r}, {float(self.u_max[j])!r}]")
         return np.clip(u, self.u_min, self.u_max)
 
     def reset(self, u0=None) -> np.ndarray:

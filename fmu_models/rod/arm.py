@@ -224,7 +224,7 @@ class ContinuumArm(Plant):
             if self.params.input_mode == "displacement":
                 raise ValueError(
                     f"ContinuumArm: {what}{list(idx)} = {val!r} m: tendon displacement out of range "
-                    f"[{lo[j]!r}, {hi[j]!r}] m"
+                    f"[{float(lo[j])!r}, {float(hi[j])!r}] m"
                 )
             raise ValueError(f"ContinuumArm: {what}{list(idx)} = {val!r} N: tendon tension must be >= 0 N")
         return np.clip(u, lo, hi)

@@ -45,12 +45,12 @@ def test_fmu_completes_bang_bang_as_native(native, version):
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_fmu_genuine_failure_raises(version):
-    """A NaN-free but impossible step (a 5 N step load at the tip, set between samples) still
+    """A NaN-free but impossible step (a 5 kN step load at the tip, set between samples) still
     comes back as Discard, reported as PlantStepError."""
     with FMUSimulator(cached_fmu("continuum_arm", version, "cs")) as sim:
         sim.reset(np.zeros(3))
         sim.step(np.zeros(3))
-        sim.set_parameters({"tip_force_x": 5.0})
+        sim.set_parameters({"tip_force_x": 5000.0})
         with pytest.raises(PlantStepError, match="sample 1"):
             sim.step(np.zeros(3))
         with pytest.raises(ValueError, match=repr(0.03)):
