@@ -53,7 +53,7 @@ def test_fmu_genuine_failure_raises(version):
         sim.set_parameters({"tip_force_x": 5000.0})
         with pytest.raises(PlantStepError, match="sample 1"):
             sim.step(np.zeros(3))
-        with pytest.raises(ValueError, match=repr(0.03)):
-            sim.step([0.03, 0.0, 0.0])
         assert np.isfinite(sim.reset(np.zeros(3))).all()  # reset recovers after a Discard (start parameters)
         assert np.isfinite(sim.step(np.zeros(3))).all()
+        with pytest.raises(ValueError, match=repr(0.03)):
+            sim.step([0.03, 0.0, 0.0])
