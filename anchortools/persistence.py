@@ -44,6 +44,11 @@ __all__ = ["FileFormatError", "save_predictor", "load_predictor", "describe_pred
 FORMAT = "anchortools.predictor"
 FORMAT_VERSION = 2
 
+#: The process's umask, read once at import (reading it means setting it): saved files get the
+#: permissions of any new file, not mkstemp's private 0600.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
 #: Component classes by the name stored in the header.
 COMPONENTS = {cls.__name__: cls for cls in (EquilibriumPrior, NeuralPrior, OneStepPrior, Residual)}
 
@@ -146,8 +151,11 @@ def save_predictor(predictor: AnchoredPredictor, path) -> None:
         "arrays": {k: list(np.shape(v)) for k, v in arrays.items()},
     }
     path = Path(path)
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"cannot save the predictor to {path}: folder {path.parent} does not exist")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # as an ordinary new file (mkstemp makes it private)
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, __header__=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **arrays)
         os.replace(tmp, path)

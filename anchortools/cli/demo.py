@@ -54,6 +54,7 @@ def run(args) -> int:
         Exit code: 0.
     """
     import sys
+    import tempfile
     import time
     from pathlib import Path
 
@@ -65,7 +66,9 @@ def run(args) -> int:
     t0 = time.perf_counter()
     preset = PRESETS[args.preset]
     equilibria, train, test = make_synthetic_dataset(seed=args.seed, **preset["data"])
-    config = StudyConfig(seed=args.seed)
+    # identical seeded networks (NEURAL PRIOR, NEURAL HYBRID, their grid points) train once
+    memory = tempfile.TemporaryDirectory(prefix="anchortools_demo_mlp_")
+    config = StudyConfig(seed=args.seed, memory=memory.name)
     for name in ("neural_prior", "neural_hybrid"):
         config.fixed[name].update(preset["mlp"])
     print(
