@@ -521,6 +521,11 @@ class OneStepPrior(BaseEstimator):
             self.function_ = function if function.class_name() == "SXFunction" else function.expand()
         except RuntimeError as exc:
             raise ValueError(f"physics prior {function.name()!r} cannot be expanded to SX: {exc}") from exc
+        if self.function_.has_free() or _unsupported_ops(self.function_):
+            raise ValueError(
+                f"physics prior {function.name()!r} must be a pure expression of x and u (elementary functions only: "
+                "no free variables, no calls to other or external functions)"
+            )
         self.n_x_, self.n_u_ = n_x, n_u
         self._maps = {}
 
@@ -564,38 +569,128 @@ class OneStepPrior(BaseEstimator):
         return self.function_(x, u)
 
     def get_arrays(self) -> dict:
-        """``function``: the serialised SX graph as uint8."""
+        """The SX graph as a numeric instruction table (see :func:`sx_instruction_table`)."""
         check_is_fitted(self, "function_")
-        return {"function": np.frombuffer(self.function_.serialize().encode(), dtype=np.uint8)}
+        return sx_instruction_table(self.function_)
 
     def set_arrays(self, arrays: dict, n_x: int, n_u: int):
-        """Restore from :meth:`get_arrays` output; only an ``SXFunction`` of the given sizes is
-        accepted. Returns self.
+        """Rebuild the map from :meth:`get_arrays` output. Only arithmetic and elementary
+        functions are rebuilt (:data:`SX_UNARY`, :data:`SX_BINARY`); a table with any other
+        operation, or with indices out of range, is refused.
 
         Parameters
         ----------
-        arrays : dict
-            ``{"function": uint8 array}``, the serialised CasADi Function.
-        n_x : int
-            Expected state width.
-        n_u : int
-            Expected input width.
+        arrays : dict of arrays
+            ``op``, ``arg``, ``res``, ``value`` (see :func:`sx_instruction_table`).
+        n_x, n_u : int
+            Sizes of the state and the input.
 
         Returns
         -------
         self
         """
-        try:
-            function = ca.Function.deserialize(np.asarray(arrays["function"], dtype=np.uint8).tobytes().decode())
-        except (RuntimeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"stored physics prior is not a valid CasADi Function ({exc})") from exc
-        if function.class_name() != "SXFunction":
-            raise ValueError(f"stored physics prior is a {function.class_name()}, only SXFunction is accepted")
-        self._set_function(function)
-        if (self.n_x_, self.n_u_) != (n_x, n_u):
-            raise ValueError(f"stored physics prior maps (n_x, n_u) = {(self.n_x_, self.n_u_)}, expected {(n_x, n_u)}")
-        self.function = function
+        self._set_function(sx_from_instruction_table(arrays, n_x, n_u))
+        self.function = self.function_
         return self
+
+
+#: Operations an instruction table may hold, besides inputs, outputs and constants: the
+#: elementary functions of one argument and of two (no calls, no external code).
+SX_UNARY = frozenset(getattr(ca, f"OP_{n}") for n in (
+    "ASSIGN", "NEG", "EXP", "LOG", "SQRT", "SQ", "TWICE", "SIN", "COS", "TAN", "ASIN", "ACOS", "ATAN", "NOT",
+    "FLOOR", "CEIL", "FABS", "SIGN", "ERF", "ERFINV", "INV", "SINH", "COSH", "TANH", "ASINH", "ACOSH", "ATANH",
+    "LOG1P", "EXPM1"))
+SX_BINARY = frozenset(getattr(ca, f"OP_{n}") for n in (
+    "ADD", "SUB", "MUL", "DIV", "POW", "CONSTPOW", "LT", "LE", "EQ", "NE", "AND", "OR", "IF_ELSE_ZERO", "FMIN",
+    "FMAX", "FMOD", "COPYSIGN", "ATAN2", "HYPOT"))
+
+
+def _unsupported_ops(function) -> set:
+    ops = {function.instruction_id(k) for k in range(function.n_instructions())}
+    return ops - SX_UNARY - SX_BINARY - {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST}
+
+
+def sx_instruction_table(function) -> dict:
+    """A two-input, one-output ``SXFunction`` as numeric arrays (one row per instruction k):
+    ``op`` (K,) the CasADi operation code, ``arg`` (K, 2) its work-vector arguments (input index
+    and entry for an input; -1 where unused), ``res`` (K, 2) its result (work index, or output
+    index and entry for an output), ``value`` (K,) the constant of a constant.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        An SXFunction made only of :data:`SX_UNARY` and :data:`SX_BINARY` operations.
+
+    Returns
+    -------
+    dict of arrays
+    """
+    K = function.n_instructions()
+    op = np.array([function.instruction_id(k) for k in range(K)], dtype=np.int64)
+    arg, res = np.full((K, 2), -1, dtype=np.int64), np.full((K, 2), -1, dtype=np.int64)
+    value = np.zeros(K)
+    for k in range(K):
+        a, r = function.instruction_input(k), function.instruction_output(k)
+        arg[k, :len(a)], res[k, :len(r)] = a, r
+        if op[k] == ca.OP_CONST:
+            value[k] = function.instruction_constant(k)
+    return {"op": op, "arg": arg, "res": res, "value": value}
+
+
+def sx_from_instruction_table(arrays: dict, n_x: int, n_u: int) -> ca.Function:
+    """The ``SXFunction (x (n_x, 1), u (n_u, 1)) -> x_next (n_x, 1)`` of an instruction table
+    (:func:`sx_instruction_table`), built from elementary operations only.
+
+    Parameters
+    ----------
+    arrays : dict of arrays
+        ``op``, ``arg``, ``res``, ``value``.
+    n_x, n_u : int
+        Sizes of the state and the input.
+
+    Returns
+    -------
+    casadi.Function
+    """
+    try:
+        op, arg, res, value = (np.asarray(arrays[k]) for k in ("op", "arg", "res", "value"))
+    except KeyError as exc:
+        raise ValueError(f"stored physics prior lacks array {exc}") from exc
+    K = op.shape[0]
+    if op.shape != (K,) or arg.shape != (K, 2) or res.shape != (K, 2) or value.shape != (K,) or op.dtype.kind not in "iu" \
+            or arg.dtype.kind not in "iu" or res.dtype.kind not in "iu":
+        raise ValueError("stored physics prior: the instruction table has inconsistent shapes or types")
+    inputs = [ca.SX.sym("x", n_x), ca.SX.sym("u", n_u)]
+    sizes = (n_x, n_u)
+    out = [None] * n_x
+    work = {}
+
+    def operand(i):
+        if int(i) not in work:
+            raise ValueError(f"stored physics prior: instruction reads work entry {int(i)} before it is set")
+        return work[int(i)]
+
+    for k in range(K):
+        code, (a, b), (r0, r1) = int(op[k]), arg[k], res[k]
+        if code == ca.OP_INPUT:
+            if not (0 <= a < 2 and 0 <= b < sizes[a]):
+                raise ValueError(f"stored physics prior: input ({a}, {b}) out of range")
+            work[int(r0)] = inputs[int(a)][int(b)]
+        elif code == ca.OP_OUTPUT:
+            if not (r0 == 0 and 0 <= r1 < n_x):
+                raise ValueError(f"stored physics prior: output ({r0}, {r1}) out of range")
+            out[int(r1)] = operand(a)
+        elif code == ca.OP_CONST:
+            work[int(r0)] = ca.SX(float(value[k]))
+        elif code in SX_UNARY:
+            work[int(r0)] = ca.SX.unary(code, operand(a))
+        elif code in SX_BINARY:
+            work[int(r0)] = ca.SX.binary(code, operand(a), operand(b))
+        else:
+            raise ValueError(f"stored physics prior: operation {code} is not an elementary function (refused)")
+    if any(o is None for o in out):
+        raise ValueError("stored physics prior: not every output entry is set")
+    return ca.Function("physics_prior", inputs, [ca.vertcat(*out)], ["x", "u"], ["x_next"])
 
 
 def prior_from_plant(plant, params=None) -> ca.Function:

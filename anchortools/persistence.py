@@ -11,8 +11,10 @@ The entry ``__header__`` is a uint8 array holding UTF-8 JSON::
 
 Every other entry is a numeric array named ``<part>/<field>`` (``x_scaler/mean``,
 ``anchor/coef``, ``residual/intercept``, ``boxes/input_lo``, ...); the header lists each with
-its shape. Lifts are stored as their JSON spec; a one-step anchor (a CasADi Function) as its
-serialised SX graph, ``anchor/function`` (uint8). A file that is not a zip archive, lacks the
+its shape. Lifts are stored as their JSON spec; a one-step anchor (a CasADi Function) as the
+numeric instruction table of its SX graph (``anchor/op``, ``anchor/arg``, ``anchor/res``,
+``anchor/value``), rebuilt from elementary operations only: CasADi's deserialiser, which can
+load shared libraries, never sees the file. A file that is not a zip archive, lacks the
 header, has another format string or version, an unknown component type, or arrays that are
 missing, unlisted, non-finite or of shapes that do not fit the predictor raises
 :class:`FileFormatError`; nothing in the file is ever executed.

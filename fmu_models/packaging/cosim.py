@@ -302,7 +302,13 @@ class FMUSimulator:
         return next(v.valueReference for v in self._md.modelVariables if v.name == name)
 
     def set_parameters(self, values: dict) -> None:
-        """Set (tunable) parameters by name now, e.g. between steps."""
+        """Set (tunable) parameters by name now, e.g. between steps.
+
+        Parameters
+        ----------
+        values : dict
+            FMU parameter name -> value (the parameter's unit).
+        """
         self._set([self._md_vr(k) for k in values], list(values.values()))
 
     # FMI 2 / 3 differences
@@ -326,7 +332,17 @@ class FMUSimulator:
 
     def reset(self, u0=None) -> np.ndarray:
         """Initialize the FMU (again) with start inputs ``u0`` (default: the start values) at
-        t = 0 and return its state x at t_0."""
+        t = 0 and return its state x at t_0.
+
+        Parameters
+        ----------
+        u0 : array (n_u,), optional
+            Start inputs (physical units).
+
+        Returns
+        -------
+        array (n_x,)
+        """
         u0 = self._u_start.copy() if u0 is None else self._check_u(u0, "u0")
         if self._started:
             self._inst.reset()
@@ -346,6 +362,15 @@ class FMUSimulator:
 
     def step(self, u) -> np.ndarray:
         """Hold ``u`` for one sample period and return the state at the next sample.
+
+        Parameters
+        ----------
+        u : array (n_u,)
+            Inputs (physical units), within the FMU's bounds.
+
+        Returns
+        -------
+        array (n_x,)
 
         Raises
         ------

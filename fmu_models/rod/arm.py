@@ -28,6 +28,17 @@ BOUND_RTOL = 1e-9
 class PlantStepError(RuntimeError):
     """A plant sample that did not converge, even with the rescue (a genuine failure).
 
+    Parameters
+    ----------
+    message : str
+        What failed, for the user.
+    sample : int
+        Index k of the failed sample (see the attribute).
+    residual : float
+        Final scaled residual of the step.
+    u : array (3,)
+        Input of the failed sample.
+
     Attributes
     ----------
     sample : int

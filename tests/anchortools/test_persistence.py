@@ -30,19 +30,38 @@ def test_round_trip_is_bit_identical(name, linear_plant, linear_data, tmp_path):
         assert q.certificate().to_dict() == p.certificate().to_dict()
 
 
-def test_a_stored_prior_must_be_a_pure_sx_graph(linear_plant, linear_data, tmp_path):
+def test_a_stored_prior_is_rebuilt_from_elementary_operations_only(linear_plant, linear_data, tmp_path):
     import casadi as ca
 
     _, train = linear_data
     path = tmp_path / "phys.npz"
     save_predictor(make_predictor("physics_hybrid", anchor__function=linear_plant.one_step_function()).fit(train), path)
-    x, u = ca.MX.sym("x", 6), ca.MX.sym("u", 2)
-    mx = ca.Function("mx", [x, u], [x])  # an MX graph may call external code: refused
-    blob = np.frombuffer(mx.serialize().encode(), dtype=np.uint8)
-    _rewrite(path, tmp_path / "mx.npz", lambda h: h["arrays"].update({"anchor/function": [blob.size]}),
-             replace={"anchor/function": blob})
-    with pytest.raises(FileFormatError, match="only SXFunction"):
-        load_predictor(tmp_path / "mx.npz")
+    with np.load(path, allow_pickle=False) as data:
+        op = data["anchor/op"].copy()
+    assert "anchor/function" not in np.load(path).files  # no CasADi serialisation in the file
+    op[np.flatnonzero(op == ca.OP_MUL)[0]] = ca.OP_CALL  # a call node: could run external code
+    _rewrite(path, tmp_path / "call.npz", replace={"anchor/op": op})
+    with pytest.raises(FileFormatError, match="not an elementary function"):
+        load_predictor(tmp_path / "call.npz")
+    arg = np.load(path)["anchor/arg"].copy()
+    arg[np.flatnonzero(op == ca.OP_INPUT)[0]] = [5, 0]  # an input that does not exist
+    _rewrite(path, tmp_path / "input.npz", replace={"anchor/arg": arg})
+    with pytest.raises(FileFormatError, match="out of range"):
+        load_predictor(tmp_path / "input.npz")
+
+
+def test_a_physics_prior_calling_other_functions_is_refused(linear_data):
+    import casadi as ca
+
+    _, train = linear_data
+    x, u = ca.SX.sym("x", 6), ca.SX.sym("u", 2)
+    free = ca.Function("free", [x, u], [x * ca.SX.sym("p")], {"allow_free": True})
+    with pytest.raises(ValueError, match="pure expression of x and u"):
+        make_predictor("physics_prior", anchor__function=free).fit(train)
+    inner = ca.Function("inner", [x, u], [2 * x], {"never_inline": True})
+    calls = ca.Function("calls", [x, u], [inner(x, u)])  # an SXFunction with a call node (as to an External)
+    with pytest.raises(ValueError, match="no calls to other or external functions"):
+        make_predictor("physics_prior", anchor__function=calls).fit(train)
 
 
 def test_round_trip_with_composite_lift(linear_data, tmp_path):
