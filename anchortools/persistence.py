@@ -281,6 +281,11 @@ def load_predictor(path) -> AnchoredPredictor:
         if predictor.state_std_.shape != (n_x,):
             raise ValueError(f"fit/state_std must hold {n_x} values")
         predictor.shrink_factor_ = float(arrays["fit/shrink_factor"])
+        unused = sorted(set(arrays) - set(_arrays(predictor)))
+        if unused:  # e.g. an anchor's arrays beside "anchor": null
+            raise ValueError(f"arrays {unused} belong to no part of this predictor")
+        if getattr(predictor.anchor, "memory", None) is not None:
+            raise ValueError("a saved predictor names no cache directory (anchor memory must be null)")
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise FileFormatError(f"{path}: inconsistent predictor file ({type(exc).__name__}: {exc})") from exc
     return predictor

@@ -95,7 +95,7 @@ def _rewrite(path, out, mutate_header=None, drop=None, replace=None):
     return out
 
 
-def test_corrupt_truncated_foreign_and_unsafe_files(saved, tmp_path):
+def test_corrupt_truncated_foreign_and_unsafe_files(saved, linear_data, tmp_path):
     cases = {}
     (tmp_path / "random.npz").write_bytes(np.random.default_rng(0).bytes(500))
     cases["random.npz"] = "not a readable"
@@ -140,6 +140,14 @@ def test_corrupt_truncated_foreign_and_unsafe_files(saved, tmp_path):
     cases["lift.npz"] = "unknown lift"
     _rewrite(saved, tmp_path / "layout.npz", lambda h: h["layout"].update(n_x=12))
     cases["layout.npz"] = "layout"
+    _rewrite(saved, tmp_path / "noanchor.npz", lambda h: h.update(anchor=None))
+    cases["noanchor.npz"] = "belong to no part"
+    equilibria, train = linear_data
+    neural = tmp_path / "neural.npz"
+    save_predictor(make_predictor("neural_prior", anchor__hidden_layer_sizes=(4,), anchor__max_iter=5).fit(train, equilibria),
+                   neural)
+    _rewrite(neural, tmp_path / "memory.npz", lambda h: h["anchor"]["params"].update(memory=str(tmp_path)))
+    cases["memory.npz"] = "names no cache directory"
     for name, match in cases.items():
         with pytest.raises(FileFormatError, match=match):
             load_predictor(tmp_path / name)
