@@ -2,10 +2,35 @@
 
 * :func:`to_casadi` -- ``F(x, u) -> x_next`` equal to ``predictor.step``;
 * :func:`rollout_function` -- its N-step ``mapaccum`` unroll;
-* :class:`TrackingMPC` -- output-tracking MPC on that model.
+* :func:`affine_form` -- ``(A, B, c)`` of an affine (linear-lift) predictor (:mod:`export.affine`);
+* :class:`MPController` -- real-time output-tracking MPC: condensed QP for affine models,
+  SQP real-time iteration otherwise, ipopt as the reference (:mod:`export.controller`);
+* :class:`TrackingMPC` -- the original ipopt single-shooting MPC (:mod:`export.mpc`).
 """
 
+from .affine import affine_form, is_affine, why_not_affine
 from .casadi_export import rollout_function, to_casadi
+from .controller import ControllerConfig, DisturbanceEstimator, MPController, MPCResult, MPCStatus
+from .cost import TrackingCost, TrackingWeights
 from .mpc import MPCConfig, TrackingMPC
+from .qp_mpc import BoxQP, QPSolverConfig, condense
 
-__all__ = ["MPCConfig", "TrackingMPC", "rollout_function", "to_casadi"]
+__all__ = [
+    "BoxQP",
+    "ControllerConfig",
+    "DisturbanceEstimator",
+    "MPCConfig",
+    "MPCResult",
+    "MPCStatus",
+    "MPController",
+    "QPSolverConfig",
+    "TrackingCost",
+    "TrackingMPC",
+    "TrackingWeights",
+    "affine_form",
+    "condense",
+    "is_affine",
+    "rollout_function",
+    "to_casadi",
+    "why_not_affine",
+]

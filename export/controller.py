@@ -1,0 +1,474 @@
+"""Real-time output-tracking MPC of a fitted predictor: one controller, three solvers.
+
+:class:`MPController` tracks outputs ``y = x[outputs]`` with the cost of :mod:`export.cost`
+under input bounds and optional input-rate bounds. ``config.method`` selects the solver:
+
+* ``"qp"`` -- affine models (:func:`export.affine_form`: EQUILIBRIUM PRIOR, RESIDUAL, HYBRID with
+  linear lifts): the horizon is condensed once (:func:`export.qp_mpc.condense`), H is constant,
+  and each call assembles the gradient and runs one warm-started dense QP (:class:`BoxQP`).
+* ``"sqp_rti"`` -- any predictor (NEURAL HYBRID, physics priors, nonlinear lifts, or an affine
+  model with active saturations): one QP per call about the previous plan shifted by one step,
+  with the exact Jacobian ``dY/dU`` of the exported ``mapaccum`` rollout (SQP real-time iteration).
+* ``"ipopt"`` -- the reference: the same cost and constraints as an NLP solved by ipopt (quiet).
+* ``"auto"`` (default) -- ``"qp"`` when the predictor is affine, else ``"sqp_rti"``.
+
+Shape convention (the toolkit's: one sample is a row, time runs down the first axis):
+
+    x          (n_x,)       measured state, physical units
+    u          (n_u,)       one input, physical units
+    plan       (N, n_u)     row k is u_k, k = 0..N-1 (row 0 is applied now)
+    reference  (N, n_y)     row k is the target of y_{k+1} = x_{k+1}[outputs]; (n_y,) = constant
+    outputs    (N, n_y)     predicted y_1..y_N (row k after applying u_0..u_k)
+
+Offset-free tracking: a disturbance estimate, updated from each new measurement, is added to
+the model over the horizon (:class:`DisturbanceEstimator`): the default ``"state"`` model adds
+``d = x_measured - F(x_previous, u_applied)`` (filtered) to every predicted step,
+``x_{k+1} = F(x_k, u_k) + d``, so the corrected model has the measured steady state as its fixed
+point and a constant model offset leaves no steady-state tracking error (with ``r = 0`` or
+``u_ref`` the steady-state input). ``"output"`` adds ``d_y = y_measured - y_predicted`` to the
+predicted outputs only (the classic output-disturbance model).
+
+``u_prev`` (the input before u_0, for the rate weight and rate bounds) is the input the
+controller returned last -- the input actually applied; pass ``u_prev=`` to :meth:`solve` or
+:meth:`reset` when something else was applied.
+
+Failure policy: when the solver fails (``status.solved`` False, ``status.status`` holds the
+solver's message) the controller returns the previous plan shifted by one step (its first row
+is the input the previous solution planned for now; the last row repeated), clipped into the
+input and rate bounds, and sets ``status.fallback``. Without a previous plan it holds
+``u_prev``. Returned inputs are always clipped into ``[u_min, u_max]`` (removing solver round-off).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+from sklearn.utils.validation import check_is_fitted
+
+from anchortools import AnchoredPredictor
+
+from .affine import affine_form, is_affine, why_not_affine
+from .casadi_export import to_casadi
+from .cost import TrackingCost, TrackingWeights
+from .qp_mpc import BoxQP, QPSolverConfig, condense
+
+__all__ = ["ControllerConfig", "DisturbanceEstimator", "MPController", "MPCResult", "MPCStatus"]
+
+METHODS = ("auto", "qp", "sqp_rti", "ipopt")
+
+
+@dataclass(frozen=True)
+class DisturbanceEstimator:
+    """Offset-free disturbance model and filter (see the module docstring).
+
+    Parameters
+    ----------
+    model : {"state", "output", None}, default="state"
+        ``"state"``: ``d`` (n_x,) added to every predicted state step; ``"output"``: ``d_y``
+        (n_y,) added to the predicted outputs; None: no estimate (plain MPC).
+    gain : float in (0, 1], default=1.0
+        First-order filter ``d <- d + gain (d_raw - d)``; 1 uses the latest residual as is.
+    """
+
+    model: str | None = "state"
+    gain: float = 1.0
+
+    def __post_init__(self):
+        if self.model not in ("state", "output", None):
+            raise ValueError(f"DisturbanceEstimator.model must be 'state', 'output' or None, got {self.model!r}")
+        if not (0 < float(self.gain) <= 1):
+            raise ValueError(f"DisturbanceEstimator.gain must be in (0, 1], got {self.gain!r}")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Configuration of :class:`MPController`.
+
+    Parameters
+    ----------
+    horizon : int, default=20
+        Prediction steps N.
+    weights : TrackingWeights
+        Cost weights and scales (:mod:`export.cost`).
+    du_max : float or array (n_u,) or None, default=None
+        Rate bound ``|u_k - u_{k-1}| <= du_max`` per sample, physical input units (None: none).
+    du_min : float or array (n_u,) or None, default=None
+        Lower rate bound (default ``-du_max``).
+    estimator : DisturbanceEstimator
+        Offset-free disturbance model.
+    method : {"auto", "qp", "sqp_rti", "ipopt"}, default="auto"
+    qp : QPSolverConfig
+        The QP solver of the "qp" and "sqp_rti" methods.
+    ipopt_max_iter : int, default=200
+        Iteration limit of the "ipopt" method.
+    """
+
+    horizon: int = 20
+    weights: TrackingWeights = field(default_factory=TrackingWeights)
+    du_max: float | tuple | None = None
+    du_min: float | tuple | None = None
+    estimator: DisturbanceEstimator = field(default_factory=DisturbanceEstimator)
+    method: str = "auto"
+    qp: QPSolverConfig = field(default_factory=QPSolverConfig)
+    ipopt_max_iter: int = 200
+
+    def __post_init__(self):
+        if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or int(self.horizon) < 1:
+            raise ValueError(f"ControllerConfig.horizon must be an integer >= 1, got {self.horizon!r}")
+        if self.method not in METHODS:
+            raise ValueError(f"ControllerConfig.method must be one of {METHODS}, got {self.method!r}")
+
+
+@dataclass
+class MPCStatus:
+    """Outcome of one :meth:`MPController.solve`.
+
+    Attributes
+    ----------
+    solved : bool
+        The solver succeeded (False: the fallback was used).
+    fallback : bool
+        The returned plan is the fallback (see the module docstring).
+    status : str
+        The solver's return status.
+    iterations : int
+        Solver iterations (-1 when not reported).
+    solve_time : float
+        Wall time of the solver call (s).
+    total_time : float
+        Wall time of the whole :meth:`MPController.solve` call (s).
+    method : str
+        "qp", "sqp_rti" or "ipopt".
+    """
+
+    solved: bool
+    fallback: bool
+    status: str
+    iterations: int
+    solve_time: float
+    total_time: float
+    method: str
+
+
+@dataclass
+class MPCResult:
+    """What :meth:`MPController.solve` returns.
+
+    Attributes
+    ----------
+    u : array (n_u,)
+        The input to apply now (= ``plan[0]``), physical units, within [u_min, u_max].
+    plan : array (N, n_u)
+        Inputs u_0..u_{N-1}, physical units.
+    outputs : array (N, n_y)
+        Outputs y_1..y_N predicted for ``plan`` (disturbance estimate included; for "sqp_rti"
+        from the linearisation).
+    disturbance : array (n_x,) or (n_y,) or None
+        The disturbance estimate used.
+    status : MPCStatus
+    """
+
+    u: np.ndarray
+    plan: np.ndarray
+    outputs: np.ndarray
+    disturbance: np.ndarray | None
+    status: MPCStatus
+
+
+def _vector(value, n, name):
+    a = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return a
+
+
+class MPController:
+    """Output-tracking MPC of a fitted predictor (see the module docstring).
+
+    Parameters
+    ----------
+    model : AnchoredPredictor
+        Fitted predictor (physical units in and out).
+    outputs : sequence of int
+        Indices of the tracked state entries, n_y of them.
+    u_min, u_max : float or array (n_u,)
+        Input bounds, physical units, finite with u_min < u_max.
+    config : ControllerConfig, optional
+
+    Attributes
+    ----------
+    method : str
+        The solver used ("qp", "sqp_rti" or "ipopt").
+    cost : TrackingCost
+        The resolved cost.
+    n_x, n_u, n_y, horizon : int
+    """
+
+    def __init__(self, model, outputs, u_min, u_max, config: ControllerConfig | None = None):
+        if not isinstance(model, AnchoredPredictor):
+            raise ValueError(f"MPController needs a fitted AnchoredPredictor, got {type(model).__name__}")
+        check_is_fitted(model, "x_scaler_")
+        self.config = cfg = config or ControllerConfig()
+        self.model = model
+        self.n_x, self.n_u = int(model.n_x_), int(model.n_u_)
+        self.outputs = np.asarray(outputs, dtype=int).ravel()
+        if self.outputs.size == 0 or self.outputs.min() < 0 or self.outputs.max() >= self.n_x:
+            raise ValueError(f"outputs must be state indices in [0, {self.n_x}), got {self.outputs.tolist()}")
+        self.n_y, self.horizon = self.outputs.size, int(cfg.horizon)
+        self.u_min, self.u_max = _vector(u_min, self.n_u, "u_min"), _vector(u_max, self.n_u, "u_max")
+        if not np.all(self.u_min < self.u_max):
+            raise ValueError(f"need finite input bounds with u_min < u_max, got {self.u_min} and {self.u_max}")
+        self.du_max = None if cfg.du_max is None else _vector(cfg.du_max, self.n_u, "du_max")
+        if cfg.du_min is not None and self.du_max is None:
+            raise ValueError("du_min needs du_max")
+        self.du_min = None if self.du_max is None else (-self.du_max if cfg.du_min is None else _vector(cfg.du_min, self.n_u, "du_min"))
+        if self.du_max is not None and not np.all(self.du_min <= self.du_max):
+            raise ValueError(f"need du_min <= du_max, got {self.du_min} and {self.du_max}")
+
+        method = cfg.method
+        if method == "auto":
+            method = "qp" if is_affine(model) else "sqp_rti"
+        if method == "qp" and not is_affine(model):
+            raise ValueError(f"method='qp' needs an affine predictor, but {why_not_affine(model)}; use 'sqp_rti'")
+        self.method = method
+
+        N, n_u, n_y = self.horizon, self.n_u, self.n_y
+        self.C = np.zeros((n_y, self.n_x))
+        self.C[np.arange(n_y), self.outputs] = 1.0
+        self.cost = TrackingCost(cfg.weights, N, model.x_scaler_.scale_[self.outputs], model.u_scaler_.scale_)
+        self._lbx, self._ubx = np.tile(self.u_min, N), np.tile(self.u_max, N)
+        self._F = to_casadi(model, "F")
+
+        if method == "qp":
+            self.A, self.B, self.c = affine_form(model)
+            self._Phi, self._Gamma, self._Psi = condense(self.A, self.B, self.c, self.C, N)
+            self._H, self._L = self.cost.hessian_terms(self._Gamma)
+        if method in ("qp", "sqp_rti"):
+            self._qp = BoxQP(N * n_u, self.cost.D if self.du_max is not None else None, cfg.qp)
+        if method == "sqp_rti":
+            self._lin = self._linearisation()
+        if method == "ipopt":
+            self._nlp = self._ipopt()
+        self.reset()
+
+    # ------------------------------------------------------------------ builders
+    def _rollout_outputs(self, x0, U, d):
+        """Stacked outputs (N n_y x 1) of the rollout with state disturbance d, as MX."""
+        N = self.horizon
+        x, u, dd = ca.MX.sym("x", self.n_x), ca.MX.sym("u", self.n_u), ca.MX.sym("d", self.n_x)
+        Fd = ca.Function("Fd", [x, u, dd], [self._F(x, u) + dd])
+        roll = Fd.mapaccum("roll", N, [0], [0])
+        X = roll(x0, U, ca.repmat(d, 1, N))
+        return ca.vec(ca.mtimes(ca.DM(self.C), X))
+
+    def _linearisation(self) -> ca.Function:
+        x0, d = ca.MX.sym("x0", self.n_x), ca.MX.sym("d", self.n_x)
+        U = ca.MX.sym("U", self.n_u, self.horizon)
+        Y = self._rollout_outputs(x0, U, d)
+        return ca.Function("rti_lin", [x0, U, d], [Y, ca.jacobian(Y, ca.vec(U))], ["x0", "U", "d"], ["Y", "J"])
+
+    def _ipopt(self):
+        N, n_u, n_y = self.horizon, self.n_u, self.n_y
+        Uv = ca.MX.sym("U", N * n_u)
+        x0, d = ca.MX.sym("x0", self.n_x), ca.MX.sym("d", self.n_x)
+        dy, R = ca.MX.sym("dy", n_y), ca.MX.sym("R", N * n_y)
+        Uref, u_prev = ca.MX.sym("Uref", N * n_u), ca.MX.sym("u_prev", n_u)
+        Y = self._rollout_outputs(x0, ca.reshape(Uv, n_u, N), d) + ca.repmat(dy, N, 1)
+        f = self.cost.value(Y, R, Uv, Uref, u_prev)
+        p = ca.vertcat(x0, d, dy, R, Uref, u_prev)
+        g = ca.mtimes(ca.DM(self.cost.D), Uv) if self.du_max is not None else ca.MX(0, 1)
+        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                "ipopt.max_iter": int(self.config.ipopt_max_iter), "ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-10}
+        solver = ca.nlpsol("mpc_ipopt", "ipopt", {"x": Uv, "p": p, "f": f, "g": g}, opts)
+        yfun = ca.Function("Y", [Uv, p], [Y])
+        return solver, yfun
+
+    # ------------------------------------------------------------------ state
+    def reset(self, u_prev=None) -> None:
+        """Forget the plan, multipliers and disturbance estimate; set the last applied input.
+
+        Parameters
+        ----------
+        u_prev : array (n_u,), optional
+            The input applied before the next call (default: the middle of the input box).
+        """
+        self._u_applied = (self.u_min + self.u_max) / 2 if u_prev is None else _vector(u_prev, self.n_u, "u_prev")
+        self._plan = None
+        self._lam_x = None
+        self._lam_a = None
+        self._x_prev = None
+        d_model = self.config.estimator.model
+        self._d = None if d_model is None else np.zeros(self.n_x if d_model == "state" else self.n_y)
+
+    @property
+    def disturbance(self):
+        """The current disturbance estimate ((n_x,), (n_y,) or None)."""
+        return None if self._d is None else self._d.copy()
+
+    def predict_next(self, x, u) -> np.ndarray:
+        """The controller's model one step ahead (no disturbance): (n_x,) for x (n_x,), u (n_u,)."""
+        if self.method == "qp":
+            return self.A @ x + self.B @ u + self.c
+        return np.asarray(self._F(x, u), dtype=float).ravel()
+
+    def _update_disturbance(self, x, u_applied):
+        est = self.config.estimator
+        if est.model is None or self._x_prev is None:
+            return
+        raw = x - self.predict_next(self._x_prev, u_applied)
+        if est.model == "output":
+            raw = raw[self.outputs]
+        self._d = self._d + float(est.gain) * (raw - self._d)
+
+    def _reference(self, reference):
+        r = np.asarray(reference, dtype=float)
+        N, n_y = self.horizon, self.n_y
+        if r.shape == (n_y,):
+            r = np.tile(r, (N, 1))
+        if r.shape != (N, n_y):
+            raise ValueError(f"reference must have shape ({n_y},) or ({N}, {n_y}), got {r.shape}")
+        if not np.all(np.isfinite(r)):
+            raise ValueError("reference must be finite")
+        return r.ravel()
+
+    def _clip_plan(self, U, u_prev):
+        """Clip (N, n_u) into the box and, step by step, the rate bounds (round-off removal)."""
+        U = np.clip(U, self.u_min, self.u_max)
+        if self.du_max is not None:
+            prev = u_prev
+            for k in range(U.shape[0]):
+                lo = np.maximum(self.u_min, prev + self.du_min)
+                hi = np.minimum(self.u_max, prev + self.du_max)
+                ok = lo <= hi
+                U[k] = np.where(ok, np.clip(U[k], lo, hi), U[k])
+                prev = U[k]
+        return U
+
+    # ------------------------------------------------------------------ the call
+    def solve(self, x, reference, *, u_prev=None, u_ref=None) -> MPCResult:
+        """One MPC step from the measured state: the input to apply now and the plan.
+
+        Parameters
+        ----------
+        x : array (n_x,)
+            Measured state, physical units.
+        reference : array (N, n_y) or (n_y,)
+            Output targets of y_1..y_N (a constant when (n_y,)), physical units.
+        u_prev : array (n_u,), optional
+            The input applied since the last call; default: the input this controller returned
+            last (or the one given to :meth:`reset`).
+        u_ref : array (n_u,), optional
+            Input reference of the ``r`` weight; default: the middle of the input box.
+
+        Returns
+        -------
+        MPCResult
+            ``u`` (n_u,), ``plan`` (N, n_u), ``outputs`` (N, n_y), the disturbance estimate and
+            the :class:`MPCStatus`.
+        """
+        t_start = time.perf_counter()
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n_x,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"expected a finite state x of shape ({self.n_x},), got {x.shape}")
+        R = self._reference(reference)
+        N, n_u = self.horizon, self.n_u
+        u_prev = self._u_applied if u_prev is None else _vector(u_prev, n_u, "u_prev")
+        Uref = np.tile((self.u_min + self.u_max) / 2 if u_ref is None else _vector(u_ref, n_u, "u_ref"), N)
+        self._update_disturbance(x, u_prev)
+        d = self._d
+        d_state = d if self.config.estimator.model == "state" else np.zeros(self.n_x)
+        d_out = np.tile(d, N) if self.config.estimator.model == "output" else 0.0
+
+        if self._plan is None:
+            U0 = np.tile(np.clip(u_prev, self.u_min, self.u_max), (N, 1))
+        else:
+            U0 = np.vstack([self._plan[1:], self._plan[-1:]])
+        shifted = U0.copy()
+
+        lba = uba = None
+        if self.du_max is not None:
+            e = self.cost.first_block(u_prev)
+            lba, uba = np.tile(self.du_min, N) + e, np.tile(self.du_max, N) + e
+
+        if self.method == "ipopt":
+            solver, yfun = self._nlp
+            p = np.concatenate([x, d_state, d if self.config.estimator.model == "output" else np.zeros(self.n_y),
+                                R, Uref, u_prev])
+            args = {"x0": U0.ravel(), "p": p, "lbx": self._lbx, "ubx": self._ubx}
+            if lba is not None:
+                args.update(lbg=lba, ubg=uba)
+            t0 = time.perf_counter()
+            out = solver(**args)
+            solve_time = time.perf_counter() - t0
+            stats = solver.stats()
+            Uv = np.asarray(out["x"], dtype=float).ravel()
+            solved = bool(stats.get("success", False)) and bool(np.all(np.isfinite(Uv)))
+            status, iterations = str(stats.get("return_status", "")), int(stats.get("iter_count", -1))
+            G = f = None
+        else:
+            if self.method == "qp":
+                G, H, L = self._Gamma, self._H, self._L
+                f = self._Phi @ x + self._Psi @ (self.c + d_state) + d_out
+            else:
+                Yb, J = self._lin(x, U0.T, d_state)
+                G = np.asarray(J, dtype=float)
+                f = np.asarray(Yb, dtype=float).ravel() - G @ U0.ravel() + d_out
+                H, L = self.cost.hessian_terms(G)
+            gvec = self.cost.gradient(L, f, R, Uref, u_prev)
+            lam_x0 = None if self._lam_x is None else np.concatenate([self._lam_x[n_u:], self._lam_x[-n_u:]])
+            lam_a0 = None if self._lam_a is None else np.concatenate([self._lam_a[n_u:], self._lam_a[-n_u:]])
+            sol = self._qp.solve(H, gvec, self._lbx, self._ubx, lba, uba, U0.ravel(), lam_x0, lam_a0)
+            solved, status, iterations, solve_time, Uv = sol.success, sol.status, sol.iterations, sol.time, sol.x
+            if solved:
+                self._lam_x, self._lam_a = sol.lam_x, sol.lam_a
+            else:
+                self._lam_x = self._lam_a = None
+
+        if solved:
+            plan = self._clip_plan(Uv.reshape(N, n_u), u_prev)
+        else:
+            plan = self._clip_plan(shifted, u_prev)
+        if G is not None:
+            Yv = G @ plan.ravel() + f
+        else:
+            Yv = np.asarray(yfun(plan.ravel(), p), dtype=float).ravel()
+        self._plan = plan
+        self._u_applied = plan[0].copy()
+        self._x_prev = x.copy()
+        status_obj = MPCStatus(solved=solved, fallback=not solved, status=status, iterations=iterations,
+                               solve_time=solve_time, total_time=time.perf_counter() - t_start, method=self.method)
+        return MPCResult(u=plan[0].copy(), plan=plan.copy(), outputs=Yv.reshape(N, self.n_y),
+                         disturbance=self.disturbance, status=status_obj)
+
+    def cost_value(self, x, reference, plan, *, u_prev=None, u_ref=None) -> float:
+        """The cost J of ``plan`` (N, n_u) from state ``x`` (n_x,) on the model's exact rollout
+        (no disturbance), for comparing solvers.
+
+        Parameters
+        ----------
+        x : array (n_x,)
+        reference : array (N, n_y) or (n_y,)
+        plan : array (N, n_u)
+        u_prev, u_ref : arrays (n_u,), optional
+            Defaults as in :meth:`solve` (u_prev: the last returned input).
+
+        Returns
+        -------
+        float
+        """
+        plan = np.asarray(plan, dtype=float)
+        N = self.horizon
+        Y = np.asarray(self._rollout_numeric(x, plan), dtype=float).ravel()
+        u_prev = self._u_applied if u_prev is None else _vector(u_prev, self.n_u, "u_prev")
+        Uref = np.tile((self.u_min + self.u_max) / 2 if u_ref is None else _vector(u_ref, self.n_u, "u_ref"), N)
+        return self.cost.value(Y, self._reference(reference), plan.ravel(), Uref, u_prev)
+
+    def _rollout_numeric(self, x, plan):
+        xs, out = np.asarray(x, dtype=float), []
+        for u in plan:
+            xs = self.predict_next(xs, u)
+            out.append(xs[self.outputs])
+        return np.concatenate(out)
