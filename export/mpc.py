@@ -38,7 +38,8 @@ class MPCConfig:
     s : float
         Weight of the input increments.
     solver : str
-        A CasADi ``nlpsol`` plugin (``"ipopt"`` ships with the wheel).
+        A CasADi ``nlpsol`` plugin (``"ipopt"`` ships with the wheel; ``"sqpmethod"`` runs
+        quietly with qrqp).
     max_iter : int
         Solver iteration limit.
     """
@@ -85,6 +86,7 @@ class TrackingMPC:
         self.n_x, self.n_u = n_x, n_u
         self._function = self._build(predictor)
         self._U = np.tile(((self.u_min + self.u_max) / 2)[:, None], (1, self.config.horizon))
+        self._u_applied = (self.u_min + self.u_max) / 2
 
     def _build(self, predictor) -> ca.Function:
         cfg = self.config
@@ -107,6 +109,11 @@ class TrackingMPC:
         opts = {"print_time": False}
         if cfg.solver == "ipopt":
             opts.update({"ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": int(cfg.max_iter)})
+        elif cfg.solver == "sqpmethod":  # quiet: no iteration table, header or QP output
+            opts.update({"print_header": False, "print_iteration": False, "print_status": False,
+                         "max_iter": int(cfg.max_iter), "qpsol": "qrqp",
+                         "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                           "error_on_fail": False}, "error_on_fail": False})
         opti.solver(cfg.solver, opts)
         return opti.to_function("mpc", [x0, y_ref, u_ref, u_prev, U], [U], ["x0", "y_ref", "u_ref", "u_prev", "U_init"],
                                 ["U"])
@@ -124,13 +131,19 @@ class TrackingMPC:
         u_ref : array (n_u,), optional
             Input reference of the ``r`` term; defaults to the middle of the input box.
         u_prev : array (n_u,), optional
-            Input applied last, for the increment penalty; defaults to the first input of the
-            previous (shifted) solution.
+            Input applied last, for the increment penalty; defaults to the input returned by the
+            previous call (the middle of the input box before the first call).
 
         Returns
         -------
         array (N, n_u)
-            Optimal inputs over the horizon, physical units, within ``[u_min, u_max]``.
+            Optimal inputs over the horizon, physical units, clipped into ``[u_min, u_max]``
+            (ipopt's interior-point round-off removed).
+
+        See Also
+        --------
+        export.MPController : the real-time controller (condensed QP / SQP-RTI, status,
+            fallback, rate bounds, preview, offset-free tracking).
         """
         x0 = np.asarray(x0, dtype=float).ravel()
         y_ref = np.asarray(y_ref, dtype=float).ravel()
@@ -140,7 +153,8 @@ class TrackingMPC:
             raise ValueError("x0 and y_ref must be finite")
         mid = (self.u_min + self.u_max) / 2
         u_ref = mid if u_ref is None else np.asarray(u_ref, dtype=float).ravel()
-        u_prev = self._U[:, 0] if u_prev is None else np.asarray(u_prev, dtype=float).ravel()
-        U = np.asarray(self._function(x0, y_ref, u_ref, u_prev, self._U))
+        u_prev = self._u_applied if u_prev is None else np.asarray(u_prev, dtype=float).ravel()
+        U = np.clip(np.asarray(self._function(x0, y_ref, u_ref, u_prev, self._U)), self.u_min[:, None], self.u_max[:, None])
         self._U = np.hstack([U[:, 1:], U[:, -1:]])
+        self._u_applied = U[:, 0].copy()
         return U.T
