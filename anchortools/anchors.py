@@ -361,8 +361,15 @@ class NeuralPrior(BaseEstimator):
             a = ca.mtimes(ca.DM(W).T, a) + ca.DM(b)
             if i < len(self.coefs_) - 1:
                 a = ca.fmax(a, 0)
-        rows = iter(range(a.shape[0]))
-        return ca.vertcat(*[a[next(rows)] if v else ca.DM(float(c)) for v, c in zip(self.varying_, self.constant_)])
+        # scatter the varying outputs among the constant ones with one (sparse) product, not
+        # one MX element access per output (which makes AD through the network slow)
+        varying = np.flatnonzero(self.varying_)
+        n_out = self.varying_.size
+        if varying.size == n_out:
+            return a
+        E = ca.DM.triplet(varying.tolist(), list(range(varying.size)), ca.DM.ones(varying.size), n_out, varying.size)
+        constant = np.where(self.varying_, 0.0, self.constant_)
+        return ca.mtimes(E, a) + ca.DM(constant)
 
     def output_box(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
         """Interval bound propagation through the network: a rigorous (if loose) per-output

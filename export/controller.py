@@ -45,6 +45,7 @@ input and rate bounds, and sets ``status.fallback``. Without a previous plan it 
 
 from __future__ import annotations
 
+
 import time
 from dataclasses import dataclass, field
 
@@ -57,6 +58,7 @@ from anchortools import AnchoredPredictor
 from .affine import affine_form, is_affine, why_not_affine
 from .casadi_export import to_casadi
 from .cost import TrackingCost, TrackingWeights
+from .linearise import StageLinearisation, state_affine
 from .qp_mpc import BoxQP, QPSolverConfig, condense
 
 __all__ = ["ControllerConfig", "DisturbanceEstimator", "MPController", "MPCResult", "MPCStatus"]
@@ -108,6 +110,17 @@ class ControllerConfig:
         The QP solver of the "qp" and "sqp_rti" methods.
     ipopt_max_iter : int, default=200
         Iteration limit of the "ipopt" method.
+    linearisation : {"auto", "stage", "rollout"}, default="auto"
+        SQP-RTI linearisation (:mod:`export.linearise`): "stage" for predictors affine in the
+        state (auto when possible), "rollout" (the Jacobian of the whole ``mapaccum`` rollout)
+        otherwise or when forced.
+    linearisation_backend : {"auto", "numpy", "casadi"}, default="auto"
+        How the stage route evaluates ``dh/du`` (see :class:`export.linearise.StageLinearisation`).
+    blas_threads : int or None, default=1
+        BLAS threads during the SQP-RTI linearisation (None: leave the BLAS default). One
+        thread is faster for these small products and avoids the collapse of multi-threaded
+        BLAS on a loaded machine (measured 7 ms with 1 thread vs 54 ms with 2 on a busy 2-core
+        machine, NEURAL HYBRID, 144 states, N = 20).
     """
 
     horizon: int = 20
@@ -118,10 +131,15 @@ class ControllerConfig:
     method: str = "auto"
     qp: QPSolverConfig = field(default_factory=QPSolverConfig)
     ipopt_max_iter: int = 200
+    linearisation: str = "auto"
+    linearisation_backend: str = "auto"
+    blas_threads: int | None = 1
 
     def __post_init__(self):
         if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or int(self.horizon) < 1:
             raise ValueError(f"ControllerConfig.horizon must be an integer >= 1, got {self.horizon!r}")
+        if self.linearisation not in ("auto", "stage", "rollout"):
+            raise ValueError(f"ControllerConfig.linearisation must be 'auto', 'stage' or 'rollout', got {self.linearisation!r}")
         if self.method not in METHODS:
             raise ValueError(f"ControllerConfig.method must be one of {METHODS}, got {self.method!r}")
 
@@ -180,6 +198,18 @@ class MPCResult:
     outputs: np.ndarray
     disturbance: np.ndarray | None
     status: MPCStatus
+
+
+_BLAS = []
+
+
+def _blas_controller():
+    """One cached ``threadpoolctl.ThreadpoolController`` (creating one costs milliseconds)."""
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0]
 
 
 def _vector(value, n, name):
@@ -252,8 +282,15 @@ class MPController:
             self._H, self._L = self.cost.hessian_terms(self._Gamma)
         if method in ("qp", "sqp_rti"):
             self._qp = BoxQP(N * n_u, self.cost.D if self.du_max is not None else None, cfg.qp)
+        self.linearisation = None
         if method == "sqp_rti":
-            self._lin = self._linearisation()
+            if cfg.linearisation == "stage" and not state_affine(model):
+                raise ValueError("linearisation='stage' needs a predictor affine in the state; use 'rollout'")
+            self.linearisation = "stage" if state_affine(model) and cfg.linearisation != "rollout" else "rollout"
+            if self.linearisation == "stage":
+                self._build_stage_linearisation()
+            else:
+                self._lin = self._linearisation()
         if method == "ipopt":
             self._nlp = self._ipopt()
         self.reset()
@@ -273,6 +310,30 @@ class MPController:
         U = ca.MX.sym("U", self.n_u, self.horizon)
         Y = self._rollout_outputs(x0, U, d)
         return ca.Function("rti_lin", [x0, U, d], [Y, ca.jacobian(Y, ca.vec(U))], ["x0", "U", "d"], ["Y", "J"])
+
+    def _build_stage_linearisation(self):
+        """The stage route of :mod:`export.linearise` and ``C A^m`` for m = 0..N-1."""
+        N = self.horizon
+        self._stage = StageLinearisation(self.model, self._F, N, self.config.linearisation_backend)
+        CA, M = [], self.C.copy()
+        for _ in range(N):
+            CA.append(M)
+            M = M @ self._stage.A
+        self._CA = np.vstack(CA)  # block m = C A^m, (N n_y, n_x)
+
+    def _stage_linearise(self, x, U0, d_state):
+        """(Y(U0) (N n_y,), J = dY/dU (N n_y, N n_u)) by the stage linearisation."""
+        N, n_u, n_y = self.horizon, self.n_u, self.n_y
+        Hs, Bs = self._stage(U0)  # (N, n_x) h(u_k), (N, n_x, n_u) dh/du(u_k)
+        A, xbar = self._stage.A, self._stage.x_bar
+        Y, xk = np.empty(N * n_y), x
+        for k in range(N):
+            xk = A @ (xk - xbar) + Hs[k] + d_state
+            Y[k * n_y:(k + 1) * n_y] = xk[self.outputs]
+        J = np.zeros((N * n_y, N * n_u))
+        for j in range(N):
+            J[j * n_y:, j * n_u:(j + 1) * n_u] = self._CA[: (N - j) * n_y] @ Bs[j]
+        return Y, J
 
     def _ipopt(self):
         N, n_u, n_y = self.horizon, self.n_u, self.n_y
@@ -342,6 +403,9 @@ class MPController:
         """Clip (N, n_u) into the box and, step by step, the rate bounds (round-off removal)."""
         U = np.clip(U, self.u_min, self.u_max)
         if self.du_max is not None:
+            steps = np.diff(np.vstack([u_prev, U]), axis=0)
+            if np.all(steps >= self.du_min) and np.all(steps <= self.du_max):
+                return U
             prev = u_prev
             for k in range(U.shape[0]):
                 lo = np.maximum(self.u_min, prev + self.du_min)
@@ -417,9 +481,16 @@ class MPController:
                 G, H, L = self._Gamma, self._H, self._L
                 f = self._Phi @ x + self._Psi @ (self.c + d_state) + d_out
             else:
-                Yb, J = self._lin(x, U0.T, d_state)
-                G = np.asarray(J, dtype=float)
-                f = np.asarray(Yb, dtype=float).ravel() - G @ U0.ravel() + d_out
+                if self.linearisation == "stage":
+                    if self.config.blas_threads is None:
+                        Yb, G = self._stage_linearise(x, U0, d_state)
+                    else:
+                        with _blas_controller().limit(limits=int(self.config.blas_threads), user_api="blas"):
+                            Yb, G = self._stage_linearise(x, U0, d_state)
+                else:
+                    Yb, J = self._lin(x, U0.T, d_state)
+                    G, Yb = np.asarray(J, dtype=float), np.asarray(Yb, dtype=float).ravel()
+                f = Yb - G @ U0.ravel() + d_out
                 H, L = self.cost.hessian_terms(G)
             gvec = self.cost.gradient(L, f, R, Uref, u_prev)
             lam_x0 = None if self._lam_x is None else np.concatenate([self._lam_x[n_u:], self._lam_x[-n_u:]])

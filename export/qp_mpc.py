@@ -149,7 +149,22 @@ class BoxQP:
         hs = ca.Sparsity.dense(self.n, self.n)
         as_ = ca.DM(self.a).sparsity() if self.a.shape[0] else ca.Sparsity(0, self.n)
         self._a = ca.DM(self.a) if self.a.shape[0] else ca.DM(0, self.n)
+        self._cache = {}
         self.solver = ca.conic("mpc_qp", self.config.plugin, {"h": hs, "a": as_}, self.config.solver_options())
+
+    def _dm(self, array):
+        """``casadi.DM`` of an array, cached by identity for arrays passed again unchanged (the
+        constant H of an affine model, the input box): converting a dense 60 x 60 matrix costs
+        more than the QP solve itself. Callers must not modify a cached array in place."""
+        key = id(array)
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] is array:
+            return hit[1]
+        dm = ca.DM(array)
+        if len(self._cache) > 8:
+            self._cache.clear()
+        self._cache[key] = (array, dm)
+        return dm
 
     def solve(self, H, g, lbx, ubx, lba=None, uba=None, x0=None, lam_x0=None, lam_a0=None) -> QPSolution:
         """Solve once, warm-started from ``x0``, ``lam_x0``, ``lam_a0`` when given.
@@ -167,14 +182,15 @@ class BoxQP:
         QPSolution
         """
         m = self.a.shape[0]
-        args = {"h": ca.DM(H), "g": ca.DM(g), "a": self._a, "lbx": ca.DM(lbx), "ubx": ca.DM(ubx),
-                "lba": ca.DM(lba if lba is not None else np.zeros(m)), "uba": ca.DM(uba if uba is not None else np.zeros(m))}
+        args = {"h": self._dm(H), "g": g, "a": self._a, "lbx": self._dm(lbx), "ubx": self._dm(ubx)}
+        if m:
+            args["lba"], args["uba"] = lba, uba
         if x0 is not None:
-            args["x0"] = ca.DM(x0)
+            args["x0"] = x0
         if lam_x0 is not None:
-            args["lam_x0"] = ca.DM(lam_x0)
+            args["lam_x0"] = lam_x0
         if lam_a0 is not None and m:
-            args["lam_a0"] = ca.DM(lam_a0)
+            args["lam_a0"] = lam_a0
         t0 = time.perf_counter()
         out = self.solver.call(args)
         elapsed = time.perf_counter() - t0

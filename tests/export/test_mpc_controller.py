@@ -255,3 +255,55 @@ def test_controller_errors(exact_hybrid, linear_data):
         ctl.solve(np.zeros(6), np.zeros((3, 2)))
     with pytest.raises(ValueError, match="state x"):
         ctl.solve(np.zeros(5), np.zeros(2))
+
+
+# ---------------------------------------------------------------------------- SQP-RTI linearisation
+@pytest.mark.parametrize("name, params", [
+    ("neural_hybrid", {"anchor__hidden_layer_sizes": (8, 8), "anchor__max_iter": 50}),
+    ("neural_hybrid", {"anchor__hidden_layer_sizes": (8,), "anchor__max_iter": 50, "clip_u": 1.2}),
+    ("hybrid", {"clip_u": 1.0}),
+    ("neural_prior", {"anchor__hidden_layer_sizes": (6,), "anchor__max_iter": 50}),
+    ("residual", {}),
+])
+def test_stage_linearisation_equals_the_rollout_jacobian(linear_data, name, params):
+    from export.linearise import StageLinearisation, state_affine
+    from export import to_casadi
+
+    equilibria, train = linear_data
+    p = make_predictor(name, **params).fit(equilibria=equilibria, trajectories=train)
+    assert state_affine(p)
+    rng = np.random.default_rng(1)
+    U0 = rng.uniform(-1.3, 1.3, size=(7, 2))
+    x0 = train.x[0, 4]
+    lin = {}
+    for how, backend in [("stage", "numpy"), ("stage", "casadi"), ("rollout", "auto")]:
+        cfg = ControllerConfig(horizon=7, method="sqp_rti", linearisation=how, linearisation_backend=backend)
+        ctl = MPController(p, [0, 2, 5], -2, 2, cfg)
+        assert ctl.linearisation == how
+        if how == "stage":
+            assert ctl._stage.backend == backend
+            lin[how, backend] = ctl._stage_linearise(x0, U0, np.zeros(6))
+        else:
+            Y, J = ctl._lin(x0, U0.T, np.zeros(6))
+            lin[how, backend] = (np.asarray(Y).ravel(), np.asarray(J))
+    # the numpy route's h(u) equals the exported Function, its Jacobian CasADi's AD
+    S = StageLinearisation(p, to_casadi(p), 7, "numpy")
+    H, dH = S(U0)
+    F = to_casadi(p)
+    assert np.abs(H - np.stack([np.asarray(F(S.x_bar, u)).ravel() for u in U0])).max() < 1e-12
+    ref_Y, ref_J = lin["rollout", "auto"]
+    for key in [("stage", "numpy"), ("stage", "casadi")]:
+        Y, J = lin[key]
+        assert np.abs(Y - ref_Y).max() < 1e-10 * max(1, np.abs(ref_Y).max())
+        assert np.abs(J - ref_J).max() < 1e-10 * max(1, np.abs(ref_J).max())
+
+
+def test_rollout_linearisation_for_non_state_affine_models(linear_plant, linear_data, target):
+    equilibria, train = linear_data
+    p = make_predictor("physics_hybrid", anchor__function=linear_plant.one_step_function(0.8 * linear_plant.A))
+    p.fit(equilibria=equilibria, trajectories=train)
+    ctl = MPController(p, [0, 1], -1.0, 1.0, ControllerConfig(horizon=10))
+    assert ctl.method == "sqp_rti" and ctl.linearisation == "rollout"
+    x, results = closed_loop(ctl, linear_plant, target, steps=80)
+    assert all(r.status.solved for r in results)
+    assert np.abs(x[:2] - target).max() < 1e-6  # offset-free despite the model error
