@@ -1,9 +1,10 @@
 """Per-step wall time of the MPC controllers on a 144-state arm-like model (dt = 0.03 s).
 
 Data: :func:`anchortools.synthetic.make_synthetic_dataset` (144 states = 6 points x 24, 3 inputs).
-Task: track the tip position (3 outputs) of a held-out trajectory with a reference preview of
-N = 20 steps, input box = the training input range, rate bound = 10% of that range per sample,
-in closed loop on the model itself (the predictor's ``step``), warm-started call after call.
+Task: track the tip position (3 outputs) with a reference preview of N = 20 steps: the HYBRID
+model's tip response to a training-distribution input sequence (feasible), input box = the
+training input range, rate bound = the largest input step in the training data; in closed loop
+on the model itself (the predictor's ``step``), warm-started call after call.
 Each figure is the wall time of ``MPController.solve`` (everything: disturbance update,
 linearisation or gradient, QP, clipping), median and p99 over the calls.
 
@@ -70,12 +71,9 @@ def main(argv=None) -> int:
     outputs = train.layout.field_index("p", -1)
     u_all = train.u.reshape(-1, train.n_u)
     u_min, u_max = u_all.min(axis=0), u_all.max(axis=0)
-    cfg = ControllerConfig(horizon=args.horizon, du_max=0.1 * (u_max - u_min))
-    x0 = test.x[0, 0]
-    reference = test.x[0, :, outputs].T if test.x[0, :, outputs].shape[0] == outputs.size else test.x[0][:, outputs]
-    reference = test.x[0][:, outputs]  # (T, 3) tip positions, physical units (m)
-    n_calls = min(args.calls, 10**6)
-    reference = np.concatenate([reference, np.repeat(reference[-1:], max(0, n_calls + args.horizon - len(reference)), 0)])
+    du = np.abs(np.diff(train.u, axis=1)).reshape(-1, train.n_u).max(axis=0)
+    cfg = ControllerConfig(horizon=args.horizon, du_max=du)  # rate bound: the training data's largest step
+    n_calls = args.calls
     print(f"data: n_x = {train.n_x}, n_u = {train.n_u}, dt = {train.dt} s, outputs = tip p {outputs.tolist()}, "
           f"N = {args.horizon}  ({time.perf_counter() - t0:.1f} s)")
 
@@ -83,6 +81,11 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     hybrid = make_predictor("hybrid").fit(train, eq)
     print(f"HYBRID fitted in {time.perf_counter() - t0:.1f} s")
+    # reference: the tip of the model's own response to a held-out training-distribution input
+    # (feasible within the box and the rate bound), held at its end
+    u_ref_traj = np.concatenate([train.u[-1, :-1], np.repeat(train.u[-1, -2:-1], n_calls + args.horizon, 0)])
+    x0 = train.x[-1, 0]
+    reference = hybrid.rollout(x0[None], u_ref_traj[None])[0][:, outputs]  # (T, 3), m
     res = closed_loop(hybrid, outputs, u_min, u_max, cfg, x0, reference, n_calls)
     times = res[0]
     ok &= report("HYBRID, condensed QP (daqp)", *res,

@@ -117,7 +117,7 @@ class ControllerConfig:
     linearisation_backend : {"auto", "numpy", "casadi"}, default="auto"
         How the stage route evaluates ``dh/du`` (see :class:`export.linearise.StageLinearisation`).
     blas_threads : int or None, default=1
-        BLAS threads during the SQP-RTI linearisation (None: leave the BLAS default). One
+        BLAS threads during :meth:`MPController.solve` (None: leave the BLAS default). One
         thread is faster for these small products and avoids the collapse of multi-threaded
         BLAS on a loaded machine (measured 7 ms with 1 thread vs 54 ms with 2 on a busy 2-core
         machine, NEURAL HYBRID, 144 states, N = 20).
@@ -346,7 +346,11 @@ class MPController:
         p = ca.vertcat(x0, d, dy, R, Uref, u_prev)
         g = ca.mtimes(ca.DM(self.cost.D), Uv) if self.du_max is not None else ca.MX(0, 1)
         opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                "ipopt.max_iter": int(self.config.ipopt_max_iter), "ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-10}
+                "ipopt.max_iter": int(self.config.ipopt_max_iter), "ipopt.tol": 1e-10,
+                "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes"}  # the constraints are linear in U
+        if is_affine(self.model) and self.model.clip_x is None and self.model.clip_u is None and (
+                self.model.residual_ is None or self.model.residual_.clip is None):
+            opts["ipopt.hessian_constant"] = "yes"  # quadratic cost of an affine model
         solver = ca.nlpsol("mpc_ipopt", "ipopt", {"x": Uv, "p": p, "f": f, "g": g}, opts)
         yfun = ca.Function("Y", [Uv, p], [Y])
         return solver, yfun
@@ -406,13 +410,17 @@ class MPController:
             steps = np.diff(np.vstack([u_prev, U]), axis=0)
             if np.all(steps >= self.du_min) and np.all(steps <= self.du_max):
                 return U
-            prev = u_prev
-            for k in range(U.shape[0]):
-                lo = np.maximum(self.u_min, prev + self.du_min)
-                hi = np.minimum(self.u_max, prev + self.du_max)
-                ok = lo <= hi
-                U[k] = np.where(ok, np.clip(U[k], lo, hi), U[k])
-                prev = U[k]
+            # sequential (each row's window depends on the clipped row before); plain floats
+            # are faster than NumPy calls on rows of n_u entries
+            rows, prev = U.tolist(), [float(v) for v in u_prev]
+            umin, umax, dmin, dmax = (v.tolist() for v in (self.u_min, self.u_max, self.du_min, self.du_max))
+            for row in rows:
+                for i, v in enumerate(row):
+                    lo, hi = max(umin[i], prev[i] + dmin[i]), min(umax[i], prev[i] + dmax[i])
+                    if lo <= hi:  # else u_prev is outside the reach of the box: keep the box clip
+                        row[i] = min(max(v, lo), hi)
+                prev = row
+            U = np.asarray(rows)
         return U
 
     # ------------------------------------------------------------------ the call
@@ -438,6 +446,12 @@ class MPController:
             the :class:`MPCStatus`.
         """
         t_start = time.perf_counter()
+        if self.config.blas_threads is None:
+            return self._solve(x, reference, u_prev, u_ref, t_start)
+        with _blas_controller().limit(limits=int(self.config.blas_threads), user_api="blas"):
+            return self._solve(x, reference, u_prev, u_ref, t_start)
+
+    def _solve(self, x, reference, u_prev, u_ref, t_start) -> MPCResult:
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n_x,) or not np.all(np.isfinite(x)):
             raise ValueError(f"expected a finite state x of shape ({self.n_x},), got {x.shape}")
@@ -482,11 +496,7 @@ class MPController:
                 f = self._Phi @ x + self._Psi @ (self.c + d_state) + d_out
             else:
                 if self.linearisation == "stage":
-                    if self.config.blas_threads is None:
-                        Yb, G = self._stage_linearise(x, U0, d_state)
-                    else:
-                        with _blas_controller().limit(limits=int(self.config.blas_threads), user_api="blas"):
-                            Yb, G = self._stage_linearise(x, U0, d_state)
+                    Yb, G = self._stage_linearise(x, U0, d_state)
                 else:
                     Yb, J = self._lin(x, U0.T, d_state)
                     G, Yb = np.asarray(J, dtype=float), np.asarray(Yb, dtype=float).ravel()
