@@ -9,7 +9,8 @@ Each figure is the wall time of ``MPController.solve`` (everything: disturbance 
 linearisation or gradient, QP, clipping), median and p99 over the calls.
 
 Goals: HYBRID condensed QP median < 1 ms and p99 < 5 ms (>= 200 calls);
-NEURAL HYBRID SQP-RTI median < 30 ms; ipopt (the same cost) is printed for reference.
+NEURAL HYBRID SQP-RTI median < 30 ms; ipopt (the same cost) is printed for reference (for
+NEURAL HYBRID only with ``--neural-ipopt K``: about 140 s per call, at its iteration limit).
 """
 
 from __future__ import annotations
@@ -63,6 +64,8 @@ def main(argv=None) -> int:
     parser.add_argument("--rti-calls", type=int, default=100, help="calls of the SQP-RTI controller")
     parser.add_argument("--ipopt-calls", type=int, default=20, help="calls of the ipopt reference")
     parser.add_argument("--horizon", type=int, default=20)
+    parser.add_argument("--neural-ipopt", type=int, default=0,
+                        help="calls of ipopt on NEURAL HYBRID (0: skip; each takes minutes)")
     parser.add_argument("--skip-neural", action="store_true", help="skip NEURAL HYBRID (its fit takes a while)")
     args = parser.parse_args(argv)
 
@@ -107,8 +110,10 @@ def main(argv=None) -> int:
         print(f"NEURAL HYBRID fitted in {time.perf_counter() - t0:.1f} s")
         res = closed_loop(neural, outputs, u_min, u_max, cfg, x0, reference, args.rti_calls)
         ok &= report("NEURAL HYBRID, SQP-RTI (daqp)", *res, goals=[("median", np.median(res[0]), RTI_MEDIAN_GOAL)])
-        report("NEURAL HYBRID, ipopt (reference)", *closed_loop(neural, outputs, u_min, u_max, replace(cfg, method="ipopt"),
-                                                                x0, reference, max(1, args.ipopt_calls // 4)))
+        if args.neural_ipopt:  # minutes per call on a 2-core machine
+            report("NEURAL HYBRID, ipopt (reference)", *closed_loop(neural, outputs, u_min, u_max,
+                                                                    replace(cfg, method="ipopt"), x0, reference,
+                                                                    args.neural_ipopt))
     print("all goals met" if ok else "some goals NOT met")
     return 0 if ok else 1
 

@@ -7,8 +7,12 @@ under input bounds and optional input-rate bounds. ``config.method`` selects the
   linear lifts): the horizon is condensed once (:func:`export.qp_mpc.condense`), H is constant,
   and each call assembles the gradient and runs one warm-started dense QP (:class:`BoxQP`).
 * ``"sqp_rti"`` -- any predictor (NEURAL HYBRID, physics priors, nonlinear lifts, or an affine
-  model with active saturations): one QP per call about the previous plan shifted by one step,
-  with the exact Jacobian ``dY/dU`` of the exported ``mapaccum`` rollout (SQP real-time iteration).
+  model with active saturations): one QP per call about the previous plan shifted by one step
+  (SQP real-time iteration: a full step, no line search), with the exact output sensitivity
+  ``dY/dU`` along that plan (:mod:`export.linearise`): for predictors affine in the state
+  (NEURAL HYBRID with a linear residual lift, no state clip) from the constant state Jacobian and
+  per-stage input Jacobians; otherwise the CasADi ``jacobian`` of the exported ``mapaccum``
+  rollout.
 * ``"ipopt"`` -- the reference: the same cost and constraints as an NLP solved by ipopt (quiet).
 * ``"auto"`` (default) -- ``"qp"`` when the predictor is affine, else ``"sqp_rti"``.
 
@@ -148,7 +152,7 @@ class ControllerConfig:
 class MPCStatus:
     """Outcome of one :meth:`MPController.solve`.
 
-    Attributes
+    Parameters
     ----------
     solved : bool
         The solver succeeded (False: the fallback was used).
@@ -179,7 +183,7 @@ class MPCStatus:
 class MPCResult:
     """What :meth:`MPController.solve` returns.
 
-    Attributes
+    Parameters
     ----------
     u : array (n_u,)
         The input to apply now (= ``plan[0]``), physical units, within [u_min, u_max].
@@ -378,7 +382,20 @@ class MPController:
         return None if self._d is None else self._d.copy()
 
     def predict_next(self, x, u) -> np.ndarray:
-        """The controller's model one step ahead (no disturbance): (n_x,) for x (n_x,), u (n_u,)."""
+        """The controller's model one step ahead, without the disturbance estimate.
+
+        Parameters
+        ----------
+        x : array (n_x,)
+            State, physical units.
+        u : array (n_u,)
+            Input, physical units.
+
+        Returns
+        -------
+        array (n_x,)
+            Next state, physical units (the affine form for "qp", the exported Function otherwise).
+        """
         if self.method == "qp":
             return self.A @ x + self.B @ u + self.c
         return np.asarray(self._F(x, u), dtype=float).ravel()

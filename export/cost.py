@@ -109,7 +109,17 @@ class TrackingCost:
         self.D = np.eye(N * n_u) - np.eye(N * n_u, k=-n_u)
 
     def first_block(self, u_prev) -> np.ndarray:
-        """``e u_prev``: u_prev in the first n_u entries, zeros elsewhere, (N n_u,)."""
+        """``e u_prev``: u_prev in the first n_u entries, zeros elsewhere.
+
+        Parameters
+        ----------
+        u_prev : array (n_u,)
+            The input applied before u_0, physical units.
+
+        Returns
+        -------
+        array (N n_u,)
+        """
         e = np.zeros(self.N * self.n_u)
         e[: self.n_u] = u_prev
         return e
@@ -132,7 +142,25 @@ class TrackingCost:
         return 0.5 * (H + H.T), L
 
     def gradient(self, L, f, R, Uref, u_prev) -> np.ndarray:
-        """``g = L (f - R) - 2 Wu Uref - 2 D' Ws e u_prev`` for ``Y = G U + f``, (N n_u,)."""
+        """QP gradient ``g = L (f - R) - 2 Wu Uref - 2 D' Ws e u_prev`` for ``Y = G U + f``.
+
+        Parameters
+        ----------
+        L : array (N n_u, N n_y)
+            ``2 G' Wy`` from :meth:`hessian_terms`.
+        f : array (N n_y,)
+            Output prediction at U = 0 (the affine part of Y), physical units.
+        R : array (N n_y,)
+            Stacked reference, physical units.
+        Uref : array (N n_u,)
+            Stacked input reference, physical units.
+        u_prev : array (n_u,)
+            The input applied before u_0.
+
+        Returns
+        -------
+        array (N n_u,)
+        """
         return L @ (f - R) - 2.0 * self.wu * Uref - 2.0 * self.D.T @ (self.ws * self.first_block(u_prev))
 
     def value(self, Y, R, U, Uref, u_prev):

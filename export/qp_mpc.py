@@ -102,7 +102,7 @@ class QPSolverConfig:
 class QPSolution:
     """One QP solve.
 
-    Attributes
+    Parameters
     ----------
     x : array (n,)
         Primal solution (meaningless when ``success`` is False).
