@@ -286,6 +286,10 @@ class MPController:
             self._H, self._L = self.cost.hessian_terms(self._Gamma)
         if method in ("qp", "sqp_rti"):
             self._qp = BoxQP(N * n_u, self.cost.D if self.du_max is not None else None, cfg.qp)
+            if method == "qp":
+                rate = None if self.du_max is None else (np.tile(self.du_min, N), np.tile(self.du_max, N))
+                mid = self.cost.first_block((self.u_min + self.u_max) / 2)
+                self._qp.warm_up(self._H, self._lbx, self._ubx, *(() if rate is None else (rate[0] + mid, rate[1] + mid)))
         self.linearisation = None
         if method == "sqp_rti":
             if cfg.linearisation == "stage" and not state_affine(model):

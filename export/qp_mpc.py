@@ -69,6 +69,28 @@ def condense(A, B, c, C, horizon):
     return Phi, Gamma, Psi
 
 
+def _without_c_stdout(fn):
+    """Call ``fn()`` with file descriptor 1 pointed at /dev/null (C-level output dropped)."""
+    import ctypes
+    import os
+    import sys
+
+    try:
+        sys.stdout.flush()
+        saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    except (OSError, ValueError, AttributeError):
+        return fn()
+    try:
+        os.dup2(devnull, 1)
+        out = fn()
+        ctypes.CDLL(None).fflush(None)
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+    return out
+
+
 @dataclass(frozen=True)
 class QPSolverConfig:
     """The ``conic`` plugin and its options.
@@ -81,6 +103,12 @@ class QPSolverConfig:
         warm-started primal and dual), or another conic plugin.
     options : dict, default={}
         Extra plugin options (merged over the quiet defaults).
+
+    Notes
+    -----
+    DAQP and the ipopt reference print nothing. qpOASES prints its licence banner when the
+    first solver of the process is created (dropped where C stdout can be redirected) and OSQP
+    may print "Polishing not needed" lines despite ``verbose=False``.
     """
 
     plugin: str = "daqp"
@@ -150,7 +178,21 @@ class BoxQP:
         as_ = ca.DM(self.a).sparsity() if self.a.shape[0] else ca.Sparsity(0, self.n)
         self._a = ca.DM(self.a) if self.a.shape[0] else ca.DM(0, self.n)
         self._cache = {}
-        self.solver = ca.conic("mpc_qp", self.config.plugin, {"h": hs, "a": as_}, self.config.solver_options())
+        make = lambda: ca.conic("mpc_qp", self.config.plugin, {"h": hs, "a": as_}, self.config.solver_options())  # noqa: E731
+        # qpOASES prints its licence banner to C stdout when created, whatever printLevel says
+        self.solver = _without_c_stdout(make) if self.config.plugin == "qpoases" else make()
+
+    def warm_up(self, H, lbx, ubx, lba=None, uba=None) -> None:
+        """Solve one QP with H and zero gradient so that the solver's one-off set-up (memory,
+        factorisation workspaces) happens at build time, not in the first control call.
+
+        Parameters
+        ----------
+        H : array (n, n)
+        lbx, ubx : arrays (n,)
+        lba, uba : arrays (m,), optional
+        """
+        self.solve(H, np.zeros(self.n), lbx, ubx, lba, uba)
 
     def _dm(self, array):
         """``casadi.DM`` of an array, cached by identity for arrays passed again unchanged (the

@@ -230,8 +230,10 @@ def test_other_qp_plugins_agree(exact_hybrid, target, plugin):
 
 
 def test_quiet_solvers(exact_hybrid, target, capfd):
-    for method in ("qp", "ipopt"):
+    for method in ("qp", "ipopt", "sqp_rti"):
         MPController(exact_hybrid, [0, 1], -1, 1, ControllerConfig(horizon=5, method=method)).solve(np.zeros(6), target)
+    # (qpOASES prints its licence banner once per process and OSQP a "Polishing not needed"
+    # line whatever their print options: not covered here)
     TrackingMPC(exact_hybrid, [0, 1], -1, 1, MPCConfig(horizon=5, solver="sqpmethod")).solve(np.zeros(6), target)
     out = capfd.readouterr()
     assert out.out == "" and out.err == ""
