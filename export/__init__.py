@@ -5,11 +5,14 @@
 * :func:`affine_form` -- ``(A, B, c)`` of an affine (linear-lift) predictor (:mod:`export.affine`);
 * :class:`MPController` -- real-time output-tracking MPC: condensed QP for affine models,
   SQP real-time iteration otherwise, ipopt as the reference (:mod:`export.controller`);
-* :class:`TrackingMPC` -- the original ipopt single-shooting MPC (:mod:`export.mpc`).
+* :class:`TrackingMPC` -- the original ipopt single-shooting MPC (:mod:`export.mpc`);
+* :func:`run_closed_loop` -- a controller against a plant (native or FMU), with reachable
+  references and the static-inverse baseline (:mod:`export.closed_loop`).
 """
 
 from .affine import affine_form, is_affine, why_not_affine
 from .casadi_export import rollout_function, to_casadi
+from .closed_loop import ClosedLoopResult, StaticInverseFeedforward, circle_reference, point_reference, run_closed_loop
 from .controller import ControllerConfig, DisturbanceEstimator, MPController, MPCResult, MPCStatus
 from .cost import TrackingCost, TrackingWeights
 from .mpc import MPCConfig, TrackingMPC
@@ -17,6 +20,11 @@ from .qp_mpc import BoxQP, QPSolverConfig, condense
 
 __all__ = [
     "BoxQP",
+    "ClosedLoopResult",
+    "StaticInverseFeedforward",
+    "circle_reference",
+    "point_reference",
+    "run_closed_loop",
     "ControllerConfig",
     "DisturbanceEstimator",
     "MPCConfig",

@@ -7,8 +7,8 @@ Shape convention (as everywhere in :mod:`export`): a state is ``x`` (n_x,), an i
 A *plant* is anything with ``reset(u0) -> x`` and ``step(u) -> x`` (the native
 :class:`fmu_models.rod.ContinuumArm`, or an FMU through
 :class:`fmu_models.packaging.cosim.FMUSimulator`); a *controller* anything with
-``control(x, reference) -> (u, status)`` (the MPC controllers of this package, or
-:class:`StaticInverseFeedforward`), where ``status`` is a dict with at least ``"solved"``.
+``solve(x, reference) -> MPCResult`` (:class:`~export.controller.MPController`, or
+:class:`StaticInverseFeedforward`).
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+
+from .controller import MPCResult, MPCStatus
 
 __all__ = ["ClosedLoopResult", "run_closed_loop", "point_reference", "circle_reference", "StaticInverseFeedforward"]
 
@@ -41,7 +43,9 @@ class ClosedLoopResult:
     solved : bool array (T,)
         Whether the controller's solver succeeded at each sample.
     solve_time_s : array (T,)
-        Wall time of each ``control`` call (s).
+        Wall time of each ``solve`` call (s).
+    plans : array (T, N, n_y)
+        The outputs each solve predicted over its horizon (the plan, in output space).
     """
 
     t: np.ndarray
@@ -51,6 +55,7 @@ class ClosedLoopResult:
     y_ref: np.ndarray
     solved: np.ndarray
     solve_time_s: np.ndarray
+    plans: np.ndarray
 
     def tracking_rmse(self, start: int = 0) -> float:
         """RMS of ``||y_{k+1} - y_ref_k||`` over samples ``start..T-1`` (output units).
@@ -69,13 +74,13 @@ class ClosedLoopResult:
 
 
 def run_closed_loop(plant, controller, reference, outputs, n_steps: int, horizon: int, u0=None) -> ClosedLoopResult:
-    """Run ``n_steps`` samples of ``u_k = controller(x_k, reference[k + 1 : k + 1 + horizon])``,
+    """Run ``n_steps`` samples of ``u_k = controller.solve(x_k, reference[k + 1 : k + 1 + horizon]).u``,
     ``x_{k+1} = plant.step(u_k)`` from ``plant.reset(u0)``.
 
     Parameters
     ----------
     plant : object with ``reset(u0) -> x`` and ``step(u) -> x``
-    controller : object with ``control(x, reference) -> (u, status)``
+    controller : object with ``solve(x, reference) -> MPCResult``
     reference : array (n_steps + horizon + 1, n_y)
         Output reference per sample time ``t_k`` (the last rows repeat as needed for the preview).
     outputs : array of int (n_y,)
@@ -99,20 +104,21 @@ def run_closed_loop(plant, controller, reference, outputs, n_steps: int, horizon
         raise ValueError(f"reference has {reference.shape[0]} rows, need at least n_steps + 1 = {n_steps + 1}")
     padded = np.vstack([reference, np.repeat(reference[-1:], horizon, axis=0)])
     x = np.asarray(plant.reset(u0), dtype=float)
-    xs, us, solved, times = [x], [], [], []
+    xs, us, solved, times, plans = [x], [], [], [], []
     for k in range(n_steps):
         t0 = time.perf_counter()
-        u, status = controller.control(x, padded[k + 1:k + 1 + horizon])
+        result = controller.solve(x, padded[k + 1:k + 1 + horizon])
         times.append(time.perf_counter() - t0)
-        solved.append(bool(status.get("solved", True)))
-        x = np.asarray(plant.step(u), dtype=float)
+        solved.append(bool(result.status.solved))
+        plans.append(np.broadcast_to(result.outputs, (horizon, outputs.size)))
+        x = np.asarray(plant.step(result.u), dtype=float)
         xs.append(x)
-        us.append(np.asarray(u, dtype=float))
+        us.append(np.asarray(result.u, dtype=float))
     X = np.array(xs)
     dt = float(getattr(plant, "dt", 1.0))
     return ClosedLoopResult(
         t=dt * np.arange(n_steps + 1), x=X, u=np.array(us), y=X[:, outputs], y_ref=reference[1:n_steps + 1],
-        solved=np.array(solved), solve_time_s=np.array(times),
+        solved=np.array(solved), solve_time_s=np.array(times), plans=np.array(plans),
     )
 
 
@@ -182,9 +188,14 @@ class StaticInverseFeedforward:
     outputs : array of int (n_y,)
     u_min, u_max : arrays (n_u,)
         Input bounds.
+    tol : float, default=1e-4
+        Largest output error (output units; 1e-4 m for the arm's tip) counted as solved: the
+        arm's static map is redundant (three tendons, two bending directions), so an exact
+        inverse may not be reachable from every warm start.
     """
 
-    def __init__(self, plant, outputs, u_min, u_max):
+    def __init__(self, plant, outputs, u_min, u_max, tol: float = 1e-4):
+        self.tol = float(tol)
         self.plant = plant
         self.outputs = np.asarray(outputs, dtype=int)
         self.u_min, self.u_max = np.asarray(u_min, dtype=float), np.asarray(u_max, dtype=float)
@@ -197,7 +208,7 @@ class StaticInverseFeedforward:
             self._seed = eq
         return eq.x[self.outputs] if eq.converged else np.full(self.outputs.size, 1e3)
 
-    def control(self, x, reference):
+    def solve(self, x, reference) -> MPCResult:
         """The static inverse of ``reference[0]``.
 
         Parameters
@@ -208,14 +219,18 @@ class StaticInverseFeedforward:
 
         Returns
         -------
-        u : array (n_u,)
-        status : dict
-            ``solved`` (the residual norm is below 1e-6 of the output scale), ``residual``.
+        MPCResult
+            ``u`` the inverse (a one-row plan); ``outputs`` the rest outputs it reaches;
+            ``status.solved`` when they are within ``tol`` of the target.
         """
+        t0 = time.perf_counter()
         target = np.asarray(reference, dtype=float)[0]
         fit = least_squares(lambda u: self._outputs(u) - target, self._u, bounds=(self.u_min, self.u_max),
                             diff_step=1e-6, xtol=1e-12, ftol=1e-12, gtol=1e-12)
         self._u = np.clip(fit.x, self.u_min, self.u_max)
         residual = float(np.linalg.norm(fit.fun))
-        return self._u.copy(), {"solved": residual <= 1e-6 * max(1.0, float(np.abs(target).max())),
-                                "residual": residual}
+        elapsed = time.perf_counter() - t0
+        status = MPCStatus(solved=residual <= self.tol, fallback=False, status=f"residual {residual:.3g}",
+                           iterations=int(fit.nfev), solve_time=elapsed, total_time=elapsed, method="static_inverse")
+        return MPCResult(u=self._u.copy(), plan=self._u[None].copy(), outputs=(target + fit.fun)[None],
+                         disturbance=None, status=status)

@@ -159,6 +159,7 @@ def test_paper_preset_numbers_are_those_before_the_component_refactor(tmp_path):
         reproduce_continuum(tmp_path, "paper", workers=2, progress=False, figures=False)
     results = json.loads((tmp_path / "results.json").read_text())
     results["claims"] = {k: v["measured"] for k, v in results["claims"].items()}
+    results["sweeps"] = {k: v["summary"] for k, v in results["sweeps"].items() if "summary" in v}
     for path, pinned, measured in _pinned_numbers(pins, results):
         if pinned is None:  # JSON null: a bound that is infinite (no anchor)
             assert measured is None, path
