@@ -95,8 +95,11 @@ class TrackingCost:
 
     def __init__(self, weights: TrackingWeights, horizon: int, y_scale, u_scale):
         N = int(horizon)
-        ys = np.asarray(y_scale if weights.y_scale is None else weights.y_scale, dtype=float).ravel()
-        us = np.asarray(u_scale if weights.u_scale is None else weights.u_scale, dtype=float).ravel()
+        # the predictor's deviations fix the sizes; a scalar weight scale applies to every entry
+        ys = np.broadcast_to(np.asarray(y_scale if weights.y_scale is None else weights.y_scale, dtype=float),
+                             np.shape(y_scale)).ravel()
+        us = np.broadcast_to(np.asarray(u_scale if weights.u_scale is None else weights.u_scale, dtype=float),
+                             np.shape(u_scale)).ravel()
         n_y, n_u = ys.size, us.size
         q = np.broadcast_to(np.asarray(weights.q, float), (n_y,)) / ys**2
         qt = np.broadcast_to(np.asarray(weights.q_terminal, float), (n_y,)) / ys**2
