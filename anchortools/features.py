@@ -52,8 +52,11 @@ def _check_2d(Z, n_expected=None, owner="lift") -> np.ndarray:
     return Z
 
 
-class Lift(TransformerMixin, BaseEstimator):
-    """Base class. Subclasses define ``_fit_columns`` and ``_transform_selected``."""
+class Lift(TransformerMixin, BaseEstimator, auto_wrap_output_keys=None):
+    """Base class. Subclasses define ``_fit_columns`` and ``_transform_selected``.
+
+    ``transform`` returns plain arrays (no scikit-learn ``set_output`` wrapping): it runs at
+    every rollout step, where that wrapper was a third of the residual's cost."""
 
     #: Registry name used in saved files.
     name: str = "lift"
