@@ -148,7 +148,7 @@ def circle_reference(plant, amplitude: float, period_s: float, outputs, n_steps:
 
     Parameters
     ----------
-    plant : object with ``equilibrium(u, seed=)`` and ``dt`` (s)
+    plant : object with ``equilibrium(u, seed=)``, ``dt`` (s) and ``u_min`` (n_u,)
     amplitude : float
         Input amplitude (input units; within the plant's bounds).
     period_s : float
@@ -162,7 +162,7 @@ def circle_reference(plant, amplitude: float, period_s: float, outputs, n_steps:
     u_ref : array (n_steps + 1, n_u)
         The commands that generate it (the exact static inverse of the reference).
     """
-    n_u = 3
+    n_u = np.size(plant.u_min)
     t = plant.dt * np.arange(n_steps + 1)
     u_ref = amplitude * np.cos(2 * np.pi * t[:, None] / period_s + 2 * np.pi * np.arange(n_u)[None] / n_u)
     rows, seed = [], None
@@ -176,8 +176,8 @@ def circle_reference(plant, amplitude: float, period_s: float, outputs, n_steps:
 
 
 class StaticInverseFeedforward:
-    """Feed-forward of the exact static inverse: ``u_k`` solves ``y_eq(u) = reference[0]`` (least
-    squares within the input bounds, warm-started from the last solution), where ``y_eq(u)`` are
+    """Feed-forward of the exact static inverse: ``u_k`` solves ``y_eq(u) = reference[0]`` (bounded
+    least squares, warm-started from the last solution), where ``y_eq(u)`` are
     the outputs of the plant's own equilibrium under ``u``. It ignores the measured state: the
     baseline a learned model's MPC has to beat on a slowly moving target.
 
@@ -208,6 +208,19 @@ class StaticInverseFeedforward:
             self._seed = eq
         return eq.x[self.outputs] if eq.converged else np.full(self.outputs.size, 1e3)
 
+    def _jacobian(self, u):
+        """Forward differences with a step of 1e-6 of each input's range, taken inward at a bound
+        (a relative step would vanish at u = 0)."""
+        h = 1e-6 * (self.u_max - self.u_min)
+        f0 = self._outputs(u)
+        J = np.empty((f0.size, u.size))
+        for i in range(u.size):
+            step = h[i] if u[i] + h[i] <= self.u_max[i] else -h[i]
+            du = np.zeros_like(u)
+            du[i] = step
+            J[:, i] = (self._outputs(u + du) - f0) / step
+        return J
+
     def solve(self, x, reference) -> MPCResult:
         """The static inverse of ``reference[0]``.
 
@@ -225,12 +238,16 @@ class StaticInverseFeedforward:
         """
         t0 = time.perf_counter()
         target = np.asarray(reference, dtype=float)[0]
-        fit = least_squares(lambda u: self._outputs(u) - target, self._u, bounds=(self.u_min, self.u_max),
-                            diff_step=1e-6, xtol=1e-12, ftol=1e-12, gtol=1e-12)
-        self._u = np.clip(fit.x, self.u_min, self.u_max)
-        residual = float(np.linalg.norm(fit.fun))
+        scale = self.u_max - self.u_min
+        u0 = self._u.copy()
+        if np.linalg.norm(u0 / scale) < 1e-2:  # scipy's first trust radius is ||u0 / scale||: keep it usable
+            u0 = np.clip(u0 + 1e-2 * scale, self.u_min, self.u_max)
+        fit = least_squares(lambda u: self._outputs(u) - target, u0, jac=self._jacobian, x_scale=scale,
+                            bounds=(self.u_min, self.u_max), xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        u, r = np.clip(fit.x, self.u_min, self.u_max), fit.fun
+        self._u = u
+        residual = float(np.linalg.norm(r))
         elapsed = time.perf_counter() - t0
         status = MPCStatus(solved=residual <= self.tol, fallback=False, status=f"residual {residual:.3g}",
                            iterations=int(fit.nfev), solve_time=elapsed, total_time=elapsed, method="static_inverse")
-        return MPCResult(u=self._u.copy(), plan=self._u[None].copy(), outputs=(target + fit.fun)[None],
-                         disturbance=None, status=status)
+        return MPCResult(u=u.copy(), plan=u[None].copy(), outputs=(target + r)[None], disturbance=None, status=status)
