@@ -254,7 +254,10 @@ def write_report(out, results, ds, predictions) -> Path:
     paper_base = results["paper"]["baselines_artifact"]
     for name, b in results["baselines"].items():
         pb = paper_base.get(name, {})
-        ref = pb.get("note") or f"{fmt(pb.get('backbone_rmse_cm'), '.2f')} / {fmt(pb.get('tip_rmse_cm'), '.2f')}"
+        if not pb:  # e.g. DMDc: the artifact has no such result
+            ref = "not reported"
+        else:
+            ref = pb.get("note") or f"{fmt(pb.get('backbone_rmse_cm'), '.2f')} / {fmt(pb.get('tip_rmse_cm'), '.2f')}"
         if b["status"] != "ok":
             base_rows.append([name, "skipped: " + b["reason"], "", "", "", ref])
             continue

@@ -83,6 +83,8 @@ def test_files_structure_and_sanity(smoke_run):
                 "fig5a_backbone_snapshots", "fig5e_tip_paths", "fig_sweeps"):
         assert (out / f"{png}.png").stat().st_size > 1000 and f"{png}.png" in report
     assert "Table I" in report and "(15.32)" in report  # the paper's numbers beside ours
+    dmdc_row = next(line for line in report.splitlines() if line.startswith("| dmdc |"))
+    assert dmdc_row.rstrip(" |").endswith("not reported")  # the artifact has no DMDc result (not "failed")
 
 
 def test_resume_reuses_finished_stages(smoke_run, quick_data):
