@@ -74,25 +74,29 @@ def fig4(out, ds, predictions) -> dict:
 
 
 def fig5(out, ds, predictions) -> dict:
-    """Fig. 5-like backbone snapshots at t = 0, 3, 6 s and top-view tip paths over [0, 1.5] s."""
+    """Fig. 5-like backbone snapshots at t = 0, 3, 6 s (one row of panels per time, so the times
+    cannot be confused) and top-view tip paths over [0, 1.5] s."""
     test, layout = ds.test, ds.layout
     shown = [n for n in ("equilibrium_prior", "residual", "hybrid") if n in predictions]
     trajs = list(range(min(4, test.n_traj)))
     times = [k for k in (0.0, 3.0, 6.0) if round(k / test.dt) <= test.n_steps] or [0.0]  # 6 s = last sample
     files = {}
-    fig, axes = new_figure(1, len(trajs), figsize=(3.3 * len(trajs), 3.3), subplot_kw={"projection": "3d"})
-    for ax, i in zip(np.atleast_1d(axes), trajs):
-        for tk in times:
-            k = min(int(round(tk / test.dt)), test.n_steps - 1)
+    fig, axes = new_figure(len(times), len(trajs), figsize=(3.4 * len(trajs), 3.2 * len(times)),
+                           subplot_kw={"projection": "3d"}, squeeze=False)
+    for row, tk in enumerate(times):
+        k = min(int(round(tk / test.dt)), test.n_steps - 1)
+        for ax, i in zip(axes[row], trajs):
             for name, x in [("truth", test.x)] + [(n, predictions[n]) for n in shown]:
                 p = 100 * layout.positions(x[i, k])
                 ax.plot(p[:, 0], p[:, 1], p[:, 2], "-o" if name == "truth" else "--", ms=2, color=COLORS[name],
-                        label=(LABELS.get(name, "ground truth") if tk == times[0] else None))
-        ax.set_title(f"trajectory {i}, t = {', '.join(f'{v:g}' for v in times)} s", fontsize=8)
-        ax.set_xlabel("x (cm)", fontsize=7)
-        ax.set_ylabel("y (cm)", fontsize=7)
-        ax.set_zlabel("z (cm)", fontsize=7)
-    np.atleast_1d(axes)[0].legend(fontsize=6, loc="upper left")
+                        label=LABELS.get(name, "ground truth"))
+            ax.set_title(f"trajectory {i}, t = {k * test.dt:.1f} s", fontsize=8)
+            ax.set_xlabel("x (cm)", fontsize=7)
+            ax.set_ylabel("y (cm)", fontsize=7)
+            ax.set_zlabel("z (cm)", fontsize=7)
+            ax.tick_params(labelsize=6)
+            ax.set_box_aspect(None, zoom=0.82)  # room for the z label inside the panel
+    axes[0][0].legend(fontsize=6, loc="upper left")
     files["snapshots"] = save_figure(fig, out, "fig5a_backbone_snapshots")
 
     k_end = min(int(round(1.5 / test.dt)) + 1, test.n_steps)
