@@ -9,6 +9,8 @@ none (inputs keep their start values). The result is written as a one-trajectory
 
 from __future__ import annotations
 
+from .text import plain_text
+
 
 def register(subparsers) -> None:
     """Add the ``cosim`` subcommand to the ``anchortools`` parser.
@@ -21,7 +23,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "cosim",
         help="simulate an FMU with FMPy and store the result as a trajectory",
-        description=__doc__,
+        description=plain_text(__doc__),
         epilog="example: anchortools cosim fmus/van_der_pol_fmi2_cs.fmu --waveform 0.5,0.2,0,1 --stop-time 10 --out run/vdp.h5",
     )
     p.add_argument("fmu", metavar="FMU", help="path of the .fmu file")

@@ -7,6 +7,8 @@ test set and prints Table I and the Prop. 1 certificates.
 
 from __future__ import annotations
 
+from .text import plain_text
+
 #: Data-set sizes, and the MLP of the neural anchors (quick: a smaller one, to finish in seconds).
 PRESETS = {
     "quick": {
@@ -31,7 +33,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "demo",
         help="fit and score the five predictors on the built-in synthetic arm",
-        description=__doc__,
+        description=plain_text(__doc__),
         epilog="example: anchortools demo --preset quick --out runs/demo",
     )
     p.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="data-set size (default: quick)")

@@ -8,6 +8,8 @@ plant, Model Exchange for the ODE plants with FMI 3) and prints its path.
 
 from __future__ import annotations
 
+from .text import plain_text
+
 
 def register(subparsers) -> None:
     """Add the ``fmu`` subcommand to the ``anchortools`` parser.
@@ -20,7 +22,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "fmu",
         help="list the plants and build their FMUs (FMI 2.0/3.0)",
-        description=__doc__,
+        description=plain_text(__doc__),
         epilog="example: anchortools fmu build van_der_pol --out fmus --fmi 3 --kind cs",
     )
     sub = p.add_subparsers(dest="fmu_command", metavar="ACTION")

@@ -9,6 +9,8 @@ analytics are off for this command and the viewer it starts.
 
 from __future__ import annotations
 
+from .text import plain_text
+
 
 def register(subparsers) -> None:
     """Add the ``record`` subcommand to the ``anchortools`` parser.
@@ -21,7 +23,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "record",
         help="write Rerun .rrd recordings of predictor rollouts on the test trajectories",
-        description=__doc__,
+        description=plain_text(__doc__),
         epilog="example: anchortools record --data data/quick --model runs/demo/hybrid.npz "
                "runs/demo/residual.npz --out runs/rrd --traj 0 3",
     )

@@ -73,3 +73,10 @@ def test_reproduce_preset_choices_are_the_studies_presets():
     for name, presets in (("continuum", continuum.PRESETS), ("benchmarks", benchmarks_config.PRESETS)):
         preset = next(a for a in studies[name]._actions if a.dest == "preset")
         assert sorted(preset.choices) == sorted(presets), name
+
+
+def test_help_texts_are_plain_text():
+    from anchortools.cli.text import plain_text
+
+    assert plain_text("Uses :mod:`anchortools.synthetic`, :func:`~a.b` and ``--out DIR``.") == \
+        "Uses anchortools.synthetic, a.b and --out DIR."
