@@ -19,6 +19,8 @@ from sklearn.utils.validation import check_is_fitted
 from anchortools import AnchoredPredictor
 from anchortools.anchors import EquilibriumPrior
 
+from .casadi_export import to_casadi
+
 __all__ = ["affine_form", "is_affine", "why_not_affine"]
 
 
@@ -106,8 +108,6 @@ def affine_form(predictor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     reason = why_not_affine(predictor)
     if reason is not None:
         raise ValueError(f"affine_form: the predictor is not affine: {reason}; use the SQP-RTI controller instead")
-    from .casadi_export import to_casadi
-
     F = to_casadi(_unclipped(predictor), "affine", kind="SX")
     x, u = ca.SX.sym("x", predictor.n_x_), ca.SX.sym("u", predictor.n_u_)
     out = F(x, u)

@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
+from threadpoolctl import ThreadpoolController
 
 from anchortools import AnchoredPredictor
 
@@ -210,8 +211,6 @@ _BLAS = []
 def _blas_controller():
     """One cached ``threadpoolctl.ThreadpoolController`` (creating one costs milliseconds)."""
     if not _BLAS:
-        from threadpoolctl import ThreadpoolController
-
         _BLAS.append(ThreadpoolController())
     return _BLAS[0]
 

@@ -16,6 +16,9 @@ OSQP or any conic plugin by name) and warm-starts each call from a given primal/
 
 from __future__ import annotations
 
+import ctypes
+import os
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -71,10 +74,6 @@ def condense(A, B, c, C, horizon):
 
 def _without_c_stdout(fn):
     """Call ``fn()`` with file descriptor 1 pointed at /dev/null (C-level output dropped)."""
-    import ctypes
-    import os
-    import sys
-
     try:
         sys.stdout.flush()
         saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)

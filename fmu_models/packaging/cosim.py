@@ -12,14 +12,20 @@ unless ``state_names`` selects them.
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import fmpy
 import numpy as np
+from fmpy import extract
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 from ..dataset_writers import write_trajectories_file
 from ..layout import StateLayout
+from ..rod.arm import PlantStepError
 
 __all__ = ["CosimResult", "FMUSimulator", "run_fmu", "read_input_csv", "fmu_state_names", "write_cosim_result"]
 
@@ -267,9 +273,6 @@ class FMUSimulator:
     """
 
     def __init__(self, fmu, start_values: dict | None = None, state_names=None):
-        from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave
-        from fmpy.fmi3 import FMU3Slave
 
         self.fmu = Path(fmu)
         md = fmpy.read_model_description(str(self.fmu))
@@ -378,10 +381,6 @@ class FMUSimulator:
             If doStep does not return OK (the FMU discarded the step: a genuine failure);
             call :meth:`reset` to go on.
         """
-        from fmpy.fmi1 import FMICallException
-
-        from ..rod.arm import PlantStepError
-
         if not self._initialized:
             raise RuntimeError("FMUSimulator.step: call reset() first")
         u = self._check_u(u)
@@ -399,8 +398,6 @@ class FMUSimulator:
 
     def close(self) -> None:
         """Free the instance and remove the extracted files."""
-        import shutil
-
         if self._inst is not None:
             try:
                 if self._initialized:
