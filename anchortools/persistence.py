@@ -117,7 +117,6 @@ def _arrays(predictor: AnchoredPredictor) -> dict[str, np.ndarray]:
         "boxes/state_lo": predictor.state_box_[0],
         "boxes/state_hi": predictor.state_box_[1],
         "fit/shrink_factor": np.array(predictor.shrink_factor_),
-        "fit/state_std": predictor.state_std_,
     }
     for part in ("anchor", "residual"):
         component = getattr(predictor, f"{part}_")
@@ -272,14 +271,12 @@ def load_predictor(path) -> AnchoredPredictor:
             raise ValueError(f"the layout describes {predictor.layout_.n_x} states, not {n_x}")
         predictor.x_scaler_ = _scaler(arrays, "x_scaler", n_x, predictor.eps)
         predictor.u_scaler_ = _scaler(arrays, "u_scaler", n_u, predictor.eps)
-        predictor.state_std_ = arrays["fit/state_std"]
+        predictor.state_std_ = predictor.x_scaler_.std_  # both are the deviations of the training states
         for name, n in (("input", n_u), ("state", n_x)):
             lo, hi = arrays[f"boxes/{name}_lo"], arrays[f"boxes/{name}_hi"]
             if lo.shape != (n,) or hi.shape != (n,) or (hi < lo).any():
                 raise ValueError(f"the {name} box must be {n} intervals lo <= hi")
             setattr(predictor, f"{name}_box_", (lo, hi))
-        if predictor.state_std_.shape != (n_x,):
-            raise ValueError(f"fit/state_std must hold {n_x} values")
         predictor.shrink_factor_ = float(arrays["fit/shrink_factor"])
         unused = sorted(set(arrays) - set(_arrays(predictor)))
         if unused:  # e.g. an anchor's arrays beside "anchor": null
