@@ -208,19 +208,6 @@ class StaticInverseFeedforward:
             self._seed = eq
         return eq.x[self.outputs] if eq.converged else np.full(self.outputs.size, 1e3)
 
-    def _jacobian(self, u):
-        """Forward differences with a step of 1e-6 of each input's range, taken inward at a bound
-        (a relative step would vanish at u = 0)."""
-        h = 1e-6 * (self.u_max - self.u_min)
-        f0 = self._outputs(u)
-        J = np.empty((f0.size, u.size))
-        for i in range(u.size):
-            step = h[i] if u[i] + h[i] <= self.u_max[i] else -h[i]
-            du = np.zeros_like(u)
-            du[i] = step
-            J[:, i] = (self._outputs(u + du) - f0) / step
-        return J
-
     def solve(self, x, reference) -> MPCResult:
         """The static inverse of ``reference[0]``.
 
@@ -242,7 +229,7 @@ class StaticInverseFeedforward:
         u0 = self._u.copy()
         if np.linalg.norm(u0 / scale) < 1e-2:  # scipy's first trust radius is ||u0 / scale||: keep it usable
             u0 = np.clip(u0 + 1e-2 * scale, self.u_min, self.u_max)
-        fit = least_squares(lambda u: self._outputs(u) - target, u0, jac=self._jacobian, x_scale=scale,
+        fit = least_squares(lambda u: self._outputs(u) - target, u0, diff_step=1e-6, x_scale=scale,
                             bounds=(self.u_min, self.u_max), xtol=1e-12, ftol=1e-12, gtol=1e-12)
         u, r = np.clip(fit.x, self.u_min, self.u_max), fit.fun
         self._u = u
