@@ -54,7 +54,7 @@ class DMDc(LiftedLinearPredictor):
 
     def _fit(self, sets, equilibria):
         owner = type(self).__name__
-        x0, u0, x1, _ = snapshot_pairs(sets, owner)
+        x0, u0, x1, _ = snapshot_pairs(sets)
         n_x, n_u = self.n_x_, self.n_u_
         omega = np.hstack([x0, u0])
         if self.rank is None:

@@ -378,7 +378,7 @@ class EDMDKoopman(LiftedLinearPredictor):
 
     def _fit(self, sets, equilibria):
         owner = type(self).__name__
-        x0, u0, x1, _ = snapshot_pairs(sets, owner)
+        x0, u0, x1, _ = snapshot_pairs(sets)
         self.lift_ = fit_state_lift(self.lift, self.n_x_, owner)
         alpha, beta = _lifted_pairs(self.lift_, x0, u0, x1)
         K = edmd_operator(alpha, beta, float(self.ridge))
@@ -488,7 +488,7 @@ class ResidualKoopman(LiftedLinearPredictor):
         gammas = None
         if self.mode == "paper_described":
             gammas = [float(g) for g in (DEFAULT_GAMMA_GRID if self.gamma_grid is None else self.gamma_grid)]
-        x0, u0, x1, dt = snapshot_pairs(sets, owner)
+        x0, u0, x1, dt = snapshot_pairs(sets)
         n_x, n_u = self.n_x_, self.n_u_
         try:
             check_is_fitted(self.prior, "koopman_")
@@ -512,7 +512,7 @@ class ResidualKoopman(LiftedLinearPredictor):
             v = vsets[0]
             if (v.n_x, v.n_u) != (n_x, n_u) or not np.isclose(v.dt, dt, rtol=1e-12):
                 raise ValueError(f"{owner}: validation data disagree with the training data on (n_x, n_u, dt)")
-            vx0, vu0, vx1, _ = snapshot_pairs(vsets, owner)
+            vx0, vu0, vx1, _ = snapshot_pairs(vsets)
             a_fit, b_fit = alpha, beta
             a_val, b_val = _lifted_pairs(lift, vx0, vu0, vx1)
             a_all, b_all = np.vstack([alpha, a_val]), np.vstack([beta, b_val])

@@ -8,24 +8,18 @@ pairs are stacked in order (set by set, trajectory by trajectory, time ascending
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
-
-from ..samples import Trajectories
 
 __all__ = ["snapshot_pairs", "time_ordered_split"]
 
 
-def snapshot_pairs(trajectories, owner: str = "fit") -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Stack all one-step transitions.
+def snapshot_pairs(sets) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Stack all one-step transitions of trajectory sets already checked by
+    :func:`anchortools.estimator.check_fit_data` (equal ``n_x``, ``n_u`` and ``dt``).
 
     Parameters
     ----------
-    trajectories : Trajectories or sequence of Trajectories
-        All with the same ``n_x``, ``n_u`` and ``dt``.
-    owner : str
-        Name used in error messages.
+    sets : list of Trajectories
 
     Returns
     -------
@@ -35,21 +29,9 @@ def snapshot_pairs(trajectories, owner: str = "fit") -> tuple[np.ndarray, np.nda
     dt : float
         The common sample period (s).
     """
-    if isinstance(trajectories, Trajectories):
-        sets = [trajectories]
-    elif isinstance(trajectories, Sequence) and trajectories and all(isinstance(t, Trajectories) for t in trajectories):
-        sets = list(trajectories)
-    else:
-        raise TypeError(f"{owner}: trajectories must be an anchortools.Trajectories or a non-empty sequence of them, "
-                        f"got {type(trajectories).__name__}")
-    first = sets[0]
-    for t in sets[1:]:
-        if (t.n_x, t.n_u) != (first.n_x, first.n_u) or not np.isclose(t.dt, first.dt, rtol=1e-12, atol=0):
-            raise ValueError(f"{owner}: trajectory sets disagree on (n_x, n_u, dt): "
-                             f"{(first.n_x, first.n_u, first.dt)} vs {(t.n_x, t.n_u, t.dt)}")
     parts = [t.transitions() for t in sets]
     x0, u0, x1 = (np.concatenate([p[i] for p in parts]) for i in range(3))
-    return x0, u0, x1, float(first.dt)
+    return x0, u0, x1, float(sets[0].dt)
 
 
 def time_ordered_split(n: int, validation_fraction: float) -> tuple[np.ndarray, np.ndarray]:
