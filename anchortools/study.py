@@ -22,7 +22,7 @@ from .predictors import PRESETS, TABLE1_PREDICTORS, make_predictor
 from .rollouts import rollout_trajectories
 from .selection import select_hyperparameters
 
-__all__ = ["StudyConfig", "StudyResult", "run_study", "format_table"]
+__all__ = ["StudyConfig", "StudyResult", "run_study", "memory_params", "format_table"]
 
 
 def _default_grids() -> dict:
@@ -110,8 +110,21 @@ class StudyResult:
     summary: dict
 
 
-def _memory(name: str, directory: str | None) -> dict:
-    """``anchor__memory`` for a preset with a neural anchor, when a directory is given."""
+def memory_params(name: str, directory: str | None) -> dict:
+    """``{"anchor__memory": directory}`` for a preset with a neural anchor when a directory is
+    given, else ``{}``: the setting that lets identical networks be trained once.
+
+    Parameters
+    ----------
+    name : str
+        A preset of :func:`~anchortools.make_predictor`.
+    directory : str or None
+        The memory directory (:class:`~anchortools.NeuralPrior`'s ``memory``).
+
+    Returns
+    -------
+    dict
+    """
     return {"anchor__memory": directory} if directory is not None and PRESETS[name][0] is NeuralPrior else {}
 
 
@@ -165,7 +178,7 @@ def run_study(
         t0 = time.perf_counter()
         fixed = dict(config.fixed.get(name, {}))
         grid = dict(config.grids.get(name, {}))
-        memory = _memory(name, config.memory)
+        memory = memory_params(name, config.memory)
         if int(np.prod([len(v) for v in grid.values()])) > 1:
             selection = select_hyperparameters(
                 name, grid, equilibria=equilibria, train=fit_part, validation=val_part, fixed=fixed, extra=memory

@@ -36,11 +36,14 @@ def _add_continuum(studies) -> None:
         "continuum",
         help="Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines).",
         description=(
-            "Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines): "
-            "generate the data set if it is missing, select hyper-parameters on a validation split, fit the five "
-            "predictors, roll them out on the OOD test set, run the sweeps and the extra baselines, and write "
-            "OUT/results.json, OUT/report.md and the figures. Finished stages are kept in OUT/.stages: rerun the "
-            "same command after an interruption to resume."
+            "Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines) per arm "
+            "regime (dynamic: the paper's regime; stiff: almost quasi-static) and data seed: generate the data set "
+            "if it is missing, select hyper-parameters on a validation split, fit the five predictors, roll them out "
+            "on the OOD test set, compare three hyper-parameter selections, compute the diagnostics (quasi-static "
+            "error, frequency response, learned modes, win rates), run the sweeps and the extra baselines, and "
+            "write OUT/results.json, OUT/report.md and the figures (OUT/<arm>/). The quick preset studies the "
+            "dynamic arm on one data seed; the paper preset both arms on three seeds and draws the regime map. "
+            "Finished stages are kept in .stages folders: rerun the same command after an interruption to resume."
         ),
     )
     # the choices of reproduction.continuum.PRESETS (not imported here: the study module is heavy)
@@ -48,10 +51,17 @@ def _add_continuum(studies) -> None:
     p.add_argument("--out", required=True, help="output folder (results.json, report.md, figures)")
     p.add_argument("--data", default=None,
                    help="an existing data set folder, ours or the paper authors' (default: generate into OUT/data)")
+    p.add_argument("--arms", default=None, metavar="NAME[,NAME]",
+                   help="arm regimes to study instead of the preset's (dynamic, stiff)")
+    p.add_argument("--seeds", default=None, metavar="K[,K]", help="data seeds instead of the preset's (e.g. 0,1,2)")
     p.add_argument("--workers", type=int, default=None, help="processes for data generation")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
+    p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/<arm>/recordings")
     p.set_defaults(func=run_continuum)
+
+
+def _names(text: str | None) -> tuple | None:
+    return None if text is None else tuple(t.strip() for t in text.split(",") if t.strip())
 
 
 def run_continuum(args: argparse.Namespace) -> int:
@@ -65,25 +75,47 @@ def run_continuum(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        Exit code: 0 on success, 2 when ``--data`` is not a folder.
+        Exit code: 0 on success, 2 for a bad argument (``--data`` not a folder, bad ``--arms`` or
+        ``--seeds``).
     """
+    import dataclasses
+
     import numpy as np
 
-    from ..reproduction.continuum import reproduce_continuum
+    from ..reproduction.continuum import PRESETS, reproduce_continuum
     from ..study import format_table
 
-    if args.data is not None and not Path(args.data).is_dir():
-        print(f"anchortools reproduce continuum: error: --data {args.data} is not a folder", file=sys.stderr)
+    def fail(message: str) -> int:
+        print(f"anchortools reproduce continuum: error: {message}", file=sys.stderr)
         return 2
-    results = reproduce_continuum(args.out, args.preset, data_dir=args.data, workers=args.workers,
-                                  progress=not args.no_progress, record=args.record)
-    d = results["dataset"]
-    print(f"data: D2 {d['equilibria']['used']}/{d['equilibria']['total']}, train {d['train']['used']}/"
-          f"{d['train']['total']}, test {d['test']['used']}/{d['test']['total']}")
-    print(format_table({k: {m: (np.nan if v is None else v) for m, v in row.items()} for k, row in results["table1"].items()}))
-    for name, c in results["claims"].items():
-        measured = "n/a" if c["measured"] is None else f"{100 * c['measured']:+.1f} %"
-        print(f"  {name}: measured {measured}, paper {100 * c['paper']:.0f} %")
+
+    if args.data is not None and not Path(args.data).is_dir():
+        return fail(f"--data {args.data} is not a folder")
+    config = PRESETS[args.preset]
+    arms, seeds = _names(args.arms), _names(args.seeds)
+    if arms is not None:
+        config = dataclasses.replace(config, arms=arms)
+    if seeds is not None:
+        if not seeds or not all(s.isdigit() for s in seeds):
+            return fail(f"--seeds must be non-negative integers separated by commas, got {args.seeds!r}")
+        config = dataclasses.replace(config, data_seeds=tuple(int(s) for s in seeds))
+    try:
+        results = reproduce_continuum(args.out, config=config, data_dir=args.data, workers=args.workers,
+                                      progress=not args.no_progress, record=args.record)
+    except ValueError as exc:
+        if "unknown arm regime" in str(exc):
+            return fail(str(exc))
+        raise
+    for regime_name, regime in results["regimes"].items():
+        for seed, res in regime["seeds"].items():
+            d = res["dataset"]
+            print(f"{regime_name} arm, data seed {seed}: D2 {d['equilibria']['used']}/{d['equilibria']['total']}, "
+                  f"train {d['train']['used']}/{d['train']['total']}, test {d['test']['used']}/{d['test']['total']}")
+            print(format_table({k: {m: (np.nan if v is None else v) for m, v in row.items()}
+                                for k, row in res["table1"].items()}))
+        for name, c in regime["summary"]["claims"].items():
+            per = ", ".join("n/a" if m is None else f"{100 * m:+.1f} %" for m in c["measured"])
+            print(f"  {name}: measured {per} (holds on {c['holds']} of {c['n']}), paper {100 * c['paper']:.0f} %")
     print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'report.md'} "
           f"in {results['timings']['total_s']:.0f} s")
     return 0

@@ -1,21 +1,39 @@
-"""Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines).
+"""Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines)
+in two arm regimes and over several data seeds.
 
-``anchortools reproduce continuum --preset quick --out DIR`` generates the data set if it is
-missing (Cosserat-rod arm, :mod:`fmu_models.rod`), selects hyper-parameters on a validation split
-of the training trajectories, fits the five predictors, rolls them out on the OOD test set,
-runs the D2-fraction, beta, lift and training-set-size sweeps and the extra baselines, and writes
-``DIR/results.json``, ``DIR/report.md`` and the figures beside it.
+``anchortools reproduce continuum --preset quick --out DIR``, for each arm regime of the preset
+(:data:`anchortools.regimes.ARMS`: ``dynamic``, the paper's regime, and ``stiff``, an almost
+quasi-static one) and each data seed:
 
-Every stage stores its result in ``DIR/.stages/`` as soon as it finishes; a killed run restarted
-with the same command and preset recomputes only the unfinished stages.
+1. generates the data set if it is missing (Cosserat-rod arm, :mod:`fmu_models.rod`);
+2. selects hyper-parameters on a validation split of the training trajectories, fits the five
+   predictors, rolls them out on the OOD test set (Table I) and checks the certificates;
+3. compares three ways of setting RESIDUAL's and HYBRID's hyper-parameters (the paper's fixed
+   setting, one-step and rollout validation) and computes the diagnostics that explain the
+   numbers (:mod:`.continuum_diagnostics`: learned modes, win rates; with the plant: the
+   quasi-static error of the data and the frequency response of truth and predictors);
+4. runs the extra baselines, and on the first data seed the D2-fraction, beta, lift and
+   training-set-size sweeps;
+
+then, per regime, summarises Table I and the claims over the seeds ("holds on k of n"), checks
+the regime's rule (:func:`anchortools.regimes.check_regime`) and, if the preset asks, draws the
+regime map (error against the quasi-static error of test sets at multiples of the first mode).
+It writes ``DIR/results.json``, ``DIR/report.md`` and the figures under ``DIR/<arm>/``.
+
+Every stage stores its result in ``.stages/`` folders as soon as it finishes; a killed run
+restarted with the same command and preset recomputes only the unfinished stages (a stage file
+that does not read back is recomputed, with a warning).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import sys
 import time
+import warnings
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -27,16 +45,19 @@ from ..dataset_files import load_dataset
 from ..features import IdentityLift
 from ..generation import generate_dataset
 from ..metrics import score_rollouts, tip_lag
+from ..plant_diagnostics import frequency_response, plant_rollout, quasi_static_error
 from ..predictors import make_predictor
 from ..recording import record_results
+from ..regimes import ARMS, ArmRegime, check_regime
 from ..reports import json_safe, write_json
 from ..rollouts import rollout_trajectories
 from ..samples import Trajectories
-from ..study import StudyConfig, run_study
+from ..study import StudyConfig, memory_params, run_study
 from ..versions import package_versions
-from .continuum_report import write_report
+from .continuum_diagnostics import dominant_modes, selection_modes, win_rates
+from .continuum_report import write_figures, write_report
 
-__all__ = ["ContinuumConfig", "PRESETS", "PAPER", "reproduce_continuum"]
+__all__ = ["ContinuumConfig", "PRESETS", "PAPER", "reproduce_continuum", "run_data_set", "run_regime"]
 
 #: The paper's Table I (OOD, N_test = 19): state RMSE, backbone cm, tip cm, tip orientation deg.
 #: Its "state RMSE" equals the authors' artifact's *raw* figure (see artifact notes).
@@ -68,6 +89,15 @@ PAPER = {
 #: lambda_R 1, clip_r 2; plus the artifact's normalised state/input saturation at 8.
 SWEEP_PARAMS = {"beta": 0.5, "anchor__alpha": 1e-3, "residual__alpha": 1.0, "residual__clip": 2.0, "clip_x": 8.0, "clip_u": 8.0}
 
+#: The paper's fixed setting of RESIDUAL and HYBRID, one of the three selection modes compared.
+PAPER_FIXED = {
+    "residual": {k: v for k, v in SWEEP_PARAMS.items() if k in ("residual__alpha", "residual__clip", "clip_x", "clip_u")},
+    "hybrid": dict(SWEEP_PARAMS),
+}
+
+#: Predictors drawn in the regime map.
+MAP_PREDICTORS = ("equilibrium_prior", "residual", "hybrid", "neural_hybrid")
+
 
 @dataclass(frozen=True)
 class ContinuumConfig:
@@ -77,8 +107,13 @@ class ContinuumConfig:
     ----------
     name : str
         Label of the protocol (the preset name), stored in the results.
+    arms : tuple of str
+        Arm regimes studied (keys of :data:`anchortools.regimes.ARMS`), in report order.
+    data_seeds : tuple of int
+        Seeds of the independently drawn data sets per regime (new input draws, same arm);
+        the sweeps and figures use the first.
     data_preset : str
-        Generation preset of :func:`anchortools.generate_dataset` used when no data are given.
+        Size preset (``"quick"`` or ``"paper"``) of the generated data sets.
     mlp : dict
         Overrides of the neural anchors' MLP (``anchor__hidden_layer_sizes``, ``anchor__max_iter``).
     d2_fractions, d2_seeds : D2-fraction sweep (fraction of D2 kept, seeds per fraction).
@@ -94,9 +129,21 @@ class ContinuumConfig:
         Share of the training trajectories each seeded sweep run fits on (the artifact uses 70 %).
     seed : int
         Master seed of the splits and sweeps.
+    response_frequencies : tuple of float
+        Frequencies (Hz) of the frequency-response diagnostic.
+    response_amplitude : float
+        Amplitude (m) of its sinusoidal pull of tendon 1.
+    quasi_static_stride : int
+        Every how many samples the quasi-static error is evaluated (one equilibrium solve each).
+    map_scales : tuple of float
+        Regime map: dominant test frequencies as multiples of the first mode (empty: no map).
+    map_n_test : int
+        Test trajectories per regime-map point.
     """
 
     name: str
+    arms: tuple = ("dynamic", "stiff")
+    data_seeds: tuple = (0, 1, 2)
     data_preset: str = "paper"
     mlp: dict = field(default_factory=dict)
     d2_fractions: tuple = (0.1, 0.25, 0.5, 0.75, 1.0)
@@ -110,15 +157,23 @@ class ContinuumConfig:
     baseline_params: dict = field(default_factory=dict)
     fit_fraction: float = 0.7
     seed: int = 0
+    response_frequencies: tuple = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0)
+    response_amplitude: float = 0.005
+    quasi_static_stride: int = 2
+    map_scales: tuple = (0.15, 0.3, 0.5, 0.75, 1.0, 1.5)
+    map_n_test: int = 8
 
     def fingerprint(self) -> str:
         return hashlib.sha256(json.dumps(json_safe(asdict(self)), sort_keys=True).encode()).hexdigest()[:16]
 
 
+#: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
+#: MLPs, no regime map. ``paper``: both arms, three data seeds, the paper's sweeps, the regime map.
 PRESETS = {
     "quick": ContinuumConfig(
-        "quick", mlp={"anchor__hidden_layer_sizes": (64, 128), "anchor__max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2,
-        baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}},
+        "quick", arms=("dynamic",), data_seeds=(0,),
+        mlp={"anchor__hidden_layer_sizes": (64, 128), "anchor__max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2,
+        baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}}, map_scales=(),
     ),
     "paper": ContinuumConfig("paper"),
 }
@@ -140,16 +195,39 @@ class _Stages:
             return None
         try:
             stored = json.loads(path.read_text())
-        except json.JSONDecodeError:
+        except (OSError, ValueError) as exc:
+            warnings.warn(f"{path} does not read back ({exc}); recomputing its stage", RuntimeWarning, stacklevel=2)
             return None
-        return stored["result"] if stored.get("key") == self.key else None
+        if not isinstance(stored, dict) or stored.get("key") != self.key or "result" not in stored:
+            return None
+        return stored["result"]
 
     def put(self, name: str, result: dict) -> dict:
         write_json(self.dir / f"{name}.json", {"key": self.key, "result": result})
         return json_safe(result)
 
-    def arrays_path(self, name: str) -> Path:
-        return self.dir / f"{name}.npz"
+    def get_arrays(self, name: str) -> dict | None:
+        """The arrays stored by :meth:`put_arrays` for this key, or None (missing, stale or
+        unreadable: then the stage is recomputed)."""
+        path = self.dir / f"{name}.npz"
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                arrays = {k: f[k] for k in f.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            warnings.warn(f"{path} does not read back ({exc}); recomputing its stage", RuntimeWarning, stacklevel=2)
+            return None
+        key = arrays.pop("_key", None)
+        return arrays if key is not None and str(key) == self.key else None
+
+    def put_arrays(self, name: str, arrays: dict) -> dict:
+        """Store ``arrays`` atomically (temporary sibling, then rename), tagged with the key."""
+        path = self.dir / f"{name}.npz"
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, _key=np.array(self.key), **arrays)
+        tmp.replace(path)
+        return dict(arrays)
 
 
 def _log(msg: str) -> None:
@@ -307,8 +385,10 @@ def run_baselines(ds, config, std, progress) -> dict:
     return out
 
 
-# ---------------------------------------------------------------------------- driver
-def _dataset(out: Path, data_dir, config: ContinuumConfig, workers):
+# ---------------------------------------------------------------------------- data and plant
+def _dataset(out: Path, data_dir, regime: ArmRegime | None, config: ContinuumConfig, seed: int, workers, progress):
+    """The data set of one (regime, data seed): the user's (``data_dir``), or generated into
+    ``out / "data"`` if it is not there yet."""
     files = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")
     if data_dir is not None:  # a data set the user names must exist: a typo never triggers a generation
         missing = [f for f in files if not (Path(data_dir) / f).is_file()]
@@ -319,8 +399,9 @@ def _dataset(out: Path, data_dir, config: ContinuumConfig, workers):
         return load_dataset(data_dir), Path(data_dir)
     data_dir = out / "data"
     if not all((data_dir / f).is_file() for f in files):
-        _log(f"generating the '{config.data_preset}' data set in {data_dir}")
-        report = generate_dataset(data_dir, preset=config.data_preset, workers=workers, seed=config.seed)
+        _log(f"generating the '{regime.name}' arm data set (size '{config.data_preset}', seed {seed}) in {data_dir}")
+        report = generate_dataset(data_dir, preset=regime.generation(config.data_preset), plant_factory=regime.plant,
+                                  workers=workers, seed=seed, progress=progress)
         _log(report.summary())
     return load_dataset(data_dir), data_dir
 
@@ -332,6 +413,248 @@ def _data_fingerprint(ds) -> str:
     return h.hexdigest()[:16]
 
 
+class _Plant:
+    """The regime's plant, built (and its C code compiled) on first use only."""
+
+    def __init__(self, regime: ArmRegime | None):
+        self.regime, self._plant = regime, None
+
+    def __bool__(self) -> bool:
+        return self.regime is not None
+
+    def get(self):
+        if self._plant is None:
+            self._plant = self.regime.plant()
+        return self._plant
+
+
+# ---------------------------------------------------------------------------- one data set
+def _study_config(config: ContinuumConfig, out: Path) -> StudyConfig:
+    study = StudyConfig(seed=config.seed, memory=str(out / ".stages" / "mlp"))
+    for name in ("neural_prior", "neural_hybrid"):
+        study.fixed[name].update(config.mlp)
+    return study
+
+
+def _fit_selected(ds, hyperparameters: dict, study: StudyConfig) -> dict:
+    """The main study's predictors again (selected parameters, all training data); the neural
+    anchors come from the memory directory, so this costs seconds."""
+    return {name: make_predictor(name, **h["best_params"], **memory_params(name, study.memory)).fit(ds.train, ds.equilibria)
+            for name, h in hyperparameters.items()}
+
+
+def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant: _Plant, progress: bool) -> tuple[dict, dict]:
+    """Table I, claims, selection modes, baselines and diagnostics on one data set (and the
+    sweeps if ``sweeps``); every stage cached in ``out/.stages``.
+
+    Returns
+    -------
+    results : dict
+        JSON-ready results of this data set.
+    predictions : dict of name -> array (n_test, T, n_x)
+        Table I rollouts on the test set, physical units.
+    """
+    stages = _Stages(out, f"{config.fingerprint()}-{_data_fingerprint(ds)}")
+    study = _study_config(config, out)
+    fitted = {}
+    timings = {}
+
+    main = stages.get("main")
+    predictions = stages.get_arrays("main") if main is not None else None
+    if predictions is None:
+        _log(f"{out}: Table I: selecting hyper-parameters on validation data and fitting the five predictors")
+        t0 = time.perf_counter()
+        result = run_study(ds.equilibria, ds.train, ds.test, study, progress=_log if progress else None)
+        in_dist = in_distribution_scores(ds, result.summary["hyperparameters"], study)
+        main = stages.put("main", {**result.summary, "in_distribution": in_dist,
+                                   "std": result.predictors["hybrid"].x_scaler_.std_, "seconds": time.perf_counter() - t0})
+        predictions = stages.put_arrays("main", result.predictions)
+        fitted = result.predictors
+    timings["main_s"] = main["seconds"]
+
+    def predictors():
+        if not fitted:
+            fitted.update(_fit_selected(ds, main["hyperparameters"], study))
+        return fitted
+
+    diag = stages.get("diagnostics")
+    if diag is None:
+        _log(f"{out}: diagnostics (selection modes, learned modes, win rates, quasi-static error)")
+        t0 = time.perf_counter()
+        diag = {
+            "selection_modes": selection_modes(ds.equilibria, ds.train, ds.test, study, PAPER_FIXED, main["hyperparameters"]),
+            "dominant_modes": {name: dominant_modes(p) for name, p in predictors().items()},
+            "win_rates": win_rates(ds.test, predictions),
+        }
+        if plant:
+            diag["quasi_static_error"] = {
+                part: quasi_static_error(plant.get(), getattr(ds, part).x, getattr(ds, part).u,
+                                         every=config.quasi_static_stride, layout=ds.layout).to_dict()
+                for part in ("train", "test")}
+            diag["frequency_response"] = response_table(plant.get(), predictors(), config)
+        diag = stages.put("diagnostics", {**diag, "seconds": time.perf_counter() - t0})
+    timings["diagnostics_s"] = diag["seconds"]
+
+    sweep_results = {}
+    if sweeps:
+        jobs = {
+            "d2_fraction": (sweep_d2_fraction, len(config.d2_fractions) * config.d2_seeds),
+            "beta": (sweep_beta, len(config.betas) * config.beta_seeds),
+            "n_train": (sweep_n_train, len(config.n_train_values) * config.n_train_seeds),
+            "lift": (sweep_lift, 1 + len(config.lifts)),
+        }
+        for name, (fn, n_runs) in jobs.items():
+            cached = stages.get(f"sweep_{name}")
+            if cached is None:
+                _log(f"{out}: sweep {name} ({n_runs} fits)")
+                t0 = time.perf_counter()
+                with tqdm(total=n_runs, desc=name, disable=not progress, file=sys.stderr) as bar:
+                    res = fn(ds, config, bar.update)
+                cached = stages.put(f"sweep_{name}", {**res, "seconds": time.perf_counter() - t0})
+            sweep_results[name] = cached
+            timings[f"sweep_{name}_s"] = cached["seconds"]
+
+    baselines = stages.get("baselines")
+    if baselines is None:
+        _log(f"{out}: extra baselines: {', '.join(config.baselines)}")
+        t0 = time.perf_counter()
+        with tqdm(total=len(config.baselines), desc="baselines", disable=not progress, file=sys.stderr) as bar:
+            res = run_baselines(ds, config, np.asarray(main["std"], dtype=float), bar.update)
+        baselines = stages.put("baselines", {"models": res, "seconds": time.perf_counter() - t0})
+    timings["baselines_s"] = baselines["seconds"]
+
+    results = {
+        "dataset": {**main["dataset"], "source": ds.metadata.get("source"), "assumptions": ds.metadata.get("assumptions", [])},
+        "hyperparameters": main["hyperparameters"],
+        "table1": main["table1"],
+        "claims": claims(main["table1"]),
+        "in_distribution": main["in_distribution"],
+        "tip_lag_s": {name: _median_or_none(tip_lag(ds.test.x, pred, ds.layout, ds.dt)) for name, pred in predictions.items()},
+        "diagnostics": {k: v for k, v in diag.items() if k != "seconds"},
+        "baselines": baselines["models"],
+        "certificates": main["certificates"],
+        "timings": {**timings, "per_predictor": main["timings"]},
+    }
+    if sweeps:
+        results["sweeps"] = sweep_results
+    return json_safe(results), predictions
+
+
+def response_table(plant, predictors: dict, config: ContinuumConfig) -> dict:
+    """Gain and phase of the tip under a sinusoidal pull of tendon 1 about the unactuated arm,
+    for the plant and each predictor (see :func:`anchortools.plant_diagnostics.frequency_response`)."""
+    u0 = np.zeros(plant.n_u)
+    x0 = np.asarray(plant.equilibrium(u0).x, dtype=float)
+    kwargs = {"frequencies": config.response_frequencies, "dt": plant.dt, "amplitude": config.response_amplitude}
+    out = {"truth": frequency_response(plant_rollout(plant), x0, u0, **kwargs).to_dict()}
+    for name, p in predictors.items():
+        out[name] = frequency_response(p.rollout, x0, u0, **kwargs).to_dict()
+    return out
+
+
+# ---------------------------------------------------------------------------- one regime
+def _summary(per_seed: dict) -> dict:
+    """Across data seeds: Table I mean, spread, min and max per predictor and metric; per claim,
+    on how many seeds HYBRID's reduction is positive ("holds") and within 10 points of the paper."""
+    seeds = list(per_seed)
+    table = {}
+    for name in per_seed[seeds[0]]["table1"]:
+        table[name] = {}
+        for metric in ("state_rmse", "state_rmse_raw", "backbone_rmse_cm", "tip_rmse_cm", "tip_orientation_rmse_deg",
+                       "completion_rate"):
+            vals = np.array([np.nan if per_seed[s]["table1"][name].get(metric) is None else per_seed[s]["table1"][name][metric]
+                             for s in seeds], dtype=float)
+            ok = vals[np.isfinite(vals)]
+            table[name][metric] = {"mean": float(ok.mean()) if ok.size else None, "std": float(ok.std()) if ok.size else None,
+                                   "min": float(ok.min()) if ok.size else None, "max": float(ok.max()) if ok.size else None,
+                                   "n_failed": int(vals.size - ok.size)}
+    claim_summary = {}
+    for claim in per_seed[seeds[0]]["claims"]:
+        measured = [per_seed[s]["claims"][claim]["measured"] for s in seeds]
+        claim_summary[claim] = {
+            "paper": PAPER["claims"][claim], "measured": measured, "n": len(seeds),
+            "holds": sum(m is not None and m > 0 for m in measured),
+            "reproduced": sum(bool(per_seed[s]["claims"][claim]["reproduced"]) for s in seeds),
+        }
+    return {"seeds": seeds, "table1": table, "claims": claim_summary}
+
+
+def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, data_dir=None, workers=None,
+               progress=True, figures=True, record=False) -> dict:
+    """Every data seed of one arm regime (or the user's data set), the regime's plant
+    diagnostics, its regime map and its report section."""
+    plant = _Plant(regime)
+    seeds = (None,) if data_dir is not None else tuple(config.data_seeds)
+    per_seed, first = {}, None
+    for seed in seeds:
+        seed_out = out if seed is None else out / f"seed{seed}"
+        ds, path = _dataset(seed_out, data_dir, regime, config, seed, workers, progress)
+        if ds.test.n_traj == 0 or ds.train.n_traj < 2:
+            raise ValueError(f"{path}: need at least 2 training and 1 test trajectory")
+        res, predictions = run_data_set(seed_out, ds, config, sweeps=first is None, plant=plant, progress=progress)
+        res["dataset"]["path"] = str(path)
+        per_seed["given" if seed is None else str(seed)] = res
+        if first is None:
+            first = (seed_out, ds, predictions, res)
+    regime_results = {
+        "arm": None if regime is None else regime.to_dict(),
+        "seeds": per_seed,
+        "summary": _summary(per_seed),
+    }
+    if plant:
+        stages = _Stages(out, config.fingerprint())
+        rule = stages.get("rule")
+        if rule is None:
+            _log(f"{out}: the regime's plant quantities (first mode, sag, tensions)")
+            rule = stages.put("rule", check_regime(plant.get(), regime))
+        regime_results["plant"] = rule
+        if config.map_scales:
+            regime_results["regime_map"] = _regime_map(out, regime, plant, first, config, workers, progress, stages)
+    seed_out, ds, predictions, res = first
+    if figures:
+        regime_results["figures"] = write_figures(out, res, ds, predictions)
+    if record:
+        paths = record_results(
+            out / "recordings", ds.test, predictions, layout=ds.layout, dt=ds.dt,
+            metadata={"data": res["dataset"]["path"], "preset": config.name, "arm": getattr(regime, "name", "given")},
+            predictor_params={k: v["best_params"] for k, v in res["hyperparameters"].items()},
+        )
+        _log(f"wrote {len(paths)} Rerun recordings to {out / 'recordings'}")
+    return regime_results
+
+
+def _regime_map(out, regime, plant, first, config, workers, progress, stages) -> dict:
+    """The seed-0 predictors rolled out on test sets whose dominant frequencies are fixed
+    multiples of the arm's first mode (amplitudes of the regime's OOD distribution), against the
+    quasi-static error of each test set."""
+    cached = stages.get("regime_map")
+    if cached is not None:
+        return cached
+    seed_out, ds, _, res = first
+    study = _study_config(config, seed_out)
+    predictors = _fit_selected(ds, {n: res["hyperparameters"][n] for n in MAP_PREDICTORS if n in res["hyperparameters"]}, study)
+    f1 = stages.get("rule")["first_mode_hz"]
+    rows = []
+    t0 = time.perf_counter()
+    for scale in config.map_scales:
+        band = (0.8 * scale * f1, 1.2 * scale * f1)
+        inputs = dataclasses.replace(regime.test_inputs, frequency=band, name=f"map_{scale:g}")
+        preset = dataclasses.replace(regime.generation(config.data_preset), name=f"map_{scale:g}", n_equilibria=1,
+                                     n_train=1, n_test=config.map_n_test, test_inputs=inputs)
+        map_dir = out / "regime_map" / f"scale_{scale:g}"
+        generate_dataset(map_dir, preset=preset, plant_factory=regime.plant, workers=workers, seed=config.seed, progress=False)
+        test = load_dataset(map_dir).test
+        row = {"scale": scale, "frequency_band_hz": list(band),
+               "quasi_static_error": quasi_static_error(plant.get(), test.x, test.u, every=config.quasi_static_stride,
+                                                        layout=test.layout).to_dict()}
+        for name, p in predictors.items():
+            row[name] = _score(p, test)
+        rows.append(row)
+        _log(f"regime map {regime.name}: scale {scale:g} done")
+    return stages.put("regime_map", {"first_mode_hz": f1, "runs": rows, "seconds": time.perf_counter() - t0})
+
+
+# ---------------------------------------------------------------------------- driver
 def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None, config: ContinuumConfig | None = None,
                         progress: bool = True, figures: bool = True, record: bool = False) -> dict:
     """Run the study and write ``results.json``, ``report.md`` and figures into ``out_dir``.
@@ -339,11 +662,13 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     Parameters
     ----------
     out_dir : path-like
-        Output directory (created; finished stages found there are reused).
+        Output directory (created; finished stages found there are reused). Each arm regime
+        gets ``out_dir/<arm>/``, each of its data seeds ``out_dir/<arm>/seed<k>/``.
     preset : {"quick", "paper"}
-        Sweep sizes and MLP size (:data:`PRESETS`); ignored when ``config`` is given.
+        Arms, data seeds, sweep sizes and MLP size (:data:`PRESETS`); ignored when ``config`` is given.
     data_dir : path-like, optional
-        An existing data set (ours or the authors'); generated into ``out_dir/data`` if omitted.
+        An existing data set (ours or the authors'), studied instead of the preset's arms
+        (one data set, no plant diagnostics); generated per arm and seed if omitted.
     workers : int, optional
         Processes for data generation.
     config : ContinuumConfig, optional
@@ -353,7 +678,8 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     figures : bool, default=True
         Write the figures and ``report.md`` (False: only ``results.json``).
     record : bool
-        Also write one Rerun recording per test trajectory into ``out_dir/recordings``.
+        Also write one Rerun recording per test trajectory (first data seed of each regime)
+        into ``out_dir/<arm>/recordings``.
 
     Returns
     -------
@@ -364,90 +690,39 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         if preset not in PRESETS:
             raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
         config = PRESETS[preset]
+    unknown = [a for a in config.arms if a not in ARMS]
+    if unknown:
+        raise ValueError(f"unknown arm regime(s) {unknown}; choose from {sorted(ARMS)}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"output path {out} exists and is not a folder")
+    if data_dir is not None:
+        missing = [f for f in ("D2_dataset.h5", "D1_train.h5", "D1_test.h5") if not (Path(data_dir) / f).is_file()]
+        if missing:
+            raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to generate one")
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    ds, data_dir = _dataset(out, data_dir, config, workers)
-    if ds.test.n_traj == 0 or ds.train.n_traj < 2:
-        raise ValueError(f"{data_dir}: need at least 2 training and 1 test trajectory")
-    stages = _Stages(out, f"{config.fingerprint()}-{_data_fingerprint(ds)}")
-    timings = {}
-
-    # main study: selection on validation, Table I, certificates
-    main = stages.get("main")
-    if main is None or not stages.arrays_path("main").is_file():
-        _log("Table I: selecting hyper-parameters on validation data and fitting the five predictors")
-        study = StudyConfig(seed=config.seed, memory=str(out / ".stages" / "mlp"))
-        for name in ("neural_prior", "neural_hybrid"):
-            study.fixed[name].update(config.mlp)
-        t0 = time.perf_counter()
-        result = run_study(ds.equilibria, ds.train, ds.test, study, progress=_log if progress else None)
-        in_dist = in_distribution_scores(ds, result.summary["hyperparameters"], study)
-        main = stages.put("main", {**result.summary, "in_distribution": in_dist,
-                                   "std": result.predictors["hybrid"].x_scaler_.std_, "seconds": time.perf_counter() - t0})
-        np.savez(stages.arrays_path("main"), **{k: v for k, v in result.predictions.items()})
-    timings["main_s"] = main["seconds"]
-    with np.load(stages.arrays_path("main"), allow_pickle=False) as f:
-        predictions = {k: f[k] for k in f.files}
-
-    # sweeps and baselines, each its own stage
-    jobs = {
-        "d2_fraction": (sweep_d2_fraction, len(config.d2_fractions) * config.d2_seeds),
-        "beta": (sweep_beta, len(config.betas) * config.beta_seeds),
-        "n_train": (sweep_n_train, len(config.n_train_values) * config.n_train_seeds),
-        "lift": (sweep_lift, 1 + len(config.lifts)),
-    }
-    sweeps = {}
-    for name, (fn, n_runs) in jobs.items():
-        cached = stages.get(f"sweep_{name}")
-        if cached is None:
-            _log(f"sweep: {name} ({n_runs} fits)")
-            t0 = time.perf_counter()
-            with tqdm(total=n_runs, desc=name, disable=not progress, file=sys.stderr) as bar:
-                res = fn(ds, config, bar.update)
-            cached = stages.put(f"sweep_{name}", {**res, "seconds": time.perf_counter() - t0})
-        sweeps[name] = cached
-        timings[f"sweep_{name}_s"] = cached["seconds"]
-    baselines = stages.get("baselines")
-    if baselines is None:
-        _log(f"extra baselines: {', '.join(config.baselines)}")
-        t0 = time.perf_counter()
-        with tqdm(total=len(config.baselines), desc="baselines", disable=not progress, file=sys.stderr) as bar:
-            res = run_baselines(ds, config, np.asarray(main["std"], dtype=float), bar.update)
-        baselines = stages.put("baselines", {"models": res, "seconds": time.perf_counter() - t0})
-    timings["baselines_s"] = baselines["seconds"]
-    timings["total_s"] = time.perf_counter() - t_start
-
+    if data_dir is not None:
+        plan = {"given": None}
+    else:
+        plan = {name: ARMS[name] for name in config.arms}
+    regimes = {}
+    for name, regime in plan.items():
+        regimes[name] = run_regime(out / name, regime, config, data_dir=data_dir, workers=workers, progress=progress,
+                                   figures=figures, record=record)
     results = {
         "preset": config.name,
         "config": asdict(config),
-        "dataset": {**main["dataset"], "path": str(data_dir), "source": ds.metadata.get("source"),
-                    "assumptions": ds.metadata.get("assumptions", [])},
-        "hyperparameters": main["hyperparameters"],
-        "table1": main["table1"],
-        "claims": claims(main["table1"]),
-        "in_distribution": main["in_distribution"],
-        "tip_lag_s": {name: _median_or_none(tip_lag(ds.test.x, pred, ds.layout, ds.dt)) for name, pred in predictions.items()},
-        "sweeps": sweeps,
-        "baselines": baselines["models"],
-        "certificates": main["certificates"],
-        "timings": {**timings, "per_predictor": main["timings"]},
+        "regimes": regimes,
+        "timings": {"total_s": time.perf_counter() - t_start},
         "paper": PAPER,
         "software": package_versions("python", "anchortools", "numpy", "scipy", "scikit-learn", "casadi", "h5py"),
     }
+    results = json_safe(results)
     write_json(out / "results.json", results)
     if figures:
-        write_report(out, results, ds, predictions)
-    if record:
-        paths = record_results(
-            out / "recordings", ds.test, predictions, layout=ds.layout, dt=ds.dt,
-            metadata={"data": str(data_dir), "preset": config.name},
-            predictor_params={k: v["best_params"] for k, v in results["hyperparameters"].items()},
-        )
-        _log(f"wrote {len(paths)} Rerun recordings to {out / 'recordings'}")
-    return json_safe(results)
+        write_report(out, results)
+    return results
 
 
 def _median_or_none(values):

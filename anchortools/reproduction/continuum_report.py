@@ -9,7 +9,7 @@ import numpy as np
 from ..metrics import backbone_error_over_time, error_along_arc, median_band, time_averaged_error
 from ..reports import fmt, markdown_table, new_figure, save_figure
 
-__all__ = ["write_report"]
+__all__ = ["write_figures", "write_report"]
 
 LABELS = {
     "equilibrium_prior": "EQUILIBRIUM PRIOR",
@@ -140,11 +140,68 @@ def fig_sweeps(out, sweeps) -> str:
     return save_figure(fig, out, "fig_sweeps")
 
 
+def fig_frequency_response(out, response: dict, title: str) -> str:
+    """Bode-style plot of the tip's gain and phase under the sinusoidal tendon pull, truth and
+    predictors, one line style per model."""
+    fig, (ax_g, ax_p) = new_figure(2, 1, figsize=(5.5, 5), sharex=True)
+    for name, r in response.items():
+        style = "-o" if name == "truth" else "--s"
+        f = np.asarray(r["frequency"], dtype=float)
+        gain = np.array([np.nan if g is None else g for g in r["gain"]], dtype=float)
+        phase = np.array([np.nan if p is None else p for p in r["phase"]], dtype=float)
+        ax_g.plot(f, gain, style, ms=4, color=COLORS.get(name, "k"), label=LABELS.get(name, "ground truth"))
+        ax_p.plot(f, np.degrees(np.unwrap(np.radians(phase))), style, ms=4, color=COLORS.get(name, "k"))
+    ax_g.set_xscale("log")
+    ax_g.set_ylabel("tip gain (m/m)")
+    ax_p.set_ylabel("tip phase (deg)")
+    ax_p.set_xlabel("tendon-1 input frequency (Hz)")
+    ax_g.set_title(title, fontsize=9)
+    ax_g.legend(fontsize=7)
+    return save_figure(fig, out, "fig_frequency_response")
+
+
+def fig_regime_map(out, regimes: dict) -> str | None:
+    """Backbone RMSE of each predictor against the quasi-static error of the test set, one
+    marker per regime, one colour per predictor (the regime map)."""
+    maps = {name: r["regime_map"] for name, r in regimes.items() if r.get("regime_map")}
+    if not maps:
+        return None
+    markers = dict(zip(maps, "os^D"))
+    fig, ax = new_figure(figsize=(6, 4))
+    for regime, m in maps.items():
+        qs = np.array([row["quasi_static_error"]["backbone_cm"] for row in m["runs"]], dtype=float)
+        order = np.argsort(qs)
+        for name in MAP_ORDER:
+            if name not in m["runs"][0]:
+                continue
+            e = np.array([np.nan if row[name]["backbone_rmse_cm"] is None else row[name]["backbone_rmse_cm"]
+                          for row in m["runs"]], dtype=float)
+            ax.plot(qs[order], e[order], "-" + markers[regime], color=COLORS[name], ms=5,
+                    label=f"{LABELS[name]} ({regime} arm)")
+    lim = max(ax.get_xlim()[1], 1.0)
+    ax.plot([0, lim], [0, lim], ":", color="0.6", lw=1, label="error = quasi-static error")
+    ax.set_xlabel("quasi-static error of the test data (cm, backbone)")
+    ax.set_ylabel("OOD backbone RMSE (cm)")
+    ax.set_xscale("symlog", linthresh=0.5)
+    ax.set_yscale("symlog", linthresh=0.5)
+    ax.legend(fontsize=6, ncol=2)
+    ax.set_title("regime map: test frequency = multiples of the first mode", fontsize=9)
+    return save_figure(fig, out, "fig_regime_map")
+
+
+MAP_ORDER = ("equilibrium_prior", "residual", "hybrid", "neural_hybrid")
+
+
 # ---------------------------------------------------------------------------- text
-def _table1(results) -> str:
-    paper = results["paper"]["table1"]
+def _pm(stat: dict, spec: str = ".2f") -> str:
+    if stat is None or stat.get("mean") is None:
+        return "failed"
+    return f"{fmt(stat['mean'], spec)} ± {fmt(stat['std'], spec)} ({fmt(stat['min'], spec)}-{fmt(stat['max'], spec)})"
+
+
+def _table1(res, paper) -> str:
     rows = []
-    for name, row in results["table1"].items():
+    for name, row in res["table1"].items():
         p = paper.get(name, {})
         rows.append([
             LABELS.get(name, name),
@@ -160,14 +217,76 @@ def _table1(results) -> str:
          "Tip orientation deg (paper)", "Completed"], rows)
 
 
-def _claims(results) -> tuple[str, bool]:
-    rows, all_ok = [], True
-    for name, c in results["claims"].items():
-        measured = "n/a" if c["measured"] is None else f"{100 * c['measured']:+.1f} %"
-        rows.append([name.replace("_", " "), measured, f"{100 * c['paper']:.0f} %", "yes" if c["reproduced"] else "**no**"])
-        all_ok &= c["reproduced"]
-    table = markdown_table(["Reduction of HYBRID's RMSE", "measured", "paper", "reproduced"], rows)
-    return table, all_ok
+def _seed_summary_table(summary: dict) -> str:
+    rows = [[LABELS.get(n, n), _pm(t["backbone_rmse_cm"]), _pm(t["tip_rmse_cm"]), _pm(t["state_rmse"], ".3f"),
+             fmt(t["completion_rate"]["mean"], ".0%")] for n, t in summary["table1"].items()]
+    return markdown_table(["Model", "backbone cm: mean ± std (min-max)", "tip cm", "state RMSE (normalised)",
+                           "completed (mean)"], rows)
+
+
+def _claims_table(summary: dict) -> str:
+    rows = []
+    for name, c in summary["claims"].items():
+        per = ", ".join("n/a" if m is None else f"{100 * m:+.0f} %" for m in c["measured"])
+        rows.append([name.replace("_", " "), per, f"{100 * c['paper']:.0f} %", f"{c['holds']} of {c['n']}",
+                     f"{c['reproduced']} of {c['n']}"])
+    return markdown_table(["Reduction of HYBRID's RMSE", "measured per seed", "paper", "holds (> 0)",
+                           "reproduced (within 10 points)"], rows)
+
+
+def _rule_table(plant: dict) -> str:
+    rows = [[c["name"], c["value"], c["threshold"], "yes" if c["holds"] else "**no**"] for c in plant.get("clauses", [])]
+    return markdown_table(["clause", "measured", "required", "holds"], rows)
+
+
+def _quasi_static_rows(regime: dict) -> str:
+    rows = []
+    for seed, res in regime["seeds"].items():
+        q = res["diagnostics"].get("quasi_static_error")
+        if q:
+            rows.append([seed, fmt(q["train"]["backbone_cm"], ".2f"), fmt(q["train"]["tip_cm"], ".2f"),
+                         fmt(q["test"]["backbone_cm"], ".2f"), fmt(q["test"]["tip_cm"], ".2f"),
+                         fmt(res["table1"]["equilibrium_prior"]["backbone_rmse_cm"], ".2f")])
+    return markdown_table(["data seed", "train: backbone cm", "train: tip cm", "OOD test: backbone cm", "OOD test: tip cm",
+                           "EQUILIBRIUM PRIOR OOD backbone cm"], rows) if rows else "(no plant: not computed)"
+
+
+def _selection_table(regime: dict) -> str:
+    rows = []
+    for seed, res in regime["seeds"].items():
+        for name, modes in res["diagnostics"]["selection_modes"].items():
+            for mode in ("paper_fixed", "one_step", "rollout"):
+                m = modes[mode]
+                params = ", ".join(f"{k}={v}" for k, v in m["params"].items() if k.startswith("residual__"))
+                rows.append([seed, LABELS[name], mode.replace("_", " "), params, fmt(m["backbone_rmse_cm"], ".2f"),
+                             fmt(m["tip_rmse_cm"], ".2f"), fmt(m["completion_rate"], ".0%")])
+    return markdown_table(["seed", "model", "selection", "residual parameters", "backbone cm", "tip cm", "completed"], rows)
+
+
+def _response_table(response: dict) -> str:
+    freqs = response["truth"]["frequency"]
+    rows = []
+    for name, r in response.items():
+        rows.append([LABELS.get(name, "ground truth")] + [f"{fmt(g, '.3f')} / {fmt(p, '.0f')}"
+                                                         for g, p in zip(r["gain"], r["phase"])])
+    return markdown_table(["model"] + [f"{f:g} Hz gain / phase deg" for f in freqs], rows)
+
+
+def _modes_table(res: dict) -> str:
+    rows = []
+    for name, modes in res["diagnostics"]["dominant_modes"].items():
+        rows.append([LABELS.get(name, name)] + [f"{m['modulus']:.3f} @ {m['frequency_hz']:.2f} Hz (zeta {m['damping_ratio']:.2f})"
+                                                for m in modes[:4]])
+    return markdown_table(["model", "1st", "2nd", "3rd", "4th"], rows)
+
+
+def _win_table(regime: dict) -> str:
+    rows = []
+    for seed, res in regime["seeds"].items():
+        w = res["diagnostics"]["win_rates"]
+        rows.append([seed] + [f"{v['wins']} of {v['n']}" for v in w.values()])
+    names = list(next(iter(regime["seeds"].values()))["diagnostics"]["win_rates"])
+    return markdown_table(["data seed"] + [n.replace("_vs_", " beats ").replace("_", " ") for n in names], rows)
 
 
 def _sweep_table(summary, key_name) -> str:
@@ -178,67 +297,167 @@ def _sweep_table(summary, key_name) -> str:
     return markdown_table([key_name, "state RMSE raw", "backbone cm", "tip cm", "failed runs"], rows)
 
 
-def _analysis(results) -> str:
-    t = results["table1"]
+def _analysis(res) -> str:
+    t = res["table1"]
     lines = []
-    prior, hyb, res = (t.get(n, {}).get("backbone_rmse_cm") for n in ("equilibrium_prior", "hybrid", "residual"))
-    if None not in (prior, hyb, res):
+    prior, hyb, rsd = (t.get(n, {}).get("backbone_rmse_cm") for n in ("equilibrium_prior", "hybrid", "residual"))
+    if None not in (prior, hyb, rsd):
         if hyb < prior:
             lines.append(f"HYBRID improves on the anchor alone ({hyb:.2f} vs {prior:.2f} cm backbone RMSE), as the paper reports.")
         else:
-            lines.append(
-                f"**Not reproduced:** on this simulator the anchor alone is the better predictor: EQUILIBRIUM PRIOR reaches "
-                f"{prior:.2f} cm backbone RMSE, HYBRID {hyb:.2f} cm and RESIDUAL {res:.2f} cm (paper: 15.32, 11.34, 12.21 cm). "
-                "Our equilibrium prior is far more accurate than the paper's, so little is left for a residual to gain, "
-                "while the linear residual is fitted on the small, slow training commands only and must extrapolate to "
-                "the larger, faster OOD commands (D2, in contrast, covers the whole input box). The in-distribution "
-                "figures below show how much of the residual's error comes from that shift."
-            )
-        if hyb < res:
-            lines.append(f"HYBRID beats RESIDUAL ({hyb:.2f} vs {res:.2f} cm), the paper's 7-8 % claim in direction.")
+            lines.append(f"**Not reproduced:** the anchor alone is the better predictor here: EQUILIBRIUM PRIOR reaches "
+                         f"{prior:.2f} cm backbone RMSE, HYBRID {hyb:.2f} cm and RESIDUAL {rsd:.2f} cm (paper: 15.32, 11.34, "
+                         "12.21 cm).")
+        if hyb < rsd:
+            lines.append(f"HYBRID beats RESIDUAL ({hyb:.2f} vs {rsd:.2f} cm), the paper's 7-8 % claim in direction.")
         else:
-            lines.append(f"HYBRID does not beat RESIDUAL here ({hyb:.2f} vs {res:.2f} cm).")
-    idc = results.get("in_distribution", {})
-    if all(n in idc for n in ("residual", "hybrid")) and None not in (res, hyb):
+            lines.append(f"HYBRID does not beat RESIDUAL here ({hyb:.2f} vs {rsd:.2f} cm).")
+    idc = res.get("in_distribution", {})
+    if all(n in idc for n in ("residual", "hybrid")) and None not in (rsd, hyb):
         lines.append(
-            "In distribution -- fitted on the fit split, rolled out on the validation trajectories, which follow the "
-            f"training input distribution -- RESIDUAL reaches {fmt(idc['residual']['backbone_rmse_cm'], '.2f')} cm and "
-            f"HYBRID {fmt(idc['hybrid']['backbone_rmse_cm'], '.2f')} cm backbone RMSE, against {res:.2f} and {hyb:.2f} cm "
-            f"out of distribution (EQUILIBRIUM PRIOR: {fmt(idc.get('equilibrium_prior', {}).get('backbone_rmse_cm'), '.2f')} "
-            f"cm in distribution): the growth from one to the other measures how much each learner loses under the "
-            "actuation shift."
-        )
-    lag = results.get("tip_lag_s", {})
+            "In distribution (fit split, rolled out on the validation trajectories, which follow the training input "
+            f"distribution) RESIDUAL reaches {fmt(idc['residual']['backbone_rmse_cm'], '.2f')} cm and HYBRID "
+            f"{fmt(idc['hybrid']['backbone_rmse_cm'], '.2f')} cm, against {rsd:.2f} and {hyb:.2f} cm out of distribution "
+            f"(EQUILIBRIUM PRIOR {fmt(idc.get('equilibrium_prior', {}).get('backbone_rmse_cm'), '.2f')} cm in "
+            "distribution): the growth measures what each learner loses under the actuation shift.")
+    lag = res.get("tip_lag_s", {})
     if lag.get("hybrid") is not None and lag.get("equilibrium_prior") is not None:
-        lines.append(
-            "Timing of the predicted motion (median over test trajectories of the delay that best aligns the predicted "
-            "with the true tip path): " + ", ".join(f"{LABELS.get(n, n)} {fmt(v, '.2f')} s" for n, v in lag.items())
-            + ". A predictor that lags the truth by more than the priors do has learned dynamics slower than the "
-            "arm's response to the faster OOD commands, which its training commands hardly excite."
-        )
-    raw_prior = t.get("equilibrium_prior", {}).get("state_rmse_raw")
-    if raw_prior is not None:
-        lines.append(
-            f"Our raw state RMSE of EQUILIBRIUM PRIOR is {raw_prior:.3f} against the paper's 2.513: the two simulators "
-            "(and their force/moment scales, which dominate the raw figure) differ, so raw state RMSEs are not comparable "
-            "across them; the normalised figure follows the paper's formula."
-        )
+        lines.append("Median delay that best aligns the predicted with the true tip path: "
+                     + ", ".join(f"{LABELS.get(n, n)} {fmt(v, '.2f')} s" for n, v in lag.items()) + ".")
     return "\n\n".join(lines)
 
 
-def write_report(out, results, ds, predictions) -> Path:
-    """Write all figures and ``report.md``; returns the report path.
+def _baseline_rows(res, paper_base) -> list:
+    rows = []
+    for name, b in res["baselines"].items():
+        pb = paper_base.get(name, {})
+        ref = "not reported" if not pb else (pb.get("note") or f"{fmt(pb.get('backbone_rmse_cm'), '.2f')} / "
+                                                                f"{fmt(pb.get('tip_rmse_cm'), '.2f')}")
+        if b["status"] != "ok":
+            rows.append([name, "skipped: " + b["reason"], "", "", "", ref])
+        else:
+            rows.append([name, fmt(b["backbone_rmse_cm"], ".2f"), fmt(b["tip_rmse_cm"], ".2f"),
+                         fmt(b.get("tip_orientation_rmse_deg"), ".2f"), fmt(b["completion_rate"], ".0%"), ref])
+    return rows
+
+
+def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
+    """The report section of one regime; its figures live in ``out / name``."""
+    paper = results["paper"]
+    config = results["config"]
+    seeds = regime["summary"]["seeds"]
+    first = regime["seeds"][seeds[0]]
+    figs = {k: f"{name}/{v}" for k, v in regime.get("figures", {}).items()}
+    d = first["dataset"]
+    parts = [f"## Regime `{name}`"]
+    if regime.get("arm"):
+        parts.append(regime["arm"].get("description", ""))
+    if regime.get("plant"):
+        plant = regime["plant"]
+        parts.append("### The arm and its selection rule (predictor-independent; fixed before any predictor was fitted)\n\n"
+                     + _rule_table(plant)
+                     + ("\n\nThe rule holds." if plant.get("holds") else "\n\n**The rule does not hold for this arm.**"))
+        parts.append("### Quasi-static error of the data\n\nBackbone RMSE between the true states and the exact static "
+                     f"equilibrium at each sample's input (every {config['quasi_static_stride']}th sample): how far the data "
+                     "are from what a perfect static anchor predicts.\n\n" + _quasi_static_rows(regime))
+    parts.append(
+        f"### Table I over {len(seeds)} data set(s)\n\nData seeds {', '.join(seeds)}; each data set is drawn anew (D2, "
+        f"training and test commands) for the same arm. First data set: D2 {d['equilibria']['used']}/"
+        f"{d['equilibria']['total']} equilibria converged, D1 {d['train']['used']}/{d['train']['total']} training and "
+        f"{d['test']['used']}/{d['test']['total']} test trajectories finite; split for selection "
+        f"{d['fit_validation_split'][0]} fit / {d['fit_validation_split'][1]} validation.\n\n"
+        + _seed_summary_table(regime["summary"])
+        + f"\n\nThe first data set (seed {seeds[0]}) in the paper's format, the paper's figures in parentheses:\n\n"
+        + _table1(first, paper["table1"]))
+    parts.append("### The paper's claims, per data seed\n\n" + _claims_table(regime["summary"]))
+    parts.append("### Why: analysis of the first data set\n\n" + _analysis(first))
+    parts.append("Per-trajectory wins (backbone RMSE over the whole horizon; a failed rollout loses):\n\n" + _win_table(regime))
+    parts.append("Dominant eigenvalues of each predictor's one-step map at the training mean (modulus @ frequency): a "
+                 "lightly damped learned mode that the arm does not have makes a rollout ring or lag.\n\n" + _modes_table(first))
+    response = first["diagnostics"].get("frequency_response")
+    if response:
+        parts.append(f"Frequency response of the tip to a {1000 * config['response_amplitude']:g} mm sinusoidal pull of "
+                     "tendon 1 about the unactuated arm (gain of the tip displacement along the pull, phase against the "
+                     f"input):\n\n{_response_table(response)}\n\n![frequency response]({name}/{regime['response_figure']})")
+    parts.append("### Three ways to set RESIDUAL's and HYBRID's hyper-parameters\n\nThe paper's fixed setting "
+                 "(lambda_R = 1, clip_r = 2), one-step validation selection (the paper's protocol, used for Table I) and "
+                 "rollout validation selection (open-loop RMSE over the validation trajectories' horizon), each refitted "
+                 "on all training trajectories and scored on the OOD test set:\n\n" + _selection_table(regime))
+    if figs:
+        parts.append(
+            f"### Figures (data seed {seeds[0]})\n\nFig. 4 (a) median and 25-75 % band of the shape RMSE over time:\n"
+            f"![fig4a]({figs['a']})\n\n(b) error along the arc, (c) tip coordinates of a representative trajectory, (d) "
+            f"per-trajectory time-averaged error:\n![fig4b]({figs['b']}) ![fig4c]({figs['c']}) ![fig4d]({figs['d']})\n\n"
+            f"Fig. 5: backbone snapshots and top-view tip paths over [0, 1.5] s:\n![fig5a]({figs['snapshots']})\n"
+            f"![fig5e]({figs['tip_paths']})")
+    sweeps = first.get("sweeps")
+    if sweeps:
+        lift_rows = [[r["lift_z"], str(r["n_features"]), fmt(r["backbone_rmse_cm"], ".2f"), fmt(r["tip_rmse_cm"], ".2f"),
+                      fmt(r["state_rmse_raw"]), f"{r['fit_s']:.1f}"] for r in sweeps["lift"]["runs"]]
+        parts.append(
+            f"### Sweeps (data seed {seeds[0]}; HYBRID with beta 0.5, linear features, lambda_P 1e-3, lambda_R 1, "
+            f"clip_r 2)\n\n" + (f"![sweeps]({figs['sweeps']})\n\n" if "sweeps" in figs else "")
+            + f"D2 fraction ({len(config['d2_fractions'])} fractions x {config['d2_seeds']} seeds; the artifact reports "
+            f"1.8689 at every fraction):\n\n{_sweep_table(sweeps['d2_fraction']['summary'], 'fraction')}\n\n"
+            f"beta ({config['beta_seeds']} seeds; paper: 1.950 / 1.901 / 1.890 for 0.25 / 0.5 / 0.75):\n\n"
+            f"{_sweep_table(sweeps['beta']['summary'], 'beta')}\n\n"
+            f"Training-set size ({config['n_train_seeds']} seeds): RESIDUAL\n\n"
+            f"{_sweep_table(sweeps['n_train']['summary']['residual'], 'n_train')}\n\nHYBRID\n\n"
+            f"{_sweep_table(sweeps['n_train']['summary']['hybrid'], 'n_train')}\n\n"
+            "Lift ablation (the paper: a quadratic lift gave no rollout improvement):\n\n"
+            + markdown_table(['residual lift', 'features', 'backbone cm', 'tip cm', 'state RMSE raw', 'fit s'], lift_rows))
+    parts.append(f"### Extra baselines (data seed {seeds[0]}, same OOD protocol)\n\n"
+                 + markdown_table(['baseline', 'backbone cm', 'tip cm', 'tip deg', 'completed',
+                                   "authors' artifact backbone / tip cm"], _baseline_rows(first, paper["baselines_artifact"])))
+    cert_rows = [[LABELS.get(n, n), fmt(c["L_R"]), "exact" if c["L_R_exact"] else "bound", fmt(c["contraction_factor"]),
+                  "holds" if c["condition_11_holds"] else "fails", fmt(c["bound_9"], ".1f"),
+                  "yes" if c["rollout_check"]["holds"] else "**no**"] for n, c in first["certificates"].items()]
+    parts.append(f"### Stability certificate (Prop. 1, normalised coordinates, data seed {seeds[0]})\n\n"
+                 + markdown_table(['predictor', 'L_R', 'L_R is', '(1-beta)(1+L_R)', 'condition (11)', 'bound (9)',
+                                   'rollouts within (9)'], cert_rows))
+    hp_rows = [[seed, LABELS.get(n, n), ", ".join(f"{k}={v}" for k, v in h["best_params"].items())]
+               for seed, res in regime["seeds"].items() for n, h in res["hyperparameters"].items()]
+    parts.append("### Selected hyper-parameters (one-step validation)\n\n"
+                 + markdown_table(['seed', 'predictor', 'parameters'], hp_rows))
+    return "\n\n".join(p for p in parts if p)
+
+
+def write_figures(out, res: dict, ds, predictions: dict) -> dict:
+    """Figures 4 and 5 (and the sweeps, if ``res`` has them) of one data set into ``out``.
 
     Parameters
     ----------
     out : str or Path
-        Output directory.
-    results : dict
-        The run's results (the contents of ``results.json``).
+        The regime's output directory (existing).
+    res : dict
+        That data set's results (:func:`~anchortools.reproduction.continuum.run_data_set`).
     ds : Dataset
-        The data set the study ran on (its test trajectories and layout).
+        The data set (its test trajectories and layout).
     predictions : dict of str to array (n_test, T, n_x)
         Test rollouts per predictor, physical units.
+
+    Returns
+    -------
+    dict
+        Panel -> file name (relative to ``out``).
+    """
+    out = Path(out)
+    files = {**fig4(out, ds, predictions), **fig5(out, ds, predictions)}
+    if res.get("sweeps"):
+        files["sweeps"] = fig_sweeps(out, res["sweeps"])
+    return files
+
+
+def write_report(out, results) -> Path:
+    """Write the cross-regime figures and ``report.md`` (the per-regime figures were written
+    by :func:`write_figures`); returns the report path.
+
+    Parameters
+    ----------
+    out : str or Path
+        Output directory of the run.
+    results : dict
+        The run's results (the contents of ``results.json``).
 
     Returns
     -------
@@ -246,113 +465,47 @@ def write_report(out, results, ds, predictions) -> Path:
         ``out / "report.md"``.
     """
     out = Path(out)
-    f4 = fig4(out, ds, predictions)
-    f5 = fig5(out, ds, predictions)
-    fs = fig_sweeps(out, results["sweeps"])
-    claims_table, all_ok = _claims(results)
-    d = results["dataset"]
-    sweeps = results["sweeps"]
-    lift_rows = [[r["lift_z"], str(r["n_features"]), fmt(r["backbone_rmse_cm"], ".2f"), fmt(r["tip_rmse_cm"], ".2f"),
-                  fmt(r["state_rmse_raw"]), f"{r['fit_s']:.1f}"] for r in sweeps["lift"]["runs"]]
-    base_rows = []
-    paper_base = results["paper"]["baselines_artifact"]
-    for name, b in results["baselines"].items():
-        pb = paper_base.get(name, {})
-        if not pb:  # e.g. DMDc: the artifact has no such result
-            ref = "not reported"
-        else:
-            ref = pb.get("note") or f"{fmt(pb.get('backbone_rmse_cm'), '.2f')} / {fmt(pb.get('tip_rmse_cm'), '.2f')}"
-        if b["status"] != "ok":
-            base_rows.append([name, "skipped: " + b["reason"], "", "", "", ref])
-            continue
-        base_rows.append([name, fmt(b["backbone_rmse_cm"], ".2f"), fmt(b["tip_rmse_cm"], ".2f"),
-                          fmt(b.get("tip_orientation_rmse_deg"), ".2f"), fmt(b["completion_rate"], ".0%"), ref])
-    cert_rows = [[LABELS.get(n, n), fmt(c["L_R"]), "exact" if c["L_R_exact"] else "bound", fmt(c["contraction_factor"]),
-                  "holds" if c["condition_11_holds"] else "fails", fmt(c["bound_9"], ".1f"),
-                  "yes" if c["rollout_check"]["holds"] else "**no**"] for n, c in results["certificates"].items()]
-    hp_rows = [[LABELS.get(n, n), ", ".join(f"{k}={v}" for k, v in h["best_params"].items())]
-               for n, h in results["hyperparameters"].items()]
-    timing = results["timings"]
-    text = f"""# Continuum-arm reproduction ({results['preset']} preset)
-
-Five predictors of the paper rolled out {ds.test.n_steps - 1} steps (dt = {ds.dt} s) on
-{d['test']['used']} out-of-distribution test trajectories of the Cosserat-rod arm.
-Hyper-parameters were selected on a validation split of the training trajectories only.
-Numbers in parentheses are the paper's.
-
-**Data:** D2 {d['equilibria']['used']}/{d['equilibria']['total']} equilibria converged,
-D1 {d['train']['used']}/{d['train']['total']} training and {d['test']['used']}/{d['test']['total']} test
-trajectories finite (the paper: 29/30 and 19/20); split for selection {d['fit_validation_split'][0]} fit /
-{d['fit_validation_split'][1]} validation. Source: `{d['path']}`.
-
-## Table I: OOD rollout RMSE
-
-{_table1(results)}
-
-"State RMSE (normalised)" follows the paper's formula (per-dimension training std + eps). The paper's
-"State RMSE" column equals the authors' artifact's raw figure, so it is shown beside our raw one.
-
-## The paper's claims
-
-{claims_table}
-
-{"All headline claims reproduce." if all_ok else "Some claims do **not** reproduce on this simulator; see the analysis."}
-
-{_analysis(results)}
-
-## Figures
-
-Fig. 4 (a) median and 25-75 % band of the shape RMSE over time:
-![fig4a]({f4['a']})
-
-(b) error along the arc, (c) tip coordinates of a representative trajectory, (d) per-trajectory time-averaged error:
-![fig4b]({f4['b']}) ![fig4c]({f4['c']}) ![fig4d]({f4['d']})
-
-Fig. 5: backbone snapshots and top-view tip paths over [0, 1.5] s:
-![fig5a]({f5['snapshots']})
-![fig5e]({f5['tip_paths']})
-
-## Sweeps (HYBRID with beta 0.5, linear features, lambda_P 1e-3, lambda_R 1, clip_r 2)
-
-![sweeps]({fs})
-
-D2 fraction ({len(results['config']['d2_fractions'])} fractions x {results['config']['d2_seeds']} seeds; the artifact reports 1.8689 at every fraction):
-
-{_sweep_table(sweeps['d2_fraction']['summary'], 'fraction')}
-
-beta ({results['config']['beta_seeds']} seeds; paper: 1.950 / 1.901 / 1.890 for 0.25 / 0.5 / 0.75):
-
-{_sweep_table(sweeps['beta']['summary'], 'beta')}
-
-Training-set size (data efficiency, {results['config']['n_train_seeds']} seeds): RESIDUAL
-
-{_sweep_table(sweeps['n_train']['summary']['residual'], 'n_train')}
-
-HYBRID
-
-{_sweep_table(sweeps['n_train']['summary']['hybrid'], 'n_train')}
-
-Lift ablation (the paper: a quadratic lift gave no rollout improvement):
-
-{markdown_table(['residual lift', 'features', 'backbone cm', 'tip cm', 'state RMSE raw', 'fit s'], lift_rows)}
-
-## Extra baselines (same OOD protocol)
-
-{markdown_table(['baseline', 'backbone cm', 'tip cm', 'tip deg', 'completed', "authors' artifact backbone / tip cm"], base_rows)}
-
-## Stability certificate (Prop. 1, normalised coordinates)
-
-{markdown_table(['predictor', 'L_R', 'L_R is', '(1-beta)(1+L_R)', 'condition (11)', 'bound (9)', 'rollouts within (9)'], cert_rows)}
-
-## Selected hyper-parameters
-
-{markdown_table(['predictor', 'parameters'], hp_rows)}
-
-## Timings
-
-Total {timing['total_s']:.0f} s: Table I {timing['main_s']:.0f} s, sweeps
-{sum(v for k, v in timing.items() if k.startswith('sweep_')):.0f} s, baselines {timing['baselines_s']:.0f} s.
-"""
+    regimes = results["regimes"]
+    for name, regime in regimes.items():
+        response = next(iter(regime["seeds"].values()))["diagnostics"].get("frequency_response")
+        if response:
+            regime["response_figure"] = fig_frequency_response(out / name, response, f"{name} arm: tip response to tendon 1")
+    map_fig = fig_regime_map(out, regimes)
+    overview = []
+    for name, regime in regimes.items():
+        s = regime["summary"]
+        for model, t in s["table1"].items():
+            overview.append([name, LABELS.get(model, model), _pm(t["backbone_rmse_cm"]), _pm(t["tip_rmse_cm"])])
+    claim_rows = [[name, c.replace("_", " "), f"{v['holds']} of {v['n']}", f"{100 * v['paper']:.0f} %"]
+                  for name, regime in regimes.items() for c, v in regime["summary"]["claims"].items()]
+    parts = [
+        f"# Continuum-arm study ({results['preset']} preset)",
+        "The paper's five predictors rolled out open loop on out-of-distribution test trajectories of the Cosserat-rod "
+        f"arm, in {len(regimes)} regime(s): {', '.join(f'`{n}`' for n in regimes)}. Hyper-parameters were selected on a "
+        "validation split of the training trajectories only; every claim is stated per data seed. Numbers in "
+        "parentheses are the paper's.",
+        "## Overview: Table I over data seeds (backbone and tip RMSE, cm)\n\n"
+        + markdown_table(["regime", "model", "backbone: mean ± std (min-max)", "tip"], overview),
+        "## The paper's claims, per regime\n\n"
+        + markdown_table(["regime", "claim (HYBRID's reduction)", "holds on", "paper"], claim_rows),
+    ]
+    if map_fig:
+        rows = []
+        for name, regime in regimes.items():
+            for row in regime.get("regime_map", {}).get("runs", []):
+                rows.append([name, f"{row['scale']:g}", f"{row['frequency_band_hz'][0]:.2f}-{row['frequency_band_hz'][1]:.2f}",
+                             fmt(row["quasi_static_error"]["backbone_cm"], ".2f")]
+                            + [fmt(row[m]["backbone_rmse_cm"], ".2f") if m in row else "" for m in MAP_ORDER])
+        parts.append(
+            "## Regime map: when does anchoring plus a residual pay off?\n\nEach regime's predictors (first data seed) "
+            "rolled out on test sets whose dominant command frequencies are fixed multiples of the arm's first bending "
+            "mode (amplitudes of the OOD distribution), plotted against the quasi-static error of those test sets, i.e. "
+            "the error of a perfect static anchor. Below the dotted line a predictor beats a perfect static anchor.\n\n"
+            f"![regime map]({map_fig})\n\n"
+            + markdown_table(["regime", "f / f1", "band Hz", "quasi-static cm"] + [LABELS[m] + " cm" for m in MAP_ORDER], rows))
+    parts += [_regime_section(out, name, regime, results) for name, regime in regimes.items()]
+    parts.append(f"## Timings\n\nTotal {results['timings']['total_s']:.0f} s for this invocation (stages finished by an "
+                 "earlier invocation are reused and not counted).")
     path = out / "report.md"
-    path.write_text(text)
+    path.write_text("\n\n".join(parts) + "\n")
     return path

@@ -1,15 +1,17 @@
 """The continuum reproduction end to end on a small data set, its resumption, and a regression
 pin of its headline numbers."""
 
+import dataclasses
 import json
 import math
+import shutil
 from pathlib import Path
 
 import pytest
 from threadpoolctl import threadpool_limits
 
 from anchortools import generate_dataset
-from anchortools.reproduction.continuum import ContinuumConfig, reproduce_continuum
+from anchortools.reproduction.continuum import PRESETS, ContinuumConfig, reproduce_continuum
 
 SMOKE = ContinuumConfig(
     "smoke",
@@ -59,12 +61,20 @@ def _numbers(obj, path=""):
         yield path, obj
 
 
+def _given(results):
+    """The results of the one data set a ``data_dir`` run studies."""
+    return results["regimes"]["given"]["seeds"]["given"]
+
+
 def test_files_structure_and_sanity(smoke_run):
     out, results = smoke_run
-    on_disk = json.loads((out / "results.json").read_text())  # strict JSON: no NaN tokens
-    assert set(on_disk) >= {"dataset", "hyperparameters", "table1", "claims", "sweeps", "baselines", "certificates", "timings"}
-    for path, value in _numbers(on_disk):
+    full = json.loads((out / "results.json").read_text())  # strict JSON: no NaN tokens
+    for path, value in _numbers(full):
         assert math.isfinite(value), path
+    assert set(full["regimes"]) == {"given"}
+    on_disk = _given(full)
+    assert set(on_disk) >= {"dataset", "hyperparameters", "table1", "claims", "sweeps", "baselines", "certificates", "timings",
+                            "diagnostics"}
     d = on_disk["dataset"]
     assert d["train"]["used"] <= d["train"]["total"] and d["test"]["used"] <= d["test"]["total"]
     assert sum(d["fit_validation_split"]) == d["train"]["used"]
@@ -78,10 +88,26 @@ def test_files_structure_and_sanity(smoke_run):
     assert set(on_disk["sweeps"]) == {"d2_fraction", "beta", "n_train", "lift"}
     assert len(on_disk["sweeps"]["d2_fraction"]["runs"]) == 2
     assert on_disk["baselines"]["dmdc"]["status"] == "ok"
+    diag = on_disk["diagnostics"]
+    assert set(diag["selection_modes"]) == {"residual", "hybrid"}
+    for name, modes in diag["selection_modes"].items():
+        assert set(modes) == {"paper_fixed", "one_step", "rollout"}
+        assert modes["paper_fixed"]["params"]["residual__alpha"] == 1.0 and modes["paper_fixed"]["params"]["residual__clip"] == 2.0
+        assert modes["one_step"]["params"] == on_disk["hyperparameters"][name]["best_params"]
+    for name, modes in diag["dominant_modes"].items():
+        moduli = [m["modulus"] for m in modes]
+        assert moduli == sorted(moduli, reverse=True) and len(moduli) > 0, name
+    n_test = d["test"]["used"]
+    assert all(w["n"] == n_test and 0 <= w["wins"] <= n_test for w in diag["win_rates"].values())
+    summary = full["regimes"]["given"]["summary"]
+    assert summary["seeds"] == ["given"]
+    assert summary["table1"]["hybrid"]["backbone_rmse_cm"]["mean"] == pytest.approx(on_disk["table1"]["hybrid"]["backbone_rmse_cm"])
+    assert all(c["n"] == 1 and c["holds"] in (0, 1) for c in summary["claims"].values())
     report = (out / "report.md").read_text()
     for png in ("fig4a_error_over_time", "fig4b_error_along_arc", "fig4c_tip_coordinates", "fig4d_boxplots",
                 "fig5a_backbone_snapshots", "fig5e_tip_paths", "fig_sweeps"):
-        assert (out / f"{png}.png").stat().st_size > 1000 and f"{png}.png" in report
+        assert (out / "given" / f"{png}.png").stat().st_size > 1000 and f"given/{png}.png" in report
+    assert "Three ways to set" in report and "holds (> 0)" in report
     assert "Table I" in report and "(15.32)" in report  # the paper's numbers beside ours
     dmdc_row = next(line for line in report.splitlines() if line.startswith("| dmdc |"))
     assert dmdc_row.rstrip(" |").endswith("not reported")  # the artifact has no DMDc result (not "failed")
@@ -89,25 +115,38 @@ def test_files_structure_and_sanity(smoke_run):
 
 def test_resume_reuses_finished_stages(smoke_run, quick_data):
     out, results = smoke_run
-    stage = Path(out) / ".stages" / "main.json"
+    stage = Path(out) / "given" / ".stages" / "main.json"
     before = stage.stat().st_mtime_ns
     again = reproduce_continuum(out, data_dir=quick_data, config=SMOKE, progress=False, record=True)
     assert stage.stat().st_mtime_ns == before
-    assert again["table1"] == results["table1"]
+    assert _given(again)["table1"] == _given(results)["table1"]
     # --record: one Rerun recording per test trajectory
-    assert len(list((Path(out) / "recordings").glob("*.rrd"))) == results["dataset"]["test"]["used"]
+    assert len(list((Path(out) / "given" / "recordings").glob("*.rrd"))) == _given(results)["dataset"]["test"]["used"]
+
+
+def test_a_truncated_stage_file_is_recomputed_with_a_warning(smoke_run, quick_data, tmp_path):
+    out, results = smoke_run
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    arrays = copy / "given" / ".stages" / "main.npz"
+    arrays.write_bytes(arrays.read_bytes()[:100])  # as a kill during the write of a non-atomic writer would leave it
+    with pytest.warns(RuntimeWarning, match="does not read back"):
+        again = reproduce_continuum(copy, data_dir=quick_data, config=SMOKE, progress=False, figures=False)
+    assert _given(again)["table1"] == _given(results)["table1"]
 
 
 def test_regression_pins(smoke_run):
     _, results = smoke_run
     for name, pins in PINNED.items():
         for key, value in pins.items():
-            assert results["table1"][name][key] == pytest.approx(value, rel=0.02), (name, key)
+            assert _given(results)["table1"][name][key] == pytest.approx(value, rel=0.02), (name, key)
 
 
 def test_bad_arguments(tmp_path):
     with pytest.raises(ValueError, match="unknown preset"):
         reproduce_continuum(tmp_path, preset="huge")
+    with pytest.raises(ValueError, match="unknown arm regime"):
+        reproduce_continuum(tmp_path, config=dataclasses.replace(SMOKE, arms=("floppy",)))
     (tmp_path / "partial").mkdir()
     with pytest.raises(FileNotFoundError, match="missing D2_dataset.h5, D1_train.h5, D1_test.h5"):
         reproduce_continuum(tmp_path / "out", data_dir=tmp_path / "partial", config=SMOKE)
@@ -148,18 +187,23 @@ def _pinned_numbers(pins, results, path=""):
         yield path, pins, results
 
 
+#: The paper preset restricted to the stiff arm and its first data seed: the protocol the pins of
+#: ``data/paper_preset_pins.json`` were taken with.
+PAPER_STIFF_SEED0 = dataclasses.replace(PRESETS["paper"], arms=("stiff",), data_seeds=(0,), map_scales=())
+
+
 @pytest.mark.slow
 def test_paper_preset_numbers_are_those_before_the_component_refactor(tmp_path):
-    """``reproduce continuum --preset paper`` (data generation included) gives, to 1e-9, the
-    numbers the toolkit gave before predictors were built from components (commit 8faa1b5,
-    ``data/paper_preset_pins.json``): Table I, the claims, the baselines, the in-distribution
-    scores, every sweep summary and the certificates. BLAS runs on 2 threads as it did then
-    (DMDc's ill-conditioned fit depends on the thread count)."""
+    """The paper preset's stiff arm, data seed 0 (data generation included) gives, to 1e-9, the
+    numbers pinned in ``data/paper_preset_pins.json`` (see its ``_about``): Table I, the claims,
+    the baselines, the in-distribution scores, every sweep summary and the certificates. BLAS
+    runs on 2 threads to show that the thread count no longer matters (the fits and rollouts pin
+    their own)."""
     pins = json.loads((Path(__file__).parent / "data" / "paper_preset_pins.json").read_text())
     pins.pop("_about")
     with threadpool_limits(2):
-        reproduce_continuum(tmp_path, "paper", workers=2, progress=False, figures=False)
-    results = json.loads((tmp_path / "results.json").read_text())
+        reproduce_continuum(tmp_path, config=PAPER_STIFF_SEED0, workers=2, progress=False, figures=False)
+    results = json.loads((tmp_path / "results.json").read_text())["regimes"]["stiff"]["seeds"]["0"]
     results["claims"] = {k: v["measured"] for k, v in results["claims"].items()}
     results["sweeps"] = {k: v["summary"] for k, v in results["sweeps"].items() if "summary" in v}
     for path, pinned, measured in _pinned_numbers(pins, results):
