@@ -65,16 +65,54 @@ Choice
     arms (less damping; a thicker rod) with the same two training distributions. The first
     candidate that satisfies every clause becomes ``ARMS["dynamic"]``. If none does, the one
     failing the fewest clauses, ties broken by the larger OOD quasi-static error.
+
+Evaluation (measured)
+---------------------
+``python -m anchortools.regimes`` (paper-size D1 sets, seed 0, 2 workers; about 40 s per
+candidate on this loaded 2-core machine). Modes by step response (0.5 mm on tendon 1), ``f_free``
+at u = 0, ``f_act`` at ``u_act``; "beam" is the Euler-Bernoulli cantilever without tendons (the
+displacement-controlled tendons act as series springs and raise the mode even at u = 0); "qs"
+the quasi-static backbone RMSE; strain and tension over the extreme inputs of the box:
+
+=====================  ======  =====  =====  =====  =====  ========  ======  ===========  =======  ======  ==============
+candidate              f_free  zeta   f_act  zeta   beam   qs train  qs OOD  sag cm (%L)  tension  strain  clauses failed
+                       Hz      free   Hz     act    Hz     cm        cm                   N        %
+=====================  ======  =====  =====  =====  =====  ========  ======  ===========  =======  ======  ==============
+stiff (reference)      3.45    0.114  3.45   0.116  2.40   0.31      2.03    2.4 (6)      64.4     0.44    R1, R2, R3b
+reviewer               1.50    0.105  1.54   0.113  1.19   6.20      8.88    15.8 (20)    34.6     0.40    R3a
+L0.8-r1.4-tau30/train  1.50    0.105  1.54   0.113  1.19   1.02      8.88    15.8 (20)    34.6     0.40    none
+L0.8-r1.4-tau30/fast   1.50    0.105  1.54   0.113  1.19   1.51      8.88    15.8 (20)    34.6     0.40    none
+L0.8-r1.4-tau20/train  1.51    0.070  1.54   0.076  1.20   1.11      10.18   15.8 (20)    34.6     0.40    none
+L0.8-r1.4-tau20/fast   1.51    0.070  1.54   0.076  1.20   1.76      10.18   15.8 (20)    34.6     0.40    none
+L0.8-r1.6-tau30/train  1.61    0.116  1.65   0.121  1.36   0.72      5.92    13.9 (17)    34.9     0.36    R1, R3b
+L0.8-r1.6-tau30/fast   1.61    0.116  1.65   0.121  1.36   0.99      5.92    13.9 (17)    34.9     0.36    R1, R3b
+=====================  ======  =====  =====  =====  =====  ========  ======  ===========  =======  ======  ==============
+
+Chosen: ``L0.8-r1.4-tau30/train``, the reviewer's arm with the unchanged training commands
+(:data:`~anchortools.inputs.TRAIN`), the first candidate in the declared order that satisfies
+every clause. The reviewer's own training band (10-18 mm, 0.6-1.4 Hz) overlaps the OOD band and
+fails R3a. Its R3b margin is small (1.02 cm against 1.0 cm); the next candidates in the order
+(faster training band, or less damping) satisfy it with more margin, should a later data set
+fall below it. The stiff arm's figures here (0.31 / 2.03 cm) are on this module's paper-size
+sets with ``x_k`` paired with ``equilibrium(u_k)``; the issue quoted 0.2 / 1.6 cm.
+
+Generation of the dynamic arm's paper-size data set (4520 equilibria, 30 + 20 trajectories,
+2 workers): no failed equilibrium, no load-ramp fallback, no rescued step (0 of 4520, 0 of
+10000 samples). CPU time 10.4 s (D2) + 14.9 s (D1), i.e. a real-time factor of about 24
+(298.5 simulated seconds) on 2 uncontended workers, as the stiff arm (23); measured wall time
+51.4 s (RTF 5.8) while other jobs kept the load average at 5 on the 2 cores.
 """
 
 from __future__ import annotations
 
+import tempfile
+import time
 from dataclasses import dataclass, field, replace
 
 from .generation import PRESETS, GenerationPreset, PlantSpec
-from .inputs import OOD, TRAIN, WaveformDistribution
+from .inputs import OOD, P2_PEAK, TRAIN, WaveformDistribution
 
-__all__ = ["ArmRegime", "ARMS", "CANDIDATES", "RULE", "continuum_arm"]
+__all__ = ["ArmRegime", "ARMS", "CANDIDATES", "RULE", "continuum_arm", "candidate_regime", "regime_figures", "check_rule"]
 
 
 def continuum_arm(**params):
@@ -131,7 +169,8 @@ class ArmRegime:
 
     def generation(self, size: str = "quick") -> GenerationPreset:
         """The generation preset of ``size`` (a key of :data:`anchortools.generation.PRESETS`)
-        with this regime's distributions; the stiff regime's presets are those presets unchanged.
+        with this regime's distributions (the preset itself when they are its own, as for the
+        stiff and the dynamic regimes, whose data sets differ by the plant only).
 
         Parameters
         ----------
@@ -168,9 +207,181 @@ CANDIDATES: tuple[tuple[str, dict, WaveformDistribution], ...] = (
     ("L0.8-r1.6-tau30/fast", {"length": 0.8, "radius": 1.6e-3, "damping_time": 0.03}, _FAST_TRAIN),
 )
 
+
+
+# ---------------------------------------------------------------------------- evaluation
+def regime_figures(regime: ArmRegime, *, n_train: int = 30, n_test: int = 20, seed: int = 0, workers: int = 2,
+                   data: bool = True) -> dict:
+    """The rule's quantities of a regime (see the module docstring), all predictor-independent.
+
+    Parameters
+    ----------
+    regime : ArmRegime
+    n_train, n_test : int
+        Sizes of the D1 sets generated for the quasi-static errors (the paper's: 30, 20).
+    seed : int
+        Generation seed.
+    workers : int
+        Generation workers.
+    data : bool, default True
+        Generate the D1 sets and measure the quasi-static errors (R2, R3b); False gives only the
+        cheap figures (modes, statics, command peaks).
+
+    Returns
+    -------
+    dict
+        ``mode_free_hz``, ``zeta_free`` (u = 0), ``mode_actuated_hz``, ``zeta_actuated`` (at
+        ``RULE["actuated_input"]``), ``beam_mode_hz``, ``beam_zeta`` (Euler-Bernoulli, no tendons),
+        ``sag_cm``, ``sag_fraction``, ``max_tension_N``, ``max_strain``, ``material``,
+        ``train_peak_mm``, ``ood_peak_mm`` (largest command peak, amplitude x P2_PEAK), the bands,
+        and with ``data``: ``qs_train_cm``, ``qs_ood_cm``, ``n_used`` and ``seconds``.
+    """
+    import numpy as np
+
+    from . import plant_diagnostics as pd
+
+    t0 = time.perf_counter()
+    plant = regime.plant()
+    free = pd.plant_first_mode(plant, np.zeros(3))
+    act = pd.plant_first_mode(plant, np.asarray(RULE["actuated_input"]))
+    beam = pd.beam_first_mode(plant.params)
+    st = pd.arm_statics(plant)
+    out = {
+        "mode_free_hz": free.frequency, "zeta_free": free.damping_ratio,
+        "mode_actuated_hz": act.frequency, "zeta_actuated": act.damping_ratio,
+        "beam_mode_hz": beam.frequency, "beam_zeta": beam.damping_ratio,
+        "sag_cm": st.sag_cm, "sag_fraction": st.sag_fraction, "max_tension_N": st.max_tension_N,
+        "max_strain": st.max_strain, "material": st.material,
+        "train_amplitude": regime.train_inputs.amplitude, "train_frequency": regime.train_inputs.frequency,
+        "ood_amplitude": regime.test_inputs.amplitude, "ood_frequency": regime.test_inputs.frequency,
+        "train_peak_mm": 1e3 * regime.train_inputs.amplitude[1] * P2_PEAK,
+        "ood_peak_mm": 1e3 * regime.test_inputs.amplitude[1] * P2_PEAK,
+        "u_max_mm": 1e3 * min(regime.train_inputs.u_max, regime.test_inputs.u_max),
+    }
+    if data:
+        from .dataset_files import load_dataset
+        from .generation import generate_dataset
+
+        preset = replace(regime.generation("paper"), n_equilibria=1, n_train=n_train, n_test=n_test)
+        with tempfile.TemporaryDirectory(prefix="regime-") as tmp:
+            generate_dataset(tmp, preset, plant_factory=regime.plant, workers=workers, seed=seed, progress=False)
+            ds = load_dataset(tmp)
+        qs_train = pd.quasi_static_error(plant, ds.train.x, ds.train.u)
+        qs_ood = pd.quasi_static_error(plant, ds.test.x, ds.test.u)
+        out.update(qs_train_cm=qs_train.backbone_cm, qs_ood_cm=qs_ood.backbone_cm,
+                   qs_tip_train_cm=qs_train.tip_cm, qs_tip_ood_cm=qs_ood.tip_cm,
+                   n_used=(ds.train.x.shape[0], ds.test.x.shape[0]))
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+def check_rule(figures: dict) -> dict[str, bool]:
+    """Each clause of the rule (module docstring) on :func:`regime_figures` output; clauses whose
+    figures are missing (``data=False``) are left out.
+
+    Parameters
+    ----------
+    figures : dict
+
+    Returns
+    -------
+    dict
+        Clause name -> satisfied.
+    """
+    lo, hi = RULE["mode_band_hz"]
+    f = figures
+    ok = {
+        "R1 mode in OOD band": lo <= f["mode_actuated_hz"] <= hi,
+        "R3a train below OOD": (f["train_amplitude"][1] < RULE["train_amplitude_max"]
+                                and f["train_frequency"][1] < RULE["train_frequency_max"]
+                                and f["train_amplitude"][1] < f["ood_amplitude"][0]
+                                and f["train_frequency"][1] < f["ood_frequency"][0]),
+        "R4 strain": f["max_strain"] <= RULE["max_strain"],
+        "R4 sag": f["sag_fraction"] <= RULE["max_sag_fraction"],
+        "R4 tension": f["max_tension_N"] <= RULE["max_tension_N"],
+        "R4 no clipping": max(f["train_peak_mm"], f["ood_peak_mm"]) <= f["u_max_mm"],
+        "R4 material": 30 <= f["material"]["E_GPa"] <= 90,
+    }
+    if "qs_ood_cm" in f:
+        ok["R2 OOD quasi-static"] = f["qs_ood_cm"] >= RULE["ood_quasi_static_min_cm"]
+        ok["R3b train dynamic"] = RULE["train_quasi_static_min_cm"] <= f["qs_train_cm"] < f["qs_ood_cm"]
+    return ok
+
+
+def candidate_regime(label: str, arm: dict, train: WaveformDistribution) -> ArmRegime:
+    """The :class:`ArmRegime` of a :data:`CANDIDATES` entry (OOD commands unchanged).
+
+    Parameters
+    ----------
+    label : str
+    arm : dict
+        ContinuumArmParams overrides.
+    train : WaveformDistribution
+
+    Returns
+    -------
+    ArmRegime
+    """
+    return ArmRegime(label, PlantSpec(_ARM, dict(arm)), train, OOD, label)
+
+
+#: The named regimes: ``stiff`` (the original data) and ``dynamic`` (chosen by the rule).
 ARMS: dict[str, ArmRegime] = {
     "stiff": ArmRegime(
         "stiff", PlantSpec(), TRAIN, OOD,
         "the default arm (L = 0.4 m, nitinol r = 0.7 mm, damping time 10 ms): nearly quasi-static data",
     ),
+    # CANDIDATES[1], the first candidate satisfying every clause (see the table above)
+    "dynamic": replace(
+        candidate_regime("dynamic", CANDIDATES[1][1], CANDIDATES[1][2]),
+        description=("a 0.8 m nitinol arm (r = 1.4 mm, damping time 30 ms) whose first actuated bending mode "
+                     "(1.54 Hz) lies in the OOD band; training commands unchanged (TRAIN), OOD unchanged"),
+    ),
 }
+
+
+def _table(rows) -> str:
+    head = ("| candidate | f_free Hz | zeta_free | f_act Hz | zeta_act | beam Hz | qs train cm | qs OOD cm | "
+            "sag cm (% L) | max tension N | max strain % | clauses failed |")
+    lines = [head, "|" + " --- |" * 12]
+    for label, f, ok in rows:
+        failed = ", ".join(k for k, v in ok.items() if not v) or "none"
+        lines.append(f"| {label} | {f['mode_free_hz']:.2f} | {f['zeta_free']:.3f} | {f['mode_actuated_hz']:.2f} | "
+                     f"{f['zeta_actuated']:.3f} | {f['beam_mode_hz']:.2f} | {f.get('qs_train_cm', float('nan')):.2f} | "
+                     f"{f.get('qs_ood_cm', float('nan')):.2f} | {f['sag_cm']:.1f} ({100 * f['sag_fraction']:.0f}) | "
+                     f"{f['max_tension_N']:.1f} | {100 * f['max_strain']:.2f} | {failed} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """``python -m anchortools.regimes``: evaluate the stiff arm and :data:`CANDIDATES` by the
+    rule, print the table and the chosen candidate."""
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(prog="python -m anchortools.regimes", description=main.__doc__)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", default=None, metavar="FILE", help="also write the figures as JSON")
+    args = ap.parse_args(argv)
+    rows = []
+    ref = regime_figures(ARMS["stiff"], workers=args.workers)
+    rows.append(("stiff (reference)", ref, check_rule(ref)))
+    print(_table(rows), flush=True)
+    for label, arm, train in CANDIDATES:
+        f = regime_figures(candidate_regime(label, arm, train), workers=args.workers)
+        rows.append((label, f, check_rule(f)))
+        print(rows[-1][0], f"{f['seconds']:.1f} s", {k: v for k, v in rows[-1][2].items() if not v}, flush=True)
+    print(_table(rows))
+    cands = rows[1:]
+    passing = [r for r in cands if all(r[2].values())]
+    chosen = passing[0] if passing else min(cands, key=lambda r: (sum(not v for v in r[2].values()), -r[1]["qs_ood_cm"]))
+    print(f"chosen: {chosen[0]} ({'satisfies every clause' if passing else 'fewest failed clauses'})")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump([{"candidate": r[0], "figures": r[1], "clauses": r[2]} for r in rows], fh, indent=1,
+                      default=str)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -26,13 +26,18 @@ def register(subparsers) -> None:
     p.add_argument("--preset", choices=("quick", "paper"), default="quick",
                    help="quick: 452 equilibria, 6 + 4 trajectories of T = 200; paper: 4520, 30 + 20 of T = 200 "
                         "(default: quick)")
+    p.add_argument("--arm", choices=("stiff", "dynamic"), default="stiff",
+                   help="arm regime (anchortools.regimes.ARMS): stiff, the L = 0.4 m arm with the original training "
+                        "and OOD commands (nearly quasi-static data); dynamic, the L = 0.8 m arm whose first mode "
+                        "lies in the OOD band (default: stiff)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes (default: number of CPUs; 1 runs in this process)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="master seed (default: 0)")
-    p.add_argument("--plant", default="continuum_arm", metavar="NAME",
-                   help="plant: a name of `anchortools fmu list` (default: continuum_arm) or 'module:callable', "
-                        "a zero-argument factory of a fmu_models.base.Plant")
+    p.add_argument("--plant", default=None, metavar="NAME",
+                   help="plant: a name of `anchortools fmu list` (default: the arm of --arm, for stiff "
+                        "continuum_arm) or 'module:callable', a zero-argument factory of a fmu_models.base.Plant; "
+                        "not with --arm dynamic, which has its own plant")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run the tasks on the dask.distributed scheduler at ADDRESS (e.g. tcp://host:8786) "
                         "instead of local processes; needs the optional dask[distributed] dependency")
@@ -55,10 +60,15 @@ def run(args: argparse.Namespace) -> int:
         Exit code: 0 on success, 2 on bad arguments or a failed generation.
     """
     from ..generation import generate_dataset, plant_factory_from_name
+    from ..regimes import ARMS
 
     client = None
     try:
-        factory = plant_factory_from_name(args.plant)
+        regime = ARMS[args.arm]
+        if args.plant is not None and args.arm != "stiff":
+            raise ValueError(f"--plant cannot be combined with --arm {args.arm}: that regime has its own plant")
+        factory = regime.plant if args.plant is None else plant_factory_from_name(args.plant)
+        preset = regime.generation(args.preset)
         executor = None
         if args.dask:
             try:
@@ -70,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
             except (OSError, TimeoutError) as exc:
                 raise RuntimeError(f"cannot connect to the dask scheduler at {args.dask}: {exc}") from None
             executor = client.get_executor()
-        report = generate_dataset(args.out, args.preset, plant_factory=factory, workers=args.workers,
+        report = generate_dataset(args.out, preset, plant_factory=factory, workers=args.workers,
                                   seed=args.seed, executor=executor, progress=not args.no_progress,
                                   keep_parts=args.keep_parts)
     except (ValueError, RuntimeError, ImportError, FileNotFoundError) as exc:
