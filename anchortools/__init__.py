@@ -21,7 +21,9 @@ from .versions import __version__
 
 #: Public name -> the module that defines it (a submodule of this package unless dotted).
 _EXPORTS = {
+    "ARMS": "regimes",
     "AnchoredPredictor": "predictors",
+    "ArmRegime": "regimes",
     "Certificate": "certificate",
     "ConcatLift": "features",
     "Dataset": "dataset_files",
@@ -50,7 +52,8 @@ _EXPORTS = {
     "rollout_trajectories": "rollouts",
     "save_predictor": "persistence",
 }
-_SUBMODULES = ("baselines", "metrics", "recording", "reports", "selection", "study", "synthetic", "inputs")
+_SUBMODULES = ("baselines", "metrics", "recording", "reports", "selection", "study", "synthetic", "inputs",
+               "plant_diagnostics", "regimes")
 
 __all__ = sorted([*_EXPORTS, "__version__", *_SUBMODULES])
 

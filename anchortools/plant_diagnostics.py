@@ -529,7 +529,18 @@ def quasi_static_error(plant, x, u, *, every: int = 1, layout: StateLayout | Non
 # ---------------------------------------------------------------------------- statics and material
 def extreme_inputs(u_max: float = 0.025) -> np.ndarray:
     """The extreme inputs of the box ``[-u_max, u_max]^3``: its 8 vertices and the 6 one-tendon
-    inputs ``+-u_max e_i`` (14, 3), m."""
+    inputs ``+-u_max e_i``.
+
+    Parameters
+    ----------
+    u_max : float, default 0.025
+        Half-width of the box (m).
+
+    Returns
+    -------
+    array (14, 3)
+        Inputs (m).
+    """
     v = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
     return u_max * np.concatenate([v, np.eye(3), -np.eye(3)], axis=0)
 
