@@ -59,21 +59,21 @@ from fmu_models.layout import StateLayout
 from .metrics import backbone_rmse, tip_rmse
 
 __all__ = [
-    "Mode",
-    "fit_damped_modes",
-    "step_response_mode",
-    "plant_first_mode",
-    "beam_first_mode",
-    "bdf_alpha_mode",
-    "FrequencyResponse",
-    "frequency_response",
-    "plant_rollout",
-    "QuasiStaticError",
-    "quasi_static_error",
     "ArmStatics",
+    "FrequencyResponse",
+    "Mode",
+    "QuasiStaticError",
     "arm_statics",
-    "gravity_sag_cm",
+    "bdf_alpha_mode",
+    "beam_first_mode",
     "extreme_inputs",
+    "fit_damped_modes",
+    "frequency_response",
+    "gravity_sag_cm",
+    "plant_first_mode",
+    "plant_rollout",
+    "quasi_static_error",
+    "step_response_mode",
 ]
 
 
@@ -206,7 +206,7 @@ def step_response_mode(rollout, x0, u0, dt: float, *, step: float = 5e-4, tendon
     """
     output = _default_output if output is None else output
     u0 = np.asarray(u0, dtype=float).reshape(-1)
-    T = int(round(duration / dt)) + 1
+    T = round(duration / dt) + 1
     u = np.repeat(u0[None, None, :], T, axis=1)
     u[0, 1:, int(tendon)] += step
     x = np.asarray(rollout(np.asarray(x0, dtype=float).reshape(1, -1), u))[0]
@@ -415,7 +415,7 @@ def frequency_response(rollout, x0, u0, frequencies, dt: float, *, amplitude: fl
     if f.ndim != 1 or not (f > 0).all() or not (f < 0.5 / dt).all():
         raise ValueError(f"frequency_response: frequencies must be in (0, {0.5 / dt}) Hz, got {f.tolist()}")
     u0 = np.asarray(u0, dtype=float).reshape(-1)
-    T = int(math.ceil((transient + max(cycles / f.min(), min_window)) / dt))
+    T = math.ceil((transient + max(cycles / f.min(), min_window)) / dt)
     t = np.arange(T + 1) * dt
     u = np.repeat(u0[None, None, :], f.size, axis=0).repeat(T, axis=1)
     u[:, :, int(tendon)] += amplitude * np.sin(2 * np.pi * f[:, None] * t[None, :T])

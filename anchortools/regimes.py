@@ -112,7 +112,7 @@ from dataclasses import dataclass, field, replace
 from .generation import PRESETS, GenerationPreset, PlantSpec
 from .inputs import OOD, P2_PEAK, TRAIN, WaveformDistribution
 
-__all__ = ["ArmRegime", "ARMS", "CANDIDATES", "RULE", "continuum_arm", "candidate_regime", "regime_figures", "check_rule"]
+__all__ = ["ARMS", "CANDIDATES", "RULE", "ArmRegime", "candidate_regime", "check_rule", "continuum_arm", "regime_figures"]
 
 
 def continuum_arm(**params):

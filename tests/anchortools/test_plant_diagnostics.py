@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 import pytest
+from _toy_plant import ToyPlant
 from scipy.linalg import expm
 
-from _toy_plant import ToyPlant
 from anchortools import plant_diagnostics as pd
 from fmu_models.rod import ContinuumArm, ContinuumArmParams
 

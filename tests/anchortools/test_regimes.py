@@ -7,10 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from anchortools import load_dataset, plant_diagnostics as pd
+from anchortools import load_dataset
+from anchortools import plant_diagnostics as pd
 from anchortools.cli import main
 from anchortools.generation import PRESETS, GenerationPreset
-from anchortools.inputs import OOD, P2_PEAK, TRAIN
+from anchortools.inputs import OOD, P2_PEAK
 from anchortools.regimes import ARMS, RULE, check_rule, regime_figures
 
 
