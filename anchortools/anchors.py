@@ -27,6 +27,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 from sklearn.utils.validation import check_is_fitted
 
+from ._threads import single_threaded
 from ._validation import InstanceOf, Interval, Optional, require_fitted, validate_params
 from .intervals import affine_box, box_norm, box_vertices
 from .ridge import LiftedRidge, check_xy
@@ -255,6 +256,7 @@ class NeuralPrior(BaseEstimator):
             raise ValueError(f"NeuralPrior: hidden_layer_sizes must be positive integers, got {self.hidden_layer_sizes!r}")
         return tuple(int(s) for s in sizes)
 
+    @single_threaded
     def fit(self, U, X):
         """Fit on inputs U (N, n_u) and equilibrium states X (N, n_x), normalised. Returns self.
 
@@ -322,6 +324,7 @@ class NeuralPrior(BaseEstimator):
         out[..., self.varying_] = varying_part
         return out
 
+    @single_threaded
     def predict(self, U) -> np.ndarray:
         """f_theta(u) for U (N, n_u) -> (N, n_x).
 

@@ -13,7 +13,9 @@
 
 Everything is in physical units; normalised-space helpers are private. Rollouts are vectorised
 over trajectories and never raise on divergence: a trajectory is NaN from its first non-finite
-step on. Before ``fit``, ``step``/``rollout``/``score`` raise ``NotFittedError``.
+step on. Before ``fit``, ``step``/``rollout``/``score`` raise ``NotFittedError``. ``fit``, ``step``
+and ``rollout`` run with one BLAS/OpenMP thread (:mod:`anchortools._threads`), so their results
+are bit-identical whatever the thread settings or the machine's load.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
+from ._threads import single_threaded
 from ._validation import check_array, validate_params
 from .metrics import score_rollouts
 from .normalization import ZScore
@@ -105,6 +108,7 @@ class Predictor(BaseEstimator):
     def _validate_params(self) -> None:
         validate_params(type(self).__name__, self.get_params(deep=False), self._parameter_constraints)
 
+    @single_threaded
     def fit(self, trajectories, equilibria: Equilibria | None = None, **fit_params):
         """Fit on dynamic trajectories (D1) and, for an equilibrium anchor, static equilibria (D2).
 
@@ -155,6 +159,7 @@ class Predictor(BaseEstimator):
     def _rollout(self, x0, u) -> np.ndarray:
         return rollout_map(self._step, x0, u)
 
+    @single_threaded
     def step(self, x, u) -> np.ndarray:
         """One-step prediction in physical units.
 
@@ -174,6 +179,7 @@ class Predictor(BaseEstimator):
         with np.errstate(all="ignore"):
             return self._step(np.atleast_2d(x), np.atleast_2d(u)).reshape(x.shape)
 
+    @single_threaded
     def rollout(self, x0, u) -> np.ndarray:
         """Open-loop rollout in physical units, vectorised over trajectories.
 

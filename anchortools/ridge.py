@@ -14,6 +14,7 @@ import scipy.linalg
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
+from ._threads import single_threaded
 from ._validation import InstanceOf, Interval, Options, require_fitted, validate_params
 from .features import Lift, make_lift
 from .intervals import affine_box
@@ -24,6 +25,7 @@ __all__ = ["ridge_regression", "LiftedRidge", "check_xy"]
 _SVD_LIMIT = 1500
 
 
+@single_threaded
 def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method: str = "auto"):
     """Fit ridge regression.
 
@@ -165,6 +167,7 @@ class LiftedRidge(BaseEstimator):
         self.n_outputs_ = Y.shape[1]
         return self
 
+    @single_threaded
     def _linear_predict(self, X):
         require_fitted(self, "coef_")
         return self.lift_.transform(np.asarray(X, dtype=float)) @ self.coef_ + self.intercept_

@@ -34,6 +34,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from fmu_models.layout import StateLayout
 
+from .._threads import single_threaded
 from .._validation import AnyOf, Callable, InstanceOf, Interval, Optional, Options, Sequence
 from ..estimator import check_fit_data
 from ..features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift
@@ -238,6 +239,7 @@ class DirectEncodingKoopman(LiftedLinearPredictor):
         "chunk_size": Interval(1, None, "left", integer=True),
     }
 
+    @single_threaded
     def fit(self, trajectories=None, equilibria=None):
         """Build K_p. Data are used only for (n_x, n_u, dt); they are optional when ``dt`` is set
         and the sizes follow from a CasADi vector field or array-valued boxes.
