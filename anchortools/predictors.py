@@ -23,6 +23,10 @@ name                   anchor, residual                                       pa
 
 Component parameters are set with scikit-learn's nested names, e.g.
 ``make_predictor("hybrid", beta=0.75, residual__alpha=1.0, residual__clip=2.0)``.
+``residual__form="direct"`` makes the ridge regress the next state instead of the residual
+target: ``make_predictor("residual", residual__form="direct")`` is RESIDUAL as the authors'
+released code fits it, the form behind Table I's RESIDUAL row (the paper's text gives Eq. 13,
+the default ``"increment"``); see :class:`Residual`.
 The residual is trained *prior-consistently*: on anchored training states
 ``x_bar_{k+1} = (1 - beta) x_k + beta P(u_k)`` with target ``x_{k+1} - x_bar_{k+1}`` (Eq. 3).
 Users pass and receive physical units; internally every map runs on z-scored coordinates

@@ -1,8 +1,25 @@
-"""The residual ``R(z) = clip(phi_z(z) @ coef_ + intercept_, -clip, clip)`` (Eq. 4-5), fitted on D1.
+"""The residual ``R(z) = clip(phi_z(z) @ coef_ + intercept_, -clip, clip)`` (Eq. 4-5), fitted on D1
+(``- x_bar`` inside the clip for ``form="direct"``).
 
-Acts in normalised coordinates on the regressor ``z = [state; input]``. Besides ``fit`` and
-``predict`` it offers what the stability certificate (Prop. 1) needs over a box of regressors:
-an enclosing interval of every output and a Lipschitz constant in the state entries.
+Acts in normalised coordinates on the regressor ``z = [state; input]``, whose first ``n_x``
+entries are the (anchored) state ``x_bar``: the predictor's update is ``x+ = x_bar + R(z)``.
+Besides ``fit`` and ``predict`` it offers what the stability certificate (Prop. 1) needs over a
+box of regressors: an enclosing interval of every output and a Lipschitz constant in the state
+entries.
+
+Two parametrisations of R, set by ``form``, give the same map class for a lift that contains
+the state (identity lifts) but different ridge solutions:
+
+* ``"increment"`` -- the ridge regresses the residual target ``x+ - x_bar`` (Eq. 3, 5, 13), so
+  regularisation pulls the update toward ``x+ = x_bar`` (the identity for RESIDUAL);
+* ``"direct"`` -- the ridge regresses the next state ``x+`` itself, ``R(z) = phi_z(z) @ coef_ +
+  intercept_ - x_bar``, so regularisation pulls ``x+`` toward zero. This is how the paper
+  authors' released code (artifact rss2026-artifact-v1) fits RESIDUAL: it regresses x_{k+1}
+  directly on [x_k; u_k], although the paper's text writes RESIDUAL as Eq. 13.
+
+The paper's Table I reports the authors' code: its RESIDUAL row (state RMSE 1.943, equal to
+their released 30-seed summary "RESIDUAL (direct) 1.943") is ``form="direct"``; its HYBRID and
+NEURAL HYBRID rows use the residual target of Eq. 3, ``form="increment"``.
 """
 
 from __future__ import annotations
@@ -11,15 +28,16 @@ import casadi as ca
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
-from ._validation import Interval, Optional
-from .intervals import box_norm
+from ._validation import Interval, Optional, Options
+from .intervals import affine_box, box_norm
 from .ridge import LiftedRidge
 
 __all__ = ["Residual"]
 
 
 class Residual(LiftedRidge):
-    """Residual map ``R(z) = clip(phi_z(z) @ coef_ + intercept_, -clip, clip)`` (Eq. 4-5).
+    """Residual map ``R(z) = clip(phi_z(z) @ coef_ + intercept_, -clip, clip)`` (Eq. 4-5), or
+    ``clip(phi_z(z) @ coef_ + intercept_ - x_bar, -clip, clip)`` for ``form="direct"``.
 
     Parameters
     ----------
@@ -30,22 +48,67 @@ class Residual(LiftedRidge):
     fit_intercept : bool, default=True
         Fit an unpenalised bias (see :class:`~anchortools.anchors.EquilibriumPrior`).
     clip : float or None, default=None
-        Saturate each output to [-clip, clip] during prediction (the paper's clip_r).
+        Saturate each output of R -- the step ``x+ - x_bar`` in either ``form`` -- to
+        [-clip, clip] during prediction (the paper's clip_r). None for the authors' direct
+        RESIDUAL, which feeds its regression output forward unsaturated.
+    form : {"increment", "direct"}, default="increment"
+        What the ridge regresses (see the module docstring): the residual target
+        ``x+ - x_bar`` (the paper's Eq. 3 and 13) or the next state ``x+`` (the authors' code
+        for RESIDUAL, whose figures are Table I's RESIDUAL row). ``fit`` takes the residual
+        target in both cases. E.g. ``make_predictor("residual", residual__form="direct")``.
 
     Attributes
     ----------
     lift_ : Lift
     coef_ : array (d_z, n_x)
+        Coefficients of the regression: of ``x+ - x_bar`` or of ``x+``, after ``form``.
     intercept_ : array (n_x,)
     """
 
-    _parameter_constraints = {**LiftedRidge._parameter_constraints, "clip": Optional(Interval(0, None, "neither"))}
+    _parameter_constraints = {
+        **LiftedRidge._parameter_constraints,
+        "clip": Optional(Interval(0, None, "neither")),
+        "form": Options(("increment", "direct")),
+    }
 
-    def __init__(self, lift="identity", alpha=1.0, fit_intercept=True, clip=None):
+    def __init__(self, lift="identity", alpha=1.0, fit_intercept=True, clip=None, form="increment"):
         self.lift = lift
         self.alpha = alpha
         self.fit_intercept = fit_intercept
         self.clip = clip
+        self.form = form
+
+    def fit(self, Z, Y):
+        """Fit on regressors Z (N, d_z) and residual targets Y (N, n_x). Returns self.
+
+        Parameters
+        ----------
+        Z : array (N, d_z)
+            Regressors ``[state; input]``, normalised coordinates; the first ``n_x`` columns
+            are the state ``x_bar``.
+        Y : array (N, n_x)
+            Residual targets ``x+ - x_bar`` (Eq. 3), normalised coordinates, whatever
+            ``form``: with ``form="direct"`` the ridge regresses ``Y + x_bar``.
+
+        Returns
+        -------
+        self
+        """
+        return super().fit(Z, Y)
+
+    def _regression_target(self, X, Y):
+        if self.form == "increment":
+            return Y
+        if X.shape[1] < Y.shape[1]:
+            raise ValueError(
+                f"Residual.fit: form='direct' needs the {Y.shape[1]} states as the first regressor columns, "
+                f"got {X.shape[1]} columns"
+            )
+        return Y + X[:, : Y.shape[1]]
+
+    def _state_selection(self) -> np.ndarray | None:
+        """E (d_z, n_x) with ``z @ E = x_bar`` for ``form="direct"``; None for "increment"."""
+        return None if self.form == "increment" else np.eye(self.n_features_in_, self.n_outputs_)
 
     def predict(self, Z) -> np.ndarray:
         """R(z) for Z (N, d_z) -> (N, n_x).
@@ -60,7 +123,10 @@ class Residual(LiftedRidge):
         array (N, n_x)
             Residual corrections, normalised state coordinates (clipped when ``clip`` is set).
         """
+        Z = np.asarray(Z, dtype=float)
         out = self._linear_predict(Z)
+        if self.form == "direct":
+            out = out - Z[:, : self.n_outputs_]
         return out if self.clip is None else np.clip(out, -self.clip, self.clip)
 
     def casadi(self, z):
@@ -76,6 +142,8 @@ class Residual(LiftedRidge):
         casadi expression (n_x x 1)
         """
         r = self._linear_casadi(z)
+        if self.form == "direct":
+            r = r - z[: self.n_outputs_]
         return r if self.clip is None else ca.fmin(ca.fmax(r, -float(self.clip)), float(self.clip))
 
     def output_box(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
@@ -91,7 +159,16 @@ class Residual(LiftedRidge):
         lo, hi : arrays (n_x,)
             Enclosing bounds of every output of R over the box.
         """
-        flo, fhi = self._linear_box(lo, hi)
+        E = self._state_selection()
+        J = None if E is None else self.lift_.linear_map_
+        if E is None:
+            flo, fhi = self._linear_box(lo, hi)
+        elif J is not None:  # exact: R is affine in z
+            flo, fhi = affine_box(J @ self.coef_ - E, self.intercept_, np.asarray(lo, float), np.asarray(hi, float))
+        else:  # the regression's box minus the state box
+            rlo, rhi = self._linear_box(lo, hi)
+            m = self.n_outputs_
+            flo, fhi = rlo - np.asarray(hi, float)[:m], rhi - np.asarray(lo, float)[:m]
         if self.clip is not None:
             flo, fhi = np.clip(flo, -self.clip, self.clip), np.clip(fhi, -self.clip, self.clip)
         return flo, fhi
@@ -125,13 +202,18 @@ class Residual(LiftedRidge):
         """
         check_is_fitted(self, "coef_")
         J = self.lift_.linear_map_
-        return None if J is None else J[np.asarray(state_mask, dtype=bool)] @ self.coef_
+        if J is None:
+            return None
+        mask = np.asarray(state_mask, dtype=bool)
+        E = self._state_selection()
+        return J[mask] @ self.coef_ if E is None else J[mask] @ self.coef_ - E[mask]
 
     def lipschitz_bound(self, lo, hi, state_mask) -> tuple[float, bool]:
         """(L_R, exact): Lipschitz constant of R in the state entries ``state_mask`` (bool (d_z,))
         over the box. Exact -- the spectral norm of the constant Jacobian -- for linear lifts
         (saturation only lowers it); otherwise ``||coef_||_2 * ||g||_2`` with g the per-feature
-        gradient bounds, a valid upper bound since ||J|| <= ||J||_F.
+        gradient bounds, a valid upper bound since ||J|| <= ||J||_F, plus 1 for
+        ``form="direct"`` (the subtracted state).
 
         Parameters
         ----------
@@ -150,14 +232,18 @@ class Residual(LiftedRidge):
         J = self.state_jacobian(state_mask)
         if J is not None:
             return float(np.linalg.norm(J, 2)), True
-        g = self.lift_.gradient_bounds(lo, hi, np.asarray(state_mask, dtype=bool))
-        return float(np.linalg.norm(self.coef_, 2) * np.linalg.norm(g)), False
+        mask = np.asarray(state_mask, dtype=bool)
+        g = self.lift_.gradient_bounds(lo, hi, mask)
+        E = self._state_selection()
+        shift = 0.0 if E is None else float(np.linalg.norm(E[mask], 2))
+        return float(np.linalg.norm(self.coef_, 2) * np.linalg.norm(g)) + shift, False
 
     def enforce_lipschitz(self, target: float, lo, hi, state_mask) -> float:
         """Shrink the coefficients so that ``lipschitz_bound <= target``; returns the factor
         applied (1 when nothing changed). For a linear lift whose state features are plain
         copies of state entries, only the singular values of the state block above ``target``
-        are clipped (the nearest such matrix); otherwise the whole map is scaled.
+        are clipped (the nearest such matrix); otherwise the whole map is scaled, which
+        ``form="direct"`` cannot express (ValueError): there the state block must be copies.
 
         Parameters
         ----------
@@ -181,9 +267,16 @@ class Residual(LiftedRidge):
             Js = J[np.asarray(state_mask, dtype=bool)]
             rows = Js.argmax(axis=1)
             if len(set(rows.tolist())) == rows.size and np.array_equal(Js, np.eye(J.shape[1])[rows]):
-                U, s, Vt = np.linalg.svd(self.coef_[rows], full_matrices=False)
+                E = self._state_selection()
+                shift = 0.0 if E is None else E[np.asarray(state_mask, dtype=bool)]
+                U, s, Vt = np.linalg.svd(self.coef_[rows] - shift, full_matrices=False)
                 self.coef_ = self.coef_.copy()
-                self.coef_[rows] = (U * np.minimum(s, target)) @ Vt
+                self.coef_[rows] = (U * np.minimum(s, target)) @ Vt + shift
                 return float(target / L)
+        if self.form == "direct":
+            raise ValueError(
+                "Residual.enforce_lipschitz: with form='direct' the lift must copy every state entry "
+                f"(e.g. 'identity'), got {self.lift_.to_spec()}"
+            )
         self.coef_ = self.coef_ * (target / L)
         return float(target / L)

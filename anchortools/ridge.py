@@ -162,10 +162,15 @@ class LiftedRidge(BaseEstimator):
         self._validate_params()
         X, Y = check_xy(type(self).__name__, X, Y)
         self.lift_ = make_lift(self.lift).fit(X)
-        self.coef_, self.intercept_ = ridge_regression(self.lift_.transform(X), Y, self.alpha, fit_intercept=self.fit_intercept)
+        features, target = self.lift_.transform(X), self._regression_target(X, Y)
+        self.coef_, self.intercept_ = ridge_regression(features, target, self.alpha, fit_intercept=self.fit_intercept)
         self.n_features_in_ = X.shape[1]
         self.n_outputs_ = Y.shape[1]
         return self
+
+    def _regression_target(self, X, Y):
+        """What the ridge regresses on the lifted X (Y itself here)."""
+        return Y
 
     @single_threaded
     def _linear_predict(self, X):

@@ -62,6 +62,8 @@ def _preset(name):
 ESTIMATORS: list[Spec] = [
     *[Spec(name, _preset(name), PRESETS[name][0] is not None and PRESETS[name][0].requires_equilibria, True,
            ("beta", 0.0)) for name in PRESETS],
+    Spec("residual-direct", lambda plant: make_predictor("residual", residual__form="direct"), False, True,
+         ("clip_x", 0.0)),
     Spec("dmdc", lambda plant: DMDc(), False, False, ("ridge", -1.0)),
     Spec("dmdc-rank", lambda plant: DMDc(rank=5), False, False, ("rank", 0)),
     Spec("edmdc-identity", lambda plant: EDMDKoopman(lift=IdentityLift()), False, False, ("ridge", float("nan"))),
