@@ -14,7 +14,7 @@
 Everything is in physical units; normalised-space helpers are private. Rollouts are vectorised
 over trajectories and never raise on divergence: a trajectory is NaN from its first non-finite
 step on. Before ``fit``, ``step``/``rollout``/``score`` raise ``NotFittedError``. ``fit``, ``step``
-and ``rollout`` run with one BLAS/OpenMP thread (:mod:`anchortools._threads`), so their results
+and ``rollout`` run with one BLAS thread (:mod:`anchortools._threads`), so their results
 are bit-identical whatever the thread settings or the machine's load.
 """
 

@@ -89,12 +89,15 @@ def test_an_outer_thread_limit_does_not_change_the_results():
 
 
 def test_single_threaded_nests_and_restores_the_limits():
-    before = [pool["num_threads"] for pool in threadpool_info()]
+    def blas_threads():
+        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+    before = blas_threads()
     with single_threaded:
         with single_threaded:
-            assert all(pool["num_threads"] == 1 for pool in threadpool_info())
-        assert all(pool["num_threads"] == 1 for pool in threadpool_info())
-    assert [pool["num_threads"] for pool in threadpool_info()] == before
+            assert set(blas_threads()) == {1}
+        assert set(blas_threads()) == {1}
+    assert blas_threads() == before
     X = np.random.default_rng(0).standard_normal((50, 4))
     W, _ = single_threaded(ridge_regression)(X, X, 0.0)  # also a decorator
     np.testing.assert_allclose(W, np.eye(4), atol=1e-12)
