@@ -14,6 +14,7 @@ import scipy.linalg
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
+from ._threads import single_threaded
 from ._validation import InstanceOf, Interval, Options, require_fitted, validate_params
 from .features import Lift, make_lift
 from .intervals import affine_box
@@ -24,6 +25,7 @@ __all__ = ["ridge_regression", "LiftedRidge", "check_xy"]
 _SVD_LIMIT = 1500
 
 
+@single_threaded
 def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method: str = "auto"):
     """Fit ridge regression.
 
@@ -160,11 +162,17 @@ class LiftedRidge(BaseEstimator):
         self._validate_params()
         X, Y = check_xy(type(self).__name__, X, Y)
         self.lift_ = make_lift(self.lift).fit(X)
-        self.coef_, self.intercept_ = ridge_regression(self.lift_.transform(X), Y, self.alpha, fit_intercept=self.fit_intercept)
+        features, target = self.lift_.transform(X), self._regression_target(X, Y)
+        self.coef_, self.intercept_ = ridge_regression(features, target, self.alpha, fit_intercept=self.fit_intercept)
         self.n_features_in_ = X.shape[1]
         self.n_outputs_ = Y.shape[1]
         return self
 
+    def _regression_target(self, X, Y):
+        """What the ridge regresses on the lifted X (Y itself here)."""
+        return Y
+
+    @single_threaded
     def _linear_predict(self, X):
         require_fitted(self, "coef_")
         return self.lift_.transform(np.asarray(X, dtype=float)) @ self.coef_ + self.intercept_
