@@ -68,7 +68,7 @@ Choice
 
 Evaluation (measured)
 ---------------------
-``python -m anchortools.regimes`` (paper-size D1 sets, seed 0, 2 workers; about 40 s per
+``python examples/arm_regimes/choose_regime.py`` (paper-size D1 sets, seed 0, 2 workers; about 40 s per
 candidate on this loaded 2-core machine). Modes by step response (0.5 mm on tendon 1), ``f_free``
 at u = 0, ``f_act`` at ``u_act``; "beam" is the Euler-Bernoulli cantilever without tendons (the
 displacement-controlled tendons act as series springs and raise the mode even at u = 0); "qs"
@@ -109,7 +109,13 @@ import tempfile
 import time
 from dataclasses import dataclass, field, replace
 
-from .generation import PRESETS, GenerationPreset, PlantSpec
+import numpy as np
+
+from fmu_models.rod import ContinuumArm, ContinuumArmParams
+
+from . import plant_diagnostics as pd
+from .dataset_files import load_dataset
+from .generation import PRESETS, GenerationPreset, PlantSpec, generate_dataset
 from .inputs import OOD, P2_PEAK, TRAIN, WaveformDistribution
 
 __all__ = ["ARMS", "CANDIDATES", "RULE", "ArmRegime", "candidate_regime", "check_rule", "continuum_arm", "regime_figures"]
@@ -128,8 +134,6 @@ def continuum_arm(**params):
     -------
     fmu_models.rod.ContinuumArm
     """
-    from fmu_models.rod import ContinuumArm, ContinuumArmParams
-
     return ContinuumArm(ContinuumArmParams.from_dict(params))
 
 
@@ -166,6 +170,11 @@ class ArmRegime:
     train_inputs: WaveformDistribution = TRAIN
     test_inputs: WaveformDistribution = OOD
     description: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON-ready description: name, plant factory, both command distributions, description."""
+        return {"name": self.name, "plant": self.plant.to_dict(), "train_inputs": self.train_inputs.to_dict(),
+                "test_inputs": self.test_inputs.to_dict(), "description": self.description}
 
     def generation(self, size: str = "quick") -> GenerationPreset:
         """The generation preset of ``size`` (a key of :data:`anchortools.generation.PRESETS`)
@@ -236,10 +245,6 @@ def regime_figures(regime: ArmRegime, *, n_train: int = 30, n_test: int = 20, se
         ``train_peak_mm``, ``ood_peak_mm`` (largest command peak, amplitude x P2_PEAK), the bands,
         and with ``data``: ``qs_train_cm``, ``qs_ood_cm``, ``n_used`` and ``seconds``.
     """
-    import numpy as np
-
-    from . import plant_diagnostics as pd
-
     t0 = time.perf_counter()
     plant = regime.plant()
     free = pd.plant_first_mode(plant, np.zeros(3))
@@ -259,9 +264,6 @@ def regime_figures(regime: ArmRegime, *, n_train: int = 30, n_test: int = 20, se
         "u_max_mm": 1e3 * min(regime.train_inputs.u_max, regime.test_inputs.u_max),
     }
     if data:
-        from .dataset_files import load_dataset
-        from .generation import generate_dataset
-
         preset = replace(regime.generation("paper"), n_equilibria=1, n_train=n_train, n_test=n_test)
         with tempfile.TemporaryDirectory(prefix="regime-") as tmp:
             generate_dataset(tmp, preset, plant_factory=regime.plant, workers=workers, seed=seed, progress=False)
@@ -308,6 +310,39 @@ def check_rule(figures: dict) -> dict[str, bool]:
     return ok
 
 
+def describe_rule(figures: dict) -> list[dict]:
+    """:func:`check_rule` with the measured figure and the requirement of each clause, for a report.
+
+    Parameters
+    ----------
+    figures : dict
+        :func:`regime_figures` output (with or without the data clauses).
+
+    Returns
+    -------
+    list of dict
+        Per clause: ``name``, ``value`` and ``threshold`` (text), ``holds`` (bool).
+    """
+    f, lo, hi = figures, *RULE["mode_band_hz"]
+    text = {
+        "R1 mode in OOD band": (f"{f['mode_actuated_hz']:.2f} Hz (zeta {f['zeta_actuated']:.3f}) at u = "
+                                f"{1e3 * RULE['actuated_input'][0]:g} mm on tendon 1", f"{lo:g}-{hi:g} Hz"),
+        "R3a train below OOD": (f"train {1e3 * f['train_amplitude'][1]:.1f} mm / {f['train_frequency'][1]:g} Hz at most; "
+                                f"OOD from {1e3 * f['ood_amplitude'][0]:.1f} mm / {f['ood_frequency'][0]:g} Hz",
+                                f"< {1e3 * RULE['train_amplitude_max']:.1f} mm and < {RULE['train_frequency_max']:g} Hz"),
+        "R4 strain": (f"{100 * f['max_strain']:.2f} %", f"<= {100 * RULE['max_strain']:g} %"),
+        "R4 sag": (f"{f['sag_cm']:.1f} cm ({100 * f['sag_fraction']:.0f} % of L)", f"<= {100 * RULE['max_sag_fraction']:g} % of L"),
+        "R4 tension": (f"{f['max_tension_N']:.1f} N", f"<= {RULE['max_tension_N']:g} N"),
+        "R4 no clipping": (f"peaks {max(f['train_peak_mm'], f['ood_peak_mm']):.1f} mm", f"<= {f['u_max_mm']:g} mm"),
+        "R4 material": (f"E = {f['material']['E_GPa']:g} GPa", "30-90 GPa (nitinol)"),
+        "R2 OOD quasi-static": (f"{f.get('qs_ood_cm', float('nan')):.2f} cm", f">= {RULE['ood_quasi_static_min_cm']:g} cm"),
+        "R3b train dynamic": (f"{f.get('qs_train_cm', float('nan')):.2f} cm",
+                              f">= {RULE['train_quasi_static_min_cm']:g} cm and below the OOD figure"),
+    }
+    return [{"name": name, "value": text[name][0], "threshold": text[name][1], "holds": bool(holds)}
+            for name, holds in check_rule(figures).items()]
+
+
 def candidate_regime(label: str, arm: dict, train: WaveformDistribution) -> ArmRegime:
     """The :class:`ArmRegime` of a :data:`CANDIDATES` entry (OOD commands unchanged).
 
@@ -338,50 +373,3 @@ ARMS: dict[str, ArmRegime] = {
                      "(1.54 Hz) lies in the OOD band; training commands unchanged (TRAIN), OOD unchanged"),
     ),
 }
-
-
-def _table(rows) -> str:
-    head = ("| candidate | f_free Hz | zeta_free | f_act Hz | zeta_act | beam Hz | qs train cm | qs OOD cm | "
-            "sag cm (% L) | max tension N | max strain % | clauses failed |")
-    lines = [head, "|" + " --- |" * 12]
-    for label, f, ok in rows:
-        failed = ", ".join(k for k, v in ok.items() if not v) or "none"
-        lines.append(f"| {label} | {f['mode_free_hz']:.2f} | {f['zeta_free']:.3f} | {f['mode_actuated_hz']:.2f} | "
-                     f"{f['zeta_actuated']:.3f} | {f['beam_mode_hz']:.2f} | {f.get('qs_train_cm', float('nan')):.2f} | "
-                     f"{f.get('qs_ood_cm', float('nan')):.2f} | {f['sag_cm']:.1f} ({100 * f['sag_fraction']:.0f}) | "
-                     f"{f['max_tension_N']:.1f} | {100 * f['max_strain']:.2f} | {failed} |")
-    return "\n".join(lines)
-
-
-def main(argv=None) -> int:
-    """``python -m anchortools.regimes``: evaluate the stiff arm and :data:`CANDIDATES` by the
-    rule, print the table and the chosen candidate."""
-    import argparse
-    import json
-
-    ap = argparse.ArgumentParser(prog="python -m anchortools.regimes", description=main.__doc__)
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--json", default=None, metavar="FILE", help="also write the figures as JSON")
-    args = ap.parse_args(argv)
-    rows = []
-    ref = regime_figures(ARMS["stiff"], workers=args.workers)
-    rows.append(("stiff (reference)", ref, check_rule(ref)))
-    print(_table(rows), flush=True)
-    for label, arm, train in CANDIDATES:
-        f = regime_figures(candidate_regime(label, arm, train), workers=args.workers)
-        rows.append((label, f, check_rule(f)))
-        print(rows[-1][0], f"{f['seconds']:.1f} s", {k: v for k, v in rows[-1][2].items() if not v}, flush=True)
-    print(_table(rows))
-    cands = rows[1:]
-    passing = [r for r in cands if all(r[2].values())]
-    chosen = passing[0] if passing else min(cands, key=lambda r: (sum(not v for v in r[2].values()), -r[1]["qs_ood_cm"]))
-    print(f"chosen: {chosen[0]} ({'satisfies every clause' if passing else 'fewest failed clauses'})")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump([{"candidate": r[0], "figures": r[1], "clauses": r[2]} for r in rows], fh, indent=1,
-                      default=str)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

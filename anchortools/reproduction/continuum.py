@@ -48,7 +48,7 @@ from ..metrics import score_rollouts, tip_lag
 from ..plant_diagnostics import frequency_response, plant_rollout, quasi_static_error
 from ..predictors import make_predictor
 from ..recording import record_results
-from ..regimes import ARMS, ArmRegime, check_regime
+from ..regimes import ARMS, ArmRegime, describe_rule, regime_figures
 from ..reports import json_safe, write_json
 from ..rollouts import rollout_trajectories
 from ..samples import Trajectories
@@ -603,11 +603,11 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
     }
     if plant:
         stages = _Stages(out, config.fingerprint())
-        rule = stages.get("rule")
-        if rule is None:
+        figures_ = stages.get("plant_figures")
+        if figures_ is None:
             _log(f"{out}: the regime's plant quantities (first mode, sag, tensions)")
-            rule = stages.put("rule", check_regime(plant.get(), regime))
-        regime_results["plant"] = rule
+            figures_ = stages.put("plant_figures", regime_figures(regime, data=False))
+        regime_results["plant"] = _rule_per_seed(figures_, per_seed)
         if config.map_scales:
             regime_results["regime_map"] = _regime_map(out, regime, plant, first, config, workers, progress, stages)
     seed_out, ds, predictions, res = first
@@ -623,6 +623,18 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
     return regime_results
 
 
+def _rule_per_seed(figures: dict, per_seed: dict) -> dict:
+    """The regime's rule (:mod:`anchortools.regimes`) with the quasi-static errors of each data
+    seed's own training and test sets: the data clauses are checked on every seed."""
+    out = {"figures": figures, "per_seed": {}}
+    for seed, res in per_seed.items():
+        q = res["diagnostics"]["quasi_static_error"]
+        clauses = describe_rule({**figures, "qs_train_cm": q["train"]["backbone_cm"], "qs_ood_cm": q["test"]["backbone_cm"]})
+        out["per_seed"][seed] = {"clauses": clauses, "holds": all(c["holds"] for c in clauses)}
+    out["holds_on"] = sum(r["holds"] for r in out["per_seed"].values())
+    return out
+
+
 def _regime_map(out, regime, plant, first, config, workers, progress, stages) -> dict:
     """The seed-0 predictors rolled out on test sets whose dominant frequencies are fixed
     multiples of the arm's first mode (amplitudes of the regime's OOD distribution), against the
@@ -633,7 +645,7 @@ def _regime_map(out, regime, plant, first, config, workers, progress, stages) ->
     seed_out, ds, _, res = first
     study = _study_config(config, seed_out)
     predictors = _fit_selected(ds, {n: res["hyperparameters"][n] for n in MAP_PREDICTORS if n in res["hyperparameters"]}, study)
-    f1 = stages.get("rule")["first_mode_hz"]
+    f1 = stages.get("plant_figures")["mode_actuated_hz"]
     rows = []
     t0 = time.perf_counter()
     for scale in config.map_scales:

@@ -47,7 +47,7 @@ def dominant_modes(predictor, n_modes: int = 6) -> list[dict]:
     """
     n_x, n_u = predictor.n_x_, predictor.n_u_
     x, u = ca.SX.sym("x", n_x), ca.SX.sym("u", n_u)
-    jac = ca.Function("jac", [x, u], [ca.jacobian(predictor.casadi(x, u), x)])
+    jac = ca.Function("step_jacobian", [x, u], [ca.jacobian(predictor.casadi(x, u), x)])
     a = np.asarray(jac(predictor.x_scaler_.mean_, predictor.u_scaler_.mean_))
     lam = np.linalg.eigvals(a)
     lam = lam[lam.imag >= 0]

@@ -235,8 +235,15 @@ def _claims_table(summary: dict) -> str:
 
 
 def _rule_table(plant: dict) -> str:
-    rows = [[c["name"], c["value"], c["threshold"], "yes" if c["holds"] else "**no**"] for c in plant.get("clauses", [])]
-    return markdown_table(["clause", "measured", "required", "holds"], rows)
+    seeds = list(plant["per_seed"])
+    first = plant["per_seed"][seeds[0]]["clauses"]
+    rows = []
+    for i, c in enumerate(first):
+        per = [plant["per_seed"][s]["clauses"][i] for s in seeds]
+        data_clause = len({p["value"] for p in per}) > 1 or c["name"].startswith(("R2", "R3b"))
+        value = "; ".join(f"seed {s}: {p['value']}" for s, p in zip(seeds, per)) if data_clause else c["value"]
+        rows.append([c["name"], value, c["threshold"], ", ".join("yes" if p["holds"] else "**no**" for p in per)])
+    return markdown_table(["clause", "measured", "required", "holds (per data seed)"], rows)
 
 
 def _quasi_static_rows(regime: dict) -> str:
@@ -354,9 +361,11 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
         parts.append(regime["arm"].get("description", ""))
     if regime.get("plant"):
         plant = regime["plant"]
-        parts.append("### The arm and its selection rule (predictor-independent; fixed before any predictor was fitted)\n\n"
+        parts.append("### The arm against the dynamic-regime rule (predictor-independent; written before any predictor was fitted)\n\n"
                      + _rule_table(plant)
-                     + ("\n\nThe rule holds." if plant.get("holds") else "\n\n**The rule does not hold for this arm.**"))
+                     + f"\n\nThe rule holds on {plant['holds_on']} of {len(plant['per_seed'])} data seed(s) "
+                     "(the data clauses R2 and R3b are measured on each seed's own data; the regime was chosen on a "
+                     "separate seed-0 evaluation, see `anchortools.regimes`).")
         parts.append("### Quasi-static error of the data\n\nBackbone RMSE between the true states and the exact static "
                      f"equilibrium at each sample's input (every {config['quasi_static_stride']}th sample): how far the data "
                      "are from what a perfect static anchor predicts.\n\n" + _quasi_static_rows(regime))
