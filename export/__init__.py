@@ -12,7 +12,8 @@
 
 from .affine import affine_form, is_affine, why_not_affine
 from .casadi_export import rollout_function, to_casadi
-from .closed_loop import ClosedLoopResult, StaticInverseFeedforward, circle_reference, point_reference, run_closed_loop
+from .closed_loop import (ClosedLoopResult, InputSchedule, StaticInverseFeedforward, WithInputReference, circle_reference,
+                          point_reference, run_closed_loop)
 from .controller import ControllerConfig, DisturbanceEstimator, MPController, MPCResult, MPCStatus
 from .cost import TrackingCost, TrackingWeights
 from .mpc import MPCConfig, TrackingMPC
@@ -21,6 +22,8 @@ from .qp_mpc import BoxQP, QPSolverConfig, condense
 __all__ = [
     "BoxQP",
     "ClosedLoopResult",
+    "InputSchedule",
+    "WithInputReference",
     "StaticInverseFeedforward",
     "circle_reference",
     "point_reference",

@@ -21,7 +21,8 @@ from scipy.optimize import least_squares
 
 from .controller import MPCResult, MPCStatus
 
-__all__ = ["ClosedLoopResult", "run_closed_loop", "point_reference", "circle_reference", "StaticInverseFeedforward"]
+__all__ = ["ClosedLoopResult", "run_closed_loop", "point_reference", "circle_reference", "StaticInverseFeedforward",
+           "InputSchedule", "WithInputReference"]
 
 
 @dataclass(frozen=True)
@@ -238,3 +239,50 @@ class StaticInverseFeedforward:
         status = MPCStatus(solved=residual <= self.tol, fallback=False, status=f"residual {residual:.3g}",
                            iterations=int(fit.nfev), solve_time=elapsed, total_time=elapsed, method="static_inverse")
         return MPCResult(u=u.copy(), plan=u[None].copy(), outputs=(target + r)[None], disturbance=None, status=status)
+
+
+class InputSchedule:
+    """Feed-forward of known inputs, one row per sample: for a reference generated from known
+    commands (:func:`point_reference`, :func:`circle_reference`) these are its exact static
+    inverse, what :class:`StaticInverseFeedforward` finds, without the equilibrium solves.
+
+    Parameters
+    ----------
+    u_seq : array (T, n_u)
+        Row k is applied at sample k (the last row is held after the end).
+    """
+
+    def __init__(self, u_seq):
+        self.u_seq, self.k = np.asarray(u_seq, dtype=float), 0
+
+    def solve(self, x, reference) -> MPCResult:
+        """The next scheduled input (``x`` and ``reference`` (N, n_y) are not used)."""
+        u = self.u_seq[min(self.k, len(self.u_seq) - 1)].copy()
+        self.k += 1
+        status = MPCStatus(True, False, "feed-forward", 0, 0.0, 0.0, "feed_forward")
+        return MPCResult(u=u, plan=u[None], outputs=np.asarray(reference, dtype=float)[:1], disturbance=None,
+                         status=status)
+
+
+class WithInputReference:
+    """A two-degree-of-freedom loop: an :class:`~export.controller.MPController` whose input
+    reference ``u_ref`` (of the ``r`` weight) is a feed-forward schedule, row k at sample k
+    (e.g. the static inverse of the reference); the MPC's feedback corrects what the
+    feed-forward misses.
+
+    Parameters
+    ----------
+    controller : MPController
+    u_seq : array (T, n_u)
+        Input reference per sample (the last row is held after the end).
+    """
+
+    def __init__(self, controller, u_seq):
+        self.controller = controller
+        self.u_seq, self.k = np.asarray(u_seq, dtype=float), 0
+
+    def solve(self, x, reference) -> MPCResult:
+        """``controller.solve(x, reference, u_ref=u_seq[k])``."""
+        u_ref = self.u_seq[min(self.k, len(self.u_seq) - 1)]
+        self.k += 1
+        return self.controller.solve(x, reference, u_ref=u_ref)

@@ -55,6 +55,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+from scipy.linalg import lu_factor, lu_solve, solve_discrete_lyapunov
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import ThreadpoolController
 
@@ -69,6 +70,7 @@ from .qp_mpc import BoxQP, QPSolverConfig, condense
 __all__ = ["ControllerConfig", "DisturbanceEstimator", "MPController", "MPCResult", "MPCStatus"]
 
 METHODS = ("auto", "qp", "sqp_rti", "ipopt")
+MODELS = ("parallel", "state", "output", None)
 
 
 @dataclass(frozen=True)
@@ -77,21 +79,34 @@ class DisturbanceEstimator:
 
     Parameters
     ----------
-    model : {"state", "output", None}, default="state"
-        ``"state"``: ``d`` (n_x,) added to every predicted state step; ``"output"``: ``d_y``
-        (n_y,) added to the predicted outputs; None: no estimate (plain MPC).
+    model : {"parallel", "state", "output", None}, default="state"
+        ``"parallel"``: the model runs beside the plant from the inputs applied (a model-state
+        observer ``x_hat``, with ``observer_gain`` L: ``x_hat <- F(x_hat, u) + L (x - F(x_hat, u))``;
+        L = 0 is the parallel model of IMC/DMC), the prediction starts from ``x_hat`` and the
+        output disturbance ``d_y = y_measured - C x_hat`` (n_y,) is added to the predicted
+        outputs; ``"state"``: ``d`` (n_x,) added to every predicted state step, the prediction
+        starts from the measured state; ``"output"``: ``d_y = y_measured - y_predicted`` (n_y,)
+        added to the predicted outputs, from the measured state; None: no estimate (plain MPC).
     gain : float in (0, 1], default=1.0
-        First-order filter ``d <- d + gain (d_raw - d)``; 1 uses the latest residual as is.
+        First-order filter ``d <- d + gain (d_raw - d)``; 1 uses the latest residual as is
+        (with ``"parallel"`` a gain < 1 is the IMC robustness filter).
+    observer_gain : float in [0, 1], default=0.0
+        L of the ``"parallel"`` model-state observer (0: the pure parallel model, offset-free for
+        a constant target; 1: ``x_hat`` is the measured state, as ``"output"`` without the
+        one-step correction). Ignored by the other models.
     """
 
     model: str | None = "state"
     gain: float = 1.0
+    observer_gain: float = 0.0
 
     def __post_init__(self):
-        if self.model not in ("state", "output", None):
-            raise ValueError(f"DisturbanceEstimator.model must be 'state', 'output' or None, got {self.model!r}")
+        if self.model not in MODELS:
+            raise ValueError(f"DisturbanceEstimator.model must be one of {MODELS}, got {self.model!r}")
         if not (0 < float(self.gain) <= 1):
             raise ValueError(f"DisturbanceEstimator.gain must be in (0, 1], got {self.gain!r}")
+        if not (0 <= float(self.observer_gain) <= 1):
+            raise ValueError(f"DisturbanceEstimator.observer_gain must be in [0, 1], got {self.observer_gain!r}")
 
 
 @dataclass(frozen=True)
@@ -126,6 +141,19 @@ class ControllerConfig:
         thread is faster for these small products and avoids the collapse of multi-threaded
         BLAS on a loaded machine (measured 7 ms with 1 thread vs 54 ms with 2 on a busy 2-core
         machine, NEURAL HYBRID, 144 states, N = 20).
+    target : {None, "steady_state"}, default=None
+        Offset-free target calculation (Muske-Badgwell / Pannocchia): each call solves the
+        model's steady-state equations for the input ``u_s`` whose steady output plus the
+        disturbance estimate equals the horizon's last reference row (bounded weighted least
+        squares, clipped into the input box), and uses ``u_s`` as the input reference of the
+        ``r`` weight (so ``r > 0`` leaves no offset); see :meth:`MPController.steady_state`.
+        Needs an affine or state-affine model (QP, stage SQP-RTI, or ipopt on an affine model).
+    terminal : {None, "lyapunov"}, default=None
+        Terminal cost ``(x_N - x_s)' A' P A (x_N - x_s)`` with ``P = A' P A + C' Wq C`` (discrete
+        Lyapunov equation of the model's stable A, Wq the per-step output weight): the exact
+        output-error cost of the infinite tail k > N when the input is held at the target
+        ``u_s`` after the horizon (dual-mode with zero terminal control, Rawlings-Muske). Needs
+        ``target="steady_state"`` and a model with spectral radius < 1.
     """
 
     horizon: int = 20
@@ -139,8 +167,18 @@ class ControllerConfig:
     linearisation: str = "auto"
     linearisation_backend: str = "auto"
     blas_threads: int | None = 1
+    target: str | None = None
+    target_regularisation: float = 1e-9
+    terminal: str | None = None
 
     def __post_init__(self):
+        if self.target not in (None, "steady_state"):
+            raise ValueError(f"ControllerConfig.target must be None or 'steady_state', got {self.target!r}")
+        if self.terminal not in (None, "lyapunov"):
+            raise ValueError(f"ControllerConfig.terminal must be None or 'lyapunov', got {self.terminal!r}")
+        if self.terminal is not None and self.target is None:
+            raise ValueError("ControllerConfig.terminal='lyapunov' needs target='steady_state' (the terminal cost "
+                             "penalises x_N - x_s)")
         if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or int(self.horizon) < 1:
             raise ValueError(f"ControllerConfig.horizon must be an integer >= 1, got {self.horizon!r}")
         if self.linearisation not in ("auto", "stage", "rollout"):
@@ -196,6 +234,8 @@ class MPCResult:
     disturbance : array (n_x,) or (n_y,) or None
         The disturbance estimate used.
     status : MPCStatus
+    u_target : array (n_u,) or None, default=None
+        The steady-state target input ``u_s`` (``target="steady_state"``), else None.
     """
 
     u: np.ndarray
@@ -203,6 +243,7 @@ class MPCResult:
     outputs: np.ndarray
     disturbance: np.ndarray | None
     status: MPCStatus
+    u_target: np.ndarray | None = None
 
 
 _BLAS = []
@@ -283,12 +324,6 @@ class MPController:
             self.A, self.B, self.c = affine_form(model)
             self._Phi, self._Gamma, self._Psi = condense(self.A, self.B, self.c, self.C, N)
             self._H, self._L = self.cost.hessian_terms(self._Gamma)
-        if method in ("qp", "sqp_rti"):
-            self._qp = BoxQP(N * n_u, self.cost.D if self.du_max is not None else None, cfg.qp)
-            if method == "qp":
-                rate = None if self.du_max is None else (np.tile(self.du_min, N), np.tile(self.du_max, N))
-                mid = self.cost.first_block((self.u_min + self.u_max) / 2)
-                self._qp.warm_up(self._H, self._lbx, self._ubx, *(() if rate is None else (rate[0] + mid, rate[1] + mid)))
         self.linearisation = None
         if method == "sqp_rti":
             if cfg.linearisation == "stage" and not state_affine(model):
@@ -298,19 +333,132 @@ class MPController:
                 self._build_stage_linearisation()
             else:
                 self._lin = self._linearisation()
+        self._build_target()
+        if method == "qp" and self._Pt is not None:
+            self._H = self._H + self._HxN
+        if method in ("qp", "sqp_rti"):
+            self._qp = BoxQP(N * n_u, self.cost.D if self.du_max is not None else None, cfg.qp)
+            if method == "qp":
+                rate = None if self.du_max is None else (np.tile(self.du_min, N), np.tile(self.du_max, N))
+                mid = self.cost.first_block((self.u_min + self.u_max) / 2)
+                self._qp.warm_up(self._H, self._lbx, self._ubx, *(() if rate is None else (rate[0] + mid, rate[1] + mid)))
         if method == "ipopt":
             self._nlp = self._ipopt()
         self.reset()
 
     # ------------------------------------------------------------------ builders
-    def _rollout_outputs(self, x0, U, d):
-        """Stacked outputs (N n_y x 1) of the rollout with state disturbance d, as MX."""
+    def _build_target(self):
+        """Steady-state maps of the target calculation and the Lyapunov terminal weight."""
+        cfg, N, n_x = self.config, self.horizon, self.n_x
+        self._Pt = None
+        self._ss_kind = None
+        if cfg.target is None:
+            return
+        if self.method in ("qp", "ipopt") and is_affine(self.model):
+            if self.method == "ipopt":
+                self.A, self.B, self.c = affine_form(self.model)
+            A, kind = self.A, "affine"
+        elif self.linearisation == "stage":
+            A, kind = self._stage.A, "stage"
+        else:
+            raise ValueError("target='steady_state' needs an affine predictor (method 'qp' or 'ipopt') or one affine "
+                             f"in the state (SQP-RTI with the stage linearisation); this one has method {self.method!r}"
+                             + ("" if self.linearisation is None else f" and linearisation {self.linearisation!r}"))
+        self._ss_kind, self._ss_A = kind, A
+        self._ss_lu = lu_factor(np.eye(n_x) - A)
+        self._Mss = lu_solve(self._ss_lu, self.C.T, trans=1).T  # C (I - A)^-1, (n_y, n_x)
+        if kind == "affine":
+            self._Gss, self._y0 = self._Mss @ self.B, self._Mss @ self.c
+        self._wq = self.cost.wy[: self.n_y].copy()  # per-step output weight (1 / output units^2)
+        if cfg.terminal is None:
+            return
+        rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+        if not rho < 1:
+            raise ValueError(f"terminal='lyapunov' needs a stable model, but its spectral radius is {rho:.4g}")
+        P = solve_discrete_lyapunov(A.T, self.C.T @ (self._wq[:, None] * self.C))
+        Pt = A.T @ P @ A
+        self._Pt = 0.5 * (Pt + Pt.T)  # the tail k = N+1.. of the output cost (the step-N error is in the stage cost)
+        powers = [np.eye(n_x)]
+        for _ in range(N):
+            powers.append(A @ powers[-1])
+        if kind == "affine":
+            GxN = np.hstack([powers[N - 1 - j] @ self.B for j in range(N)])  # d x_N / d U, (n_x, N n_u)
+            self._GxPt = 2.0 * GxN.T @ self._Pt  # (N n_u, n_x)
+            self._HxN = self._GxPt @ GxN
+            self._HxN = 0.5 * (self._HxN + self._HxN.T)
+            self._GxPt_AN = self._GxPt @ powers[N]
+            self._GxPt_SN = self._GxPt @ np.sum(powers[:N], axis=0)
+        else:
+            self._Apow = np.stack(powers[:N])  # A^m, m = 0..N-1
+
+    def steady_state(self, r, d_out=None, d_state=None, u_start=None, iterations: int = 3):
+        """The target calculation: ``(u_s, x_s)`` with ``C x_s + d_out = r`` at the model's steady
+        state ``x_s = F(x_s, u_s) + d_state``.
+
+        Weighted least squares in the output weight (a tiny Tikhonov term toward ``u_start``
+        keeps redundant inputs well posed), clipped into the input box; exact in one solve for
+        an affine model, Gauss-Newton from ``u_start`` for a state-affine one
+        (``x_s = (I - A)^-1 (h(u_s) - A x_bar + d_state)``).
+
+        Parameters
+        ----------
+        r : array (n_y,)
+            Output target, physical units.
+        d_out : array (n_y,), optional
+            Output disturbance (default 0).
+        d_state : array (n_x,), optional
+            State disturbance (default 0).
+        u_start : array (n_u,), optional
+            Starting point and Tikhonov centre (default: the middle of the input box).
+        iterations : int, default=3
+            Gauss-Newton steps (state-affine models).
+
+        Returns
+        -------
+        u_s : array (n_u,)
+        x_s : array (n_x,)
+        """
+        if self._ss_kind is None:
+            raise ValueError("steady_state needs ControllerConfig(target='steady_state')")
+        r = _vector(r, self.n_y, "r") - (0.0 if d_out is None else np.asarray(d_out, dtype=float))
+        d_state = np.zeros(self.n_x) if d_state is None else np.asarray(d_state, dtype=float)
+        u = (self.u_min + self.u_max) / 2 if u_start is None else np.clip(_vector(u_start, self.n_u, "u_start"),
+                                                                          self.u_min, self.u_max)
+        u_c, su2 = u.copy(), 1.0 / np.asarray(self.model.u_scaler_.scale_, dtype=float) ** 2
+        w = self._wq
+        if self._ss_kind == "affine":
+            steps, base = 1, self._y0 + self._Mss @ d_state
+        else:
+            steps, A, xbar = int(iterations), self._ss_A, self._stage.x_bar
+        for _ in range(steps):
+            if self._ss_kind == "affine":
+                y, J, u_lin = base, self._Gss, np.zeros(self.n_u)
+            else:
+                h, dh = self._stage(u[None])
+                y, J, u_lin = self._Mss @ (h[0] - A @ xbar + d_state), self._Mss @ dh[0], u
+            # min ||y + J (u - u_lin) - r||_W^2 + mu ||u - u_c||_S^2
+            JW = J.T * w
+            G = JW @ J
+            mu = float(self.config.target_regularisation) * max(np.trace(G) / max(np.sum(su2), 1e-300), 1e-300)
+            rhs = JW @ (r - y + J @ u_lin) + mu * su2 * u_c
+            u = np.clip(np.linalg.solve(G + mu * np.diag(su2), rhs), self.u_min, self.u_max)
+        if self._ss_kind == "affine":
+            x_s = lu_solve(self._ss_lu, self.B @ u + self.c + d_state)
+        else:
+            h, _ = self._stage(u[None])
+            x_s = lu_solve(self._ss_lu, h[0] - self._ss_A @ self._stage.x_bar + d_state)
+        return u, x_s
+
+    def _rollout_outputs(self, x0, U, d, final=False):
+        """Stacked outputs (N n_y x 1) of the rollout with state disturbance d, as MX (and the
+        last state x_N when ``final``)."""
         N = self.horizon
         x, u, dd = ca.MX.sym("x", self.n_x), ca.MX.sym("u", self.n_u), ca.MX.sym("d", self.n_x)
         Fd = ca.Function("Fd", [x, u, dd], [self._F(x, u) + dd])
         roll = Fd.mapaccum("roll", N, [0], [0])
         X = roll(x0, U, ca.repmat(d, 1, N))
-        return ca.vec(ca.mtimes(ca.DM(self.C), X))
+        Y = ca.vec(ca.mtimes(ca.DM(self.C), X))
+        return (Y, X[:, -1]) if final else Y
 
     def _linearisation(self) -> ca.Function:
         x0, d = ca.MX.sym("x0", self.n_x), ca.MX.sym("d", self.n_x)
@@ -328,8 +476,9 @@ class MPController:
             M = M @ self._stage.A
         self._CA = np.vstack(CA)  # block m = C A^m, (N n_y, n_x)
 
-    def _stage_linearise(self, x, U0, d_state):
-        """(Y(U0) (N n_y,), J = dY/dU (N n_y, N n_u)) by the stage linearisation."""
+    def _stage_linearise(self, x, U0, d_state, terminal=False):
+        """(Y(U0) (N n_y,), J = dY/dU (N n_y, N n_u), x_N(U0), dx_N/dU) by the stage linearisation
+        (the last two only when ``terminal``)."""
         N, n_u, n_y = self.horizon, self.n_u, self.n_y
         Hs, Bs = self._stage(U0)  # (N, n_x) h(u_k), (N, n_x, n_u) dh/du(u_k)
         A, xbar = self._stage.A, self._stage.x_bar
@@ -340,7 +489,10 @@ class MPController:
         J = np.zeros((N * n_y, N * n_u))
         for j in range(N):
             J[j * n_y:, j * n_u:(j + 1) * n_u] = self._CA[: (N - j) * n_y] @ Bs[j]
-        return Y, J
+        if not terminal:
+            return Y, J
+        JxN = np.hstack([self._Apow[N - 1 - j] @ Bs[j] for j in range(N)])  # d x_N / d U, (n_x, N n_u)
+        return Y, J, xk, JxN
 
     def _ipopt(self):
         N, n_u, n_y = self.horizon, self.n_u, self.n_y
@@ -348,9 +500,13 @@ class MPController:
         x0, d = ca.MX.sym("x0", self.n_x), ca.MX.sym("d", self.n_x)
         dy, R = ca.MX.sym("dy", n_y), ca.MX.sym("R", N * n_y)
         Uref, u_prev = ca.MX.sym("Uref", N * n_u), ca.MX.sym("u_prev", n_u)
-        Y = self._rollout_outputs(x0, ca.reshape(Uv, n_u, N), d) + ca.repmat(dy, N, 1)
+        xs = ca.MX.sym("x_s", self.n_x)
+        Y, xN = self._rollout_outputs(x0, ca.reshape(Uv, n_u, N), d, final=True)
+        Y = Y + ca.repmat(dy, N, 1)
         f = self.cost.value(Y, R, Uv, Uref, u_prev)
-        p = ca.vertcat(x0, d, dy, R, Uref, u_prev)
+        if self._Pt is not None:
+            f = f + ca.bilin(ca.DM(self._Pt), xN - xs, xN - xs)
+        p = ca.vertcat(x0, d, dy, R, Uref, u_prev, xs)
         g = ca.mtimes(ca.DM(self.cost.D), Uv) if self.du_max is not None else ca.MX(0, 1)
         opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                 "ipopt.max_iter": int(self.config.ipopt_max_iter), "ipopt.tol": 1e-10,
@@ -376,8 +532,16 @@ class MPController:
         self._lam_x = None
         self._lam_a = None
         self._x_prev = None
+        self._x_hat = None
+        self._u_s = None
         d_model = self.config.estimator.model
         self._d = None if d_model is None else np.zeros(self.n_x if d_model == "state" else self.n_y)
+
+    @property
+    def model_state(self):
+        """The parallel model's state ``x_hat`` (n_x,) (``"parallel"`` estimator; None before the
+        first call or with another estimator)."""
+        return None if self._x_hat is None else self._x_hat.copy()
 
     @property
     def disturbance(self):
@@ -404,13 +568,27 @@ class MPController:
         return np.asarray(self._F(x, u), dtype=float).ravel()
 
     def _update_disturbance(self, x, u_applied):
+        """Update the estimate from the measured x; return the state the prediction starts from."""
         est = self.config.estimator
+        if est.model == "parallel":
+            if self._x_hat is None:
+                self._x_hat = x.copy()
+            else:
+                pred = self.predict_next(self._x_hat, u_applied)
+                L = float(est.observer_gain)
+                self._x_hat = pred if L == 0 else pred + L * (x - pred)
+                if not np.all(np.isfinite(self._x_hat)):  # a diverged model: restart it at the measurement
+                    self._x_hat = x.copy()
+            raw = x[self.outputs] - self._x_hat[self.outputs]
+            self._d = self._d + float(est.gain) * (raw - self._d)
+            return self._x_hat
         if est.model is None or self._x_prev is None:
-            return
+            return x
         raw = x - self.predict_next(self._x_prev, u_applied)
         if est.model == "output":
             raw = raw[self.outputs]
         self._d = self._d + float(est.gain) * (raw - self._d)
+        return x
 
     def _reference(self, reference):
         r = np.asarray(reference, dtype=float)
@@ -478,11 +656,22 @@ class MPController:
         R = self._reference(reference)
         N, n_u = self.horizon, self.n_u
         u_prev = self._u_applied if u_prev is None else _vector(u_prev, n_u, "u_prev")
-        Uref = np.tile((self.u_min + self.u_max) / 2 if u_ref is None else _vector(u_ref, n_u, "u_ref"), N)
-        self._update_disturbance(x, u_prev)
+        x_meas = x
+        x = self._update_disturbance(x_meas, u_prev)  # the state the prediction starts from
         d = self._d
-        d_state = d if self.config.estimator.model == "state" else np.zeros(self.n_x)
-        d_out = np.tile(d, N) if self.config.estimator.model == "output" else 0.0
+        d_model = self.config.estimator.model
+        d_state = d if d_model == "state" else np.zeros(self.n_x)
+        d_out = np.tile(d, N) if d_model in ("output", "parallel") else 0.0
+        u_s = x_s = None
+        if self._ss_kind is not None:
+            start = self._u_s if self._u_s is not None else u_prev
+            u_s, x_s = self.steady_state(R[-self.n_y:], d if d_model in ("output", "parallel") else None,
+                                         d_state, start)
+            self._u_s = u_s
+        if u_ref is not None:
+            Uref = np.tile(_vector(u_ref, n_u, "u_ref"), N)
+        else:
+            Uref = np.tile((self.u_min + self.u_max) / 2 if u_s is None else u_s, N)
 
         if self._plan is None:
             U0 = np.tile(np.clip(u_prev, self.u_min, self.u_max), (N, 1))
@@ -497,8 +686,8 @@ class MPController:
 
         if self.method == "ipopt":
             solver, yfun = self._nlp
-            p = np.concatenate([x, d_state, d if self.config.estimator.model == "output" else np.zeros(self.n_y),
-                                R, Uref, u_prev])
+            p = np.concatenate([x, d_state, d if d_model in ("output", "parallel") else np.zeros(self.n_y),
+                                R, Uref, u_prev, np.zeros(self.n_x) if x_s is None else x_s])
             args = {"x0": U0.ravel(), "p": p, "lbx": self._lbx, "ubx": self._ubx}
             if lba is not None:
                 args.update(lbg=lba, ubg=uba)
@@ -514,15 +703,27 @@ class MPController:
             if self.method == "qp":
                 G, H, L = self._Gamma, self._H, self._L
                 f = self._Phi @ x + self._Psi @ (self.c + d_state) + d_out
+                gvec = self.cost.gradient(L, f, R, Uref, u_prev)
+                if self._Pt is not None:  # H holds the terminal term already
+                    gvec = gvec + self._GxPt_AN @ x + self._GxPt_SN @ (self.c + d_state) - self._GxPt @ x_s
             else:
+                xN = JxN = None
                 if self.linearisation == "stage":
-                    Yb, G = self._stage_linearise(x, U0, d_state)
+                    if self._Pt is None:
+                        Yb, G = self._stage_linearise(x, U0, d_state)
+                    else:
+                        Yb, G, xN, JxN = self._stage_linearise(x, U0, d_state, terminal=True)
                 else:
                     Yb, J = self._lin(x, U0.T, d_state)
                     G, Yb = np.asarray(J, dtype=float), np.asarray(Yb, dtype=float).ravel()
                 f = Yb - G @ U0.ravel() + d_out
                 H, L = self.cost.hessian_terms(G)
-            gvec = self.cost.gradient(L, f, R, Uref, u_prev)
+                gvec = self.cost.gradient(L, f, R, Uref, u_prev)
+                if JxN is not None:
+                    GxPt = 2.0 * JxN.T @ self._Pt
+                    H = H + GxPt @ JxN
+                    H = 0.5 * (H + H.T)
+                    gvec = gvec + GxPt @ (xN - JxN @ U0.ravel() - x_s)
             lam_x0 = None if self._lam_x is None else np.concatenate([self._lam_x[n_u:], self._lam_x[-n_u:]])
             lam_a0 = None if self._lam_a is None else np.concatenate([self._lam_a[n_u:], self._lam_a[-n_u:]])
             sol = self._qp.solve(H, gvec, self._lbx, self._ubx, lba, uba, U0.ravel(), lam_x0, lam_a0)
@@ -542,11 +743,12 @@ class MPController:
             Yv = np.asarray(yfun(plan.ravel(), p), dtype=float).ravel()
         self._plan = plan
         self._u_applied = plan[0].copy()
-        self._x_prev = x.copy()
+        self._x_prev = x_meas.copy()
         status_obj = MPCStatus(solved=solved, fallback=not solved, status=status, iterations=iterations,
                                solve_time=solve_time, total_time=time.perf_counter() - t_start, method=self.method)
         return MPCResult(u=plan[0].copy(), plan=plan.copy(), outputs=Yv.reshape(N, self.n_y),
-                         disturbance=self.disturbance, status=status_obj)
+                         disturbance=self.disturbance, status=status_obj,
+                         u_target=None if u_s is None else u_s.copy())
 
     def cost_value(self, x, reference, plan, *, u_prev=None, u_ref=None) -> float:
         """The cost J of ``plan`` (N, n_u) from state ``x`` (n_x,) on the model's exact rollout
