@@ -3,6 +3,11 @@
 Each subcommand lives in its own module of this package and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` (called with the parsed
 arguments; its return value is the exit code). Heavy imports happen inside ``func``.
+
+Other installed packages add subcommands through the ``anchortools.commands`` entry-point
+group (``name = "module:register"``, ``register(subparsers)`` as above; e.g. ``control`` from
+:mod:`export`): a plugin is imported only when its command is chosen (``--help`` lists it by
+name), so this package never imports them otherwise.
 """
 
 from __future__ import annotations
@@ -16,7 +21,17 @@ import sys
 COMMAND_MODULES = ["demo", "generate", "data", "reproduce", "record", "fmu", "cosim"]
 
 
-def build_parser() -> argparse.ArgumentParser:
+PLUGIN_GROUP = "anchortools.commands"
+
+
+def _plugins() -> dict:
+    """Entry points of :data:`PLUGIN_GROUP` by command name (built-in names win)."""
+    from importlib.metadata import entry_points
+
+    return {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP) if ep.name not in COMMAND_MODULES}
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="anchortools",
         description="Equilibrium-anchored predictors for soft and continuum robots.",
@@ -25,6 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f"{__name__}.{name}").register(subparsers)
+    chosen = next((a for a in (argv or []) if not a.startswith("-")), None)
+    for name, ep in _plugins().items():
+        if name == chosen:
+            ep.load()(subparsers)
+        else:
+            subparsers.add_parser(name, help=f"(plugin {ep.value})")
     return parser
 
 
@@ -51,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
         Exit code: 0 on success, 1 on an error (or a closed output pipe), 2 on bad usage or
         without a subcommand.
     """
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

@@ -309,3 +309,87 @@ def test_rollout_linearisation_for_non_state_affine_models(linear_plant, linear_
     x, results = closed_loop(ctl, linear_plant, target, steps=80)
     assert all(r.status.solved for r in results)
     assert np.abs(x[:2] - target).max() < 1e-6  # offset-free despite the model error
+
+
+# ---------------------------------------------------------------------------- parallel model, target, terminal
+PARALLEL_CASES = [
+    ("qp", None, None),
+    ("sqp_rti", None, None),
+    ("qp", "steady_state", "lyapunov"),
+    ("sqp_rti", "steady_state", "lyapunov"),
+]
+
+
+@pytest.mark.parametrize("method, tgt, terminal", PARALLEL_CASES)
+def test_parallel_model_removes_a_constant_model_offset(exact_hybrid, linear_plant, target, method, tgt, terminal):
+    """A linear plant and a model whose constant c is deliberately wrong: the parallel model
+    (L = 0) with the output disturbance d = y - C x_hat leaves no steady-state error."""
+    wrong = biased(exact_hybrid)
+    weights = TrackingWeights(r=1e-2 if tgt else 0.0)
+    cfg = ControllerConfig(horizon=10, method=method, weights=weights, target=tgt, terminal=terminal,
+                           estimator=DisturbanceEstimator("parallel", gain=0.5))
+    ctl = MPController(wrong, [0, 1], -1.0, 1.0, cfg)
+    x, results = closed_loop(ctl, linear_plant, target, steps=150)
+    assert all(r.status.solved for r in results)
+    assert np.abs(x[:2] - target).max() < 1e-6
+    assert ctl.model_state.shape == (6,) and results[-1].disturbance.shape == (2,)
+    assert (results[-1].u_target is None) == (tgt is None)
+    plain = MPController(wrong, [0, 1], -1.0, 1.0, ControllerConfig(horizon=10, method=method,
+                                                                      estimator=DisturbanceEstimator(None)))
+    assert np.abs(closed_loop(plain, linear_plant, target, steps=150)[0][:2] - target).max() > 1e-3
+
+
+def test_steady_state_target_solves_the_model_equations(exact_hybrid, target):
+    cfg = ControllerConfig(horizon=5, target="steady_state", estimator=DisturbanceEstimator("parallel"))
+    ctl = MPController(exact_hybrid, [0, 1], -1.0, 1.0, cfg)
+    A, B, c = affine_form(exact_hybrid)
+    d = np.array([0.01, -0.02])
+    u_s, x_s = ctl.steady_state(target, d_out=d)
+    assert np.abs(A @ x_s + B @ u_s + c - x_s).max() < 1e-10
+    assert np.abs(x_s[:2] + d - target).max() < 1e-8  # square and reachable: exact up to the tiny Tikhonov term
+    np.testing.assert_allclose(ctl._Gss @ (u_s - U_STAR), -d, atol=1e-7)  # target = y_ss(U_STAR) of the exact model
+    # the state-affine (stage SQP-RTI) route agrees
+    rti = MPController(exact_hybrid, [0, 1], -1.0, 1.0, ControllerConfig(horizon=5, method="sqp_rti", target="steady_state"))
+    u2, x2 = rti.steady_state(target, d_out=d)
+    assert np.abs(u2 - u_s).max() < 1e-7 and np.abs(x2 - x_s).max() < 1e-7
+
+
+def test_lyapunov_terminal_cost_is_the_tail_of_the_output_cost(exact_hybrid):
+    cfg = ControllerConfig(horizon=4, target="steady_state", terminal="lyapunov")
+    ctl = MPController(exact_hybrid, [0, 1], -1.0, 1.0, cfg)
+    A = affine_form(exact_hybrid)[0]
+    dx = np.random.default_rng(3).normal(size=6)
+    tail, e = 0.0, dx
+    for _ in range(400):  # outputs k = N+1, N+2, ... with the input held at u_s
+        e = A @ e
+        tail += (ctl.C @ e) @ (ctl._wq * (ctl.C @ e))
+    assert abs(dx @ ctl._Pt @ dx - tail) < 1e-9 * max(1.0, tail)
+
+
+def test_qp_sqp_rti_and_ipopt_agree_with_target_and_terminal(exact_hybrid, target):
+    cfg = dict(horizon=8, du_max=0.1, weights=TrackingWeights(q=1.0, r=1e-2, s=1e-2), target="steady_state",
+               terminal="lyapunov", estimator=DisturbanceEstimator("parallel"))
+    x0 = np.array([0.5, -0.3, 0.2, 0.0, 0.1, -0.4])
+    plans = {}
+    for method in ("qp", "sqp_rti", "ipopt"):
+        ctl = MPController(exact_hybrid, [0, 1], -1.0, 1.0, ControllerConfig(method=method, **cfg))
+        res = ctl.solve(x0, target)
+        assert res.status.solved
+        plans[method] = res.plan
+    assert np.abs(plans["qp"] - plans["ipopt"]).max() < 1e-6
+    assert np.abs(plans["qp"] - plans["sqp_rti"]).max() < 1e-8
+
+
+def test_target_and_terminal_errors(exact_hybrid, linear_data):
+    with pytest.raises(ValueError, match="needs target"):
+        ControllerConfig(terminal="lyapunov")
+    with pytest.raises(ValueError, match="target must be"):
+        ControllerConfig(target="x")
+    with pytest.raises(ValueError, match="observer_gain"):
+        DisturbanceEstimator("parallel", observer_gain=2.0)
+    equilibria, train = linear_data
+    p = make_predictor("hybrid", residual__lift="quadratic").fit(equilibria=equilibria, trajectories=train)
+    with pytest.raises(ValueError, match="target='steady_state' needs"):
+        MPController(p, [0, 1], -1.0, 1.0, ControllerConfig(horizon=4, target="steady_state"))
+    with pytest.raises(ValueError, match="needs ControllerConfig"):
+        MPController(exact_hybrid, [0, 1], -1.0, 1.0, ControllerConfig(horizon=4)).steady_state([0.0, 0.0])
