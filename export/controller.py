@@ -369,6 +369,7 @@ class MPController:
         self._Mss = lu_solve(self._ss_lu, self.C.T, trans=1).T  # C (I - A)^-1, (n_y, n_x)
         if kind == "affine":
             self._Gss, self._y0 = self._Mss @ self.B, self._Mss @ self.c
+            self._Xs_B, self._Xs_c = lu_solve(self._ss_lu, self.B), lu_solve(self._ss_lu, self.c)  # x_s maps
         self._wq = self.cost.wy[: self.n_y].copy()  # per-step output weight (1 / output units^2)
         if cfg.terminal is None:
             return
@@ -443,7 +444,9 @@ class MPController:
             rhs = JW @ (r - y + J @ u_lin) + mu * su2 * u_c
             u = np.clip(np.linalg.solve(G + mu * np.diag(su2), rhs), self.u_min, self.u_max)
         if self._ss_kind == "affine":
-            x_s = lu_solve(self._ss_lu, self.B @ u + self.c + d_state)
+            x_s = self._Xs_B @ u + self._Xs_c
+            if np.any(d_state):
+                x_s = x_s + lu_solve(self._ss_lu, d_state)
         else:
             h, _ = self._stage(u[None])
             x_s = lu_solve(self._ss_lu, h[0] - self._ss_A @ self._stage.x_bar + d_state)
