@@ -353,7 +353,13 @@ def _run(args) -> int:
 
 
 def register(subparsers) -> None:
-    """Add ``control`` to the ``anchortools`` subcommands (the entry point of this plugin)."""
+    """Add ``control`` to the ``anchortools`` subcommands (the entry point of this plugin).
+
+    Parameters
+    ----------
+    subparsers : argparse subparsers action
+        The ``anchortools`` CLI's subcommands.
+    """
     parser = subparsers.add_parser("control", help="closed-loop MPC of the rod arm with saved predictors",
                                    description=__doc__.split("\n\n")[0])
     add_arguments(parser)
@@ -361,7 +367,18 @@ def register(subparsers) -> None:
 
 
 def main(argv=None) -> int:
-    """``python -m export.arm_control`` (the same options as ``anchortools control``)."""
+    """``python -m export.arm_control`` (the same options as ``anchortools control``).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit code.
+    """
     parser = argparse.ArgumentParser(prog="anchortools control", description=__doc__.split("\n\n")[0])
     add_arguments(parser)
     return _run(parser.parse_args(argv))

@@ -256,7 +256,19 @@ class InputSchedule:
         self.u_seq, self.k = np.asarray(u_seq, dtype=float), 0
 
     def solve(self, x, reference) -> MPCResult:
-        """The next scheduled input (``x`` and ``reference`` (N, n_y) are not used)."""
+        """The next scheduled input.
+
+        Parameters
+        ----------
+        x : array (n_x,)
+            Measured state (unused).
+        reference : array (N, n_y)
+            Output reference (unused but for the returned ``outputs``).
+
+        Returns
+        -------
+        MPCResult
+        """
         u = self.u_seq[min(self.k, len(self.u_seq) - 1)].copy()
         self.k += 1
         status = MPCStatus(True, False, "feed-forward", 0, 0.0, 0.0, "feed_forward")
@@ -282,7 +294,19 @@ class WithInputReference:
         self.u_seq, self.k = np.asarray(u_seq, dtype=float), 0
 
     def solve(self, x, reference) -> MPCResult:
-        """``controller.solve(x, reference, u_ref=u_seq[k])``."""
+        """``controller.solve(x, reference, u_ref=u_seq[k])``.
+
+        Parameters
+        ----------
+        x : array (n_x,)
+            Measured state.
+        reference : array (N, n_y)
+            Output reference over the horizon.
+
+        Returns
+        -------
+        MPCResult
+        """
         u_ref = self.u_seq[min(self.k, len(self.u_seq) - 1)]
         self.k += 1
         return self.controller.solve(x, reference, u_ref=u_ref)

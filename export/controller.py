@@ -25,7 +25,15 @@ Shape convention (the toolkit's: one sample is a row, time runs down the first a
     outputs    (N, n_y)     predicted y_1..y_N (row k after applying u_0..u_k)
 
 Offset-free tracking: a disturbance estimate, updated from each new measurement, is added to
-the model over the horizon (:class:`DisturbanceEstimator`): the default ``"state"`` model adds
+the model over the horizon (:class:`DisturbanceEstimator`). ``"parallel"`` (recommended for
+learned models of a real plant) runs the model beside the plant from the applied inputs,
+predicts from that model state ``x_hat`` (not from the measured state, from which a learned
+model's free response may drift) and adds the output disturbance ``d_y = y_measured - C x_hat``;
+at a steady state the model is then at its own fixed point and ``y_model + d_y = y_plant``, so a
+converged loop has ``y_plant = r``. ``ControllerConfig(target="steady_state")`` adds the
+offset-free target calculation (``u_s``, ``x_s`` from the model's steady-state equations,
+:meth:`MPController.steady_state`) and ``terminal="lyapunov"`` the terminal cost about ``x_s``.
+The ``"state"`` model adds
 ``d = x_measured - F(x_previous, u_applied)`` (filtered) to every predicted step,
 ``x_{k+1} = F(x_k, u_k) + d``, so the corrected model has the measured steady state as its fixed
 point and a constant model offset leaves no steady-state tracking error (with ``r = 0`` or
@@ -148,6 +156,10 @@ class ControllerConfig:
         squares, clipped into the input box), and uses ``u_s`` as the input reference of the
         ``r`` weight (so ``r > 0`` leaves no offset); see :meth:`MPController.steady_state`.
         Needs an affine or state-affine model (QP, stage SQP-RTI, or ipopt on an affine model).
+    target_regularisation : float, default=1e-9
+        Relative Tikhonov weight of the target calculation toward the previous ``u_s`` (larger
+        values keep a weakly controllable input direction from winding up, at the price of an
+        inexact target while it acts).
     terminal : {None, "lyapunov"}, default=None
         Terminal cost ``(x_N - x_s)' A' P A (x_N - x_s)`` with ``P = A' P A + C' Wq C`` (discrete
         Lyapunov equation of the model's stable A, Wq the per-step output weight): the exact

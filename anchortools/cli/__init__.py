@@ -32,6 +32,14 @@ def _plugins() -> dict:
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser of every built-in command and of the plugin chosen in ``argv``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments to be parsed: a plugin named by their first positional is loaded (and
+        registers its real parser); the other plugins appear as names only.
+    """
     parser = argparse.ArgumentParser(
         prog="anchortools",
         description="Equilibrium-anchored predictors for soft and continuum robots.",
