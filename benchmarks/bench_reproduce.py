@@ -3,8 +3,8 @@ no longer assert on wall-clock time).
 
 * ``reproduce benchmarks --preset quick`` (pendulum-cart Table II and Van der Pol): goal
   < 150 s on 2 cores (the module documents about a minute on idle cores);
-* ``reproduce continuum --preset quick`` (the README's main command, data generation included):
-  goal < 5 min on 2 cores (documented as about a minute on 2 idle cores).
+* ``reproduce continuum --preset quick`` (the README's main command: the dynamic arm, one data
+  seed, data generation included): goal < 3 min on 2 cores.
 
 Each runs once in a temporary folder, through the same Python entry points as the CLI. The
 figure printed is the run's own ``timings.total_s`` and, beside it, the outside wall time.
@@ -19,7 +19,7 @@ import os
 import tempfile
 import time
 
-GOALS_S = {"benchmarks": 150.0, "continuum": 300.0}
+GOALS_S = {"benchmarks": 150.0, "continuum": 180.0}
 
 
 def run_benchmarks(out, workers):

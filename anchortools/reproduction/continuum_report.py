@@ -178,12 +178,12 @@ def fig_regime_map(out, regimes: dict) -> str | None:
                           for row in m["runs"]], dtype=float)
             ax.plot(qs[order], e[order], "-" + markers[regime], color=COLORS[name], ms=5,
                     label=f"{LABELS[name]} ({regime} arm)")
-    lim = max(ax.get_xlim()[1], 1.0)
-    ax.plot([0, lim], [0, lim], ":", color="0.6", lw=1, label="error = quasi-static error")
+    lo, hi = ax.get_xlim()
+    ax.plot([lo, hi], [lo, hi], ":", color="0.4", lw=1, label="error = quasi-static error")
     ax.set_xlabel("quasi-static error of the test data (cm, backbone)")
     ax.set_ylabel("OOD backbone RMSE (cm)")
-    ax.set_xscale("symlog", linthresh=0.5)
-    ax.set_yscale("symlog", linthresh=0.5)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
     ax.legend(fontsize=6, ncol=2)
     ax.set_title("regime map: test frequency = multiples of the first mode", fontsize=9)
     return save_figure(fig, out, "fig_regime_map")
@@ -367,7 +367,7 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
                      "(the data clauses R2 and R3b are measured on each seed's own data; the regime was chosen on a "
                      "separate seed-0 evaluation, see `anchortools.regimes`).")
         parts.append("### Quasi-static error of the data\n\nBackbone RMSE between the true states and the exact static "
-                     f"equilibrium at each sample's input (every {config['quasi_static_stride']}th sample): how far the data "
+                     f"equilibrium at each sample's input (every k-th sample, k = {config['quasi_static_stride']}): how far the data "
                      "are from what a perfect static anchor predicts.\n\n" + _quasi_static_rows(regime))
     parts.append(
         f"### Table I over {len(seeds)} data set(s)\n\nData seeds {', '.join(seeds)}; each data set is drawn anew (D2, "
