@@ -63,8 +63,9 @@ Choice
     the reviewer's proposal exactly, then the reviewer's arm with the stiff arm's training
     distribution (the fewest changes), then with a faster training band, then two neighbouring
     arms (less damping; a thicker rod) with the same two training distributions. The first
-    candidate that satisfies every clause becomes ``ARMS["dynamic"]``. If none does, the one
-    failing the fewest clauses, ties broken by the larger OOD quasi-static error.
+    candidate that satisfies every clause (on each of the data seeds 0, 1 and 2: see the
+    amendment below) becomes ``ARMS["dynamic"]``. If none does, the one failing the fewest
+    clauses, ties broken by the larger OOD quasi-static error.
 
 Evaluation (measured)
 ---------------------
@@ -88,13 +89,23 @@ L0.8-r1.6-tau30/train  1.61    0.116  1.65   0.121  1.36   0.72      5.92    13.
 L0.8-r1.6-tau30/fast   1.61    0.116  1.65   0.121  1.36   0.99      5.92    13.9 (17)    34.9     0.36    R1, R3b
 =====================  ======  =====  =====  =====  =====  ========  ======  ===========  =======  ======  ==============
 
-Chosen: ``L0.8-r1.4-tau30/train``, the reviewer's arm with the unchanged training commands
-(:data:`~anchortools.inputs.TRAIN`), the first candidate in the declared order that satisfies
-every clause. The reviewer's own training band (10-18 mm, 0.6-1.4 Hz) overlaps the OOD band and
-fails R3a. Its R3b margin is small (1.02 cm against 1.0 cm); the next candidates in the order
-(faster training band, or less damping) satisfy it with more margin, should a later data set
-fall below it. The stiff arm's figures here (0.31 / 2.03 cm) are on this module's paper-size
-sets with ``x_k`` paired with ``equilibrium(u_k)``; the issue quoted 0.2 / 1.6 cm.
+First choice (seed 0 only): ``L0.8-r1.4-tau30/train``, the reviewer's arm with the unchanged
+training commands, the first candidate satisfying every clause on seed 0. The reviewer's own
+training band (10-18 mm, 0.6-1.4 Hz) overlaps the OOD band and fails R3a.
+
+Amendment: every data seed
+    The study draws three data sets per regime (seeds 0, 1, 2), and checks the rule's data
+    clauses on each. On seeds 1 and 2 the first choice fails R3b (training quasi-static error
+    0.92 and 0.95 cm against 1.0 cm; seed 0: 1.02 cm), so it satisfied the rule by the chance of
+    one draw. The rule therefore reads: **every clause must hold on each of the data seeds 0, 1
+    and 2** (paper-size D1 sets), and the candidates are taken in the same declared order.
+    ``L0.8-r1.4-tau30/fast`` (training 4-11 mm, 0.25-0.7 Hz) is the first that does: training
+    quasi-static error 1.51 / 1.33 / 1.37 cm, OOD 8.88 / 8.66 / 9.65 cm on seeds 0 / 1 / 2
+    (R1, R3a and R4 do not depend on the seed). It becomes ``ARMS["dynamic"]``. For the record:
+    the amendment was made after a smoke run of the first choice on a 6-trajectory training set
+    had been seen (there the anchor alone beat HYBRID); the reason for it is the R3b failure
+    above, a predictor-independent figure, and the paper-size predictor results of either
+    candidate had not been computed.
 
 Generation of the dynamic arm's paper-size data set (4520 equilibria, 30 + 20 trajectories,
 2 workers): no failed equilibrium, no load-ramp fallback, no rescued step (0 of 4520, 0 of
@@ -366,10 +377,11 @@ ARMS: dict[str, ArmRegime] = {
         "stiff", PlantSpec(), TRAIN, OOD,
         "the default arm (L = 0.4 m, nitinol r = 0.7 mm, damping time 10 ms): nearly quasi-static data",
     ),
-    # CANDIDATES[1], the first candidate satisfying every clause (see the table above)
+    # CANDIDATES[2], the first candidate satisfying every clause on data seeds 0, 1 and 2
     "dynamic": replace(
-        candidate_regime("dynamic", CANDIDATES[1][1], CANDIDATES[1][2]),
+        candidate_regime("dynamic", CANDIDATES[2][1], CANDIDATES[2][2]),
         description=("a 0.8 m nitinol arm (r = 1.4 mm, damping time 30 ms) whose first actuated bending mode "
-                     "(1.54 Hz) lies in the OOD band; training commands unchanged (TRAIN), OOD unchanged"),
+                     "(1.54 Hz) lies in the OOD band; training commands 4-11 mm at 0.25-0.7 Hz, OOD unchanged "
+                     "(14.5-20.5 mm, 0.8-1.6 Hz)"),
     ),
 }

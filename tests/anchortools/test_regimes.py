@@ -56,13 +56,14 @@ def test_dynamic_arm_first_actuated_mode_lies_in_the_ood_band():
 
 @pytest.mark.slow
 def test_dynamic_regime_ood_data_are_far_from_statics():
-    """R2 and R3b on a small data set (6 training, 4 OOD trajectories of T = 200; about 20 s):
-    OOD quasi-static error >= 5 cm (measured 8.9 cm on the paper-size set), training above
-    1 cm and below OOD. R3b's margin is small (1.02 cm on the paper-size set), so the small set
-    is checked against 0.8 cm and the paper-size figure is in the regimes module's table."""
+    """R2 and R3b, with the rule's own thresholds, on a small data set (6 training, 4 OOD
+    trajectories of T = 200; about 20 s): OOD quasi-static error >= 5 cm (paper-size sets of
+    seeds 0-2: 8.7-9.6 cm), training >= 1 cm (1.33-1.51 cm) and below OOD. The
+    reproduction checks both on every data seed of its own data sets."""
     f = regime_figures(ARMS["dynamic"], n_train=6, n_test=4, workers=1)
+    assert check_rule(f) == dict.fromkeys(check_rule(f), True), check_rule(f)
     assert f["qs_ood_cm"] >= RULE["ood_quasi_static_min_cm"]
-    assert 0.8 <= f["qs_train_cm"] < f["qs_ood_cm"]
+    assert RULE["train_quasi_static_min_cm"] <= f["qs_train_cm"] < f["qs_ood_cm"]
 
 
 def test_generate_dynamic_arm_from_the_command_line(tmp_path, monkeypatch, capsys):
