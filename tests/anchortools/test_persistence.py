@@ -8,7 +8,7 @@ import pytest
 
 from anchortools import PRESETS, FileFormatError, load_predictor, make_predictor, save_predictor
 from anchortools.features import HermiteLift, IdentityLift
-from anchortools.persistence import describe_predictor
+from anchortools.persistence import _digest, describe_predictor
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
@@ -81,16 +81,21 @@ def saved(linear_data, tmp_path):
     return path
 
 
-def _rewrite(path, out, mutate_header=None, drop=None, replace=None):
+def _rewrite(path, out, mutate_header=None, drop=None, replace=None, resign=True):
+    """Rewrite a saved file with a changed header or arrays; ``resign``: with a digest that
+    matches the change (as a deliberate tamperer would write), so the checks behind it are
+    tested."""
     with np.load(path, allow_pickle=False) as data:
         contents = {k: data[k] for k in data.files}
-    header = json.loads(contents["__header__"].tobytes())
+    header = json.loads(contents.pop("__header__").tobytes())
     if mutate_header:
         mutate_header(header)
-    contents["__header__"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
     if drop:
         contents.pop(drop)
     contents.update(replace or {})
+    if resign and isinstance(header, dict) and "sha256" in header:
+        header["sha256"] = _digest(header, contents)
+    contents["__header__"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
     np.savez(out, **contents)
     return out
 
@@ -105,7 +110,7 @@ def test_corrupt_truncated_foreign_and_unsafe_files(saved, linear_data, tmp_path
     cases["foreign.npz"] = "no __header__"
     with open(tmp_path / "pickled.npz", "wb") as fh:  # a pickle payload must never be loaded
         np.savez(fh, __header__=np.array([{"format": "x"}], dtype=object))
-    cases["pickled.npz"] = "not a readable"
+    cases["pickled.npz"] = "dtype .O"
     (tmp_path / "plain.pkl").write_bytes(pickle.dumps({"kind": "hybrid"}))
     cases["plain.pkl"] = "not a readable"
     _rewrite(saved, tmp_path / "version.npz", lambda h: h.update(format_version=99))
@@ -119,37 +124,38 @@ def test_corrupt_truncated_foreign_and_unsafe_files(saved, linear_data, tmp_path
     _rewrite(saved, tmp_path / "missing.npz", drop="residual/coef")
     cases["missing.npz"] = "array list does not match"
     _rewrite(saved, tmp_path / "unlisted.npz", lambda h: h["arrays"].pop("residual/coef"))
-    cases["unlisted.npz"] = "array list does not match"
+    cases["unlisted.npz"] = r"missing \['residual/coef'\]"
     _rewrite(saved, tmp_path / "shape.npz", replace={"anchor/coef": np.zeros((5, 5))})
-    cases["shape.npz"] = "wrong shape"
+    cases["shape.npz"] = r"anchor/coef': shape \[5, 5\] in the archive"
     # consistent header, but an output width that no longer fits the state: refused, not broadcast
     _rewrite(saved, tmp_path / "width.npz", lambda h: h["arrays"].update({"residual/coef": [8, 1], "residual/intercept": [1]}),
              replace={"residual/coef": np.zeros((8, 1)), "residual/intercept": np.zeros(1)})
-    cases["width.npz"] = "do not fit lift"
+    cases["width.npz"] = r"arrays.residual/coef': expected the shape \[8, 6\]"
     _rewrite(saved, tmp_path / "std.npz", replace={"x_scaler/std": -np.ones(6)})
-    cases["std.npz"] = "non-negative deviations"
+    cases["std.npz"] = "x_scaler/std': deviations must be non-negative"
     _rewrite(saved, tmp_path / "nan.npz", replace={"anchor/coef": np.full((2, 6), np.nan)})
-    cases["nan.npz"] = "not a finite numeric array"
+    cases["nan.npz"] = "anchor/coef' is not a finite numeric array"
     _rewrite(saved, tmp_path / "param.npz", lambda h: h["params"].update(beta=7.0))
     cases["param.npz"] = "beta"
     _rewrite(saved, tmp_path / "params.npz", lambda h: h.update(params=[1, 2]))
-    cases["params.npz"] = "params must be a JSON object"
+    cases["params.npz"] = "'params': expected an object"
     _rewrite(saved, tmp_path / "arrays.npz", lambda h: h.update(arrays=3))
-    cases["arrays.npz"] = "array list does not match"
+    cases["arrays.npz"] = "'arrays': expected an object"
     _rewrite(saved, tmp_path / "lift.npz", lambda h: h["residual"]["params"].update(lift={"name": "cubic"}))
-    cases["lift.npz"] = "unknown lift"
+    cases["lift.npz"] = "residual.params.lift.name': expected one of"
     _rewrite(saved, tmp_path / "layout.npz", lambda h: h["layout"].update(n_x=12))
-    cases["layout.npz"] = "layout"
+    cases["layout.npz"] = "layout.n_x"
     _rewrite(saved, tmp_path / "noanchor.npz", lambda h: h.update(anchor=None))
-    cases["noanchor.npz"] = "belong to no part"
+    cases["noanchor.npz"] = "not part of it"
     equilibria, train = linear_data
     neural = tmp_path / "neural.npz"
     save_predictor(make_predictor("neural_prior", anchor__hidden_layer_sizes=(4,), anchor__max_iter=5).fit(train, equilibria),
                    neural)
     _rewrite(neural, tmp_path / "memory.npz", lambda h: h["anchor"]["params"].update(memory=str(tmp_path)))
-    cases["memory.npz"] = "names no cache directory"
+    cases["memory.npz"] = "anchor.params.memory': expected null"
     for name, match in cases.items():
-        with pytest.raises(FileFormatError, match=match):
+        with pytest.raises(FileFormatError, match=match) as info:
             load_predictor(tmp_path / name)
+        assert str(tmp_path / name) in str(info.value)
     with pytest.raises(FileNotFoundError):
         load_predictor(tmp_path / "absent.npz")
