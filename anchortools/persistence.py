@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import io
 import json
 import math
 import zipfile
@@ -303,7 +302,7 @@ def _check_lift_spec(spec, field: str, depth: int = 0) -> int:
     return 1
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _defaults(cls) -> dict:
     return cls().get_params(deep=False)
 

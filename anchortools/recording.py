@@ -36,6 +36,7 @@ kept off for the viewer and CLI processes this module starts.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
@@ -49,6 +50,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from fmu_models.files import atomic_write
 from fmu_models.layout import StateLayout
 
 from .dataset_files import DEFAULT_DT
@@ -408,19 +410,33 @@ def _finite_steps(x: np.ndarray) -> np.ndarray:
 
 
 def _write(path: Path, rec_id: str, options: RecordingOptions, blueprint, fill) -> None:
-    """Write one recording through a temporary sibling, replaced into ``path`` when complete."""
+    """Write one recording through :func:`fmu_models.files.atomic_write` (a temporary sibling,
+    replaced into ``path`` when complete; removed, and a one-line ``DiskFullError``, if the
+    disk fills up). Rerun writes from its own thread and reports no write error to Python, so
+    a file system left without free space after the flush is taken as a failed write."""
+    with atomic_write(path, what="recording") as tmp:
+        rec = rr.RecordingStream(options.application_id, recording_id=rec_id)
+        try:
+            rec.save(tmp, default_blueprint=blueprint)
+            fill(rec)
+            rec.flush()
+        finally:
+            rec.disconnect()
+        if not tmp.is_file() or tmp.stat().st_size == 0:
+            raise RecordingError(f"Rerun wrote no file for {path} (is the folder writable?)")
+        if _free_bytes(tmp.parent) < _MIN_FREE:
+            raise OSError(errno.ENOSPC, "No space left on device")
 
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    rec = rr.RecordingStream(options.application_id, recording_id=rec_id)
-    try:
-        rec.save(tmp, default_blueprint=blueprint)
-        fill(rec)
-        rec.flush()
-    finally:
-        rec.disconnect()
-    if not tmp.is_file():
-        raise RecordingError(f"Rerun wrote no file for {path} (is the folder writable?)")
-    os.replace(tmp, path)
+
+#: Free space below which a just-written recording is taken as cut short by a full disk.
+_MIN_FREE = 64 * 1024
+
+
+def _free_bytes(folder: Path) -> int:
+    if not hasattr(os, "statvfs"):  # pragma: no cover - not POSIX
+        return _MIN_FREE
+    st = os.statvfs(folder)
+    return st.f_bavail * st.f_frsize
 
 
 def _check_viewer(spawn: bool, serve: bool) -> None:

@@ -8,11 +8,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import re
 from pathlib import Path
 
 import numpy as np
+
+from fmu_models.files import atomic_write
 
 __all__ = ["json_safe", "stable_repr", "write_json", "markdown_table", "new_figure", "save_figure", "fmt"]
 
@@ -81,14 +82,14 @@ def write_json(path, data) -> None:
     Parameters
     ----------
     path : str or Path
-        Destination file; written via a ``.tmp`` sibling and renamed.
+        Destination file; written through :func:`fmu_models.files.atomic_write` (a full
+        disk raises its one-line ``DiskFullError``).
     data : object
         Anything :func:`json_safe` accepts.
     """
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))
-    os.replace(tmp, path)
+    text = json.dumps(json_safe(data), indent=2, allow_nan=False)
+    with atomic_write(Path(path), what="JSON file") as tmp:
+        tmp.write_text(text)
 
 
 def fmt(value, spec: str = ".3f", missing: str = "failed") -> str:

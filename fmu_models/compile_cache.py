@@ -19,6 +19,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -98,6 +99,20 @@ def run_compiler(cmd, cwd=None) -> None:
         raise RuntimeError(f"C compilation failed: {' '.join(map(str, cmd))}\n{proc.stderr[-6000:]}")
 
 
+#: Age (s) after which a temporary build file is taken as left by a killed build.
+STALE_BUILD_AGE = 24 * 3600
+
+
+def _remove_stale_builds(folder: Path) -> None:
+    now = time.time()
+    for stale in folder.glob(".build_*"):
+        try:
+            if now - stale.stat().st_mtime > STALE_BUILD_AGE:
+                stale.unlink()
+        except OSError:  # removed by another process meanwhile
+            pass
+
+
 def cached_build(path: Path, build) -> Path:
     """``path`` in the cache, built first if missing: ``build(tmp)`` must write the file ``tmp``
     (a unique sibling of ``path``), which is then renamed to ``path``. Returns ``path``.
@@ -110,7 +125,8 @@ def cached_build(path: Path, build) -> Path:
     build : callable
         ``build(tmp: Path) -> None``, writes the entry to ``tmp`` (same directory and suffix as
         ``path``). Not called if ``path`` already exists. If it raises, ``tmp`` is removed and
-        the exception propagates.
+        the exception propagates. Temporary files of killed builds (older than
+        :data:`STALE_BUILD_AGE`) are removed first.
 
     Returns
     -------
@@ -121,6 +137,7 @@ def cached_build(path: Path, build) -> Path:
     if path.exists():
         return path
     path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_builds(path.parent)
     fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent, prefix=".build_")
     os.close(fd)
     try:

@@ -4,7 +4,8 @@ Used by the data-set generation (:mod:`anchortools.generation`) and by the FMU c
 results (:func:`fmu_models.packaging.cosim.write_cosim_result`); read back by
 :mod:`anchortools.dataset_files`, which describes the artifact layout and the readers.
 
-Every file is written atomically (temporary sibling + ``os.replace``) with
+Every file is written atomically (:func:`fmu_models.files.atomic_write`: temporary sibling,
+fsync, ``os.replace``; a full disk is a one-line ``DiskFullError``) with
 
 * the datasets ``D2_inputs`` (N, n_u) / ``D2_states`` (N, n_x), or ``D1_states``
   (n_traj, T, n_x) / ``D1_inputs`` (n_traj, T, n_u) and the scalar ``dt`` (s), plus the
@@ -17,11 +18,12 @@ Every file is written atomically (temporary sibling + ``os.replace``) with
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import h5py
 import numpy as np
+
+from .files import atomic_write
 
 __all__ = ["FORMAT", "write_equilibria_file", "write_trajectories_file"]
 
@@ -30,19 +32,25 @@ FORMAT = "anchortools-dataset/1"
 
 
 def _write_atomic(path: Path, fill) -> None:
-    """Write an HDF5 file through a temporary sibling and ``os.replace`` it into place, so that
-    ``path`` is either absent, the old file or the complete new one."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with h5py.File(tmp, "w", libver="earliest", track_order=False) as f:
+    """Write an HDF5 file through :func:`fmu_models.files.atomic_write`, so that ``path`` is
+    either absent, the old file or the complete new one.
+
+    The file is assembled in memory (HDF5's core driver, no backing store) and its image
+    written with Python's own I/O: HDF5 never writes to the disk, so a full disk is a one-line
+    ``DiskFullError`` and not a crash inside HDF5 (whose handles, once a write to disk failed,
+    can neither be closed nor survive the interpreter's exit).
+    """
+    with atomic_write(Path(path), what="data set file") as tmp:
+        f = h5py.File(f"{tmp.name}.image", "w", driver="core", backing_store=False, libver="earliest",
+                      track_order=False)
+        try:
             fill(f)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+            f.flush()
+            image = f.id.get_file_image()
+        finally:
+            f.close()
+        with open(tmp, "wb") as fh:
+            fh.write(image)
 
 
 def _set_attrs(f, attrs: dict | None) -> None:

@@ -35,6 +35,7 @@ import fmpy
 import numpy as np
 
 from .. import compile_cache
+from ..files import atomic_write
 from .model_description import C_SOURCES, build_description_xml, model_description_xml
 from .spec import FMUSpec
 
@@ -257,10 +258,8 @@ def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kin
         (ref / f"{mid}_ref.csv").write_text(ref_csv)
         (ref / f"{mid}_ref.opt").write_text(ref_opt)
         target = out_dir / f"{spec.plant_name}_fmi{fmi_version}_{kind}.fmu"
-        tmp_zip = out_dir / f".{target.name}.{os.getpid()}.tmp"
-        with zipfile.ZipFile(tmp_zip, "w", zipfile.ZIP_DEFLATED) as z:
+        with atomic_write(target, what="FMU") as tmp_zip, zipfile.ZipFile(tmp_zip, "w", zipfile.ZIP_DEFLATED) as z:
             for f in sorted(root.rglob("*")):
                 if f.is_file():
                     z.write(f, f.relative_to(root).as_posix())
-        os.replace(tmp_zip, target)
     return target
