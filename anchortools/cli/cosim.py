@@ -9,6 +9,9 @@ none (inputs keep their start values). The result is written as a one-trajectory
 
 from __future__ import annotations
 
+import numpy as np
+
+from .errors import report
 from .text import plain_text
 
 
@@ -47,17 +50,38 @@ def _start_values(items) -> dict:
     out = {}
     for item in items:
         name, sep, value = item.partition("=")
-        if not sep or not name:
+        if not sep or not name.strip():
             raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
         try:
             out[name.strip()] = float(value)
         except ValueError:
-            raise ValueError(f"--set {name}: {value!r} is not a number") from None
+            raise ValueError(f"--set {name.strip()}: {value!r} is not a number") from None
+        if not np.isfinite(out[name.strip()]):
+            raise ValueError(f"--set {name.strip()}: {value!r} is not finite")
     return out
+
+
+def _waveforms(items, n_inputs: int, inputs) -> np.ndarray:
+    if len(items) != n_inputs:
+        raise ValueError(f"give one --waveform per input ({n_inputs}: {inputs}), got {len(items)}")
+    rows = []
+    for item in items:
+        try:
+            row = [float(v) for v in item.split(",")]
+        except ValueError:
+            raise ValueError(f"--waveform expects four numbers A,F,PHI,M, got {item!r}") from None
+        if len(row) != 4 or not np.isfinite(row).all():
+            raise ValueError(f"--waveform expects four finite numbers A,F,PHI,M, got {item!r}")
+        if not row[3].is_integer() or int(row[3]) not in (1, 2, 3):
+            raise ValueError(f"--waveform {item}: the waveform index M must be an integer 1, 2 or 3, got {item.split(',')[3]}")
+        rows.append(row)
+    return np.array(rows)
 
 
 def run(args) -> int:
     """Run ``anchortools cosim``: simulate an FMU with FMPy and save the trajectory.
+
+    Everything is checked before the simulation starts (:func:`~fmu_models.packaging.cosim.check_run`).
 
     Parameters
     ----------
@@ -67,54 +91,49 @@ def run(args) -> int:
     Returns
     -------
     int
-        Exit code: 0 on success, 1 when the FMU refuses the run or the inputs are bad.
+        Exit code: 0 on success, 2 (one line on stderr) for bad options, a bad FMU or input
+        file, a run the FMU refuses, or a full disk.
     """
-    import sys
-
-    import fmpy
-    import numpy as np
     from fmpy.fmi1 import FMICallException
 
-    from fmu_models.packaging.cosim import read_input_csv, run_fmu, write_cosim_result
+    from fmu_models.packaging.cosim import check_run, read_fmu_description, read_input_csv, run_fmu, write_cosim_result
 
     try:
         start = _start_values(args.set)
-        md = fmpy.read_model_description(args.fmu)
+        if not (np.isfinite(args.t_ramp) and args.t_ramp >= 0):
+            raise ValueError(f"--t-ramp must be a finite duration >= 0 s, got {args.t_ramp!r}")
+        md = read_fmu_description(args.fmu)
         inputs = [v.name for v in md.modelVariables if v.causality == "input"]
         exp = md.defaultExperiment
         stop = args.stop_time if args.stop_time is not None else (float(exp.stopTime) if exp and exp.stopTime else 1.0)
         interval = args.output_interval if args.output_interval is not None else (
             float(exp.stepSize) if exp and exp.stepSize else stop / 500)
+        try:
+            n = check_run(md, start_time=0.0, stop_time=stop, output_interval=interval, start_values=start)
+        except ValueError as exc:  # in the options' words
+            msg = str(exc).replace("the stop time", "--stop-time").replace("the output interval", "--output-interval")
+            raise ValueError(msg[0].lower() + msg[1:]) from None
         signal = None
         if args.input:
             signal = read_input_csv(args.input, inputs)
         elif args.waveform:
             from anchortools.inputs import command
 
-            if len(args.waveform) != len(inputs):
-                raise ValueError(f"give one --waveform per input ({len(inputs)}: {inputs}), got {len(args.waveform)}")
-            try:
-                wf = np.array([[float(v) for v in w.split(",")] for w in args.waveform])
-            except ValueError:
-                raise ValueError("--waveform expects four numbers A,F,PHI,M") from None
-            if wf.shape[1] != 4:
-                raise ValueError("--waveform expects four numbers A,F,PHI,M")
-            t = np.arange(int(round(stop / interval)) + 1) * interval
+            wf = _waveforms(args.waveform, len(inputs), inputs)
+            t = np.arange(n + 1) * interval
             u = command(t, wf[:, 0], wf[:, 1], wf[:, 2], wf[:, 3].astype(int), t_ramp=args.t_ramp)
-            signal = np.zeros(t.size, dtype=[("time", float)] + [(n, float) for n in inputs])
+            signal = np.zeros(t.size, dtype=[("time", float)] + [(name, float) for name in inputs])
             signal["time"] = t
-            for i, n in enumerate(inputs):
-                signal[n] = u[:, i]
-        states = [n.strip() for n in args.states.split(",") if n.strip()] if args.states else None
+            for i, name in enumerate(inputs):
+                signal[name] = u[:, i]
+        states = [name.strip() for name in args.states.split(",") if name.strip()] if args.states else None
         result = run_fmu(args.fmu, stop_time=stop, output_interval=interval, input_signal=signal, start_values=start,
                          state_names=states)
         path = write_cosim_result(result, args.out, start_values=start)
     except FMICallException as exc:  # the FMU refused a call; it logged why above
-        print(f"anchortools cosim: the FMU refused the run: {exc}", file=sys.stderr)
-        return 1
-    except (ValueError, RuntimeError, FileNotFoundError, KeyError) as exc:
-        print(f"anchortools cosim: {exc}", file=sys.stderr)
-        return 1
+        return report("cosim", f"the FMU refused the run: {exc}")
+    except (ValueError, RuntimeError, OSError, KeyError) as exc:
+        return report("cosim", exc)
     print(f"{path}: {result.time.size} samples of {result.x.shape[1]} states, dt = {result.time[1] - result.time[0]:g} s, "
           f"t = {result.time[0]:g} .. {result.time[-1]:g} s ({result.info['model_name']}, FMI {result.info['fmi_version']})")
     return 0

@@ -12,7 +12,9 @@ unless ``state_names`` selects them.
 
 from __future__ import annotations
 
+import math
 import shutil
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,7 +29,8 @@ from ..dataset_writers import write_trajectories_file
 from ..layout import StateLayout
 from ..rod.arm import PlantStepError
 
-__all__ = ["CosimResult", "FMUSimulator", "run_fmu", "read_input_csv", "fmu_state_names", "write_cosim_result"]
+__all__ = ["CosimResult", "FMUSimulator", "run_fmu", "read_input_csv", "read_fmu_description", "check_run",
+           "fmu_state_names", "write_cosim_result", "MAX_SAMPLES"]
 
 
 @dataclass(frozen=True)
@@ -93,7 +96,8 @@ def read_input_csv(path, input_names) -> np.ndarray:
     """A structured array (``time`` + input columns) from a CSV with a header row.
 
     The header names the columns (``time`` first, then FMU input names, optionally quoted);
-    times must be non-decreasing.
+    every row has one number per column, all finite, and times must be non-decreasing. A
+    problem is a ValueError naming the file, the line and the column.
 
     Parameters
     ----------
@@ -108,27 +112,157 @@ def read_input_csv(path, input_names) -> np.ndarray:
         Fields ``time`` (s) and one per input column.
     """
     path = Path(path)
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    raw = path.read_bytes()
+    if b"\0" in raw:
+        raise ValueError(f"{path}: not a text CSV file (it holds NUL bytes: a binary file?)")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a text CSV file (byte {exc.start} is not UTF-8)") from None
+    lines = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
     if len(lines) < 2:
         raise ValueError(f"{path}: an input CSV needs a header and at least one row")
-    header = [h.strip().strip('"') for h in lines[0].split(",")]
+    header = [h.strip().strip('"') for h in lines[0][1].split(",")]
     if header[0] != "time":
         raise ValueError(f"{path}: the first column must be 'time', got {header[0]!r}")
     unknown = [h for h in header[1:] if h not in input_names]
     if unknown:
         raise ValueError(f"{path}: columns {unknown} are not inputs of the FMU (inputs: {list(input_names)})")
-    try:
-        data = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
-    except ValueError as exc:
-        raise ValueError(f"{path}: non-numeric entry ({exc})") from None
-    if data.shape[1] != len(header):
-        raise ValueError(f"{path}: rows have {data.shape[1]} columns, the header {len(header)}")
-    if np.any(np.diff(data[:, 0]) < 0) or not np.isfinite(data).all():
-        raise ValueError(f"{path}: times must be non-decreasing and all values finite")
+    if len(set(header)) != len(header):
+        raise ValueError(f"{path}: a column is named twice in the header {header}")
+    data = np.empty((len(lines) - 1, len(header)))
+    for row, (n, ln) in enumerate(lines[1:]):
+        values = ln.split(",")
+        if len(values) != len(header):
+            raise ValueError(f"{path} line {n}: {len(values)} values, the header has {len(header)} columns")
+        for j, v in enumerate(values):
+            try:
+                data[row, j] = float(v)
+            except ValueError:
+                raise ValueError(f"{path} line {n}, column {header[j]!r}: {v.strip()!r} is not a number") from None
+            if not np.isfinite(data[row, j]):
+                raise ValueError(f"{path} line {n}, column {header[j]!r}: {v.strip()!r} is not finite")
+        if row and data[row, 0] < data[row - 1, 0]:
+            raise ValueError(f"{path} line {n}: time {float(data[row, 0])!r} s is before the previous row's "
+                             f"{float(data[row - 1, 0])!r} s")
     sig = np.zeros(data.shape[0], dtype=[(h, float) for h in header])
     for i, h in enumerate(header):
         sig[h] = data[:, i]
     return sig
+
+
+#: At most this many output samples per run: the result is held in memory (a memory guard
+#: against a tiny output interval).
+MAX_SAMPLES = 2_000_000
+
+
+def read_fmu_description(fmu):
+    """The model description of ``fmu``, or a one-line error if the file is not an FMU.
+
+    Parameters
+    ----------
+    fmu : str or Path
+
+    Returns
+    -------
+    fmpy.model_description.ModelDescription
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no file.
+    ValueError
+        If the file is not a readable FMU (a text file, a truncated download, a zip archive
+        without ``modelDescription.xml``, an invalid description).
+    """
+    path = Path(fmu)
+    if not path.is_file():
+        raise FileNotFoundError(f"no FMU file at {path}")
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{path} is not an FMU (not a zip archive: a text file or a truncated download?)")
+    try:
+        with zipfile.ZipFile(path) as z:
+            if "modelDescription.xml" not in z.namelist():
+                raise ValueError(f"{path} is not an FMU (the archive has no modelDescription.xml)")
+            bad = z.testzip()
+        if bad is not None:
+            raise ValueError(f"{path} is a damaged FMU (entry {bad} fails its checksum)")
+        return fmpy.read_model_description(str(path))
+    except ValueError:
+        raise
+    except (zipfile.BadZipFile, OSError, EOFError, KeyError) as exc:
+        raise ValueError(f"{path} is a damaged FMU ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - FMPy raises bare Exceptions for invalid descriptions
+        raise ValueError(f"{path}: invalid modelDescription.xml ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+
+
+def _multiple(a: float, b: float) -> int | None:
+    """``a / b`` if it is a whole number (to 1e-9 relative), else None."""
+    k = round(a / b)
+    return int(k) if k >= 1 and abs(k * b - a) <= 1e-9 * max(abs(a), abs(b)) else None
+
+
+def check_run(md, *, start_time: float, stop_time: float, output_interval: float | None, start_values: dict) -> int:
+    """Check a run before it starts; return its number of output intervals.
+
+    Stop time after the start time, a positive output interval that divides the run (a
+    trajectory has one sample period) and, for an anchortools FMU, is a multiple of its fixed
+    sample period; at most :data:`MAX_SAMPLES` samples; start values only for variables of
+    the FMU.
+
+    Parameters
+    ----------
+    md : fmpy.model_description.ModelDescription
+    start_time, stop_time : float
+        Seconds.
+    output_interval : float or None
+        Seconds (None: FMPy's default, the stop time / 500).
+    start_values : dict
+        Variable name -> value.
+
+    Returns
+    -------
+    int
+        Number of output intervals.
+
+    Raises
+    ------
+    ValueError
+        One line saying what is wrong and what would do.
+    """
+    for name, v in (("start time", start_time), ("stop time", stop_time)):
+        if not np.isfinite(v):
+            raise ValueError(f"the {name} must be a finite number of seconds, got {v!r}")
+    if stop_time <= start_time:
+        raise ValueError(f"the stop time ({stop_time!r} s) must be after the start time ({start_time!r} s)")
+    exp = md.defaultExperiment
+    period = float(exp.stepSize) if exp is not None and exp.stepSize is not None else None
+    fixed = period is not None and "anchortools" in (md.generationTool or "")
+    if output_interval is None:
+        output_interval = period if period is not None else (stop_time - start_time) / 500
+    if not (np.isfinite(output_interval) and output_interval > 0):
+        raise ValueError(f"the output interval must be a positive number of seconds, got {output_interval!r}")
+    if fixed and _multiple(output_interval, period) is None:
+        raise ValueError(f"the output interval {output_interval!r} s is not a multiple of the FMU's sample period "
+                         f"{period!r} s (it steps with that period only)")
+    n = _multiple(stop_time - start_time, output_interval)
+    if n is None:
+        k = max(1, math.floor((stop_time - start_time) / output_interval))
+        unit = "the FMU's sample period" if fixed and output_interval == period else "the output interval"
+        raise ValueError(f"the run from {start_time!r} s to {stop_time!r} s is not a whole number of {unit} "
+                         f"{output_interval!r} s (a trajectory has one sample period): use a stop time of "
+                         f"{start_time + k * output_interval:.10g} or {start_time + (k + 1) * output_interval:.10g} s")
+    if n + 1 > MAX_SAMPLES:
+        raise ValueError(f"the run would record {n + 1} samples ({stop_time - start_time!r} s / {output_interval!r} s; "
+                         f"at most {MAX_SAMPLES}): use a longer output interval or a shorter run")
+    names = {v.name: v for v in _variables(md)}
+    unknown = [k for k in start_values if k not in names]
+    if unknown:
+        settable = [v.name for v in _variables(md) if v.causality in ("parameter", "input")
+                    or (v.causality != "independent" and v.initial in (None, "exact") and v.start is not None)]
+        shown = ", ".join(settable[:12]) + (", ..." if len(settable) > 12 else "")
+        raise ValueError(f"the FMU has no variable {unknown[0]!r} to set (settable: {shown})")
+    return n
 
 
 def run_fmu(fmu, *, stop_time: float | None = None, output_interval: float | None = None, input_signal=None,
@@ -157,18 +291,25 @@ def run_fmu(fmu, *, stop_time: float | None = None, output_interval: float | Non
 
     Raises
     ------
+    ValueError
+        If the file is not an FMU or the run is not possible (:func:`check_run`), before
+        anything is simulated.
     RuntimeError
         If the simulation stops before ``stop_time`` (a Discard of an FMI 2 FMU makes FMPy
         return a truncated result without raising).
     """
     fmu = str(fmu)
-    md = fmpy.read_model_description(fmu)
+    md = read_fmu_description(fmu)
     kind = "cs" if md.coSimulation is not None else "me"
     exp = md.defaultExperiment
     if stop_time is None:
         stop_time = float(exp.stopTime) if exp is not None and exp.stopTime is not None else 1.0
     if output_interval is None and exp is not None and exp.stepSize is not None:
         output_interval = float(exp.stepSize)
+    n = check_run(md, start_time=float(start_time), stop_time=float(stop_time), output_interval=output_interval,
+                  start_values=dict(start_values or {}))
+    if output_interval is None:
+        output_interval = (stop_time - start_time) / n
     names = {v.name for v in _variables(md)}
     states = tuple(state_names) if state_names is not None else fmu_state_names(md)
     missing = [n for n in states if n not in names]
@@ -275,7 +416,7 @@ class FMUSimulator:
     def __init__(self, fmu, start_values: dict | None = None, state_names=None):
 
         self.fmu = Path(fmu)
-        md = fmpy.read_model_description(str(self.fmu))
+        md = read_fmu_description(self.fmu)
         if md.coSimulation is None:
             raise ValueError(f"FMUSimulator: {self.fmu} has no Co-Simulation interface")
         self._md, self._v2 = md, md.fmiVersion == "2.0"

@@ -41,9 +41,9 @@ def test_build_then_cosim_stores_a_trajectory_equal_to_the_native_run(tmp_path, 
     assert main(["cosim", str(fmu), "--waveform", "0.5,0.3,0,2", "--stop-time", "1.0", "--out", str(out2)]) == 0
     assert read_trajectories_file(out2)[0].shape == (1, 51, 2)
     capsys.readouterr()
-    assert main(["cosim", str(fmu), "--waveform", "1,1,0,1", "--waveform", "1,1,0,1", "--out", str(out2)]) == 1
+    assert main(["cosim", str(fmu), "--waveform", "1,1,0,1", "--waveform", "1,1,0,1", "--out", str(out2)]) == 2
     assert "one --waveform per input" in capsys.readouterr().err
-    assert main(["cosim", str(fmu), "--set", "mu=-1", "--out", str(out2)]) == 1  # refused by the FMU
+    assert main(["cosim", str(fmu), "--set", "mu=-1", "--out", str(out2)]) == 2  # refused by the FMU
     assert main(["fmu", "build", "continuum_arm", "--out", str(tmp_path), "--fmi", "2", "--kind", "me"]) == 2
     assert "Model Exchange" in capsys.readouterr().err
     assert main(["fmu", "build", "nope", "--out", str(tmp_path)]) == 2
