@@ -171,6 +171,8 @@ class Predictor(BaseEstimator):
             Predicted next states (inf or NaN where the map overflows).
         """
         x, u = self._check_xu(x, u, "step")
+        if x.ndim == 2 and x.shape[0] == 0:  # no states: nothing to map
+            return x.copy()
         with np.errstate(all="ignore"):
             return self._step(np.atleast_2d(x), np.atleast_2d(u)).reshape(x.shape)
 
@@ -188,8 +190,13 @@ class Predictor(BaseEstimator):
         -------
         array (n, T + 1, n_x)
             ``[:, 0]`` is ``x0``; a trajectory that becomes non-finite is NaN from that step on.
+            With T = 0 it is ``x0[:, None]``, with n = 0 empty.
         """
         x0, u = self._check_xu(x0, u, "rollout")
+        if x0.shape[0] == 0 or u.shape[1] == 0:  # no trajectory or no step: nothing to predict
+            out = np.full((x0.shape[0], u.shape[1] + 1, self.n_x_), np.nan)
+            out[:, 0] = x0
+            return out
         with np.errstate(all="ignore"):
             return self._rollout(x0, u)
 

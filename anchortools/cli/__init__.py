@@ -37,8 +37,9 @@ def _version() -> str:
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` and run the chosen subcommand.
 
-    Bad input (``ValueError``, ``OSError``) is reported in one line on stderr; set
-    ``ANCHORTOOLS_TRACEBACK`` for the full traceback.
+    Bad input, a full disk or a refused run (``ValueError``, ``OSError``, ``RuntimeError``) is
+    reported in one line on stderr, ``anchortools <command>: error: ...``, with exit code 2
+    (:mod:`anchortools.cli.errors`); set ``ANCHORTOOLS_TRACEBACK`` for the full traceback.
 
     Parameters
     ----------
@@ -48,8 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     Returns
     -------
     int
-        Exit code: 0 on success, 1 on an error (or a closed output pipe), 2 on bad usage or
-        without a subcommand.
+        Exit code: 0 on success, 2 on any error, bad usage or without a subcommand, 1 when the
+        output pipe was closed.
     """
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -61,12 +62,14 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. `anchortools data info DIR | head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
-    except (ValueError, OSError) as exc:
-        # bad input (arguments, files, parameters): one line, not a traceback, unless asked for
+    except (ValueError, OSError, RuntimeError) as exc:
+        # bad input (arguments, files, parameters), a full disk, a refused run: one line, not a
+        # traceback, unless asked for
         if os.environ.get("ANCHORTOOLS_TRACEBACK"):
             raise
-        print(f"anchortools {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        from .errors import report
+
+        return report(args.command, exc)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -96,7 +96,13 @@ def run(args) -> int:
     """
     from fmpy.fmi1 import FMICallException
 
-    from fmu_models.packaging.cosim import check_run, read_fmu_description, read_input_csv, run_fmu, write_cosim_result
+    from fmu_models.packaging.cosim import (
+        check_run,
+        read_fmu_description,
+        read_input_csv,
+        run_fmu,
+        write_cosim_result,
+    )
 
     try:
         start = _start_values(args.set)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+
+from .errors import report
 
 
 def register(subparsers) -> None:
@@ -46,9 +47,8 @@ def run_info(args: argparse.Namespace) -> int:
 
     try:
         ds = load_dataset(args.dir)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"anchortools data info: error: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, OSError) as exc:
+        return report("data info", exc)
     if args.json:
         print(json.dumps(ds.metadata, indent=1, sort_keys=True))
     else:

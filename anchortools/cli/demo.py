@@ -42,6 +42,27 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _check_out(out):
+    """``--out`` as a Path, checked before the demo runs: a folder, or a path whose nearest
+    existing parent is a writable folder (ValueError otherwise)."""
+    import os
+    from pathlib import Path
+
+    if out is None:
+        return None
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder (the demo writes results.json and the predictors into it)")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"--out {out}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {out}: folder {parent} is not writable")
+    return out
+
+
 def run(args) -> int:
     """Run ``anchortools demo``: fit, score and certify the predictors on the synthetic arm.
 
@@ -53,12 +74,12 @@ def run(args) -> int:
     Returns
     -------
     int
-        Exit code: 0.
+        Exit code: 0; 2 (one line on stderr) when ``--out`` is not a usable folder (checked
+        first) or a file cannot be written.
     """
     import sys
     import tempfile
     import time
-    from pathlib import Path
 
     from ..persistence import save_predictor
     from ..reports import write_json
@@ -66,6 +87,7 @@ def run(args) -> int:
     from ..synthetic import make_synthetic_dataset
 
     t0 = time.perf_counter()
+    out = _check_out(args.out)  # before the demo runs, not after it
     preset = PRESETS[args.preset]
     equilibria, train, test = make_synthetic_dataset(seed=args.seed, **preset["data"])
     # identical seeded networks (NEURAL PRIOR, NEURAL HYBRID, their grid points) train once
@@ -92,8 +114,7 @@ def run(args) -> int:
             f" rollouts within it: {cert['rollout_check']['holds']}"
         )
     print(f"\ntotal {time.perf_counter() - t0:.1f} s")
-    if args.out:
-        out = Path(args.out)
+    if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         for name, predictor in result.predictors.items():
             save_predictor(predictor, out / f"{name}.npz")

@@ -8,6 +8,7 @@ plant, Model Exchange for the ODE plants with FMI 3) and prints its path.
 
 from __future__ import annotations
 
+from .errors import report
 from .text import plain_text
 
 
@@ -71,18 +72,14 @@ def run_build(args) -> int:
     int
         Exit code: 0 on success, 2 for an unknown plant or a failed build.
     """
-    import sys
-
     from fmu_models.catalog import plant_names, unknown_plant_message
     from fmu_models.packaging import build_fmu
 
     if args.plant not in plant_names():
-        print(f"anchortools fmu build: {unknown_plant_message(args.plant)}", file=sys.stderr)
-        return 2
+        return report("fmu build", unknown_plant_message(args.plant))
     try:
         path = build_fmu(args.plant, args.out, fmi_version=args.fmi, kind=args.kind)
-    except ValueError as exc:
-        print(f"anchortools fmu build: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, RuntimeError, OSError) as exc:
+        return report("fmu build", exc)
     print(path)
     return 0

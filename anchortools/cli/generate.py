@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
+
+from .errors import report
 
 
 def register(subparsers) -> None:
@@ -36,7 +37,8 @@ def register(subparsers) -> None:
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run the tasks on the dask.distributed scheduler at ADDRESS (e.g. tcp://host:8786) "
                         "instead of local processes; needs the optional dask[distributed] dependency")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
+                   help="no progress bar (--quiet is the same)")
     p.add_argument("--keep-parts", action="store_true", help="keep DIR/.parts after the files are written")
     p.set_defaults(func=run)
 
@@ -70,15 +72,14 @@ def run(args: argparse.Namespace) -> int:
             except (OSError, TimeoutError) as exc:
                 raise RuntimeError(f"cannot connect to the dask scheduler at {args.dask}: {exc}") from None
             executor = client.get_executor()
-        report = generate_dataset(args.out, args.preset, plant_factory=factory, workers=args.workers,
+        result = generate_dataset(args.out, args.preset, plant_factory=factory, workers=args.workers,
                                   seed=args.seed, executor=executor, progress=not args.no_progress,
                                   keep_parts=args.keep_parts)
-    except (ValueError, RuntimeError, ImportError, FileNotFoundError) as exc:
-        print(f"anchortools generate: error: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, RuntimeError, ImportError, OSError) as exc:
+        return report("generate", exc)
     finally:
         if client is not None:
             client.close()
     if args.no_progress:
-        print(report.summary())
+        print(result.summary())
     return 0

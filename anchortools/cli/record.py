@@ -9,6 +9,7 @@ analytics are off for this command and the viewer it starts.
 
 from __future__ import annotations
 
+from .errors import report
 from .text import plain_text
 
 
@@ -131,7 +132,6 @@ def run(args) -> int:
         Exit code: 0 on success, 2 on bad usage (missing files, mismatched predictors).
     """
     import os
-    import sys
     import time
 
     # Rerun's usage analytics off for this process and every rerun process it starts
@@ -143,8 +143,7 @@ def run(args) -> int:
     try:
         return _record(args, time.perf_counter())
     except _UsageError as exc:
-        print(f"anchortools record: error: {exc}", file=sys.stderr)
-        return 2
+        return report("record", exc)
 
 
 def _record(args, t0) -> int:

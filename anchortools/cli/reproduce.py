@@ -7,10 +7,11 @@ Studies: ``continuum`` (:mod:`anchortools.reproduction.continuum`) and ``benchma
 from __future__ import annotations
 
 import argparse
-import sys
+import contextlib
 from pathlib import Path
 
 from ..reproduction.benchmarks_config import PRESETS as BENCHMARK_PRESETS
+from .errors import report
 
 #: Studies, in the order of ``anchortools reproduce --help``.
 STUDIES = ("continuum", "benchmarks")
@@ -28,6 +29,20 @@ def register(subparsers) -> None:
     studies = p.add_subparsers(dest="study", metavar="STUDY", required=True)
     _add_continuum(studies)
     _add_benchmarks(studies)
+
+
+@contextlib.contextmanager
+def _remove_if_left_empty(out):
+    """A study that fails before writing anything leaves no empty output folder behind (a
+    folder that existed before is kept)."""
+    out = Path(out)
+    existed = out.exists()
+    try:
+        yield
+    except BaseException:
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
 
 
 # ---------------------------------------------------------------------------- continuum
@@ -49,7 +64,8 @@ def _add_continuum(studies) -> None:
     p.add_argument("--data", default=None,
                    help="an existing data set folder, ours or the paper authors' (default: generate into OUT/data)")
     p.add_argument("--workers", type=int, default=None, help="processes for data generation")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
+                   help="no progress bars (--quiet is the same)")
     p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
     p.set_defaults(func=run_continuum)
 
@@ -73,10 +89,10 @@ def run_continuum(args: argparse.Namespace) -> int:
     from ..study import format_table
 
     if args.data is not None and not Path(args.data).is_dir():
-        print(f"anchortools reproduce continuum: error: --data {args.data} is not a folder", file=sys.stderr)
-        return 2
-    results = reproduce_continuum(args.out, args.preset, data_dir=args.data, workers=args.workers,
-                                  progress=not args.no_progress, record=args.record)
+        return report("reproduce continuum", f"--data {args.data} is not a folder")
+    with _remove_if_left_empty(args.out):
+        results = reproduce_continuum(args.out, args.preset, data_dir=args.data, workers=args.workers,
+                                      progress=not args.no_progress, record=args.record)
     d = results["dataset"]
     print(f"data: D2 {d['equilibria']['used']}/{d['equilibria']['total']}, train {d['train']['used']}/"
           f"{d['train']['total']}, test {d['test']['used']}/{d['test']['total']}")
@@ -107,7 +123,8 @@ def _add_benchmarks(studies) -> None:
                    help="protocol size: quick (~1-2 min, reduced) or paper (full protocol); default quick")
     p.add_argument("--out", required=True, help="output folder for results.json, report.md and figures")
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
+                   help="no progress lines on stderr (--quiet is the same)")
     p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
     p.set_defaults(func=run_benchmarks)
 
@@ -130,10 +147,10 @@ def run_benchmarks(args: argparse.Namespace) -> int:
     from ..reproduction.benchmarks_tables import TABLE2_HEADERS, table2_rows, vdp_rows
 
     if args.seed < 0:
-        print(f"error: --seed must be >= 0, got {args.seed}", file=sys.stderr)
-        return 2
-    results = reproduce_benchmarks(args.out, preset=args.preset, seed=args.seed, progress=not args.quiet,
-                                   record=args.record)
+        return report("reproduce benchmarks", f"--seed must be >= 0, got {args.seed}")
+    with _remove_if_left_empty(args.out):
+        results = reproduce_benchmarks(args.out, preset=args.preset, seed=args.seed, progress=not args.no_progress,
+                                       record=args.record)
     for key, case in results["pendulum_cart"]["cases"].items():
         print(f"\nPendulum-cart |F| <= {case['force_bound']:g} N" + (" (Table II)" if key == "F1" else " (stress test)"))
         print(markdown_table(TABLE2_HEADERS, table2_rows(case["horizons"], with_paper=key == "F1")))
