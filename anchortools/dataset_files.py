@@ -310,6 +310,32 @@ class Dataset:
     def dt(self) -> float:
         return self.train.dt
 
+    def input_warnings(self) -> list[str]:
+        """Inputs beyond the bounds the data set was generated with (``parameters.preset``:
+        ``u_max`` for D2, ``train_inputs.u_max`` and ``test_inputs.u_max`` for D1), one line
+        each; empty when they are within them or when the file states no bounds (e.g. the
+        authors' files).
+
+        Returns
+        -------
+        list of str
+        """
+        params = self.metadata.get("parameters")
+        preset = params.get("preset") if isinstance(params, dict) else None
+        if not isinstance(preset, dict):
+            return []
+        out = []
+        for what, part, bound in (("D2", self.equilibria, preset.get("u_max")),
+                                  ("train", self.train, (preset.get("train_inputs") or {}).get("u_max")),
+                                  ("test", self.test, (preset.get("test_inputs") or {}).get("u_max"))):
+            if not isinstance(bound, (int, float)) or isinstance(bound, bool) or not bound > 0 or part.u.size == 0:
+                continue
+            peak = float(np.max(np.abs(part.u)))
+            if peak > bound * (1 + 1e-6):
+                out.append(f"{what} inputs reach |u| = {peak:.6g} m, {peak / bound:.3g}x the bound {bound:g} m "
+                           "they were generated with")
+        return out
+
     def summary(self) -> str:
         """Short human-readable description (what ``anchortools data info`` prints)."""
         return describe(self)
@@ -488,6 +514,7 @@ def describe(ds: Dataset) -> str:
         lines.append("versions: " + ", ".join(f"{k} {v}" for k, v in sorted(md["versions"].items())))
     for a in md.get("assumptions", []):
         lines.append(f"assumption: {a}")
+    lines.extend(f"WARNING: {w}" for w in ds.input_warnings())
     return "\n".join(lines)
 
 

@@ -33,7 +33,8 @@ def register(subparsers) -> None:
                    help="saved predictor file(s) (.npz); each is named by its file stem")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the .rrd files (created)")
     p.add_argument("--traj", type=int, nargs="+", default=None, metavar="I",
-                   help="indices of the test trajectories to record (default: all)")
+                   help="indices of the test trajectories to record, as 'anchortools data info' counts them "
+                        "(in the file; default: all usable ones)")
     p.add_argument("--frames", action="store_true", help="also record body frames at the sample points (larger files)")
     view = p.add_mutually_exclusive_group()
     view.add_argument("--spawn", action="store_true", help="open the recordings in a native Rerun viewer (needs a display)")
@@ -61,6 +62,7 @@ def _check_model_files(paths) -> list:
 
 
 def _load_test_set(data_dir):
+    import sys
     from pathlib import Path
 
     from ..dataset_files import FILE_TEST, load_dataset, read_trajectories_file
@@ -82,6 +84,8 @@ def _load_test_set(data_dir):
         ds = load_dataset(data)
     except (FileNotFoundError, ValueError) as exc:
         raise _UsageError(f"cannot load data set {data}: {exc}") from None
+    for warning in ds.input_warnings():  # recorded anyway, but not silently
+        print(f"anchortools record: warning: {warning}", file=sys.stderr)
     return ds
 
 
@@ -102,13 +106,21 @@ def _load_predictors(files, n_x: int, n_u: int) -> dict:
 
 
 def _select(test, traj):
+    """The test trajectories to record and their indices in the file (the indices ``data
+    info`` reports; trajectories excluded for non-finite values have an index but no record)."""
+    n_file = test.n_traj + test.n_excluded
+    kept = [i for i in range(n_file) if i not in set(test.excluded)]
     if traj is None:
-        return test, list(range(test.n_traj))
-    bad = [i for i in traj if not 0 <= i < test.n_traj]
+        return test, kept
+    bad = [i for i in traj if not 0 <= i < n_file]
     if bad:
-        raise _UsageError(f"--traj {bad} out of range: the data set has {test.n_traj} usable test trajectories "
-                          f"(0..{test.n_traj - 1})")
-    return test.subset(list(traj)), list(traj)
+        raise _UsageError(f"--traj {bad} out of range: the test file holds {n_file} trajectories (0..{n_file - 1})")
+    excluded = [i for i in traj if i in set(test.excluded)]
+    if excluded:
+        raise _UsageError(f"--traj {excluded}: excluded from the data set (non-finite values); usable: "
+                          f"{kept[:20]}{' ...' if len(kept) > 20 else ''}")
+    position = {f: k for k, f in enumerate(kept)}
+    return test.subset([position[i] for i in traj]), list(traj)
 
 
 def _predictor_params(files, predictors) -> dict:
@@ -157,7 +169,7 @@ def _record(args, t0) -> int:
     test, indices = _select(ds.test, args.traj)
     predictors = _load_predictors(files, ds.layout.n_x, test.n_u)
     predictions = {name: rollout_trajectories(p, test) for name, p in predictors.items()}
-    width = max(2, len(str(ds.test.n_traj - 1)))
+    width = max(2, len(str(ds.test.n_traj + ds.test.n_excluded - 1)))
     common = dict(
         names=[f"traj_{i:0{width}d}" for i in indices],
         metadata={"path": str(ds.path), "test_indices": indices, **ds.metadata},
