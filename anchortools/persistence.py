@@ -615,8 +615,8 @@ def load_predictor(path) -> AnchoredPredictor:
         if preset is not None and preset != preset_name(predictor):
             raise _Bad(f"header field 'preset': {preset!r} does not describe the stored components "
                        f"(they make {preset_name(predictor)!r})")
-        if header.get("format_version", 0) < 3 and sorted(set(arrays) - set(_arrays(predictor))):
-            raise _Bad(f"arrays {sorted(set(arrays) - set(_arrays(predictor)))} belong to no part of this predictor")
+        if set(arrays) != set(_arrays(predictor)):  # _check_header matched them already: a safety net
+            raise _Bad(f"arrays {sorted(set(arrays) ^ set(_arrays(predictor)))} do not fit the predictor")
     except _Bad as exc:
         raise FileFormatError(f"{path}: {exc}") from None
     except (KeyError, TypeError, ValueError, AttributeError) as exc:  # a check above missed a case: still refused

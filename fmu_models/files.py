@@ -18,6 +18,7 @@ import errno
 import os
 import re
 import secrets
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -29,6 +30,11 @@ _FULL = frozenset(e for e in (errno.ENOSPC, getattr(errno, "EDQUOT", None)) if e
 #: Temporary names of :func:`atomic_write` (``.<name>.<pid>.<token>.tmp``) and of the writers
 #: before it (``.<name>.tmp-<pid>``, ``.<name>.<pid>.tmp``): group 1 is the writer's pid.
 _TEMP = re.compile(r"^\..+\.(\d+)\.[0-9a-f]{8}\.tmp$|^\..+\.tmp-(\d+)$|^\..+\.(\d+)\.tmp$")
+
+#: Temporary names of writers that named no process (``mkstemp``'s ``.<name>.<random>.tmp``,
+#: ``<name>.json.tmp``): removed once older than :data:`STALE_AGE` seconds.
+_LEGACY = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$|^[^.].*\.json\.tmp$")
+STALE_AGE = 24 * 3600
 
 #: The process's umask, read once (reading it means setting it): new files get the permissions
 #: of any new file.
@@ -86,7 +92,8 @@ def remove_stale_temps(folder) -> list[Path]:
     """Remove the temporary files of writers that no longer run from ``folder``.
 
     A temporary file names its writer's process id; one whose process is alive (a concurrent
-    writer) is kept.
+    writer) is kept. Temporary files of the earlier writers, which named no process, are
+    removed once they are older than :data:`STALE_AGE`.
 
     Parameters
     ----------
@@ -104,12 +111,19 @@ def remove_stale_temps(folder) -> list[Path]:
         entries = list(folder.iterdir())
     except (FileNotFoundError, NotADirectoryError, PermissionError):
         return removed
+    now = time.time()
     for entry in entries:
         m = _TEMP.match(entry.name)
-        if not m:
-            continue
-        pid = int(next(g for g in m.groups() if g is not None))
-        if _pid_alive(pid):
+        if m:
+            if _pid_alive(int(next(g for g in m.groups() if g is not None))):
+                continue
+        elif _LEGACY.match(entry.name):
+            try:
+                if now - entry.stat().st_mtime < STALE_AGE:
+                    continue
+            except OSError:
+                continue
+        else:
             continue
         try:
             entry.unlink()

@@ -64,9 +64,13 @@ def test_stale_temporary_files_of_dead_writers_are_removed(tmp_path):
     stale = [tmp_path / f".traj_05.rrd.tmp-{pid}", tmp_path / f".m.npz.{pid}.0123abcd.tmp",
              tmp_path / f".fmu.fmu.{pid}.tmp"]
     live = tmp_path / f".other.npz.{os.getpid()}.0123abcd.tmp"  # a writer still running: kept
-    keep = [tmp_path / "data.tmp", tmp_path / ".hidden", tmp_path / "traj_05.rrd"]
-    for f in (*stale, live, *keep):
+    keep = [tmp_path / "data.tmp", tmp_path / ".hidden", tmp_path / "traj_05.rrd", tmp_path / ".new.npz.ab12cd34.tmp"]
+    old = [tmp_path / ".m.npz.k3j_9x2a.tmp", tmp_path / "results.json.tmp"]  # earlier writers', a day old
+    for f in (*stale, live, *keep, *old):
         f.write_text("x")
+    for f in old:
+        os.utime(f, (0, 0))
+    stale += old
     assert sorted(remove_stale_temps(tmp_path)) == sorted(stale)
     assert sorted(tmp_path.iterdir()) == sorted([live, *keep])
     # and every atomic write cleans its folder first
