@@ -80,7 +80,7 @@ def test_the_cli_reports_a_full_disk_in_one_line_with_exit_code_2(tmp_path, caps
 
     monkeypatch.setitem(demo.PRESETS, "quick", {
         "data": {"n_equilibria": 60, "n_train": 3, "n_test": 2, "n_steps": 20},
-        "mlp": {"anchor__hidden_layer_sizes": (4,), "anchor__max_iter": 3}})
+        "mlp": {"anchor__hidden_layer_sizes": (4,), "anchor__max_iter": 3, "anchor__batch_size": 16}})
     monkeypatch.setattr(os, "fsync", _full)
     assert main(["demo", "--out", str(tmp_path / "demo")]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]  # besides the progress lines
