@@ -40,6 +40,8 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from fmu_models.files import atomic_write
+
 from ..baselines import DMDc, EDMDKoopman, MLPDynamics, N4SID, SINDYc
 from ..dataset_files import load_dataset
 from ..features import IdentityLift
@@ -223,10 +225,8 @@ class _Stages:
 
     def put_arrays(self, name: str, arrays: dict) -> dict:
         """Store ``arrays`` atomically (temporary sibling, then rename), tagged with the key."""
-        path = self.dir / f"{name}.npz"
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, _key=np.array(self.key), **arrays)
-        tmp.replace(path)
+        with atomic_write(self.dir / f"{name}.npz", what="stage file") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, _key=np.array(self.key), **arrays)
         return dict(arrays)
 
 
@@ -400,9 +400,8 @@ def _dataset(out: Path, data_dir, regime: ArmRegime | None, config: ContinuumCon
     data_dir = out / "data"
     if not all((data_dir / f).is_file() for f in files):
         _log(f"generating the '{regime.name}' arm data set (size '{config.data_preset}', seed {seed}) in {data_dir}")
-        report = generate_dataset(data_dir, preset=regime.generation(config.data_preset), plant_factory=regime.plant,
-                                  workers=workers, seed=seed, progress=progress)
-        _log(report.summary())
+        generate_dataset(data_dir, preset=regime.generation(config.data_preset), plant_factory=regime.plant,
+                         workers=workers, seed=seed, progress=progress)  # prints its summary when progress is on
     return load_dataset(data_dir), data_dir
 
 
@@ -726,7 +725,7 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         "preset": config.name,
         "config": asdict(config),
         "regimes": regimes,
-        "timings": {"total_s": time.perf_counter() - t_start},
+        "timings": {"total_s": time.perf_counter() - t_start, "stages_s": _stage_seconds(regimes)},
         "paper": PAPER,
         "software": package_versions("python", "anchortools", "numpy", "scipy", "scikit-learn", "casadi", "h5py"),
     }
@@ -735,6 +734,16 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     if figures:
         write_report(out, results)
     return results
+
+
+def _stage_seconds(regimes: dict) -> float:
+    """Compute time of every stage of the results, whichever invocation computed it (s)."""
+    total = 0.0
+    for regime in regimes.values():
+        for res in regime["seeds"].values():
+            total += sum(v for k, v in res["timings"].items() if k.endswith("_s"))
+        total += (regime.get("regime_map") or {}).get("seconds", 0.0)
+    return total
 
 
 def _median_or_none(values):

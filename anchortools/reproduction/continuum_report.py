@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fmu_models.files import atomic_write
+
 from ..metrics import backbone_error_over_time, error_along_arc, median_band, time_averaged_error
 from ..reports import fmt, markdown_table, new_figure, save_figure
 
@@ -513,8 +515,10 @@ def write_report(out, results) -> Path:
             f"![regime map]({map_fig})\n\n"
             + markdown_table(["regime", "f / f1", "band Hz", "quasi-static cm"] + [LABELS[m] + " cm" for m in MAP_ORDER], rows))
     parts += [_regime_section(out, name, regime, results) for name, regime in regimes.items()]
-    parts.append(f"## Timings\n\nTotal {results['timings']['total_s']:.0f} s for this invocation (stages finished by an "
-                 "earlier invocation are reused and not counted).")
+    parts.append(f"## Timings\n\nThe stages took {results['timings']['stages_s']:.0f} s of computation (data generation "
+                 f"not included); this invocation ran {results['timings']['total_s']:.0f} s (stages finished by an earlier "
+                 "invocation are reused).")
     path = out / "report.md"
-    path.write_text("\n\n".join(parts) + "\n")
+    with atomic_write(path, what="report") as tmp:
+        tmp.write_text("\n\n".join(parts) + "\n")
     return path
