@@ -446,6 +446,22 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
     """Table I, claims, selection modes, baselines and diagnostics on one data set (and the
     sweeps if ``sweeps``); every stage cached in ``out/.stages``.
 
+    Parameters
+    ----------
+    out : Path
+        Folder of this data set's stages (``<run>/<arm>/seed<k>``).
+    ds : Dataset
+        The data set.
+    config : ContinuumConfig
+        The protocol.
+    sweeps : bool
+        Also run the D2-fraction, beta, training-size and lift sweeps.
+    plant : _Plant
+        The regime's plant (built on first use), or an empty one for a user's data set: then
+        the plant diagnostics (quasi-static error, frequency response) are left out.
+    progress : bool
+        Show progress bars and status messages.
+
     Returns
     -------
     results : dict
@@ -580,8 +596,31 @@ def _summary(per_seed: dict) -> dict:
 
 def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, data_dir=None, workers=None,
                progress=True, figures=True, record=False) -> dict:
-    """Every data seed of one arm regime (or the user's data set), the regime's plant
-    diagnostics, its regime map and its report section."""
+    """Every data seed of one arm regime (or the user's data set), the regime's rule checked on
+    each seed, its regime map and its figures.
+
+    Parameters
+    ----------
+    out : Path
+        The regime's folder (``<run>/<arm>``).
+    regime : ArmRegime or None
+        The regime; None for the user's data set ``data_dir``.
+    config : ContinuumConfig
+        The protocol (its ``data_seeds``, sweeps, diagnostics and regime map).
+    data_dir : path-like, optional
+        The user's data set (one data set, no plant).
+    workers : int, optional
+        Processes for data generation.
+    progress, figures, record : bool
+        As for :func:`reproduce_continuum`.
+
+    Returns
+    -------
+    dict
+        ``arm`` (the regime's description), ``seeds`` (per data seed, the results of
+        :func:`run_data_set`), ``summary`` (across seeds), and with a plant ``plant`` (the rule
+        per seed) and ``regime_map``; ``figures`` (file names) when figures are written.
+    """
     plant = _Plant(regime)
     seeds = (None,) if data_dir is not None else tuple(config.data_seeds)
     per_seed, first = {}, None

@@ -109,6 +109,8 @@ def test_save_load_round_trips_the_form_and_old_files_load_as_increment(linear_d
         contents = {k: data[k] for k in data.files}
     header = json.loads(contents.pop("__header__").tobytes().decode())
     del header["residual"]["params"]["form"]
+    header["format_version"] = 2  # the version before `form` (and before the file digest)
+    del header["sha256"]
     np.savez(tmp_path / "old.npz", __header__=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **contents)
     old = load_predictor(tmp_path / "old.npz")
     assert old.residual_.form == "increment"
