@@ -59,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from fmu_models import catalog
+from fmu_models.files import atomic_write, remove_stale_temps
 from fmu_models.layout import StateLayout
 
 from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, FORMAT, write_equilibria_file, write_trajectories_file
@@ -394,16 +395,8 @@ def _differences(a, b, prefix="") -> list[str]:
 
 
 def _write_part(path: Path, arrays: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_write(path, what="generation part") as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
 
 
 def _read_part(path: Path, task: _Task, config_hash: str) -> dict | None:
@@ -472,6 +465,20 @@ class _DirLock:
         self.fh.close()
 
 
+def _exit_with_parent(parent_pid: int, period: float = 1.0) -> None:
+    """Pool initializer: end this worker within ``period`` seconds of its parent's death (a
+    killed ``generate`` must not leave idle workers behind; the pool's own shutdown covers
+    every other exit)."""
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(period)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def _run(tasks, factory, executor, workers, handle) -> None:
     """Run ``tasks``, calling ``handle(task, result)`` in this thread as each one finishes."""
     if not tasks:
@@ -482,7 +489,8 @@ def _run(tasks, factory, executor, workers, handle) -> None:
         return
     own = executor is None
     if own:
-        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_exit_with_parent, initargs=(os.getpid(),))
     futures = {}
     try:
         for task in tasks:
@@ -663,8 +671,10 @@ def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int |
     parts = out / _PARTS
 
     with _DirLock(out):
+        # under the lock no other writer runs here: every temporary file is a dead writer's
         for stale in out.glob(".*.h5.tmp-*"):
             stale.unlink()
+        remove_stale_temps(out)
         existing = [p for p in finals if p.exists()]
         if existing:
             stored = _stored_generation(existing)
@@ -690,6 +700,7 @@ def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int |
         _check_manifest(parts, config, chash, versions)
         for stale in parts.glob(".*.tmp-*"):
             stale.unlink()
+        remove_stale_temps(parts)
 
         tasks = _make_tasks(preset, seed)
         done: dict[str, dict] = {}
@@ -793,9 +804,8 @@ def _check_manifest(parts: Path, config: dict, chash: str, versions: dict) -> No
             warnings.warn(f"{parts.parent}: resuming a generation started with software versions "
                           f"{stored.get('versions')}; now {versions}", stacklevel=3)
         return
-    tmp = parts / ".manifest.json.tmp"
-    tmp.write_text(json.dumps({"hash": chash, "config": config, "versions": versions}, indent=1, sort_keys=True))
-    os.replace(tmp, manifest)
+    with atomic_write(manifest, what="generation manifest") as tmp:
+        tmp.write_text(json.dumps({"hash": chash, "config": config, "versions": versions}, indent=1, sort_keys=True))
 
 
 def _assemble(out: Path, preset, seed, tasks, done, config, chash, versions, layout) -> dict:
