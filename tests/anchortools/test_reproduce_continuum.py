@@ -153,29 +153,33 @@ def test_bad_arguments(tmp_path):
     assert not (tmp_path / "partial" / ".parts").exists()  # nothing was generated there
 
 
-#: Table I of `anchortools reproduce continuum --preset quick` (the README's main command) on the
-#: data it generates (paper-sized, seed 0): the headline numbers a change must not alter silently.
+#: Table I of `anchortools reproduce continuum --preset quick` (the README's main command: the
+#: dynamic arm, data seed 0, paper-sized data): the headline numbers a change must not alter silently.
 QUICK_PINNED = {
-    "equilibrium_prior": {"backbone_rmse_cm": 2.3303, "tip_rmse_cm": 4.2746, "state_rmse": 4.9520},
-    "neural_prior": {"backbone_rmse_cm": 1.7545, "tip_rmse_cm": 3.0695},
-    "residual": {"backbone_rmse_cm": 7.1201, "tip_rmse_cm": 13.6970, "state_rmse": 6.2238},
-    "hybrid": {"backbone_rmse_cm": 6.2987, "tip_rmse_cm": 12.0109, "state_rmse": 5.8271},
-    "neural_hybrid": {"backbone_rmse_cm": 1.8360, "tip_rmse_cm": 3.2637},
+    "equilibrium_prior": {"backbone_rmse_cm": 7.6729, "tip_rmse_cm": 13.5244, "state_rmse": 4.9846},
+    "neural_prior": {"backbone_rmse_cm": 7.768, "tip_rmse_cm": 13.6838},
+    "residual": {"backbone_rmse_cm": 19.9093, "tip_rmse_cm": 37.6075, "state_rmse": 7.6994},
+    "hybrid": {"backbone_rmse_cm": 16.2063, "tip_rmse_cm": 30.4447, "state_rmse": 7.1942},
+    "neural_hybrid": {"backbone_rmse_cm": 8.0181, "tip_rmse_cm": 14.1857},
 }
 
 
 @pytest.mark.slow
 def test_quick_preset_headline_numbers(tmp_path):
-    """The full quick preset, data generation included (3-4 minutes on 2 loaded cores, so in
-    the slow step). Fast coverage of the same path: ``smoke_run`` generates the quick data set
-    with the real arm and runs the whole study on it (reduced sweeps), pinned by
-    ``test_regression_pins``; its wall time is printed by ``benchmarks/bench_reproduce.py``."""
+    """The full quick preset, data generation included (about 1.5 minutes on 2 cores, so in the
+    slow step): the dynamic arm's Table I, and its regime rule on this data set. Fast coverage of
+    the same path: ``smoke_run`` runs the whole study on a small data set (reduced sweeps),
+    pinned by ``test_regression_pins``; its wall time is printed by ``benchmarks/bench_reproduce.py``."""
     results = reproduce_continuum(tmp_path, "quick", workers=2, progress=False, figures=False)
-    assert results["dataset"]["equilibria"] == {"used": 4520, "total": 4520}
+    assert set(results["regimes"]) == {"dynamic"}
+    regime = results["regimes"]["dynamic"]
+    res = regime["seeds"]["0"]
+    assert res["dataset"]["equilibria"] == {"used": 4520, "total": 4520}
     for name, pins in QUICK_PINNED.items():
         for key, value in pins.items():
-            assert results["table1"][name][key] == pytest.approx(value, rel=0.02), (name, key)
-    assert all(row["completion_rate"] == 1.0 for row in results["table1"].values())
+            assert res["table1"][name][key] == pytest.approx(value, rel=0.02), (name, key)
+    assert all(row["completion_rate"] == 1.0 for row in res["table1"].values())
+    assert regime["plant"]["per_seed"]["0"]["holds"], regime["plant"]["per_seed"]["0"]["clauses"]
 
 
 def _pinned_numbers(pins, results, path=""):
