@@ -154,6 +154,10 @@ def fig_frequency_response(out, response: dict, title: str) -> str:
         ax_g.plot(f, gain, style, ms=4, color=COLORS.get(name, "k"), label=LABELS.get(name, "ground truth"))
         ax_p.plot(f, np.degrees(np.unwrap(np.radians(phase))), style, ms=4, color=COLORS.get(name, "k"))
     ax_g.set_xscale("log")
+    freqs = [float(f) for f in response["truth"]["frequency"]]
+    ax_p.set_xticks(freqs, [f"{f:g}" for f in freqs])
+    ax_p.minorticks_off()
+    ax_g.minorticks_off()
     ax_g.set_ylabel("tip gain (m/m)")
     ax_p.set_ylabel("tip phase (deg)")
     ax_p.set_xlabel("tendon-1 input frequency (Hz)")
@@ -169,6 +173,7 @@ def fig_regime_map(out, regimes: dict) -> str | None:
     if not maps:
         return None
     markers = dict(zip(maps, "os^D"))
+    lines = dict(zip(maps, ("-", "--", "-.", ":")))
     fig, ax = new_figure(figsize=(6, 4))
     for regime, m in maps.items():
         qs = np.array([row["quasi_static_error"]["backbone_cm"] for row in m["runs"]], dtype=float)
@@ -178,7 +183,7 @@ def fig_regime_map(out, regimes: dict) -> str | None:
                 continue
             e = np.array([np.nan if row[name]["backbone_rmse_cm"] is None else row[name]["backbone_rmse_cm"]
                           for row in m["runs"]], dtype=float)
-            ax.plot(qs[order], e[order], "-" + markers[regime], color=COLORS[name], ms=5,
+            ax.plot(qs[order], e[order], lines[regime] + markers[regime], color=COLORS[name], ms=5,
                     label=f"{LABELS[name]} ({regime} arm)")
     lo, hi = ax.get_xlim()
     ax.plot([lo, hi], [lo, hi], ":", color="0.4", lw=1, label="error = quasi-static error")
@@ -336,6 +341,48 @@ def _analysis(res) -> str:
     return "\n\n".join(lines)
 
 
+def _diagnosis(regime: dict, res: dict) -> str:
+    """What the diagnostics say about the first data set: the static anchor's floor, the best
+    HYBRID any selection reached, and HYBRID's learned mode against the arm's."""
+    lines = []
+    t, diag = res["table1"], res["diagnostics"]
+    prior = t.get("equilibrium_prior", {}).get("backbone_rmse_cm")
+    q = diag.get("quasi_static_error")
+    if q and prior is not None:
+        qs = q["test"]["backbone_cm"]
+        why = ("below it, because the beta = 0.5 pull toward P(u) is a first-order lag that follows fast commands only "
+               "partly, as the arm does" if prior < qs else "above it, by the fitting error of the linear anchor")
+        lines.append(
+            f"A perfect static anchor would score {qs:.2f} cm on this test set (its quasi-static error); EQUILIBRIUM "
+            f"PRIOR scores {prior:.2f} cm, {why}. The training set is {q['train']['backbone_cm']:.2f} cm from statics: "
+            "that is all the dynamics the residual sees before the shift.")
+    modes = diag.get("selection_modes", {}).get("hybrid")
+    if modes and prior is not None:
+        best = min(modes, key=lambda m: modes[m]["backbone_rmse_cm"] if modes[m]["backbone_rmse_cm"] is not None else np.inf)
+        value = modes[best]["backbone_rmse_cm"]
+        verdict = "beats" if value is not None and value < prior else "does not beat"
+        lines.append(f"The best HYBRID of the three selections ({best.replace('_', ' ')}, {fmt(value, '.2f')} cm) {verdict} "
+                     f"the anchor alone ({prior:.2f} cm).")
+    learned = diag.get("dominant_modes", {}).get("hybrid")
+    figures = (regime.get("plant") or {}).get("figures")
+    if learned and figures:
+        osc = [m for m in learned if m["frequency_hz"] > 0.2]
+        if osc:
+            m, f_arm, z_arm = osc[0], figures["mode_actuated_hz"], figures["zeta_actuated"]
+            if m["damping_ratio"] < 0.5 * z_arm:
+                meaning = "much less damped than the arm's, so the predicted arm rings after every fast command"
+            elif abs(m["frequency_hz"] - f_arm) > 0.25 * f_arm:
+                meaning = "at a frequency the arm does not have, so the predicted motion oscillates and lags where the arm does not"
+            else:
+                meaning = "close to the arm's in frequency and damping"
+            lines.append(
+                f"HYBRID's least damped oscillatory mode is |lambda| = {m['modulus']:.3f} at {m['frequency_hz']:.2f} Hz "
+                f"(damping ratio {m['damping_ratio']:.3f}); the arm's first actuated mode is {f_arm:.2f} Hz with damping "
+                f"ratio {z_arm:.3f}: the learned mode is {meaning}. The frequency response below shows where the learned "
+                "gains depart from the arm's.")
+    return ("\n\n" + "\n\n".join(lines)) if lines else ""
+
+
 def _baseline_rows(res, paper_base) -> list:
     rows = []
     for name, b in res["baselines"].items():
@@ -381,7 +428,7 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
         + f"\n\nThe first data set (seed {seeds[0]}) in the paper's format, the paper's figures in parentheses:\n\n"
         + _table1(first, paper["table1"]))
     parts.append("### The paper's claims, per data seed\n\n" + _claims_table(regime["summary"]))
-    parts.append("### Why: analysis of the first data set\n\n" + _analysis(first))
+    parts.append("### Why: analysis of the first data set\n\n" + _analysis(first) + _diagnosis(regime, first))
     parts.append("Per-trajectory wins (backbone RMSE over the whole horizon; a failed rollout loses):\n\n" + _win_table(regime))
     parts.append("Dominant eigenvalues of each predictor's one-step map at the training mean (modulus @ frequency): a "
                  "lightly damped learned mode that the arm does not have makes a rollout ring or lag.\n\n" + _modes_table(first))
