@@ -56,7 +56,7 @@ from ..rollouts import rollout_trajectories
 from ..samples import Trajectories
 from ..study import StudyConfig, memory_params, run_study
 from ..versions import package_versions
-from .continuum_diagnostics import dominant_modes, selection_modes, win_rates
+from .continuum_diagnostics import dominant_modes, residual_forms, selection_modes, win_rates
 from .continuum_report import write_figures, write_report
 
 __all__ = ["ContinuumConfig", "PRESETS", "PAPER", "reproduce_continuum", "run_data_set", "run_regime"]
@@ -498,6 +498,9 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         t0 = time.perf_counter()
         diag = {
             "selection_modes": selection_modes(ds.equilibria, ds.train, ds.test, study, PAPER_FIXED, main["hyperparameters"]),
+            "residual_forms": residual_forms(ds.train, ds.test, {
+                "paper_fixed": PAPER_FIXED["residual"],
+                "one_step": main["hyperparameters"].get("residual", {}).get("best_params", PAPER_FIXED["residual"])}),
             "dominant_modes": {name: dominant_modes(p) for name, p in predictors().items()},
             "win_rates": win_rates(ds.test, predictions),
         }

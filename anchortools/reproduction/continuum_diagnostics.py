@@ -7,6 +7,8 @@
 * :func:`selection_modes`: RESIDUAL and HYBRID with the paper's fixed setting, with one-step
   validation selection (the paper's protocol) and with rollout validation selection, each
   fitted on all training trajectories and scored on the OOD test set.
+* :func:`residual_forms`: RESIDUAL in the paper's form (Eq. 13, target ``x_{k+1} - x_k``) and in
+  the authors' code's form (``x_{k+1}`` regressed directly), with the same hyper-parameters.
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ from ..rollouts import rollout_trajectories
 from ..metrics import score_rollouts
 from ..selection import select_hyperparameters
 
-__all__ = ["dominant_modes", "per_trajectory_backbone_rmse", "win_rates", "selection_modes", "SELECTION_PREDICTORS"]
+__all__ = ["dominant_modes", "per_trajectory_backbone_rmse", "win_rates", "selection_modes", "residual_forms",
+           "SELECTION_PREDICTORS"]
 
 #: Predictors whose hyper-parameters the three selection modes compare.
 SELECTION_PREDICTORS = ("residual", "hybrid")
@@ -136,4 +139,30 @@ def selection_modes(equilibria, train, test, study, fixed_params: dict, one_step
             out[name][mode] = {"params": json_safe(params),
                                **score_rollouts(test.x, pred, test.layout, p.x_scaler_.std_, p.eps)}
         out[name]["rollout"]["validation_table"] = rollout_sel.to_dict()["table"]
+    return out
+
+
+def residual_forms(train, test, settings: dict) -> dict:
+    """RESIDUAL with ``residual__form`` ``"increment"`` (the paper's Eq. 13, Table I's RESIDUAL
+    here) and ``"direct"`` (the authors' code: ``x_{k+1}`` regressed on ``[x_k; u_k]``), for each
+    setting, fitted on all training trajectories and scored on the test set.
+
+    Parameters
+    ----------
+    train, test : Trajectories
+    settings : dict
+        Setting name -> RESIDUAL parameters (e.g. the paper's fixed ones, the selected ones).
+
+    Returns
+    -------
+    dict
+        setting -> form -> OOD scores.
+    """
+    out = {}
+    for setting, params in settings.items():
+        out[setting] = {}
+        for form in ("increment", "direct"):
+            p = make_predictor("residual", **{**params, "residual__form": form}).fit(train)
+            pred = rollout_trajectories(p, test)
+            out[setting][form] = score_rollouts(test.x, pred, test.layout, p.x_scaler_.std_, p.eps)
     return out

@@ -277,6 +277,17 @@ def _selection_table(regime: dict) -> str:
     return markdown_table(["seed", "model", "selection", "residual parameters", "backbone cm", "tip cm", "completed"], rows)
 
 
+def _forms_table(regime: dict) -> str:
+    rows = []
+    for seed, res in regime["seeds"].items():
+        for setting, forms in res["diagnostics"].get("residual_forms", {}).items():
+            rows.append([seed, setting.replace("_", " ")] + [f"{fmt(forms[f]['backbone_rmse_cm'], '.2f')} / "
+                                                             f"{fmt(forms[f]['tip_rmse_cm'], '.2f')}"
+                                                             for f in ("increment", "direct")])
+    return markdown_table(["seed", "RESIDUAL setting", "paper's form (Eq. 13): backbone / tip cm",
+                           "authors' code (direct): backbone / tip cm"], rows) if rows else ""
+
+
 def _response_table(response: dict) -> str:
     freqs = response["truth"]["frequency"]
     rows = []
@@ -441,6 +452,12 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
                  "(lambda_R = 1, clip_r = 2), one-step validation selection (the paper's protocol, used for Table I) and "
                  "rollout validation selection (open-loop RMSE over the validation trajectories' horizon), each refitted "
                  "on all training trajectories and scored on the OOD test set:\n\n" + _selection_table(regime))
+    forms = _forms_table(regime)
+    if forms:
+        parts.append("### RESIDUAL's two forms\n\nThe paper's Eq. 13 (`Residual(form=\"increment\")`, target "
+                     "x_{k+1} - x_k, ridge pulls the map toward the identity; our Table I) and the authors' released code "
+                     "(`form=\"direct\"`, x_{k+1} regressed on [x_k; u_k], ridge pulls toward zero; the paper's Table I "
+                     "RESIDUAL row, 1.943, is this form's figure in the authors' artifact), same hyper-parameters:\n\n" + forms)
     if figs:
         parts.append(
             f"### Figures (data seed {seeds[0]})\n\nFig. 4 (a) median and 25-75 % band of the shape RMSE over time:\n"

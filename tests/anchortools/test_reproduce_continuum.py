@@ -94,6 +94,10 @@ def test_files_structure_and_sanity(smoke_run):
         assert set(modes) == {"paper_fixed", "one_step", "rollout"}
         assert modes["paper_fixed"]["params"]["residual__alpha"] == 1.0 and modes["paper_fixed"]["params"]["residual__clip"] == 2.0
         assert modes["one_step"]["params"] == on_disk["hyperparameters"][name]["best_params"]
+    # the paper's form with the selected parameters is Table I's RESIDUAL, refitted: the same numbers
+    forms = diag["residual_forms"]
+    assert forms["one_step"]["increment"] == pytest.approx(on_disk["table1"]["residual"], rel=1e-12)
+    assert forms["one_step"]["direct"]["backbone_rmse_cm"] != forms["one_step"]["increment"]["backbone_rmse_cm"]
     for name, modes in diag["dominant_modes"].items():
         moduli = [m["modulus"] for m in modes]
         assert moduli == sorted(moduli, reverse=True) and len(moduli) > 0, name
@@ -107,7 +111,7 @@ def test_files_structure_and_sanity(smoke_run):
     for png in ("fig4a_error_over_time", "fig4b_error_along_arc", "fig4c_tip_coordinates", "fig4d_boxplots",
                 "fig5a_backbone_snapshots", "fig5e_tip_paths", "fig_sweeps"):
         assert (out / "given" / f"{png}.png").stat().st_size > 1000 and f"given/{png}.png" in report
-    assert "Three ways to set" in report and "holds (> 0)" in report
+    assert "Three ways to set" in report and "holds (> 0)" in report and "RESIDUAL's two forms" in report
     assert "Table I" in report and "(15.32)" in report  # the paper's numbers beside ours
     dmdc_row = next(line for line in report.splitlines() if line.startswith("| dmdc |"))
     assert dmdc_row.rstrip(" |").endswith("not reported")  # the artifact has no DMDc result (not "failed")
