@@ -381,7 +381,7 @@ ARMS: dict[str, ArmRegime] = {
     "dynamic": replace(
         candidate_regime("dynamic", CANDIDATES[2][1], CANDIDATES[2][2]),
         description=("a 0.8 m nitinol arm (r = 1.4 mm, damping time 30 ms) whose first actuated bending mode "
-                     "(1.54 Hz) lies in the OOD band; training commands 4-11 mm at 0.25-0.7 Hz, OOD unchanged "
-                     "(14.5-20.5 mm, 0.8-1.6 Hz)"),
+                     "(1.54 Hz) lies in the OOD band; training commands 4-11 mm at 0.25-0.7 Hz, OOD commands "
+                     "those of the stiff arm (14.5-20.5 mm, 0.8-1.6 Hz)"),
     ),
 }

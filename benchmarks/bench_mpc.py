@@ -1,14 +1,16 @@
-"""Per-step wall time of the MPC controllers on a 144-state arm-like model (dt = 0.03 s).
+"""Per-step time (wall and CPU) of the MPC controllers on a 144-state arm-like model (dt = 0.03 s).
 
 Data: :func:`anchortools.synthetic.make_synthetic_dataset` (144 states = 6 points x 24, 3 inputs).
 Task: track the tip position (3 outputs) with a reference preview of N = 20 steps: the HYBRID
 model's tip response to a training-distribution input sequence (feasible), input box = the
 training input range, rate bound = the largest input step in the training data; in closed loop
 on the model itself (the predictor's ``step``), warm-started call after call.
-Each figure is the wall time of ``MPController.solve`` (everything: disturbance update,
-linearisation or gradient, QP, clipping), median and p99 over the calls.
+Each figure times ``MPController.solve`` (everything: disturbance update, linearisation or
+gradient, QP, clipping), median and p99 over the calls.
 
-Each call is timed twice: wall time and the calling thread's CPU time (``time.thread_time``).
+Each call is timed twice: wall time and the calling thread's CPU time (``time.thread_time``,
+which counts this thread only: valid because every solver here runs in the calling thread and
+BLAS is limited to one thread).
 On a shared machine the wall-time tail is set by the other processes (a preempted call waits for
 a core), so the goals apply to CPU time, and the wall/CPU ratio of the p99 says how much load
 there was. The offset-free configuration used on the arm (parallel model, steady-state target,
@@ -19,7 +21,8 @@ Warm start: CasADi 3.8.2's DAQP interface has no warm-start option and ignores `
 the benchmark checks that by solving the same QP sequence with and without the guesses
 (identical plans and times). qpOASES hot-starts from its own previous working set.
 
-Goals: HYBRID condensed QP median < 1 ms and p99 < 5 ms CPU time (>= 200 calls);
+Goals: HYBRID condensed QP median < 1 ms and p99 < 5 ms CPU time (the issue states them for
+wall time; on an idle machine the two agree, and the wall figures are printed beside them);
 NEURAL HYBRID SQP-RTI median < 30 ms; ipopt (the same cost) is printed for reference (for
 NEURAL HYBRID only with ``--neural-ipopt K``: about 140 s per call, at its iteration limit).
 """
@@ -28,12 +31,13 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from anchortools import make_predictor
 from anchortools.synthetic import make_synthetic_dataset
-from export import ControllerConfig, MPController
+from export import ControllerConfig, DisturbanceEstimator, MPController, QPSolverConfig
 
 QP_MEDIAN_GOAL, QP_P99_GOAL, RTI_MEDIAN_GOAL = 1e-3, 5e-3, 30e-3
 
@@ -143,15 +147,14 @@ def main(argv=None) -> int:
     cpu = res[0][1]
     ok &= report("HYBRID, condensed QP (daqp)", *res,
                  goals=[("CPU median", np.median(cpu), QP_MEDIAN_GOAL), ("CPU p99", np.percentile(cpu, 99), QP_P99_GOAL)])
-    from dataclasses import replace
-
-    from export import DisturbanceEstimator, QPSolverConfig
-
     offset_free = replace(cfg, estimator=DisturbanceEstimator("parallel", gain=0.05), target="steady_state",
                           terminal="lyapunov", weights=replace(cfg.weights, r=1.0))
     res = closed_loop(hybrid, outputs, u_min, u_max, offset_free, x0, reference, n_calls)
     cpu = res[0][1]
     ok &= report("HYBRID, QP, parallel+target+terminal", *res, goals=[("CPU p99", np.percentile(cpu, 99), QP_P99_GOAL)])
+    print("    (this configuration carries the arm's conservative weights, r = 1 and a slow disturbance filter, so on "
+          "its own exact model it tracks the moving reference more slowly than the plain one: the figure to read "
+          "here is its time)")
     warm_start_check(hybrid, outputs, u_min, u_max, cfg, x0, reference)
 
     report("HYBRID, condensed QP (qpoases)", *closed_loop(hybrid, outputs, u_min, u_max,

@@ -33,6 +33,20 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+import rerun as rr
+
+from anchortools.cli.text import plain_text
+from anchortools.recording import software_versions
+from anchortools.versions import __version__
+from fmu_models import ContinuumArm
+from fmu_models.packaging.cosim import FMUSimulator
+from fmu_models.rod import PlantStepError
+
+from .affine import affine_form, is_affine
+from .closed_loop import InputSchedule, WithInputReference, circle_reference, point_reference, run_closed_loop
+from .controller import ControllerConfig, DisturbanceEstimator, MPController
+from .cost import TrackingWeights
+from .linearise import state_affine
 
 __all__ = ["ArmControlSettings", "arm_controller", "register", "run_arm_control", "main"]
 
@@ -97,10 +111,6 @@ def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = No
     -------
     MPController
     """
-    from .affine import affine_form, is_affine
-    from .controller import ControllerConfig, DisturbanceEstimator, MPController
-    from .cost import TrackingWeights
-    from .linearise import state_affine
 
     st = settings or ArmControlSettings()
     target = terminal = None
@@ -123,7 +133,6 @@ def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = No
 
 def references(arm, target: str, n_steps: int, horizon: int, outputs):
     """(reference (n_steps + horizon + 1, 3), static-inverse inputs (n_steps + horizon + 1, 3))."""
-    from .closed_loop import circle_reference, point_reference
 
     n = n_steps + horizon
     if target == "point":
@@ -135,9 +144,7 @@ def references(arm, target: str, n_steps: int, horizon: int, outputs):
 
 def _loop(plant_factory, controller_factory, ref, outputs, n_steps, horizon):
     """One closed loop; (ClosedLoopResult or None, failure message or None)."""
-    from fmu_models.rod import PlantStepError
 
-    from .closed_loop import run_closed_loop
 
     try:
         with plant_factory() as plant:
@@ -150,7 +157,6 @@ class _Native:
     """A native arm as a context manager (as FMUSimulator is)."""
 
     def __enter__(self):
-        from fmu_models import ContinuumArm
 
         return ContinuumArm()
 
@@ -178,9 +184,7 @@ def _row(res, target, name, model_name, method, n_steps, failure):
 
 def _record(path: Path, loops: dict, dt: float) -> None:
     """Target, tip and tip plan of every loop (entity ``/<target>/<controller>/...``)."""
-    import rerun as rr
 
-    from anchortools.recording import software_versions
 
     rec = rr.RecordingStream("anchortools_control", recording_id="control")
     tmp = path.with_name(f".{path.name}.tmp")
@@ -246,10 +250,7 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
     dict
         What results.json holds: ``rows``, ``settings``, ``plant``, ``fmu_vs_native``.
     """
-    from anchortools.versions import __version__
-    from fmu_models import ContinuumArm
 
-    from .closed_loop import InputSchedule, WithInputReference
 
     st = settings or ArmControlSettings()
     out = Path(out)
@@ -264,7 +265,6 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
     def plant_factory(use_fmu):
         if not use_fmu:
             return _Native
-        from fmu_models.packaging.cosim import FMUSimulator
         return lambda: FMUSimulator(fmu)
 
     rows, loops, fmu_diff = [], {}, {}
@@ -360,8 +360,10 @@ def register(subparsers) -> None:
     subparsers : argparse subparsers action
         The ``anchortools`` CLI's subcommands.
     """
-    parser = subparsers.add_parser("control", help="closed-loop MPC of the rod arm with saved predictors",
-                                   description=__doc__.split("\n\n")[0])
+    parser = subparsers.add_parser(
+        "control", help="closed-loop MPC of the rod arm with saved predictors",
+        description=plain_text(__doc__.split("\n\n")[0]) + " The predictors must be fitted on data of the "
+        "arm that is controlled (the default ContinuumArm: anchortools generate --arm stiff).")
     add_arguments(parser)
     parser.set_defaults(func=_run)
 

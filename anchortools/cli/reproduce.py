@@ -65,7 +65,7 @@ def _add_continuum(studies) -> None:
     p.add_argument("--preset", choices=("paper", "quick"), default="quick", help="study size (default: quick)")
     p.add_argument("--out", required=True, help="output folder (results.json, report.md, figures)")
     p.add_argument("--data", default=None,
-                   help="an existing data set folder, ours or the paper authors' (default: generate into OUT/data)")
+                   help="an existing data set folder, ours or the paper authors' (default: generate one per arm and seed into OUT/<arm>/seed<k>/data)")
     p.add_argument("--arms", default=None, metavar="NAME[,NAME]",
                    help="arm regimes to study instead of the preset's (dynamic, stiff)")
     p.add_argument("--seeds", default=None, metavar="K[,K]", help="data seeds instead of the preset's (e.g. 0,1,2)")

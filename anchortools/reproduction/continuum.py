@@ -386,19 +386,24 @@ def run_baselines(ds, config, std, progress) -> dict:
 
 
 # ---------------------------------------------------------------------------- data and plant
+_FILES = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")
+
+
+def _check_data_dir(data_dir) -> None:
+    """A data set the user names must exist: a typo never triggers a generation."""
+    missing = [f for f in _FILES if not (Path(data_dir) / f).is_file()]
+    if missing:
+        raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to generate one")
+
+
 def _dataset(out: Path, data_dir, regime: ArmRegime | None, config: ContinuumConfig, seed: int, workers, progress):
     """The data set of one (regime, data seed): the user's (``data_dir``), or generated into
     ``out / "data"`` if it is not there yet."""
-    files = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")
-    if data_dir is not None:  # a data set the user names must exist: a typo never triggers a generation
-        missing = [f for f in files if not (Path(data_dir) / f).is_file()]
-        if missing:
-            raise FileNotFoundError(
-                f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to generate one into {out / 'data'}"
-            )
+    if data_dir is not None:
+        _check_data_dir(data_dir)
         return load_dataset(data_dir), Path(data_dir)
     data_dir = out / "data"
-    if not all((data_dir / f).is_file() for f in files):
+    if not all((data_dir / f).is_file() for f in _FILES):
         _log(f"generating the '{regime.name}' arm data set (size '{config.data_preset}', seed {seed}) in {data_dir}")
         generate_dataset(data_dir, preset=regime.generation(config.data_preset), plant_factory=regime.plant,
                          workers=workers, seed=seed, progress=progress)  # prints its summary when progress is on
@@ -643,7 +648,10 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
         "summary": _summary(per_seed),
     }
     if plant:
-        stages = _Stages(out, config.fingerprint())
+        # the regime's stages depend on the protocol, on the regime's definition and (the map's
+        # predictors) on the first data set
+        regime_key = hashlib.sha256(json.dumps(json_safe(regime.to_dict()), sort_keys=True).encode()).hexdigest()[:16]
+        stages = _Stages(out, f"{config.fingerprint()}-{regime_key}-{_data_fingerprint(first[1])}")
         figures_ = stages.get("plant_figures")
         if figures_ is None:
             _log(f"{out}: the regime's plant quantities (first mode, sag, tensions)")
@@ -750,9 +758,7 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     if out.exists() and not out.is_dir():
         raise ValueError(f"output path {out} exists and is not a folder")
     if data_dir is not None:
-        missing = [f for f in ("D2_dataset.h5", "D1_train.h5", "D1_test.h5") if not (Path(data_dir) / f).is_file()]
-        if missing:
-            raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to generate one")
+        _check_data_dir(data_dir)  # before the output folder is made
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     if data_dir is not None:

@@ -20,6 +20,8 @@ LABELS = {
     "hybrid": "HYBRID",
     "neural_hybrid": "NEURAL HYBRID",
 }
+MARKERS = {"equilibrium_prior": "o", "neural_prior": "s", "residual": "^", "hybrid": "D", "neural_hybrid": "v"}
+LINESTYLES = {"equilibrium_prior": "-", "neural_prior": "--", "residual": "-", "hybrid": "-", "neural_hybrid": ":"}
 COLORS = {"truth": "0.45", "equilibrium_prior": "tab:blue", "neural_prior": "tab:purple", "residual": "tab:orange",
           "hybrid": "tab:green", "neural_hybrid": "tab:olive"}
 
@@ -46,7 +48,8 @@ def fig4(out, ds, predictions) -> dict:
     fig, ax = new_figure(figsize=(4.5, 3.2))
     s = np.asarray(layout.arc_length) * 100
     for name, p in predictions.items():
-        ax.plot(s, error_along_arc(test.x, p, layout), "o-", color=COLORS[name], label=LABELS.get(name, name))
+        ax.plot(s, error_along_arc(test.x, p, layout), marker=MARKERS.get(name, "o"), ls=LINESTYLES.get(name, "-"),
+                color=COLORS[name], label=LABELS.get(name, name), mfc="none")
     ax.set_xlabel("arc length s (cm)")
     ax.set_ylabel("position RMSE (cm)")
     ax.legend(fontsize=7)
@@ -96,6 +99,8 @@ def fig5(out, ds, predictions) -> dict:
             ax.set_xlabel("x (cm)", fontsize=7)
             ax.set_ylabel("y (cm)", fontsize=7)
             ax.set_zlabel("z (cm)", fontsize=7)
+            for axis in (ax.xaxis, ax.yaxis, ax.zaxis):  # no "1e-18" offset text over the labels
+                axis.get_major_formatter().set_useOffset(False)
             ax.tick_params(labelsize=6)
             ax.set_box_aspect(None, zoom=0.82)  # room for the z label inside the panel
     axes[0][0].legend(fontsize=6, loc="upper left")
@@ -126,7 +131,8 @@ def fig_sweeps(out, sweeps) -> str:
             m = np.array([summary[k][metric]["mean"] or np.nan for k in summary], dtype=float)
             sd = np.array([summary[k][metric]["std"] or 0 for k in summary], dtype=float)
             ax.errorbar(xs, m, yerr=sd, fmt="o-", color=color, capsize=3, label=metric.replace("_rmse_cm", " RMSE"))
-        ax.set_xlabel(key)
+        ax.set_xlabel({"fraction": "fraction of D2 kept", "beta": "beta"}[key])
+        ax.set_title({"fraction": "D2 fraction", "beta": "anchoring strength beta"}[key], fontsize=9)
         ax.set_ylabel("HYBRID OOD RMSE (cm)")
         ax.legend(fontsize=7)
     ax = axes[2]
@@ -137,6 +143,7 @@ def fig_sweeps(out, sweeps) -> str:
         sd = np.array([summary[k]["backbone_rmse_cm"]["std"] or 0 for k in summary], dtype=float)
         ax.errorbar(xs, m, yerr=sd, fmt="o-", color=color, capsize=3, label=LABELS[name])
     ax.set_xlabel("training trajectories")
+    ax.set_title("training-set size", fontsize=9)
     ax.set_ylabel("OOD backbone RMSE (cm)")
     ax.legend(fontsize=7)
     return save_figure(fig, out, "fig_sweeps")
@@ -174,7 +181,7 @@ def fig_regime_map(out, regimes: dict) -> str | None:
         return None
     markers = dict(zip(maps, "os^D"))
     lines = dict(zip(maps, ("-", "--", "-.", ":")))
-    fig, ax = new_figure(figsize=(6, 4))
+    fig, ax = new_figure(figsize=(7.5, 5))
     for regime, m in maps.items():
         qs = np.array([row["quasi_static_error"]["backbone_cm"] for row in m["runs"]], dtype=float)
         order = np.argsort(qs)
@@ -185,14 +192,18 @@ def fig_regime_map(out, regimes: dict) -> str | None:
                           for row in m["runs"]], dtype=float)
             ax.plot(qs[order], e[order], lines[regime] + markers[regime], color=COLORS[name], ms=5,
                     label=f"{LABELS[name]} ({regime} arm)")
+            if name == "equilibrium_prior":  # which multiple of the first mode each point is
+                for q, y, row in zip(qs, e, m["runs"]):
+                    ax.annotate(f"{row['scale']:g} f1", (q, y), textcoords="offset points", xytext=(4, -10), fontsize=6,
+                                color="0.3")
     lo, hi = ax.get_xlim()
     ax.plot([lo, hi], [lo, hi], ":", color="0.4", lw=1, label="error = quasi-static error")
     ax.set_xlabel("quasi-static error of the test data (cm, backbone)")
     ax.set_ylabel("OOD backbone RMSE (cm)")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.legend(fontsize=6, ncol=2)
-    ax.set_title("regime map: test frequency = multiples of the first mode", fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("regime map: test commands at multiples of the first mode f1 (labels)", fontsize=9)
     return save_figure(fig, out, "fig_regime_map")
 
 
@@ -200,9 +211,25 @@ MAP_ORDER = ("equilibrium_prior", "residual", "hybrid", "neural_hybrid")
 
 
 # ---------------------------------------------------------------------------- text
+def _preset_note(config: dict) -> str:
+    """What a reduced preset changes against the paper's protocol, in words."""
+    notes = []
+    if config.get("mlp"):
+        notes.append("smaller neural anchors (" + ", ".join(f"{k.split('__')[-1]} {v}" for k, v in config["mlp"].items()) + ")")
+    mlp = config.get("baseline_params", {}).get("mlp")
+    if mlp:
+        notes.append("a smaller MLP baseline (" + ", ".join(f"{k} {v}" for k, v in mlp.items()) + ")")
+    if not config.get("map_scales"):
+        notes.append("no regime map")
+    return "; ".join(notes)
+
+
 def _pm(stat: dict, spec: str = ".2f") -> str:
+    """mean ± std (min-max) over seeds; the value alone for one seed."""
     if stat is None or stat.get("mean") is None:
         return "failed"
+    if stat["min"] == stat["max"]:
+        return fmt(stat["mean"], spec)
     return f"{fmt(stat['mean'], spec)} ± {fmt(stat['std'], spec)} ({fmt(stat['min'], spec)}-{fmt(stat['max'], spec)})"
 
 
@@ -243,6 +270,8 @@ def _claims_table(summary: dict) -> str:
 
 def _rule_table(plant: dict) -> str:
     seeds = list(plant["per_seed"])
+    for s in seeds:  # in the rule's order: R1, R2, R3a, R3b, R4 ...
+        plant["per_seed"][s]["clauses"].sort(key=lambda c: c["name"])
     first = plant["per_seed"][seeds[0]]["clauses"]
     rows = []
     for i, c in enumerate(first):
@@ -294,7 +323,7 @@ def _response_table(response: dict) -> str:
     for name, r in response.items():
         rows.append([LABELS.get(name, "ground truth")] + [f"{fmt(g, '.3f')} / {fmt(p, '.0f')}"
                                                          for g, p in zip(r["gain"], r["phase"])])
-    return markdown_table(["model"] + [f"{f:g} Hz gain / phase deg" for f in freqs], rows)
+    return markdown_table(["model"] + [f"{f:g} Hz: gain m/m / phase deg" for f in freqs], rows)
 
 
 def _modes_table(res: dict) -> str:
@@ -374,6 +403,14 @@ def _diagnosis(regime: dict, res: dict) -> str:
         verdict = "beats" if value is not None and value < prior else "does not beat"
         lines.append(f"The best HYBRID of the three selections ({best.replace('_', ' ')}, {fmt(value, '.2f')} cm) {verdict} "
                      f"the anchor alone ({prior:.2f} cm).")
+    best_table = min((v for v in t.values() if v.get("backbone_rmse_cm") is not None), key=lambda v: v["backbone_rmse_cm"],
+                     default=None)
+    better = [f"{n} ({b['backbone_rmse_cm']:.2f} cm)" for n, b in res.get("baselines", {}).items()
+              if b.get("status") == "ok" and b.get("backbone_rmse_cm") is not None and best_table is not None
+              and b["backbone_rmse_cm"] < best_table["backbone_rmse_cm"]]
+    if better:
+        lines.append("Of the extra baselines, " + ", ".join(better) + " beat every predictor of Table I here "
+                     f"(best: {best_table['backbone_rmse_cm']:.2f} cm).")
     learned = diag.get("dominant_modes", {}).get("hybrid")
     figures = (regime.get("plant") or {}).get("figures")
     if learned and figures:
@@ -446,8 +483,8 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
     response = first["diagnostics"].get("frequency_response")
     if response:
         parts.append(f"Frequency response of the tip to a {1000 * config['response_amplitude']:g} mm sinusoidal pull of "
-                     "tendon 1 about the unactuated arm (gain of the tip displacement along the pull, phase against the "
-                     f"input):\n\n{_response_table(response)}\n\n![frequency response]({name}/{regime['response_figure']})")
+                     "tendon 1 about the unactuated arm (gain: tip displacement along the pull per tendon displacement, "
+                     f"m/m; phase against the input, wrapped to (-180, 180] here and unwrapped in the figure):\n\n{_response_table(response)}\n\n![frequency response]({name}/{regime['response_figure']})")
     parts.append("### Three ways to set RESIDUAL's and HYBRID's hyper-parameters\n\nThe paper's fixed setting "
                  "(lambda_R = 1, clip_r = 2), one-step validation selection (the paper's protocol, used for Table I) and "
                  "rollout validation selection (open-loop RMSE over the validation trajectories' horizon), each refitted "
@@ -463,7 +500,8 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
             f"### Figures (data seed {seeds[0]})\n\nFig. 4 (a) median and 25-75 % band of the shape RMSE over time:\n"
             f"![fig4a]({figs['a']})\n\n(b) error along the arc, (c) tip coordinates of a representative trajectory, (d) "
             f"per-trajectory time-averaged error:\n![fig4b]({figs['b']}) ![fig4c]({figs['c']}) ![fig4d]({figs['d']})\n\n"
-            f"Fig. 5: backbone snapshots and top-view tip paths over [0, 1.5] s:\n![fig5a]({figs['snapshots']})\n"
+            f"Fig. 5: backbone snapshots at t = 0, 3 and 6 s (one row per time), and top-view tip paths over "
+            f"[0, 1.5] s:\n![fig5a]({figs['snapshots']})\n"
             f"![fig5e]({figs['tip_paths']})")
     sweeps = first.get("sweeps")
     if sweeps:
@@ -485,9 +523,13 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
                  + markdown_table(['baseline', 'backbone cm', 'tip cm', 'tip deg', 'completed',
                                    "authors' artifact backbone / tip cm"], _baseline_rows(first, paper["baselines_artifact"])))
     cert_rows = [[LABELS.get(n, n), fmt(c["L_R"]), "exact" if c["L_R_exact"] else "bound", fmt(c["contraction_factor"]),
-                  "holds" if c["condition_11_holds"] else "fails", fmt(c["bound_9"], ".1f"),
+                  "holds" if c["condition_11_holds"] else "fails", fmt(c["bound_9"], ".1f", missing="none (no anchor)"),
                   "yes" if c["rollout_check"]["holds"] else "**no**"] for n, c in first["certificates"].items()]
     parts.append(f"### Stability certificate (Prop. 1, normalised coordinates, data seed {seeds[0]})\n\n"
+                 "L_R is the residual's Lipschitz constant over the training box (exact for linear lifts, a bound "
+                 "otherwise); condition (11), (1 - beta)(1 + L_R) < 1, makes the anchored map a contraction, and then "
+                 "bound (9) limits every rollout. When (11) fails, (9) is still a valid but growing bound; the last "
+                 "column checks the actual rollouts against it.\n\n"
                  + markdown_table(['predictor', 'L_R', 'L_R is', '(1-beta)(1+L_R)', 'condition (11)', 'bound (9)',
                                    'rollouts within (9)'], cert_rows))
     hp_rows = [[seed, LABELS.get(n, n), ", ".join(f"{k}={v}" for k, v in h["best_params"].items())]
@@ -557,8 +599,8 @@ def write_report(out, results) -> Path:
         f"# Continuum-arm study ({results['preset']} preset)",
         "The paper's five predictors rolled out open loop on out-of-distribution test trajectories of the Cosserat-rod "
         f"arm, in {len(regimes)} regime(s): {', '.join(f'`{n}`' for n in regimes)}. Hyper-parameters were selected on a "
-        "validation split of the training trajectories only; every claim is stated per data seed. Numbers in "
-        "parentheses are the paper's.",
+        "validation split of the training trajectories only; every claim is stated per data seed. "
+        + (f"Preset settings: {_preset_note(results['config'])}." if _preset_note(results['config']) else ""),
         "## Overview: Table I over data seeds (backbone and tip RMSE, cm)\n\n"
         + markdown_table(["regime", "model", "backbone: mean ± std (min-max)", "tip"], overview),
         "## The paper's claims, per regime\n\n"
