@@ -16,11 +16,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..metrics import backbone_error_over_time, win_rate
+from ..metrics import backbone_error_over_time, score_rollouts, win_rate
 from ..predictors import make_predictor
 from ..reports import json_safe
 from ..rollouts import rollout_trajectories
-from ..metrics import score_rollouts
 from ..selection import select_hyperparameters
 
 __all__ = ["dominant_modes", "per_trajectory_backbone_rmse", "win_rates", "selection_modes", "residual_forms",
