@@ -18,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .samples import Equilibria, Trajectories
 from .predictors import make_predictor
 from .reports import json_safe
 from .rollouts import rollout_trajectories
+from .samples import Equilibria, Trajectories
 
-__all__ = ["CRITERIA", "one_step_rmse", "rollout_rmse", "SelectionResult", "select_hyperparameters"]
+__all__ = ["CRITERIA", "SelectionResult", "one_step_rmse", "rollout_rmse", "select_hyperparameters"]
 
 
 def one_step_rmse(predictor, trajectories: Trajectories) -> float:

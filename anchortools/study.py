@@ -14,15 +14,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .certificate import check_rollout_bound
-from .samples import Equilibria, Trajectories
 from .anchors import NeuralPrior
+from .certificate import check_rollout_bound
 from .metrics import score_rollouts
 from .predictors import PRESETS, TABLE1_PREDICTORS, make_predictor
 from .rollouts import rollout_trajectories
+from .samples import Equilibria, Trajectories
 from .selection import select_hyperparameters
 
-__all__ = ["StudyConfig", "StudyResult", "run_study", "memory_params", "format_table"]
+__all__ = ["StudyConfig", "StudyResult", "format_table", "memory_params", "run_study"]
 
 
 def _default_grids() -> dict:

@@ -42,7 +42,7 @@ from tqdm.auto import tqdm
 
 from fmu_models.files import atomic_write
 
-from ..baselines import DMDc, EDMDKoopman, MLPDynamics, N4SID, SINDYc
+from ..baselines import N4SID, DMDc, EDMDKoopman, MLPDynamics, SINDYc
 from ..dataset_files import load_dataset
 from ..features import IdentityLift
 from ..generation import generate_dataset
@@ -56,10 +56,15 @@ from ..rollouts import rollout_trajectories
 from ..samples import Trajectories
 from ..study import StudyConfig, memory_params, run_study
 from ..versions import package_versions
-from .continuum_diagnostics import dominant_modes, residual_forms, selection_modes, win_rates
+from .continuum_diagnostics import (
+    dominant_modes,
+    residual_forms,
+    selection_modes,
+    win_rates,
+)
 from .continuum_report import write_figures, write_report
 
-__all__ = ["ContinuumConfig", "PRESETS", "PAPER", "reproduce_continuum", "run_data_set", "run_regime"]
+__all__ = ["PAPER", "PRESETS", "ContinuumConfig", "reproduce_continuum", "run_data_set", "run_regime"]
 
 #: The paper's Table I (OOD, N_test = 19): state RMSE, backbone cm, tip cm, tip orientation deg.
 #: Its "state RMSE" equals the authors' artifact's *raw* figure (see artifact notes).

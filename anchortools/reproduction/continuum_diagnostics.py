@@ -22,8 +22,14 @@ from ..reports import json_safe
 from ..rollouts import rollout_trajectories
 from ..selection import select_hyperparameters
 
-__all__ = ["dominant_modes", "per_trajectory_backbone_rmse", "win_rates", "selection_modes", "residual_forms",
-           "SELECTION_PREDICTORS"]
+__all__ = [
+    "SELECTION_PREDICTORS",
+    "dominant_modes",
+    "per_trajectory_backbone_rmse",
+    "residual_forms",
+    "selection_modes",
+    "win_rates",
+]
 
 #: Predictors whose hyper-parameters the three selection modes compare.
 SELECTION_PREDICTORS = ("residual", "hybrid")

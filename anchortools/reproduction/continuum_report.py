@@ -8,7 +8,12 @@ import numpy as np
 
 from fmu_models.files import atomic_write
 
-from ..metrics import backbone_error_over_time, error_along_arc, median_band, time_averaged_error
+from ..metrics import (
+    backbone_error_over_time,
+    error_along_arc,
+    median_band,
+    time_averaged_error,
+)
 from ..reports import fmt, markdown_table, new_figure, save_figure
 
 __all__ = ["write_figures", "write_report"]
