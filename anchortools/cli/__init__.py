@@ -17,6 +17,8 @@ import importlib
 import os
 import sys
 
+from .errors import report
+
 #: Command modules, in the order they appear in ``anchortools --help``.
 COMMAND_MODULES = ["demo", "generate", "data", "reproduce", "record", "fmu", "cosim"]
 
@@ -97,9 +99,8 @@ def main(argv: list[str] | None = None) -> int:
         # traceback, unless asked for
         if os.environ.get("ANCHORTOOLS_TRACEBACK"):
             raise
-        from .errors import report
-
-        return report(args.command, exc)
+        action = next((getattr(args, a) for a in ("study", "data_command", "fmu_command") if getattr(args, a, None)), None)
+        return report(f"{args.command} {action}" if action else args.command, exc)
 
 
 if __name__ == "__main__":  # pragma: no cover
