@@ -20,7 +20,7 @@ import sys
 from .errors import report
 
 #: Command modules, in the order they appear in ``anchortools --help``.
-COMMAND_MODULES = ["demo", "generate", "data", "reproduce", "record", "fmu", "cosim"]
+COMMAND_MODULES = ["demo", "generate", "data", "reproduce", "record", "fmu", "cosim", "learn"]
 
 
 PLUGIN_GROUP = "anchortools.commands"

@@ -1,0 +1,103 @@
+"""``anchortools learn``: learn an anchored predictor for a Co-Simulation FMU (ours or anyone's).
+
+Reads the FMU's model description (real inputs with min/max, real outputs, default step size),
+makes D2 by settling runs at Latin-hypercube constant inputs and D1 by Eq. 16 excitation scaled
+to the input box (a training and a harder OOD test distribution), fits the paper's predictors
+with the study's selection protocol and writes OUT/results.json, OUT/report.md,
+OUT/predictors/*.npz and the best predictor as a CasADi Function file
+OUT/best_predictor.casadi. A killed run resumes from OUT/data/.parts. FMUs without bounded real
+inputs (declare min/max, or give --bounds), without outputs, or that fail to instantiate are
+refused in one line (exit code 2). Details: anchortools.learn.
+"""
+
+from __future__ import annotations
+
+from .errors import report
+from .text import plain_text
+
+
+def register(subparsers) -> None:
+    """Add the ``learn`` subcommand to the ``anchortools`` parser.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The top-level parser's subcommands; the new parser's ``func`` runs the command.
+    """
+    p = subparsers.add_parser(
+        "learn",
+        help="learn an anchored predictor for an FMU (data, fit, Table I, CasADi export)",
+        description=plain_text(__doc__),
+        epilog="example: anchortools learn fmus/van_der_pol_fmi2_cs.fmu --bounds u=-3:3 --dt 0.1 --out runs/vdp",
+    )
+    p.add_argument("fmu", metavar="FMU", help="path of the .fmu file (Co-Simulation, FMI 2 or 3)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--inputs", default=None, metavar="NAMES", help="comma-separated inputs to excite (default: all real inputs)")
+    p.add_argument("--outputs", default=None, metavar="NAMES", help="comma-separated outputs learned as the state (default: all real outputs)")
+    p.add_argument("--dt", type=float, default=None, metavar="S",
+                   help="sample period in s, a multiple of the FMU's step size (default: the step size)")
+    p.add_argument("--preset", choices=["quick", "full"], default="quick", help="data sizes (default: quick)")
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="worker processes for the data (default: 1)")
+    p.add_argument("--seed", type=int, default=0, help="data seed (default: 0)")
+    p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
+                   help="input range, for inputs without declared min/max (repeatable)")
+    p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                   help="start value of a parameter (repeatable)")
+    p.add_argument("--settle-time", type=float, default=None, metavar="S",
+                   help="time limit of a settling run in s (default: the FMU's default stop time, or 10 s)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=run)
+
+
+def _bounds(items) -> dict:
+    out = {}
+    for item in items:
+        name, sep, rng = item.partition("=")
+        lo, sep2, hi = rng.partition(":")
+        try:
+            a, b = float(lo), float(hi)
+        except ValueError:
+            a = b = None
+        if not sep or not sep2 or not name.strip() or a is None:
+            raise ValueError(f"--bounds expects NAME=LO:HI, got {item!r}")
+        out[name.strip()] = (a, b)
+    return out
+
+
+def _list(text):
+    return None if text is None else [n.strip() for n in text.split(",") if n.strip()]
+
+
+def run(args) -> int:
+    """Run ``anchortools learn``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+
+    Returns
+    -------
+    int
+        0 on success, 2 (one line on stderr) for a refused FMU, bad options or a failed run.
+    """
+    from anchortools.learn import SettlingCriterion, learn_fmu
+
+    from .cosim import _start_values
+
+    try:
+        criterion = None
+        if args.settle_time is not None:
+            criterion = SettlingCriterion(t_max=args.settle_time, window=0.05 * args.settle_time)
+        result = learn_fmu(args.fmu, args.out, inputs=_list(args.inputs), outputs=_list(args.outputs), dt=args.dt,
+                           preset=args.preset, workers=args.workers, seed=args.seed, bounds=_bounds(args.bounds),
+                           start_values=_start_values(args.set), criterion=criterion, progress=not args.quiet)
+    except (ValueError, RuntimeError, OSError, KeyError) as exc:
+        return report("learn", exc)
+    s = result.summary
+    c2 = s["data"]["counts"]["D2_dataset.h5"]
+    print(f"{s['fmu']['model_name']}: D2 {c2['n_used']}/{c2['n_total']} settled"
+          + (f" ({c2['n_excluded']} excluded: {', '.join(f'{v} {k}' for k, v in c2['reasons'].items())})" if c2["n_excluded"] else ""))
+    print(result.table)
+    print(f"best: {s['best']['name']} -> {result.out_dir / s['best']['casadi']['path']} "
+          f"(max |F - step| = {s['best']['casadi']['max_abs_diff']:.2g}); report {result.out_dir / 'report.md'}")
+    return 0

@@ -1,0 +1,841 @@
+"""Learn an anchored predictor for any Co-Simulation FMU (issue 15): ``anchortools learn``.
+
+:func:`learn_fmu` turns an FMU (ours or anyone's, FMI 2 or 3 Co-Simulation) into the paper's
+data sets, fits the paper's predictors with the protocol of :func:`anchortools.study.run_study`
+and exports the best one as a CasADi Function file.
+
+Model description (:func:`describe_fmu`)
+    Inputs are the real variables of causality ``input`` (``--inputs`` selects some; the others
+    keep their start values); each needs finite ``min < max`` (declared, or given with
+    ``bounds``). The state ``x`` of the learned predictor is the FMU's real outputs
+    (``--outputs`` selects some). The sample period is the FMU's default step size, or ``dt``
+    (a whole multiple of it: each sample is that many FMU steps). An FMU without bounded real
+    inputs, without outputs, without a Co-Simulation interface or that fails to instantiate is
+    refused with a one-line :class:`ValueError`.
+
+D2 by settling (:func:`settle`, :class:`SettlingCriterion`)
+    ``n_equilibria`` constant inputs from a Latin hypercube over the input box (one stratum per
+    sample and input, :func:`latin_hypercube`). Each run starts from the FMU's initial state
+    with the constant input and is stepped until the outputs settle: every output's rate
+    ``|y_j(t_{k+1}) - y_j(t_k)| / dt`` stays at or below ``rate_tol * s_j`` for ``window``
+    seconds in a row, where ``s_j = max(max_{i <= k+1} |y_j(t_i)|, abs_floor)`` is the output's
+    largest magnitude so far (1/s: ``rate_tol = 1e-3`` means 0.1 % of the output's size per
+    second). The settling time is the start of that quiet window, the equilibrium is the output
+    at its end. A run still moving at ``t_max`` is not settled: it is excluded (a NaN row in
+    D2) and counted, never kept. For a first-order lag ``tau y' = u - y`` from rest the
+    criterion is met at ``t_s = tau ln(1 + 1 / (rate_tol tau))`` (to one sample).
+
+D1 by excitation
+    The Eq. 16 family (:class:`~anchortools.inputs.WaveformDistribution`) in normalised input
+    units ``s in [-1, 1]``, mapped to the box as ``u = c + h s`` (centre ``c``, half-width
+    ``h``), with the arm's ratios: training amplitudes 0.16-0.44 of the half-width and 0.9-3.6
+    cycles per trajectory, OOD test amplitudes 0.58-0.82 and 4.8-9.6 cycles (the arm's 4-11 mm
+    and 14.5-20.5 mm of 25 mm, 0.15-0.6 Hz and 0.8-1.6 Hz over 6 s), ramp 1/12 and low-pass
+    1/75 of the trajectory length. Every trajectory starts from the settled state at the box
+    centre (the warm-up at ``u_0 = c`` stops when settled or at ``t_max``).
+
+Parallelism and resumption
+    Tasks (a chunk of D2 runs, or one trajectory) run in a process pool of ``workers``
+    (``spawn``), each worker building its FMU plant once (:class:`FMUPlant` behind a
+    :class:`~anchortools.generation.PlantSpec`). Finished tasks are written to
+    ``OUT/data/.parts`` with a manifest of the configuration (FMU SHA-256 included), as
+    :func:`~anchortools.generation.generate_dataset` does: a rerun with the same configuration
+    reuses every finished part, a different configuration is refused. The data sets are written
+    in the project's HDF5 layout (``OUT/data``: ``D2_dataset.h5``, ``D1_train.h5``,
+    ``D1_test.h5``), the ``plant`` attribute naming the FMU, its SHA-256, its variable names,
+    input bounds and sample period.
+
+Outputs
+    ``OUT/results.json`` (data counts, settling statistics, selected hyper-parameters, Table I,
+    certificates, the best predictor and the export check), ``OUT/report.md`` (a Table-I-style
+    table), ``OUT/predictors/<name>.npz`` (:func:`~anchortools.persistence.save_predictor`) and
+    ``OUT/best_predictor.casadi`` (``casadi.Function("F", [x, u], [predictor.casadi(x, u)])``,
+    loaded back and compared with ``predictor.step``). The best predictor is the one whose
+    certificate holds (condition (11)) with the lowest open-loop rollout RMSE on the *training*
+    trajectories (the OOD test set is not used to choose); without a certified one, the lowest
+    training rollout RMSE overall.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import shutil
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fmu_models.base import EquilibriumResult, Plant, SimulationResult
+from fmu_models.layout import StateLayout
+
+from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, write_equilibria_file, write_trajectories_file
+from .inputs import WaveformDistribution
+
+__all__ = ["SettlingCriterion", "LearnPreset", "PRESETS", "FMUInfo", "describe_fmu", "latin_hypercube", "settle",
+           "FMUPlant", "learn_fmu", "LearnResult"]
+
+
+# ---------------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class SettlingCriterion:
+    """When a constant-input run has settled (see the module docstring).
+
+    Parameters
+    ----------
+    rate_tol : float, default=1e-3
+        Largest relative output rate (1/s) counted as settled.
+    window : float, default=1.0
+        Length (s) of the quiet window the rate must stay below ``rate_tol`` (at least one sample).
+    t_max : float, default=100.0
+        Time limit (s) of a run; a run still moving then is not settled.
+    abs_floor : float, default=1e-9
+        Smallest output scale ``s_j`` (outputs that stay at 0).
+    """
+
+    rate_tol: float = 1e-3
+    window: float = 1.0
+    t_max: float = 100.0
+    abs_floor: float = 1e-9
+
+    def __post_init__(self):
+        for name in ("rate_tol", "window", "t_max", "abs_floor"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"SettlingCriterion.{name} must be a finite number > 0, got {getattr(self, name)!r}")
+        if self.window >= self.t_max:
+            raise ValueError(f"SettlingCriterion: window {self.window!r} s must be shorter than t_max {self.t_max!r} s")
+
+
+@dataclass(frozen=True)
+class LearnPreset:
+    """Sizes of the data sets of :func:`learn_fmu`.
+
+    Parameters
+    ----------
+    name : str
+    n_equilibria, n_train, n_test : int
+        D2 size, D1 training and OOD test trajectories.
+    n_steps : int
+        Samples per trajectory.
+    equilibria_per_task : int
+        D2 runs per task (and part file).
+    predictors : tuple of str
+        The predictors fitted (:data:`anchortools.predictors.TABLE1_PREDICTORS` by default).
+    """
+
+    name: str
+    n_equilibria: int
+    n_train: int
+    n_test: int
+    n_steps: int
+    equilibria_per_task: int = 20
+    predictors: tuple = ("equilibrium_prior", "neural_prior", "residual", "hybrid", "neural_hybrid")
+
+    def __post_init__(self):
+        for name in ("n_equilibria", "n_train", "n_test", "equilibria_per_task"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"LearnPreset.{name} must be >= 1, got {getattr(self, name)!r}")
+        if int(self.n_train) < 2:
+            raise ValueError("LearnPreset.n_train must be >= 2 (fit and validation parts)")
+        if int(self.n_steps) < 2:
+            raise ValueError(f"LearnPreset.n_steps must be >= 2, got {self.n_steps!r}")
+
+
+#: ``quick``: 200 equilibria, 10 training + 6 test trajectories of 200 samples; ``full``: the
+#: paper's sizes (4520 equilibria, 30 + 20 trajectories of 200 samples).
+PRESETS = {
+    "quick": LearnPreset("quick", n_equilibria=200, n_train=10, n_test=6, n_steps=200),
+    "full": LearnPreset("full", n_equilibria=4520, n_train=30, n_test=20, n_steps=200, equilibria_per_task=40),
+}
+
+#: Eq. 16 ratios of the arm (module docstring): amplitudes as fractions of the half-width,
+#: frequencies in cycles per trajectory.
+TRAIN_RATIOS = {"amplitude": (0.16, 0.44), "cycles": (0.9, 3.6)}
+OOD_RATIOS = {"amplitude": (0.58, 0.82), "cycles": (4.8, 9.6)}
+
+
+def waveform_distributions(n_u: int, n_steps: int, dt: float) -> tuple[WaveformDistribution, WaveformDistribution]:
+    """The training and OOD test distributions in normalised input units (module docstring).
+
+    Parameters
+    ----------
+    n_u : int
+    n_steps : int
+        Samples per trajectory.
+    dt : float
+        Sample period (s).
+
+    Returns
+    -------
+    (WaveformDistribution, WaveformDistribution)
+    """
+    length = n_steps * dt
+    out = []
+    for name, r in (("train", TRAIN_RATIOS), ("ood", OOD_RATIOS)):
+        out.append(WaveformDistribution(amplitude=r["amplitude"], frequency=tuple(c / length for c in r["cycles"]),
+                                        t_ramp=length / 12, tau_f=length / 75, u_max=1.0, n_u=n_u, name=name))
+    return out[0], out[1]
+
+
+# ---------------------------------------------------------------------------- the model description
+@dataclass(frozen=True)
+class FMUInfo:
+    """What :func:`learn_fmu` uses of an FMU (from :func:`describe_fmu`).
+
+    Parameters
+    ----------
+    path : str
+    sha256 : str
+        Hash of the ``.fmu`` file.
+    model_name, fmi_version : str
+    input_names : tuple of str
+        The learned inputs.
+    u_min, u_max : tuple of float
+        Their bounds.
+    output_names : tuple of str
+        The learned state (FMU outputs).
+    fmu_step : float
+        The FMU's default step size (s).
+    dt : float
+        The sample period (s), ``substeps * fmu_step``.
+    substeps : int
+    stop_time : float or None
+        The default experiment's stop time (s).
+    """
+
+    path: str
+    sha256: str
+    model_name: str
+    fmi_version: str
+    input_names: tuple
+    u_min: tuple
+    u_max: tuple
+    output_names: tuple
+    fmu_step: float
+    dt: float
+    substeps: int
+    stop_time: float | None
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+
+def _sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _names(given, available, what: str) -> tuple:
+    if given is None:
+        return tuple(available)
+    names = tuple(given)
+    unknown = [n for n in names if n not in available]
+    if unknown:
+        raise ValueError(f"the FMU has no real {what} {unknown[0]!r} (its real {what}s: {', '.join(available) or 'none'})")
+    if len(set(names)) != len(names):
+        raise ValueError(f"an {what} is named twice in {list(names)}")
+    return names
+
+
+def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bounds: dict | None = None,
+                 start_values: dict | None = None) -> FMUInfo:
+    """Read the model description and check that ``fmu`` can be learned (module docstring).
+
+    Parameters
+    ----------
+    fmu : path
+    inputs, outputs : sequence of str, optional
+        Subsets of the FMU's real inputs / outputs (default: all).
+    dt : float, optional
+        Sample period (s), a whole multiple of the FMU's default step size (default: that size).
+    bounds : dict, optional
+        Input name -> (min, max), replacing or supplying the declared bounds.
+    start_values : dict, optional
+        Start values set before each run (checked by instantiating the FMU).
+
+    Returns
+    -------
+    FMUInfo
+
+    Raises
+    ------
+    ValueError
+        One line: not an FMU, no Co-Simulation interface, no bounded real inputs, no real
+        outputs, no step size, a ``dt`` that is not a multiple of it, or an FMU that fails to
+        instantiate and initialise.
+    """
+    from fmu_models.packaging.cosim import read_fmu_description
+
+    path = Path(fmu)
+    md = read_fmu_description(path)
+    if md.coSimulation is None:
+        raise ValueError(f"{path.name} has no Co-Simulation interface (Model Exchange FMUs are not supported yet)")
+    reals = [v for v in md.modelVariables if v.type in ("Real", "Float64")]
+    all_in = [v.name for v in reals if v.causality == "input"]
+    all_out = [v.name for v in reals if v.causality == "output"]
+    if not all_in:
+        raise ValueError(f"{path.name} has no real inputs: nothing to excite")
+    if not all_out:
+        raise ValueError(f"{path.name} has no real outputs: nothing to learn")
+    in_names = _names(inputs, all_in, "input")
+    out_names = _names(outputs, all_out, "output")
+    if not in_names or not out_names:
+        raise ValueError("give at least one input and one output")
+    byname = {v.name: v for v in reals}
+    bounds = dict(bounds or {})
+    unknown = [k for k in bounds if k not in in_names]
+    if unknown:
+        raise ValueError(f"--bounds names {unknown[0]!r}, which is not a learned input ({', '.join(in_names)})")
+    lo, hi = [], []
+    for n in in_names:
+        v = byname[n]
+        a, b = bounds.get(n, (v.min, v.max))
+        a = float(a) if a is not None else float("nan")
+        b = float(b) if b is not None else float("nan")
+        if not (np.isfinite(a) and np.isfinite(b) and a < b):
+            raise ValueError(f"{path.name}: input {n!r} has no bounded range (min {v.min}, max {v.max}); "
+                             f"declare min/max in the FMU or give --bounds {n}=LO:HI")
+        lo.append(a)
+        hi.append(b)
+    exp = md.defaultExperiment
+    step = float(exp.stepSize) if exp is not None and exp.stepSize is not None else None
+    if step is None or not step > 0:
+        raise ValueError(f"{path.name} declares no default step size (DefaultExperiment stepSize)")
+    if dt is None:
+        dt, k = step, 1
+    else:
+        k = round(float(dt) / step)
+        if not (np.isfinite(dt) and k >= 1 and abs(k * step - dt) <= 1e-9 * dt):
+            raise ValueError(f"--dt {dt!r} s is not a whole multiple of the FMU's step size {step!r} s")
+        dt = k * step
+    info = FMUInfo(str(path), _sha256(path), md.modelName, md.fmiVersion, in_names, tuple(lo), tuple(hi), out_names,
+                   step, float(dt), int(k), float(exp.stopTime) if exp.stopTime is not None else None)
+    try:  # instantiate, initialise and take one step at the box centre
+        plant = FMUPlant(info.to_dict(), start_values=start_values)
+        plant.reset()
+        plant._hold(0.5 * (np.array(lo) + np.array(hi)), 1)
+        plant.close()
+    except ValueError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - FMPy and FMUs raise anything
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"{path.name} failed to instantiate and step: {msg}") from None
+    return info
+
+
+# ---------------------------------------------------------------------------- D2: settling
+def latin_hypercube(rng: np.random.Generator, n: int, lo, hi) -> np.ndarray:
+    """``n`` points of a Latin hypercube over the box ``[lo, hi]``: each input's range is cut
+    into ``n`` equal strata, each stratum holds one point (uniform within it), and the strata
+    are paired across inputs by independent random permutations.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    n : int
+    lo, hi : array (n_u,)
+
+    Returns
+    -------
+    array (n, n_u)
+    """
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    strata = np.stack([rng.permutation(n) for _ in range(lo.size)], axis=1)
+    s = (strata + rng.uniform(size=(n, lo.size))) / n
+    return lo + s * (hi - lo)
+
+
+def settle(step, y0, dt: float, criterion: SettlingCriterion):
+    """Step a constant-input run until its outputs settle (module docstring).
+
+    Parameters
+    ----------
+    step : callable () -> array (n_y,)
+        Advances the run by one sample and returns the outputs.
+    y0 : array (n_y,)
+        Outputs at t = 0.
+    dt : float
+        Sample period (s).
+    criterion : SettlingCriterion
+
+    Returns
+    -------
+    (y, settled, t_settle, t_end)
+        The outputs at the end of the run, whether they settled, the settling time (s; NaN if
+        not settled) and the time the run ended (s).
+    """
+    y = np.asarray(y0, dtype=float).reshape(-1)
+    scale = np.maximum(np.abs(y), criterion.abs_floor)
+    need = max(1, int(np.ceil(criterion.window / dt - 1e-9)))
+    n_max = int(np.floor(criterion.t_max / dt + 1e-9))
+    quiet = 0
+    for k in range(n_max):
+        y_next = np.asarray(step(), dtype=float).reshape(-1)
+        if not np.isfinite(y_next).all():
+            return y_next, False, float("nan"), (k + 1) * dt
+        scale = np.maximum(scale, np.abs(y_next))
+        rate = np.abs(y_next - y) / dt
+        quiet = quiet + 1 if np.all(rate <= criterion.rate_tol * scale) else 0
+        y = y_next
+        if quiet >= need:
+            return y, True, (k + 1 - quiet) * dt, (k + 1) * dt
+    return y, False, float("nan"), n_max * dt
+
+
+class FMUPlant(Plant):
+    """A Co-Simulation FMU as a :class:`fmu_models.base.Plant` for the learning pipeline.
+
+    ``equilibrium(u)`` is a settling run (:func:`settle`) from the FMU's initial state;
+    ``simulate(u_seq)`` warms up at ``u_seq[0]`` (until settled or ``t_max``) and then records
+    ``len(u_seq)`` samples. Built in each worker from JSON-able arguments (picklable through
+    :class:`~anchortools.generation.PlantSpec`).
+
+    Parameters
+    ----------
+    info : dict
+        :meth:`FMUInfo.to_dict`.
+    start_values : dict, optional
+        FMU variable name -> start value.
+    criterion : dict, optional
+        :class:`SettlingCriterion` fields.
+    """
+
+    name = "fmu"
+
+    def __init__(self, info: dict, start_values: dict | None = None, criterion: dict | None = None):
+        from fmu_models.packaging.cosim import FMUSimulator
+
+        self.info = dict(info)
+        self.name = str(info["model_name"])
+        self.criterion = SettlingCriterion(**(criterion or {}))
+        self.n_x = len(info["output_names"])
+        self.n_u = len(info["input_names"])
+        self.dt = float(info["dt"])
+        self._k = int(info["substeps"])
+        self._sim = FMUSimulator(info["path"], start_values=start_values, state_names=info["output_names"])
+        names = list(self._sim.input_names)
+        self._cols = [names.index(n) for n in info["input_names"]]
+        self._u_full = self._sim._u_start.copy()
+
+    @property
+    def param_names(self):
+        return ()
+
+    def param_vector(self):
+        return np.zeros(0)
+
+    def step_function(self):
+        raise NotImplementedError("an FMU plant has no CasADi step function")
+
+    def state_layout(self):
+        return StateLayout.flat(self.n_x, tuple(self.info["output_names"]))
+
+    def _full(self, u) -> np.ndarray:
+        full = self._u_full.copy()
+        full[self._cols] = np.asarray(u, dtype=float).reshape(-1)
+        return full
+
+    def reset(self, u=None) -> np.ndarray:
+        return self._sim.reset(None if u is None else self._full(u))
+
+    def _hold(self, u, n: int = 1) -> np.ndarray:
+        full = self._full(u)
+        for _ in range(n):
+            x = self._sim.step(full)
+        return x
+
+    def _settle_from_reset(self, u):
+        y0 = self.reset(u)
+        return settle(lambda: self._hold(u, self._k), y0, self.dt, self.criterion)
+
+    def equilibrium(self, u, seed=None) -> EquilibriumResult:
+        y, ok, t_s, t_end = self._settle_from_reset(u)
+        return EquilibriumResult(x=y if ok else np.full(self.n_x, np.nan), converged=bool(ok),
+                                 residual=float("nan"), info={"t_settle": t_s, "t_end": t_end})
+
+    def simulate(self, u_seq, x0=None) -> SimulationResult:
+        u_seq = np.asarray(u_seq, dtype=float)
+        T = u_seq.shape[0]
+        y, _, _, _ = self._settle_from_reset(u_seq[0])
+        x = np.full((T, self.n_x), np.nan)
+        x[0] = y
+        conv = np.zeros(T, dtype=bool)
+        conv[0] = np.isfinite(y).all()
+        for k in range(T - 1):
+            x[k + 1] = self._hold(u_seq[k], self._k)
+            conv[k + 1] = np.isfinite(x[k + 1]).all()
+            if not conv[k + 1]:
+                x[k + 1:] = np.nan
+                break
+        return SimulationResult(x=x, u=u_seq, converged=conv, residual=np.zeros(T), dt=self.dt)
+
+    def close(self) -> None:
+        self._sim.close()
+
+
+# ---------------------------------------------------------------------------- tasks
+def _run_task(factory, kind: str, u: np.ndarray) -> dict:
+    """One task in a worker: a chunk of D2 runs (``kind == "d2"``) or one trajectory."""
+    from .generation import _plant_for
+
+    plant = _plant_for(factory)
+    if kind == "d2":
+        out = {"x": np.full((u.shape[0], plant.n_x), np.nan), "settled": np.zeros(u.shape[0], dtype=bool),
+               "t_settle": np.full(u.shape[0], np.nan), "error": np.array([""] * u.shape[0], dtype="<U300")}
+        for j, uj in enumerate(u):
+            try:
+                res = plant.equilibrium(uj)
+            except Exception as exc:  # noqa: BLE001 - an FMU that fails a run: exclude and count
+                out["error"][j] = f"{type(exc).__name__}: {exc}"[:300]
+                continue
+            out["settled"][j] = res.converged
+            out["t_settle"][j] = res.info["t_settle"]
+            if res.converged:
+                out["x"][j] = res.x
+        return out
+    try:
+        res = plant.simulate(u)
+        return {"x": res.x, "error": np.array("" if res.ok else "non-finite output")}
+    except Exception as exc:  # noqa: BLE001
+        return {"x": np.full((u.shape[0], plant.n_x), np.nan), "error": np.array(f"{type(exc).__name__}: {exc}"[:300])}
+
+
+def _exit_with_parent_init(pid):
+    from .generation import _exit_with_parent
+
+    _exit_with_parent(pid)
+
+
+# ---------------------------------------------------------------------------- the pipeline
+@dataclass
+class LearnResult:
+    """What :func:`learn_fmu` made.
+
+    Parameters
+    ----------
+    out_dir : Path
+    summary : dict
+        The contents of ``results.json``.
+    table : str
+        Plain-text Table I.
+    predictors : dict
+        Name -> fitted predictor.
+    """
+
+    out_dir: Path
+    summary: dict
+    table: str
+    predictors: dict = field(default_factory=dict)
+
+
+def _tasks(info: FMUInfo, preset: LearnPreset, seed: int):
+    from .generation import _Task
+
+    lo, hi = np.array(info.u_min), np.array(info.u_max)
+    u2 = latin_hypercube(np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,))), preset.n_equilibria, lo, hi)
+    tasks = [_Task("d2", c, u2[s:s + preset.equilibria_per_task])
+             for c, s in enumerate(range(0, preset.n_equilibria, preset.equilibria_per_task))]
+    train, ood = waveform_distributions(len(lo), preset.n_steps, info.dt)
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    waves = {}
+    for kind, dist, n, stream in (("train", train, preset.n_train, 1), ("test", ood, preset.n_test, 2)):
+        waves[kind] = []
+        for i in range(n):
+            rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream, i)))
+            s, params = dist.sample_inputs(rng, preset.n_steps, info.dt)
+            tasks.append(_Task(kind, i, centre + half * s))
+            waves[kind].append(params.to_dict())
+    return tasks, {"train": train.to_dict(), "test": ood.to_dict()}, waves
+
+
+def _generate(out: Path, info: FMUInfo, preset: LearnPreset, seed: int, workers: int, start_values: dict,
+              criterion: SettlingCriterion, progress: bool) -> dict:
+    """Make (or resume) the three data-set files; returns the counts and settling statistics."""
+    from tqdm.auto import tqdm
+
+    from fmu_models.files import remove_stale_temps
+
+    from .generation import PlantSpec, _check_manifest, _config_hash, _DirLock, _read_part, _write_part
+    from .versions import package_versions
+
+    tasks, dists, waves = _tasks(info, preset, seed)
+    factory = PlantSpec("anchortools.learn:FMUPlant", {"info": info.to_dict(), "start_values": dict(start_values),
+                                                       "criterion": asdict(criterion)})
+    config = {"fmu": {k: v for k, v in info.to_dict().items() if k != "path"}, "preset": asdict(preset),
+              "seed": seed, "start_values": dict(start_values), "criterion": asdict(criterion),
+              "distributions": dists, "sampler": "latin hypercube (anchortools.learn.latin_hypercube)"}
+    config = json.loads(json.dumps(config))
+    chash = _config_hash(config)
+    versions = package_versions("python", "anchortools", "numpy", "h5py", "fmpy")
+    out.mkdir(parents=True, exist_ok=True)
+    parts = out / ".parts"
+    finals = [out / FILE_D2, out / FILE_TRAIN, out / FILE_TEST]
+    t0 = time.perf_counter()
+    with _DirLock(out):
+        remove_stale_temps(out)
+        if all(p.exists() for p in finals) and (out / "learn_generation.json").exists():
+            stored = json.loads((out / "learn_generation.json").read_text())
+            if stored.get("hash") == chash:
+                return dict(stored["stats"], n_computed=0, n_reused=len(tasks), already_complete=True)
+            raise ValueError(f"{out} holds data from another learn configuration; use another --out or remove it")
+        parts.mkdir(exist_ok=True)
+        _check_manifest(parts, config, chash, versions)
+        remove_stale_temps(parts)
+        done = {}
+        for t in tasks:
+            p = parts / t.part_name
+            if p.exists():
+                data = _read_part(p, t, chash)
+                if data is not None:
+                    done[t.part_name] = data
+        pending = [t for t in tasks if t.part_name not in done]
+        n_reused = len(done)
+        bar = tqdm(total=len(tasks), initial=n_reused, desc="learn: data", unit="task", disable=not progress,
+                   file=sys.stderr, dynamic_ncols=True)
+
+        def handle(t, res):
+            arrays = dict(res, u=t.u, config_hash=np.array(chash))
+            _write_part(parts / t.part_name, arrays)
+            done[t.part_name] = arrays
+            bar.update(1)
+
+        try:
+            if workers <= 1 or len(pending) <= 1:
+                for t in pending:
+                    handle(t, _run_task(factory, t.kind, t.u))
+            else:
+                with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_exit_with_parent_init, initargs=(os.getpid(),)) as ex:
+                    futs = {ex.submit(_run_task, factory, t.kind, t.u): t for t in pending}
+                    for fut in as_completed(futs):
+                        handle(futs[fut], fut.result())
+        finally:
+            bar.close()
+        stats = _assemble(out, info, preset, tasks, done, config, chash, versions, waves, criterion)
+        (out / "learn_generation.json").write_text(json.dumps({"hash": chash, "stats": stats}, indent=1))
+        shutil.rmtree(parts)
+    return dict(stats, n_computed=len(pending), n_reused=n_reused, seconds=time.perf_counter() - t0)
+
+
+def _assemble(out, info, preset, tasks, done, config, chash, versions, waves, criterion) -> dict:
+    layout = StateLayout.flat(len(info.output_names), tuple(info.output_names))
+    plant = {"source": "fmu", "name": info.model_name, "fmu": Path(info.path).name, "fmu_sha256": info.sha256,
+             "fmi_version": info.fmi_version, "state_names": list(info.output_names),
+             "input_names": list(info.input_names), "u_min": list(info.u_min), "u_max": list(info.u_max),
+             "dt": info.dt, "n_x": len(info.output_names), "n_u": len(info.input_names),
+             "start_values": config["start_values"]}
+    common = {"parameters": {"learn": config}, "plant": plant, "versions": versions, "generation": chash,
+              "layout": layout.to_dict(), "seeds": {"master": config["seed"]}}
+    d2 = [t for t in tasks if t.kind == "d2"]
+    u2 = np.concatenate([t.u for t in d2])
+    x2 = np.concatenate([done[t.part_name]["x"] for t in d2])
+    settled = np.concatenate([done[t.part_name]["settled"] for t in d2]).astype(bool)
+    t_s = np.concatenate([done[t.part_name]["t_settle"] for t in d2])
+    errors = [str(e) for t in d2 for e in done[t.part_name]["error"]]
+    n_err = sum(1 for e in errors if e)
+    n_unsettled = int((~settled).sum()) - n_err
+    reasons = {}
+    if n_unsettled:
+        reasons[f"not settled within {criterion.t_max:g} s"] = n_unsettled
+    if n_err:
+        reasons["FMU error"] = n_err
+    c2 = {"n_total": int(u2.shape[0]), "n_used": int(settled.sum()), "n_excluded": int((~settled).sum()),
+          "excluded": [int(i) for i in np.flatnonzero(~settled)], "reasons": reasons,
+          "errors": sorted({e for e in errors if e})[:5],
+          "t_settle_s": {"median": float(np.nanmedian(t_s)) if settled.any() else None,
+                         "max": float(np.nanmax(t_s)) if settled.any() else None},
+          "criterion": asdict(criterion)}
+    if not settled.any():
+        raise RuntimeError(f"none of the {u2.shape[0]} constant-input runs settled within {criterion.t_max:g} s "
+                           f"(rate_tol {criterion.rate_tol:g}/s over {criterion.window:g} s): the FMU has no "
+                           f"stable equilibria in the input box (an integrator?), so no anchor can be fitted")
+    write_equilibria_file(out / FILE_D2, u2, x2, dict(common, counts=c2), converged=settled,
+                          residual=np.where(settled, 0.0, np.nan))
+    counts = {FILE_D2: c2}
+    for kind, name in (("train", FILE_TRAIN), ("test", FILE_TEST)):
+        tr = [t for t in tasks if t.kind == kind]
+        x = np.stack([done[t.part_name]["x"] for t in tr])
+        u = np.stack([t.u for t in tr])
+        errs = [str(done[t.part_name]["error"]) for t in tr]
+        c = {"n_total": len(tr), "n_used": sum(1 for e in errs if not e), "n_excluded": sum(1 for e in errs if e),
+             "excluded": [i for i, e in enumerate(errs) if e], "reasons": {e: errs.count(e) for e in set(errs) if e}}
+        counts[name] = c
+        conv = np.isfinite(x).all(axis=2)
+        write_trajectories_file(out / name, x, u, info.dt, dict(common, counts=c, waveforms=waves[kind]),
+                                converged=conv, residual=np.zeros(conv.shape))
+    return {"counts": counts}
+
+
+def _best(result, train) -> tuple[str, dict]:
+    from .metrics import score_rollouts
+    from .rollouts import rollout_trajectories
+
+    scores = {}
+    for name, p in result.predictors.items():
+        pred = rollout_trajectories(p, train)
+        rmse = score_rollouts(train.x, pred, train.layout, p.x_scaler_.std_, p.eps)["state_rmse"]
+        certified = bool(result.summary["certificates"][name]["condition_11_holds"])
+        scores[name] = {"train_rollout_state_rmse": float(rmse), "certified": certified}
+    pool = [n for n, s in scores.items() if s["certified"] and np.isfinite(s["train_rollout_state_rmse"])]
+    pool = pool or [n for n, s in scores.items() if np.isfinite(s["train_rollout_state_rmse"])] or list(scores)
+    best = min(pool, key=lambda n: scores[n]["train_rollout_state_rmse"] if np.isfinite(
+        scores[n]["train_rollout_state_rmse"]) else np.inf)
+    return best, scores
+
+
+def export_casadi(predictor, path, n_x: int, n_u: int, rng=None) -> dict:
+    """Save ``casadi.Function("F", [x, u], [predictor.casadi(x, u)])`` to ``path``, load it
+    back and compare it with ``predictor.step`` on random points.
+
+    Parameters
+    ----------
+    predictor : fitted predictor
+    path : path
+    n_x, n_u : int
+    rng : numpy.random.Generator, optional
+
+    Returns
+    -------
+    dict
+        ``path`` and ``max_abs_diff`` (loaded Function against ``predictor.step``).
+    """
+    import casadi as ca
+
+    x = ca.MX.sym("x", n_x)
+    u = ca.MX.sym("u", n_u)
+    F = ca.Function("F", [x, u], [predictor.casadi(x, u)], ["x", "u"], ["x_next"])
+    path = Path(path)
+    F.save(str(path))
+    G = ca.Function.load(str(path))
+    rng = rng or np.random.default_rng(0)
+    mean, std = predictor.x_scaler_.mean_, predictor.x_scaler_.std_
+    xs = mean + std * rng.standard_normal((8, n_x))
+    us = predictor.u_scaler_.mean_ + predictor.u_scaler_.std_ * rng.uniform(-1, 1, (8, n_u))
+    ref = predictor.step(xs, us)
+    got = np.stack([np.asarray(G(xs[i], us[i])).reshape(-1) for i in range(8)])
+    return {"path": path.name, "max_abs_diff": float(np.max(np.abs(got - ref)))}
+
+
+def _report(summary: dict, table_md: str) -> str:
+    f, d = summary["fmu"], summary["data"]["counts"]
+    c2 = d[FILE_D2]
+    lines = [f"# anchortools learn: {f['model_name']}", "",
+             f"FMU `{Path(f['path']).name}` (FMI {f['fmi_version']}, SHA-256 `{f['sha256'][:16]}...`), "
+             f"inputs {', '.join(f'{n} in [{a:g}, {b:g}]' for n, a, b in zip(f['input_names'], f['u_min'], f['u_max']))}, "
+             f"state (outputs) {', '.join(f['output_names'])}, dt = {f['dt']:g} s.", "",
+             f"D2: {c2['n_used']}/{c2['n_total']} constant-input runs settled "
+             f"(median settling time {c2['t_settle_s']['median']:.3g} s)"
+             + (f", {c2['n_excluded']} excluded ({', '.join(f'{v} {k}' for k, v in c2['reasons'].items())})" if c2["n_excluded"] else "")
+             + f". D1: {d[FILE_TRAIN]['n_used']}/{d[FILE_TRAIN]['n_total']} training and "
+             f"{d[FILE_TEST]['n_used']}/{d[FILE_TEST]['n_total']} OOD test trajectories of "
+             f"{summary['preset']['n_steps']} samples.", "",
+             "## Table I (OOD test, open-loop rollouts from the first state)", "", table_md, "",
+             f"Best predictor (certified first, then training rollout RMSE): **{summary['best']['name']}**; "
+             f"exported to `{summary['best']['casadi']['path']}` (max |F - step| = "
+             f"{summary['best']['casadi']['max_abs_diff']:.2g}).", ""]
+    return "\n".join(lines)
+
+
+def _table_md(summary: dict) -> str:
+    rows = ["| predictor | state RMSE (normalised) | state RMSE (raw) | completed | certified (11) | train rollout RMSE |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    for name, r in summary["table1"].items():
+        sc = summary["best"]["scores"][name]
+
+        def f(v, fmt="{:.4g}"):
+            return fmt.format(v) if v is not None and np.isfinite(v) else "failed"
+
+        rows.append(f"| {name} | {f(r.get('state_rmse'))} | {f(r.get('state_rmse_raw'))} | "
+                    f"{f(r.get('completion_rate'), '{:.0%}')} | {'yes' if sc['certified'] else 'no'} | "
+                    f"{f(sc['train_rollout_state_rmse'])} |")
+    return "\n".join(rows)
+
+
+def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = None, preset="quick",
+              workers: int = 1, seed: int = 0, bounds: dict | None = None, start_values: dict | None = None,
+              criterion: SettlingCriterion | None = None, predictors=None, progress: bool = True) -> LearnResult:
+    """Run ``anchortools learn`` (module docstring).
+
+    Parameters
+    ----------
+    fmu : path
+    out_dir : path
+        Receives ``data/``, ``predictors/``, ``results.json``, ``report.md`` and
+        ``best_predictor.casadi``.
+    inputs, outputs : sequence of str, optional
+        Learned inputs and outputs (default: all real ones).
+    dt : float, optional
+        Sample period (s), a multiple of the FMU's step size.
+    preset : {"quick", "full"} or LearnPreset
+    workers : int, default=1
+        Worker processes for the data.
+    seed : int, default=0
+    bounds : dict, optional
+        Input name -> (min, max).
+    start_values : dict, optional
+        FMU variable name -> start value.
+    criterion : SettlingCriterion, optional
+        Default: ``t_max`` the FMU's default stop time (10 s without one), window 5 % of it.
+    predictors : sequence of str, optional
+        Override the preset's predictors.
+    progress : bool, default=True
+
+    Returns
+    -------
+    LearnResult
+    """
+    from .dataset_files import load_dataset
+    from .persistence import save_predictor
+    from .study import StudyConfig, format_table, run_study
+
+    if isinstance(preset, str):
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}: use one of {sorted(PRESETS)}")
+        preset = PRESETS[preset]
+    if int(workers) < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers!r}")
+    start_values = dict(start_values or {})
+    info = describe_fmu(fmu, inputs=inputs, outputs=outputs, dt=dt, bounds=bounds, start_values=start_values)
+    if criterion is None:
+        t_max = info.stop_time if info.stop_time else 10.0
+        criterion = SettlingCriterion(t_max=t_max, window=max(0.05 * t_max, info.dt))
+    out = Path(out_dir)
+    t0 = time.perf_counter()
+    say = (lambda m: print(m, file=sys.stderr)) if progress else (lambda m: None)
+    say(f"learn: {info.model_name}: inputs {list(info.input_names)}, outputs {list(info.output_names)}, dt {info.dt:g} s")
+    gen = _generate(out / "data", info, preset, int(seed), int(workers), start_values, criterion, progress)
+    data = load_dataset(out / "data")
+    t1 = time.perf_counter()
+    names = tuple(predictors) if predictors is not None else preset.predictors
+    study = run_study(data.equilibria, data.train, data.test, StudyConfig(predictors=names, s_len=1.0),
+                      progress=say if progress else None)
+    t2 = time.perf_counter()
+    (out / "predictors").mkdir(parents=True, exist_ok=True)
+    for name, p in study.predictors.items():
+        save_predictor(p, out / "predictors" / f"{name}.npz")
+    best, scores = _best(study, data.train)
+    check = export_casadi(study.predictors[best], out / "best_predictor.casadi", len(info.output_names),
+                          len(info.input_names))
+    summary = {"fmu": info.to_dict(), "preset": asdict(preset), "seed": int(seed), "start_values": start_values,
+               "settling_criterion": asdict(criterion), "data": gen, "study": study.summary,
+               "table1": study.summary["table1"],
+               "best": {"name": best, "rule": "certified (condition 11) first, then lowest open-loop rollout "
+                                              "state RMSE on the training trajectories", "scores": scores,
+                        "casadi": check},
+               "timings_s": {"data": t1 - t0, "study": t2 - t1, "total": time.perf_counter() - t0}}
+    from .reports import json_safe
+
+    summary = json_safe(summary)
+    (out / "results.json").write_text(json.dumps(summary, indent=1, sort_keys=True))
+    (out / "report.md").write_text(_report(summary, _table_md(summary)))
+    table = format_table(study.summary["table1"])
+    return LearnResult(out, summary, table, study.predictors)
