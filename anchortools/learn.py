@@ -74,11 +74,27 @@ import numpy as np
 from fmu_models.base import EquilibriumResult, Plant, SimulationResult
 from fmu_models.layout import StateLayout
 
-from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, write_equilibria_file, write_trajectories_file
+from .dataset_files import (
+    FILE_D2,
+    FILE_TEST,
+    FILE_TRAIN,
+    write_equilibria_file,
+    write_trajectories_file,
+)
 from .inputs import WaveformDistribution
 
-__all__ = ["SettlingCriterion", "LearnPreset", "PRESETS", "FMUInfo", "describe_fmu", "latin_hypercube", "settle",
-           "FMUPlant", "learn_fmu", "LearnResult"]
+__all__ = [
+    "PRESETS",
+    "FMUInfo",
+    "FMUPlant",
+    "LearnPreset",
+    "LearnResult",
+    "SettlingCriterion",
+    "describe_fmu",
+    "latin_hypercube",
+    "learn_fmu",
+    "settle",
+]
 
 
 # ---------------------------------------------------------------------------- configuration
@@ -564,7 +580,14 @@ def _generate(out: Path, info: FMUInfo, preset: LearnPreset, seed: int, workers:
 
     from fmu_models.files import remove_stale_temps
 
-    from .generation import PlantSpec, _check_manifest, _config_hash, _DirLock, _read_part, _write_part
+    from .generation import (
+        PlantSpec,
+        _check_manifest,
+        _config_hash,
+        _DirLock,
+        _read_part,
+        _write_part,
+    )
     from .versions import package_versions
 
     tasks, dists, waves = _tasks(info, preset, seed)
@@ -729,9 +752,9 @@ def _report(summary: dict, table_md: str) -> str:
     f, d = summary["fmu"], summary["data"]["counts"]
     c2 = d[FILE_D2]
     lines = [f"# anchortools learn: {f['model_name']}", "",
-             f"FMU `{Path(f['path']).name}` (FMI {f['fmi_version']}, SHA-256 `{f['sha256'][:16]}...`), "
+             (f"FMU `{Path(f['path']).name}` (FMI {f['fmi_version']}, SHA-256 `{f['sha256'][:16]}...`), "
              f"inputs {', '.join(f'{n} in [{a:g}, {b:g}]' for n, a, b in zip(f['input_names'], f['u_min'], f['u_max']))}, "
-             f"state (outputs) {', '.join(f['output_names'])}, dt = {f['dt']:g} s.", "",
+             f"state (outputs) {', '.join(f['output_names'])}, dt = {f['dt']:g} s."), "",
              f"D2: {c2['n_used']}/{c2['n_total']} constant-input runs settled "
              f"(median settling time {c2['t_settle_s']['median']:.3g} s)"
              + (f", {c2['n_excluded']} excluded ({', '.join(f'{v} {k}' for k, v in c2['reasons'].items())})" if c2["n_excluded"] else "")
@@ -739,9 +762,9 @@ def _report(summary: dict, table_md: str) -> str:
              f"{d[FILE_TEST]['n_used']}/{d[FILE_TEST]['n_total']} OOD test trajectories of "
              f"{summary['preset']['n_steps']} samples.", "",
              "## Table I (OOD test, open-loop rollouts from the first state)", "", table_md, "",
-             f"Best predictor (certified first, then training rollout RMSE): **{summary['best']['name']}**; "
+             (f"Best predictor (certified first, then training rollout RMSE): **{summary['best']['name']}**; "
              f"exported to `{summary['best']['casadi']['path']}` (max |F - step| = "
-             f"{summary['best']['casadi']['max_abs_diff']:.2g}).", ""]
+             f"{summary['best']['casadi']['max_abs_diff']:.2g})."), ""]
     return "\n".join(lines)
 
 

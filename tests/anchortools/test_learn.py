@@ -1,0 +1,290 @@
+"""``anchortools learn`` (issue 15): settling criterion, Latin hypercube, refusals, the pipeline
+end to end on the project's Van der Pol FMU, resumption, and FMUs the project did not write
+(built here with pythonfmu)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+import zipfile
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fmpy")
+
+import anchortools.learn as learn_mod
+from anchortools import load_predictor
+from anchortools.cli import main
+from anchortools.learn import (
+    LearnPreset,
+    SettlingCriterion,
+    latin_hypercube,
+    learn_fmu,
+    settle,
+)
+from fmu_models.packaging import build_fmu
+
+TINY = LearnPreset("tiny", n_equilibria=24, n_train=4, n_test=2, n_steps=60, equilibria_per_task=8)
+FAST = ("equilibrium_prior", "residual", "hybrid")
+
+
+@pytest.fixture(scope="module")
+def vdp(tmp_path_factory):
+    return build_fmu("van_der_pol", tmp_path_factory.mktemp("fmu"), fmi_version=2, kind="cs")  # dt = 0.02 s
+
+
+# ---------------------------------------------------------------------------- settling criterion
+@pytest.mark.parametrize("tau,rate_tol", [(0.5, 1e-3), (2.0, 1e-2), (1.0, 1e-4)])
+def test_settling_time_of_a_first_order_lag_is_analytic(tau, rate_tol):
+    """tau y' = u - y from rest, sampled exactly: settled at tau ln(1 + 1/(rate_tol tau)), to one sample."""
+    dt, u = 0.01, 2.0
+    state = {"k": 0}
+
+    def step():
+        state["k"] += 1
+        return np.array([u * (1 - np.exp(-state["k"] * dt / tau))])
+
+    crit = SettlingCriterion(rate_tol=rate_tol, window=0.2, t_max=100.0)
+    y, ok, t_s, t_end = settle(step, np.zeros(1), dt, crit)
+    expected = tau * np.log(1 + 1 / (rate_tol * tau))
+    assert ok
+    assert abs(t_s - expected) <= dt + 1e-12
+    assert t_end == pytest.approx(t_s + 0.2)
+    assert y[0] == pytest.approx(u * (1 - np.exp(-t_end / tau)))
+
+
+def test_an_integrator_never_settles():
+    dt = 0.05
+    y = np.zeros(1)
+
+    def step():
+        y[0] += 0.3 * dt
+        return y.copy()
+
+    _, ok, t_s, t_end = settle(step, np.zeros(1), dt, SettlingCriterion(t_max=5.0, window=0.5))
+    assert not ok and np.isnan(t_s) and t_end == pytest.approx(5.0)
+
+
+def test_settling_criterion_is_checked():
+    with pytest.raises(ValueError, match="window"):
+        SettlingCriterion(window=5.0, t_max=1.0)
+    with pytest.raises(ValueError, match="rate_tol"):
+        SettlingCriterion(rate_tol=-1)
+
+
+def test_latin_hypercube_puts_one_point_in_each_stratum():
+    rng = np.random.default_rng(3)
+    lo, hi = np.array([-1.0, 0.1, 5.0]), np.array([1.0, 0.2, 9.0])
+    u = latin_hypercube(rng, 50, lo, hi)
+    assert u.shape == (50, 3) and (u >= lo).all() and (u <= hi).all()
+    for j in range(3):
+        strata = np.floor((u[:, j] - lo[j]) / (hi[j] - lo[j]) * 50).astype(int)
+        assert sorted(strata) == list(range(50))
+
+
+# ---------------------------------------------------------------------------- refusals
+def test_refusals_are_one_line(vdp, tmp_path, capsys):
+    out = str(tmp_path / "out")
+    assert main(["learn", str(vdp), "--out", out]) == 2
+    assert "input 'u' has no bounded range" in capsys.readouterr().err
+    assert main(["learn", str(vdp), "--out", out, "--bounds", "u=-1:1", "--outputs", "x9"]) == 2
+    assert "has no real output 'x9'" in capsys.readouterr().err
+    assert main(["learn", str(vdp), "--out", out, "--bounds", "u=1:-1"]) == 2
+    assert "no bounded range" in capsys.readouterr().err
+    assert main(["learn", str(vdp), "--out", out, "--bounds", "u=-1:1", "--dt", "0.03"]) == 2
+    assert "not a whole multiple" in capsys.readouterr().err
+    # an FMU whose binary is missing fails to instantiate
+    broken = tmp_path / "broken.fmu"
+    with zipfile.ZipFile(vdp) as zin, zipfile.ZipFile(broken, "w") as zout:
+        for item in zin.infolist():
+            if not item.filename.startswith("binaries/"):
+                zout.writestr(item, zin.read(item.filename))
+    assert main(["learn", str(broken), "--out", out, "--bounds", "u=-1:1"]) == 2
+    err = capsys.readouterr().err
+    assert "failed to instantiate" in err and len(err.strip().splitlines()) == 1
+    (tmp_path / "text.fmu").write_text("not an FMU")
+    assert main(["learn", str(tmp_path / "text.fmu"), "--out", out, "--bounds", "u=-1:1"]) == 2
+    assert "not an FMU" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "results.json").exists()
+
+
+# ---------------------------------------------------------------------------- the pipeline
+def test_van_der_pol_end_to_end_and_resume(vdp, tmp_path, monkeypatch):
+    import casadi as ca
+    import h5py
+
+    out = tmp_path / "vdp"
+    crit = SettlingCriterion(t_max=30.0, window=1.0)
+    kw = {"bounds": {"u": (-3.0, 3.0)}, "dt": 0.1, "preset": TINY, "criterion": crit, "progress": False}
+
+    # a run killed after every task finished but before the files were written ...
+    def killed(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(learn_mod, "_assemble", killed)
+    with pytest.raises(KeyboardInterrupt):
+        learn_fmu(vdp, out, **kw)
+    n_parts = len(list((out / "data" / ".parts").glob("*.npz")))
+    assert n_parts == 3 + 4 + 2
+    monkeypatch.undo()
+    # ... resumes with nothing recomputed
+    res = learn_fmu(vdp, out, **kw)
+    s = res.summary
+    assert s["data"]["n_computed"] == 0 and s["data"]["n_reused"] == n_parts
+    c2 = s["data"]["counts"]["D2_dataset.h5"]
+    # |u| < 1 is inside Van der Pol's limit cycle: never settles, excluded and counted
+    assert 0 < c2["n_used"] < 24 and c2["n_excluded"] == 24 - c2["n_used"]
+    assert list(c2["reasons"]) == ["not settled within 30 s"]
+    with h5py.File(out / "data" / "D2_dataset.h5") as f:
+        plant = json.loads(f.attrs["plant"])
+        u2, ok = f["D2_inputs"][:, 0], f["D2_converged"][:].astype(bool)
+    assert plant["fmu_sha256"] == s["fmu"]["sha256"] and len(plant["fmu_sha256"]) == 64
+    assert plant["state_names"] == ["x1", "x2"] and plant["input_names"] == ["u"]
+    assert (np.abs(u2[ok]) > 1).all()
+    table = s["table1"]
+    assert set(table) == set(TINY.predictors)
+    assert all(np.isfinite(r["state_rmse"]) for r in table.values())
+    assert "| hybrid |" in (out / "report.md").read_text()
+    assert json.loads((out / "results.json").read_text())["best"]["name"] == s["best"]["name"]
+    # the best predictor's CasADi file equals predictor.step
+    best = res.predictors[s["best"]["name"]]
+    F = ca.Function.load(str(out / "best_predictor.casadi"))
+    x = np.array([[0.5, -0.2], [2.0, 0.1]])
+    u = np.array([[1.5], [-2.0]])
+    got = np.stack([np.asarray(F(x[i], u[i])).ravel() for i in range(2)])
+    np.testing.assert_allclose(got, best.step(x, u), rtol=1e-12, atol=1e-12)
+    again = load_predictor(out / "predictors" / f"{s['best']['name']}.npz")
+    np.testing.assert_allclose(again.step(x, u), best.step(x, u), rtol=1e-12, atol=1e-12)
+    # a complete run is not recomputed; another configuration is refused
+    assert learn_fmu(vdp, out, **kw).summary["data"]["already_complete"]
+    with pytest.raises(ValueError, match="another learn configuration"):
+        learn_fmu(vdp, out, **dict(kw, seed=1))
+
+
+def test_cli_prints_the_table(vdp, tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(learn_mod.PRESETS, "quick", LearnPreset("quick", n_equilibria=8, n_train=3, n_test=2,
+                                                                n_steps=40, predictors=FAST))
+    assert main(["learn", str(vdp), "--out", str(tmp_path / "o"), "--bounds", "u=2:3", "--dt", "0.1",
+                 "--settle-time", "40", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "D2 8/8 settled" in text and "hybrid" in text and "best_predictor.casadi" in text
+
+
+# ---------------------------------------------------------------------------- FMUs the project did not write
+_PYTHONFMU_HEADER = '''
+import math
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Real
+
+
+class BoundedReal(Real):
+    """A Real with min/max (pythonfmu 0.7.0's Real declares no bounds)."""
+
+    def __init__(self, name, lo, hi, **kwargs):
+        super().__init__(name, **kwargs)
+        self._bounds = (lo, hi)
+
+    def to_xml(self):
+        node = super().to_xml()
+        node.find("Real").set("min", repr(float(self._bounds[0])))
+        node.find("Real").set("max", repr(float(self._bounds[1])))
+        return node
+'''
+
+_TANKS = '''
+class Tanks(Fmi2Slave):
+    """Two cascaded tanks (Torricelli outflow): h1' = q - sqrt(h1), h2' = sqrt(h1) - 0.8 sqrt(h2)."""
+
+    author = "anchortools tests"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=40.0, step_size=0.1)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.q, self.h1, self.h2 = 0.5, 0.0, 0.0
+        self.register_variable(BoundedReal("q", 0.1, 1.0, causality=Fmi2Causality.input, start=0.5))
+        self.register_variable(Real("h1", causality=Fmi2Causality.output))
+        self.register_variable(Real("h2", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        h = step_size / 10
+        for _ in range(10):
+            f1, f2 = math.sqrt(max(self.h1, 0.0)), math.sqrt(max(self.h2, 0.0))
+            self.h1 += h * (self.q - f1)
+            self.h2 += h * (f1 - 0.8 * f2)
+        return True
+'''
+
+_INTEGRATOR = '''
+class Integrator(Fmi2Slave):
+    """y' = u: no input settles it."""
+
+    author = "anchortools tests"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=5.0, step_size=0.1)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u, self.y = 0.0, 0.0
+        self.register_variable(BoundedReal("u", 0.2, 1.0, causality=Fmi2Causality.input, start=0.5))
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        self.y += step_size * self.u
+        return True
+'''
+
+_NO_OUTPUTS = '''
+class Silent(Fmi2Slave):
+    """An input and no outputs."""
+
+    author = "anchortools tests"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=5.0, step_size=0.1)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u = 0.0
+        self.register_variable(BoundedReal("u", 0.0, 1.0, causality=Fmi2Causality.input, start=0.5))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def _pythonfmu(tmp_path, name, body):
+    pytest.importorskip("pythonfmu")
+    script = tmp_path / f"{name.lower()}.py"
+    script.write_text(textwrap.dedent(_PYTHONFMU_HEADER) + textwrap.dedent(body))
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(tmp_path)],
+                   check=True, capture_output=True, cwd=tmp_path)
+    return tmp_path / f"{name}.fmu"
+
+
+def test_third_party_fmu_end_to_end(tmp_path):
+    """A nonlinear plant packaged by pythonfmu (not by the project): settles to the analytic
+    equilibria h1 = q^2, h2 = (q / 0.8)^2 and runs through with a finite report."""
+    fmu = _pythonfmu(tmp_path, "Tanks", _TANKS)
+    res = learn_fmu(fmu, tmp_path / "out", preset=LearnPreset("t", n_equilibria=12, n_train=3, n_test=2, n_steps=60,
+                                                              equilibria_per_task=6, predictors=FAST),
+                    progress=False)
+    s = res.summary
+    assert s["fmu"]["input_names"] == ["q"] and s["fmu"]["output_names"] == ["h1", "h2"]
+    from anchortools import load_dataset
+
+    d2 = load_dataset(tmp_path / "out" / "data").equilibria
+    assert len(d2) == 12
+    q = d2.u[:, 0]
+    np.testing.assert_allclose(d2.x[:, 0], q**2, rtol=2e-2)
+    np.testing.assert_allclose(d2.x[:, 1], (q / 0.8) ** 2, rtol=2e-2)
+    assert all(np.isfinite(r["state_rmse"]) for r in s["table1"].values())
+    assert (tmp_path / "out" / "best_predictor.casadi").is_file()
+
+
+def test_third_party_refusals(tmp_path, capsys):
+    integ = _pythonfmu(tmp_path, "Integrator", _INTEGRATOR)
+    assert main(["learn", str(integ), "--out", str(tmp_path / "i"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "none of the 200 constant-input runs settled" in err and "integrator" in err
+    silent = _pythonfmu(tmp_path, "Silent", _NO_OUTPUTS)
+    assert main(["learn", str(silent), "--out", str(tmp_path / "s")]) == 2
+    assert "has no real outputs" in capsys.readouterr().err
