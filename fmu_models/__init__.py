@@ -10,8 +10,10 @@ from .base import EquilibriumResult, Plant, SimulationResult
 from .ode import ODEPlant
 from .pendulum_cart import PendulumCart, PendulumCartParams
 from .van_der_pol import VanDerPol, VanDerPolParams
+from .soft_tail import SoftTail, SoftTailParams
 from .rod import ContinuumArm, ContinuumArmParams, PlantStepError
 
 __all__ = ["EquilibriumResult", "Plant", "SimulationResult"]
 __all__ += ["ODEPlant", "PendulumCart", "PendulumCartParams", "VanDerPol", "VanDerPolParams"]
+__all__ += ["SoftTail", "SoftTailParams"]
 __all__ += ["ContinuumArm", "ContinuumArmParams", "PlantStepError"]

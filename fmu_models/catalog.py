@@ -19,6 +19,7 @@ __all__ = ["PLANTS", "plant_names", "plant_target", "make_plant", "resolve_targe
 PLANTS: dict[str, str] = {
     "continuum_arm": "fmu_models:ContinuumArm",
     "pendulum_cart": "fmu_models:PendulumCart.true",
+    "soft_tail": "fmu_models:SoftTail",
     "van_der_pol": "fmu_models:VanDerPol",
 }
 
