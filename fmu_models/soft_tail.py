@@ -61,7 +61,9 @@ were used, never a predictor's result:
    hold settles), 1 Hz clearly dynamic (a third of the swing is lost to the lags).
 
 Sampling: ``dt`` = 0.02 s (50 Hz, a video frame rate), 10 RK4 sub-steps of 2 ms with zero-order
-hold (the fastest mode, 33 rad/s at the envelope, has ``omega h`` = 0.07).
+hold (the fastest mode, 33 rad/s at the envelope, has ``omega h`` = 0.07). Against a reference
+integrator over a switching sequence the error is at most 2.3e-7 kPa and 2.8e-8 rad, largest
+where a pump starts from 0 kPa (the orifice law curves over ``p_eps``); it is fourth order in h.
 """
 
 from __future__ import annotations
