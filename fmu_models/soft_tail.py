@@ -78,8 +78,8 @@ from .base import EquilibriumResult, SimulationResult
 from .fmu_interface import FMUInterface, Variable
 from .ode import ODEPlant
 
-__all__ = ["SoftTail", "SoftTailParams", "SoftTailSimulation", "orifice_flow", "stiffening_angle",
-           "U_MIN", "U_MAX", "BOUND_TOL"]
+__all__ = ["BOUND_TOL", "U_MAX", "U_MIN", "SoftTail", "SoftTailParams", "SoftTailSimulation", "orifice_flow",
+           "stiffening_angle"]
 
 #: PWM duty bounds of each pump (-).
 U_MIN, U_MAX = 0.0, 1.0

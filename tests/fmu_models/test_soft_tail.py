@@ -27,7 +27,7 @@ def tail_numpy(t, x, u1, u2, q=P):
 
 def square_wave(level, freq, T, dt=0.02):
     """Antagonistic switching: pump 1 at ``level`` and pump 2 off, swapped every half-period."""
-    half = int(round(0.5 / freq / dt))
+    half = round(0.5 / freq / dt)
     k = np.arange(T)
     on1 = (k // half) % 2 == 0
     return np.column_stack([np.where(on1, level, 0.0), np.where(on1, 0.0, level)]), half
@@ -109,7 +109,8 @@ def test_small_signal_bending_mode_matches_closed_form(u):
     k_eff = P.k1 + 3 * P.k3 * eq.x[2] ** 2
     assert omega_n == pytest.approx(np.sqrt(k_eff / P.J), rel=1e-5)
     assert zeta == pytest.approx(P.b / (2 * np.sqrt(k_eff * P.J)), rel=1e-4)
-    assert (eq.info["omega_n"], eq.info["zeta"]) == pytest.approx((np.sqrt(k_eff / P.J), P.b / (2 * np.sqrt(k_eff * P.J))))
+    closed = (np.sqrt(k_eff / P.J), P.b / (2 * np.sqrt(k_eff * P.J)))
+    assert (eq.info["omega_n"], eq.info["zeta"]) == pytest.approx(closed, rel=1e-14)
 
 
 def test_static_map_is_monotone_saturating_and_antisymmetric():
@@ -261,7 +262,12 @@ def test_cs_fmu_matches_the_native_plant_over_a_switching_sequence(fmus, version
     import fmpy
     from fmpy.validation import validate_fmu
 
-    from fmu_models.packaging.testing import exported_symbols, fmi_function_names, held_inputs, input_signal
+    from fmu_models.packaging.testing import (
+        exported_symbols,
+        fmi_function_names,
+        held_inputs,
+        input_signal,
+    )
 
     fmu = fmus[version, "cs"]
     assert validate_fmu(str(fmu)) == []
