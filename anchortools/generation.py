@@ -19,15 +19,17 @@ Parallelism
     ``workers`` processes (``spawn`` start method); ``workers=1`` runs in this process; a
     ``dask.distributed`` ``Client.get_executor()`` works as well. The plant is given as a
     picklable zero-argument factory (:class:`PlantSpec`, a :func:`functools.partial`, a class);
-    each worker thread builds its plant once and reuses it.
+    each worker thread builds its plant once and reuses it (:func:`plant_for`). The loop is
+    :func:`run_tasks`, which other generators of data sets (:mod:`anchortools.learn`) share.
 
 Resumption
     Each finished task is written atomically (temporary file + :func:`os.replace`) to
-    ``DIR/.parts/``, next to ``manifest.json`` holding the generation configuration. A restart
-    with the same configuration reuses every finished part and computes only the rest; a restart
-    with a different configuration refuses with a :class:`ValueError`. The final HDF5 files are
-    assembled at the end, each written atomically, and ``.parts`` is removed afterwards (unless
-    ``keep_parts``). A lock file ``DIR/.generate.lock`` stops two generations in one directory.
+    ``DIR/.parts/``, next to ``manifest.json`` holding the generation configuration
+    (:class:`PartStore`). A restart with the same configuration reuses every finished part and
+    computes only the rest; a restart with a different configuration refuses with a
+    :class:`ValueError`. The final HDF5 files are assembled at the end, each written
+    atomically, and ``.parts`` is removed afterwards (unless ``keep_parts``). A lock file
+    ``DIR/.generate.lock`` (:class:`DirectoryLock`) stops two generations in one directory.
     The configuration includes a fingerprint of the plant's source files, so a resumed run never
     mixes data from two versions of the simulator.
 
@@ -42,6 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import fcntl
 import functools
 import hashlib
 import json
@@ -62,7 +65,14 @@ from fmu_models import catalog
 from fmu_models.files import atomic_write, remove_stale_temps
 from fmu_models.layout import StateLayout
 
-from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, FORMAT, write_equilibria_file, write_trajectories_file
+from .dataset_files import (
+    FILE_D2,
+    FILE_TEST,
+    FILE_TRAIN,
+    FORMAT,
+    write_equilibria_file,
+    write_trajectories_file,
+)
 from .inputs import OOD, TRAIN, U_MAX, WaveformDistribution, sample_constant_inputs
 from .reports import json_safe, stable_repr
 from .versions import package_versions
@@ -77,6 +87,11 @@ __all__ = [
     "generate_dataset",
     "task_seed",
     "SEED_DERIVATION",
+    "Task",
+    "plant_for",
+    "run_tasks",
+    "DirectoryLock",
+    "PartStore",
 ]
 
 SEED_DERIVATION = (
@@ -247,13 +262,26 @@ def task_seed(seed: int, stream: str, index: int) -> np.random.SeedSequence:
 
 # ---------------------------------------------------------------------------- tasks (run in workers)
 @dataclass(frozen=True, eq=False)
-class _Task:
-    kind: str  # "d2", "train" or "test"
-    index: int  # D2 chunk index, or trajectory index
-    u: np.ndarray  # (n, n_u) D2 commands, or (T, n_u) trajectory commands
+class Task:
+    """One unit of work of a generation: a chunk of constant commands or one trajectory.
+
+    Parameters
+    ----------
+    kind : str
+        ``"d2"`` (a chunk of equilibria), ``"train"`` or ``"test"`` (one trajectory).
+    index : int
+        D2 chunk index, or trajectory index.
+    u : array (n, n_u) or (T, n_u)
+        The chunk's constant commands, or the trajectory's commands (the plant's input units).
+    """
+
+    kind: str
+    index: int
+    u: np.ndarray
 
     @property
     def part_name(self) -> str:
+        """The file name of this task's part in a :class:`PartStore`."""
         return f"{self.kind}_{self.index:05d}.npz"
 
 
@@ -274,8 +302,19 @@ def _factory_description(factory) -> dict:
     return {"repr": stable_repr(factory)}
 
 
-def _plant_for(factory):
-    """This thread's plant of ``factory`` (built once per thread)."""
+def plant_for(factory):
+    """This thread's plant of ``factory``, built on the first call and reused afterwards.
+
+    Parameters
+    ----------
+    factory : callable
+        Picklable zero-argument plant factory (:class:`PlantSpec`, a :func:`functools.partial`,
+        a class); factories with the same description share one plant.
+
+    Returns
+    -------
+    fmu_models.base.Plant
+    """
     cache = getattr(_local, "plants", None)
     if cache is None:
         cache = _local.plants = {}
@@ -288,9 +327,9 @@ def _plant_for(factory):
 _SOLVER_ERRORS = (RuntimeError, ArithmeticError, np.linalg.LinAlgError)
 
 
-def _run_task(factory, task: _Task) -> dict:
+def _run_task(factory, task: Task) -> dict:
     """Compute one task; returns numpy arrays only (they go into a part file)."""
-    plant = _plant_for(factory)
+    plant = plant_for(factory)
     n_x = int(plant.n_x)
     if callable(getattr(plant, "reset", None)):
         plant.reset()
@@ -394,43 +433,19 @@ def _differences(a, b, prefix="") -> list[str]:
     return [] if a == b else [f"{prefix}: stored {a!r}, requested {b!r}"]
 
 
-def _write_part(path: Path, arrays: dict) -> None:
-    with atomic_write(path, what="generation part") as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
-
-
-def _read_part(path: Path, task: _Task, config_hash: str) -> dict | None:
-    """The part's arrays, or None (with a warning) if it is unreadable or not this task's."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except Exception as exc:  # zipfile/OSError/ValueError: corrupt part, recompute it
-        warnings.warn(f"{path}: unreadable part ({type(exc).__name__}: {exc}); recomputing it", stacklevel=3)
-        return None
-    if str(data.get("config_hash", "")) != config_hash:
-        raise ValueError(f"{path}: part belongs to another generation (hash {data.get('config_hash')}, "
-                         f"expected {config_hash}); delete {path.parent} to start afresh")
-    if not np.array_equal(data.get("u"), task.u):
-        raise ValueError(
-            f"{path}: part was computed for other inputs than this run draws for {task.kind} {task.index} "
-            f"(the input sampler changed?); delete {path.parent} to start afresh"
-        )
-    return data
-
-
-def _make_tasks(preset: GenerationPreset, seed: int) -> list[_Task]:
+def _make_tasks(preset: GenerationPreset, seed: int) -> list[Task]:
     n_u = preset.n_u
     u2 = np.stack([sample_constant_inputs(np.random.default_rng(task_seed(seed, "d2", j)), 1, preset.u_max, n_u)[0]
                    for j in range(preset.n_equilibria)])
     tasks = []
     step = preset.equilibria_per_task
     for c, start in enumerate(range(0, preset.n_equilibria, step)):
-        tasks.append(_Task("d2", c, u2[start:start + step]))
+        tasks.append(Task("d2", c, u2[start:start + step]))
     for kind, dist, n in (("train", preset.train_inputs, preset.n_train), ("test", preset.test_inputs, preset.n_test)):
         for i in range(n):
             rng = np.random.default_rng(task_seed(seed, kind, i))
             u, _ = dist.sample_inputs(rng, preset.n_steps, preset.dt)
-            tasks.append(_Task(kind, i, u))
+            tasks.append(Task(kind, i, u))
     return tasks
 
 
@@ -439,14 +454,97 @@ def _waveforms(preset: GenerationPreset, seed: int, kind: str) -> list[dict]:
     return [dist.sample(np.random.default_rng(task_seed(seed, kind, i))).to_dict() for i in range(n)]
 
 
-class _DirLock:
+# ---------------------------------------------------------------------------- running tasks, storing parts
+def _exit_with_parent(parent_pid: int, period: float = 1.0) -> None:
+    """Pool initializer: end this worker within ``period`` seconds of its parent's death (a
+    killed run must not leave idle workers behind; the pool's own shutdown covers every other
+    exit)."""
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(period)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def run_tasks(tasks, task_fn, factory, *, handle, executor: Executor | None = None, workers: int = 1) -> None:
+    """Run ``task_fn(factory, task)`` for every task, calling ``handle(task, result)`` in this
+    thread as each one finishes (in completion order).
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+        The tasks to run (anything with ``kind`` and ``index`` that pickles).
+    task_fn : callable
+        Picklable module-level function ``task_fn(factory, task) -> result``; it usually gets
+        its plant with :func:`plant_for`.
+    factory : callable
+        Picklable zero-argument plant factory, passed on to ``task_fn``.
+    handle : callable
+        ``handle(task, result)``, called in this thread (e.g. :meth:`PartStore.write`).
+    executor : concurrent.futures.Executor, optional
+        Where to run the tasks (e.g. a ``dask.distributed`` ``Client.get_executor()``); it is
+        not shut down. Default: a process pool of ``workers`` processes (``spawn`` start
+        method, each worker ending with this process), or this process if ``workers <= 1``.
+    workers : int, default=1
+        Worker processes of the default pool; ignored when ``executor`` is given.
+
+    Raises
+    ------
+    RuntimeError
+        A task failed in an executor (naming the task); pending tasks are cancelled. In this
+        process (``workers <= 1``) the task's exception propagates unchanged.
+    """
+    if not tasks:
+        return
+    if executor is None and workers <= 1:
+        for task in tasks:
+            handle(task, task_fn(factory, task))
+        return
+    own = executor is None
+    if own:
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_exit_with_parent, initargs=(os.getpid(),))
+    futures = {}
+    try:
+        for task in tasks:
+            futures[executor.submit(task_fn, factory, task)] = task
+        for fut in as_completed(futures):
+            task = futures[fut]
+            try:
+                result = fut.result()
+            except Exception as exc:
+                raise RuntimeError(f"generation task {task.kind} {task.index} failed: {type(exc).__name__}: {exc}") from exc
+            handle(task, result)
+    finally:
+        for fut in futures:
+            fut.cancel()
+        if own:
+            executor.shutdown(wait=True, cancel_futures=True)
+
+
+class DirectoryLock:
+    """Context manager holding the exclusive lock file ``DIR/.generate.lock``: a second
+    generation in the same directory is refused instead of mixing its files with the first's.
+
+    Parameters
+    ----------
+    directory : Path
+        The data-set directory (must exist).
+
+    Raises
+    ------
+    RuntimeError
+        On entry, if another process holds the lock.
+    """
+
     def __init__(self, directory: Path):
-        self.path = directory / _LOCK
+        self.path = Path(directory) / _LOCK
         self.fh = None
 
     def __enter__(self):
-        import fcntl
-
         self.fh = open(self.path, "a")
         try:
             fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -465,48 +563,139 @@ class _DirLock:
         self.fh.close()
 
 
-def _exit_with_parent(parent_pid: int, period: float = 1.0) -> None:
-    """Pool initializer: end this worker within ``period`` seconds of its parent's death (a
-    killed ``generate`` must not leave idle workers behind; the pool's own shutdown covers
-    every other exit)."""
+class PartStore:
+    """The finished tasks of one resumable generation, one ``.npz`` part per :class:`Task`.
 
-    def watch():
-        while True:
-            if os.getppid() != parent_pid:
-                os._exit(1)
-            time.sleep(period)
+    The folder holds ``manifest.json`` (the configuration, its hash and the software versions)
+    and the parts (:attr:`Task.part_name`), each written atomically and holding the task's
+    result arrays plus its commands ``u`` and ``config_hash``. A store opened with another
+    configuration than its manifest's is refused, so a resume never mixes two generations.
+    Use it under a :class:`DirectoryLock` of the data-set directory.
 
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+    Parameters
+    ----------
+    folder : Path
+        The parts folder (``DIR/.parts``; created by :meth:`open`).
+    config : dict
+        JSON-able configuration of the generation.
+    versions : dict
+        Software versions, stored in the manifest; resuming under other versions warns.
 
+    Attributes
+    ----------
+    config_hash : str
+        The first 16 hex digits of the SHA-256 of ``config`` (sorted-key JSON).
+    """
 
-def _run(tasks, factory, executor, workers, handle) -> None:
-    """Run ``tasks``, calling ``handle(task, result)`` in this thread as each one finishes."""
-    if not tasks:
-        return
-    if executor is None and workers <= 1:
-        for task in tasks:
-            handle(task, _run_task(factory, task))
-        return
-    own = executor is None
-    if own:
-        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_exit_with_parent, initargs=(os.getpid(),))
-    futures = {}
-    try:
-        for task in tasks:
-            futures[executor.submit(_run_task, factory, task)] = task
-        for fut in as_completed(futures):
-            task = futures[fut]
+    def __init__(self, folder: Path, config: dict, versions: dict):
+        self.folder = Path(folder)
+        self.config = config
+        self.versions = versions
+        self.config_hash = _config_hash(config)
+
+    def open(self) -> None:
+        """Create the folder, write its manifest or check it against ``config``, and remove the
+        temporary files of dead writers.
+
+        Raises
+        ------
+        ValueError
+            The folder holds parts of another configuration, or an unreadable manifest.
+        """
+        self.folder.mkdir(exist_ok=True)
+        manifest = self.folder / "manifest.json"
+        if manifest.exists():
             try:
-                result = fut.result()
-            except Exception as exc:
-                raise RuntimeError(f"generation task {task.kind} {task.index} failed: {type(exc).__name__}: {exc}") from exc
-            handle(task, result)
-    finally:
-        for fut in futures:
-            fut.cancel()
-        if own:
-            executor.shutdown(wait=True, cancel_futures=True)
+                stored = json.loads(manifest.read_text())
+            except (OSError, ValueError) as exc:
+                raise ValueError(f"{manifest}: unreadable generation manifest ({exc}); delete {self.folder} "
+                                 f"to start afresh") from None
+            if stored.get("hash") != self.config_hash:
+                diffs = _differences(stored.get("config", {}), self.config)
+                raise ValueError(
+                    f"{self.folder.parent} holds an unfinished generation with different parameters; refusing "
+                    f"to mix data. Differences: {'; '.join(diffs[:8]) or 'configuration hash'}. Rerun with the "
+                    f"stored parameters to resume, or use another directory (or delete {self.folder})."
+                )
+            if stored.get("versions") != self.versions:
+                warnings.warn(f"{self.folder.parent}: resuming a generation started with software versions "
+                              f"{stored.get('versions')}; now {self.versions}", stacklevel=3)
+        else:
+            with atomic_write(manifest, what="generation manifest") as tmp:
+                tmp.write_text(json.dumps({"hash": self.config_hash, "config": self.config, "versions": self.versions},
+                                          indent=1, sort_keys=True))
+        for stale in self.folder.glob(".*.tmp-*"):
+            stale.unlink()
+        remove_stale_temps(self.folder)
+
+    def finished(self, tasks) -> dict[str, dict]:
+        """The stored parts of ``tasks``; an unreadable part is skipped with a warning (it is
+        recomputed).
+
+        Parameters
+        ----------
+        tasks : sequence of Task
+
+        Returns
+        -------
+        dict
+            Part name -> the part's arrays, for every task with a valid part.
+
+        Raises
+        ------
+        ValueError
+            A part of another configuration, or computed for other commands than its task's.
+        """
+        done = {}
+        for task in tasks:
+            path = self.folder / task.part_name
+            if path.exists():
+                data = self._read(path, task)
+                if data is not None:
+                    done[task.part_name] = data
+        return done
+
+    def _read(self, path: Path, task: Task) -> dict | None:
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except Exception as exc:  # zipfile/OSError/ValueError: corrupt part, recompute it
+            warnings.warn(f"{path}: unreadable part ({type(exc).__name__}: {exc}); recomputing it", stacklevel=4)
+            return None
+        if str(data.get("config_hash", "")) != self.config_hash:
+            raise ValueError(f"{path}: part belongs to another generation (hash {data.get('config_hash')}, "
+                             f"expected {self.config_hash}); delete {path.parent} to start afresh")
+        if not np.array_equal(data.get("u"), task.u):
+            raise ValueError(
+                f"{path}: part was computed for other inputs than this run draws for {task.kind} {task.index} "
+                f"(the input sampler changed?); delete {path.parent} to start afresh"
+            )
+        return data
+
+    def write(self, task: Task, result: dict) -> dict:
+        """Store ``result`` as the part of ``task`` (atomically).
+
+        Parameters
+        ----------
+        task : Task
+        result : dict
+            Name -> numpy array (no object arrays).
+
+        Returns
+        -------
+        dict
+            The stored arrays: ``result`` plus ``u`` (the task's commands) and ``config_hash``.
+        """
+        arrays = dict(result)
+        arrays["u"] = task.u
+        arrays["config_hash"] = np.array(self.config_hash)
+        with atomic_write(self.folder / task.part_name, what="generation part") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+        return arrays
+
+    def remove(self) -> None:
+        """Delete the folder and every part in it."""
+        shutil.rmtree(self.folder)
 
 
 # ---------------------------------------------------------------------------- report
@@ -642,7 +831,7 @@ def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int |
     if out.exists() and not out.is_dir():
         raise ValueError(f"output path {out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    plant = _plant_for(factory)  # this thread's plant: describes the plant, and runs tasks when workers == 1
+    plant = plant_for(factory)  # this thread's plant: describes the plant, and runs tasks when workers == 1
     plant_info = _describe_plant(plant, factory)
     if plant_info["n_u"] != preset.n_u:
         raise ValueError(f"plant {plant_info['name']!r} has n_u = {plant_info['n_u']} inputs, preset "
@@ -665,12 +854,12 @@ def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int |
         "plant": json_safe(plant_info),
         "layout": layout.to_dict(),
     }
-    chash = _config_hash(config)
     versions = package_versions("python", "anchortools", "numpy", "h5py", "casadi")
+    store = PartStore(out / _PARTS, config, versions)
+    chash = store.config_hash
     finals = [out / FILE_D2, out / FILE_TRAIN, out / FILE_TEST]
-    parts = out / _PARTS
 
-    with _DirLock(out):
+    with DirectoryLock(out):
         # under the lock no other writer runs here: every temporary file is a dead writer's
         for stale in out.glob(".*.h5.tmp-*"):
             stale.unlink()
@@ -688,28 +877,17 @@ def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int |
             if len(existing) == 3:
                 # Final files are written only once every part is done: the data set is complete
                 # (a kill may have interrupted the removal of .parts).
-                if parts.exists() and not keep_parts:
-                    shutil.rmtree(parts)
+                if store.folder.exists() and not keep_parts:
+                    store.remove()
                 counts = _stored_counts(finals)
                 report = GenerationReport(out, tuple(finals), counts, 0, 0, 0, time.perf_counter() - t0, True)
                 if progress:
                     print(report.summary())
                 return report
 
-        parts.mkdir(exist_ok=True)
-        _check_manifest(parts, config, chash, versions)
-        for stale in parts.glob(".*.tmp-*"):
-            stale.unlink()
-        remove_stale_temps(parts)
-
+        store.open()
         tasks = _make_tasks(preset, seed)
-        done: dict[str, dict] = {}
-        for task in tasks:
-            path = parts / task.part_name
-            if path.exists():
-                data = _read_part(path, task, chash)
-                if data is not None:
-                    done[task.part_name] = data
+        done = store.finished(tasks)
         n_reused = len(done)
         pending = [t for t in tasks if t.part_name not in done]
 
@@ -719,21 +897,17 @@ def generate_dataset(out_dir, preset="quick", plant_factory=None, workers: int |
                    disable=not progress, file=sys.stderr, dynamic_ncols=True)
 
         def handle(task, result):
-            arrays = dict(result)
-            arrays["u"] = task.u
-            arrays["config_hash"] = np.array(chash)
-            _write_part(parts / task.part_name, arrays)
-            done[task.part_name] = arrays
+            done[task.part_name] = store.write(task, result)
             bar.update(1)
 
         try:
-            _run(pending, factory, executor, workers, handle)
+            run_tasks(pending, _run_task, factory, handle=handle, executor=executor, workers=workers)
         finally:
             bar.close()
 
         counts = _assemble(out, preset, seed, tasks, done, config, chash, versions, layout)
         if not keep_parts:
-            shutil.rmtree(parts)
+            store.remove()
 
     report = GenerationReport(out, tuple(finals), counts, len(tasks), len(pending), n_reused,
                               time.perf_counter() - t0)
@@ -784,28 +958,6 @@ def _stored_counts(paths) -> dict:
         with h5py.File(p, "r") as f:
             out[p.name] = json.loads(f.attrs.get("counts", "{}"))
     return out
-
-
-def _check_manifest(parts: Path, config: dict, chash: str, versions: dict) -> None:
-    manifest = parts / "manifest.json"
-    if manifest.exists():
-        try:
-            stored = json.loads(manifest.read_text())
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"{manifest}: unreadable generation manifest ({exc}); delete {parts} to start afresh") from None
-        if stored.get("hash") != chash:
-            diffs = _differences(stored.get("config", {}), config)
-            raise ValueError(
-                f"{parts.parent} holds an unfinished generation with different parameters; refusing to mix "
-                f"data. Differences: {'; '.join(diffs[:8]) or 'configuration hash'}. Rerun with the stored "
-                f"parameters to resume, or use another directory (or delete {parts})."
-            )
-        if stored.get("versions") != versions:
-            warnings.warn(f"{parts.parent}: resuming a generation started with software versions "
-                          f"{stored.get('versions')}; now {versions}", stacklevel=3)
-        return
-    with atomic_write(manifest, what="generation manifest") as tmp:
-        tmp.write_text(json.dumps({"hash": chash, "config": config, "versions": versions}, indent=1, sort_keys=True))
 
 
 def _assemble(out: Path, preset, seed, tasks, done, config, chash, versions, layout) -> dict:

@@ -35,12 +35,15 @@ D1 by excitation
     centre (the warm-up at ``u_0 = c`` stops when settled or at ``t_max``).
 
 Parallelism and resumption
-    Tasks (a chunk of D2 runs, or one trajectory) run in a process pool of ``workers``
-    (``spawn``), each worker building its FMU plant once (:class:`FMUPlant` behind a
-    :class:`~anchortools.generation.PlantSpec`). Finished tasks are written to
-    ``OUT/data/.parts`` with a manifest of the configuration (FMU SHA-256 included), as
-    :func:`~anchortools.generation.generate_dataset` does: a rerun with the same configuration
-    reuses every finished part, a different configuration is refused. The data sets are written
+    Tasks (a chunk of D2 runs, or one trajectory) run through
+    :func:`~anchortools.generation.run_tasks`, the machinery of
+    :func:`~anchortools.generation.generate_dataset`: in a process pool of ``workers``
+    (``spawn``) or any :class:`concurrent.futures.Executor` (``executor``, e.g. dask's), each
+    worker building its FMU plant once (:class:`FMUPlant` behind a
+    :class:`~anchortools.generation.PlantSpec`). Finished tasks are kept in a
+    :class:`~anchortools.generation.PartStore` in ``OUT/data/.parts`` with a manifest of the
+    configuration (FMU SHA-256 included): a rerun with the same configuration reuses every
+    finished part, a different configuration is refused. The data sets are written
     in the project's HDF5 layout (``OUT/data``: ``D2_dataset.h5``, ``D1_train.h5``,
     ``D1_test.h5``), the ``plant`` attribute naming the FMU, its SHA-256, its variable names,
     input bounds and sample period.
@@ -60,28 +63,45 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing
-import os
-import shutil
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
+from tqdm.auto import tqdm
 
 from fmu_models.base import EquilibriumResult, Plant, SimulationResult
+from fmu_models.files import remove_stale_temps
 from fmu_models.layout import StateLayout
+from fmu_models.packaging.cosim import FMUSimulator, read_fmu_description
 
 from .dataset_files import (
     FILE_D2,
     FILE_TEST,
     FILE_TRAIN,
+    load_dataset,
     write_equilibria_file,
     write_trajectories_file,
 )
+from .generation import (
+    DirectoryLock,
+    PartStore,
+    PlantSpec,
+    Task,
+    plant_for,
+    run_tasks,
+    task_seed,
+)
 from .inputs import WaveformDistribution
+from .metrics import score_rollouts
+from .persistence import save_predictor
+from .reports import json_safe
+from .rollouts import rollout_trajectories
+from .study import StudyConfig, format_table, run_study
+from .versions import package_versions
 
 __all__ = [
     "PRESETS",
@@ -289,8 +309,6 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
         outputs, no step size, a ``dt`` that is not a multiple of it, or an FMU that fails to
         instantiate and initialise.
     """
-    from fmu_models.packaging.cosim import read_fmu_description
-
     path = Path(fmu)
     md = read_fmu_description(path)
     if md.coSimulation is None:
@@ -428,8 +446,6 @@ class FMUPlant(Plant):
     name = "fmu"
 
     def __init__(self, info: dict, start_values: dict | None = None, criterion: dict | None = None):
-        from fmu_models.packaging.cosim import FMUSimulator
-
         self.info = dict(info)
         self.name = str(info["model_name"])
         self.criterion = SettlingCriterion(**(criterion or {}))
@@ -440,7 +456,7 @@ class FMUPlant(Plant):
         self._sim = FMUSimulator(info["path"], start_values=start_values, state_names=info["output_names"])
         names = list(self._sim.input_names)
         self._cols = [names.index(n) for n in info["input_names"]]
-        self._u_full = self._sim._u_start.copy()
+        self._u_full = self._sim.u_start
 
     @property
     def param_names(self):
@@ -461,6 +477,18 @@ class FMUPlant(Plant):
         return full
 
     def reset(self, u=None) -> np.ndarray:
+        """Re-initialise the FMU at t = 0 (its initial state).
+
+        Parameters
+        ----------
+        u : array (n_u,), optional
+            The learned inputs applied at t = 0 (default: their start values).
+
+        Returns
+        -------
+        array (n_x,)
+            The outputs at t = 0.
+        """
         return self._sim.reset(None if u is None else self._full(u))
 
     def _hold(self, u, n: int = 1) -> np.ndarray:
@@ -474,11 +502,40 @@ class FMUPlant(Plant):
         return settle(lambda: self._hold(u, self._k), y0, self.dt, self.criterion)
 
     def equilibrium(self, u, seed=None) -> EquilibriumResult:
+        """The settled outputs under the constant input ``u`` (a settling run from reset).
+
+        Parameters
+        ----------
+        u : array (n_u,)
+            Constant input (the FMU's units).
+        seed : int, optional
+            Unused (a settling run is deterministic); part of the plant interface.
+
+        Returns
+        -------
+        fmu_models.base.EquilibriumResult
+            ``x`` the outputs at the end of the quiet window (NaN if not settled), ``converged``
+            whether they settled, ``info`` the settling time ``t_settle`` and end ``t_end`` (s).
+        """
         y, ok, t_s, t_end = self._settle_from_reset(u)
         return EquilibriumResult(x=y if ok else np.full(self.n_x, np.nan), converged=bool(ok),
                                  residual=float("nan"), info={"t_settle": t_s, "t_end": t_end})
 
     def simulate(self, u_seq, x0=None) -> SimulationResult:
+        """A trajectory from the state settled at ``u_seq[0]``.
+
+        Parameters
+        ----------
+        u_seq : array (T, n_u)
+            Inputs, one per sample (the FMU's units).
+        x0 : None
+            Unused: the start is the settled state (an FMU's state cannot be set from outputs).
+
+        Returns
+        -------
+        fmu_models.base.SimulationResult
+            ``x`` of shape (T, n_x), NaN from the first non-finite sample on.
+        """
         u_seq = np.asarray(u_seq, dtype=float)
         T = u_seq.shape[0]
         y, _, _, _ = self._settle_from_reset(u_seq[0])
@@ -499,12 +556,11 @@ class FMUPlant(Plant):
 
 
 # ---------------------------------------------------------------------------- tasks
-def _run_task(factory, kind: str, u: np.ndarray) -> dict:
-    """One task in a worker: a chunk of D2 runs (``kind == "d2"``) or one trajectory."""
-    from .generation import _plant_for
-
-    plant = _plant_for(factory)
-    if kind == "d2":
+def _run_task(factory, task: Task) -> dict:
+    """One task in a worker: a chunk of D2 runs (``task.kind == "d2"``) or one trajectory."""
+    plant = plant_for(factory)
+    u = task.u
+    if task.kind == "d2":
         out = {"x": np.full((u.shape[0], plant.n_x), np.nan), "settled": np.zeros(u.shape[0], dtype=bool),
                "t_settle": np.full(u.shape[0], np.nan), "error": np.array([""] * u.shape[0], dtype="<U300")}
         for j, uj in enumerate(u):
@@ -523,12 +579,6 @@ def _run_task(factory, kind: str, u: np.ndarray) -> dict:
         return {"x": res.x, "error": np.array("" if res.ok else "non-finite output")}
     except Exception as exc:  # noqa: BLE001
         return {"x": np.full((u.shape[0], plant.n_x), np.nan), "error": np.array(f"{type(exc).__name__}: {exc}"[:300])}
-
-
-def _exit_with_parent_init(pid):
-    from .generation import _exit_with_parent
-
-    _exit_with_parent(pid)
 
 
 # ---------------------------------------------------------------------------- the pipeline
@@ -554,42 +604,26 @@ class LearnResult:
 
 
 def _tasks(info: FMUInfo, preset: LearnPreset, seed: int):
-    from .generation import _Task
-
     lo, hi = np.array(info.u_min), np.array(info.u_max)
     u2 = latin_hypercube(np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,))), preset.n_equilibria, lo, hi)
-    tasks = [_Task("d2", c, u2[s:s + preset.equilibria_per_task])
+    tasks = [Task("d2", c, u2[s:s + preset.equilibria_per_task])
              for c, s in enumerate(range(0, preset.n_equilibria, preset.equilibria_per_task))]
     train, ood = waveform_distributions(len(lo), preset.n_steps, info.dt)
     centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     waves = {}
-    for kind, dist, n, stream in (("train", train, preset.n_train, 1), ("test", ood, preset.n_test, 2)):
+    for kind, dist, n in (("train", train, preset.n_train), ("test", ood, preset.n_test)):
         waves[kind] = []
         for i in range(n):
-            rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream, i)))
+            rng = np.random.default_rng(task_seed(seed, kind, i))
             s, params = dist.sample_inputs(rng, preset.n_steps, info.dt)
-            tasks.append(_Task(kind, i, centre + half * s))
+            tasks.append(Task(kind, i, centre + half * s))
             waves[kind].append(params.to_dict())
     return tasks, {"train": train.to_dict(), "test": ood.to_dict()}, waves
 
 
-def _generate(out: Path, info: FMUInfo, preset: LearnPreset, seed: int, workers: int, start_values: dict,
-              criterion: SettlingCriterion, progress: bool) -> dict:
+def _generate(out: Path, info: FMUInfo, preset: LearnPreset, seed: int, start_values: dict,
+              criterion: SettlingCriterion, progress: bool, *, executor: Executor | None, workers: int) -> dict:
     """Make (or resume) the three data-set files; returns the counts and settling statistics."""
-    from tqdm.auto import tqdm
-
-    from fmu_models.files import remove_stale_temps
-
-    from .generation import (
-        PlantSpec,
-        _check_manifest,
-        _config_hash,
-        _DirLock,
-        _read_part,
-        _write_part,
-    )
-    from .versions import package_versions
-
     tasks, dists, waves = _tasks(info, preset, seed)
     factory = PlantSpec("anchortools.learn:FMUPlant", {"info": info.to_dict(), "start_values": dict(start_values),
                                                        "criterion": asdict(criterion)})
@@ -597,55 +631,37 @@ def _generate(out: Path, info: FMUInfo, preset: LearnPreset, seed: int, workers:
               "seed": seed, "start_values": dict(start_values), "criterion": asdict(criterion),
               "distributions": dists, "sampler": "latin hypercube (anchortools.learn.latin_hypercube)"}
     config = json.loads(json.dumps(config))
-    chash = _config_hash(config)
     versions = package_versions("python", "anchortools", "numpy", "h5py", "fmpy")
     out.mkdir(parents=True, exist_ok=True)
-    parts = out / ".parts"
+    store = PartStore(out / ".parts", config, versions)
+    chash = store.config_hash
     finals = [out / FILE_D2, out / FILE_TRAIN, out / FILE_TEST]
     t0 = time.perf_counter()
-    with _DirLock(out):
+    with DirectoryLock(out):
         remove_stale_temps(out)
         if all(p.exists() for p in finals) and (out / "learn_generation.json").exists():
             stored = json.loads((out / "learn_generation.json").read_text())
             if stored.get("hash") == chash:
                 return dict(stored["stats"], n_computed=0, n_reused=len(tasks), already_complete=True)
             raise ValueError(f"{out} holds data from another learn configuration; use another --out or remove it")
-        parts.mkdir(exist_ok=True)
-        _check_manifest(parts, config, chash, versions)
-        remove_stale_temps(parts)
-        done = {}
-        for t in tasks:
-            p = parts / t.part_name
-            if p.exists():
-                data = _read_part(p, t, chash)
-                if data is not None:
-                    done[t.part_name] = data
+        store.open()
+        done = store.finished(tasks)
         pending = [t for t in tasks if t.part_name not in done]
         n_reused = len(done)
         bar = tqdm(total=len(tasks), initial=n_reused, desc="learn: data", unit="task", disable=not progress,
                    file=sys.stderr, dynamic_ncols=True)
 
-        def handle(t, res):
-            arrays = dict(res, u=t.u, config_hash=np.array(chash))
-            _write_part(parts / t.part_name, arrays)
-            done[t.part_name] = arrays
+        def handle(task, result):
+            done[task.part_name] = store.write(task, result)
             bar.update(1)
 
         try:
-            if workers <= 1 or len(pending) <= 1:
-                for t in pending:
-                    handle(t, _run_task(factory, t.kind, t.u))
-            else:
-                with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_exit_with_parent_init, initargs=(os.getpid(),)) as ex:
-                    futs = {ex.submit(_run_task, factory, t.kind, t.u): t for t in pending}
-                    for fut in as_completed(futs):
-                        handle(futs[fut], fut.result())
+            run_tasks(pending, _run_task, factory, handle=handle, executor=executor, workers=workers)
         finally:
             bar.close()
         stats = _assemble(out, info, preset, tasks, done, config, chash, versions, waves, criterion)
         (out / "learn_generation.json").write_text(json.dumps({"hash": chash, "stats": stats}, indent=1))
-        shutil.rmtree(parts)
+        store.remove()
     return dict(stats, n_computed=len(pending), n_reused=n_reused, seconds=time.perf_counter() - t0)
 
 
@@ -699,9 +715,6 @@ def _assemble(out, info, preset, tasks, done, config, chash, versions, waves, cr
 
 
 def _best(result, train) -> tuple[str, dict]:
-    from .metrics import score_rollouts
-    from .rollouts import rollout_trajectories
-
     scores = {}
     for name, p in result.predictors.items():
         pred = rollout_trajectories(p, train)
@@ -731,8 +744,6 @@ def export_casadi(predictor, path, n_x: int, n_u: int, rng=None) -> dict:
     dict
         ``path`` and ``max_abs_diff`` (loaded Function against ``predictor.step``).
     """
-    import casadi as ca
-
     x = ca.MX.sym("x", n_x)
     u = ca.MX.sym("u", n_u)
     F = ca.Function("F", [x, u], [predictor.casadi(x, u)], ["x", "u"], ["x_next"])
@@ -784,8 +795,9 @@ def _table_md(summary: dict) -> str:
 
 
 def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = None, preset="quick",
-              workers: int = 1, seed: int = 0, bounds: dict | None = None, start_values: dict | None = None,
-              criterion: SettlingCriterion | None = None, predictors=None, progress: bool = True) -> LearnResult:
+              workers: int = 1, executor: Executor | None = None, seed: int = 0, bounds: dict | None = None,
+              start_values: dict | None = None, criterion: SettlingCriterion | None = None, predictors=None,
+              progress: bool = True) -> LearnResult:
     """Run ``anchortools learn`` (module docstring).
 
     Parameters
@@ -800,7 +812,10 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
         Sample period (s), a multiple of the FMU's step size.
     preset : {"quick", "full"} or LearnPreset
     workers : int, default=1
-        Worker processes for the data.
+        Worker processes for the data (1: this process). Ignored when ``executor`` is given.
+    executor : concurrent.futures.Executor, optional
+        Where to run the data tasks (e.g. a ``dask.distributed`` ``Client.get_executor()``); it
+        is not shut down.
     seed : int, default=0
     bounds : dict, optional
         Input name -> (min, max).
@@ -816,10 +831,6 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     -------
     LearnResult
     """
-    from .dataset_files import load_dataset
-    from .persistence import save_predictor
-    from .study import StudyConfig, format_table, run_study
-
     if isinstance(preset, str):
         if preset not in PRESETS:
             raise ValueError(f"unknown preset {preset!r}: use one of {sorted(PRESETS)}")
@@ -835,7 +846,8 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     t0 = time.perf_counter()
     say = (lambda m: print(m, file=sys.stderr)) if progress else (lambda m: None)
     say(f"learn: {info.model_name}: inputs {list(info.input_names)}, outputs {list(info.output_names)}, dt {info.dt:g} s")
-    gen = _generate(out / "data", info, preset, int(seed), int(workers), start_values, criterion, progress)
+    gen = _generate(out / "data", info, preset, int(seed), start_values, criterion, progress, executor=executor,
+                    workers=int(workers))
     data = load_dataset(out / "data")
     t1 = time.perf_counter()
     names = tuple(predictors) if predictors is not None else preset.predictors
@@ -855,8 +867,6 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
                                               "state RMSE on the training trajectories", "scores": scores,
                         "casadi": check},
                "timings_s": {"data": t1 - t0, "study": t2 - t1, "total": time.perf_counter() - t0}}
-    from .reports import json_safe
-
     summary = json_safe(summary)
     (out / "results.json").write_text(json.dumps(summary, indent=1, sort_keys=True))
     (out / "report.md").write_text(_report(summary, _table_md(summary)))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import report
+from .options import start_values
 from .text import plain_text
 
 
@@ -44,21 +45,6 @@ def register(subparsers) -> None:
                         "continuous states if it has none; for anchortools FMUs the plant state)")
     p.add_argument("--out", required=True, help="output HDF5 file")
     p.set_defaults(func=run)
-
-
-def _start_values(items) -> dict:
-    out = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or not name.strip():
-            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
-        try:
-            out[name.strip()] = float(value)
-        except ValueError:
-            raise ValueError(f"--set {name.strip()}: {value!r} is not a number") from None
-        if not np.isfinite(out[name.strip()]):
-            raise ValueError(f"--set {name.strip()}: {value!r} is not finite")
-    return out
 
 
 def _waveforms(items, n_inputs: int, inputs) -> np.ndarray:
@@ -105,7 +91,7 @@ def run(args) -> int:
     )
 
     try:
-        start = _start_values(args.set)
+        start = start_values(args.set)
         if not (np.isfinite(args.t_ramp) and args.t_ramp >= 0):
             raise ValueError(f"--t-ramp must be a finite duration >= 0 s, got {args.t_ramp!r}")
         md = read_fmu_description(args.fmu)

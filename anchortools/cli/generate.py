@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .errors import report
+from .options import add_dask_argument, dask_executor
 
 
 def register(subparsers) -> None:
@@ -39,9 +40,7 @@ def register(subparsers) -> None:
                    help="plant: a name of `anchortools fmu list` (default: the arm of --arm, for stiff "
                         "continuum_arm) or 'module:callable', a zero-argument factory of a fmu_models.base.Plant; "
                         "not with --arm dynamic, which has its own plant")
-    p.add_argument("--dask", default=None, metavar="ADDRESS",
-                   help="run the tasks on the dask.distributed scheduler at ADDRESS (e.g. tcp://host:8786) "
-                        "instead of local processes; needs the optional dask[distributed] dependency")
+    add_dask_argument(p)
     p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
                    help="no progress bar (--quiet is the same)")
     p.add_argument("--keep-parts", action="store_true", help="keep DIR/.parts after the files are written")
@@ -64,32 +63,18 @@ def run(args: argparse.Namespace) -> int:
     from ..generation import generate_dataset, plant_factory_from_name
     from ..regimes import ARMS
 
-    client = None
     try:
         regime = ARMS[args.arm]
         if args.plant is not None and args.arm != "stiff":
             raise ValueError(f"--plant cannot be combined with --arm {args.arm}: that regime has its own plant")
         factory = regime.plant if args.plant is None else plant_factory_from_name(args.plant)
         preset = regime.generation(args.preset)
-        executor = None
-        if args.dask:
-            try:
-                from distributed import Client
-            except ImportError:
-                raise ImportError("--dask needs dask.distributed: pip install 'dask[distributed]'") from None
-            try:
-                client = Client(args.dask, timeout=30)
-            except (OSError, TimeoutError) as exc:
-                raise RuntimeError(f"cannot connect to the dask scheduler at {args.dask}: {exc}") from None
-            executor = client.get_executor()
-        result = generate_dataset(args.out, preset, plant_factory=factory, workers=args.workers,
-                                  seed=args.seed, executor=executor, progress=not args.no_progress,
-                                  keep_parts=args.keep_parts)
+        with dask_executor(args.dask) as executor:
+            result = generate_dataset(args.out, preset, plant_factory=factory, workers=args.workers,
+                                      seed=args.seed, executor=executor, progress=not args.no_progress,
+                                      keep_parts=args.keep_parts)
     except (ValueError, RuntimeError, ImportError, OSError) as exc:
         return report("generate", exc)
-    finally:
-        if client is not None:
-            client.close()
     if args.no_progress:
         print(result.summary())
     return 0

@@ -13,6 +13,7 @@ refused in one line (exit code 2). Details: anchortools.learn.
 from __future__ import annotations
 
 from .errors import report
+from .options import add_dask_argument, dask_executor, start_values
 from .text import plain_text
 
 
@@ -38,6 +39,7 @@ def register(subparsers) -> None:
                    help="sample period in s, a multiple of the FMU's step size (default: the step size)")
     p.add_argument("--preset", choices=["quick", "full"], default="quick", help="data sizes (default: quick)")
     p.add_argument("--workers", type=int, default=1, metavar="N", help="worker processes for the data (default: 1)")
+    add_dask_argument(p)
     p.add_argument("--seed", type=int, default=0, help="data seed (default: 0)")
     p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                    help="input range, for inputs without declared min/max (repeatable)")
@@ -80,18 +82,19 @@ def run(args) -> int:
     int
         0 on success, 2 (one line on stderr) for a refused FMU, bad options or a failed run.
     """
-    from anchortools.learn import SettlingCriterion, learn_fmu
-
-    from .cosim import _start_values
+    # heavy (CasADi, FMPy, scikit-learn): imported when the command runs, not at CLI start-up
+    from ..learn import SettlingCriterion, learn_fmu
 
     try:
         criterion = None
         if args.settle_time is not None:
             criterion = SettlingCriterion(t_max=args.settle_time, window=0.05 * args.settle_time)
-        result = learn_fmu(args.fmu, args.out, inputs=_list(args.inputs), outputs=_list(args.outputs), dt=args.dt,
-                           preset=args.preset, workers=args.workers, seed=args.seed, bounds=_bounds(args.bounds),
-                           start_values=_start_values(args.set), criterion=criterion, progress=not args.quiet)
-    except (ValueError, RuntimeError, OSError, KeyError) as exc:
+        with dask_executor(args.dask) as executor:
+            result = learn_fmu(args.fmu, args.out, inputs=_list(args.inputs), outputs=_list(args.outputs),
+                               dt=args.dt, preset=args.preset, workers=args.workers, executor=executor,
+                               seed=args.seed, bounds=_bounds(args.bounds), start_values=start_values(args.set),
+                               criterion=criterion, progress=not args.quiet)
+    except (ValueError, RuntimeError, ImportError, OSError, KeyError) as exc:
         return report("learn", exc)
     s = result.summary
     c2 = s["data"]["counts"]["D2_dataset.h5"]

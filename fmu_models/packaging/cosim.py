@@ -442,6 +442,12 @@ class FMUSimulator:
         self._initialized = self._started = False
         self._k, self.time = 0, 0.0
 
+    @property
+    def u_start(self) -> np.ndarray:
+        """The inputs' start values, array (n_u,) in the FMU's units (0 where none is declared):
+        what :meth:`reset` applies without ``u0``. A copy."""
+        return self._u_start.copy()
+
     def _md_vr(self, name: str) -> int:
         return next(v.valueReference for v in self._md.modelVariables if v.name == name)
 
