@@ -29,6 +29,21 @@ released code fits it, the form behind Table I's RESIDUAL row (the paper's text 
 the default ``"increment"``); see :class:`Residual`.
 The residual is trained *prior-consistently*: on anchored training states
 ``x_bar_{k+1} = (1 - beta) x_k + beta P(u_k)`` with target ``x_{k+1} - x_bar_{k+1}`` (Eq. 3).
+Three default-off options of :class:`AnchoredPredictor` change how the residual is trained
+(the paper's predictors leave them off):
+
+* ``equilibrium_weight`` > 0 adds D2 as residual rows: a resting arm ``x_k = x_{k+1} = x_eq(u)``
+  gives the regressor ``[x_bar_eq; u]`` with target ``x_eq - x_bar_eq``, so the fitted
+  residual (nearly) keeps every equilibrium of D2 fixed; the weight is their total share
+  relative to D1 (1: D2's rows weigh as much as all of D1's together).
+* ``multistep_iterations`` > 0 trains on the predictor's own multi-step states, staying linear
+  in the parameters (data aggregation, "DAgger"/"data as demonstrator"): each iteration rolls
+  the current predictor out over windows of ``multistep_horizon`` steps of every training
+  trajectory, starting from the measured state, and adds rows whose regressor is the anchored
+  *predicted* state and whose target is the *measured* next state minus it; the residual is
+  refitted on all rows gathered so far.
+* ``enforce_stability`` shrinks the residual after every fit so that condition (11) holds.
+
 Users pass and receive physical units; internally every map runs on z-scored coordinates
 whose statistics come from the valid training trajectories (D1).
 """
@@ -82,6 +97,15 @@ class AnchoredPredictor(Predictor):
         ``L_R <= stability_margin * beta / (1 - beta)`` over the certificate's box
         (equilibrium anchor and residual only).
     stability_margin : float in (0, 1), default=0.99
+    equilibrium_weight : float >= 0, default=0.0
+        Total weight of D2 as residual rows relative to D1's (each equilibrium row weighs
+        ``equilibrium_weight * N1 / N2``); 0 (the paper) adds none. Needs an equilibrium
+        anchor and a residual.
+    multistep_iterations : int >= 0, default=0
+        Data-aggregation refits on the predictor's own rollout states (see the module
+        docstring); 0 (the paper) fits one step ahead only. Needs a residual.
+    multistep_horizon : int >= 2, default=20
+        Window length (steps) of those rollouts; windows tile each training trajectory.
 
     Attributes
     ----------
@@ -92,7 +116,10 @@ class AnchoredPredictor(Predictor):
     input_box_, state_box_ : tuple (lo, hi)
         Normalised training input box U and the state set S used by :meth:`certificate`.
     shrink_factor_ : float
-        Factor the residual was shrunk by to satisfy (11) (1 when not enforced or not needed).
+        Factor the residual was shrunk by to satisfy (11) (1 when not enforced or not needed),
+        at the last fit.
+    n_residual_rows_ : dict
+        Rows the residual was fitted on by origin: ``one_step``, ``equilibria``, ``multistep``.
     n_x_, n_u_, dt_, layout_, state_std_
         See :class:`~anchortools.estimator.Predictor`.
     """
@@ -106,6 +133,9 @@ class AnchoredPredictor(Predictor):
         "eps": _positive,
         "enforce_stability": Options((True, False)),
         "stability_margin": Interval(0, 1, "neither"),
+        "equilibrium_weight": Interval(0, None, "left"),
+        "multistep_iterations": Interval(0, None, "left", integer=True),
+        "multistep_horizon": Interval(2, None, "left", integer=True),
     }
     _fitted_attr = "x_scaler_"
 
@@ -120,6 +150,9 @@ class AnchoredPredictor(Predictor):
         eps=DEFAULT_EPS,
         enforce_stability=False,
         stability_margin=0.99,
+        equilibrium_weight=0.0,
+        multistep_iterations=0,
+        multistep_horizon=20,
     ):
         self.anchor = anchor
         self.residual = residual
@@ -129,6 +162,9 @@ class AnchoredPredictor(Predictor):
         self.eps = eps
         self.enforce_stability = enforce_stability
         self.stability_margin = stability_margin
+        self.equilibrium_weight = equilibrium_weight
+        self.multistep_iterations = multistep_iterations
+        self.multistep_horizon = multistep_horizon
 
     # ------------------------------------------------------------------ structure
     @property
@@ -144,6 +180,15 @@ class AnchoredPredictor(Predictor):
         super()._validate_params()
         if self.anchor is None and self.residual is None:
             raise ValueError("AnchoredPredictor needs an anchor, a residual or both")
+        if self.equilibrium_weight > 0 and (self.residual is None or not self.requires_equilibria):
+            raise ValueError(
+                f"AnchoredPredictor: equilibrium_weight={self.equilibrium_weight} needs an equilibrium anchor and a "
+                "residual (set it to 0 otherwise)"
+            )
+        if self.multistep_iterations > 0 and self.residual is None:
+            raise ValueError(
+                f"AnchoredPredictor: multistep_iterations={self.multistep_iterations} needs a residual (set it to 0)"
+            )
 
     # ------------------------------------------------------------------ fitting
     def _fit(self, sets, equilibria) -> None:
@@ -173,13 +218,64 @@ class AnchoredPredictor(Predictor):
         us0 = self._norm_u(np.concatenate([t[1] for t in transitions]))
         xs1 = self._clip_x(self.x_scaler_.transform(np.concatenate([t[2] for t in transitions])))
         xbar = self._anchor(xs0, us0)
-        self.residual_ = None if self.residual is None else clone(self.residual).fit(np.hstack([xbar, us0]), xs1 - xbar)
         self.state_box_ = self._state_box(xbar)
         self.shrink_factor_ = 1.0
+        self.residual_ = None
+        self.n_residual_rows_ = {"one_step": 0, "equilibria": 0, "multistep": 0}
+        if self.residual is None:
+            return
+        Z, Y, w = [np.hstack([xbar, us0])], [xs1 - xbar], [np.ones(len(xbar))]
+        self.n_residual_rows_["one_step"] = len(xbar)
+        if self.equilibrium_weight > 0:
+            xs_eq = self._clip_x(self.x_scaler_.transform(equilibria.x))
+            xbar_eq = self._anchor(xs_eq, us_eq)
+            Z.append(np.hstack([xbar_eq, us_eq]))
+            Y.append(xs_eq - xbar_eq)
+            w.append(np.full(len(xs_eq), self.equilibrium_weight * len(xbar) / len(xs_eq)))
+            self.n_residual_rows_["equilibria"] = len(xs_eq)
+        self._fit_residual(Z, Y, w)
+        for _ in range(self.multistep_iterations):
+            z, y = self._multistep_rows(sets)
+            Z.append(z)
+            Y.append(y)
+            w.append(np.ones(len(z)))
+            self.n_residual_rows_["multistep"] += len(z)
+            self._fit_residual(Z, Y, w)
+
+    def _fit_residual(self, Z, Y, w) -> None:
+        """Fit a fresh residual on the stacked rows, then shrink it if stability is enforced."""
+        weights = np.concatenate(w)
+        self.residual_ = clone(self.residual).fit(
+            np.concatenate(Z), np.concatenate(Y), None if np.all(weights == 1.0) else weights
+        )
         beta = self.effective_beta
-        if self.residual_ is not None and self.requires_equilibria and self.enforce_stability and beta < 1:
+        if self.requires_equilibria and self.enforce_stability and beta < 1:
             target = self.stability_margin * beta / (1 - beta)
             self.shrink_factor_ = self.residual_.enforce_lipschitz(target, *self._z_box(), self._state_mask())
+
+    def _multistep_rows(self, sets):
+        """Regressors at the current predictor's own states and measured next-state targets:
+        windows of ``multistep_horizon`` steps tile every training trajectory, each rolled out
+        from its measured first state; the rows are the window's predicted states after at
+        least one predicted step."""
+        H = int(self.multistep_horizon)
+        Z, Y = [], []
+        for s in sets:
+            xs = self._clip_x(self.x_scaler_.transform(s.x.reshape(-1, s.n_x))).reshape(s.x.shape)
+            us = self._norm_u(s.u.reshape(-1, s.n_u)).reshape(s.u.shape)
+            T = xs.shape[1]
+            for start in range(0, T - 2, H):
+                stop = min(start + H, T - 1)  # the window predicts states start+1 .. stop
+                x = xs[:, start]
+                for k in range(start, stop):
+                    if k > start:
+                        xb = self._anchor(x, us[:, k])
+                        Z.append(np.hstack([xb, us[:, k]]))
+                        Y.append(xs[:, k + 1] - xb)
+                    x = self._update(x, us[:, k])
+        Z, Y = np.concatenate(Z), np.concatenate(Y)
+        ok = np.isfinite(Z).all(axis=1) & np.isfinite(Y).all(axis=1)
+        return Z[ok], Y[ok]
 
     def _state_box(self, xbar_train):
         """S: provably containing the anchored rollout states when states are clipped, else

@@ -20,6 +20,14 @@ the state (identity lifts) but different ridge solutions:
 The paper's Table I reports the authors' code: its RESIDUAL row (state RMSE 1.943, equal to
 their released 30-seed summary "RESIDUAL (direct) 1.943") is ``form="direct"``; its HYBRID and
 NEURAL HYBRID rows use the residual target of Eq. 3, ``form="increment"``.
+
+``rank`` (default None, off) fits R in reduced coordinates: the state block of the regressors
+and the targets are projected on the ``rank`` leading principal directions V (n_x, r) of the
+(weighted, centred) state block of the training regressors, the ridge is solved there, and
+the result is folded back, ``coef_ = blockdiag(V, I) W V^T``, ``intercept_ = b V^T``. R then
+only reads and moves the state along V; the folded map is an ordinary identity-lift residual
+(certificate, CasADi export and saving unchanged). At full rank it equals the unreduced fit,
+ridge being invariant under orthogonal changes of the regressor and target coordinates.
 """
 
 from __future__ import annotations
@@ -29,8 +37,9 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from ._validation import Interval, Optional, Options
+from .features import make_lift
 from .intervals import affine_box, box_norm
-from .ridge import LiftedRidge
+from .ridge import LiftedRidge, check_xy, ridge_regression
 
 __all__ = ["Residual"]
 
@@ -56,6 +65,10 @@ class Residual(LiftedRidge):
         ``x+ - x_bar`` (the paper's Eq. 3 and 13) or the next state ``x+`` (the authors' code
         for RESIDUAL, whose figures are Table I's RESIDUAL row). ``fit`` takes the residual
         target in both cases. E.g. ``make_predictor("residual", residual__form="direct")``.
+    rank : int >= 1 or None, default=None
+        Fit in the ``rank`` leading principal directions of the regressors' state block (see
+        the module docstring); None (the paper) fits in all state coordinates. Needs the
+        identity lift and ``form="increment"``; a rank above the state dimension is capped.
 
     Attributes
     ----------
@@ -63,22 +76,26 @@ class Residual(LiftedRidge):
     coef_ : array (d_z, n_x)
         Coefficients of the regression: of ``x+ - x_bar`` or of ``x+``, after ``form``.
     intercept_ : array (n_x,)
+    components_ : array (n_x, r)
+        The principal directions V when ``rank`` is set (absent otherwise).
     """
 
     _parameter_constraints = {
         **LiftedRidge._parameter_constraints,
         "clip": Optional(Interval(0, None, "neither")),
         "form": Options(("increment", "direct")),
+        "rank": Optional(Interval(1, None, "left", integer=True)),
     }
 
-    def __init__(self, lift="identity", alpha=1.0, fit_intercept=True, clip=None, form="increment"):
+    def __init__(self, lift="identity", alpha=1.0, fit_intercept=True, clip=None, form="increment", rank=None):
         self.lift = lift
         self.alpha = alpha
         self.fit_intercept = fit_intercept
         self.clip = clip
         self.form = form
+        self.rank = rank
 
-    def fit(self, Z, Y):
+    def fit(self, Z, Y, sample_weight=None):
         """Fit on regressors Z (N, d_z) and residual targets Y (N, n_x). Returns self.
 
         Parameters
@@ -89,12 +106,38 @@ class Residual(LiftedRidge):
         Y : array (N, n_x)
             Residual targets ``x+ - x_bar`` (Eq. 3), normalised coordinates, whatever
             ``form``: with ``form="direct"`` the ridge regresses ``Y + x_bar``.
+        sample_weight : array (N,), optional
+            Row weights of the ridge objective; None: all 1.
 
         Returns
         -------
         self
         """
-        return super().fit(Z, Y)
+        if self.rank is None:
+            return super().fit(Z, Y, sample_weight)
+        self._validate_params()
+        Z, Y = check_xy(type(self).__name__, Z, Y)
+        lift = make_lift(self.lift).fit(Z)
+        n_x = Y.shape[1]
+        if self.form != "increment" or lift.linear_map_ is None or not np.array_equal(lift.linear_map_, np.eye(Z.shape[1])):
+            raise ValueError(
+                f"Residual.fit: rank={self.rank} needs the identity lift and form='increment', got lift "
+                f"{lift.to_spec()} and form={self.form!r}"
+            )
+        w = None if sample_weight is None else np.asarray(sample_weight, dtype=float)
+        S = Z[:, :n_x]
+        mean = S.mean(axis=0) if w is None else w @ S / w.sum()
+        C = (S - mean) if w is None else (S - mean) * np.sqrt(w)[:, None]
+        V = np.linalg.svd(C, full_matrices=False)[2][: min(int(self.rank), n_x)].T  # (n_x, r)
+        reduced = np.hstack([S @ V, Z[:, n_x:]])
+        W, b = ridge_regression(reduced, Y @ V, self.alpha, fit_intercept=self.fit_intercept, sample_weight=w)
+        T = np.zeros((Z.shape[1], reduced.shape[1]))
+        T[:n_x, : V.shape[1]] = V
+        T[n_x:, V.shape[1]:] = np.eye(Z.shape[1] - n_x)
+        self.lift_, self.components_ = lift, V
+        self.coef_, self.intercept_ = T @ W @ V.T, b @ V.T
+        self.n_features_in_, self.n_outputs_ = Z.shape[1], n_x
+        return self
 
     def _regression_target(self, X, Y):
         if self.form == "increment":

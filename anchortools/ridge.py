@@ -26,8 +26,8 @@ _SVD_LIMIT = 1500
 
 
 @single_threaded
-def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method: str = "auto"):
-    """Fit ridge regression.
+def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method: str = "auto", sample_weight=None):
+    """Fit ridge regression (weighted: ``sum_i w_i ||x_i W + b - y_i||^2 + alpha ||W||_F^2``).
 
     Parameters
     ----------
@@ -43,6 +43,9 @@ def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method:
         ``"svd"`` is the most stable; ``"cholesky"`` solves the normal equations in the smaller
         of the primal (d x d) and dual (N x N) forms and needs ``alpha > 0``. ``"auto"`` uses
         the SVD unless both N and d exceed 1500.
+    sample_weight : array (N,) of finite numbers >= 0, optional
+        Row weights w_i (None: all 1, the unweighted fit). The intercept is then the weighted
+        mean offset, and the rows enter the solve scaled by ``sqrt(w_i)``.
 
     Returns
     -------
@@ -66,9 +69,19 @@ def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method:
     if method not in ("auto", "svd", "cholesky"):
         raise ValueError(f"ridge_regression: method must be 'auto', 'svd' or 'cholesky', got {method!r}")
 
+    w = None
+    if sample_weight is not None:
+        w = np.asarray(sample_weight, dtype=float)
+        if w.shape != (X.shape[0],) or not np.isfinite(w).all() or (w < 0).any() or not w.sum() > 0:
+            raise ValueError(f"ridge_regression: sample_weight must be {X.shape[0]} finite numbers >= 0 with a positive "
+                             f"sum, got shape {w.shape}")
     if fit_intercept:
-        x_mean, y_mean = X.mean(axis=0), Y.mean(axis=0)
+        x_mean = X.mean(axis=0) if w is None else w @ X / w.sum()
+        y_mean = Y.mean(axis=0) if w is None else w @ Y / w.sum()
         X, Y = X - x_mean, Y - y_mean
+    if w is not None:
+        root = np.sqrt(w)[:, None]
+        X, Y = X * root, Y * root
     n, d = X.shape
     if method == "auto":
         method = "svd" if min(n, d) <= _SVD_LIMIT or alpha == 0 else "cholesky"
@@ -145,7 +158,7 @@ class LiftedRidge(BaseEstimator):
         validate_params(type(self).__name__, self.get_params(deep=False), self._parameter_constraints)
         make_lift(self.lift)  # an unknown lift name fails here, before any work
 
-    def fit(self, X, Y):
+    def fit(self, X, Y, sample_weight=None):
         """Fit on inputs X (N, d) and targets Y (N, m). Returns self.
 
         Parameters
@@ -154,6 +167,8 @@ class LiftedRidge(BaseEstimator):
             Inputs, normalised coordinates.
         Y : array (N, m)
             Targets, normalised coordinates.
+        sample_weight : array (N,), optional
+            Row weights of the ridge objective (see :func:`ridge_regression`); None: all 1.
 
         Returns
         -------
@@ -163,7 +178,8 @@ class LiftedRidge(BaseEstimator):
         X, Y = check_xy(type(self).__name__, X, Y)
         self.lift_ = make_lift(self.lift).fit(X)
         features, target = self.lift_.transform(X), self._regression_target(X, Y)
-        self.coef_, self.intercept_ = ridge_regression(features, target, self.alpha, fit_intercept=self.fit_intercept)
+        self.coef_, self.intercept_ = ridge_regression(features, target, self.alpha, fit_intercept=self.fit_intercept,
+                                                       sample_weight=sample_weight)
         self.n_features_in_ = X.shape[1]
         self.n_outputs_ = Y.shape[1]
         return self

@@ -62,6 +62,10 @@ def _preset(name):
 ESTIMATORS: list[Spec] = [
     *[Spec(name, _preset(name), PRESETS[name][0] is not None and PRESETS[name][0].requires_equilibria, True,
            ("beta", 0.0)) for name in PRESETS],
+    Spec("hybrid-training-options",
+         lambda plant: make_predictor("hybrid", residual__rank=4, equilibrium_weight=1.0, multistep_iterations=2,
+                                      multistep_horizon=10, enforce_stability=True, clip_x=8.0),
+         True, True, ("multistep_horizon", 1)),
     Spec("residual-direct", lambda plant: make_predictor("residual", residual__form="direct"), False, True,
          ("clip_x", 0.0)),
     Spec("dmdc", lambda plant: DMDc(), False, False, ("ridge", -1.0)),
