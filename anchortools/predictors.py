@@ -29,8 +29,8 @@ released code fits it, the form behind Table I's RESIDUAL row (the paper's text 
 the default ``"increment"``); see :class:`Residual`.
 The residual is trained *prior-consistently*: on anchored training states
 ``x_bar_{k+1} = (1 - beta) x_k + beta P(u_k)`` with target ``x_{k+1} - x_bar_{k+1}`` (Eq. 3).
-Three default-off options of :class:`AnchoredPredictor` change how the residual is trained
-(the paper's predictors leave them off):
+Default-off options of :class:`AnchoredPredictor` change how the residual is trained (the
+paper's predictors leave them off; measured effects on the continuum arm are in issue 16):
 
 * ``equilibrium_weight`` > 0 adds D2 as residual rows: a resting arm ``x_k = x_{k+1} = x_eq(u)``
   gives the regressor ``[x_bar_eq; u]`` with target ``x_eq - x_bar_eq``, so the fitted
