@@ -136,3 +136,18 @@ def test_options_without_their_components_are_clear_errors(name, params, match, 
     equilibria, train = linear_data
     with pytest.raises(ValueError, match=match):
         make_predictor(name, **params).fit(train, equilibria)
+
+
+def test_trained_options_export_to_casadi_and_affine_form(linear_plant, linear_data):
+    """The options only change the fitted arrays: export and the affine form see the same map."""
+    from export import affine_form, to_casadi
+
+    equilibria, train = linear_data
+    p = make_predictor("hybrid", beta=0.5, residual__alpha=1.0, residual__rank=4, equilibrium_weight=1.0,
+                       multistep_iterations=2, multistep_horizon=10).fit(train, equilibria)
+    rng = np.random.default_rng(6)
+    x, u = rng.normal(size=(6,)), rng.uniform(-1, 1, size=(2,))
+    F = to_casadi(p)
+    np.testing.assert_allclose(np.asarray(F(x, u)).ravel(), p.step(x, u), atol=1e-10)
+    A, B, c = affine_form(p)
+    np.testing.assert_allclose(A @ x + B @ u + c, p.step(x, u), atol=1e-10)
