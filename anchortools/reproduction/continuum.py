@@ -170,8 +170,28 @@ class ContinuumConfig:
     map_scales: tuple = (0.15, 0.3, 0.5, 0.75, 1.0, 1.5)
     map_n_test: int = 8
 
-    def fingerprint(self) -> str:
-        return hashlib.sha256(json.dumps(json_safe(asdict(self)), sort_keys=True).encode()).hexdigest()[:16]
+    def fingerprint(self, without: tuple = ()) -> str:
+        """Hash of the settings, leaving out the fields named in ``without``.
+
+        Parameters
+        ----------
+        without : tuple of str
+            Fields the caller's results do not depend on.
+
+        Returns
+        -------
+        str
+            16 hex digits.
+        """
+        settings = {k: v for k, v in asdict(self).items() if k not in without}
+        return hashlib.sha256(json.dumps(json_safe(settings), sort_keys=True).encode()).hexdigest()[:16]
+
+
+#: Settings a data set's own stages do not depend on (which arms and seeds run, the regime map):
+#: changing them keeps every finished data-set stage.
+_NOT_PER_DATA_SET = ("arms", "data_seeds", "map_scales", "map_n_test")
+#: Settings a regime's stages do not depend on.
+_NOT_PER_REGIME = ("arms", "data_seeds")
 
 
 #: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
@@ -478,8 +498,12 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         JSON-ready results of this data set.
     predictions : dict of name -> array (n_test, T, n_x)
         Table I rollouts on the test set, physical units.
+    predictors : callable () -> dict of name -> fitted predictor
+        The Table I predictors: those this call fitted, or, when every stage came from the
+        cache, refitted with the selected parameters on first call (the neural anchors come
+        from the memory directory).
     """
-    stages = _Stages(out, f"{config.fingerprint()}-{_data_fingerprint(ds)}")
+    stages = _Stages(out, f"{config.fingerprint(without=_NOT_PER_DATA_SET)}-{_data_fingerprint(ds)}")
     study = _study_config(config, out)
     fitted = {}
     timings = {}
@@ -565,7 +589,7 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
     }
     if sweeps:
         results["sweeps"] = sweep_results
-    return json_safe(results), predictions
+    return json_safe(results), predictions, predictors
 
 
 def response_table(plant, predictors: dict, config: ContinuumConfig) -> dict:
@@ -642,11 +666,12 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
         ds, path = _dataset(seed_out, data_dir, regime, config, seed, workers, progress)
         if ds.test.n_traj == 0 or ds.train.n_traj < 2:
             raise ValueError(f"{path}: need at least 2 training and 1 test trajectory")
-        res, predictions = run_data_set(seed_out, ds, config, sweeps=first is None, plant=plant, progress=progress)
+        res, predictions, predictors = run_data_set(seed_out, ds, config, sweeps=first is None, plant=plant,
+                                                    progress=progress)
         res["dataset"]["path"] = str(path)
         per_seed["given" if seed is None else str(seed)] = res
         if first is None:
-            first = (seed_out, ds, predictions, res)
+            first = (seed_out, ds, predictions, res, predictors)
     regime_results = {
         "arm": None if regime is None else regime.to_dict(),
         "seeds": per_seed,
@@ -656,15 +681,15 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
         # the regime's stages depend on the protocol, on the regime's definition and (the map's
         # predictors) on the first data set
         regime_key = hashlib.sha256(json.dumps(json_safe(regime.to_dict()), sort_keys=True).encode()).hexdigest()[:16]
-        stages = _Stages(out, f"{config.fingerprint()}-{regime_key}-{_data_fingerprint(first[1])}")
+        stages = _Stages(out, f"{config.fingerprint(without=_NOT_PER_REGIME)}-{regime_key}-{_data_fingerprint(first[1])}")
         figures_ = stages.get("plant_figures")
         if figures_ is None:
             _log(f"{out}: the regime's plant quantities (first mode, sag, tensions)")
             figures_ = stages.put("plant_figures", regime_figures(regime, data=False))
         regime_results["plant"] = _rule_per_seed(figures_, per_seed)
         if config.map_scales:
-            regime_results["regime_map"] = _regime_map(out, regime, plant, first, config, workers, progress, stages)
-    seed_out, ds, predictions, res = first
+            regime_results["regime_map"] = _regime_map(out, regime, plant, first, config, workers, stages)
+    seed_out, ds, predictions, res, _ = first
     if figures:
         regime_results["figures"] = write_figures(out, res, ds, predictions)
     if record:
@@ -689,16 +714,15 @@ def _rule_per_seed(figures: dict, per_seed: dict) -> dict:
     return out
 
 
-def _regime_map(out, regime, plant, first, config, workers, progress, stages) -> dict:
+def _regime_map(out, regime, plant, first, config, workers, stages) -> dict:
     """The seed-0 predictors rolled out on test sets whose dominant frequencies are fixed
     multiples of the arm's first mode (amplitudes of the regime's OOD distribution), against the
     quasi-static error of each test set."""
     cached = stages.get("regime_map")
     if cached is not None:
         return cached
-    seed_out, ds, _, res = first
-    study = _study_config(config, seed_out)
-    predictors = _fit_selected(ds, {n: res["hyperparameters"][n] for n in MAP_PREDICTORS if n in res["hyperparameters"]}, study)
+    fitted = first[4]()
+    predictors = {name: fitted[name] for name in MAP_PREDICTORS if name in fitted}
     f1 = stages.get("plant_figures")["mode_actuated_hz"]
     rows = []
     t0 = time.perf_counter()

@@ -185,6 +185,22 @@ def test_quick_preset_headline_numbers(tmp_path):
     assert all(row["completion_rate"] == 1.0 for row in res["table1"].values())
     assert regime["plant"]["per_seed"]["0"]["holds"], regime["plant"]["per_seed"]["0"]["clauses"]
 
+    # the same folder with a regime map added: every data-set stage is reused, only the map runs
+    main_stage = tmp_path / "dynamic" / "seed0" / ".stages" / "main.json"
+    before = main_stage.stat().st_mtime_ns
+    with_map = dataclasses.replace(PRESETS["quick"], map_scales=(0.5, 1.0), map_n_test=2)
+    again = reproduce_continuum(tmp_path, config=with_map, workers=2, progress=False, figures=False)
+    assert main_stage.stat().st_mtime_ns == before
+    assert again["regimes"]["dynamic"]["seeds"]["0"]["table1"] == res["table1"]
+    runs = again["regimes"]["dynamic"]["regime_map"]["runs"]
+    assert [r["scale"] for r in runs] == [0.5, 1.0]
+    for r in runs:
+        q = r["quasi_static_error"]
+        assert q["n_failed"] == 0 and q["backbone_cm"] > 0, q
+        assert all(r[name]["completion_rate"] == 1.0 for name in ("equilibrium_prior", "residual", "hybrid", "neural_hybrid"))
+    # faster commands move the arm further from statics (0.5 f1 and f1 both below resonance's peak response)
+    assert runs[1]["quasi_static_error"]["backbone_cm"] > runs[0]["quasi_static_error"]["backbone_cm"]
+
 
 def _pinned_numbers(pins, results, path=""):
     """(path, pinned, measured) for every number of ``pins`` (a sub-tree of ``results``)."""
