@@ -294,7 +294,9 @@ class Dataset:
     metadata : dict
         ``source`` ("anchortools" or "external"), ``files`` (per file: datasets and shapes,
         names used, transposed or not, counts), ``assumptions`` (list of str), and for our
-        files ``parameters``, ``seeds``, ``plant``, ``versions``, ``generation``, ``counts``.
+        files ``parameters``, ``seeds``, ``plant``, ``versions``, ``generation``, ``counts``;
+        ``trajectories``: ``{"train": [...], "test": [...]}``, the per-trajectory dicts of the D1
+        files' ``waveforms`` attribute aligned with the kept trajectories (None for a file without it).
     path : Path or None, default=None
         The directory it was read from.
     """
@@ -448,10 +450,28 @@ def load_dataset(directory) -> Dataset:
         FILE_TRAIN: _file_summary(infotr, train),
         FILE_TEST: _file_summary(infote, test),
     }
+    metadata["trajectories"] = {
+        "train": _kept_labels(infotr, train, directory / FILE_TRAIN),
+        "test": _kept_labels(infote, test, directory / FILE_TEST),
+    }
     metadata["dt"] = dttr
     metadata["layout"] = layout.to_dict()
     metadata["assumptions"] = assumptions
     return Dataset(equilibria, train, test, layout, metadata, directory)
+
+
+def _kept_labels(info: dict, container: Trajectories, path: Path) -> list[dict] | None:
+    """The ``waveforms`` attribute's per-trajectory dicts of the trajectories kept after
+    exclusion (aligned with ``container.x``), or None when the file has none."""
+    labels = info["attrs"].get("waveforms") if info["ours"] else None
+    if labels is None:
+        return None
+    if not isinstance(labels, list) or len(labels) != container.n_total or not all(isinstance(d, dict)
+                                                                                   for d in labels):
+        raise ValueError(f"{path}: attribute 'waveforms' must be a list of {container.n_total} dicts, one per "
+                         "stored trajectory")
+    excluded = set(container.excluded)
+    return [d for i, d in enumerate(labels) if i not in excluded]
 
 
 def _file_summary(info: dict, container) -> dict:
