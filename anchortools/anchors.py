@@ -293,7 +293,8 @@ class NeuralPrior(BaseEstimator):
             activation="relu",
             solver="adam",
             alpha=self.alpha,
-            batch_size=min(self.batch_size, U.shape[0]),
+            # early stopping trains on the samples left after its validation split
+            batch_size=max(1, min(self.batch_size, U.shape[0] - int(np.ceil(self.validation_fraction * U.shape[0])))),
             learning_rate_init=self.learning_rate_init,
             max_iter=self.max_iter,
             early_stopping=True,
@@ -312,7 +313,8 @@ class NeuralPrior(BaseEstimator):
             raise ValueError("NeuralPrior.fit: every output is constant on the training data")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)  # max_iter is a budget here
-            mlp.fit(U, X[:, self.varying_])
+            target = X[:, self.varying_]
+            mlp.fit(U, target[:, 0] if target.shape[1] == 1 else target)  # one output: 1-D, as sklearn expects
         self.coefs_ = [np.asarray(w) for w in mlp.coefs_]
         self.intercepts_ = [np.asarray(b) for b in mlp.intercepts_]
         self.n_iter_ = int(mlp.n_iter_)

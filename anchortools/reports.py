@@ -146,7 +146,7 @@ def new_figure(*args, **kwargs):
 
 
 def save_figure(fig, out_dir, name: str, dpi: int = 120) -> str:
-    """Save ``fig`` as ``out_dir/name.png``, close it, and return the file name (for Markdown).
+    """Save ``fig`` as ``out_dir/name.png`` (atomically), close it, and return the file name (for Markdown).
 
     Parameters
     ----------
@@ -167,6 +167,9 @@ def save_figure(fig, out_dir, name: str, dpi: int = 120) -> str:
     import matplotlib.pyplot as plt
 
     fname = f"{name}.png"
-    fig.savefig(Path(out_dir) / fname, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
+    try:
+        with atomic_write(Path(out_dir) / fname, what="figure") as tmp:
+            fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight")
+    finally:
+        plt.close(fig)
     return fname

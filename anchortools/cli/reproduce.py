@@ -1,6 +1,7 @@
 """``anchortools reproduce STUDY``: regenerate a study of the paper, with its report.
 
-Studies: ``continuum`` (:mod:`anchortools.reproduction.continuum`) and ``benchmarks``
+Studies: ``continuum`` (:mod:`anchortools.reproduction.continuum`), ``softtail``
+(:mod:`anchortools.reproduction.softtail`) and ``benchmarks``
 (:mod:`anchortools.reproduction.benchmarks`). The study modules are imported when a study runs.
 """
 
@@ -14,7 +15,7 @@ from ..reproduction.benchmarks_config import PRESETS as BENCHMARK_PRESETS
 from .errors import report
 
 #: Studies, in the order of ``anchortools reproduce --help``.
-STUDIES = ("continuum", "benchmarks")
+STUDIES = ("continuum", "softtail", "benchmarks")
 
 
 def register(subparsers) -> None:
@@ -28,6 +29,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("reproduce", help="reproduce a study of the paper (results.json, report.md, figures)")
     studies = p.add_subparsers(dest="study", metavar="STUDY", required=True)
     _add_continuum(studies)
+    _add_softtail(studies)
     _add_benchmarks(studies)
 
 
@@ -127,6 +129,81 @@ def run_continuum(args: argparse.Namespace) -> int:
         for name, c in regime["summary"]["claims"].items():
             per = ", ".join("n/a" if m is None else f"{100 * m:+.1f} %" for m in c["measured"])
             print(f"  {name}: measured {per} (holds on {c['holds']} of {c['n']}), paper {100 * c['paper']:.0f} %")
+    print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'report.md'} "
+          f"in {results['timings']['total_s']:.0f} s")
+    return 0
+
+
+# ---------------------------------------------------------------------------- soft tail
+def _add_softtail(studies) -> None:
+    p = studies.add_parser(
+        "softtail",
+        help="Reproduce the paper's soft-tail study (Sec. IV-A, Fig. 6 f-h): actuation-frequency shift.",
+        description=(
+            "Reproduce the paper's soft-tail study (Sec. IV-A, Fig. 6 f-h) on the simulated two-pump PneuNet tail or on "
+            "measured data (--data, e.g. from 'anchortools data import'): D2 from static PWM holds, D1 from 0.25 Hz "
+            "antagonistic pump switching, open-loop tests at 0.5 and 1 Hz with the PWM levels unchanged. Fits "
+            "EQUILIBRIUM PRIOR, RESIDUAL, HYBRID and the neural variants with the arm's protocol and writes "
+            "OUT/results.json, OUT/report.md and the figures. The quick preset uses one data seed, the paper preset three."
+        ),
+        epilog="example: anchortools reproduce softtail --preset quick --out runs/softtail",
+    )
+    p.add_argument("--preset", choices=("paper", "quick"), default="quick", help="study size (default: quick)")
+    p.add_argument("--out", required=True, help="output folder (results.json, report.md, figures)")
+    p.add_argument("--data", default=None,
+                   help="an existing data set folder (one state: the bending angle; two pump inputs; test runs "
+                        "labelled with switching_hz) instead of generating one per data seed into OUT/seed<k>/data")
+    p.add_argument("--angle-unit", choices=("rad", "deg"), default="rad",
+                   help="unit of the stored angle (generated data: rad; default rad)")
+    p.add_argument("--seeds", default=None, metavar="K[,K]", help="data seeds instead of the preset's (e.g. 0,1,2)")
+    p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
+                   help="no progress lines on stderr (--quiet is the same)")
+    p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
+    p.set_defaults(func=run_softtail)
+
+
+def run_softtail(args: argparse.Namespace) -> int:
+    """Run ``anchortools reproduce softtail``: prints the mean RMSE per frequency and the claims.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 2 for a bad argument (``--data`` not a folder, bad ``--seeds``).
+    """
+    import dataclasses
+
+    from ..reports import fmt, markdown_table
+    from ..reproduction.softtail import PRESETS, reproduce_softtail
+    from ..reproduction.styles import LABELS
+
+    def fail(message: str) -> int:
+        return report("reproduce softtail", message)
+
+    if args.data is not None and not Path(args.data).is_dir():
+        return fail(f"--data {args.data} is not a folder")
+    config = dataclasses.replace(PRESETS[args.preset], angle_unit=args.angle_unit)
+    seeds = _names(args.seeds)
+    if seeds is not None:
+        if not seeds or not all(s.isdigit() for s in seeds):
+            return fail(f"--seeds must be non-negative integers separated by commas, got {args.seeds!r}")
+        config = dataclasses.replace(config, data_seeds=tuple(int(s) for s in seeds))
+    with _remove_if_left_empty(args.out):
+        results = reproduce_softtail(args.out, config=config, data_dir=args.data, progress=not args.no_progress,
+                                     record=args.record)
+    means = results["summary"]["mean_rmse_deg"]
+    seeds_text = " / ".join(results["seeds"])
+    print(f"mean angle RMSE (deg) per test frequency, data seed {seeds_text}")
+    rows = [[LABELS.get(name, name)] + [" / ".join(fmt(v, ".2f", "inf") for v in means[label][name]) for label in means]
+            for name in next(iter(means.values()))]
+    print(markdown_table(["predictor"] + list(means), rows))
+    for name, c in results["summary"]["claims"].items():
+        per = ", ".join("n/a" if m is None else f"{100 * m:+.1f} %" for m in c["measured"])
+        print(f"  {name}: at least {per} (holds on {c['holds']} of {c['n']}), paper at least {100 * c['paper']:.0f} %")
     print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'report.md'} "
           f"in {results['timings']['total_s']:.0f} s")
     return 0

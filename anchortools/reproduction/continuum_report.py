@@ -15,20 +15,9 @@ from ..metrics import (
     time_averaged_error,
 )
 from ..reports import fmt, markdown_table, new_figure, save_figure
+from .styles import COLORS, LABELS, LINESTYLES, MARKERS
 
 __all__ = ["write_figures", "write_report"]
-
-LABELS = {
-    "equilibrium_prior": "EQUILIBRIUM PRIOR",
-    "neural_prior": "NEURAL PRIOR",
-    "residual": "RESIDUAL",
-    "hybrid": "HYBRID",
-    "neural_hybrid": "NEURAL HYBRID",
-}
-MARKERS = {"equilibrium_prior": "o", "neural_prior": "s", "residual": "^", "hybrid": "D", "neural_hybrid": "v"}
-LINESTYLES = {"equilibrium_prior": "-", "neural_prior": "--", "residual": "-", "hybrid": "-", "neural_hybrid": ":"}
-COLORS = {"truth": "0.45", "equilibrium_prior": "tab:blue", "neural_prior": "tab:purple", "residual": "tab:orange",
-          "hybrid": "tab:green", "neural_hybrid": "tab:olive"}
 
 
 # ---------------------------------------------------------------------------- figures

@@ -1,0 +1,262 @@
+"""The soft-tail study (issue 14): switching commands, static holds, grouping, scores and claims
+against known answers, and the quick preset end to end (CLI, report, figures, ``--data``)."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from anchortools.cli import main
+from anchortools.dataset_files import (
+    FILE_D2,
+    FILE_TEST,
+    FILE_TRAIN,
+    load_dataset,
+    write_equilibria_file,
+    write_trajectories_file,
+)
+from anchortools.reproduction.softtail import (
+    PRESETS,
+    SoftTailConfig,
+    claims,
+    frequency_scores,
+    group_test_runs,
+    reproduce_softtail,
+    run_softtail_data_set,
+    switching_frequency,
+)
+from anchortools.reproduction.softtail_protocol import (
+    SwitchingProtocol,
+    generate_softtail_dataset,
+    static_holds,
+    switching_inputs,
+)
+from fmu_models import SoftTail
+
+TINY = SwitchingProtocol("tiny", levels=(0.6, 1.0), train_runs=2, test_runs=1, in_distribution_runs=1, train_s=8.0,
+                         test_s=4.0, d2_levels=6, d2_repeats=1)
+
+
+# ---------------------------------------------------------------------------- commands
+def test_switching_inputs_alternate_the_pumps_every_half_period():
+    dt, f = 0.02, 0.5
+    u = switching_inputs(0.75, f, 300, dt, first_pump=1)
+    half = int(round(1 / (2 * f) / dt))  # 50 samples
+    assert np.array_equal(u[:half], np.tile([0.75, 0.0], (half, 1)))
+    assert np.array_equal(u[half:2 * half], np.tile([0.0, 0.75], (half, 1)))
+    assert np.array_equal(u[2 * half:3 * half], u[:half])
+    assert set(np.unique(u)) == {0.0, 0.75}  # never both on, never an intermediate duty
+    assert np.array_equal(switching_inputs(0.75, f, 300, dt, first_pump=2), u[:, ::-1])
+    # a quarter-period phase starts half-way through pump 1's half period
+    assert np.array_equal(switching_inputs(0.75, f, 300, dt, phase=0.25)[:25], u[25:50])
+    assert np.array_equal(switching_inputs(0.75, f, 300, dt, phase=0.25)[25], [0.0, 0.75])
+
+
+@pytest.mark.parametrize("f", [0.25, 0.5, 1.0, 2.0])
+def test_the_switching_frequency_is_recovered_from_the_commands(f):
+    dt, T = 0.02, 2000  # 40 s
+    est = switching_frequency(switching_inputs(1.0, f, T, dt, phase=0.3), dt)
+    assert est == pytest.approx(f, abs=1 / (2 * T * dt))  # one switch of resolution
+    assert switching_frequency(np.tile([0.5, 0.0], (100, 1)), dt) == 0.0
+
+
+def test_switching_inputs_refuse_a_third_pump():
+    with pytest.raises(ValueError, match="first_pump must be 1 or 2"):
+        switching_inputs(1.0, 1.0, 10, 0.02, first_pump=3)
+
+
+# ---------------------------------------------------------------------------- static holds
+def test_static_holds_measure_the_closed_form_static_map():
+    plant = SoftTail()
+    noise_free = static_holds(plant, SwitchingProtocol(noise_deg=0.0, d2_levels=6, d2_repeats=1),
+                              np.random.default_rng(0))
+    assert noise_free["settled"].all()
+    # averaged over 5-6 s (ten or more time constants) the hold equals the closed form to 1e-4 rad
+    # (measured: 2.4e-5 rad at duty 0.2, the slowest approach)
+    np.testing.assert_allclose(noise_free["x"][:, 0], noise_free["true"], atol=1e-4)
+    noisy = static_holds(plant, SwitchingProtocol(d2_levels=6, d2_repeats=2), np.random.default_rng(1))
+    # 0.5 deg noise averaged over 50 samples: standard error 0.07 deg; allow 5 of them
+    ok = noisy["settled"]
+    assert ok.mean() > 0.9
+    np.testing.assert_allclose(np.rad2deg(noisy["x"][ok, 0]), np.rad2deg(noisy["true"][ok]), atol=0.36)
+    assert np.isnan(noisy["x"][~ok]).all()  # an unsettled hold is never kept
+
+
+def test_a_hold_too_short_to_settle_is_excluded():
+    plant = SoftTail()
+    short = SwitchingProtocol(noise_deg=0.0, hold_s=0.4, average_s=0.2, d2_levels=3, d2_repeats=1)
+    holds = static_holds(plant, short, np.random.default_rng(0))
+    assert not holds["settled"][1:].any() and holds["settled"][0]  # only the rest state is steady at once
+    assert np.isnan(holds["x"][1:]).all()
+
+
+def test_protocol_settings_are_checked():
+    with pytest.raises(ValueError, match="levels must be PWM duties"):
+        SwitchingProtocol(levels=(0.5, 1.5))
+    with pytest.raises(ValueError, match="two averaging windows"):
+        SwitchingProtocol(hold_s=1.0, average_s=0.6)
+    with pytest.raises(ValueError, match="angle_unit"):
+        SoftTailConfig(angle_unit="grad")
+    with pytest.raises(ValueError, match="must include 'hybrid'"):
+        SoftTailConfig(predictors=("equilibrium_prior", "residual"))
+
+
+# ---------------------------------------------------------------------------- data set
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    return generate_softtail_dataset(tmp_path_factory.mktemp("tail") / "data", TINY, seed=3)
+
+
+def test_the_data_set_is_labelled_and_loads(tiny_data):
+    ds = load_dataset(tiny_data)
+    assert ds.layout.n_x == 1 and ds.layout.state_names == ("theta",)
+    assert ds.train.x.shape == (4, 400, 1) and ds.test.x.shape == (6, 200, 1) and ds.dt == 0.02
+    labels = ds.metadata["trajectories"]["test"]
+    assert [d["switching_hz"] for d in labels] == [0.5, 0.5, 1.0, 1.0, 0.25, 0.25]
+    assert [d["level"] for d in labels] == [0.6, 1.0] * 3
+    groups = group_test_runs(ds, 0.25)
+    assert {k: len(g["indices"]) for k, g in groups.items()} == {"0.25 Hz": 2, "0.5 Hz": 2, "1 Hz": 2}
+    assert groups["0.25 Hz"]["in_distribution"] and not groups["1 Hz"]["in_distribution"]
+    # each labelled frequency is also the one its commands switch at
+    for g in groups.values():
+        for i in g["indices"]:
+            assert switching_frequency(ds.test.u[i], ds.dt) == pytest.approx(g["hz"], abs=1 / (2 * 4.0) + 1e-9)
+    # the same seed gives the same bytes
+    again = generate_softtail_dataset(tiny_data.parent / "again", TINY, seed=3)
+    for name in (FILE_D2, FILE_TRAIN, FILE_TEST):
+        assert (again / name).read_bytes() == (tiny_data / name).read_bytes()
+
+
+# ---------------------------------------------------------------------------- scores and claims
+def test_scores_of_known_errors(tiny_data):
+    ds = load_dataset(tiny_data)
+    groups = group_test_runs(ds, 0.25)
+    config = SoftTailConfig()
+    offset = np.deg2rad(3.0)
+    preds = {"equilibrium_prior": ds.test.x + offset, "residual": ds.test.x - 2 * offset, "hybrid": ds.test.x.copy()}
+    preds["hybrid"][0, 50:] = np.nan  # a failed rollout
+    preds["residual"][1, 10, 0] = np.deg2rad(200.0)  # one sample far outside the envelope
+    scores = frequency_scores(ds, preds, groups, envelope_deg=80.0, config=config)
+    g = scores["0.5 Hz"]["predictors"]
+    np.testing.assert_allclose(scores["1 Hz"]["predictors"]["equilibrium_prior"]["rmse_deg"], [3.0, 3.0], atol=1e-9)
+    np.testing.assert_allclose(scores["1 Hz"]["predictors"]["residual"]["rmse_deg"], [6.0, 6.0], atol=1e-9)
+    i0 = groups["0.5 Hz"]["indices"].index(0)
+    assert g["hybrid"]["rmse_deg"][i0] == np.inf and g["hybrid"]["mean_rmse_deg"] == np.inf
+    assert g["hybrid"]["completed"] == 1
+    assert g["residual"]["outside_envelope"] == 1 and g["equilibrium_prior"]["outside_envelope"] == 0
+
+
+def _scores(values: dict) -> dict:
+    return {label: {"in_distribution": label == "0.25 Hz",
+                    "predictors": {n: {"mean_rmse_deg": v} for n, v in row.items()}} for label, row in values.items()}
+
+
+def test_claims_are_the_smallest_shifted_reduction():
+    s = _scores({"0.25 Hz": {"equilibrium_prior": 1.0, "residual": 1.0, "hybrid": 9.0},
+                 "0.5 Hz": {"equilibrium_prior": 10.0, "residual": 20.0, "hybrid": 4.0},
+                 "1 Hz": {"equilibrium_prior": 8.0, "residual": 40.0, "hybrid": 4.0}})
+    c = claims(s)
+    per = c["hybrid_vs_equilibrium_prior"]["per_frequency"]
+    assert per == {"0.5 Hz": pytest.approx(0.6), "1 Hz": pytest.approx(0.5)}
+    assert c["hybrid_vs_equilibrium_prior"]["at_least"] == pytest.approx(0.5)  # the in-distribution test is not a claim
+    assert c["hybrid_vs_equilibrium_prior"]["holds"] and c["hybrid_vs_equilibrium_prior"]["reproduced"]  # 50 >= 51 - 10
+    assert c["hybrid_vs_residual"]["at_least"] == pytest.approx(0.8) and c["hybrid_vs_residual"]["reproduced"]
+    worse = claims(_scores({"1 Hz": {"equilibrium_prior": 1.0, "residual": np.inf, "hybrid": 2.0}}))
+    assert worse["hybrid_vs_equilibrium_prior"]["at_least"] == pytest.approx(-1.0)
+    assert not worse["hybrid_vs_equilibrium_prior"]["holds"]
+    assert worse["hybrid_vs_residual"]["at_least"] is None  # a diverged baseline gives no number
+
+
+# ---------------------------------------------------------------------------- end to end
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("softtail") / "quick"
+    rc = main(["reproduce", "softtail", "--preset", "quick", "--out", str(out), "--quiet"])
+    assert rc == 0
+    return out
+
+
+def test_quick_preset_end_to_end(quick_run, capsys):
+    results = json.loads((quick_run / "results.json").read_text())
+    assert list(results["seeds"]) == ["0"]
+    res = results["seeds"]["0"]
+    assert set(res["scores"]) == {"0.25 Hz", "0.5 Hz", "1 Hz"}
+    for s in res["scores"].values():
+        for row in s["predictors"].values():
+            assert row["completed"] == s["n_runs"]
+            assert row["mean_rmse_deg"] == pytest.approx(np.mean(row["rmse_deg"]))
+    # the quasi-static error grows with the switching frequency (a property of the plant)
+    q = res["quasi_static_error_deg"]
+    assert q["0.25 Hz"] < q["0.5 Hz"] < q["1 Hz"]
+    # the envelope is the largest static angle of D2: the plant's, to the measurement noise
+    assert res["envelope_deg"] == pytest.approx(results["plant"]["bending_envelope_deg"], abs=0.5)
+    for key in ("hybrid_vs_equilibrium_prior", "hybrid_vs_residual"):
+        assert results["summary"]["claims"][key]["n"] == 1
+    report = (quick_run / "report.md").read_text()
+    for needle in ("Fig. 6 f", "Fig. 6 g-h", "at least 51 %", "at least 74 %", "Quasi-static error"):
+        assert needle in report
+    for fig in results["figures"]["files"].values():
+        assert (quick_run / fig).stat().st_size > 10_000
+
+
+def test_a_rerun_reuses_the_data(quick_run):
+    data = quick_run / "seed0" / "data" / FILE_TRAIN
+    before = data.stat().st_mtime_ns
+    reproduce_softtail(quick_run, "quick", progress=False)
+    assert data.stat().st_mtime_ns == before
+
+
+def test_given_data_without_labels_are_grouped_by_their_commands(quick_run, tmp_path, capsys):
+    src = quick_run / "seed0" / "data"
+    dst = tmp_path / "measured"
+    dst.mkdir()
+    for name in (FILE_D2, FILE_TRAIN, FILE_TEST):
+        (dst / name).write_bytes((src / name).read_bytes())
+    for name in (FILE_TRAIN, FILE_TEST):
+        with h5py.File(dst / name, "a") as f:
+            del f.attrs["waveforms"]
+    out = tmp_path / "out"
+    assert main(["reproduce", "softtail", "--data", str(dst), "--out", str(out), "--quiet"]) == 0
+    given = json.loads((out / "results.json").read_text())
+    labelled = json.loads((quick_run / "results.json").read_text())
+    assert given["seeds"]["given"]["groups"].keys() == labelled["seeds"]["0"]["groups"].keys()
+    assert all(g["source"] == "estimated" for g in given["seeds"]["given"]["groups"].values())
+    assert given["plant"] is None and "quasi_static_error_deg" not in given["seeds"]["given"]
+    printed = capsys.readouterr().out
+    assert "hybrid_vs_residual" in printed and "| HYBRID |" in printed
+
+
+def test_bad_data_are_refused_in_one_line(tmp_path, capsys):
+    assert main(["reproduce", "softtail", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+    assert "--data" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["reproduce", "softtail", "--data", str(empty), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "missing" in err and len(err.splitlines()) == 1
+    assert main(["reproduce", "softtail", "--seeds", "a", "--out", str(tmp_path / "o")]) == 2
+
+
+def test_a_data_set_with_more_states_is_not_a_tail(tiny_data, tmp_path):
+    ds = load_dataset(tiny_data)
+    wide = tmp_path / "wide"
+    wide.mkdir()
+    write_equilibria_file(wide / FILE_D2, ds.equilibria.u, np.repeat(ds.equilibria.x, 2, axis=1))
+    for name, part in ((FILE_TRAIN, ds.train), (FILE_TEST, ds.test)):
+        write_trajectories_file(wide / name, np.repeat(part.x, 2, axis=2), part.u, part.dt)
+    with pytest.raises(ValueError, match="needs one state"):
+        run_softtail_data_set(load_dataset(wide), PRESETS["quick"], progress=False)
+
+
+def test_test_runs_all_at_the_training_frequency_are_refused(tiny_data, tmp_path):
+    ds = load_dataset(tiny_data)
+    same = tmp_path / "same"
+    same.mkdir()
+    write_equilibria_file(same / FILE_D2, ds.equilibria.u, ds.equilibria.x)
+    write_trajectories_file(same / FILE_TRAIN, ds.train.x, ds.train.u, ds.dt)
+    write_trajectories_file(same / FILE_TEST, ds.train.x[:, :200], ds.train.u[:, :200], ds.dt)
+    with pytest.raises(ValueError, match="shifted-frequency test runs"):
+        run_softtail_data_set(load_dataset(same), PRESETS["quick"], progress=False)
