@@ -195,10 +195,27 @@ def test_writers_validate_shapes(tmp_path):
 def test_damaged_data_fail_their_checksum(tmp_path):
     rng = np.random.default_rng(0)
     write_equilibria_file(tmp_path / "D2_dataset.h5", rng.normal(size=(100, 3)), rng.normal(size=(100, 144)))
-    u, x, _ = read_equilibria_file(tmp_path / "D2_dataset.h5")
+    _, x, _ = read_equilibria_file(tmp_path / "D2_dataset.h5")
     assert x.shape == (100, 144)
     data = bytearray((tmp_path / "D2_dataset.h5").read_bytes())
     data[len(data) // 2] ^= 0xFF  # inside the D2_states array
     (tmp_path / "D2_dataset.h5").write_bytes(bytes(data))
     with pytest.raises(ValueError, match=r"D2_dataset\.h5: cannot read dataset 'D2_states'"):
         read_equilibria_file(tmp_path / "D2_dataset.h5")
+
+
+def test_trajectory_labels_follow_the_kept_trajectories(tmp_path):
+    a = _arrays(3)
+    a["xtr"][1, 5] = np.nan  # excluded on load: its label goes with it
+    labels = [{"i": i, "hz": 0.5 * i} for i in range(NTR)]
+    write_equilibria_file(tmp_path / "D2_dataset.h5", a["u2"], a["x2"], {"counts": {}})
+    write_trajectories_file(tmp_path / "D1_train.h5", a["xtr"], a["utr"], 0.03, {"waveforms": labels})
+    write_trajectories_file(tmp_path / "D1_test.h5", a["xte"], a["ute"], 0.03, {"counts": {}})
+    ds = load_dataset(tmp_path)
+    assert ds.train.excluded == (1,)
+    assert ds.metadata["trajectories"] == {"train": [labels[0], labels[2], labels[3]], "test": None}
+    for label, x in zip(ds.metadata["trajectories"]["train"], ds.train.x):
+        np.testing.assert_array_equal(x, a["xtr"][label["i"]])  # aligned with the kept trajectories
+    write_trajectories_file(tmp_path / "D1_test.h5", a["xte"], a["ute"], 0.03, {"waveforms": labels[:2]})
+    with pytest.raises(ValueError, match=r"D1_test\.h5: attribute 'waveforms' must be a list of 3 dicts"):
+        load_dataset(tmp_path)
