@@ -1,0 +1,249 @@
+"""Measured-data import (issue 14, item 4): CSV recordings -> data-set files, known answers.
+
+The recordings are a first-order lag ``tau theta' = u - theta`` under a square-wave input
+(levels 0.2 and 1.0, switching every second), whose solution is known in closed form. Linear
+interpolation of a function with ``|theta''| <= M`` on samples at most ``h`` apart errs by at
+most ``h**2 M / 8``; across a kink (a switch between two samples) with slope jump ``J`` the
+error is at most ``h J / 4`` more.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from anchortools import data_import
+from anchortools.cli import main
+from anchortools.data_import import import_csv, parse_labels, resample
+from anchortools.dataset_files import load_dataset
+from fmu_models.files import DiskFullError
+
+TAU, PERIOD, LEVELS = 0.3, 1.0, (0.2, 1.0)
+M = (LEVELS[1] - LEVELS[0]) / TAU**2  # bound on |theta''|
+J = (LEVELS[1] - LEVELS[0]) / TAU  # bound on the slope jump at a switch
+
+
+def square(t):
+    return np.where(np.floor(np.asarray(t) / PERIOD + 1e-9) % 2 == 0, LEVELS[0], LEVELS[1])
+
+
+def lag(t):
+    """theta(t) of the lag from theta(0) = 0 under :func:`square` (exact)."""
+    t = np.asarray(t, dtype=float)
+    k = np.floor(t / PERIOD).astype(int)
+    theta0 = [0.0]
+    for i in range(int(k.max()) + 1):
+        u = LEVELS[i % 2]
+        theta0.append(u + (theta0[-1] - u) * np.exp(-PERIOD / TAU))
+    u = np.where(k % 2 == 0, LEVELS[0], LEVELS[1])
+    return u + (np.take(theta0, k) - u) * np.exp(-(t - k * PERIOD) / TAU)
+
+
+def write_csv(path, columns: dict, header=None):
+    names = list(columns) if header is None else header
+    rows = zip(*columns.values())
+    lines = [",".join(names)] + [",".join("" if np.isnan(v) else repr(float(v)) for v in row) for row in rows]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def recording(path, t, *, nan_rows=()):
+    theta = lag(t)
+    theta[list(nan_rows)] = np.nan
+    return write_csv(path, {"t": t, "pwm": square(t), "theta": theta, "likelihood": np.ones_like(t)})
+
+
+def one_error(capsys, argv, *needles):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("anchortools data import: error: "), err
+    for needle in needles:
+        assert needle in err[0], err[0]
+    return err[0]
+
+
+BASE = ["data", "import", "--time", "t", "--inputs", "pwm", "--states", "theta"]
+
+
+def test_round_trip_resamples_states_linearly_and_holds_inputs(tmp_path):
+    dt = 0.02
+    regular = recording(tmp_path / "regular.csv", np.arange(1501) * 0.008)  # 0..12 s at dt / 2.5
+    rng = np.random.default_rng(0)
+    t = np.arange(801) * 0.01 + rng.uniform(-0.003, 0.003, 801)
+    t[0] = 0.0
+    t = t[(t < 4.5) | (t > 5.1)]  # a 0.6 s gap: two pieces
+    jittered = recording(tmp_path / "jittered.csv", t, nan_rows=(50, 51, 300))
+    res = import_csv([regular, jittered], tmp_path / "ds", target="train", time="t", inputs=["pwm"],
+                     states=["theta"], dt=dt, window=2.0, labels=["switching_hz=0.5", "rig=tail A"])
+    c = res.counts
+    # regular: 601 samples -> 6 windows of 100 + 1 leftover; jittered: ~4.5 s -> 2, ~2.9 s -> 1
+    assert (res.n_added, res.n_steps, res.dt) == (9, 100, dt)
+    assert (c["pieces"], c["gaps_split"], c["rows_with_nan"], c["windows_kept"]) == (3, 1, 3, 9)
+    assert [f["windows"] for f in c["per_file"]] == [6, 3]
+
+    with h5py.File(res.path, "r") as f:
+        x, u = f["D1_states"][()], f["D1_inputs"][()]
+        waveforms = json.loads(f.attrs["waveforms"])
+        assert json.loads(f.attrs["plant"])["files"][1]["name"] == "jittered.csv" and "generation" not in f.attrs
+    assert x.shape == (9, 100, 1) and u.shape == (9, 100, 1) and len(waveforms) == 9
+    valid = t[~np.isin(np.arange(t.size), (50, 51, 300))]
+    h_jit = np.diff(valid)[np.diff(valid) < 0.5].max()
+    for i, label in enumerate(waveforms):
+        assert label["switching_hz"] == 0.5 and label["rig"] == "tail A"
+        tk = label["t_start"] + dt * np.arange(100)
+        if label["source"] == "regular.csv":  # switches fall on samples: only the smooth bound
+            tol = 0.008**2 * M / 8 + 1e-12
+            assert u[i, :, 0] == pytest.approx(square(np.round(tk / dt) * dt), abs=0)  # held exactly
+        else:
+            tol = h_jit * J / 4 + h_jit**2 * M / 8
+            assert set(np.unique(u[i])) <= set(LEVELS)  # nothing intermediate at the switches
+        assert np.max(np.abs(x[i, :, 0] - lag(tk))) <= tol
+    assert [w["t_start"] for w in waveforms[:6]] == pytest.approx([0, 2, 4, 6, 8, 10], abs=1e-12)
+
+
+def test_resample_is_exact_on_linear_data_and_holds_the_previous_input():
+    t = np.array([0.0, 0.1, 0.25, 0.3, 0.5])
+    u = np.array([[1.0], [2.0], [3.0], [4.0], [5.0]])
+    tk, uk, xk = resample(t, u, 3 * t[:, None] - 1, 0.1)
+    np.testing.assert_allclose(tk, [0, 0.1, 0.2, 0.3, 0.4, 0.5], atol=1e-15)
+    np.testing.assert_allclose(xk[:, 0], 3 * tk - 1, atol=1e-12)
+    np.testing.assert_array_equal(uk[:, 0], [1, 2, 2, 4, 4, 5])
+
+
+def test_default_window_truncates_every_piece_to_the_shortest(tmp_path, capsys):
+    a = recording(tmp_path / "a.csv", np.arange(301) * 0.01)
+    b = recording(tmp_path / "b.csv", np.arange(501) * 0.01)
+    assert main([*BASE, "--csv", str(a), str(b), "--split", "test", "--out", str(tmp_path)]) == 0
+    line = capsys.readouterr().out.strip()
+    assert line.count("\n") == 0 and "+2 trajectories of T = 301 at dt = 0.01 s" in line
+    assert "200 samples truncated" in line
+    with h5py.File(tmp_path / "D1_test.h5", "r") as f:
+        assert f["dt"][()] == pytest.approx(0.01, rel=1e-12)
+        assert json.loads(f.attrs["counts"])["imports"][0]["samples_truncated"] == 200
+
+
+def test_hold_gives_the_plateau_means(tmp_path):
+    levels = [0.0, 0.5, 1.0, 0.5, 0.8]  # the last is held 0.4 s only
+    lengths = [3.0, 3.0, 3.0, 3.0, 0.4]
+    t, u, x1, x2 = [], [], [], []
+    rng = np.random.default_rng(1)
+    start = 0.0
+    for level, length in zip(levels, lengths):
+        tt = start + np.arange(round(length / 0.01)) * 0.01
+        settled = tt >= start + 1.5
+        t.append(tt), u.append(np.full(tt.size, level))
+        x1.append(np.where(settled, 2 * level, rng.normal(size=tt.size)))  # a transient, then the plateau
+        x2.append(np.where(settled, 0.1 - level, rng.normal(size=tt.size)))
+        start += length
+    cols = {"t": np.concatenate(t), "pwm": np.concatenate(u), "a": np.concatenate(x1), "b": np.concatenate(x2)}
+    cols["a"][1000] = np.nan
+    path = write_csv(tmp_path / "steps.csv", cols)
+    res = import_csv([path], tmp_path, target="static", time="t", inputs=["pwm"], states=["a", "b"], hold=1.0)
+    assert (res.n_added, res.counts["segments"], res.counts["segments_too_short"], res.counts["rows_with_nan"]) == (
+        4, 5, 1, 1)
+    with h5py.File(res.path, "r") as f:
+        np.testing.assert_array_equal(f["D2_inputs"][()][:, 0], levels[:4])
+        np.testing.assert_allclose(f["D2_states"][()], [[2 * v, 0.1 - v] for v in levels[:4]], atol=1e-12)
+
+
+def test_three_imports_make_a_data_set(tmp_path, capsys):
+    out = tmp_path / "tail"
+    rows = write_csv(tmp_path / "static.csv", {"pwm": [0.1, 0.2, np.nan, 0.4], "theta": [1.0, 2.0, 3.0, 4.0]})
+    train = recording(tmp_path / "train.csv", np.arange(601) * 0.01)
+    test = recording(tmp_path / "test.csv", np.arange(401) * 0.01)
+    more = recording(tmp_path / "more.csv", np.arange(401) * 0.01)
+    common = ["--inputs", "pwm", "--states", "theta", "--out", str(out)]
+    assert main(["data", "import", "--csv", str(rows), "--static", *common]) == 0
+    assert main([*BASE, "--csv", str(train), "--split", "train", "--window", "2", "--label", "hz=0.5",
+                 "--out", str(out)]) == 0
+    assert main([*BASE, "--csv", str(test), "--split", "test", "--window", "1", "--label", "hz=2",
+                 "--out", str(out)]) == 0
+    # appending takes dt and T from the file
+    assert main([*BASE, "--csv", str(more), "--split", "train", "--append", "--label", "hz=3", "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 4 and "+3 equilibria" in lines[0] and "1 with NaN dropped" in lines[0]
+    assert "+2 trajectories" in lines[3] and "(5 in the file)" in lines[3]
+
+    ds = load_dataset(out)
+    assert ds.equilibria.x.shape == (3, 1) and ds.equilibria.u.shape == (3, 1)
+    assert ds.train.x.shape == (5, 200, 1) and ds.test.x.shape == (4, 100, 1) and ds.dt == pytest.approx(0.01)
+    assert ds.layout.state_names == ("theta",) and ds.metadata["source"] == "anchortools"
+    labels = ds.metadata["trajectories"]
+    assert [d["hz"] for d in labels["train"]] == [0.5, 0.5, 0.5, 3.0, 3.0]
+    assert [d["source"] for d in labels["test"]] == ["test.csv"] * 4
+    assert ds.metadata["plant"]["name"] == "imported" and ds.metadata["plant"]["files"][0]["name"] == "static.csv"
+    for d, (name, t0) in zip(labels["train"], [("train.csv", 0), ("train.csv", 2), ("train.csv", 4),
+                                               ("more.csv", 0), ("more.csv", 2)]):
+        assert d["source"] == name and d["t_start"] == pytest.approx(t0)
+    assert main(["data", "info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "used 5/5 trajectories" in text and "D1_test.h5" in text
+
+
+def test_labels_parse_numbers_as_floats():
+    assert parse_labels(["a=0.5", "b=x", "c=1e3", "d=nan", "e="]) == {"a": 0.5, "b": "x", "c": 1000.0, "d": "nan",
+                                                                       "e": ""}
+    with pytest.raises(ValueError, match="reserved"):
+        parse_labels(["source=x"])
+
+
+def _files(tmp_path):
+    t = np.arange(101) * 0.01
+    good = recording(tmp_path / "good.csv", t)
+    return t, good
+
+
+ERRORS = {
+    "missing column": (lambda p, t: write_csv(p, {"t": t, "pwm": square(t)}),
+                       [], ["bad.csv", "no column 'theta'", "the file has 't', 'pwm'"]),
+    "text cell": (lambda p, t: p.write_text("t,pwm,theta\n0,1,2\n0.1,1,abc\n"), [],
+                  ["bad.csv: line 3, column 'theta': 'abc' is not a number"]),
+    "time goes back": (lambda p, t: p.write_text("t,pwm,theta\n0,1,2\n0.2,1,2\n0.1,1,2\n"), [],
+                       ["bad.csv: time 't' does not increase at line 4"]),
+    "empty": (lambda p, t: p.write_text(""), [], ["bad.csv: empty file"]),
+    "header only": (lambda p, t: p.write_text("t,pwm,theta\n"), [], ["bad.csv: no data rows"]),
+    "irregular without dt": (lambda p, t: recording(p, np.cumsum(np.r_[0, np.full(100, 0.01), np.full(100, 0.012)])),
+                             [], ["bad.csv: sample intervals", "give dt (--dt)"]),
+    "hold for trajectories": (lambda p, t: recording(p, t), ["--hold", "1"], ["--hold not used for trajectories"]),
+    "window not a multiple": (lambda p, t: recording(p, t), ["--window", "0.105"], ["not a whole number"]),
+}
+
+
+@pytest.mark.parametrize("case", list(ERRORS))
+def test_errors_are_one_line(tmp_path, capsys, case):
+    make, extra, needles = ERRORS[case]
+    t, good = _files(tmp_path)
+    bad = tmp_path / "bad.csv"
+    make(bad, t)
+    files = [str(bad)] if case != "missing column" else [str(good), str(bad)]
+    msg = one_error(capsys, [*BASE, "--csv", *files, "--split", "train", "--out", str(tmp_path / "o"), *extra],
+                    *needles)
+    if case == "missing column":
+        assert "(which good.csv has)" in msg
+    assert not (tmp_path / "o").exists()
+
+
+def test_existing_files_are_refused_or_must_match(tmp_path, capsys):
+    _, good = _files(tmp_path)
+    argv = [*BASE, "--csv", str(good), "--split", "train", "--out", str(tmp_path)]
+    assert main([*argv, "--window", "0.5"]) == 0
+    one_error(capsys, argv, "D1_train.h5 exists", "--append")
+    one_error(capsys, [*argv, "--append", "--window", "0.2"], "T = 50", "T = 20")
+    one_error(capsys, [*argv, "--append", "--dt", "0.02"], "has dt = 0.01 s", "dt = 0.02 s")
+    other = write_csv(tmp_path / "other.csv", {"t": [0.0, 0.01], "pwm": [1.0, 1.0], "phi": [0.0, 0.0]})
+    one_error(capsys, ["data", "import", "--csv", str(other), "--time", "t", "--inputs", "pwm", "--states", "phi",
+                       "--split", "test", "--out", str(tmp_path)], "same channels")
+
+
+def test_a_full_disk_is_one_line(tmp_path, capsys, monkeypatch):
+    _, good = _files(tmp_path)
+
+    def full(*args, **kwargs):
+        raise DiskFullError(errno.ENOSPC, f"cannot write data set file {tmp_path}/D1_train.h5: no space left on device")
+
+    monkeypatch.setattr(data_import, "write_trajectories_file", full)
+    one_error(capsys, [*BASE, "--csv", str(good), "--split", "train", "--out", str(tmp_path)], "no space left")
