@@ -318,6 +318,29 @@ def plant_summary(plant: SoftTail, levels) -> dict:
             "dt": plant.dt}
 
 
+def anchor_static_errors(predictors: dict, equilibria, scale: float) -> dict:
+    """RMSE (deg) of every fitted equilibrium anchor's ``P(u)`` against D2, the data it was fitted on.
+
+    Parameters
+    ----------
+    predictors : dict of name -> fitted AnchoredPredictor
+    equilibria : Equilibria
+    scale : float
+        Stored angle unit to degrees.
+
+    Returns
+    -------
+    dict of name -> float, for the predictors with an equilibrium anchor
+    """
+    out = {}
+    for name, p in predictors.items():
+        if p.anchor_ is None or not p.requires_equilibria:
+            continue
+        static = p.x_scaler_.inverse_transform(p.anchor_.predict(p.u_scaler_.transform(equilibria.u)))
+        out[name] = float(np.sqrt(np.mean((static - equilibria.x) ** 2)) * scale)
+    return out
+
+
 # ---------------------------------------------------------------------------- one data set
 def _study_config(config: SoftTailConfig) -> StudyConfig:
     study = StudyConfig(predictors=config.predictors, grids=config.grids, seed=config.seed, s_len=1.0)
@@ -345,7 +368,8 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
     results : dict
         JSON-ready: ``dataset``, ``groups``, ``envelope_deg``, ``scores`` (:func:`frequency_scores`),
         ``claims``, ``study`` (hyper-parameters, Table I over all test runs, certificates,
-        timings), ``quasi_static_error_deg`` (simulated plant only).
+        timings), ``anchor_static_rmse_deg`` (:func:`anchor_static_errors`),
+        ``quasi_static_error_deg`` (simulated plant only).
     predictions : dict of name -> array (n_test, T, 1)
     """
     if ds.layout.n_x != 1 or ds.equilibria.u.shape[1] != 2:
@@ -370,6 +394,7 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
         "scores": scores,
         "claims": claims(scores),
         "study": {k: study.summary[k] for k in ("hyperparameters", "table1", "certificates", "timings")},
+        "anchor_static_rmse_deg": anchor_static_errors(study.predictors, ds.equilibria, scale),
     }
     if plant is not None:
         results["quasi_static_error_deg"] = quasi_static_errors(ds, groups, plant, scale)

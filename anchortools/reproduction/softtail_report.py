@@ -81,7 +81,7 @@ def _pump_spans(ax, t: np.ndarray, u: np.ndarray) -> None:
         edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
         dt = t[1] - t[0]
         for a, b in zip(edges[::2], edges[1::2], strict=True):
-            ax.axvspan(t[a], t[b - 1] + dt, color=color, alpha=0.08, lw=0,
+            ax.axvspan(t[a], t[b - 1] + dt, color=color, alpha=0.15, lw=0,
                        label=f"pump {p + 1} on" if a == edges[0] else None)
 
 
@@ -175,10 +175,11 @@ def _plant_table(plant: dict) -> str:
 
 def _hyper_table(res: dict) -> str:
     rows = []
+    anchors = res.get("anchor_static_rmse_deg", {})
     for name, h in res["study"]["hyperparameters"].items():
         params = ", ".join(f"{k}={v}" for k, v in sorted(h["best_params"].items()) if not k.startswith("clip_"))
-        rows.append([LABELS.get(name, name), params or "-"])
-    return markdown_table(["predictor", "selected (one-step validation RMSE)"], rows)
+        rows.append([LABELS.get(name, name), params or "-", fmt(anchors.get(name), ".2f", "-")])
+    return markdown_table(["predictor", "selected (one-step validation RMSE)", "anchor P(u) RMSE on D2 (deg)"], rows)
 
 
 def _cert_table(res: dict) -> str:
@@ -206,7 +207,15 @@ def _verdict(results: dict) -> str:
             verdict = "does not reproduce"
         parts.append(f"against {label} (paper: at least {100 * claim['paper']:.0f} %) the smallest reduction over the "
                      f"shifted frequencies is {vals} % per data seed: the claim {verdict}")
-    return "HYBRID's reduction of the mean RMSE: " + "; ".join(parts) + "."
+    left = runs = 0
+    for res in results["seeds"].values():
+        for sc in res["scores"].values():
+            if not sc["in_distribution"]:
+                left += sc["predictors"]["residual"]["outside_envelope"]
+                runs += sc["n_runs"]
+    drift = (f"RESIDUAL left the bending envelope in {left} of {runs} shifted-frequency test runs over all data seeds "
+             "(the paper's Fig. 6 g-h shows it drifting past the envelope on the hardware).")
+    return "HYBRID's reduction of the mean RMSE: " + "; ".join(parts) + ". " + drift
 
 
 def write_report(out, results: dict, ds, predictions: dict, config) -> dict:

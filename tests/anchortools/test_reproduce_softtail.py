@@ -260,3 +260,57 @@ def test_test_runs_all_at_the_training_frequency_are_refused(tiny_data, tmp_path
     write_trajectories_file(same / FILE_TEST, ds.train.x[:, :200], ds.train.u[:, :200], ds.dt)
     with pytest.raises(ValueError, match="shifted-frequency test runs"):
         run_softtail_data_set(load_dataset(same), PRESETS["quick"], progress=False)
+
+
+# ---------------------------------------------------------------------------- measured data (CSV)
+def _write_csv(path, t, u, theta_deg):
+    rows = ["time,pwm1,pwm2,theta_deg,likelihood"]
+    rows += [f"{a:.4f},{b:.3f},{c:.3f},{d:.5f},0.99" for a, b, c, d in zip(t, u[:, 0], u[:, 1], theta_deg,
+                                                                            strict=True)]
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_csv_round_trip_runs_the_study_on_measured_data(tmp_path, capsys):
+    """Recordings as a video tracker would give them (angle in degrees at 50 frames/s, extra
+    columns): a staircase of static holds, 0.25 Hz training runs and 0.5 / 1 Hz test runs, each
+    imported with ``data import``, then ``reproduce softtail --data`` on the result."""
+    plant, rng, dt = SoftTail(), np.random.default_rng(5), 0.02
+    csv_dir, data = tmp_path / "csv", tmp_path / "tail"
+    csv_dir.mkdir()
+
+    def record(name, u):
+        sim = plant.simulate(u, noise_std=np.deg2rad(0.5), seed=rng)
+        _write_csv(csv_dir / name, np.arange(len(u)) * dt, u, np.rad2deg(sim.y[:, 0]))
+        return str(csv_dir / name)
+
+    levels = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+    steps = [[v, 0.0] for v in levels] + [[0.0, v] for v in levels[1:]]
+    holds = record("holds.csv", np.repeat(np.array(steps), 300, axis=0))  # 6 s per level
+    train = [record(f"train{k}.csv", switching_inputs(lv, 0.25, 800, dt, first_pump=1 + k % 2))
+             for k, lv in enumerate((0.6, 1.0, 0.6, 1.0))]
+    tests = {f: [record(f"test{f}_{k}.csv", switching_inputs(lv, f, 400, dt, phase=0.1 * k))
+                 for k, lv in enumerate((0.6, 1.0))] for f in (0.5, 1.0)}
+    common = ["--time", "time", "--inputs", "pwm1,pwm2", "--states", "theta_deg", "--out", str(data)]
+    assert main(["data", "import", "--csv", holds, "--static", "--hold", "1", *common]) == 0
+    assert main(["data", "import", "--csv", *train, "--split", "train", "--window", "16",
+                 "--label", "switching_hz=0.25", *common]) == 0
+    for i, (f, files) in enumerate(tests.items()):
+        extra = ["--append"] if i else []
+        assert main(["data", "import", "--csv", *files, "--split", "test", "--window", "8",
+                     "--label", f"switching_hz={f:g}", *extra, *common]) == 0
+    ds = load_dataset(data)
+    assert (len(ds.equilibria), ds.train.x.shape, ds.test.x.shape) == (11, (4, 800, 1), (4, 400, 1))
+    # the staircase's plateaus are the plant's static angles, to the noise of 50 averaged frames
+    np.testing.assert_allclose(ds.equilibria.x[:, 0], np.rad2deg(plant.static_angle(ds.equilibria.u)), atol=0.4)
+
+    out = tmp_path / "out"
+    assert main(["reproduce", "softtail", "--data", str(data), "--angle-unit", "deg", "--out", str(out),
+                 "--quiet"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    res = results["seeds"]["given"]
+    assert res["train_hz"] == 0.25 and list(res["scores"]) == ["0.5 Hz", "1 Hz"]
+    assert all(g["source"] == "label" for g in res["groups"].values())
+    assert res["envelope_deg"] == pytest.approx(np.rad2deg(plant.bending_envelope), abs=0.5)
+    for s in res["scores"].values():
+        assert all(np.isfinite(r["mean_rmse_deg"]) for r in s["predictors"].values())
+    assert "| HYBRID |" in capsys.readouterr().out
