@@ -1,6 +1,7 @@
-"""Learn an anchored predictor for any Co-Simulation FMU (issue 15): ``anchortools learn``.
+"""Learn an anchored predictor for any FMU (issue 15): ``anchortools learn``.
 
-:func:`learn_fmu` turns an FMU (ours or anyone's, FMI 2 or 3 Co-Simulation) into the paper's
+:func:`learn_fmu` turns an FMU (ours or anyone's, FMI 2 or 3, Co-Simulation or Model
+Exchange) into the paper's
 data sets, fits the paper's predictors with the protocol of :func:`anchortools.study.run_study`
 and exports the best one as a CasADi Function file.
 
@@ -10,8 +11,15 @@ Model description (:func:`describe_fmu`)
     ``bounds``). The state ``x`` of the learned predictor is the FMU's real outputs
     (``--outputs`` selects some). The sample period is the FMU's default step size, or ``dt``
     (a whole multiple of it: each sample is that many FMU steps). An FMU without bounded real
-    inputs, without outputs, without a Co-Simulation interface or that fails to instantiate is
+    inputs, without outputs, without the interface asked for or that fails to instantiate is
     refused with a one-line :class:`ValueError`.
+
+Co-Simulation or Model Exchange
+    A Co-Simulation FMU steps itself (``doStep`` over each FMU step). A Model Exchange FMU
+    (used when the FMU has no Co-Simulation interface, or with ``interface="me"``) is
+    integrated by :class:`~anchortools.me_simulator.MESimulator`: fixed-step RK4,
+    ``me_substeps`` steps per FMU step, inputs held over the step; FMUs with state or time
+    events are refused (a fixed step does not locate them).
 
 D2 by settling (:func:`settle`, :class:`SettlingCriterion`)
     ``n_equilibria`` constant inputs from a Latin hypercube over the input box (one stratum per
@@ -49,14 +57,26 @@ Parallelism and resumption
     input bounds and sample period.
 
 Outputs
-    ``OUT/results.json`` (data counts, settling statistics, selected hyper-parameters, Table I,
-    certificates, the best predictor and the export check), ``OUT/report.md`` (a Table-I-style
-    table), ``OUT/predictors/<name>.npz`` (:func:`~anchortools.persistence.save_predictor`) and
+    ``OUT/results.json`` (data counts, settling statistics, the study configuration, selected
+    hyper-parameters, Table I, certificates, the best predictor and the export check),
+    ``OUT/report.md`` (a Table-I-style table and the figures of
+    :mod:`anchortools.learn_report`: error over time, per-output rollouts, in ``OUT/figures``),
+    ``OUT/predictors/<name>.npz`` (:func:`~anchortools.persistence.save_predictor`) and
     ``OUT/best_predictor.casadi`` (``casadi.Function("F", [x, u], [predictor.casadi(x, u)])``,
     loaded back and compared with ``predictor.step``). The best predictor is the one whose
     certificate holds (condition (11)) with the lowest open-loop rollout RMSE on the *training*
     trajectories (the OOD test set is not used to choose); without a certified one, the lowest
-    training rollout RMSE overall.
+    training rollout RMSE overall. Every file is written atomically
+    (:func:`fmu_models.files.atomic_write`).
+
+Fitting protocol
+    :func:`~anchortools.study.run_study` with ``study`` (a
+    :class:`~anchortools.study.StudyConfig`: predictors, selection grids, fixed
+    hyper-parameters); by default the study's grids for the preset's predictors. E.g. a linear
+    FMU is learned exactly by a HYBRID with a linear unsaturated residual and almost no ridge
+    (``grids={"hybrid": {}}``, ``fixed={"hybrid": {"residual__alpha": 1e-12,
+    "anchor__alpha": 1e-12, "residual__clip": None, "clip_x": None, "clip_u": None}}``): the
+    default grid's ``residual__alpha >= 0.1`` and ``residual__clip = 2`` would bias or saturate it.
 """
 
 from __future__ import annotations
@@ -74,7 +94,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from fmu_models.base import EquilibriumResult, Plant, SimulationResult
-from fmu_models.files import remove_stale_temps
+from fmu_models.files import atomic_write, remove_stale_temps
 from fmu_models.layout import StateLayout
 from fmu_models.packaging.cosim import FMUSimulator, read_fmu_description
 
@@ -96,9 +116,11 @@ from .generation import (
     task_seed,
 )
 from .inputs import WaveformDistribution
+from .learn_report import report_markdown, write_figures, write_text
+from .me_simulator import MESimulator
 from .metrics import score_rollouts
 from .persistence import save_predictor
-from .reports import json_safe
+from .reports import json_safe, write_json
 from .rollouts import rollout_trajectories
 from .study import StudyConfig, format_table, run_study
 from .versions import package_versions
@@ -243,6 +265,12 @@ class FMUInfo:
     substeps : int
     stop_time : float or None
         The default experiment's stop time (s).
+    interface : {"cs", "me"}
+        Co-Simulation (the FMU steps itself) or Model Exchange (:class:`MESimulator`, RK4).
+    me_substeps : int
+        RK4 steps per FMU step for Model Exchange (unused for Co-Simulation).
+    input_units, output_units : tuple of str
+        The variables' declared units ("" where none).
     """
 
     path: str
@@ -257,6 +285,10 @@ class FMUInfo:
     dt: float
     substeps: int
     stop_time: float | None
+    interface: str = "cs"
+    me_substeps: int = 10
+    input_units: tuple = ()
+    output_units: tuple = ()
 
     def to_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
@@ -282,8 +314,12 @@ def _names(given, available, what: str) -> tuple:
     return names
 
 
+def _unit(v) -> str:
+    return str(v.unit or (v.declaredType.unit if v.declaredType is not None else None) or "")
+
+
 def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bounds: dict | None = None,
-                 start_values: dict | None = None) -> FMUInfo:
+                 start_values: dict | None = None, interface: str | None = None, me_substeps: int = 10) -> FMUInfo:
     """Read the model description and check that ``fmu`` can be learned (module docstring).
 
     Parameters
@@ -297,6 +333,11 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
         Input name -> (min, max), replacing or supplying the declared bounds.
     start_values : dict, optional
         Start values set before each run (checked by instantiating the FMU).
+    interface : {"cs", "me"}, optional
+        Which interface to simulate; default Co-Simulation when the FMU has it, else Model
+        Exchange (:class:`~anchortools.me_simulator.MESimulator`).
+    me_substeps : int, default=10
+        RK4 steps per FMU step (Model Exchange only).
 
     Returns
     -------
@@ -305,14 +346,21 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
     Raises
     ------
     ValueError
-        One line: not an FMU, no Co-Simulation interface, no bounded real inputs, no real
-        outputs, no step size, a ``dt`` that is not a multiple of it, or an FMU that fails to
-        instantiate and initialise.
+        One line: not an FMU, neither a Co-Simulation nor a Model Exchange interface (or not
+        the one asked for), no bounded real inputs, no real outputs, no step size, a ``dt``
+        that is not a multiple of it, or an FMU that fails to instantiate and initialise.
     """
     path = Path(fmu)
     md = read_fmu_description(path)
-    if md.coSimulation is None:
-        raise ValueError(f"{path.name} has no Co-Simulation interface (Model Exchange FMUs are not supported yet)")
+    have = {"cs": md.coSimulation is not None, "me": md.modelExchange is not None}
+    if interface is None:
+        interface = "cs" if have["cs"] else "me"
+    if interface not in have:
+        raise ValueError(f"interface must be 'cs' or 'me', got {interface!r}")
+    if not have[interface]:
+        raise ValueError(f"{path.name} has no {'Co-Simulation' if interface == 'cs' else 'Model Exchange'} interface")
+    if int(me_substeps) < 1:
+        raise ValueError(f"me_substeps must be >= 1, got {me_substeps!r}")
     reals = [v for v in md.modelVariables if v.type in ("Real", "Float64")]
     all_in = [v.name for v in reals if v.causality == "input"]
     all_out = [v.name for v in reals if v.causality == "output"]
@@ -352,7 +400,9 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
             raise ValueError(f"--dt {dt!r} s is not a whole multiple of the FMU's step size {step!r} s")
         dt = k * step
     info = FMUInfo(str(path), _sha256(path), md.modelName, md.fmiVersion, in_names, tuple(lo), tuple(hi), out_names,
-                   step, float(dt), int(k), float(exp.stopTime) if exp.stopTime is not None else None)
+                   step, float(dt), int(k), float(exp.stopTime) if exp.stopTime is not None else None,
+                   interface, int(me_substeps) if interface == "me" else 1,
+                   tuple(_unit(byname[n]) for n in in_names), tuple(_unit(byname[n]) for n in out_names))
     try:  # instantiate, initialise and take one step at the box centre
         plant = FMUPlant(info.to_dict(), start_values=start_values)
         plant.reset()
@@ -426,7 +476,9 @@ def settle(step, y0, dt: float, criterion: SettlingCriterion):
 
 
 class FMUPlant(Plant):
-    """A Co-Simulation FMU as a :class:`fmu_models.base.Plant` for the learning pipeline.
+    """An FMU as a :class:`fmu_models.base.Plant` for the learning pipeline: its Co-Simulation
+    interface (:class:`~fmu_models.packaging.cosim.FMUSimulator`) or its Model Exchange one
+    (:class:`~anchortools.me_simulator.MESimulator`, after ``info["interface"]``).
 
     ``equilibrium(u)`` is a settling run (:func:`settle`) from the FMU's initial state;
     ``simulate(u_seq)`` warms up at ``u_seq[0]`` (until settled or ``t_max``) and then records
@@ -453,7 +505,11 @@ class FMUPlant(Plant):
         self.n_u = len(info["input_names"])
         self.dt = float(info["dt"])
         self._k = int(info["substeps"])
-        self._sim = FMUSimulator(info["path"], start_values=start_values, state_names=info["output_names"])
+        if info.get("interface", "cs") == "me":
+            self._sim = MESimulator(info["path"], start_values=start_values, state_names=info["output_names"],
+                                    substeps=int(info["me_substeps"]))
+        else:
+            self._sim = FMUSimulator(info["path"], start_values=start_values, state_names=info["output_names"])
         names = list(self._sim.input_names)
         self._cols = [names.index(n) for n in info["input_names"]]
         self._u_full = self._sim.u_start
@@ -660,7 +716,7 @@ def _generate(out: Path, info: FMUInfo, preset: LearnPreset, seed: int, start_va
         finally:
             bar.close()
         stats = _assemble(out, info, preset, tasks, done, config, chash, versions, waves, criterion)
-        (out / "learn_generation.json").write_text(json.dumps({"hash": chash, "stats": stats}, indent=1))
+        write_json(out / "learn_generation.json", {"hash": chash, "stats": stats})
         store.remove()
     return dict(stats, n_computed=len(pending), n_reused=n_reused, seconds=time.perf_counter() - t0)
 
@@ -748,7 +804,8 @@ def export_casadi(predictor, path, n_x: int, n_u: int, rng=None) -> dict:
     u = ca.MX.sym("u", n_u)
     F = ca.Function("F", [x, u], [predictor.casadi(x, u)], ["x", "u"], ["x_next"])
     path = Path(path)
-    F.save(str(path))
+    with atomic_write(path, what="CasADi Function") as tmp:
+        F.save(str(tmp))
     G = ca.Function.load(str(path))
     rng = rng or np.random.default_rng(0)
     mean, std = predictor.x_scaler_.mean_, predictor.x_scaler_.std_
@@ -759,44 +816,10 @@ def export_casadi(predictor, path, n_x: int, n_u: int, rng=None) -> dict:
     return {"path": path.name, "max_abs_diff": float(np.max(np.abs(got - ref)))}
 
 
-def _report(summary: dict, table_md: str) -> str:
-    f, d = summary["fmu"], summary["data"]["counts"]
-    c2 = d[FILE_D2]
-    lines = [f"# anchortools learn: {f['model_name']}", "",
-             (f"FMU `{Path(f['path']).name}` (FMI {f['fmi_version']}, SHA-256 `{f['sha256'][:16]}...`), "
-             f"inputs {', '.join(f'{n} in [{a:g}, {b:g}]' for n, a, b in zip(f['input_names'], f['u_min'], f['u_max']))}, "
-             f"state (outputs) {', '.join(f['output_names'])}, dt = {f['dt']:g} s."), "",
-             f"D2: {c2['n_used']}/{c2['n_total']} constant-input runs settled "
-             f"(median settling time {c2['t_settle_s']['median']:.3g} s)"
-             + (f", {c2['n_excluded']} excluded ({', '.join(f'{v} {k}' for k, v in c2['reasons'].items())})" if c2["n_excluded"] else "")
-             + f". D1: {d[FILE_TRAIN]['n_used']}/{d[FILE_TRAIN]['n_total']} training and "
-             f"{d[FILE_TEST]['n_used']}/{d[FILE_TEST]['n_total']} OOD test trajectories of "
-             f"{summary['preset']['n_steps']} samples.", "",
-             "## Table I (OOD test, open-loop rollouts from the first state)", "", table_md, "",
-             (f"Best predictor (certified first, then training rollout RMSE): **{summary['best']['name']}**; "
-             f"exported to `{summary['best']['casadi']['path']}` (max |F - step| = "
-             f"{summary['best']['casadi']['max_abs_diff']:.2g})."), ""]
-    return "\n".join(lines)
-
-
-def _table_md(summary: dict) -> str:
-    rows = ["| predictor | state RMSE (normalised) | state RMSE (raw) | completed | certified (11) | train rollout RMSE |",
-            "| --- | --- | --- | --- | --- | --- |"]
-    for name, r in summary["table1"].items():
-        sc = summary["best"]["scores"][name]
-
-        def f(v, fmt="{:.4g}"):
-            return fmt.format(v) if v is not None and np.isfinite(v) else "failed"
-
-        rows.append(f"| {name} | {f(r.get('state_rmse'))} | {f(r.get('state_rmse_raw'))} | "
-                    f"{f(r.get('completion_rate'), '{:.0%}')} | {'yes' if sc['certified'] else 'no'} | "
-                    f"{f(sc['train_rollout_state_rmse'])} |")
-    return "\n".join(rows)
-
-
 def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = None, preset="quick",
               workers: int = 1, executor: Executor | None = None, seed: int = 0, bounds: dict | None = None,
               start_values: dict | None = None, criterion: SettlingCriterion | None = None, predictors=None,
+              study: StudyConfig | None = None, interface: str | None = None, me_substeps: int = 10,
               progress: bool = True) -> LearnResult:
     """Run ``anchortools learn`` (module docstring).
 
@@ -825,6 +848,16 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
         Default: ``t_max`` the FMU's default stop time (10 s without one), window 5 % of it.
     predictors : sequence of str, optional
         Override the preset's predictors.
+    study : StudyConfig, optional
+        The fitting protocol (predictors, selection grids, fixed hyper-parameters); default
+        ``StudyConfig(predictors=<the preset's or predictors>, s_len=1.0)``, the study's grids.
+        Give either ``study`` or ``predictors``. E.g. ``StudyConfig(predictors=("hybrid",),
+        grids={"hybrid": {}}, fixed={"hybrid": {"residual__alpha": 1e-12, ...}})`` fits one
+        HYBRID without selection.
+    interface : {"cs", "me"}, optional
+        The FMU interface simulated (default Co-Simulation when present, else Model Exchange).
+    me_substeps : int, default=10
+        RK4 steps per FMU step for Model Exchange.
     progress : bool, default=True
 
     Returns
@@ -837,8 +870,11 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
         preset = PRESETS[preset]
     if int(workers) < 1:
         raise ValueError(f"--workers must be >= 1, got {workers!r}")
+    if study is not None and predictors is not None:
+        raise ValueError("give the predictors in study (a StudyConfig) or as predictors, not both")
     start_values = dict(start_values or {})
-    info = describe_fmu(fmu, inputs=inputs, outputs=outputs, dt=dt, bounds=bounds, start_values=start_values)
+    info = describe_fmu(fmu, inputs=inputs, outputs=outputs, dt=dt, bounds=bounds, start_values=start_values,
+                        interface=interface, me_substeps=me_substeps)
     if criterion is None:
         t_max = info.stop_time if info.stop_time else 10.0
         criterion = SettlingCriterion(t_max=t_max, window=max(0.05 * t_max, info.dt))
@@ -850,25 +886,29 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
                     workers=int(workers))
     data = load_dataset(out / "data")
     t1 = time.perf_counter()
-    names = tuple(predictors) if predictors is not None else preset.predictors
-    study = run_study(data.equilibria, data.train, data.test, StudyConfig(predictors=names, s_len=1.0),
-                      progress=say if progress else None)
+    if study is None:
+        names = tuple(predictors) if predictors is not None else preset.predictors
+        study = StudyConfig(predictors=names, s_len=1.0)
+    fit = run_study(data.equilibria, data.train, data.test, study, progress=say if progress else None)
     t2 = time.perf_counter()
     (out / "predictors").mkdir(parents=True, exist_ok=True)
-    for name, p in study.predictors.items():
+    for name, p in fit.predictors.items():
         save_predictor(p, out / "predictors" / f"{name}.npz")
-    best, scores = _best(study, data.train)
-    check = export_casadi(study.predictors[best], out / "best_predictor.casadi", len(info.output_names),
+    best, scores = _best(fit, data.train)
+    check = export_casadi(fit.predictors[best], out / "best_predictor.casadi", len(info.output_names),
                           len(info.input_names))
+    ref = fit.predictors[best]
+    figures = write_figures(out / "figures", data.test, fit.predictions, ref.x_scaler_.std_, ref.eps,
+                            output_names=info.output_names, output_units=info.output_units,
+                            input_names=info.input_names, input_units=info.input_units)
     summary = {"fmu": info.to_dict(), "preset": asdict(preset), "seed": int(seed), "start_values": start_values,
-               "settling_criterion": asdict(criterion), "data": gen, "study": study.summary,
-               "table1": study.summary["table1"],
+               "settling_criterion": asdict(criterion), "data": gen, "study_config": asdict(study),
+               "study": fit.summary, "table1": fit.summary["table1"], "figures": figures,
                "best": {"name": best, "rule": "certified (condition 11) first, then lowest open-loop rollout "
                                               "state RMSE on the training trajectories", "scores": scores,
                         "casadi": check},
                "timings_s": {"data": t1 - t0, "study": t2 - t1, "total": time.perf_counter() - t0}}
     summary = json_safe(summary)
-    (out / "results.json").write_text(json.dumps(summary, indent=1, sort_keys=True))
-    (out / "report.md").write_text(_report(summary, _table_md(summary)))
-    table = format_table(study.summary["table1"])
-    return LearnResult(out, summary, table, study.predictors)
+    write_json(out / "results.json", summary)
+    write_text(out / "report.md", report_markdown(summary), what="report")
+    return LearnResult(out, summary, format_table(fit.summary["table1"]), fit.predictors)

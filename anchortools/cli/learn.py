@@ -1,11 +1,14 @@
-"""``anchortools learn``: learn an anchored predictor for a Co-Simulation FMU (ours or anyone's).
+"""``anchortools learn``: learn an anchored predictor for an FMU (ours or anyone's).
 
 Reads the FMU's model description (real inputs with min/max, real outputs, default step size),
 makes D2 by settling runs at Latin-hypercube constant inputs and D1 by Eq. 16 excitation scaled
 to the input box (a training and a harder OOD test distribution), fits the paper's predictors
 with the study's selection protocol and writes OUT/results.json, OUT/report.md,
 OUT/predictors/*.npz and the best predictor as a CasADi Function file
-OUT/best_predictor.casadi. A killed run resumes from OUT/data/.parts. FMUs without bounded real
+OUT/best_predictor.casadi, with figures (error over time, per-output rollouts) in OUT/figures.
+A Co-Simulation FMU steps itself; a Model Exchange one (used when there is no Co-Simulation
+interface, or with --interface me) is integrated with fixed-step RK4, --me-substeps steps per
+FMU step. A killed run resumes from OUT/data/.parts. FMUs without bounded real
 inputs (declare min/max, or give --bounds), without outputs, or that fail to instantiate are
 refused in one line (exit code 2). Details: anchortools.learn.
 """
@@ -31,7 +34,7 @@ def register(subparsers) -> None:
         description=plain_text(__doc__),
         epilog="example: anchortools learn fmus/van_der_pol_fmi2_cs.fmu --bounds u=-3:3 --dt 0.1 --out runs/vdp",
     )
-    p.add_argument("fmu", metavar="FMU", help="path of the .fmu file (Co-Simulation, FMI 2 or 3)")
+    p.add_argument("fmu", metavar="FMU", help="path of the .fmu file (Co-Simulation or Model Exchange, FMI 2 or 3)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--inputs", default=None, metavar="NAMES", help="comma-separated inputs to excite (default: all real inputs)")
     p.add_argument("--outputs", default=None, metavar="NAMES", help="comma-separated outputs learned as the state (default: all real outputs)")
@@ -47,6 +50,10 @@ def register(subparsers) -> None:
                    help="start value of a parameter (repeatable)")
     p.add_argument("--settle-time", type=float, default=None, metavar="S",
                    help="time limit of a settling run in s (default: the FMU's default stop time, or 10 s)")
+    p.add_argument("--interface", choices=["cs", "me"], default=None,
+                   help="FMU interface to simulate (default: Co-Simulation if present, else Model Exchange)")
+    p.add_argument("--me-substeps", type=int, default=10, metavar="N",
+                   help="RK4 steps per FMU step for Model Exchange (default: 10)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
 
@@ -93,7 +100,8 @@ def run(args) -> int:
             result = learn_fmu(args.fmu, args.out, inputs=_list(args.inputs), outputs=_list(args.outputs),
                                dt=args.dt, preset=args.preset, workers=args.workers, executor=executor,
                                seed=args.seed, bounds=_bounds(args.bounds), start_values=start_values(args.set),
-                               criterion=criterion, progress=not args.quiet)
+                               criterion=criterion, interface=args.interface, me_substeps=args.me_substeps,
+                               progress=not args.quiet)
     except (ValueError, RuntimeError, ImportError, OSError, KeyError) as exc:
         return report("learn", exc)
     s = result.summary

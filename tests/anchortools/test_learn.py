@@ -1,10 +1,13 @@
 """``anchortools learn`` (issue 15): settling criterion, Latin hypercube, refusals, the pipeline
-end to end on the project's Van der Pol FMU, resumption, and FMUs the project did not write
-(built here with pythonfmu)."""
+end to end on the project's Van der Pol FMU, resumption (after an exception and after SIGKILL),
+atomic writes, the report's figures, Model Exchange against Co-Simulation, and FMUs the
+project did not write (built here with pythonfmu), among them a linear one learned exactly."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -16,7 +19,8 @@ import pytest
 pytest.importorskip("fmpy")
 
 import anchortools.learn as learn_mod
-from anchortools import load_predictor
+import anchortools.learn_report as report_mod
+from anchortools import load_dataset, load_predictor
 from anchortools.cli import main
 from anchortools.learn import (
     LearnPreset,
@@ -25,6 +29,7 @@ from anchortools.learn import (
     learn_fmu,
     settle,
 )
+from anchortools.study import StudyConfig
 from fmu_models.packaging import build_fmu
 
 TINY = LearnPreset("tiny", n_equilibria=24, n_train=4, n_test=2, n_steps=60, equilibria_per_task=8)
@@ -288,3 +293,234 @@ def test_third_party_refusals(tmp_path, capsys):
     silent = _pythonfmu(tmp_path, "Silent", _NO_OUTPUTS)
     assert main(["learn", str(silent), "--out", str(tmp_path / "s")]) == 2
     assert "has no real outputs" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- exact recovery of a linear FMU
+_LINEAR = '''
+class Linear(Fmi2Slave):
+    """Discrete-time LTI, exact in floating point: x+ = A x + B u per 0.1 s step, y = x.
+    A = [[0.9, 0.2], [-0.1, 0.8]] (eigenvalues 0.85 +- 0.13i, |lambda| = 0.86), B = [[0.5, 0], [0.1, 0.3]]."""
+
+    author = "anchortools tests"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.1)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u1, self.u2, self.x1, self.x2 = 0.0, 1.0, 0.0, 0.0
+        self.register_variable(BoundedReal("u1", -1.0, 1.0, causality=Fmi2Causality.input, start=0.0))
+        self.register_variable(BoundedReal("u2", 0.0, 2.0, causality=Fmi2Causality.input, start=1.0))
+        self.register_variable(Real("x1", causality=Fmi2Causality.output))
+        self.register_variable(Real("x2", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        x1, x2 = self.x1, self.x2
+        self.x1 = 0.9 * x1 + 0.2 * x2 + 0.5 * self.u1
+        self.x2 = -0.1 * x1 + 0.8 * x2 + 0.1 * self.u1 + 0.3 * self.u2
+        return True
+'''
+
+#: HYBRID with a linear, unsaturated residual and (almost) no ridge: the one-step map of a
+#: linear plant, x+ = A' x + B' u + c in normalised units, is then exactly representable
+#: (R = ((A' / (1 - beta)) - I) x_bar + D u + d for any affine anchor), so the fit recovers it.
+EXACT_HYBRID = {"beta": 0.5, "anchor__alpha": 1e-12, "residual__alpha": 1e-12, "residual__clip": None,
+                "clip_x": None, "clip_u": None}
+
+
+def test_a_linear_fmu_is_learned_exactly(tmp_path):
+    """A discrete-time linear FMU (pythonfmu): HYBRID's OOD test rollouts match to < 1e-8 (raw units)."""
+    fmu = _pythonfmu(tmp_path, "Linear", _LINEAR)
+    study = StudyConfig(predictors=("hybrid", "equilibrium_prior"), grids={"hybrid": {}, "equilibrium_prior": {}},
+                        fixed={"hybrid": EXACT_HYBRID, "equilibrium_prior": {"anchor__alpha": 1e-12}}, s_len=1.0)
+    res = learn_fmu(fmu, tmp_path / "out", preset=TINY, study=study, progress=False)
+    s = res.summary
+    assert s["study_config"]["fixed"]["hybrid"]["residual__clip"] is None
+    assert s["study"]["hyperparameters"]["hybrid"]["best_params"] == EXACT_HYBRID
+    assert s["table1"]["hybrid"]["state_rmse_raw"] < 1e-8
+    assert s["table1"]["hybrid"]["completion_rate"] == 1.0
+    # the anchor alone cannot follow the dynamics: the exactness is the residual's
+    assert s["table1"]["equilibrium_prior"]["state_rmse_raw"] > 1e-3
+    # and the learned one-step map is A x + B u itself
+    A, B = np.array([[0.9, 0.2], [-0.1, 0.8]]), np.array([[0.5, 0.0], [0.1, 0.3]])
+    rng = np.random.default_rng(1)
+    x, u = rng.uniform(-1, 2, (5, 2)), rng.uniform([-1, 0], [1, 2], (5, 2))
+    np.testing.assert_allclose(res.predictors["hybrid"].step(x, u), x @ A.T + u @ B.T, rtol=0, atol=1e-8)
+    with pytest.raises(ValueError, match="not both"):
+        learn_fmu(fmu, tmp_path / "o2", preset=TINY, study=study, predictors=("hybrid",), progress=False)
+
+
+# ---------------------------------------------------------------------------- SIGKILL mid-run, resume
+_KILLED_RUN = '''
+import json, os, signal, sys
+
+import anchortools.learn as L
+from anchortools.learn import LearnPreset, SettlingCriterion
+
+fmu, out, kill_at, kw = sys.argv[1], sys.argv[2], int(sys.argv[3]), json.loads(sys.argv[4])
+kw["preset"] = LearnPreset(**kw["preset"])
+kw["criterion"] = SettlingCriterion(**kw["criterion"])
+kw["bounds"] = {k: tuple(v) for k, v in kw["bounds"].items()}
+run_task, calls = L._run_task, []
+
+
+def killed_at(factory, task):
+    if len(calls) == kill_at:  # the first kill_at parts are written: die without any clean-up
+        os.kill(os.getpid(), signal.SIGKILL)
+    calls.append(task.part_name)
+    return run_task(factory, task)
+
+
+L._run_task = killed_at
+L.learn_fmu(fmu, out, **kw)
+'''
+
+
+def _h5_contents(path) -> dict:
+    import h5py
+
+    with h5py.File(path) as f:
+        out = {f"attr:{k}": (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def test_a_killed_learn_resumes_with_nothing_recomputed(vdp, tmp_path, monkeypatch):
+    """SIGKILL after 4 of 9 tasks: the rerun computes exactly the 5 others, and the data sets
+    equal an uninterrupted run's bit for bit."""
+    from dataclasses import asdict
+
+    kw = {"bounds": {"u": (-3.0, 3.0)}, "dt": 0.1, "preset": TINY, "criterion": SettlingCriterion(t_max=30.0, window=1.0),
+          "predictors": ("equilibrium_prior",), "progress": False}
+    spec = json.dumps(dict(kw, preset=asdict(TINY), criterion=asdict(kw["criterion"])))
+    script = tmp_path / "killed.py"
+    script.write_text(_KILLED_RUN)
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(p) for p in sys.path if p]))
+    proc = subprocess.run([sys.executable, str(script), str(vdp), str(out), "4", spec], env=env, capture_output=True, check=False)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()[-2000:]
+    parts = {p.name for p in (out / "data" / ".parts").glob("*.npz")}
+    assert len(parts) == 4 and not (out / "data" / "D2_dataset.h5").exists()
+
+    executed = []
+    run_task = learn_mod._run_task
+
+    def counted(factory, task):
+        executed.append(task.part_name)
+        return run_task(factory, task)
+
+    monkeypatch.setattr(learn_mod, "_run_task", counted)
+    s = learn_fmu(vdp, out, **kw).summary
+    assert s["data"]["n_reused"] == 4 and s["data"]["n_computed"] == 5
+    assert len(executed) == 5 and not parts & set(executed)  # nothing finished before the kill ran again
+    executed.clear()
+    ref = tmp_path / "uninterrupted"
+    learn_fmu(vdp, ref, **kw)
+    assert len(executed) == 9
+    for name in ("D2_dataset.h5", "D1_train.h5", "D1_test.h5"):
+        a, b = _h5_contents(out / "data" / name), _h5_contents(ref / "data" / name)
+        assert a.keys() == b.keys()
+        for key in a:
+            va, vb = np.asarray(a[key]), np.asarray(b[key])
+            assert va.dtype == vb.dtype and va.shape == vb.shape, (name, key)
+            assert va.tobytes() == vb.tobytes(), (name, key)  # bit for bit, NaNs included
+
+
+# ---------------------------------------------------------------------------- atomic writes, figures
+def test_every_file_is_written_atomically_and_the_report_has_figures(vdp, tmp_path, monkeypatch):
+    import contextlib
+
+    import anchortools.generation
+    import anchortools.persistence
+    import anchortools.reports
+    import fmu_models.dataset_writers
+    from fmu_models.files import atomic_write
+
+    written = set()
+
+    @contextlib.contextmanager
+    def recorded(path, **kw):
+        written.add(os.path.realpath(path))
+        with atomic_write(path, **kw) as tmp:
+            yield tmp
+
+    for mod in (learn_mod, report_mod, anchortools.reports, anchortools.persistence, fmu_models.dataset_writers,
+                anchortools.generation):
+        monkeypatch.setattr(mod, "atomic_write", recorded)
+    out = tmp_path / "o"
+    learn_fmu(vdp, out, bounds={"u": (2.0, 3.0)}, dt=0.1, criterion=SettlingCriterion(t_max=30.0, window=1.0),
+              preset=LearnPreset("t", n_equilibria=6, n_train=3, n_test=2, n_steps=40, predictors=FAST),
+              progress=False)
+    files = {os.path.realpath(p) for p in out.rglob("*") if p.is_file() and p.name != ".generate.lock"}
+    assert files and files <= written, sorted(files - written)
+    assert not [p for p in out.rglob("*.tmp")]
+    report = (out / "report.md").read_text()
+    for name in ("figures/error_over_time.png", "figures/rollout_outputs.png"):
+        assert f"]({name})" in report
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    drawn = json.loads((out / "results.json").read_text())["figures"]["outputs_drawn"]
+    assert sorted(drawn) == ["x1", "x2"]
+
+
+def test_state_error_over_time():
+    x = np.zeros((2, 3, 2))
+    pred = x + np.array([3.0, 4.0]) * np.array([0.0, 1.0, np.nan])[None, :, None]
+    e = report_mod.state_error_over_time(x, pred, std=np.array([1.0, 2.0]), eps=0.0)
+    np.testing.assert_allclose(e[:, :2], [[0.0, np.sqrt((9 + 4) / 2)]] * 2)
+    assert np.isnan(e[:, 2]).all()
+
+
+# ---------------------------------------------------------------------------- Model Exchange
+@pytest.mark.slow
+def test_model_exchange_gives_the_co_simulation_data(vdp, tmp_path):
+    """The project's Van der Pol FMU as FMI 3 Model Exchange (RK4 here, 10 steps per 0.02 s)
+    and as FMI 2 Co-Simulation (the same RK4 compiled into the FMU).
+
+    Same scheme and step: the data agree up to floating-point evaluation order (C against
+    numpy). D2 tightly: the settled states are fixed points of a contracting flow, roundoff does
+    not grow there. D1 more loosely (1e-9): along the driven trajectories (partly on Van der
+    Pol's limit cycle, where errors are not damped) roundoff differences may grow over the 60
+    samples. With 20 RK4 steps the data differ (another integrator) by the RK4 error only.
+    Inputs below -1 (outside the limit cycle) so that every settling run ends early."""
+    me = build_fmu("van_der_pol", tmp_path / "fmu", fmi_version=3, kind="me")
+    kw = {"bounds": {"u": (-3.0, -1.2)}, "dt": 0.1, "preset": TINY, "criterion": SettlingCriterion(t_max=30.0, window=1.0),
+          "predictors": ("equilibrium_prior",), "progress": False}
+    runs = {"cs": learn_fmu(vdp, tmp_path / "cs", **kw), "me": learn_fmu(me, tmp_path / "me", **kw),
+            "me20": learn_fmu(me, tmp_path / "me20", me_substeps=20, **kw)}
+    assert runs["cs"].summary["fmu"]["interface"] == "cs" and runs["me"].summary["fmu"]["interface"] == "me"
+    assert "Model Exchange, RK4 with 10 steps" in (tmp_path / "me" / "report.md").read_text()
+    data = {k: load_dataset(tmp_path / k / "data") for k in runs}
+    cs, me10, me20 = data["cs"], data["me"], data["me20"]
+    assert cs.equilibria.n_total == me10.equilibria.n_total == 24
+    np.testing.assert_array_equal(cs.equilibria.u, me10.equilibria.u)
+    np.testing.assert_allclose(me10.equilibria.x, cs.equilibria.x, rtol=0, atol=1e-12)
+    for part in ("train", "test"):
+        np.testing.assert_allclose(getattr(me10, part).x, getattr(cs, part).x, rtol=0, atol=1e-9)
+        d = np.abs(getattr(me20, part).x - getattr(cs, part).x).max()
+        assert 0 < d < 1e-6  # RK4 at h = 2 ms against 1 ms: global error O(h^4)
+
+
+def test_me_simulator_steps_like_the_co_simulation_fmu(vdp, tmp_path):
+    """50 samples of Van der Pol under a varying input: RK4 here equals the CS FMU's RK4."""
+    from anchortools.me_simulator import MESimulator
+    from fmu_models.packaging.cosim import FMUSimulator
+
+    me = MESimulator(build_fmu("van_der_pol", tmp_path, fmi_version=3, kind="me"), state_names=["x1", "x2"])
+    cs = FMUSimulator(vdp, state_names=["x1", "x2"])
+    try:
+        np.testing.assert_array_equal(me.reset([0.3]), cs.reset([0.3]))
+        assert me.dt == cs.dt == 0.02
+        for k in range(50):
+            u = [2.0 * np.sin(0.2 * k)]
+            np.testing.assert_allclose(me.step(u), cs.step(u), rtol=0, atol=1e-12)
+    finally:
+        me.close()
+        cs.close()
+
+
+def test_model_exchange_refusals(tmp_path):
+    me = build_fmu("van_der_pol", tmp_path, fmi_version=3, kind="me")
+    with pytest.raises(ValueError, match="has no Co-Simulation interface"):
+        learn_mod.describe_fmu(me, bounds={"u": (-1, 1)}, interface="cs")
+    with pytest.raises(ValueError, match="me_substeps"):
+        learn_mod.describe_fmu(me, bounds={"u": (-1, 1)}, me_substeps=0)
+    info = learn_mod.describe_fmu(me, bounds={"u": (-1, 1)})
+    assert info.interface == "me" and info.me_substeps == 10
