@@ -516,7 +516,7 @@ def test_me_simulator_steps_like_the_co_simulation_fmu(vdp, tmp_path):
         cs.close()
 
 
-def test_model_exchange_refusals(tmp_path):
+def test_model_exchange_refusals(tmp_path, capsys):
     me = build_fmu("van_der_pol", tmp_path, fmi_version=3, kind="me")
     with pytest.raises(ValueError, match="has no Co-Simulation interface"):
         learn_mod.describe_fmu(me, bounds={"u": (-1, 1)}, interface="cs")
@@ -524,3 +524,5 @@ def test_model_exchange_refusals(tmp_path):
         learn_mod.describe_fmu(me, bounds={"u": (-1, 1)}, me_substeps=0)
     info = learn_mod.describe_fmu(me, bounds={"u": (-1, 1)})
     assert info.interface == "me" and info.me_substeps == 10
+    assert main(["learn", str(me), "--out", str(tmp_path / "o"), "--bounds", "u=-1:1", "--interface", "cs"]) == 2
+    assert "has no Co-Simulation interface" in capsys.readouterr().err
