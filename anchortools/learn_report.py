@@ -21,9 +21,9 @@ from fmu_models.files import atomic_write
 
 from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN
 from .metrics import median_band
-from .reports import markdown_table, new_figure
+from .reports import markdown_table, new_figure, save_figure
 
-__all__ = ["MAX_OUTPUT_PANELS", "report_markdown", "save_png", "state_error_over_time", "table_markdown",
+__all__ = ["MAX_OUTPUT_PANELS", "report_markdown", "state_error_over_time", "table_markdown",
            "write_figures", "write_text"]
 
 #: Most output panels of the rollout figure.
@@ -42,29 +42,6 @@ def write_text(path, text: str, what: str = "file") -> None:
     """
     with atomic_write(Path(path), what=what) as tmp:
         Path(tmp).write_text(text)
-
-
-def save_png(fig, path, dpi: int = 120) -> str:
-    """Save ``fig`` as PNG to ``path`` atomically and close it.
-
-    Parameters
-    ----------
-    fig : matplotlib.figure.Figure
-    path : path
-    dpi : int, default=120
-
-    Returns
-    -------
-    str
-        The file name.
-    """
-    import matplotlib.pyplot as plt  # the backend is chosen by reports.new_figure, as reports.save_figure does
-
-    path = Path(path)
-    with atomic_write(path, what="figure") as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
-    return path.name
 
 
 def state_error_over_time(x_true, x_pred, std, eps: float = 1e-8) -> np.ndarray:
@@ -138,7 +115,7 @@ def write_figures(fig_dir, test, predictions: dict, std, eps: float, *, output_n
     ax.set_title(f"OOD test rollouts: median and 25-75 % band over {test.x.shape[0]} trajectories", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-    files["error_over_time"] = f"{fig_dir.name}/" + save_png(fig, fig_dir / "error_over_time.png")
+    files["error_over_time"] = f"{fig_dir.name}/" + save_figure(fig, fig_dir, "error_over_time")
 
     x = test.x[traj]
     n_x = x.shape[1]
@@ -165,7 +142,7 @@ def write_figures(fig_dir, test, predictions: dict, std, eps: float, *, output_n
     axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     axes[-1].grid(True, alpha=0.3)
     axes[-1].set_xlabel("time since rollout start [s]")
-    files["rollout_outputs"] = f"{fig_dir.name}/" + save_png(fig, fig_dir / "rollout_outputs.png")
+    files["rollout_outputs"] = f"{fig_dir.name}/" + save_figure(fig, fig_dir, "rollout_outputs")
     files["outputs_drawn"] = [output_names[j] for j in drawn]
     return files
 
