@@ -664,7 +664,8 @@ def _assemble(out, info, preset, tasks, done, config, chash, versions, waves, cr
     if not settled.any():
         raise RuntimeError(f"none of the {u2.shape[0]} constant-input runs settled within {criterion.t_max:g} s "
                            f"(rate_tol {criterion.rate_tol:g}/s over {criterion.window:g} s): the FMU has no "
-                           f"stable equilibria in the input box (an integrator?), so no anchor can be fitted")
+                           f"stable equilibria in the input box (an integrator?) or settles more slowly (try a "
+                           f"longer --settle-time), so no anchor can be fitted")
     write_equilibria_file(out / FILE_D2, u2, x2, dict(common, counts=c2), converged=settled,
                           residual=np.where(settled, 0.0, np.nan))
     counts = {FILE_D2: c2}
