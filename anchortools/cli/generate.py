@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .errors import report
-from .options import add_dask_argument, dask_executor
+from .options import add_dask_argument, add_progress_argument, dask_executor
 
 
 def register(subparsers) -> None:
@@ -41,8 +41,7 @@ def register(subparsers) -> None:
                         "continuum_arm) or 'module:callable', a zero-argument factory of a fmu_models.base.Plant; "
                         "not with --arm dynamic, which has its own plant")
     add_dask_argument(p)
-    p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
-                   help="no progress bar (--quiet is the same)")
+    add_progress_argument(p, "progress bar")
     p.add_argument("--keep-parts", action="store_true", help="keep DIR/.parts after the files are written")
     p.set_defaults(func=run)
 

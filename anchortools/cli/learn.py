@@ -16,7 +16,7 @@ refused in one line (exit code 2). Details: anchortools.learn.
 from __future__ import annotations
 
 from .errors import report
-from .options import add_dask_argument, dask_executor, start_values
+from .options import add_dask_argument, add_progress_argument, dask_executor, start_values
 from .text import plain_text
 
 
@@ -54,7 +54,7 @@ def register(subparsers) -> None:
                    help="FMU interface to simulate (default: Co-Simulation if present, else Model Exchange)")
     p.add_argument("--me-substeps", type=int, default=10, metavar="N",
                    help="RK4 steps per FMU step for Model Exchange (default: 10)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    add_progress_argument(p)
     p.set_defaults(func=run)
 
 
@@ -101,7 +101,7 @@ def run(args) -> int:
                                dt=args.dt, preset=args.preset, workers=args.workers, executor=executor,
                                seed=args.seed, bounds=_bounds(args.bounds), start_values=start_values(args.set),
                                criterion=criterion, interface=args.interface, me_substeps=args.me_substeps,
-                               progress=not args.quiet)
+                               progress=not args.no_progress)
     except (ValueError, RuntimeError, ImportError, OSError, KeyError) as exc:
         return report("learn", exc)
     s = result.summary

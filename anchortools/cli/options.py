@@ -1,4 +1,5 @@
-"""Options shared by several subcommands: ``--set NAME=VALUE`` start values and ``--dask ADDRESS``."""
+"""Options shared by several subcommands: ``--set NAME=VALUE`` start values, ``--dask ADDRESS`` and
+``--no-progress``/``--quiet``."""
 
 from __future__ import annotations
 
@@ -87,3 +88,16 @@ def dask_executor(address: str | None):
         yield client.get_executor()
     finally:
         client.close()
+
+
+def add_progress_argument(parser, what: str = "progress output") -> None:
+    """Add ``--no-progress`` (alias ``--quiet``; ``args.no_progress``) to a subcommand's parser.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+    what : str
+        What the option turns off, for the help text.
+    """
+    parser.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
+                        help=f"no {what} (--quiet is the same)")

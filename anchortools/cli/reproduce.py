@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ..reproduction.benchmarks_config import PRESETS as BENCHMARK_PRESETS
 from .errors import report
+from .options import add_progress_argument
 
 #: Studies, in the order of ``anchortools reproduce --help``.
 STUDIES = ("continuum", "softtail", "benchmarks")
@@ -72,14 +73,21 @@ def _add_continuum(studies) -> None:
                    help="arm regimes to study instead of the preset's (dynamic, stiff)")
     p.add_argument("--seeds", default=None, metavar="K[,K]", help="data seeds instead of the preset's (e.g. 0,1,2)")
     p.add_argument("--workers", type=int, default=None, help="processes for data generation")
-    p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
-                   help="no progress bars (--quiet is the same)")
+    add_progress_argument(p, "progress bars")
     p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/<arm>/recordings")
     p.set_defaults(func=run_continuum)
 
 
 def _names(text: str | None) -> tuple | None:
     return None if text is None else tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+def _seeds(text: str | None) -> tuple | None:
+    """``--seeds K[,K]`` as a tuple of ints; None when not given, () when malformed."""
+    names = _names(text)
+    if names is None:
+        return None
+    return tuple(int(s) for s in names) if names and all(s.isdigit() for s in names) else ()
 
 
 def run_continuum(args: argparse.Namespace) -> int:
@@ -109,13 +117,13 @@ def run_continuum(args: argparse.Namespace) -> int:
     if args.data is not None and not Path(args.data).is_dir():
         return fail(f"--data {args.data} is not a folder")
     config = PRESETS[args.preset]
-    arms, seeds = _names(args.arms), _names(args.seeds)
+    arms, seeds = _names(args.arms), _seeds(args.seeds)
     if arms is not None:
         config = dataclasses.replace(config, arms=arms)
+    if seeds == ():
+        return fail(f"--seeds must be non-negative integers separated by commas, got {args.seeds!r}")
     if seeds is not None:
-        if not seeds or not all(s.isdigit() for s in seeds):
-            return fail(f"--seeds must be non-negative integers separated by commas, got {args.seeds!r}")
-        config = dataclasses.replace(config, data_seeds=tuple(int(s) for s in seeds))
+        config = dataclasses.replace(config, data_seeds=seeds)
     with _remove_if_left_empty(args.out):  # a bad --arms is a ValueError: one line from the CLI's handler
         results = reproduce_continuum(args.out, config=config, data_dir=args.data, workers=args.workers,
                                       progress=not args.no_progress, record=args.record)
@@ -156,8 +164,7 @@ def _add_softtail(studies) -> None:
     p.add_argument("--angle-unit", choices=("rad", "deg"), default="rad",
                    help="unit of the stored angle (generated data: rad; default rad)")
     p.add_argument("--seeds", default=None, metavar="K[,K]", help="data seeds instead of the preset's (e.g. 0,1,2)")
-    p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
-                   help="no progress lines on stderr (--quiet is the same)")
+    add_progress_argument(p, "progress lines on stderr")
     p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
     p.set_defaults(func=run_softtail)
 
@@ -187,11 +194,11 @@ def run_softtail(args: argparse.Namespace) -> int:
     if args.data is not None and not Path(args.data).is_dir():
         return fail(f"--data {args.data} is not a folder")
     config = dataclasses.replace(PRESETS[args.preset], angle_unit=args.angle_unit)
-    seeds = _names(args.seeds)
+    seeds = _seeds(args.seeds)
+    if seeds == ():
+        return fail(f"--seeds must be non-negative integers separated by commas, got {args.seeds!r}")
     if seeds is not None:
-        if not seeds or not all(s.isdigit() for s in seeds):
-            return fail(f"--seeds must be non-negative integers separated by commas, got {args.seeds!r}")
-        config = dataclasses.replace(config, data_seeds=tuple(int(s) for s in seeds))
+        config = dataclasses.replace(config, data_seeds=seeds)
     with _remove_if_left_empty(args.out):
         results = reproduce_softtail(args.out, config=config, data_dir=args.data, progress=not args.no_progress,
                                      record=args.record)
@@ -227,8 +234,7 @@ def _add_benchmarks(studies) -> None:
                    help="protocol size: quick (~1-2 min, reduced) or paper (full protocol); default quick")
     p.add_argument("--out", required=True, help="output folder for results.json, report.md and figures")
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
-    p.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
-                   help="no progress lines on stderr (--quiet is the same)")
+    add_progress_argument(p, "progress lines on stderr")
     p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/recordings")
     p.set_defaults(func=run_benchmarks)
 
