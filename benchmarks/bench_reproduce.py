@@ -1,15 +1,17 @@
-"""Wall time of the two reproductions on their quick presets (moved here from the tests, which
+"""Wall time of the reproductions on their quick presets (moved here from the tests, which
 no longer assert on wall-clock time).
 
 * ``reproduce benchmarks --preset quick`` (pendulum-cart Table II and Van der Pol): goal
   < 150 s on 2 cores (the module documents about a minute on idle cores);
 * ``reproduce continuum --preset quick`` (the README's main command: the dynamic arm, one data
-  seed, data generation included): goal < 3 min on 2 cores.
+  seed, data generation included): goal < 3 min on 2 cores;
+* ``reproduce softtail --preset quick`` (one data seed of the simulated tail, data included):
+  goal < 20 s on 2 cores.
 
 Each runs once in a temporary folder, through the same Python entry points as the CLI. The
 figure printed is the run's own ``timings.total_s`` and, beside it, the outside wall time.
 
-    python benchmarks/bench_reproduce.py [--only benchmarks|continuum] [--workers 2]
+    python benchmarks/bench_reproduce.py [--only benchmarks|continuum|softtail] [--workers 2]
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import os
 import tempfile
 import time
 
-GOALS_S = {"benchmarks": 150.0, "continuum": 180.0}
+GOALS_S = {"benchmarks": 150.0, "continuum": 180.0, "softtail": 20.0}
 
 
 def run_benchmarks(out, workers):
@@ -34,7 +36,13 @@ def run_continuum(out, workers):
     return reproduce_continuum(out, "quick", workers=workers, progress=False)
 
 
-RUNS = {"benchmarks": run_benchmarks, "continuum": run_continuum}
+def run_softtail(out, workers):
+    from anchortools.reproduction.softtail import reproduce_softtail
+
+    return reproduce_softtail(out, "quick", progress=False)
+
+
+RUNS = {"benchmarks": run_benchmarks, "continuum": run_continuum, "softtail": run_softtail}
 
 
 def main(argv=None):
