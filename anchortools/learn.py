@@ -17,7 +17,7 @@ Model description (:func:`describe_fmu`)
 Co-Simulation or Model Exchange
     A Co-Simulation FMU steps itself (``doStep`` over each FMU step). A Model Exchange FMU
     (used when the FMU has no Co-Simulation interface, or with ``interface="me"``) is
-    integrated by :class:`~anchortools.me_simulator.MESimulator`: fixed-step RK4,
+    integrated by :class:`~fmu_models.packaging.me_simulator.MESimulator`: fixed-step RK4,
     ``me_substeps`` steps per FMU step, inputs held over the step; FMUs with state or time
     events are refused (a fixed step does not locate them).
 
@@ -97,6 +97,7 @@ from fmu_models.base import EquilibriumResult, Plant, SimulationResult
 from fmu_models.files import atomic_write, remove_stale_temps
 from fmu_models.layout import StateLayout
 from fmu_models.packaging.cosim import FMUSimulator, read_fmu_description
+from fmu_models.packaging.me_simulator import MESimulator
 
 from .dataset_files import (
     FILE_D2,
@@ -117,7 +118,6 @@ from .generation import (
 )
 from .inputs import WaveformDistribution
 from .learn_report import report_markdown, write_figures, write_text
-from .me_simulator import MESimulator
 from .metrics import score_rollouts
 from .persistence import save_predictor
 from .reports import json_safe, write_json
@@ -306,7 +306,7 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
         Start values set before each run (checked by instantiating the FMU).
     interface : {"cs", "me"}, optional
         Which interface to simulate; default Co-Simulation when the FMU has it, else Model
-        Exchange (:class:`~anchortools.me_simulator.MESimulator`).
+        Exchange (:class:`~fmu_models.packaging.me_simulator.MESimulator`).
     me_substeps : int, default=10
         RK4 steps per FMU step (Model Exchange only).
 
@@ -390,7 +390,7 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
 class FMUPlant(Plant):
     """An FMU as a :class:`fmu_models.base.Plant` for the learning pipeline: its Co-Simulation
     interface (:class:`~fmu_models.packaging.cosim.FMUSimulator`) or its Model Exchange one
-    (:class:`~anchortools.me_simulator.MESimulator`, after ``info["interface"]``).
+    (:class:`~fmu_models.packaging.me_simulator.MESimulator`, after ``info["interface"]``).
 
     ``equilibrium(u)`` is a settling run (:func:`settle`) from the FMU's initial state;
     ``simulate(u_seq)`` warms up at ``u_seq[0]`` (until settled or ``t_max``) and then records

@@ -10,7 +10,10 @@ project's own FMI layer (``c/``: ``fmu_core`` + ``fmi2_api`` / ``fmi3_api``)::
 * :mod:`.model_description` -- modelDescription.xml and buildDescription.xml
 * :mod:`.build`             -- code generation, compiling (through :mod:`fmu_models.compile_cache`),
   reference result, zip
-* :mod:`.cosim`             -- run any FMU with FMPy and store the result as a D1 trajectory file
+* :mod:`.cosim`             -- run any FMU with FMPy and store the result as a D1 trajectory file;
+  :class:`~.cosim.FMUSimulator`, a Co-Simulation FMU stepped one sample at a time
+* :mod:`.me_simulator`      -- :class:`~.me_simulator.MESimulator`, a Model Exchange FMU stepped by RK4
+* :mod:`.instance`          -- :class:`~.instance.FMUInstance`, the lifecycle both simulators share
 * :mod:`.importers`         -- second, independent FMU importers (C master, libcosim, FMU container)
 * :mod:`.testing`           -- helpers of the FMU tests (build cache, instances, native references)
 """

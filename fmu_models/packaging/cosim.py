@@ -13,14 +13,12 @@ unless ``state_names`` selects them.
 from __future__ import annotations
 
 import math
-import shutil
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import fmpy
 import numpy as np
-from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
@@ -28,6 +26,7 @@ from fmpy.fmi3 import FMU3Slave
 from ..dataset_writers import write_trajectories_file
 from ..layout import StateLayout
 from ..rod.arm import PlantStepError
+from .instance import FMUInstance
 
 __all__ = ["CosimResult", "FMUSimulator", "run_fmu", "read_input_csv", "read_fmu_description", "check_run",
            "fmu_state_names", "write_cosim_result", "MAX_SAMPLES"]
@@ -387,13 +386,16 @@ def write_cosim_result(result: CosimResult, path, start_values: dict | None = No
     return path
 
 
-class FMUSimulator:
+class FMUSimulator(FMUInstance):
     """A Co-Simulation FMU behind the one-sample API of :meth:`fmu_models.rod.ContinuumArm.step`,
     for closed loops: ``reset(u0) -> x``, ``step(u) -> x``, ``close()``.
 
     One FMPy instance (FMI 2 or 3 Co-Simulation) is kept; each :meth:`step` sets the inputs and
     calls doStep over one sample period ``dt`` (the model description's default step size).
-    ``x`` is the state columns of :func:`fmu_state_names` (the 144 states of the arm FMU).
+    ``x`` is the state columns of :func:`fmu_state_names` (the 144 states of the arm FMU). The
+    lifecycle is :class:`~fmu_models.packaging.instance.FMUInstance`'s; inputs outside the
+    declared bounds are refused, and a failed doStep is a :class:`fmu_models.PlantStepError`
+    (call :meth:`reset` to go on).
 
     Parameters
     ----------
@@ -413,157 +415,37 @@ class FMUSimulator:
     state_names, input_names : tuple of str
     """
 
-    def __init__(self, fmu, start_values: dict | None = None, state_names=None):
+    _fmpy_classes = (FMU2Slave, FMU3Slave)
 
-        self.fmu = Path(fmu)
-        md = read_fmu_description(self.fmu)
+    def __init__(self, fmu, start_values: dict | None = None, state_names=None):
+        fmu = Path(fmu)
+        md = read_fmu_description(fmu)
         if md.coSimulation is None:
-            raise ValueError(f"FMUSimulator: {self.fmu} has no Co-Simulation interface")
-        self._md, self._v2 = md, md.fmiVersion == "2.0"
-        byname = {v.name: v for v in md.modelVariables}
-        self.state_names = tuple(state_names) if state_names is not None else fmu_state_names(md)
+            raise ValueError(f"FMUSimulator: {fmu} has no Co-Simulation interface")
         inputs = [v for v in md.modelVariables if v.causality == "input"]
-        self.input_names = tuple(v.name for v in inputs)
-        self._x_vr = [byname[n].valueReference for n in self.state_names]
-        self._u_vr = [v.valueReference for v in inputs]
-        self._u_start = np.array([float(v.start) if v.start is not None else 0.0 for v in inputs])
         self.u_min = np.array([float(v.min) if v.min is not None else -np.inf for v in inputs])
         self.u_max = np.array([float(v.max) if v.max is not None else np.inf for v in inputs])
-        self._start = {byname[k].valueReference: float(val) for k, val in (start_values or {}).items()}
-        exp = md.defaultExperiment
-        if exp is None or exp.stepSize is None:
-            raise ValueError(f"FMUSimulator: {self.fmu} declares no default step size")
-        self.dt = float(exp.stepSize)
-        self._dir = extract(str(self.fmu))
-        cls = FMU2Slave if self._v2 else FMU3Slave
-        self._inst = cls(guid=md.guid, unzipDirectory=self._dir, modelIdentifier=md.coSimulation.modelIdentifier,
-                         instanceName="FMUSimulator")
-        self._inst.instantiate()
-        self._initialized = self._started = False
-        self._k, self.time = 0, 0.0
-
-    @property
-    def u_start(self) -> np.ndarray:
-        """The inputs' start values, array (n_u,) in the FMU's units (0 where none is declared):
-        what :meth:`reset` applies without ``u0``. A copy."""
-        return self._u_start.copy()
-
-    def _md_vr(self, name: str) -> int:
-        return next(v.valueReference for v in self._md.modelVariables if v.name == name)
-
-    def set_parameters(self, values: dict) -> None:
-        """Set (tunable) parameters by name now, e.g. between steps.
-
-        Parameters
-        ----------
-        values : dict
-            FMU parameter name -> value (the parameter's unit).
-        """
-        self._set([self._md_vr(k) for k in values], list(values.values()))
-
-    # FMI 2 / 3 differences
-    def _set(self, vrs, vals):
-        (self._inst.setReal if self._v2 else self._inst.setFloat64)(list(vrs), [float(v) for v in vals])
-
-    def _get(self, vrs) -> np.ndarray:
-        return np.array((self._inst.getReal if self._v2 else self._inst.getFloat64)(list(vrs)), dtype=float)
+        super().__init__(fmu, md, md.coSimulation, fmu_state_names(md) if state_names is None else state_names,
+                         inputs, start_values)
 
     def _check_u(self, u, what="u") -> np.ndarray:
-        u = np.array(u, dtype=float).reshape(-1)
-        if u.shape != (len(self._u_vr),) or not np.isfinite(u).all():
-            raise ValueError(f"FMUSimulator: {what} must be {len(self._u_vr)} finite numbers, got {u!r}")
+        """``u`` as finite numbers within the declared bounds (to 1e-9 relative, then clipped)."""
+        u = super()._check_u(u, what)
         tol = 1e-9 * np.maximum(np.abs(np.where(np.isfinite(self.u_min), self.u_min, 0)),
                                 np.abs(np.where(np.isfinite(self.u_max), self.u_max, 0)))
         bad = (u < self.u_min - tol) | (u > self.u_max + tol)
         if bad.any():
             j = int(np.argmax(bad))
-            raise ValueError(f"FMUSimulator: {what}[{j}] = {float(u[j])!r} is outside [{float(self.u_min[j])!r}, {float(self.u_max[j])!r}]")
+            raise ValueError(f"FMUSimulator: {what}[{j}] = {float(u[j])!r} is outside "
+                             f"[{float(self.u_min[j])!r}, {float(self.u_max[j])!r}]")
         return np.clip(u, self.u_min, self.u_max)
 
-    def reset(self, u0=None) -> np.ndarray:
-        """Initialize the FMU (again) with start inputs ``u0`` (default: the start values) at
-        t = 0 and return its state x at t_0.
-
-        Parameters
-        ----------
-        u0 : array (n_u,), optional
-            Start inputs (physical units).
-
-        Returns
-        -------
-        array (n_x,)
-        """
-        u0 = self._u_start.copy() if u0 is None else self._check_u(u0, "u0")
-        if self._started:
-            self._inst.reset()
-        if self._start:
-            self._set(self._start.keys(), self._start.values())
-        if len(self._u_vr):
-            self._set(self._u_vr, u0)
-        if self._v2:
-            self._inst.setupExperiment(startTime=0.0)
-            self._inst.enterInitializationMode()
-        else:
-            self._inst.enterInitializationMode(startTime=0.0)
-        self._inst.exitInitializationMode()
-        self._initialized = self._started = True
-        self._k, self.time = 0, 0.0
-        return self._get(self._x_vr)
-
-    def step(self, u) -> np.ndarray:
-        """Hold ``u`` for one sample period and return the state at the next sample.
-
-        Parameters
-        ----------
-        u : array (n_u,)
-            Inputs (physical units), within the FMU's bounds.
-
-        Returns
-        -------
-        array (n_x,)
-
-        Raises
-        ------
-        fmu_models.PlantStepError
-            If doStep does not return OK (the FMU discarded the step: a genuine failure);
-            call :meth:`reset` to go on.
-        """
-        if not self._initialized:
-            raise RuntimeError("FMUSimulator.step: call reset() first")
-        u = self._check_u(u)
-        if len(self._u_vr):
-            self._set(self._u_vr, u)
+    def _advance(self, u: np.ndarray) -> None:
+        """One doStep over ``dt``; a failure is a :class:`fmu_models.PlantStepError` (the FMU
+        discarded the step: a genuine failure), after which :meth:`reset` goes on."""
         try:
             self._inst.doStep(currentCommunicationPoint=self.time, communicationStepSize=self.dt)
         except FMICallException as exc:
             self._initialized = False
-            raise PlantStepError(f"FMUSimulator.step: sample {self._k} (t = {self.time!r} s) of {self.fmu.name} failed: "
-                                 f"{exc} (u = {u.tolist()!r})", self._k, float("nan"), u) from None
-        self._k += 1
-        self.time = self._k * self.dt
-        return self._get(self._x_vr)
-
-    def close(self) -> None:
-        """Free the instance and remove the extracted files."""
-        if self._inst is not None:
-            try:
-                if self._initialized:
-                    self._inst.terminate()
-            except Exception:  # noqa: BLE001 - closing anyway
-                pass
-            finally:
-                self._inst.freeInstance()
-                self._inst = None
-                shutil.rmtree(self._dir, ignore_errors=True)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __del__(self):
-        try:
-            self.close()
-        except Exception:
-            pass
+            raise PlantStepError(f"FMUSimulator.step: sample {self._k} (t = {self.time!r} s) of {self.fmu.name} "
+                                 f"failed: {exc} (u = {u.tolist()!r})", self._k, float("nan"), u) from None

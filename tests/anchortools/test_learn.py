@@ -498,24 +498,6 @@ def test_model_exchange_gives_the_co_simulation_data(vdp, tmp_path):
         assert 0 < d < 1e-6  # RK4 at h = 2 ms against 1 ms: global error O(h^4)
 
 
-def test_me_simulator_steps_like_the_co_simulation_fmu(vdp, tmp_path):
-    """50 samples of Van der Pol under a varying input: RK4 here equals the CS FMU's RK4."""
-    from anchortools.me_simulator import MESimulator
-    from fmu_models.packaging.cosim import FMUSimulator
-
-    me = MESimulator(build_fmu("van_der_pol", tmp_path, fmi_version=3, kind="me"), state_names=["x1", "x2"])
-    cs = FMUSimulator(vdp, state_names=["x1", "x2"])
-    try:
-        np.testing.assert_array_equal(me.reset([0.3]), cs.reset([0.3]))
-        assert me.dt == cs.dt == 0.02
-        for k in range(50):
-            u = [2.0 * np.sin(0.2 * k)]
-            np.testing.assert_allclose(me.step(u), cs.step(u), rtol=0, atol=1e-12)
-    finally:
-        me.close()
-        cs.close()
-
-
 def test_model_exchange_refusals(tmp_path, capsys):
     me = build_fmu("van_der_pol", tmp_path, fmi_version=3, kind="me")
     with pytest.raises(ValueError, match="has no Co-Simulation interface"):

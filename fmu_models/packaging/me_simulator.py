@@ -1,8 +1,9 @@
-"""A Model Exchange FMU behind the one-sample API of the Co-Simulation simulator, for ``anchortools learn``.
+"""A Model Exchange FMU behind the one-sample API of the Co-Simulation simulator (used by ``anchortools learn``).
 
 :class:`MESimulator` has the interface of :class:`fmu_models.packaging.cosim.FMUSimulator`
-(``reset(u0) -> y``, ``step(u) -> y``, ``input_names``, ``u_start``, ``dt``, ``close()``) for
-an FMU that has only a Model Exchange interface (FMI 2 or 3). FMPy instantiates the model
+(``reset(u0) -> y``, ``step(u) -> y``, ``input_names``, ``u_start``, ``dt``, ``close()``; both
+are :class:`fmu_models.packaging.instance.FMUInstance`) for an FMU that has only a Model
+Exchange interface (FMI 2 or 3). FMPy instantiates the model
 (:class:`fmpy.fmi2.FMU2Model` / :class:`fmpy.fmi3.FMU3Model`); the continuous states are
 integrated here with the classical fixed-step Runge-Kutta scheme (RK4), ``substeps`` steps of
 ``h = dt / substeps`` per sample, the inputs held over the sample (zero-order hold, as a
@@ -19,21 +20,20 @@ declares event indicators, or announces a time event, is refused with a one-line
 
 from __future__ import annotations
 
-import shutil
 from ctypes import POINTER, c_double
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract
 from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Model
 
-from fmu_models.packaging.cosim import read_fmu_description
+from .cosim import read_fmu_description
+from .instance import FMUInstance
 
 __all__ = ["MESimulator"]
 
 
-class MESimulator:
+class MESimulator(FMUInstance):
     """A Model Exchange FMU stepped by RK4 at a fixed step (module docstring).
 
     Parameters
@@ -42,8 +42,9 @@ class MESimulator:
         The FMU file (a Model Exchange interface).
     start_values : dict, optional
         Parameter name -> value, set before every initialization.
-    state_names : sequence of str
-        The variables returned by :meth:`reset` and :meth:`step` (the learned outputs).
+    state_names : sequence of str, optional
+        The variables returned by :meth:`reset` and :meth:`step` (the learned outputs);
+        default every output.
     substeps : int, default=10
         RK4 steps per sample period ``dt``.
 
@@ -56,54 +57,26 @@ class MESimulator:
     state_names, input_names : tuple of str
     """
 
+    _fmpy_classes = (FMU2Model, FMU3Model)
+
     def __init__(self, fmu, start_values: dict | None = None, state_names=None, substeps: int = 10):
-        self.fmu = Path(fmu)
-        md = read_fmu_description(self.fmu)
+        fmu = Path(fmu)
+        md = read_fmu_description(fmu)
         if md.modelExchange is None:
-            raise ValueError(f"MESimulator: {self.fmu.name} has no Model Exchange interface")
+            raise ValueError(f"MESimulator: {fmu.name} has no Model Exchange interface")
         if int(substeps) < 1:
             raise ValueError(f"MESimulator: substeps must be >= 1, got {substeps!r}")
         if md.numberOfEventIndicators:
-            raise ValueError(f"{self.fmu.name} declares {md.numberOfEventIndicators} event indicators: state events "
+            raise ValueError(f"{fmu.name} declares {md.numberOfEventIndicators} event indicators: state events "
                              f"are not located by the fixed-step Model Exchange solver (use a Co-Simulation FMU)")
-        self._md, self._v2 = md, md.fmiVersion == "2.0"
-        byname = {v.name: v for v in md.modelVariables}
         if state_names is None:
             state_names = [v.name for v in md.modelVariables if v.causality == "output"]
-        self.state_names = tuple(state_names)
         inputs = [v for v in md.modelVariables if v.causality == "input" and v.type in ("Real", "Float64")]
-        self.input_names = tuple(v.name for v in inputs)
-        self._y_vr = [byname[n].valueReference for n in self.state_names]
-        self._u_vr = [v.valueReference for v in inputs]
-        self._u_start = np.array([float(v.start) if v.start is not None else 0.0 for v in inputs])
-        self._start = {byname[k].valueReference: float(val) for k, val in (start_values or {}).items()}
-        exp = md.defaultExperiment
-        if exp is None or exp.stepSize is None:
-            raise ValueError(f"MESimulator: {self.fmu.name} declares no default step size")
-        self.dt = float(exp.stepSize)
+        super().__init__(fmu, md, md.modelExchange, state_names, inputs, start_values)
         self.substeps = int(substeps)
         self.n_states = int(md.numberOfContinuousStates)
-        self._dir = extract(str(self.fmu))
-        cls = FMU2Model if self._v2 else FMU3Model
-        self._inst = cls(guid=md.guid, unzipDirectory=self._dir, modelIdentifier=md.modelExchange.modelIdentifier,
-                         instanceName="MESimulator")
-        self._inst.instantiate()
         self._x = np.zeros(self.n_states)
         self._buf = (np.zeros(self.n_states), np.zeros(self.n_states))  # contiguous ctypes targets
-        self._initialized = self._started = False
-        self._k, self.time = 0, 0.0
-
-    @property
-    def u_start(self) -> np.ndarray:
-        """The inputs' start values, array (n_u,) (0 where none is declared). A copy."""
-        return self._u_start.copy()
-
-    # FMI 2 / 3 differences
-    def _set(self, vrs, vals):
-        (self._inst.setReal if self._v2 else self._inst.setFloat64)(list(vrs), [float(v) for v in vals])
-
-    def _get(self, vrs) -> np.ndarray:
-        return np.array((self._inst.getReal if self._v2 else self._inst.getFloat64)(list(vrs)), dtype=float)
 
     @staticmethod
     def _ptr(a: np.ndarray):
@@ -122,7 +95,8 @@ class MESimulator:
     def _rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         self._set_states(t, x)
         dx = self._buf[1]
-        (self._inst.getDerivatives if self._v2 else self._inst.getContinuousStateDerivatives)(self._ptr(dx), self.n_states)
+        derivatives = self._inst.getDerivatives if self._v2 else self._inst.getContinuousStateDerivatives
+        derivatives(self._ptr(dx), self.n_states)
         return dx.copy()
 
     def _discrete_iteration(self) -> None:
@@ -140,53 +114,18 @@ class MESimulator:
         self._inst.enterContinuousTimeMode()
         self._x = self._states() if self.n_states else self._x
 
-    def reset(self, u0=None) -> np.ndarray:
-        """Initialize the FMU (again) at t = 0 with inputs ``u0`` and return the outputs.
-
-        Parameters
-        ----------
-        u0 : array (n_u,), optional
-            Inputs (the FMU's units); default the start values.
-
-        Returns
-        -------
-        array (n_y,)
-        """
-        u0 = self._u_start.copy() if u0 is None else np.asarray(u0, dtype=float).reshape(-1)
-        if self._started:
-            self._inst.reset()
-        if self._start:
-            self._set(self._start.keys(), self._start.values())
-        if self._u_vr:
-            self._set(self._u_vr, u0)
-        if self._v2:
-            self._inst.setupExperiment(startTime=0.0)
-            self._inst.enterInitializationMode()
-        else:
-            self._inst.enterInitializationMode(startTime=0.0)
-        self._inst.exitInitializationMode()
-        self._initialized = self._started = True
-        self._k, self.time = 0, 0.0
+    def _after_initialization(self) -> None:
+        """After initialization the FMU is in event mode: settle the discrete states first."""
         self._discrete_iteration()
-        return self._get(self._y_vr)
 
-    def step(self, u) -> np.ndarray:
-        """Hold ``u`` for one sample period (``substeps`` RK4 steps) and return the outputs.
+    def _advance(self, u: np.ndarray) -> None:
+        """``substeps`` RK4 steps over ``dt`` with ``u`` held; step events are handled after each.
 
-        Parameters
-        ----------
-        u : array (n_u,)
-            Inputs (the FMU's units).
-
-        Returns
-        -------
-        array (n_y,)
+        Raises
+        ------
+        ValueError
+            If the FMU asks to terminate, or announces a time event.
         """
-        if not self._initialized:
-            raise RuntimeError("MESimulator.step: call reset() first")
-        u = np.asarray(u, dtype=float).reshape(-1)
-        if self._u_vr:
-            self._set(self._u_vr, u)
         h = self.dt / self.substeps
         t0 = self._k * self.dt
         x = self._x
@@ -206,19 +145,3 @@ class MESimulator:
                 self._discrete_iteration()
                 x = self._x
         self._x = x
-        self._k += 1
-        self.time = self._k * self.dt
-        return self._get(self._y_vr)
-
-    def close(self) -> None:
-        """Free the instance and remove the extracted files."""
-        if self._inst is not None:
-            try:
-                if self._initialized:
-                    self._inst.terminate()
-            except Exception:  # noqa: BLE001, S110 - closing anyway, as FMUSimulator.close does
-                pass
-            finally:
-                self._inst.freeInstance()
-                self._inst = None
-                shutil.rmtree(self._dir, ignore_errors=True)
