@@ -660,7 +660,10 @@ class PartStore:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
         except Exception as exc:  # zipfile/OSError/ValueError: corrupt part, recompute it
-            warnings.warn(f"{path}: unreadable part ({type(exc).__name__}: {exc}); recomputing it", stacklevel=4)
+            # numpy's own text for an object array invites allow_pickle=True, which is never done here
+            why = ("it declares object (pickled) arrays, which are never loaded" if "pickle" in str(exc)
+                   else f"{type(exc).__name__}: {exc}")
+            warnings.warn(f"{path}: unreadable part ({why}); recomputing it", stacklevel=4)
             return None
         if str(data.get("config_hash", "")) != self.config_hash:
             raise ValueError(f"{path}: part belongs to another generation (hash {data.get('config_hash')}, "

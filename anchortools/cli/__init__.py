@@ -16,6 +16,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 
 from .errors import report
 
@@ -65,12 +66,19 @@ def _version() -> str:
     return __version__
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings on the command line: ``warning: <message>`` on stderr, without the Python source line."""
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` and run the chosen subcommand.
 
     Bad input, a full disk or a refused run (``ValueError``, ``OSError``, ``RuntimeError``) is
     reported in one line on stderr, ``anchortools <command>: error: ...``, with exit code 2
     (:mod:`anchortools.cli.errors`); set ``ANCHORTOOLS_TRACEBACK`` for the full traceback.
+    Ctrl-C ends with one line and exit code 130 (finished stages are kept: the same command
+    resumes); warnings are printed as ``warning: <message>``.
 
     Parameters
     ----------
@@ -81,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     -------
     int
         Exit code: 0 on success, 2 on any error, bad usage or without a subcommand, 1 when the
-        output pipe was closed.
+        output pipe was closed, 130 when interrupted.
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
@@ -90,7 +98,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():  # restores the caller's warning display afterwards
+            warnings.showwarning = _show_warning
+            return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print(f"anchortools {args.command}: interrupted; run the same command again to resume what it had "
+              "finished", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # e.g. `anchortools data info DIR | head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1

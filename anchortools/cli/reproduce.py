@@ -193,6 +193,8 @@ def run_softtail(args: argparse.Namespace) -> int:
 
     if args.data is not None and not Path(args.data).is_dir():
         return fail(f"--data {args.data} is not a folder")
+    if args.data is not None and args.seeds is not None:
+        return fail("--seeds chooses generated data sets; a given data set (--data) is studied as it is")
     config = dataclasses.replace(PRESETS[args.preset], angle_unit=args.angle_unit)
     seeds = _seeds(args.seeds)
     if seeds == ():
@@ -203,14 +205,15 @@ def run_softtail(args: argparse.Namespace) -> int:
         results = reproduce_softtail(args.out, config=config, data_dir=args.data, progress=not args.no_progress,
                                      record=args.record)
     means = results["summary"]["mean_rmse_deg"]
-    seeds_text = " / ".join(results["seeds"])
-    print(f"mean angle RMSE (deg) per test frequency, data seed {seeds_text}")
+    seeds_text = "given data" if args.data is not None else "data seed " + " / ".join(results["seeds"])
+    print(f"mean angle RMSE (deg) per test frequency, {seeds_text}")
     rows = [[LABELS.get(name, name)] + [" / ".join(fmt(v, ".2f", "inf") for v in means[label][name]) for label in means]
             for name in next(iter(means.values()))]
     print(markdown_table(["predictor"] + list(means), rows))
     for name, c in results["summary"]["claims"].items():
         per = ", ".join("n/a" if m is None else f"{100 * m:+.1f} %" for m in c["measured"])
-        print(f"  {name}: at least {per} (holds on {c['holds']} of {c['n']}), paper at least {100 * c['paper']:.0f} %")
+        print(f"  {name}: at least {per} (holds on {c['holds']} of {c['n']}, reproduced on {c['reproduced']} of "
+              f"{c['n']}), paper at least {100 * c['paper']:.0f} %")
     print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'report.md'} "
           f"in {results['timings']['total_s']:.0f} s")
     return 0

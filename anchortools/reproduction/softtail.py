@@ -141,7 +141,7 @@ def _log(msg: str) -> None:
 
 # ---------------------------------------------------------------------------- grouping and scores
 def switching_frequency(u: np.ndarray, dt: float) -> float:
-    """Switching frequency of antagonistic commands, from the changes of the active pump.
+    """Switching frequency of antagonistic commands, from the instants the active pump changes.
 
     Parameters
     ----------
@@ -153,15 +153,35 @@ def switching_frequency(u: np.ndarray, dt: float) -> float:
     Returns
     -------
     float
-        ``n_changes / (2 T dt)`` (Hz): two changes per period; 0 when the active pump never changes.
+        ``1 / (2 h)`` (Hz) with ``h`` the mean time between the first and the last change (s),
+        exact for a regular switching sequence whatever its phase (to the sampling of the
+        switches, ``dt / (n_changes - 1)`` in ``h``); with a single change, ``1 / (2 T dt)`` (a lower
+        bound: at most one switch fitted in the run); 0 when the active pump never changes.
     """
     u = np.asarray(u, dtype=float)
     if u.ndim != 2 or u.shape[1] != 2:
         raise ValueError(f"switching_frequency needs two-pump commands (T, 2), got shape {u.shape}")
-    active = np.sign(u[:, 0] - u[:, 1])
-    active = active[active != 0]
-    changes = int(np.count_nonzero(np.diff(active))) if active.size > 1 else 0
-    return changes / (2 * len(u) * dt)
+    sign = np.sign(u[:, 0] - u[:, 1])
+    on = np.flatnonzero(sign != 0)  # samples with one pump ahead; ties (both off) keep the last
+    changes = on[1:][np.diff(sign[on]) != 0]
+    if len(changes) >= 2:
+        return float((len(changes) - 1) / (2 * (changes[-1] - changes[0]) * dt))
+    return 1.0 / (2 * len(u) * dt) if len(changes) == 1 else 0.0
+
+
+def _label_hz(labels: list | None, i: int, what: str):
+    """The ``switching_hz`` label of trajectory ``i`` (Hz), or None when it has none; a label
+    that is not a positive finite number is refused."""
+    if not labels or "switching_hz" not in labels[i]:
+        return None
+    given = labels[i]["switching_hz"]
+    if isinstance(given, bool) or not isinstance(given, (int, float)) or not (np.isfinite(given) and given > 0):
+        raise ValueError(f"{what} trajectory {i}: switching_hz label {given!r} is not a positive number of Hz")
+    return float(given)
+
+
+def _hz(value: float) -> float:
+    return float(f"{value:.3g}")
 
 
 def group_test_runs(ds, train_hz: float) -> dict:
@@ -177,16 +197,14 @@ def group_test_runs(ds, train_hz: float) -> dict:
     -------
     dict
         ``{label: {"hz": f, "indices": [...], "in_distribution": bool, "source": "label"|"estimated"}}``,
-        labels like ``"0.5 Hz"``, in increasing frequency.
+        labels like ``"0.5 Hz"`` (frequencies to 3 significant digits), in increasing frequency.
     """
     labels = ds.metadata.get("trajectories", {}).get("test")
     groups: dict = {}
     for i in range(ds.test.n_traj):
-        given = labels[i].get("switching_hz") if labels else None
-        if isinstance(given, (int, float)) and not isinstance(given, bool) and given > 0:
-            hz, source = float(given), "label"
-        else:
-            hz, source = round(switching_frequency(ds.test.u[i], ds.dt), 2), "estimated"
+        given = _label_hz(labels, i, "D1_test.h5")
+        hz, source = (given, "label") if given is not None else (_hz(switching_frequency(ds.test.u[i], ds.dt)),
+                                                                 "estimated")
         g = groups.setdefault(f"{hz:g} Hz", {"hz": hz, "indices": [], "source": source})
         g["indices"].append(i)
     for g in groups.values():
@@ -194,13 +212,18 @@ def group_test_runs(ds, train_hz: float) -> dict:
     return dict(sorted(groups.items(), key=lambda kv: kv[1]["hz"]))
 
 
-def training_frequency(ds) -> float:
-    """Switching frequency of the training runs (Hz): the median of their labels, or of the
-    frequencies estimated from their commands."""
+def training_frequency(ds) -> tuple[float, str]:
+    """Switching frequency of the training runs (Hz), the median over the runs of their label,
+    or of the frequency estimated from their commands where a run has none; and ``"label"``
+    or ``"estimated"`` (any run estimated)."""
     labels = ds.metadata.get("trajectories", {}).get("train")
-    if labels and all(isinstance(d.get("switching_hz"), (int, float)) for d in labels):
-        return float(np.median([d["switching_hz"] for d in labels]))
-    return float(np.median([switching_frequency(u, ds.dt) for u in ds.train.u]))
+    values, source = [], "label"
+    for i in range(ds.train.n_traj):
+        given = _label_hz(labels, i, "D1_train.h5")
+        if given is None:
+            given, source = switching_frequency(ds.train.u[i], ds.dt), "estimated"
+        values.append(given)
+    return _hz(float(np.median(values))), source
 
 
 def _run_rmse(x_true: np.ndarray, x_pred: np.ndarray, scale: float) -> np.ndarray:
@@ -375,12 +398,18 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
     if ds.layout.n_x != 1 or ds.equilibria.u.shape[1] != 2:
         raise ValueError(f"{ds.path}: the soft-tail study needs one state (the measured angle) and two pump inputs, "
                          f"got n_x = {ds.layout.n_x}, n_u = {ds.equilibria.u.shape[1]}")
-    train_hz = training_frequency(ds)
+    train_hz, train_source = training_frequency(ds)
+    if not train_hz > 0:
+        raise ValueError(f"{ds.path}: the training runs never switch pumps (no switching frequency)")
+    scale = config.to_degrees
+    peak = max(float(np.max(np.abs(part))) for part in (ds.equilibria.x, ds.train.x, ds.test.x))
+    if config.angle_unit == "rad" and peak > 2 * np.pi:
+        raise ValueError(f"{ds.path}: the angle reaches {peak:.4g}, more than 2 pi: it looks like degrees; "
+                         "use --angle-unit deg (angle_unit='deg')")
     groups = group_test_runs(ds, train_hz)
     if all(g["in_distribution"] for g in groups.values()):
         raise ValueError(f"{ds.path}: every test run switches at the training frequency ({train_hz:g} Hz); the study "
                          "needs shifted-frequency test runs (label them with switching_hz)")
-    scale = config.to_degrees
     envelope = float(np.max(np.abs(ds.equilibria.x[:, 0])) * scale)
     say = _log if progress else None
     study = run_study(ds.equilibria, ds.train, ds.test, _study_config(config), progress=say)
@@ -388,6 +417,7 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
     results = {
         "dataset": study.summary["dataset"],
         "train_hz": train_hz,
+        "train_hz_source": train_source,
         "groups": groups,
         "envelope_deg": envelope,
         "noise_floor_deg": None,

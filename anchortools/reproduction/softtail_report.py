@@ -69,8 +69,8 @@ def fig_mean_rmse(out: Path, results: dict) -> str:
     ax.set_xlabel("switching frequency of the test runs")
     ax.set_ylabel("mean angle RMSE (deg)")
     spread = "min-max over data seeds" if len(results["seeds"]) > 1 else "min-max over runs"
-    ax.set_title(f"Open-loop angle RMSE, bars: mean; whiskers: {spread}", fontsize=9)
-    ax.legend(fontsize=7, ncol=min(3, len(names)))
+    ax.set_title(f"Open-loop angle RMSE (whiskers: {spread})", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     return save_figure(fig, out, "fig6f_mean_rmse")
 
 
@@ -122,7 +122,10 @@ def fig_rollouts(out: Path, ds, predictions: dict, results_seed: dict, scale: fl
             ax.axhline(sign * env, color="k", ls="--", lw=0.8, label="bending envelope" if sign == 1 else None)
         ax.set_ylim(-lim, lim)
         ax.set_ylabel("angle theta (deg)")
-        ax.set_title(f"{label} switching (test run {i}; trained at {results_seed['train_hz']:g} Hz)", fontsize=9)
+        level = (ds.metadata.get("trajectories", {}).get("test") or [{}] * (i + 1))[i].get("level")
+        duty = f"duty {level:g}, " if isinstance(level, (int, float)) else ""
+        ax.set_title(f"{label} switching ({duty}test run {i}; trained at {results_seed['train_hz']:g} Hz)",
+                     fontsize=9)
     handles, names = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, names, fontsize=7, ncol=4, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
     axes[-1, 0].set_xlabel("t (s)")
@@ -138,9 +141,9 @@ def _claims_table(results: dict) -> str:
         per = " / ".join(fmt(None if v is None else 100 * v, "+.1f", "n/a") for v in c["measured"])
         rows.append([names[key], f"at least {100 * c['paper']:.0f} %", per,
                      f"{c['holds']} of {c['n']}", f"{c['reproduced']} of {c['n']}"])
-    seeds = " / ".join(results["seeds"])
+    seeds = "given data" if results["data"] == "given" else "seed " + " / ".join(results["seeds"])
     return markdown_table(["claim (smallest reduction over the shifted frequencies)", "paper",
-                           f"measured % (seed {seeds})", "holds (> 0)", "reproduced (>= paper - 10)"], rows)
+                           f"measured % ({seeds})", "holds (> 0)", "reproduced (>= paper - 10)"], rows)
 
 
 def _per_frequency_table(res: dict) -> str:
@@ -205,17 +208,22 @@ def _verdict(results: dict) -> str:
             verdict = f"holds on {claim['holds']} of {claim['n']} data seeds only"
         else:
             verdict = "does not reproduce"
+        per = "on the given data" if results["data"] == "given" else "per data seed"
         parts.append(f"against {label} (paper: at least {100 * claim['paper']:.0f} %) the smallest reduction over the "
-                     f"shifted frequencies is {vals} % per data seed: the claim {verdict}")
+                     f"shifted frequencies is {vals} % {per}: the claim {verdict}")
     left = runs = 0
     for res in results["seeds"].values():
         for sc in res["scores"].values():
             if not sc["in_distribution"]:
                 left += sc["predictors"]["residual"]["outside_envelope"]
                 runs += sc["n_runs"]
-    drift = (f"RESIDUAL left the bending envelope in {left} of {runs} shifted-frequency test runs over all data seeds "
+    drift = (f"RESIDUAL left the bending envelope in {left} of {runs} shifted-frequency test runs "
              "(the paper's Fig. 6 g-h shows it drifting past the envelope on the hardware).")
     return "HYBRID's reduction of the mean RMSE: " + "; ".join(parts) + ". " + drift
+
+
+def _source(source: str) -> str:
+    return "from the switching_hz labels" if source == "label" else "estimated from the commands"
 
 
 def write_report(out, results: dict, ds, predictions: dict, config) -> dict:
@@ -241,7 +249,8 @@ def write_report(out, results: dict, ds, predictions: dict, config) -> dict:
     lines = ["# Soft-tail study (Sec. IV-A, Fig. 6 f-h)", ""]
     data = ("the simulated two-pump PneuNet tail (`fmu_models.SoftTail`)" if results["data"] == "generated"
             else f"the given data set `{first['data_dir']}`")
-    lines += [f"Preset `{config.name}`, {data}; data seeds: {', '.join(results['seeds'])}. The learned state is the "
+    seeds = "" if results["data"] == "given" else f"; data seeds: {', '.join(results['seeds'])}"
+    lines += [f"Preset `{config.name}`, {data}{seeds}. The learned state is the "
               f"measured bending angle; the predictors are trained on {first['train_hz']:g} Hz switching and rolled "
               "out in open loop on switching at other frequencies with the PWM levels unchanged. Hyper-parameters are "
               "selected by one-step validation RMSE on a split of the training runs; the test runs are never used "
@@ -254,15 +263,20 @@ def write_report(out, results: dict, ds, predictions: dict, config) -> dict:
     if results.get("plant"):
         p = results["plant"]
         lines += ["## The plant at the protocol's levels (closed forms)", "", _plant_table(p), "",
-                  f"Bending envelope {p['bending_envelope_deg']:.1f} deg; sample period {p['dt']} s.", ""]
+                  f"Bending envelope {p['bending_envelope_deg']:.1f} deg (closed form, duty 1 on one pump); sample "
+                  f"period {p['dt']} s.", ""]
     for key, res in results["seeds"].items():
         d = res["dataset"]
         counts = (f"D2 {d['equilibria']['used']}/{d['equilibria']['total']} holds, training "
                   f"{d['train']['used']}/{d['train']['total']} runs (fit/validation {d['fit_validation_split']}), "
-                  f"test {d['test']['used']}/{d['test']['total']} runs; envelope {res['envelope_deg']:.1f} deg")
+                  f"test {d['test']['used']}/{d['test']['total']} runs; bending envelope {res['envelope_deg']:.1f} deg "
+                  "(the largest measured static angle of D2)")
         if res.get("noise_floor_deg") is not None:
             counts += f"; measurement noise {res['noise_floor_deg']} deg (the RMSE floor of a perfect predictor)"
-        lines += [f"## Data seed {key}", "", counts + ".", ""]
+        sources = [f"training {res['train_hz']:g} Hz ({_source(res['train_hz_source'])})"]
+        sources += [f"{label} ({_source(g['source'])})" for label, g in res["groups"].items()]
+        heading = "## The given data set" if key == "given" else f"## Data seed {key}"
+        lines += [heading, "", counts + ".", "", "Switching frequencies: " + ", ".join(sources) + ".", ""]
         if res.get("quasi_static_error_deg"):
             q = res["quasi_static_error_deg"]
             lines += ["Quasi-static error (RMSE of the measured angle against the static angle of the current "

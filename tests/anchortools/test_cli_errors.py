@@ -27,6 +27,10 @@ def test_every_command_reports_errors_alike(tmp_path, capsys):
         (["reproduce", "continuum", "--data", str(tmp_path / "absent"), "--out", str(tmp_path / "o")],
          "reproduce continuum"),
         (["reproduce", "benchmarks", "--seed", "-1", "--out", str(tmp_path / "o")], "reproduce benchmarks"),
+        (["reproduce", "softtail", "--data", str(tmp_path / "absent"), "--out", str(tmp_path / "o")],
+         "reproduce softtail"),
+        (["data", "import", "--csv", str(tmp_path / "absent.csv"), "--inputs", "u", "--states", "x", "--static",
+          "--out", str(tmp_path / "o")], "data import"),
         (["generate", "--plant", "nope", "--out", str(tmp_path / "g")], "generate"),
         (["cosim", str(tmp_path / "file"), "--out", str(tmp_path / "c.h5")], "cosim"),
         (["demo", "--out", str(tmp_path / "file")], "demo"),
@@ -89,3 +93,20 @@ def test_rollouts_of_no_step_or_no_trajectory(linear_data):
         assert out.shape == (3, 1, 6) and np.array_equal(out[:, 0], x0)
         assert p.rollout(np.zeros((0, 6)), np.zeros((0, 5, 2))).shape == (0, 6, 6)  # n = 0
         assert p.step(np.zeros((0, 6)), np.zeros((0, 2))).shape == (0, 6)
+
+
+def test_ctrl_c_is_one_line_and_warnings_carry_no_source(tmp_path, capsys, monkeypatch):
+    import warnings
+
+    import anchortools.reproduction.softtail as softtail
+
+    def interrupted(*args, **kwargs):
+        warnings.warn("a part was unreadable; recomputing it", stacklevel=1)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(softtail, "reproduce_softtail", interrupted)
+    assert main(["reproduce", "softtail", "--out", str(tmp_path / "o")]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["warning: a part was unreadable; recomputing it",
+                   "anchortools reproduce: interrupted; run the same command again to resume what it had finished"]
+    assert not (tmp_path / "o").exists()  # nothing written before the interruption: no empty folder

@@ -55,12 +55,18 @@ def test_switching_inputs_alternate_the_pumps_every_half_period():
     assert np.array_equal(switching_inputs(0.75, f, 300, dt, phase=0.25)[25], [0.0, 0.75])
 
 
-@pytest.mark.parametrize("f", [0.25, 0.5, 1.0, 2.0])
-def test_the_switching_frequency_is_recovered_from_the_commands(f):
-    dt, T = 0.02, 2000  # 40 s
-    est = switching_frequency(switching_inputs(1.0, f, T, dt, phase=0.3), dt)
-    assert est == pytest.approx(f, abs=1 / (2 * T * dt))  # one switch of resolution
+@pytest.mark.parametrize("f,T", [(0.25, 800), (0.25, 2000), (0.5, 400), (1.0, 400), (2.0, 2000)])
+@pytest.mark.parametrize("phase", [0.0, 0.3, 0.77])
+def test_the_switching_frequency_is_recovered_from_the_commands(f, T, phase):
+    dt = 0.02
+    changes = int(2 * f * T * dt)  # about as many switches as the run holds
+    est = switching_frequency(switching_inputs(1.0, f, T, dt, phase=phase), dt)
+    # whatever the phase and the run length: exact where a half-period is a whole number of samples
+    # (0.25-1 Hz at 50 Hz), else within the sampling of the first and last switch, dt over the count
+    assert est == pytest.approx(f, rel=1e-12 if (1 / (2 * f * dt)).is_integer() else 2 / changes)
     assert switching_frequency(np.tile([0.5, 0.0], (100, 1)), dt) == 0.0
+    one = np.concatenate([np.tile([0.5, 0.0], (50, 1)), np.tile([0.0, 0.5], (50, 1))])
+    assert switching_frequency(one, dt) == pytest.approx(1 / (2 * 100 * dt))  # one switch: the lower bound
 
 
 def test_switching_inputs_refuse_a_third_pump():
@@ -314,3 +320,48 @@ def test_csv_round_trip_runs_the_study_on_measured_data(tmp_path, capsys):
     for s in res["scores"].values():
         assert all(np.isfinite(r["mean_rmse_deg"]) for r in s["predictors"].values())
     assert "| HYBRID |" in capsys.readouterr().out
+
+
+def _relabel(src, dst, split_file, mutate):
+    dst.mkdir()
+    for name in (FILE_D2, FILE_TRAIN, FILE_TEST):
+        (dst / name).write_bytes((src / name).read_bytes())
+    with h5py.File(dst / split_file, "a") as f:
+        labels = json.loads(f.attrs["waveforms"])
+        mutate(labels)
+        f.attrs["waveforms"] = json.dumps(labels)
+    return dst
+
+
+@pytest.mark.parametrize("bad", [-1.0, 0.0, "abc", None, True])
+def test_a_bad_switching_label_is_refused(tiny_data, tmp_path, bad):
+    data = _relabel(tiny_data, tmp_path / "bad", FILE_TEST, lambda labels: labels[2].update(switching_hz=bad))
+    with pytest.raises(ValueError, match=r"D1_test.h5 trajectory 2: switching_hz label .* is not a positive number"):
+        run_softtail_data_set(load_dataset(data), PRESETS["quick"], progress=False)
+
+
+def test_unlabelled_training_runs_give_the_exact_training_frequency(tiny_data, tmp_path):
+    data = _relabel(tiny_data, tmp_path / "unlabelled", FILE_TRAIN,
+                    lambda labels: [d.pop("switching_hz") for d in labels])
+    ds = load_dataset(data)
+    from anchortools.reproduction.softtail import training_frequency  # noqa: PLC0415
+
+    assert training_frequency(ds) == (0.25, "estimated")
+    assert group_test_runs(ds, 0.25)["0.25 Hz"]["in_distribution"]
+
+
+def test_degrees_studied_as_radians_are_refused(tiny_data, tmp_path):
+    ds = load_dataset(tiny_data)
+    deg = tmp_path / "deg"
+    deg.mkdir()
+    write_equilibria_file(deg / FILE_D2, ds.equilibria.u, np.rad2deg(ds.equilibria.x))
+    for name, part in ((FILE_TRAIN, ds.train), (FILE_TEST, ds.test)):
+        write_trajectories_file(deg / name, np.rad2deg(part.x), part.u, part.dt)
+    with pytest.raises(ValueError, match="looks like degrees; use --angle-unit deg"):
+        run_softtail_data_set(load_dataset(deg), PRESETS["quick"], progress=False)
+
+
+def test_seeds_with_given_data_are_refused(tiny_data, tmp_path, capsys):
+    assert main(["reproduce", "softtail", "--data", str(tiny_data), "--seeds", "0,1", "--out", str(tmp_path / "o")]) == 2
+    assert "--seeds chooses generated data sets" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
