@@ -11,7 +11,15 @@ solution P of the Lyapunov equation ``(A/r)^T P (A/r) - P = -I`` for any ``rho(A
 
 * contraction: ``||A||_P = ||L^T A L^-T||_2 <= r sqrt(1 - 1/lambda_max(P)) < r`` (``P = L L^T``);
 * boundedness: ``||x_k||_P <= q^k ||x_0||_P + M_c (1 - q^k) / (1 - q)`` with ``q = ||A||_P`` and
-  ``M_c = max ||c(u)||_P`` over the input box (a vertex maximum, ``c`` being affine).
+  ``M_c >= max ||c(u)||_P`` over the input box.
+
+``c`` is affine in ``u`` for an equilibrium anchor with a linear lift (or none), and ``M_c`` is
+then its exact vertex maximum. A neural anchor keeps the map affine in the *state* (the
+anchor reads ``u`` only) but makes ``c(u) = beta P(u) (I + J) + g(u)`` nonlinear in ``u``; ``M_c``
+is then an upper bound: the interval enclosure of ``P`` over the box
+(:meth:`~anchortools.anchors.NeuralPrior.output_box`) mapped through ``I + J``, plus the exact
+per-output range of the affine ``g``, measured in the P-norm by ``|| |L^T| m ||_2`` with ``m``
+the enclosure's largest magnitudes (``||c||_P = ||L^T c||_2`` for ``P = L L^T``).
 
 :func:`lyapunov_certificate` computes these figures (``r = (1 + rho) / 2`` unless given);
 state saturation is refused because a box clip is not non-expansive in a non-diagonal norm.
@@ -25,7 +33,7 @@ import numpy as np
 import scipy.linalg
 from sklearn.utils.validation import check_is_fitted
 
-from .intervals import box_vertices
+from .intervals import affine_box, box_vertices
 
 __all__ = ["LyapunovCertificate", "lyapunov_certificate"]
 
@@ -47,11 +55,13 @@ class LyapunovCertificate:
     rate : float
         The r the Lyapunov equation was solved for (NaN when ``rho(A) >= 1``).
     M_c : float
-        ``max ||c(u)||_P`` over the input box.
+        ``max ||c(u)||_P`` over the input box (an upper bound when ``M_c_exact`` is False).
     bound : float
         Asymptotic bound ``M_c / (1 - ||A||_P)`` on ``||x_k||_P`` (inf when it does not hold).
     P : array (n_x, n_x)
         The Lyapunov weight (None when ``rho(A) >= 1``).
+    M_c_exact : bool
+        Whether ``M_c`` is the exact maximum (affine ``c``) or an enclosure bound (neural anchor).
     """
 
     spectral_radius: float
@@ -62,6 +72,7 @@ class LyapunovCertificate:
     M_c: float
     bound: float
     P: np.ndarray | None
+    M_c_exact: bool = True
 
     def norm(self, xs) -> np.ndarray:
         """``||x||_P`` of normalised states ``xs`` (..., n_x).
@@ -105,12 +116,14 @@ class LyapunovCertificate:
             "lyapunov_holds": self.holds,
             "rate": self.rate,
             "M_c": self.M_c,
+            "M_c_exact": self.M_c_exact,
             "bound_P": self.bound,
         }
 
 
-def _affine_parts(predictor):
-    """(M, offset function) of the saturation-free normalised map ``x+ = x M + c(u)``."""
+def _state_matrix(predictor) -> tuple[np.ndarray, np.ndarray]:
+    """(M, N): the saturation-free normalised map is ``x+ = x M + c(u)`` with ``M = (1 - beta) N``,
+    ``N = I + J`` (J the residual's constant state Jacobian; N = I without a residual)."""
     if predictor.clip_x is not None:
         raise ValueError(
             f"lyapunov_certificate: clip_x={predictor.clip_x} saturates the state, which is not non-expansive in a "
@@ -118,11 +131,8 @@ def _affine_parts(predictor):
         )
     if predictor.anchor_ is not None and not predictor.requires_equilibria:
         raise ValueError("lyapunov_certificate: covers equilibrium anchors, not one-step (physics) anchors")
-    if predictor.anchor_ is not None and predictor.anchor_.lift_.linear_map_ is None:
-        raise ValueError("lyapunov_certificate: the anchor's lift must be linear (the map must be affine)")
-    beta = predictor.effective_beta
     n_x = predictor.n_x_
-    M = (1.0 - beta) * np.eye(n_x)
+    N = np.eye(n_x)
     res = predictor.residual_
     if res is not None:
         if res.clip is not None:
@@ -131,8 +141,26 @@ def _affine_parts(predictor):
         J = res.state_jacobian(predictor._state_mask())
         if J is None:
             raise ValueError("lyapunov_certificate: the residual's lift must be linear (the map must be affine)")
-        M = M @ (np.eye(n_x) + J)
-    return M, lambda us: predictor._update(np.zeros((len(us), n_x)), us)
+        N = N + J
+    return (1.0 - predictor.effective_beta) * N, N
+
+
+def _affine_offset(predictor) -> bool:
+    """Whether ``c(u)`` is affine: no anchor, or an anchor with a linear lift."""
+    anchor = predictor.anchor_
+    return anchor is None or getattr(getattr(anchor, "lift_", None), "linear_map_", None) is not None
+
+
+def _offset_box(predictor, N, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """An enclosure of ``c(u) = beta P(u) N + g(u)`` over the input box (module docstring)."""
+    beta, n_x = predictor.effective_beta, predictor.n_x_
+    p_lo, p_hi = predictor.anchor_.output_box(lo, hi)
+    a_lo, a_hi = affine_box(N, np.zeros(n_x), beta * p_lo, beta * p_hi)
+    vertices = box_vertices(lo, hi)
+    if predictor.residual_ is None:
+        return a_lo, a_hi
+    g = predictor.residual_.predict(np.hstack([np.zeros((len(vertices), n_x)), vertices]))  # affine in u
+    return a_lo + g.min(axis=0), a_hi + g.max(axis=0)
 
 
 def lyapunov_certificate(predictor, rate: float | None = None) -> LyapunovCertificate:
@@ -141,8 +169,8 @@ def lyapunov_certificate(predictor, rate: float | None = None) -> LyapunovCertif
     Parameters
     ----------
     predictor : AnchoredPredictor
-        Fitted, with linear lifts, an equilibrium anchor or none, ``clip_x=None`` and a
-        residual (if any) with ``clip=None``; ``clip_u`` is allowed.
+        Fitted, with an equilibrium anchor (linear lift, or neural) or none, ``clip_x=None`` and
+        a residual (if any) with a linear lift and ``clip=None``; ``clip_u`` is allowed.
     rate : float in (rho(A), 1), optional
         The r of the Lyapunov equation; default ``(1 + rho(A)) / 2``.
 
@@ -151,7 +179,7 @@ def lyapunov_certificate(predictor, rate: float | None = None) -> LyapunovCertif
     LyapunovCertificate
     """
     check_is_fitted(predictor, "x_scaler_")
-    M, offset = _affine_parts(predictor)
+    M, N = _state_matrix(predictor)
     A = M.T
     rho = float(np.abs(np.linalg.eigvals(A)).max())
     norm2 = float(np.linalg.norm(A, 2))
@@ -165,7 +193,14 @@ def lyapunov_certificate(predictor, rate: float | None = None) -> LyapunovCertif
     L = np.linalg.cholesky(P)
     q = float(np.linalg.norm(L.T @ A @ np.linalg.inv(L.T), 2))
     lo, hi = predictor.input_box_
-    cs = offset(box_vertices(lo, hi))
-    M_c = float(np.sqrt(np.einsum("ni,ij,nj->n", cs, P, cs)).max())
+    exact = _affine_offset(predictor)
+    if exact:
+        vertices = box_vertices(lo, hi)
+        cs = predictor._update(np.zeros((len(vertices), A.shape[0])), vertices)
+        M_c = float(np.sqrt(np.einsum("ni,ij,nj->n", cs, P, cs)).max())
+    else:
+        c_lo, c_hi = _offset_box(predictor, N, lo, hi)
+        M_c = float(np.linalg.norm(np.abs(L.T) @ np.maximum(np.abs(c_lo), np.abs(c_hi))))
     holds = q < 1.0
-    return LyapunovCertificate(rho, norm2, q, bool(holds), r, M_c, M_c / (1.0 - q) if holds else float("inf"), P)
+    return LyapunovCertificate(rho, norm2, q, bool(holds), r, M_c, M_c / (1.0 - q) if holds else float("inf"), P,
+                               exact)

@@ -67,3 +67,24 @@ def test_saturated_or_nonlinear_predictors_are_refused(params, match, linear_dat
     p = make_predictor("hybrid", **params).fit(train, equilibria)
     with pytest.raises(ValueError, match=match):
         lyapunov_certificate(p)
+
+
+def test_a_neural_anchor_is_certified_with_an_enclosure_bound():
+    """A neural anchor reads u only: the map stays affine in the state, the contraction factor is
+    exact and M_c an upper bound, never below the sampled maximum of ||c(u)||_P, and the bound
+    holds along rollouts."""
+    A = np.array([[0.9, 0.3], [0.0, 0.8]])
+    train, eq = _plant_data(A, np.array([[0.0], [1.0]]))
+    p = make_predictor("neural_hybrid", beta=0.5, residual__alpha=1e-6, anchor__hidden_layer_sizes=(16,),
+                       anchor__max_iter=300).fit(train, eq)
+    cert = lyapunov_certificate(p)
+    assert cert.holds and not cert.M_c_exact
+    lo, hi = p.input_box_
+    us = np.random.default_rng(2).uniform(lo, hi, size=(4000, len(lo)))
+    cs = p._update(np.zeros((len(us), 2)), us)
+    assert cert.norm(cs).max() <= cert.M_c
+    x0, u = np.random.default_rng(3).normal(size=(4, 2)) * 5, np.random.default_rng(4).uniform(-1, 1, (4, 200, 1))
+    norms = cert.norm(p.x_scaler_.transform(p.rollout(x0, u)))
+    assert np.all(norms <= cert.bound_at(np.arange(201)[None], norms[:, :1]) * (1 + 1e-9))
+    assert cert.to_dict()["M_c_exact"] is False
+    assert lyapunov_certificate(make_predictor("hybrid", **EXACT).fit(train, eq)).M_c_exact
