@@ -66,7 +66,10 @@ Outputs
     loaded back and compared with ``predictor.step``). The best predictor is the one whose
     certificate holds (condition (11)) with the lowest open-loop rollout RMSE on the *training*
     trajectories (the OOD test set is not used to choose); without a certified one, the lowest
-    training rollout RMSE overall. Every file is written atomically
+    training rollout RMSE overall (:func:`select_best`). When an uncertified predictor has a
+    lower training rollout RMSE than the chosen one, ``best.uncertified_better`` names it (the
+    trade the rule made); when fewer than half of the D2 runs settle, ``warnings`` says so
+    (:func:`settling_warning`). Every file is written atomically
     (:func:`fmu_models.files.atomic_write`).
 
 Fitting protocol
@@ -81,6 +84,7 @@ Fitting protocol
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import sys
@@ -136,7 +140,9 @@ __all__ = [
     "describe_fmu",
     "latin_hypercube",
     "learn_fmu",
+    "select_best",
     "settle",
+    "settling_warning",
 ]
 
 
@@ -285,6 +291,13 @@ def _names(given, available, what: str) -> tuple:
     return names
 
 
+def _g(v) -> str:
+    """``v`` as typed: ``3``, ``-0.5``, ``nan``, ``-inf`` (``repr`` where ``:g`` would round)."""
+    v = float(v)
+    text = f"{v:g}"
+    return text if not np.isfinite(v) or float(text) == v else repr(v)
+
+
 def _unit(v) -> str:
     return str(v.unit or (v.declaredType.unit if v.declaredType is not None else None) or "")
 
@@ -318,9 +331,16 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
     ------
     ValueError
         One line: not an FMU, neither a Co-Simulation nor a Model Exchange interface (or not
-        the one asked for), no bounded real inputs, no real outputs, no step size, a ``dt``
-        that is not a multiple of it, or an FMU that fails to instantiate and initialise.
+        the one asked for), no bounded real inputs, given ``bounds`` that are not finite with
+        ``LO < HI``, no real outputs, no step size, a ``dt`` that is not > 0 or not a multiple
+        of it, a start value for a variable the FMU does not have, or an FMU that fails to
+        instantiate and initialise.
     """
+    if dt is not None:
+        if not np.isfinite(float(dt)):
+            raise ValueError(f"--dt must be a finite number > 0 s, got {_g(dt)}")
+        if not float(dt) > 0:
+            raise ValueError(f"--dt must be > 0 s, got {_g(dt)}")
     path = Path(fmu)
     md = read_fmu_description(path)
     have = {"cs": md.coSimulation is not None, "me": md.modelExchange is not None}
@@ -354,6 +374,8 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
         a, b = bounds.get(n, (v.min, v.max))
         a = float(a) if a is not None else float("nan")
         b = float(b) if b is not None else float("nan")
+        if n in bounds and not (np.isfinite(a) and np.isfinite(b) and a < b):
+            raise ValueError(f"--bounds {n}={_g(a)}:{_g(b)}: need LO < HI, both finite")
         if not (np.isfinite(a) and np.isfinite(b) and a < b):
             raise ValueError(f"{path.name}: input {n!r} has no bounded range (min {v.min}, max {v.max}); "
                              f"declare min/max in the FMU or give --bounds {n}=LO:HI")
@@ -374,6 +396,12 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
                    step, float(dt), int(k), float(exp.stopTime) if exp.stopTime is not None else None,
                    interface, int(me_substeps) if interface == "me" else 1,
                    tuple(_unit(byname[n]) for n in in_names), tuple(_unit(byname[n]) for n in out_names))
+    every = [v.name for v in md.modelVariables]
+    for name in start_values or {}:
+        if name not in every:
+            close = difflib.get_close_matches(name, every, n=3)
+            raise ValueError(f"--set {name}: the FMU has no variable {name!r}"
+                             + (f" (close names: {', '.join(close)})" if close else ""))
     try:  # instantiate, initialise and take one step at the box centre
         plant = FMUPlant(info.to_dict(), start_values=start_values)
         plant.reset()
@@ -683,18 +711,68 @@ def _assemble(out, info, preset, tasks, done, config, chash, versions, waves, cr
     return {"counts": counts}
 
 
-def _best(result, train) -> tuple[str, dict]:
+def _best(result, train) -> tuple[str, dict, dict | None]:
     scores = {}
     for name, p in result.predictors.items():
         pred = rollout_trajectories(p, train)
         rmse = score_rollouts(train.x, pred, train.layout, p.x_scaler_.std_, p.eps)["state_rmse"]
         certified = bool(result.summary["certificates"][name]["condition_11_holds"])
         scores[name] = {"train_rollout_state_rmse": float(rmse), "certified": certified}
+    best, better = select_best(scores)
+    return best, scores, better
+
+
+def select_best(scores: dict) -> tuple[str, dict | None]:
+    """The exported predictor: certified (condition (11)) first, then the lowest training
+    rollout RMSE; without a certified one, the lowest training rollout RMSE overall.
+
+    Parameters
+    ----------
+    scores : dict
+        Predictor name -> ``{"train_rollout_state_rmse": float, "certified": bool}``.
+
+    Returns
+    -------
+    (str, dict or None)
+        The chosen name, and the trade the rule made: ``{"name", "train_rollout_state_rmse",
+        "ratio", "file"}`` of the uncertified predictor with the lowest training rollout RMSE
+        when it is lower than the chosen one's (``ratio`` = chosen RMSE / its RMSE, ``file``
+        relative to the output folder), else None.
+    """
+    def rmse(n):
+        v = scores[n]["train_rollout_state_rmse"]
+        return v if np.isfinite(v) else np.inf
+
     pool = [n for n, s in scores.items() if s["certified"] and np.isfinite(s["train_rollout_state_rmse"])]
     pool = pool or [n for n, s in scores.items() if np.isfinite(s["train_rollout_state_rmse"])] or list(scores)
-    best = min(pool, key=lambda n: scores[n]["train_rollout_state_rmse"] if np.isfinite(
-        scores[n]["train_rollout_state_rmse"]) else np.inf)
-    return best, scores
+    best = min(pool, key=rmse)
+    others = [n for n, s in scores.items() if not s["certified"] and rmse(n) < rmse(best)]
+    if not others:
+        return best, None
+    other = min(others, key=rmse)
+    ratio = rmse(best) / rmse(other) if rmse(other) > 0 else float("inf")
+    return best, {"name": other, "train_rollout_state_rmse": float(rmse(other)), "ratio": float(ratio),
+                  "file": f"predictors/{other}.npz"}
+
+
+def settling_warning(counts: dict, criterion: SettlingCriterion) -> str | None:
+    """A warning when fewer than half of the D2 settling runs settled, else None.
+
+    Parameters
+    ----------
+    counts : dict
+        The D2 counts of ``results.json`` (``n_used``, ``n_total``).
+    criterion : SettlingCriterion
+
+    Returns
+    -------
+    str or None
+    """
+    n_used, n_total = int(counts["n_used"]), int(counts["n_total"])
+    if 2 * n_used >= n_total:
+        return None
+    return (f"only {n_used} of {n_total} constant-input runs settled within {criterion.t_max:g} s; the anchor "
+            f"sees a small part of the input box (a longer --settle-time may help)")
 
 
 def export_casadi(predictor, path, n_x: int, n_u: int, rng=None) -> dict:
@@ -807,7 +885,8 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     (out / "predictors").mkdir(parents=True, exist_ok=True)
     for name, p in fit.predictors.items():
         save_predictor(p, out / "predictors" / f"{name}.npz")
-    best, scores = _best(fit, data.train)
+    best, scores, better = _best(fit, data.train)
+    warnings = [w for w in (settling_warning(gen["counts"][FILE_D2], criterion),) if w]
     check = export_casadi(fit.predictors[best], out / "best_predictor.casadi", len(info.output_names),
                           len(info.input_names))
     ref = fit.predictors[best]
@@ -819,7 +898,8 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
                "study": fit.summary, "table1": fit.summary["table1"], "figures": figures,
                "best": {"name": best, "rule": "certified (condition 11) first, then lowest open-loop rollout "
                                               "state RMSE on the training trajectories", "scores": scores,
-                        "casadi": check},
+                        "casadi": check, **({"uncertified_better": better} if better else {})},
+               "warnings": warnings,
                "timings_s": {"data": t1 - t0, "study": t2 - t1, "total": time.perf_counter() - t0}}
     summary = json_safe(summary)
     write_json(out / "results.json", summary)

@@ -24,7 +24,7 @@ from .metrics import median_band
 from .reports import markdown_table, new_figure, save_figure
 
 __all__ = ["MAX_OUTPUT_PANELS", "report_markdown", "state_error_over_time", "table_markdown",
-           "write_figures", "write_text"]
+           "uncertified_note", "write_figures", "write_text"]
 
 #: Most output panels of the rollout figure.
 MAX_OUTPUT_PANELS = 8
@@ -180,6 +180,26 @@ def table_markdown(summary: dict) -> str:
                            "certified (11)", "train rollout RMSE"], rows)
 
 
+def uncertified_note(better: dict, out_dir=None) -> str:
+    """One sentence on the uncertified predictor that beat the exported one on training rollouts.
+
+    Parameters
+    ----------
+    better : dict
+        ``results.json``'s ``best.uncertified_better`` (``name``, ``ratio``, ``file``).
+    out_dir : path, optional
+        Prefixes the file name (the CLI's note); default: the name relative to the report.
+
+    Returns
+    -------
+    str
+    """
+    ratio = better["ratio"]
+    lower = f"a {ratio:.3g}x lower" if np.isfinite(ratio) else "a lower (zero)"
+    file = better["file"] if out_dir is None else str(Path(out_dir) / better["file"])
+    return f"{better['name']} (not certified) has {lower} training rollout RMSE; its file is {file}"
+
+
 def report_markdown(summary: dict) -> str:
     """The text of ``report.md``.
 
@@ -212,6 +232,11 @@ def report_markdown(summary: dict) -> str:
              (f"Best predictor (certified first, then training rollout RMSE): **{summary['best']['name']}**; "
               f"exported to `{summary['best']['casadi']['path']}` (max |F - step| = "
               f"{summary['best']['casadi']['max_abs_diff']:.2g})."), ""]
+    better = summary["best"].get("uncertified_better")
+    if better:
+        lines += [f"Note: {uncertified_note(better)}.", ""]
+    for w in summary.get("warnings", []):
+        lines += [f"**Warning:** {w}.", ""]
     if figs:
         drawn = figs.get("outputs_drawn", [])
         lines += ["## Error over time", "",

@@ -10,13 +10,23 @@ A Co-Simulation FMU steps itself; a Model Exchange one (used when there is no Co
 interface, or with --interface me) is integrated with fixed-step RK4, --me-substeps steps per
 FMU step. A killed run resumes from OUT/data/.parts. FMUs without bounded real
 inputs (declare min/max, or give --bounds), without outputs, or that fail to instantiate are
-refused in one line (exit code 2). Details: anchortools.learn.
+refused in one line (exit code 2). The best predictor is the certified one with the lowest
+training rollout RMSE; a note names an uncertified one that does better, and a warning says
+when fewer than half of the settling runs settle. Details: anchortools.learn.
 """
 
 from __future__ import annotations
 
+import math
+import sys
+
 from .errors import report
-from .options import add_dask_argument, add_progress_argument, dask_executor, start_values
+from .options import (
+    add_dask_argument,
+    add_progress_argument,
+    dask_executor,
+    start_values,
+)
 from .text import plain_text
 
 
@@ -91,10 +101,13 @@ def run(args) -> int:
     """
     # heavy (CasADi, FMPy, scikit-learn): imported when the command runs, not at CLI start-up
     from ..learn import SettlingCriterion, learn_fmu
+    from ..learn_report import uncertified_note
 
     try:
         criterion = None
         if args.settle_time is not None:
+            if not (math.isfinite(args.settle_time) and args.settle_time > 0):
+                raise ValueError(f"--settle-time must be a finite number > 0 s, got {args.settle_time:g}")
             criterion = SettlingCriterion(t_max=args.settle_time, window=0.05 * args.settle_time)
         with dask_executor(args.dask) as executor:
             result = learn_fmu(args.fmu, args.out, inputs=_list(args.inputs), outputs=_list(args.outputs),
@@ -108,7 +121,11 @@ def run(args) -> int:
     c2 = s["data"]["counts"]["D2_dataset.h5"]
     print(f"{s['fmu']['model_name']}: D2 {c2['n_used']}/{c2['n_total']} settled"
           + (f" ({c2['n_excluded']} excluded: {', '.join(f'{v} {k}' for k, v in c2['reasons'].items())})" if c2["n_excluded"] else ""))
+    for w in s.get("warnings", []):
+        print(f"anchortools learn: warning: {w}", file=sys.stderr)
     print(result.table)
     print(f"best: {s['best']['name']} -> {result.out_dir / s['best']['casadi']['path']} "
           f"(max |F - step| = {s['best']['casadi']['max_abs_diff']:.2g}); report {result.out_dir / 'report.md'}")
+    if s["best"].get("uncertified_better"):
+        print(f"note: {uncertified_note(s['best']['uncertified_better'], result.out_dir)}")
     return 0

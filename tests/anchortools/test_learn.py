@@ -98,7 +98,7 @@ def test_refusals_are_one_line(vdp, tmp_path, capsys):
     assert main(["learn", str(vdp), "--out", out, "--bounds", "u=-1:1", "--outputs", "x9"]) == 2
     assert "has no real output 'x9'" in capsys.readouterr().err
     assert main(["learn", str(vdp), "--out", out, "--bounds", "u=1:-1"]) == 2
-    assert "no bounded range" in capsys.readouterr().err
+    assert "--bounds u=1:-1: need LO < HI, both finite" in capsys.readouterr().err
     assert main(["learn", str(vdp), "--out", out, "--bounds", "u=-1:1", "--dt", "0.03"]) == 2
     assert "not a whole multiple" in capsys.readouterr().err
     # an FMU whose binary is missing fails to instantiate
@@ -114,6 +114,99 @@ def test_refusals_are_one_line(vdp, tmp_path, capsys):
     assert main(["learn", str(tmp_path / "text.fmu"), "--out", out, "--bounds", "u=-1:1"]) == 2
     assert "not an FMU" in capsys.readouterr().err
     assert not (tmp_path / "out" / "results.json").exists()
+
+
+def _error(capsys) -> str:
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    return err.strip()
+
+
+@pytest.mark.parametrize("given", ["3:-3", "nan:1", "-inf:1", "1:1"])
+def test_given_bounds_are_checked_as_given(vdp, tmp_path, capsys, given):
+    """Bad --bounds name the bounds given, not the FMU's missing min/max."""
+    assert main(["learn", str(vdp), "--out", str(tmp_path / "o"), f"--bounds=u={given}"]) == 2
+    assert _error(capsys) == f"anchortools learn: error: --bounds u={given}: need LO < HI, both finite"
+
+
+@pytest.mark.parametrize("dt,message", [("0", "--dt must be > 0 s, got 0"), ("-1", "--dt must be > 0 s, got -1"),
+                                        ("inf", "--dt must be a finite number > 0 s, got inf")])
+def test_dt_must_be_positive(vdp, tmp_path, capsys, dt, message):
+    assert main(["learn", str(vdp), "--out", str(tmp_path / "o"), "--bounds", "u=-1:1", "--dt", dt]) == 2
+    assert _error(capsys) == f"anchortools learn: error: {message}"
+
+
+def test_set_names_are_checked_before_instantiating(vdp, tmp_path, capsys, monkeypatch):
+    def never(*a, **k):
+        raise AssertionError("instantiated the FMU")
+
+    monkeypatch.setattr(learn_mod, "FMUPlant", never)
+    out = str(tmp_path / "o")
+    assert main(["learn", str(vdp), "--out", out, "--bounds", "u=-1:1", "--set", "nope=1"]) == 2
+    assert _error(capsys) == "anchortools learn: error: --set nope: the FMU has no variable 'nope'"
+    assert main(["learn", str(vdp), "--out", out, "--bounds", "u=-1:1", "--set", "mux=1"]) == 2
+    assert _error(capsys) == "anchortools learn: error: --set mux: the FMU has no variable 'mux' (close names: mu)"
+
+
+@pytest.mark.parametrize("given,shown", [("0", "0"), ("nan", "nan"), ("-5", "-5")])
+def test_settle_time_must_be_positive(vdp, tmp_path, capsys, given, shown):
+    assert main(["learn", str(vdp), "--out", str(tmp_path / "o"), "--bounds", "u=-1:1",
+                 f"--settle-time={given}"]) == 2
+    assert _error(capsys) == f"anchortools learn: error: --settle-time must be a finite number > 0 s, got {shown}"
+
+
+def test_select_best_keeps_the_rule_and_names_the_trade():
+    def sc(rmse, cert):
+        return {"train_rollout_state_rmse": rmse, "certified": cert}
+
+    scores = {"equilibrium_prior": sc(1.2, True), "neural_prior": sc(0.9, True), "residual": sc(0.2, False),
+              "hybrid": sc(0.3, False), "neural_hybrid": sc(float("nan"), False)}
+    best, better = learn_mod.select_best(scores)
+    assert best == "neural_prior"  # certified first
+    assert better == {"name": "residual", "train_rollout_state_rmse": 0.2, "ratio": pytest.approx(4.5),
+                      "file": "predictors/residual.npz"}
+    assert report_mod.uncertified_note(better, "OUT") == (
+        "residual (not certified) has a 4.5x lower training rollout RMSE; its file is OUT/predictors/residual.npz")
+    # no trade: the certified one is also the most accurate, or nothing is certified
+    assert learn_mod.select_best(dict(scores, neural_prior=sc(0.1, True))) == ("neural_prior", None)
+    assert learn_mod.select_best({"residual": sc(0.2, False), "hybrid": sc(0.3, False)}) == ("residual", None)
+
+
+def test_settling_warning_below_half():
+    crit = SettlingCriterion(t_max=10.0, window=0.5)
+    assert learn_mod.settling_warning({"n_used": 19, "n_total": 200}, crit) == (
+        "only 19 of 200 constant-input runs settled within 10 s; the anchor sees a small part of the input box "
+        "(a longer --settle-time may help)")
+    assert learn_mod.settling_warning({"n_used": 100, "n_total": 200}, crit) is None
+
+
+def test_cli_warns_about_few_settled_runs_and_notes_the_uncertified_better(vdp, tmp_path, capsys, monkeypatch):
+    """Van der Pol with u in [-0.8, 2.4]: |u| < 1 is inside the limit cycle, so 3 of the 8 runs
+    settle; the certified anchor is exported although an uncertified predictor rolls out better."""
+    monkeypatch.setitem(learn_mod.PRESETS, "quick", LearnPreset("quick", n_equilibria=8, n_train=3, n_test=2,
+                                                                n_steps=40, predictors=FAST))
+    out = tmp_path / "o"
+    assert main(["learn", str(vdp), "--out", str(out), "--bounds=u=-0.8:2.4", "--dt", "0.1",
+                 "--settle-time", "40", "--quiet"]) == 0
+    captured = capsys.readouterr()
+    warning = ("only 3 of 8 constant-input runs settled within 40 s; the anchor sees a small part of the input box "
+               "(a longer --settle-time may help)")
+    assert captured.err.strip().splitlines() == [f"anchortools learn: warning: {warning}"]
+    results = json.loads((out / "results.json").read_text())
+    assert results["warnings"] == [warning]
+    best = results["best"]
+    better = best["uncertified_better"]
+    scores = best["scores"]
+    assert scores[best["name"]]["certified"] and not scores[better["name"]]["certified"]
+    assert better["train_rollout_state_rmse"] == min(s["train_rollout_state_rmse"] for s in scores.values())
+    assert better["train_rollout_state_rmse"] < scores[best["name"]]["train_rollout_state_rmse"]
+    note = (f"note: {better['name']} (not certified) has a {better['ratio']:.3g}x lower training rollout RMSE; "
+            f"its file is {out / 'predictors' / (better['name'] + '.npz')}")
+    assert captured.out.strip().splitlines()[-1] == note
+    assert (out / "predictors" / f"{better['name']}.npz").is_file()
+    report = (out / "report.md").read_text()
+    assert f"**Warning:** {warning}." in report
+    assert f"Note: {report_mod.uncertified_note(better)}." in report
 
 
 # ---------------------------------------------------------------------------- the pipeline
@@ -154,6 +247,13 @@ def test_van_der_pol_end_to_end_and_resume(vdp, tmp_path, monkeypatch):
     assert all(np.isfinite(r["state_rmse"]) for r in table.values())
     assert "| hybrid |" in (out / "report.md").read_text()
     assert json.loads((out / "results.json").read_text())["best"]["name"] == s["best"]["name"]
+    # the reviewer's case: a certified prior is exported, an uncertified predictor rolls out better
+    scores, better = s["best"]["scores"], s["best"].get("uncertified_better")
+    assert scores[s["best"]["name"]]["certified"] and better is not None
+    assert not scores[better["name"]]["certified"]
+    assert better["train_rollout_state_rmse"] < scores[s["best"]["name"]]["train_rollout_state_rmse"]
+    assert f"{better['name']} (not certified) has a" in (out / "report.md").read_text()
+    assert s["warnings"] == []  # 2/3 of the box is outside the limit cycle
     # the best predictor's CasADi file equals predictor.step
     best = res.predictors[s["best"]["name"]]
     F = ca.Function.load(str(out / "best_predictor.casadi"))
