@@ -18,12 +18,21 @@ inputs=["pwm"], states=["theta"], dt=0.03, window=6.0)``.
 Reading
 -------
 * Comma-separated text (UTF-8, an optional byte-order mark), read with the stdlib :mod:`csv`
-  module; nothing in a file is evaluated. The first non-blank row is the header; only the
-  named columns are read (others, e.g. DeepLabCut likelihoods, are ignored), and every file
-  must hold all of them (else a one-line ``ValueError`` names the file, the missing columns
-  and the available ones).
-* A cell is a number; an empty cell, ``nan`` (any case) or a missing trailing cell is NaN.
-  Anything else (text, infinity) is an error naming file, line and column.
+  module; nothing in a file is evaluated. A missing file or a directory is a one-line
+  ``OSError`` naming it. The first non-blank row is the header; only the named columns are
+  read (others, e.g. DeepLabCut likelihoods, are ignored), and every file must hold all of
+  them (else a one-line ``ValueError`` names the file, the missing columns and the available
+  ones).
+* A DeepLabCut file is read as it is: when the header's first cell is ``scorer`` (any case),
+  the next non-blank rows must be ``bodyparts`` and ``coords`` (or ``individuals``,
+  ``bodyparts``, ``coords``), and the columns are named by joining these rows with ``_``:
+  ``tip_x``, ``tip_likelihood`` (``mouse1_tip_x``); the first column, the frame index, is
+  ``frame`` (:data:`DLC_INDEX`). Other rows after ``scorer`` are an error asking to flatten
+  the header.
+* A cell is a plain decimal number (sign, digits, an optional point and exponent:
+  ``-0.5``, ``1e-3``); an empty cell, ``nan`` (any case) or a missing trailing cell is NaN.
+  Anything else (text, infinity, ``1_000``) is an error naming file, line and column, and so
+  is a row with more cells than the header.
 * The time column (seconds) must strictly increase over the rows where it is given (else an
   error names file and line). A file without data rows is an error.
 * Rows with a NaN in any used column are dropped and counted (``rows_with_nan``).
@@ -36,12 +45,17 @@ Trajectories (``target="train"`` or ``"test"``, a D1 file)
   valid time, ``k = 0, 1, ...`` up to its last valid time): states by linear interpolation,
   inputs by zero-order hold (the last sample at or before each instant: PWM commands are
   piecewise constant and must not be smeared). A dropped NaN row shorter than a gap is
-  interpolated (states) or held (inputs) across.
+  interpolated (states) or held (inputs) across. The grid also takes the instant ``t0 + k dt``
+  that falls at most ``dt / 2`` after the last valid time (timestamp jitter must not cost a
+  window its last sample); the states are held there, not extrapolated, because a slope through
+  the last two jittered samples is noisier than the at most half-sample offset of holding.
 * ``dt`` defaults to the sample period of a D1 file already in the directory (the file
   appended to, or the other split: train and test must share ``dt``), else to the median
   sample interval of the first file (rounded to 9 significant digits), provided every
   file's intervals (gaps excepted) lie within :data:`REGULAR_TOLERANCE` of it; irregular
-  recordings need ``dt``.
+  recordings need ``dt``. ``dt`` may be at most :data:`MAX_UPSAMPLING` (10) times finer than
+  each file's median sample interval (upsampling invents data), and a resampled piece may have
+  at most :data:`MAX_PIECE_SAMPLES` (10 million) samples, so no input can exhaust memory.
 * A window of ``window`` seconds is ``window / dt`` samples (a whole number). Each piece is cut
   into consecutive non-overlapping windows from its start; shorter pieces and the leftover
   end of each piece are dropped and counted. Without ``window`` (and not appending) each piece
@@ -49,7 +63,10 @@ Trajectories (``target="train"`` or ``"test"``, a D1 file)
   Appending, the window defaults to the length of the trajectories in the file.
 * Each stored trajectory gets one dict of the ``waveforms`` attribute,
   ``{"source": file name, "t_start": time of its first sample (s), **labels}``; a label's
-  value is a float when it reads as a finite number, else the string.
+  value is a float when it is a plain decimal number, else the string. A label with an empty
+  value, a key given twice, and a value that reads as a number but is not a finite plain
+  decimal (``nan``, ``inf``, ``1e999``, ``1_000``) are errors; whether a value is sensible
+  (a positive switching frequency) is for the study to check.
 
 Equilibria (``target="static"``, the D2 file)
 ---------------------------------------------
@@ -71,7 +88,10 @@ per import: rows read, NaN rows dropped, pieces, windows kept and what was dropp
 and, for D1, ``waveforms``. No ``generation`` attribute: the three files come from separate
 commands. An existing target file is an error unless ``append`` is set, which adds to it (same
 channels, ``dt`` and trajectory length, else an error; without a file it writes a new one). Channel names must also agree with
-the other imported files in the directory.
+the other imported files in the directory. ``out`` must be a folder or not exist.
+
+Messages name a setting by its Python name with the command-line option after it:
+``dt (--dt)``, ``append (--append)``.
 """
 
 from __future__ import annotations
@@ -81,6 +101,7 @@ import hashlib
 import io
 import itertools
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -99,7 +120,10 @@ from .dataset_files import (
 from .versions import package_versions
 
 __all__ = [
+    "DLC_INDEX",
     "GAP_INTERVALS",
+    "MAX_PIECE_SAMPLES",
+    "MAX_UPSAMPLING",
     "REGULAR_TOLERANCE",
     "TARGETS",
     "ImportResult",
@@ -116,9 +140,19 @@ TARGETS = {"static": FILE_D2, "train": FILE_TRAIN, "test": FILE_TEST}
 GAP_INTERVALS = 5
 #: Largest relative spread of the sample intervals for which ``dt`` may be left to default.
 REGULAR_TOLERANCE = 0.01
+#: ``dt`` may be at most this many times finer than a file's median sample interval.
+MAX_UPSAMPLING = 10
+#: Most samples one resampled piece may have (a bound on the memory an import can take).
+MAX_PIECE_SAMPLES = 10_000_000
 #: Value of the ``plant`` attribute's ``name`` in imported files.
 PLANT_NAME = "imported"
 _RESERVED_LABELS = ("source", "t_start")
+#: A plain decimal number: sign, digits with an optional point, optional exponent (ASCII only).
+_PLAIN_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+#: Name given to the first column (the frame index) of a DeepLabCut file.
+DLC_INDEX = "frame"
+#: The header rows of a DeepLabCut file after ``scorer`` (``individuals`` only in multi-animal files).
+_DLC_LEVELS = ["individuals", "bodyparts", "coords"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,17 +240,64 @@ class ImportResult:
 
 
 # ---------------------------------------------------------------------------- reading
+def _plain_float(text: str) -> float | None:
+    """``float(text)`` if ``text`` is a plain decimal number (possibly overflowing to inf), else None."""
+    return float(text) if _PLAIN_NUMBER.fullmatch(text) else None
+
+
+def _reads_as_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def _number(cell: str, path: Path, line: int, column: str) -> float:
     cell = cell.strip()
     if not cell or cell.lower() == "nan":
         return math.nan
-    try:
-        value = float(cell)
-    except ValueError:
-        raise ValueError(f"{path}: line {line}, column {column!r}: {cell!r} is not a number") from None
+    value = _plain_float(cell)
+    where = f"{path}: line {line}, column {column!r}: {cell!r}"
+    if value is None:
+        if _reads_as_float(cell) and math.isinf(float(cell)):
+            raise ValueError(f"{where} is not a finite number")
+        raise ValueError(f"{where} is not a number (plain decimal or scientific notation, e.g. -0.5 or 1e-3)")
     if math.isinf(value):
-        raise ValueError(f"{path}: line {line}, column {column!r}: {cell!r} is not a finite number")
+        raise ValueError(f"{where} is not a finite number")
     return value
+
+
+def _next_row(reader):
+    """The next row of ``reader`` holding a non-blank cell, or None at the end."""
+    return next((row for row in reader if any(cell.strip() for cell in row)), None)
+
+
+def _dlc_header(path: Path, reader, scorer: list[str]) -> list[str]:
+    """The column names of a DeepLabCut file: its header rows after ``scorer`` joined by ``_``."""
+
+    def refuse(reason):
+        return ValueError(f"{path}: line {reader.line_num}: this looks like a DeepLabCut file with a 3-row header "
+                          f"(scorer/bodyparts/coords), but {reason}; flatten it to one header row (e.g. tip_x, "
+                          "tip_y) first")
+
+    levels = []
+    while True:
+        row = _next_row(reader)
+        if row is None:
+            raise refuse("the file ends before the 'coords' row")
+        row = [cell.strip() for cell in row]
+        names = [level[0].lower() for level in levels] + [row[0].lower()]
+        if names not in (_DLC_LEVELS[1:1 + len(names)], _DLC_LEVELS[:len(names)]):
+            raise refuse(f"this row starts with {row[0]!r}")
+        if len(row) != len(scorer):
+            raise refuse(f"its {row[0]!r} row has {len(row)} cells, the 'scorer' row {len(scorer)}")
+        if not all(row[1:]):
+            raise refuse(f"its {row[0]!r} row has an empty cell")
+        levels.append(row)
+        if names[-1] == "coords":
+            break
+    return [DLC_INDEX] + ["_".join(level[j] for level in levels) for j in range(1, len(scorer))]
 
 
 def read_recording(path, time: str | None, inputs, states, *, like: Recording | None = None) -> Recording:
@@ -240,27 +321,42 @@ def read_recording(path, time: str | None, inputs, states, *, like: Recording | 
     Raises
     ------
     ValueError
-        Not UTF-8 text, no header or no data rows, a missing column, a non-numeric cell,
-        time not strictly increasing, or no row without NaN.
+        Not UTF-8 text, no header or no data rows, a missing column, a row longer than the
+        header, a cell that is not a plain number, time not strictly increasing, or no row
+        without NaN.
+    OSError
+        The file cannot be read: :class:`FileNotFoundError` and :class:`IsADirectoryError`
+        with a one-line message naming it.
     """
     path = Path(path)
-    raw = path.read_bytes()
+    try:
+        raw = path.read_bytes()
+    except IsADirectoryError:
+        raise IsADirectoryError(f"{path}: is a directory, not a CSV file") from None
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: file not found") from None
+    except OSError as exc:
+        raise OSError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
-        header = next((row for row in reader if any(cell.strip() for cell in row)), None)
+        header = _next_row(reader)
         if header is None:
             raise ValueError(f"{path}: empty file (a header row naming the columns is required)")
         header = [cell.strip() for cell in header]
+        dlc = header[0].lower() == "scorer"
+        if dlc:
+            header = _dlc_header(path, reader, header)
         wanted = ([time] if time is not None else []) + list(inputs) + list(states)
         missing = [c for c in wanted if c not in header]
         if missing:
             other = f" (which {like.name} has)" if like is not None else ""
+            joined = " (joined from its DeepLabCut header rows as <bodypart>_<coord>)" if dlc else ""
             raise ValueError(f"{path}: no column {', '.join(repr(c) for c in missing)}{other}; "
-                             f"the file has {', '.join(repr(c) for c in header)}")
+                             f"the file has {', '.join(repr(c) for c in header)}{joined}")
         doubled = [c for c in wanted if header.count(c) > 1]
         if doubled:
             raise ValueError(f"{path}: column {doubled[0]!r} appears {header.count(doubled[0])} times in the header")
@@ -269,6 +365,9 @@ def read_recording(path, time: str | None, inputs, states, *, like: Recording | 
         for row in reader:
             if not row:
                 continue  # a blank line
+            if len(row) > len(header):
+                raise ValueError(f"{path}: line {reader.line_num}: {len(row)} fields, more than the "
+                                 f"{len(header)} of the header")
             values.append([_number(row[j] if j < len(row) else "", path, reader.line_num, c)
                            for j, c in zip(index, wanted)])
             lines.append(reader.line_num)
@@ -299,7 +398,7 @@ def read_recording(path, time: str | None, inputs, states, *, like: Recording | 
 
 
 def parse_labels(items) -> dict:
-    """``["KEY=VALUE", ...]`` as a dict; a value is a float when it reads as a finite number.
+    """``["KEY=VALUE", ...]`` as a dict; a value is a float when it is a plain decimal number.
 
     Parameters
     ----------
@@ -308,6 +407,12 @@ def parse_labels(items) -> dict:
     Returns
     -------
     dict of str to float or str
+
+    Raises
+    ------
+    ValueError
+        Not ``KEY=VALUE``, an empty value, a reserved or repeated key, or a value that reads
+        as a number but not as a finite plain decimal one (``nan``, ``inf``, ``1e999``, ``1_000``).
     """
     out = {}
     for item in items or ():
@@ -315,19 +420,34 @@ def parse_labels(items) -> dict:
         key, value = key.strip(), value.strip()
         if not sep or not key:
             raise ValueError(f"label {item!r} is not KEY=VALUE")
+        if not value:
+            raise ValueError(f"label {item!r} has an empty value")
         if key in _RESERVED_LABELS:
             raise ValueError(f"label key {key!r} is reserved (every trajectory records its {', '.join(_RESERVED_LABELS)})")
-        try:
+        if key in out:
+            raise ValueError(f"label key {key!r} is given twice")
+        number = _plain_float(value)
+        if number is None and _reads_as_float(value):
             number = float(value)
-        except ValueError:
-            number = math.nan
-        out[key] = number if math.isfinite(number) else value
+            if math.isfinite(number):
+                raise ValueError(f"label {item!r}: {value!r} is not a plain decimal number (e.g. 1000 or 1e3)")
+        if number is not None and not math.isfinite(number):
+            raise ValueError(f"label {item!r}: {value!r} is not a finite number")
+        out[key] = value if number is None else number
     return out
 
 
 # ---------------------------------------------------------------------------- resampling
+def _grid_size(t0: float, t1: float, dt: float) -> float:
+    """Samples of the grid ``t0 + k dt`` up to ``t1 + dt / 2`` (a float: it may be huge or inf)."""
+    span = float(t1 - t0) / float(dt)  # Python floats: inf, not a numpy overflow warning
+    return math.floor(span + 0.5) + 1.0 if span < 2 * MAX_PIECE_SAMPLES else math.inf
+
+
 def resample(t, u, x, dt: float):
-    """Resample one gap-free piece to the grid ``t[0] + k dt`` up to ``t[-1]``.
+    """Resample one gap-free piece to the grid ``t[0] + k dt`` up to ``t[-1] + dt / 2``.
+
+    A grid instant after ``t[-1]`` (by at most half a sample) holds the last sample.
 
     Parameters
     ----------
@@ -345,11 +465,19 @@ def resample(t, u, x, dt: float):
     tk : array (K,)
     uk : array (K, n_u)
     xk : array (K, n_x)
+
+    Raises
+    ------
+    ValueError
+        More than :data:`MAX_PIECE_SAMPLES` samples.
     """
     t, u, x = np.asarray(t, float), np.asarray(u, float), np.asarray(x, float)
-    k = math.floor((t[-1] - t[0]) / dt + 1e-9) + 1
-    tk = t[0] + dt * np.arange(k)
-    xk = np.column_stack([np.interp(tk, t, x[:, j]) for j in range(x.shape[1])])
+    k = _grid_size(t[0], t[-1], dt)
+    if k > MAX_PIECE_SAMPLES:
+        raise ValueError(f"{t[-1] - t[0]:.9g} s at dt = {dt:g} s is {k:.3g} samples, more than the limit of "
+                         f"{MAX_PIECE_SAMPLES} per piece")
+    tk = t[0] + dt * np.arange(int(k))
+    xk = np.column_stack([np.interp(tk, t, x[:, j]) for j in range(x.shape[1])])  # held after t[-1]
     # a grid instant a rounding error before a sample takes that sample's value
     held = np.searchsorted(t, tk + 1e-9 * dt, side="right") - 1
     return tk, u[held], xk
@@ -377,8 +505,19 @@ def _default_dt(recordings, max_gap) -> float:
 
 
 # ---------------------------------------------------------------------------- the two kinds of file
+def _check_dt(recordings, dt) -> None:
+    """Refuse a ``dt`` more than :data:`MAX_UPSAMPLING` times finer than a file's median interval."""
+    for rec in recordings:
+        med = _median_interval(rec)
+        if med is not None and dt * MAX_UPSAMPLING < med * (1 - 1e-9):
+            raise ValueError(f"{rec.path}: dt = {dt:g} s is more than {MAX_UPSAMPLING} times finer than the file's "
+                             f"median sample interval {med:.6g} s (upsampling invents data); give dt (--dt) of at "
+                             f"least {med / MAX_UPSAMPLING:.6g} s")
+
+
 def _trajectories(recordings, dt, window_steps, max_gap, labels):
     """Windows of the resampled pieces: x (n, T, n_x), u (n, T, n_u), waveforms, counts."""
+    _check_dt(recordings, dt)
     pieces, per_file = [], []
     n_gaps = n_tiny = 0
     for i, rec in enumerate(recordings):
@@ -390,6 +529,12 @@ def _trajectories(recordings, dt, window_steps, max_gap, labels):
             if idx.size < 2:
                 n_tiny += 1
                 continue
+            t0, t1 = rec.t[idx[0]], rec.t[idx[-1]]
+            k = _grid_size(t0, t1, dt)
+            if k > MAX_PIECE_SAMPLES:
+                raise ValueError(f"{rec.path}: the piece from {t0:.9g} s to {t1:.9g} s is {k:.3g} samples at dt = "
+                                 f"{dt:g} s, more than the limit of {MAX_PIECE_SAMPLES} per piece; split the file "
+                                 "or give a coarser dt (--dt)")
             pieces.append((i, *resample(rec.t[idx], rec.u[idx], rec.x[idx], dt)))
             mine += 1
         per_file.append({"name": rec.name, "rows_read": rec.n_rows, "rows_with_nan": rec.n_nan_rows, "pieces": mine,
@@ -513,14 +658,16 @@ def _check_settings(target, inputs, states, time, dt, window, hold, max_gap, lab
     if len(set(used)) != len(used):
         raise ValueError(f"a column is named twice among time, inputs and states: {used}")
     static = target == "static"
-    given = {"dt": dt, "window": window, "max-gap": max_gap, "label": labels or None} if static else {"hold": hold}
+    given = ({"dt (--dt)": dt, "window (--window)": window, "max_gap (--max-gap)": max_gap,
+              "labels (--label)": labels or None} if static else {"hold (--hold)": hold})
     unused = [k for k, v in given.items() if v is not None]
     if unused:
-        raise ValueError(f"--{', --'.join(unused)} not used for " + ("equilibria (--static)" if static else
-                                                                     "trajectories (--split)"))
-    for name, value in (("dt", dt), ("window", window), ("hold", hold), ("max-gap", max_gap)):
+        raise ValueError(f"{', '.join(unused)} not used for " + ("equilibria (--static)" if static else
+                                                                 "trajectories (--split)"))
+    for name, value in (("dt (--dt)", dt), ("window (--window)", window), ("hold (--hold)", hold),
+                        ("max_gap (--max-gap)", max_gap)):
         if value is not None and not (math.isfinite(value) and value > 0):
-            raise ValueError(f"--{name} must be a positive number of seconds, got {value!r}")
+            raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
     if time is None and (not static or hold is not None):
         raise ValueError("a time column (--time) is needed for " + ("the hold" if static else "trajectories"))
 
@@ -567,7 +714,9 @@ def import_csv(files, out, *, target: str, inputs, states, time: str | None = No
     ValueError
         Bad settings or files (one line naming the file, line and column where it applies).
     OSError
-        A file cannot be read, or the disk is full (:class:`fmu_models.files.DiskFullError`).
+        A file cannot be read (a one-line :class:`FileNotFoundError` or :class:`IsADirectoryError`
+        naming it), ``out`` is not a folder (:class:`NotADirectoryError`) or cannot be created, or
+        the disk is full (:class:`fmu_models.files.DiskFullError`).
     """
     files = [Path(f) for f in files]
     inputs, states = [str(c) for c in inputs], [str(c) for c in states]
@@ -576,9 +725,11 @@ def import_csv(files, out, *, target: str, inputs, states, time: str | None = No
     if not files:
         raise ValueError("no CSV file given")
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"{out}: exists and is not a folder")
     path = out / TARGETS[target]
     if path.exists() and not append:
-        raise ValueError(f"{path} exists; pass --append (append=True) to add to it, or remove it")
+        raise ValueError(f"{path} exists; use append (--append) to add to it, or remove it")
     stored = _stored_files(out)
     for key, (_, _, _, attrs) in stored.items():
         _check_channels(out / TARGETS[key], attrs, inputs, states)
@@ -596,7 +747,8 @@ def import_csv(files, out, *, target: str, inputs, states, time: str | None = No
         if window is not None:
             steps = round(window / dt)
             if steps < 2 or abs(steps * dt - window) > 1e-6 * window:
-                raise ValueError(f"--window {window:g} s is not a whole number (>= 2) of samples of dt = {dt:g} s")
+                raise ValueError(f"window (--window) {window:g} s is not a whole number (>= 2) of samples of "
+                                 f"dt = {dt:g} s")
         else:
             steps = old[0].shape[1] if old is not None else None
         x, u, waveforms, counts = _trajectories(recordings, dt, steps, max_gap, labels)
@@ -618,7 +770,10 @@ def import_csv(files, out, *, target: str, inputs, states, time: str | None = No
     attrs = {"layout": StateLayout.flat(len(states), states).to_dict(),
              "counts": {"n_total": len(x), "imports": imports}, "plant": plant, "parameters": {"imports": params},
              "versions": package_versions("python", "anchortools", "numpy", "h5py")}
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"{out}: cannot create the folder ({exc.strerror or exc})") from None
     if target == "static":
         write_equilibria_file(path, u, x, attrs)
         return ImportResult(path, target, n_added, len(x), counts)

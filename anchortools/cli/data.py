@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import textwrap
 
 from .errors import report
@@ -99,7 +100,8 @@ def _register_import(sub) -> None:
         epilog=_IMPORT_EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    imp.add_argument("--csv", nargs="+", required=True, metavar="FILE", help="CSV recordings (comma-separated, header row)")
+    imp.add_argument("--csv", nargs="+", required=True, metavar="FILE",
+                     help="CSV recordings (comma-separated, one header row, or the 3 of a DeepLabCut file)")
     imp.add_argument("--time", metavar="COL", help="time column, s (needed for --split and --hold)")
     imp.add_argument("--inputs", required=True, type=_columns, metavar="COLS", help="input columns, e.g. pwm1,pwm2")
     imp.add_argument("--states", required=True, type=_columns, metavar="COLS", help="state columns, e.g. theta")
@@ -108,8 +110,9 @@ def _register_import(sub) -> None:
     what.add_argument("--split", choices=("train", "test"), help="write the trajectories D1_train.h5 or D1_test.h5")
     imp.add_argument("--out", required=True, metavar="DIR", help="data-set directory (created if needed)")
     imp.add_argument("--dt", type=float, metavar="S",
-                     help="sample period, s (default: that of a D1 file in DIR, else the median interval of the "
-                          "first file if the intervals agree within 1 %%)")
+                     help="sample period, s, at most 10 times finer than each file's median interval (default: "
+                          "that of a D1 file in DIR, else the median interval of the first file if the intervals "
+                          "agree within 1 %%)")
     imp.add_argument("--window", type=float, metavar="S",
                      help="trajectory length, s, a whole number of dt; each piece is cut into consecutive windows "
                           "(default: one trajectory per piece, truncated to the shortest piece; appending, the "
@@ -120,7 +123,8 @@ def _register_import(sub) -> None:
     imp.add_argument("--max-gap", type=float, metavar="S",
                      help="split a recording where valid rows are more than S s apart (default: 5 median intervals)")
     imp.add_argument("--label", action="append", default=[], metavar="KEY=VALUE",
-                     help="with --split: stored with every trajectory (numbers as floats); repeatable")
+                     help="with --split: stored with every trajectory (plain decimal numbers as floats, which "
+                          "must be finite); repeatable, each KEY once")
     imp.add_argument("--append", action="store_true", help="add to an existing file instead of refusing")
     imp.set_defaults(func=run_import)
 
@@ -140,6 +144,8 @@ def run_import(args: argparse.Namespace) -> int:
     """
     from ..data_import import import_csv
 
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        return report("data import", f"--out {args.out}: exists and is not a folder")
     try:
         result = import_csv(args.csv, args.out, target="static" if args.static else args.split, inputs=args.inputs,
                             states=args.states, time=args.time, dt=args.dt, window=args.window, hold=args.hold,

@@ -185,10 +185,43 @@ def test_three_imports_make_a_data_set(tmp_path, capsys):
 
 
 def test_labels_parse_numbers_as_floats():
-    assert parse_labels(["a=0.5", "b=x", "c=1e3", "d=nan", "e="]) == {"a": 0.5, "b": "x", "c": 1000.0, "d": "nan",
-                                                                       "e": ""}
+    assert parse_labels(["a=0.5", "b=x", "c=1e3", "d=-.5", "e=tail A", "f=1.2.3"]) == {
+        "a": 0.5, "b": "x", "c": 1000.0, "d": -0.5, "e": "tail A", "f": "1.2.3"}
     with pytest.raises(ValueError, match="reserved"):
         parse_labels(["source=x"])
+
+
+BAD_LABELS = {
+    "nan": (["switching_hz=nan"], "label 'switching_hz=nan': 'nan' is not a finite number"),
+    "overflow": (["switching_hz=1e999"], "label 'switching_hz=1e999': '1e999' is not a finite number"),
+    "inf": (["switching_hz=inf"], "label 'switching_hz=inf': 'inf' is not a finite number"),
+    "-infinity": (["k=-Infinity"], "label 'k=-Infinity': '-Infinity' is not a finite number"),
+    "empty": (["k="], "label 'k=' has an empty value"),
+    "blank": (["k=  "], "label 'k=  ' has an empty value"),
+    "repeated": (["k=1", "k=2"], "label key 'k' is given twice"),
+    "underscore": (["k=1_000"], "label 'k=1_000': '1_000' is not a plain decimal number (e.g. 1000 or 1e3)"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_LABELS))
+def test_bad_labels_are_refused(case):
+    items, message = BAD_LABELS[case]
+    with pytest.raises(ValueError) as info:
+        parse_labels(items)
+    assert str(info.value) == message
+
+
+def test_bad_labels_are_one_line_from_the_cli(tmp_path, capsys):
+    _, good = _files(tmp_path)
+    argv = [*BASE, "--csv", str(good), "--split", "train", "--out", str(tmp_path / "o")]
+    msg = one_error(capsys, [*argv, "--label", "k=1", "--label", "k=2"])
+    assert msg == "anchortools data import: error: label key 'k' is given twice"
+    msg = one_error(capsys, [*argv, "--label", "switching_hz=nan"])
+    assert msg == "anchortools data import: error: label 'switching_hz=nan': 'nan' is not a finite number"
+    with pytest.raises(ValueError, match="^label 'hz=nan': 'nan' is not a finite number$"):
+        import_csv([good], tmp_path / "o", target="train", time="t", inputs=["pwm"], states=["theta"],
+                   labels={"hz": float("nan")})
+    assert not (tmp_path / "o").exists()
 
 
 def _files(tmp_path):
@@ -208,8 +241,23 @@ ERRORS = {
     "header only": (lambda p, t: p.write_text("t,pwm,theta\n"), [], ["bad.csv: no data rows"]),
     "irregular without dt": (lambda p, t: recording(p, np.cumsum(np.r_[0, np.full(100, 0.01), np.full(100, 0.012)])),
                              [], ["bad.csv: sample intervals", "give dt (--dt)"]),
-    "hold for trajectories": (lambda p, t: recording(p, t), ["--hold", "1"], ["--hold not used for trajectories"]),
-    "window not a multiple": (lambda p, t: recording(p, t), ["--window", "0.105"], ["not a whole number"]),
+    "hold for trajectories": (lambda p, t: recording(p, t), ["--hold", "1"],
+                              ["hold (--hold) not used for trajectories (--split)"]),
+    "window not a multiple": (lambda p, t: recording(p, t), ["--window", "0.105"],
+                              ["window (--window) 0.105 s is not a whole number"]),
+    "row longer than the header": (lambda p, t: p.write_text("t,pwm,theta\n0,1,2\n0.1,1,2,3\n0.2,1,2\n"), [],
+                                   ["bad.csv: line 3: 4 fields, more than the 3 of the header"]),
+    "trailing comma": (lambda p, t: p.write_text("t,pwm,theta\n0,1,2,\n"), [],
+                       ["bad.csv: line 2: 4 fields, more than the 3 of the header"]),
+    "underscore": (lambda p, t: p.write_text("t,pwm,theta\n0,1,2\n0.1,1_000,2\n"), [],
+                   [("bad.csv: line 3, column 'pwm': '1_000' is not a number (plain decimal or scientific "
+                     "notation, e.g. -0.5 or 1e-3)")]),
+    "non-ASCII digits": (lambda p, t: p.write_text("t,pwm,theta\n0,1,2\n0.1,\u0661,2\n"), [],
+                         ["bad.csv: line 3, column 'pwm': '\u0661' is not a number"]),
+    "infinity": (lambda p, t: p.write_text("t,pwm,theta\n0,1,2\n0.1,1,-inf\n"), [],
+                 ["bad.csv: line 3, column 'theta': '-inf' is not a finite number"]),
+    "overflow": (lambda p, t: p.write_text("t,pwm,theta\n0,1,2\n0.1,1,1e999\n"), [],
+                 ["bad.csv: line 3, column 'theta': '1e999' is not a finite number"]),
 }
 
 
@@ -231,7 +279,8 @@ def test_existing_files_are_refused_or_must_match(tmp_path, capsys):
     _, good = _files(tmp_path)
     argv = [*BASE, "--csv", str(good), "--split", "train", "--out", str(tmp_path)]
     assert main([*argv, "--window", "0.5"]) == 0
-    one_error(capsys, argv, "D1_train.h5 exists", "--append")
+    msg = one_error(capsys, argv, "D1_train.h5 exists; use append (--append) to add to it, or remove it")
+    assert "append=True" not in msg
     one_error(capsys, [*argv, "--append", "--window", "0.2"], "T = 50", "T = 20")
     one_error(capsys, [*argv, "--append", "--dt", "0.02"], "has dt = 0.01 s", "dt = 0.02 s")
     other = write_csv(tmp_path / "other.csv", {"t": [0.0, 0.01], "pwm": [1.0, 1.0], "phi": [0.0, 0.0]})
@@ -247,3 +296,153 @@ def test_a_full_disk_is_one_line(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(data_import, "write_trajectories_file", full)
     one_error(capsys, [*BASE, "--csv", str(good), "--split", "train", "--out", str(tmp_path)], "no space left")
+
+
+def test_a_short_row_is_nan_and_plain_numbers_are_read(tmp_path):
+    path = tmp_path / "rows.csv"
+    path.write_text("t,pwm,theta\n0,+1,2\n0.1,1\n0.2,.5,-3.\n0.3,1E-3,2e+1\n")
+    res = import_csv([path], tmp_path, target="static", time="t", inputs=["pwm"], states=["theta"])
+    assert (res.n_added, res.counts["rows_read"], res.counts["rows_with_nan"]) == (3, 4, 1)
+    with h5py.File(res.path, "r") as f:
+        np.testing.assert_array_equal(f["D2_inputs"][()][:, 0], [1.0, 0.5, 0.001])
+        np.testing.assert_array_equal(f["D2_states"][()][:, 0], [2.0, -3.0, 20.0])
+
+
+# ---------------------------------------------------------------------------- dt and the sample limit
+def _fifty_hz(path, n=500):
+    return recording(path, np.arange(n) * 0.02)
+
+
+@pytest.mark.parametrize("dt", ["1e-8", "1e-300", "1e-5", "0.0019"])
+def test_a_dt_much_finer_than_the_recording_is_refused(tmp_path, capsys, monkeypatch, dt):
+    monkeypatch.chdir(tmp_path)
+    _fifty_hz(tmp_path / "fifty.csv")
+    msg = one_error(capsys, [*BASE, "--csv", "fifty.csv", "--split", "train", "--dt", dt, "--out", "o"])
+    assert msg == (f"anchortools data import: error: fifty.csv: dt = {float(dt):g} s is more than 10 times finer than "
+                   "the file's median sample interval 0.02 s (upsampling invents data); give dt (--dt) of at least "
+                   "0.002 s")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_dt_ten_times_finer_is_accepted(tmp_path):
+    path = _fifty_hz(tmp_path / "fifty.csv")
+    res = import_csv([path], tmp_path, target="train", time="t", inputs=["pwm"], states=["theta"], dt=0.002)
+    assert (res.n_added, res.n_steps) == (1, 4991)  # 9.98 s / 0.002 s + 1
+
+
+def test_a_piece_over_the_sample_limit_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(data_import, "MAX_PIECE_SAMPLES", 1000)
+    monkeypatch.chdir(tmp_path)
+    recording(tmp_path / "long.csv", np.arange(1001) * 0.01)
+    msg = one_error(capsys, [*BASE, "--csv", "long.csv", "--split", "train", "--out", "o"])
+    assert msg == ("anchortools data import: error: long.csv: the piece from 0 s to 10 s is 1e+03 samples at "
+                   "dt = 0.01 s, more than the limit of 1000 per piece; split the file or give a coarser dt (--dt)")
+    assert main([*BASE, "--csv", "long.csv", "--split", "train", "--dt", "0.0101", "--out", "o"]) == 0  # 991
+
+
+@pytest.mark.parametrize("dt", [1e-300, 5e-324])
+def test_resample_refuses_a_grid_over_the_limit_without_allocating_it(dt):
+    with pytest.raises(ValueError, match=r"^1 s at dt = .* s is inf samples, more than the limit of 10000000 per "
+                                         r"piece$"):
+        resample([0.0, 1.0], [[0.0], [1.0]], [[0.0], [1.0]], dt)
+    assert data_import.MAX_PIECE_SAMPLES == 10_000_000
+
+
+# ---------------------------------------------------------------------------- the end of the grid
+def test_resample_takes_a_last_instant_within_half_a_sample_and_holds_there():
+    tk, uk, xk = resample([0.0, 0.1, 0.196], [[1.0], [2.0], [3.0]], [[0.0], [1.0], [5.0]], 0.1)
+    np.testing.assert_allclose(tk, [0.0, 0.1, 0.2], atol=1e-15)
+    np.testing.assert_array_equal(uk[:, 0], [1, 2, 3])
+    np.testing.assert_allclose(xk[:, 0], [0.0, 1.0, 5.0], atol=1e-12)  # held, not extrapolated
+    tk, _, _ = resample([0.0, 0.1, 0.149], [[1.0], [2.0], [3.0]], [[0.0], [1.0], [5.0]], 0.1)
+    np.testing.assert_allclose(tk, [0.0, 0.1], atol=1e-15)  # 0.2 is more than half a sample after 0.149
+
+
+def test_timestamp_jitter_does_not_cost_the_last_window(tmp_path, capsys):
+    rng = np.random.default_rng(2)
+    t = np.arange(800) * 0.02 + rng.uniform(-0.002, 0.002, 800)  # 16 s at 50 Hz, +-2 ms
+    t[0], t[-1] = 0.002, 15.98 - 0.002  # the worst case: the last valid time 15.976 s after the first
+    path = recording(tmp_path / "jitter.csv", t)
+    assert main([*BASE, "--csv", str(path), "--split", "train", "--dt", "0.02", "--window", "8",
+                 "--out", str(tmp_path)]) == 0
+    line = capsys.readouterr().out
+    assert "+2 trajectories of T = 400 at dt = 0.02 s" in line and "0 leftover samples dropped" in line
+    with h5py.File(tmp_path / "D1_train.h5", "r") as f:
+        x = f["D1_states"][()]
+    assert x[1, -1, 0] == lag(t[-1:])[0]  # the grid's last instant, 15.982 s, holds the last sample
+
+
+# ---------------------------------------------------------------------------- files that cannot be read
+def test_unreadable_paths_are_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _files(tmp_path)
+    (tmp_path / "adir.csv").mkdir()
+    head = "anchortools data import: error: "
+    argv = [*BASE, "--split", "train"]
+    assert one_error(capsys, [*argv, "--csv", "adir.csv", "--out", "o"]) == head + \
+        "adir.csv: is a directory, not a CSV file"
+    assert one_error(capsys, [*argv, "--csv", "good.csv", "nonexist.csv", "--out", "o"]) == head + \
+        "nonexist.csv: file not found"
+    assert one_error(capsys, [*argv, "--csv", "good.csv", "--out", "good.csv"]) == head + \
+        "--out good.csv: exists and is not a folder"
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(NotADirectoryError, match="^good.csv: exists and is not a folder$"):
+        import_csv(["good.csv"], "good.csv", target="train", time="t", inputs=["pwm"], states=["theta"])
+    with pytest.raises(FileNotFoundError, match="^nonexist.csv: file not found$"):
+        import_csv(["nonexist.csv"], "o", target="train", time="t", inputs=["pwm"], states=["theta"])
+
+
+# ---------------------------------------------------------------------------- DeepLabCut files
+def _dlc(path, frames, tip_x, tip_y, base_x, *, individuals=None):
+    rows = ["scorer," + ",".join(["DLC_resnet50_tailJan1shuffle1_100000"] * 6)]
+    if individuals:
+        rows.append("individuals," + ",".join([individuals] * 6))
+    rows += ["bodyparts,tip,tip,tip,base,base,base", "coords,x,y,likelihood,x,y,likelihood"]
+    for row in zip(frames, tip_x, tip_y, base_x):
+        rows.append(f"{row[0]},{float(row[1])!r},{float(row[2])!r},0.99,{float(row[3])!r},5.0,0.98")
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_a_deeplabcut_file_is_read_with_joined_column_names(tmp_path):
+    frames = np.arange(6)
+    tip_x, tip_y, base_x = 10.0 + frames, 20.0 - frames, np.repeat([0.0, 1.0, 2.0], 2)
+    path = _dlc(tmp_path / "video1DLC.csv", frames, tip_x, tip_y, base_x)
+    res = import_csv([path], tmp_path, target="static", time="frame", inputs=["base_x"],
+                     states=["tip_x", "tip_y", "tip_likelihood"], hold=1.0)
+    assert (res.n_added, res.counts["segments"]) == (3, 3)  # one per held base_x, the mean of 2 frames
+    with h5py.File(res.path, "r") as f:
+        np.testing.assert_array_equal(f["D2_inputs"][()][:, 0], [0.0, 1.0, 2.0])
+        np.testing.assert_allclose(f["D2_states"][()], [[10.5, 19.5, 0.99], [12.5, 17.5, 0.99], [14.5, 15.5, 0.99]])
+    multi = _dlc(tmp_path / "multi.csv", frames, tip_x, tip_y, base_x, individuals="mouse1")
+    rec = data_import.read_recording(multi, "frame", ["mouse1_base_x"], ["mouse1_tip_y"])
+    np.testing.assert_array_equal(rec.x[:, 0], tip_y)
+
+
+DLC_ERRORS = {
+    "missing column": ("scorer,s,s\nbodyparts,tip,tip\ncoords,x,y\n0,1,2\n",
+                       ("dlc.csv: no column 'pwm', 'theta'; the file has 'frame', 'tip_x', 'tip_y' (joined from its "
+                        "DeepLabCut header rows as <bodypart>_<coord>)")),
+    "one header row": ("scorer,pwm,theta\n0,1,2\n",
+                       ("dlc.csv: line 2: this looks like a DeepLabCut file with a 3-row header "
+                        "(scorer/bodyparts/coords), but this row starts with '0'; flatten it to one header row "
+                        "(e.g. tip_x, tip_y) first")),
+    "no coords row": ("Scorer,s,s\nbodyparts,tip,tip\n",
+                      ("dlc.csv: line 2: this looks like a DeepLabCut file with a 3-row header "
+                       "(scorer/bodyparts/coords), but the file ends before the 'coords' row; flatten it to one "
+                       "header row (e.g. tip_x, tip_y) first")),
+    "short row": ("scorer,s,s\nbodyparts,tip\ncoords,x,y\n",
+                  ("dlc.csv: line 2: this looks like a DeepLabCut file with a 3-row header (scorer/bodyparts/coords), "
+                   "but its 'bodyparts' row has 2 cells, the 'scorer' row 3; flatten it to one header row "
+                   "(e.g. tip_x, tip_y) first")),
+}
+
+
+@pytest.mark.parametrize("case", list(DLC_ERRORS))
+def test_deeplabcut_header_errors(tmp_path, capsys, monkeypatch, case):
+    text, message = DLC_ERRORS[case]
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "dlc.csv").write_text(text)
+    msg = one_error(capsys, ["data", "import", "--csv", "dlc.csv", "--inputs", "pwm", "--states", "theta",
+                             "--static", "--out", "o"])
+    assert msg == "anchortools data import: error: " + message
