@@ -56,6 +56,7 @@ from ..rollouts import rollout_trajectories
 from ..samples import Trajectories
 from ..study import StudyConfig, memory_params, run_study
 from ..versions import package_versions
+from .continuum_certified import CertifiedGrid, beats, run_certified
 from .continuum_diagnostics import (
     dominant_modes,
     residual_forms,
@@ -146,6 +147,9 @@ class ContinuumConfig:
         Regime map: dominant test frequencies as multiples of the first mode (empty: no map).
     map_n_test : int
         Test trajectories per regime-map point.
+    certified : CertifiedGrid or None
+        Candidates of the certified anchored predictor (issue 16, :mod:`.continuum_certified`);
+        None: no such stage.
     """
 
     name: str
@@ -169,6 +173,7 @@ class ContinuumConfig:
     quasi_static_stride: int = 2
     map_scales: tuple = (0.15, 0.3, 0.5, 0.75, 1.0, 1.5)
     map_n_test: int = 8
+    certified: CertifiedGrid | None = field(default_factory=CertifiedGrid)
 
     def fingerprint(self, without: tuple = ()) -> str:
         """Hash of the settings, leaving out the fields named in ``without``.
@@ -189,9 +194,9 @@ class ContinuumConfig:
 
 #: Settings a data set's own stages do not depend on (which arms and seeds run, the regime map):
 #: changing them keeps every finished data-set stage.
-_NOT_PER_DATA_SET = ("arms", "data_seeds", "map_scales", "map_n_test")
+_NOT_PER_DATA_SET = ("arms", "data_seeds", "map_scales", "map_n_test", "certified")
 #: Settings a regime's stages do not depend on.
-_NOT_PER_REGIME = ("arms", "data_seeds")
+_NOT_PER_REGIME = ("arms", "data_seeds", "certified")
 
 
 #: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
@@ -201,6 +206,7 @@ PRESETS = {
         "quick", arms=("dynamic",), data_seeds=(0,),
         mlp={"anchor__hidden_layer_sizes": (64, 128), "anchor__max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2,
         baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}}, map_scales=(),
+        certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)),
     ),
     "paper": ContinuumConfig("paper"),
 }
@@ -575,6 +581,25 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         baselines = stages.put("baselines", {"models": res, "seconds": time.perf_counter() - t0})
     timings["baselines_s"] = baselines["seconds"]
 
+    certified = None
+    if config.certified is not None:
+        # keyed by its own grid too, so that changing the grid keeps every other finished stage
+        name = "certified-" + hashlib.sha256(json.dumps(json_safe(asdict(config.certified)), sort_keys=True)
+                                             .encode()).hexdigest()[:12]
+        certified = stages.get(name)
+        if certified is None:
+            n = len(config.certified.candidates())
+            _log(f"{out}: certified anchored predictor ({n} candidates by rollout validation, then an ablation)")
+            res, pred = run_certified(ds, study, config.certified, config.mlp, progress=_log if progress else None)
+            certified = stages.put(name, res)
+            if pred is not None:
+                stages.put_arrays(name, {"certified": pred})
+        timings["certified_s"] = certified["seconds"]
+        if certified.get("test") is not None:
+            # a baseline skipped for a missing optional library is not a competitor that lost
+            others = {**main["table1"], **{k: v for k, v in baselines["models"].items() if v.get("status") == "ok"}}
+            certified["beats"] = beats(certified["test"], others)
+
     results = {
         "dataset": {**main["dataset"], "source": ds.metadata.get("source"), "assumptions": ds.metadata.get("assumptions", [])},
         "hyperparameters": main["hyperparameters"],
@@ -589,6 +614,8 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
     }
     if sweeps:
         results["sweeps"] = sweep_results
+    if certified is not None:
+        results["certified"] = certified
     return json_safe(results), predictions, predictors
 
 
@@ -628,7 +655,17 @@ def _summary(per_seed: dict) -> dict:
             "holds": sum(m is not None and m > 0 for m in measured),
             "reproduced": sum(bool(per_seed[s]["claims"][claim]["reproduced"]) for s in seeds),
         }
-    return {"seeds": seeds, "table1": table, "claims": claim_summary}
+    out = {"seeds": seeds, "table1": table, "claims": claim_summary}
+    certified = [per_seed[s].get("certified") for s in seeds]
+    if all(c is not None for c in certified):
+        out["certified"] = {
+            "n": len(seeds),
+            "beats_all": sum(bool((c.get("beats") or {}).get("all")) for c in certified),
+            "backbone_rmse_cm": [(c.get("test") or {}).get("backbone_rmse_cm") for c in certified],
+            "tip_rmse_cm": [(c.get("test") or {}).get("tip_rmse_cm") for c in certified],
+            "not_beaten": [(c.get("beats") or {}).get("not_beaten") for c in certified],
+        }
+    return out
 
 
 def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, data_dir=None, workers=None,

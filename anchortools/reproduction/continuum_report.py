@@ -15,6 +15,7 @@ from ..metrics import (
     time_averaged_error,
 )
 from ..reports import fmt, markdown_table, new_figure, save_figure
+from .continuum_certified_report import certified_section
 from .styles import COLORS, LABELS, LINESTYLES, MARKERS
 
 __all__ = ["write_figures", "write_report"]
@@ -516,6 +517,7 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
     parts.append(f"### Extra baselines (data seed {seeds[0]}, same OOD protocol)\n\n"
                  + markdown_table(['baseline', 'backbone cm', 'tip cm', 'tip deg', 'completed',
                                    "authors' artifact backbone / tip cm"], _baseline_rows(first, paper["baselines_artifact"])))
+    parts.append(certified_section(regime))
     cert_rows = [[LABELS.get(n, n), fmt(c["L_R"]), "exact" if c["L_R_exact"] else "bound", fmt(c["contraction_factor"]),
                   "holds" if c["condition_11_holds"] else "fails", fmt(c["bound_9"], ".1f", missing="none (no anchor)"),
                   "yes" if c["rollout_check"]["holds"] else "**no**"] for n, c in first["certificates"].items()]

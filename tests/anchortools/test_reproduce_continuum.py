@@ -12,6 +12,7 @@ from threadpoolctl import threadpool_limits
 
 from anchortools import generate_dataset
 from anchortools.reproduction.continuum import PRESETS, ContinuumConfig, reproduce_continuum
+from anchortools.reproduction.continuum_certified import CertifiedGrid
 
 SMOKE = ContinuumConfig(
     "smoke",
@@ -25,6 +26,7 @@ SMOKE = ContinuumConfig(
     n_train_seeds=1,
     lifts=(),
     baselines=("dmdc", "edmdc"),
+    certified=CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(10.0,)),
 )
 
 #: Headline numbers of SMOKE on the quick data set (seed 0), pinned to catch silent changes.
@@ -115,6 +117,16 @@ def test_files_structure_and_sanity(smoke_run):
     assert "Table I" in report and "(15.32)" in report  # the paper's numbers beside ours
     dmdc_row = next(line for line in report.splitlines() if line.startswith("| dmdc |"))
     assert dmdc_row.rstrip(" |").endswith("not reported")  # the artifact has no DMDc result (not "failed")
+    # the certified predictor: chosen among certified candidates only, scored beside every other model
+    cert = on_disk["certified"]
+    assert len(cert["candidates"]) == 2 and cert["chosen"]["preset"] == "hybrid"
+    assert cert["certificate"]["lyapunov_holds"] and cert["certificate"]["M_c_exact"]
+    best = min((c for c in cert["candidates"] if c["certified"]), key=lambda c: c["validation_rollout_rmse"])
+    assert cert["chosen"]["validation_rollout_rmse"] == best["validation_rollout_rmse"]
+    assert set(cert["beats"]["not_beaten"]) <= set(on_disk["table1"]) | {"dmdc", "edmdc"}
+    assert len(cert["ablation"]) == 5 and "anchor: neural_hybrid" in cert["ablation"]
+    assert summary["certified"]["n"] == 1
+    assert "A certified anchored predictor" in report and "**CERTIFIED ANCHORED**" in report
 
 
 def test_resume_reuses_finished_stages(smoke_run, quick_data):

@@ -1,0 +1,69 @@
+"""The certified anchored predictor of issue 16 (anchortools.reproduction.continuum_certified):
+the verdict against other models, and the protocol on exactly recoverable linear plants."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from anchortools import Equilibria, Trajectories
+from anchortools.dataset_files import Dataset
+from anchortools.reproduction.continuum_certified import CertifiedGrid, beats, run_certified
+from anchortools.study import StudyConfig
+from fmu_models.layout import StateLayout
+
+GRID = CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(1e-6, 10.0))
+
+
+def _linear(A, B, seed=0, n=10, T=60):
+    rng = np.random.default_rng(seed)
+    n_x, n_u = B.shape
+
+    def runs(m):
+        u = rng.uniform(-1, 1, size=(m, T, n_u))
+        x = np.zeros((m, T, n_x))
+        x[:, 0] = rng.normal(size=(m, n_x))
+        for k in range(T - 1):
+            x[:, k + 1] = x[:, k] @ A.T + u[:, k] @ B.T
+        return Trajectories(x, u, dt=0.1)
+
+    u_eq = rng.uniform(-1, 1, size=(200, n_u))
+    eq = Equilibria(u_eq, u_eq @ np.linalg.solve(np.eye(n_x) - A, B).T) if np.abs(np.linalg.eigvals(A)).max() < 1 \
+        else Equilibria(u_eq, rng.normal(size=(200, n_x)))
+    return Dataset(eq, runs(n), runs(4), StateLayout.flat(n_x))
+
+
+def test_beats_compares_every_figure_and_counts_failures():
+    row = {"backbone_rmse_cm": 1.0, "tip_rmse_cm": 2.0, "completion_rate": 1.0}
+    others = {"a": {"backbone_rmse_cm": 1.5, "tip_rmse_cm": 2.5}, "b": {"backbone_rmse_cm": 0.9, "tip_rmse_cm": 3.0},
+              "diverged": {"backbone_rmse_cm": None, "tip_rmse_cm": float("inf")}}
+    assert beats(row, others) == {"all": False, "not_beaten": ["b"], "completion": 1.0}  # b has a lower backbone
+    assert beats(row, {k: v for k, v in others.items() if k != "b"})["all"]  # a failed model counts as beaten
+    incomplete = {**row, "completion_rate": 0.95}
+    assert beats(incomplete, {"a": others["a"]}) == {"all": False, "not_beaten": ["a"], "completion": 0.95}
+
+
+def test_a_linear_plant_is_recovered_by_a_certified_choice():
+    A = np.array([[0.95, 0.2], [0.0, 0.9]])
+    ds = _linear(A, np.array([[0.0], [1.0]]))
+    res, pred = run_certified(ds, StudyConfig(), GRID, mlp={"anchor__hidden_layer_sizes": (8,), "anchor__max_iter": 50})
+    assert len(res["candidates"]) == 4 and all(c["certified"] for c in res["candidates"])
+    chosen = res["chosen"]
+    assert chosen["params"]["residual__alpha"] == 1e-6  # the exact fit validates best
+    assert res["test"]["state_rmse_raw"] < 1e-4  # the plant, recovered
+    assert res["certificate"]["lyapunov_holds"] and res["certificate"]["M_c_exact"]
+    # its spectral radius is the plant's: the certificate certifies the plant's own contraction
+    assert res["certificate"]["spectral_radius"] == pytest.approx(0.95, abs=1e-3)
+    assert pred.shape == ds.test.x.shape
+    step = "4 one-step training (no multi-step)" if chosen["params"].get("multistep_iterations") else \
+        "4 multi-step training (4 x 50)"
+    assert set(res["ablation"]) == {"1 equilibrium rows (D2 weight 1)", "2 reduced coordinates (rank 40)",
+                                    "3 stability enforced (condition 11)", step, "anchor: neural_hybrid"}
+
+
+def test_an_unstable_plant_gives_no_certified_choice():
+    ds = _linear(np.array([[1.05, 0.0], [0.1, 0.5]]), np.array([[1.0], [0.0]]), T=20)
+    res, pred = run_certified(ds, StudyConfig(), CertifiedGrid(presets=("hybrid",), multistep=((0, None),),
+                                                                 alphas=(1e-6,)), mlp={})
+    assert res["chosen"] is None and pred is None
+    assert not res["candidates"][0]["certified"]
