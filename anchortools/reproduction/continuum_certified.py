@@ -117,7 +117,8 @@ def _ablation_changes(chosen: dict) -> dict:
         drop = {k: v for k, v in params.items() if k not in ("multistep_iterations", "multistep_horizon")}
         changes["4 one-step training (no multi-step)"] = (chosen["preset"], drop)
     else:
-        changes["4 multi-step training (4 x 50)"] = _variant(chosen, {"multistep_iterations": 4, "multistep_horizon": 50})
+        changes["4 multi-step training (4 x 50)"] = _variant(chosen, {"multistep_iterations": 4,
+                                                                      "multistep_horizon": 50})
     other = "hybrid" if chosen["preset"] == "neural_hybrid" else "neural_hybrid"
     kept = {k: v for k, v in params.items() if not k.startswith("anchor__")}
     changes[f"anchor: {other}"] = (other, {**kept, **ANCHOR[other]})

@@ -40,8 +40,8 @@ def _per_seed_table(regime: dict) -> str:
                      fmt(t.get("backbone_rmse_cm"), ".2f"), fmt(t.get("tip_rmse_cm"), ".2f"),
                      f"{100 * t.get('completion_rate', 0):.0f} %",
                      f"{fmt(cert['lyapunov_contraction_factor'], '.4f')} (holds)", m_c, verdict])
-    return markdown_table(["seed", "chosen (rollout validation)", "validation RMSE", "backbone cm", "tip cm", "completed",
-                           "Lyapunov factor q", "M_c", "beats every other model?"], rows)
+    return markdown_table(["seed", "chosen (rollout validation)", "validation RMSE", "backbone cm", "tip cm",
+                           "completed", "Lyapunov factor q", "M_c", "beats every other model?"], rows)
 
 
 def _beside_table(regime: dict) -> str:
@@ -94,7 +94,7 @@ def certified_section(regime: dict) -> str:
             f"\n\nIt beats every Table I model and every baseline on backbone and tip RMSE on "
             f"{summary.get('beats_all', 0)} of {summary.get('n', 0)} data seed(s).")
     parts = [head, _per_seed_table(regime), "Beside every other model of the same data sets:", _beside_table(regime),
-             "Ablation: one option changed at a time from the chosen configuration (validation decides; the test figure "
-             "is shown for information and chose nothing). Options 1-3 and multi-step training are issue 16's items "
+             "Ablation: one option changed at a time from the chosen configuration (validation decides; the test "
+             "figure is shown for information and chose nothing). Options 1-3 and multi-step training are issue 16's items "
              "1-4; richer lifts (item 5) make the map non-affine, outside this certificate.", _ablation_table(regime)]
     return "\n\n".join(p for p in parts if p)
