@@ -95,6 +95,7 @@ def certified_section(regime: dict) -> str:
             f"{summary.get('beats_all', 0)} of {summary.get('n', 0)} data seed(s).")
     parts = [head, _per_seed_table(regime), "Beside every other model of the same data sets:", _beside_table(regime),
              "Ablation: one option changed at a time from the chosen configuration (validation decides; the test "
-             "figure is shown for information and chose nothing). Options 1-3 and multi-step training are issue 16's items "
-             "1-4; richer lifts (item 5) make the map non-affine, outside this certificate.", _ablation_table(regime)]
+             "figure is shown for information and chose nothing). Options 1-3 and multi-step training are issue 16's "
+             "items 1-4; richer lifts (item 5) make the map non-affine, outside this certificate.",
+             _ablation_table(regime)]
     return "\n\n".join(p for p in parts if p)
