@@ -393,3 +393,21 @@ def test_target_and_terminal_errors(exact_hybrid, linear_data):
         MPController(p, [0, 1], -1.0, 1.0, ControllerConfig(horizon=4, target="steady_state"))
     with pytest.raises(ValueError, match="needs ControllerConfig"):
         MPController(exact_hybrid, [0, 1], -1.0, 1.0, ControllerConfig(horizon=4)).steady_state([0.0, 0.0])
+
+
+@pytest.mark.parametrize("preset, params", [
+    ("hybrid", {}),
+    ("neural_hybrid", {"anchor__hidden_layer_sizes": (16,), "anchor__max_iter": 200}),
+])
+def test_the_certified_configuration_is_a_qp_and_reaches_the_target(linear_data, linear_plant, target, preset, params):
+    """Issue 16's certified family (multi-step training, no state or residual saturation) plugs
+    into the MPC unchanged: the linear anchor keeps it affine (the QP), the neural anchor makes it
+    nonlinear in u (SQP-RTI); both reach the target on the true plant, the linear one exactly."""
+    equilibria, train = linear_data
+    p = make_predictor(preset, clip_x=None, residual__clip=None, residual__alpha=1e-10, multistep_iterations=2,
+                       multistep_horizon=10, **params).fit(equilibria=equilibria, trajectories=train)
+    ctl = MPController(p, [0, 1], -1.0, 1.0, ControllerConfig(horizon=10, estimator=DisturbanceEstimator("state")))
+    assert ctl.method == ("qp" if preset == "hybrid" else "sqp_rti")
+    x, results = closed_loop(ctl, linear_plant, target, steps=60)
+    assert all(r.status.solved for r in results)
+    assert np.abs(x[:2] - target).max() < (1e-8 if preset == "hybrid" else 1e-3)
