@@ -34,6 +34,7 @@ _EXPORTS = {
     "IdentityLift": "features",
     "NeuralPrior": "anchors",
     "OneStepPrior": "anchors",
+    "PrincipalLift": "features",
     "PRESETS": "predictors",
     "Predictor": "estimator",
     "QuadraticLift": "features",

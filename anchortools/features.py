@@ -11,7 +11,12 @@ exported predictors (:mod:`export`) rebuild it exactly. Besides evaluation, each
 ``lo <= z <= hi``: an enclosing interval of every feature (:meth:`Lift.feature_box`) and a
 bound on the norm of every feature's gradient with respect to a subset of the inputs
 (:meth:`Lift.gradient_bounds`). Linear lifts also expose their constant Jacobian
-(``linear_map_``) so that Lipschitz constants through them are exact.
+(``linear_map_``) so that Lipschitz constants through them are exact; a nonlinear lift with a
+linear block (:class:`PrincipalLift`) exposes that block (:meth:`Lift.linear_features`).
+
+Most lifts are fixed by their input width alone. :class:`PrincipalLift` also learns from the
+data (principal directions, at ``fit(Z)``); such a lift saves its fitted arrays with
+:meth:`Lift.get_arrays` and restores them with :meth:`Lift.set_arrays` after ``fit_width``.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from sklearn.base import BaseEstimator, TransformerMixin, clone
 from sklearn.utils.validation import check_is_fitted
 
 from ._validation import require_fitted
+from .intervals import affine_box as affine_box_
 
 __all__ = [
     "Lift",
@@ -34,6 +40,7 @@ __all__ = [
     "QuadraticLift",
     "HermiteLift",
     "ConcatLift",
+    "PrincipalLift",
     "make_lift",
     "lift_from_spec",
     "MAX_FEATURES",
@@ -206,7 +213,49 @@ class Lift(TransformerMixin, BaseEstimator, auto_wrap_output_keys=None):
     def _linear_map_selected(self):
         return None
 
+    def linear_features(self) -> tuple[np.ndarray, np.ndarray]:
+        """(idx, J): the features ``idx`` (int (m,)) that are linear in z, ``phi(z)[idx] = z @ J``
+        with J (d_in, m) -- all features for a linear lift, none for a nonlinear one unless it
+        has a linear block (so that a Lipschitz bound can treat that block exactly)."""
+        J = self.linear_map_
+        if J is None:
+            return np.zeros(0, dtype=int), np.zeros((self.n_features_in_, 0))
+        return np.arange(J.shape[1]), J
+
     # ------------------------------------------------------------------ persistence
+    def array_shapes(self) -> dict[str, tuple]:
+        """Shapes of the fitted arrays :meth:`get_arrays` returns (empty for lifts fixed by
+        their input width); known after ``fit_width``."""
+        return {}
+
+    def get_arrays(self) -> dict:
+        """The arrays learnt from data at ``fit(Z)``, by name (empty for width-only lifts)."""
+        return {}
+
+    def set_arrays(self, arrays: dict) -> "Lift":
+        """Restore :meth:`get_arrays` output into a lift fitted with ``fit_width``; ValueError
+        on a shape mismatch. Returns self.
+
+        Parameters
+        ----------
+        arrays : dict
+            Name -> array, with the names and shapes of :meth:`array_shapes`.
+
+        Returns
+        -------
+        self
+        """
+        check_is_fitted(self, "n_features_in_")
+        want = self.array_shapes()
+        if set(arrays) != set(want):
+            raise ValueError(f"{type(self).__name__}: expected the arrays {sorted(want)}, got {sorted(arrays)}")
+        for name, shape in want.items():
+            a = np.asarray(arrays[name], dtype=float)
+            if a.shape != tuple(shape) or not np.isfinite(a).all():
+                raise ValueError(f"{type(self).__name__}: array {name!r} must be finite of shape {tuple(shape)}, got {a.shape}")
+            setattr(self, f"{name}_", a)
+        return self
+
     def to_spec(self) -> dict:
         """JSON-ready description; :func:`lift_from_spec` rebuilds the (unfitted) lift."""
         spec = {"name": self.name}
@@ -433,6 +482,12 @@ class ConcatLift(Lift):
         self.n_features_in_ = d_in
         self.columns_ = np.arange(d_in)
         self.lifts_ = [make_lift(lift).fit_width(d_in) for lift in self.lifts]
+        for lift in self.lifts_:
+            if lift.array_shapes():
+                raise ValueError(
+                    f"ConcatLift: {type(lift).__name__} learns from data and contains the identity already; "
+                    "use it alone"
+                )
         self.n_output_features_ = sum(lift.n_output_features_ for lift in self.lifts_)
 
     def _transform_selected(self, Z):
@@ -454,11 +509,219 @@ class ConcatLift(Lift):
         maps = [lift.linear_map_ for lift in self.lifts_]
         return None if any(m is None for m in maps) else np.concatenate(maps, axis=1)
 
+    def linear_features(self):
+        check_is_fitted(self, "n_features_in_")
+        idx, maps, offset = [], [], 0
+        for lift in self.lifts_:
+            i, J = lift.linear_features()
+            idx.append(i + offset)
+            maps.append(J)
+            offset += lift.n_output_features_
+        return np.concatenate(idx).astype(int), np.concatenate(maps, axis=1)
+
     def to_spec(self) -> dict:
         return {"name": self.name, "lifts": [make_lift(lift).to_spec() for lift in self.lifts]}
 
 
-_LIFTS = {cls.name: cls for cls in (IdentityLift, QuadraticLift, HermiteLift)}
+class PrincipalLift(Lift):
+    """All inputs plus polynomial features of a few leading principal coordinates:
+    ``phi(z) = [z; h((z[columns] - mean_) @ projection_)]``.
+
+    At ``fit(Z)`` the lift takes the ``rank`` leading principal directions V of the centred
+    columns ``columns`` of Z (the state block of the residual's regressors) and whitens them,
+    ``projection_ = V diag(1 / sigma)`` (sigma: the standard deviations along V), so that the
+    projected coordinates ``p`` have unit variance on the training rows. ``h`` is the product
+    basis of total degree 2..``degree`` in p (Hermite ``H_a(p) / 2`` or monomials, as
+    :class:`HermiteLift` / :class:`QuadraticLift`), without its degree-1 terms: they are linear
+    in z and already in the identity block. The model thus keeps the whole linear residual and
+    adds ``C(rank + degree, degree) - 1 - rank`` nonlinear features.
+
+    Parameters
+    ----------
+    rank : int, default=4
+        Number k of principal coordinates lifted (capped at the number of columns).
+    degree : int, default=2
+        Highest total degree (>= 2).
+    columns : sequence of int, optional
+        Input columns whose principal coordinates are lifted (the state block, e.g.
+        ``range(n_x)``); all when None. The identity block always covers every input.
+    basis : {"hermite", "monomial"}, default="hermite"
+
+    Attributes
+    ----------
+    mean_ : array (n_columns,)
+    projection_ : array (n_columns, k)
+    """
+
+    name = "principal"
+
+    def __init__(self, rank=4, degree=2, columns=None, basis="hermite"):
+        self.rank = rank
+        self.degree = degree
+        self.columns = columns
+        self.basis = basis
+
+    def _fit_width(self, d_in):
+        super()._fit_width(d_in)
+        self.columns_all_ = np.arange(d_in)
+
+    def _fit_columns(self, d_sel):
+        for key in ("rank", "degree"):
+            v = getattr(self, key)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < (1 if key == "rank" else 2):
+                raise ValueError(f"PrincipalLift: {key} must be an integer >= {1 if key == 'rank' else 2}, got {v!r}")
+        if self.basis not in ("hermite", "monomial"):
+            raise ValueError(f"PrincipalLift: basis must be 'hermite' or 'monomial', got {self.basis!r}")
+        self.k_ = min(int(self.rank), d_sel)
+        inner = HermiteLift(int(self.degree)) if self.basis == "hermite" else _Monomials(int(self.degree))
+        self.inner_ = inner.fit_width(self.k_)
+        self.n_output_features_ = self.n_features_in_ + self.inner_.n_output_features_ - self.k_
+
+    def fit(self, Z, y=None):
+        """Fit the basis and the principal directions of ``Z[:, columns]``. Returns self.
+
+        Parameters
+        ----------
+        Z : array (N, d_in)
+            Samples (N >= 2, finite); the state columns ``columns`` must span ``rank`` directions.
+        y : None
+            Ignored (scikit-learn convention).
+
+        Returns
+        -------
+        self
+        """
+        Z = _check_2d(Z, owner=type(self).__name__)
+        self._fit_width(Z.shape[1])
+        S = Z[:, self.columns_]
+        if S.shape[0] < 2 or not np.isfinite(S).all():
+            raise ValueError("PrincipalLift: fit needs at least 2 rows of finite values")
+        self.mean_ = S.mean(axis=0)
+        _, sv, Vt = np.linalg.svd(S - self.mean_, full_matrices=False)
+        sigma = sv[: self.k_] / np.sqrt(S.shape[0])
+        if self.k_ > sv.size or sigma[-1] <= 1e-12 * max(sigma[0], 1e-300):
+            ratio = 0.0 if self.k_ > sv.size else float(sigma[-1] / sigma[0])
+            raise ValueError(
+                f"PrincipalLift: the columns span fewer than rank={self.k_} directions on these rows numerically "
+                f"(sigma_k / sigma_1 = {ratio:.1e}; rows of very different magnitude, e.g. from a diverging "
+                "rollout, also do this); lower rank or bound the states"
+            )
+        self.projection_ = Vt[: self.k_].T / sigma
+        return self
+
+    def array_shapes(self):
+        check_is_fitted(self, "n_features_in_")
+        return {"mean": (self.columns_.size,), "projection": (self.columns_.size, self.k_)}
+
+    def get_arrays(self):
+        check_is_fitted(self, "projection_")
+        return {"mean": self.mean_, "projection": self.projection_}
+
+    def _coordinates_box(self, lo, hi):
+        return affine_box_(self.projection_, -self.mean_ @ self.projection_, lo[self.columns_], hi[self.columns_])
+
+    # Lift hooks act on all columns (the identity block reads every input).
+    def transform(self, Z):
+        """``[z; h(p)]`` of every row (see the class docstring).
+
+        Parameters
+        ----------
+        Z : array (N, d_in)
+
+        Returns
+        -------
+        array (N, d_out)
+        """
+        require_fitted(self, "projection_")
+        Z = _check_2d(Z, self.n_features_in_, owner=type(self).__name__)
+        P = (Z[:, self.columns_] - self.mean_) @ self.projection_
+        return np.hstack([Z, self.inner_.transform(P)[:, self.k_:]])
+
+    def casadi(self, z):
+        """The fitted lift of a CasADi column vector.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (d_in x 1)
+
+        Returns
+        -------
+        casadi expression (d_out x 1)
+        """
+        check_is_fitted(self, "projection_")
+        if z.shape != (self.n_features_in_, 1):
+            raise ValueError(f"PrincipalLift.casadi: expected a ({self.n_features_in_}, 1) vector, got {z.shape}")
+        s = ca.vertcat(*[z[int(c)] for c in self.columns_])
+        p = ca.mtimes(ca.DM(self.projection_).T, s - ca.DM(self.mean_))
+        return ca.vertcat(z, self.inner_.casadi(p)[self.k_:])
+
+    def feature_box(self, lo, hi):
+        """Identity block: the box itself; lifted block: the product-basis intervals over the
+        exact box of the projected coordinates p (an enclosure, as p's range over the box of z is
+        inside it).
+
+        Parameters
+        ----------
+        lo, hi : arrays (d_in,)
+
+        Returns
+        -------
+        flo, fhi : arrays (d_out,)
+        """
+        check_is_fitted(self, "projection_")
+        lo, hi = self._box(lo, hi)
+        plo, phi = self._coordinates_box(lo, hi)
+        flo, fhi = self.inner_.feature_box(plo, phi)
+        return np.concatenate([lo, flo[self.k_:]]), np.concatenate([hi, fhi[self.k_:]])
+
+    def gradient_bounds(self, lo, hi, mask):
+        """Identity block: 1 on the masked inputs. Lifted block: ``||d h_j / d p||_2`` over the
+        box of p times ``||P_mask||_2``, P the projection rows of the masked inputs (chain rule).
+
+        Parameters
+        ----------
+        lo, hi : arrays (d_in,)
+        mask : bool array (d_in,)
+
+        Returns
+        -------
+        array (d_out,)
+        """
+        check_is_fitted(self, "projection_")
+        lo, hi = self._box(lo, hi)
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (self.n_features_in_,):
+            raise ValueError(f"mask must have shape ({self.n_features_in_},), got {mask.shape}")
+        plo, phi = self._coordinates_box(lo, hi)
+        g = self.inner_.gradient_bounds(plo, phi, np.ones(self.k_, dtype=bool))[self.k_:]
+        rows = mask[self.columns_]
+        scale = float(np.linalg.norm(self.projection_[rows], 2)) if rows.any() else 0.0
+        return np.concatenate([mask.astype(float), g * scale])
+
+    @property
+    def linear_map_(self):
+        check_is_fitted(self, "n_features_in_")
+        return None
+
+    def linear_features(self):
+        check_is_fitted(self, "n_features_in_")
+        return np.arange(self.n_features_in_), np.eye(self.n_features_in_)
+
+
+class _Monomials(_ProductBasis):
+    """Monomials of total degree 1..degree (internal: :class:`PrincipalLift`'s monomial basis)."""
+
+    name = "monomials"
+
+    def __init__(self, degree=2, columns=None):
+        self.degree = degree
+        self.columns = columns
+
+    def _univariate(self, n):
+        return Polynomial([0] * n + [1])
+
+
+_LIFTS = {cls.name: cls for cls in (IdentityLift, QuadraticLift, HermiteLift, PrincipalLift)}
 
 
 def lift_from_spec(spec: dict) -> Lift:

@@ -284,7 +284,8 @@ def _check_lift_spec(spec, field: str, depth: int = 0) -> int:
     input width (computed from the spec alone)."""
     _require(isinstance(spec, dict) and isinstance(spec.get("name"), str), field, "a lift spec {\"name\": ...}", spec)
     name = spec["name"]
-    allowed = {"identity": {"columns"}, "quadratic": {"columns"}, "hermite": {"degree", "columns"}, "concat": {"lifts"}}
+    allowed = {"identity": {"columns"}, "quadratic": {"columns"}, "hermite": {"degree", "columns"}, "concat": {"lifts"},
+               "principal": {"rank", "degree", "columns", "basis"}}
     _require(name in allowed, f"{field}.name", f"one of {sorted(allowed)}", name)
     extra = set(spec) - allowed[name] - {"name"}
     _require(not extra, field, f"only the keys {sorted(allowed[name])} for a {name} lift", sorted(extra))
@@ -299,6 +300,13 @@ def _check_lift_spec(spec, field: str, depth: int = 0) -> int:
     if name == "hermite":
         degree = spec.get("degree", 3)
         _require(_is_int(degree) and 1 <= degree <= 32, f"{field}.degree", "an integer 1..32", degree)
+    if name == "principal":
+        _require(depth == 0, field, "a principal lift on its own (not inside a concatenation)", spec)
+        degree, rank = spec.get("degree", 2), spec.get("rank", 4)
+        _require(_is_int(degree) and 2 <= degree <= 8, f"{field}.degree", "an integer 2..8", degree)
+        _require(_is_int(rank) and 1 <= rank <= 64, f"{field}.rank", "an integer 1..64", rank)
+        _require(spec.get("basis", "hermite") in ("hermite", "monomial"), f"{field}.basis", "'hermite' or 'monomial'",
+                 spec.get("basis"))
     return 1
 
 
@@ -370,6 +378,7 @@ def _expected_arrays(header: dict) -> dict[str, tuple]:
             except ValueError as exc:
                 raise _Bad(f"header field '{part}.params.lift': {exc}") from None
             out[f"{part}/coef"], out[f"{part}/intercept"] = (d_phi, n_x, "f"), (n_x, "f")
+            out.update({f"{part}/lift/{k}": (*shape, "f") for k, shape in lift.array_shapes().items()})
         elif kind == "NeuralPrior":
             sizes = list(params.get("hidden_layer_sizes", NeuralPrior().hidden_layer_sizes))
             widths = [n_u, *sizes]

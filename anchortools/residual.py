@@ -256,7 +256,9 @@ class Residual(LiftedRidge):
         over the box. Exact -- the spectral norm of the constant Jacobian -- for linear lifts
         (saturation only lowers it); otherwise ``||coef_||_2 * ||g||_2`` with g the per-feature
         gradient bounds, a valid upper bound since ||J|| <= ||J||_F, plus 1 for
-        ``form="direct"`` (the subtracted state).
+        ``form="direct"`` (the subtracted state). A lift with a linear block
+        (:meth:`~anchortools.features.Lift.linear_features`, e.g. ``PrincipalLift``) has that
+        block's spectral norm taken exactly and only the rest bounded so.
 
         Parameters
         ----------
@@ -278,6 +280,12 @@ class Residual(LiftedRidge):
         mask = np.asarray(state_mask, dtype=bool)
         g = self.lift_.gradient_bounds(lo, hi, mask)
         E = self._state_selection()
+        idx, Jlin = self.lift_.linear_features()
+        if idx.size:  # the linear block exactly, the rest by its gradient bounds (triangle inequality)
+            rest = np.setdiff1d(np.arange(self.coef_.shape[0]), idx)
+            lin = Jlin[mask] @ self.coef_[idx] - (0.0 if E is None else E[mask])
+            bound = float(np.linalg.norm(lin, 2)) + float(np.linalg.norm(self.coef_[rest], 2) * np.linalg.norm(g[rest]))
+            return bound, False
         shift = 0.0 if E is None else float(np.linalg.norm(E[mask], 2))
         return float(np.linalg.norm(self.coef_, 2) * np.linalg.norm(g)) + shift, False
 

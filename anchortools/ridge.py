@@ -201,9 +201,11 @@ class LiftedRidge(BaseEstimator):
         return ca.mtimes(ca.DM(self.coef_).T, self.lift_.casadi(v)) + ca.DM(self.intercept_)
 
     def get_arrays(self) -> dict:
-        """The fitted arrays by name (``coef``, ``intercept``), for saving."""
+        """The fitted arrays by name (``coef``, ``intercept`` and ``lift/*`` for a lift that
+        learns from data), for saving."""
         check_is_fitted(self, "coef_")
-        return {"coef": self.coef_, "intercept": self.intercept_}
+        return {"coef": self.coef_, "intercept": self.intercept_,
+                **{f"lift/{k}": v for k, v in self.lift_.get_arrays().items()}}
 
     def set_arrays(self, arrays: dict, n_features_in: int, n_outputs: int):
         """Restore a fit from :meth:`get_arrays` output; ValueError if the shapes do not fit the
@@ -212,7 +214,8 @@ class LiftedRidge(BaseEstimator):
         Parameters
         ----------
         arrays : dict
-            ``{"coef": array (d_phi, n_outputs), "intercept": array (n_outputs,)}``.
+            ``{"coef": array (d_phi, n_outputs), "intercept": array (n_outputs,)}``, plus
+            ``"lift/<name>"`` for the arrays of a lift fitted on data (:meth:`Lift.get_arrays`).
         n_features_in : int
             Input width d the lift is fitted to.
         n_outputs : int
@@ -224,6 +227,7 @@ class LiftedRidge(BaseEstimator):
         """
         self._validate_params()
         lift = make_lift(self.lift).fit_width(n_features_in)
+        lift.set_arrays({k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("lift/")})
         coef, intercept = np.asarray(arrays["coef"], dtype=float), np.asarray(arrays["intercept"], dtype=float)
         if coef.shape != (lift.n_output_features_, n_outputs) or intercept.shape != (n_outputs,):
             raise ValueError(

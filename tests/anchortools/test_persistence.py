@@ -159,3 +159,16 @@ def test_corrupt_truncated_foreign_and_unsafe_files(saved, linear_data, tmp_path
         assert str(tmp_path / name) in str(info.value)
     with pytest.raises(FileNotFoundError):
         load_predictor(tmp_path / "absent.npz")
+
+
+def test_round_trip_with_principal_lift(linear_data, tmp_path):
+    from anchortools.features import PrincipalLift
+
+    equilibria, train = linear_data
+    p = make_predictor("hybrid", residual__lift=PrincipalLift(2, degree=3, columns=range(6))).fit(train, equilibria)
+    save_predictor(p, tmp_path / "p.npz")
+    q = load_predictor(tmp_path / "p.npz")
+    assert np.array_equal(q.residual_.lift_.projection_, p.residual_.lift_.projection_)
+    assert np.array_equal(q.step(train.x[:, 0], train.u[:, 0]), p.step(train.x[:, 0], train.u[:, 0]))
+    cq, cp = q.certificate(), p.certificate()
+    assert (cq.lipschitz, cq.contraction_factor) == (cp.lipschitz, cp.contraction_factor) and not cp.lipschitz_exact
