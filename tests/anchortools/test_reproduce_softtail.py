@@ -4,6 +4,7 @@ against known answers, and the quick preset end to end (CLI, report, figures, ``
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -180,7 +181,7 @@ def test_claims_are_the_smallest_shifted_reduction():
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("softtail") / "quick"
-    rc = main(["reproduce", "softtail", "--preset", "quick", "--out", str(out), "--quiet"])
+    rc = main(["reproduce", "softtail", "--preset", "quick", "--out", str(out), "--quiet", "--record"])
     assert rc == 0
     return out
 
@@ -206,6 +207,9 @@ def test_quick_preset_end_to_end(quick_run, capsys):
         assert needle in report
     for fig in results["figures"]["files"].values():
         assert (quick_run / fig).stat().st_size > 10_000
+    # one Rerun recording per run drawn in Fig. 6 g-h
+    assert len(results["recordings"]) == len(results["figures"]["rollout_indices"]) == 2
+    assert all(Path(p).stat().st_size > 1000 for p in results["recordings"])
 
 
 def test_a_rerun_reuses_the_data(quick_run):
