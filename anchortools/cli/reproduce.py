@@ -137,6 +137,12 @@ def run_continuum(args: argparse.Namespace) -> int:
         for name, c in regime["summary"]["claims"].items():
             per = ", ".join("n/a" if m is None else f"{100 * m:+.1f} %" for m in c["measured"])
             print(f"  {name}: measured {per} (holds on {c['holds']} of {c['n']}), paper {100 * c['paper']:.0f} %")
+        cert = regime["summary"].get("certified")
+        if cert:
+            figures = ", ".join("n/a" if b is None else f"{b:.2f} / {t:.2f}"
+                                for b, t in zip(cert["backbone_rmse_cm"], cert["tip_rmse_cm"], strict=True))
+            print(f"  certified anchored predictor, backbone / tip cm: {figures}; beats every other model on "
+                  f"{cert['beats_all']} of {cert['n']} data seed(s)")
     print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'report.md'} "
           f"in {results['timings']['total_s']:.0f} s")
     return 0

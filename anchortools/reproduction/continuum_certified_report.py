@@ -21,7 +21,8 @@ def _configuration(chosen: dict) -> str:
              else "one-step")
     extra = [f"{k}={v}" for k, v in sorted(p.items()) if k in ("equilibrium_weight", "residual__rank",
                                                                 "enforce_stability")]
-    return ", ".join([_name(chosen["preset"]) + " anchor", steps, f"lambda_R {p['residual__alpha']:g}", *extra])
+    anchor = "neural anchor" if chosen["preset"].startswith("neural") else "linear anchor"
+    return ", ".join([anchor, steps, f"lambda_R {p['residual__alpha']:g}", *extra])
 
 
 def _per_seed_table(regime: dict) -> str:
@@ -91,6 +92,8 @@ def certified_section(regime: dict) -> str:
             "bound M_c on the input-driven offset; exact for a linear anchor, an interval-enclosure bound for a neural "
             "one), and the test set scores only the chosen one. The candidate grid was set from a research run on "
             "these same data seeds' training data (validation only), so fresh seeds are the confirmation still owed."
+            " A neural anchor's M_c comes from interval arithmetic through the MLP: finite, so every rollout is "
+            "bounded, but loose; the contraction factor is the informative figure."
             f"\n\nIt beats every Table I model and every baseline on backbone and tip RMSE on "
             f"{summary.get('beats_all', 0)} of {summary.get('n', 0)} data seed(s).")
     parts = [head, _per_seed_table(regime), "Beside every other model of the same data sets:", _beside_table(regime),
