@@ -81,7 +81,18 @@ def _ablation_table(regime: dict) -> str:
 
 
 def certified_section(regime: dict) -> str:
-    """Markdown for one regime; empty when the stage did not run."""
+    """The report section of the certified predictor for one regime.
+
+    Parameters
+    ----------
+    regime : dict
+        The regime's results (``seeds`` with each data set's ``certified`` stage, ``summary``).
+
+    Returns
+    -------
+    str
+        Markdown; empty when the stage did not run.
+    """
     if not any("certified" in res for res in regime["seeds"].values()):
         return ""
     summary = regime["summary"].get("certified", {})
