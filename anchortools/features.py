@@ -32,7 +32,7 @@ from sklearn.base import BaseEstimator, TransformerMixin, clone
 from sklearn.utils.validation import check_is_fitted
 
 from ._validation import require_fitted
-from .intervals import affine_box as affine_box_
+from .intervals import affine_box
 
 __all__ = [
     "Lift",
@@ -618,7 +618,7 @@ class PrincipalLift(Lift):
         return {"mean": self.mean_, "projection": self.projection_}
 
     def _coordinates_box(self, lo, hi):
-        return affine_box_(self.projection_, -self.mean_ @ self.projection_, lo[self.columns_], hi[self.columns_])
+        return affine_box(self.projection_, -self.mean_ @ self.projection_, lo[self.columns_], hi[self.columns_])
 
     # Lift hooks act on all columns (the identity block reads every input).
     def transform(self, Z):

@@ -121,10 +121,10 @@ from .generation import (
     task_seed,
 )
 from .inputs import WaveformDistribution
-from .learn_report import report_markdown, write_figures, write_text
+from .learn_report import report_markdown, write_figures
 from .metrics import score_rollouts
 from .persistence import save_predictor
-from .reports import json_safe, write_json
+from .reports import json_safe, write_json, write_text
 from .rollouts import rollout_trajectories
 from .settling import SettlingCriterion, latin_hypercube, settle
 from .study import StudyConfig, format_table, run_study

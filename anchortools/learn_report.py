@@ -17,31 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from fmu_models.files import atomic_write
 
 from .dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN
 from .metrics import median_band
-from .reports import markdown_table, new_figure, save_figure
+from .reports import markdown_table, new_figure, save_figure, write_text
 
 __all__ = ["MAX_OUTPUT_PANELS", "report_markdown", "state_error_over_time", "table_markdown",
-           "uncertified_note", "write_figures", "write_text"]
+           "uncertified_note", "write_figures"]
 
 #: Most output panels of the rollout figure.
 MAX_OUTPUT_PANELS = 8
-
-
-def write_text(path, text: str, what: str = "file") -> None:
-    """Write ``text`` to ``path`` atomically (:func:`fmu_models.files.atomic_write`).
-
-    Parameters
-    ----------
-    path : path
-    text : str
-    what : str, default="file"
-        What is written, for the error messages.
-    """
-    with atomic_write(Path(path), what=what) as tmp:
-        Path(tmp).write_text(text)
 
 
 def state_error_over_time(x_true, x_pred, std, eps: float = 1e-8) -> np.ndarray:

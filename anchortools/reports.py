@@ -15,7 +15,7 @@ import numpy as np
 
 from fmu_models.files import atomic_write
 
-__all__ = ["json_safe", "stable_repr", "write_json", "markdown_table", "new_figure", "save_figure", "fmt"]
+__all__ = ["fmt", "json_safe", "markdown_table", "new_figure", "save_figure", "stable_repr", "write_json", "write_text"]
 
 
 def json_safe(obj):
@@ -89,6 +89,22 @@ def write_json(path, data) -> None:
     """
     text = json.dumps(json_safe(data), indent=2, allow_nan=False)
     with atomic_write(Path(path), what="JSON file") as tmp:
+        tmp.write_text(text)
+
+
+def write_text(path, text: str, what: str = "file") -> None:
+    """Write ``text`` to ``path`` atomically (:func:`fmu_models.files.atomic_write`).
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination file; its folder must exist.
+    text : str
+        The contents.
+    what : str, default="file"
+        What is written, for the error messages (a full disk is a one-line ``DiskFullError``).
+    """
+    with atomic_write(Path(path), what=what) as tmp:
         tmp.write_text(text)
 
 

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 
-from fmu_models.files import atomic_write
 
 from ..metrics import (
     backbone_error_over_time,
@@ -14,7 +13,7 @@ from ..metrics import (
     median_band,
     time_averaged_error,
 )
-from ..reports import fmt, markdown_table, new_figure, save_figure
+from ..reports import fmt, markdown_table, new_figure, save_figure, write_text
 from .continuum_certified_report import certified_section
 from .styles import COLORS, LABELS, LINESTYLES, MARKERS
 
@@ -621,6 +620,5 @@ def write_report(out, results) -> Path:
                  f"not included); this invocation ran {results['timings']['total_s']:.0f} s (stages finished by an earlier "
                  "invocation are reused).")
     path = out / "report.md"
-    with atomic_write(path, what="report") as tmp:
-        tmp.write_text("\n\n".join(parts) + "\n")
+    write_text(path, "\n\n".join(parts) + "\n", what="report")
     return path

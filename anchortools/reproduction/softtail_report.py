@@ -12,9 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fmu_models.files import atomic_write
 
-from ..reports import fmt, markdown_table, new_figure, save_figure
+from ..reports import fmt, markdown_table, new_figure, save_figure, write_text
 from .styles import COLORS, LABELS, LINESTYLES
 
 __all__ = ["write_report"]
@@ -285,6 +284,5 @@ def write_report(out, results: dict, ds, predictions: dict, config) -> dict:
         lines += [_per_frequency_table(res), "", _reduction_table(res), "", _hyper_table(res), "",
                   "Certificates (Prop. 1, condition (11)):", "", _cert_table(res), ""]
     text = "\n".join(lines)
-    with atomic_write(out / "report.md", what="report") as tmp:
-        tmp.write_text(text)
+    write_text(out / "report.md", text, what="report")
     return {"files": files, "rollout_indices": sorted(set(chosen.values()))}

@@ -542,7 +542,7 @@ def test_every_file_is_written_atomically_and_the_report_has_figures(vdp, tmp_pa
         with atomic_write(path, **kw) as tmp:
             yield tmp
 
-    for mod in (learn_mod, report_mod, anchortools.reports, anchortools.persistence, fmu_models.dataset_writers,
+    for mod in (learn_mod, anchortools.reports, anchortools.persistence, fmu_models.dataset_writers,
                 anchortools.generation):
         monkeypatch.setattr(mod, "atomic_write", recorded)
     out = tmp_path / "o"
