@@ -414,13 +414,14 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
     say = _log if progress else None
     study = run_study(ds.equilibria, ds.train, ds.test, _study_config(config), progress=say)
     scores = frequency_scores(ds, study.predictions, groups, envelope, config)
+    noise = (ds.metadata.get("parameters") or {}).get("protocol", {}).get("noise_deg")  # generated data only
     results = {
         "dataset": study.summary["dataset"],
         "train_hz": train_hz,
         "train_hz_source": train_source,
         "groups": groups,
         "envelope_deg": envelope,
-        "noise_floor_deg": None,
+        "noise_floor_deg": float(noise) if isinstance(noise, (int, float)) else None,
         "scores": scores,
         "claims": claims(scores),
         "study": {k: study.summary[k] for k in ("hyperparameters", "table1", "certificates", "timings")},
@@ -428,9 +429,6 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
     }
     if plant is not None:
         results["quasi_static_error_deg"] = quasi_static_errors(ds, groups, plant, scale)
-    noise = (ds.metadata.get("parameters") or {}).get("protocol", {}).get("noise_deg")
-    if isinstance(noise, (int, float)):
-        results["noise_floor_deg"] = float(noise)
     return json_safe(results), study.predictions
 
 
