@@ -590,10 +590,8 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         if certified is None:
             n = len(config.certified.candidates())
             _log(f"{out}: certified anchored predictor ({n} candidates by rollout validation, then an ablation)")
-            res, pred = run_certified(ds, study, config.certified, config.mlp, progress=_log if progress else None)
+            res, _ = run_certified(ds, study, config.certified, config.mlp, progress=_log if progress else None)
             certified = stages.put(name, res)
-            if pred is not None:
-                stages.put_arrays(name, {"certified": pred})
         timings["certified_s"] = certified["seconds"]
         if certified.get("test") is not None:
             # a baseline skipped for a missing optional library is not a competitor that lost
