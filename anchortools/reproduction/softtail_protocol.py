@@ -205,13 +205,9 @@ def trajectory_plan(protocol: SwitchingProtocol, rng: np.random.Generator) -> di
 
 
 def _simulate(plant: SoftTail, u: np.ndarray, noise_std: float, rng: np.random.Generator):
-    """True states (n, T, 4) and measured angles (n, T) of runs from rest (vectorised over runs)."""
-    n, T, _ = u.shape
-    x = np.zeros((n, T, plant.n_x))
-    for k in range(T - 1):
-        x[:, k + 1] = plant.one_step(x[:, k], u[:, k])
-    y = x[:, :, 2] + noise_std * rng.standard_normal((n, T))
-    return x, y
+    """True states (n, T, 4) and measured angles (n, T) of runs from rest."""
+    x = plant.simulate_batch(u, np.zeros((u.shape[0], plant.n_x)))
+    return x, x[:, :, 2] + noise_std * rng.standard_normal(u.shape[:2])
 
 
 def static_holds(plant: SoftTail, protocol: SwitchingProtocol, rng: np.random.Generator) -> dict:
