@@ -33,6 +33,7 @@ import numpy as np
 import scipy.linalg
 from sklearn.utils.validation import check_is_fitted
 
+from ._threads import single_threaded
 from .intervals import affine_box, box_vertices
 
 __all__ = ["LyapunovCertificate", "lyapunov_certificate"]
@@ -163,6 +164,7 @@ def _offset_box(predictor, N, lo, hi) -> tuple[np.ndarray, np.ndarray]:
     return a_lo + g.min(axis=0), a_hi + g.max(axis=0)
 
 
+@single_threaded
 def lyapunov_certificate(predictor, rate: float | None = None) -> LyapunovCertificate:
     """Contraction of a fitted, saturation-free affine predictor in a Lyapunov norm.
 

@@ -1,4 +1,5 @@
-"""Fits and rollouts are bit-identical whatever the BLAS thread count (anchortools._threads).
+"""Fits, rollouts and the Lyapunov certificate are bit-identical whatever the BLAS thread count
+(anchortools._threads).
 
 The data are big enough for OpenBLAS to split its products among threads (the ridge's normal
 equations sum over 2000 samples of 147 regressors), and the rollouts long enough (200 steps)
@@ -30,6 +31,7 @@ import json, sys
 import numpy as np
 from threadpoolctl import threadpool_info
 from anchortools import make_predictor
+from anchortools.lyapunov import lyapunov_certificate
 from anchortools.ridge import ridge_regression
 from anchortools.synthetic import make_synthetic_dataset
 
@@ -42,6 +44,8 @@ for name in ("residual", "hybrid"):
     out[name + "_step"] = p.step(test.x[:, 5], test.u[:, 5])
 Z = np.concatenate([train.x, train.u], axis=2).reshape(-1, 147)
 out["ridge_coef"] = ridge_regression(Z, train.x.reshape(-1, 144), 1.0, fit_intercept=True)[0]
+cert = lyapunov_certificate(make_predictor("hybrid", residual__alpha=100.0).fit(train, eq))
+out["lyapunov_P"], out["lyapunov_figures"] = cert.P, np.array([cert.contraction_factor, cert.M_c])
 np.savez(sys.argv[1], **out)
 print(json.dumps([pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]))
 """
