@@ -17,44 +17,55 @@ from __future__ import annotations
 
 import importlib
 
-from .versions import __version__
+from anchortools.versions import __version__
 
-#: Public name -> the module that defines it (a submodule of this package unless dotted).
+#: Public name -> the module that defines it (a submodule of this package unless under fmu_models).
 _EXPORTS = {
-    "ARMS": "regimes",
-    "AnchoredPredictor": "predictors",
-    "ArmRegime": "regimes",
-    "Certificate": "certificate",
-    "ConcatLift": "features",
-    "Dataset": "dataset_files",
-    "Equilibria": "samples",
-    "EquilibriumPrior": "anchors",
-    "FileFormatError": "persistence",
-    "HermiteLift": "features",
-    "IdentityLift": "features",
-    "NeuralPrior": "anchors",
-    "OneStepPrior": "anchors",
-    "PrincipalLift": "features",
-    "PRESETS": "predictors",
-    "Predictor": "estimator",
-    "QuadraticLift": "features",
-    "Residual": "residual",
+    "ARMS": "studies.regimes",
+    "AnchoredPredictor": "models.predictors",
+    "ArmRegime": "studies.regimes",
+    "Certificate": "models.certificate",
+    "ConcatLift": "models.features",
+    "Dataset": "data.dataset_files",
+    "Equilibria": "core.samples",
+    "EquilibriumPrior": "models.anchors",
+    "FileFormatError": "io.persistence",
+    "HermiteLift": "models.features",
+    "IdentityLift": "models.features",
+    "NeuralPrior": "models.anchors",
+    "OneStepPrior": "models.anchors",
+    "PrincipalLift": "models.features",
+    "PRESETS": "models.predictors",
+    "Predictor": "core.estimator",
+    "QuadraticLift": "models.features",
+    "Residual": "models.residual",
     "StateLayout": "fmu_models.layout",
-    "TABLE1_PREDICTORS": "predictors",
-    "Trajectories": "samples",
-    "ZScore": "normalization",
-    "generate_dataset": "generation",
-    "load_dataset": "dataset_files",
-    "load_predictor": "persistence",
-    "make_predictor": "predictors",
-    "preset_name": "predictors",
-    "prior_from_plant": "anchors",
-    "ridge_regression": "ridge",
-    "rollout_trajectories": "rollouts",
-    "save_predictor": "persistence",
+    "TABLE1_PREDICTORS": "models.predictors",
+    "Trajectories": "core.samples",
+    "ZScore": "core.normalization",
+    "generate_dataset": "data.generation",
+    "load_dataset": "data.dataset_files",
+    "load_predictor": "io.persistence",
+    "make_predictor": "models.predictors",
+    "preset_name": "models.predictors",
+    "prior_from_plant": "models.anchors",
+    "ridge_regression": "models.ridge",
+    "rollout_trajectories": "core.rollouts",
+    "save_predictor": "io.persistence",
 }
-_SUBMODULES = ("baselines", "metrics", "recording", "reports", "selection", "study", "synthetic", "inputs",
-               "plant_diagnostics", "regimes")
+#: Modules reachable as attributes under their short names (``anchortools.metrics``, ...).
+_SUBMODULES = {
+    "baselines": "models.baselines",
+    "inputs": "data.inputs",
+    "metrics": "core.metrics",
+    "plant_diagnostics": "studies.plant_diagnostics",
+    "recording": "io.recording",
+    "regimes": "studies.regimes",
+    "reports": "io.reports",
+    "selection": "analysis.selection",
+    "study": "analysis.study",
+    "synthetic": "studies.synthetic",
+}
 
 __all__ = sorted([*_EXPORTS, "__version__", *_SUBMODULES])
 
@@ -62,9 +73,9 @@ __all__ = sorted([*_EXPORTS, "__version__", *_SUBMODULES])
 def __getattr__(name: str):
     if name in _EXPORTS:
         module = _EXPORTS[name]
-        value = getattr(importlib.import_module(module if "." in module else f".{module}", __name__), name)
+        value = getattr(importlib.import_module(module if module.startswith("fmu_models.") else f".{module}", __name__), name)
     elif name in _SUBMODULES:
-        value = importlib.import_module(f".{name}", __name__)
+        value = importlib.import_module(f".{_SUBMODULES[name]}", __name__)
     else:
         raise AttributeError(f"module 'anchortools' has no attribute {name!r}")
     globals()[name] = value

@@ -1,6 +1,6 @@
 """Fit and rollout times of the five predictors on paper-sized data.
 
-Data: the synthetic arm (``anchortools.synthetic``) at the paper's sizes -- D2 of 4520
+Data: the synthetic arm (``anchortools.studies.synthetic``) at the paper's sizes -- D2 of 4520
 equilibria (3 inputs, 144 states), D1 of 30 x 200 x 144 training and 19 x 200 test
 trajectories. Prints, per predictor, the fit time and the time of rolling out all 19 test
 trajectories (199 steps, vectorised), best of ``--repeat`` runs.
@@ -17,8 +17,8 @@ import argparse
 import time
 
 from anchortools import make_predictor
-from anchortools.rollouts import rollout_trajectories
-from anchortools.synthetic import make_synthetic_dataset
+from anchortools.core.rollouts import rollout_trajectories
+from anchortools.studies.synthetic import make_synthetic_dataset
 
 LINEAR = ("equilibrium_prior", "residual", "hybrid")
 

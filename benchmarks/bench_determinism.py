@@ -1,4 +1,4 @@
-"""What the single-thread limit of fits and rollouts (``anchortools._threads``) costs.
+"""What the single-thread limit of fits and rollouts (``anchortools.core.threads``) costs.
 
 Fits RESIDUAL and HYBRID on paper-sized synthetic data (D2 of 4520 equilibria, D1 of
 30 x 200 x 144) and rolls both out on 19 OOD test trajectories (199 steps), once as shipped
@@ -22,8 +22,9 @@ from unittest import mock
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from anchortools import _threads, make_predictor
-from anchortools.synthetic import make_synthetic_dataset
+from anchortools import make_predictor
+from anchortools.core import threads as _threads
+from anchortools.studies.synthetic import make_synthetic_dataset
 
 GOAL = 1.5
 NAMES = ("residual", "hybrid")
@@ -31,7 +32,7 @@ NAMES = ("residual", "hybrid")
 
 @contextlib.contextmanager
 def limit_off():
-    """Make :data:`anchortools._threads.single_threaded` a no-op meanwhile."""
+    """Make :data:`anchortools.core.threads.single_threaded` a no-op meanwhile."""
     cls = type(_threads.single_threaded)
     with mock.patch.object(cls, "__enter__", lambda self: self), mock.patch.object(cls, "__exit__", lambda self, *e: False):
         yield

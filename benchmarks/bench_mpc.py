@@ -1,6 +1,6 @@
 """Per-step time (wall and CPU) of the MPC controllers on a 144-state arm-like model (dt = 0.03 s).
 
-Data: :func:`anchortools.synthetic.make_synthetic_dataset` (144 states = 6 points x 24, 3 inputs).
+Data: :func:`anchortools.studies.synthetic.make_synthetic_dataset` (144 states = 6 points x 24, 3 inputs).
 Task: track the tip position (3 outputs) with a reference preview of N = 20 steps: the HYBRID
 model's tip response to a training-distribution input sequence (feasible), input box = the
 training input range, rate bound = the largest input step in the training data; in closed loop
@@ -36,7 +36,7 @@ from dataclasses import replace
 import numpy as np
 
 from anchortools import make_predictor
-from anchortools.synthetic import make_synthetic_dataset
+from anchortools.studies.synthetic import make_synthetic_dataset
 from export import ControllerConfig, DisturbanceEstimator, MPController, QPSolverConfig
 
 QP_MEDIAN_GOAL, QP_P99_GOAL, RTI_MEDIAN_GOAL = 1e-3, 5e-3, 30e-3

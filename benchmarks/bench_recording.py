@@ -1,4 +1,4 @@
-"""Time :func:`anchortools.recording.record_rollouts` at the size of the paper's test set.
+"""Time :func:`anchortools.io.recording.record_rollouts` at the size of the paper's test set.
 
 19 test trajectories x (5 predictors + ground truth) x 200 steps x 6 backbone points, written as
 19 ``.rrd`` files into a temporary folder (or ``--out``). The target (issue 6) is under 2 s on
@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("CI", "1")  # Rerun analytics off (see anchortools.recording.ANALYTICS_OFF_ENV)
+os.environ.setdefault("CI", "1")  # Rerun analytics off (see anchortools.io.recording.ANALYTICS_OFF_ENV)
 
-from anchortools.recording import record_rollouts  # noqa: E402
-from anchortools.synthetic import make_synthetic_dataset  # noqa: E402
+from anchortools.io.recording import record_rollouts  # noqa: E402
+from anchortools.studies.synthetic import make_synthetic_dataset  # noqa: E402
 
 PREDICTORS = ("equilibrium_prior", "neural_prior", "residual", "hybrid", "neural_hybrid")
 TARGET_S = 2.0
@@ -46,7 +46,7 @@ def main(argv=None) -> int:
 
     test, preds = make_results()
     t0 = time.perf_counter()
-    import rerun  # noqa: F401  (imported lazily by anchortools.recording; timed apart, once per process)
+    import rerun  # noqa: F401  (imported lazily by anchortools.io.recording; timed apart, once per process)
     import rerun.blueprint  # noqa: F401
 
     t_import = time.perf_counter() - t0

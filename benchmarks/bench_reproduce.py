@@ -25,19 +25,19 @@ GOALS_S = {"benchmarks": 150.0, "continuum": 180.0, "softtail": 20.0}
 
 
 def run_benchmarks(out, workers):
-    from anchortools.reproduction.benchmarks import reproduce_benchmarks
+    from anchortools.studies.benchmarks import reproduce_benchmarks
 
     return reproduce_benchmarks(out, preset="quick", progress=False)
 
 
 def run_continuum(out, workers):
-    from anchortools.reproduction.continuum import reproduce_continuum
+    from anchortools.studies.continuum import reproduce_continuum
 
     return reproduce_continuum(out, "quick", workers=workers, progress=False)
 
 
 def run_softtail(out, workers):
-    from anchortools.reproduction.softtail import reproduce_softtail
+    from anchortools.studies.softtail import reproduce_softtail
 
     return reproduce_softtail(out, "quick", progress=False)
 

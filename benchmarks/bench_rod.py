@@ -2,7 +2,7 @@
 
 Prints the median wall time of a static solve (seeded from the exact no-gravity solution,
 random inputs over the box), of one dynamic sample step (dt = 0.03 s, the data sets'
-training and OOD waveforms of :mod:`anchortools.inputs`, or plain ramped sines without it),
+training and OOD waveforms of :mod:`anchortools.data.inputs`, or plain ramped sines without it),
 and the real-time factor RTF = dt / (time per sample); goal RTF >= 10.
 
     /work/venv/bin/python benchmarks/bench_rod.py [--trajectories 5] [--statics 200]
@@ -70,7 +70,7 @@ def main(argv=None):
 
     # dynamics: the data sets' waveform distributions when the core library provides them
     try:
-        from anchortools.inputs import OOD, TRAIN
+        from anchortools.data.inputs import OOD, TRAIN
 
         dists = [("train", lambda: TRAIN.sample_inputs(rng, args.steps, arm.dt)[0]),
                  ("ood", lambda: OOD.sample_inputs(rng, args.steps, arm.dt)[0])]

@@ -17,7 +17,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from anchortools import make_predictor
-from anchortools.synthetic import make_synthetic_dataset
+from anchortools.studies.synthetic import make_synthetic_dataset
 
 GOAL = 1.5
 

@@ -17,7 +17,7 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from anchortools import AnchoredPredictor
-from anchortools.anchors import EquilibriumPrior
+from anchortools.models.anchors import EquilibriumPrior
 
 from .casadi_export import to_casadi
 

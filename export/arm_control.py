@@ -36,7 +36,7 @@ import numpy as np
 import rerun as rr
 
 from anchortools.cli.text import plain_text
-from anchortools.recording import software_versions
+from anchortools.io.recording import software_versions
 from anchortools.versions import __version__
 from fmu_models import ContinuumArm
 from fmu_models.packaging.cosim import FMUSimulator

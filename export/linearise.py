@@ -24,7 +24,7 @@ import os
 import casadi as ca
 import numpy as np
 
-from anchortools.anchors import EquilibriumPrior, NeuralPrior
+from anchortools.models.anchors import EquilibriumPrior, NeuralPrior
 
 __all__ = ["StageLinearisation", "state_affine"]
 

@@ -1,8 +1,8 @@
 """The one writer of the anchortools HDF5 data-set files (D2 equilibria, D1 trajectories).
 
-Used by the data-set generation (:mod:`anchortools.generation`) and by the FMU co-simulation
+Used by the data-set generation (:mod:`anchortools.data.generation`) and by the FMU co-simulation
 results (:func:`fmu_models.packaging.cosim.write_cosim_result`); read back by
-:mod:`anchortools.dataset_files`, which describes the artifact layout and the readers.
+:mod:`anchortools.data.dataset_files`, which describes the artifact layout and the readers.
 
 Every file is written atomically (:func:`fmu_models.files.atomic_write`: temporary sibling,
 fsync, ``os.replace``; a full disk is a one-line ``DiskFullError``) with

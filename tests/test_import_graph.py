@@ -124,7 +124,7 @@ def _top(module: str) -> str:
 
 def test_the_graph_sees_every_kind_of_import():
     graph = _graph()
-    assert "fmu_models.layout" in graph["anchortools.samples"]  # absolute, module level
+    assert "fmu_models.layout" in graph["anchortools.core.samples"]  # absolute, module level
     assert "fmu_models.base" in graph["fmu_models.rod.arm"]  # relative, two levels
     assert "fmu_models.catalog" in graph["anchortools.cli.fmu"]  # inside a function
 
@@ -148,3 +148,26 @@ def test_no_cycle_between_packages():
 
 def test_no_cycle_between_modules():
     assert _strongly_connected(_graph()) == []
+
+
+#: The layers of ``anchortools``, lowest first: a module imports only from its own layer and
+#: the layers below it (``versions`` is below everything; ``cli`` and ``__main__`` on top).
+LAYERS = ("versions", "core", "models", "analysis", "data", "io", "fmu", "studies", "cli")
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")
+    name = parts[1] if len(parts) > 1 else "cli"  # the package __init__ re-exports lazily: top
+    return LAYERS.index("cli" if name == "__main__" else name)
+
+
+def test_every_anchortools_module_is_in_a_layer():
+    stray = sorted(m for m in _graph() if m.count(".") == 1 and _top(m) == "anchortools"
+                   and m.split(".")[1] not in (*LAYERS, "__main__"))
+    assert stray == []
+
+
+def test_anchortools_layers_import_downward_only():
+    upward = sorted((m, t) for m, ts in _graph().items() if _top(m) == "anchortools" for t in ts
+                    if _top(t) == "anchortools" and t != "anchortools" and _layer(t) > _layer(m))
+    assert upward == []

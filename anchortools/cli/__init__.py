@@ -18,7 +18,7 @@ import os
 import sys
 import warnings
 
-from .errors import report
+from anchortools.cli.errors import report
 
 #: Command modules, in the order they appear in ``anchortools --help``.
 COMMAND_MODULES = ["demo", "generate", "data", "reproduce", "record", "fmu", "cosim", "learn"]
@@ -61,7 +61,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 def _version() -> str:
-    from .. import __version__
+    from anchortools import __version__
 
     return __version__
 

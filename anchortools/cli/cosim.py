@@ -2,18 +2,18 @@
 
 The input is a CSV (``--input``: header ``time,<input names>``) or a waveform per input
 (``--waveform A,F,PHI,M``, repeated in input order: amplitude, frequency (Hz), phase (cycles)
-and waveform index 1-3 of :func:`anchortools.inputs.command`, ramped over ``--t-ramp``), or
+and waveform index 1-3 of :func:`anchortools.data.inputs.command`, ramped over ``--t-ramp``), or
 none (inputs keep their start values). The result is written as a one-trajectory D1 HDF5 file
-(``--out``, e.g. ``run/D1_fmu.h5``) readable by :func:`anchortools.dataset_files.read_trajectories_file`.
+(``--out``, e.g. ``run/D1_fmu.h5``) readable by :func:`anchortools.data.dataset_files.read_trajectories_file`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .errors import report
-from .options import start_values
-from .text import plain_text
+from anchortools.cli.errors import report
+from anchortools.cli.options import start_values
+from anchortools.cli.text import plain_text
 
 
 def register(subparsers) -> None:
@@ -109,7 +109,7 @@ def run(args) -> int:
         if args.input:
             signal = read_input_csv(args.input, inputs)
         elif args.waveform:
-            from anchortools.inputs import command
+            from anchortools.data.inputs import command
 
             wf = _waveforms(args.waveform, len(inputs), inputs)
             t = np.arange(n + 1) * interval

@@ -1,5 +1,5 @@
 """``anchortools data info DIR``: what a data set holds; ``anchortools data import``: CSV recordings of
-a real plant as a data-set file (:mod:`anchortools.data_import`)::
+a real plant as a data-set file (:mod:`anchortools.data.csv_import`)::
 
     anchortools data import --csv FILE [FILE ...] --inputs COLS --states COLS
         (--static | --split {train,test}) --out DIR [--time COL] [--dt S] [--window S]
@@ -15,7 +15,7 @@ import json
 import os
 import textwrap
 
-from .errors import report
+from anchortools.cli.errors import report
 
 
 def register(subparsers) -> None:
@@ -55,7 +55,7 @@ def run_info(args: argparse.Namespace) -> int:
     int
         Exit code: 0 on success, 2 when the folder is not a readable data set.
     """
-    from ..dataset_files import load_dataset
+    from anchortools.data.dataset_files import load_dataset
 
     try:
         ds = load_dataset(args.dir)
@@ -142,7 +142,7 @@ def run_import(args: argparse.Namespace) -> int:
     int
         Exit code: 0 on success, 2 on bad settings or files or a full disk.
     """
-    from ..data_import import import_csv
+    from anchortools.data.csv_import import import_csv
 
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         return report("data import", f"--out {args.out}: exists and is not a folder")

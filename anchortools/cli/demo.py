@@ -1,13 +1,13 @@
 """``anchortools demo``: the core pipeline on the built-in synthetic arm.
 
-Generates D2 and training/OOD-test trajectories from :mod:`anchortools.synthetic`, selects
+Generates D2 and training/OOD-test trajectories from :mod:`anchortools.studies.synthetic`, selects
 hyper-parameters on a validation split, fits the five predictors, rolls them out on the OOD
 test set and prints Table I and the Prop. 1 certificates.
 """
 
 from __future__ import annotations
 
-from .text import plain_text
+from anchortools.cli.text import plain_text
 
 #: Data-set sizes, and the MLP of the neural anchors (quick: a smaller one, to finish in seconds).
 PRESETS = {
@@ -81,10 +81,10 @@ def run(args) -> int:
     import tempfile
     import time
 
-    from ..persistence import save_predictor
-    from ..reports import write_json
-    from ..study import StudyConfig, format_table, run_study
-    from ..synthetic import make_synthetic_dataset
+    from anchortools.io.persistence import save_predictor
+    from anchortools.core.files import write_json
+    from anchortools.analysis.study import StudyConfig, format_table, run_study
+    from anchortools.studies.synthetic import make_synthetic_dataset
 
     t0 = time.perf_counter()
     out = _check_out(args.out)  # before the demo runs, not after it

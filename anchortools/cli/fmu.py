@@ -8,8 +8,8 @@ plant, Model Exchange for the ODE plants with FMI 3) and prints its path.
 
 from __future__ import annotations
 
-from .errors import report
-from .text import plain_text
+from anchortools.cli.errors import report
+from anchortools.cli.text import plain_text
 
 
 def register(subparsers) -> None:

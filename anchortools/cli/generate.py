@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from .errors import report
-from .options import add_dask_argument, add_progress_argument, dask_executor
+from anchortools.cli.errors import report
+from anchortools.cli.options import add_dask_argument, add_progress_argument, dask_executor
 
 
 def register(subparsers) -> None:
@@ -29,7 +29,7 @@ def register(subparsers) -> None:
                    help="quick: 452 equilibria, 6 + 4 trajectories of T = 200; paper: 4520, 30 + 20 of T = 200 "
                         "(default: quick)")
     p.add_argument("--arm", choices=("stiff", "dynamic"), default="stiff",
-                   help="arm regime (anchortools.regimes.ARMS): stiff, the L = 0.4 m arm with the original training "
+                   help="arm regime (anchortools.studies.regimes.ARMS): stiff, the L = 0.4 m arm with the original training "
                         "and OOD commands (nearly quasi-static data); dynamic, the L = 0.8 m arm whose first mode "
                         "lies in the OOD band (default: stiff)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -59,8 +59,8 @@ def run(args: argparse.Namespace) -> int:
     int
         Exit code: 0 on success, 2 on bad arguments or a failed generation.
     """
-    from ..generation import generate_dataset, plant_factory_from_name
-    from ..regimes import ARMS
+    from anchortools.data.generation import generate_dataset, plant_factory_from_name
+    from anchortools.studies.regimes import ARMS
 
     try:
         regime = ARMS[args.arm]

@@ -12,7 +12,7 @@ FMU step. A killed run resumes from OUT/data/.parts. FMUs without bounded real
 inputs (declare min/max, or give --bounds), without outputs, or that fail to instantiate are
 refused in one line (exit code 2). The best predictor is the certified one with the lowest
 training rollout RMSE; a note names an uncertified one that does better, and a warning says
-when fewer than half of the settling runs settle. Details: anchortools.learn.
+when fewer than half of the settling runs settle. Details: anchortools.fmu.learn.
 """
 
 from __future__ import annotations
@@ -20,14 +20,14 @@ from __future__ import annotations
 import math
 import sys
 
-from .errors import report
-from .options import (
+from anchortools.cli.errors import report
+from anchortools.cli.options import (
     add_dask_argument,
     add_progress_argument,
     dask_executor,
     start_values,
 )
-from .text import plain_text
+from anchortools.cli.text import plain_text
 
 
 def register(subparsers) -> None:
@@ -100,8 +100,8 @@ def run(args) -> int:
         0 on success, 2 (one line on stderr) for a refused FMU, bad options or a failed run.
     """
     # heavy (CasADi, FMPy, scikit-learn): imported when the command runs, not at CLI start-up
-    from ..learn import SettlingCriterion, learn_fmu
-    from ..learn_report import uncertified_note
+    from anchortools.fmu.learn import SettlingCriterion, learn_fmu
+    from anchortools.fmu.learn_report import uncertified_note
 
     try:
         criterion = None

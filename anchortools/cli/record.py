@@ -2,15 +2,15 @@
 
 Loads the data set and every predictor file, rolls each predictor out open loop on the OOD test
 trajectories and writes one ``.rrd`` per trajectory into the output folder (see
-:mod:`anchortools.recording` for what a recording holds). Open them with ``rerun DIR/*.rrd``.
+:mod:`anchortools.io.recording` for what a recording holds). Open them with ``rerun DIR/*.rrd``.
 Nothing opens a window or a socket unless ``--spawn`` or ``--serve`` is given; Rerun's usage
 analytics are off for this command and the viewer it starts.
 """
 
 from __future__ import annotations
 
-from .errors import report
-from .text import plain_text
+from anchortools.cli.errors import report
+from anchortools.cli.text import plain_text
 
 
 def register(subparsers) -> None:
@@ -65,7 +65,7 @@ def _load_test_set(data_dir):
     import sys
     from pathlib import Path
 
-    from ..dataset_files import FILE_TEST, load_dataset, read_trajectories_file
+    from anchortools.data.dataset_files import FILE_TEST, load_dataset, read_trajectories_file
 
     data = Path(data_dir)
     if not data.is_dir():
@@ -90,7 +90,7 @@ def _load_test_set(data_dir):
 
 
 def _load_predictors(files, n_x: int, n_u: int) -> dict:
-    from .. import load_predictor
+    from anchortools import load_predictor
 
     predictors = {}
     for f in files:
@@ -124,7 +124,7 @@ def _select(test, traj):
 
 
 def _predictor_params(files, predictors) -> dict:
-    from ..persistence import describe_predictor
+    from anchortools.io.persistence import describe_predictor
 
     return {name: {"file": str(f), **describe_predictor(pred)}
             for f, (name, pred) in zip(files, predictors.items())}
@@ -147,8 +147,8 @@ def run(args) -> int:
     import time
 
     # Rerun's usage analytics off for this process and every rerun process it starts
-    # (anchortools.recording.ANALYTICS_OFF_ENV: Rerun skips analytics when CI is set).
-    from ..recording import ANALYTICS_OFF_ENV
+    # (anchortools.io.recording.ANALYTICS_OFF_ENV: Rerun skips analytics when CI is set).
+    from anchortools.io.recording import ANALYTICS_OFF_ENV
 
     for key, value in ANALYTICS_OFF_ENV.items():
         os.environ.setdefault(key, value)
@@ -161,8 +161,8 @@ def run(args) -> int:
 def _record(args, t0) -> int:
     import time
 
-    from ..recording import RecordingError, open_viewer, record_results
-    from ..rollouts import rollout_trajectories
+    from anchortools.io.recording import RecordingError, open_viewer, record_results
+    from anchortools.core.rollouts import rollout_trajectories
 
     files = _check_model_files(args.model)
     ds = _load_test_set(args.data)

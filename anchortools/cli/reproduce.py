@@ -1,8 +1,8 @@
 """``anchortools reproduce STUDY``: regenerate a study of the paper, with its report.
 
-Studies: ``continuum`` (:mod:`anchortools.reproduction.continuum`), ``softtail``
-(:mod:`anchortools.reproduction.softtail`) and ``benchmarks``
-(:mod:`anchortools.reproduction.benchmarks`). The study modules are imported when a study runs.
+Studies: ``continuum`` (:mod:`anchortools.studies.continuum`), ``softtail``
+(:mod:`anchortools.studies.softtail`) and ``benchmarks``
+(:mod:`anchortools.studies.benchmarks`). The study modules are imported when a study runs.
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import argparse
 import contextlib
 from pathlib import Path
 
-from ..reproduction.benchmarks_config import PRESETS as BENCHMARK_PRESETS
-from .errors import report
-from .options import add_progress_argument
+from anchortools.studies.benchmarks_config import PRESETS as BENCHMARK_PRESETS
+from anchortools.cli.errors import report
+from anchortools.cli.options import add_progress_argument
 
 #: Studies, in the order of ``anchortools reproduce --help``.
 STUDIES = ("continuum", "softtail", "benchmarks")
@@ -108,8 +108,8 @@ def run_continuum(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from ..reproduction.continuum import PRESETS, reproduce_continuum
-    from ..study import format_table
+    from anchortools.studies.continuum import PRESETS, reproduce_continuum
+    from anchortools.analysis.study import format_table
 
     def fail(message: str) -> int:
         return report("reproduce continuum", message)
@@ -190,9 +190,9 @@ def run_softtail(args: argparse.Namespace) -> int:
     """
     import dataclasses
 
-    from ..reports import fmt, markdown_table
-    from ..reproduction.softtail import PRESETS, reproduce_softtail
-    from ..reproduction.styles import LABELS
+    from anchortools.io.reports import fmt, markdown_table
+    from anchortools.studies.softtail import PRESETS, reproduce_softtail
+    from anchortools.studies.styles import LABELS
 
     def fail(message: str) -> int:
         return report("reproduce softtail", message)
@@ -261,9 +261,9 @@ def run_benchmarks(args: argparse.Namespace) -> int:
     int
         Exit code: 0 on success, 2 for a negative ``--seed``.
     """
-    from ..reports import markdown_table
-    from ..reproduction.benchmarks import reproduce_benchmarks
-    from ..reproduction.benchmarks_tables import TABLE2_HEADERS, table2_rows, vdp_rows
+    from anchortools.io.reports import markdown_table
+    from anchortools.studies.benchmarks import reproduce_benchmarks
+    from anchortools.studies.benchmarks_tables import TABLE2_HEADERS, table2_rows, vdp_rows
 
     if args.seed < 0:
         return report("reproduce benchmarks", f"--seed must be >= 0, got {args.seed}")

@@ -1,4 +1,4 @@
-"""Evaluate the stiff arm and the candidate arms of :mod:`anchortools.regimes` by the rule written
+"""Evaluate the stiff arm and the candidate arms of :mod:`anchortools.studies.regimes` by the rule written
 in that module's docstring (predictor-independent figures only), print the table and the chosen
 candidate. About 5-6 minutes on 2 cores.
 
@@ -8,7 +8,7 @@ candidate. About 5-6 minutes on 2 cores.
 import argparse
 import json
 
-from anchortools.regimes import ARMS, CANDIDATES, candidate_regime, check_rule, regime_figures
+from anchortools.studies.regimes import ARMS, CANDIDATES, candidate_regime, check_rule, regime_figures
 
 
 def _table(rows) -> str:

@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 import anchortools as at
-from anchortools.synthetic import SyntheticArm, make_synthetic_dataset
+from anchortools.studies.synthetic import SyntheticArm, make_synthetic_dataset
 from export import MPCConfig, TrackingMPC
 
 

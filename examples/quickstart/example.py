@@ -9,7 +9,7 @@
 import numpy as np
 
 import anchortools as at
-from anchortools.synthetic import make_synthetic_dataset
+from anchortools.studies.synthetic import make_synthetic_dataset
 
 
 def main(quick: bool = False) -> dict:

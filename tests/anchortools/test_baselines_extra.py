@@ -21,7 +21,7 @@ from sklearn.exceptions import NotFittedError
 
 from anchortools import Trajectories
 from conftest import LinearPlant
-from anchortools.baselines import MLPDynamics, N4SID, SINDYc
+from anchortools.models.baselines import MLPDynamics, N4SID, SINDYc
 
 DT = 0.02
 PLANT = LinearPlant(np.array([[0.95, 0.1], [-0.2, 0.9]]), np.array([[0.0], [0.5]]))

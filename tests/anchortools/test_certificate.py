@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from anchortools import Equilibria, Trajectories, make_predictor
-from anchortools.certificate import check_rollout_bound
+from anchortools.models.certificate import check_rollout_bound
 
 def _normalised_rollout(p, xs0, us):
     """A rollout in the predictor's normalised coordinates (those of the certificate)."""

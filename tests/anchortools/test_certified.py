@@ -1,4 +1,4 @@
-"""The certified anchored predictor of issue 16 (anchortools.reproduction.continuum_certified):
+"""The certified anchored predictor of issue 16 (anchortools.studies.continuum_certified):
 the verdict against other models, and the protocol on exactly recoverable linear plants."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from anchortools import Equilibria, Trajectories
-from anchortools.dataset_files import Dataset
-from anchortools.reproduction.continuum_certified import CertifiedGrid, beats, run_certified
-from anchortools.study import StudyConfig
+from anchortools.data.dataset_files import Dataset
+from anchortools.studies.continuum_certified import CertifiedGrid, beats, run_certified
+from anchortools.analysis.study import StudyConfig
 from fmu_models.layout import StateLayout
 
 GRID = CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(1e-6, 10.0))

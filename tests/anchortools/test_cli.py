@@ -66,7 +66,7 @@ def test_bad_input_is_one_line_not_a_traceback(tmp_path, capsys):
 
 def test_reproduce_preset_choices_are_the_studies_presets():
     from anchortools.cli import build_parser
-    from anchortools.reproduction import benchmarks_config, continuum
+    from anchortools.studies import benchmarks_config, continuum
 
     reproduce = next(a for a in build_parser()._subparsers._group_actions[0].choices.items() if a[0] == "reproduce")[1]
     studies = reproduce._subparsers._group_actions[0].choices
@@ -78,5 +78,5 @@ def test_reproduce_preset_choices_are_the_studies_presets():
 def test_help_texts_are_plain_text():
     from anchortools.cli.text import plain_text
 
-    assert plain_text("Uses :mod:`anchortools.synthetic`, :func:`~a.b` and ``--out DIR``.") == \
-        "Uses anchortools.synthetic, a.b and --out DIR."
+    assert plain_text("Uses :mod:`anchortools.studies.synthetic`, :func:`~a.b` and ``--out DIR``.") == \
+        "Uses anchortools.studies.synthetic, a.b and --out DIR."

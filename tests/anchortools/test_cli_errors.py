@@ -98,7 +98,7 @@ def test_rollouts_of_no_step_or_no_trajectory(linear_data):
 def test_ctrl_c_is_one_line_and_warnings_carry_no_source(tmp_path, capsys, monkeypatch):
     import warnings
 
-    import anchortools.reproduction.softtail as softtail
+    import anchortools.studies.softtail as softtail
 
     def interrupted(*args, **kwargs):
         warnings.warn("a part was unreadable; recomputing it", stacklevel=1)

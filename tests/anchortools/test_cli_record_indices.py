@@ -8,13 +8,13 @@ import pytest
 
 from anchortools import make_predictor, save_predictor
 from anchortools.cli import main
-from anchortools.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, load_dataset
+from anchortools.data.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, load_dataset
 from fmu_models.dataset_writers import write_equilibria_file, write_trajectories_file
 
 
 @pytest.fixture
 def dataset(tmp_path):
-    from anchortools.synthetic import make_synthetic_dataset
+    from anchortools.studies.synthetic import make_synthetic_dataset
 
     equilibria, train, test = make_synthetic_dataset(n_equilibria=60, n_train=3, n_test=4, n_steps=12, seed=2)
     data = tmp_path / "data"

@@ -1,4 +1,4 @@
-"""Every predictor and baseline follows the one contract of :mod:`anchortools.estimator`.
+"""Every predictor and baseline follows the one contract of :mod:`anchortools.core.estimator`.
 
 ``ESTIMATORS`` lists the models checked: append an :class:`Spec` to add one. The factory takes
 the shared ``linear_plant`` fixture (a 6-state, 2-input stable linear plant, ``tests/conftest.py``)
@@ -20,11 +20,11 @@ from sklearn.base import BaseEstimator, clone
 from sklearn.exceptions import NotFittedError
 
 from anchortools import PRESETS, Trajectories, make_predictor, save_predictor
-from anchortools._validation import InvalidParameterError
-from anchortools.baselines import DMDc, DirectEncodingKoopman, EDMDKoopman, MLPDynamics, N4SID, ResidualKoopman, SINDYc
-from anchortools.estimator import Predictor
-from anchortools.features import HermiteLift, IdentityLift
-from anchortools.persistence import load_predictor
+from anchortools.core._validation import InvalidParameterError
+from anchortools.models.baselines import DMDc, DirectEncodingKoopman, EDMDKoopman, MLPDynamics, N4SID, ResidualKoopman, SINDYc
+from anchortools.core.estimator import Predictor
+from anchortools.models.features import HermiteLift, IdentityLift
+from anchortools.io.persistence import load_predictor
 
 DT = 0.1  # the sample period of the linear_data fixture (s)
 
@@ -60,7 +60,7 @@ def _preset(name):
 
 
 ESTIMATORS: list[Spec] = [
-    *[Spec(name, _preset(name), PRESETS[name][0] is not None and PRESETS[name][0].requires_equilibria, True,
+    *[Spec(name, _preset(name), PRESETS[name][0] is not None and PRESETS[name][0].needs_equilibria, True,
            ("beta", 0.0)) for name in PRESETS],
     Spec("hybrid-training-options",
          lambda plant: make_predictor("hybrid", residual__rank=4, equilibrium_weight=1.0, multistep_iterations=2,

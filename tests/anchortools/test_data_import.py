@@ -16,10 +16,10 @@ import h5py
 import numpy as np
 import pytest
 
-from anchortools import data_import
+from anchortools.data import csv_import as data_import
 from anchortools.cli import main
-from anchortools.data_import import import_csv, parse_labels, resample
-from anchortools.dataset_files import load_dataset
+from anchortools.data.csv_import import import_csv, parse_labels, resample
+from anchortools.data.dataset_files import load_dataset
 from fmu_models.files import DiskFullError
 
 TAU, PERIOD, LEVELS = 0.3, 1.0, (0.2, 1.0)

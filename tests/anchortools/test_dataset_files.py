@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from anchortools import Dataset, StateLayout, load_dataset
-from anchortools.dataset_files import (
+from anchortools.data.dataset_files import (
     FORMAT,
     describe_dataset,
     read_equilibria_file,

@@ -1,5 +1,5 @@
 """Fits, rollouts and the Lyapunov certificate are bit-identical whatever the BLAS thread count
-(anchortools._threads).
+(anchortools.core.threads).
 
 The data are big enough for OpenBLAS to split its products among threads (the ridge's normal
 equations sum over 2000 samples of 147 regressors), and the rollouts long enough (200 steps)
@@ -20,9 +20,9 @@ import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from anchortools import make_predictor
-from anchortools._threads import single_threaded
-from anchortools.ridge import ridge_regression
-from anchortools.synthetic import make_synthetic_dataset
+from anchortools.core.threads import single_threaded
+from anchortools.models.ridge import ridge_regression
+from anchortools.studies.synthetic import make_synthetic_dataset
 
 #: Fits RESIDUAL, HYBRID and the bare ridge on a 144-state synthetic arm and saves the results
 #: (argv[1]); prints the BLAS thread counts the process started with.
@@ -31,9 +31,9 @@ import json, sys
 import numpy as np
 from threadpoolctl import threadpool_info
 from anchortools import make_predictor
-from anchortools.lyapunov import lyapunov_certificate
-from anchortools.ridge import ridge_regression
-from anchortools.synthetic import make_synthetic_dataset
+from anchortools.analysis.lyapunov import lyapunov_certificate
+from anchortools.models.ridge import ridge_regression
+from anchortools.studies.synthetic import make_synthetic_dataset
 
 eq, train, test = make_synthetic_dataset(n_equilibria=300, n_train=10, n_test=6, n_steps=200)
 out = {}

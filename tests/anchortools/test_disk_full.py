@@ -19,7 +19,7 @@ import h5py
 import pytest
 
 from anchortools import make_predictor, save_predictor
-from anchortools.reports import write_json
+from anchortools.core.files import write_json
 from fmu_models.dataset_writers import write_trajectories_file
 from fmu_models.files import DiskFullError
 
@@ -92,7 +92,7 @@ def test_the_cli_reports_a_full_disk_in_one_line_with_exit_code_2(tmp_path, caps
 _REAL = textwrap.dedent("""
     import sys, numpy as np
     from fmu_models.dataset_writers import write_trajectories_file
-    from anchortools.recording import record_rollouts
+    from anchortools.io.recording import record_rollouts
     from anchortools import Trajectories, StateLayout
     out = sys.argv[1]
     x = np.random.default_rng(0).normal(size=(2, 400, 144))

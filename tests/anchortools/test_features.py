@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.polynomial import hermite as H
 
-from anchortools.features import (
+from anchortools.models.features import (
     ConcatLift,
     HermiteLift,
     IdentityLift,
@@ -125,7 +125,7 @@ def test_principal_lift_recovers_a_k_dim_state_subspace():
 
 
 def test_principal_lift_fits_a_quadratic_in_the_leading_coordinate_exactly():
-    from anchortools.ridge import ridge_regression
+    from anchortools.models.ridge import ridge_regression
 
     Z, B, C = _subspace_data(k=3)
     y = 1.0 + 0.3 * C[:, 0] + 2.0 * C[:, 0] ** 2  # quadratic in the leading coordinate

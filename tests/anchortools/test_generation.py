@@ -17,8 +17,8 @@ import pytest
 
 from _toy_plant import ToyPlant
 from anchortools import generate_dataset, load_dataset
-from anchortools.generation import PRESETS, GenerationPreset, PlantSpec, task_seed
-from anchortools.inputs import OOD, TRAIN, WaveformDistribution, sample_constant_inputs
+from anchortools.data.generation import PRESETS, GenerationPreset, PlantSpec, task_seed
+from anchortools.data.inputs import OOD, TRAIN, WaveformDistribution, sample_constant_inputs
 
 HERE = Path(__file__).resolve().parent
 FILES = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")
@@ -197,7 +197,7 @@ def test_bad_arguments(tmp_path):
 _SCRIPT = textwrap.dedent(
     """
     import json, sys
-    from anchortools.generation import GenerationPreset, PlantSpec, generate_dataset
+    from anchortools.data.generation import GenerationPreset, PlantSpec, generate_dataset
     preset = GenerationPreset("tiny", n_equilibria=30, n_train=3, n_test=2, n_steps=20, equilibria_per_task=5)
     spec = PlantSpec("_toy_plant:ToyPlant", {"fail_equilibrium_above": %r, "fail_simulation_above": %r})
     if __name__ == "__main__":

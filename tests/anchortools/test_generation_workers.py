@@ -14,7 +14,7 @@ pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="re
 SCRIPT = """
 import sys
 from anchortools import generate_dataset
-from anchortools.generation import PlantSpec
+from anchortools.data.generation import PlantSpec
 if __name__ == "__main__":
     generate_dataset(sys.argv[1], preset="quick", plant_factory=PlantSpec("_toy_plant:ToyPlant"),
                      workers=2, progress=False)

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from anchortools.inputs import (
+from anchortools.data.inputs import (
     OOD,
     P2_PEAK,
     TRAIN,

@@ -15,10 +15,10 @@ from scipy.linalg import logm
 from sklearn.exceptions import NotFittedError
 
 from anchortools import Trajectories
-from anchortools._validation import InvalidParameterError
-from anchortools.baselines import DMDc, DirectEncodingKoopman, EDMDKoopman, ResidualKoopman
-from anchortools.baselines.koopman import lift_time_derivative
-from anchortools.features import HermiteLift, IdentityLift, Lift, QuadraticLift
+from anchortools.core._validation import InvalidParameterError
+from anchortools.models.baselines import DMDc, DirectEncodingKoopman, EDMDKoopman, ResidualKoopman
+from anchortools.models.baselines.koopman import lift_time_derivative
+from anchortools.models.features import HermiteLift, IdentityLift, Lift, QuadraticLift
 from conftest import LinearPlant
 from fmu_models import VanDerPol, VanDerPolParams
 from fmu_models.van_der_pol import MU_TEMPLATE

@@ -18,18 +18,18 @@ import pytest
 
 pytest.importorskip("fmpy")
 
-import anchortools.learn as learn_mod
-import anchortools.learn_report as report_mod
+import anchortools.fmu.learn as learn_mod
+import anchortools.fmu.learn_report as report_mod
 from anchortools import load_dataset, load_predictor
 from anchortools.cli import main
-from anchortools.learn import (
+from anchortools.fmu.learn import (
     LearnPreset,
     SettlingCriterion,
     latin_hypercube,
     learn_fmu,
     settle,
 )
-from anchortools.study import StudyConfig
+from anchortools.analysis.study import StudyConfig
 from fmu_models.packaging import build_fmu
 
 TINY = LearnPreset("tiny", n_equilibria=24, n_train=4, n_test=2, n_steps=60, equilibria_per_task=8)
@@ -452,8 +452,8 @@ def test_a_linear_fmu_is_learned_exactly(tmp_path):
 _KILLED_RUN = '''
 import json, os, signal, sys
 
-import anchortools.learn as L
-from anchortools.learn import LearnPreset, SettlingCriterion
+import anchortools.fmu.learn as L
+from anchortools.fmu.learn import LearnPreset, SettlingCriterion
 
 fmu, out, kill_at, kw = sys.argv[1], sys.argv[2], int(sys.argv[3]), json.loads(sys.argv[4])
 kw["preset"] = LearnPreset(**kw["preset"])
@@ -528,9 +528,9 @@ def test_a_killed_learn_resumes_with_nothing_recomputed(vdp, tmp_path, monkeypat
 def test_every_file_is_written_atomically_and_the_report_has_figures(vdp, tmp_path, monkeypatch):
     import contextlib
 
-    import anchortools.generation
-    import anchortools.persistence
-    import anchortools.reports
+    import anchortools.data.generation
+    import anchortools.io.persistence
+    import anchortools.io.reports
     import fmu_models.dataset_writers
     from fmu_models.files import atomic_write
 
@@ -542,8 +542,8 @@ def test_every_file_is_written_atomically_and_the_report_has_figures(vdp, tmp_pa
         with atomic_write(path, **kw) as tmp:
             yield tmp
 
-    for mod in (learn_mod, anchortools.reports, anchortools.persistence, fmu_models.dataset_writers,
-                anchortools.generation):
+    for mod in (learn_mod, anchortools.io.reports, anchortools.io.persistence, fmu_models.dataset_writers,
+                anchortools.data.generation):
         monkeypatch.setattr(mod, "atomic_write", recorded)
     out = tmp_path / "o"
     learn_fmu(vdp, out, bounds={"u": (2.0, 3.0)}, dt=0.1, criterion=SettlingCriterion(t_max=30.0, window=1.0),

@@ -1,4 +1,4 @@
-"""The Lyapunov-norm certificate of affine anchored predictors (anchortools.lyapunov)."""
+"""The Lyapunov-norm certificate of affine anchored predictors (anchortools.analysis.lyapunov)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from anchortools import Equilibria, Trajectories, make_predictor
-from anchortools.lyapunov import lyapunov_certificate
+from anchortools.analysis.lyapunov import lyapunov_certificate
 
 EXACT = {"anchor__alpha": 0.0, "residual__alpha": 0.0}
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from anchortools import PRESETS, FileFormatError, load_predictor, make_predictor, save_predictor
-from anchortools.features import HermiteLift, IdentityLift
-from anchortools.persistence import _digest, describe_predictor
+from anchortools.models.features import HermiteLift, IdentityLift
+from anchortools.io.persistence import _digest, describe_predictor
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
@@ -117,10 +117,10 @@ def test_corrupt_truncated_foreign_and_unsafe_files(saved, linear_data, tmp_path
     cases["version.npz"] = "version 99"
     _rewrite(saved, tmp_path / "format.npz", lambda h: h.update(format="something.else"))
     cases["format.npz"] = "foreign file"
-    _rewrite(saved, tmp_path / "kind.npz", lambda h: h["anchor"].update(type="Transformer"))
+    _rewrite(saved, tmp_path / "kind.npz", lambda h: h["params"]["anchor"].update(type="Transformer"))
     cases["kind.npz"] = "unknown anchor"
-    _rewrite(saved, tmp_path / "swap.npz", lambda h: h.update(anchor=h["residual"]))
-    cases["swap.npz"] = "a Residual cannot be the anchor"
+    _rewrite(saved, tmp_path / "swap.npz", lambda h: h["params"].update(anchor=h["params"]["residual"]))
+    cases["swap.npz"] = "'params.anchor.type': expected one of"
     _rewrite(saved, tmp_path / "missing.npz", drop="residual/coef")
     cases["missing.npz"] = "array list does not match"
     _rewrite(saved, tmp_path / "unlisted.npz", lambda h: h["arrays"].pop("residual/coef"))
@@ -141,17 +141,17 @@ def test_corrupt_truncated_foreign_and_unsafe_files(saved, linear_data, tmp_path
     cases["params.npz"] = "'params': expected an object"
     _rewrite(saved, tmp_path / "arrays.npz", lambda h: h.update(arrays=3))
     cases["arrays.npz"] = "'arrays': expected an object"
-    _rewrite(saved, tmp_path / "lift.npz", lambda h: h["residual"]["params"].update(lift={"name": "cubic"}))
+    _rewrite(saved, tmp_path / "lift.npz", lambda h: h["params"]["residual"]["params"].update(lift={"name": "cubic"}))
     cases["lift.npz"] = "residual.params.lift.name': expected one of"
     _rewrite(saved, tmp_path / "layout.npz", lambda h: h["layout"].update(n_x=12))
     cases["layout.npz"] = "layout.n_x"
-    _rewrite(saved, tmp_path / "noanchor.npz", lambda h: h.update(anchor=None))
+    _rewrite(saved, tmp_path / "noanchor.npz", lambda h: h["params"].update(anchor=None))
     cases["noanchor.npz"] = "not part of it"
     equilibria, train = linear_data
     neural = tmp_path / "neural.npz"
     save_predictor(make_predictor("neural_prior", anchor__hidden_layer_sizes=(4,), anchor__max_iter=5).fit(train, equilibria),
                    neural)
-    _rewrite(neural, tmp_path / "memory.npz", lambda h: h["anchor"]["params"].update(memory=str(tmp_path)))
+    _rewrite(neural, tmp_path / "memory.npz", lambda h: h["params"]["anchor"]["params"].update(memory=str(tmp_path)))
     cases["memory.npz"] = "anchor.params.memory': expected null"
     for name, match in cases.items():
         with pytest.raises(FileFormatError, match=match) as info:
@@ -162,7 +162,7 @@ def test_corrupt_truncated_foreign_and_unsafe_files(saved, linear_data, tmp_path
 
 
 def test_round_trip_with_principal_lift(linear_data, tmp_path):
-    from anchortools.features import PrincipalLift
+    from anchortools.models.features import PrincipalLift
 
     equilibria, train = linear_data
     p = make_predictor("hybrid", residual__lift=PrincipalLift(2, degree=3, columns=range(6))).fit(train, equilibria)

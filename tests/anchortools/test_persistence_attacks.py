@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from anchortools import FileFormatError, load_predictor, make_predictor, save_predictor
-from anchortools.persistence import MAX_JSON_DEPTH, _digest
+from anchortools.io.persistence import MAX_JSON_DEPTH, _digest
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +81,7 @@ def test_no_casadi_serialisation_is_ever_deserialised(saved, tmp_path, monkeypat
     monkeypatch.setattr(ca.Function, "load", staticmethod(lambda *a: called.append(a)))
     blob = np.frombuffer(b"serialized External('evil', 'libevil.so')", dtype=np.uint8)
     h = json.loads(json.dumps(header))
-    h["anchor"] = {"type": "OneStepPrior", "params": {"function": None}}
+    h["params"]["anchor"] = {"type": "OneStepPrior", "params": {"function": None}}
     h["arrays"] = {k: v for k, v in h["arrays"].items() if not k.startswith("anchor/")} | {"anchor/function": [blob.size]}
     a = {k: v for k, v in arrays.items() if not k.startswith("anchor/")} | {"anchor/function": blob}
     _refused(_file(tmp_path / "external.npz", h, a), "header field 'arrays'", "anchor/op")
@@ -115,8 +115,8 @@ def test_tampered_files_that_loaded_silently_are_refused(saved, tmp_path):
                   {"boxes/state_lo": np.zeros(5)}), "'arrays.boxes/state_lo'")
     _refused(case("arrays_int.npz", lambda h: h.update(arrays=3)), "'arrays': expected an object")
     _refused(case("params_list.npz", lambda h: h.update(params=[1, 2])), "'params': expected an object")
-    _refused(case("lift.npz", lambda h: h["residual"]["params"].update(lift={"name": "hermite", "degree": "3"})),
-             "'residual.params.lift.degree'")
+    _refused(case("lift.npz", lambda h: h["params"]["residual"]["params"].update(lift={"name": "hermite", "degree": "3"})),
+             "'params.residual.params.lift.degree'")
     # any change without a matching digest: the file was changed after saving
     _refused(case("coef.npz", replace={"residual/coef": arrays["residual/coef"] * 2}, resign=False),
              "header field 'sha256'", "changed after it was saved")
@@ -183,8 +183,8 @@ def test_an_unlisted_entry_is_refused_without_being_decompressed(saved, tmp_path
     (("params", "enforce_stability"), 1, "'params.enforce_stability': expected true or false"),
     (("params", "clip_x"), "8", "'params.clip_x'"),
     (("params", "bogus"), 1, "'params.bogus'"),
-    (("residual", "params", "fit_intercept"), 1, "'residual.params.fit_intercept'"),
-    (("residual", "params", "lift"), {"name": "identity", "columns": [0.0, 1.0]}, "'residual.params.lift.columns'"),
+    (("params", "residual", "params", "fit_intercept"), 1, "'params.residual.params.fit_intercept'"),
+    (("params", "residual", "params", "lift"), {"name": "identity", "columns": [0.0, 1.0]}, "'params.residual.params.lift.columns'"),
     (("layout", "n_points"), "1", "'layout.n_points'"),
     (("layout", "arc_length"), ["0"], "'layout.arc_length'"),
     (("arrays", "x_scaler/mean"), [6.0], "'arrays.x_scaler/mean'"),
@@ -218,10 +218,27 @@ def test_array_dtypes_and_layouts_are_strict(saved, tmp_path):
     assert np.array_equal(load_predictor(p).residual_.coef_, arrays["residual/coef"])
 
 
-def test_version_2_files_without_a_digest_still_load(saved, tmp_path):
+def _version_3_header(header: dict) -> dict:
+    """A version 4 header of an anchored predictor in the version 3 structure (components at the top)."""
+    h = json.loads(json.dumps(header))
+    del h["model"]
+    h["format_version"] = 3
+    h["anchor"], h["residual"] = h["params"].pop("anchor"), h["params"].pop("residual")
+    return h
+
+
+def test_version_3_files_still_load(saved, tmp_path):
     path, header, arrays = saved
-    h = {k: v for k, v in header.items() if k != "sha256"} | {"format_version": 2}
+    p = _file(tmp_path / "v3.npz", _version_3_header(header), arrays)
+    assert np.array_equal(load_predictor(p).rollout(np.zeros((1, 6)), np.ones((1, 5, 2))),
+                          load_predictor(path).rollout(np.zeros((1, 6)), np.ones((1, 5, 2))))
+
+
+def test_version_2_files_without_a_digest_are_refused_unless_allowed(saved, tmp_path):
+    path, header, arrays = saved
+    h = {k: v for k, v in _version_3_header(header).items() if k != "sha256"} | {"format_version": 2}
     p = _file(tmp_path / "v2.npz", h, arrays, resign=False)
-    assert np.array_equal(load_predictor(p).residual_.coef_, load_predictor(path).residual_.coef_)
+    _refused(p, "allow_legacy=True")
+    assert np.array_equal(load_predictor(p, allow_legacy=True).residual_.coef_, load_predictor(path).residual_.coef_)
     h3 = {k: v for k, v in header.items() if k != "sha256"}
     _refused(_file(tmp_path / "v3_no_digest.npz", h3, arrays, resign=False), "'sha256'")

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from anchortools import PRESETS, FileFormatError, load_predictor, make_predictor, save_predictor
-from anchortools.persistence import _digest
+from anchortools.io.persistence import _digest
 
 #: Replacement values tried for every header leaf (the original value is skipped), besides
 #: deleting it and, for numbers, changing it a little.
@@ -76,14 +76,14 @@ def _group(header, path):
     """What a mutation exercises, so that a part shared by several kinds (the layout, the
     predictor's parameters, the scalers and boxes, a component type) is fuzzed on the first
     kind that has it; None: fuzzed on every kind (the sizes, the version, whole components)."""
+    if path[0] == "params" and len(path) > 1 and path[1] in ("anchor", "residual"):
+        return (path[1], header["params"][path[1]]["type"]) if len(path) > 2 else None
     if path[0] in ("layout", "params"):
         return path[0]
-    if path[0] in ("anchor", "residual") and len(path) > 1:
-        return path[0], header[path[0]]["type"]
     if path[0] == "arrays" and len(path) > 1:
         part = path[1].split("/")[0]
         if part in ("anchor", "residual"):
-            return part, header[part]["type"]
+            return part, header["params"][part]["type"]
         return "fixed arrays"
     return None
 

@@ -8,8 +8,8 @@ from sklearn.exceptions import NotFittedError
 from sklearn.base import clone
 
 from anchortools import PRESETS, AnchoredPredictor, Equilibria, EquilibriumPrior, NeuralPrior, Residual, Trajectories, make_predictor, preset_name
-from anchortools._validation import InvalidParameterError
-from anchortools.selection import one_step_rmse
+from anchortools.core._validation import InvalidParameterError
+from anchortools.analysis.selection import one_step_rmse
 
 EXACT = {"anchor__alpha": 1e-10, "residual__alpha": 1e-10}
 

@@ -14,8 +14,8 @@ import pytest
 
 from anchortools import StateLayout, Trajectories, make_predictor, save_predictor
 from anchortools.cli import main
-from anchortools.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, write_equilibria_file, write_trajectories_file
-from anchortools.recording import (
+from anchortools.data.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, write_equilibria_file, write_trajectories_file
+from anchortools.io.recording import (
     RecordingError,
     record_rollouts,
     record_state_trajectories,
@@ -23,7 +23,7 @@ from anchortools.recording import (
     rollout_entity_paths,
     state_entity_paths,
 )
-from anchortools.rollouts import rollout_trajectories
+from anchortools.core.rollouts import rollout_trajectories
 
 RrdReader = pytest.importorskip("rerun.chunk").RrdReader
 
@@ -291,7 +291,7 @@ def _vectors_per_row_2d(col: pa.Array) -> np.ndarray:
 def test_viewer_only_when_asked_and_without_analytics(arm, tmp_path, monkeypatch):
     """No process is started by default; spawn / serve start ``rerun`` on the written files with
     CI set (analytics off), serve bound to 127.0.0.1. Popen is replaced: no viewer really starts."""
-    import anchortools.recording as recording
+    import anchortools.io.recording as recording
 
     started = []
     monkeypatch.setattr(recording.subprocess, "Popen", lambda argv, env: started.append((argv, env)))
@@ -328,7 +328,7 @@ def test_misaligned_predictions_and_bad_arguments_are_named(arm, tmp_path):
 
 
 def test_options_are_checked_and_the_up_axis_is_stored(arm, tmp_path):
-    from anchortools.recording import RecordingOptions
+    from anchortools.io.recording import RecordingOptions
 
     with pytest.raises(ValueError, match="up_axis must be one of"):
         RecordingOptions(up_axis="up")
@@ -367,7 +367,7 @@ def test_read_only_output_folder_is_a_clear_error(arm, tmp_path):
 @pytest.fixture(scope="module")
 def tiny_dataset(tmp_path_factory):
     """A small data set written with the anchortools writers, and two fitted predictor files."""
-    from anchortools.synthetic import make_synthetic_dataset
+    from anchortools.studies.synthetic import make_synthetic_dataset
 
     root = tmp_path_factory.mktemp("tiny")
     equilibria, train, test = make_synthetic_dataset(n_equilibria=60, n_train=3, n_test=3, n_steps=20, seed=1)

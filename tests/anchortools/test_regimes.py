@@ -1,4 +1,4 @@
-"""The arm regimes: the dynamic regime satisfies the rule of anchortools.regimes (the cheap
+"""The arm regimes: the dynamic regime satisfies the rule of anchortools.studies.regimes (the cheap
 clauses here, the data clauses on a small set in the slow test), and ``anchortools generate
 --arm`` makes the regime's data."""
 
@@ -10,9 +10,9 @@ import pytest
 from anchortools import load_dataset
 from anchortools import plant_diagnostics as pd
 from anchortools.cli import main
-from anchortools.generation import PRESETS, GenerationPreset
-from anchortools.inputs import OOD, P2_PEAK
-from anchortools.regimes import ARMS, RULE, check_rule, regime_figures
+from anchortools.data.generation import PRESETS, GenerationPreset
+from anchortools.data.inputs import OOD, P2_PEAK
+from anchortools.studies.regimes import ARMS, RULE, check_rule, regime_figures
 
 
 def test_stiff_regime_is_the_original_data_set():

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from anchortools.cli import main
-from anchortools.reproduction import benchmarks as bm
-from anchortools.reproduction import benchmarks_config as cfgs
-from anchortools.reproduction import benchmarks_data as bdata
-from anchortools.reproduction import benchmarks_scoring as scoring
+from anchortools.studies import benchmarks as bm
+from anchortools.studies import benchmarks_config as cfgs
+from anchortools.studies import benchmarks_data as bdata
+from anchortools.studies import benchmarks_scoring as scoring
 
 
 @pytest.fixture(scope="module")
@@ -239,7 +239,7 @@ def test_mark_divergence_fails_from_the_first_large_state():
 
 def test_saturated_trials_flags_rollouts_at_the_state_bound():
     from anchortools import Trajectories, make_predictor
-    from anchortools.anchors import prior_from_plant
+    from anchortools.models.anchors import prior_from_plant
     from fmu_models import VanDerPol, VanDerPolParams
 
     plant = VanDerPol(VanDerPolParams(mu=0.5, input_gain=0.0))
@@ -299,9 +299,9 @@ def test_cli_rejects_bad_arguments(capsys):
 
 
 def test_record_examples_writes_verifiable_recordings(tmp_path):
-    from anchortools.recording import rerun_command, rerun_env
-    from anchortools.reproduction.benchmarks import record_examples
-    from anchortools.reproduction.benchmarks_config import PRESETS
+    from anchortools.io.recording import rerun_command, rerun_env
+    from anchortools.studies.benchmarks import record_examples
+    from anchortools.studies.benchmarks_config import PRESETS
 
     rng = np.random.default_rng(0)
     truth = rng.normal(size=(2, 6, 2))

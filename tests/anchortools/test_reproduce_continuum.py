@@ -11,8 +11,8 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from anchortools import generate_dataset
-from anchortools.reproduction.continuum import PRESETS, ContinuumConfig, reproduce_continuum
-from anchortools.reproduction.continuum_certified import CertifiedGrid
+from anchortools.studies.continuum import PRESETS, ContinuumConfig, reproduce_continuum
+from anchortools.studies.continuum_certified import CertifiedGrid
 
 SMOKE = ContinuumConfig(
     "smoke",

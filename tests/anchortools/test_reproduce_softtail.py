@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from anchortools.cli import main
-from anchortools.dataset_files import (
+from anchortools.data.dataset_files import (
     FILE_D2,
     FILE_TEST,
     FILE_TRAIN,
@@ -19,7 +19,7 @@ from anchortools.dataset_files import (
     write_equilibria_file,
     write_trajectories_file,
 )
-from anchortools.reproduction.softtail import (
+from anchortools.studies.softtail import (
     PRESETS,
     SoftTailConfig,
     claims,
@@ -29,7 +29,7 @@ from anchortools.reproduction.softtail import (
     run_softtail_data_set,
     switching_frequency,
 )
-from anchortools.reproduction.softtail_protocol import (
+from anchortools.studies.softtail_protocol import (
     SwitchingProtocol,
     generate_softtail_dataset,
     static_holds,
@@ -348,7 +348,7 @@ def test_unlabelled_training_runs_give_the_exact_training_frequency(tiny_data, t
     data = _relabel(tiny_data, tmp_path / "unlabelled", FILE_TRAIN,
                     lambda labels: [d.pop("switching_hz") for d in labels])
     ds = load_dataset(data)
-    from anchortools.reproduction.softtail import training_frequency  # noqa: PLC0415
+    from anchortools.studies.softtail import training_frequency  # noqa: PLC0415
 
     assert training_frequency(ds) == (0.25, "estimated")
     assert group_test_runs(ds, 0.25)["0.25 Hz"]["in_distribution"]

@@ -16,9 +16,9 @@ import pytest
 from sklearn.base import clone
 
 from anchortools import load_predictor, make_predictor, save_predictor
-from anchortools._validation import InvalidParameterError
-from anchortools.features import QuadraticLift
-from anchortools.residual import Residual
+from anchortools.core._validation import InvalidParameterError
+from anchortools.models.features import QuadraticLift
+from anchortools.models.residual import Residual
 from export import affine_form, rollout_function
 
 FORMS = ("increment", "direct")
@@ -108,11 +108,12 @@ def test_save_load_round_trips_the_form_and_old_files_load_as_increment(linear_d
     with np.load(tmp_path / "new.npz") as data:  # as written before `form` existed
         contents = {k: data[k] for k in data.files}
     header = json.loads(contents.pop("__header__").tobytes().decode())
-    del header["residual"]["params"]["form"]
+    del header["params"]["residual"]["params"]["form"]
     header["format_version"] = 2  # the version before `form` (and before the file digest)
-    del header["sha256"]
+    del header["sha256"], header["model"]  # and with the components at the top of the header
+    header["anchor"], header["residual"] = header["params"].pop("anchor"), header["params"].pop("residual")
     np.savez(tmp_path / "old.npz", __header__=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **contents)
-    old = load_predictor(tmp_path / "old.npz")
+    old = load_predictor(tmp_path / "old.npz", allow_legacy=True)
     assert old.residual_.form == "increment"
     np.testing.assert_array_equal(old.rollout(x0, u), increment.rollout(x0, u))
 

@@ -1,6 +1,6 @@
 import numpy as np
 
-from anchortools.rollouts import first_failure, rollout_map
+from anchortools.core.rollouts import first_failure, rollout_map
 
 
 def test_rollout_map_marks_failure_from_first_non_finite_step(recwarn):

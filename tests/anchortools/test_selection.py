@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from anchortools import Trajectories, make_predictor
-from anchortools.selection import one_step_rmse, rollout_rmse, select_hyperparameters
+from anchortools.analysis.selection import one_step_rmse, rollout_rmse, select_hyperparameters
 
 
 def test_one_step_rmse_is_zero_for_an_exact_model(linear_data):

@@ -1,14 +1,14 @@
 import numpy as np
 import pytest
 
-from anchortools.study import StudyConfig, format_table, run_study
-from anchortools.synthetic import make_synthetic_dataset
+from anchortools.analysis.study import StudyConfig, format_table, run_study
+from anchortools.studies.synthetic import make_synthetic_dataset
 
 
 def test_study_selects_on_validation_only_and_scores_everything(monkeypatch):
     eq, train, test = make_synthetic_dataset(n_equilibria=200, n_train=10, n_test=4, n_steps=40, seed=3)
     seen = []
-    import anchortools.study as study
+    import anchortools.analysis.study as study
 
     real = study.select_hyperparameters
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from anchortools.synthetic import SyntheticArm, SyntheticArmParams, make_synthetic_dataset
+from anchortools.studies.synthetic import SyntheticArm, SyntheticArmParams, make_synthetic_dataset
 
 
 def test_straight_at_zero_input_and_constant_arc_geometry():

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from anchortools import Equilibria, Trajectories, make_predictor
-from anchortools.residual import Residual
-from anchortools.ridge import ridge_regression
+from anchortools.models.residual import Residual
+from anchortools.models.ridge import ridge_regression
 
 EXACT = {"anchor__alpha": 0.0, "residual__alpha": 0.0}  # least squares: an exact model is recovered exactly
 

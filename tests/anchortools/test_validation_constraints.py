@@ -1,11 +1,11 @@
-"""The constraint types of anchortools._validation added for the baselines."""
+"""The constraint types of anchortools.core._validation added for the baselines."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from anchortools._validation import (AnyOf, Callable, InstanceOf, Interval, InvalidParameterError, Optional,
+from anchortools.core._validation import (AnyOf, Callable, InstanceOf, Interval, InvalidParameterError, Optional,
                                      Sequence, validate_params)
 
 NON_NEGATIVE = Interval(0, None, "left")

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("fmpy")
 
 from anchortools.cli import main  # noqa: E402
-from anchortools.dataset_files import read_trajectories_file  # noqa: E402
+from anchortools.data.dataset_files import read_trajectories_file  # noqa: E402
 
 
 def test_fmu_list_prints_the_plants(capsys):
@@ -131,7 +131,7 @@ def test_any_ode_plant_packages_without_extra_metadata(tmp_path):
 def test_one_plant_naming_everywhere(tmp_path, capsys):
     """The catalogue's names are the only plant names: generate and fmu build share them and
     refuse the old hyphenated spelling in one line that names the plants."""
-    from anchortools.generation import PLANTS, plant_factory_from_name
+    from anchortools.data.generation import PLANTS, plant_factory_from_name
     from fmu_models.catalog import PLANTS as CATALOGUE
     from fmu_models.catalog import make_plant
 

@@ -1,0 +1,1 @@
+"""Analyses of fitted models: Lyapunov certificates, hyper-parameter selection, the study runner."""

@@ -1,0 +1,1 @@
+"""Data sets: input waveforms, the data-set files, generation from a plant, import of measured CSV."""

@@ -1,0 +1,1 @@
+"""Learning from any FMU (``anchortools learn``): settling, the job and its report."""

@@ -1,0 +1,1 @@
+"""Saved predictors (no pickle), Rerun recordings and report formatting."""

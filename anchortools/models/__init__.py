@@ -1,0 +1,2 @@
+"""Fitted models: feature lifts, ridge, anchors, residuals, the anchored predictor, its
+certificate, and the baselines."""

@@ -1,0 +1,119 @@
+"""Common base of the extra baselines (N4SID, linear SINDYc, MLP direct dynamics): z-scoring.
+
+Each of them learns a one-step map on **z-scored** coordinates: the state ``x`` (physical
+units) becomes ``z = (x - mean) / (std + eps)`` and the input ``u`` becomes ``v`` likewise, with
+statistics pooled over all training samples. State dimensions that do not vary on the training
+data (spread of ``z`` at most ``CONSTANT_SPREAD``, e.g. the clamped base point of the continuum
+arm, or round-off noise on it) are left out of the model and predicted as their training mean.
+The model proper maps the *varying* coordinates ``z_v`` and ``v`` to the next ``z_v``.
+
+Users pass and receive physical units (:class:`anchortools.core.estimator.Predictor`'s ``step``,
+``rollout`` and ``score``); the normalised-space helpers here are private.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+from anchortools.core.estimator import Predictor
+from anchortools.core.normalization import DEFAULT_EPS, ZScore
+from anchortools.core.samples import Trajectories
+
+__all__ = ["CONSTANT_SPREAD", "NormalisedStatePredictor", "require_optional"]
+
+#: A state dimension whose z-scored training values span at most this is treated as constant.
+CONSTANT_SPREAD = 1e-6
+
+#: Install hint for the optional third-party libraries.
+EXTRA_HINT = 'pip install "anchortools[baselines]"'
+
+
+def require_optional(module: str, owner: str, package: str):
+    """Import an optional library, or raise ImportError naming the extra that provides it.
+
+    Parameters
+    ----------
+    module : str
+        Module to import (e.g. ``"pysindy"``).
+    owner : str
+        Name of the class that needs it, for the message.
+    package : str
+        Distribution name with version bound, for the message (e.g. ``"pysindy>=2"``).
+
+    Returns
+    -------
+    module
+        The imported module.
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ImportError(f"{owner} needs the optional library {package!r}, which is not installed: "
+                          f"{EXTRA_HINT}  (or pip install {package!r})") from exc
+
+
+class NormalisedStatePredictor(Predictor):
+    """Base class: a one-step map on z-scored coordinates, used in physical units.
+
+    Subclasses call :meth:`_fit_normalisation` in ``_fit``, set the attribute named by
+    ``_fitted_attr`` last, and implement ``_step_normalised(z, v)``: z (m, n_varying),
+    v (m, n_u) -> (m, n_varying).
+
+    Attributes (after ``fit``)
+    --------------------------
+    x_scaler_, u_scaler_ : ZScore
+        State and input normalisation (``eps`` = 1e-8, the toolkit's default).
+    varying_ : bool array (n_x,)
+        State dimensions the model predicts; the others are held at ``x_scaler_.mean_``.
+    n_x_, n_u_, dt_, layout_, state_std_
+        See :class:`anchortools.core.estimator.Predictor`.
+    """
+
+    _fitted_attr = "x_scaler_"
+
+    # ------------------------------------------------------------------ fitting helpers
+    def _fit_normalisation(self, sets: list[Trajectories]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Fit the scalers on all training samples; return per set (z_v (n_traj, T, n_v), v (n_traj, T, n_u))."""
+        x_all = np.concatenate([s.x.reshape(-1, s.n_x) for s in sets])
+        u_all = np.concatenate([s.u.reshape(-1, s.n_u) for s in sets])
+        x_scaler = ZScore(DEFAULT_EPS).fit(x_all)
+        u_scaler = ZScore(DEFAULT_EPS).fit(u_all)
+        z_all = x_scaler.transform(x_all)
+        varying = (z_all.max(axis=0) - z_all.min(axis=0)) > CONSTANT_SPREAD
+        if not varying.any():
+            raise ValueError(f"{type(self).__name__}: every state dimension is constant on the training data")
+        self.x_scaler_, self.u_scaler_, self.varying_ = x_scaler, u_scaler, varying
+        return [(x_scaler.transform(s.x)[..., varying], u_scaler.transform(s.u)) for s in sets]
+
+    @staticmethod
+    def _pairs(normalised_sets):
+        """Stacked one-step pairs (z_k, v_k, z_{k+1}) of normalised sets."""
+        z0 = np.concatenate([z[:, :-1].reshape(-1, z.shape[2]) for z, _ in normalised_sets])
+        v0 = np.concatenate([v[:, :-1].reshape(-1, v.shape[2]) for _, v in normalised_sets])
+        z1 = np.concatenate([z[:, 1:].reshape(-1, z.shape[2]) for z, _ in normalised_sets])
+        return z0, v0, z1
+
+    # ------------------------------------------------------------------ prediction
+    def _step_normalised(self, z, v):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _to_normalised(self, x):
+        """Varying z-scored state coordinates of physical states x (..., n_x) -> (..., n_y)."""
+        sc = self.x_scaler_
+        with np.errstate(all="ignore"):
+            return ((x - sc.mean_) / sc.scale_)[..., self.varying_]
+
+    def _to_physical(self, z):
+        """Physical states (..., n_x) from varying normalised coordinates z (..., n_y); the
+        constant dimensions take their training value."""
+        sc = self.x_scaler_
+        out = np.broadcast_to(sc.mean_, z.shape[:-1] + sc.mean_.shape).copy()
+        with np.errstate(all="ignore"):
+            out[..., self.varying_] = z * sc.scale_[self.varying_] + sc.mean_[self.varying_]
+        return out
+
+    def _step(self, x, u):
+        with np.errstate(all="ignore"):
+            return self._to_physical(self._step_normalised(self._to_normalised(x), self.u_scaler_.transform(u)))

@@ -1,0 +1,108 @@
+"""Common machinery of lifted linear predictors ``z_{k+1} = K z_k`` with ``z = [psi(x); u]``.
+
+The state lift ``psi`` must reproduce the state in its first ``n_x`` features (Hermite and
+identity lifts do), so the prediction is read back as ``x_{k+1} = (K z_k)[:n_x]`` and the next
+step re-lifts ``x_{k+1}`` with the next input (Bruder et al.'s rollout). Operators are stored in
+the column convention (``K`` of shape (d, d) acting on column vectors ``z``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.base import clone
+from sklearn.utils.validation import check_is_fitted
+
+from anchortools.core._validation import InstanceOf, Optional
+from anchortools.core.estimator import Predictor
+from anchortools.models.features import HermiteLift, Lift, make_lift
+
+__all__ = ["LIFT_CONSTRAINT", "LiftedLinearPredictor", "fit_state_lift", "spectral_radius"]
+
+#: Constraint of a ``lift`` hyper-parameter: None (HermiteLift(3)), a Lift, or its name or spec.
+LIFT_CONSTRAINT = Optional(InstanceOf((Lift, str, dict), "an anchortools.models.features Lift (or its name/spec)"))
+
+
+def spectral_radius(K) -> float:
+    """Largest eigenvalue modulus of a square matrix (NaN if it holds non-finite entries).
+
+    Parameters
+    ----------
+    K : array (d, d)
+        Square matrix.
+
+    Returns
+    -------
+    float
+    """
+    K = np.asarray(K, dtype=float)
+    if not np.isfinite(K).all():
+        return float("nan")
+    return float(np.max(np.abs(np.linalg.eigvals(K))))
+
+
+def fit_state_lift(lift, n_x: int, owner: str) -> Lift:
+    """Fitted copy of ``lift`` on ``n_x`` state columns, checked to return the raw state as its
+    first ``n_x`` features.
+
+    Parameters
+    ----------
+    lift : Lift, str, dict or None
+        The lift, its name or spec (checked by :data:`LIFT_CONSTRAINT`); None is ``HermiteLift(3)``.
+    n_x : int
+        Number of state columns.
+    owner : str
+        Name used in error messages.
+
+    Returns
+    -------
+    Lift
+        Fitted (a clone when ``lift`` is a Lift object).
+    """
+    lift = HermiteLift(3) if lift is None else lift
+    fitted = make_lift(lift if not isinstance(lift, Lift) else clone(lift)).fit_width(n_x)
+    probe = np.random.default_rng(12345).uniform(-1.5, 1.5, (7, n_x))
+    out = fitted.transform(probe)
+    if out.shape[1] < n_x or not np.allclose(out[:, :n_x], probe, rtol=1e-12, atol=1e-12):
+        raise ValueError(f"{owner}: the state lift must return the state itself as its first n_x={n_x} features "
+                         f"(e.g. HermiteLift or IdentityLift + ...); {type(lift).__name__} does not")
+    return fitted
+
+
+class LiftedLinearPredictor(Predictor):
+    """Base class: one-step prediction ``x+ = (K [psi(x); u])[:n_x]`` of a fitted lifted operator
+    (rollouts re-lift every step, through :class:`anchortools.core.estimator.Predictor`).
+
+    Subclasses set, in ``_fit``: ``lift_`` (fitted state lift), ``spectral_radius_`` and, last,
+    ``koopman_`` (d, d).
+    """
+
+    _fitted_attr = "koopman_"
+
+    def lift_features(self, x, u) -> np.ndarray:
+        """Lifted vectors ``z = [psi(x); u]``.
+
+        Parameters
+        ----------
+        x : array (N, n_x)
+            States, physical units.
+        u : array (N, n_u)
+            Inputs.
+
+        Returns
+        -------
+        array (N, d)
+            inf/NaN where the lift overflows.
+        """
+        check_is_fitted(self, self._fitted_attr)
+        with np.errstate(all="ignore"):
+            return np.hstack([self.lift_.transform(x), u])
+
+    @property
+    def n_features_(self) -> int:
+        """Dimension d of the lifted space."""
+        check_is_fitted(self, self._fitted_attr)
+        return self.koopman_.shape[0]
+
+    def _step(self, x, u):
+        with np.errstate(all="ignore"):
+            return np.hstack([self.lift_.transform(x), u]) @ self.koopman_[: self.n_x_].T

@@ -1,0 +1,217 @@
+"""N4SID subspace identification (Van Overschee & De Moor, Automatica 30(1), 1994), multi-experiment.
+
+The model is identified on z-scored coordinates with the **output equal to the (varying part of
+the) normalised state**, ``y_k = z_k``, and no feedthrough:
+
+    s_{k+1} = A s_k + B v_k + c,        y_k = C s_k + e,
+
+with a latent state ``s`` of order ``n <= n_y`` (default ``n = n_y``, the number of varying state
+dimensions). ``D = 0`` because ``u_k`` only acts from sample k to k + 1 in the toolkit's
+transitions ``(x_k, u_k, x_{k+1})``; the offsets ``c`` and ``e`` make the model exact for an
+affine system, which a linear plant ``x+ = A x + B u`` becomes after z-scoring (the means move).
+
+**Initialisation from x0.** The OOD protocol gives only the initial state, so the rollout starts
+from the least-squares state estimate ``s_0 = C^+ (z_0 - e)`` and then carries the latent state,
+``z_k = C s_k + e``. With ``C`` of full column rank (``n <= n_y``; for ``n = n_y`` ``C`` is square)
+``C^+ C = I``, so this equals iterating the affine map of the normalised state
+
+    z_{k+1} = C A C^+ (z_k - e) + C B v_k + C c + e,
+
+which is what :meth:`N4SID.step` evaluates (latent factors applied in turn). The rollout does
+not re-project every step: when ``C`` is ill-conditioned (high orders on data that are not a
+low-order linear system; cond(C) ~ 1e11 on the quick arm data at full order) the product
+``C A C^+`` formed in floating point can have spurious unstable eigenvalues although ``A`` is
+stable. A Kalman warm-up on a measured prefix is not used: the protocol has no prefix.
+
+**Algorithm.** Block Hankel matrices with ``i`` block rows are built *per trajectory* and their
+columns concatenated, so no column straddles two trajectories. The oblique projection
+``O_i = Y_f /_{U_f} W_p`` (``W_p = [U_p; Y_p]``; least squares on row-centred data) gives, from
+its SVD ``U_1 S_1 V_1^T`` truncated to the order, the extended observability matrix
+``Gamma_i = U_1 S_1^{1/2}`` and the state sequence ``X_i = Gamma_i^+ O_i = S_1^{1/2} V_1^T``.
+Consecutive columns of one trajectory are consecutive times, so ``[A B c]`` follows by least
+squares from the within-trajectory pairs ``(X_i[:, k], v, X_i[:, k+1])`` and ``[C e]`` from
+``Y_{i|i}`` on ``[X_i; 1]`` (one state sequence, as nfoursid does for a single record, rather
+than a second projection for ``X_{i+1}``). Noise-free data of an affine plant whose state is the
+output, with persistently exciting inputs, are recovered exactly.
+
+**Why not nfoursid.** ``nfoursid`` 1.0.2 (tested, works on numpy 2) identifies from a single
+record. Concatenating the training trajectories makes Hankel columns straddle the joins, which
+biases the model: on a 2-state linear plant with five 80-sample trajectories it recovered
+``(A, B)`` only to ~1e-2 (5e-16 from one long record). It also fits a feedthrough ``D`` and has
+no offset. This compact implementation has none of those limits and needs no extra package.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from anchortools.core._validation import Interval, Optional
+from anchortools.core.rollouts import rollout_map
+from anchortools.models.baselines._normalised import NormalisedStatePredictor
+from anchortools.models.baselines.lifted import spectral_radius
+
+__all__ = ["N4SID"]
+
+#: Upper end of the automatic choice of block rows.
+MAX_AUTO_BLOCK_ROWS = 10
+#: The automatic choice keeps at least this many Hankel windows per projection regressor.
+WINDOWS_PER_REGRESSOR = 5
+
+
+def _hankel(w: np.ndarray, start: int, rows: int, cols: int) -> np.ndarray:
+    """Block Hankel matrix of w (T, d) with block rows w[start + r : start + r + cols].T, r < rows."""
+    return np.vstack([w[start + r: start + r + cols].T for r in range(rows)]) if rows else np.zeros((0, cols))
+
+
+def _lstsq(regressors: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Minimum-norm least-squares coefficients L with targets ~ L @ regressors (rows = channels)."""
+    return np.linalg.lstsq(regressors.T, targets.T, rcond=None)[0].T
+
+
+def _oblique(y_future, w_past, u_future):
+    """Oblique projection of the rows of y_future onto w_past along u_future (all row-centred)."""
+    coef = _lstsq(np.vstack([w_past, u_future]), y_future)
+    return coef[:, : w_past.shape[0]] @ w_past
+
+
+def _n_regressors(i: int, n_y: int, n_u: int) -> int:
+    """Rows of the projection regressor [U_p; Y_p; U_f]."""
+    return i * (2 * n_u + n_y)
+
+
+class N4SID(NormalisedStatePredictor):
+    """N4SID state-space model of the normalised state, rolled out from x0 (see the module docstring).
+
+    Parameters
+    ----------
+    order : int, optional
+        Latent state order ``n``, ``1 <= n <= n_y`` (n_y = number of varying state dimensions).
+        None (default): ``n = n_y``, a full-order model with an invertible ``C``.
+    block_rows : int or None, default 1
+        Block rows ``i >= 1`` of the Hankel matrices (past and future horizon, samples; every
+        trajectory needs ``T >= 2 i + 1``). With the full state as output ``i = 1`` already
+        suffices for exact recovery of a linear plant, and it is the choice consistent with a
+        rollout started from ``x0`` alone: a longer past lets the latent state encode history
+        (e.g. the arm's unobserved rod nodes) that ``C^+ z_0`` cannot recover. On a validation
+        split of the paper-preset arm data (24/6 training trajectories, full order) ``i = 1``
+        gave a state RMSE of 0.71, ``i = 2`` 0.90, ``i = 4`` 0.74 and ``i = 6`` 7.2; larger ``i``
+        suits noisy data. None: the largest ``i <= 10`` with at least 5 Hankel windows (columns)
+        per regressor of the projection (``i (2 n_u + n_y)`` regressors). An explicit value
+        needs at least as many windows as regressors.
+
+    Attributes
+    ----------
+    A_ : array (n, n)
+    B_ : array (n, n_u)
+    c_ : array (n,)
+        Latent dynamics ``s+ = A s + B v + c`` (normalised input v).
+    C_ : array (n_y, n)
+    e_ : array (n_y,)
+        Output map ``z = C s + e`` onto the varying normalised state dimensions.
+    C_pinv_ : array (n, n_y)
+        ``C^+``, the initial-state estimator.
+    singular_values_ : array
+        Singular values of ``O_i`` (for choosing ``order``).
+    order_, block_rows_ : int
+        The values used.
+    spectral_radius_ : float
+        max |eig(A)|.
+    n_windows_ : int
+        Hankel columns used (windows of 2 i samples inside one trajectory).
+    x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_, layout_, state_std_
+        See :class:`~anchortools.models.baselines._normalised.NormalisedStatePredictor`.
+    """
+
+    _fitted_attr = "C_pinv_"
+    _parameter_constraints = {
+        "order": Optional(Interval(1, None, "left", integer=True)),
+        "block_rows": Optional(Interval(1, None, "left", integer=True)),
+    }
+
+    def __init__(self, order=None, block_rows=1):
+        self.order = order
+        self.block_rows = block_rows
+
+    def _fit(self, sets, equilibria):
+        owner = type(self).__name__
+        order = None if self.order is None else int(self.order)
+        block_rows = None if self.block_rows is None else int(self.block_rows)
+        sets = self._fit_normalisation(sets)
+        n_y, n_u = int(self.varying_.sum()), self.n_u_
+        n = n_y if order is None else order
+        if n > n_y:
+            raise ValueError(f"{owner}: order={n} exceeds the {n_y} varying state dimensions; the rollout is "
+                             f"initialised from x0 alone, which needs order <= n_y")
+        t_min = min(z.shape[1] for z, _ in sets)
+
+        def n_windows(i):
+            return sum(z.shape[0] * (z.shape[1] - 2 * i + 1) for z, _ in sets)
+
+        if block_rows is None:
+            ok = [i for i in range(1, MAX_AUTO_BLOCK_ROWS + 1)
+                  if 2 * i + 1 <= t_min and n_windows(i) >= WINDOWS_PER_REGRESSOR * _n_regressors(i, n_y, n_u)]
+            if not ok:
+                need = WINDOWS_PER_REGRESSOR * _n_regressors(1, n_y, n_u)
+                raise ValueError(f"{owner}: too little data: even block_rows=1 needs trajectories of >= 3 samples "
+                                 f"and >= {need} Hankel windows (have T_min={t_min}, {n_windows(1)} windows)")
+            i = ok[-1]
+        else:
+            i = block_rows
+            if 2 * i + 1 > t_min:
+                raise ValueError(f"{owner}: block_rows={i} needs trajectories of >= {2 * i + 1} samples, the "
+                                 f"shortest has {t_min}")
+            if n_windows(i) < _n_regressors(i, n_y, n_u):
+                raise ValueError(f"{owner}: block_rows={i} needs >= {_n_regressors(i, n_y, n_u)} Hankel windows, "
+                                 f"the data give {n_windows(i)}; use fewer block rows or more data")
+
+        names = ("up", "uf", "yp", "yf", "uii", "yii")
+        blocks = {k: [] for k in names}
+        same_traj = []  # column k and k + 1 are consecutive windows of one trajectory
+        for z, v in sets:
+            cols = z.shape[1] - 2 * i + 1
+            for zt, vt in zip(z, v):
+                for key, w, start, rows in (("up", vt, 0, i), ("uf", vt, i, i), ("yp", zt, 0, i),
+                                            ("yf", zt, i, i), ("uii", vt, i, 1), ("yii", zt, i, 1)):
+                    blocks[key].append(_hankel(w, start, rows, cols))
+                same_traj.append(np.r_[np.ones(cols - 1, bool), False])
+        H = {k: np.hstack(parts) for k, parts in blocks.items()}
+        same_traj = np.concatenate(same_traj)
+        u_ii, y_ii = H["uii"], H["yii"]
+        # Oblique projection on row-centred data: the offsets are left to the final regressions.
+        H = {k: h - h.mean(axis=1, keepdims=True) for k, h in H.items()}
+        O_i = _oblique(H["yf"], np.vstack([H["up"], H["yp"]]), H["uf"])
+        U, s, Vt = np.linalg.svd(O_i, full_matrices=False)
+        X = np.sqrt(s[:n])[:, None] * Vt[:n]       # = Gamma_i^+ O_i with Gamma_i = U_1 S_1^(1/2)
+        ones = np.ones((1, X.shape[1]))
+        k = np.flatnonzero(same_traj)
+        ABc = _lstsq(np.vstack([X[:, k], u_ii[:, k], ones[:, k]]), X[:, k + 1])
+        Ce = _lstsq(np.vstack([X, ones]), y_ii)
+        C, e = Ce[:, :n], Ce[:, -1]
+        C_pinv = np.linalg.pinv(C)
+
+        A, B, c = ABc[:, :n], ABc[:, n:n + n_u], ABc[:, -1]
+        self.A_, self.B_, self.c_, self.C_, self.e_ = A, B, c, C, e
+        self.singular_values_ = s
+        self.order_, self.block_rows_, self.n_windows_ = n, i, int(X.shape[1])
+        self.spectral_radius_ = spectral_radius(A)
+        self.C_pinv_ = C_pinv
+
+    # ------------------------------------------------------------------ prediction
+    def _to_latent(self, z):
+        return (z - self.e_) @ self.C_pinv_.T
+
+    def _latent_step(self, s, v):
+        return s @ self.A_.T + v @ self.B_.T + self.c_
+
+    def _step_normalised(self, z, v):
+        return self._latent_step(self._to_latent(z), v) @ self.C_.T + self.e_
+
+    def _rollout(self, x0, u):
+        """Carry the latent state from ``s_0 = C^+ (z_0 - e)`` (not re-projected every step)."""
+        s0 = self._to_latent(self._to_normalised(x0))
+        latent = rollout_map(self._latent_step, s0, self.u_scaler_.transform(u))
+        out = self._to_physical(latent @ self.C_.T + self.e_)
+        out[:, 0] = x0
+        failed = np.logical_or.accumulate(~np.isfinite(out).all(axis=2), axis=1)
+        out[failed] = np.nan
+        return out

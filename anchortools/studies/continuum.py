@@ -1,0 +1,863 @@
+"""Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines)
+in two arm regimes and over several data seeds.
+
+``anchortools reproduce continuum --preset quick --out DIR``, for each arm regime of the preset
+(:data:`anchortools.studies.regimes.ARMS`: ``dynamic``, the paper's regime, and ``stiff``, an almost
+quasi-static one) and each data seed:
+
+1. generates the data set if it is missing (Cosserat-rod arm, :mod:`fmu_models.rod`);
+2. selects hyper-parameters on a validation split of the training trajectories, fits the five
+   predictors, rolls them out on the OOD test set (Table I) and checks the certificates;
+3. compares three ways of setting RESIDUAL's and HYBRID's hyper-parameters (the paper's fixed
+   setting, one-step and rollout validation) and computes the diagnostics that explain the
+   numbers (:mod:`.continuum_diagnostics`: learned modes, win rates; with the plant: the
+   quasi-static error of the data and the frequency response of truth and predictors);
+4. runs the extra baselines, and on the first data seed the D2-fraction, beta, lift and
+   training-set-size sweeps;
+
+then, per regime, summarises Table I and the claims over the seeds ("holds on k of n"), checks
+the regime's rule (:func:`anchortools.studies.regimes.check_regime`) and, if the preset asks, draws the
+regime map (error against the quasi-static error of test sets at multiples of the first mode).
+It writes ``DIR/results.json``, ``DIR/report.md`` and the figures under ``DIR/<arm>/``.
+
+Every stage stores its result in ``.stages/`` folders as soon as it finishes; a killed run
+restarted with the same command and preset recomputes only the unfinished stages (a stage file
+that does not read back is recomputed, with a warning).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import sys
+import time
+import warnings
+import zipfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from fmu_models.files import atomic_write
+
+from anchortools.models.baselines import N4SID, DMDc, EDMDKoopman, MLPDynamics, SINDYc
+from anchortools.data.dataset_files import load_dataset
+from anchortools.models.features import IdentityLift
+from anchortools.data.generation import generate_dataset
+from anchortools.core.metrics import score_rollouts, tip_lag
+from anchortools.studies.plant_diagnostics import frequency_response, plant_rollout, quasi_static_error
+from anchortools.models.predictors import make_predictor
+from anchortools.io.recording import record_results
+from anchortools.studies.regimes import ARMS, ArmRegime, describe_rule, regime_figures
+from anchortools.core.files import json_safe, write_json
+from anchortools.core.rollouts import rollout_trajectories
+from anchortools.core.samples import Trajectories
+from anchortools.analysis.study import StudyConfig, memory_params, run_study
+from anchortools.versions import package_versions
+from anchortools.studies.continuum_certified import CertifiedGrid, beats, run_certified
+from anchortools.studies.continuum_diagnostics import (
+    dominant_modes,
+    residual_forms,
+    selection_modes,
+    win_rates,
+)
+from anchortools.studies.continuum_report import write_figures, write_report
+
+__all__ = ["PAPER", "PRESETS", "ContinuumConfig", "reproduce_continuum", "run_data_set", "run_regime"]
+
+#: The paper's Table I (OOD, N_test = 19): state RMSE, backbone cm, tip cm, tip orientation deg.
+#: Its "state RMSE" equals the authors' artifact's *raw* figure (see artifact notes).
+PAPER = {
+    "table1": {
+        "equilibrium_prior": {"state_rmse_raw": 2.513, "backbone_rmse_cm": 15.32, "tip_rmse_cm": 26.10, "tip_orientation_rmse_deg": 41.63},
+        "neural_prior": {"state_rmse_raw": 2.515, "backbone_rmse_cm": 16.08, "tip_rmse_cm": 27.51, "tip_orientation_rmse_deg": 34.44},
+        "residual": {"state_rmse_raw": 1.943, "backbone_rmse_cm": 12.21, "tip_rmse_cm": 20.62, "tip_orientation_rmse_deg": 23.06},
+        "hybrid": {"state_rmse_raw": 1.914, "backbone_rmse_cm": 11.34, "tip_rmse_cm": 19.15, "tip_orientation_rmse_deg": 21.97},
+        "neural_hybrid": {"state_rmse_raw": 1.900, "backbone_rmse_cm": 11.29, "tip_rmse_cm": 19.06, "tip_orientation_rmse_deg": 24.20},
+    },
+    "claims": {
+        "hybrid_vs_equilibrium_prior_backbone": 0.26,
+        "hybrid_vs_equilibrium_prior_tip": 0.27,
+        "hybrid_vs_residual_backbone": 0.07,
+        "hybrid_vs_residual_tip": 0.08,
+    },
+    "beta_sweep_state_rmse": {"0.25": 1.950, "0.5": 1.901, "0.75": 1.890},
+    "d2_fraction_state_rmse_artifact": 1.8689,
+    "baselines_artifact": {
+        "edmdc": {"backbone_rmse_cm": 12.10, "tip_rmse_cm": 20.44, "tip_orientation_rmse_deg": 22.9},
+        "n4sid": {"backbone_rmse_cm": 12.11, "tip_rmse_cm": 20.47, "tip_orientation_rmse_deg": 23.0},
+        "sindyc": {"note": "diverged (infinite RMSE)"},
+        "mlp": {"backbone_rmse_cm": 4.66, "tip_rmse_cm": 7.38, "tip_orientation_rmse_deg": 5.2},
+    },
+}
+
+#: Fixed HYBRID settings of the sweeps (Sec. III-B): beta 0.5, linear features, lambda_P 1e-3,
+#: lambda_R 1, clip_r 2; plus the artifact's normalised state/input saturation at 8.
+SWEEP_PARAMS = {"beta": 0.5, "anchor__alpha": 1e-3, "residual__alpha": 1.0, "residual__clip": 2.0, "clip_x": 8.0, "clip_u": 8.0}
+
+#: The paper's fixed setting of RESIDUAL and HYBRID, one of the three selection modes compared.
+PAPER_FIXED = {
+    "residual": {k: v for k, v in SWEEP_PARAMS.items() if k in ("residual__alpha", "residual__clip", "clip_x", "clip_u")},
+    "hybrid": dict(SWEEP_PARAMS),
+}
+
+#: Predictors drawn in the regime map.
+MAP_PREDICTORS = ("equilibrium_prior", "residual", "hybrid", "neural_hybrid")
+
+
+@dataclass(frozen=True)
+class ContinuumConfig:
+    """What a reproduction runs.
+
+    Parameters
+    ----------
+    name : str
+        Label of the protocol (the preset name), stored in the results.
+    arms : tuple of str
+        Arm regimes studied (keys of :data:`anchortools.studies.regimes.ARMS`), in report order.
+    data_seeds : tuple of int
+        Seeds of the independently drawn data sets per regime (new input draws, same arm);
+        the sweeps and figures use the first.
+    data_preset : str
+        Size preset (``"quick"`` or ``"paper"``) of the generated data sets.
+    mlp : dict
+        Overrides of the neural anchors' MLP (``anchor__hidden_layer_sizes``, ``anchor__max_iter``).
+    d2_fractions, d2_seeds : D2-fraction sweep (fraction of D2 kept, seeds per fraction).
+    betas, beta_seeds : beta sweep.
+    n_train_values, n_train_seeds : data-efficiency sweep over training trajectories.
+    lifts : tuple of str
+        Residual lifts of the lift ablation (besides identity).
+    baselines : tuple of str
+        Extra baselines (see :data:`BASELINES`).
+    baseline_params : dict
+        Per baseline, constructor overrides (e.g. a smaller MLP for the quick preset).
+    fit_fraction : float
+        Share of the training trajectories each seeded sweep run fits on (the artifact uses 70 %).
+    seed : int
+        Master seed of the splits and sweeps.
+    response_frequencies : tuple of float
+        Frequencies (Hz) of the frequency-response diagnostic.
+    response_amplitude : float
+        Amplitude (m) of its sinusoidal pull of tendon 1.
+    quasi_static_stride : int
+        Every how many samples the quasi-static error is evaluated (one equilibrium solve each).
+    map_scales : tuple of float
+        Regime map: dominant test frequencies as multiples of the first mode (empty: no map).
+    map_n_test : int
+        Test trajectories per regime-map point.
+    certified : CertifiedGrid or None
+        Candidates of the certified anchored predictor (issue 16, :mod:`.continuum_certified`);
+        None: no such stage.
+    """
+
+    name: str
+    arms: tuple = ("dynamic", "stiff")
+    data_seeds: tuple = (0, 1, 2)
+    data_preset: str = "paper"
+    mlp: dict = field(default_factory=dict)
+    d2_fractions: tuple = (0.1, 0.25, 0.5, 0.75, 1.0)
+    d2_seeds: int = 5
+    betas: tuple = (0.25, 0.5, 0.75)
+    beta_seeds: int = 10
+    n_train_values: tuple = (3, 6, 12, 21)
+    n_train_seeds: int = 5
+    lifts: tuple = ("quadratic",)
+    baselines: tuple = ("dmdc", "edmdc", "n4sid", "sindyc", "mlp")
+    baseline_params: dict = field(default_factory=dict)
+    fit_fraction: float = 0.7
+    seed: int = 0
+    response_frequencies: tuple = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0)
+    response_amplitude: float = 0.005
+    quasi_static_stride: int = 2
+    map_scales: tuple = (0.15, 0.3, 0.5, 0.75, 1.0, 1.5)
+    map_n_test: int = 8
+    certified: CertifiedGrid | None = field(default_factory=CertifiedGrid)
+
+    def fingerprint(self, without: tuple = ()) -> str:
+        """Hash of the settings, leaving out the fields named in ``without``.
+
+        Parameters
+        ----------
+        without : tuple of str
+            Fields the caller's results do not depend on.
+
+        Returns
+        -------
+        str
+            16 hex digits.
+        """
+        settings = {k: v for k, v in asdict(self).items() if k not in without}
+        return hashlib.sha256(json.dumps(json_safe(settings), sort_keys=True).encode()).hexdigest()[:16]
+
+
+#: Settings a data set's own stages do not depend on (which arms and seeds run, the regime map):
+#: changing them keeps every finished data-set stage.
+_NOT_PER_DATA_SET = ("arms", "data_seeds", "map_scales", "map_n_test", "certified")
+#: Settings a regime's stages do not depend on.
+_NOT_PER_REGIME = ("arms", "data_seeds", "certified")
+
+
+#: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
+#: MLPs, no regime map. ``paper``: both arms, three data seeds, the paper's sweeps, the regime map.
+PRESETS = {
+    "quick": ContinuumConfig(
+        "quick", arms=("dynamic",), data_seeds=(0,),
+        mlp={"anchor__hidden_layer_sizes": (64, 128), "anchor__max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2,
+        baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}}, map_scales=(),
+        certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)),
+    ),
+    "paper": ContinuumConfig("paper"),
+}
+
+
+# ---------------------------------------------------------------------------- stage cache
+class _Stages:
+    """Results of finished stages in ``DIR/.stages/<name>.json`` (+ ``.npz`` for arrays),
+    valid only for the configuration and data fingerprints they were computed with."""
+
+    def __init__(self, out: Path, key: str):
+        self.dir = out / ".stages"
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.key = key
+
+    def get(self, name: str):
+        path = self.dir / f"{name}.json"
+        if not path.is_file():
+            return None
+        try:
+            stored = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            warnings.warn(f"{path} does not read back ({exc}); recomputing its stage", RuntimeWarning, stacklevel=2)
+            return None
+        if not isinstance(stored, dict) or stored.get("key") != self.key or "result" not in stored:
+            return None
+        return stored["result"]
+
+    def put(self, name: str, result: dict) -> dict:
+        write_json(self.dir / f"{name}.json", {"key": self.key, "result": result})
+        return json_safe(result)
+
+    def get_arrays(self, name: str) -> dict | None:
+        """The arrays stored by :meth:`put_arrays` for this key, or None (missing, stale or
+        unreadable: then the stage is recomputed)."""
+        path = self.dir / f"{name}.npz"
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                arrays = {k: f[k] for k in f.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            warnings.warn(f"{path} does not read back ({exc}); recomputing its stage", RuntimeWarning, stacklevel=2)
+            return None
+        key = arrays.pop("_key", None)
+        return arrays if key is not None and str(key) == self.key else None
+
+    def put_arrays(self, name: str, arrays: dict) -> dict:
+        """Store ``arrays`` atomically (temporary sibling, then rename), tagged with the key."""
+        with atomic_write(self.dir / f"{name}.npz", what="stage file") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, _key=np.array(self.key), **arrays)
+        return dict(arrays)
+
+
+def _log(msg: str) -> None:
+    print(f"[reproduce continuum] {msg}", file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------------- pieces
+def _score(predictor, test: Trajectories) -> dict:
+    pred = rollout_trajectories(predictor, test)
+    return score_rollouts(test.x, pred, test.layout, predictor.x_scaler_.std_, predictor.eps)
+
+
+def _fit_split(train: Trajectories, fraction: float, seed: int) -> Trajectories:
+    return train.split([fraction], seed=seed)[0] if fraction < 1 else train
+
+
+def _aggregate(runs: list[dict]) -> dict:
+    keys = runs[0].keys()
+    out = {}
+    for key in keys:
+        vals = np.array([r[key] if r[key] is not None else np.nan for r in runs], dtype=float)
+        out[key] = {"mean": float(np.nanmean(vals)) if np.isfinite(vals).any() else None,
+                    "std": float(np.nanstd(vals)) if np.isfinite(vals).any() else None,
+                    "n_failed": int((~np.isfinite(vals)).sum())}
+    return out
+
+
+def _reduction(ours: dict, base: str, other: str, key: str):
+    a, b = ours[base].get(key), ours[other].get(key)
+    if a is None or b is None or not np.isfinite(a) or not np.isfinite(b) or b == 0:
+        return None
+    return float((b - a) / b)
+
+
+def claims(table1: dict) -> dict:
+    """Measured relative reductions of HYBRID's backbone and tip RMSE, next to the paper's."""
+    out = {}
+    for other, tag in (("equilibrium_prior", "equilibrium_prior"), ("residual", "residual")):
+        for key, short in (("backbone_rmse_cm", "backbone"), ("tip_rmse_cm", "tip")):
+            name = f"hybrid_vs_{tag}_{short}"
+            measured = _reduction(table1, "hybrid", other, key)
+            out[name] = {
+                "measured": measured,
+                "paper": PAPER["claims"][name],
+                "reproduced": bool(measured is not None and measured > 0 and abs(measured - PAPER["claims"][name]) < 0.1),
+            }
+    return out
+
+
+def in_distribution_scores(ds, hyperparameters: dict, study: StudyConfig) -> dict:
+    """The linear predictors with their selected hyper-parameters, fitted on the selection's fit
+    split and rolled out on its validation trajectories (same input distribution as training)."""
+    fit, val = ds.train.split([1 - study.validation_fraction, study.validation_fraction], seed=study.seed)
+    out = {}
+    for name in ("equilibrium_prior", "residual", "hybrid"):
+        if name in hyperparameters:
+            p = make_predictor(name, **hyperparameters[name]["best_params"]).fit(fit, ds.equilibria)
+            out[name] = _score(p, val)
+    return out
+
+
+def sweep_d2_fraction(ds, config, progress) -> dict:
+    rows = []
+    for fraction in config.d2_fractions:
+        for seed in range(config.d2_seeds):
+            eq = ds.equilibria.subsample(fraction, seed=seed)
+            fit = _fit_split(ds.train, config.fit_fraction, seed)
+            p = make_predictor("hybrid", **SWEEP_PARAMS).fit(equilibria=eq, trajectories=fit)
+            rows.append({"fraction": fraction, "seed": seed, "n_equilibria": len(eq), **_score(p, ds.test)})
+            progress()
+    return {"params": SWEEP_PARAMS, "runs": rows, "summary": _group(rows, "fraction")}
+
+
+def sweep_beta(ds, config, progress) -> dict:
+    rows = []
+    for beta in config.betas:
+        for seed in range(config.beta_seeds):
+            fit = _fit_split(ds.train, config.fit_fraction, seed)
+            p = make_predictor("hybrid", **{**SWEEP_PARAMS, "beta": beta}).fit(equilibria=ds.equilibria, trajectories=fit)
+            rows.append({"beta": beta, "seed": seed, **_score(p, ds.test)})
+            progress()
+    return {"params": SWEEP_PARAMS, "runs": rows, "summary": _group(rows, "beta")}
+
+
+def sweep_n_train(ds, config, progress) -> dict:
+    rows = []
+    for n in config.n_train_values:
+        n = min(int(n), ds.train.n_traj)
+        for seed in range(config.n_train_seeds):
+            order = np.random.default_rng(seed).permutation(ds.train.n_traj)[:n]
+            fit = ds.train.subset(order)
+            for name in ("residual", "hybrid"):
+                params = {k: v for k, v in SWEEP_PARAMS.items() if name == "hybrid" or k in ("residual__alpha", "residual__clip", "clip_x", "clip_u")}
+                p = make_predictor(name, **params).fit(equilibria=ds.equilibria, trajectories=fit)
+                rows.append({"predictor": name, "n_train": n, "n_transitions": n * (fit.n_steps - 1), "seed": seed,
+                             **_score(p, ds.test)})
+            progress()
+    summary = {name: _group([r for r in rows if r["predictor"] == name], "n_train") for name in ("residual", "hybrid")}
+    return {"params": SWEEP_PARAMS, "runs": rows, "summary": summary}
+
+
+def sweep_lift(ds, config, progress) -> dict:
+    rows = []
+    for lift in ("identity",) + tuple(config.lifts):
+        t0 = time.perf_counter()
+        p = make_predictor("hybrid", **{**SWEEP_PARAMS, "residual__lift": lift}).fit(equilibria=ds.equilibria, trajectories=ds.train)
+        rows.append({"lift_z": lift, "n_features": int(p.residual_.lift_.n_output_features_),
+                     "fit_s": time.perf_counter() - t0, **_score(p, ds.test)})
+        progress()
+    return {"params": SWEEP_PARAMS, "runs": rows}
+
+
+def _group(rows: list[dict], key: str) -> dict:
+    metrics = ("state_rmse", "state_rmse_raw", "backbone_rmse_cm", "tip_rmse_cm", "tip_orientation_rmse_deg", "completion_rate")
+    groups = {}
+    for value in dict.fromkeys(r[key] for r in rows):
+        groups[str(value)] = _aggregate([{m: r[m] for m in metrics} for r in rows if r[key] == value])
+    return groups
+
+
+#: Extra baselines: name -> (class, constructor kwargs).
+BASELINES = {
+    "dmdc": (DMDc, {}),
+    "edmdc": (EDMDKoopman, {"lift": IdentityLift()}),
+    "n4sid": (N4SID, {}),
+    "sindyc": (SINDYc, {}),
+    "mlp": (MLPDynamics, {}),
+}
+
+
+def _make_baseline(name: str, overrides: dict):
+    cls, kwargs = BASELINES[name]
+    return cls(**{**kwargs, **overrides})
+
+
+def run_baselines(ds, config, std, progress) -> dict:
+    """Each extra baseline fitted on all training trajectories and rolled out on the OOD set;
+    a baseline whose optional library is missing is reported as skipped, with the reason."""
+    out = {}
+    for name in config.baselines:
+        model = _make_baseline(name, config.baseline_params.get(name, {}))
+        t0 = time.perf_counter()
+        try:
+            model.fit(ds.train)
+        except ImportError as exc:
+            out[name] = {"status": "skipped", "reason": f"ImportError: {exc}"}
+            progress()
+            continue
+        t1 = time.perf_counter()
+        pred = model.rollout(ds.test.x[:, 0], ds.test.u[:, :-1])
+        scores = score_rollouts(ds.test.x, pred, ds.test.layout, std)
+        out[name] = {"status": "ok", "params": json_safe(model.get_params()), "fit_s": t1 - t0,
+                     "rollout_s": time.perf_counter() - t1, **scores}
+        progress()
+    return out
+
+
+# ---------------------------------------------------------------------------- data and plant
+_FILES = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")
+
+
+def _check_data_dir(data_dir) -> None:
+    """A data set the user names must exist: a typo never triggers a generation."""
+    missing = [f for f in _FILES if not (Path(data_dir) / f).is_file()]
+    if missing:
+        raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to generate one")
+
+
+def _dataset(out: Path, data_dir, regime: ArmRegime | None, config: ContinuumConfig, seed: int, workers, progress):
+    """The data set of one (regime, data seed): the user's (``data_dir``), or generated into
+    ``out / "data"`` if it is not there yet."""
+    if data_dir is not None:
+        _check_data_dir(data_dir)
+        return load_dataset(data_dir), Path(data_dir)
+    data_dir = out / "data"
+    if not all((data_dir / f).is_file() for f in _FILES):
+        _log(f"generating the '{regime.name}' arm data set (size '{config.data_preset}', seed {seed}) in {data_dir}")
+        generate_dataset(data_dir, preset=regime.generation(config.data_preset), plant_factory=regime.plant,
+                         workers=workers, seed=seed, progress=progress)  # prints its summary when progress is on
+    return load_dataset(data_dir), data_dir
+
+
+def _data_fingerprint(ds) -> str:
+    h = hashlib.sha256()
+    for arr in (ds.equilibria.u, ds.equilibria.x, ds.train.x, ds.train.u, ds.test.x, ds.test.u):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    return h.hexdigest()[:16]
+
+
+class _Plant:
+    """The regime's plant, built (and its C code compiled) on first use only."""
+
+    def __init__(self, regime: ArmRegime | None):
+        self.regime, self._plant = regime, None
+
+    def __bool__(self) -> bool:
+        return self.regime is not None
+
+    def get(self):
+        if self._plant is None:
+            self._plant = self.regime.plant()
+        return self._plant
+
+
+# ---------------------------------------------------------------------------- one data set
+def _study_config(config: ContinuumConfig, out: Path) -> StudyConfig:
+    study = StudyConfig(seed=config.seed, memory=str(out / ".stages" / "mlp"))
+    for name in ("neural_prior", "neural_hybrid"):
+        study.fixed[name].update(config.mlp)
+    return study
+
+
+def _fit_selected(ds, hyperparameters: dict, study: StudyConfig) -> dict:
+    """The main study's predictors again (selected parameters, all training data); the neural
+    anchors come from the memory directory, so this costs seconds."""
+    return {name: make_predictor(name, **h["best_params"], **memory_params(name, study.memory)).fit(ds.train, ds.equilibria)
+            for name, h in hyperparameters.items()}
+
+
+def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant: _Plant, progress: bool) -> tuple[dict, dict]:
+    """Table I, claims, selection modes, baselines and diagnostics on one data set (and the
+    sweeps if ``sweeps``); every stage cached in ``out/.stages``.
+
+    Parameters
+    ----------
+    out : Path
+        Folder of this data set's stages (``<run>/<arm>/seed<k>``).
+    ds : Dataset
+        The data set.
+    config : ContinuumConfig
+        The protocol.
+    sweeps : bool
+        Also run the D2-fraction, beta, training-size and lift sweeps.
+    plant : _Plant
+        The regime's plant (built on first use), or an empty one for a user's data set: then
+        the plant diagnostics (quasi-static error, frequency response) are left out.
+    progress : bool
+        Show progress bars and status messages.
+
+    Returns
+    -------
+    results : dict
+        JSON-ready results of this data set.
+    predictions : dict of name -> array (n_test, T, n_x)
+        Table I rollouts on the test set, physical units.
+    predictors : callable () -> dict of name -> fitted predictor
+        The Table I predictors: those this call fitted, or, when every stage came from the
+        cache, refitted with the selected parameters on first call (the neural anchors come
+        from the memory directory).
+    """
+    stages = _Stages(out, f"{config.fingerprint(without=_NOT_PER_DATA_SET)}-{_data_fingerprint(ds)}")
+    study = _study_config(config, out)
+    fitted = {}
+    timings = {}
+
+    main = stages.get("main")
+    predictions = stages.get_arrays("main") if main is not None else None
+    if predictions is None:
+        _log(f"{out}: Table I: selecting hyper-parameters on validation data and fitting the five predictors")
+        t0 = time.perf_counter()
+        result = run_study(ds.equilibria, ds.train, ds.test, study, progress=_log if progress else None)
+        in_dist = in_distribution_scores(ds, result.summary["hyperparameters"], study)
+        main = stages.put("main", {**result.summary, "in_distribution": in_dist,
+                                   "std": result.predictors["hybrid"].x_scaler_.std_, "seconds": time.perf_counter() - t0})
+        predictions = stages.put_arrays("main", result.predictions)
+        fitted = result.predictors
+    timings["main_s"] = main["seconds"]
+
+    def predictors():
+        if not fitted:
+            fitted.update(_fit_selected(ds, main["hyperparameters"], study))
+        return fitted
+
+    diag = stages.get("diagnostics")
+    if diag is None:
+        _log(f"{out}: diagnostics (selection modes, learned modes, win rates, quasi-static error)")
+        t0 = time.perf_counter()
+        diag = {
+            "selection_modes": selection_modes(ds.equilibria, ds.train, ds.test, study, PAPER_FIXED, main["hyperparameters"]),
+            "residual_forms": residual_forms(ds.train, ds.test, {
+                "paper_fixed": PAPER_FIXED["residual"],
+                "one_step": main["hyperparameters"].get("residual", {}).get("best_params", PAPER_FIXED["residual"])}),
+            "dominant_modes": {name: dominant_modes(p) for name, p in predictors().items()},
+            "win_rates": win_rates(ds.test, predictions),
+        }
+        if plant:
+            diag["quasi_static_error"] = {
+                part: quasi_static_error(plant.get(), getattr(ds, part).x, getattr(ds, part).u,
+                                         every=config.quasi_static_stride, layout=ds.layout).to_dict()
+                for part in ("train", "test")}
+            diag["frequency_response"] = response_table(plant.get(), predictors(), config)
+        diag = stages.put("diagnostics", {**diag, "seconds": time.perf_counter() - t0})
+    timings["diagnostics_s"] = diag["seconds"]
+
+    sweep_results = {}
+    if sweeps:
+        jobs = {
+            "d2_fraction": (sweep_d2_fraction, len(config.d2_fractions) * config.d2_seeds),
+            "beta": (sweep_beta, len(config.betas) * config.beta_seeds),
+            "n_train": (sweep_n_train, len(config.n_train_values) * config.n_train_seeds),
+            "lift": (sweep_lift, 1 + len(config.lifts)),
+        }
+        for name, (fn, n_runs) in jobs.items():
+            cached = stages.get(f"sweep_{name}")
+            if cached is None:
+                _log(f"{out}: sweep {name} ({n_runs} fits)")
+                t0 = time.perf_counter()
+                with tqdm(total=n_runs, desc=name, disable=not progress, file=sys.stderr) as bar:
+                    res = fn(ds, config, bar.update)
+                cached = stages.put(f"sweep_{name}", {**res, "seconds": time.perf_counter() - t0})
+            sweep_results[name] = cached
+            timings[f"sweep_{name}_s"] = cached["seconds"]
+
+    baselines = stages.get("baselines")
+    if baselines is None:
+        _log(f"{out}: extra baselines: {', '.join(config.baselines)}")
+        t0 = time.perf_counter()
+        with tqdm(total=len(config.baselines), desc="baselines", disable=not progress, file=sys.stderr) as bar:
+            res = run_baselines(ds, config, np.asarray(main["std"], dtype=float), bar.update)
+        baselines = stages.put("baselines", {"models": res, "seconds": time.perf_counter() - t0})
+    timings["baselines_s"] = baselines["seconds"]
+
+    certified = None
+    if config.certified is not None:
+        # keyed by its own grid too, so that changing the grid keeps every other finished stage
+        name = "certified-" + hashlib.sha256(json.dumps(json_safe(asdict(config.certified)), sort_keys=True)
+                                             .encode()).hexdigest()[:12]
+        certified = stages.get(name)
+        if certified is None:
+            n = len(config.certified.candidates())
+            _log(f"{out}: certified anchored predictor ({n} candidates by rollout validation, then an ablation)")
+            res, _ = run_certified(ds, study, config.certified, config.mlp, progress=_log if progress else None)
+            certified = stages.put(name, res)
+        timings["certified_s"] = certified["seconds"]
+        if certified.get("test") is not None:
+            # a baseline skipped for a missing optional library is not a competitor that lost
+            others = {**main["table1"], **{k: v for k, v in baselines["models"].items() if v.get("status") == "ok"}}
+            certified["beats"] = beats(certified["test"], others)
+
+    results = {
+        "dataset": {**main["dataset"], "source": ds.metadata.get("source"), "assumptions": ds.metadata.get("assumptions", [])},
+        "hyperparameters": main["hyperparameters"],
+        "table1": main["table1"],
+        "claims": claims(main["table1"]),
+        "in_distribution": main["in_distribution"],
+        "tip_lag_s": {name: _median_or_none(tip_lag(ds.test.x, pred, ds.layout, ds.dt)) for name, pred in predictions.items()},
+        "diagnostics": {k: v for k, v in diag.items() if k != "seconds"},
+        "baselines": baselines["models"],
+        "certificates": main["certificates"],
+        "timings": {**timings, "per_predictor": main["timings"]},
+    }
+    if sweeps:
+        results["sweeps"] = sweep_results
+    if certified is not None:
+        results["certified"] = certified
+    return json_safe(results), predictions, predictors
+
+
+def response_table(plant, predictors: dict, config: ContinuumConfig) -> dict:
+    """Gain and phase of the tip under a sinusoidal pull of tendon 1 about the unactuated arm,
+    for the plant and each predictor (see :func:`anchortools.studies.plant_diagnostics.frequency_response`)."""
+    u0 = np.zeros(plant.n_u)
+    x0 = np.asarray(plant.equilibrium(u0).x, dtype=float)
+    kwargs = {"frequencies": config.response_frequencies, "dt": plant.dt, "amplitude": config.response_amplitude}
+    out = {"truth": frequency_response(plant_rollout(plant), x0, u0, **kwargs).to_dict()}
+    for name, p in predictors.items():
+        out[name] = frequency_response(p.rollout, x0, u0, **kwargs).to_dict()
+    return out
+
+
+# ---------------------------------------------------------------------------- one regime
+def _summary(per_seed: dict) -> dict:
+    """Across data seeds: Table I mean, spread, min and max per predictor and metric; per claim,
+    on how many seeds HYBRID's reduction is positive ("holds") and within 10 points of the paper."""
+    seeds = list(per_seed)
+    table = {}
+    for name in per_seed[seeds[0]]["table1"]:
+        table[name] = {}
+        for metric in ("state_rmse", "state_rmse_raw", "backbone_rmse_cm", "tip_rmse_cm", "tip_orientation_rmse_deg",
+                       "completion_rate"):
+            vals = np.array([np.nan if per_seed[s]["table1"][name].get(metric) is None else per_seed[s]["table1"][name][metric]
+                             for s in seeds], dtype=float)
+            ok = vals[np.isfinite(vals)]
+            table[name][metric] = {"mean": float(ok.mean()) if ok.size else None, "std": float(ok.std()) if ok.size else None,
+                                   "min": float(ok.min()) if ok.size else None, "max": float(ok.max()) if ok.size else None,
+                                   "n_failed": int(vals.size - ok.size)}
+    claim_summary = {}
+    for claim in per_seed[seeds[0]]["claims"]:
+        measured = [per_seed[s]["claims"][claim]["measured"] for s in seeds]
+        claim_summary[claim] = {
+            "paper": PAPER["claims"][claim], "measured": measured, "n": len(seeds),
+            "holds": sum(m is not None and m > 0 for m in measured),
+            "reproduced": sum(bool(per_seed[s]["claims"][claim]["reproduced"]) for s in seeds),
+        }
+    out = {"seeds": seeds, "table1": table, "claims": claim_summary}
+    certified = [per_seed[s].get("certified") for s in seeds]
+    if all(c is not None for c in certified):
+        out["certified"] = {
+            "n": len(seeds),
+            "beats_all": sum(bool((c.get("beats") or {}).get("all")) for c in certified),
+            "backbone_rmse_cm": [(c.get("test") or {}).get("backbone_rmse_cm") for c in certified],
+            "tip_rmse_cm": [(c.get("test") or {}).get("tip_rmse_cm") for c in certified],
+            "not_beaten": [(c.get("beats") or {}).get("not_beaten") for c in certified],
+        }
+    return out
+
+
+def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, data_dir=None, workers=None,
+               progress=True, figures=True, record=False) -> dict:
+    """Every data seed of one arm regime (or the user's data set), the regime's rule checked on
+    each seed, its regime map and its figures.
+
+    Parameters
+    ----------
+    out : Path
+        The regime's folder (``<run>/<arm>``).
+    regime : ArmRegime or None
+        The regime; None for the user's data set ``data_dir``.
+    config : ContinuumConfig
+        The protocol (its ``data_seeds``, sweeps, diagnostics and regime map).
+    data_dir : path-like, optional
+        The user's data set (one data set, no plant).
+    workers : int, optional
+        Processes for data generation.
+    progress, figures, record : bool
+        As for :func:`reproduce_continuum`.
+
+    Returns
+    -------
+    dict
+        ``arm`` (the regime's description), ``seeds`` (per data seed, the results of
+        :func:`run_data_set`), ``summary`` (across seeds), and with a plant ``plant`` (the rule
+        per seed) and ``regime_map``; ``figures`` (file names) when figures are written.
+    """
+    plant = _Plant(regime)
+    seeds = (None,) if data_dir is not None else tuple(config.data_seeds)
+    per_seed, first = {}, None
+    for seed in seeds:
+        seed_out = out if seed is None else out / f"seed{seed}"
+        ds, path = _dataset(seed_out, data_dir, regime, config, seed, workers, progress)
+        if ds.test.n_traj == 0 or ds.train.n_traj < 2:
+            raise ValueError(f"{path}: need at least 2 training and 1 test trajectory")
+        res, predictions, predictors = run_data_set(seed_out, ds, config, sweeps=first is None, plant=plant,
+                                                    progress=progress)
+        res["dataset"]["path"] = str(path)
+        per_seed["given" if seed is None else str(seed)] = res
+        if first is None:
+            first = (seed_out, ds, predictions, res, predictors)
+    regime_results = {
+        "arm": None if regime is None else regime.to_dict(),
+        "seeds": per_seed,
+        "summary": _summary(per_seed),
+    }
+    if plant:
+        # the regime's stages depend on the protocol, on the regime's definition and (the map's
+        # predictors) on the first data set
+        regime_key = hashlib.sha256(json.dumps(json_safe(regime.to_dict()), sort_keys=True).encode()).hexdigest()[:16]
+        stages = _Stages(out, f"{config.fingerprint(without=_NOT_PER_REGIME)}-{regime_key}-{_data_fingerprint(first[1])}")
+        figures_ = stages.get("plant_figures")
+        if figures_ is None:
+            _log(f"{out}: the regime's plant quantities (first mode, sag, tensions)")
+            figures_ = stages.put("plant_figures", regime_figures(regime, data=False))
+        regime_results["plant"] = _rule_per_seed(figures_, per_seed)
+        if config.map_scales:
+            regime_results["regime_map"] = _regime_map(out, regime, plant, first, config, workers, stages)
+    seed_out, ds, predictions, res, _ = first
+    if figures:
+        regime_results["figures"] = write_figures(out, res, ds, predictions)
+    if record:
+        paths = record_results(
+            out / "recordings", ds.test, predictions, layout=ds.layout, dt=ds.dt,
+            metadata={"data": res["dataset"]["path"], "preset": config.name, "arm": getattr(regime, "name", "given")},
+            predictor_params={k: v["best_params"] for k, v in res["hyperparameters"].items()},
+        )
+        _log(f"wrote {len(paths)} Rerun recordings to {out / 'recordings'}")
+    return regime_results
+
+
+def _rule_per_seed(figures: dict, per_seed: dict) -> dict:
+    """The regime's rule (:mod:`anchortools.studies.regimes`) with the quasi-static errors of each data
+    seed's own training and test sets: the data clauses are checked on every seed."""
+    out = {"figures": figures, "per_seed": {}}
+    for seed, res in per_seed.items():
+        q = res["diagnostics"]["quasi_static_error"]
+        clauses = describe_rule({**figures, "qs_train_cm": q["train"]["backbone_cm"], "qs_ood_cm": q["test"]["backbone_cm"]})
+        out["per_seed"][seed] = {"clauses": clauses, "holds": all(c["holds"] for c in clauses)}
+    out["holds_on"] = sum(r["holds"] for r in out["per_seed"].values())
+    return out
+
+
+def _regime_map(out, regime, plant, first, config, workers, stages) -> dict:
+    """The seed-0 predictors rolled out on test sets whose dominant frequencies are fixed
+    multiples of the arm's first mode (amplitudes of the regime's OOD distribution), against the
+    quasi-static error of each test set."""
+    cached = stages.get("regime_map")
+    if cached is not None:
+        return cached
+    fitted = first[4]()
+    predictors = {name: fitted[name] for name in MAP_PREDICTORS if name in fitted}
+    f1 = stages.get("plant_figures")["mode_actuated_hz"]
+    rows = []
+    t0 = time.perf_counter()
+    for scale in config.map_scales:
+        band = (0.8 * scale * f1, 1.2 * scale * f1)
+        inputs = dataclasses.replace(regime.test_inputs, frequency=band, name=f"map_{scale:g}")
+        preset = dataclasses.replace(regime.generation(config.data_preset), name=f"map_{scale:g}", n_equilibria=1,
+                                     n_train=1, n_test=config.map_n_test, test_inputs=inputs)
+        map_dir = out / "regime_map" / f"scale_{scale:g}"
+        generate_dataset(map_dir, preset=preset, plant_factory=regime.plant, workers=workers, seed=config.seed, progress=False)
+        test = load_dataset(map_dir).test
+        row = {"scale": scale, "frequency_band_hz": list(band),
+               "quasi_static_error": quasi_static_error(plant.get(), test.x, test.u, every=config.quasi_static_stride,
+                                                        layout=test.layout).to_dict()}
+        for name, p in predictors.items():
+            row[name] = _score(p, test)
+        rows.append(row)
+        _log(f"regime map {regime.name}: scale {scale:g} done")
+    return stages.put("regime_map", {"first_mode_hz": f1, "runs": rows, "seconds": time.perf_counter() - t0})
+
+
+# ---------------------------------------------------------------------------- driver
+def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None, config: ContinuumConfig | None = None,
+                        progress: bool = True, figures: bool = True, record: bool = False) -> dict:
+    """Run the study and write ``results.json``, ``report.md`` and figures into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Output directory (created; finished stages found there are reused). Each arm regime
+        gets ``out_dir/<arm>/``, each of its data seeds ``out_dir/<arm>/seed<k>/``.
+    preset : {"quick", "paper"}
+        Arms, data seeds, sweep sizes and MLP size (:data:`PRESETS`); ignored when ``config`` is given.
+    data_dir : path-like, optional
+        An existing data set (ours or the authors'), studied instead of the preset's arms
+        (one data set, no plant diagnostics); generated per arm and seed if omitted.
+    workers : int, optional
+        Processes for data generation.
+    config : ContinuumConfig, optional
+        A custom protocol (e.g. a reduced one for tests).
+    progress : bool, default=True
+        Show progress bars and status messages (on stderr).
+    figures : bool, default=True
+        Write the figures and ``report.md`` (False: only ``results.json``).
+    record : bool
+        Also write one Rerun recording per test trajectory (first data seed of each regime)
+        into ``out_dir/<arm>/recordings``.
+
+    Returns
+    -------
+    dict
+        The contents of ``results.json``.
+    """
+    if config is None:
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+        config = PRESETS[preset]
+    unknown = [a for a in config.arms if a not in ARMS]
+    if unknown:
+        raise ValueError(f"unknown arm regime(s) {unknown}; choose from {sorted(ARMS)}")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"output path {out} exists and is not a folder")
+    if data_dir is not None:
+        _check_data_dir(data_dir)  # before the output folder is made
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    if data_dir is not None:
+        plan = {"given": None}
+    else:
+        plan = {name: ARMS[name] for name in config.arms}
+    regimes = {}
+    for name, regime in plan.items():
+        regimes[name] = run_regime(out / name, regime, config, data_dir=data_dir, workers=workers, progress=progress,
+                                   figures=figures, record=record)
+    results = {
+        "preset": config.name,
+        "config": asdict(config),
+        "regimes": regimes,
+        "timings": {"total_s": time.perf_counter() - t_start, "stages_s": _stage_seconds(regimes)},
+        "paper": PAPER,
+        "software": package_versions("python", "anchortools", "numpy", "scipy", "scikit-learn", "casadi", "h5py"),
+    }
+    results = json_safe(results)
+    write_json(out / "results.json", results)
+    if figures:
+        write_report(out, results)
+    return results
+
+
+def _stage_seconds(regimes: dict) -> float:
+    """Compute time of every stage of the results, whichever invocation computed it (s)."""
+    total = 0.0
+    for regime in regimes.values():
+        for res in regime["seeds"].values():
+            total += sum(v for k, v in res["timings"].items() if k.endswith("_s"))
+        total += (regime.get("regime_map") or {}).get("seconds", 0.0)
+    return total
+
+
+def _median_or_none(values):
+    values = np.asarray(values, dtype=float)
+    return float(np.nanmedian(values)) if np.isfinite(values).any() else None

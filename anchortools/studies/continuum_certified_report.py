@@ -1,0 +1,115 @@
+"""The report section of the certified anchored predictor (issue 16; consumes its results only)."""
+
+from __future__ import annotations
+
+from anchortools.io.reports import fmt, markdown_table
+from anchortools.studies.styles import LABELS
+
+__all__ = ["certified_section"]
+
+LABEL = "CERTIFIED ANCHORED"
+BASELINE_LABELS = {"dmdc": "DMDc", "edmdc": "EDMDc", "n4sid": "N4SID", "sindyc": "SINDYc", "mlp": "MLP"}
+
+
+def _name(key: str) -> str:
+    return LABELS.get(key, BASELINE_LABELS.get(key, key))
+
+
+def _configuration(chosen: dict) -> str:
+    p = chosen["params"]
+    steps = (f"multi-step {p['multistep_iterations']} x {p['multistep_horizon']}" if p.get("multistep_iterations")
+             else "one-step")
+    extra = [f"{k}={v}" for k, v in sorted(p.items()) if k in ("equilibrium_weight", "residual__rank",
+                                                                "enforce_stability")]
+    anchor = "neural anchor" if chosen["preset"].startswith("neural") else "linear anchor"
+    return ", ".join([anchor, steps, f"lambda_R {p['residual__alpha']:g}", *extra])
+
+
+def _per_seed_table(regime: dict) -> str:
+    rows = []
+    for seed, res in regime["seeds"].items():
+        c = res.get("certified")
+        if c is None:
+            continue
+        if c.get("chosen") is None:
+            rows.append([seed, "no candidate certified", "-", "-", "-", "-", "-", "-", "-"])
+            continue
+        t, cert, b = c["test"], c["certificate"], c.get("beats", {})
+        m_c = f"{fmt(cert['M_c'], '.3g')} ({'exact' if cert.get('M_c_exact', True) else 'bound'})"
+        verdict = "**yes**" if b.get("all") else "no: " + ", ".join(_name(n) for n in b.get("not_beaten", []))
+        rows.append([seed, _configuration(c["chosen"]), fmt(c["chosen"]["validation_rollout_rmse"]),
+                     fmt(t.get("backbone_rmse_cm"), ".2f"), fmt(t.get("tip_rmse_cm"), ".2f"),
+                     f"{100 * t.get('completion_rate', 0):.0f} %",
+                     f"{fmt(cert['lyapunov_contraction_factor'], '.4f')} (holds)", m_c, verdict])
+    return markdown_table(["seed", "chosen (rollout validation)", "validation RMSE", "backbone cm", "tip cm",
+                           "completed", "Lyapunov factor q", "M_c", "beats every other model?"], rows)
+
+
+def _beside_table(regime: dict) -> str:
+    seeds = [s for s, res in regime["seeds"].items() if (res.get("certified") or {}).get("test")]
+    if not seeds:
+        return ""
+    first = regime["seeds"][seeds[0]]
+    names = list(first["table1"]) + [k for k, v in first["baselines"].items() if v.get("status") == "ok"]
+
+    def cell(scores):
+        return f"{fmt(scores.get('backbone_rmse_cm'), '.2f')} / {fmt(scores.get('tip_rmse_cm'), '.2f')}"
+
+    rows = []
+    for name in names:
+        rows.append([_name(name)] + [cell(regime["seeds"][s]["table1"].get(name) or regime["seeds"][s]["baselines"]
+                                          .get(name) or {}) for s in seeds])
+    rows.append([f"**{LABEL}**"] + [f"**{cell(regime['seeds'][s]['certified']['test'])}**" for s in seeds])
+    return markdown_table(["model (backbone / tip cm)"] + [f"seed {s}" for s in seeds], rows)
+
+
+def _ablation_table(regime: dict) -> str:
+    rows = []
+    for seed, res in regime["seeds"].items():
+        c = res.get("certified") or {}
+        if not c.get("ablation"):
+            continue
+        base = c["chosen"]["validation_rollout_rmse"]
+        rows.append([seed, "chosen", fmt(base), "-", "yes", fmt(c["test"].get("backbone_rmse_cm"), ".2f")])
+        for name, a in c["ablation"].items():
+            v = a["validation_rollout_rmse"]
+            delta = fmt(None if v is None else v - base, "+.3f", "failed")
+            rows.append([seed, name, fmt(v, missing="failed"), delta, "yes" if a["certified"] else "no",
+                         fmt((a.get("test") or {}).get("backbone_rmse_cm"), ".2f", "-")])
+    return markdown_table(["seed", "configuration", "validation RMSE", "change", "Lyapunov holds",
+                           "test backbone cm (information only)"], rows)
+
+
+def certified_section(regime: dict) -> str:
+    """The report section of the certified predictor for one regime.
+
+    Parameters
+    ----------
+    regime : dict
+        The regime's results (``seeds`` with each data set's ``certified`` stage, ``summary``).
+
+    Returns
+    -------
+    str
+        Markdown; empty when the stage did not run.
+    """
+    if not any("certified" in res for res in regime["seeds"].values()):
+        return ""
+    summary = regime["summary"].get("certified", {})
+    head = (f"### A certified anchored predictor (issue 16)\n\nCandidates (linear or neural anchor, one-step or "
+            "multi-step training, two ridge weights; no state or residual saturation, so the map is affine in the "
+            "state) are fitted on the fit split and scored by open-loop rollout RMSE on the validation split. Only a "
+            "candidate whose Lyapunov-norm contraction holds can be chosen (`anchortools.analysis.lyapunov`: ||A||_P < 1 and a "
+            "bound M_c on the input-driven offset; exact for a linear anchor, an interval-enclosure bound for a neural "
+            "one), and the test set scores only the chosen one. The candidate grid was set from a research run on "
+            "these same data seeds' training data (validation only), so fresh seeds are the confirmation still owed."
+            " A neural anchor's M_c comes from interval arithmetic through the MLP: finite, so every rollout is "
+            "bounded, but loose; the contraction factor is the informative figure."
+            f"\n\nIt beats every Table I model and every baseline on backbone and tip RMSE on "
+            f"{summary.get('beats_all', 0)} of {summary.get('n', 0)} data seed(s).")
+    parts = [head, _per_seed_table(regime), "Beside every other model of the same data sets:", _beside_table(regime),
+             "Ablation: one option changed at a time from the chosen configuration (validation decides; the test "
+             "figure is shown for information and chose nothing). Options 1-3 and multi-step training are issue 16's "
+             "items 1-4; richer lifts (item 5) make the map non-affine, outside this certificate.",
+             _ablation_table(regime)]
+    return "\n\n".join(p for p in parts if p)

@@ -1,0 +1,289 @@
+"""Figures and ``report.md`` of the soft-tail reproduction (consumes its results only).
+
+Fig. 6 f: mean angle RMSE per switching frequency (bars per predictor; whiskers the spread
+over data seeds, or over runs with one seed). Fig. 6 g-h: open-loop angle rollouts at the
+shifted frequencies against the measured angle, pump activation shaded, the bending envelope
+dashed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+from anchortools.core.files import write_text
+from anchortools.io.reports import fmt, markdown_table, new_figure, save_figure
+from anchortools.studies.styles import COLORS, LABELS, LINESTYLES
+
+__all__ = ["write_report"]
+
+#: Predictors drawn in the rollout figures (the paper's Fig. 6 g-h).
+ROLLOUT_PREDICTORS = ("equilibrium_prior", "residual", "hybrid")
+PUMP_COLORS = ("tab:red", "tab:blue")
+
+
+# ---------------------------------------------------------------------------- figures
+def _bars(results: dict) -> tuple[list, list, np.ndarray, np.ndarray, np.ndarray]:
+    """Test labels, predictor names, and per (predictor, label) the bar height (mean over data
+    seeds of the mean RMSE, inf if any is) and the whisker ends (min and max over data seeds, or
+    over runs with one seed)."""
+    summary = results["summary"]["mean_rmse_deg"]
+    labels, names = list(summary), list(next(iter(summary.values())))
+    seeds = list(results["seeds"])
+    first = results["seeds"][seeds[0]]["scores"]
+    height, lo, hi = (np.full((len(names), len(labels)), np.inf) for _ in range(3))
+    for j, name in enumerate(names):
+        for i, label in enumerate(labels):
+            means = np.array([np.inf if v is None else v for v in summary[label][name]], dtype=float)
+            spread = np.asarray(first[label]["predictors"][name]["rmse_deg"], dtype=float) if len(seeds) == 1 else means
+            height[j, i] = np.mean(means)
+            lo[j, i], hi[j, i] = np.min(spread), np.max(spread)
+    return labels, names, height, lo, hi
+
+
+def fig_mean_rmse(out: Path, results: dict) -> str:
+    """Fig. 6 f: mean RMSE per frequency and predictor."""
+    labels, names, height, lo, hi = _bars(results)
+    first = next(iter(results["seeds"].values()))["scores"]
+    finite = np.isfinite(hi)
+    top = 1.15 * float(hi[finite].max()) if finite.any() else 1.0
+    fig, ax = new_figure(figsize=(1.6 + 1.4 * len(labels) * len(names) / 3, 3.4))
+    width = 0.8 / len(names)
+    for j, name in enumerate(names):
+        x = np.arange(len(labels)) + (j - (len(names) - 1) / 2) * width
+        h = height[j]
+        ok = np.isfinite(h) & np.isfinite(hi[j])
+        err = np.where(ok, [h - lo[j], hi[j] - h], 0.0)
+        bars = ax.bar(x, np.minimum(h, top), width, color=COLORS.get(name), label=LABELS.get(name, name),
+                      yerr=err, capsize=2, ecolor="0.2", error_kw={"lw": 0.8})
+        for b, v in zip(bars, h, strict=True):
+            if v > top:  # off the scale (or a failed rollout): say so instead of hiding it
+                b.set_hatch("//")
+                ax.text(b.get_x() + b.get_width() / 2, top, "inf" if not np.isfinite(v) else f"{v:.0f}",
+                        ha="center", va="bottom", fontsize=6, rotation=90)
+    ticks = [f"{lab}\n(in distribution)" if first[lab]["in_distribution"] else lab for lab in labels]
+    ax.set_xticks(np.arange(len(labels)), ticks)
+    ax.set_ylim(0, top * 1.1)
+    ax.set_xlabel("switching frequency of the test runs")
+    ax.set_ylabel("mean angle RMSE (deg)")
+    spread = "min-max over data seeds" if len(results["seeds"]) > 1 else "min-max over runs"
+    ax.set_title(f"Open-loop angle RMSE (whiskers: {spread})", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    return save_figure(fig, out, "fig6f_mean_rmse")
+
+
+def _pump_spans(ax, t: np.ndarray, u: np.ndarray) -> None:
+    """Shade the samples where each pump is the active one."""
+    for p, color in enumerate(PUMP_COLORS):
+        on = u[:, p] > u[:, 1 - p]
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+        dt = t[1] - t[0]
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            ax.axvspan(t[a], t[b - 1] + dt, color=color, alpha=0.15, lw=0,
+                       label=f"pump {p + 1} on" if a == edges[0] else None)
+
+
+def rollout_indices(ds, results_seed: dict) -> dict:
+    """Per shifted frequency, the test run drawn: the first run at the highest PWM level (the
+    largest swing), or the first run of that frequency."""
+    labels = ds.metadata.get("trajectories", {}).get("test")
+    out = {}
+    for label, g in results_seed["groups"].items():
+        if g["in_distribution"]:
+            continue
+        idx = g["indices"]
+        if labels:
+            best = max(idx, key=lambda i: (labels[i].get("level", 0) or 0, -i))
+        else:
+            best = max(idx, key=lambda i: (float(np.max(ds.test.u[i])), -i))
+        out[label] = int(best)
+    return out
+
+
+def fig_rollouts(out: Path, ds, predictions: dict, results_seed: dict, scale: float) -> tuple[str, dict]:
+    """Fig. 6 g-h: angle rollouts at the shifted frequencies."""
+    chosen = rollout_indices(ds, results_seed)
+    env = results_seed["envelope_deg"]
+    t = ds.test.time
+    fig, axes = new_figure(len(chosen), 1, figsize=(7.0, 2.6 * len(chosen)), sharex=True, squeeze=False)
+    lim = 1.6 * env
+    for ax, (label, i) in zip(axes[:, 0], chosen.items(), strict=True):
+        _pump_spans(ax, t, ds.test.u[i])
+        ax.plot(t, ds.test.x[i, :, 0] * scale, color=COLORS["truth"], lw=2.2, alpha=0.8,
+                label="ground truth (measured)")
+        for name in ROLLOUT_PREDICTORS:
+            if name in predictions:
+                y = predictions[name][i, :, 0] * scale
+                ax.plot(t, np.clip(y, -lim, lim), color=COLORS[name], ls=LINESTYLES.get(name, "-"), lw=1.3,
+                        label=LABELS[name])
+        for sign in (1, -1):
+            ax.axhline(sign * env, color="k", ls="--", lw=0.8, label="bending envelope" if sign == 1 else None)
+        ax.set_ylim(-lim, lim)
+        ax.set_ylabel("angle theta (deg)")
+        level = (ds.metadata.get("trajectories", {}).get("test") or [{}] * (i + 1))[i].get("level")
+        duty = f"duty {level:g}, " if isinstance(level, (int, float)) else ""
+        ax.set_title(f"{label} switching ({duty}test run {i}; trained at {results_seed['train_hz']:g} Hz)",
+                     fontsize=9)
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, fontsize=7, ncol=4, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    return save_figure(fig, out, "fig6gh_rollouts"), chosen
+
+
+# ---------------------------------------------------------------------------- tables
+def _claims_table(results: dict) -> str:
+    rows = []
+    names = {"hybrid_vs_equilibrium_prior": "HYBRID vs EQUILIBRIUM PRIOR", "hybrid_vs_residual": "HYBRID vs RESIDUAL"}
+    for key, c in results["summary"]["claims"].items():
+        per = " / ".join(fmt(None if v is None else 100 * v, "+.1f", "n/a") for v in c["measured"])
+        rows.append([names[key], f"at least {100 * c['paper']:.0f} %", per,
+                     f"{c['holds']} of {c['n']}", f"{c['reproduced']} of {c['n']}"])
+    seeds = "given data" if results["data"] == "given" else "seed " + " / ".join(results["seeds"])
+    return markdown_table(["claim (smallest reduction over the shifted frequencies)", "paper",
+                           f"measured % ({seeds})", "holds (> 0)", "reproduced (>= paper - 10)"], rows)
+
+
+def _per_frequency_table(res: dict) -> str:
+    rows = []
+    for label, s in res["scores"].items():
+        for name, r in s["predictors"].items():
+            runs = ", ".join(fmt(v, ".2f", "inf") for v in r["rmse_deg"])
+            rows.append([label + (" (ID)" if s["in_distribution"] else ""), LABELS.get(name, name),
+                         fmt(r["mean_rmse_deg"], ".2f", "inf"), runs, f"{r['completed']}/{s['n_runs']}",
+                         f"{r['outside_envelope']}/{s['n_runs']}", fmt(r["peak_deg"], ".1f", "inf")])
+    return markdown_table(["test", "predictor", "mean RMSE (deg)", "per run (deg)", "completed",
+                           "left envelope", "peak |theta| (deg)"], rows)
+
+
+def _reduction_table(res: dict) -> str:
+    rows = []
+    for key, c in res["claims"].items():
+        for label, v in c["per_frequency"].items():
+            rows.append([key.replace("hybrid_vs_", "HYBRID vs ").replace("_", " "), label,
+                         fmt(None if v is None else 100 * v, "+.1f", "n/a")])
+    return markdown_table(["claim", "test", "reduction of the mean RMSE (%)"], rows)
+
+
+def _plant_table(plant: dict) -> str:
+    rows = [[f"{lv:g}", f"{p:.2f}", f"{tau:.3f}", f"{th:.1f}", f"{f:.2f}", f"{z:.3f}"]
+            for lv, p, tau, th, f, z in zip(plant["levels"], plant["steady_pressure_kpa"],
+                                           plant["pressure_time_constant_s"], plant["static_angle_deg"],
+                                           plant["bending_mode_hz"], plant["bending_zeta"], strict=True)]
+    return markdown_table(["PWM level", "steady pressure (kPa)", "pressure tau (s)", "static angle (deg)",
+                           "bending mode (Hz)", "zeta"], rows)
+
+
+def _hyper_table(res: dict) -> str:
+    rows = []
+    anchors = res.get("anchor_static_rmse_deg", {})
+    for name, h in res["study"]["hyperparameters"].items():
+        params = ", ".join(f"{k}={v}" for k, v in sorted(h["best_params"].items()) if not k.startswith("clip_"))
+        rows.append([LABELS.get(name, name), params or "-", fmt(anchors.get(name), ".2f", "-")])
+    return markdown_table(["predictor", "selected (one-step validation RMSE)", "anchor P(u) RMSE on D2 (deg)"], rows)
+
+
+def _cert_table(res: dict) -> str:
+    rows = []
+    for name, c in res["study"]["certificates"].items():
+        holds = c.get("condition_11_holds")
+        rows.append([LABELS.get(name, name), "n/a" if holds is None else ("yes" if holds else "no"),
+                     fmt(c.get("contraction_factor"), ".3g", "-"), fmt(c.get("L_R"), ".3g", "-")])
+    return markdown_table(["predictor", "condition (11) holds", "contraction factor", "L_R"], rows)
+
+
+def _verdict(results: dict) -> str:
+    c = results["summary"]["claims"]
+    eq, res = c["hybrid_vs_equilibrium_prior"], c["hybrid_vs_residual"]
+    parts = []
+    for label, claim in (("EQUILIBRIUM PRIOR", eq), ("RESIDUAL", res)):
+        vals = ", ".join(fmt(None if v is None else 100 * v, "+.1f", "n/a") for v in claim["measured"])
+        if claim["reproduced"] == claim["n"]:
+            verdict = "reproduces"
+        elif claim["holds"] == claim["n"]:
+            verdict = "holds in direction but is smaller than the paper's"
+        elif claim["holds"] > 0:
+            verdict = f"holds on {claim['holds']} of {claim['n']} data seeds only"
+        else:
+            verdict = "does not reproduce"
+        per = "on the given data" if results["data"] == "given" else "per data seed"
+        parts.append(f"against {label} (paper: at least {100 * claim['paper']:.0f} %) the smallest reduction over the "
+                     f"shifted frequencies is {vals} % {per}: the claim {verdict}")
+    left = runs = 0
+    for res in results["seeds"].values():
+        for sc in res["scores"].values():
+            if not sc["in_distribution"]:
+                left += sc["predictors"]["residual"]["outside_envelope"]
+                runs += sc["n_runs"]
+    drift = (f"RESIDUAL left the bending envelope in {left} of {runs} shifted-frequency test runs "
+             "(the paper's Fig. 6 g-h shows it drifting past the envelope on the hardware).")
+    return "HYBRID's reduction of the mean RMSE: " + "; ".join(parts) + ". " + drift
+
+
+def _source(source: str) -> str:
+    return "from the switching_hz labels" if source == "label" else "estimated from the commands"
+
+
+def write_report(out, results: dict, ds, predictions: dict, config) -> dict:
+    """Write the figures and ``report.md``; returns ``{"files": {...}, "rollout_indices": [...]}``.
+
+    Parameters
+    ----------
+    out : path-like
+        Output folder.
+    results : dict
+        The study's results (without ``figures``).
+    ds : Dataset
+        The first data seed's data set (drawn in Fig. 6 g-h).
+    predictions : dict of name -> array (n_test, T, 1)
+        Its test rollouts.
+    config : SoftTailConfig
+    """
+    out = Path(out)
+    first_key = next(iter(results["seeds"]))
+    first = results["seeds"][first_key]
+    files = {"f": fig_mean_rmse(out, results)}
+    files["gh"], chosen = fig_rollouts(out, ds, predictions, first, config.to_degrees)
+    lines = ["# Soft-tail study (Sec. IV-A, Fig. 6 f-h)", ""]
+    data = ("the simulated two-pump PneuNet tail (`fmu_models.SoftTail`)" if results["data"] == "generated"
+            else f"the given data set `{first['data_dir']}`")
+    seeds = "" if results["data"] == "given" else f"; data seeds: {', '.join(results['seeds'])}"
+    lines += [f"Preset `{config.name}`, {data}{seeds}. The learned state is the "
+              f"measured bending angle; the predictors are trained on {first['train_hz']:g} Hz switching and rolled "
+              "out in open loop on switching at other frequencies with the PWM levels unchanged. Hyper-parameters are "
+              "selected by one-step validation RMSE on a split of the training runs; the test runs are never used "
+              "to choose.", ""]
+    lines += ["## The paper's claims, per data seed", "", _claims_table(results), "", _verdict(results), ""]
+    lines += ["## Fig. 6 f: mean RMSE per switching frequency", "", f"![Fig. 6 f]({files['f']})", ""]
+    lines += ["## Fig. 6 g-h: open-loop rollouts (first data seed)", "",
+              "Shaded: the active pump; dashed: the bending envelope (largest static angle of D2). Predictions beyond "
+              "1.6 times the envelope are drawn at that limit.", "", f"![Fig. 6 g-h]({files['gh']})", ""]
+    if results.get("plant"):
+        p = results["plant"]
+        lines += ["## The plant at the protocol's levels (closed forms)", "", _plant_table(p), "",
+                  f"Bending envelope {p['bending_envelope_deg']:.1f} deg (closed form, duty 1 on one pump); sample "
+                  f"period {p['dt']} s.", ""]
+    for key, res in results["seeds"].items():
+        d = res["dataset"]
+        counts = (f"D2 {d['equilibria']['used']}/{d['equilibria']['total']} holds, training "
+                  f"{d['train']['used']}/{d['train']['total']} runs (fit/validation {d['fit_validation_split']}), "
+                  f"test {d['test']['used']}/{d['test']['total']} runs; bending envelope {res['envelope_deg']:.1f} deg "
+                  "(the largest measured static angle of D2)")
+        if res.get("noise_floor_deg") is not None:
+            counts += f"; measurement noise {res['noise_floor_deg']} deg (the RMSE floor of a perfect predictor)"
+        sources = [f"training {res['train_hz']:g} Hz ({_source(res['train_hz_source'])})"]
+        sources += [f"{label} ({_source(g['source'])})" for label, g in res["groups"].items()]
+        heading = "## The given data set" if key == "given" else f"## Data seed {key}"
+        lines += [heading, "", counts + ".", "", "Switching frequencies: " + ", ".join(sources) + ".", ""]
+        if res.get("quasi_static_error_deg"):
+            q = res["quasi_static_error_deg"]
+            lines += ["Quasi-static error (RMSE of the measured angle against the static angle of the current "
+                      "command; a property of the data): " + ", ".join(f"{k} {v:.2f} deg" for k, v in q.items()) + ".",
+                      ""]
+        lines += [_per_frequency_table(res), "", _reduction_table(res), "", _hyper_table(res), "",
+                  "Certificates (Prop. 1, condition (11)):", "", _cert_table(res), ""]
+    text = "\n".join(lines)
+    write_text(out / "report.md", text, what="report")
+    return {"files": files, "rollout_indices": sorted(set(chosen.values()))}
