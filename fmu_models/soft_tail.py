@@ -64,6 +64,72 @@ Sampling: ``dt`` = 0.02 s (50 Hz, a video frame rate), 10 RK4 sub-steps of 2 ms 
 hold (the fastest mode, 33 rad/s at the envelope, has ``omega h`` = 0.07). Against a reference
 integrator over a switching sequence the error is at most 2.3e-7 kPa and 2.8e-8 rad, largest
 where a pump starts from 0 kPa (the orifice law curves over ``p_eps``); it is fourth order in h.
+
+Hardware effects (issue 27)
+---------------------------
+The plant above is the paper's. :class:`SoftTailHardwareParams` adds five effects of a real
+tail, each off by default (then the plant is the one above to the last bit, tested), and
+:meth:`SoftTail.hardware` turns them all on at the values stated here (:data:`HARDWARE_EFFECTS`,
+:data:`HARDWARE_TRACKING`). With a :class:`SoftTailHardwareParams` the state grows by two
+moments, appended so that ``theta`` keeps index 2 (the learned and measured state):
+``x = [p1, p2, theta, omega, m_creep, m_hyst]`` (kPa, kPa, rad, rad/s, N m, N m), both extra
+states 0 at rest; the parameter vector grows by the six effect parameters, appended in the
+order below, and the FMU of such a plant has the six states and 16 parameters.
+
+1. Wall compliance ``C_wall`` (mL/kPa): the elastomer walls swell with pressure, which adds
+   to the air's compressibility: every ``C`` above becomes ``C + C_wall``. The steady
+   pressures do not change; the time constant is ``tau = (C + C_wall) / (dq_out/dp +
+   q_max w / p_stall)`` (``w`` the flow fraction of item 4). Hardware: 0.24 mL/kPa, the
+   chambers swelling by their own 12 mL of air over 0-50 kPa (a PneuNet balloons as it bends),
+   twice the air's 0.12 mL/kPa: the walls carry 2/3 of the compliance and every pressure time
+   constant triples.
+2. Visco-elastic creep (a standard linear solid, one Prony term, on the elastic moment): with
+   ``s(theta) = k1 theta + k3 theta^3`` the relaxed (long-time) elastic moment, so that the
+   static map above stays the static map::
+
+       elastic moment  s(theta) + m_creep
+       tau_c dm_creep/dt = -m_creep + tau_c g / (1 - g) s'(theta) omega
+
+   A sudden bend meets the instantaneous stiffness ``s'/(1 - g)``; held, the overstress
+   ``m_creep`` relaxes with ``tau_c``. Under a constant moment ``M`` (quasi-static, the
+   bending mode settled) ``s(theta) = M - m_creep`` and ``m_creep`` decays as
+   ``exp(-(1 - g) t / tau_c)``: after a step from rest the angle jumps to
+   ``s^-1((1 - g) M)`` and creeps to the static angle ``s^-1(M)`` along
+   ``s(theta(t)) = M (1 - g exp(-(1 - g) t / tau_c))`` (retardation time ``tau_c / (1 - g)``).
+   Hardware: ``g`` = 0.25, ``tau_c`` = 5 s (silicone elastomers relax by tens of percent over
+   seconds): the creep time is 6.7 s, slower than every other lag.
+3. Rate-independent hysteresis (Bouc-Wen, n = 1, A = 1, beta = gamma = 1 / (2 r)) on the
+   pressure moment ``v = a (p1 - p2)``: the bending is driven by ``v - m_hyst`` with::
+
+       dm_hyst/dt = v' - (|v'| m_hyst + v' |m_hyst|) / (2 r),     v' = a (p1' - p2')
+
+   ``dm_hyst/dv`` depends on the direction of ``v`` only, not on its rate. Moving up,
+   ``m_hyst`` rises with slope 1 while negative, then approaches ``r`` as
+   ``r - (r - m0) exp(-(v - v0) / r)``; moving down the mirror image (:func:`bouc_wen_branch`).
+   So ``|m_hyst| < r`` and a large swing's loop has the width ``2 r`` in moment. Hardware:
+   ``r`` = 6.0e-3 N m, 7.6 % of the full-duty moment ``a p*(1)`` = 0.0791 N m (the static
+   angles of a large loop lie between ``s^-1(v - r)`` rising and ``s^-1(v + r)`` falling).
+   Every ``m_hyst`` in (-r, r) is an equilibrium; :meth:`SoftTail.equilibrium` returns 0.
+4. Pumps: the inflow of pump i is ``q_max eta_i w(u_i) (1 - p_i / p_stall)`` with
+   ``eta_1 = 1``, ``eta_2`` = ``pump2_flow`` and the duty deadzone
+   ``w(u) = max(u - u_dz, 0) / (1 - u_dz)``: below ``u_dz`` the motor does not turn, above it
+   the duty is rescaled so that full duty still gives the full flow. The closed forms above
+   hold with ``q_max u`` replaced by ``q_max eta_i w(u_i)``. Hardware: ``eta_2`` = 0.8,
+   ``u_dz`` = 0.15.
+5. Tracking noise (output side, like the white noise; the states and the FMU are
+   deterministic, :class:`TrackingNoise`): the measured angle gets an AR(1) error of standard
+   deviation ``sigma`` and correlation time ``tau_n`` (exact Ornstein-Uhlenbeck samples,
+   ``e_k = phi e_(k-1) + sigma sqrt(1 - phi^2) w_k``, ``phi = exp(-dt / tau_n)``, started
+   stationary, autocorrelation ``phi^k``) plus a random-walk drift of intensity ``D``
+   (``d_0 = 0``, variance ``D^2 k dt``). Hardware: ``sigma`` = 0.5 deg, ``tau_n`` = 0.2 s
+   (10 frames of a marker tracker), ``D`` = 0.5 deg/sqrt(s) (3.9 deg after a minute).
+
+Explicit RK4 needs the effects' own time scales to be resolved by the sub-step ``h``: the
+constructor refuses ``tau_c < h`` and, for ``r > 0``, ``r < h max|v'|`` (the hysteresis's
+fastest rate ``|v'| / r`` then keeps ``|lambda h| <= 1``, RK4 is stable up to 2.8), with
+``max|v'| = a (q_max (1 + eta_2) + 2 q_out(p_stall)) / (C + C_wall)``, the largest rate of
+``a (p1 - p2)`` for pressures in [0, p_stall]. The hardware values pass by factors of 12
+(hysteresis) and 2500 (creep).
 """
 
 from __future__ import annotations
@@ -73,13 +139,15 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.signal import lfilter
 
 from .base import EquilibriumResult, SimulationResult
 from .fmu_interface import FMUInterface, Variable
-from .ode import ODEPlant
+from .ode import ODEPlant, make_rhs_function
 
-__all__ = ["BOUND_TOL", "U_MAX", "U_MIN", "SoftTail", "SoftTailParams", "SoftTailSimulation", "orifice_flow",
-           "stiffening_angle"]
+__all__ = ["BOUND_TOL", "HARDWARE_EFFECTS", "HARDWARE_TRACKING", "U_MAX", "U_MIN", "SoftTail", "SoftTailHardwareParams",
+           "SoftTailParams", "SoftTailSimulation", "TrackingNoise", "bouc_wen_branch", "duty_flow", "orifice_flow",
+           "stiffening_angle", "tracking_error"]
 
 #: PWM duty bounds of each pump (-).
 U_MIN, U_MAX = 0.0, 1.0
@@ -139,14 +207,128 @@ class SoftTailParams:
 
 
 @dataclass(frozen=True)
+class SoftTailHardwareParams(SoftTailParams):
+    """:class:`SoftTailParams` plus the hardware effects of the module docstring, each off by
+    default. A plant with these parameters has the six states
+    ``[p1, p2, theta, omega, m_creep, m_hyst]``, even with every effect off.
+
+    Parameters
+    ----------
+    C_wall : float, default 0.0 (off)
+        Elastomer wall compliance added to ``C``, mL/kPa, >= 0. Hardware: 0.24.
+    g_creep : float, default 0.0 (off)
+        Relaxing fraction of the elastic moment (standard linear solid), in [0, 0.9].
+        Hardware: 0.25.
+    tau_creep : float, default 5.0
+        Relaxation time of the creep element, s, > 0 (used when ``g_creep > 0``). Hardware: 5.0.
+    r_hyst : float, default 0.0 (off)
+        Bouc-Wen hysteresis amplitude on the pressure moment, N m, >= 0. Hardware: 6.0e-3.
+    pump2_flow : float, default 1.0 (off)
+        Flow of pump 2 relative to pump 1, > 0. Hardware: 0.8.
+    duty_deadzone : float, default 0.0 (off)
+        PWM duty below which a pump gives no flow (above it rescaled to [0, 1]), in [0, 0.9].
+        Hardware: 0.15.
+    """
+
+    C_wall: float = 0.0
+    g_creep: float = 0.0
+    tau_creep: float = 5.0
+    r_hyst: float = 0.0
+    pump2_flow: float = 1.0
+    duty_deadzone: float = 0.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        for name, lo, hi, lo_open in (("C_wall", 0.0, np.inf, False), ("g_creep", 0.0, 0.9, False),
+                                      ("tau_creep", 0.0, np.inf, True), ("r_hyst", 0.0, np.inf, False),
+                                      ("pump2_flow", 0.0, np.inf, True), ("duty_deadzone", 0.0, 0.9, False)):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+                interval = f"{'(' if lo_open else '['}{lo}, {hi}{']' if np.isfinite(hi) else ')'}"
+                raise ValueError(f"SoftTailHardwareParams.{name} must be a finite number in {interval}, "
+                                 f"got {getattr(self, name)!r}")
+
+
+#: The hardware values of the effects (module docstring): ``SoftTailHardwareParams(**HARDWARE_EFFECTS)``.
+HARDWARE_EFFECTS = {"C_wall": 0.24, "g_creep": 0.25, "tau_creep": 5.0, "r_hyst": 6.0e-3, "pump2_flow": 0.8,
+                    "duty_deadzone": 0.15}
+
+
+@dataclass(frozen=True)
+class TrackingNoise:
+    """Coloured error and drift of the measured angle (output side, module docstring item 5).
+
+    Parameters
+    ----------
+    std : float, default 0.0 (off)
+        Standard deviation of the AR(1) (Ornstein-Uhlenbeck) error, rad, >= 0.
+    corr_time : float, default 0.2
+        Its correlation time, s, > 0.
+    drift : float, default 0.0 (off)
+        Random-walk intensity, rad/sqrt(s), >= 0: the drift after t seconds has the
+        standard deviation ``drift sqrt(t)``.
+    """
+
+    std: float = 0.0
+    corr_time: float = 0.2
+    drift: float = 0.0
+
+    def __post_init__(self):
+        for name, v in (("std", self.std), ("drift", self.drift)):
+            if not (float(v) >= 0 and np.isfinite(float(v))):
+                raise ValueError(f"TrackingNoise.{name} must be a finite number >= 0, got {v!r}")
+        if not (float(self.corr_time) > 0 and np.isfinite(float(self.corr_time))):
+            raise ValueError(f"TrackingNoise.corr_time must be a finite number > 0 (s), got {self.corr_time!r}")
+
+
+#: The hardware tracking noise: 0.5 deg AR(1) error over 0.2 s, 0.5 deg/sqrt(s) drift.
+HARDWARE_TRACKING = TrackingNoise(std=float(np.deg2rad(0.5)), corr_time=0.2, drift=float(np.deg2rad(0.5)))
+
+
+def tracking_error(tracking: TrackingNoise, shape, dt: float, rng: np.random.Generator) -> np.ndarray:
+    """Samples of the tracking error: AR(1) error plus random-walk drift, time along the last axis.
+
+    Parameters
+    ----------
+    tracking : TrackingNoise
+    shape : tuple of int
+        ``(..., T)``: independent series along the leading axes, T samples ``dt`` apart.
+    dt : float
+        Sample period (s).
+    rng : numpy.random.Generator
+        Draws the AR(1) innovations first, then the drift increments (each only if on).
+
+    Returns
+    -------
+    array of ``shape``, rad
+        ``e + d``: ``e`` stationary AR(1) (``e_0 ~ N(0, std^2)``, ``e_k = phi e_(k-1) +
+        std sqrt(1 - phi^2) w_k``, ``phi = exp(-dt / corr_time)``), ``d_0 = 0``,
+        ``d_k = d_(k-1) + drift sqrt(dt) w'_k``.
+    """
+    shape = tuple(int(n) for n in np.atleast_1d(shape))
+    out = np.zeros(shape)
+    if tracking.std > 0:
+        phi = np.exp(-dt / tracking.corr_time)
+        w = rng.standard_normal(shape)
+        drive = tracking.std * np.sqrt(1 - phi**2) * w
+        drive[..., 0] = tracking.std * w[..., 0]  # stationary start
+        out += lfilter([1.0], [1.0, -phi], drive, axis=-1)  # e_k = phi e_(k-1) + drive_k
+    if tracking.drift > 0:
+        steps = tracking.drift * np.sqrt(dt) * rng.standard_normal(shape[:-1] + (shape[-1] - 1,))
+        out[..., 1:] += np.cumsum(steps, axis=-1)
+    return out
+
+
+@dataclass(frozen=True)
 class SoftTailSimulation(SimulationResult):
     """Outcome of :meth:`SoftTail.simulate`: a :class:`~fmu_models.base.SimulationResult` plus
     the measured angle.
 
     Parameters
     ----------
-    x : array (T, 4)
-        True states [p1 (kPa), p2 (kPa), theta (rad), omega (rad/s)]; NaN from the first failed sample.
+    x : array (T, n_x)
+        True states [p1 (kPa), p2 (kPa), theta (rad), omega (rad/s)] (n_x = 4), plus
+        [m_creep (N m), m_hyst (N m)] with hardware parameters (n_x = 6); NaN from the first failed sample.
     u : array (T, 2)
         The PWM duties applied (u[k] acts from t_k to t_{k+1}).
     converged : bool array (T,)
@@ -156,14 +338,17 @@ class SoftTailSimulation(SimulationResult):
     dt : float
         Sample period (s).
     y : array (T, 1)
-        Measured bending angle (rad): ``theta`` plus the measurement noise (equal to
-        ``x[:, 2:3]`` without noise); NaN where ``x`` is.
+        Measured bending angle (rad): ``theta`` plus the measurement noise and the tracking
+        error (equal to ``x[:, 2:3]`` without them); NaN where ``x`` is.
     noise_std : float
         Standard deviation (rad) of the Gaussian measurement noise in ``y`` (0: none).
+    tracking : TrackingNoise or None
+        The plant's tracking error in ``y`` (None: none).
     """
 
     y: np.ndarray | None = None
     noise_std: float = 0.0
+    tracking: TrackingNoise | None = None
 
 
 def orifice_flow(p, c_v: float, p_eps: float):
@@ -188,6 +373,61 @@ def orifice_flow(p, c_v: float, p_eps: float):
         return c_v * p / (ca.sqrt(ca.fabs(p) + p_eps) + ca.sqrt(p_eps))
     p = np.asarray(p, dtype=float)
     return c_v * p / (np.sqrt(np.abs(p) + p_eps) + np.sqrt(p_eps))
+
+
+def duty_flow(u, deadzone):
+    """Flow fraction ``max(u - deadzone, 0) / (1 - deadzone)`` of a pump under the PWM duty ``u``
+    (equal to ``u`` when ``deadzone = 0``); works on NumPy arrays and CasADi symbols.
+
+    Parameters
+    ----------
+    u : array or casadi.SX
+        PWM duty (-), in [0, 1].
+    deadzone : float or casadi.SX
+        Duty below which the pump gives no flow (-), in [0, 0.9].
+
+    Returns
+    -------
+    Same type as ``u``
+        Fraction of the full-duty flow (-), in [0, 1].
+    """
+    if isinstance(u, (ca.SX, ca.MX)) or isinstance(deadzone, (ca.SX, ca.MX)):
+        return ca.fmax(u - deadzone, 0) / (1 - deadzone)
+    return np.maximum(np.asarray(u, dtype=float) - deadzone, 0.0) / (1 - deadzone)
+
+
+def bouc_wen_branch(v, v0, m0, r: float):
+    """The hysteretic moment after the pressure moment moved monotonically from ``v0`` to ``v``
+    (closed form of ``dm/dv`` of module docstring item 3).
+
+    Rising (``v >= v0``): slope 1 while ``m < 0``, then ``m = r - (r - m_a) exp(-(v - v_a) / r)``
+    from the point ``(v_a, m_a)`` where it turned non-negative; falling: the mirror image.
+
+    Parameters
+    ----------
+    v : array
+        Pressure moment ``a (p1 - p2)`` (N m), all on one side of ``v0``.
+    v0 : float
+        Moment (N m) where the branch starts (a reversal point).
+    m0 : float
+        Hysteretic moment there (N m), in (-r, r).
+    r : float
+        Bouc-Wen amplitude (N m), > 0.
+
+    Returns
+    -------
+    array of the shape of ``v``, N m
+    """
+    v = np.asarray(v, dtype=float)
+    sign = 1.0 if np.all(v >= v0) else -1.0  # direction of travel
+    if sign < 0 and not np.all(v <= v0):
+        raise ValueError("bouc_wen_branch: v must lie on one side of v0")
+    # in the travel direction: sign * m rises with slope 1 up to 0, then saturates towards r
+    dv, m = sign * (v - v0), sign * m0
+    linear = np.minimum(dv, max(-m, 0.0))  # the slope-1 part, until m reaches 0
+    m_a = m + linear
+    out = np.where(m_a < 0, m_a, r - (r - m_a) * np.exp(-(dv - linear) / r))
+    return sign * out
 
 
 def stiffening_angle(moment, k1: float, k3: float):
@@ -231,18 +471,25 @@ class SoftTail(ODEPlant):
 
     Parameters
     ----------
-    params : SoftTailParams, default SoftTailParams()
-        Physical parameters (chosen in the module docstring).
+    params : SoftTailParams or SoftTailHardwareParams, default SoftTailParams()
+        Physical parameters (chosen in the module docstring). With
+        :class:`SoftTailHardwareParams` the hardware effects are modelled and the state is
+        ``[p1, p2, theta, omega, m_creep (N m), m_hyst (N m)]``.
     dt : float, default 0.02
         Sample period (s).
     n_substeps : int, default 10
         RK4 sub-steps per sample period.
+    tracking : TrackingNoise, optional
+        Coloured error and drift added to the measured angle ``y`` of :meth:`simulate`
+        (default none).
 
     Notes
     -----
-    Parameter vector order: ``(C, q_max, p_stall, c_v, p_eps, a, J, b, k1, k3)``. Inputs outside
-    [0, 1] by more than :data:`BOUND_TOL` are refused (``ValueError`` natively, status Error in
-    the FMU); NaN inputs make the samples from there on fail, as in the other ODE plants.
+    Parameter vector order: ``(C, q_max, p_stall, c_v, p_eps, a, J, b, k1, k3)``, then with
+    hardware parameters ``(C_wall, g_creep, tau_creep, r_hyst, pump2_flow, duty_deadzone)``.
+    Inputs outside [0, 1] by more than :data:`BOUND_TOL` are refused (``ValueError`` natively,
+    status Error in the FMU); NaN inputs make the samples from there on fail, as in the other
+    ODE plants.
     """
 
     name = "soft_tail"
@@ -265,7 +512,53 @@ class SoftTail(ODEPlant):
         Variable("b", description="viscous bending damping (N m s/rad)", min=0.0),
         Variable("k1", description="linear elastomer stiffness (N m/rad)", min=0.0, min_open=True),
         Variable("k3", description="cubic elastomer stiffness (N m/rad^3)", min=0.0),
+        Variable("C_wall", description="elastomer wall compliance added to C (mL/kPa)", min=0.0),
+        Variable("g_creep", description="relaxing fraction of the elastic moment (-)", min=0.0, max=0.9),
+        Variable("tau_creep", description="relaxation time of the creep (s)", min=0.0, min_open=True),
+        Variable("r_hyst", description="Bouc-Wen hysteresis amplitude on the pressure moment (N m)", min=0.0),
+        Variable("pump2_flow", description="flow of pump 2 relative to pump 1 (-)", min=0.0, min_open=True),
+        Variable("duty_deadzone", description="PWM duty below which a pump gives no flow (-)", min=0.0, max=0.9),
     )
+    #: The two states the hardware effects add (appended after omega).
+    hardware_state_names = ("m_creep", "m_hyst")
+    hardware_state_descriptions = ("visco-elastic overstress added to the elastic moment (N m)",
+                                   "Bouc-Wen hysteretic moment subtracted from a (p1 - p2) (N m)")
+
+    def __init__(self, params=None, dt: float = 0.02, n_substeps: int = 10, tracking: TrackingNoise | None = None):
+        super().__init__(params, dt=dt, n_substeps=n_substeps)
+        if tracking is not None and not isinstance(tracking, TrackingNoise):
+            raise TypeError(f"SoftTail tracking must be a TrackingNoise, got {type(tracking).__name__}")
+        self.tracking = tracking
+        #: True with :class:`SoftTailHardwareParams`: the six-state model of the hardware effects.
+        self.has_hardware_effects = isinstance(self.params, SoftTailHardwareParams)
+        # the effect values, off for the paper's plant (the closed forms read them either way)
+        self._fx = self.params if self.has_hardware_effects else SoftTailHardwareParams(**dataclasses.asdict(self.params))
+        if self.has_hardware_effects:
+            self.n_x = 6
+            self.state_names = type(self).state_names + self.hardware_state_names
+            self.state_descriptions = type(self).state_descriptions + self.hardware_state_descriptions
+            self.default_x0 = type(self).default_x0 + (0.0, 0.0)
+            self._check_resolved()
+
+    @classmethod
+    def hardware(cls, dt: float = 0.02, n_substeps: int = 10) -> SoftTail:
+        """The tail with every hardware effect on (:data:`HARDWARE_EFFECTS`,
+        :data:`HARDWARE_TRACKING`, module docstring) and the paper's other parameters."""
+        return cls(SoftTailHardwareParams(**HARDWARE_EFFECTS), dt=dt, n_substeps=n_substeps, tracking=HARDWARE_TRACKING)
+
+    def _check_resolved(self):
+        """Refuse effect time scales the RK4 sub-step cannot resolve (module docstring)."""
+        q, h = self.params, self.dt / self.n_substeps
+        if q.tau_creep < h:
+            raise ValueError(f"{self.name}: tau_creep = {q.tau_creep!r} s is shorter than the RK4 sub-step {h!r} s")
+        v_rate = q.a * (q.q_max * (1 + q.pump2_flow) + 2 * float(orifice_flow(q.p_stall, q.c_v, q.p_eps))) / (q.C + q.C_wall)
+        if 0 < q.r_hyst < h * v_rate:
+            raise ValueError(f"{self.name}: r_hyst = {q.r_hyst!r} N m is below {h * v_rate:.3g} N m, the change of "
+                             f"a (p1 - p2) over one RK4 sub-step at its fastest (module docstring)")
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(self.params))
 
     @staticmethod
     def rhs_expr(x, u, p):
@@ -290,6 +583,45 @@ class SoftTail(ODEPlant):
         theta, omega = x[2], x[3]
         domega = (a * (x[0] - x[1]) - b * omega - k1 * theta - k3 * theta**3) / J
         return ca.vertcat(dp[0], dp[1], omega, domega)
+
+    @staticmethod
+    def rhs_expr_hardware(x, u, p):
+        """:meth:`rhs_expr` with the hardware effects (module docstring); with every effect off
+        its first four entries are :meth:`rhs_expr`'s, bit for bit.
+
+        Parameters
+        ----------
+        x : casadi.SX (6 x 1)
+            State [p1 (kPa), p2 (kPa), theta (rad), omega (rad/s), m_creep (N m), m_hyst (N m)].
+        u : casadi.SX (2 x 1)
+            PWM duties [u1, u2] (-).
+        p : casadi.SX (16 x 1)
+            Parameters ``(C, q_max, p_stall, c_v, p_eps, a, J, b, k1, k3, C_wall, g_creep,
+            tau_creep, r_hyst, pump2_flow, duty_deadzone)``.
+
+        Returns
+        -------
+        casadi.SX (6 x 1)
+            ``[kPa/s, kPa/s, rad/s, rad/s^2, N m/s, N m/s]``.
+        """
+        C, q_max, p_stall, c_v, p_eps, a, J, b, k1, k3 = (p[i] for i in range(10))
+        C_wall, g, tau_c, r, eta2, u_dz = (p[i] for i in range(10, 16))
+        flow = (q_max * duty_flow(u[0], u_dz), (q_max * eta2) * duty_flow(u[1], u_dz))
+        dp = [(flow[i] * (1 - x[i] / p_stall) - orifice_flow(x[i], c_v, p_eps)) / (C + C_wall) for i in range(2)]
+        theta, omega, m_creep, m_hyst = x[2], x[3], x[4], x[5]
+        domega = (a * (x[0] - x[1]) - m_hyst - b * omega - k1 * theta - k3 * theta**3 - m_creep) / J
+        dm_creep = -m_creep / tau_c + g / (1 - g) * (k1 + 3 * k3 * theta**2) * omega
+        dv = a * (dp[0] - dp[1])
+        dm_hyst = ca.if_else(r > 0, dv - (ca.fabs(dv) * m_hyst + dv * ca.fabs(m_hyst)) / (2 * r), 0)
+        return ca.vertcat(dp[0], dp[1], omega, domega, dm_creep, dm_hyst)
+
+    def rhs_function(self) -> ca.Function:
+        """CasADi Function ``rhs(x, u, params) -> xdot``: :meth:`rhs_expr`, or
+        :meth:`rhs_expr_hardware` with hardware parameters."""
+        if self._rhs is None and self.has_hardware_effects:
+            self._rhs = make_rhs_function(self.rhs_expr_hardware, self.n_x, self.n_u, len(self.param_names),
+                                          name=f"{self.name}_rhs")
+        return super().rhs_function()
 
     # ------------------------------------------------------------------ inputs
     def _check_u(self, u_seq) -> np.ndarray:
@@ -326,81 +658,106 @@ class SoftTail(ODEPlant):
 
         Parameters
         ----------
-        x : array (N, 4)
-            States [p1 (kPa), p2 (kPa), theta (rad), omega (rad/s)].
+        x : array (N, n_x)
+            States [p1 (kPa), p2 (kPa), theta (rad), omega (rad/s)] (+ [m_creep, m_hyst] (N m)
+            with hardware parameters).
         u : array (N, 2)
             PWM duties.
 
         Returns
         -------
-        array (N, 4)
+        array (N, n_x)
             The states one sample period later.
         """
         return super().one_step(x, self._check_bounds(np.asarray(u, dtype=float), "u"))
 
     # ------------------------------------------------------------------ closed forms
-    def steady_pressure(self, u) -> np.ndarray:
+    def _flow_fraction(self, u, pump: int) -> np.ndarray:
+        """``eta_pump w(u)``: the pump's flow relative to ``q_max`` under duty ``u`` (module
+        docstring item 4; ``u`` itself for the paper's plant)."""
+        if pump not in (1, 2):
+            raise ValueError(f"{self.name}: pump must be 1 or 2, got {pump!r}")
+        eta = 1.0 if pump == 1 else self._fx.pump2_flow
+        return eta * duty_flow(u, self._fx.duty_deadzone)
+
+    def steady_pressure(self, u, pump: int = 1) -> np.ndarray:
         """Chamber pressure where pump inflow equals vent outflow under a constant duty (closed form).
 
         Parameters
         ----------
         u : array (...)
             PWM duty of one pump, in [0, 1].
+        pump : {1, 2}, default 1
+            Which pump (they differ with hardware ``pump2_flow``).
 
         Returns
         -------
         array (...) kPa
             ``p = r (r + 2 sqrt(p_eps))``, ``r`` the non-negative root of
-            ``A r^2 + (c_v + 2 sqrt(p_eps) A) r - q_max u = 0``, ``A = q_max u / p_stall``
-            (written as ``2 q_max u / (B + sqrt(B^2 + 4 A q_max u))``, exact at ``u = 0``).
+            ``A r^2 + (c_v + 2 sqrt(p_eps) A) r - q_max w = 0``, ``A = q_max w / p_stall``
+            (written as ``2 q_max w / (B + sqrt(B^2 + 4 A q_max w))``, exact at ``w = 0``);
+            ``w = u`` for the paper's plant, ``eta_pump max(u - u_dz, 0) / (1 - u_dz)`` with
+            hardware parameters.
         """
         u = self._check_bounds(np.asarray(u, dtype=float), "u")
+        w = self._flow_fraction(u, pump)
         q = self.params
-        A = q.q_max * u / q.p_stall
+        A = q.q_max * w / q.p_stall
         B = q.c_v + 2 * np.sqrt(q.p_eps) * A
-        r = 2 * q.q_max * u / (B + np.sqrt(B * B + 4 * A * q.q_max * u))
+        r = 2 * q.q_max * w / (B + np.sqrt(B * B + 4 * A * q.q_max * w))
         return r * (r + 2 * np.sqrt(q.p_eps))
 
-    def pressure_time_constant(self, u) -> np.ndarray:
+    def pressure_time_constant(self, u, pump: int = 1) -> np.ndarray:
         """Small-signal time constant of a chamber at its steady pressure under duty ``u``.
 
         Parameters
         ----------
         u : array (...)
             PWM duty, in [0, 1].
+        pump : {1, 2}, default 1
+            Which pump.
 
         Returns
         -------
         array (...) s
-            ``tau = C / (c_v / (2 sqrt(p + p_eps)) + q_max u / p_stall)`` at ``p`` =
-            :meth:`steady_pressure`.
+            ``tau = (C + C_wall) / (c_v / (2 sqrt(p + p_eps)) + q_max w / p_stall)`` at ``p`` =
+            :meth:`steady_pressure` (``C_wall = 0``, ``w = u`` for the paper's plant).
         """
         u = self._check_bounds(np.asarray(u, dtype=float), "u")
         q = self.params
-        p = self.steady_pressure(u)
-        return q.C / (q.c_v / (2 * np.sqrt(p + q.p_eps)) + q.q_max * u / q.p_stall)
+        p = self.steady_pressure(u, pump)
+        w = self._flow_fraction(u, pump)
+        return (q.C + self._fx.C_wall) / (q.c_v / (2 * np.sqrt(p + q.p_eps)) + q.q_max * w / q.p_stall)
 
-    def static_angle(self, u) -> np.ndarray:
+    def static_angle(self, u, m_hyst=0.0) -> np.ndarray:
         """Static PWM -> angle map: the steady bending angle under constant duties.
 
         Parameters
         ----------
         u : array (..., 2)
             PWM duties [u1, u2], in [0, 1].
+        m_hyst : float or array (...), default 0.0
+            Hysteretic moment held (N m), in (-r_hyst, r_hyst) (hardware parameters only).
 
         Returns
         -------
         array (...) rad
-            The root of ``k1 theta + k3 theta^3 = a (p1 - p2)`` at the steady pressures.
+            The root of ``k1 theta + k3 theta^3 = a (p1 - p2) - m_hyst`` at the steady pressures
+            (the relaxed angle: the creep overstress is 0 at rest).
         """
         u = self._check_duty(u)
-        dp = self.steady_pressure(u[..., 0]) - self.steady_pressure(u[..., 1])
-        return stiffening_angle(self.params.a * dp, self.params.k1, self.params.k3)
+        m_hyst = np.asarray(m_hyst, dtype=float)
+        if np.any(m_hyst != 0) and not np.all(np.abs(m_hyst) < self._fx.r_hyst):
+            raise ValueError(f"{self.name}.static_angle: m_hyst must lie in (-r_hyst, r_hyst) = "
+                             f"(-{self._fx.r_hyst!r}, {self._fx.r_hyst!r}) N m, got {m_hyst!r}")
+        dp = self.steady_pressure(u[..., 0], 1) - self.steady_pressure(u[..., 1], 2)
+        moment = self.params.a * dp if not np.any(m_hyst) else self.params.a * dp - m_hyst
+        return stiffening_angle(moment, self.params.k1, self.params.k3)
 
     @property
     def bending_envelope(self) -> float:
         """Largest static bending angle (rad): :meth:`static_angle` at ``u = [1, 0]`` (the envelope
-        is symmetric, ``-bending_envelope`` at ``[0, 1]``)."""
+        is symmetric, ``-bending_envelope`` at ``[0, 1]``, unless ``pump2_flow`` < 1)."""
         return float(self.static_angle([1.0, 0.0]))
 
     def bending_mode(self, theta) -> tuple[np.ndarray, np.ndarray]:
@@ -435,20 +792,23 @@ class SoftTail(ODEPlant):
         Returns
         -------
         EquilibriumResult
-            ``x = [p1* (kPa), p2* (kPa), theta* (rad), 0]``, ``residual`` the largest entry of
-            ``|rhs(x, u)|``; ``info`` holds ``dp`` (kPa), ``tau_p`` (s, both chambers), ``k_eff``
-            (N m/rad), ``omega_n`` (rad/s), ``zeta`` and ``stable`` (True: every mode decays,
-            for b > 0).
+            ``x = [p1* (kPa), p2* (kPa), theta* (rad), 0]``, with hardware parameters followed by
+            ``m_creep = 0`` and ``m_hyst = 0`` (every ``m_hyst`` in (-r_hyst, r_hyst) is an
+            equilibrium too, at the angle ``static_angle(u, m_hyst)``); ``residual`` the largest
+            entry of ``|rhs(x, u)|``; ``info`` holds ``dp`` (kPa), ``tau_p`` (s, both chambers),
+            ``k_eff`` (N m/rad), ``omega_n`` (rad/s), ``zeta`` (the creep-free bending mode,
+            :meth:`bending_mode`) and ``stable`` (True: every mode decays, for b > 0).
         """
         u = self._check_duty(np.asarray(u, dtype=float).reshape(-1))
         if u.shape != (2,):
             raise ValueError(f"{self.name}.equilibrium: u must be two duties [u1, u2], got {u!r}")
-        p = self.steady_pressure(u)
+        p = np.array([self.steady_pressure(u[0], 1), self.steady_pressure(u[1], 2)])
         theta = float(stiffening_angle(self.params.a * (p[0] - p[1]), self.params.k1, self.params.k3))
-        x = np.array([p[0], p[1], theta, 0.0])
+        x = np.array([p[0], p[1], theta, 0.0] + [0.0] * (self.n_x - 4))
         omega_n, zeta = self.bending_mode(theta)
         residual = float(np.abs(self.rhs(x, u)).max())
-        info = {"dp": float(p[0] - p[1]), "tau_p": tuple(float(t) for t in self.pressure_time_constant(u)),
+        tau_p = (self.pressure_time_constant(u[0], 1), self.pressure_time_constant(u[1], 2))
+        info = {"dp": float(p[0] - p[1]), "tau_p": tuple(float(t) for t in tau_p),
                 "k_eff": float(self.params.k1 + 3 * self.params.k3 * theta**2), "omega_n": float(omega_n),
                 "zeta": float(zeta), "stable": bool(self.params.b > 0)}
         return EquilibriumResult(x=x, converged=bool(np.isfinite(x).all()), residual=residual, info=info)
@@ -462,33 +822,41 @@ class SoftTail(ODEPlant):
         u_seq : array (T, 2)
             PWM duties in [0, 1]; ``u_seq[k]`` acts on [t_k, t_{k+1}). The last row is recorded
             but not used.
-        x0 : array (4,), optional
-            Initial state [p1 (kPa), p2 (kPa), theta (rad), omega (rad/s)] (default rest, zeros).
+        x0 : array (n_x,), optional
+            Initial state [p1 (kPa), p2 (kPa), theta (rad), omega (rad/s)], with hardware
+            parameters followed by [m_creep (N m), m_hyst (N m)] (default rest, zeros).
         noise_std : float, default 0.0
             Standard deviation (rad) of white Gaussian noise added to the measured angle ``y``
             only (the states ``x`` stay the deterministic plant's).
         seed : int or numpy.random.Generator, optional
-            Seed of the measurement noise (the same seed gives the same ``y``).
+            Seed of the measurement noise and the tracking error (the same seed gives the same
+            ``y``; the white noise is drawn first).
 
         Returns
         -------
         SoftTailSimulation
-            T samples, ``x[0] = x0``, ``y = theta + noise`` (T, 1).
+            T samples, ``x[0] = x0``, ``y = theta + noise + tracking error`` (T, 1).
         """
         noise_std = float(noise_std)
         if not (noise_std >= 0 and np.isfinite(noise_std)):
             raise ValueError(f"{self.name}.simulate: noise_std must be a finite number >= 0 (rad), got {noise_std!r}")
         res = super().simulate(u_seq, x0)
         y = res.x[:, 2:3].copy()
+        rng = np.random.default_rng(seed)
         if noise_std > 0:
-            y = y + noise_std * np.random.default_rng(seed).standard_normal(y.shape)
+            y = y + noise_std * rng.standard_normal(y.shape)
+        if self.tracking is not None:
+            y = y + tracking_error(self.tracking, (len(y),), self.dt, rng)[:, None]
         fields = {f.name: getattr(res, f.name) for f in dataclasses.fields(SimulationResult)}
-        return SoftTailSimulation(**fields, y=y, noise_std=noise_std)
+        return SoftTailSimulation(**fields, y=y, noise_std=noise_std, tracking=self.tracking)
 
     # ------------------------------------------------------------------ FMU
     def fmu_interface(self) -> FMUInterface:
         """As :meth:`ODEPlant.fmu_interface`, with the duties bounded to [0, 1] (the FMU refuses
-        other input values) and the states, including the measured ``theta``, as outputs."""
+        other input values) and the states, including the measured ``theta``, as outputs.
+        With hardware parameters the FMU has the six states and the effect parameters
+        (deterministic: the measurement noise and tracking error are output-side options of
+        :meth:`simulate` only)."""
         face = super().fmu_interface()
         inputs = tuple(dataclasses.replace(v, min=U_MIN, max=U_MAX) for v in face.inputs)
         return dataclasses.replace(face, inputs=inputs)
