@@ -532,7 +532,8 @@ class SoftTail(ODEPlant):
         #: True with :class:`SoftTailHardwareParams`: the six-state model of the hardware effects.
         self.has_hardware_effects = isinstance(self.params, SoftTailHardwareParams)
         # the effect values, off for the paper's plant (the closed forms read them either way)
-        self._fx = self.params if self.has_hardware_effects else SoftTailHardwareParams(**dataclasses.asdict(self.params))
+        self._fx = (self.params if self.has_hardware_effects
+                    else SoftTailHardwareParams(**dataclasses.asdict(self.params)))
         if self.has_hardware_effects:
             self.n_x = 6
             self.state_names = type(self).state_names + self.hardware_state_names
@@ -551,7 +552,8 @@ class SoftTail(ODEPlant):
         q, h = self.params, self.dt / self.n_substeps
         if q.tau_creep < h:
             raise ValueError(f"{self.name}: tau_creep = {q.tau_creep!r} s is shorter than the RK4 sub-step {h!r} s")
-        v_rate = q.a * (q.q_max * (1 + q.pump2_flow) + 2 * float(orifice_flow(q.p_stall, q.c_v, q.p_eps))) / (q.C + q.C_wall)
+        q_vent = float(orifice_flow(q.p_stall, q.c_v, q.p_eps))
+        v_rate = q.a * (q.q_max * (1 + q.pump2_flow) + 2 * q_vent) / (q.C + q.C_wall)  # max |v'|, N m/s
         if 0 < q.r_hyst < h * v_rate:
             raise ValueError(f"{self.name}: r_hyst = {q.r_hyst!r} N m is below {h * v_rate:.3g} N m, the change of "
                              f"a (p1 - p2) over one RK4 sub-step at its fastest (module docstring)")

@@ -426,8 +426,8 @@ def test_wall_compliance_scales_the_pressure_time_constant():
     for u0 in (0.1, 0.5, 1.0):
         tau = float(plant.pressure_time_constant(u0))
         p_ss = float(plant.steady_pressure(u0))
-        assert tau == pytest.approx((P.C + HW.C_wall) / (P.c_v / (2 * np.sqrt(p_ss + P.p_eps)) + P.q_max * u0 / P.p_stall),
-                                    rel=1e-14)
+        slope_out = P.c_v / (2 * np.sqrt(p_ss + P.p_eps))
+        assert tau == pytest.approx((P.C + HW.C_wall) / (slope_out + P.q_max * u0 / P.p_stall), rel=1e-14)
         du = 1e-4 if u0 < 1 else -1e-4
         T = int(3 * tau / plant.dt) + 1
         p = plant.simulate(np.tile([u0 + du, 0.0], (T, 1)), plant.equilibrium([u0, 0.0]).x).x[:, 0]
@@ -699,7 +699,8 @@ def test_hardware_cs_fmu_matches_the_native_plant(hardware_fmus, version):
             res = fmpy.simulate_fmu(str(fmu), stop_time=6.0, output_interval=interval, start_values=start,
                                     input=input_signal(["u1", "u2"], t, u), output=HW_STATES)
             assert res["time"][-1] == pytest.approx(6.0, abs=1e-12)
-            ref = native.simulate(held_inputs(u, native.dt, res["time"])).x[np.rint(res["time"] / native.dt).astype(int)]
+            k = np.rint(res["time"] / native.dt).astype(int)
+            ref = native.simulate(held_inputs(u, native.dt, res["time"])).x[k]
             got = np.column_stack([res[n] for n in HW_STATES])
             assert np.abs(got[:, :native.n_x] - ref).max() <= 1e-9, np.abs(got[:, :native.n_x] - ref).max()
             if not start:
