@@ -14,6 +14,10 @@ project's own FMI layer (``c/``: ``fmu_core`` + ``fmi2_api`` / ``fmi3_api``)::
   :class:`~.cosim.FMUSimulator`, a Co-Simulation FMU stepped one sample at a time
 * :mod:`.me_simulator`      -- :class:`~.me_simulator.MESimulator`, a Model Exchange FMU stepped by RK4
 * :mod:`.instance`          -- :class:`~.instance.FMUInstance`, the lifecycle both simulators share
+* :mod:`.guard`             -- the FMI state machine on the importer's side: every call of an FMPy
+  instance checked and its status followed (one-line :class:`~.guard.FMUCallError`)
+* :mod:`.extraction`        -- extracted FMU folders per process, removed on close, at exit and,
+  after a kill, by the next process
 * :mod:`.importers`         -- second, independent FMU importers (C master, libcosim, FMU container)
 * :mod:`.testing`           -- helpers of the FMU tests (build cache, instances, native references)
 """

@@ -19,14 +19,14 @@ from pathlib import Path
 
 import fmpy
 import numpy as np
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
-from fmpy.fmi3 import FMU3Slave
+from fmpy.fmi2 import FMU2Model, FMU2Slave
+from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from ..dataset_writers import write_trajectories_file
 from ..layout import StateLayout
-from ..rod.arm import PlantStepError
-from .instance import FMUInstance
+from .extraction import extracted
+from .guard import FMUCallError, release
+from .instance import FMUInstance, open_guarded
 
 __all__ = ["CosimResult", "FMUSimulator", "run_fmu", "read_input_csv", "read_fmu_description", "check_run",
            "fmu_state_names", "write_cosim_result", "MAX_SAMPLES"]
@@ -316,11 +316,27 @@ def run_fmu(fmu, *, stop_time: float | None = None, output_interval: float | Non
         raise ValueError(f"{fmu}: no variables {missing}")
     inputs = tuple(v.name for v in _variables(md) if v.causality == "input")
     extra = tuple(v.name for v in _variables(md) if v.causality == "output" and v.name not in states)
-    res = fmpy.simulate_fmu(
-        fmu, start_time=start_time, stop_time=stop_time, output_interval=output_interval,
-        fmi_type="CoSimulation" if kind == "cs" else "ModelExchange",
-        input=input_signal, start_values=dict(start_values or {}), output=list(states + inputs + extra),
-    )
+    # FMPy simulates an instance made here: extracted into this process's folder (removed on
+    # success, on error, at exit, or after a kill by the next process) and guarded (every call
+    # follows the FMI state machine; a failure is a one-line FMUCallError naming the FMU).
+    with extracted(fmu) as unzipdir:
+        classes = (FMU2Slave, FMU3Slave) if kind == "cs" else (FMU2Model, FMU3Model)
+        inst, g = open_guarded(Path(fmu), md, md.coSimulation if kind == "cs" else md.modelExchange, unzipdir,
+                               classes, Path(fmu).stem)
+        try:
+            res = fmpy.simulate_fmu(
+                str(unzipdir), start_time=start_time, stop_time=stop_time, output_interval=output_interval,
+                fmi_type="CoSimulation" if kind == "cs" else "ModelExchange", model_description=md,
+                fmu_instance=inst, input=input_signal, start_values=dict(start_values or {}),
+                output=list(states + inputs + extra),
+            )
+        except FMUCallError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - FMPy raises bare Exceptions (e.g. an early return)
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise RuntimeError(f"{Path(fmu).name}: the simulation failed ({msg})") from None
+        finally:
+            release(inst, g)
     t = np.asarray(res["time"], dtype=float)
     if t.size == 0 or not np.isclose(t[-1], stop_time, rtol=0, atol=1e-9 * max(1.0, abs(stop_time))):
         raise RuntimeError(f"{fmu}: the simulation stopped at t = {t[-1] if t.size else start_time} s before the "
@@ -441,11 +457,12 @@ class FMUSimulator(FMUInstance):
         return np.clip(u, self.u_min, self.u_max)
 
     def _advance(self, u: np.ndarray) -> None:
-        """One doStep over ``dt``; a failure is a :class:`fmu_models.PlantStepError` (the FMU
-        discarded the step: a genuine failure), after which :meth:`reset` goes on."""
-        try:
-            self._inst.doStep(currentCommunicationPoint=self.time, communicationStepSize=self.dt)
-        except FMICallException as exc:
-            self._initialized = False
-            raise PlantStepError(f"FMUSimulator.step: sample {self._k} (t = {self.time!r} s) of {self.fmu.name} "
-                                 f"failed: {exc} (u = {u.tolist()!r})", self._k, float("nan"), u) from None
+        """One doStep over ``dt``. A failed doStep (Discard, Error) is turned into a
+        :class:`fmu_models.PlantStepError` by :meth:`step`, after which :meth:`reset` goes on;
+        an FMI 3 FMU that asks to terminate or returns early is a ValueError."""
+        out = self._inst.doStep(currentCommunicationPoint=self.time, communicationStepSize=self.dt)
+        if not self._v2:
+            _, terminate, early, last = out
+            if terminate or early:
+                raise ValueError(f"{self.fmu.name} {'asked to terminate the simulation' if terminate else 'returned early'}"
+                                 f" at t = {float(last)!r} s (sample {self._k}, t = {self.time!r} s)")

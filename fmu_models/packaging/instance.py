@@ -8,17 +8,81 @@ the subclass's :meth:`FMUInstance._advance`:
 
 * :class:`fmu_models.packaging.cosim.FMUSimulator` -- Co-Simulation, the FMU steps itself (doStep);
 * :class:`fmu_models.packaging.me_simulator.MESimulator` -- Model Exchange, RK4 here.
+
+Every FMI call goes through a :class:`~fmu_models.packaging.guard.CallGuard`, which follows the
+standard's state machine on every path: a failed call is a one-line
+:class:`~fmu_models.packaging.guard.FMUCallError` naming the FMU file, the call and the status
+(:class:`~fmu_models.packaging.guard.FMUFatalError` for Fatal), and :meth:`FMUInstance.close`
+makes only the calls the instance's state allows (after Fatal none). The FMU is extracted into
+this process's folder of :mod:`fmu_models.packaging.extraction`, removed by :meth:`close`, at
+exit, or (after a kill) by the next process.
+
+For a watchdog (an FMI call cannot be interrupted: a hung FMU needs its process killed):
+:attr:`FMUInstance.call_in_progress` (the FMI call running and for how long, readable from
+another thread) and :attr:`FMUInstance.nominal_step_time` (the median wall time of a sample).
 """
 
 from __future__ import annotations
 
+import os
 import shutil
+import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract
 
-__all__ = ["FMUInstance"]
+from ..rod.arm import PlantStepError
+from .extraction import extract_fmu, register_for_exit
+from .guard import FMUCallError, FMUFatalError, guard, release
+
+__all__ = ["FMUInstance", "open_guarded"]
+
+
+def open_guarded(fmu: Path, md, interface, unzipdir, classes: tuple, instance_name: str):
+    """Load the FMU's library from ``unzipdir``, guard the instance and instantiate it.
+
+    Parameters
+    ----------
+    fmu : Path
+        The FMU file (for messages).
+    md : fmpy.model_description.ModelDescription
+    interface : fmpy.model_description.CoSimulation or ModelExchange
+    unzipdir : path
+        The extracted FMU.
+    classes : tuple
+        The FMPy classes for FMI 2 and FMI 3, e.g. ``(FMU2Slave, FMU3Slave)``.
+    instance_name : str
+
+    Returns
+    -------
+    (FMPy instance, fmu_models.packaging.guard.CallGuard)
+
+    Raises
+    ------
+    ValueError
+        If the library cannot be loaded (one line naming the FMU).
+    fmu_models.packaging.guard.FMUCallError
+        If instantiation fails; nothing is left loaded.
+    """
+    cls = classes[0 if md.fmiVersion == "2.0" else 1]
+    try:
+        raw = cls(guid=md.guid, unzipDirectory=str(unzipdir), modelIdentifier=interface.modelIdentifier,
+                  instanceName=instance_name)
+    except Exception as exc:  # noqa: BLE001 - FMPy raises bare Exceptions (no binary for this platform...)
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"{Path(fmu).name}: {msg}") from None
+    try:
+        g = guard(raw, fmu, md)
+    except BaseException:
+        raw.freeLibrary()
+        raise
+    try:
+        raw.instantiate()
+    except BaseException:
+        release(raw, g)
+        raise
+    return raw, g
 
 
 class FMUInstance:
@@ -68,13 +132,41 @@ class FMUInstance:
         if exp is None or exp.stepSize is None:
             raise ValueError(f"{type(self).__name__}: {self.fmu} declares no default step size")
         self.dt = float(exp.stepSize)
-        self._dir = extract(str(self.fmu))
-        cls = self._fmpy_classes[0 if self._v2 else 1]
-        self._inst = cls(guid=md.guid, unzipDirectory=self._dir, modelIdentifier=interface.modelIdentifier,
-                         instanceName=type(self).__name__)
-        self._inst.instantiate()
-        self._initialized = self._started = False
+        self._pid = os.getpid()
+        self._initialized = False
         self._k, self.time = 0, 0.0
+        self._step_times: deque = deque(maxlen=256)
+        self._dir = extract_fmu(self.fmu)
+        try:
+            self._inst, self._guard = open_guarded(self.fmu, md, interface, self._dir, self._fmpy_classes,
+                                                   type(self).__name__)
+        except BaseException:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            self._dir = None
+            raise
+        register_for_exit(self)
+
+    @property
+    def state(self) -> str:
+        """The instance's state in the FMI state machine (:mod:`fmu_models.packaging.guard`), or
+        ``"closed"``."""
+        return self._guard.state if self._inst is not None else "closed"
+
+    @property
+    def call_in_progress(self):
+        """``(FMI function, seconds running)`` of the call in progress, or None: for a watchdog
+        thread (an FMI call releases the GIL; it cannot be interrupted)."""
+        return self._guard.call_in_progress if self._inst is not None else None
+
+    @property
+    def nominal_step_time(self) -> float | None:
+        """Median wall time (s) of the last (up to 256) successful :meth:`step` calls, None before
+        the first: the basis of a per-step time limit."""
+        return float(np.median(self._step_times)) if self._step_times else None
+
+    def _check_open(self, what: str) -> None:
+        if self._inst is None:
+            raise RuntimeError(f"{type(self).__name__}.{what}: the instance is closed ({self.fmu.name})")
 
     @property
     def u_start(self) -> np.ndarray:
@@ -123,7 +215,10 @@ class FMUInstance:
         array (n_x,)
         """
         u0 = self._u_start.copy() if u0 is None else self._check_u(u0, "u0")
-        if self._started:
+        self._check_open("reset")
+        self._initialized = False
+        g = self._guard
+        if g.mode != "instantiated" or g.failure is not None:
             self._inst.reset()
         if self._start:
             self._set(self._start.keys(), self._start.values())
@@ -135,10 +230,11 @@ class FMUInstance:
         else:
             self._inst.enterInitializationMode(startTime=0.0)
         self._inst.exitInitializationMode()
-        self._initialized = self._started = True
         self._k, self.time = 0, 0.0
         self._after_initialization()
-        return self._get(self._x_vr)
+        x = self._get(self._x_vr)
+        self._initialized = True
+        return x
 
     def _after_initialization(self) -> None:
         """Called by :meth:`reset` after exitInitializationMode (nothing to do by default)."""
@@ -159,36 +255,61 @@ class FMUInstance:
         Raises
         ------
         RuntimeError
-            Before the first :meth:`reset`.
-        fmu_models.PlantStepError, ValueError
-            If the sample fails: see the subclass.
+            Before the first :meth:`reset`, and after a failed one.
+        fmu_models.PlantStepError
+            If an FMI call of the sample fails with Discard or Error (one line naming the FMU file,
+            the call and the status; :meth:`reset` goes on).
+        fmu_models.packaging.guard.FMUFatalError
+            If the FMU returned Fatal (now or before): it cannot be used again in this process.
+        ValueError
+            See the subclass.
         """
+        self._check_open("step")
+        name = type(self).__name__
+        if self._guard.failure == "fatal" or not self._guard.allowed(f"fmi{2 if self._v2 else 3}Reset"):
+            raise self._guard.refusal(f"{name}.step")
         if not self._initialized:
-            raise RuntimeError(f"{type(self).__name__}.step: call reset() first")
+            raise RuntimeError(f"{name}.step: call reset() first")
         u = self._check_u(u)
-        if len(self._u_vr):
-            self._set(self._u_vr, u)
-        self._advance(u)
-        self._k += 1
-        self.time = self._k * self.dt
-        return self._get(self._x_vr)
+        t0 = time.perf_counter()
+        try:
+            if len(self._u_vr):
+                self._set(self._u_vr, u)
+            self._advance(u)
+            self._k += 1
+            self.time = self._k * self.dt
+            x = self._get(self._x_vr)
+        except FMUFatalError:
+            self._initialized = False
+            raise
+        except FMUCallError as exc:
+            self._initialized = False
+            raise PlantStepError(f"{name}.step: sample {self._k} (t = {self.time!r} s) failed: {exc} "
+                                 f"(u = {u.tolist()!r})", self._k, float("nan"), u) from exc
+        except BaseException:
+            self._initialized = False
+            raise
+        self._step_times.append(time.perf_counter() - t0)
+        return x
 
     def _advance(self, u: np.ndarray) -> None:
         """Advance the instance from ``self.time`` by ``self.dt`` with the inputs ``u`` (already set)."""
         raise NotImplementedError
 
     def close(self) -> None:
-        """Free the instance and remove the extracted files."""
-        if self._inst is not None:
-            try:
-                if self._initialized:
-                    self._inst.terminate()
-            except Exception:  # noqa: BLE001 - closing anyway
-                pass
-            finally:
-                self._inst.freeInstance()
-                self._inst = None
-                shutil.rmtree(self._dir, ignore_errors=True)
+        """End the instance with only the calls its state allows (terminate if initialized, free
+        unless it returned Fatal: :func:`fmu_models.packaging.guard.release`) and remove the
+        extracted files. Idempotent; never raises. In a forked child that inherited the instance
+        nothing is called or removed (they are the parent's)."""
+        inst, self._inst = getattr(self, "_inst", None), None
+        folder, self._dir = getattr(self, "_dir", None), None
+        if getattr(self, "_pid", os.getpid()) != os.getpid():
+            return
+        self._initialized = False
+        if inst is not None:
+            release(inst, self._guard)
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)
 
     def __enter__(self):
         return self
