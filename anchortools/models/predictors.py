@@ -358,6 +358,60 @@ class AnchoredPredictor(Predictor):
             xbar = xbar + self.residual_.casadi(ca.vertcat(xbar, us))
         return _clip_casadi(xbar, self.clip_x) * ca.DM(xsc.scale_) + ca.DM(xsc.mean_)
 
+    # ------------------------------------------------------------------ state-space form (CasadiForm)
+    @property
+    def n_z_(self) -> int:
+        """Size of the internal state: the state itself (memoryless)."""
+        check_is_fitted(self, "x_scaler_")
+        return self.n_x_
+
+    def casadi_step(self, z, u):
+        """:meth:`casadi` (the internal state is the state).
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (n_x x 1)
+            State, physical units.
+        u : casadi.SX or casadi.MX (n_u x 1)
+            Input, physical units.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+        """
+        return self.casadi(z, u)
+
+    def casadi_output(self, z):
+        """The output of an internal state: the state itself.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (n_x x 1)
+            State, physical units.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+        """
+        return z
+
+    def encode(self, x, past=None) -> np.ndarray:
+        """The internal state of measured states: the states themselves (the past is unused).
+
+        Parameters
+        ----------
+        x : array (m, n_x)
+            Measured states, physical units.
+        past : tuple or None
+            Unused (memoryless).
+
+        Returns
+        -------
+        array (m, n_x)
+        """
+        check_is_fitted(self, "x_scaler_")
+        return np.array(x, dtype=float, ndmin=2)
+
     # ------------------------------------------------------------------ saved arrays
     def get_arrays(self) -> dict:
         """The fit as named arrays: scalers, boxes, the shrink factor and each component's
