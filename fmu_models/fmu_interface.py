@@ -28,9 +28,15 @@ class Variable:
     start : float
         Start value, in the variable's unit (default 0.0; ignored for calculated outputs).
     description : str
-        Text for the model description, including the unit (default empty).
+        Text for the model description (default empty).
     min, max : float
-        Closed bounds (default ``-inf``/``inf`` = none); the FMU refuses values outside.
+        Closed bounds (default ``-inf``/``inf`` = none), in ``unit``: the model description
+        declares them (``min``/``max``) and the FMU refuses input and parameter values outside.
+    unit : str
+        FMI unit name, e.g. ``"m"``, ``"N.m"``, ``"rad/s"``, ``"kPa"``, ``"1"`` (dimensionless);
+        default empty = none declared. The model description declares it with a
+        ``UnitDefinitions`` entry and a type (``declaredType``); the names it knows are
+        :data:`fmu_models.packaging.units.UNITS`.
     min_open : bool
         The lower bound itself is excluded (``value > min``; default False).
     tunable : bool
@@ -45,6 +51,12 @@ class Variable:
     max: float = INF
     min_open: bool = False
     tunable: bool = True
+    unit: str = ""
+
+    def __post_init__(self):
+        lo, hi = float(self.min), float(self.max)
+        if lo != lo or hi != hi or lo > hi or (self.min_open and lo == hi):
+            raise ValueError(f"FMU variable {self.name!r}: bounds [{self.min!r}, {self.max!r}] are not an interval")
 
 
 @dataclass(frozen=True)

@@ -135,9 +135,11 @@ class ODEPlant(Plant):
 
     Subclasses set the class attributes ``name``, ``n_x``, ``n_u``, ``state_names``,
     ``params_type`` (a frozen dataclass whose fields, in order, are the parameter vector) and
-    ``default_x0``, and implement :meth:`rhs_expr`. For their FMU they may set
-    ``state_descriptions``, ``input_descriptions`` and ``parameter_variables`` and override
-    :meth:`fmu_outputs`; what they leave out gets plain names and no bounds.
+    ``default_x0``, and implement :meth:`rhs_expr`. Their inputs are declared once, in
+    ``input_variables`` (name, start, description, unit, bounds: the FMU's input variables and
+    :attr:`u_min` / :attr:`u_max`); for their FMU they may also set ``state_descriptions``,
+    ``state_units`` and ``parameter_variables`` and override :meth:`fmu_outputs`; what they
+    leave out gets plain names, no unit and no bounds.
 
     Parameters
     ----------
@@ -152,9 +154,13 @@ class ODEPlant(Plant):
     state_names: tuple[str, ...] = ()
     params_type: type = type(None)
     default_x0: tuple[float, ...] = ()
-    #: FMU descriptions (with units) of the state entries and of the inputs, in order.
+    #: FMU descriptions (with units) of the state entries, in order.
     state_descriptions: tuple[str, ...] = ()
-    input_descriptions: tuple[str, ...] = ()
+    #: FMU units of the state entries, in order (:attr:`Variable.unit`; empty: none).
+    state_units: tuple[str, ...] = ()
+    #: The inputs, in order: name, start, description, unit and bounds (the only place they are
+    #: declared; empty: ``u`` / ``u1..``, start 0, unbounded, no unit).
+    input_variables: tuple[Variable, ...] = ()
     #: FMU parameter variables by name (description with unit, bounds); their start values
     #: are the instance's parameters.
     parameter_variables: tuple[Variable, ...] = ()
@@ -225,6 +231,37 @@ class ODEPlant(Plant):
     def state_layout(self) -> StateLayout:
         return StateLayout.flat(self.n_x, self.state_names)
 
+    # ------------------------------------------------------------------ inputs
+    def declared_inputs(self) -> tuple[Variable, ...]:
+        """The input variables (:attr:`input_variables`, or ``u`` / ``u1..u<n_u>`` with start 0,
+        no unit and no bounds when the plant declares none).
+
+        Returns
+        -------
+        tuple of Variable (n_u,)
+
+        Raises
+        ------
+        ValueError
+            If the plant declares a number of inputs other than ``n_u``.
+        """
+        if self.input_variables:
+            if len(self.input_variables) != self.n_u:
+                raise ValueError(f"{self.name}: {len(self.input_variables)} input variables declared for n_u = {self.n_u}")
+            return tuple(self.input_variables)
+        names = ("u",) if self.n_u == 1 else tuple(f"u{i + 1}" for i in range(self.n_u))
+        return tuple(Variable(n, 0.0, f"input {n}") for n in names)
+
+    @property
+    def u_min(self) -> np.ndarray:
+        """Lower input bounds (n_u,), from :attr:`input_variables` (``-inf``: none)."""
+        return np.array([float(v.min) for v in self.declared_inputs()])
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """Upper input bounds (n_u,), from :attr:`input_variables` (``inf``: none)."""
+        return np.array([float(v.max) for v in self.declared_inputs()])
+
     # ------------------------------------------------------------------ FMU
     def fmu_outputs(self, x, p):
         """Extra FMU outputs computed from the state: ``(y, variables)`` with ``y`` an SX column
@@ -259,10 +296,10 @@ class ODEPlant(Plant):
         )
         state_names = self.state_names or tuple(f"x{i + 1}" for i in range(self.n_x))
         state_desc = self.state_descriptions or tuple(f"state {n}" for n in state_names)
-        input_names = ("u",) if self.n_u == 1 else tuple(f"u{i + 1}" for i in range(self.n_u))
-        input_desc = self.input_descriptions or tuple(f"input {n}" for n in input_names)
-        states = tuple(Variable(n, float(v), d) for n, v, d in zip(state_names, self.default_x0, state_desc))
-        inputs = tuple(Variable(n, 0.0, d) for n, d in zip(input_names, input_desc))
+        state_units = self.state_units or ("",) * self.n_x
+        states = tuple(Variable(n, float(v), d, unit=un)
+                       for n, v, d, un in zip(state_names, self.default_x0, state_desc, state_units))
+        inputs = self.declared_inputs()
         n_p = len(params)
         x, u, p = ca.SX.sym("x_start", self.n_x), ca.SX.sym("u", self.n_u), ca.SX.sym("params", n_p)
         init = ca.Function(f"{name}_init", [x, u, p], [x, x, ca.SX(1, 1)], ["x_start", "u", "params"],

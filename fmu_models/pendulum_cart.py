@@ -93,7 +93,10 @@ class PendulumCart(ODEPlant):
     params_type = PendulumCartParams
     default_x0 = (0.0, 0.0)
     state_descriptions = ("pendulum angle from hanging down (rad)", "pendulum angular rate (rad/s)")
-    input_descriptions = ("horizontal force on the cart (N)",)
+    state_units = ("rad", "rad/s")
+    #: The force is unbounded: an ideal force on a frictionless cart of unlimited travel (the
+    #: benchmark's |F| <= 1 N and <= 10 N are the bounds of its two forcing cases, not of the plant).
+    input_variables = (Variable("u", 0.0, "horizontal force on the cart (N)", unit="N"),)
     parameter_variables = (
         Variable("m", description="pendulum bob mass (kg)", min=0.0, min_open=True),
         Variable("M", description="cart mass (kg)", min=0.0, min_open=True),
@@ -181,8 +184,8 @@ class PendulumCart(ODEPlant):
         """
         l = p[self.param_names.index("l")]
         y = ca.vertcat(l * ca.sin(x[0]), -l * ca.cos(x[0]))
-        return y, (Variable("tip.p[1]", 0.0, "bob position relative to the pivot, horizontal (m)"),
-                   Variable("tip.p[2]", 0.0, "bob position relative to the pivot, vertical, up positive (m)"))
+        return y, (Variable("tip.p[1]", 0.0, "bob position relative to the pivot, horizontal (m)", unit="m"),
+                   Variable("tip.p[2]", 0.0, "bob position relative to the pivot, vertical, up positive (m)", unit="m"))
 
     def equilibrium(self, u, seed=None) -> EquilibriumResult:
         """Steady state of [phi, phidot] under a constant force ``u`` (N).

@@ -75,7 +75,7 @@ import casadi as ca
 import numpy as np
 
 from .base import EquilibriumResult, SimulationResult
-from .fmu_interface import FMUInterface, Variable
+from .fmu_interface import Variable
 from .ode import ODEPlant
 
 __all__ = ["BOUND_TOL", "U_MAX", "U_MIN", "SoftTail", "SoftTailParams", "SoftTailSimulation", "orifice_flow",
@@ -253,7 +253,9 @@ class SoftTail(ODEPlant):
     default_x0 = (0.0, 0.0, 0.0, 0.0)
     state_descriptions = ("gauge pressure of chamber 1 (kPa)", "gauge pressure of chamber 2 (kPa)",
                           "bending angle, positive towards chamber 1 (rad)", "bending rate (rad/s)")
-    input_descriptions = ("PWM duty of pump 1 (-), in [0, 1]", "PWM duty of pump 2 (-), in [0, 1]")
+    state_units = ("kPa", "kPa", "rad", "rad/s")
+    input_variables = tuple(Variable(f"u{i}", 0.0, f"PWM duty of pump {i} (-), in [0, 1]", unit="1",
+                                     min=U_MIN, max=U_MAX) for i in (1, 2))
     parameter_variables = (
         Variable("C", description="chamber compliance (mL/kPa)", min=0.0, min_open=True),
         Variable("q_max", description="pump free-flow rate at full duty (mL/s)", min=0.0, min_open=True),
@@ -484,11 +486,3 @@ class SoftTail(ODEPlant):
             y = y + noise_std * np.random.default_rng(seed).standard_normal(y.shape)
         fields = {f.name: getattr(res, f.name) for f in dataclasses.fields(SimulationResult)}
         return SoftTailSimulation(**fields, y=y, noise_std=noise_std)
-
-    # ------------------------------------------------------------------ FMU
-    def fmu_interface(self) -> FMUInterface:
-        """As :meth:`ODEPlant.fmu_interface`, with the duties bounded to [0, 1] (the FMU refuses
-        other input values) and the states, including the measured ``theta``, as outputs."""
-        face = super().fmu_interface()
-        inputs = tuple(dataclasses.replace(v, min=U_MIN, max=U_MAX) for v in face.inputs)
-        return dataclasses.replace(face, inputs=inputs)

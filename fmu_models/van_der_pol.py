@@ -71,7 +71,8 @@ class VanDerPol(ODEPlant):
     params_type = VanDerPolParams
     default_x0 = (1.0, 0.0)
     state_descriptions = ("position x1 (-)", "velocity x2 (-)")
-    input_descriptions = ("input u on x2' (-)",)
+    #: Dimensionless oscillator: no units; the additive input has no bound (no actuator).
+    input_variables = (Variable("u", 0.0, "input u on x2' (-)"),)
     parameter_variables = (
         Variable("mu", description="nonlinear damping (-)", min=0.0),
         Variable("input_gain", description="gain b of the input on x2' (1/s^2 per input unit)"),

@@ -2,15 +2,21 @@
 
 Value references come from :meth:`FMUSpec.value_reference_blocks` (0 time | x | u | p | y |
 der(x) for Model Exchange, the layout of the C core).
-All variables are scalar Float64 (FMI 2 ``Real``).
+All variables are scalar Float64 (FMI 2 ``Real``). A variable's declared bounds and unit
+(:class:`~fmu_models.fmu_interface.Variable` ``min``, ``max``, ``unit``) become the attributes
+``min``, ``max``, ``unit`` and ``declaredType`` of its ``<Real>`` (FMI 2) / ``<Float64>`` (FMI 3)
+element; every unit used is defined once under ``<UnitDefinitions>`` and has one type under
+``<TypeDefinitions>`` (:mod:`.units`). ``der(x)`` carries the unit of the rate of x, time ``s``.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 from xml.sax.saxutils import quoteattr
 
 from .spec import FMUSpec, Variable
+from .units import derivative_unit, unit as unit_named
 
 __all__ = ["model_description_xml", "build_description_xml", "C_SOURCES"]
 
@@ -23,32 +29,87 @@ def _num(v: float) -> str:
     return repr(float(v))
 
 
-def _bounds(v: Variable) -> str:
+class _Row(NamedTuple):
+    name: str
+    vr: int
+    causality: str
+    variability: str
+    initial: str | None
+    start: float | None
+    min: float
+    max: float
+    unit: str
+    description: str
+    derivative_of: int | None  # value reference of the state (der rows)
+
+
+def _row(v: Variable, vr: int, causality: str, variability: str, initial, start, description=None) -> _Row:
+    return _Row(v.name, vr, causality, variability, initial, start, float(v.min), float(v.max), v.unit,
+                v.description if description is None else description, None)
+
+
+def _rows(spec: FMUSpec, kind: str) -> list[_Row]:
+    """The variables in value-reference order; ``ValueError`` for a start value outside its
+    variable's bounds or a unit :mod:`.units` does not define."""
+    vr = spec.value_reference_blocks(kind)
+    inf = math.inf
+    rows = [_Row("time", vr["time"][0], "independent", "continuous", None, None, -inf, inf, "s", "simulation time (s)", None)]
+    init = "exact" if spec.x_start_settable else "calculated"
+    for v, r in zip(spec.states, vr["x"]):
+        rows.append(_row(v, r, "output", "continuous", init, v.start if spec.x_start_settable else None))
+    for v, r in zip(spec.inputs, vr["u"]):
+        rows.append(_row(v, r, "input", "continuous", None, v.start))
+    for v, r in zip(spec.params, vr["p"]):
+        if v.min_open and not v.start > v.min:
+            raise ValueError(f"{spec.plant_name}: start value {v.start!r} of {v.name!r} must be > {v.min!r}")
+        rows.append(_row(v, r, "parameter", "tunable" if v.tunable else "fixed", "exact", v.start,
+                         v.description + (" (> min)" if v.min_open else "")))
+    for v, r in zip(spec.outputs, vr["y"]):
+        rows.append(_row(v, r, "output", "continuous", "calculated", None))
+    for v, r, rx in zip(spec.states, vr.get("der", ()), vr["x"]):
+        rows.append(_Row(f"der({v.name})", r, "local", "continuous", "calculated", None, -inf, inf,
+                         derivative_unit(v.unit), f"time derivative of {v.name}", rx))
+    for r in rows:
+        if r.unit:
+            unit_named(r.unit, r.name)
+        if r.start is not None and not (r.min <= r.start <= r.max):
+            raise ValueError(f"{spec.plant_name}: start value {r.start!r} of {r.name!r} is outside its bounds "
+                             f"[{r.min!r}, {r.max!r}]")
+    return rows
+
+
+def _attrs(r: _Row) -> str:
+    """declaredType, unit, start, min, max of the <Real>/<Float64> element (those that apply)."""
     s = ""
-    if math.isfinite(v.min):
-        s += f" min={quoteattr(_num(v.min))}"
-    if math.isfinite(v.max):
-        s += f" max={quoteattr(_num(v.max))}"
+    if r.unit:
+        s += f" declaredType={quoteattr(unit_named(r.unit).quantity)} unit={quoteattr(r.unit)}"
+    if r.start is not None:
+        s += f" start={quoteattr(_num(r.start))}"
+    if math.isfinite(r.min):
+        s += f" min={quoteattr(_num(r.min))}"
+    if math.isfinite(r.max):
+        s += f" max={quoteattr(_num(r.max))}"
     return s
 
 
-def _rows(spec: FMUSpec, kind: str):
-    """(name, vr, causality, variability, initial or None, start or None, bounds, description, derivative_of)."""
-    vr = spec.value_reference_blocks(kind)
-    rows = [("time", vr["time"][0], "independent", "continuous", None, None, "", "simulation time (s)", None)]
-    init = "exact" if spec.x_start_settable else "calculated"
-    for v, r in zip(spec.states, vr["x"]):
-        rows.append((v.name, r, "output", "continuous", init, v.start if spec.x_start_settable else None, "", v.description, None))
-    for v, r in zip(spec.inputs, vr["u"]):
-        rows.append((v.name, r, "input", "continuous", None, v.start, _bounds(v), v.description, None))
-    for v, r in zip(spec.params, vr["p"]):
-        rows.append((v.name, r, "parameter", "tunable" if v.tunable else "fixed", "exact", v.start, _bounds(v),
-                     v.description + (" (> min)" if v.min_open else ""), None))
-    for v, r in zip(spec.outputs, vr["y"]):
-        rows.append((v.name, r, "output", "continuous", "calculated", None, "", v.description, None))
-    for v, r, rx in zip(spec.states, vr.get("der", ()), vr["x"]):
-        rows.append((f"der({v.name})", r, "local", "continuous", "calculated", None, "", f"time derivative of {v.name}", rx))
-    return rows
+def _unit_sections(rows, fmi_version: int) -> str:
+    """<UnitDefinitions> and <TypeDefinitions> of the units the rows use (in order of first use;
+    empty without units)."""
+    used = list(dict.fromkeys(r.unit for r in rows if r.unit))
+    if not used:
+        return ""
+    units, types = [], []
+    for name in used:
+        u = unit_named(name)
+        base = "".join(f' {k}="{e}"' for k, e in (("kg", u.kg), ("m", u.m), ("s", u.s), ("rad", u.rad)) if e)
+        if u.factor != 1.0:
+            base += f' factor="{_num(u.factor)}"'
+        units.append(f"    <Unit name={quoteattr(u.name)}><BaseUnit{base}/></Unit>\n")
+        q, n = quoteattr(u.quantity), quoteattr(u.name)
+        types.append(f"    <SimpleType name={q}><Real quantity={q} unit={n}/></SimpleType>\n" if fmi_version == 2
+                     else f"    <Float64Type name={q} quantity={q} unit={n}/>\n")
+    return ("  <UnitDefinitions>\n" + "".join(units) + "  </UnitDefinitions>\n"
+            "  <TypeDefinitions>\n" + "".join(types) + "  </TypeDefinitions>\n")
 
 
 def me_dependencies(spec: FMUSpec) -> dict[int, list[int]]:
@@ -104,8 +165,9 @@ def model_description_xml(spec: FMUSpec, fmi_version: int, kind: str, token: str
     step = _num(spec.dt)
     exp = f'  <DefaultExperiment startTime="0.0" stopTime={quoteattr(_num(spec.reference_stop_time))} stepSize="{step}"/>\n'
     cats = "".join(f"    <Category name={quoteattr(n)} description={quoteattr(d)}/>\n" for n, d in LOG_CATEGORIES)
-    outputs = [r for r in rows if r[2] == "output"]
-    initial_unknowns = [r for r in rows if r[4] == "calculated"]
+    outputs = [r for r in rows if r.causality == "output"]
+    initial_unknowns = [r for r in rows if r.initial == "calculated"]
+    unit_sections = _unit_sections(rows, fmi_version)
     L = []
     if fmi_version == 2:
         L.append('<?xml version="1.0" encoding="UTF-8"?>\n')
@@ -116,22 +178,22 @@ def model_description_xml(spec: FMUSpec, fmi_version: int, kind: str, token: str
         L.append(f'  <CoSimulation modelIdentifier={quoteattr(mid)} canHandleVariableCommunicationStepSize="true"\n'
                  '    canGetAndSetFMUstate="true" canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true">\n'
                  f'    <SourceFiles>\n{files}    </SourceFiles>\n  </CoSimulation>\n')
+        L.append(unit_sections)
         L.append(f"  <LogCategories>\n{cats}  </LogCategories>\n")
         L.append(exp)
         L.append("  <ModelVariables>\n")
         index = {}
-        for i, (name, vr, caus, var, init, start, bounds, desc, _der) in enumerate(rows, start=1):
-            index[vr] = i
-            a = f' initial="{init}"' if init and caus != "parameter" else ""
-            st = f" start={quoteattr(_num(start))}" if start is not None else ""
-            L.append(f"    <!-- index {i} -->\n    <ScalarVariable name={quoteattr(name)} valueReference=\"{vr}\" "
-                     f"description={quoteattr(desc)} causality=\"{caus}\" variability=\"{var}\"{a}>"
-                     f"<Real{st}{bounds}/></ScalarVariable>\n")
+        for i, r in enumerate(rows, start=1):
+            index[r.vr] = i
+            a = f' initial="{r.initial}"' if r.initial and r.causality != "parameter" else ""
+            L.append(f"    <!-- index {i} -->\n    <ScalarVariable name={quoteattr(r.name)} valueReference=\"{r.vr}\" "
+                     f"description={quoteattr(r.description)} causality=\"{r.causality}\" variability=\"{r.variability}\"{a}>"
+                     f"<Real{_attrs(r)}/></ScalarVariable>\n")
         L.append("  </ModelVariables>\n  <ModelStructure>\n")
-        L.append("    <Outputs>\n" + "".join(f'      <Unknown index="{index[r[1]]}" dependencies=""/>\n' for r in outputs)
+        L.append("    <Outputs>\n" + "".join(f'      <Unknown index="{index[r.vr]}" dependencies=""/>\n' for r in outputs)
                  + "    </Outputs>\n")
         if initial_unknowns:
-            L.append("    <InitialUnknowns>\n" + "".join(f'      <Unknown index="{index[r[1]]}"/>\n' for r in initial_unknowns)
+            L.append("    <InitialUnknowns>\n" + "".join(f'      <Unknown index="{index[r.vr]}"/>\n' for r in initial_unknowns)
                      + "    </InitialUnknowns>\n")
         L.append("  </ModelStructure>\n</fmiModelDescription>\n")
         return "".join(L)
@@ -146,26 +208,26 @@ def model_description_xml(spec: FMUSpec, fmi_version: int, kind: str, token: str
     else:
         L.append(f'  <ModelExchange modelIdentifier={quoteattr(mid)} canGetAndSetFMUState="true" canSerializeFMUState="true"\n'
                  '    needsCompletedIntegratorStep="false"/>\n')
+    L.append(unit_sections)
     L.append(f"  <LogCategories>\n{cats}  </LogCategories>\n")
     L.append(exp)
     L.append("  <ModelVariables>\n")
-    for name, vr, caus, var, init, start, bounds, desc, der in rows:
-        a = f' initial="{init}"' if init and caus != "parameter" else ""
-        st = f" start={quoteattr(_num(start))}" if start is not None else ""
-        d = f' derivative="{der}"' if der is not None else ""
-        L.append(f"    <Float64 name={quoteattr(name)} valueReference=\"{vr}\" description={quoteattr(desc)} "
-                 f"causality=\"{caus}\" variability=\"{var}\"{a}{st}{bounds}{d}/>\n")
+    for r in rows:
+        a = f' initial="{r.initial}"' if r.initial and r.causality != "parameter" else ""
+        d = f' derivative="{r.derivative_of}"' if r.derivative_of is not None else ""
+        L.append(f"    <Float64 name={quoteattr(r.name)} valueReference=\"{r.vr}\" description={quoteattr(r.description)} "
+                 f"causality=\"{r.causality}\" variability=\"{r.variability}\"{a}{_attrs(r)}{d}/>\n")
     L.append("  </ModelVariables>\n  <ModelStructure>\n")
     deps = me_dependencies(spec) if kind == "me" else {}
     for r in outputs:
-        d = " ".join(map(str, deps[r[1]])) if kind == "me" else ""
-        L.append(f'    <Output valueReference="{r[1]}" dependencies="{d}"/>\n')
+        d = " ".join(map(str, deps[r.vr])) if kind == "me" else ""
+        L.append(f'    <Output valueReference="{r.vr}" dependencies="{d}"/>\n')
     if kind == "me":
         for r in rows:
-            if r[8] is not None:
-                L.append(f'    <ContinuousStateDerivative valueReference="{r[1]}" dependencies="{" ".join(map(str, deps[r[1]]))}"/>\n')
+            if r.derivative_of is not None:
+                L.append(f'    <ContinuousStateDerivative valueReference="{r.vr}" dependencies="{" ".join(map(str, deps[r.vr]))}"/>\n')
     for r in initial_unknowns:
-        L.append(f'    <InitialUnknown valueReference="{r[1]}"/>\n')
+        L.append(f'    <InitialUnknown valueReference="{r.vr}"/>\n')
     L.append("  </ModelStructure>\n</fmiModelDescription>\n")
     return "".join(L)
 

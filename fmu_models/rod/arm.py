@@ -16,7 +16,7 @@ from . import fmu_variables
 from .closed_form import constant_curvature, constant_curvature_function
 from .compiled import compiled
 from .model import N_Y, RodModel
-from .params import LOAD_PARAMS, LOAD_RAMP_STAGES, PARAM_NAMES, U_MAX, ContinuumArmParams
+from .params import LOAD_PARAMS, LOAD_RAMP_STAGES, PARAM_NAMES, ContinuumArmParams
 from .rest_state import rest_state_function
 
 __all__ = ["ContinuumArm", "PlantStepError", "RodSimulationResult"]
@@ -204,13 +204,15 @@ class ContinuumArm(Plant):
 
     @property
     def u_min(self) -> np.ndarray:
-        """Lower input bounds (3,): -U_MAX m (displacement mode) or 0 N (tension mode)."""
-        return np.full(3, -U_MAX if self.params.input_mode == "displacement" else 0.0)
+        """Lower input bounds (3,): -U_MAX m (displacement mode) or 0 N (tension mode), as
+        declared by :func:`fmu_variables.input_variables`."""
+        return np.array([v.min for v in fmu_variables.input_variables(self.params.input_mode)])
 
     @property
     def u_max(self) -> np.ndarray:
-        """Upper input bounds (3,): U_MAX m (displacement mode) or +inf N (tension mode)."""
-        return np.full(3, U_MAX if self.params.input_mode == "displacement" else np.inf)
+        """Upper input bounds (3,): U_MAX m (displacement mode) or +inf N (tension mode), as
+        declared by :func:`fmu_variables.input_variables`."""
+        return np.array([v.max for v in fmu_variables.input_variables(self.params.input_mode)])
 
     # ------------------------------------------------------------------ input checks
     def _check_u(self, u, what: str = "u") -> np.ndarray:

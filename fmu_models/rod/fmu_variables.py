@@ -19,6 +19,8 @@ FIXED_PARAMS = frozenset({"length", "radius", "tendon_offset", "tendon_base_leng
 _POINT_FIELDS = {"p": "position (m, base frame)", "R": "rotation matrix entry, column-major (-)",
                  "n": "internal force (N, world)", "m": "internal moment (N m, world)",
                  "q": "velocity (m/s, body)", "omega": "angular velocity (rad/s, body)"}
+#: FMU unit of each state field (:attr:`Variable.unit`).
+_FIELD_UNITS = {"p": "m", "R": "1", "n": "N", "m": "N.m", "q": "m/s", "omega": "rad/s"}
 
 
 def state_variables(layout: StateLayout) -> tuple:
@@ -34,7 +36,7 @@ def state_variables(layout: StateLayout) -> tuple:
     Returns
     -------
     tuple of Variable (n_x,)
-        Start 0.0, no bounds (the start state is calculated by ``init``).
+        Start 0.0, no bounds (the start state is calculated by ``init``), the field's unit.
 
     Raises
     ------
@@ -46,14 +48,17 @@ def state_variables(layout: StateLayout) -> tuple:
         for field, size in layout.fields.items():
             for i in range(size):
                 out.append(Variable(f"point{k}.{field}[{i + 1}]", 0.0,
-                                    f"point{k} at s = {layout.arc_length[k]:.4g} m: {_POINT_FIELDS[field]}"))
+                                    f"point{k} at s = {layout.arc_length[k]:.4g} m: {_POINT_FIELDS[field]}",
+                                    unit=_FIELD_UNITS[field]))
     if len(out) != layout.n_x:
         raise RuntimeError(f"continuum arm layout gives {len(out)} state names for n_x = {layout.n_x}")
     return tuple(out)
 
 
 def input_variables(input_mode: str) -> tuple:
-    """u1..u3: tendon pull-in (m, within +-U_MAX) or tendon tension (N, >= 0).
+    """u1..u3: tendon pull-in (m, within +-U_MAX) or tendon tension (N, >= 0): the one
+    declaration of the arm's inputs (the FMU's input variables and ``ContinuumArm.u_min`` /
+    ``u_max``).
 
     Parameters
     ----------
@@ -64,12 +69,12 @@ def input_variables(input_mode: str) -> tuple:
     Returns
     -------
     tuple of Variable (3,)
-        Start 0.0; bounds ``[-U_MAX, U_MAX]`` (m) or ``>= 0`` (N).
+        Start 0.0; bounds ``[-U_MAX, U_MAX]`` (unit m) or ``>= 0`` (unit N).
     """
     if input_mode == "displacement":
-        return tuple(Variable(f"u{j}", 0.0, f"pull-in of tendon {j} (m), positive pulls", min=-U_MAX, max=U_MAX)
-                     for j in (1, 2, 3))
-    return tuple(Variable(f"u{j}", 0.0, f"tension of tendon {j} (N)", min=0.0) for j in (1, 2, 3))
+        return tuple(Variable(f"u{j}", 0.0, f"pull-in of tendon {j} (m), positive pulls", min=-U_MAX, max=U_MAX,
+                              unit="m") for j in (1, 2, 3))
+    return tuple(Variable(f"u{j}", 0.0, f"tension of tendon {j} (N)", min=0.0, unit="N") for j in (1, 2, 3))
 
 
 def parameter_variables(p) -> tuple:
@@ -132,4 +137,5 @@ def tip_outputs(layout: StateLayout) -> tuple[ca.Function, tuple]:
     xs, p = ca.SX.sym("x", layout.n_x), ca.SX.sym("params", len(PARAM_NAMES))
     tip = layout.tip_position(np.arange(layout.n_x)).astype(int)
     out = ca.Function("continuum_arm_out", [xs, p], [xs[[int(i) for i in tip]]], ["x", "params"], ["y"])
-    return out, tuple(Variable(f"tip.p[{i + 1}]", 0.0, f"tip position, {'xyz'[i]} (m, base frame)") for i in range(3))
+    return out, tuple(Variable(f"tip.p[{i + 1}]", 0.0, f"tip position, {'xyz'[i]} (m, base frame)", unit="m")
+                      for i in range(3))
