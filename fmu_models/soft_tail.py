@@ -142,7 +142,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from .base import EquilibriumResult, SimulationResult
-from .fmu_interface import FMUInterface, Variable
+from .fmu_interface import Variable
 from .ode import ODEPlant, make_rhs_function
 
 __all__ = ["BOUND_TOL", "HARDWARE_EFFECTS", "HARDWARE_TRACKING", "U_MAX", "U_MIN", "SoftTail", "SoftTailHardwareParams",
@@ -500,7 +500,9 @@ class SoftTail(ODEPlant):
     default_x0 = (0.0, 0.0, 0.0, 0.0)
     state_descriptions = ("gauge pressure of chamber 1 (kPa)", "gauge pressure of chamber 2 (kPa)",
                           "bending angle, positive towards chamber 1 (rad)", "bending rate (rad/s)")
-    input_descriptions = ("PWM duty of pump 1 (-), in [0, 1]", "PWM duty of pump 2 (-), in [0, 1]")
+    state_units = ("kPa", "kPa", "rad", "rad/s")
+    input_variables = tuple(Variable(f"u{i}", 0.0, f"PWM duty of pump {i} (-), in [0, 1]", unit="1",
+                                     min=U_MIN, max=U_MAX) for i in (1, 2))
     parameter_variables = (
         Variable("C", description="chamber compliance (mL/kPa)", min=0.0, min_open=True),
         Variable("q_max", description="pump free-flow rate at full duty (mL/s)", min=0.0, min_open=True),
@@ -537,6 +539,7 @@ class SoftTail(ODEPlant):
         if self.has_hardware_effects:
             self.n_x = 6
             self.state_names = type(self).state_names + self.hardware_state_names
+            self.state_units = type(self).state_units + ("N.m", "N.m")
             self.state_descriptions = type(self).state_descriptions + self.hardware_state_descriptions
             self.default_x0 = type(self).default_x0 + (0.0, 0.0)
             self._check_resolved()
@@ -851,14 +854,3 @@ class SoftTail(ODEPlant):
             y = y + tracking_error(self.tracking, (len(y),), self.dt, rng)[:, None]
         fields = {f.name: getattr(res, f.name) for f in dataclasses.fields(SimulationResult)}
         return SoftTailSimulation(**fields, y=y, noise_std=noise_std, tracking=self.tracking)
-
-    # ------------------------------------------------------------------ FMU
-    def fmu_interface(self) -> FMUInterface:
-        """As :meth:`ODEPlant.fmu_interface`, with the duties bounded to [0, 1] (the FMU refuses
-        other input values) and the states, including the measured ``theta``, as outputs.
-        With hardware parameters the FMU has the six states and the effect parameters
-        (deterministic: the measurement noise and tracking error are output-side options of
-        :meth:`simulate` only)."""
-        face = super().fmu_interface()
-        inputs = tuple(dataclasses.replace(v, min=U_MIN, max=U_MAX) for v in face.inputs)
-        return dataclasses.replace(face, inputs=inputs)
