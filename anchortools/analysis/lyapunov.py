@@ -122,28 +122,13 @@ class LyapunovCertificate:
         }
 
 
-def _state_matrix(predictor) -> tuple[np.ndarray, np.ndarray]:
-    """(M, N): the saturation-free normalised map is ``x+ = x M + c(u)`` with ``M = (1 - beta) N``,
-    ``N = I + J`` (J the residual's constant state Jacobian; N = I without a residual)."""
-    if predictor.clip_x is not None:
-        raise ValueError(
-            f"lyapunov_certificate: clip_x={predictor.clip_x} saturates the state, which is not non-expansive in a "
-            "Lyapunov norm; fit with clip_x=None"
-        )
-    if predictor.anchor_ is not None and not predictor.requires_equilibria:
-        raise ValueError("lyapunov_certificate: covers equilibrium anchors, not one-step (physics) anchors")
-    n_x = predictor.n_x_
-    N = np.eye(n_x)
-    res = predictor.residual_
-    if res is not None:
-        if res.clip is not None:
-            raise ValueError(f"lyapunov_certificate: the residual's clip={res.clip} saturates it; fit with "
-                             "residual__clip=None")
-        J = res.state_jacobian(predictor._state_mask())
-        if J is None:
-            raise ValueError("lyapunov_certificate: the residual's lift must be linear (the map must be affine)")
-        N = N + J
-    return (1.0 - predictor.effective_beta) * N, N
+def _state_matrix(predictor) -> np.ndarray:
+    """M: the saturation-free normalised map on the (embedded) state is ``zs+ = zs M + c(u)``
+    (:meth:`~anchortools.models.predictors.AnchoredPredictor.embedded_state_matrix`)."""
+    try:
+        return predictor.embedded_state_matrix()
+    except ValueError as exc:
+        raise ValueError(f"lyapunov_certificate: {exc}") from None
 
 
 def _affine_offset(predictor) -> bool:
@@ -152,16 +137,30 @@ def _affine_offset(predictor) -> bool:
     return anchor is None or getattr(getattr(anchor, "lift_", None), "linear_map_", None) is not None
 
 
-def _offset_box(predictor, N, lo, hi) -> tuple[np.ndarray, np.ndarray]:
-    """An enclosure of ``c(u) = beta P(u) N + g(u)`` over the input box (module docstring)."""
-    beta, n_x = predictor.effective_beta, predictor.n_x_
+def _offset_box(predictor, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """An enclosure of ``c(u)`` over the input box (module docstring): on the newest state
+    ``beta P(u) N + g(u)`` with ``N = I + J``, on the embedded input slot ``u`` itself, zero on
+    the rest of the past."""
+    beta, n_x, n_u = predictor.effective_beta, predictor.n_x_, predictor.n_u_
+    n_z = predictor.n_z_
     p_lo, p_hi = predictor.anchor_.output_box(lo, hi)
-    a_lo, a_hi = affine_box(N, np.zeros(n_x), beta * p_lo, beta * p_hi)
+    N = np.eye(n_x)
     vertices = box_vertices(lo, hi)
-    if predictor.residual_ is None:
-        return a_lo, a_hi
-    g = predictor.residual_.predict(np.hstack([np.zeros((len(vertices), n_x)), vertices]))  # affine in u
-    return a_lo + g.min(axis=0), a_hi + g.max(axis=0)
+    g_lo = g_hi = np.zeros(n_x)
+    if predictor.residual_ is not None:
+        mask = np.zeros(n_x + (n_z - n_x) + n_u, bool)
+        mask[:n_x] = True
+        N = N + predictor.residual_.state_jacobian(mask)
+        zeros = np.zeros((len(vertices), n_z))
+        g = predictor.residual_.predict(predictor._regressor(zeros[:, :n_x], vertices, zeros))  # affine in u
+        g_lo, g_hi = g.min(axis=0), g.max(axis=0)
+    a_lo, a_hi = affine_box(N, np.zeros(n_x), beta * p_lo, beta * p_hi)
+    c_lo, c_hi = np.zeros(n_z), np.zeros(n_z)
+    c_lo[:n_x], c_hi[:n_x] = a_lo + g_lo, a_hi + g_hi
+    if predictor.history > 0:
+        slot = n_x * (predictor.history + 1)
+        c_lo[slot: slot + n_u], c_hi[slot: slot + n_u] = lo, hi
+    return c_lo, c_hi
 
 
 @single_threaded
@@ -172,7 +171,8 @@ def lyapunov_certificate(predictor, rate: float | None = None) -> LyapunovCertif
     ----------
     predictor : AnchoredPredictor
         Fitted, with an equilibrium anchor (linear lift, or neural) or none, ``clip_x=None`` and
-        a residual (if any) with a linear lift and ``clip=None``; ``clip_u`` is allowed.
+        a residual (if any) with a linear lift and ``clip=None``; ``clip_u`` is allowed. With
+        ``history`` > 0 the certificate is on the embedded (companion-form) state.
     rate : float in (rho(A), 1), optional
         The r of the Lyapunov equation; default ``(1 + rho(A)) / 2``.
 
@@ -181,8 +181,7 @@ def lyapunov_certificate(predictor, rate: float | None = None) -> LyapunovCertif
     LyapunovCertificate
     """
     check_is_fitted(predictor, "x_scaler_")
-    M, N = _state_matrix(predictor)
-    A = M.T
+    A = _state_matrix(predictor).T
     rho = float(np.abs(np.linalg.eigvals(A)).max())
     norm2 = float(np.linalg.norm(A, 2))
     if rho >= 1.0:
@@ -201,7 +200,7 @@ def lyapunov_certificate(predictor, rate: float | None = None) -> LyapunovCertif
         cs = predictor._update(np.zeros((len(vertices), A.shape[0])), vertices)
         M_c = float(np.sqrt(np.einsum("ni,ij,nj->n", cs, P, cs)).max())
     else:
-        c_lo, c_hi = _offset_box(predictor, N, lo, hi)
+        c_lo, c_hi = _offset_box(predictor, lo, hi)
         M_c = float(np.linalg.norm(np.abs(L.T) @ np.maximum(np.abs(c_lo), np.abs(c_hi))))
     holds = q < 1.0
     return LyapunovCertificate(rho, norm2, q, bool(holds), r, M_c, M_c / (1.0 - q) if holds else float("inf"), P,

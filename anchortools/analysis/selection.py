@@ -33,7 +33,8 @@ def one_step_rmse(predictor, trajectories: Trajectories) -> float:
     Parameters
     ----------
     predictor : AnchoredPredictor
-        A fitted predictor (needs ``x_scaler_`` and ``step``).
+        A fitted predictor (needs ``x_scaler_`` and ``one_step_predictions``: a model with
+        memory predicts from the measured past).
     trajectories : Trajectories
         Validation trajectories, physical units.
 
@@ -42,8 +43,8 @@ def one_step_rmse(predictor, trajectories: Trajectories) -> float:
     float
         Dimensionless RMSE over all transitions and state entries.
     """
-    x0, u0, x1 = trajectories.transitions()
-    err = predictor.x_scaler_.transform(predictor.step(x0, u0)) - predictor.x_scaler_.transform(x1)
+    pred = predictor.one_step_predictions(trajectories)
+    err = predictor.x_scaler_.transform(pred) - predictor.x_scaler_.transform(trajectories.x[:, 1:])
     return float(np.sqrt(np.mean(err**2)))
 
 

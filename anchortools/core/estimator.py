@@ -182,7 +182,7 @@ class Predictor(BaseEstimator):
             return self._step(np.atleast_2d(x), np.atleast_2d(u)).reshape(x.shape)
 
     @single_threaded
-    def rollout(self, x0, u) -> np.ndarray:
+    def rollout(self, x0, u, past=None) -> np.ndarray:
         """Open-loop rollout in physical units, vectorised over trajectories.
 
         Parameters
@@ -191,6 +191,9 @@ class Predictor(BaseEstimator):
             Initial states.
         u : array (n, T, n_u)
             Inputs; ``u[:, k]`` is held from step k to k + 1.
+        past : tuple (x_past (n, h, n_x), u_past (n, h, n_u)), optional
+            For a model with memory (``history`` h > 0): the measured past before ``x0``,
+            oldest first; by default the plant is taken at rest at ``x0`` with zero input.
 
         Returns
         -------
@@ -203,8 +206,27 @@ class Predictor(BaseEstimator):
             out = np.full((x0.shape[0], u.shape[1] + 1, self.n_x_), np.nan)
             out[:, 0] = x0
             return out
+        if past is not None and not getattr(self, "history", 0):
+            raise ValueError(f"{type(self).__name__}.rollout: past= is for models with memory (history > 0)")
         with np.errstate(all="ignore"):
-            return self._rollout(x0, u)
+            return self._rollout(x0, u) if past is None else self._rollout(x0, u, past=past)
+
+    def one_step_predictions(self, trajectories: Trajectories) -> np.ndarray:
+        """Predictions of every ``x[:, k + 1]`` from the measured ``x[:, k]`` (and, for a model
+        with memory, its measured past) under ``u[:, k]``.
+
+        Parameters
+        ----------
+        trajectories : Trajectories
+            (n, T, n_x) states and inputs, physical units.
+
+        Returns
+        -------
+        array (n, T - 1, n_x)
+        """
+        x0, u0, _ = trajectories.transitions()
+        n, T = trajectories.x.shape[:2]
+        return self.step(x0, u0).reshape(n, T - 1, self.n_x_)
 
     def score(self, trajectories: Trajectories) -> dict:
         """The paper's metrics (Table I) of open-loop rollouts from each ``x[:, 0]`` under

@@ -58,6 +58,7 @@ from sklearn.utils.validation import check_is_fitted
 from anchortools.core._validation import InstanceOf, Interval, Optional, Options
 from anchortools.models.anchors import ANCHORS, Anchor, EquilibriumPrior, NeuralPrior, OneStepPrior
 from anchortools.models.certificate import Certificate
+from anchortools.core.capabilities import rest_history
 from anchortools.core.estimator import Predictor
 from anchortools.core.normalization import DEFAULT_EPS, ZScore
 from anchortools.models.residual import Residual
@@ -106,6 +107,13 @@ class AnchoredPredictor(Predictor):
         docstring); 0 (the paper) fits one step ahead only. Needs a residual.
     multistep_horizon : int >= 2, default=20
         Window length (steps) of those rollouts; windows tile each training trajectory.
+    history : int >= 0, default=0
+        Past samples the residual sees (delay embedding; 0, the paper, is memoryless): its
+        regressor is ``[x_bar_k; u_k; x_{k-1}; ...; x_{k-h}; u_{k-1}; ...; u_{k-h}]``
+        (normalised) while the anchor pulls the newest state ``x_k``. Rollouts from ``x0``
+        alone take the plant at rest at ``x0`` with zero input before it (``rollout(..., past=)``
+        gives a measured past); the exported state is
+        ``z_k = [x_k; ...; x_{k-h}; u_{k-1}; ...; u_{k-h}]`` (:meth:`encode`).
 
     Attributes
     ----------
@@ -136,6 +144,7 @@ class AnchoredPredictor(Predictor):
         "equilibrium_weight": Interval(0, None, "left"),
         "multistep_iterations": Interval(0, None, "left", integer=True),
         "multistep_horizon": Interval(2, None, "left", integer=True),
+        "history": Interval(0, None, "left", integer=True),
     }
     _fitted_attr = "x_scaler_"
     #: The component parameters and the classes each may hold (by the name a saved file stores).
@@ -155,6 +164,7 @@ class AnchoredPredictor(Predictor):
         equilibrium_weight=0.0,
         multistep_iterations=0,
         multistep_horizon=20,
+        history=0,
     ):
         self.anchor = anchor
         self.residual = residual
@@ -167,6 +177,7 @@ class AnchoredPredictor(Predictor):
         self.equilibrium_weight = equilibrium_weight
         self.multistep_iterations = multistep_iterations
         self.multistep_horizon = multistep_horizon
+        self.history = history
 
     # ------------------------------------------------------------------ structure
     @property
@@ -191,6 +202,11 @@ class AnchoredPredictor(Predictor):
             raise ValueError(
                 f"AnchoredPredictor: multistep_iterations={self.multistep_iterations} needs a residual (set it to 0)"
             )
+        if self.history > 0 and self.residual is None:
+            raise ValueError(f"AnchoredPredictor: history={self.history} is what the residual sees; it needs a residual")
+        if self.history > 0 and self.enforce_stability:
+            raise ValueError("AnchoredPredictor: enforce_stability uses Prop. 1, which covers memoryless predictors; "
+                             "with history > 0 check the Lyapunov certificate (anchortools.analysis.lyapunov) instead")
 
     # ------------------------------------------------------------------ fitting
     def _fit(self, sets, equilibria) -> None:
@@ -210,22 +226,20 @@ class AnchoredPredictor(Predictor):
         u_all = np.concatenate(u_boxes)
         self.input_box_ = (u_all.min(axis=0), u_all.max(axis=0))
 
-        transitions = [s.transitions() for s in sets]
-        xs0 = self._clip_x(self.x_scaler_.transform(np.concatenate([t[0] for t in transitions])))
-        us0 = self._norm_u(np.concatenate([t[1] for t in transitions]))
-        xs1 = self._clip_x(self.x_scaler_.transform(np.concatenate([t[2] for t in transitions])))
-        xbar = self._anchor(xs0, us0)
+        rows = [self._embedded_transitions(s) for s in sets]
+        zs0, us0, xs1 = (np.concatenate([r[i] for r in rows]) for i in range(3))
+        xbar = self._anchor(zs0[:, : self.n_x_], us0)
         self.state_box_ = self._state_box(xbar)
         self.shrink_factor_ = 1.0
         self.residual_ = None
         self.n_residual_rows_ = {"one_step": 0, "equilibria": 0, "multistep": 0}
         if self.residual is None:
             return
-        Z, Y, w = [np.hstack([xbar, us0])], [xs1 - xbar], [np.ones(len(xbar))]
+        Z, Y, w = [self._regressor(xbar, us0, zs0)], [xs1 - xbar], [np.ones(len(xbar))]
         self.n_residual_rows_["one_step"] = len(xbar)
         if self.equilibrium_weight > 0:
             xbar_eq = self._anchor(xs_eq, us_eq)
-            Z.append(np.hstack([xbar_eq, us_eq]))
+            Z.append(self._regressor(xbar_eq, us_eq, self._embed(xs_eq, xs_eq, us_eq)))
             Y.append(xs_eq - xbar_eq)
             w.append(np.full(len(xs_eq), self.equilibrium_weight * len(xbar) / len(xs_eq)))
             self.n_residual_rows_["equilibria"] = len(xs_eq)
@@ -255,23 +269,62 @@ class AnchoredPredictor(Predictor):
         from its measured first state; the rows are the window's predicted states after at
         least one predicted step."""
         H = int(self.multistep_horizon)
+        n_x = self.n_x_
         Z, Y = [], []
         for s in sets:
-            xs = self._clip_x(self.x_scaler_.transform(s.x.reshape(-1, s.n_x))).reshape(s.x.shape)
-            us = self._norm_u(s.u.reshape(-1, s.n_u)).reshape(s.u.shape)
+            xs, us, zs = self._embedded_sequence(s)
             T = xs.shape[1]
             for start in range(0, T - 2, H):
                 stop = min(start + H, T - 1)  # the window predicts states start+1 .. stop
-                x = xs[:, start]
+                z = zs[:, start]
                 for k in range(start, stop):
                     if k > start:
-                        xb = self._anchor(x, us[:, k])
-                        Z.append(np.hstack([xb, us[:, k]]))
+                        xb = self._anchor(z[:, :n_x], us[:, k])
+                        Z.append(self._regressor(xb, us[:, k], z))
                         Y.append(xs[:, k + 1] - xb)
-                    x = self._update(x, us[:, k])
+                    z = self._update(z, us[:, k])
         Z, Y = np.concatenate(Z), np.concatenate(Y)
         ok = np.isfinite(Z).all(axis=1) & np.isfinite(Y).all(axis=1)
         return Z[ok], Y[ok]
+
+    def embedded_state_matrix(self) -> np.ndarray:
+        """The saturation-free map's matrix on the normalised embedded state (row vectors:
+        ``zs+ = zs M + c(u)``), the companion form of the delay embedding (:meth:`_update`).
+
+        Returns
+        -------
+        array (n_z, n_z)
+            ValueError when the map is not affine in the state (a nonlinear residual lift, a
+            one-step anchor) or saturates it (``clip_x`` or the residual's ``clip``).
+        """
+        check_is_fitted(self, "x_scaler_")
+        if self.clip_x is not None:
+            raise ValueError(f"clip_x={self.clip_x} saturates the state, which is not non-expansive in a Lyapunov "
+                             "norm; fit with clip_x=None")
+        if self.anchor_ is not None and not self.anchor_.certifiable:
+            raise ValueError(f"a {type(self.anchor_).__name__} anchor is not covered (equilibrium anchors only)")
+        n_x, n_u, h = self.n_x_, self.n_u_, int(self.history)
+        n_z = self.n_z_
+        M = np.zeros((n_z, n_z))
+        M[:n_x, :n_x] = np.eye(n_x)
+        res = self.residual_
+        if res is not None:
+            if res.clip is not None:
+                raise ValueError(f"the residual's clip={res.clip} saturates it; fit with residual__clip=None")
+            mask = np.ones((n_x + n_u) * (h + 1), bool)
+            mask[n_x: n_x + n_u] = False  # u_k is the input, not part of the state
+            J = res.state_jacobian(mask)
+            if J is None:
+                raise ValueError("the residual's lift must be linear (the map must be affine)")
+            M[:n_x, :n_x] += J[:n_x]
+            M[n_x:, :n_x] = J[n_x:]
+        M[:n_x, :n_x] *= 1.0 - self.effective_beta
+        for i in range(h):  # the past slides one slot: x_{k-i} -> slot i + 1, u_{k-1-j} -> slot j + 2
+            M[n_x * i: n_x * (i + 1), n_x * (i + 1): n_x * (i + 2)] = np.eye(n_x)
+        off = n_x * (h + 1)
+        for j in range(h - 1):
+            M[off + n_u * j: off + n_u * (j + 1), off + n_u * (j + 1): off + n_u * (j + 2)] = np.eye(n_u)
+        return M
 
     def _state_box(self, xbar_train):
         """S: provably containing the anchored rollout states when states are clipped, else
@@ -294,6 +347,43 @@ class AnchoredPredictor(Predictor):
     def _state_mask(self):
         return np.r_[np.ones(self.n_x_, bool), np.zeros(self.n_u_, bool)]
 
+    # ------------------------------------------------------------------ delay embedding (normalised)
+    # The normalised embedded state is zs_k = [xs_k, xs_{k-1}, ..., xs_{k-h}, us_{k-1}, ..., us_{k-h}]
+    # (n_x (h + 1) + n_u h columns); with h = 0 it is the state itself.
+    def _embed(self, xs, past_xs, past_us):
+        """zs of the newest states xs (m, n_x) and a past given as one state and one input
+        repeated (rest) -- past_xs (m, n_x), past_us (m, n_u) -- for every past sample."""
+        h = int(self.history)
+        return np.hstack([xs, np.tile(past_xs, h), np.tile(past_us, h)])
+
+    def _rest_input(self, m: int) -> np.ndarray:
+        """The normalised zero input, (m, n_u)."""
+        return np.repeat(self._norm_u(np.zeros((1, self.n_u_))), m, axis=0)
+
+    def _embedded_sequence(self, s):
+        """xs (n, T, n_x), us (n, T, n_u) normalised and zs (n, T, n_zs) of a trajectory set,
+        the past before its first sample taken at rest with zero input."""
+        h = int(self.history)
+        xs = self._clip_x(self.x_scaler_.transform(s.x.reshape(-1, s.n_x))).reshape(s.x.shape)
+        us = self._norm_u(s.u.reshape(-1, s.n_u)).reshape(s.u.shape)
+        if h == 0:
+            return xs, us, xs
+        n, T = xs.shape[:2]
+        x_pad = np.concatenate([np.repeat(xs[:, :1], h, axis=1), xs], axis=1)
+        u_pad = np.concatenate([np.repeat(self._rest_input(n)[:, None], h, axis=1), us], axis=1)
+        zs = np.concatenate([x_pad[:, h - i: h - i + T] for i in range(h + 1)]
+                            + [u_pad[:, h - i: h - i + T] for i in range(1, h + 1)], axis=2)
+        return xs, us, zs
+
+    def _embedded_transitions(self, s):
+        """(zs_k, us_k, xs_{k+1}) of every transition of a set, stacked (as ``transitions``)."""
+        xs, us, zs = self._embedded_sequence(s)
+        return zs[:, :-1].reshape(-1, zs.shape[2]), us[:, :-1].reshape(-1, us.shape[2]), xs[:, 1:].reshape(-1, xs.shape[2])
+
+    def _regressor(self, xbar, us, zs):
+        """The residual's regressor [x_bar; u_k; the past of zs]."""
+        return np.hstack([xbar, us, zs[:, self.n_x_:]])
+
     # ------------------------------------------------------------------ normalised one-step map
     def _norm_u(self, u):
         return _clip(self.u_scaler_.transform(u), self.clip_u)
@@ -306,20 +396,37 @@ class AnchoredPredictor(Predictor):
         ``prior_values`` are P(us) when already known."""
         return xs if self.anchor_ is None else self.anchor_.pull(xs, us, self.effective_beta, prior_values)
 
-    def _update(self, xs, us, prior_values=None):
-        xbar = self._anchor(xs, us, prior_values)
+    def _update(self, zs, us, prior_values=None):
+        """zs_{k+1} of the normalised embedded state zs_k (the state itself when h = 0)."""
+        n_x, h = self.n_x_, int(self.history)
+        xbar = self._anchor(zs[:, :n_x], us, prior_values)
         if self.residual_ is not None:
-            xbar = xbar + self.residual_.predict(np.concatenate([xbar, us], axis=1))
-        return self._clip_x(xbar)
+            xbar = xbar + self.residual_.predict(self._regressor(xbar, us, zs))
+        x_next = self._clip_x(xbar)
+        if h == 0:
+            return x_next
+        past_u = zs[:, n_x * (h + 1): n_x * (h + 1) + self.n_u_ * (h - 1)]
+        return np.hstack([x_next, zs[:, : n_x * h], us, past_u])
 
     # ------------------------------------------------------------------ physical-unit maps
-    def _step(self, x, u):
+    def _encode_normalised(self, x, past=None):
+        """zs of measured states x (m, n_x) and their past (see :meth:`encode`)."""
         xs = self._clip_x(self.x_scaler_.transform(x))
-        return self.x_scaler_.inverse_transform(self._update(xs, self._norm_u(u)))
+        if past is None:
+            return self._embed(xs, xs, self._rest_input(len(xs)))
+        x_past, u_past = past
+        h = int(self.history)
+        px = self._clip_x(self.x_scaler_.transform(x_past.reshape(-1, self.n_x_))).reshape(x_past.shape)
+        pu = self._norm_u(u_past.reshape(-1, self.n_u_)).reshape(u_past.shape)
+        return np.hstack([xs, *(px[:, h - i] for i in range(1, h + 1)), *(pu[:, h - i] for i in range(1, h + 1))])
 
-    def _rollout(self, x0, u):
+    def _step(self, x, u):
+        zs = self._encode_normalised(x)
+        return self.x_scaler_.inverse_transform(self._update(zs, self._norm_u(u))[:, : self.n_x_])
+
+    def _rollout(self, x0, u, past=None):
         us = self._norm_u(u.reshape(-1, self.n_u_)).reshape(u.shape)
-        xs0 = self._clip_x(self.x_scaler_.transform(x0))
+        xs0 = self._encode_normalised(x0, None if past is None else self._check_past(x0, past))
         n_u = self.n_u_
         pu = None if self.anchor_ is None else self.anchor_.prior_values(us.reshape(-1, n_u))
         if pu is not None:
@@ -329,7 +436,7 @@ class AnchoredPredictor(Predictor):
             xs = rollout_map(lambda x, a: self._update(x, a[:, :n_u], a[:, n_u:]), xs0, np.concatenate([us, pu], axis=2))
         else:
             xs = rollout_map(self._update, xs0, us)
-        out = self.x_scaler_.inverse_transform(xs)
+        out = self.x_scaler_.inverse_transform(xs[:, :, : self.n_x_])
         out[:, 0] = x0
         return out
 
@@ -350,67 +457,124 @@ class AnchoredPredictor(Predictor):
             Predicted next state, physical units.
         """
         check_is_fitted(self, "x_scaler_")
-        xsc, usc = self.x_scaler_, self.u_scaler_
-        xs = _clip_casadi((x - ca.DM(xsc.mean_)) / ca.DM(xsc.scale_), self.clip_x)
-        us = _clip_casadi((u - ca.DM(usc.mean_)) / ca.DM(usc.scale_), self.clip_u)
-        xbar = xs if self.anchor_ is None else self.anchor_.pull_casadi(xs, us, self.effective_beta)
-        if self.residual_ is not None:
-            xbar = xbar + self.residual_.casadi(ca.vertcat(xbar, us))
-        return _clip_casadi(xbar, self.clip_x) * ca.DM(xsc.scale_) + ca.DM(xsc.mean_)
+        if self.history > 0:
+            raise ValueError(f"AnchoredPredictor.casadi maps the state of a memoryless predictor; with "
+                             f"history={self.history} use casadi_step on the embedded state (encode)")
+        return self.casadi_step(x, u)
 
     # ------------------------------------------------------------------ state-space form (CasadiForm)
     @property
     def n_z_(self) -> int:
-        """Size of the internal state: the state itself (memoryless)."""
+        """Size of the internal state ``z_k = [x_k; ...; x_{k-h}; u_{k-1}; ...; u_{k-h}]``
+        (the state itself when ``history`` is 0)."""
         check_is_fitted(self, "x_scaler_")
-        return self.n_x_
+        return self.n_x_ * (self.history + 1) + self.n_u_ * self.history
 
     def casadi_step(self, z, u):
-        """:meth:`casadi` (the internal state is the state).
+        """``z_{k+1}`` of the internal state (physical units; saturations become ``fmin``/``fmax``),
+        equal to one step of :meth:`rollout` to round-off.
 
         Parameters
         ----------
-        z : casadi.SX or casadi.MX (n_x x 1)
-            State, physical units.
+        z : casadi.SX or casadi.MX (n_z x 1)
+            Internal state (:attr:`n_z_`), physical units.
         u : casadi.SX or casadi.MX (n_u x 1)
             Input, physical units.
 
         Returns
         -------
-        casadi expression (n_x x 1)
+        casadi expression (n_z x 1)
         """
-        return self.casadi(z, u)
+        check_is_fitted(self, "x_scaler_")
+        n_x, n_u, h = self.n_x_, self.n_u_, int(self.history)
+        xm, xsd, um, usd = (ca.DM(a) for a in (self.x_scaler_.mean_, self.x_scaler_.scale_, self.u_scaler_.mean_,
+                                               self.u_scaler_.scale_))
+
+        def norm_x(v):
+            return _clip_casadi((v - xm) / xsd, self.clip_x)
+
+        def norm_u(v):
+            return _clip_casadi((v - um) / usd, self.clip_u)
+
+        us = norm_u(u)
+        xs = norm_x(z[:n_x])
+        past = [norm_x(z[n_x * i: n_x * (i + 1)]) for i in range(1, h + 1)]
+        past += [norm_u(z[n_x * (h + 1) + n_u * j: n_x * (h + 1) + n_u * (j + 1)]) for j in range(h)]
+        xbar = xs if self.anchor_ is None else self.anchor_.pull_casadi(xs, us, self.effective_beta)
+        if self.residual_ is not None:
+            xbar = xbar + self.residual_.casadi(ca.vertcat(xbar, us, *past))
+        x_next = _clip_casadi(xbar, self.clip_x) * xsd + xm
+        if h == 0:
+            return x_next
+        return ca.vertcat(x_next, z[: n_x * h], u, z[n_x * (h + 1): n_x * (h + 1) + n_u * (h - 1)])
 
     def casadi_output(self, z):
-        """The output of an internal state: the state itself.
+        """The output of an internal state: its newest state ``z[:n_x]``.
 
         Parameters
         ----------
-        z : casadi.SX or casadi.MX (n_x x 1)
-            State, physical units.
+        z : casadi.SX or casadi.MX (n_z x 1)
+            Internal state, physical units.
 
         Returns
         -------
         casadi expression (n_x x 1)
         """
-        return z
+        return z[: self.n_x_]
 
     def encode(self, x, past=None) -> np.ndarray:
-        """The internal state of measured states: the states themselves (the past is unused).
+        """The internal state of measured states and their past (physical units).
 
         Parameters
         ----------
         x : array (m, n_x)
-            Measured states, physical units.
-        past : tuple or None
-            Unused (memoryless).
+            Newest measured states.
+        past : tuple (x_past (m, h, n_x), u_past (m, h, n_u)) or None
+            The h samples before ``x``, oldest first (``u_past[:, -1]`` applied just before
+            ``x``); None: the plant at rest at ``x`` with zero input.
 
         Returns
         -------
-        array (m, n_x)
+        array (m, n_z)
+            ``[x; x_past[:, -1]; ...; x_past[:, 0]; u_past[:, -1]; ...; u_past[:, 0]]``.
         """
         check_is_fitted(self, "x_scaler_")
-        return np.array(x, dtype=float, ndmin=2)
+        x = np.array(x, dtype=float, ndmin=2)
+        h = int(self.history)
+        x_past, u_past = rest_history(x, h, self.n_u_) if past is None else self._check_past(x, past)
+        return np.hstack([x, *(x_past[:, h - i] for i in range(1, h + 1)), *(u_past[:, h - i] for i in range(1, h + 1))])
+
+    def _check_past(self, x, past):
+        h = int(self.history)
+        try:
+            x_past, u_past = (np.asarray(a, dtype=float) for a in past)
+        except (TypeError, ValueError):
+            raise ValueError("past must be a pair (x_past, u_past) of arrays") from None
+        want = ((x.shape[0], h, self.n_x_), (x.shape[0], h, self.n_u_))
+        if (x_past.shape, u_past.shape) != want:
+            raise ValueError(f"past must be x_past {want[0]} and u_past {want[1]} (history={h}), got "
+                             f"{x_past.shape} and {u_past.shape}")
+        return x_past, u_past
+
+    def one_step_predictions(self, trajectories) -> np.ndarray:
+        """Predictions of ``x[:, k + 1]`` from each measured ``x[:, k]`` with its measured past
+        (the past before the first sample at rest with zero input).
+
+        Parameters
+        ----------
+        trajectories : Trajectories
+            (n, T, n_x) states and inputs, physical units.
+
+        Returns
+        -------
+        array (n, T - 1, n_x)
+        """
+        check_is_fitted(self, "x_scaler_")
+        zs0, us0, _ = self._embedded_transitions(trajectories)
+        with np.errstate(all="ignore"):
+            nxt = self._update(zs0, us0)[:, : self.n_x_]
+        n, T = trajectories.x.shape[:2]
+        return self.x_scaler_.inverse_transform(nxt).reshape(n, T - 1, self.n_x_)
 
     # ------------------------------------------------------------------ saved arrays
     def get_arrays(self) -> dict:
@@ -455,7 +619,8 @@ class AnchoredPredictor(Predictor):
             shapes = ANCHORS[anchor["type"]].array_shapes(anchor["params"], n_x, n_u)
             out.update({f"anchor/{k}": v for k, v in shapes.items()})
         if residual is not None:
-            shapes = Residual.array_shapes_of(residual["params"], n_x + n_u, n_x)
+            h = params.get("history", 0)
+            shapes = Residual.array_shapes_of(residual["params"], (n_x + n_u) * (h + 1), n_x)
             out.update({f"residual/{k}": v for k, v in shapes.items()})
         return out
 
@@ -488,7 +653,7 @@ class AnchoredPredictor(Predictor):
                     component.set_coordinates(self.x_scaler_, self.u_scaler_)
                 try:
                     component.set_arrays_for(own, n_x, n_u) if part == "anchor" else \
-                        component.set_arrays(own, n_x + n_u, n_x)
+                        component.set_arrays(own, (n_x + n_u) * (self.history + 1), n_x)
                 except ValueError as exc:
                     raise ValueError(f"arrays '{part}/*': {exc}") from None
         self.anchor_, self.residual_ = self.anchor, self.residual
@@ -507,6 +672,9 @@ class AnchoredPredictor(Predictor):
     def certificate(self) -> Certificate:
         """Prop. 1 figures over the training input box (see :class:`Certificate`)."""
         check_is_fitted(self, "x_scaler_")
+        if self.history > 0:
+            raise ValueError(f"AnchoredPredictor: Prop. 1 covers memoryless predictors; with history={self.history} use "
+                             "anchortools.analysis.lyapunov.lyapunov_certificate (the embedded state's contraction)")
         if self.anchor_ is not None and not self.anchor_.certifiable:
             raise ValueError(f"AnchoredPredictor: Prop. 1 covers the equilibrium anchors; a {type(self.anchor_).__name__} "
                              "has no certificate")

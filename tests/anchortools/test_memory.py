@@ -1,0 +1,167 @@
+"""Predictors with memory (``history=h``): known answers on an exactly recoverable plant.
+
+The plant is a two-mass spring chain (4 states) observed through its two positions only, with a
+force on the second mass, sampled with the exact zero-order hold. Its observability index is 2,
+so the next positions are an exact linear function of ``[y_k, y_{k-1}, u_k, u_{k-1}]`` (an ARX
+model of order 1 in the delays): the delay-embedded HYBRID with ``history=1`` recovers the
+input-output map to round-off, while no memoryless map of the positions can.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+import scipy.linalg
+
+from anchortools import Equilibria, Trajectories, load_predictor, make_predictor, save_predictor
+from anchortools.analysis.lyapunov import lyapunov_certificate
+from anchortools.analysis.selection import one_step_rmse
+
+DT = 0.05
+
+
+def _chain():
+    """(A, B, C) of the sampled chain: masses 1, springs 4 (ground-1) and 2 (1-2), light damping."""
+    k1, k2, c = 4.0, 2.0, 0.3
+    K = np.array([[k1 + k2, -k2], [-k2, k2]])
+    Ac = np.block([[np.zeros((2, 2)), np.eye(2)], [-K, -c * np.eye(2)]])
+    Bc = np.array([[0.0], [0.0], [0.0], [1.0]])
+    E = scipy.linalg.expm(np.block([[Ac, Bc], [np.zeros((1, 5))]]) * DT)
+    return E[:4, :4], E[:4, 4:], np.hstack([np.eye(2), np.zeros((2, 2))])
+
+
+def _simulate(u):
+    """Positions (n, T, 2) from rest at the origin under inputs u (n, T, 1)."""
+    A, B, C = _chain()
+    n, T = u.shape[:2]
+    x = np.zeros((n, 4))
+    y = np.empty((n, T, 2))
+    for k in range(T):
+        y[:, k] = x @ C.T
+        x = x @ A.T + u[:, k] @ B.T
+    return y
+
+
+def _inputs(rng, n, T):
+    """Smooth random forces: a sum of sines of random frequency and phase, held per sample."""
+    t = np.arange(T) * DT
+    f = rng.uniform(0.1, 1.5, size=(n, 3, 1))
+    ph = rng.uniform(0, 2 * np.pi, size=(n, 3, 1))
+    return np.sin(2 * np.pi * f * t + ph).sum(axis=1)[:, :, None] * 0.5
+
+
+@pytest.fixture(scope="module")
+def data():
+    rng = np.random.default_rng(0)
+    A, B, C = _chain()
+    u_eq = rng.uniform(-1.5, 1.5, size=(40, 1))
+    x_eq = np.linalg.solve(np.eye(4) - A, B @ u_eq.T).T  # at rest: x = A x + B u
+    equilibria = Equilibria(u=u_eq, x=x_eq @ C.T)
+    u_train, u_test = _inputs(rng, 12, 200), _inputs(rng, 5, 200)
+    train = Trajectories(x=_simulate(u_train), u=u_train, dt=DT)
+    test = Trajectories(x=_simulate(u_test), u=u_test, dt=DT)
+    return equilibria, train, test
+
+
+def _hybrid(history, **extra):
+    return make_predictor("hybrid", history=history, anchor__alpha=1e-12, residual__alpha=1e-12, **extra)
+
+
+def _relative_rollout_error(p, test):
+    pred = p.rollout(test.x[:, 0], test.u[:, :-1])
+    return float(np.abs(pred - test.x).max() / np.abs(test.x).max())
+
+
+def test_embedded_hybrid_recovers_the_input_output_map_and_memoryless_cannot(data):
+    equilibria, train, test = data
+    with_memory = _hybrid(1).fit(train, equilibria)
+    memoryless = _hybrid(0).fit(train, equilibria)
+    assert _relative_rollout_error(with_memory, test) < 1e-8
+    assert _relative_rollout_error(memoryless, test) > 1e-2
+    assert one_step_rmse(with_memory, test) < 1e-8 < 1e-3 < one_step_rmse(memoryless, test)
+
+
+def test_embedded_residual_alone_recovers_it_too(data):
+    _, train, test = data
+    p = make_predictor("residual", history=1, residual__alpha=1e-12).fit(train)
+    assert _relative_rollout_error(p, test) < 1e-8
+
+
+def test_a_measured_past_starts_the_rollout_mid_motion(data):
+    equilibria, train, test = data
+    p = _hybrid(1).fit(train, equilibria)
+    k = 60
+    past = (test.x[:, k - 1:k], test.u[:, k - 1:k])
+    pred = p.rollout(test.x[:, k], test.u[:, k:-1], past=past)
+    assert np.abs(pred - test.x[:, k:]).max() / np.abs(test.x).max() < 1e-8
+    # from rest instead, the same start is wrong: the past matters
+    assert np.abs(p.rollout(test.x[:, k], test.u[:, k:-1]) - test.x[:, k:]).max() / np.abs(test.x).max() > 1e-2
+    with pytest.raises(ValueError, match="history=1"):
+        p.rollout(test.x[:, k], test.u[:, k:-1], past=(test.x[:, k - 2:k], test.u[:, k - 2:k]))
+
+
+def test_the_exported_embedded_state_reproduces_the_rollout(data):
+    equilibria, train, test = data
+    # h = 1 is the plant's minimal embedding: h = 2 would add a cancelling mode (|lambda| 1.21 on
+    # these data) that no data excite but round-off does
+    p = _hybrid(1, clip_x=8.0, clip_u=8.0, residual__clip=2.0).fit(train, equilibria)
+    assert p.n_z_ == 2 * 2 + 1 * 1
+    z, u = ca.MX.sym("z", p.n_z_), ca.MX.sym("u", 1)
+    F = ca.Function("F", [z, u], [p.casadi_step(z, u)])
+    H = ca.Function("H", [z], [p.casadi_output(z)])
+    x0, U = test.x[:2, 0], test.u[:2, :-1]
+    zk = p.encode(x0)
+    np.testing.assert_array_equal(zk, np.hstack([x0, x0, np.zeros((2, 1))]))  # at rest with zero input
+    ys = [x0]
+    for k in range(U.shape[1]):
+        zk = np.array(F(zk.T, U[:, k].T)).T
+        ys.append(np.array(H(zk.T)).T)
+    np.testing.assert_allclose(np.stack(ys, axis=1), p.rollout(x0, U), rtol=0, atol=1e-10 * np.abs(test.x).max())
+    # the state convention: z = [y_k; y_{k-1}; y_{k-2}; u_{k-1}; u_{k-2}]
+    q = _hybrid(2).fit(train, equilibria)
+    past = (test.x[:1, 3:5], test.u[:1, 3:5])
+    np.testing.assert_array_equal(q.encode(test.x[:1, 5], past),
+                                  np.hstack([test.x[:1, 5], test.x[:1, 4], test.x[:1, 3], test.u[:1, 4], test.u[:1, 3]]))
+
+
+def test_save_and_load_keep_the_memory(data, tmp_path):
+    equilibria, train, test = data
+    p = _hybrid(3).fit(train, equilibria)
+    save_predictor(p, tmp_path / "memory.npz")
+    q = load_predictor(tmp_path / "memory.npz")
+    assert q.history == 3
+    x0, U = test.x[:, 0], test.u[:, :-1]
+    np.testing.assert_array_equal(q.rollout(x0, U), p.rollout(x0, U))
+
+
+def test_the_lyapunov_certificate_is_on_the_companion_state(data):
+    equilibria, train, _ = data
+    p = _hybrid(1).fit(train, equilibria)
+    M = p.embedded_state_matrix()
+    assert M.shape == (p.n_z_, p.n_z_)
+    # the recovered model's modes are the plant's four plus one zero from the input delay slot
+    plant = np.sort(np.abs(np.linalg.eigvals(_chain()[0])))
+    model = np.sort(np.abs(np.linalg.eigvals(M)))
+    np.testing.assert_allclose(model[-4:], plant, atol=1e-7)
+    assert model[0] < 1e-7
+    cert = lyapunov_certificate(p)
+    assert cert.holds and cert.spectral_radius == pytest.approx(plant.max(), abs=1e-7)
+    # the bound holds along a rollout of the normalised embedded state
+    zs = p._encode_normalised(train.x[:, 0])
+    us = p._norm_u(train.u.reshape(-1, 1)).reshape(train.u.shape)
+    norms = [cert.norm(zs)]
+    for k in range(train.u.shape[1] - 1):
+        zs = p._update(zs, us[:, k])
+        norms.append(cert.norm(zs))
+    assert np.all(np.array(norms).T <= cert.bound_at(np.arange(len(norms)), norms[0][:, None]) + 1e-9)
+    with pytest.raises(ValueError, match="Prop. 1 covers memoryless"):
+        p.certificate()
+
+
+def test_memory_needs_a_residual_and_refuses_prop1_enforcement(data):
+    equilibria, train, _ = data
+    with pytest.raises(ValueError, match="needs a residual"):
+        make_predictor("equilibrium_prior", history=1).fit(train, equilibria)
+    with pytest.raises(ValueError, match="enforce_stability"):
+        _hybrid(1, enforce_stability=True).fit(train, equilibria)
