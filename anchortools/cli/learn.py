@@ -5,13 +5,15 @@ makes D2 by settling runs at Latin-hypercube constant inputs and D1 by Eq. 16 ex
 to the input box (a training and a harder OOD test distribution), fits the paper's predictors
 with the study's selection protocol and writes OUT/results.json, OUT/report.md,
 OUT/predictors/*.npz and the best predictor as a CasADi Function file
-OUT/best_predictor.casadi, with figures (error over time, per-output rollouts) in OUT/figures.
+OUT/best_predictor.casadi (the certified model chosen by rollout validation; with memory where it
+helps), with figures (error over time, per-output rollouts) in OUT/figures.
 A Co-Simulation FMU steps itself; a Model Exchange one (used when there is no Co-Simulation
 interface, or with --interface me) is integrated with fixed-step RK4, --me-substeps steps per
 FMU step. A killed run resumes from OUT/data/.parts. FMUs without bounded real
 inputs (declare min/max, or give --bounds), without outputs, or that fail to instantiate are
-refused in one line (exit code 2). The best predictor is the certified one with the lowest
-training rollout RMSE; a note names an uncertified one that does better, and a warning says
+refused in one line (exit code 2). The export is the certified candidate with the lowest rollout
+RMSE on held-out training trajectories (flagged when nothing is certified); a note names an
+uncertified one that validates better, and a warning says
 when fewer than half of the settling runs settle. Details: anchortools.fmu.learn.
 """
 
@@ -124,8 +126,11 @@ def run(args) -> int:
     for w in s.get("warnings", []):
         print(f"anchortools learn: warning: {w}", file=sys.stderr)
     print(result.table)
-    print(f"best: {s['best']['name']} -> {result.out_dir / s['best']['casadi']['path']} "
-          f"(max |F - step| = {s['best']['casadi']['max_abs_diff']:.2g}); report {result.out_dir / 'report.md'}")
+    best, fresh = s["best"], s["best"]["fresh_inputs"]["export"]
+    print(f"export: {best['name']}{'' if best['certified'] else ' (NOT certified)'} -> "
+          f"{result.out_dir / best['casadi']['path']} (matches its rollout to {best['casadi']['max_abs_diff']:.2g}); "
+          f"fresh inputs: one-step RMSE {fresh['one_step']:.4g} (persistence {fresh['persistence_one_step']:.4g}), "
+          f"{fresh['horizon']}-step {fresh['rollout']:.4g} (zero {fresh['zero']:.4g}); report {result.out_dir / 'report.md'}")
     if s["best"].get("uncertified_better"):
         print(f"note: {uncertified_note(s['best']['uncertified_better'], result.out_dir)}")
     return 0

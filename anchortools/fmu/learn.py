@@ -61,15 +61,19 @@ Outputs
     hyper-parameters, Table I, certificates, the best predictor and the export check),
     ``OUT/report.md`` (a Table-I-style table and the figures of
     :mod:`anchortools.fmu.learn_report`: error over time, per-output rollouts, in ``OUT/figures``),
-    ``OUT/predictors/<name>.npz`` (:func:`~anchortools.io.persistence.save_predictor`) and
-    ``OUT/best_predictor.casadi`` (``casadi.Function("F", [x, u], [predictor.casadi(x, u)])``,
-    loaded back and compared with ``predictor.step``). The best predictor is the one whose
-    certificate holds (condition (11)) with the lowest open-loop rollout RMSE on the *training*
-    trajectories (the OOD test set is not used to choose); without a certified one, the lowest
-    training rollout RMSE overall (:func:`select_best`). When an uncertified predictor has a
-    lower training rollout RMSE than the chosen one, ``best.uncertified_better`` names it (the
-    trade the rule made); when fewer than half of the D2 runs settle, ``warnings`` says so
-    (:func:`settling_warning`). Every file is written atomically
+    ``OUT/predictors/<name>.npz`` (:func:`~anchortools.io.persistence.save_predictor`) and the
+    export: ``OUT/best_predictor.casadi`` (``casadi.Function("F", [z, u], [z_next])``, the model's
+    state-space form, loaded back and iterated against its rollout) and
+    ``OUT/predictors/best_predictor.npz``. The export is chosen by
+    :func:`~anchortools.fmu.export_choice.choose_export` among the Table I predictors and the
+    certified family with memory: the certified candidate with the lowest open-loop rollout RMSE
+    on held-out *training* trajectories (the OOD test set chooses nothing); when no candidate is
+    certified, the best overall, and then both files are named ``best_predictor_uncertified``.
+    When an uncertified candidate validated better than the export, ``best.uncertified_better``
+    names it and it is saved as ``OUT/predictors/best_uncertified.npz`` (the trade the rule
+    made). ``best.fresh_inputs`` compares the export (and that candidate) on the test set with
+    repeating the last output and with predicting zero. When fewer than half of the D2 runs
+    settle, ``warnings`` says so (:func:`settling_warning`). Every file is written atomically
     (:func:`fmu_models.files.atomic_write`).
 
 Fitting protocol
@@ -121,13 +125,14 @@ from anchortools.data.generation import (
     task_seed,
 )
 from anchortools.data.inputs import WaveformDistribution
+from anchortools.fmu.export_choice import choose_export, export_function, fresh_input_check
 from anchortools.fmu.learn_report import report_markdown, write_figures
-from anchortools.core.metrics import score_rollouts
 from anchortools.io.persistence import save_predictor
 from anchortools.core.files import json_safe, write_json, write_text
-from anchortools.core.rollouts import rollout_trajectories
 from anchortools.fmu.settling import SettlingCriterion, latin_hypercube, settle
+from anchortools.analysis.certified import fit_candidate
 from anchortools.analysis.study import StudyConfig, format_table, run_study
+from anchortools.core.rollouts import rollout_trajectories
 from anchortools.versions import package_versions
 
 __all__ = [
@@ -140,7 +145,6 @@ __all__ = [
     "describe_fmu",
     "latin_hypercube",
     "learn_fmu",
-    "select_best",
     "settle",
     "settling_warning",
 ]
@@ -711,48 +715,35 @@ def _assemble(out, info, preset, tasks, done, config, chash, versions, waves, cr
     return {"counts": counts}
 
 
-def _best(result, train) -> tuple[str, dict, dict | None]:
-    scores = {}
-    for name, p in result.predictors.items():
-        pred = rollout_trajectories(p, train)
-        rmse = score_rollouts(train.x, pred, train.layout, p.x_scaler_.std_, p.eps)["state_rmse"]
-        certified = bool(result.summary["certificates"][name]["condition_11_holds"])
-        scores[name] = {"train_rollout_state_rmse": float(rmse), "certified": certified}
-    best, better = select_best(scores)
-    return best, scores, better
+#: How the export is chosen (results.json and report.md).
+EXPORT_RULE = ("the certified candidate (Lyapunov on the embedded state, or condition 11) with the lowest open-loop "
+               "rollout RMSE on held-out training trajectories; without a certified one, the lowest overall (flagged)")
 
 
-def select_best(scores: dict) -> tuple[str, dict | None]:
-    """The exported predictor: certified (condition (11)) first, then the lowest training
-    rollout RMSE; without a certified one, the lowest training rollout RMSE overall.
-
-    Parameters
-    ----------
-    scores : dict
-        Predictor name -> ``{"train_rollout_state_rmse": float, "certified": bool}``.
-
-    Returns
-    -------
-    (str, dict or None)
-        The chosen name, and the trade the rule made: ``{"name", "train_rollout_state_rmse",
-        "ratio", "file"}`` of the uncertified predictor with the lowest training rollout RMSE
-        when it is lower than the chosen one's (``ratio`` = chosen RMSE / its RMSE, ``file``
-        relative to the output folder), else None.
-    """
-    def rmse(n):
-        v = scores[n]["train_rollout_state_rmse"]
-        return v if np.isfinite(v) else np.inf
-
-    pool = [n for n, s in scores.items() if s["certified"] and np.isfinite(s["train_rollout_state_rmse"])]
-    pool = pool or [n for n, s in scores.items() if np.isfinite(s["train_rollout_state_rmse"])] or list(scores)
-    best = min(pool, key=rmse)
-    others = [n for n, s in scores.items() if not s["certified"] and rmse(n) < rmse(best)]
-    if not others:
-        return best, None
-    other = min(others, key=rmse)
-    ratio = rmse(best) / rmse(other) if rmse(other) > 0 else float("inf")
-    return best, {"name": other, "train_rollout_state_rmse": float(rmse(other)), "ratio": float(ratio),
-                  "file": f"predictors/{other}.npz"}
+def _best_summary(choice: dict, data, out: Path) -> dict:
+    """Save and export the chosen model (and the best uncertified one when it validated better)
+    and describe them for ``results.json`` (:mod:`anchortools.fmu.export_choice`)."""
+    predictor, certified = choice["predictor"], choice["certified"]
+    stem = "best_predictor" if certified else "best_predictor_uncertified"
+    save_predictor(predictor, out / "predictors" / f"{stem}.npz")
+    best = {"name": choice["name"], "preset": choice["preset"], "params": choice["params"], "rule": EXPORT_RULE,
+            "certified": certified, "certificate": choice["certificate"],
+            "validation_rollout_rmse": choice["validation_rollout_rmse"], "file": f"predictors/{stem}.npz",
+            "casadi": export_function(predictor, out / f"{stem}.casadi", data.test),
+            "fresh_inputs": {"export": fresh_input_check(predictor, data.test)},
+            "candidates": [{k: r[k] for k in ("name", "origin", "validation_rollout_rmse", "certified")}
+                           | {"certificate": r["certificate"].get("kind")} for r in choice["candidates"]],
+            "rejected_after_refit": choice["rejected_after_refit"]}
+    other = choice["best_uncertified"]
+    if certified and other is not None and other["validation_rollout_rmse"] < choice["validation_rollout_rmse"]:
+        q = fit_candidate(other["preset"], other["params"], data.train, data.equilibria, str(out / ".cache" / "anchor_weights"))
+        save_predictor(q, out / "predictors" / "best_uncertified.npz")
+        ratio = choice["validation_rollout_rmse"] / other["validation_rollout_rmse"] \
+            if other["validation_rollout_rmse"] > 0 else float("inf")
+        best["uncertified_better"] = {"name": other["name"], "validation_rollout_rmse": other["validation_rollout_rmse"],
+                                      "ratio": float(ratio), "file": "predictors/best_uncertified.npz"}
+        best["fresh_inputs"]["best_uncertified"] = fresh_input_check(q, data.test)
+    return best
 
 
 def settling_warning(counts: dict, criterion: SettlingCriterion) -> str | None:
@@ -775,38 +766,6 @@ def settling_warning(counts: dict, criterion: SettlingCriterion) -> str | None:
             f"sees a small part of the input box (a longer --settle-time may help)")
 
 
-def export_casadi(predictor, path, n_x: int, n_u: int, rng=None) -> dict:
-    """Save ``casadi.Function("F", [x, u], [predictor.casadi(x, u)])`` to ``path``, load it
-    back and compare it with ``predictor.step`` on random points.
-
-    Parameters
-    ----------
-    predictor : fitted predictor
-    path : path
-    n_x, n_u : int
-    rng : numpy.random.Generator, optional
-
-    Returns
-    -------
-    dict
-        ``path`` and ``max_abs_diff`` (loaded Function against ``predictor.step``).
-    """
-    x = ca.MX.sym("x", n_x)
-    u = ca.MX.sym("u", n_u)
-    F = ca.Function("F", [x, u], [predictor.casadi(x, u)], ["x", "u"], ["x_next"])
-    path = Path(path)
-    with atomic_write(path, what="CasADi Function") as tmp:
-        F.save(str(tmp))
-    G = ca.Function.load(str(path))
-    rng = rng or np.random.default_rng(0)
-    mean, std = predictor.x_scaler_.mean_, predictor.x_scaler_.std_
-    xs = mean + std * rng.standard_normal((8, n_x))
-    us = predictor.u_scaler_.mean_ + predictor.u_scaler_.std_ * rng.uniform(-1, 1, (8, n_u))
-    ref = predictor.step(xs, us)
-    got = np.stack([np.asarray(G(xs[i], us[i])).reshape(-1) for i in range(8)])
-    return {"path": path.name, "max_abs_diff": float(np.max(np.abs(got - ref)))}
-
-
 def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = None, preset="quick",
               workers: int = 1, executor: Executor | None = None, seed: int = 0, bounds: dict | None = None,
               start_values: dict | None = None, criterion: SettlingCriterion | None = None, predictors=None,
@@ -818,8 +777,8 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     ----------
     fmu : path
     out_dir : path
-        Receives ``data/``, ``predictors/``, ``results.json``, ``report.md`` and
-        ``best_predictor.casadi``.
+        Receives ``data/``, ``predictors/``, ``results.json``, ``report.md`` and the export
+        ``best_predictor.casadi`` (``best_predictor_uncertified.casadi`` when nothing is certified).
     inputs, outputs : sequence of str, optional
         Learned inputs and outputs (default: all real ones).
     dt : float, optional
@@ -885,22 +844,21 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     (out / "predictors").mkdir(parents=True, exist_ok=True)
     for name, p in fit.predictors.items():
         save_predictor(p, out / "predictors" / f"{name}.npz")
-    best, scores, better = _best(fit, data.train)
+    choice = choose_export(fit, data, study, memory=str(out / ".cache" / "anchor_weights"),
+                           progress=say if progress else None)
+    best = _best_summary(choice, data, out)
+    t3 = time.perf_counter()
     warnings = [w for w in (settling_warning(gen["counts"][FILE_D2], criterion),) if w]
-    check = export_casadi(fit.predictors[best], out / "best_predictor.casadi", len(info.output_names),
-                          len(info.input_names))
-    ref = fit.predictors[best]
-    figures = write_figures(out / "figures", data.test, fit.predictions, ref.x_scaler_.std_, ref.eps,
+    ref = choice["predictor"]
+    predictions = {**fit.predictions, f"export: {choice['name']}": rollout_trajectories(ref, data.test)}
+    figures = write_figures(out / "figures", data.test, predictions, ref.x_scaler_.std_, ref.eps,
                             output_names=info.output_names, output_units=info.output_units,
                             input_names=info.input_names, input_units=info.input_units)
     summary = {"fmu": info.to_dict(), "preset": asdict(preset), "seed": int(seed), "start_values": start_values,
                "settling_criterion": asdict(criterion), "data": gen, "study_config": asdict(study),
                "study": fit.summary, "table1": fit.summary["table1"], "figures": figures,
-               "best": {"name": best, "rule": "certified (condition 11) first, then lowest open-loop rollout "
-                                              "state RMSE on the training trajectories", "scores": scores,
-                        "casadi": check, **({"uncertified_better": better} if better else {})},
-               "warnings": warnings,
-               "timings_s": {"data": t1 - t0, "study": t2 - t1, "total": time.perf_counter() - t0}}
+               "best": best, "warnings": warnings,
+               "timings_s": {"data": t1 - t0, "study": t2 - t1, "export": t3 - t2, "total": time.perf_counter() - t0}}
     summary = json_safe(summary)
     write_json(out / "results.json", summary)
     write_text(out / "report.md", report_markdown(summary), what="report")

@@ -156,18 +156,41 @@ def table_markdown(summary: dict) -> str:
     -------
     str
     """
+    validation = {c["name"]: c for c in summary["best"]["candidates"]}
     rows = []
     for name, r in summary["table1"].items():
-        sc = summary["best"]["scores"][name]
+        c = validation.get(name, {})
         rows.append([name, _num(r.get("state_rmse")), _num(r.get("state_rmse_raw")),
-                     _num(r.get("completion_rate"), ".0%"), "yes" if sc["certified"] else "no",
-                     _num(sc["train_rollout_state_rmse"])])
+                     _num(r.get("completion_rate"), ".0%"), "yes" if c.get("certified") else "no",
+                     _num(c.get("validation_rollout_rmse"))])
     return markdown_table(["predictor", "state RMSE (normalised)", "state RMSE (raw)", "completed",
-                           "certified (11)", "train rollout RMSE"], rows)
+                           "certified", "validation rollout RMSE"], rows)
+
+
+def fresh_inputs_markdown(best: dict) -> str:
+    """The export (and the best uncertified candidate) on fresh inputs beside the trivial predictors.
+
+    Parameters
+    ----------
+    best : dict
+        ``results.json``'s ``best``.
+
+    Returns
+    -------
+    str
+    """
+    rows = []
+    for who, f in best["fresh_inputs"].items():
+        label = f"export ({best['name']})" if who == "export" else f"best uncertified ({best['uncertified_better']['name']})"
+        rows.append([label, _num(f["one_step"]), _num(f["persistence_one_step"]), _num(f["rollout"]), _num(f["zero"]),
+                     _num(f["hold"])])
+    H = best["fresh_inputs"]["export"]["horizon"]
+    return markdown_table(["model", "one-step RMSE", "persistence (repeat y_k)", f"{H}-step rollout RMSE",
+                           "predicting zero", "holding y_0"], rows)
 
 
 def uncertified_note(better: dict, out_dir=None) -> str:
-    """One sentence on the uncertified predictor that beat the exported one on training rollouts.
+    """One sentence on the uncertified candidate that beat the exported one on validation rollouts.
 
     Parameters
     ----------
@@ -183,7 +206,24 @@ def uncertified_note(better: dict, out_dir=None) -> str:
     ratio = better["ratio"]
     lower = f"a {ratio:.3g}x lower" if np.isfinite(ratio) else "a lower (zero)"
     file = better["file"] if out_dir is None else str(Path(out_dir) / better["file"])
-    return f"{better['name']} (not certified) has {lower} training rollout RMSE; its file is {file}"
+    return f"{better['name']} (not certified) has {lower} validation rollout RMSE; its file is {file}"
+
+
+def _export_lines(best: dict) -> list[str]:
+    c = best["casadi"]
+    flag = "" if best["certified"] else " **(not certified: no candidate's certificate holds)**"
+    memory = (f"`z_k = [y_k; ...; y_{{k-{c['history']}}}; u_{{k-1}}; ...; u_{{k-{c['history']}}}]` ({c['n_z']} entries), "
+              f"`y_k = z_k[:{c['n_y']}]`" if c["history"] else f"`z = y` ({c['n_y']} entries)")
+    n_cand = len(best["candidates"])
+    return ["## The exported model", "",
+            (f"**{best['name']}**{flag}, chosen among {n_cand} candidates (the Table I predictors and the certified "
+             f"family with memory) by {best['rule']}. Validation rollout RMSE {_num(best['validation_rollout_rmse'])} "
+             f"(normalised); certificate: {best['certificate'].get('kind') or 'none'}."), "",
+            (f"Saved to `{best['file']}` and exported to `{c['path']}` as `F(z, u) -> z_next` with {memory}; "
+             f"`encode` of the saved model builds `z_0` from a measured history (at rest with zero input by default). "
+             f"Iterating the loaded Function matches the rollout to {c['max_abs_diff']:.2g}."), "",
+            "On fresh inputs (the OOD test set, which chose nothing), RMSE in output units:", "",
+            fresh_inputs_markdown(best), ""]
 
 
 def report_markdown(summary: dict) -> str:
@@ -215,9 +255,7 @@ def report_markdown(summary: dict) -> str:
               f"{d[FILE_TEST]['n_used']}/{d[FILE_TEST]['n_total']} OOD test trajectories of "
               f"{summary['preset']['n_steps']} samples."), "",
              "## Table I (OOD test, open-loop rollouts from the first state)", "", table_markdown(summary), "",
-             (f"Best predictor (certified first, then training rollout RMSE): **{summary['best']['name']}**; "
-              f"exported to `{summary['best']['casadi']['path']}` (max |F - step| = "
-              f"{summary['best']['casadi']['max_abs_diff']:.2g})."), ""]
+             *_export_lines(summary["best"])]
     better = summary["best"].get("uncertified_better")
     if better:
         lines += [f"Note: {uncertified_note(better)}.", ""]

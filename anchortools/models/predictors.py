@@ -89,6 +89,10 @@ class AnchoredPredictor(Predictor):
         The residual, fitted on D1 (on the anchored states when there is an anchor).
     beta : float in (0, 1], default=0.5
         Anchoring strength of an equilibrium anchor (unused otherwise).
+    anchor_time_constant : float > 0 or None, default=None
+        The pull as a time constant tau (s) instead: ``beta = 1 - exp(-dt / tau)``, the sampled
+        first-order lag toward ``P(u)``, so that the anchoring does not change with the sample
+        period ``dt`` of the data; None uses ``beta``.
     clip_x, clip_u : float > 0 or None, default=None
         Saturation of normalised states and inputs (the paper's c; the authors use 8).
     eps : float > 0, default=1e-8
@@ -136,6 +140,7 @@ class AnchoredPredictor(Predictor):
         "anchor": Optional(InstanceOf((Anchor,))),
         "residual": Optional(InstanceOf((Residual,))),
         "beta": Interval(0, 1, "right"),
+        "anchor_time_constant": Optional(_positive),
         "clip_u": Optional(_positive),
         "clip_x": Optional(_positive),
         "eps": _positive,
@@ -156,6 +161,7 @@ class AnchoredPredictor(Predictor):
         residual=None,
         *,
         beta=0.5,
+        anchor_time_constant=None,
         clip_x=None,
         clip_u=None,
         eps=DEFAULT_EPS,
@@ -169,6 +175,7 @@ class AnchoredPredictor(Predictor):
         self.anchor = anchor
         self.residual = residual
         self.beta = beta
+        self.anchor_time_constant = anchor_time_constant
         self.clip_x = clip_x
         self.clip_u = clip_u
         self.eps = eps
@@ -186,8 +193,14 @@ class AnchoredPredictor(Predictor):
 
     @property
     def effective_beta(self) -> float:
-        """beta for an equilibrium anchor; 0 otherwise (no contraction toward an equilibrium)."""
-        return float(self.beta) if self.requires_equilibria else 0.0
+        """beta for an equilibrium anchor (from ``anchor_time_constant`` and the data's dt when
+        given); 0 otherwise (no contraction toward an equilibrium)."""
+        if not self.requires_equilibria:
+            return 0.0
+        if self.anchor_time_constant is None:
+            return float(self.beta)
+        check_is_fitted(self, "dt_")
+        return float(-np.expm1(-self.dt_ / float(self.anchor_time_constant)))
 
     def _validate_params(self) -> None:
         super()._validate_params()

@@ -29,20 +29,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anchortools.analysis.lyapunov import lyapunov_certificate
+from anchortools.analysis.certified import ANCHOR, CertifiedGrid, choose_certified, evaluate_candidate, fit_candidate
+from anchortools.analysis.study import StudyConfig
 from anchortools.core.metrics import score_rollouts
-from anchortools.models.predictors import make_predictor
 from anchortools.core.rollouts import rollout_trajectories
-from anchortools.analysis.selection import rollout_rmse
-from anchortools.analysis.study import StudyConfig, memory_params
 
 __all__ = ["CertifiedGrid", "beats", "run_certified"]
 
-#: Settings every candidate shares: the paper's beta and input saturation, no state or residual
-#: saturation (the certificate needs the map affine in the state).
-COMMON = {"beta": 0.5, "clip_u": 8.0, "clip_x": None, "residual__clip": None}
-#: Fixed anchor settings per preset (HYBRID's lambda_P).
-ANCHOR = {"hybrid": {"anchor__alpha": 1e-3}, "neural_hybrid": {}}
 #: The ablation: issue 16's option -> the change applied to the chosen configuration.
 ABLATIONS = {
     "1 equilibrium rows (D2 weight 1)": {"equilibrium_weight": 1.0},
@@ -51,58 +44,9 @@ ABLATIONS = {
 }
 
 
-@dataclass(frozen=True)
-class CertifiedGrid:
-    """The candidates of the certified predictor.
-
-    Parameters
-    ----------
-    presets : tuple of str
-        Anchored presets with a residual: ``"hybrid"`` (linear anchor), ``"neural_hybrid"``.
-    multistep : tuple of (int, int or None)
-        ``(multistep_iterations, multistep_horizon)`` pairs; ``(0, None)`` is one-step training.
-    alphas : tuple of float
-        Residual ridge weights.
-    """
-
-    presets: tuple = ("hybrid", "neural_hybrid")
-    multistep: tuple = ((0, None), (4, 50), (8, 50))
-    alphas: tuple = (10.0, 100.0)
-
-    def candidates(self) -> list[tuple[str, dict]]:
-        """(preset, parameters) of every candidate, in a fixed order."""
-        out = []
-        for preset in self.presets:
-            for iterations, horizon in self.multistep:
-                for alpha in self.alphas:
-                    params = {**COMMON, **ANCHOR[preset], "residual__alpha": float(alpha)}
-                    if iterations:
-                        params.update(multistep_iterations=int(iterations), multistep_horizon=int(horizon))
-                    out.append((preset, params))
-        return out
-
-
-def _certify(predictor) -> dict:
-    try:
-        return lyapunov_certificate(predictor).to_dict()
-    except ValueError as exc:  # not affine (e.g. a nonlinear lift): no certificate
-        return {"lyapunov_holds": False, "refused": str(exc)}
-
-
-def _fit(preset, params, train, equilibria, memory):
-    return make_predictor(preset, **params, **memory_params(preset, memory)).fit(train, equilibria)
-
-
 def _evaluate(preset, params, fit, val, equilibria, study, mlp) -> dict:
-    t0 = time.perf_counter()
     full = {**params, **(mlp if preset.startswith("neural") else {})}
-    try:
-        p = _fit(preset, full, fit, equilibria, study.memory)
-        score, cert = rollout_rmse(p, val), _certify(p)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        score, cert = float("inf"), {"lyapunov_holds": False, "refused": str(exc)}
-    return {"preset": preset, "params": full, "validation_rollout_rmse": float(score) if np.isfinite(score) else None,
-            "certified": bool(cert.get("lyapunov_holds")), "certificate": cert, "seconds": time.perf_counter() - t0}
+    return evaluate_candidate(preset, full, fit, val, equilibria, study.memory)
 
 
 def _variant(chosen: dict, change: dict) -> tuple[str, dict]:
@@ -121,7 +65,7 @@ def _ablation_changes(chosen: dict) -> dict:
                                                                       "multistep_horizon": 50})
     other = "hybrid" if chosen["preset"] == "neural_hybrid" else "neural_hybrid"
     kept = {k: v for k, v in params.items() if not k.startswith("anchor__")}
-    changes[f"anchor: {other}"] = (other, {**kept, **ANCHOR[other]})
+    changes[f"anchor: {other}"] = (other, {**kept, **ANCHOR.get(other, {})})
     return changes
 
 
@@ -186,19 +130,11 @@ def run_certified(ds, study: StudyConfig, grid: CertifiedGrid, mlp: dict, progre
         rows.append(_evaluate(preset, params, fit, val, eq, study, mlp))
         r = rows[-1]
         say(f"certified candidate {len(rows)}: {preset} {params.get('multistep_iterations', 0)}x"
-            f"{params.get('multistep_horizon')} alpha {params['residual__alpha']}: validation "
+            f"{params.get('multistep_horizon')} alpha {params['residual__alpha']} history {params.get('history', 0)}: "
+            f"validation "
             f"{r['validation_rollout_rmse']}, certified {r['certified']}")
-    eligible = sorted((r for r in rows if r["certified"] and r["validation_rollout_rmse"] is not None),
-                      key=lambda r: r["validation_rollout_rmse"])
-    results = {"candidates": rows, "chosen": None, "rejected_after_refit": []}
-    chosen = final = None
-    for r in eligible:
-        final = _fit(r["preset"], r["params"], ds.train, eq, study.memory)
-        cert = _certify(final)
-        if cert.get("lyapunov_holds"):
-            chosen = r
-            break
-        results["rejected_after_refit"].append({"preset": r["preset"], "params": r["params"], "certificate": cert})
+    chosen, final, cert, rejected = choose_certified(rows, ds.train, eq, study.memory)
+    results = {"candidates": rows, "chosen": None, "rejected_after_refit": rejected}
     if chosen is None:
         results["seconds"] = time.perf_counter() - t0
         return results, None
@@ -209,14 +145,14 @@ def run_certified(ds, study: StudyConfig, grid: CertifiedGrid, mlp: dict, progre
                    "validation_rollout_rmse": chosen["validation_rollout_rmse"]},
         "test": score_rollouts(ds.test.x, pred, ds.layout, std, final.eps),
         "certificate": cert,
-        "prop1": final.certificate().to_dict(),
+        "prop1": None if final.history else final.certificate().to_dict(),  # Prop. 1 is memoryless
     })
     ablation = {}
     for name, (preset, params) in _ablation_changes(chosen).items():
         say(f"certified ablation: {name}")
         row = _evaluate(preset, params, fit, val, eq, study, {})
         try:  # the test score of a variant is for information only: it chooses nothing
-            p = _fit(preset, params, ds.train, eq, study.memory)
+            p = fit_candidate(preset, params, ds.train, eq, study.memory)
             row["test"] = score_rollouts(ds.test.x, rollout_trajectories(p, ds.test), ds.layout, std, final.eps)
         except (ValueError, np.linalg.LinAlgError) as exc:
             row["test"] = {"refused": str(exc)}

@@ -165,3 +165,14 @@ def test_memory_needs_a_residual_and_refuses_prop1_enforcement(data):
         make_predictor("equilibrium_prior", history=1).fit(train, equilibria)
     with pytest.raises(ValueError, match="enforce_stability"):
         _hybrid(1, enforce_stability=True).fit(train, equilibria)
+
+
+def test_beta_as_a_time_constant_does_not_depend_on_the_sample_period(data):
+    equilibria, train, _ = data
+    tau = 0.2
+    p = make_predictor("hybrid", anchor_time_constant=tau).fit(train, equilibria)
+    assert p.effective_beta == pytest.approx(1 - np.exp(-DT / tau), rel=1e-15)
+    # the same lag sampled twice as often: half the sample period, two steps = one step at DT
+    fine = Trajectories(x=train.x, u=train.u, dt=DT / 2)
+    q = make_predictor("hybrid", anchor_time_constant=tau).fit(fine, equilibria)
+    assert (1 - q.effective_beta) ** 2 == pytest.approx(1 - p.effective_beta, rel=1e-12)

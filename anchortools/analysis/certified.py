@@ -1,0 +1,192 @@
+"""Selection that serves rollouts: certified anchored predictors chosen by open-loop rollout validation.
+
+The protocol (shared by the continuum study's certified stage and ``anchortools learn``):
+
+1. the candidates (:class:`CertifiedGrid`: anchor, memory, training mode, ridge weight, beta)
+   are fixed before any score is seen;
+2. each is fitted on the *fit* part of the training trajectories and scored by its open-loop
+   **rollout** RMSE on the *validation* part (normalised state units;
+   :func:`~anchortools.analysis.selection.rollout_rmse`), and certified on that fit
+   (:func:`certify`);
+3. the chosen one is the best-scoring candidate whose certificate holds; it is refitted on all
+   training trajectories and certified again (if the refit fails, the next one is taken).
+
+Certificates (:func:`certify`): the Lyapunov contraction of the saturation-free affine map on
+the (delay-embedded) state (:func:`~anchortools.analysis.lyapunov.lyapunov_certificate`); for a
+memoryless predictor that it does not cover (state or residual saturation, nonlinear lifts),
+Prop. 1's condition (11).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from anchortools.analysis.lyapunov import lyapunov_certificate
+from anchortools.analysis.selection import rollout_rmse
+from anchortools.analysis.study import memory_params
+from anchortools.models.predictors import make_predictor
+
+__all__ = ["COMMON", "CertifiedGrid", "certify", "choose_certified", "evaluate_candidate", "fit_candidate"]
+
+#: Settings every candidate shares: the paper's beta and input saturation, no state or residual
+#: saturation (the Lyapunov certificate needs the map affine in the state).
+COMMON = {"beta": 0.5, "clip_u": 8.0, "clip_x": None, "residual__clip": None}
+#: Fixed anchor settings per preset (HYBRID's lambda_P); presets not listed have none.
+ANCHOR = {"hybrid": {"anchor__alpha": 1e-3}}
+
+
+@dataclass(frozen=True)
+class CertifiedGrid:
+    """The candidates of a certified anchored predictor.
+
+    Parameters
+    ----------
+    presets : tuple of str
+        Presets with a residual: ``"hybrid"`` (linear anchor), ``"neural_hybrid"``, ``"residual"``.
+    multistep : tuple of (int, int or None)
+        ``(multistep_iterations, multistep_horizon)`` pairs; ``(0, None)`` is one-step training.
+    alphas : tuple of float
+        Residual ridge weights.
+    histories : tuple of int
+        Past samples the residual sees (``history``; 0 is memoryless).
+    betas : tuple of float
+        Anchoring strengths (ignored by presets without an equilibrium anchor).
+    """
+
+    presets: tuple = ("hybrid", "neural_hybrid")
+    multistep: tuple = ((0, None), (4, 50), (8, 50))
+    alphas: tuple = (10.0, 100.0)
+    histories: tuple = (0,)
+    betas: tuple = (0.5,)
+
+    def candidates(self) -> list[tuple[str, dict]]:
+        """(preset, parameters) of every candidate, in a fixed order."""
+        out = []
+        for preset, (iterations, horizon), alpha, history in itertools.product(
+                self.presets, self.multistep, self.alphas, self.histories):
+            for beta in self.betas if preset != "residual" else self.betas[:1]:
+                params = {**COMMON, **ANCHOR.get(preset, {}), "residual__alpha": float(alpha)}
+                if beta != COMMON["beta"]:
+                    params["beta"] = float(beta)
+                if iterations:
+                    params.update(multistep_iterations=int(iterations), multistep_horizon=int(horizon))
+                if history:
+                    params["history"] = int(history)
+                out.append((preset, params))
+        return out
+
+
+def certify(predictor) -> dict:
+    """The predictor's stability certificate as a JSON-ready dict with ``holds`` and ``kind``.
+
+    Parameters
+    ----------
+    predictor : AnchoredPredictor
+        Fitted.
+
+    Returns
+    -------
+    dict
+        ``kind`` ``"lyapunov"`` (:meth:`LyapunovCertificate.to_dict` figures), ``"prop1"``
+        (condition (11) figures) or None (``refused`` says why: nothing covers it).
+    """
+    try:
+        lyapunov = lyapunov_certificate(predictor)
+    except ValueError as refusal:
+        if getattr(predictor, "history", 0):
+            return {"kind": None, "holds": False, "refused": str(refusal)}
+        try:
+            prop1 = predictor.certificate().to_dict()
+        except ValueError as exc:
+            return {"kind": None, "holds": False, "refused": f"{refusal}; {exc}"}
+        return {"kind": "prop1", "holds": bool(prop1["condition_11_holds"]), **prop1}
+    return {"kind": "lyapunov", "holds": bool(lyapunov.holds), **lyapunov.to_dict()}
+
+
+def fit_candidate(preset: str, params: dict, train, equilibria, memory=None):
+    """``make_predictor(preset, **params)`` fitted on ``train`` (and D2).
+
+    Parameters
+    ----------
+    preset : str
+    params : dict
+    train : Trajectories
+    equilibria : Equilibria or None
+    memory : str or None
+        Weight cache of neural anchors (:func:`~anchortools.analysis.study.memory_params`).
+
+    Returns
+    -------
+    AnchoredPredictor
+    """
+    return make_predictor(preset, **params, **memory_params(preset, memory)).fit(train, equilibria)
+
+
+def evaluate_candidate(preset: str, params: dict, fit, val, equilibria, memory=None) -> dict:
+    """Fit on ``fit``, score the rollouts on ``val``, certify.
+
+    Parameters
+    ----------
+    preset : str
+    params : dict
+    fit, val : Trajectories
+        The fit and validation parts of the training trajectories.
+    equilibria : Equilibria or None
+    memory : str or None
+
+    Returns
+    -------
+    dict
+        ``preset``, ``params``, ``validation_rollout_rmse`` (None when not finite or refused),
+        ``certified``, ``certificate``, ``seconds``.
+    """
+    t0 = time.perf_counter()
+    try:
+        p = fit_candidate(preset, params, fit, equilibria, memory)
+        score, cert = rollout_rmse(p, val), certify(p)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        score, cert = float("inf"), {"kind": None, "holds": False, "refused": str(exc)}
+    return {"preset": preset, "params": params, "validation_rollout_rmse": float(score) if np.isfinite(score) else None,
+            "certified": bool(cert["holds"]), "certificate": cert, "seconds": time.perf_counter() - t0}
+
+
+def choose_certified(rows: list, train, equilibria, memory=None, certified_only: bool = True):
+    """The best candidate by validation rollout RMSE whose certificate holds, refitted on all of
+    ``train`` and certified again (a candidate that fails after the refit is passed over).
+
+    Parameters
+    ----------
+    rows : list of dict
+        :func:`evaluate_candidate` rows.
+    train : Trajectories
+        All training trajectories.
+    equilibria : Equilibria or None
+    memory : str or None
+    certified_only : bool, default=True
+        False: among all candidates (the best overall, for a comparison).
+
+    Returns
+    -------
+    chosen : dict or None
+        The chosen row (None: no candidate qualifies).
+    predictor : AnchoredPredictor or None
+        Its refit.
+    certificate : dict or None
+        The refit's certificate.
+    rejected : list of dict
+        Candidates passed over because their refit was not certified.
+    """
+    eligible = sorted((r for r in rows if (r["certified"] or not certified_only)
+                       and r["validation_rollout_rmse"] is not None), key=lambda r: r["validation_rollout_rmse"])
+    rejected = []
+    for r in eligible:
+        final = fit_candidate(r["preset"], r["params"], train, equilibria, memory)
+        cert = certify(final)
+        if cert["holds"] or not certified_only:
+            return r, final, cert, rejected
+        rejected.append({"preset": r["preset"], "params": r["params"], "certificate": cert})
+    return None, None, None, rejected
