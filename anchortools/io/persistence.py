@@ -58,6 +58,7 @@ from sklearn.utils.validation import check_is_fitted
 from fmu_models.files import atomic_write
 from fmu_models.layout import StateLayout
 
+from anchortools.core._validation import Optional
 from anchortools.core.capabilities import SavesArrays
 from anchortools.models.baselines import DMDc, EDMDKoopman, MLPDynamics, N4SID
 from anchortools.models.features import lift_from_spec, make_lift
@@ -364,6 +365,8 @@ def _check_params(params, cls, field: str) -> dict:
         where = f"{field}.{key}"
         _require(key in defaults, where, f"a parameter of {cls.__name__} ({', '.join(sorted(defaults))})", key)
         default = defaults[key]
+        if value is None and isinstance(getattr(cls, "_parameter_constraints", {}).get(key), Optional):
+            continue  # a parameter the class declares optional (e.g. N4SID's block_rows=None: automatic)
         if key in components:
             if value is None:
                 continue
