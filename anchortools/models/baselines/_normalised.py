@@ -8,13 +8,18 @@ arm, or round-off noise on it) are left out of the model and predicted as their 
 The model proper maps the *varying* coordinates ``z_v`` and ``v`` to the next ``z_v``.
 
 Users pass and receive physical units (:class:`anchortools.core.estimator.Predictor`'s ``step``,
-``rollout`` and ``score``); the normalised-space helpers here are private.
+``rollout`` and ``score``); the normalised-space helpers here are private. They come in numpy
+and CasADi versions (for the subclasses' state-space form,
+:class:`~anchortools.core.capabilities.CasadiForm`), and the scalers and the mask of varying
+dimensions are saved as the arrays ``x_scaler/*``, ``u_scaler/*`` and ``state/varying``
+(:class:`~anchortools.core.capabilities.SavesArrays`).
 """
 
 from __future__ import annotations
 
 import importlib
 
+import casadi as ca
 import numpy as np
 
 from anchortools.core.estimator import Predictor
@@ -117,3 +122,53 @@ class NormalisedStatePredictor(Predictor):
     def _step(self, x, u):
         with np.errstate(all="ignore"):
             return self._to_physical(self._step_normalised(self._to_normalised(x), self.u_scaler_.transform(u)))
+
+    # ------------------------------------------------------------------ CasADi versions
+    def _casadi_to_normalised(self, x):
+        """:meth:`_to_normalised` of a CasADi column ``x`` (n_x x 1) -> (n_y x 1)."""
+        sc, idx = self.x_scaler_, np.flatnonzero(self.varying_)
+        return (x[idx.tolist()] - ca.DM(sc.mean_[idx])) / ca.DM(sc.scale_[idx])
+
+    def _casadi_to_physical(self, z):
+        """:meth:`_to_physical` of a CasADi column ``z`` (n_y x 1) -> (n_x x 1): the varying
+        dimensions scattered by a 0/1 matrix, the constant ones added as their training mean."""
+        sc, idx = self.x_scaler_, np.flatnonzero(self.varying_)
+        varying = z * ca.DM(sc.scale_[idx]) + ca.DM(sc.mean_[idx])
+        if idx.size == self.n_x_:
+            return varying
+        scatter = ca.DM.triplet(idx.tolist(), list(range(idx.size)), ca.DM.ones(idx.size), self.n_x_, idx.size)
+        return ca.mtimes(scatter, varying) + ca.DM(np.where(self.varying_, 0.0, sc.mean_))
+
+    def _casadi_input(self, u):
+        """The normalised input of a CasADi column ``u`` (n_u x 1), physical units."""
+        sc = self.u_scaler_
+        return (u - ca.DM(sc.mean_)) / ca.DM(sc.scale_)
+
+    # ------------------------------------------------------------------ saved arrays
+    def _normalisation_arrays(self) -> dict:
+        """``x_scaler/mean``, ``x_scaler/std`` (n_x,), ``u_scaler/*`` (n_u,) and the 0/1 mask
+        ``state/varying`` (n_x,) of the varying state dimensions."""
+        return {"x_scaler/mean": self.x_scaler_.mean_, "x_scaler/std": self.x_scaler_.std_,
+                "u_scaler/mean": self.u_scaler_.mean_, "u_scaler/std": self.u_scaler_.std_,
+                "state/varying": self.varying_.astype(np.int64)}
+
+    @staticmethod
+    def _normalisation_shapes(n_x: int, n_u: int) -> dict:
+        """Shapes of :meth:`_normalisation_arrays`."""
+        return {"x_scaler/mean": (n_x, "f"), "x_scaler/std": (n_x, "f"), "u_scaler/mean": (n_u, "f"),
+                "u_scaler/std": (n_u, "f"), "state/varying": (n_x, "i")}
+
+    def _set_normalisation_arrays(self, arrays: dict) -> int:
+        """Restore the scalers, ``varying_`` and ``state_std_`` (the training deviations, equal
+        to ``x_scaler_.std_``); returns the number n_y of varying dimensions."""
+        for name in ("x_scaler", "u_scaler"):
+            try:
+                setattr(self, f"{name}_", ZScore(DEFAULT_EPS).set_arrays(arrays[f"{name}/mean"], arrays[f"{name}/std"]))
+            except ValueError as exc:
+                raise ValueError(f"array '{name}/std': {exc}") from None
+        varying = np.asarray(arrays["state/varying"])
+        if not np.isin(varying, (0, 1)).all() or not varying.any():
+            raise ValueError("array 'state/varying': a 0/1 mask with at least one varying dimension expected")
+        self.varying_ = varying.astype(bool)
+        self.state_std_ = self.x_scaler_.std_
+        return int(self.varying_.sum())

@@ -23,6 +23,16 @@ low-order linear system; cond(C) ~ 1e11 on the quick arm data at full order) the
 ``C A C^+`` formed in floating point can have spurious unstable eigenvalues although ``A`` is
 stable. A Kalman warm-up on a measured prefix is not used: the protocol has no prefix.
 
+**State-space form** (:class:`~anchortools.core.capabilities.CasadiForm`). The internal state is
+the latent ``s`` (``n_z = order``): :meth:`N4SID.encode` is the rollout's initialisation
+``C^+ (z - e)`` of a measured state (the past is unused), :meth:`N4SID.casadi_step` the latent
+map ``A s + B v + c`` with ``v`` the normalised physical input, :meth:`N4SID.casadi_output` the
+physical state (varying dimensions from ``C s + e``, constant ones their training value).
+Iterating them reproduces :meth:`N4SID.rollout` from its second sample on (its first sample is
+the measured ``x0`` itself, the output of ``encode(x0)`` its projection onto the range of ``C``).
+In closed loop, re-encoding each new measurement restarts the latent state from it, as the
+open-loop protocol does at ``x0``.
+
 **Algorithm.** Block Hankel matrices with ``i`` block rows are built *per trajectory* and their
 columns concatenated, so no column straddles two trajectories. The oblique projection
 ``O_i = Y_f /_{U_f} W_p`` (``W_p = [U_p; Y_p]``; least squares on row-centred data) gives, from
@@ -43,7 +53,9 @@ no offset. This compact implementation has none of those limits and needs no ext
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
+from sklearn.utils.validation import check_is_fitted
 
 from anchortools.core._validation import Interval, Optional
 from anchortools.core.rollouts import rollout_map
@@ -118,6 +130,8 @@ class N4SID(NormalisedStatePredictor):
         max |eig(A)|.
     n_windows_ : int
         Hankel columns used (windows of 2 i samples inside one trajectory).
+    n_z_ : int
+        Size of the internal (latent) state, ``order_``.
     x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_, layout_, state_std_
         See :class:`~anchortools.models.baselines._normalised.NormalisedStatePredictor`.
     """
@@ -215,3 +229,130 @@ class N4SID(NormalisedStatePredictor):
         failed = np.logical_or.accumulate(~np.isfinite(out).all(axis=2), axis=1)
         out[failed] = np.nan
         return out
+
+    # ------------------------------------------------------------------ state-space form (CasadiForm)
+    @property
+    def n_z_(self) -> int:
+        """Size of the internal state: the latent order."""
+        check_is_fitted(self, self._fitted_attr)
+        return self.order_
+
+    def casadi_step(self, z, u):
+        """The next latent state ``A s + B v + c`` (``v``: the normalised input).
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (n_z x 1)
+            Latent state s.
+        u : casadi.SX or casadi.MX (n_u x 1)
+            Input, physical units.
+
+        Returns
+        -------
+        casadi expression (n_z x 1)
+        """
+        check_is_fitted(self, self._fitted_attr)
+        return ca.mtimes(ca.DM(self.A_), z) + ca.mtimes(ca.DM(self.B_), self._casadi_input(u)) + ca.DM(self.c_)
+
+    def casadi_output(self, z):
+        """The physical state of a latent state: ``C s + e`` unscaled, constant dimensions at
+        their training value.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (n_z x 1)
+            Latent state s.
+
+        Returns
+        -------
+        casadi expression (n_x x 1), physical units
+        """
+        check_is_fitted(self, self._fitted_attr)
+        return self._casadi_to_physical(ca.mtimes(ca.DM(self.C_), z) + ca.DM(self.e_))
+
+    def encode(self, x, past=None) -> np.ndarray:
+        """The latent state of measured states, ``C^+ (z - e)`` (the rollout's initialisation).
+
+        Parameters
+        ----------
+        x : array (m, n_x)
+            Measured states, physical units.
+        past : tuple or None
+            Unused: the estimate uses the newest measurement only.
+
+        Returns
+        -------
+        array (m, n_z)
+        """
+        check_is_fitted(self, self._fitted_attr)
+        with np.errstate(all="ignore"):
+            return self._to_latent(self._to_normalised(np.array(x, dtype=float, ndmin=2)))
+
+    # ------------------------------------------------------------------ saved arrays (SavesArrays)
+    def get_arrays(self) -> dict:
+        """The fit as named arrays: the normalisation, the latent model ``latent/{A, B, c, C,
+        e, C_pinv}`` and the identification figures ``fit/{singular_values, block_rows,
+        n_windows}``."""
+        check_is_fitted(self, self._fitted_attr)
+        return {**self._normalisation_arrays(),
+                "latent/A": self.A_, "latent/B": self.B_, "latent/c": self.c_, "latent/C": self.C_,
+                "latent/e": self.e_, "latent/C_pinv": self.C_pinv_,
+                "fit/singular_values": self.singular_values_, "fit/block_rows": np.array(self.block_rows_),
+                "fit/n_windows": np.array(self.n_windows_)}
+
+    @classmethod
+    def array_shapes(cls, params: dict, n_x: int, n_u: int) -> dict:
+        """Shapes of :meth:`get_arrays` from the JSON parameters: ``order`` fixes the latent size
+        (None: it is the number n_y of varying state dimensions, free), n_y and the number of
+        singular values are free.
+
+        Parameters
+        ----------
+        params : dict
+            JSON parameters (``order``: an integer or null).
+        n_x, n_u : int
+            State and input sizes.
+
+        Returns
+        -------
+        dict
+            name -> ``(*shape, dtype kind)``.
+        """
+        order = params.get("order")
+        if order is not None and not (isinstance(order, int) and not isinstance(order, bool) and order >= 1):
+            raise ValueError(f"N4SID: order must be an integer >= 1 or null, got {order!r}")
+        n = order  # None: n = n_y, the free size of the latent/* arrays
+        return {**cls._normalisation_shapes(n_x, n_u),
+                "latent/A": (n, n, "f"), "latent/B": (n, n_u, "f"), "latent/c": (n, "f"), "latent/C": (None, n, "f"),
+                "latent/e": (None, "f"), "latent/C_pinv": (n, None, "f"),
+                "fit/singular_values": (None, "f"), "fit/block_rows": ("i",), "fit/n_windows": ("i",)}
+
+    def set_arrays(self, arrays: dict, n_x: int, n_u: int):
+        """Restore a fit from :meth:`get_arrays` output. Returns self.
+
+        Parameters
+        ----------
+        arrays : dict
+            Output of :meth:`get_arrays`.
+        n_x, n_u : int
+            State and input sizes.
+
+        Raises
+        ------
+        ValueError
+            Naming the array that does not fit.
+        """
+        n_y = self._set_normalisation_arrays(arrays)
+        n, c_shape = int(np.shape(arrays["latent/A"])[0]), np.shape(arrays["latent/C"])
+        if c_shape != (n_y, n) or (self.order is None and n != n_y) or n > n_y:
+            raise ValueError(f"arrays 'latent/*': a latent model of order {n} with output C {c_shape} does not fit "
+                             f"the {n_y} varying state dimensions of 'state/varying' (order={self.order!r})")
+        # A, B and C column-major, as the fit's least-squares solutions are, so that every product
+        # rounds as in the fitted model (bit-identical rollouts)
+        self.A_, self.B_, self.C_ = (np.asfortranarray(arrays[f"latent/{k}"], dtype=float) for k in "ABC")
+        self.c_, self.e_ = np.asarray(arrays["latent/c"], dtype=float), np.asarray(arrays["latent/e"], dtype=float)
+        self.singular_values_ = np.asarray(arrays["fit/singular_values"], dtype=float)
+        self.order_, self.block_rows_, self.n_windows_ = n, int(arrays["fit/block_rows"]), int(arrays["fit/n_windows"])
+        self.spectral_radius_ = spectral_radius(self.A_)
+        self.C_pinv_ = np.asarray(arrays["latent/C_pinv"], dtype=float)
+        return self
