@@ -17,11 +17,20 @@ The network is trained by :class:`anchortools.models.anchors.NeuralPrior`, i.e. 
 ``MLPRegressor`` (Adam, early stopping on a random validation fraction of the transitions,
 seeded), and predicts by a plain numpy forward pass of its stored weights (no pickle).
 scikit-learn is a core dependency, so this baseline needs no extra.
+
+The model is memoryless: its internal state (:class:`~anchortools.core.capabilities.CasadiForm`)
+is the state itself, and :meth:`MLPDynamics.casadi_step` is the same network in CasADi. Its
+saved arrays are the normalisation, the layers ``network/W<i>``, ``network/b<i>`` (the first
+layer's weights split into the rows ``network/W0_state`` reading the state and
+``network/W0_input`` reading the input, so that every free size is the number of varying state
+dimensions) and, with ``residual=True``, the increment scaler ``target_scaler/*``.
 """
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
+from sklearn.utils.validation import check_is_fitted
 
 from anchortools.core._validation import InstanceOf, Interval, Sequence
 from anchortools.models.anchors import NeuralPrior
@@ -63,6 +72,8 @@ class MLPDynamics(NormalisedStatePredictor):
         Epochs run.
     validation_score_ : float
         Best validation R^2 (on the normalised targets).
+    n_z_ : int
+        Size of the internal state: ``n_x_`` (memoryless).
     x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_, layout_, state_std_
         See :class:`~anchortools.models.baselines._normalised.NormalisedStatePredictor`.
     """
@@ -108,3 +119,161 @@ class MLPDynamics(NormalisedStatePredictor):
         if self.target_scaler_ is None:
             return out
         return z + self.target_scaler_.inverse_transform(out)
+
+    # ------------------------------------------------------------------ state-space form (CasadiForm)
+    @property
+    def n_z_(self) -> int:
+        """Size of the internal state: the state itself (memoryless)."""
+        check_is_fitted(self, self._fitted_attr)
+        return self.n_x_
+
+    def casadi_step(self, z, u):
+        """The next state ``F(x, u)`` as a CasADi expression (the network of :meth:`step`).
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (n_x x 1)
+            State, physical units.
+        u : casadi.SX or casadi.MX (n_u x 1)
+            Input, physical units.
+
+        Returns
+        -------
+        casadi expression (n_x x 1), physical units
+        """
+        check_is_fitted(self, self._fitted_attr)
+        zv = self._casadi_to_normalised(z)
+        out = self.network_.casadi(ca.vertcat(zv, self._casadi_input(u)))
+        if self.target_scaler_ is not None:
+            out = zv + (out * ca.DM(self.target_scaler_.scale_) + ca.DM(self.target_scaler_.mean_))
+        return self._casadi_to_physical(out)
+
+    def casadi_output(self, z):
+        """The output of an internal state: the state itself.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (n_x x 1)
+            State, physical units.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+        """
+        return z
+
+    def encode(self, x, past=None) -> np.ndarray:
+        """The internal state of measured states: the states themselves.
+
+        Parameters
+        ----------
+        x : array (m, n_x)
+            Measured states, physical units.
+        past : tuple or None
+            Unused (memoryless).
+
+        Returns
+        -------
+        array (m, n_x)
+        """
+        check_is_fitted(self, self._fitted_attr)
+        return np.array(x, dtype=float, ndmin=2)
+
+    # ------------------------------------------------------------------ saved arrays (SavesArrays)
+    def get_arrays(self) -> dict:
+        """The fit as named arrays (see the module docstring)."""
+        check_is_fitted(self, self._fitted_attr)
+        net = self.network_
+        n_y = int(self.varying_.sum())
+        arrays = self._normalisation_arrays()
+        for i, (W, b) in enumerate(zip(net.coefs_, net.intercepts_)):
+            arrays[f"network/W{i}"], arrays[f"network/b{i}"] = W, b
+        W0 = arrays.pop("network/W0")
+        arrays["network/W0_state"], arrays["network/W0_input"] = W0[:n_y], W0[n_y:]
+        last = len(net.coefs_) - 1
+        if not net.varying_.all():  # outputs the network copies as constants: zero weights, the constant as bias
+            W, b = np.zeros((net.coefs_[-1].shape[0], n_y)), net.constant_.copy()
+            W[:, net.varying_], b[net.varying_] = net.coefs_[-1], net.intercepts_[-1]
+            arrays[f"network/W{last}"], arrays[f"network/b{last}"] = W, b
+        arrays["network/varying"] = net.varying_.astype(np.int64)
+        arrays["network/n_iter"], arrays["network/validation_score"] = np.array(self.n_iter_), np.array(self.validation_score_)
+        if self.target_scaler_ is not None:
+            arrays["target_scaler/mean"], arrays["target_scaler/std"] = self.target_scaler_.mean_, self.target_scaler_.std_
+        return arrays
+
+    @classmethod
+    def array_shapes(cls, params: dict, n_x: int, n_u: int) -> dict:
+        """Shapes of :meth:`get_arrays` from the JSON parameters (None: the number of varying
+        state dimensions, free).
+
+        Parameters
+        ----------
+        params : dict
+            JSON parameters (``hidden_layer_sizes`` a list, ``residual`` a boolean).
+        n_x, n_u : int
+            State and input sizes.
+
+        Returns
+        -------
+        dict
+            name -> ``(*shape, dtype kind)``.
+        """
+        sizes = list(params.get("hidden_layer_sizes", cls().hidden_layer_sizes))
+        out = {**cls._normalisation_shapes(n_x, n_u),
+               "network/W0_state": (None, sizes[0], "f"), "network/W0_input": (n_u, sizes[0], "f")}
+        for i, (width, nxt) in enumerate(zip(sizes, [*sizes[1:], None]), start=1):
+            out[f"network/W{i}"], out[f"network/b{i - 1}"] = (width, nxt, "f"), (width, "f")
+        out[f"network/b{len(sizes)}"] = (None, "f")
+        out.update({"network/varying": (None, "i"), "network/n_iter": ("i",), "network/validation_score": ("f",)})
+        if params.get("residual", False):
+            out.update({"target_scaler/mean": (None, "f"), "target_scaler/std": (None, "f")})
+        return out
+
+    def set_arrays(self, arrays: dict, n_x: int, n_u: int):
+        """Restore a fit from :meth:`get_arrays` output. Returns self.
+
+        Parameters
+        ----------
+        arrays : dict
+            Output of :meth:`get_arrays`.
+        n_x, n_u : int
+            State and input sizes.
+
+        Raises
+        ------
+        ValueError
+            Naming the array that does not fit.
+        """
+        n_y = self._set_normalisation_arrays(arrays)
+        sizes = tuple(int(s) for s in self.hidden_layer_sizes)
+        last = len(sizes)
+        W0_state, W0_input = arrays["network/W0_state"], arrays["network/W0_input"]
+        if W0_state.shape[0] != n_y or arrays[f"network/b{last}"].shape != (n_y,):
+            raise ValueError(f"arrays 'network/*': the network does not map the {n_y} varying state dimensions of "
+                             "'state/varying'")
+        mask = np.asarray(arrays["network/varying"])
+        if not np.isin(mask, (0, 1)).all() or not mask.any():
+            raise ValueError("array 'network/varying': a 0/1 mask with at least one varying output expected")
+        mask = mask.astype(bool)
+        W_last, b_last = arrays[f"network/W{last}"], arrays[f"network/b{last}"]
+        layers = {f"W{i}": arrays[f"network/W{i}"] for i in range(1, last)}
+        layers.update({f"b{i}": arrays[f"network/b{i}"] for i in range(last)})
+        # row-major layers, as scikit-learn trains them, so that the products round as in the fitted model
+        layers.update({"W0": np.vstack([W0_state, W0_input]), f"W{last}": np.ascontiguousarray(W_last[:, mask]),
+                       f"b{last}": b_last[mask],
+                       "varying": mask.astype(float), "constant": np.where(mask, 0.0, b_last),
+                       "n_iter": arrays["network/n_iter"], "validation_score": arrays["network/validation_score"]})
+        network = NeuralPrior(hidden_layer_sizes=sizes, alpha=self.alpha, learning_rate_init=self.learning_rate_init,
+                              max_iter=self.max_iter, batch_size=self.batch_size,
+                              validation_fraction=self.validation_fraction, n_iter_no_change=self.n_iter_no_change,
+                              random_state=self.random_state)
+        network.set_arrays(layers, n_y + n_u, n_y)
+        self.target_scaler_ = None
+        if self.residual:
+            try:
+                self.target_scaler_ = ZScore(DEFAULT_EPS).set_arrays(arrays["target_scaler/mean"], arrays["target_scaler/std"])
+            except ValueError as exc:
+                raise ValueError(f"array 'target_scaler/std': {exc}") from None
+        self.n_iter_, self.validation_score_ = network.n_iter_, network.validation_score_
+        self.network_ = network
+        return self
