@@ -3,6 +3,10 @@
 ``[A B] = X1 [X0; U]^+`` (optionally ridge-regularised, or with the regressor truncated to its
 leading ``rank`` singular directions as in Proctor et al.'s DMDc). With ``rank=None`` and
 ``ridge=0`` this is identity-lift EDMDc.
+
+Memoryless (its internal state is the state; the CasADi form comes from
+:class:`~anchortools.models.baselines.lifted.LiftedLinearPredictor`). Saved arrays:
+``operator/koopman`` (``[[A, B], [0, I]]``), ``fit/n_pairs`` and ``state/std``.
 """
 
 from __future__ import annotations
@@ -75,3 +79,49 @@ class DMDc(LiftedLinearPredictor):
         self.n_pairs_ = x0.shape[0]
         self.spectral_radius_ = spectral_radius(self.A_)
         self.koopman_ = K
+
+    # ------------------------------------------------------------------ saved arrays (SavesArrays)
+    def get_arrays(self) -> dict:
+        """The fit as named arrays: ``operator/koopman`` (n_x + n_u, n_x + n_u), ``fit/n_pairs``
+        and the training deviations ``state/std``."""
+        return self._operator_arrays()
+
+    @classmethod
+    def array_shapes(cls, params: dict, n_x: int, n_u: int) -> dict:
+        """Shapes of :meth:`get_arrays`.
+
+        Parameters
+        ----------
+        params : dict
+            JSON parameters (unused: the sizes follow from n_x and n_u).
+        n_x, n_u : int
+            State and input sizes.
+
+        Returns
+        -------
+        dict
+            name -> ``(*shape, dtype kind)``.
+        """
+        return cls._operator_shapes(n_x + n_u, n_x)
+
+    def set_arrays(self, arrays: dict, n_x: int, n_u: int):
+        """Restore a fit from :meth:`get_arrays` output. Returns self.
+
+        Parameters
+        ----------
+        arrays : dict
+            Output of :meth:`get_arrays`.
+        n_x, n_u : int
+            State and input sizes.
+
+        Raises
+        ------
+        ValueError
+            Naming the array that does not fit.
+        """
+        K = np.asarray(arrays["operator/koopman"], dtype=float)
+        if K.shape == (n_x + n_u,) * 2 and not np.array_equal(K[n_x:], np.hstack([np.zeros((n_u, n_x)), np.eye(n_u)])):
+            raise ValueError("array 'operator/koopman': its input rows must be [0, I]")
+        self.A_, self.B_ = K[:n_x, :n_x], K[:n_x, n_x:]
+        self._set_operator_arrays(arrays, IdentityLift().fit_width(n_x), n_x, n_u)
+        return self

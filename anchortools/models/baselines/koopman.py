@@ -37,7 +37,7 @@ from fmu_models.layout import StateLayout
 from anchortools.core.threads import single_threaded
 from anchortools.core._validation import AnyOf, Callable, InstanceOf, Interval, Optional, Options, Sequence
 from anchortools.core.estimator import check_fit_data
-from anchortools.models.features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift
+from anchortools.models.features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift, make_lift
 from anchortools.models.baselines.lifted import LIFT_CONSTRAINT, LiftedLinearPredictor, fit_state_lift, spectral_radius
 from anchortools.models.baselines.snapshots import snapshot_pairs, time_ordered_split
 
@@ -351,11 +351,16 @@ class DirectEncodingKoopman(LiftedLinearPredictor):
 class EDMDKoopman(LiftedLinearPredictor):
     """Data-driven Koopman operator K_d by EDMD with the input appended linearly.
 
+    Memoryless (the rollout re-lifts every step, so the internal state of the CasADi form is
+    the state). Saved arrays: ``operator/koopman`` (d, d), ``fit/n_pairs`` and ``state/std``;
+    the lift is saved as its spec among the parameters.
+
     Parameters
     ----------
-    lift : Lift, default HermiteLift(3)
-        State lift whose first n_x features are the state. ``IdentityLift()`` gives identity
-        EDMDc (``[A B]`` by least squares).
+    lift : Lift, str or dict, default "hermite"
+        State lift (or its name or spec) whose first n_x features are the state; the default
+        is ``HermiteLift(3)`` (None means the same). ``IdentityLift()`` gives identity EDMDc
+        (``[A B]`` by least squares).
     ridge : float, default 0.0
         0: plain least squares (pinv), as [17]. > 0: ridge on max-abs-scaled regressors
         (see :func:`edmd_operator`).
@@ -372,7 +377,7 @@ class EDMDKoopman(LiftedLinearPredictor):
         See :class:`anchortools.core.estimator.Predictor`.
     """
 
-    def __init__(self, lift=None, ridge=0.0):
+    def __init__(self, lift="hermite", ridge=0.0):
         self.lift = lift
         self.ridge = ridge
 
@@ -387,6 +392,51 @@ class EDMDKoopman(LiftedLinearPredictor):
         self.n_pairs_ = x0.shape[0]
         self.spectral_radius_ = spectral_radius(K)
         self.koopman_ = K
+
+    # ------------------------------------------------------------------ saved arrays (SavesArrays)
+    def get_arrays(self) -> dict:
+        """The fit as named arrays: ``operator/koopman`` (d, d), ``fit/n_pairs`` and the
+        training deviations ``state/std``."""
+        return self._operator_arrays()
+
+    @classmethod
+    def array_shapes(cls, params: dict, n_x: int, n_u: int) -> dict:
+        """Shapes of :meth:`get_arrays`: d = (features of the lift on n_x states) + n_u.
+
+        Parameters
+        ----------
+        params : dict
+            JSON parameters (``lift``: a lift spec).
+        n_x, n_u : int
+            State and input sizes.
+
+        Returns
+        -------
+        dict
+            name -> ``(*shape, dtype kind)``; ValueError for a lift that does not fit.
+        """
+        lift = make_lift(params.get("lift", "hermite")).fit_width(n_x)
+        return cls._operator_shapes(lift.n_output_features_ + n_u, n_x)
+
+    def set_arrays(self, arrays: dict, n_x: int, n_u: int):
+        """Restore a fit from :meth:`get_arrays` output. Returns self.
+
+        Parameters
+        ----------
+        arrays : dict
+            Output of :meth:`get_arrays`.
+        n_x, n_u : int
+            State and input sizes.
+
+        Raises
+        ------
+        ValueError
+            Naming the array that does not fit (or a lift that does not return the state first).
+        """
+        # column-major, as edmd_operator returns it, so that the products round as in the fitted model
+        arrays = {**arrays, "operator/koopman": np.asfortranarray(arrays["operator/koopman"], dtype=float)}
+        self._set_operator_arrays(arrays, fit_state_lift(self.lift, n_x, type(self).__name__), n_x, n_u)
+        return self
 
 
 def _lifted_pairs(lift, x0, u0, x1):

@@ -4,10 +4,16 @@ The state lift ``psi`` must reproduce the state in its first ``n_x`` features (H
 identity lifts do), so the prediction is read back as ``x_{k+1} = (K z_k)[:n_x]`` and the next
 step re-lifts ``x_{k+1}`` with the next input (Bruder et al.'s rollout). Operators are stored in
 the column convention (``K`` of shape (d, d) acting on column vectors ``z``).
+
+Because the rollout re-lifts every step, these models are memoryless: their internal state
+(:class:`~anchortools.core.capabilities.CasadiForm`) is the state ``x`` itself, and
+:meth:`LiftedLinearPredictor.casadi_step` is ``K[:n_x] [psi(x); u]`` with the lift's own CasADi
+expression.
 """
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 from sklearn.base import clone
 from sklearn.utils.validation import check_is_fitted
@@ -73,7 +79,8 @@ class LiftedLinearPredictor(Predictor):
     (rollouts re-lift every step, through :class:`anchortools.core.estimator.Predictor`).
 
     Subclasses set, in ``_fit``: ``lift_`` (fitted state lift), ``spectral_radius_`` and, last,
-    ``koopman_`` (d, d).
+    ``koopman_`` (d, d). The state-space form (:class:`~anchortools.core.capabilities.CasadiForm`)
+    is ``z = x``, ``n_z_ = n_x_``.
     """
 
     _fitted_attr = "koopman_"
@@ -106,3 +113,82 @@ class LiftedLinearPredictor(Predictor):
     def _step(self, x, u):
         with np.errstate(all="ignore"):
             return np.hstack([self.lift_.transform(x), u]) @ self.koopman_[: self.n_x_].T
+
+    # ------------------------------------------------------------------ state-space form (CasadiForm)
+    @property
+    def n_z_(self) -> int:
+        """Size of the internal state: the state itself (memoryless)."""
+        check_is_fitted(self, self._fitted_attr)
+        return self.n_x_
+
+    def casadi_step(self, z, u):
+        """The next state ``K[:n_x] [psi(x); u]`` as a CasADi expression.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (n_x x 1)
+            State, physical units.
+        u : casadi.SX or casadi.MX (n_u x 1)
+            Input, physical units.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+        """
+        check_is_fitted(self, self._fitted_attr)
+        return ca.mtimes(ca.DM(self.koopman_[: self.n_x_]), ca.vertcat(self.lift_.casadi(z), u))
+
+    def casadi_output(self, z):
+        """The output of an internal state: the state itself.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX (n_x x 1)
+            State, physical units.
+
+        Returns
+        -------
+        casadi expression (n_x x 1)
+        """
+        return z
+
+    def encode(self, x, past=None) -> np.ndarray:
+        """The internal state of measured states: the states themselves.
+
+        Parameters
+        ----------
+        x : array (m, n_x)
+            Measured states, physical units.
+        past : tuple or None
+            Unused (memoryless).
+
+        Returns
+        -------
+        array (m, n_x)
+        """
+        check_is_fitted(self, self._fitted_attr)
+        return np.array(x, dtype=float, ndmin=2)
+
+    # ------------------------------------------------------------------ saved arrays (helpers)
+    def _operator_arrays(self) -> dict:
+        """``operator/koopman`` (d, d), ``fit/n_pairs`` and the training deviations ``state/std`` (n_x,)."""
+        check_is_fitted(self, self._fitted_attr)
+        return {"operator/koopman": self.koopman_, "fit/n_pairs": np.array(self.n_pairs_), "state/std": self.state_std_}
+
+    @staticmethod
+    def _operator_shapes(d: int, n_x: int) -> dict:
+        """Shapes of :meth:`_operator_arrays` for a lifted space of dimension d."""
+        return {"operator/koopman": (d, d, "f"), "fit/n_pairs": ("i",), "state/std": (n_x, "f")}
+
+    def _set_operator_arrays(self, arrays: dict, lift: Lift, n_x: int, n_u: int) -> None:
+        """Restore ``lift_``, ``state_std_``, ``n_pairs_``, ``spectral_radius_`` and, last, ``koopman_``."""
+        d = lift.n_output_features_ + n_u
+        K = np.asarray(arrays["operator/koopman"], dtype=float)
+        std = np.asarray(arrays["state/std"], dtype=float)
+        if K.shape != (d, d):
+            raise ValueError(f"array 'operator/koopman': shape {K.shape}, the lift and inputs need {(d, d)}")
+        if std.shape != (n_x,) or (std < 0).any():
+            raise ValueError(f"array 'state/std': non-negative deviations of shape ({n_x},) expected")
+        self.lift_, self.state_std_, self.n_pairs_ = lift, std, int(arrays["fit/n_pairs"])
+        self.spectral_radius_ = spectral_radius(K)
+        self.koopman_ = K
