@@ -1,7 +1,9 @@
 """Export of fitted predictors as CasADi Functions, and MPC built on them.
 
-* :func:`to_casadi` -- ``F(x, u) -> x_next`` equal to ``predictor.step``;
-* :func:`rollout_function` -- its N-step ``mapaccum`` unroll;
+* :func:`to_casadi` -- ``F(z, u) -> z_next`` of any model in state-space form (``F(x, u) ->
+  x_next``, equal to ``predictor.step``, for a memoryless one);
+* :func:`output_function` -- ``H(z) -> y``, the predicted state of an internal state;
+* :func:`rollout_function` -- the N-step ``mapaccum`` unroll of both;
 * :func:`affine_form` -- ``(A, B, c)`` of an affine (linear-lift) predictor (:mod:`export.affine`);
 * :class:`MPController` -- real-time output-tracking MPC: condensed QP for affine models,
   SQP real-time iteration otherwise, ipopt as the reference (:mod:`export.controller`);
@@ -11,7 +13,7 @@
 """
 
 from .affine import affine_form, is_affine, why_not_affine
-from .casadi_export import rollout_function, to_casadi
+from .casadi_export import output_function, rollout_function, to_casadi
 from .closed_loop import (ClosedLoopResult, InputSchedule, StaticInverseFeedforward, WithInputReference, circle_reference,
                           point_reference, run_closed_loop)
 from .controller import ControllerConfig, DisturbanceEstimator, MPController, MPCResult, MPCStatus
@@ -41,6 +43,7 @@ __all__ = [
     "affine_form",
     "condense",
     "is_affine",
+    "output_function",
     "rollout_function",
     "to_casadi",
     "why_not_affine",
