@@ -68,18 +68,18 @@ ESTIMATORS: list[Spec] = [
          True, True, ("multistep_horizon", 1)),
     Spec("residual-direct", lambda plant: make_predictor("residual", residual__form="direct"), False, True,
          ("clip_x", 0.0)),
-    Spec("dmdc", lambda plant: DMDc(), False, False, ("ridge", -1.0)),
-    Spec("dmdc-rank", lambda plant: DMDc(rank=5), False, False, ("rank", 0)),
-    Spec("edmdc-identity", lambda plant: EDMDKoopman(lift=IdentityLift()), False, False, ("ridge", float("nan"))),
-    Spec("edmd-hermite2", lambda plant: EDMDKoopman(lift=HermiteLift(2), ridge=1e-8), False, False, ("lift", 2)),
+    Spec("dmdc", lambda plant: DMDc(), False, True, ("ridge", -1.0)),
+    Spec("dmdc-rank", lambda plant: DMDc(rank=5), False, True, ("rank", 0)),
+    Spec("edmdc-identity", lambda plant: EDMDKoopman(lift=IdentityLift()), False, True, ("ridge", float("nan"))),
+    Spec("edmd-hermite2", lambda plant: EDMDKoopman(lift=HermiteLift(2), ridge=1e-8), False, True, ("lift", 2)),
     Spec("koopman-prior", _prior, False, False, ("gram", "partial")),
     Spec("koopman-residual", lambda plant: ResidualKoopman(_prior(plant)), False, False, ("mode", "exact")),
     Spec("koopman-residual-paper", lambda plant: ResidualKoopman(_prior(plant), mode="paper_described",
                                                                  ridge=[0.0, 1e-6]),
          False, False, ("gamma_grid", [0.5, -1.0])),
-    Spec("n4sid", lambda plant: N4SID(), False, False, ("order", 0)),
+    Spec("n4sid", lambda plant: N4SID(), False, True, ("order", 0)),
     Spec("sindyc", lambda plant: SINDYc(threshold=0.0, ridge=0.0), False, False, ("max_iter", 0), "pysindy"),
-    Spec("mlp", lambda plant: MLPDynamics(hidden_layer_sizes=(16,), max_iter=5, batch_size=64), False, False,
+    Spec("mlp", lambda plant: MLPDynamics(hidden_layer_sizes=(16,), max_iter=5, batch_size=64), False, True,
          ("hidden_layer_sizes", (16, 0))),
 ]
 
@@ -226,7 +226,7 @@ def test_score_gives_finite_metrics(fitted, test_data):
 
 def test_save_load_round_trip(spec, fitted, test_data, tmp_path):
     if not spec.supports_save:
-        pytest.skip(f"{spec.id} has no persistence (baselines are refitted, not saved)")
+        pytest.skip(f"{spec.id} has no persistence (its fit is not a set of arrays: SavesArrays)")
     est, _ = fitted
     save_predictor(est, tmp_path / "model.npz")
     loaded = load_predictor(tmp_path / "model.npz")
