@@ -264,3 +264,27 @@ def test_arm_models_save_load_and_export(name, tiny_arm_data, tmp_path):
     if name in ("n4sid", "mlp"):
         assert np.isfinite(ref).all()
         assert np.abs(_iterate(loaded, x0, u) - ref[:, 1:]).max() <= RTOL * np.abs(ref).max()
+
+
+@pytest.mark.slow
+def test_n4sid_on_the_quick_dynamic_arm_data_set(tmp_path):
+    """Issue 21's check on the study's own data: the dynamic arm's quick data set (30 training
+    and 20 OOD trajectories of 200 samples; about a minute to simulate on one core), N4SID as
+    the study fits it, saved, loaded and exported: bit-identical 199-step OOD rollouts, and the
+    exported form equal to them to 1e-10 of the state scale."""
+    from anchortools.data.generation import generate_dataset
+    from anchortools.studies.regimes import ARMS
+
+    arm = ARMS["dynamic"]
+    generate_dataset(tmp_path / "data", preset=arm.generation("quick"), plant_factory=arm.plant, workers=2, seed=0,
+                     progress=False)
+    ds = load_dataset(tmp_path / "data")
+    model = N4SID().fit(ds.train)
+    save_predictor(model, tmp_path / "n4sid.npz")
+    loaded = load_predictor(tmp_path / "n4sid.npz")
+    x0, u = ds.test.x[:, 0], ds.test.u[:, :-1]
+    ref = model.rollout(x0, u)
+    np.testing.assert_array_equal(loaded.rollout(x0, u), ref)
+    R = rollout_function(loaded, u.shape[1])
+    Y = np.stack([np.asarray(R(z0, uj.T)).T for z0, uj in zip(loaded.encode(x0), u)])
+    assert np.abs(Y - ref[:, 1:]).max() <= RTOL * np.abs(ref).max()
