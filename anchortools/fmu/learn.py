@@ -125,12 +125,13 @@ from anchortools.data.generation import (
     task_seed,
 )
 from anchortools.data.inputs import WaveformDistribution
-from anchortools.fmu.export_choice import choose_export, export_function, fresh_input_check
+from anchortools.fmu.export_choice import LEARN_GRID, choose_export, export_function, fresh_input_check
 from anchortools.fmu.learn_report import report_markdown, write_figures
 from anchortools.io.persistence import save_predictor
 from anchortools.core.files import json_safe, write_json, write_text
 from anchortools.fmu.settling import SettlingCriterion, latin_hypercube, settle
-from anchortools.analysis.certified import fit_candidate
+from anchortools.analysis.certified import CertifiedGrid, fit_candidate
+from anchortools.models.baselines import MLPDynamics, N4SID
 from anchortools.analysis.study import StudyConfig, format_table, run_study
 from anchortools.core.rollouts import rollout_trajectories
 from anchortools.versions import package_versions
@@ -743,6 +744,15 @@ def _best_summary(choice: dict, data, out: Path) -> dict:
         best["uncertified_better"] = {"name": other["name"], "validation_rollout_rmse": other["validation_rollout_rmse"],
                                       "ratio": float(ratio), "file": "predictors/best_uncertified.npz"}
         best["fresh_inputs"]["best_uncertified"] = fresh_input_check(q, data.test)
+    if choice["params"].get("history"):  # the gain of memory: the same configuration without it
+        q = fit_candidate(choice["preset"], {**choice["params"], "history": 0}, data.train, data.equilibria,
+                          str(out / ".cache" / "anchor_weights"))
+        best["fresh_inputs"]["memoryless"] = fresh_input_check(q, data.test)
+    for name, model in (("N4SID", N4SID()), ("MLP", MLPDynamics())):
+        try:
+            best["fresh_inputs"][name] = fresh_input_check(model.fit(data.train), data.test)
+        except ValueError as exc:  # e.g. too few data for the baseline: a row with its reason
+            best["fresh_inputs"][name] = {"refused": str(exc)}
     return best
 
 
@@ -770,7 +780,7 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
               workers: int = 1, executor: Executor | None = None, seed: int = 0, bounds: dict | None = None,
               start_values: dict | None = None, criterion: SettlingCriterion | None = None, predictors=None,
               study: StudyConfig | None = None, interface: str | None = None, me_substeps: int = 10,
-              progress: bool = True) -> LearnResult:
+              export_grid: CertifiedGrid | None = None, progress: bool = True) -> LearnResult:
     """Run ``anchortools learn`` (module docstring).
 
     Parameters
@@ -808,6 +818,9 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
         The FMU interface simulated (default Co-Simulation when present, else Model Exchange).
     me_substeps : int, default=10
         RK4 steps per FMU step for Model Exchange.
+    export_grid : CertifiedGrid, optional
+        The certified family with memory the export is also chosen from; default
+        :data:`~anchortools.fmu.export_choice.LEARN_GRID`.
     progress : bool, default=True
 
     Returns
@@ -844,7 +857,7 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     (out / "predictors").mkdir(parents=True, exist_ok=True)
     for name, p in fit.predictors.items():
         save_predictor(p, out / "predictors" / f"{name}.npz")
-    choice = choose_export(fit, data, study, memory=str(out / ".cache" / "anchor_weights"),
+    choice = choose_export(fit, data, study, export_grid or LEARN_GRID, memory=str(out / ".cache" / "anchor_weights"),
                            progress=say if progress else None)
     best = _best_summary(choice, data, out)
     t3 = time.perf_counter()

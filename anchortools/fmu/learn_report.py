@@ -179,11 +179,16 @@ def fresh_inputs_markdown(best: dict) -> str:
     -------
     str
     """
+    labels = {"export": f"export ({best['name']})", "memoryless": "the same without memory (h = 0)",
+              "best_uncertified": f"best uncertified ({(best.get('uncertified_better') or {}).get('name')})",
+              "N4SID": "N4SID (baseline)", "MLP": "MLP direct model (baseline)"}
     rows = []
     for who, f in best["fresh_inputs"].items():
-        label = f"export ({best['name']})" if who == "export" else f"best uncertified ({best['uncertified_better']['name']})"
-        rows.append([label, _num(f["one_step"]), _num(f["persistence_one_step"]), _num(f["rollout"]), _num(f["zero"]),
-                     _num(f["hold"])])
+        if "refused" in f:
+            rows.append([labels[who], f"refused: {f['refused']}", "", "", "", ""])
+            continue
+        rows.append([labels[who], _num(f["one_step"]), _num(f["persistence_one_step"]), _num(f["rollout"]),
+                     _num(f["zero"]), _num(f["hold"])])
     H = best["fresh_inputs"]["export"]["horizon"]
     return markdown_table(["model", "one-step RMSE", "persistence (repeat y_k)", f"{H}-step rollout RMSE",
                            "predicting zero", "holding y_0"], rows)

@@ -71,7 +71,7 @@ def open_guarded(fmu: Path, md, interface, unzipdir, classes: tuple, instance_na
                   instanceName=instance_name)
     except Exception as exc:  # noqa: BLE001 - FMPy raises bare Exceptions (no binary for this platform...)
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"{Path(fmu).name}: {msg}") from None
+        raise ValueError(f"{Path(fmu).name} failed to instantiate: cannot load its binary ({msg})") from None
     try:
         g = guard(raw, fmu, md)
     except BaseException:

@@ -22,6 +22,7 @@ import anchortools.fmu.learn as learn_mod
 import anchortools.fmu.learn_report as report_mod
 from anchortools import load_dataset, load_predictor
 from anchortools.cli import main
+from anchortools.analysis.certified import CertifiedGrid
 from anchortools.fmu.learn import (
     LearnPreset,
     SettlingCriterion,
@@ -34,6 +35,13 @@ from fmu_models.packaging import build_fmu
 
 TINY = LearnPreset("tiny", n_equilibria=24, n_train=4, n_test=2, n_steps=60, equilibria_per_task=8)
 FAST = ("equilibrium_prior", "residual", "hybrid")
+#: A two-candidate memory family for the tests (the default LEARN_GRID has 36).
+SMALL_GRID = CertifiedGrid(presets=("hybrid",), multistep=((0, None),), alphas=(1e-4,), histories=(0, 1))
+
+
+@pytest.fixture(autouse=True)
+def small_export_grid(monkeypatch):
+    monkeypatch.setattr(learn_mod, "LEARN_GRID", SMALL_GRID)
 
 
 @pytest.fixture(scope="module")
@@ -155,21 +163,11 @@ def test_settle_time_must_be_positive(vdp, tmp_path, capsys, given, shown):
     assert _error(capsys) == f"anchortools learn: error: --settle-time must be a finite number > 0 s, got {shown}"
 
 
-def test_select_best_keeps_the_rule_and_names_the_trade():
-    def sc(rmse, cert):
-        return {"train_rollout_state_rmse": rmse, "certified": cert}
-
-    scores = {"equilibrium_prior": sc(1.2, True), "neural_prior": sc(0.9, True), "residual": sc(0.2, False),
-              "hybrid": sc(0.3, False), "neural_hybrid": sc(float("nan"), False)}
-    best, better = learn_mod.select_best(scores)
-    assert best == "neural_prior"  # certified first
-    assert better == {"name": "residual", "train_rollout_state_rmse": 0.2, "ratio": pytest.approx(4.5),
-                      "file": "predictors/residual.npz"}
+def test_the_uncertified_note_names_the_trade():
+    better = {"name": "residual", "validation_rollout_rmse": 0.2, "ratio": 4.5, "file": "predictors/best_uncertified.npz"}
     assert report_mod.uncertified_note(better, "OUT") == (
-        "residual (not certified) has a 4.5x lower training rollout RMSE; its file is OUT/predictors/residual.npz")
-    # no trade: the certified one is also the most accurate, or nothing is certified
-    assert learn_mod.select_best(dict(scores, neural_prior=sc(0.1, True))) == ("neural_prior", None)
-    assert learn_mod.select_best({"residual": sc(0.2, False), "hybrid": sc(0.3, False)}) == ("residual", None)
+        "residual (not certified) has a 4.5x lower validation rollout RMSE; its file is "
+        "OUT/predictors/best_uncertified.npz")
 
 
 def test_settling_warning_below_half():
@@ -196,14 +194,14 @@ def test_cli_warns_about_few_settled_runs_and_notes_the_uncertified_better(vdp, 
     assert results["warnings"] == [warning]
     best = results["best"]
     better = best["uncertified_better"]
-    scores = best["scores"]
-    assert scores[best["name"]]["certified"] and not scores[better["name"]]["certified"]
-    assert better["train_rollout_state_rmse"] == min(s["train_rollout_state_rmse"] for s in scores.values())
-    assert better["train_rollout_state_rmse"] < scores[best["name"]]["train_rollout_state_rmse"]
-    note = (f"note: {better['name']} (not certified) has a {better['ratio']:.3g}x lower training rollout RMSE; "
-            f"its file is {out / 'predictors' / (better['name'] + '.npz')}")
+    rows = {c["name"]: c for c in best["candidates"]}
+    assert best["certified"] and rows[best["name"]]["certified"] and not rows[better["name"]]["certified"]
+    scored = [c["validation_rollout_rmse"] for c in best["candidates"] if c["validation_rollout_rmse"] is not None]
+    assert better["validation_rollout_rmse"] == min(scored) < best["validation_rollout_rmse"]
+    note = (f"note: {better['name']} (not certified) has a {better['ratio']:.3g}x lower validation rollout RMSE; "
+            f"its file is {out / 'predictors' / 'best_uncertified.npz'}")
     assert captured.out.strip().splitlines()[-1] == note
-    assert (out / "predictors" / f"{better['name']}.npz").is_file()
+    assert (out / "predictors" / "best_uncertified.npz").is_file()
     report = (out / "report.md").read_text()
     assert f"**Warning:** {warning}." in report
     assert f"Note: {report_mod.uncertified_note(better)}." in report
@@ -247,22 +245,27 @@ def test_van_der_pol_end_to_end_and_resume(vdp, tmp_path, monkeypatch):
     assert all(np.isfinite(r["state_rmse"]) for r in table.values())
     assert "| hybrid |" in (out / "report.md").read_text()
     assert json.loads((out / "results.json").read_text())["best"]["name"] == s["best"]["name"]
-    # the reviewer's case: a certified prior is exported, an uncertified predictor rolls out better
-    scores, better = s["best"]["scores"], s["best"].get("uncertified_better")
-    assert scores[s["best"]["name"]]["certified"] and better is not None
-    assert not scores[better["name"]]["certified"]
-    assert better["train_rollout_state_rmse"] < scores[s["best"]["name"]]["train_rollout_state_rmse"]
-    assert f"{better['name']} (not certified) has a" in (out / "report.md").read_text()
+    # the export: a certified candidate chosen by validation rollouts, its Function equal to its rollout
+    best = s["best"]
+    rows = {c["name"]: c for c in best["candidates"]}
+    assert best["certified"] and rows[best["name"]]["certified"]
+    eligible = [c["validation_rollout_rmse"] for c in best["candidates"] if c["certified"]
+                and c["validation_rollout_rmse"] is not None]
+    assert best["validation_rollout_rmse"] == min(eligible)
+    assert best["casadi"]["max_abs_diff"] < 1e-10
     assert s["warnings"] == []  # 2/3 of the box is outside the limit cycle
-    # the best predictor's CasADi file equals predictor.step
-    best = res.predictors[s["best"]["name"]]
+    exported = load_predictor(out / best["file"])
     F = ca.Function.load(str(out / "best_predictor.casadi"))
-    x = np.array([[0.5, -0.2], [2.0, 0.1]])
-    u = np.array([[1.5], [-2.0]])
-    got = np.stack([np.asarray(F(x[i], u[i])).ravel() for i in range(2)])
-    np.testing.assert_allclose(got, best.step(x, u), rtol=1e-12, atol=1e-12)
-    again = load_predictor(out / "predictors" / f"{s['best']['name']}.npz")
-    np.testing.assert_allclose(again.step(x, u), best.step(x, u), rtol=1e-12, atol=1e-12)
+    assert F.name_in() == ["z", "u"] and F.size1_in(0) == exported.n_z_
+    x0, U = np.array([[0.5, -0.2]]), np.full((1, 20, 1), 1.5)
+    z, ys = exported.encode(x0), [x0]
+    for k in range(20):
+        z = np.asarray(F(z.T, U[:, k].T)).T
+        ys.append(z[:, :2])
+    np.testing.assert_allclose(np.stack(ys, axis=1), exported.rollout(x0, U), rtol=1e-12, atol=1e-12)
+    fresh = best["fresh_inputs"]["export"]
+    assert set(fresh) == {"horizon", "one_step", "persistence_one_step", "rollout", "zero", "hold"}
+    assert {"N4SID", "MLP"} <= set(best["fresh_inputs"])
     # a complete run is not recomputed; another configuration is refused
     assert learn_fmu(vdp, out, **kw).summary["data"]["already_complete"]
     with pytest.raises(ValueError, match="another learn configuration"):
@@ -608,3 +611,57 @@ def test_model_exchange_refusals(tmp_path, capsys):
     assert info.interface == "me" and info.me_substeps == 10
     assert main(["learn", str(me), "--out", str(tmp_path / "o"), "--bounds", "u=-1:1", "--interface", "cs"]) == 2
     assert "has no Co-Simulation interface" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- an FMU whose outputs are not its state
+_CHAIN = '''
+class Chain(Fmi2Slave):
+    """Two 1 kg masses: ground-1 spring 4 N/m, 1-2 cubic spring 2 d + 1.5 d^3 N, dampers 1 N s/m;
+    force F on mass 2 (RK4, 10 steps per 0.05 s); the outputs are the positions only."""
+
+    author = "anchortools tests"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=30.0, step_size=0.05)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.F, self.q1, self.q2, self.v1, self.v2 = 0.0, 0.0, 0.0, 0.0, 0.0
+        self.register_variable(BoundedReal("F", -5.0, 5.0, causality=Fmi2Causality.input, start=0.0))
+        self.register_variable(Real("q1", causality=Fmi2Causality.output))
+        self.register_variable(Real("q2", causality=Fmi2Causality.output))
+
+    def _rhs(self, q1, q2, v1, v2):
+        d = q2 - q1
+        s = 2.0 * d + 1.5 * d ** 3
+        return v1, v2, -4.0 * q1 + s - v1, -s - v2 + self.F
+
+    def do_step(self, current_time, step_size):
+        h = step_size / 10
+        y = (self.q1, self.q2, self.v1, self.v2)
+        for _ in range(10):
+            k1 = self._rhs(*y)
+            k2 = self._rhs(*(a + h / 2 * b for a, b in zip(y, k1)))
+            k3 = self._rhs(*(a + h / 2 * b for a, b in zip(y, k2)))
+            k4 = self._rhs(*(a + h * b for a, b in zip(y, k3)))
+            y = tuple(a + h / 6 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(y, k1, k2, k3, k4))
+        self.q1, self.q2, self.v1, self.v2 = y
+        return True
+'''
+
+
+def test_memory_makes_a_positions_only_fmu_learnable(tmp_path):
+    """The velocities are hidden: no memoryless map of the positions predicts the chain, a
+    delay-embedded one does. The export (chosen by validation rollouts, certified) beats repeating
+    the last output one step ahead and predicting zero over 100 steps of fresh inputs."""
+    fmu = _pythonfmu(tmp_path, "Chain", _CHAIN)
+    grid = CertifiedGrid(presets=("residual", "hybrid"), multistep=((0, None),), alphas=(1e-4,), histories=(0, 3))
+    res = learn_fmu(fmu, tmp_path / "out", preset=LearnPreset("c", n_equilibria=16, n_train=6, n_test=3, n_steps=160,
+                                                              equilibria_per_task=8, predictors=FAST),
+                    export_grid=grid, progress=False)
+    best = res.summary["best"]
+    assert best["certified"] and best["params"].get("history") == 3
+    fresh = best["fresh_inputs"]
+    assert fresh["export"]["one_step"] < fresh["export"]["persistence_one_step"] / 10
+    assert fresh["export"]["rollout"] < fresh["export"]["zero"] / 2
+    assert fresh["export"]["rollout"] < fresh["memoryless"]["rollout"] / 2  # the gain is the memory's
+    assert best["casadi"]["n_z"] == 2 * 4 + 1 * 3 and best["casadi"]["max_abs_diff"] < 1e-10
+    assert "the same without memory (h = 0)" in (tmp_path / "out" / "report.md").read_text()
