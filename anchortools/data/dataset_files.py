@@ -16,10 +16,12 @@ metadata says so.
 Files written by anchortools (:mod:`fmu_models.dataset_writers`, the one writer) additionally carry
 
 * HDF5 attributes, each a JSON string: ``format`` (``"anchortools-dataset/1"``, plain string),
-  ``layout`` (the :class:`~fmu_models.layout.StateLayout` dict), ``counts`` (samples given,
-  excluded, non-converged, failure reasons), ``parameters``, ``seeds``, ``plant``,
-  ``versions``, ``generation`` (hash of the generation configuration, equal in all three files
-  of one data set) and, for D1, ``waveforms`` (per-trajectory command parameters);
+  ``layout`` (the :class:`~fmu_models.layout.StateLayout` dict), ``counts`` (a :class:`Counts`:
+  samples given, used, excluded and why, and the writer's details), ``parameters``, ``seeds``,
+  ``plant``, ``versions``, ``generation`` (hash of the generation configuration, equal in all
+  three files of one generated data set), ``job`` (hash of the configuration of the job that
+  wrote the file: its record of completion, :mod:`anchortools.data.jobs`) and, for D1,
+  ``waveforms`` (per-trajectory command parameters);
 * Fletcher-32 checksums on every array, so damage after writing is detected on reading;
 * extra datasets ``D2_converged`` / ``D2_residual`` (N,) and ``D1_converged`` /
   ``D1_residual`` (n_traj, T), which readers of the authors' layout ignore.
@@ -33,6 +35,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import h5py
 import numpy as np
@@ -43,7 +46,11 @@ from fmu_models.layout import StateLayout
 from anchortools.core.samples import Equilibria, Trajectories
 
 __all__ = [
+    "Counts",
     "Dataset",
+    "read_job_attrs",
+    "write_equilibria",
+    "write_trajectories",
     "load_dataset",
     "describe_dataset",
     "read_equilibria_file",
@@ -65,7 +72,157 @@ DEFAULT_DT = 0.03
 #: Arm length assumed for the layout of 144-dimensional states without a stored layout, m.
 DEFAULT_ARM_LENGTH = 0.4
 
-_JSON_ATTRS = ("layout", "counts", "parameters", "seeds", "plant", "versions", "generation", "waveforms")
+_JSON_ATTRS = ("layout", "counts", "parameters", "seeds", "plant", "versions", "generation", "job", "waveforms")
+_COUNT_KEYS = ("n_total", "n_used", "n_excluded", "excluded", "reasons")
+
+
+# ---------------------------------------------------------------------------- counts
+@dataclass(frozen=True)
+class Counts:
+    """What a data-set file holds: the one layout of its ``counts`` attribute.
+
+    Stored as ``{"n_total", "n_used", "n_excluded", "excluded", "reasons", **details}``.
+
+    Parameters
+    ----------
+    n_total : int
+        Samples (equilibria or trajectories) stored, failed ones included.
+    n_used : int
+        Samples that are usable (not excluded).
+    excluded : tuple of int, default=()
+        Indices of the excluded samples (as far as the writer records them).
+    reasons : dict, default={}
+        Reason -> number of samples excluded for it.
+    details : dict, default={}
+        The writer's own JSON-able entries (e.g. ``errors``, ``failures``, ``imports``).
+    """
+
+    n_total: int
+    n_used: int
+    excluded: tuple = ()
+    reasons: dict = field(default_factory=dict)
+    details: dict = field(default_factory=dict)
+
+    @property
+    def n_excluded(self) -> int:
+        """Samples excluded, ``n_total - n_used``."""
+        return self.n_total - self.n_used
+
+    @classmethod
+    def from_reasons(cls, reasons, key: Callable[[str], str] = str, **details) -> "Counts":
+        """Counts of samples with one reason each (``""``: used).
+
+        Parameters
+        ----------
+        reasons : sequence of str
+            Per sample, why it is excluded, or ``""``.
+        key : callable, default=str
+            Reason -> the category it is tallied under.
+        **details
+            Stored as :attr:`details`.
+
+        Returns
+        -------
+        Counts
+        """
+        reasons = [str(r) for r in reasons]
+        excluded = tuple(i for i, r in enumerate(reasons) if r)
+        tally: dict[str, int] = {}
+        for r in reasons:
+            if r:
+                tally[key(r)] = tally.get(key(r), 0) + 1
+        return cls(len(reasons), len(reasons) - len(excluded), excluded, tally, details)
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "Counts":
+        """Read a ``counts`` attribute, of this layout or of the files of older versions (an
+        import's ``{"n_total", "imports"}``; entries missing are taken as nothing excluded).
+
+        Parameters
+        ----------
+        d : dict or None
+
+        Returns
+        -------
+        Counts
+        """
+        d = dict(d or {})
+        excluded = tuple(int(i) for i in d.get("excluded", ()))
+        n_total = int(d.get("n_total", 0))
+        n_used = int(d.get("n_used", n_total - int(d.get("n_excluded", len(excluded)))))
+        details = {k: v for k, v in d.items() if k not in _COUNT_KEYS}
+        return cls(n_total, n_used, excluded, dict(d.get("reasons", {})), details)
+
+    def to_dict(self) -> dict:
+        """The stored layout (JSON-able)."""
+        return {"n_total": int(self.n_total), "n_used": int(self.n_used), "n_excluded": int(self.n_excluded),
+                "excluded": [int(i) for i in self.excluded], "reasons": dict(self.reasons), **self.details}
+
+
+def write_equilibria(path, u, x, counts: Counts, attrs: dict, converged=None, residual=None) -> None:
+    """Write a D2 file (atomically) with its :class:`Counts`.
+
+    Parameters
+    ----------
+    path : path-like
+    u : array (N, n_u)
+        Constant commands (the plant's input units).
+    x : array (N, n_x)
+        Equilibria; NaN rows for samples that failed.
+    counts : Counts
+    attrs : dict
+        The other attributes (JSON-able).
+    converged : bool array (N,), optional
+    residual : array (N,), optional
+    """
+    write_equilibria_file(path, u, x, dict(attrs, counts=counts.to_dict()), converged=converged, residual=residual)
+
+
+def write_trajectories(path, x, u, dt: float, counts: Counts, attrs: dict, converged=None, residual=None) -> None:
+    """Write a D1 file (atomically) with its :class:`Counts`.
+
+    Parameters
+    ----------
+    path : path-like
+    x : array (n_traj, T, n_x)
+        States; a failed trajectory is NaN from its first failed sample on.
+    u : array (n_traj, T, n_u)
+        Commands (the plant's input units).
+    dt : float
+        Sample period (s).
+    counts : Counts
+    attrs : dict
+        The other attributes (JSON-able).
+    converged : bool array (n_traj, T), optional
+    residual : array (n_traj, T), optional
+    """
+    write_trajectories_file(path, x, u, dt, dict(attrs, counts=counts.to_dict()), converged=converged,
+                            residual=residual)
+
+
+def read_job_attrs(path) -> tuple[str, Counts]:
+    """The hash of the job that wrote ``path`` and its counts.
+
+    Parameters
+    ----------
+    path : path-like
+        A data-set file.
+
+    Returns
+    -------
+    (str, Counts)
+        The ``job`` attribute (files of older versions: ``generation``), or
+        ``"<not written by anchortools>"`` / ``"<unreadable>"``; the :class:`Counts` (empty
+        when unreadable).
+    """
+    try:
+        with h5py.File(path, "r") as f:
+            raw = f.attrs.get("job", f.attrs.get("generation"))
+            counts = f.attrs.get("counts")
+            job = json.loads(raw) if raw is not None else "<not written by anchortools>"
+            return job, Counts.from_dict(json.loads(counts) if counts is not None else None)
+    except (OSError, ValueError, TypeError):
+        return "<unreadable>", Counts(0, 0)
 
 
 # ---------------------------------------------------------------------------- reading
