@@ -8,7 +8,11 @@ OUT/predictors/*.npz and the best predictor as a CasADi Function file
 OUT/best_predictor.casadi, with figures (error over time, per-output rollouts) in OUT/figures.
 A Co-Simulation FMU steps itself; a Model Exchange one (used when there is no Co-Simulation
 interface, or with --interface me) is integrated with fixed-step RK4, --me-substeps steps per
-FMU step. A killed run resumes from OUT/data/.parts. FMUs without bounded real
+FMU step. A killed run resumes from OUT/data/.parts. An FMU call that takes longer than
+--step-timeout (default 50 nominal step times of the preflight, at least 1 s), or data that
+take longer than --timeout, stop the run with one line naming the FMU, the call and the time
+(exit code 2; the hung worker is killed, finished tasks are kept and a rerun resumes); so does
+an FMU that returns Fatal. An FMU without a default step size is stepped by --dt. FMUs without bounded real
 inputs (declare min/max, or give --bounds), without outputs, or that fail to instantiate are
 refused in one line (exit code 2). The best predictor is the certified one with the lowest
 training rollout RMSE; a note names an uncertified one that does better, and a warning says
@@ -64,6 +68,10 @@ def register(subparsers) -> None:
                    help="FMU interface to simulate (default: Co-Simulation if present, else Model Exchange)")
     p.add_argument("--me-substeps", type=int, default=10, metavar="N",
                    help="RK4 steps per FMU step for Model Exchange (default: 10)")
+    p.add_argument("--step-timeout", type=float, default=None, metavar="S",
+                   help="longest one FMU call may take, in s (default: 50 nominal step times, at least 1 s)")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="longest the data (preflight and simulations) may take in total, in s (default: no limit)")
     add_progress_argument(p)
     p.set_defaults(func=run)
 
@@ -114,7 +122,7 @@ def run(args) -> int:
                                dt=args.dt, preset=args.preset, workers=args.workers, executor=executor,
                                seed=args.seed, bounds=_bounds(args.bounds), start_values=start_values(args.set),
                                criterion=criterion, interface=args.interface, me_substeps=args.me_substeps,
-                               progress=not args.no_progress)
+                               step_timeout=args.step_timeout, timeout=args.timeout, progress=not args.no_progress)
     except (ValueError, RuntimeError, ImportError, OSError, KeyError) as exc:
         return report("learn", exc)
     s = result.summary

@@ -822,6 +822,7 @@ def _run_here(work: _Work, tasks, handle, limits: TimeLimits | None) -> None:
             handle(task, _execute(work, task))
         return
     results: queue.Queue = queue.Queue()
+    handled = threading.Semaphore(0)  # a task starts once the one before it is stored, as in this thread
     stop = threading.Event()
 
     def run():
@@ -833,6 +834,7 @@ def _run_here(work: _Work, tasks, handle, limits: TimeLimits | None) -> None:
             except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
                 results.put((task, False, exc))
                 return
+            handled.acquire()
 
     threading.Thread(target=run, name="anchortools-job", daemon=True).start()
     deadline = time.monotonic() + limits.total if limits.total is not None else None
@@ -850,8 +852,10 @@ def _run_here(work: _Work, tasks, handle, limits: TimeLimits | None) -> None:
                 raise value
             handle(task, value)
             done += 1
+            handled.release()
     finally:
         stop.set()
+        handled.release()
 
 
 # ---------------------------------------------------------------------------- the job

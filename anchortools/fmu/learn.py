@@ -12,7 +12,8 @@ Model description (:func:`describe_fmu`)
     (``--outputs`` selects some). The sample period is the FMU's default step size, or ``dt``
     (a whole multiple of it: each sample is that many FMU steps). An FMU without bounded real
     inputs, without outputs, without the interface asked for or that fails to instantiate is
-    refused with a one-line :class:`ValueError`.
+    refused with a one-line :class:`ValueError`. An FMU without a default step size (e.g.
+    pythonfmu's default) is stepped by ``dt``, which it then needs.
 
 Co-Simulation or Model Exchange
     A Co-Simulation FMU steps itself (``doStep`` over each FMU step). A Model Exchange FMU
@@ -43,18 +44,34 @@ D1 by excitation
     centre (the warm-up at ``u_0 = c`` stops when settled or at ``t_max``).
 
 Parallelism and resumption
-    Tasks (a chunk of D2 runs, or one trajectory) run through
-    :func:`~anchortools.data.generation.run_tasks`, the machinery of
-    :func:`~anchortools.data.generation.generate_dataset`: in a process pool of ``workers``
-    (``spawn``) or any :class:`concurrent.futures.Executor` (``executor``, e.g. dask's), each
-    worker building its FMU plant once (:class:`FMUPlant` behind a
-    :class:`~anchortools.data.generation.PlantSpec`). Finished tasks are kept in a
-    :class:`~anchortools.data.generation.PartStore` in ``OUT/data/.parts`` with a manifest of the
-    configuration (FMU SHA-256 included): a rerun with the same configuration reuses every
-    finished part, a different configuration is refused. The data sets are written
-    in the project's HDF5 layout (``OUT/data``: ``D2_dataset.h5``, ``D1_train.h5``,
-    ``D1_test.h5``), the ``plant`` attribute naming the FMU, its SHA-256, its variable names,
-    input bounds and sample period.
+    The data are a job of :mod:`anchortools.data.jobs`, the skeleton of
+    :func:`~anchortools.data.generation.generate_dataset` and the CSV import: tasks (a chunk of
+    D2 runs, or one trajectory) run in a process pool of ``workers`` (``spawn``) or any
+    :class:`concurrent.futures.Executor` (``executor``, e.g. dask's), each worker building its
+    FMU plant once per job and closing it at the job's end (:class:`FMUPlant` behind a
+    :class:`~anchortools.data.generation.PlantSpec`). Finished tasks are kept in
+    ``OUT/data/.parts`` with a manifest of the configuration (FMU SHA-256 included): a rerun
+    with the same configuration reuses every finished part, a different configuration is
+    refused. The data sets are written in the project's HDF5 layout (``OUT/data``:
+    ``D2_dataset.h5``, ``D1_train.h5``, ``D1_test.h5``), the ``plant`` attribute naming the
+    FMU, its SHA-256, its variable names, input bounds and sample period.
+
+Misbehaving FMUs
+    A preflight (instantiate, initialise, :data:`PREFLIGHT_STEPS` FMU steps at the box centre)
+    measures the nominal step time. Every FMI call is then limited to ``step_timeout`` seconds
+    (default :data:`STEP_TIMEOUT_FACTOR` times the nominal step time, at least
+    :data:`STEP_TIMEOUT_FLOOR`; the preflight's own calls to ``step_timeout`` or
+    :data:`PREFLIGHT_TIMEOUT`), and the data (preflight included) to ``timeout`` seconds in
+    total. A call over its limit cannot be interrupted: the worker process making it is killed
+    (in this process, with ``workers=1``, its thread is abandoned), and the run stops with
+    one line naming the FMU, the call and the time
+    (:class:`~fmu_models.packaging.guard.FMUTimeoutError`; over ``timeout``,
+    :class:`~anchortools.data.jobs.JobTimeoutError`). The run is not retried: a hung FMU hangs
+    again, so stopping is what can be done; finished tasks are kept, and a rerun (with a longer
+    limit) resumes. The extracted FMU folders of killed workers are removed before the error is
+    raised. An FMU that returns Fatal (:class:`~fmu_models.packaging.guard.FMUFatalError`) ends
+    the run with its one line as well (it is not counted as a failed run: no further call to
+    the FMU is allowed), while Discard and Error in a run exclude and count that run.
 
 Outputs
     ``OUT/results.json`` (data counts, settling statistics, the study configuration, selected
@@ -85,8 +102,10 @@ Fitting protocol
 from __future__ import annotations
 
 import difflib
+import functools
 import hashlib
 import json
+import math
 import sys
 import time
 from concurrent.futures import Executor
@@ -95,31 +114,26 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from tqdm.auto import tqdm
 
 from fmu_models.base import EquilibriumResult, Plant, SimulationResult
-from fmu_models.files import atomic_write, remove_stale_temps
+from fmu_models.files import atomic_write
 from fmu_models.layout import StateLayout
 from fmu_models.packaging.cosim import FMUSimulator, read_fmu_description
+from fmu_models.packaging.extraction import remove_stale_folders
+from fmu_models.packaging.guard import FMUFatalError, FMUTimeoutError, calls_in_progress
 from fmu_models.packaging.me_simulator import MESimulator
 
 from anchortools.data.dataset_files import (
     FILE_D2,
     FILE_TEST,
     FILE_TRAIN,
+    Counts,
     load_dataset,
-    write_equilibria_file,
-    write_trajectories_file,
+    write_equilibria,
+    write_trajectories,
 )
-from anchortools.data.generation import (
-    DirectoryLock,
-    PartStore,
-    PlantSpec,
-    Task,
-    plant_for,
-    run_tasks,
-    task_seed,
-)
+from anchortools.data.generation import PlantSpec, task_seed
+from anchortools.data.jobs import DataJob, JobTimeoutError, Task, TimeLimits, call_with_limits, run_job
 from anchortools.data.inputs import WaveformDistribution
 from anchortools.fmu.learn_report import report_markdown, write_figures
 from anchortools.core.metrics import score_rollouts
@@ -140,6 +154,7 @@ __all__ = [
     "describe_fmu",
     "latin_hypercube",
     "learn_fmu",
+    "run_preflight",
     "select_best",
     "settle",
     "settling_warning",
@@ -188,6 +203,15 @@ PRESETS = {
     "quick": LearnPreset("quick", n_equilibria=200, n_train=10, n_test=6, n_steps=200),
     "full": LearnPreset("full", n_equilibria=4520, n_train=30, n_test=20, n_steps=200, equilibria_per_task=40),
 }
+
+#: FMU steps of the preflight (at the box centre), whose median wall time is the nominal step time.
+PREFLIGHT_STEPS = 10
+#: The default per-call limit is this many nominal step times ...
+STEP_TIMEOUT_FACTOR = 50.0
+#: ... and at least this many seconds.
+STEP_TIMEOUT_FLOOR = 1.0
+#: Per-call limit of the preflight (s) when no ``step_timeout`` is given (instantiation included).
+PREFLIGHT_TIMEOUT = 60.0
 
 #: Eq. 16 ratios of the arm (module docstring): amplitudes as fractions of the half-width,
 #: frequencies in cycles per trajectory.
@@ -303,7 +327,8 @@ def _unit(v) -> str:
 
 
 def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bounds: dict | None = None,
-                 start_values: dict | None = None, interface: str | None = None, me_substeps: int = 10) -> FMUInfo:
+                 start_values: dict | None = None, interface: str | None = None, me_substeps: int = 10,
+                 preflight: bool = True) -> FMUInfo:
     """Read the model description and check that ``fmu`` can be learned (module docstring).
 
     Parameters
@@ -312,7 +337,8 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
     inputs, outputs : sequence of str, optional
         Subsets of the FMU's real inputs / outputs (default: all).
     dt : float, optional
-        Sample period (s), a whole multiple of the FMU's default step size (default: that size).
+        Sample period (s), a whole multiple of the FMU's default step size (default: that
+        size); required for an FMU without a default step size, which is then stepped by ``dt``.
     bounds : dict, optional
         Input name -> (min, max), replacing or supplying the declared bounds.
     start_values : dict, optional
@@ -322,6 +348,8 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
         Exchange (:class:`~fmu_models.packaging.me_simulator.MESimulator`).
     me_substeps : int, default=10
         RK4 steps per FMU step (Model Exchange only).
+    preflight : bool, default=True
+        Instantiate the FMU and step it (:func:`run_preflight`, without time limits).
 
     Returns
     -------
@@ -332,9 +360,9 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
     ValueError
         One line: not an FMU, neither a Co-Simulation nor a Model Exchange interface (or not
         the one asked for), no bounded real inputs, given ``bounds`` that are not finite with
-        ``LO < HI``, no real outputs, no step size, a ``dt`` that is not > 0 or not a multiple
-        of it, a start value for a variable the FMU does not have, or an FMU that fails to
-        instantiate and initialise.
+        ``LO < HI``, no real outputs, neither a default step size nor ``dt``, a ``dt`` that is
+        not > 0 or not a multiple of the step size, a start value for a variable the FMU does
+        not have, or an FMU that fails to instantiate and initialise.
     """
     if dt is not None:
         if not np.isfinite(float(dt)):
@@ -383,9 +411,12 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
         hi.append(b)
     exp = md.defaultExperiment
     step = float(exp.stepSize) if exp is not None and exp.stepSize is not None else None
+    if (step is None or not step > 0) and dt is None:
+        raise ValueError(f"{path.name} declares no default step size (DefaultExperiment stepSize): give the "
+                         f"sample period with --dt, the FMU is then stepped by it")
     if step is None or not step > 0:
-        raise ValueError(f"{path.name} declares no default step size (DefaultExperiment stepSize)")
-    if dt is None:
+        step, k = float(dt), 1
+    elif dt is None:
         dt, k = step, 1
     else:
         k = round(float(dt) / step)
@@ -393,7 +424,8 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
             raise ValueError(f"--dt {dt!r} s is not a whole multiple of the FMU's step size {step!r} s")
         dt = k * step
     info = FMUInfo(str(path), _sha256(path), md.modelName, md.fmiVersion, in_names, tuple(lo), tuple(hi), out_names,
-                   step, float(dt), int(k), float(exp.stopTime) if exp.stopTime is not None else None,
+                   step, float(dt), int(k),
+                   float(exp.stopTime) if exp is not None and exp.stopTime is not None else None,
                    interface, int(me_substeps) if interface == "me" else 1,
                    tuple(_unit(byname[n]) for n in in_names), tuple(_unit(byname[n]) for n in out_names))
     every = [v.name for v in md.modelVariables]
@@ -402,17 +434,55 @@ def describe_fmu(fmu, *, inputs=None, outputs=None, dt: float | None = None, bou
             close = difflib.get_close_matches(name, every, n=3)
             raise ValueError(f"--set {name}: the FMU has no variable {name!r}"
                              + (f" (close names: {', '.join(close)})" if close else ""))
-    try:  # instantiate, initialise and take one step at the box centre
+    if preflight:
+        run_preflight(info, start_values)
+    return info
+
+
+def run_preflight(info: FMUInfo, start_values: dict | None = None, limits: TimeLimits | None = None) -> float | None:
+    """The preflight: instantiate and initialise the FMU and take :data:`PREFLIGHT_STEPS` FMU
+    steps at the box centre, under ``limits``.
+
+    Parameters
+    ----------
+    info : FMUInfo
+    start_values : dict, optional
+        FMU variable name -> start value.
+    limits : TimeLimits, optional
+        Per-call and total limits (:class:`~anchortools.data.jobs.TimeLimits`); None: none.
+
+    Returns
+    -------
+    float or None
+        The nominal step time: the median wall time of one FMU step (s).
+
+    Raises
+    ------
+    ValueError
+        One line: the FMU fails to instantiate, initialise or step.
+    fmu_models.packaging.guard.FMUTimeoutError, anchortools.data.jobs.JobTimeoutError
+        A call or the preflight over its limit (its thread is abandoned).
+    """
+    centre = 0.5 * (np.array(info.u_min) + np.array(info.u_max))
+
+    def run():
         plant = FMUPlant(info.to_dict(), start_values=start_values)
-        plant.reset()
-        plant._hold(0.5 * (np.array(lo) + np.array(hi)), 1)
-        plant.close()
-    except ValueError:
+        try:
+            plant.reset()
+            plant._hold(centre, PREFLIGHT_STEPS)
+            return plant.nominal_step_time
+        finally:
+            plant.close()
+
+    name = Path(info.path).name
+    try:
+        return call_with_limits(run, limits, what="the preflight was abandoned")
+    except (FMUTimeoutError, JobTimeoutError):
         raise
     except Exception as exc:  # noqa: BLE001 - FMPy and FMUs raise anything
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"{path.name} failed to instantiate and step: {msg}") from None
-    return info
+        msg = msg[len(name) + 2:] if msg.startswith(f"{name}: ") else msg
+        raise ValueError(f"{name} failed to instantiate and step: {msg}") from None
 
 
 class FMUPlant(Plant):
@@ -445,14 +515,21 @@ class FMUPlant(Plant):
         self.n_u = len(info["input_names"])
         self.dt = float(info["dt"])
         self._k = int(info["substeps"])
+        step = float(info["fmu_step"])
         if info.get("interface", "cs") == "me":
             self._sim = MESimulator(info["path"], start_values=start_values, state_names=info["output_names"],
-                                    substeps=int(info["me_substeps"]))
+                                    substeps=int(info["me_substeps"]), step_size=step)
         else:
-            self._sim = FMUSimulator(info["path"], start_values=start_values, state_names=info["output_names"])
+            self._sim = FMUSimulator(info["path"], start_values=start_values, state_names=info["output_names"],
+                                     step_size=step)
         names = list(self._sim.input_names)
         self._cols = [names.index(n) for n in info["input_names"]]
         self._u_full = self._sim.u_start
+
+    @property
+    def nominal_step_time(self) -> float | None:
+        """Median wall time of one FMU step so far (s), None before the first."""
+        return self._sim.nominal_step_time
 
     @property
     def param_names(self):
@@ -552,9 +629,9 @@ class FMUPlant(Plant):
 
 
 # ---------------------------------------------------------------------------- tasks
-def _run_task(factory, task: Task) -> dict:
-    """One task in a worker: a chunk of D2 runs (``task.kind == "d2"``) or one trajectory."""
-    plant = plant_for(factory)
+def _run_task(plant: FMUPlant, task: Task) -> dict:
+    """One task in a worker: a chunk of D2 runs (``task.kind == "d2"``) or one trajectory. A run
+    that fails is excluded and counted; Fatal ends the job (no further call is allowed)."""
     u = task.u
     if task.kind == "d2":
         out = {"x": np.full((u.shape[0], plant.n_x), np.nan), "settled": np.zeros(u.shape[0], dtype=bool),
@@ -562,6 +639,8 @@ def _run_task(factory, task: Task) -> dict:
         for j, uj in enumerate(u):
             try:
                 res = plant.equilibrium(uj)
+            except FMUFatalError:
+                raise
             except Exception as exc:  # noqa: BLE001 - an FMU that fails a run: exclude and count
                 out["error"][j] = f"{type(exc).__name__}: {exc}"[:300]
                 continue
@@ -573,6 +652,8 @@ def _run_task(factory, task: Task) -> dict:
     try:
         res = plant.simulate(u)
         return {"x": res.x, "error": np.array("" if res.ok else "non-finite output")}
+    except FMUFatalError:
+        raise
     except Exception as exc:  # noqa: BLE001
         return {"x": np.full((u.shape[0], plant.n_x), np.nan), "error": np.array(f"{type(exc).__name__}: {exc}"[:300])}
 
@@ -618,64 +699,41 @@ def _tasks(info: FMUInfo, preset: LearnPreset, seed: int):
 
 
 def _generate(out: Path, info: FMUInfo, preset: LearnPreset, seed: int, start_values: dict,
-              criterion: SettlingCriterion, progress: bool, *, executor: Executor | None, workers: int) -> dict:
-    """Make (or resume) the three data-set files; returns the counts and settling statistics."""
+              criterion: SettlingCriterion, progress: bool, *, executor: Executor | None, workers: int,
+              limits: TimeLimits | None) -> dict:
+    """Make (or resume) the three data-set files; returns the counts and what was computed."""
     tasks, dists, waves = _tasks(info, preset, seed)
     factory = PlantSpec("anchortools.fmu.learn:FMUPlant", {"info": info.to_dict(), "start_values": dict(start_values),
-                                                       "criterion": asdict(criterion)})
+                                                           "criterion": asdict(criterion)})
     config = {"fmu": {k: v for k, v in info.to_dict().items() if k != "path"}, "preset": asdict(preset),
               "seed": seed, "start_values": dict(start_values), "criterion": asdict(criterion),
               "distributions": dists, "sampler": "latin hypercube (anchortools.fmu.learn.latin_hypercube)"}
     config = json.loads(json.dumps(config))
     versions = package_versions("python", "anchortools", "numpy", "h5py", "fmpy")
     out.mkdir(parents=True, exist_ok=True)
-    store = PartStore(out / ".parts", config, versions)
-    chash = store.config_hash
-    finals = [out / FILE_D2, out / FILE_TRAIN, out / FILE_TEST]
-    t0 = time.perf_counter()
-    with DirectoryLock(out):
-        remove_stale_temps(out)
-        if all(p.exists() for p in finals) and (out / "learn_generation.json").exists():
-            stored = json.loads((out / "learn_generation.json").read_text())
-            if stored.get("hash") == chash:
-                return dict(stored["stats"], n_computed=0, n_reused=len(tasks), already_complete=True)
-            raise ValueError(f"{out} holds data from another learn configuration; use another --out or remove it")
-        store.open()
-        done = store.finished(tasks)
-        pending = [t for t in tasks if t.part_name not in done]
-        n_reused = len(done)
-        bar = tqdm(total=len(tasks), initial=n_reused, desc="learn: data", unit="task", disable=not progress,
-                   file=sys.stderr, dynamic_ncols=True)
-
-        def handle(task, result):
-            done[task.part_name] = store.write(task, result)
-            bar.update(1)
-
-        try:
-            run_tasks(pending, _run_task, factory, handle=handle, executor=executor, workers=workers)
-        finally:
-            bar.close()
-        stats = _assemble(out, info, preset, tasks, done, config, chash, versions, waves, criterion)
-        write_json(out / "learn_generation.json", {"hash": chash, "stats": stats})
-        store.remove()
-    return dict(stats, n_computed=len(pending), n_reused=n_reused, seconds=time.perf_counter() - t0)
+    job = DataJob(out, config, versions, tuple(tasks), _run_task,
+                  functools.partial(_assemble, out, info, preset, config, waves, criterion),
+                  (FILE_D2, FILE_TRAIN, FILE_TEST), factory, mismatch="another learn configuration")
+    report = run_job(job, executor=executor, workers=workers, limits=limits, progress=progress, desc="learn: data")
+    return {"counts": {name: c.to_dict() for name, c in report.counts.items()}, "n_computed": report.n_computed,
+            "n_reused": report.n_reused, "seconds": report.seconds, "already_complete": report.already_complete}
 
 
-def _assemble(out, info, preset, tasks, done, config, chash, versions, waves, criterion) -> dict:
+def _assemble(out, info, preset, config, waves, criterion, parts, attrs) -> dict:
     layout = StateLayout.flat(len(info.output_names), tuple(info.output_names))
     plant = {"source": "fmu", "name": info.model_name, "fmu": Path(info.path).name, "fmu_sha256": info.sha256,
              "fmi_version": info.fmi_version, "state_names": list(info.output_names),
              "input_names": list(info.input_names), "u_min": list(info.u_min), "u_max": list(info.u_max),
              "dt": info.dt, "n_x": len(info.output_names), "n_u": len(info.input_names),
              "start_values": config["start_values"]}
-    common = {"parameters": {"learn": config}, "plant": plant, "versions": versions, "generation": chash,
-              "layout": layout.to_dict(), "seeds": {"master": config["seed"]}}
-    d2 = [t for t in tasks if t.kind == "d2"]
-    u2 = np.concatenate([t.u for t in d2])
-    x2 = np.concatenate([done[t.part_name]["x"] for t in d2])
-    settled = np.concatenate([done[t.part_name]["settled"] for t in d2]).astype(bool)
-    t_s = np.concatenate([done[t.part_name]["t_settle"] for t in d2])
-    errors = [str(e) for t in d2 for e in done[t.part_name]["error"]]
+    common = {"parameters": {"learn": config}, "plant": plant, "versions": attrs["versions"],
+              "generation": attrs["job"], "job": attrs["job"], "layout": layout.to_dict(),
+              "seeds": {"master": config["seed"]}}
+    u2 = np.concatenate([t.u for t in parts.tasks("d2")])
+    x2 = parts.concat("d2", "x")
+    settled = parts.concat("d2", "settled").astype(bool)
+    t_s = parts.concat("d2", "t_settle")
+    errors = [str(e) for e in parts.concat("d2", "error")]
     n_err = sum(1 for e in errors if e)
     n_unsettled = int((~settled).sum()) - n_err
     reasons = {}
@@ -683,32 +741,32 @@ def _assemble(out, info, preset, tasks, done, config, chash, versions, waves, cr
         reasons[f"not settled within {criterion.t_max:g} s"] = n_unsettled
     if n_err:
         reasons["FMU error"] = n_err
-    c2 = {"n_total": int(u2.shape[0]), "n_used": int(settled.sum()), "n_excluded": int((~settled).sum()),
-          "excluded": [int(i) for i in np.flatnonzero(~settled)], "reasons": reasons,
-          "errors": sorted({e for e in errors if e})[:5],
-          "t_settle_s": {"median": float(np.nanmedian(t_s)) if settled.any() else None,
-                         "max": float(np.nanmax(t_s)) if settled.any() else None},
-          "criterion": asdict(criterion)}
+    c2 = Counts(int(u2.shape[0]), int(settled.sum()), tuple(int(i) for i in np.flatnonzero(~settled)), reasons,
+                {"errors": sorted({e for e in errors if e})[:5],
+                 "t_settle_s": {"median": float(np.nanmedian(t_s)) if settled.any() else None,
+                                "max": float(np.nanmax(t_s)) if settled.any() else None},
+                 "criterion": asdict(criterion)})
     if not settled.any():
         raise RuntimeError(f"none of the {u2.shape[0]} constant-input runs settled within {criterion.t_max:g} s "
                            f"(rate_tol {criterion.rate_tol:g}/s over {criterion.window:g} s): the FMU has no "
                            f"stable equilibria in the input box (an integrator?) or settles more slowly (try a "
                            f"longer --settle-time), so no anchor can be fitted")
-    write_equilibria_file(out / FILE_D2, u2, x2, dict(common, counts=c2), converged=settled,
-                          residual=np.where(settled, 0.0, np.nan))
+    write_equilibria(out / FILE_D2, u2, x2, c2, common, converged=settled, residual=np.where(settled, 0.0, np.nan))
     counts = {FILE_D2: c2}
     for kind, name in (("train", FILE_TRAIN), ("test", FILE_TEST)):
-        tr = [t for t in tasks if t.kind == kind]
-        x = np.stack([done[t.part_name]["x"] for t in tr])
-        u = np.stack([t.u for t in tr])
-        errs = [str(done[t.part_name]["error"]) for t in tr]
-        c = {"n_total": len(tr), "n_used": sum(1 for e in errs if not e), "n_excluded": sum(1 for e in errs if e),
-             "excluded": [i for i, e in enumerate(errs) if e], "reasons": {e: errs.count(e) for e in set(errs) if e}}
-        counts[name] = c
+        x = parts.stack(kind, "x")
+        u = np.stack([t.u for t in parts.tasks(kind)])
+        counts[name] = Counts.from_reasons([str(p["error"]) for p in parts.arrays(kind)])
         conv = np.isfinite(x).all(axis=2)
-        write_trajectories_file(out / name, x, u, info.dt, dict(common, counts=c, waveforms=waves[kind]),
-                                converged=conv, residual=np.zeros(conv.shape))
-    return {"counts": counts}
+        write_trajectories(out / name, x, u, info.dt, counts[name], dict(common, waveforms=waves[kind]),
+                           converged=conv, residual=np.zeros(conv.shape))
+    return counts
+
+
+def _limits(step: float | None, total: float | None) -> TimeLimits:
+    """The time limits of the FMU's calls (module docstring)."""
+    return TimeLimits(step=step, total=total, probe=calls_in_progress, error=FMUTimeoutError,
+                      cleanup=remove_stale_folders, what="learn data (preflight and simulations)")
 
 
 def _best(result, train) -> tuple[str, dict, dict | None]:
@@ -811,6 +869,7 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
               workers: int = 1, executor: Executor | None = None, seed: int = 0, bounds: dict | None = None,
               start_values: dict | None = None, criterion: SettlingCriterion | None = None, predictors=None,
               study: StudyConfig | None = None, interface: str | None = None, me_substeps: int = 10,
+              step_timeout: float | None = None, timeout: float | None = None,
               progress: bool = True) -> LearnResult:
     """Run ``anchortools learn`` (module docstring).
 
@@ -849,11 +908,25 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
         The FMU interface simulated (default Co-Simulation when present, else Model Exchange).
     me_substeps : int, default=10
         RK4 steps per FMU step for Model Exchange.
+    step_timeout : float, optional
+        Longest one FMI call may take (s); default :data:`STEP_TIMEOUT_FACTOR` nominal step
+        times, at least :data:`STEP_TIMEOUT_FLOOR` (module docstring).
+    timeout : float, optional
+        Longest the data (preflight and simulations) may take in total (s); default no limit.
     progress : bool, default=True
 
     Returns
     -------
     LearnResult
+
+    Raises
+    ------
+    ValueError
+        One line: a refused FMU or bad arguments.
+    RuntimeError
+        One line: a hung FMU call (:class:`~fmu_models.packaging.guard.FMUTimeoutError`), the
+        data over ``timeout`` (:class:`~anchortools.data.jobs.JobTimeoutError`), an FMU that
+        returned Fatal, a failed task, or no settled run.
     """
     if isinstance(preset, str):
         if preset not in PRESETS:
@@ -863,9 +936,17 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
         raise ValueError(f"--workers must be >= 1, got {workers!r}")
     if study is not None and predictors is not None:
         raise ValueError("give the predictors in study (a StudyConfig) or as predictors, not both")
+    for name, value in (("--step-timeout", step_timeout), ("--timeout", timeout)):
+        if value is not None and not (math.isfinite(float(value)) and float(value) > 0):
+            raise ValueError(f"{name} must be a finite number > 0 s, got {_g(value)}")
     start_values = dict(start_values or {})
     info = describe_fmu(fmu, inputs=inputs, outputs=outputs, dt=dt, bounds=bounds, start_values=start_values,
-                        interface=interface, me_substeps=me_substeps)
+                        interface=interface, me_substeps=me_substeps, preflight=False)
+    t_start = time.monotonic()
+    nominal = run_preflight(info, start_values, _limits(step_timeout or PREFLIGHT_TIMEOUT, timeout))
+    if step_timeout is None:
+        step_timeout = max(STEP_TIMEOUT_FLOOR, STEP_TIMEOUT_FACTOR * (nominal or 0.0))
+    left = None if timeout is None else max(timeout - (time.monotonic() - t_start), 1e-3)
     if criterion is None:
         t_max = info.stop_time if info.stop_time else 10.0
         criterion = SettlingCriterion(t_max=t_max, window=max(0.05 * t_max, info.dt))
@@ -874,7 +955,8 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     say = (lambda m: print(m, file=sys.stderr)) if progress else (lambda m: None)
     say(f"learn: {info.model_name}: inputs {list(info.input_names)}, outputs {list(info.output_names)}, dt {info.dt:g} s")
     gen = _generate(out / "data", info, preset, int(seed), start_values, criterion, progress, executor=executor,
-                    workers=int(workers))
+                    workers=int(workers), limits=_limits(step_timeout, left))
+    gen["limits_s"] = {"step_timeout": step_timeout, "timeout": timeout, "nominal_step": nominal}
     data = load_dataset(out / "data")
     t1 = time.perf_counter()
     if study is None:

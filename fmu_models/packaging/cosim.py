@@ -421,6 +421,8 @@ class FMUSimulator(FMUInstance):
         Parameter name -> value, set before every initialization.
     state_names : sequence of str, optional
         The variables returned as ``x``; default :func:`fmu_state_names`.
+    step_size : float, optional
+        Sample period (s); default the model description's default step size.
 
     Attributes
     ----------
@@ -433,7 +435,7 @@ class FMUSimulator(FMUInstance):
 
     _fmpy_classes = (FMU2Slave, FMU3Slave)
 
-    def __init__(self, fmu, start_values: dict | None = None, state_names=None):
+    def __init__(self, fmu, start_values: dict | None = None, state_names=None, step_size: float | None = None):
         fmu = Path(fmu)
         md = read_fmu_description(fmu)
         if md.coSimulation is None:
@@ -442,7 +444,7 @@ class FMUSimulator(FMUInstance):
         self.u_min = np.array([float(v.min) if v.min is not None else -np.inf for v in inputs])
         self.u_max = np.array([float(v.max) if v.max is not None else np.inf for v in inputs])
         super().__init__(fmu, md, md.coSimulation, fmu_state_names(md) if state_names is None else state_names,
-                         inputs, start_values)
+                         inputs, start_values, step_size)
 
     def _check_u(self, u, what="u") -> np.ndarray:
         """``u`` as finite numbers within the declared bounds (to 1e-9 relative, then clipped)."""

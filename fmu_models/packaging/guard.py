@@ -48,7 +48,8 @@ from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
 
-__all__ = ["FMUCallError", "FMUFatalError", "FMUTimeoutError", "CallGuard", "guard", "release", "STATUS_NAMES"]
+__all__ = ["FMUCallError", "FMUFatalError", "FMUTimeoutError", "CallGuard", "calls_in_progress", "guard", "release",
+           "STATUS_NAMES"]
 
 STATUS_NAMES = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 
@@ -314,6 +315,24 @@ class CallGuard:
                                 f"process to use it again)", self.state)
         raise FMUCallError(self.fmu, fname, status, f"{self.fmu}: {fname} returned {label}{detail} "
                            f"(state now {self.state})", self.state)
+
+
+def calls_in_progress() -> list[tuple[str, str, float]]:
+    """Every FMI call in progress in this process, in any thread: a watchdog's view.
+
+    Returns
+    -------
+    list of (str, str, float)
+        (FMU file name, FMI function, seconds running) per call.
+    """
+    with _LOCK:
+        guards = list(_LIVE)
+    out = []
+    for g in guards:
+        busy = g.call_in_progress
+        if busy is not None:
+            out.append((g.fmu, busy[0], busy[1]))
+    return out
 
 
 def guard(raw, fmu, md) -> CallGuard:

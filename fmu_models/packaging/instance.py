@@ -105,6 +105,9 @@ class FMUInstance:
         The inputs set by :meth:`reset` and :meth:`step`, in this order.
     start_values : dict, optional
         Parameter name -> value, set before every initialization.
+    step_size : float, optional
+        Sample period (s); default the model description's default step size (required when
+        it declares none).
 
     Attributes
     ----------
@@ -118,7 +121,8 @@ class FMUInstance:
     #: The FMPy classes for FMI 2 and FMI 3, e.g. ``(FMU2Slave, FMU3Slave)``.
     _fmpy_classes: tuple
 
-    def __init__(self, fmu: Path, md, interface, state_names, inputs, start_values: dict | None = None):
+    def __init__(self, fmu: Path, md, interface, state_names, inputs, start_values: dict | None = None,
+                 step_size: float | None = None):
         self.fmu = fmu
         self._md, self._v2 = md, md.fmiVersion == "2.0"
         byname = {v.name: v for v in md.modelVariables}
@@ -129,9 +133,11 @@ class FMUInstance:
         self._u_start = np.array([float(v.start) if v.start is not None else 0.0 for v in inputs])
         self._start = {byname[k].valueReference: float(val) for k, val in (start_values or {}).items()}
         exp = md.defaultExperiment
-        if exp is None or exp.stepSize is None:
-            raise ValueError(f"{type(self).__name__}: {self.fmu} declares no default step size")
-        self.dt = float(exp.stepSize)
+        if step_size is None and (exp is None or exp.stepSize is None):
+            raise ValueError(f"{type(self).__name__}: {self.fmu} declares no default step size (give step_size)")
+        self.dt = float(exp.stepSize if step_size is None else step_size)
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"{type(self).__name__}: step size must be > 0 s, got {self.dt!r}")
         self._pid = os.getpid()
         self._initialized = False
         self._k, self.time = 0, 0.0

@@ -47,6 +47,8 @@ class MESimulator(FMUInstance):
         default every output.
     substeps : int, default=10
         RK4 steps per sample period ``dt``.
+    step_size : float, optional
+        Sample period ``dt`` (s); default the model description's default step size.
 
     Attributes
     ----------
@@ -59,7 +61,8 @@ class MESimulator(FMUInstance):
 
     _fmpy_classes = (FMU2Model, FMU3Model)
 
-    def __init__(self, fmu, start_values: dict | None = None, state_names=None, substeps: int = 10):
+    def __init__(self, fmu, start_values: dict | None = None, state_names=None, substeps: int = 10,
+                 step_size: float | None = None):
         fmu = Path(fmu)
         md = read_fmu_description(fmu)
         if md.modelExchange is None:
@@ -72,7 +75,7 @@ class MESimulator(FMUInstance):
         if state_names is None:
             state_names = [v.name for v in md.modelVariables if v.causality == "output"]
         inputs = [v for v in md.modelVariables if v.causality == "input" and v.type in ("Real", "Float64")]
-        super().__init__(fmu, md, md.modelExchange, state_names, inputs, start_values)
+        super().__init__(fmu, md, md.modelExchange, state_names, inputs, start_values, step_size)
         self.substeps = int(substeps)
         self.n_states = int(md.numberOfContinuousStates)
         self._x = np.zeros(self.n_states)

@@ -528,7 +528,8 @@ def test_a_killed_learn_resumes_with_nothing_recomputed(vdp, tmp_path, monkeypat
 def test_every_file_is_written_atomically_and_the_report_has_figures(vdp, tmp_path, monkeypatch):
     import contextlib
 
-    import anchortools.data.generation
+    import anchortools.core.files
+    import anchortools.data.jobs
     import anchortools.io.persistence
     import anchortools.io.reports
     import fmu_models.dataset_writers
@@ -542,8 +543,8 @@ def test_every_file_is_written_atomically_and_the_report_has_figures(vdp, tmp_pa
         with atomic_write(path, **kw) as tmp:
             yield tmp
 
-    for mod in (learn_mod, anchortools.io.reports, anchortools.io.persistence, fmu_models.dataset_writers,
-                anchortools.data.generation):
+    for mod in (learn_mod, anchortools.core.files, anchortools.io.reports, anchortools.io.persistence,
+                fmu_models.dataset_writers, anchortools.data.jobs):
         monkeypatch.setattr(mod, "atomic_write", recorded)
     out = tmp_path / "o"
     learn_fmu(vdp, out, bounds={"u": (2.0, 3.0)}, dt=0.1, criterion=SettlingCriterion(t_max=30.0, window=1.0),
