@@ -90,6 +90,12 @@ commands. An existing target file is an error unless ``append`` is set, which ad
 channels, ``dt`` and trajectory length, else an error; without a file it writes a new one). Channel names must also agree with
 the other imported files in the directory. ``out`` must be a folder or not exist.
 
+An import is a job of :mod:`anchortools.data.jobs` (lock, parts, resumption): each CSV file read
+is a part in ``out/.parts-import-<target>``, so a killed import reads only the files it had not
+read yet when rerun; the file written carries the import's hash (attribute ``job``), so a rerun
+of an import that completed (the same files, unchanged, and settings) writes nothing. A bad
+file (a one-line error) removes the parts, and ``out`` if the import created it.
+
 Messages name a setting by its Python name with the command-line option after it:
 ``dt (--dt)``, ``append (--append)``.
 """
@@ -97,26 +103,34 @@ Messages name a setting by its Python name with the command-line option after it
 from __future__ import annotations
 
 import csv
+import dataclasses
+import functools
 import hashlib
 import io
 import itertools
+import json
 import math
 import re
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from fmu_models.dataset_writers import write_equilibria_file, write_trajectories_file
 from fmu_models.layout import StateLayout
 
 from anchortools.data.dataset_files import (
     FILE_D2,
     FILE_TEST,
     FILE_TRAIN,
+    Counts,
     read_equilibria_file,
+    read_job_attrs,
     read_trajectories_file,
+    write_equilibria,
+    write_trajectories,
 )
+from anchortools.data.jobs import DataJob, Task, run_job
 from anchortools.versions import package_versions
 
 __all__ = [
@@ -728,17 +742,107 @@ def import_csv(files, out, *, target: str, inputs, states, time: str | None = No
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"{out}: exists and is not a folder")
     path = out / TARGETS[target]
-    if path.exists() and not append:
-        raise ValueError(f"{path} exists; use append (--append) to add to it, or remove it")
     stored = _stored_files(out)
     for key, (_, _, _, attrs) in stored.items():
         _check_channels(out / TARGETS[key], attrs, inputs, states)
-    old = stored.get(target)
-
-    recordings = [read_recording(files[0], time, inputs, states)]
-    recordings += [read_recording(f, time, inputs, states, like=recordings[0]) for f in files[1:]]
     settings = {"target": target, "files": [f.name for f in files], "time": time, "inputs": inputs,
                 "states": states, "dt": dt, "window": window, "hold": hold, "max_gap": max_gap, "labels": labels}
+    result: dict = {}  # the assembly's ImportResult
+    job = _import_job(out, files, settings, stored, append, result)
+    if path.exists() and read_job_attrs(path)[0] == job.hash:
+        return _done_result(path, target, stored[target])
+    if path.exists() and not append:
+        raise ValueError(f"{path} exists; use append (--append) to add to it, or remove it")
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"{out}: cannot create the folder ({exc.strerror or exc})") from None
+    try:
+        run_job(job)
+    except (ValueError, OSError):
+        shutil.rmtree(out / job.parts, ignore_errors=True)  # a bad file: nothing to resume
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    return result["value"]
+
+
+# ---------------------------------------------------------------------------- the import as a job
+def _import_job(out: Path, files, settings: dict, stored: dict, append: bool, result: dict) -> DataJob:
+    """One task per CSV file (read into a part), assembled into the target file (its
+    :class:`ImportResult` put in ``result["value"]``)."""
+    target = settings["target"]
+    stamps = []
+    for f in files:
+        try:
+            st = f.stat()
+            stamps.append({"path": str(f.resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns})
+        except OSError:
+            stamps.append({"path": str(f), "size": None, "mtime_ns": None})  # read_recording names the problem
+    config = {"import": settings, "files": stamps, "append": bool(append)}
+    parts = f".parts-import-{target}"
+    reader = _CsvReader(tuple(files), settings["time"], tuple(settings["inputs"]), tuple(settings["states"]),
+                        out / parts)
+    assemble = functools.partial(_assemble_import, out, files, settings, stored, result=result)
+    tasks = tuple(Task("csv", i, np.zeros(0)) for i in range(len(files)))
+    return DataJob(out, config, package_versions("python", "anchortools", "numpy", "h5py"), tasks, reader, assemble,
+                   (TARGETS[target],), parts=parts, mismatch="another import", restart=True, replace=True)
+
+
+class _CsvReader:
+    """The task of an import: read file ``task.index`` into a part (in this process, in order)."""
+
+    def __init__(self, files, time, inputs, states, parts: Path):
+        self.files, self.time, self.inputs, self.states, self.parts = files, time, list(inputs), list(states), parts
+        self.first = None
+
+    def __call__(self, plant, task) -> dict:
+        if task.index and self.first is None:  # the first file was read before a kill: its part
+            with np.load(self.parts / Task("csv", 0, np.zeros(0)).part_name, allow_pickle=False) as z:
+                self.first = _recording_from_part(self.files[0], dict(z))
+        rec = read_recording(self.files[task.index], self.time, self.inputs, self.states,
+                             like=self.first if task.index else None)
+        if task.index == 0:
+            self.first = rec
+        return _recording_part(rec)
+
+
+def _recording_part(rec: Recording) -> dict:
+    """A :class:`Recording` as the arrays of a part (its other fields as JSON in ``rec_meta``)."""
+    arrays, meta = {}, {}
+    for f in dataclasses.fields(rec):
+        value = getattr(rec, f.name)
+        if isinstance(value, np.ndarray):
+            arrays[f"rec_{f.name}"] = value
+        elif f.name != "path":
+            meta[f.name] = value.item() if isinstance(value, np.generic) else value
+    arrays["rec_meta"] = np.array(json.dumps(meta))
+    return arrays
+
+
+def _recording_from_part(path: Path, part: dict) -> Recording:
+    arrays = {k[4:]: part[k] for k in part if k.startswith("rec_") and k != "rec_meta"}
+    return Recording(path=Path(path), **json.loads(str(part["rec_meta"])), **arrays)
+
+
+def _done_result(path: Path, target: str, stored) -> ImportResult:
+    """The result of an import that had completed (its file carries the import's hash)."""
+    x, _, dt, attrs = stored
+    last = (attrs.get("counts") or {}).get("imports", [{}])[-1]
+    if target == "static":
+        return ImportResult(path, target, int(last.get("n_added", 0)), len(x), last)
+    return ImportResult(path, target, int(last.get("n_added", 0)), len(x), last, dt, x.shape[1])
+
+
+def _assemble_import(out: Path, files, settings: dict, stored: dict, parts, attrs, *, result: dict) -> dict:
+    """Write the target file from the parts (one :class:`Recording` each); ``result["value"]``
+    receives the :class:`ImportResult`."""
+    target, time, inputs, states = settings["target"], settings["time"], settings["inputs"], settings["states"]
+    dt, window, hold, max_gap, labels = (settings[k] for k in ("dt", "window", "hold", "max_gap", "labels"))
+    recordings = [_recording_from_part(files[t.index], p) for t, p in zip(parts.tasks("csv"), parts.arrays("csv"))]
+    path = out / TARGETS[target]
+    old = stored.get(target)
     if target == "static":
         u, x, counts = _equilibria(recordings, hold)
         waveforms = None
@@ -753,6 +857,7 @@ def import_csv(files, out, *, target: str, inputs, states, time: str | None = No
             steps = old[0].shape[1] if old is not None else None
         x, u, waveforms, counts = _trajectories(recordings, dt, steps, max_gap, labels)
     n_added = len(x)
+    counts["n_added"] = n_added
     plant = {"name": PLANT_NAME, "class": "CSV recording",
              "files": [{"name": r.name, "sha256": r.sha256} for r in recordings], "time": time, "inputs": inputs, "states": states, "n_x": len(states), "n_u": len(inputs)}
     imports, params = [counts], [settings]
@@ -767,15 +872,13 @@ def import_csv(files, out, *, target: str, inputs, states, time: str | None = No
         params = (old_attrs.get("parameters") or {}).get("imports", []) + params
         if waveforms is not None:
             waveforms = (old_attrs.get("waveforms") or [{}] * len(old_x)) + waveforms
-    attrs = {"layout": StateLayout.flat(len(states), states).to_dict(),
-             "counts": {"n_total": len(x), "imports": imports}, "plant": plant, "parameters": {"imports": params},
-             "versions": package_versions("python", "anchortools", "numpy", "h5py")}
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OSError(f"{out}: cannot create the folder ({exc.strerror or exc})") from None
+    file_counts = Counts(len(x), len(x), details={"imports": imports})
+    file_attrs = {"layout": StateLayout.flat(len(states), states).to_dict(), "plant": plant,
+                  "parameters": {"imports": params}, "versions": attrs["versions"], "job": attrs["job"]}
     if target == "static":
-        write_equilibria_file(path, u, x, attrs)
-        return ImportResult(path, target, n_added, len(x), counts)
-    write_trajectories_file(path, x, u, dt, dict(attrs, waveforms=waveforms))
-    return ImportResult(path, target, n_added, len(x), counts, dt, x.shape[1])
+        write_equilibria(path, u, x, file_counts, file_attrs)
+        result["value"] = ImportResult(path, target, n_added, len(x), counts)
+    else:
+        write_trajectories(path, x, u, dt, file_counts, dict(file_attrs, waveforms=waveforms))
+        result["value"] = ImportResult(path, target, n_added, len(x), counts, dt, x.shape[1])
+    return {path.name: file_counts}

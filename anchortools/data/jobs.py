@@ -890,6 +890,9 @@ class DataJob:
         differences in the refusal.
     restart : bool, default=False
         Parts of another configuration are removed instead of refused (:class:`PartStore`).
+    replace : bool, default=False
+        Existing files of another configuration are the job's input, replaced by the assembly
+        (an import that appends), not a conflict.
     """
 
     out: Path
@@ -904,6 +907,7 @@ class DataJob:
     mismatch: str = "a different generation"
     stored_config: Callable | None = None
     restart: bool = False
+    replace: bool = False
     hash: str = field(init=False)
 
     def __post_init__(self):
@@ -981,14 +985,14 @@ def run_job(job: DataJob, *, plants: PlantScope | None = None, executor: Executo
         existing = [p for p in finals if p.exists()]
         if existing:
             stored = {p: read_job_attrs(p)[0] for p in existing}
-            if any(h != job.hash for h in stored.values()):
+            if any(h != job.hash for h in stored.values()) and not job.replace:
                 diffs = differences(job.stored_config(existing[0]), job.config) if job.stored_config else []
                 raise ValueError(
                     f"{out} already holds data-set files from {job.mismatch} "
                     f"({', '.join(f'{p.name}: {h}' for p, h in stored.items())}; requested {job.hash}). "
                     f"Differences: {'; '.join(diffs[:8]) or 'unknown'}. Use another directory or remove them."
                 )
-            if len(existing) == len(finals):
+            if all(h == job.hash for h in stored.values()) and len(existing) == len(finals):
                 # files are written only once every part is done: the job is complete (a kill
                 # may have interrupted the removal of the parts)
                 if store.folder.exists() and not keep_parts:

@@ -294,7 +294,7 @@ def test_a_full_disk_is_one_line(tmp_path, capsys, monkeypatch):
     def full(*args, **kwargs):
         raise DiskFullError(errno.ENOSPC, f"cannot write data set file {tmp_path}/D1_train.h5: no space left on device")
 
-    monkeypatch.setattr(data_import, "write_trajectories_file", full)
+    monkeypatch.setattr(data_import, "write_trajectories", full)
     one_error(capsys, [*BASE, "--csv", str(good), "--split", "train", "--out", str(tmp_path)], "no space left")
 
 
