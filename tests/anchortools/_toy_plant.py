@@ -15,7 +15,8 @@ Failure switches (all off by default), decided by the first tendon's command ``u
 * ``raise_equilibrium_above``: ``equilibrium`` raises ``RuntimeError`` instead.
 
 ``delay`` sleeps that many seconds per call (to make generation slow enough to be killed);
-``log`` appends one line per call to that file (to see what a resumed run recomputed). Both
+``log`` appends one line per call to that file (to see what a resumed run recomputed), and
+one when the plant is built and when it is closed (to count plants per process). Both
 default to the environment variables ``TOY_PLANT_DELAY`` and ``TOY_PLANT_LOG``, so that they do
 not enter the plant's description (and hence the generation configuration).
 """
@@ -56,6 +57,10 @@ class ToyPlant(Plant):
         e = expm(a * self.dt)
         #: the exact zero-order-hold sampling, stepped by the tests' one linear plant
         self.discrete = LinearPlant(e[:6, :6], e[:6, 6:])
+        self._note("build", [0.0])
+
+    def close(self):
+        self._note("close", [0.0])
 
     @property
     def param_names(self):
