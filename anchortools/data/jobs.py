@@ -141,19 +141,63 @@ class Parts:
         self._tasks, self._done = list(tasks), done
 
     def tasks(self, kind: str) -> list[Task]:
-        """The tasks of ``kind``, in task order."""
+        """The tasks of ``kind``, in task order.
+
+        Parameters
+        ----------
+        kind : str
+            The tasks' kind (e.g. ``"d2"``).
+
+        Returns
+        -------
+        list of Task
+        """
         return [t for t in self._tasks if t.kind == kind]
 
     def arrays(self, kind: str) -> list[dict]:
-        """The parts of the tasks of ``kind``, in task order."""
+        """The parts of the tasks of ``kind``, in task order.
+
+        Parameters
+        ----------
+        kind : str
+            The tasks' kind (e.g. ``"d2"``).
+
+        Returns
+        -------
+        list of dict
+        """
         return [self._done[t.part_name] for t in self.tasks(kind)]
 
     def concat(self, kind: str, key: str) -> np.ndarray:
-        """Array ``key`` of every part of ``kind`` concatenated along axis 0 (chunks of samples)."""
+        """Array ``key`` of every part of ``kind`` concatenated along axis 0 (chunks of samples).
+
+        Parameters
+        ----------
+        kind : str
+            The tasks' kind (e.g. ``"d2"``).
+        key : str
+            The array's name in the parts.
+
+        Returns
+        -------
+        array (sum of the parts' lengths, ...)
+        """
         return np.concatenate([p[key] for p in self.arrays(kind)])
 
     def stack(self, kind: str, key: str) -> np.ndarray:
-        """Array ``key`` of every part of ``kind`` stacked on a new axis 0 (one per task)."""
+        """Array ``key`` of every part of ``kind`` stacked on a new axis 0 (one per task).
+
+        Parameters
+        ----------
+        kind : str
+            The tasks' kind (e.g. ``"d2"``).
+        key : str
+            The array's name in the parts.
+
+        Returns
+        -------
+        array (n_tasks, ...)
+        """
         return np.stack([p[key] for p in self.arrays(kind)])
 
 
@@ -514,7 +558,12 @@ class PlantScope:
 
     def used_by(self, executor) -> None:
         """Note that ``executor`` (not the job's own pool) runs tasks of this job, so that
-        :meth:`close` reaches its workers where it can (``dask.distributed``)."""
+        :meth:`close` reaches its workers where it can (``dask.distributed``).
+
+        Parameters
+        ----------
+        executor : concurrent.futures.Executor or None
+        """
         if executor is not None and executor not in self._executors:
             self._executors.append(executor)
 

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +32,9 @@ from anchortools.fmu.learn import (
 )
 from anchortools.analysis.study import StudyConfig
 from fmu_models.packaging import build_fmu
+
+sys.path.append(str(Path(__file__).resolve().parents[1] / "fmu_models"))  # the misbehaving test FMU
+from strict_fmu import strict_fmu  # noqa: E402
 
 TINY = LearnPreset("tiny", n_equilibria=24, n_train=4, n_test=2, n_steps=60, equilibria_per_task=8)
 FAST = ("equilibrium_prior", "residual", "hybrid")
@@ -609,3 +613,115 @@ def test_model_exchange_refusals(tmp_path, capsys):
     assert info.interface == "me" and info.me_substeps == 10
     assert main(["learn", str(me), "--out", str(tmp_path / "o"), "--bounds", "u=-1:1", "--interface", "cs"]) == 2
     assert "has no Co-Simulation interface" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- misbehaving FMUs, temporary folders
+def _fmu_folders(tmpdir) -> list:
+    return sorted(p.name for p in tmpdir.iterdir() if p.name.startswith("anchortools-fmu-"))
+
+
+def _in_tmpdir(tmpdir, *argv):
+    """A subprocess whose temporary directory is ``tmpdir``."""
+    env = dict(os.environ, TMPDIR=str(tmpdir), PYTHONPATH=os.pathsep.join([str(p) for p in sys.path if p]))
+    return subprocess.run([sys.executable, *map(str, argv)], env=env, capture_output=True, text=True, timeout=120)
+
+
+def _learn_cli(tmpdir, *args):
+    """``anchortools learn`` in a subprocess whose temporary directory is ``tmpdir``."""
+    return _in_tmpdir(tmpdir, "-m", "anchortools", "learn", *args)
+
+
+_TWO_WORKERS = """
+import sys
+from anchortools.fmu.learn import LearnPreset, SettlingCriterion, learn_fmu
+learn_fmu(sys.argv[1], sys.argv[2], bounds={"u": (2.0, 3.0)}, dt=0.1, workers=2, timeout=100,
+          criterion=SettlingCriterion(t_max=20.0, window=1.0), predictors=("equilibrium_prior",), progress=False,
+          preset=LearnPreset("t", n_equilibria=8, n_train=3, n_test=2, n_steps=30, equilibria_per_task=2))
+"""
+
+
+def test_a_hung_fmu_ends_learn_in_one_line_within_the_limit(tmp_path):
+    """doStep sleeps forever: the preflight's call is over --step-timeout, one line, exit 2, no folder left."""
+    fmu = strict_fmu(tmp_path / "fmu", 2, "cs", hang="DoStep")
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    res = _learn_cli(tmpdir, fmu, "--out", tmp_path / "o", "--step-timeout", "1", "--quiet")
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"anchortools learn: error: {fmu.name}: fmi2DoStep did not "
+                                                   "return within 1 s (running for "), lines
+    assert _fmu_folders(tmpdir) == []
+
+
+_SLOW_ABOVE = '''
+import time
+
+
+class SlowAbove(Fmi2Slave):
+    """y' = u - y; doStep sleeps for ever once u > 0.9 (a hang in some runs only, not in the preflight)."""
+
+    author = "anchortools tests"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=5.0, step_size=0.1)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u, self.y = 0.5, 0.0
+        self.register_variable(BoundedReal("u", 0.0, 1.0, causality=Fmi2Causality.input, start=0.5))
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        while self.u > 0.9:
+            time.sleep(1)
+        self.y += step_size * (self.u - self.y)
+        return True
+'''
+
+
+def test_a_hung_worker_is_killed_and_no_folder_is_left(tmp_path, vdp):
+    """--workers 2: a normal run leaves no extracted folder; a run whose doStep hangs in a worker
+    stops in one line naming the FMU and the call, and the killed worker's folder is removed."""
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    ok = _in_tmpdir(tmpdir, "-c", _TWO_WORKERS, vdp, tmp_path / "vdp")
+    assert ok.returncode == 0, ok.stderr
+    assert _fmu_folders(tmpdir) == []
+    fmu = _pythonfmu(tmp_path, "SlowAbove", _SLOW_ABOVE)
+    res = _learn_cli(tmpdir, fmu, "--out", tmp_path / "slow", "--workers", "2", "--step-timeout", "1", "--quiet")
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"{fmu.name}: fmi2DoStep did not return within 1 s" in lines[0], lines
+    assert "the worker process was killed" in lines[0]
+    assert _fmu_folders(tmpdir) == []
+
+
+_NO_STEP = '''
+class NoStep(Fmi2Slave):
+    """y' = u - y with no DefaultExperiment (pythonfmu's default): the step is --dt."""
+
+    author = "anchortools tests"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u, self.y = 0.5, 0.0
+        self.register_variable(BoundedReal("u", 0.0, 1.0, causality=Fmi2Causality.input, start=0.5))
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        self.y += step_size * (self.u - self.y)
+        return True
+'''
+
+
+def test_dt_steps_an_fmu_without_a_default_step_size(tmp_path, capsys):
+    fmu = _pythonfmu(tmp_path, "NoStep", _NO_STEP)
+    assert main(["learn", str(fmu), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert _error(capsys) == (f"anchortools learn: error: {fmu.name} declares no default step size (DefaultExperiment "
+                              "stepSize): give the sample period with --dt, the FMU is then stepped by it")
+    info = learn_mod.describe_fmu(fmu, dt=0.05)
+    assert (info.fmu_step, info.dt, info.substeps) == (0.05, 0.05, 1)
+    res = learn_fmu(fmu, tmp_path / "o", dt=0.05, criterion=SettlingCriterion(t_max=20.0, window=1.0),
+                    preset=LearnPreset("t", n_equilibria=6, n_train=3, n_test=2, n_steps=30,
+                                       predictors=("equilibrium_prior",)), progress=False)
+    d2 = load_dataset(tmp_path / "o" / "data").equilibria
+    assert res.summary["fmu"]["dt"] == 0.05 and len(d2) == 6
+    np.testing.assert_allclose(d2.x[:, 0], d2.u[:, 0], atol=1e-2)  # y settles at u
