@@ -152,7 +152,8 @@ def test_plants_are_built_once_per_worker_and_closed_at_the_end_of_the_job(tmp_p
         built = Counter(pid for pid, what, _ in _log(log) if what == "build")
         closed = Counter(pid for pid, what, _ in _log(log) if what == "close")
         assert set(built.values()) == {1} and closed == built, (workers, built, closed)
-        assert len(built) == (1 if workers == 1 else 3)  # this process (the description), and each worker
+        # this process (the description), and each worker that got a task
+        assert len(built) == 1 if workers == 1 else 2 <= len(built) <= 3
 
 
 def test_dask_workers_build_the_plant_once_per_job_and_close_it(tmp_path, monkeypatch):
