@@ -214,6 +214,8 @@ class SoftTailHardwareParams(SoftTailParams):
 
     Parameters
     ----------
+    C, q_max, p_stall, c_v, p_eps, a, J, b, k1, k3 : float
+        As in :class:`SoftTailParams`.
     C_wall : float, default 0.0 (off)
         Elastomer wall compliance added to ``C``, mL/kPa, >= 0. Hardware: 0.24.
     g_creep : float, default 0.0 (off)
@@ -547,7 +549,15 @@ class SoftTail(ODEPlant):
     @classmethod
     def hardware(cls, dt: float = 0.02, n_substeps: int = 10) -> SoftTail:
         """The tail with every hardware effect on (:data:`HARDWARE_EFFECTS`,
-        :data:`HARDWARE_TRACKING`, module docstring) and the paper's other parameters."""
+        :data:`HARDWARE_TRACKING`, module docstring) and the paper's other parameters.
+
+        Parameters
+        ----------
+        dt : float, default=0.02
+            Sample period (s).
+        n_substeps : int, default=10
+            RK4 steps per sample.
+        """
         return cls(SoftTailHardwareParams(**HARDWARE_EFFECTS), dt=dt, n_substeps=n_substeps, tracking=HARDWARE_TRACKING)
 
     def _check_resolved(self):

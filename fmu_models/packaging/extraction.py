@@ -113,7 +113,13 @@ def process_folder() -> Path:
 
 
 def register_for_exit(obj) -> None:
-    """Close ``obj`` (anything with ``close()``, held weakly) when the process exits."""
+    """Close ``obj`` when the process exits.
+
+    Parameters
+    ----------
+    obj : object
+        Anything with ``close()``; held weakly.
+    """
     _live.add(obj)
 
 
@@ -153,7 +159,13 @@ def extract_fmu(fmu) -> Path:
 
 @contextlib.contextmanager
 def extracted(fmu):
-    """``with extracted(fmu) as folder:`` -- :func:`extract_fmu`, removed at the end of the block."""
+    """``with extracted(fmu) as folder:`` -- :func:`extract_fmu`, removed at the end of the block.
+
+    Parameters
+    ----------
+    fmu : path
+        The FMU file.
+    """
     folder = extract_fmu(fmu)
     try:
         yield folder

@@ -90,7 +90,13 @@ class FMUCallError(FMICallException, RuntimeError):
 
 class FMUFatalError(FMUCallError):
     """The FMU returned Fatal (or an undefined status): no function of any of its instances may be
-    called again in this process."""
+    called again in this process.
+
+    Parameters
+    ----------
+    fmu, call, status, message, state
+        As in :class:`FMUCallError`.
+    """
 
 
 class FMUTimeoutError(FMUCallError):
@@ -110,6 +116,8 @@ class FMUTimeoutError(FMUCallError):
         The limit (s).
     what : str, default="the worker process was killed"
         What was done about it.
+    _message : str, optional
+        The finished message (used when the error is unpickled).
     """
 
     def __init__(self, fmu: str, call: str, elapsed: float, limit: float, what: str = "the worker process was killed",
@@ -206,7 +214,13 @@ class CallGuard:
         return self.failure is None and self.mode in ("instantiated", "initialization", "initialized")
 
     def allowed(self, call: str) -> bool:
-        """Whether the standard allows the importer to call ``call`` now."""
+        """Whether the standard allows the importer to call ``call`` now.
+
+        Parameters
+        ----------
+        call : str
+            The FMI function name (e.g. ``"fmi2DoStep"``).
+        """
         cat = category(call)
         if self.failure == "fatal" or self.mode == "freed" or self.key in _FATAL:
             return False
@@ -236,7 +250,13 @@ class CallGuard:
             self.failure, self.cause = failure, cause
 
     def refusal(self, call: str) -> FMUCallError:
-        """The error for a call :meth:`allowed` refuses (no C call is made)."""
+        """The error for a call :meth:`allowed` refuses (no C call is made).
+
+        Parameters
+        ----------
+        call : str
+            The FMI function name.
+        """
         fatal = _FATAL.get(self.key)
         if fatal and self.failure != "fatal":
             self.failure, self.cause = "fatal", fatal
@@ -248,7 +268,17 @@ class CallGuard:
 
     # ------------------------------------------------------------------ the call
     def call(self, raw, fname: str, *args):
-        """Make the FMI call ``fname`` of ``raw`` (an FMPy instance) if allowed; follow its status."""
+        """Make the FMI call ``fname`` of ``raw`` if allowed; follow its status.
+
+        Parameters
+        ----------
+        raw : fmpy instance
+            The FMPy FMU2Slave / FMU3Slave / FMU2Model / FMU3Model.
+        fname : str
+            The FMI function name.
+        *args
+            Its arguments.
+        """
         if not self.allowed(fname):
             raise self.refusal(fname)
         f = raw._functions[fname]
@@ -372,6 +402,13 @@ def release(raw, g: CallGuard) -> list[str]:
     failed worse than Discard), then free the instance and unload the library if allowed (not
     after Fatal, not while a step is in progress), and nothing while another thread is in a call
     of the instance. Never raises.
+
+    Parameters
+    ----------
+    raw : fmpy instance
+        The FMPy instance.
+    g : CallGuard
+        Its guard.
 
     Returns
     -------
