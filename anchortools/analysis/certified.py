@@ -60,7 +60,7 @@ class CertifiedGrid:
     presets: tuple = ("hybrid", "neural_hybrid")
     multistep: tuple = ((0, None), (4, 50), (8, 50))
     alphas: tuple = (10.0, 100.0)
-    histories: tuple = (0,)
+    histories: tuple = (0, 2)
     betas: tuple = (0.5,)
 
     def candidates(self) -> list[tuple[str, dict]]:

@@ -19,7 +19,9 @@ Protocol (the candidates are fixed in :class:`CertifiedGrid` before any test sco
    of the same data set;
 5. an ablation changes one option of the chosen configuration at a time (equilibrium rows, reduced
    coordinates, stability enforcement, multi-step training, the anchor) and reports the validation
-   score, the certificate and, for information only, the test score of each variant.
+   score, the certificate and, for information only, the test score of each variant;
+6. the gain of memory: per history length of the grid (``CertifiedGrid.histories``), the best
+   certified candidate with that history, its validation and its test score.
 """
 
 from __future__ import annotations
@@ -67,6 +69,22 @@ def _ablation_changes(chosen: dict) -> dict:
     kept = {k: v for k, v in params.items() if not k.startswith("anchor__")}
     changes[f"anchor: {other}"] = (other, {**kept, **ANCHOR.get(other, {})})
     return changes
+
+
+def _memory_rows(rows: list, ds, eq, study, std, eps) -> dict:
+    """The gain of memory on the same data: per history length of the grid, the best certified
+    candidate with that history (by validation), its validation score and its test score."""
+    out = {}
+    for h in sorted({r["params"].get("history", 0) for r in rows}):
+        same = [r for r in rows if r["params"].get("history", 0) == h]
+        chosen, final, _, _ = choose_certified(same, ds.train, eq, study.memory)
+        if chosen is None:
+            out[str(h)] = {"chosen": None}
+            continue
+        test = score_rollouts(ds.test.x, rollout_trajectories(final, ds.test), ds.layout, std, eps)
+        out[str(h)] = {"chosen": {"preset": chosen["preset"], "params": chosen["params"]},
+                       "validation_rollout_rmse": chosen["validation_rollout_rmse"], "test": test}
+    return out
 
 
 def beats(row: dict, others: dict, keys=("backbone_rmse_cm", "tip_rmse_cm")) -> dict:
@@ -158,5 +176,6 @@ def run_certified(ds, study: StudyConfig, grid: CertifiedGrid, mlp: dict, progre
             row["test"] = {"refused": str(exc)}
         ablation[name] = row
     results["ablation"] = ablation
+    results["memory"] = _memory_rows(rows, ds, eq, study, std, final.eps)
     results["seconds"] = time.perf_counter() - t0
     return results, pred

@@ -22,7 +22,8 @@ def _configuration(chosen: dict) -> str:
     extra = [f"{k}={v}" for k, v in sorted(p.items()) if k in ("equilibrium_weight", "residual__rank",
                                                                 "enforce_stability")]
     anchor = "neural anchor" if chosen["preset"].startswith("neural") else "linear anchor"
-    return ", ".join([anchor, steps, f"lambda_R {p['residual__alpha']:g}", *extra])
+    memory = f"history {p['history']}" if p.get("history") else "memoryless"
+    return ", ".join([anchor, memory, steps, f"lambda_R {p['residual__alpha']:g}", *extra])
 
 
 def _per_seed_table(regime: dict) -> str:
@@ -80,6 +81,27 @@ def _ablation_table(regime: dict) -> str:
                            "test backbone cm (information only)"], rows)
 
 
+def _memory_table(regime: dict) -> str:
+    rows = []
+    for seed, res in regime["seeds"].items():
+        memory = (res.get("certified") or {}).get("memory") or {}
+        if len(memory) < 2:
+            continue
+        for h, m in memory.items():
+            if m.get("chosen") is None:
+                rows.append([seed, h, "no candidate certified", "-", "-", "-"])
+                continue
+            t = m["test"]
+            rows.append([seed, h, _configuration(m["chosen"]), fmt(m["validation_rollout_rmse"]),
+                         fmt(t.get("backbone_rmse_cm"), ".2f"), fmt(t.get("tip_rmse_cm"), ".2f")])
+    if not rows:
+        return ""
+    return ("The gain of memory on the same data: per history length h, the best certified candidate with that h "
+            "(validation decides; the test figures are the same model's):\n\n"
+            + markdown_table(["seed", "h", "best certified with this h", "validation RMSE", "test backbone cm",
+                              "test tip cm"], rows))
+
+
 def certified_section(regime: dict) -> str:
     """The report section of the certified predictor for one regime.
 
@@ -96,8 +118,8 @@ def certified_section(regime: dict) -> str:
     if not any("certified" in res for res in regime["seeds"].values()):
         return ""
     summary = regime["summary"].get("certified", {})
-    head = (f"### A certified anchored predictor (issue 16)\n\nCandidates (linear or neural anchor, one-step or "
-            "multi-step training, two ridge weights; no state or residual saturation, so the map is affine in the "
+    head = (f"### A certified anchored predictor (issue 16)\n\nCandidates (linear or neural anchor, with or without "
+            "memory of past samples, one-step or multi-step training, two ridge weights; no state or residual saturation, so the map is affine in the "
             "state) are fitted on the fit split and scored by open-loop rollout RMSE on the validation split. Only a "
             "candidate whose Lyapunov-norm contraction holds can be chosen (`anchortools.analysis.lyapunov`: ||A||_P < 1 and a "
             "bound M_c on the input-driven offset; exact for a linear anchor, an interval-enclosure bound for a neural "
@@ -111,5 +133,5 @@ def certified_section(regime: dict) -> str:
              "Ablation: one option changed at a time from the chosen configuration (validation decides; the test "
              "figure is shown for information and chose nothing). Options 1-3 and multi-step training are issue 16's "
              "items 1-4; richer lifts (item 5) make the map non-affine, outside this certificate.",
-             _ablation_table(regime)]
+             _ablation_table(regime), _memory_table(regime)]
     return "\n\n".join(p for p in parts if p)
