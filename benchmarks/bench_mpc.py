@@ -64,7 +64,7 @@ def closed_loop(predictor, outputs, u_min, u_max, cfg, x0, reference, n_calls):
 def warm_start_check(predictor, outputs, u_min, u_max, cfg, x0, reference, n=100):
     """Re-solve the QPs of a closed loop with and without the primal/dual guesses (DAQP)."""
     ctl = MPController(predictor, outputs, u_min, u_max, cfg)
-    qp, N, x = ctl._qp, cfg.horizon, x0.copy()
+    qp, N, x = ctl.backend.qp, cfg.horizon, x0.copy()
     calls = []
     orig = qp.solve
 

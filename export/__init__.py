@@ -3,21 +3,22 @@
 * :func:`to_casadi` -- ``F(x, u) -> x_next`` equal to ``predictor.step``;
 * :func:`rollout_function` -- its N-step ``mapaccum`` unroll;
 * :func:`affine_form` -- ``(A, B, c)`` of an affine (linear-lift) predictor (:mod:`export.affine`);
-* :class:`MPController` -- real-time output-tracking MPC: condensed QP for affine models,
-  SQP real-time iteration otherwise, ipopt as the reference (:mod:`export.controller`);
-* :class:`TrackingMPC` -- the original ipopt single-shooting MPC (:mod:`export.mpc`);
+* :class:`MPController` -- real-time output-tracking MPC of any model with the ``CasadiForm``
+  capability: condensed QP for affine models, SQP real-time iteration otherwise, ipopt as the
+  reference (:mod:`export.controller`, the solvers in :mod:`export.backends`, the target
+  calculation in :mod:`export.target`);
 * :func:`run_closed_loop` -- a controller against a plant (native or FMU), with reachable
   references and the static-inverse baseline (:mod:`export.closed_loop`).
 """
 
-from .affine import affine_form, is_affine, why_not_affine
+from .affine import affine_form, affine_output, is_affine, why_not_affine
 from .casadi_export import rollout_function, to_casadi
 from .closed_loop import (ClosedLoopResult, InputSchedule, StaticInverseFeedforward, WithInputReference, circle_reference,
                           point_reference, run_closed_loop)
 from .controller import ControllerConfig, DisturbanceEstimator, MPController, MPCResult, MPCStatus
 from .cost import TrackingCost, TrackingWeights
-from .mpc import MPCConfig, TrackingMPC
 from .qp_mpc import BoxQP, QPSolverConfig, condense
+from .target import SteadyStateTarget
 
 __all__ = [
     "BoxQP",
@@ -30,15 +31,15 @@ __all__ = [
     "run_closed_loop",
     "ControllerConfig",
     "DisturbanceEstimator",
-    "MPCConfig",
     "MPCResult",
     "MPCStatus",
     "MPController",
     "QPSolverConfig",
     "TrackingCost",
-    "TrackingMPC",
+    "SteadyStateTarget",
     "TrackingWeights",
     "affine_form",
+    "affine_output",
     "condense",
     "is_affine",
     "rollout_function",

@@ -1,11 +1,15 @@
-"""Affine form ``x_next = A x + B u + c`` of a linear-in-features predictor (physical units).
+"""Affine form of a model in state-space form: ``z+ = A z + B u + c``, ``y = C_y z + e_y``.
 
-EQUILIBRIUM PRIOR, RESIDUAL and HYBRID predictors whose lifts are linear (identity, column
-selections, concatenations of linear lifts) are affine maps of the physical state and input
-*where no saturation is active*: z-scoring, the anchor ``(1 - beta) x + beta P(u)`` and the
-residual ``R([x_bar; u])`` are all affine, and the clips (``clip_x``, ``clip_u``, the residual's
-``clip``) are the only non-affine parts. :func:`affine_form` returns that affine map; MPC on it
-(:mod:`export.qp_mpc`) is exact as long as the predicted trajectory stays inside the clip box.
+Any model with the :class:`~anchortools.core.capabilities.CasadiForm` capability qualifies when
+its CasADi step is affine in ``(z, u)`` and its output affine in ``z``: the anchored predictors
+with linear lifts (EQUILIBRIUM PRIOR, RESIDUAL, HYBRID), a physics prior whose one-step function
+is linear, N4SID, DMDc. Affinity is checked on the expressions themselves, not on the class: the
+Jacobians of the SX step and output must depend on no symbol (:func:`why_not_affine`). The
+matrices are then those Jacobians, and ``c``, ``e_y`` the maps at zero -- exact for affine maps.
+
+Saturations (the anchored predictors' ``clip_x``, ``clip_u`` and residual ``clip``, found as
+attributes) are not affine; the affine form is that of the model with them removed, exact where
+none is active, which MPC on it (:mod:`export.qp_mpc`) assumes.
 """
 
 from __future__ import annotations
@@ -14,104 +18,176 @@ import copy
 
 import casadi as ca
 import numpy as np
-from sklearn.utils.validation import check_is_fitted
 
-from anchortools import AnchoredPredictor
-from anchortools.models.anchors import EquilibriumPrior
+from anchortools.core.capabilities import CasadiForm
 
-from .casadi_export import to_casadi
-
-__all__ = ["affine_form", "is_affine", "why_not_affine"]
+__all__ = ["affine_form", "affine_output", "is_affine", "why_not_affine", "saturation_free", "constant_jacobian"]
 
 
-def why_not_affine(predictor) -> str | None:
-    """Why ``predictor`` has no affine form, or None if it has one.
+def saturation_free(model):
+    """A copy of ``model`` without saturations (``clip_x``, ``clip_u``, ``residual_.clip`` set to
+    None where the model has them); the model itself when it has none.
 
     Parameters
     ----------
-    predictor : AnchoredPredictor
+    model : CasadiForm
+        Fitted.
+
+    Returns
+    -------
+    CasadiForm
+    """
+    residual = getattr(model, "residual_", None)
+    clipped = [name for name in ("clip_x", "clip_u") if getattr(model, name, None) is not None]
+    if not clipped and getattr(residual, "clip", None) is None:
+        return model
+    m = copy.deepcopy(model)
+    for name in clipped:
+        setattr(m, name, None)
+    if getattr(m, "residual_", None) is not None and getattr(m.residual_, "clip", None) is not None:
+        m.residual_.clip = None
+    return m
+
+
+def _symbols(model):
+    """(z, u, z_next, y) as SX (MX when the model's expressions cannot be built in SX)."""
+    n_z, n_u = int(model.n_z_), int(model.n_u_)
+    for sym in (ca.SX, ca.MX):
+        try:
+            z, u = sym.sym("z", n_z), sym.sym("u", n_u)
+            return z, u, model.casadi_step(z, u), model.casadi_output(z)
+        except (RuntimeError, NotImplementedError, TypeError):
+            if sym is ca.MX:
+                raise
+    raise AssertionError("unreachable")
+
+
+def constant_jacobian(expr, wrt, symbols) -> bool:
+    """True when ``jacobian(expr, wrt)`` depends on none of ``symbols`` (then ``expr`` is affine
+    in ``wrt`` with a constant Jacobian).
+
+    Parameters
+    ----------
+    expr, wrt, symbols : casadi.SX or casadi.MX
+        Column expressions.
+
+    Returns
+    -------
+    bool
+    """
+    return not ca.depends_on(ca.jacobian(expr, wrt), symbols)
+
+
+def why_not_affine(model) -> str | None:
+    """Why ``model`` has no affine form, or None if it has one.
+
+    Parameters
+    ----------
+    model : CasadiForm
         Fitted.
 
     Returns
     -------
     str or None
-        A human-readable reason (neural or physics anchor, nonlinear lift), None when affine.
+        A human-readable reason, None when the (saturation-free) step is affine in (z, u) and
+        the output affine in z.
     """
-    if not isinstance(predictor, AnchoredPredictor):
-        return f"not an AnchoredPredictor ({type(predictor).__name__})"
-    check_is_fitted(predictor, "x_scaler_")
-    anchor, residual = predictor.anchor_, predictor.residual_
-    if anchor is not None:
-        if not isinstance(anchor, EquilibriumPrior):
-            return f"its anchor is a {type(anchor).__name__} (only an EquilibriumPrior with a linear lift is affine)"
-        if anchor.lift_.linear_map_ is None:
-            return f"its anchor's lift {type(anchor.lift_).__name__} is nonlinear"
-    if residual is not None and residual.lift_.linear_map_ is None:
-        return f"its residual's lift {type(residual.lift_).__name__} is nonlinear"
+    if not isinstance(model, CasadiForm):
+        return f"a {type(model).__name__} has no CasadiForm capability (casadi_step, casadi_output, encode, n_z_)"
+    z, u, z_next, y = _symbols(saturation_free(model))
+    zu = ca.vertcat(z, u)
+    if not constant_jacobian(z_next, zu, zu):
+        return "its CasADi step is not affine in (z, u) (a neural or physics anchor, a nonlinear lift or function)"
+    if not constant_jacobian(y, z, z):
+        return "its CasADi output is not affine in z"
     return None
 
 
-def is_affine(predictor) -> bool:
-    """True when :func:`affine_form` applies to ``predictor`` (see :func:`why_not_affine`).
+def is_affine(model) -> bool:
+    """True when :func:`affine_form` applies to ``model`` (see :func:`why_not_affine`).
 
     Parameters
     ----------
-    predictor : AnchoredPredictor
+    model : CasadiForm
         Fitted.
 
     Returns
     -------
     bool
     """
-    return why_not_affine(predictor) is None
+    return why_not_affine(model) is None
 
 
-def _unclipped(predictor: AnchoredPredictor) -> AnchoredPredictor:
-    """A copy of ``predictor`` with every saturation removed (the fitted maps unchanged)."""
-    p = copy.deepcopy(predictor)
-    p.clip_x = None
-    p.clip_u = None
-    if p.residual_ is not None:
-        p.residual_.clip = None
-    return p
+def _jacobians(model):
+    reason = why_not_affine(model)
+    if reason is not None:
+        raise ValueError(f"affine_form: the model is not affine: {reason}; use the SQP-RTI controller instead")
+    z, u, z_next, y = _symbols(saturation_free(model))
+    J = ca.Function("J", [z, u], [ca.jacobian(z_next, z), ca.jacobian(z_next, u), z_next, ca.jacobian(y, z), y])
+    out = J(np.zeros(int(model.n_z_)), np.zeros(int(model.n_u_)))
+    return [np.asarray(v, dtype=float) for v in out]
 
 
-def affine_form(predictor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The predictor's one-step map as ``x_next = A x + B u + c`` (physical units).
+def affine_form(model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The model's step as ``z_next = A z + B u + c`` (physical input units).
 
-    Exact -- equal to ``predictor.step`` to round-off -- wherever no saturation is active
-    (normalised states inside ``clip_x``, normalised inputs inside ``clip_u``, residual
-    outputs inside the residual's ``clip``); outside, ``predictor.step`` saturates and this
-    map does not. Obtained as the exact Jacobian of the exported, saturation-free Function
-    (:func:`export.to_casadi`), which is affine, so the Jacobian is constant.
+    Exact -- equal to the model's step to round-off -- wherever no saturation is active; for a
+    memoryless predictor z is the physical state x.
 
     Parameters
     ----------
-    predictor : AnchoredPredictor
-        Fitted EQUILIBRIUM PRIOR, RESIDUAL or HYBRID predictor with linear lifts.
+    model : CasadiForm
+        Fitted, affine (:func:`is_affine`).
 
     Returns
     -------
-    A : array (n_x, n_x)
-        State matrix (dimensionless: physical state units to physical state units).
-    B : array (n_x, n_u)
-        Input matrix (physical state units per physical input unit).
-    c : array (n_x,)
-        Offset, physical state units.
+    A : array (n_z, n_z)
+        State matrix.
+    B : array (n_z, n_u)
+        Input matrix (internal-state units per physical input unit).
+    c : array (n_z,)
+        Offset.
 
     Raises
     ------
     ValueError
-        For a non-affine predictor: neural (NeuralPrior) or physics (OneStepPrior) anchors,
-        nonlinear (e.g. quadratic, Hermite) lifts.
+        For a model that is not affine (neural or nonlinear physics anchors, nonlinear lifts).
     """
-    reason = why_not_affine(predictor)
-    if reason is not None:
-        raise ValueError(f"affine_form: the predictor is not affine: {reason}; use the SQP-RTI controller instead")
-    F = to_casadi(_unclipped(predictor), "affine", kind="SX")
-    x, u = ca.SX.sym("x", predictor.n_x_), ca.SX.sym("u", predictor.n_u_)
-    out = F(x, u)
-    J = ca.Function("J", [x, u], [ca.jacobian(out, x), ca.jacobian(out, u), out])
-    zx, zu = np.zeros(predictor.n_x_), np.zeros(predictor.n_u_)
-    A, B, c = (np.asarray(v, dtype=float) for v in J(zx, zu))
+    A, B, c, _, _ = _jacobians(model)
     return A, B, c.ravel()
+
+
+def affine_output(model, outputs=None) -> tuple[np.ndarray, np.ndarray]:
+    """The model's output as ``y = C_y z + e_y`` (``y = casadi_output(z)[outputs]``); the step
+    need not be affine.
+
+    Parameters
+    ----------
+    model : CasadiForm
+        Fitted, with an output affine in z.
+    outputs : sequence of int, optional
+        Rows of the physical state kept (default all).
+
+    Returns
+    -------
+    C_y : array (n_y, n_z)
+    e_y : array (n_y,)
+        Physical state units.
+
+    Raises
+    ------
+    ValueError
+        When the output is not affine in z.
+    """
+    n_z = int(model.n_z_)
+    z = ca.SX.sym("z", n_z)
+    try:
+        y = model.casadi_output(z)
+    except (RuntimeError, NotImplementedError, TypeError):
+        z = ca.MX.sym("z", n_z)
+        y = model.casadi_output(z)
+    if not constant_jacobian(y, z, z):
+        raise ValueError("affine_output: the model's CasADi output is not affine in z")
+    C, e = (np.asarray(v, dtype=float) for v in ca.Function("Ce", [z], [ca.jacobian(y, z), y])(np.zeros(n_z)))
+    rows = slice(None) if outputs is None else np.asarray(outputs, dtype=int)
+    return C[rows], e.ravel()[rows]

@@ -89,6 +89,10 @@ class TrackingCost:
         Diagonal of Wy (1 / output units^2).
     wu, ws : arrays (N n_u,)
         Diagonals of Wu and Ws (1 / input units^2).
+    y_scale : array (n_y,)
+        The output scale used (physical output units).
+    u_scale : array (n_u,)
+        The input scale used (physical input units).
     D : array (N n_u, N n_u)
         First-difference matrix: ``(D U)_k = u_k - u_{k-1}`` (with u_{-1} = 0).
     """
@@ -109,6 +113,7 @@ class TrackingCost:
         self.wy = wy
         self.wu = np.tile(np.broadcast_to(np.asarray(weights.r, float), (n_u,)) / us**2, N)
         self.ws = np.tile(np.broadcast_to(np.asarray(weights.s, float), (n_u,)) / us**2, N)
+        self.y_scale, self.u_scale = ys, us
         self.D = np.eye(N * n_u) - np.eye(N * n_u, k=-n_u)
 
     def first_block(self, u_prev) -> np.ndarray:

@@ -24,33 +24,36 @@ import os
 import casadi as ca
 import numpy as np
 
+from anchortools.core.capabilities import CasadiForm
 from anchortools.models.anchors import EquilibriumPrior, NeuralPrior
+
+from .affine import _symbols, constant_jacobian
 
 __all__ = ["StageLinearisation", "state_affine"]
 
 
 def state_affine(model) -> bool:
-    """True when ``model``'s one-step map is affine in the state with a constant Jacobian.
+    """True when ``model``'s step is affine in its internal state z with a constant Jacobian
+    (any dependence on u allowed) and its output is affine in z.
 
-    That holds for an anchor that does not see the state (equilibrium or neural prior, or
-    none), a residual with a linear lift (or none), and no state or residual saturation (input
-    saturation is allowed: it acts on u only).
+    Checked on the CasADi expressions (:func:`export.affine.constant_jacobian`), not on the
+    class: it holds for an anchor that does not see the state (equilibrium or neural prior, or
+    none) with a linear residual lift and no state or residual saturation (input saturation
+    acts on u only), and for any affine model.
 
     Parameters
     ----------
-    model : AnchoredPredictor
+    model : CasadiForm
         Fitted.
 
     Returns
     -------
     bool
     """
-    if model.anchor_ is not None and not model.requires_equilibria:
+    if not isinstance(model, CasadiForm):
         return False
-    if model.clip_x is not None:
-        return False
-    res = model.residual_
-    return res is None or (res.clip is None and res.lift_.linear_map_ is not None)
+    z, u, z_next, y = _symbols(model)
+    return constant_jacobian(z_next, z, ca.vertcat(z, u)) and constant_jacobian(y, z, z)
 
 
 class StageLinearisation:
@@ -58,10 +61,10 @@ class StageLinearisation:
 
     Parameters
     ----------
-    model : AnchoredPredictor
+    model : CasadiForm
         Fitted, with ``state_affine(model)`` True.
     F : casadi.Function
-        The exported one-step map ``F(x, u) -> x_next`` (:func:`export.to_casadi`).
+        The one-step map ``F(z, u) -> z_next`` (the model's ``casadi_step``).
     horizon : int
         N.
     backend : {"auto", "numpy", "casadi"}, default="auto"
@@ -70,10 +73,10 @@ class StageLinearisation:
 
     Attributes
     ----------
-    A : array (n_x, n_x)
-        The constant state Jacobian dF/dx (physical units).
-    x_bar : array (n_x,)
-        The expansion point (the training state mean).
+    A : array (n_z, n_z)
+        The constant state Jacobian dF/dz.
+    x_bar : array (n_z,)
+        The expansion point (the training state mean of an anchored predictor, else zero).
     backend : str
         "numpy" or "casadi".
     """
@@ -82,11 +85,13 @@ class StageLinearisation:
         if not state_affine(model):
             raise ValueError("StageLinearisation needs a predictor affine in the state (see state_affine)")
         self.model, self.N = model, int(horizon)
-        self.n_x, self.n_u = int(model.n_x_), int(model.n_u_)
-        self.x_bar = np.asarray(model.x_scaler_.mean_, dtype=float)
+        self.n_x, self.n_u = int(model.n_z_), int(model.n_u_)
+        scaler = getattr(model, "x_scaler_", None)
+        self.x_bar = np.zeros(self.n_x) if scaler is None or self.n_x != np.size(scaler.mean_) else \
+            np.asarray(scaler.mean_, dtype=float)
         x, u = ca.MX.sym("x", self.n_x), ca.MX.sym("u", self.n_u)
         Ax = ca.Function("Ax", [x, u], [ca.jacobian(F(x, u), x)])
-        self.A = np.asarray(Ax(self.x_bar, model.u_scaler_.mean_), dtype=float)
+        self.A = np.asarray(Ax(self.x_bar, np.zeros(self.n_u)), dtype=float)
         numpy_ok = self._numpy_anchor_jacobian_available()
         if backend == "auto":
             backend = "numpy" if numpy_ok else "casadi"
@@ -105,7 +110,12 @@ class StageLinearisation:
 
     # ------------------------------------------------------------------ numpy route
     def _numpy_anchor_jacobian_available(self) -> bool:
-        a = self.model.anchor_
+        """The anchored predictors' internals (z = x, a closed-form anchor Jacobian) are there."""
+        m = self.model
+        if not all(hasattr(m, name) for name in ("anchor_", "residual_", "x_scaler_", "u_scaler_", "step")) or \
+                m.n_z_ != m.n_x_:
+            return False
+        a = m.anchor_
         return a is None or isinstance(a, NeuralPrior) or (isinstance(a, EquilibriumPrior) and a.lift_.linear_map_ is not None)
 
     def _prepare_numpy(self):

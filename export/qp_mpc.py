@@ -207,7 +207,7 @@ class BoxQP:
         self._cache[key] = (array, dm)
         return dm
 
-    def solve(self, H, g, lbx, ubx, lba=None, uba=None, x0=None, lam_x0=None, lam_a0=None) -> QPSolution:
+    def solve(self, H, g, lbx, ubx, lba=None, uba=None, x0=None, lam_x0=None, lam_a0=None, a=None) -> QPSolution:
         """Solve once, warm-started from ``x0``, ``lam_x0``, ``lam_a0`` when given.
 
         Parameters
@@ -217,13 +217,16 @@ class BoxQP:
         lba, uba : arrays (m,), optional
         x0, lam_x0 : arrays (n,), optional
         lam_a0 : array (m,), optional
+        a : array (m, n), optional
+            Constraint rows for this call (default: the constructor's), within the
+            constructor's sparsity (build with a dense ``a`` to change any entry).
 
         Returns
         -------
         QPSolution
         """
         m = self.a.shape[0]
-        args = {"h": self._dm(H), "g": g, "a": self._a, "lbx": self._dm(lbx), "ubx": self._dm(ubx)}
+        args = {"h": self._dm(H), "g": g, "a": self._a if a is None else ca.DM(a), "lbx": self._dm(lbx), "ubx": self._dm(ubx)}
         if m:
             args["lba"], args["uba"] = lba, uba
         if x0 is not None:

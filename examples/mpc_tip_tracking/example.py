@@ -1,7 +1,7 @@
 # %% [markdown]
 # # Tip tracking with MPC on an exported HYBRID predictor
 #
-# Fit HYBRID on the synthetic arm, export it as a CasADi Function, and close the loop: at every
+# Fit HYBRID on the synthetic arm and close the loop with `export.MPController`: at every
 # sample the MPC plans tendon commands over a short horizon to bring the tip to a target, the
 # first command is applied to the (simulated) arm, and the plan is repeated from the new state.
 
@@ -12,7 +12,7 @@ import numpy as np
 
 import anchortools as at
 from anchortools.studies.synthetic import SyntheticArm, make_synthetic_dataset
-from export import MPCConfig, TrackingMPC
+from export import ControllerConfig, DisturbanceEstimator, MPController, TrackingWeights
 
 
 def main(quick: bool = False) -> float:
@@ -25,13 +25,16 @@ def main(quick: bool = False) -> float:
     tip = arm.layout.field_index("p", arm.layout.n_points - 1)
     target = arm.equilibria(u_star[None])[0, tip]
 
-    mpc = TrackingMPC(hybrid, outputs=tip, u_min=-0.025, u_max=0.025, config=MPCConfig(horizon=10, q=1e4, r=0.0, s=1.0))
+    # the condensed QP (HYBRID is affine), weights in physical units (m, m), no disturbance model
+    weights = TrackingWeights(q=1e4, r=0.0, s=1.0, y_scale=1.0, u_scale=1.0)
+    config = ControllerConfig(horizon=10, weights=weights, estimator=DisturbanceEstimator(None))
+    mpc = MPController(hybrid, outputs=tip, u_min=-0.025, u_max=0.025, config=config)
     n_steps = 25 if quick else 60
     u_applied = np.zeros((1, 1, 3))
     x = arm.simulate(u_applied)[0, -1]
     t0 = time.perf_counter()
     for _ in range(n_steps):
-        u = mpc.solve(x, target)[0]
+        u = mpc.solve(x, target).u
         u_applied = np.concatenate([u_applied, u[None, None]], axis=1)
         x = arm.simulate(np.concatenate([u_applied, u_applied[:, -1:]], axis=1))[0, -1]  # the arm, one sample on
     per_step = (time.perf_counter() - t0) / n_steps

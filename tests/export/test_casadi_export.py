@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from anchortools import PRESETS, HermiteLift, IdentityLift, make_predictor
-from export import MPCConfig, TrackingMPC, rollout_function, to_casadi
+from export import ControllerConfig, DisturbanceEstimator, MPController, TrackingWeights, rollout_function, to_casadi
 
 CASES = [
     ("equilibrium_prior", {"clip_x": 2.0, "clip_u": 1.0}),
@@ -63,10 +63,13 @@ def test_mpc_tracks_a_reachable_output_on_the_true_plant(linear_plant, linear_da
     p = make_predictor("hybrid", anchor__alpha=1e-10, residual__alpha=1e-10).fit(equilibria=equilibria, trajectories=train)
     u_star = np.array([0.3, -0.2])
     y_ref = (linear_plant.M @ u_star)[:2]  # outputs 0 and 1 of the steady state under u*
-    mpc = TrackingMPC(p, outputs=[0, 1], u_min=-1.0, u_max=1.0, config=MPCConfig(horizon=10, r=0.0, s=1e-6))
+    # the ipopt reference on the exported rollout, weights in physical units, no disturbance model
+    weights = TrackingWeights(q=1.0, r=0.0, s=1e-6, y_scale=(1.0, 1.0), u_scale=(1.0, 1.0))
+    mpc = MPController(p, outputs=[0, 1], u_min=-1.0, u_max=1.0,
+                       config=ControllerConfig(horizon=10, weights=weights, method="ipopt", estimator=DisturbanceEstimator(None)))
     x = np.zeros(6)
     for _ in range(40):  # closed loop on the true plant
-        u = mpc.solve(x, y_ref)[0]
+        u = mpc.solve(x, y_ref).u
         assert np.all(u >= -1 - 1e-8) and np.all(u <= 1 + 1e-8)
         x = linear_plant.A @ x + linear_plant.B @ u
     assert np.abs(x[:2] - y_ref).max() < 1e-3
@@ -78,11 +81,11 @@ def test_mpc_and_export_errors(fitted):
     with pytest.raises(ValueError, match="n_steps"):
         rollout_function(fitted[0], 0)
     with pytest.raises(ValueError, match="outputs"):
-        TrackingMPC(fitted[3], outputs=[9], u_min=-1, u_max=1)
+        MPController(fitted[3], outputs=[9], u_min=-1, u_max=1)
     with pytest.raises(ValueError, match="u_min < u_max"):
-        TrackingMPC(fitted[3], outputs=[0], u_min=1, u_max=-1)
+        MPController(fitted[3], outputs=[0], u_min=1, u_max=-1)
     with pytest.raises(ValueError, match="horizon"):
-        MPCConfig(horizon=0)
-    mpc = TrackingMPC(fitted[3], outputs=[0], u_min=-1, u_max=1, config=MPCConfig(horizon=3))
-    with pytest.raises(ValueError, match="expected x0"):
+        ControllerConfig(horizon=0)
+    mpc = MPController(fitted[3], outputs=[0], u_min=-1, u_max=1, config=ControllerConfig(horizon=3, method="ipopt"))
+    with pytest.raises(ValueError, match="state x"):
         mpc.solve(np.zeros(5), [0.0])

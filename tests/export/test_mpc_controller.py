@@ -10,10 +10,8 @@ from anchortools import HermiteLift, IdentityLift, make_predictor
 from export import (
     ControllerConfig,
     DisturbanceEstimator,
-    MPCConfig,
     MPController,
     QPSolverConfig,
-    TrackingMPC,
     TrackingWeights,
     affine_form,
     condense,
@@ -33,6 +31,14 @@ def exact_hybrid(linear_data):
 @pytest.fixture(scope="module")
 def target(linear_plant):
     return (linear_plant.M @ U_STAR)[:2]  # outputs 0, 1 of the steady state under U_STAR: reachable
+
+
+def nonlinear_prior(plant, A):
+    """A one-step function ``A x + B u + 0.05 sin(x)``: a physics prior that is not affine."""
+    import casadi as ca
+
+    x, u = ca.SX.sym("x", plant.A.shape[0]), ca.SX.sym("u", plant.B.shape[1])
+    return ca.Function("nonlinear_prior", [x, u], [ca.DM(A) @ x + ca.DM(plant.B) @ u + 0.05 * ca.sin(x)])
 
 
 def closed_loop(ctl, plant, reference, steps=40, x0=None):
@@ -68,13 +74,24 @@ def test_affine_form_refuses_nonaffine(linear_plant, linear_data):
         make_predictor("neural_hybrid", anchor__hidden_layer_sizes=(4,), anchor__max_iter=5),
         make_predictor("hybrid", residual__lift="quadratic"),
         make_predictor("hybrid", anchor__lift=HermiteLift(2)),
-        make_predictor("physics_hybrid", anchor__function=linear_plant.one_step_function()),
+        make_predictor("physics_hybrid", anchor__function=nonlinear_prior(linear_plant, linear_plant.A)),
     ]
     for p in cases:
         p.fit(equilibria=equilibria, trajectories=train)
         assert not is_affine(p)
         with pytest.raises(ValueError, match="not affine"):
             affine_form(p)
+
+
+def test_affinity_is_read_from_the_expressions_not_the_class(linear_plant, linear_data):
+    """A physics prior whose one-step function is linear is affine (the QP), a nonlinear one is not."""
+    equilibria, train = linear_data
+    linear = make_predictor("physics_hybrid", anchor__function=linear_plant.one_step_function(0.8 * linear_plant.A))
+    linear.fit(equilibria=equilibria, trajectories=train)
+    assert is_affine(linear) and MPController(linear, [0, 1], -1, 1).method == "qp"
+    A, B, c = affine_form(linear)
+    x, u = train.x[:, 3], train.u[:, 3]
+    assert np.abs(x @ A.T + u @ B.T + c - linear.step(x, u)).max() <= 1e-10 * max(1.0, np.abs(x).max())
 
 
 def test_condense_matches_simulation(linear_plant):
@@ -120,16 +137,6 @@ def test_qp_and_ipopt_agree_on_the_same_cost(exact_hybrid, target):
     ji = ci.cost_value(x0, ref, ri.plan, u_prev=mid)
     assert abs(jq - ji) <= 1e-8 * max(1.0, abs(jq))
     assert np.abs(rq.outputs - ri.outputs).max() < 1e-6
-
-
-def test_legacy_tracking_mpc_matches_the_controller(exact_hybrid, target):
-    # TrackingMPC weights are in physical units: q=1, r=0, s on raw increments
-    N, s = 6, 1e-3
-    legacy = TrackingMPC(exact_hybrid, [0, 1], -1, 1, MPCConfig(horizon=N, r=0.0, s=s))
-    weights = TrackingWeights(q=1.0, r=0.0, s=s, y_scale=(1.0, 1.0), u_scale=(1.0, 1.0))
-    ctl = MPController(exact_hybrid, [0, 1], -1, 1, ControllerConfig(horizon=N, weights=weights, estimator=DisturbanceEstimator(None)))
-    x0 = np.array([0.5, -0.3, 0.2, 0.0, 0.1, -0.4])
-    assert np.abs(legacy.solve(x0, target) - ctl.solve(x0, target).plan).max() < 1e-6
 
 
 # ---------------------------------------------------------------------------- offset-free
@@ -234,7 +241,6 @@ def test_quiet_solvers(exact_hybrid, target, capfd):
         MPController(exact_hybrid, [0, 1], -1, 1, ControllerConfig(horizon=5, method=method)).solve(np.zeros(6), target)
     # (qpOASES prints its licence banner once per process and OSQP a "Polishing not needed"
     # line whatever their print options: not covered here)
-    TrackingMPC(exact_hybrid, [0, 1], -1, 1, MPCConfig(horizon=5, solver="sqpmethod")).solve(np.zeros(6), target)
     out = capfd.readouterr()
     assert out.out == "" and out.err == ""
 
@@ -283,11 +289,8 @@ def test_stage_linearisation_equals_the_rollout_jacobian(linear_data, name, para
         ctl = MPController(p, [0, 2, 5], -2, 2, cfg)
         assert ctl.linearisation == how
         if how == "stage":
-            assert ctl._stage.backend == backend
-            lin[how, backend] = ctl._stage_linearise(x0, U0, np.zeros(6))
-        else:
-            Y, J = ctl._lin(x0, U0.T, np.zeros(6))
-            lin[how, backend] = (np.asarray(Y).ravel(), np.asarray(J))
+            assert ctl.backend.stage.backend == backend
+        lin[how, backend] = ctl.backend.linearise(x0, U0, np.zeros(6))
     # the numpy route's h(u) equals the exported Function, its Jacobian CasADi's AD
     S = StageLinearisation(p, to_casadi(p), 7, "numpy")
     H, dH = S(U0)
@@ -302,7 +305,7 @@ def test_stage_linearisation_equals_the_rollout_jacobian(linear_data, name, para
 
 def test_rollout_linearisation_for_non_state_affine_models(linear_plant, linear_data, target):
     equilibria, train = linear_data
-    p = make_predictor("physics_hybrid", anchor__function=linear_plant.one_step_function(0.8 * linear_plant.A))
+    p = make_predictor("physics_hybrid", anchor__function=nonlinear_prior(linear_plant, 0.8 * linear_plant.A))
     p.fit(equilibria=equilibria, trajectories=train)
     ctl = MPController(p, [0, 1], -1.0, 1.0, ControllerConfig(horizon=10))
     assert ctl.method == "sqp_rti" and ctl.linearisation == "rollout"
@@ -347,7 +350,7 @@ def test_steady_state_target_solves_the_model_equations(exact_hybrid, target):
     u_s, x_s = ctl.steady_state(target, d_out=d)
     assert np.abs(A @ x_s + B @ u_s + c - x_s).max() < 1e-10
     assert np.abs(x_s[:2] + d - target).max() < 1e-8  # square and reachable: exact up to the tiny Tikhonov term
-    np.testing.assert_allclose(ctl._Gss @ (u_s - U_STAR), -d, atol=1e-7)  # target = y_ss(U_STAR) of the exact model
+    np.testing.assert_allclose(ctl.target.gain @ (u_s - U_STAR), -d, atol=1e-7)  # target = y_ss(U_STAR) of the exact model
     # the state-affine (stage SQP-RTI) route agrees
     rti = MPController(exact_hybrid, [0, 1], -1.0, 1.0, ControllerConfig(horizon=5, method="sqp_rti", target="steady_state"))
     u2, x2 = rti.steady_state(target, d_out=d)
@@ -362,8 +365,8 @@ def test_lyapunov_terminal_cost_is_the_tail_of_the_output_cost(exact_hybrid):
     tail, e = 0.0, dx
     for _ in range(400):  # outputs k = N+1, N+2, ... with the input held at u_s
         e = A @ e
-        tail += (ctl.C @ e) @ (ctl._wq * (ctl.C @ e))
-    assert abs(dx @ ctl._Pt @ dx - tail) < 1e-9 * max(1.0, tail)
+        tail += (ctl.C @ e) @ (ctl.cost.wy[:2] * (ctl.C @ e))
+    assert abs(dx @ ctl.backend.horizon.Pt @ dx - tail) < 1e-9 * max(1.0, tail)
 
 
 def test_qp_sqp_rti_and_ipopt_agree_with_target_and_terminal(exact_hybrid, target):
