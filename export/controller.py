@@ -33,7 +33,9 @@ predicts from that model state ``z_hat`` and adds the output disturbance
 loop has ``y_plant = r``. ``ControllerConfig(target="steady_state")`` adds the target calculation
 (:meth:`MPController.steady_state`): the input ``u_s`` whose steady output plus ``d_y`` is the
 reference, restricted to the directions the model's static gain has, about a fixed centre (the
-input reference ``u_ref`` or the middle of the box) and within the box, so it cannot wind up;
+input reference ``u_ref`` or the middle of the box) and within the box, so it cannot wind up
+(and the part of the reference it cannot reach is taken out of the reference rows, so the
+output cost does not wind up along it either);
 the ``r`` weight then pulls toward ``u_s`` (toward ``u_ref + (u_s - u_c)`` per stage when a
 ``u_ref`` preview is given), which keeps the loop offset-free with and without a feed-forward.
 ``terminal="lyapunov"`` adds the exact infinite-tail output cost about ``z_s``. The ``"state"``
@@ -599,6 +601,9 @@ class MPController:
             u_c = np.clip(Uref[-1], self.u_min, self.u_max)
             u_s, z_s = self.target.solve(R[-self.n_y:], d_out, d_state, u_c)
             Uref = Uref + (u_s - u_c)
+            # what the target cannot reach (outside the kept directions or the box) is taken out
+            # of the reference, so the output cost does not wind up along it either
+            R = R - np.tile(R[-self.n_y:] - (self.C @ z_s + self._output_map[1] + d_out), N)
         shifted = (np.tile(np.clip(u_prev, self.u_min, self.u_max), (N, 1)) if self._plan is None
                    else np.vstack([self._plan[1:], self._plan[-1:]]))
         step = StepData(z0=z, d_state=d_state, d_out=d_out, R=R, Uref=Uref.ravel(), u_prev=u_prev, U0=shifted, z_s=z_s)
