@@ -2,22 +2,27 @@
 
 For each saved predictor (``--model FILE``, :func:`anchortools.save_predictor`) and a target
 (``point``: the rest tip under a constant command; ``circle``: the rest tips under a rotating
-command), the arm (native :class:`fmu_models.rod.ContinuumArm`, or the arm FMU through FMPy with
-``--fmu``) is driven for ``--samples`` 30 ms samples by
+command), the arm (``--arm``: a regime of :data:`anchortools.studies.regimes.ARMS`, native
+:class:`fmu_models.rod.ContinuumArm`, or the arm FMU through FMPy with ``--fmu``) is driven for
+``--samples`` 30 ms samples by
 
 * ``mpc``: :class:`~export.controller.MPController` on the predictor alone (condensed QP for
   affine models, SQP-RTI otherwise): the parallel model (``DisturbanceEstimator("parallel")``,
-  a slow output-disturbance filter), the offset-free steady-state target and the Lyapunov
-  terminal cost of :mod:`export.controller`;
-* ``mpc+ff``: the same MPC with the reference's static inverse as its input reference (a
-  two-degree-of-freedom loop, :class:`~export.closed_loop.WithInputReference`, no target
-  calculation);
+  a slow output-disturbance filter), the steady-state target restricted to the directions of
+  the model's static gain (:mod:`export.target`) and the Lyapunov terminal cost;
+* ``mpc+ff``: the same MPC with the reference's static inverse as its input reference and the
+  target's centre (a two-degree-of-freedom loop, :class:`~export.closed_loop.WithInputReference`):
+  the feed-forward carries the motion, the target removes what it misses, offset-free;
 
-and beside them the feed-forward of the static inverse alone (``feed_forward``). It writes
-``results.json`` (one row per controller, the settings, the plant), ``results.md`` (the table)
-and ``loop.rrd`` (Rerun: target, tip and predicted tip plan of every loop on a ``time``
-timeline). With ``--fmu`` every loop also runs natively and the largest state difference is
-reported (``fmu_vs_native``).
+and beside them the feed-forward of the static inverse alone (``feed_forward``, the exact
+inverse of the nominal arm). ``--disturbance`` names what the controllers do not know
+(:class:`Disturbance`): a constant input bias, a tip-load step, a changed Young's modulus or
+damping. A predictor fitted on another plant (a different state layout, arm length, input
+count or sample period) is refused with one line. It writes ``results.json`` (one row per
+controller, the settings, the plant), ``results.md`` (the table) and ``loop.rrd`` (Rerun:
+target, tip and predicted tip plan of every loop on a ``time`` timeline), each atomically.
+With ``--fmu`` every loop also runs natively and the largest state difference is reported
+(``fmu_vs_native``).
 
 This module is the command's whole implementation; the ``anchortools`` CLI finds it through the
 ``anchortools.commands`` entry point (``register``), so :mod:`anchortools` never imports
@@ -27,20 +32,24 @@ This module is the command's whole implementation; the ``anchortools`` CLI finds
 from __future__ import annotations
 
 import argparse
-import json
+import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import rerun as rr
 
 from anchortools.cli.text import plain_text
+from anchortools.core.files import write_json, write_text
 from anchortools.io.recording import software_versions
+from anchortools.studies.regimes import ARMS
 from anchortools.versions import __version__
 from fmu_models import ContinuumArm
 from fmu_models.packaging.cosim import FMUSimulator
 from fmu_models.rod import PlantStepError
+from fmu_models.rod.params import PARAM_NAMES
 
 from .affine import affine_form, is_affine
 from .closed_loop import InputSchedule, WithInputReference, circle_reference, point_reference, run_closed_loop
@@ -48,10 +57,183 @@ from .controller import ControllerConfig, DisturbanceEstimator, MPController
 from .cost import TrackingWeights
 from .linearise import state_affine
 
-__all__ = ["ArmControlSettings", "arm_controller", "register", "run_arm_control", "main"]
+__all__ = ["ArmControlSettings", "Disturbance", "DisturbedArm", "arm_controller", "check_predictor_fits", "loop_metrics",
+           "register", "run_arm_control", "main"]
 
 POINT_COMMAND = (0.012, -0.004, 0.0)  # m of tendon displacement: a reachable tip about 12 cm off the axis
 CIRCLE_AMPLITUDE, CIRCLE_PERIOD_S = 0.010, 6.0
+RECOVERY_BAND_M = 0.002  # "back within 0.2 cm"
+DISTURBANCE_KINDS = ("none", "bias", "tip-load", "modulus", "damping")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """What the controllers do not know, as named on the command line (``--disturbance``).
+
+    Parameters
+    ----------
+    kind : {"none", "bias", "tip-load", "modulus", "damping"}
+        ``bias``: ``values`` (m, 3) added to every applied input (then clipped into the box);
+        ``tip-load``: a tip force ``values`` (N, 3, base frame) from sample ``start`` on;
+        ``modulus`` / ``damping``: Young's modulus / the bending damping scaled by
+        ``values[0]`` for the whole run.
+    values : tuple of float, default=()
+    start : int, default=0
+        Sample from which it acts (tip load; 0 for the others).
+    """
+
+    kind: str = "none"
+    values: tuple = ()
+    start: int = 0
+
+    @classmethod
+    def parse(cls, text: str) -> "Disturbance":
+        """``none``, ``bias:U1,U2,U3``, ``tip-load:FX,FY,FZ@K``, ``modulus:SCALE`` or
+        ``damping:SCALE`` to a :class:`Disturbance` (one-line ``ValueError`` otherwise).
+
+        Parameters
+        ----------
+        text : str
+
+        Returns
+        -------
+        Disturbance
+        """
+        usage = "expected none, bias:U1,U2,U3 (m), tip-load:FX,FY,FZ@K (N, sample K), modulus:SCALE or damping:SCALE"
+        kind, _, rest = str(text).strip().partition(":")
+        if kind == "none" and not rest:
+            return cls()
+        start = 0
+        if kind == "tip-load":
+            rest, at, k = rest.partition("@")
+            if not at or not k.strip().isdigit():
+                raise ValueError(f"--disturbance {text!r}: the tip load needs its start sample, @K; {usage}")
+            start = int(k)
+        try:
+            values = tuple(float(v) for v in rest.split(","))
+        except ValueError:
+            raise ValueError(f"--disturbance {text!r}: {usage}") from None
+        n = {"bias": 3, "tip-load": 3, "modulus": 1, "damping": 1}.get(kind)
+        if n is None or len(values) != n or not all(math.isfinite(v) for v in values):
+            raise ValueError(f"--disturbance {text!r}: {usage}")
+        if kind in ("modulus", "damping") and not values[0] > 0:
+            raise ValueError(f"--disturbance {text!r}: the scale must be > 0")
+        return cls(kind, values, start)
+
+    def __str__(self):
+        if self.kind == "none":
+            return "none"
+        body = ",".join(f"{v:g}" for v in self.values)
+        return f"{self.kind}:{body}" + (f"@{self.start}" if self.kind == "tip-load" else "")
+
+    def plant_params(self, params):
+        """The arm's parameters with a modulus or damping change applied (others unchanged).
+
+        Parameters
+        ----------
+        params : ContinuumArmParams
+
+        Returns
+        -------
+        ContinuumArmParams
+        """
+        if self.kind == "modulus":
+            return replace(params, youngs_modulus=params.youngs_modulus * self.values[0])
+        if self.kind == "damping":
+            if params.B_bt is None:
+                return replace(params, damping_time=params.damping_time * self.values[0])
+            return replace(params, B_bt=tuple(b * self.values[0] for b in params.B_bt))
+        return params
+
+
+class DisturbedArm:
+    """The native arm with a :class:`Disturbance` (a plant: ``reset(u0) -> x``, ``step(u) -> x``,
+    ``dt``; also a context manager, as :class:`~fmu_models.packaging.cosim.FMUSimulator`).
+
+    The tip load is switched on by writing the arm's parameter vector between two samples (the
+    rod's loads are parameters of its step Function, tunable between steps as in its FMU).
+
+    Parameters
+    ----------
+    params : ContinuumArmParams
+        The nominal arm.
+    disturbance : Disturbance
+    """
+
+    def __init__(self, params, disturbance: Disturbance):
+        self.disturbance = disturbance
+        self.arm = ContinuumArm(disturbance.plant_params(params))
+        self.dt, self.u_min, self.u_max = self.arm.dt, self.arm.u_min, self.arm.u_max
+        self._nominal = self.arm._p.copy()
+        self._k = 0
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def _set_tip_force(self, force):
+        p = self._nominal.copy()
+        i = PARAM_NAMES.index("tip_force_x")
+        p[i:i + 3] = force
+        self.arm._p, self.arm._p_dm = p, ca.DM(p)
+
+    def reset(self, u0=None):
+        """The arm at rest under ``u0`` (n_u,), the nominal load; returns x (n_x,).
+
+        Parameters
+        ----------
+        u0 : array (3,), optional
+        """
+        self._k = 0
+        self.arm._p, self.arm._p_dm = self._nominal.copy(), ca.DM(self._nominal)
+        return self.arm.reset(u0)
+
+    def step(self, u):
+        """One sample under ``u`` (3,) (plus the bias; the tip load from its sample on); returns x (n_x,).
+
+        Parameters
+        ----------
+        u : array (3,)
+        """
+        d = self.disturbance
+        if d.kind == "tip-load" and self._k == d.start:
+            self._set_tip_force(d.values)
+        if d.kind == "bias":
+            u = np.clip(np.asarray(u, dtype=float) + np.asarray(d.values), self.u_min, self.u_max)
+        self._k += 1
+        return self.arm.step(u)
+
+
+def check_predictor_fits(model, arm, name: str, arm_name: str) -> None:
+    """Refuse (one-line ``ValueError``) a predictor of another plant than ``arm``: other state or
+    input counts, another state layout (e.g. another arm length) or another sample period.
+
+    Parameters
+    ----------
+    model : fitted predictor
+        With ``n_x_``, ``n_u_`` and, when saved, ``layout_`` and ``dt_``.
+    arm : ContinuumArm
+    name : str
+        The predictor's name (its file).
+    arm_name : str
+        The regime's name, for the message.
+    """
+    n_x, n_u = getattr(model, "n_x_", None), getattr(model, "n_u_", None)
+    if n_x != arm.n_x or n_u != arm.n_u:
+        raise ValueError(f"{name}: a predictor of {n_x} states and {n_u} inputs, but the {arm_name} arm has "
+                         f"{arm.n_x} states and {arm.n_u} inputs: it is a predictor of another plant")
+    layout = getattr(model, "layout_", None)
+    mine = arm.state_layout()
+    if layout is not None and layout.to_dict() != mine.to_dict():
+        theirs_l, mine_l = (max(lay.arc_length, default=float("nan")) for lay in (layout, mine))
+        what = (f"an arm of length {theirs_l:g} m, but the {arm_name} arm is {mine_l:g} m long"
+                if theirs_l != mine_l else f"another state layout than the {arm_name} arm's")
+        raise ValueError(f"{name}: fitted on {what} (choose the arm with --arm)")
+    dt = getattr(model, "dt_", None)
+    if dt is not None and not math.isclose(float(dt), arm.dt, rel_tol=1e-9):
+        raise ValueError(f"{name}: fitted at a sample period of {dt:g} s, the {arm_name} arm runs at {arm.dt:g} s")
 
 
 @dataclass(frozen=True)
@@ -77,9 +259,12 @@ class ArmControlSettings:
         Filter gain of the output disturbance: the feedback must be slower than the arm's
         settling (its step response overshoots by ~50% and creeps for ~40 samples), or the
         loop through a model that gets that transient wrong oscillates.
-    target_regularisation : float, default=1e-2
-        Tikhonov weight of the target calculation (keeps its weakly observable common-mode
-        direction from winding up; see ``ControllerConfig.target_regularisation``).
+    target_rank_tol : float, default=0.15
+        Relative singular-value threshold of the target calculation: the arm's static gain
+        from the tendons to the tip (scaled by 1 cm and the training input spread) has singular
+        values (6.0, 5.6, 0.022) at the point command, so its common-mode direction is nearly
+        empty; the learned models put 0.24-0.53 there (relative 0.02-0.12) and a target using it
+        winds up. 0.15 keeps the two bending directions of every model and drops that one.
     """
 
     horizon: int = 20
@@ -89,7 +274,7 @@ class ArmControlSettings:
     r: float = 1.0
     r_feedforward: float = 10.0
     disturbance_gain: float = 0.05
-    target_regularisation: float = 1e-2
+    target_rank_tol: float = 0.15
 
 
 def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = None, feedforward: bool = False):
@@ -97,7 +282,7 @@ def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = No
 
     Parameters
     ----------
-    model : AnchoredPredictor
+    model : CasadiForm
         Fitted on the arm (144 states, 3 inputs).
     arm : ContinuumArm
         For the input bounds.
@@ -105,7 +290,8 @@ def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = No
         The tip position's state entries.
     settings : ArmControlSettings, optional
     feedforward : bool, default=False
-        True: the ``mpc+ff`` variant (input reference given per call, no target calculation).
+        True: the ``mpc+ff`` variant (the input reference, given per call, is also the
+        target's centre; weight ``r_feedforward``).
 
     Returns
     -------
@@ -114,21 +300,20 @@ def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = No
 
     st = settings or ArmControlSettings()
     target = terminal = None
-    if not feedforward and (is_affine(model) or state_affine(model)):
-        target = "steady_state"
-        terminal = "lyapunov"
+    if is_affine(model) or state_affine(model):
+        target, terminal = "steady_state", "lyapunov"
         if is_affine(model) and np.max(np.abs(np.linalg.eigvals(affine_form(model)[0]))) >= 1:
             terminal = None
-    weights = TrackingWeights(y_scale=st.y_scale, s=st.s, r=st.r_feedforward if feedforward else (st.r if target else 0.0))
-    config = ControllerConfig(horizon=st.horizon, du_max=st.du_max, weights=weights,
+    r = st.r_feedforward if feedforward else (st.r if target else 0.0)
+    config = ControllerConfig(horizon=st.horizon, du_max=st.du_max, weights=TrackingWeights(y_scale=st.y_scale, s=st.s, r=r),
                               estimator=DisturbanceEstimator(model="parallel", gain=st.disturbance_gain),
-                              target=target, terminal=terminal, target_regularisation=st.target_regularisation)
+                              target=target, terminal=terminal, target_rank_tol=st.target_rank_tol)
     try:
         return MPController(model, outputs, arm.u_min, arm.u_max, config)
     except ValueError as exc:
         if "stable model" not in str(exc):
             raise
-        return MPController(model, outputs, arm.u_min, arm.u_max, ControllerConfig(**{**config.__dict__, "terminal": None}))
+        return MPController(model, outputs, arm.u_min, arm.u_max, replace(config, terminal=None))
 
 
 def references(arm, target: str, n_steps: int, horizon: int, outputs):
@@ -144,8 +329,6 @@ def references(arm, target: str, n_steps: int, horizon: int, outputs):
 
 def _loop(plant_factory, controller_factory, ref, outputs, n_steps, horizon):
     """One closed loop; (ClosedLoopResult or None, failure message or None)."""
-
-
     try:
         with plant_factory() as plant:
             return run_closed_loop(plant, controller_factory(), ref, outputs, n_steps, horizon), None
@@ -153,33 +336,53 @@ def _loop(plant_factory, controller_factory, ref, outputs, n_steps, horizon):
         return None, str(exc)
 
 
-class _Native:
-    """A native arm as a context manager (as FMUSimulator is)."""
+def loop_metrics(res, start: int = 0) -> dict:
+    """The figures of one loop (cm, s, ms).
 
-    def __enter__(self):
+    Parameters
+    ----------
+    res : ClosedLoopResult
+    start : int, default=0
+        Sample from which the disturbance acts (the "after" figures and the recovery count
+        from it).
 
-        return ContinuumArm()
-
-    def __exit__(self, *exc):
-        return False
-
-
-def _row(res, target, name, model_name, method, n_steps, failure):
-    if res is None:
-        return {"target": target, "controller": name, "model": model_name, "method": method, "samples": n_steps,
-                "plant_failures": 1, "failure": failure}
+    Returns
+    -------
+    dict
+        ``tip_rmse_cm``, ``final_error_cm``, ``last_10pct_mean_error_cm``, ``max_error_cm``,
+        ``rmse_after_cm``, ``peak_after_cm``, ``recovery_s`` (from ``start`` until the error
+        stays within 0.2 cm; None if it never does), solve median and p99 wall and CPU (ms).
+    """
     err = np.linalg.norm(res.y[1:] - res.y_ref, axis=1)
-    tail = max(1, n_steps // 10)
-    is_ff = method == "feed_forward"
+    n = err.size
+    tail = max(1, n // 10)
+    after = err[min(start, n - 1):]
+    outside = np.flatnonzero(after > RECOVERY_BAND_M)
+    if outside.size == 0:
+        recovery = 0.0
+    elif outside[-1] == after.size - 1:
+        recovery = None
+    else:
+        recovery = float((outside[-1] + 1) * (res.t[1] - res.t[0]))
+    ms = lambda v, q: None if v is None else 1e3 * float(np.quantile(v, q))  # noqa: E731
     return {
-        "target": target, "controller": name, "model": model_name, "method": method, "samples": n_steps,
         "tip_rmse_cm": 100 * res.tracking_rmse(), "final_error_cm": 100 * res.final_error(),
-        f"last_{tail}_mean_error_cm": 100 * float(err[-tail:].mean()),
-        "max_error_cm": 100 * float(err.max()),
-        "solve_median_ms": None if is_ff else 1e3 * float(np.median(res.solve_time_s)),
-        "solve_p99_ms": None if is_ff else 1e3 * float(np.quantile(res.solve_time_s, 0.99)),
-        "unsolved": int((~res.solved).sum()), "plant_failures": 0,
+        "last_10pct_mean_error_cm": 100 * float(err[-tail:].mean()), "max_error_cm": 100 * float(err.max()),
+        "rmse_after_cm": 100 * float(np.sqrt(np.mean(after**2))), "peak_after_cm": 100 * float(after.max()),
+        "recovery_s": recovery,
+        "solve_median_ms": ms(res.solve_time_s, 0.5), "solve_p99_ms": ms(res.solve_time_s, 0.99),
+        "solve_cpu_median_ms": ms(res.solve_cpu_s, 0.5), "solve_cpu_p99_ms": ms(res.solve_cpu_s, 0.99),
     }
+
+
+def _row(res, target, name, model_name, method, n_steps, failure, start):
+    row = {"target": target, "controller": name, "model": model_name, "method": method, "samples": n_steps}
+    if res is None:
+        return {**row, "plant_failures": 1, "failure": failure}
+    row.update(loop_metrics(res, start))
+    if method == "feed_forward":
+        row.update({k: None for k in row if k.startswith("solve_")})
+    return {**row, "unsolved": int((~res.solved).sum()), "plant_failures": 0}
 
 
 def _record(path: Path, loops: dict, dt: float) -> None:
@@ -209,27 +412,32 @@ def _record(path: Path, loops: dict, dt: float) -> None:
 
 
 def format_table(rows: list[dict]) -> str:
-    """The markdown table of results.md."""
+    """The markdown table of results.md (one row per loop)."""
     lines = ["| target | controller | method | tip RMSE cm | final error cm | mean error last 10% cm | "
-             "solve median ms | solve p99 ms | unsolved | plant failures |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "solve median ms (wall) | p99 ms (wall) | median ms (CPU) | p99 ms (CPU) | RMSE after cm | "
+             "peak after cm | recovery s | unsolved | plant failures |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     fmt = lambda v, p=2: "--" if v is None else f"{v:.{p}f}"  # noqa: E731
     for r in rows:
         tail = next((v for k, v in r.items() if k.startswith("last_")), None)
+        recovery = "never" if "recovery_s" in r and r["recovery_s"] is None else fmt(r.get("recovery_s"))
         lines.append(f"| {r['target']} | {r['controller']} | {r['method']} | {fmt(r.get('tip_rmse_cm'))} | "
                      f"{fmt(r.get('final_error_cm'), 3)} | {fmt(tail, 3)} | {fmt(r.get('solve_median_ms'))} | "
-                     f"{fmt(r.get('solve_p99_ms'))} | {r.get('unsolved', '--')} | {r['plant_failures']} |")
+                     f"{fmt(r.get('solve_p99_ms'))} | {fmt(r.get('solve_cpu_median_ms'))} | "
+                     f"{fmt(r.get('solve_cpu_p99_ms'))} | {fmt(r.get('rmse_after_cm'))} | {fmt(r.get('peak_after_cm'))} | "
+                     f"{recovery} | {r.get('unsolved', '--')} | {r['plant_failures']} |")
     return "\n".join(lines) + "\n"
 
 
 def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None, variants=("mpc", "mpc+ff"),
-                    settings: ArmControlSettings | None = None, record: bool = True, log=print) -> dict:
+                    settings: ArmControlSettings | None = None, record: bool = True, arm: str = "stiff",
+                    disturbance: Disturbance | str = "none", log=print) -> dict:
     """Run every (target, predictor, variant) loop and the feed-forward baseline; write the results.
 
     Parameters
     ----------
-    models : dict name -> AnchoredPredictor
-        Fitted predictors of the arm.
+    models : dict name -> CasadiForm
+        Fitted predictors of the arm (each checked by :func:`check_predictor_fits`).
     targets : sequence of {"point", "circle"}
     out : path
         Output folder (created).
@@ -237,56 +445,69 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
         Closed-loop samples.
     fmu : path, optional
         The arm FMU (FMI 2 or 3 co-simulation): the loops drive it through FMPy, and also the
-        native arm, whose states must agree.
+        native arm, whose states must agree (the stiff arm, no disturbance).
     variants : sequence of {"mpc", "mpc+ff"}
     settings : ArmControlSettings, optional
     record : bool, default=True
         Write ``loop.rrd``.
+    arm : str, default="stiff"
+        A regime of :data:`anchortools.studies.regimes.ARMS`.
+    disturbance : Disturbance or str, default="none"
+        What the plant does that the controllers do not know (:meth:`Disturbance.parse`).
     log : callable
         Progress lines.
 
     Returns
     -------
     dict
-        What results.json holds: ``rows``, ``settings``, ``plant``, ``fmu_vs_native``.
+        What results.json holds: ``rows``, ``settings``, ``plant``, ``arm``, ``disturbance``,
+        ``fmu_vs_native``.
     """
-
-
     st = settings or ArmControlSettings()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    arm = ContinuumArm()
-    tip = arm.state_layout().field_index("p", 5)
-    N = st.horizon
+    if arm not in ARMS:
+        raise ValueError(f"unknown arm {arm!r}; the regimes are {sorted(ARMS)}")
+    dist = disturbance if isinstance(disturbance, Disturbance) else Disturbance.parse(disturbance)
+    nominal = ARMS[arm].plant()
+    if not isinstance(nominal, ContinuumArm):
+        raise ValueError(f"the {arm} regime's plant is a {type(nominal).__name__}, not the rod arm")
+    if fmu is not None and (dist.kind != "none" or arm != "stiff"):
+        raise ValueError("--fmu drives the FMU of the default (stiff) arm without a disturbance")
+    for name, model in models.items():
+        check_predictor_fits(model, nominal, name, arm)
     for v in variants:
         if v not in ("mpc", "mpc+ff"):
             raise ValueError(f"variant must be 'mpc' or 'mpc+ff', got {v!r}")
+    if dist.kind == "tip-load" and not 0 <= dist.start < n_steps:
+        raise ValueError(f"the tip load starts at sample {dist.start}, outside the {n_steps} samples")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tip = nominal.state_layout().field_index("p", 5)
+    N = st.horizon
 
     def plant_factory(use_fmu):
-        if not use_fmu:
-            return _Native
-        return lambda: FMUSimulator(fmu)
+        if use_fmu:
+            return lambda: FMUSimulator(fmu)
+        return lambda: DisturbedArm(nominal.params, dist)
 
     rows, loops, fmu_diff = [], {}, {}
     for target in targets:
-        ref, u_ff = references(arm, target, n_steps, N, tip)
+        ref, u_ff = references(nominal, target, n_steps, N, tip)
         cases = [("feed_forward", None, "feed_forward", lambda: InputSchedule(u_ff[1:]))]
         for name, model in models.items():
             for v in variants:
                 ff = v == "mpc+ff"
-                make = (lambda m=model, ff=ff: WithInputReference(arm_controller(m, arm, tip, st, True), u_ff[1:])
-                        if ff else arm_controller(m, arm, tip, st, False))
+                make = (lambda m=model, ff=ff: WithInputReference(arm_controller(m, nominal, tip, st, True), u_ff[1:])
+                        if ff else arm_controller(m, nominal, tip, st, False))
                 cases.append((f"{name} {v}", name, None, make))
         for label, model_name, method, make in cases:
             t0 = time.perf_counter()
             ctl_probe = None
             if method is None:  # the controller's solver, for the table
                 ctl_probe = make()
-                inner = getattr(ctl_probe, "controller", ctl_probe)
-                method = inner.method
+                method = getattr(ctl_probe, "controller", ctl_probe).method
             factory = (lambda c=ctl_probe: c) if ctl_probe is not None else make
             res, failure = _loop(plant_factory(fmu is not None), factory, ref, tip, n_steps, N)
-            row = _row(res, target, label, model_name, method, n_steps, failure)
+            row = _row(res, target, label, model_name, method, n_steps, failure, dist.start)
             if fmu is not None and res is not None:
                 native, _ = _loop(plant_factory(False), make, ref, tip, n_steps, N)
                 diff = float("inf") if native is None else float(np.abs(native.x - res.x).max())
@@ -295,20 +516,24 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
             rows.append(row)
             if res is not None:
                 loops[target, label] = res
-            log(f"{target:<7}{label:<34}{method:<13}"
-                + (f"RMSE {row['tip_rmse_cm']:7.3f} cm  final {row['final_error_cm']:7.3f} cm" if res is not None
-                   else f"PLANT FAILURE: {failure}") + f"  ({time.perf_counter() - t0:.1f} s)")
+            log(f"{target:<7}{label:<30}{method:<13}"
+                + (f"RMSE {row['tip_rmse_cm']:6.2f} cm  final {row['final_error_cm']:6.3f} cm  last10% "
+                   f"{row['last_10pct_mean_error_cm']:6.3f} cm  peak after {row['peak_after_cm']:6.2f} cm  recovery "
+                   + ("never" if row["recovery_s"] is None else f"{row['recovery_s']:.2f} s")
+                   + ("" if row["solve_cpu_p99_ms"] is None else f"  CPU p99 {row['solve_cpu_p99_ms']:.2f} ms")
+                   if res is not None else f"PLANT FAILURE: {failure}") + f"  ({time.perf_counter() - t0:.1f} s)")
     result = {
-        "anchortools": __version__, "samples": n_steps, "dt_s": arm.dt, "targets": list(targets),
+        "anchortools": __version__, "samples": n_steps, "dt_s": nominal.dt, "targets": list(targets),
+        "arm": arm, "arm_description": ARMS[arm].description, "disturbance": str(dist),
         "plant": "fmu" if fmu is not None else "native", "fmu": None if fmu is None else str(fmu),
         "settings": asdict(st), "point_command": list(POINT_COMMAND),
         "circle": {"amplitude": CIRCLE_AMPLITUDE, "period_s": CIRCLE_PERIOD_S},
         "rows": rows, "fmu_vs_native": fmu_diff or None,
     }
-    (out / "results.json").write_text(json.dumps(result, indent=2) + "\n")
-    (out / "results.md").write_text(format_table(rows))
+    write_json(out / "results.json", result)
+    write_text(out / "results.md", format_table(rows), what="results table")
     if record and loops:
-        _record(out / "loop.rrd", loops, arm.dt)
+        _record(out / "loop.rrd", loops, nominal.dt)
     return result
 
 
@@ -325,6 +550,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--variant", choices=["mpc", "mpc+ff"], nargs="+", default=["mpc", "mpc+ff"],
                         help="MPC alone and/or with the static-inverse input reference (default both)")
     parser.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
+    parser.add_argument("--arm", choices=sorted(ARMS), default="stiff",
+                        help="the arm regime controlled (anchortools.studies.regimes.ARMS; default stiff)")
+    parser.add_argument("--disturbance", default="none", metavar="SPEC",
+                        help="none | bias:U1,U2,U3 (m, added to the applied input) | tip-load:FX,FY,FZ@K (N, from "
+                             "sample K) | modulus:SCALE | damping:SCALE (default none)")
 
 
 def _run(args) -> int:
@@ -340,8 +570,8 @@ def _run(args) -> int:
         models[name] = at.load_predictor(path)
     if args.fmu is not None and not Path(args.fmu).is_file():
         raise ValueError(f"no FMU at {args.fmu}")
-    result = run_arm_control(models, args.target, args.out, n_steps=args.samples, fmu=args.fmu,
-                             variants=args.variant, record=not args.no_record)
+    result = run_arm_control(models, args.target, args.out, n_steps=args.samples, fmu=args.fmu, variants=args.variant,
+                             record=not args.no_record, arm=args.arm, disturbance=Disturbance.parse(args.disturbance))
     print(format_table(result["rows"]), end="")
     failures = sum(r["plant_failures"] for r in result["rows"])
     unsolved = sum(r.get("unsolved", 0) for r in result["rows"])
@@ -363,7 +593,7 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "control", help="closed-loop MPC of the rod arm with saved predictors",
         description=plain_text(__doc__.split("\n\n")[0]) + " The predictors must be fitted on data of the "
-        "arm that is controlled (the default ContinuumArm: anchortools generate --arm stiff).")
+        "arm that is controlled (--arm, as in anchortools generate --arm); another plant's predictor is refused.")
     add_arguments(parser)
     parser.set_defaults(func=_run)
 

@@ -47,6 +47,8 @@ class ClosedLoopResult:
         Wall time of each ``solve`` call (s).
     plans : array (T, N, n_y)
         The outputs each solve predicted over its horizon (the plan, in output space).
+    solve_cpu_s : array (T,) or None, default=None
+        CPU time of the calling thread in each ``solve`` call (s).
     """
 
     t: np.ndarray
@@ -57,6 +59,7 @@ class ClosedLoopResult:
     solved: np.ndarray
     solve_time_s: np.ndarray
     plans: np.ndarray
+    solve_cpu_s: np.ndarray | None = None
 
     def tracking_rmse(self, start: int = 0) -> float:
         """RMS of ``||y_{k+1} - y_ref_k||`` over samples ``start..T-1`` (output units).
@@ -105,10 +108,11 @@ def run_closed_loop(plant, controller, reference, outputs, n_steps: int, horizon
         raise ValueError(f"reference has {reference.shape[0]} rows, need at least n_steps + 1 = {n_steps + 1}")
     padded = np.vstack([reference, np.repeat(reference[-1:], horizon, axis=0)])
     x = np.asarray(plant.reset(u0), dtype=float)
-    xs, us, solved, times, plans = [x], [], [], [], []
+    xs, us, solved, times, cpu, plans = [x], [], [], [], [], []
     for k in range(n_steps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         result = controller.solve(x, padded[k + 1:k + 1 + horizon])
+        cpu.append(time.thread_time() - c0)
         times.append(time.perf_counter() - t0)
         solved.append(bool(result.status.solved))
         plans.append(np.broadcast_to(result.outputs, (horizon, outputs.size)))
@@ -119,7 +123,7 @@ def run_closed_loop(plant, controller, reference, outputs, n_steps: int, horizon
     dt = float(getattr(plant, "dt", 1.0))
     return ClosedLoopResult(
         t=dt * np.arange(n_steps + 1), x=X, u=np.array(us), y=X[:, outputs], y_ref=reference[1:n_steps + 1],
-        solved=np.array(solved), solve_time_s=np.array(times), plans=np.array(plans),
+        solved=np.array(solved), solve_time_s=np.array(times), plans=np.array(plans), solve_cpu_s=np.array(cpu),
     )
 
 
@@ -278,15 +282,16 @@ class InputSchedule:
 
 class WithInputReference:
     """A two-degree-of-freedom loop: an :class:`~export.controller.MPController` whose input
-    reference ``u_ref`` (of the ``r`` weight) is a feed-forward schedule, row k at sample k
-    (e.g. the static inverse of the reference); the MPC's feedback corrects what the
-    feed-forward misses.
+    reference ``u_ref`` (of the ``r`` weight, and the centre of its target calculation) is a
+    feed-forward schedule, e.g. the static inverse of the reference; the MPC's feedback
+    corrects what the feed-forward misses.
 
     Parameters
     ----------
     controller : MPController
     u_seq : array (T, n_u)
-        Input reference per sample (the last row is held after the end).
+        Input reference per sample (the last row is held after the end); at sample k the
+        controller gets the rows k..k+N-1 as its preview (N its horizon).
     """
 
     def __init__(self, controller, u_seq):
@@ -294,7 +299,7 @@ class WithInputReference:
         self.u_seq, self.k = np.asarray(u_seq, dtype=float), 0
 
     def solve(self, x, reference) -> MPCResult:
-        """``controller.solve(x, reference, u_ref=u_seq[k])``.
+        """``controller.solve(x, reference, u_ref=u_seq[k:k + N])``.
 
         Parameters
         ----------
@@ -307,6 +312,6 @@ class WithInputReference:
         -------
         MPCResult
         """
-        u_ref = self.u_seq[min(self.k, len(self.u_seq) - 1)]
+        rows = np.minimum(np.arange(self.k, self.k + self.controller.horizon), len(self.u_seq) - 1)
         self.k += 1
-        return self.controller.solve(x, reference, u_ref=u_ref)
+        return self.controller.solve(x, reference, u_ref=self.u_seq[rows])

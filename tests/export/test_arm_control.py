@@ -73,3 +73,70 @@ def test_control_command_on_the_real_arm_native_and_fmu(plugin, tmp_path, capsys
     assert (out / "results.md").read_text().startswith("| target |") and (out / "loop.rrd").stat().st_size > 0
     assert np.isfinite([r["tip_rmse_cm"] for r in result["rows"]]).all()
     assert "plant failures 0" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------------- wrong plant, disturbances, metrics
+def test_a_predictor_of_another_plant_is_refused(plugin, tmp_path, linear_data, capsys):
+    """A 6-state predictor of the linear test plant against the 144-state arm: one line, exit 2,
+    nothing written."""
+    import anchortools as at
+
+    equilibria, train = linear_data
+    at.save_predictor(at.make_predictor("hybrid").fit(train, equilibria), tmp_path / "linear.npz")
+    out = tmp_path / "out"
+    assert cli.main(["control", "--model", str(tmp_path / "linear.npz"), "--out", str(out), "--samples", "5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "another plant" in err and len(err.splitlines()) == 1
+    assert not (out / "results.json").exists()
+
+
+def test_a_predictor_of_a_longer_arm_is_refused():
+    from types import SimpleNamespace
+
+    from anchortools.studies.regimes import ARMS
+    from export.arm_control import check_predictor_fits
+    from fmu_models import ContinuumArm
+
+    stiff, dynamic = ContinuumArm(), ARMS["dynamic"].plant()
+    model = SimpleNamespace(n_x_=144, n_u_=3, layout_=dynamic.state_layout(), dt_=0.03)
+    with pytest.raises(ValueError, match=r"arm of length 0.8 m, but the stiff arm is 0.4 m long"):
+        check_predictor_fits(model, stiff, "long.npz", "stiff")
+    check_predictor_fits(model, dynamic, "long.npz", "dynamic")  # its own arm: accepted
+    with pytest.raises(ValueError, match="sample period"):
+        check_predictor_fits(SimpleNamespace(**{**vars(model), "dt_": 0.01}), dynamic, "x", "dynamic")
+
+
+def test_disturbance_specs():
+    from export.arm_control import Disturbance
+    from fmu_models.rod.params import ContinuumArmParams
+
+    assert Disturbance.parse("none") == Disturbance()
+    assert Disturbance.parse("bias:0.002,0,0") == Disturbance("bias", (0.002, 0.0, 0.0))
+    d = Disturbance.parse("tip-load:0.1,0,0@100")
+    assert d == Disturbance("tip-load", (0.1, 0.0, 0.0), 100) and str(d) == "tip-load:0.1,0,0@100"
+    p = ContinuumArmParams()
+    assert Disturbance.parse("modulus:1.15").plant_params(p).youngs_modulus == pytest.approx(1.15 * p.youngs_modulus)
+    assert Disturbance.parse("damping:2").plant_params(p).damping_time == pytest.approx(2 * p.damping_time)
+    for bad in ("bias:1,2", "tip-load:0.1,0,0", "modulus:-1", "wind:3", "bias:a,b,c"):
+        with pytest.raises(ValueError, match="--disturbance"):
+            Disturbance.parse(bad)
+
+
+def test_loop_metrics_of_a_known_error_sequence():
+    from export.arm_control import loop_metrics
+    from export.closed_loop import ClosedLoopResult
+
+    err = np.array([0.0, 0.0, 0.05, 0.01, 0.003, 0.001, 0.001, 0.0])  # m, a disturbance at sample 2
+    T = err.size
+    y = np.zeros((T + 1, 3))
+    y[1:, 0] = err
+    res = ClosedLoopResult(t=0.03 * np.arange(T + 1), x=y, u=np.zeros((T, 3)), y=y, y_ref=np.zeros((T, 3)),
+                           solved=np.ones(T, bool), solve_time_s=np.full(T, 1e-3), plans=np.zeros((T, 1, 3)),
+                           solve_cpu_s=np.full(T, 5e-4))
+    m = loop_metrics(res, start=2)
+    assert m["peak_after_cm"] == pytest.approx(5.0) and m["final_error_cm"] == pytest.approx(0.0)
+    assert m["recovery_s"] == pytest.approx(3 * 0.03)  # samples 2, 3, 4 above 0.2 cm, then within
+    assert m["rmse_after_cm"] == pytest.approx(100 * np.sqrt(np.mean(err[2:] ** 2)))
+    assert m["solve_cpu_median_ms"] == pytest.approx(0.5)
+    y[-1, 0] = 0.01  # out of the band at the end: never recovered
+    assert loop_metrics(res, start=2)["recovery_s"] is None
