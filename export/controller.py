@@ -445,6 +445,7 @@ class MPController:
         self._plan = None
         self._z_prev = None
         self._z_hat = None
+        self._u_s = None
         self.backend.reset()
         d_model = self.config.estimator.model
         self._d = None if d_model is None else np.zeros(self.n_z if d_model == "state" else self.n_y)
@@ -599,7 +600,8 @@ class MPController:
         u_s = z_s = None
         if self.target is not None:
             u_c = np.clip(Uref[-1], self.u_min, self.u_max)
-            u_s, z_s = self.target.solve(R[-self.n_y:], d_out, d_state, u_c)
+            u_s, z_s = self.target.solve(R[-self.n_y:], d_out, d_state, u_c, u_start=self._u_s)
+            self._u_s = u_s
             Uref = Uref + (u_s - u_c)
             # what the target cannot reach (outside the kept directions or the box) is taken out
             # of the reference, so the output cost does not wind up along it either

@@ -20,7 +20,7 @@ disturbance estimate is the reference, ``y_s(u_s) + d_out = r``, found as follow
 With ``regularisation = 0`` (the default) the kept directions are solved exactly, so whenever
 ``r - d_out`` is reachable in them the loop is offset-free (tested on a linear plant with a
 constant input bias, with and without a feed-forward centre). Gauss-Newton from the centre for
-models affine in z only (three steps).
+models affine in z only (three steps per call, from the previous target).
 """
 
 from __future__ import annotations
@@ -145,7 +145,7 @@ class SteadyStateTarget:
             return np.clip(u, self.u_min, self.u_max)
         return np.clip(u_c + T @ sol.x, self.u_min, self.u_max)
 
-    def solve(self, r, d_out=None, d_state=None, u_centre=None, iterations: int = 3):
+    def solve(self, r, d_out=None, d_state=None, u_centre=None, iterations: int = 3, u_start=None):
         """The target ``(u_s, z_s)``.
 
         Parameters
@@ -160,6 +160,10 @@ class SteadyStateTarget:
             Centre u_c (default the middle of the box); clipped into the box.
         iterations : int, default=3
             Gauss-Newton steps of a model affine in z only.
+        u_start : array (n_u,), optional
+            First linearisation point of those steps (default the centre; the controller passes
+            the previous target, so the iterations accumulate over the calls). The search stays
+            about the centre.
 
         Returns
         -------
@@ -171,7 +175,8 @@ class SteadyStateTarget:
         d_state = np.zeros(n_z) if d_state is None else np.asarray(d_state, float)
         u_c = (self.u_min + self.u_max) / 2 if u_centre is None else np.clip(np.asarray(u_centre, float),
                                                                                self.u_min, self.u_max)
-        u = u_c.copy()
+        u = u_c.copy() if u_start is None or self.stage is None else np.clip(np.asarray(u_start, float), self.u_min,
+                                                                              self.u_max)
         for _ in range(1 if self.stage is None else int(iterations)):
             y_lin, G = self._linear(u, d_state)
             u = self._restricted(y_lin, G, u, u_c, r)
