@@ -197,15 +197,15 @@ def compile_binary(src_dir: Path, out_so: Path, fmi_version: int, options: Build
 
 
 def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kind: str = "cs",
-                        options: BuildOptions = BuildOptions()) -> Path:
+                        options: BuildOptions = BuildOptions(), reference: tuple[str, str] | None = None) -> Path:
     """Build ``<out_dir>/<plant>_fmi<v>_<kind>.fmu`` and return its path (see the module docstring).
 
     Parameters
     ----------
     spec : FMUSpec
         What to package (:func:`~fmu_models.packaging.spec.fmu_spec`).
-    plant : Plant
-        The plant the spec describes (for the reference result).
+    plant : Plant or None
+        The plant the spec describes (for the reference result); None with ``reference``.
     out_dir : str or Path
         Output folder (created).
     fmi_version : {2, 3}, default=2
@@ -214,6 +214,9 @@ def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kin
         Co-Simulation, or Model Exchange (FMI 3 and plants with a right-hand side only).
     options : BuildOptions, default=BuildOptions()
         Compiler and flags.
+    reference : (str, str), optional
+        The ``(ref.csv, ref.opt)`` texts packed as the reference result (default:
+        :func:`reference_result` of ``plant``).
 
     Returns
     -------
@@ -252,7 +255,7 @@ def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kin
         if fmi_version == 3:
             (src / "buildDescription.xml").write_text(build_description_xml(spec))
         compile_binary(src, root / "binaries" / PLATFORM[fmi_version] / f"{mid}.so", fmi_version, options)
-        ref_csv, ref_opt = reference_result(spec, plant)
+        ref_csv, ref_opt = reference if reference is not None else reference_result(spec, plant)
         ref = root / "resources" / "reference"
         ref.mkdir(parents=True)
         (ref / f"{mid}_ref.csv").write_text(ref_csv)
