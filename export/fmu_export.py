@@ -86,7 +86,8 @@ def surrogate_spec(predictor, *, name: str = "surrogate", input_names=None, inpu
     Parameters
     ----------
     predictor : estimator with the CasadiForm capability
-        Fitted; its ``dt_`` is the FMU's sample period.
+        Fitted; its ``dt_`` is the FMU's sample period and ``n_x_``, ``n_u_`` its output and
+        input sizes (any object with these and the CasadiForm methods, e.g. a controller).
     name : str
         Model identifier (a C identifier); the FMU file is ``<name>_fmi<v>_cs.fmu``.
     input_names, input_units : sequence of str, optional
@@ -170,15 +171,19 @@ def surrogate_spec(predictor, *, name: str = "surrogate", input_names=None, inpu
                    init=init, step=step, out=out, rhs=None, reference_stop_time=REFERENCE_SAMPLES * dt)
 
 
-def _reference(spec: FMUSpec, predictor) -> tuple[str, str]:
-    """(ref.csv, ref.opt) of the surrogate: ``predictor.rollout`` from the start output under
-    the start inputs (the plants' reference format)."""
+def _reference(spec: FMUSpec) -> tuple[str, str]:
+    """(ref.csv, ref.opt) of the surrogate: its own init and step from the start output under
+    the start inputs (the plants' reference format; equal to ``predictor.rollout``)."""
     n = REFERENCE_SAMPLES
-    y0 = np.array([v.start for v in spec.params])
-    u = np.tile([v.start for v in spec.inputs], (1, n, 1))
-    y = predictor.rollout(y0[None], u)[0]
+    p = [v.start for v in spec.params]
+    u = [v.start for v in spec.inputs]
+    z, y, _ = spec.init(np.zeros(spec.n_x), u, p)
+    rows = [np.asarray(y).ravel()]
+    for _ in range(n):
+        z, y, _ = spec.step(z, u, p)
+        rows.append(np.asarray(y).ravel())
     lines = [",".join(f'"{c}"' for c in ["time"] + [v.name for v in spec.states])]
-    lines += [",".join(repr(float(v)) for v in [k * spec.dt, *y[k]]) for k in range(n + 1)]
+    lines += [",".join(repr(float(v)) for v in [k * spec.dt, *rows[k]]) for k in range(n + 1)]
     opt = (f"StartTime, 0.0\nStopTime, {spec.reference_stop_time!r}\nStepSize, {spec.dt!r}\nRelTol, 1e-10\n"
            f"OutputIntervalLength, {spec.dt!r}\n")
     return "\n".join(lines) + "\n", opt
@@ -210,7 +215,7 @@ def to_fmu(predictor, out_dir, *, fmi_version: int = 2, name: str = "surrogate",
     """
     spec = surrogate_spec(predictor, name=name, **interface)
     return build_fmu_from_spec(spec, None, out_dir, fmi_version=fmi_version, kind="cs", options=options,
-                               reference=_reference(spec, predictor))
+                               reference=_reference(spec))
 
 
 def _bounds(text: str | None, n_u: int):

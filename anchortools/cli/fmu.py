@@ -4,12 +4,20 @@
 ``anchortools fmu build PLANT --out DIR [--fmi 2|3] [--kind cs|me]`` builds
 ``DIR/<PLANT>_fmi<v>_<kind>.fmu`` from the plant's CasADi Functions (Co-Simulation for every
 plant, Model Exchange for the ODE plants with FMI 3) and prints its path.
+``anchortools fmu export MODEL.npz --out DIR [--fmi 2|3] [--like PLANT.fmu]`` builds the
+Co-Simulation FMU of a saved predictor (inputs with their bounds, the predicted outputs, the
+internal state inside, sample period dt) with the action of the ``anchortools.fmu_actions``
+entry point ``export`` (:func:`export.fmu_export.run_cli`) and prints its path.
 """
 
 from __future__ import annotations
 
 from anchortools.cli.errors import report
 from anchortools.cli.text import plain_text
+
+#: Entry points of actions other packages implement (``name = "module:function"``, called with the
+#: parsed arguments); anchortools defines their options and never imports them otherwise.
+ACTION_GROUP = "anchortools.fmu_actions"
 
 
 def register(subparsers) -> None:
@@ -36,6 +44,17 @@ def register(subparsers) -> None:
     b.add_argument("--kind", choices=("cs", "me"), default="cs",
                    help="cs = Co-Simulation (default), me = Model Exchange (FMI 3, ODE plants)")
     b.set_defaults(func=run_build)
+    e = sub.add_parser("export", help="build the Co-Simulation FMU of a saved predictor (needs the export package)")
+    e.add_argument("model", metavar="MODEL", help="saved predictor (.npz, anchortools.save_predictor)")
+    e.add_argument("--out", required=True, help="output folder")
+    e.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default: 2)")
+    e.add_argument("--name", default="surrogate", help="model identifier, a C identifier (default: surrogate)")
+    e.add_argument("--like", metavar="FMU", help="the plant's FMU: input names, units and bounds, output units")
+    e.add_argument("--inputs", metavar="NAMES", help="comma-separated input names (default: --like's, else u[1], ...)")
+    e.add_argument("--outputs", metavar="NAMES", help="comma-separated output names (default: the model's state names)")
+    e.add_argument("--bounds", metavar="LO:HI[,LO:HI...]", help="input bounds, one pair for all or one per input")
+    e.add_argument("--y-start", metavar="VALUES", help="comma-separated default start output (default: zeros)")
+    e.set_defaults(func=run_export)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -83,3 +102,29 @@ def run_build(args) -> int:
         return report("fmu build", exc)
     print(path)
     return 0
+
+
+def run_export(args) -> int:
+    """Run ``anchortools fmu export`` through the ``export`` action of :data:`ACTION_GROUP`.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 2 (one line) without the export package, for a bad model
+        file or options, or a failed build.
+    """
+    from importlib.metadata import entry_points
+
+    action = next((ep for ep in entry_points(group=ACTION_GROUP) if ep.name == "export"), None)
+    if action is None:
+        return report("fmu export", "no FMU exporter installed (the export package registers the entry point "
+                                    f"{ACTION_GROUP}:export; reinstall anchortools)")
+    try:
+        return int(action.load()(args) or 0)
+    except (ValueError, RuntimeError, OSError) as exc:
+        return report("fmu export", exc)
