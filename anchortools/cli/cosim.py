@@ -5,6 +5,16 @@ The input is a CSV (``--input``: header ``time,<input names>``) or a waveform pe
 and waveform index 1-3 of :func:`anchortools.data.inputs.command`, ramped over ``--t-ramp``), or
 none (inputs keep their start values). The result is written as a one-trajectory D1 HDF5 file
 (``--out``, e.g. ``run/D1_fmu.h5``) readable by :func:`anchortools.data.dataset_files.read_trajectories_file`.
+
+``anchortools cosim SYSTEM.ssp --out FILE.h5`` runs an SSP 1.0 system of FMUs
+(:mod:`fmu_models.packaging.ssp`: connections and parameter values checked first) on libcosim
+when every FMU is FMI 2.0, else in an fmu-manipulation-toolbox container (``--engine``
+chooses); ``--input``/``--waveform`` drive the system inputs, sampled at the communication
+steps (``--step-size``, default the file's or the FMUs' common step). Every component output
+is stored (``component.variable``), and ``--record DIR`` writes a Rerun recording (a
+``surrogate`` component shown as the prediction of the ``plant`` outputs of the same names).
+``--ssp-from side-by-side|feedback PLANT.fmu OTHER.fmu`` writes the SSP file first (plant and
+surrogate driven by the same inputs, or plant and controller in feedback).
 """
 
 from __future__ import annotations
@@ -30,7 +40,7 @@ def register(subparsers) -> None:
         description=plain_text(__doc__),
         epilog="example: anchortools cosim fmus/van_der_pol_fmi2_cs.fmu --waveform 0.5,0.2,0,1 --stop-time 10 --out run/vdp.h5",
     )
-    p.add_argument("fmu", metavar="FMU", help="path of the .fmu file")
+    p.add_argument("fmu", metavar="FMU|SSP", help="path of the .fmu file, or of an .ssp system")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--input", metavar="CSV", help="input signal CSV (time + input columns)")
     src.add_argument("--waveform", metavar="A,F,PHI,M", action="append",
@@ -44,6 +54,13 @@ def register(subparsers) -> None:
                    help="comma-separated variables stored as the state (default: the FMU's outputs, or its "
                         "continuous states if it has none; for anchortools FMUs the plant state)")
     p.add_argument("--out", required=True, help="output HDF5 file")
+    p.add_argument("--engine", choices=("auto", "libcosim", "container"), default="auto",
+                   help="SSP systems: libcosim (FMI 2.0 systems; the default for them) or an fmucontainer")
+    p.add_argument("--step-size", type=float, default=None, help="SSP systems: communication step in s")
+    p.add_argument("--record", metavar="DIR", default=None, help="SSP systems: also write a Rerun recording into DIR")
+    p.add_argument("--ssp-from", nargs=3, metavar=("KIND", "PLANT", "OTHER"), default=None,
+                   help="write the SSP file first: KIND side-by-side (PLANT and its surrogate OTHER driven by the "
+                        "same inputs) or feedback (PLANT and controller OTHER)")
     p.set_defaults(func=run)
 
 
@@ -80,6 +97,8 @@ def run(args) -> int:
         Exit code: 0 on success, 2 (one line on stderr) for bad options, a bad FMU or input
         file, a run the FMU refuses, or a full disk.
     """
+    if args.fmu.endswith(".ssp") or args.ssp_from:
+        return run_system(args)
     from fmpy.fmi1 import FMICallException
 
     from fmu_models.packaging.cosim import (
@@ -128,4 +147,101 @@ def run(args) -> int:
         return report("cosim", exc)
     print(f"{path}: {result.time.size} samples of {result.x.shape[1]} states, dt = {result.time[1] - result.time[0]:g} s, "
           f"t = {result.time[0]:g} .. {result.time[-1]:g} s ({result.info['model_name']}, FMI {result.info['fmi_version']})")
+    return 0
+
+
+def _system_inputs(args, system, n: int, h: float) -> dict:
+    """Signals of the system inputs at the n + 1 step times, from --input or --waveform."""
+    t = system.start_time + np.arange(n + 1) * h
+    names = list(system.inputs)
+    if args.input:
+        from fmu_models.packaging.cosim import read_input_csv
+
+        sig = read_input_csv(args.input, names)
+        missing = [m for m in names if m not in sig.dtype.names]
+        if missing:
+            raise ValueError(f"{args.input}: no columns for the system inputs {missing}")
+        return {m: np.interp(t, sig["time"], sig[m]) for m in names}
+    if args.waveform:
+        from anchortools.data.inputs import command
+
+        wf = _waveforms(args.waveform, len(names), names)
+        u = command(t - t[0], wf[:, 0], wf[:, 1], wf[:, 2], wf[:, 3].astype(int), t_ramp=args.t_ramp)
+        return {m: u[:, i] for i, m in enumerate(names)}
+    return {}
+
+
+def record_system(result, out_dir) -> list:
+    """A Rerun recording of a system run: the ``plant`` outputs as the truth and the
+    ``surrogate`` outputs of the same names as its prediction, or every output as the truth.
+
+    Parameters
+    ----------
+    result : fmu_models.packaging.ssp.SystemResult
+        The run.
+    out_dir : path
+        Folder of the recording (created).
+
+    Returns
+    -------
+    list of Path
+    """
+    from anchortools.io.recording import record_state_trajectories
+
+    plant = [m for m in result.names if m.startswith("plant.")]
+    twin = [m.replace("plant.", "surrogate.", 1) for m in plant]
+    dt = float(result.time[1] - result.time[0]) if result.time.size > 1 else 1.0
+    u = result.u if result.u.shape[1] else np.zeros((result.time.size, 1))
+    if plant and all(m in result.names for m in twin):
+        x = np.column_stack([result[m] for m in plant])
+        pred = np.column_stack([result[m] for m in twin])
+        return record_state_trajectories(out_dir, (x[None], u[None]), {"surrogate": pred[None]}, dt=dt,
+                                         state_names=[m[len("plant."):] for m in plant], names=["system"])
+    return record_state_trajectories(out_dir, (result.values[None], u[None]), dt=dt, state_names=list(result.names),
+                                     names=["system"])
+
+
+def run_system(args) -> int:
+    """Run ``anchortools cosim SYSTEM.ssp``: an SSP system on libcosim or an fmucontainer.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command-line arguments.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 2 (one line on stderr) for a bad SSP file, options or input,
+        a failed run or a full disk.
+    """
+    from fmu_models.packaging.ssp import (feedback_ssp, read_ssp, run_ssp, side_by_side_ssp, step_size_of,
+                                          write_system_result)
+
+    try:
+        if args.set or args.states:
+            raise ValueError("--set and --states are for single FMUs; give parameter values in the SSP file")
+        if args.ssp_from:
+            kind, plant, other = args.ssp_from
+            writers = {"side-by-side": side_by_side_ssp, "feedback": feedback_ssp}
+            if kind not in writers:
+                raise ValueError(f"--ssp-from KIND must be side-by-side or feedback, got {kind!r}")
+            if not args.fmu.endswith(".ssp"):
+                raise ValueError(f"with --ssp-from the first argument is the .ssp file to write, got {args.fmu!r}")
+            writers[kind](args.fmu, plant, other, stop_time=args.stop_time, step_size=args.step_size)
+        system = read_ssp(args.fmu)
+        h = step_size_of(system, args.step_size)
+        stop = args.stop_time if args.stop_time is not None else system.stop_time
+        if stop is None:
+            raise ValueError(f"{args.fmu}: the file gives no stop time: give --stop-time")
+        n = int(round((stop - system.start_time) / h))
+        result = run_ssp(args.fmu, stop_time=stop, step_size=h, engine=args.engine,
+                         inputs=_system_inputs(args, system, max(n, 1), h))
+        path = write_system_result(result, args.out, source=args.fmu)
+        recorded = record_system(result, args.record) if args.record else []
+    except (ValueError, RuntimeError, OSError, KeyError) as exc:
+        return report("cosim", exc)
+    print(f"{path}: {result.time.size} samples of {len(result.names)} outputs of {len(system.components)} FMUs, "
+          f"step {h:g} s, t = {result.time[0]:g} .. {result.time[-1]:g} s ({result.engine})"
+          + (f"; recording {recorded[0]}" if recorded else ""))
     return 0

@@ -47,7 +47,7 @@ import numpy as np
 from ..files import atomic_write
 
 __all__ = ["SSPError", "SSPSystem", "SystemResult", "read_ssp", "write_ssp", "side_by_side_ssp", "feedback_ssp",
-           "run_ssp", "write_system_result"]
+           "run_ssp", "write_system_result", "step_size_of"]
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -538,7 +538,21 @@ def feedback_ssp(path, plant_fmu, controller_fmu, *, parameters: dict | None = N
 
 
 # ---------------------------------------------------------------------- running
-def _step_size(system: SSPSystem, step_size) -> float:
+def step_size_of(system: SSPSystem, step_size=None) -> float:
+    """The communication step (s): ``step_size`` if given, else the file's annotation, else the
+    FMUs' common default step (``ValueError`` when they differ).
+
+    Parameters
+    ----------
+    system : SSPSystem
+        A checked system.
+    step_size : float, optional
+        The step asked for.
+
+    Returns
+    -------
+    float
+    """
     if step_size is not None:
         h = float(step_size)
     elif system.step_size is not None:
@@ -585,7 +599,7 @@ def run_ssp(path, *, stop_time: float | None = None, step_size: float | None = N
         engine = "libcosim" if system.fmi_versions == {2} else "container"
     if engine == "libcosim" and system.fmi_versions != {2}:
         raise ValueError(f"{path}: libcosim runs FMI 2.0 systems only (this one has FMI {sorted(system.fmi_versions)})")
-    h = _step_size(system, step_size)
+    h = step_size_of(system, step_size)
     stop = stop_time if stop_time is not None else system.stop_time
     if stop is None:
         raise ValueError(f"{path}: the file gives no stop time: give one")
