@@ -749,7 +749,7 @@ def _container_child(job: dict) -> dict:
         desc = {"name": "system.fmu", "step_size": job["step"], "mt": False, "auto_link": False, "auto_input": False,
                 "auto_output": False, "auto_parameter": False, "fmu": sorted(fmus.values()),
                 "input": [[name, fmus[c], v] for name, targets in job["drives"].items() for c, v in targets],
-                "output": [[fmus[n.split(".", 1)[0]], n.split(".", 1)[1], n] for n in job["names"]],
+                "output": [[fmus[n.split(".", 1)[0]], n.split(".", 1)[1], f"out{k}"] for k, n in enumerate(job["names"])],
                 "link": [[fmus[a], av, fmus[b], bv] for a, av, b, bv in job["links"]],
                 "start": [[fmus[c], v, x] for c, ps in job["parameters"].items() for v, x in ps.items()]}
         if not desc["input"]:
@@ -772,11 +772,12 @@ def _container_child(job: dict) -> dict:
                 vals = np.asarray(job["inputs"][m])
                 signal[m][0::2] = vals
                 signal[m][1::2] = vals[:n]
+        ports = [f"out{k}" for k in range(len(job["names"]))]  # (the container names its own ports a.b)
         res = simulate_fmu(str(work / "system.fmu"), start_time=job["start"], stop_time=t[-1], step_size=h,
-                           output_interval=h, input=signal, output=job["names"])
+                           output_interval=h, input=signal, output=ports)
         if len(res) != n + 1 or np.abs(res["time"] - t).max() > 1e-9 * h:
             raise RuntimeError(f"the container returned {len(res)} samples, expected {n + 1} at the steps")
-        return {"time": t[1:].tolist(), "values": [[float(res[m][k]) for m in job["names"]] for k in range(1, n + 1)]}
+        return {"time": t[1:].tolist(), "values": [[float(res[m][k]) for m in ports] for k in range(1, n + 1)]}
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
