@@ -15,6 +15,11 @@ and prints the wall time per simulated second of each (median of ``--repeats``) 
 FMU / native (goal <= 1.5). Run it alone on a quiet machine for clean numbers:
 
     /work/venv/bin/python benchmarks/bench_fmu.py [--steps 200] [--repeats 5] [--fmi 2]
+
+``--surrogate`` instead times a predictor's surrogate FMU (:func:`export.fmu_export.to_fmu`; a
+HYBRID with memory, history 2, of a 6-state 2-input linear plant): one ``doStep`` + ``getReal``
+of the outputs through FMPy's FMU2Slave against one call of the CasADi step Function it wraps
+(``F(z, u)`` then ``H(z)`` from Python), and prints the ratio (goal <= 2).
 """
 
 from __future__ import annotations
@@ -37,6 +42,74 @@ def commands(T: int, dt: float, seed: int = 0) -> np.ndarray:
     return np.clip(u, -0.025, 0.025)
 
 
+def surrogate(steps: int, repeats: int) -> int:
+    """The ``--surrogate`` benchmark (module docstring)."""
+    import sys
+
+    import fmpy
+    from fmpy.fmi2 import FMU2Slave
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from conftest import LinearPlant
+
+    from anchortools import Equilibria, Trajectories, make_predictor
+    from export import output_function, to_casadi
+    from export.fmu_export import to_fmu
+
+    plant = LinearPlant.random(6, 2, seed=42, radius=0.8)
+    rng = np.random.default_rng(7)
+    u_eq = rng.uniform(-1, 1, size=(200, 2))
+    u = rng.uniform(-1, 1, size=(8, 60, 2))
+    train = Trajectories(plant.simulate(rng.normal(size=(8, 6)), u[:, :-1]), u, dt=0.1)
+    p = make_predictor("hybrid", history=2).fit(equilibria=Equilibria(u_eq, u_eq @ plant.M.T), trajectories=train)
+    tmp = Path(tempfile.mkdtemp(prefix="anchortools_bench_surrogate_"))
+    fmu = to_fmu(p, tmp, fmi_version=2, name="bench_surrogate")
+    unz = tmp / "unzipped"
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(unz)
+    md = fmpy.read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    vr_u, vr_y = [vr["u[1]"], vr["u[2]"]], [vr[f"y[{i + 1}]"] for i in range(6)]
+    U = rng.uniform(-1, 1, (steps, 2))
+    F, H = to_casadi(p), output_function(p)
+
+    def casadi_loop():
+        z = p.encode(np.zeros((1, 6)))[0]
+        for k in range(steps):
+            z = F(z, U[k])
+            H(z)
+
+    def fmu_loop():
+        s = FMU2Slave(guid=md.guid, unzipDirectory=str(unz), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="bench")
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        t0 = time.perf_counter()
+        for k in range(steps):
+            s.setReal(vr_u, list(U[k]))
+            s.doStep(k * 0.1, 0.1)
+            s.getReal(vr_y)
+        dt = time.perf_counter() - t0
+        s.terminate()
+        s.freeInstance()
+        return dt
+
+    def timed(f):
+        t0 = time.perf_counter()
+        f()
+        return time.perf_counter() - t0
+
+    t_cas = statistics.median(timed(casadi_loop) for _ in range(repeats)) / steps
+    t_fmu = statistics.median(fmu_loop() for _ in range(repeats)) / steps
+    print(f"surrogate FMU (HYBRID, history 2, n_z = {p.n_z_}), {steps} steps, median of {repeats}:")
+    print(f"  CasADi F(z, u) + H(z) call  {1e6 * t_cas:8.2f} us per step")
+    print(f"  FMU setReal+doStep+getReal  {1e6 * t_fmu:8.2f} us per step")
+    print(f"  ratio FMU / CasADi call = {t_fmu / t_cas:.2f}  (goal <= 2)")
+    return 0
+
+
 def main(argv=None) -> int:
     import fmpy
     from fmpy.fmi2 import FMU2Slave
@@ -49,7 +122,10 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=200, help="samples per run (default 200 = 6 s)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--fmi", type=int, choices=(2, 3), default=2)
+    ap.add_argument("--surrogate", action="store_true", help="time a predictor's surrogate FMU instead (see above)")
     args = ap.parse_args(argv)
+    if args.surrogate:
+        return surrogate(max(args.steps, 1000), args.repeats)
 
     arm = make_plant("continuum_arm")
     dt, T = arm.dt, args.steps
