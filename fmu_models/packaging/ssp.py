@@ -14,7 +14,8 @@ text is checked for ``<!DOCTYPE``/``<!ENTITY``: defusedxml is not installed, and
 has nothing to expand or fetch); every component's FMU in the archive; every connector and
 connection end a variable of its FMU with the matching causality (output or system input ->
 input); the same unit and type at both ends of a connection, scalars only (sizes 1); each
-input driven once; parameter values on parameters (or inputs) of the FMU, finite numbers.
+input driven once; parameter values on parameters, inputs or exact start values (an ODE
+plant's initial state) of the FMU, finite numbers.
 
 **Engines** (:func:`run_ssp`; no master algorithm of the project): libcosim for systems of
 FMI 2.0 FMUs (``CosimExecution.from_ssp_file`` on the extracted archive, external inputs by
@@ -66,13 +67,15 @@ class SSPError(ValueError):
 @dataclass(frozen=True)
 class Variable:
     """One scalar variable of a component's FMU: ``name``, ``causality``, ``type``
-    (``Real``/``Float64``...), ``unit`` (empty: none) and ``scalar`` (False for FMI 3 arrays)."""
+    (``Real``/``Float64``...), ``unit`` (empty: none), ``scalar`` (False for FMI 3 arrays) and
+    ``exact_start`` (its start value is an exact, settable one: ``initial="exact"``)."""
 
     name: str
     causality: str
     type: str
     unit: str
     scalar: bool
+    exact_start: bool = False
 
 
 @dataclass(frozen=True)
@@ -130,19 +133,41 @@ class SSPSystem:
                 if v.causality == "output"]
 
     def driven_by(self, system_input: str) -> list[tuple[str, str]]:
-        """(component, input) pairs a system input is connected to."""
+        """(component, input) pairs a system input is connected to.
+
+        Parameters
+        ----------
+        system_input : str
+            Name of a system input connector.
+
+        Returns
+        -------
+        list of (str, str)
+        """
         return [end for start, end in self.connections if start == (None, system_input)]
 
 
 @dataclass(frozen=True)
 class SystemResult:
     """Outcome of :func:`run_ssp`, sampled after each communication step (libcosim initialises
-    the FMUs inside its first step, so the start is not observable there):
+    the FMUs inside its first step, so the start is not observable there).
 
-    ``time`` (n,) s, ``start + k * step`` for k = 1 .. n; ``names`` of the recorded outputs
-    (``component.variable``); ``values`` (n, len(names)); the system inputs ``input_names`` and
-    ``u`` (n, n_in), row k the input held from ``time[k]`` on (the trajectory convention
-    ``x[k + 1] = f(x[k], u[k])``); the ``engine`` that ran it."""
+    Parameters
+    ----------
+    time : array (n,)
+        ``start + k * step`` (s) for k = 1 .. n.
+    names : tuple of str
+        The recorded outputs, ``component.variable``.
+    values : array (n, len(names))
+        Their values after each step.
+    input_names : tuple of str
+        The system inputs.
+    u : array (n, n_in)
+        Row k: the input held from ``time[k]`` on (the trajectory convention
+        ``x[k + 1] = f(x[k], u[k])``).
+    engine : str
+        ``"libcosim"`` or ``"container"``.
+    """
 
     time: np.ndarray
     names: tuple
@@ -168,7 +193,7 @@ def _parse_xml(text: bytes, where: str) -> ET.Element:
 
 def _fmu_variables(md) -> dict:
     return {v.name: Variable(v.name, v.causality, v.type, v.unit or (v.declaredType.unit if v.declaredType else "") or "",
-                             not getattr(v, "dimensions", None)) for v in md.modelVariables}
+                             not getattr(v, "dimensions", None), v.initial == "exact") for v in md.modelVariables}
 
 
 def _parameter_values(node: ET.Element, archive: zipfile.ZipFile, where: str) -> dict:
@@ -321,9 +346,10 @@ def _component(comp: ET.Element, archive, tmp: Path, where: str, seen: dict) -> 
     params = _parameter_values(comp, archive, f"{where}: component {name!r}")
     for pname in params:
         v = variables.get(pname)
-        if v is None or v.causality not in ("parameter", "input"):
+        if v is None or not (v.causality in ("parameter", "input") or v.exact_start):
             raise SSPError(f"{where}: parameter value for {name}.{pname}: "
-                           + ("no such variable" if v is None else f"it is an {v.causality}, not a parameter or input"))
+                           + ("no such variable" if v is None else f"it is an {v.causality} without an exact start value, "
+                              "not a parameter, input or settable start value"))
     step = md.defaultExperiment.stepSize if md.defaultExperiment else None
     return Component(name, source, int(md.fmiVersion[0]), float(step) if step else None, variables, params)
 
@@ -703,6 +729,10 @@ def _libcosim_child(job: dict) -> dict:
         ex = CosimExecution.from_ssp_file(str(work), step_ns)
         slaves = {s.name.decode(): s.index for s in ex.slave_infos()}
         refs = {c: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for c, i in slaves.items()}
+        # libcosim's SSP reader binds values to parameters only; set every value (start states too)
+        for c, values in job["parameters"].items():
+            for v, x in values.items():
+                ex.real_initial_value(slaves[c], refs[c][v], x)
         obs = CosimObserver.create_last_value()
         ex.add_observer(obs)
         manip = CosimManipulator.create_override()

@@ -88,8 +88,8 @@ BAD = [
     ("malformed XML", "</ssd:Connections>", "</ssd:Connection>", None, "not well-formed XML"),
     ("entity", '<?xml version="1.0" encoding="UTF-8"?>',
      '<?xml version="1.0"?><!DOCTYPE x [<!ENTITY e SYSTEM "file:///etc/passwd">]>', None, "DTDs and entity declarations"),
-    ("parameter", '<ssv:Parameter name="mu">', '<ssv:Parameter name="x1">', None,
-     r"parameter value for vdp.x1: it is an output"),
+    ("parameter", '<ssv:Parameter name="mu">', '<ssv:Parameter name="time">', None,
+     r"parameter value for vdp.time: it is an independent"),
 ]
 
 
