@@ -4,7 +4,8 @@ Any model with the :class:`~anchortools.core.capabilities.CasadiForm` capability
 its CasADi step is affine in ``(z, u)`` and its output affine in ``z``: the anchored predictors
 with linear lifts (EQUILIBRIUM PRIOR, RESIDUAL, HYBRID), a physics prior whose one-step function
 is linear, N4SID, DMDc. Affinity is checked on the expressions themselves, not on the class: the
-Jacobians of the SX step and output must depend on no symbol (:func:`why_not_affine`). The
+Jacobians of the step and output (MX, or SX where the graph calls other Functions) must depend on
+no symbol (:func:`why_not_affine`). The
 matrices are then those Jacobians, and ``c``, ``e_y`` the maps at zero -- exact for affine maps.
 
 Saturations (the anchored predictors' ``clip_x``, ``clip_u`` and residual ``clip``, found as
@@ -49,17 +50,27 @@ def saturation_free(model):
     return m
 
 
+def _calls_functions(inputs, outputs) -> bool:
+    """Whether the MX graph of ``outputs`` calls other Functions (whose Jacobians MX cannot
+    see to be constant)."""
+    f = ca.Function("f", inputs, outputs)
+    return any(f.instruction_id(k) == ca.OP_CALL for k in range(f.n_instructions()))
+
+
 def _symbols(model):
-    """(z, u, z_next, y) as SX (MX when the model's expressions cannot be built in SX)."""
+    """(z, u, z_next, y): MX, whose Jacobians of matrix products are cheap (0.07 s against 4.8 s
+    in SX for a 126-state N4SID), unless the graph calls other Functions (a physics prior): then
+    SX, whose graph is expanded to elementary operations, so that the check is exact."""
     n_z, n_u = int(model.n_z_), int(model.n_u_)
-    for sym in (ca.SX, ca.MX):
-        try:
-            z, u = sym.sym("z", n_z), sym.sym("u", n_u)
-            return z, u, model.casadi_step(z, u), model.casadi_output(z)
-        except (RuntimeError, NotImplementedError, TypeError):
-            if sym is ca.MX:
-                raise
-    raise AssertionError("unreachable")
+    z, u = ca.MX.sym("z", n_z), ca.MX.sym("u", n_u)
+    mx = z, u, model.casadi_step(z, u), model.casadi_output(z)
+    if not _calls_functions([z, u], list(mx[2:])):
+        return mx
+    try:
+        z, u = ca.SX.sym("z", n_z), ca.SX.sym("u", n_u)
+        return z, u, model.casadi_step(z, u), model.casadi_output(z)
+    except (RuntimeError, NotImplementedError, TypeError):
+        return mx
 
 
 def constant_jacobian(expr, wrt, symbols) -> bool:
@@ -180,12 +191,7 @@ def affine_output(model, outputs=None) -> tuple[np.ndarray, np.ndarray]:
         When the output is not affine in z.
     """
     n_z = int(model.n_z_)
-    z = ca.SX.sym("z", n_z)
-    try:
-        y = model.casadi_output(z)
-    except (RuntimeError, NotImplementedError, TypeError):
-        z = ca.MX.sym("z", n_z)
-        y = model.casadi_output(z)
+    z, _, _, y = _symbols(model)
     if not constant_jacobian(y, z, z):
         raise ValueError("affine_output: the model's CasADi output is not affine in z")
     C, e = (np.asarray(v, dtype=float) for v in ca.Function("Ce", [z], [ca.jacobian(y, z), y])(np.zeros(n_z)))
