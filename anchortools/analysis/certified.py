@@ -52,7 +52,10 @@ class CertifiedGrid:
     alphas : tuple of float
         Residual ridge weights.
     histories : tuple of int
-        Past samples the residual sees (``history``; 0 is memoryless).
+        Past samples the residual sees (``history``; 0 is memoryless). A candidate with memory
+        is fitted with ``enforce_stability=True``: its residual is scaled down, when needed,
+        until the embedded map's spectral radius is at most 0.99, so that a refit on all the
+        training data stays certified.
     betas : tuple of float
         Anchoring strengths (ignored by presets without an equilibrium anchor).
     """
@@ -74,8 +77,8 @@ class CertifiedGrid:
                     params["beta"] = float(beta)
                 if iterations:
                     params.update(multistep_iterations=int(iterations), multistep_horizon=int(horizon))
-                if history:
-                    params["history"] = int(history)
+                if history:  # memory adds modes: project onto the certified set (spectral radius margin)
+                    params.update(history=int(history), enforce_stability=True)
                 out.append((preset, params))
         return out
 

@@ -100,7 +100,9 @@ class AnchoredPredictor(Predictor):
     enforce_stability : bool, default=False
         After fitting, shrink the residual so that condition (11) holds with
         ``L_R <= stability_margin * beta / (1 - beta)`` over the certificate's box
-        (equilibrium anchor and residual only).
+        (equilibrium anchor and residual only); with ``history`` > 0, scale its state
+        coefficients until the embedded map's spectral radius is at most ``stability_margin``
+        (saturation-free increment form), which makes the Lyapunov certificate hold.
     stability_margin : float in (0, 1), default=0.99
     equilibrium_weight : float >= 0, default=0.0
         Total weight of D2 as residual rows relative to D1's (each equilibrium row weighs
@@ -217,9 +219,10 @@ class AnchoredPredictor(Predictor):
             )
         if self.history > 0 and self.residual is None:
             raise ValueError(f"AnchoredPredictor: history={self.history} is what the residual sees; it needs a residual")
-        if self.history > 0 and self.enforce_stability:
-            raise ValueError("AnchoredPredictor: enforce_stability uses Prop. 1, which covers memoryless predictors; "
-                             "with history > 0 check the Lyapunov certificate (anchortools.analysis.lyapunov) instead")
+        if self.history > 0 and self.enforce_stability and (self.clip_x is not None or self.residual.clip is not None
+                                                             or self.residual.form != "increment"):
+            raise ValueError("AnchoredPredictor: enforce_stability with history > 0 bounds the embedded map's spectral "
+                             "radius, which needs it affine: clip_x=None, residual__clip=None, residual__form='increment'")
 
     # ------------------------------------------------------------------ fitting
     def _fit(self, sets, equilibria) -> None:
@@ -272,9 +275,42 @@ class AnchoredPredictor(Predictor):
             np.concatenate(Z), np.concatenate(Y), None if np.all(weights == 1.0) else weights
         )
         beta = self.effective_beta
-        if self.requires_equilibria and self.enforce_stability and beta < 1:
+        if self.enforce_stability and self.history > 0:
+            self.shrink_factor_ = self._shrink_to_spectral_margin()
+        elif self.requires_equilibria and self.enforce_stability and beta < 1:
             target = self.stability_margin * beta / (1 - beta)
             self.shrink_factor_ = self.residual_.enforce_lipschitz(target, *self._z_box(), self._state_mask())
+
+    def _shrink_to_spectral_margin(self, iterations: int = 40) -> float:
+        """Scale the residual's state coefficients by the largest s in [0, 1] (bisection) for which
+        the embedded map's spectral radius is at most ``stability_margin``; then the Lyapunov
+        certificate of the embedded state holds. Returns s (1: nothing changed). When even s = 0
+        exceeds the margin (no anchor: the state's own identity), nothing is changed."""
+        res = self.residual_
+        if res.lift_.linear_map_ is None:
+            raise ValueError("AnchoredPredictor: enforce_stability with history > 0 needs a linear residual lift")
+        mask = np.ones(self.n_x_ * (self.history + 1) + self.n_u_ * (self.history + 1), bool)
+        mask[self.n_x_: self.n_x_ + self.n_u_] = False
+        rows = np.flatnonzero(np.abs(res.lift_.linear_map_[mask]).sum(axis=0) > 0)  # features of state entries
+        coef = res.coef_.copy()
+
+        def radius(scale):
+            res.coef_ = coef.copy()
+            res.coef_[rows] *= scale
+            return float(np.abs(np.linalg.eigvals(self.embedded_state_matrix())).max())
+
+        margin = float(self.stability_margin)
+        if radius(1.0) <= margin:
+            return 1.0
+        if radius(0.0) > margin:
+            res.coef_ = coef
+            return 1.0
+        lo, hi = 0.0, 1.0
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if radius(mid) <= margin else (lo, mid)
+        radius(lo)
+        return lo
 
     def _multistep_rows(self, sets):
         """Regressors at the current predictor's own states and measured next-state targets:

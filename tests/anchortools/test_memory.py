@@ -159,12 +159,26 @@ def test_the_lyapunov_certificate_is_on_the_companion_state(data):
         p.certificate()
 
 
-def test_memory_needs_a_residual_and_refuses_prop1_enforcement(data):
+def test_memory_needs_a_residual_and_an_affine_map_to_enforce_stability(data):
     equilibria, train, _ = data
     with pytest.raises(ValueError, match="needs a residual"):
         make_predictor("equilibrium_prior", history=1).fit(train, equilibria)
     with pytest.raises(ValueError, match="enforce_stability"):
-        _hybrid(1, enforce_stability=True).fit(train, equilibria)
+        _hybrid(1, enforce_stability=True, clip_x=8.0).fit(train, equilibria)
+
+
+def test_enforced_stability_projects_a_spurious_mode_into_the_certified_set(data):
+    """h = 2 over-parameterises the chain: the minimum-norm fit has a cancelling mode at
+    |lambda| = 1.21. Enforcing stability scales the residual's state coefficients to the largest
+    factor with spectral radius <= 0.99; the Lyapunov certificate then holds."""
+    equilibria, train, _ = data
+    free = _hybrid(2).fit(train, equilibria)
+    assert np.abs(np.linalg.eigvals(free.embedded_state_matrix())).max() > 1.2
+    assert not lyapunov_certificate(free).holds
+    p = _hybrid(2, enforce_stability=True).fit(train, equilibria)
+    rho = np.abs(np.linalg.eigvals(p.embedded_state_matrix())).max()
+    assert 0.99 - 1e-9 < rho <= 0.99 and 0 < p.shrink_factor_ < 1  # the largest factor: on the margin
+    assert lyapunov_certificate(p).holds
 
 
 def test_beta_as_a_time_constant_does_not_depend_on_the_sample_period(data):
