@@ -13,7 +13,7 @@ import importlib
 
 from .base import Plant
 
-__all__ = ["PLANTS", "plant_names", "plant_target", "make_plant", "resolve_target", "unknown_plant_message"]
+__all__ = ["PLANTS", "plant_names", "make_plant", "resolve_target", "unknown_plant_message"]
 
 #: Plant name -> "module:attribute" of the factory of the plant with default parameters.
 PLANTS: dict[str, str] = {
@@ -50,7 +50,7 @@ def unknown_plant_message(name: str) -> str:
     return f"unknown plant {name!r}{hint}; known plants: {', '.join(plant_names())}"
 
 
-def plant_target(name: str) -> str:
+def _plant_target(name: str) -> str:
     """The ``"module:attribute"`` factory target of a plant; ``KeyError`` naming the known plants.
 
     Parameters
@@ -118,4 +118,4 @@ def make_plant(name: str) -> Plant:
     Plant
         A new instance with the plant's default parameters.
     """
-    return resolve_target(plant_target(name))()
+    return resolve_target(_plant_target(name))()

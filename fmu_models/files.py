@@ -22,7 +22,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["DiskFullError", "atomic_write", "remove_stale_temps", "is_disk_full"]
+__all__ = ["DiskFullError", "atomic_write", "remove_stale_temps"]
 
 #: errno values of a full disk or an exhausted quota.
 _FULL = frozenset(e for e in (errno.ENOSPC, getattr(errno, "EDQUOT", None)) if e is not None)
@@ -50,7 +50,7 @@ class DiskFullError(OSError):
         return self.strerror or super().__str__()
 
 
-def is_disk_full(exc: BaseException) -> bool:
+def _is_disk_full(exc: BaseException) -> bool:
     """Whether ``exc`` (or an exception it was raised from) reports a full disk.
 
     HDF5 and other C libraries do not always set ``errno``; their message then says
@@ -195,7 +195,7 @@ def atomic_write(path, *, what: str = "file"):
             pass
         except OSError:  # pragma: no cover - a vanished or read-only folder: report the first error
             pass
-        if isinstance(exc, Exception) and is_disk_full(exc) and not isinstance(exc, DiskFullError):
+        if isinstance(exc, Exception) and _is_disk_full(exc) and not isinstance(exc, DiskFullError):
             raise DiskFullError(errno.ENOSPC, f"cannot write {what} {path}: no space left on device "
                                               f"(nothing was changed; free some space and run again)") from None
         raise

@@ -30,7 +30,7 @@ from .layout import StateLayout
 from .base import Plant, SimulationResult
 from .fmu_interface import FMUInterface, Variable
 
-__all__ = ["ODEPlant", "rk4_step", "make_rhs_function", "make_step_function"]
+__all__ = ["ODEPlant", "rk4_step", "make_rhs_function"]
 
 
 def rk4_step(f, x, u, p, h, n_substeps: int = 1):
@@ -93,7 +93,7 @@ def make_rhs_function(rhs_expr, n_x: int, n_u: int, n_p: int, name: str = "rhs")
     return ca.Function(name, [x, u, p], [xdot], ["x", "u", "params"], ["xdot"])
 
 
-def make_step_function(rhs: ca.Function, dt: float, n_substeps: int, name: str = "step") -> ca.Function:
+def _make_step_function(rhs: ca.Function, dt: float, n_substeps: int, name: str = "step") -> ca.Function:
     """CasADi Function ``step(sim_state, u, params) -> (sim_state_next, x, residual_norm)``.
 
     RK4 with ``n_substeps`` sub-steps over one sample period ``dt`` (s), zero-order hold on ``u``.
@@ -224,7 +224,7 @@ class ODEPlant(Plant):
         """CasADi Function ``step(sim_state, u, params) -> (sim_state_next, x, residual_norm)``:
         ``n_substeps`` RK4 sub-steps over ``dt`` with zero-order hold on ``u``."""
         if self._step is None:
-            self._step = make_step_function(self.rhs_function(), self.dt, self.n_substeps,
+            self._step = _make_step_function(self.rhs_function(), self.dt, self.n_substeps,
                                             name=f"{self.name}_step")
         return self._step
 

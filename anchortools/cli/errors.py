@@ -6,14 +6,10 @@ from __future__ import annotations
 
 import sys
 
-__all__ = ["EXIT_ERROR", "CommandError", "report"]
+__all__ = ["EXIT_ERROR", "report"]
 
 #: Exit code of every failed command.
 EXIT_ERROR = 2
-
-
-class CommandError(Exception):
-    """A failure of a command that is reported in one line, without a traceback."""
 
 
 def report(command: str, error) -> int:

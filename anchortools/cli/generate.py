@@ -28,18 +28,18 @@ def register(subparsers) -> None:
     p.add_argument("--preset", choices=("quick", "paper"), default="quick",
                    help="quick: 452 equilibria, 6 + 4 trajectories of T = 200; paper: 4520, 30 + 20 of T = 200 "
                         "(default: quick)")
-    p.add_argument("--arm", choices=("stiff", "dynamic"), default="stiff",
+    p.add_argument("--arm", choices=("stiff", "dynamic"), default=None,
                    help="arm regime (anchortools.studies.regimes.ARMS): stiff, the L = 0.4 m arm with the original training "
                         "and OOD commands (nearly quasi-static data); dynamic, the L = 0.8 m arm whose first mode "
-                        "lies in the OOD band (default: stiff)")
+                        "lies in the OOD band (default: dynamic, as for reproduce; stiff's sizes with --plant)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes (default: number of CPUs; 1 runs in this process)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="master seed (default: 0)")
     p.add_argument("--plant", default=None, metavar="NAME",
-                   help="plant: a name of `anchortools fmu list` (default: the arm of --arm, for stiff "
-                        "continuum_arm) or 'module:callable', a zero-argument factory of a fmu_models.base.Plant; "
-                        "not with --arm dynamic, which has its own plant")
+                   help="plant: a name of `anchortools fmu list` (default: the arm of --arm) or "
+                        "'module:callable', a zero-argument factory of a fmu_models.base.Plant, generated with the "
+                        "stiff regime's commands; not with --arm dynamic, which has its own plant")
     add_dask_argument(p)
     add_progress_argument(p, "progress bar")
     p.add_argument("--keep-parts", action="store_true", help="keep DIR/.parts after the files are written")
@@ -63,8 +63,9 @@ def run(args: argparse.Namespace) -> int:
     from anchortools.studies.regimes import ARMS
 
     try:
-        regime = ARMS[args.arm]
-        if args.plant is not None and args.arm != "stiff":
+        arm = args.arm or ("dynamic" if args.plant is None else "stiff")
+        regime = ARMS[arm]
+        if args.plant is not None and arm != "stiff":
             raise ValueError(f"--plant cannot be combined with --arm {args.arm}: that regime has its own plant")
         factory = regime.plant if args.plant is None else plant_factory_from_name(args.plant)
         preset = regime.generation(args.preset)

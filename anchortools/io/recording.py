@@ -68,7 +68,6 @@ __all__ = [
     "record_results",
     "rollout_entity_paths",
     "state_entity_paths",
-    "rollout_blueprint",
     "state_blueprint",
     "software_versions",
     "open_viewer",
@@ -476,7 +475,7 @@ def rollout_entity_paths(predictor_names: Sequence[str], *, n_u: int, frames: bo
     return out
 
 
-def rollout_blueprint():
+def _rollout_blueprint():
     """3D view of truth and predictions in one scene, with the tip-error, shape-RMSE and input
     plots stacked beside it."""
 
@@ -601,7 +600,7 @@ def record_rollouts(
     idx = _check_indices(indices, trajectories.n_traj)
     rec_names = _check_names(names, idx)
     out = _prepare_out_dir(out_dir)
-    blueprint = rollout_blueprint()
+    blueprint = _rollout_blueprint()
     paths = []
     for i, name in zip(idx, rec_names):
         path = out / f"{name}.rrd"

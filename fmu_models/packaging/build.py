@@ -39,7 +39,7 @@ from ..files import atomic_write
 from .model_description import C_SOURCES, build_description_xml, model_description_xml
 from .spec import FMUSpec
 
-__all__ = ["BuildOptions", "build_fmu_from_spec", "fmi_headers_dir", "C_DIR", "reference_result"]
+__all__ = ["BuildOptions", "build_fmu_from_spec", "fmi_headers_dir", "C_DIR"]
 
 #: The project's own C wrapper sources.
 C_DIR = Path(__file__).resolve().parent / "c"
@@ -135,7 +135,7 @@ def generate_casadi(spec: FMUSpec, kind: str, out_dir: Path) -> None:
     cg.generate(str(out_dir) + os.sep)
 
 
-def reference_result(spec: FMUSpec, plant) -> tuple[str, str]:
+def _reference_result(spec: FMUSpec, plant) -> tuple[str, str]:
     """(ref.csv, ref.opt) texts: the native simulation from the start values with constant start
     inputs over [0, reference_stop_time] at the sample period (x and y columns).
 
@@ -216,7 +216,7 @@ def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kin
         Compiler and flags.
     reference : (str, str), optional
         The ``(ref.csv, ref.opt)`` texts packed as the reference result (default:
-        :func:`reference_result` of ``plant``).
+        :func:`_reference_result` of ``plant``).
 
     Returns
     -------
@@ -255,7 +255,7 @@ def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kin
         if fmi_version == 3:
             (src / "buildDescription.xml").write_text(build_description_xml(spec))
         compile_binary(src, root / "binaries" / PLATFORM[fmi_version] / f"{mid}.so", fmi_version, options)
-        ref_csv, ref_opt = reference if reference is not None else reference_result(spec, plant)
+        ref_csv, ref_opt = reference if reference is not None else _reference_result(spec, plant)
         ref = root / "resources" / "reference"
         ref.mkdir(parents=True)
         (ref / f"{mid}_ref.csv").write_text(ref_csv)

@@ -67,13 +67,13 @@ def test_dynamic_regime_ood_data_are_far_from_statics():
 
 
 def test_generate_dynamic_arm_from_the_command_line(tmp_path, monkeypatch, capsys):
-    """``anchortools generate --arm dynamic`` on a tiny preset: the 0.8 m arm's data with the
-    regime's distributions; ``--plant`` cannot override the dynamic regime's plant."""
+    """``anchortools generate`` on a tiny preset: by default (as ``reproduce``) the dynamic regime,
+    the 0.8 m arm's data with its distributions; ``--plant`` cannot override the dynamic regime's
+    plant; ``--arm stiff`` is the 0.4 m arm."""
     tiny = GenerationPreset("quick", n_equilibria=3, n_train=1, n_test=1, n_steps=12, equilibria_per_task=3)
     monkeypatch.setitem(PRESETS, "quick", tiny)
     out = tmp_path / "dyn"
-    assert main(["generate", "--arm", "dynamic", "--preset", "quick", "--out", str(out), "--workers", "1",
-                 "--no-progress"]) == 0
+    assert main(["generate", "--preset", "quick", "--out", str(out), "--workers", "1", "--no-progress"]) == 0
     ds = load_dataset(out)
     assert ds.train.x.shape == (1, 12, 144) and ds.test.x.shape == (1, 12, 144) and len(ds.equilibria.u) == 3
     tip = ds.layout.tip_position(ds.equilibria.x)
@@ -81,6 +81,7 @@ def test_generate_dynamic_arm_from_the_command_line(tmp_path, monkeypatch, capsy
     assert main(["generate", "--arm", "dynamic", "--plant", "continuum_arm", "--out", str(tmp_path / "x")]) == 2
     assert "--plant cannot be combined with --arm dynamic" in capsys.readouterr().err
     out_stiff = tmp_path / "stiff"
-    assert main(["generate", "--preset", "quick", "--out", str(out_stiff), "--workers", "1", "--no-progress"]) == 0
+    assert main(["generate", "--arm", "stiff", "--preset", "quick", "--out", str(out_stiff), "--workers", "1",
+                 "--no-progress"]) == 0
     tip = load_dataset(out_stiff).layout.tip_position(load_dataset(out_stiff).equilibria.x)
     assert np.all(np.linalg.norm(tip, axis=1) < 0.41)
