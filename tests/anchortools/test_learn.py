@@ -537,6 +537,7 @@ def test_every_file_is_written_atomically_and_the_report_has_figures(vdp, tmp_pa
 
     import anchortools.core.files
     import anchortools.data.jobs
+    import anchortools.fmu.export_choice
     import anchortools.io.persistence
     import anchortools.io.reports
     import fmu_models.dataset_writers
@@ -551,7 +552,7 @@ def test_every_file_is_written_atomically_and_the_report_has_figures(vdp, tmp_pa
             yield tmp
 
     for mod in (learn_mod, anchortools.core.files, anchortools.io.reports, anchortools.io.persistence,
-                fmu_models.dataset_writers, anchortools.data.jobs):
+                fmu_models.dataset_writers, anchortools.data.jobs, anchortools.fmu.export_choice):
         monkeypatch.setattr(mod, "atomic_write", recorded)
     out = tmp_path / "o"
     learn_fmu(vdp, out, bounds={"u": (2.0, 3.0)}, dt=0.1, criterion=SettlingCriterion(t_max=30.0, window=1.0),
