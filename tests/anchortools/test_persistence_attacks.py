@@ -242,3 +242,51 @@ def test_version_2_files_without_a_digest_are_refused_unless_allowed(saved, tmp_
     assert np.array_equal(load_predictor(p, allow_legacy=True).residual_.coef_, load_predictor(path).residual_.coef_)
     h3 = {k: v for k, v in header.items() if k != "sha256"}
     _refused(_file(tmp_path / "v3_no_digest.npz", h3, arrays, resign=False), "'sha256'")
+
+
+# ---------------------------------------------------------------------------- authenticity (keyed HMAC)
+KEY = b"0123456789abcdef-secret"
+
+
+def test_a_keyed_file_loads_only_with_its_key(linear_data, tmp_path, monkeypatch):
+    equilibria, train = linear_data
+    p = make_predictor("hybrid").fit(train, equilibria)
+    save_predictor(p, tmp_path / "signed.npz", key=KEY)
+    save_predictor(p, tmp_path / "plain.npz")
+    x0, u = train.x[:, 0], train.u[:, :-1]
+    np.testing.assert_array_equal(load_predictor(tmp_path / "signed.npz", key=KEY).rollout(x0, u), p.rollout(x0, u))
+    # without a key configured both load (the digest still refuses accidental changes)
+    load_predictor(tmp_path / "signed.npz")
+    load_predictor(tmp_path / "plain.npz")
+    with pytest.raises(FileFormatError, match="not saved with the configured model key"):
+        load_predictor(tmp_path / "signed.npz", key=b"another key, 16 bytes+")
+    with pytest.raises(FileFormatError, match="no HMAC, but a model key is configured"):
+        load_predictor(tmp_path / "plain.npz", key=KEY)
+    # the key from the environment, or from a file
+    monkeypatch.setenv("ANCHORTOOLS_MODEL_KEY", KEY.decode())
+    load_predictor(tmp_path / "signed.npz")
+    with pytest.raises(FileFormatError, match="no HMAC"):
+        load_predictor(tmp_path / "plain.npz")
+    monkeypatch.delenv("ANCHORTOOLS_MODEL_KEY")
+    (tmp_path / "key").write_bytes(KEY)
+    monkeypatch.setenv("ANCHORTOOLS_MODEL_KEY_FILE", str(tmp_path / "key"))
+    load_predictor(tmp_path / "signed.npz")
+    with pytest.raises(ValueError, match="at least 16"):
+        save_predictor(p, tmp_path / "x.npz", key=b"short")
+
+
+def test_an_attacker_who_recomputes_the_digest_is_caught_by_the_hmac(linear_data, tmp_path):
+    """Changing a coefficient and recomputing the SHA-256 passes the digest check, not the HMAC."""
+    equilibria, train = linear_data
+    save_predictor(make_predictor("hybrid").fit(train, equilibria), tmp_path / "signed.npz", key=KEY)
+    with np.load(tmp_path / "signed.npz", allow_pickle=False) as data:
+        contents = {k: data[k] for k in data.files}
+    header = json.loads(contents.pop("__header__").tobytes())
+    contents["residual/coef"] = contents["residual/coef"] * 1.01
+    forged = _file(tmp_path / "forged.npz", header, contents)  # a fresh sha256, the old hmac
+    load_predictor(forged)  # no key configured: only the digest is checked, and it matches
+    with pytest.raises(FileFormatError, match="hmac_sha256"):
+        load_predictor(forged, key=KEY)
+    stripped = _file(tmp_path / "stripped.npz", {k: v for k, v in header.items() if k != "hmac_sha256"}, contents)
+    with pytest.raises(FileFormatError, match="no HMAC"):
+        load_predictor(stripped, key=KEY)
