@@ -41,6 +41,7 @@ import casadi as ca
 import numpy as np
 import rerun as rr
 
+from anchortools.cli.options import add_allow_legacy_argument
 from anchortools.cli.text import plain_text
 from anchortools.core.files import write_json, write_text
 from anchortools.io.recording import software_versions
@@ -555,6 +556,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--disturbance", default="none", metavar="SPEC",
                         help="none | bias:U1,U2,U3 (m, added to the applied input) | tip-load:FX,FY,FZ@K (N, from "
                              "sample K) | modulus:SCALE | damping:SCALE (default none)")
+    add_allow_legacy_argument(parser)
 
 
 def _run(args) -> int:
@@ -567,7 +569,7 @@ def _run(args) -> int:
         name = path.stem
         while name in models:
             name += "_"
-        models[name] = at.load_predictor(path)
+        models[name] = at.load_predictor(path, allow_legacy=args.allow_legacy)
     if args.fmu is not None and not Path(args.fmu).is_file():
         raise ValueError(f"no FMU at {args.fmu}")
     result = run_arm_control(models, args.target, args.out, n_steps=args.samples, fmu=args.fmu, variants=args.variant,

@@ -249,7 +249,7 @@ def run_cli(args) -> int:
     """
     from anchortools import load_predictor
 
-    predictor = load_predictor(args.model)
+    predictor = load_predictor(args.model, allow_legacy=getattr(args, "allow_legacy", False))
     if not isinstance(predictor, CasadiForm):
         raise ValueError(f"{args.model}: a {type(predictor).__name__} has no state-space form (CasadiForm)")
     split = (lambda s: [v.strip() for v in s.split(",")] if s else None)

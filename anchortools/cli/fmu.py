@@ -13,6 +13,7 @@ entry point ``export`` (:func:`export.fmu_export.run_cli`) and prints its path.
 from __future__ import annotations
 
 from anchortools.cli.errors import report
+from anchortools.cli.options import add_allow_legacy_argument
 from anchortools.cli.text import plain_text
 
 #: Entry points of actions other packages implement (``name = "module:function"``, called with the
@@ -54,6 +55,7 @@ def register(subparsers) -> None:
     e.add_argument("--outputs", metavar="NAMES", help="comma-separated output names (default: the model's state names)")
     e.add_argument("--bounds", metavar="LO:HI[,LO:HI...]", help="input bounds, one pair for all or one per input")
     e.add_argument("--y-start", metavar="VALUES", help="comma-separated default start output (default: zeros)")
+    add_allow_legacy_argument(e)
     e.set_defaults(func=run_export)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 

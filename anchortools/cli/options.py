@@ -1,5 +1,5 @@
 """Options shared by several subcommands: ``--set NAME=VALUE`` start values, ``--dask ADDRESS`` and
-``--no-progress``/``--quiet``."""
+``--no-progress``/``--quiet``, ``--allow-legacy``."""
 
 from __future__ import annotations
 
@@ -101,3 +101,15 @@ def add_progress_argument(parser, what: str = "progress output") -> None:
     """
     parser.add_argument("--no-progress", "--quiet", dest="no_progress", action="store_true",
                         help=f"no {what} (--quiet is the same)")
+
+
+def add_allow_legacy_argument(parser) -> None:
+    """Add ``--allow-legacy``: also read saved models of format version 2 (no digest).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+    """
+    parser.add_argument("--allow-legacy", action="store_true",
+                        help="also load model files of format version 2, which carry no digest (a change to them "
+                             "goes undetected); save them again to upgrade")

@@ -10,6 +10,7 @@ analytics are off for this command and the viewer it starts.
 from __future__ import annotations
 
 from anchortools.cli.errors import report
+from anchortools.cli.options import add_allow_legacy_argument
 from anchortools.cli.text import plain_text
 
 
@@ -40,6 +41,7 @@ def register(subparsers) -> None:
     view.add_argument("--spawn", action="store_true", help="open the recordings in a native Rerun viewer (needs a display)")
     view.add_argument("--serve", action="store_true",
                       help="serve the recordings to a web browser on 127.0.0.1 until interrupted")
+    add_allow_legacy_argument(p)
     p.set_defaults(func=run)
 
 
@@ -89,13 +91,13 @@ def _load_test_set(data_dir):
     return ds
 
 
-def _load_predictors(files, n_x: int, n_u: int) -> dict:
+def _load_predictors(files, n_x: int, n_u: int, allow_legacy: bool = False) -> dict:
     from anchortools import load_predictor
 
     predictors = {}
     for f in files:
         try:
-            pred = load_predictor(f)
+            pred = load_predictor(f, allow_legacy=allow_legacy)
         except (OSError, ValueError) as exc:
             raise _UsageError(f"cannot load model file {f}: {exc}") from None
         if (pred.n_x_, pred.n_u_) != (n_x, n_u):
@@ -167,7 +169,7 @@ def _record(args, t0) -> int:
     files = _check_model_files(args.model)
     ds = _load_test_set(args.data)
     test, indices = _select(ds.test, args.traj)
-    predictors = _load_predictors(files, ds.layout.n_x, test.n_u)
+    predictors = _load_predictors(files, ds.layout.n_x, test.n_u, args.allow_legacy)
     predictions = {name: rollout_trajectories(p, test) for name, p in predictors.items()}
     width = max(2, len(str(ds.test.n_traj + ds.test.n_excluded - 1)))
     common = dict(

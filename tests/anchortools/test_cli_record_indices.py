@@ -55,3 +55,23 @@ def test_record_takes_the_file_indices_that_data_info_reports(dataset, tmp_path,
     assert err == "anchortools record: error: --traj [1]: excluded from the data set (non-finite values); usable: [0, 2, 3]"
     assert main(["record", "--data", str(data), "--model", str(model), "--out", str(out), "--traj", "4"]) == 2
     assert "--traj [4] out of range: the test file holds 4 trajectories (0..3)" in capsys.readouterr().err
+
+
+def test_a_version_2_model_file_needs_allow_legacy(dataset, tmp_path, capsys):
+    """A digest-less version 2 file is refused in one line; --allow-legacy reads it."""
+    import json
+
+    data, model = dataset
+    with np.load(model, allow_pickle=False) as f:
+        contents = {k: f[k] for k in f.files}
+    header = json.loads(contents.pop("__header__").tobytes())
+    del header["sha256"], header["model"]
+    header["format_version"] = 2
+    header["anchor"], header["residual"] = header["params"].pop("anchor"), header["params"].pop("residual")
+    old = tmp_path / "old.npz"
+    np.savez(old, __header__=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **contents)
+    out = tmp_path / "rrd"
+    assert main(["record", "--data", str(data), "--model", str(old), "--out", str(out)]) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if "error" in line]
+    assert len(err) == 1 and "--allow-legacy" in err[0]  # one error line (beside the data set's input warning)
+    assert main(["record", "--data", str(data), "--model", str(old), "--out", str(out), "--allow-legacy"]) == 0
