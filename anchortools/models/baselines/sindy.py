@@ -25,8 +25,8 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from anchortools.core.threads import single_threaded
 from anchortools.core._validation import InstanceOf, Interval
 from anchortools.models.baselines._normalised import NormalisedStatePredictor, require_optional
 from anchortools.models.baselines.lifted import spectral_radius
@@ -97,7 +97,7 @@ class SINDYc(NormalisedStatePredictor):
         names = [f"z{j}" for j in range(n_y)] + [f"v{j}" for j in range(n_u)]
         # STLSQ solves one small regression per state and iteration; multi-threaded BLAS only
         # adds overhead there (60 s instead of 2 s on the quick arm data on 2 busy cores).
-        with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
+        with warnings.catch_warnings(), single_threaded:
             # pysindy warns when the threshold removes every term of an equation; that is a
             # legitimate (if poor) model here, reported by n_nonzero_.
             warnings.simplefilter("ignore", UserWarning)
