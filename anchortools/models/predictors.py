@@ -230,6 +230,7 @@ class AnchoredPredictor(Predictor):
         u_all = np.concatenate([s.u.reshape(-1, s.n_u) for s in sets])
         self.x_scaler_ = ZScore(self.eps).fit(x_all)
         self.u_scaler_ = ZScore(self.eps).fit(u_all)
+        self.state_std_ = self.x_scaler_.std_  # one array: the deviations of the training states
 
         u_boxes = [self._norm_u(u_all)]
         us_eq = xs_eq = None
