@@ -18,8 +18,14 @@ inputs=["pwm"], states=["theta"], dt=0.03, window=6.0)``.
 Reading
 -------
 * Comma-separated text (UTF-8, an optional byte-order mark), read with the stdlib :mod:`csv`
-  module; nothing in a file is evaluated. A missing file or a directory is a one-line
-  ``OSError`` naming it. The first non-blank row is the header; only the named columns are
+  module; nothing in a file is evaluated. Only regular files are read: a missing file, a
+  directory, a pipe or a device (``/dev/zero``) is a one-line ``OSError`` naming it.
+* Memory: a file is read once, in blocks, and its rows are parsed into float64 blocks, so
+  reading takes about twice the used columns' arrays (8 bytes per number of every row) plus
+  about a megabyte, whatever the size of the file or the number of its unused columns; a line
+  may have at most :data:`MAX_LINE_CHARS` characters. (``benchmarks/bench_import.py`` gives
+  the peak of a whole import of a 1 GB file.)
+* The first non-blank row is the header; only the named columns are
   read (others, e.g. DeepLabCut likelihoods, are ignored), and every file must hold all of
   them (else a one-line ``ValueError`` names the file, the missing columns and the available
   ones).
@@ -96,12 +102,14 @@ Messages name a setting by its Python name with the command-line option after it
 
 from __future__ import annotations
 
+import codecs
 import csv
 import hashlib
-import io
 import itertools
 import math
+import os
 import re
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -122,6 +130,7 @@ from anchortools.versions import package_versions
 __all__ = [
     "DLC_INDEX",
     "GAP_INTERVALS",
+    "MAX_LINE_CHARS",
     "MAX_PIECE_SAMPLES",
     "MAX_UPSAMPLING",
     "REGULAR_TOLERANCE",
@@ -153,6 +162,13 @@ _PLAIN_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+
 DLC_INDEX = "frame"
 #: The header rows of a DeepLabCut file after ``scorer`` (``individuals`` only in multi-animal files).
 _DLC_LEVELS = ["individuals", "bodyparts", "coords"]
+#: Longest line of a CSV file (characters).
+MAX_LINE_CHARS = 16 * 2**20
+#: Bytes read from a CSV file at a time.
+_READ_BYTES = 2**18
+#: Rows parsed into one float64 block.
+_BLOCK_ROWS = 4096
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,13 +316,137 @@ def _dlc_header(path: Path, reader, scorer: list[str]) -> list[str]:
     return [DLC_INDEX] + ["_".join(level[j] for level in levels) for j in range(1, len(scorer))]
 
 
+def _file_kind(mode: int) -> str | None:
+    """What a file that is not a regular file is (None for a regular file)."""
+    kinds = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a pipe (FIFO)"), (stat.S_ISCHR, "a character device"),
+             (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+    if stat.S_ISREG(mode):
+        return None
+    return next((kind for test, kind in kinds if test(mode)), "not a regular file")
+
+
+def _refuse_kind(path: Path, mode: int) -> None:
+    kind = _file_kind(mode)
+    if kind == "a directory":
+        raise IsADirectoryError(f"{path}: is a directory, not a CSV file")
+    if kind is not None:
+        raise OSError(f"{path}: is {kind}, not a regular file; CSV files are read from regular files only")
+
+
+def _unreadable(path: Path, exc: OSError) -> OSError:
+    if isinstance(exc, FileNotFoundError):
+        return FileNotFoundError(f"{path}: file not found")
+    return OSError(f"{path}: cannot read the file ({exc.strerror or exc})")
+
+
+def _open_regular(path: Path):
+    """``path`` opened for binary reading, refused (one line) unless it is a regular file.
+
+    The path is checked before it is opened (opening a pipe would wait for a writer), and the
+    opened file again (the path may have been replaced in between)."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise _unreadable(path, exc) from None
+    _refuse_kind(path, mode)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise _unreadable(path, exc) from None
+    try:
+        _refuse_kind(path, os.fstat(fd).st_mode)
+    except OSError:
+        os.close(fd)
+        raise
+    return os.fdopen(fd, "rb")
+
+
+def _text_lines(fh, path: Path, digest):
+    """The lines of UTF-8 file ``fh`` (binary), each with its line break, read in blocks of
+    :data:`_READ_BYTES`; a leading byte-order mark is skipped and ``digest`` takes every byte.
+
+    Lines end at ``\n``, ``\r\n`` or ``\r`` (as :mod:`csv` expects, like ``open(newline="")``); a
+    line longer than :data:`MAX_LINE_CHARS` is an error, so a file without line breaks cannot
+    fill memory."""
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    done, rest, first = 0, "", True  # bytes of the file before this block; the unfinished last line
+    block = fh.read(_READ_BYTES)
+    digest.update(block)
+    while True:
+        final = not block
+        pending = len(decoder.getstate()[0])  # bytes of a character begun in the last block
+        try:
+            text = decoder.decode(block, final)
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {done - pending + exc.start})") from None
+        if first and text:
+            text, first = text.removeprefix("\ufeff"), False
+        text = rest + text
+        start = 0
+        for m in _LINE_BREAK.finditer(text):
+            if m.end() == len(text) and m.group() == "\r" and not final:
+                break  # "\r\n" may continue in the next block
+            yield text[start:m.end()]
+            start = m.end()
+        rest = text[start:]
+        if len(rest) > MAX_LINE_CHARS:
+            raise ValueError(f"{path}: a line is longer than {MAX_LINE_CHARS} characters (not a CSV recording?)")
+        if final:
+            if rest:
+                yield rest
+            return
+        done += len(block)
+        block = fh.read(_READ_BYTES)
+        digest.update(block)
+
+
+class _Columns:
+    """The used columns of the data rows, parsed into float64 blocks of :data:`_BLOCK_ROWS` rows
+    (so the Python objects alive at once are bounded whatever the file's length)."""
+
+    def __init__(self, n_cols: int):
+        self.n_cols, self.blocks, self.rows = n_cols, [], []
+
+    def append(self, values: list) -> None:
+        self.rows.append(values)
+        if len(self.rows) == _BLOCK_ROWS:
+            self.blocks.append(np.array(self.rows, dtype=float).reshape(-1, self.n_cols))
+            self.rows = []
+
+    def finish(self) -> list:
+        if self.rows:
+            self.blocks.append(np.array(self.rows, dtype=float).reshape(-1, self.n_cols))
+            self.rows = []
+        return self.blocks
+
+
+def _without_nan(blocks: list, n_cols: int) -> np.ndarray:
+    """The rows of ``blocks`` without a NaN, in one (N, n_cols) array; the blocks are consumed
+    (freed as they are copied, so the peak is about one copy of the data)."""
+    n_ok = sum(int(np.isfinite(b).all(axis=1).sum()) for b in blocks)
+    out = np.empty((n_ok, n_cols))
+    at = 0
+    blocks.reverse()
+    while blocks:
+        b = blocks.pop()
+        ok = b[np.isfinite(b).all(axis=1)]
+        out[at:at + len(ok)] = ok
+        at += len(ok)
+    return out
+
+
 def read_recording(path, time: str | None, inputs, states, *, like: Recording | None = None) -> Recording:
     """Read the used columns of one CSV file and drop the rows holding a NaN.
+
+    The file is read once, in blocks, and its rows parsed into float64 blocks: the memory taken
+    is about twice the returned arrays (the used columns of every row, 8 bytes a number) plus a
+    constant (about :data:`_READ_BYTES` and :data:`_BLOCK_ROWS` rows), whatever the size of the
+    file or the number of its unused columns.
 
     Parameters
     ----------
     path : path-like
-        CSV file with a header row.
+        CSV file with a header row; a regular file (not a directory, pipe or device).
     time : str or None
         Name of the time column (s), or None.
     inputs, states : sequence of str
@@ -321,80 +461,69 @@ def read_recording(path, time: str | None, inputs, states, *, like: Recording | 
     Raises
     ------
     ValueError
-        Not UTF-8 text, no header or no data rows, a missing column, a row longer than the
-        header, a cell that is not a plain number, time not strictly increasing, or no row
-        without NaN.
+        Not UTF-8 text, a line longer than :data:`MAX_LINE_CHARS`, no header or no data rows,
+        a missing column, a row longer than the header, a cell that is not a plain number, time
+        not strictly increasing, or no row without NaN.
     OSError
-        The file cannot be read: :class:`FileNotFoundError` and :class:`IsADirectoryError`
-        with a one-line message naming it.
+        The file cannot be read or is not a regular file, with a one-line message naming it:
+        :class:`FileNotFoundError`, :class:`IsADirectoryError`, :class:`OSError` for a pipe,
+        device or socket.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except IsADirectoryError:
-        raise IsADirectoryError(f"{path}: is a directory, not a CSV file") from None
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: file not found") from None
-    except OSError as exc:
-        raise OSError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    reader = csv.reader(io.StringIO(text, newline=""))
-    try:
-        header = _next_row(reader)
-        if header is None:
-            raise ValueError(f"{path}: empty file (a header row naming the columns is required)")
-        header = [cell.strip() for cell in header]
-        dlc = header[0].lower() == "scorer"
-        if dlc:
-            header = _dlc_header(path, reader, header)
-        wanted = ([time] if time is not None else []) + list(inputs) + list(states)
-        missing = [c for c in wanted if c not in header]
-        if missing:
-            other = f" (which {like.name} has)" if like is not None else ""
-            joined = " (joined from its DeepLabCut header rows as <bodypart>_<coord>)" if dlc else ""
-            raise ValueError(f"{path}: no column {', '.join(repr(c) for c in missing)}{other}; "
-                             f"the file has {', '.join(repr(c) for c in header)}{joined}")
-        doubled = [c for c in wanted if header.count(c) > 1]
-        if doubled:
-            raise ValueError(f"{path}: column {doubled[0]!r} appears {header.count(doubled[0])} times in the header")
-        index = [header.index(c) for c in wanted]
-        values, lines = [], []
-        for row in reader:
-            if not row:
-                continue  # a blank line
-            if len(row) > len(header):
-                raise ValueError(f"{path}: line {reader.line_num}: {len(row)} fields, more than the "
-                                 f"{len(header)} of the header")
-            values.append([_number(row[j] if j < len(row) else "", path, reader.line_num, c)
-                           for j, c in zip(index, wanted)])
-            lines.append(reader.line_num)
-    except csv.Error as exc:
-        raise ValueError(f"{path}: line {reader.line_num}: not valid CSV ({exc})") from None
-    if not values:
+    digest = hashlib.sha256()
+    wanted = ([time] if time is not None else []) + list(inputs) + list(states)
+    columns = _Columns(len(wanted))
+    with _open_regular(path) as fh:
+        reader = csv.reader(_text_lines(fh, path, digest))
+        try:
+            header = _next_row(reader)
+            if header is None:
+                raise ValueError(f"{path}: empty file (a header row naming the columns is required)")
+            header = [cell.strip() for cell in header]
+            dlc = header[0].lower() == "scorer"
+            if dlc:
+                header = _dlc_header(path, reader, header)
+            missing = [c for c in wanted if c not in header]
+            if missing:
+                other = f" (which {like.name} has)" if like is not None else ""
+                joined = " (joined from its DeepLabCut header rows as <bodypart>_<coord>)" if dlc else ""
+                raise ValueError(f"{path}: no column {', '.join(repr(c) for c in missing)}{other}; "
+                                 f"the file has {', '.join(repr(c) for c in header)}{joined}")
+            doubled = [c for c in wanted if header.count(c) > 1]
+            if doubled:
+                raise ValueError(f"{path}: column {doubled[0]!r} appears {header.count(doubled[0])} times in the header")
+            index = [header.index(c) for c in wanted]
+            last_t = last_line = None  # the last given time and its line
+            for row in reader:
+                if not row:
+                    continue  # a blank line
+                if len(row) > len(header):
+                    raise ValueError(f"{path}: line {reader.line_num}: {len(row)} fields, more than the "
+                                     f"{len(header)} of the header")
+                values = [_number(row[j] if j < len(row) else "", path, reader.line_num, c)
+                          for j, c in zip(index, wanted)]
+                if time is not None and not math.isnan(values[0]):
+                    if last_t is not None and values[0] <= last_t:
+                        raise ValueError(f"{path}: time {time!r} does not increase at line {reader.line_num} "
+                                         f"({values[0]:.9g} s after {last_t:.9g} s at line {last_line})")
+                    last_t, last_line = values[0], reader.line_num
+                columns.append(values)
+        except csv.Error as exc:
+            raise ValueError(f"{path}: line {reader.line_num}: not valid CSV ({exc})") from None
+    blocks = columns.finish()
+    n_rows = sum(len(b) for b in blocks)
+    if not n_rows:
         raise ValueError(f"{path}: no data rows after the header")
-    data = np.array(values, dtype=float).reshape(len(values), len(wanted))
-    lines = np.array(lines)
     intervals = np.empty(0)
     if time is not None:
-        given = ~np.isnan(data[:, 0])
-        t, at = data[given, 0], lines[given]
-        intervals = np.diff(t)
-        bad = np.flatnonzero(intervals <= 0)
-        if bad.size:
-            i = bad[0]
-            raise ValueError(f"{path}: time {time!r} does not increase at line {at[i + 1]} "
-                             f"({t[i + 1]:.9g} s after {t[i]:.9g} s at line {at[i]})")
-    ok = np.isfinite(data).all(axis=1)
-    if not ok.any():
-        raise ValueError(f"{path}: every one of the {len(data)} rows has a NaN in a used column")
-    data = data[ok]
+        intervals = np.diff(np.concatenate([b[~np.isnan(b[:, 0]), 0] for b in blocks]))
+    data = _without_nan(blocks, len(wanted))
+    if not len(data):
+        raise ValueError(f"{path}: every one of the {n_rows} rows has a NaN in a used column")
     n_t = 1 if time is not None else 0
     n_u = len(inputs)
-    return Recording(path, hashlib.sha256(raw).hexdigest(), data[:, 0] if n_t else None,
-                     data[:, n_t:n_t + n_u], data[:, n_t + n_u:], intervals, len(values), int((~ok).sum()))
+    return Recording(path, digest.hexdigest(), data[:, 0] if n_t else None,
+                     data[:, n_t:n_t + n_u], data[:, n_t + n_u:], intervals, n_rows, n_rows - len(data))
 
 
 def parse_labels(items) -> dict:

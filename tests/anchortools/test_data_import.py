@@ -10,7 +10,10 @@ error is at most ``h J / 4`` more.
 from __future__ import annotations
 
 import errno
+import hashlib
 import json
+import os
+import tracemalloc
 
 import h5py
 import numpy as np
@@ -446,3 +449,102 @@ def test_deeplabcut_header_errors(tmp_path, capsys, monkeypatch, case):
     msg = one_error(capsys, ["data", "import", "--csv", "dlc.csv", "--inputs", "pwm", "--states", "theta",
                              "--static", "--out", "o"])
     assert msg == "anchortools data import: error: " + message
+
+
+# ---------------------------------------------------------------------------- only regular files, bounded memory
+@pytest.mark.parametrize("kind", ["device", "fifo"])
+def test_devices_and_pipes_are_refused_in_one_line(tmp_path, capsys, monkeypatch, kind):
+    """issue 26, item 4: /dev/zero (or a pipe) was read without bound until memory ran out."""
+    monkeypatch.chdir(tmp_path)
+    if kind == "fifo":
+        os.mkfifo("pipe.csv")  # no writer: opening it for reading must not wait
+        path, what = "pipe.csv", "a pipe (FIFO)"
+    else:
+        path, what = "/dev/zero", "a character device"
+    msg = one_error(capsys, [*BASE, "--csv", path, "--split", "train", "--out", "o"])
+    assert msg == (f"anchortools data import: error: {path}: is {what}, not a regular file; CSV files are read from "
+                   "regular files only")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_line_without_end_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(data_import, "MAX_LINE_CHARS", 1000)
+    path = tmp_path / "long.csv"
+    path.write_text("t,pwm,theta\n" + "1" * 5000)
+    with pytest.raises(ValueError, match="^.*long.csv: a line is longer than 1000 characters"):
+        data_import.read_recording(path, "t", ["pwm"], ["theta"])
+
+
+def test_lines_and_digest_do_not_depend_on_the_read_blocks(tmp_path, monkeypatch):
+    """A "\\r\\n", a multi-byte character or the byte-order mark split across two read blocks."""
+    text = "\ufefft,pwm,theta\r\n0,1,2\r\n0.1,1,\"3\"\r0.2,1,4\n0.3,\u00e9\n"
+    path = tmp_path / "f.csv"
+    path.write_bytes(text.encode())
+    for size in (1, 2, 3, 5, 7, 1 << 20):
+        monkeypatch.setattr(data_import, "_READ_BYTES", size)
+        with pytest.raises(ValueError, match="line 5, column 'pwm': '\u00e9' is not a number"):
+            data_import.read_recording(path, "t", ["pwm"], ["theta"])
+    good = text[:text.index("0.3")].encode()
+    path.write_bytes(good + b"0.3,1,\xff\n")
+    for size in (1, 4, 1 << 20):
+        monkeypatch.setattr(data_import, "_READ_BYTES", size)
+        with pytest.raises(ValueError, match=rf"f.csv: not UTF-8 text \(invalid start byte at byte {len(good) + 6}\)$"):
+            data_import.read_recording(path, "t", ["pwm"], ["theta"])
+    path.write_bytes(good)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    for size in (1, 3, 1 << 20):
+        monkeypatch.setattr(data_import, "_READ_BYTES", size)
+        rec = data_import.read_recording(path, "t", ["pwm"], ["theta"])
+        assert rec.sha256 == digest and rec.n_rows == 3
+        np.testing.assert_array_equal(rec.x[:, 0], [2.0, 3.0, 4.0])
+
+
+#: Peak memory (tracemalloc) of reading a recording, at most this many times its arrays (every
+#: used column of every row, float64), plus a constant of a few read blocks.
+READ_PEAK_MULTIPLE = 2.5
+#: Peak memory of the whole import, at most this many times the output arrays (states and inputs).
+IMPORT_PEAK_MULTIPLE = 8.0
+#: Constant part of the bounds: the reader's read blocks, decoded text and rows of a float64 block.
+READ_SLACK = 3 * 2**20
+
+
+@pytest.fixture(scope="module")
+def big_csv(tmp_path_factory):
+    """A ~20 MB DeepLabCut-like recording: t, pwm, theta and 80 columns that are not imported
+    (other body parts), 20 000 rows at 50 frames/s."""
+    path = tmp_path_factory.mktemp("big") / "big.csv"
+    n = 20_000
+    t = np.arange(n) * 0.02
+    unused = ",".join(f"{0.5 + j / 1000:.9f}" for j in range(80))
+    with open(path, "w") as fh:
+        fh.write("t,pwm,theta," + ",".join(f"part{j}" for j in range(80)) + "\n")
+        fh.writelines(f"{ti:.2f},{ui:.1f},{xi:.9f},{unused}\n" for ti, ui, xi in zip(t, square(t), np.sin(t)))
+    return path
+
+
+def test_reading_takes_a_bounded_multiple_of_its_arrays(big_csv):
+    """issue 26, item 4: a 244 MB CSV peaked at 4.76 GB (the file's bytes, its text and every
+    row's cells in Python lists); the peak is now set by the used columns, not the file."""
+    assert big_csv.stat().st_size > 19e6
+    tracemalloc.start()
+    try:
+        rec = data_import.read_recording(big_csv, "t", ["pwm"], ["theta"])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    arrays = rec.n_rows * 3 * 8
+    assert rec.n_rows == 20_000 and rec.x[-1, 0] == round(np.sin(19_999 * 0.02), 9)
+    assert peak < READ_PEAK_MULTIPLE * arrays + READ_SLACK, (peak, arrays)
+
+
+def test_the_import_takes_a_bounded_multiple_of_its_output(big_csv, tmp_path):
+    tracemalloc.start()
+    try:
+        res = import_csv([big_csv], tmp_path, target="train", time="t", inputs=["pwm"], states=["theta"],
+                         window=10.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    output = res.n_added * res.n_steps * 2 * 8
+    assert res.n_added == 40
+    assert peak < IMPORT_PEAK_MULTIPLE * output + READ_SLACK, (peak, output)
