@@ -18,7 +18,7 @@ import os
 import sys
 import warnings
 
-from anchortools.cli.errors import report
+from anchortools.cli.errors import OneLineParser, report
 
 #: Command modules, in the order they appear in ``anchortools --help``.
 COMMAND_MODULES = ["demo", "generate", "data", "reproduce", "record", "fmu", "cosim", "learn"]
@@ -43,7 +43,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         The arguments to be parsed: a plugin named by their first positional is loaded (and
         registers its real parser); the other plugins appear as names only.
     """
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="anchortools",
         description="Equilibrium-anchored predictors for soft and continuum robots.",
     )

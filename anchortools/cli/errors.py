@@ -1,12 +1,13 @@
 """The one error format of the command line: ``anchortools <command>: error: <one line>`` on
 stderr, exit code 2 (:data:`EXIT_ERROR`), for bad arguments, bad or unreadable files, a full
-disk and a refused run alike (``argparse``'s own usage errors have the same form and code)."""
+disk and a refused run alike (usage errors too: :class:`OneLineParser`)."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 
-__all__ = ["EXIT_ERROR", "CommandError", "report"]
+__all__ = ["EXIT_ERROR", "CommandError", "OneLineParser", "report"]
 
 #: Exit code of every failed command.
 EXIT_ERROR = 2
@@ -36,3 +37,35 @@ def report(command: str, error) -> int:
     line = lines[0] + (" (...)" if len(lines) > 1 else "")
     print(f"anchortools {command}: error: {line}", file=sys.stderr)
     return EXIT_ERROR
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``argparse`` parser whose usage errors are one line, without the usage block (that is
+    what ``--help`` shows), naming the command they concern; its subcommands' parsers are of
+    this class too."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        """As :meth:`argparse.ArgumentParser.parse_known_args`, but unknown arguments are refused
+        by the (sub)command's own parser, so that the error names it (argparse leaves them to the
+        top-level parser).
+
+        Parameters
+        ----------
+        args : list of str, optional
+        namespace : argparse.Namespace, optional
+        """
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace, extras
+
+    def error(self, message: str):
+        """Print ``<prog>: error: <message> (see <prog> --help)`` on stderr and exit with :data:`EXIT_ERROR`.
+
+        Parameters
+        ----------
+        message : str
+            What is wrong with the arguments.
+        """
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(EXIT_ERROR)

@@ -4,6 +4,7 @@ before the demo runs; a failed study leaves no empty output folder."""
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import pytest
@@ -110,3 +111,26 @@ def test_ctrl_c_is_one_line_and_warnings_carry_no_source(tmp_path, capsys, monke
     assert err == ["warning: a part was unreadable; recomputing it",
                    "anchortools reproduce: interrupted; run the same command again to resume what it had finished"]
     assert not (tmp_path / "o").exists()  # nothing written before the interruption: no empty folder
+
+
+def _leaf_commands(parser, prefix=()):
+    """Every runnable command as its argv prefix, e.g. ("reproduce", "continuum")."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return [prefix]
+    out = []
+    for name, sub in subs[0].choices.items():
+        out += _leaf_commands(sub, (*prefix, name))
+    return out
+
+
+def test_usage_errors_are_one_line_for_every_command(capsys):
+    """issue 26, Poor: argparse printed its usage block before the error line."""
+    commands = _leaf_commands(build_parser(["--help"]))
+    assert ("reproduce", "softtail") in commands and ("data", "import") in commands and len(commands) >= 12
+    for argv in [*commands, ("reproduce",), ("data",)]:
+        with pytest.raises(SystemExit) as exc:
+            main([*argv, "--no-such-option"])
+        assert exc.value.code == 2, argv
+        line = _one_error_line(capsys, " ".join(argv))
+        assert "usage:" not in line and line.endswith(f"(see anchortools {' '.join(argv)} --help)"), line
