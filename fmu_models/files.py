@@ -165,6 +165,8 @@ def atomic_write(path, *, what: str = "file"):
         If the file system is full: ``"cannot write <what> <path>: no space left on device"``.
     FileNotFoundError
         If the folder of ``path`` does not exist.
+    IsADirectoryError
+        If ``path`` is a folder (checked before anything is written).
 
     Examples
     --------
@@ -174,6 +176,8 @@ def atomic_write(path, *, what: str = "file"):
     path = Path(path)
     if not path.parent.is_dir():
         raise FileNotFoundError(f"cannot write {what} {path}: folder {path.parent} does not exist")
+    if path.is_dir():  # os.replace would fail naming the temporary file
+        raise IsADirectoryError(f"cannot write {what} {path}: it is a folder; give a file name")
     remove_stale_temps(path.parent)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:

@@ -9,6 +9,8 @@ none (inputs keep their start values). The result is written as a one-trajectory
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from anchortools.cli.errors import report
@@ -91,6 +93,9 @@ def run(args) -> int:
     )
 
     try:
+        if Path(args.out).is_dir():
+            raise IsADirectoryError(f"--out {args.out} is a folder; give the name of the HDF5 file to write "
+                                    f"(e.g. {Path(args.out) / 'cosim.h5'})")
         start = start_values(args.set)
         if not (np.isfinite(args.t_ramp) and args.t_ramp >= 0):
             raise ValueError(f"--t-ramp must be a finite duration >= 0 s, got {args.t_ramp!r}")

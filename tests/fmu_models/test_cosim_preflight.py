@@ -88,3 +88,12 @@ def test_the_library_checks_the_same(fmu):
     assert check_run(md, start_time=0.0, stop_time=2.0, output_interval=0.04, start_values={"mu": 1.0}) == 50
     with pytest.raises(ValueError, match="sample period 0.02 s"):
         check_run(md, start_time=0.0, stop_time=2.01, output_interval=None, start_values={})
+
+
+def test_out_a_folder_is_one_line_before_the_run(fmu, tmp_path, capsys):
+    """issue 26, Poor: `cosim --out DIR` failed after the run, naming a temporary file."""
+    assert main(["cosim", str(fmu), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"anchortools cosim: error: --out {tmp_path} is a folder; give the name of the HDF5 file to "
+                   f"write (e.g. {tmp_path / 'cosim.h5'})"]
+    assert list(tmp_path.iterdir()) == []

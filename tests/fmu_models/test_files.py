@@ -84,3 +84,13 @@ def test_a_missing_folder_is_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="folder .*nope does not exist"):
         with atomic_write(tmp_path / "nope" / "x.json"):
             pass
+
+
+def test_a_folder_as_the_target_is_one_line_naming_it(tmp_path):
+    """issue 26, Poor: os.replace(tmp, folder) named the temporary file."""
+    folder = tmp_path / "out"
+    folder.mkdir()
+    with pytest.raises(IsADirectoryError, match=f"^cannot write data set {folder}: it is a folder; give a file name$"):
+        with atomic_write(folder, what="data set") as tmp:
+            tmp.write_text("x")
+    assert sorted(tmp_path.iterdir()) == [folder] and not any(folder.iterdir())
