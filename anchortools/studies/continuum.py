@@ -43,7 +43,7 @@ from tqdm.auto import tqdm
 from fmu_models.files import atomic_write
 
 from anchortools.models.baselines import N4SID, DMDc, EDMDKoopman, MLPDynamics, SINDYc
-from anchortools.data.dataset_files import load_dataset
+from anchortools.data.dataset_files import Dataset, load_dataset
 from anchortools.models.features import IdentityLift
 from anchortools.data.generation import generate_dataset
 from anchortools.core.metrics import score_rollouts, tip_lag
@@ -420,19 +420,35 @@ def run_baselines(ds, config, std, progress) -> dict:
 _FILES = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")
 
 
-def _check_data_dir(data_dir) -> None:
-    """A data set the user names must exist: a typo never triggers a generation."""
+def _given_dataset(data_dir) -> Dataset:
+    """The data set the user names, refused in one line when it is missing (a typo never
+    triggers a generation) or when its states are not a rod's: the study scores backbone
+    positions, so the layout needs the field ``p`` (e.g. ``StateLayout.cosserat``)."""
     missing = [f for f in _FILES if not (Path(data_dir) / f).is_file()]
     if missing:
         raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to generate one")
+    ds = load_dataset(data_dir)
+    layout = ds.layout
+    if not layout.has("p"):
+        names = f" ({', '.join(layout.state_names)})" if 0 < len(layout.state_names) <= 6 else ""
+        raise ValueError(f"{data_dir}: the continuum study needs backbone positions in the state (a layout with "
+                         f"the field 'p', as the continuum arm's); this data set has {layout.n_x} state(s){names} "
+                         f"with fields {list(layout.fields) or 'none'} and {ds.equilibria.u.shape[1]} input(s)"
+                         + ("; for the soft tail use `anchortools reproduce softtail --data`"
+                            if layout.n_x == 1 and ds.equilibria.u.shape[1] == 2 else ""))
+    if ds.test.n_traj == 0 or ds.train.n_traj < 2:
+        raise ValueError(f"{data_dir}: need at least 2 training and 1 test trajectory")
+    return ds
 
 
 def _dataset(out: Path, data_dir, regime: ArmRegime | None, config: ContinuumConfig, seed: int, workers, progress):
-    """The data set of one (regime, data seed): the user's (``data_dir``), or generated into
-    ``out / "data"`` if it is not there yet."""
+    """The data set of one (regime, data seed): the user's (``data_dir``, a path or the
+    :class:`Dataset` already read from it), or generated into ``out / "data"`` if it is not
+    there yet."""
+    if isinstance(data_dir, Dataset):
+        return data_dir, Path(data_dir.path)
     if data_dir is not None:
-        _check_data_dir(data_dir)
-        return load_dataset(data_dir), Path(data_dir)
+        return _given_dataset(data_dir), Path(data_dir)
     data_dir = out / "data"
     if not all((data_dir / f).is_file() for f in _FILES):
         _log(f"generating the '{regime.name}' arm data set (size '{config.data_preset}', seed {seed}) in {data_dir}")
@@ -679,8 +695,8 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
         The regime; None for the user's data set ``data_dir``.
     config : ContinuumConfig
         The protocol (its ``data_seeds``, sweeps, diagnostics and regime map).
-    data_dir : path-like, optional
-        The user's data set (one data set, no plant).
+    data_dir : path-like or Dataset, optional
+        The user's data set (one data set, no plant), or the :class:`Dataset` read from it.
     workers : int, optional
         Processes for data generation.
     progress, figures, record : bool
@@ -822,7 +838,7 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     if out.exists() and not out.is_dir():
         raise ValueError(f"output path {out} exists and is not a folder")
     if data_dir is not None:
-        _check_data_dir(data_dir)  # before the output folder is made
+        data_dir = _given_dataset(data_dir)  # checked before the output folder is made
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     if data_dir is not None:

@@ -48,7 +48,7 @@ from anchortools.versions import package_versions
 from anchortools.studies.softtail_protocol import PROTOCOLS, SwitchingProtocol, generate_softtail_dataset
 from anchortools.studies.softtail_report import write_report
 
-__all__ = ["PAPER", "PRESETS", "SoftTailConfig", "reproduce_softtail", "run_softtail_data_set",
+__all__ = ["PAPER", "PRESETS", "SoftTailConfig", "check_data_set", "reproduce_softtail", "run_softtail_data_set",
            "switching_frequency"]
 
 #: The paper's soft-tail claims (Sec. IV-A): HYBRID's smallest reduction of the mean RMSE over
@@ -373,6 +373,47 @@ def _study_config(config: SoftTailConfig) -> StudyConfig:
     return study
 
 
+def check_data_set(ds, config: SoftTailConfig) -> tuple[float, str, dict]:
+    """Refuse, in one line, a data set the soft-tail study cannot run on.
+
+    Parameters
+    ----------
+    ds : Dataset
+    config : SoftTailConfig
+
+    Returns
+    -------
+    train_hz : float
+        The training runs' switching frequency (Hz), :func:`training_frequency`.
+    train_source : {"label", "estimated"}
+    groups : dict
+        :func:`group_test_runs`.
+
+    Raises
+    ------
+    ValueError
+        Not one state (the angle) and two pump inputs, training runs that never switch, an
+        angle over 2 pi stored as radians, or no test run at a shifted frequency.
+    """
+    n_u = ds.equilibria.u.shape[1]
+    if ds.layout.n_x != 1 or n_u != 2:
+        hint = "; for the continuum arm use `anchortools reproduce continuum --data`" if ds.layout.has("p") else ""
+        raise ValueError(f"{ds.path}: the soft-tail study needs one state (the measured angle) and two pump inputs, "
+                         f"got n_x = {ds.layout.n_x}, n_u = {n_u}{hint}")
+    train_hz, train_source = training_frequency(ds)
+    if not train_hz > 0:
+        raise ValueError(f"{ds.path}: the training runs never switch pumps (no switching frequency)")
+    peak = max(float(np.max(np.abs(part))) for part in (ds.equilibria.x, ds.train.x, ds.test.x))
+    if config.angle_unit == "rad" and peak > 2 * np.pi:
+        raise ValueError(f"{ds.path}: the angle reaches {peak:.4g}, more than 2 pi: it looks like degrees; "
+                         "use --angle-unit deg (angle_unit='deg')")
+    groups = group_test_runs(ds, train_hz)
+    if all(g["in_distribution"] for g in groups.values()):
+        raise ValueError(f"{ds.path}: every test run switches at the training frequency ({train_hz:g} Hz); the study "
+                         "needs shifted-frequency test runs (label them with switching_hz)")
+    return train_hz, train_source, groups
+
+
 def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = None,
                           progress: bool = True) -> tuple[dict, dict]:
     """The soft-tail protocol on one data set.
@@ -395,21 +436,8 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
         ``quasi_static_error_deg`` (simulated plant only).
     predictions : dict of name -> array (n_test, T, 1)
     """
-    if ds.layout.n_x != 1 or ds.equilibria.u.shape[1] != 2:
-        raise ValueError(f"{ds.path}: the soft-tail study needs one state (the measured angle) and two pump inputs, "
-                         f"got n_x = {ds.layout.n_x}, n_u = {ds.equilibria.u.shape[1]}")
-    train_hz, train_source = training_frequency(ds)
-    if not train_hz > 0:
-        raise ValueError(f"{ds.path}: the training runs never switch pumps (no switching frequency)")
+    train_hz, train_source, groups = check_data_set(ds, config)
     scale = config.to_degrees
-    peak = max(float(np.max(np.abs(part))) for part in (ds.equilibria.x, ds.train.x, ds.test.x))
-    if config.angle_unit == "rad" and peak > 2 * np.pi:
-        raise ValueError(f"{ds.path}: the angle reaches {peak:.4g}, more than 2 pi: it looks like degrees; "
-                         "use --angle-unit deg (angle_unit='deg')")
-    groups = group_test_runs(ds, train_hz)
-    if all(g["in_distribution"] for g in groups.values()):
-        raise ValueError(f"{ds.path}: every test run switches at the training frequency ({train_hz:g} Hz); the study "
-                         "needs shifted-frequency test runs (label them with switching_hz)")
     envelope = float(np.max(np.abs(ds.equilibria.x[:, 0])) * scale)
     say = _log if progress else None
     study = run_study(ds.equilibria, ds.train, ds.test, _study_config(config), progress=say)
@@ -433,13 +461,20 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
 
 
 # ---------------------------------------------------------------------------- entry point
-def _dataset(out: Path, data_dir, config: SoftTailConfig, seed: int, plant: SoftTail, progress: bool):
-    if data_dir is not None:
-        missing = [f for f in _FILES if not (Path(data_dir) / f).is_file()]
-        if missing:
-            raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to "
-                                    "generate one")
-        return load_dataset(data_dir)
+def _given_dataset(data_dir, config: SoftTailConfig):
+    """The user's data set, read and checked (:func:`check_data_set`) before anything is written."""
+    missing = [f for f in _FILES if not (Path(data_dir) / f).is_file()]
+    if missing:
+        raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to "
+                                "generate one")
+    ds = load_dataset(data_dir)
+    check_data_set(ds, config)
+    return ds
+
+
+def _dataset(out: Path, given, config: SoftTailConfig, seed: int, plant: SoftTail, progress: bool):
+    if given is not None:
+        return given
     target = out / f"seed{seed}" / "data"
     if all((target / f).is_file() for f in _FILES):
         try:
@@ -503,13 +538,14 @@ def reproduce_softtail(out_dir, preset: str = "quick", *, data_dir=None, config:
             raise ValueError(f"unknown soft-tail preset {preset!r}; choose from {sorted(PRESETS)}")
         config = PRESETS[preset]
     out = Path(out_dir)
+    given = _given_dataset(data_dir, config) if data_dir is not None else None
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     plant = None if data_dir is not None else SoftTail()
     seeds = ("given",) if data_dir is not None else config.data_seeds
     per_seed, first_predictions, first_ds = {}, None, None
     for seed in seeds:
-        ds = _dataset(out, data_dir, config, seed, plant, progress)
+        ds = _dataset(out, given, config, seed, plant, progress)
         if progress:
             _log(f"data seed {seed}: D2 {ds.equilibria.count_text()}, train {ds.train.count_text()}, "
                  f"test {ds.test.count_text()}")
