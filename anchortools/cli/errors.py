@@ -42,7 +42,16 @@ def report(command: str, error) -> int:
 class OneLineParser(argparse.ArgumentParser):
     """An ``argparse`` parser whose usage errors are one line, without the usage block (that is
     what ``--help`` shows), naming the command they concern; its subcommands' parsers are of
-    this class too."""
+    this class too.
+
+    Parameters
+    ----------
+    *args, **kwargs
+        As for :class:`argparse.ArgumentParser`.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
 
     def parse_known_args(self, args=None, namespace=None):
         """As :meth:`argparse.ArgumentParser.parse_known_args`, but unknown arguments are refused
