@@ -134,6 +134,7 @@ def run_study(
     test: Trajectories,
     config: StudyConfig | None = None,
     progress=None,
+    keep_going: bool = False,
 ) -> StudyResult:
     """Run the protocol (see the module docstring).
 
@@ -151,13 +152,17 @@ def run_study(
         Protocol settings; defaults to ``StudyConfig()``.
     progress : callable (str) -> None, optional
         Called with a short status message before each predictor.
+    keep_going : bool, default=False
+        A predictor that cannot be selected, fitted or rolled out (a ``ValueError``,
+        ``ArithmeticError`` or ``RuntimeError``, e.g. too few equilibria for a neural anchor's
+        early-stopping split) is left out of the results and its reason recorded in
+        ``summary["failed"]``, instead of ending the study.
 
     Returns
     -------
     StudyResult
     """
     config = config or StudyConfig()
-    layout = test.layout
     fit_part, val_part = train.split([1 - config.validation_fraction, config.validation_fraction], seed=config.seed)
     summary = {
         "dataset": {
@@ -170,38 +175,60 @@ def run_study(
         "table1": {},
         "certificates": {},
         "timings": {},
+        "failed": {},
     }
     fitted, predictions = {}, {}
     for name in config.predictors:
         if progress:
             progress(f"{name}: selecting hyper-parameters")
-        t0 = time.perf_counter()
-        fixed = dict(config.fixed.get(name, {}))
-        grid = dict(config.grids.get(name, {}))
-        memory = memory_params(name, config.memory)
-        if int(np.prod([len(v) for v in grid.values()])) > 1:
-            selection = select_hyperparameters(
-                name, grid, equilibria=equilibria, train=fit_part, validation=val_part, fixed=fixed, extra=memory
-            )
-            params, sel = selection.best_params, selection.to_dict()
-        else:  # nothing to choose: no selection fits
-            params = {**fixed, **{k: v[0] for k, v in grid.items()}}
-            sel = {"best_params": params, "table": []}
-        t1 = time.perf_counter()
-        predictor = make_predictor(name, **params, **memory).fit(train, equilibria)
-        t2 = time.perf_counter()
-        pred = rollout_trajectories(predictor, test)
-        t3 = time.perf_counter()
-        fitted[name], predictions[name] = predictor, pred
-        summary["hyperparameters"][name] = sel
-        summary["table1"][name] = score_rollouts(
-            test.x, pred, layout, predictor.x_scaler_.std_, predictor.eps, config.s_len
-        )
-        cert = predictor.certificate()
-        xs_pred = predictor.x_scaler_.transform(pred)
-        summary["certificates"][name] = {**cert.to_dict(), "rollout_check": check_rollout_bound(cert, xs_pred)}
-        summary["timings"][name] = {"select_s": t1 - t0, "fit_s": t2 - t1, "rollout_s": t3 - t2}
+        try:
+            _study_one(name, config, equilibria, train, test, fit_part, val_part, summary, fitted, predictions)
+        except (ValueError, ArithmeticError, RuntimeError) as exc:
+            if not keep_going:
+                raise
+            # the first sentence: a library's advice after it names its own options, not ours
+            what = (str(exc).strip().splitlines() or ["no message"])[0].split(". ")[0].rstrip(".")
+            summary["failed"][name] = (f"cannot be fitted on {len(equilibria)} equilibria and {train.n_traj} "
+                                       f"training trajectories ({type(exc).__name__}: {what})")
+            for part in ("hyperparameters", "table1", "certificates", "timings"):
+                summary[part].pop(name, None)
+            fitted.pop(name, None)
+            predictions.pop(name, None)
+            if progress:
+                progress(f"{name}: {summary['failed'][name]}")
     return StudyResult(fitted, predictions, summary)
+
+
+def _study_one(name, config, equilibria, train, test, fit_part, val_part, summary, fitted, predictions) -> None:
+    """Select, fit, roll out and score predictor ``name``; the results go into ``summary``,
+    ``fitted`` and ``predictions``."""
+    layout = test.layout
+    t0 = time.perf_counter()
+    fixed = dict(config.fixed.get(name, {}))
+    grid = dict(config.grids.get(name, {}))
+    memory = memory_params(name, config.memory)
+    if int(np.prod([len(v) for v in grid.values()])) > 1:
+        selection = select_hyperparameters(
+            name, grid, equilibria=equilibria, train=fit_part, validation=val_part, fixed=fixed, extra=memory
+        )
+        params, sel = selection.best_params, selection.to_dict()
+    else:  # nothing to choose: no selection fits
+        params = {**fixed, **{k: v[0] for k, v in grid.items()}}
+        sel = {"best_params": params, "table": []}
+    t1 = time.perf_counter()
+    predictor = make_predictor(name, **params, **memory).fit(train, equilibria)
+    t2 = time.perf_counter()
+    pred = rollout_trajectories(predictor, test)
+    t3 = time.perf_counter()
+    fitted[name], predictions[name] = predictor, pred
+    summary["hyperparameters"][name] = sel
+    summary["table1"][name] = score_rollouts(
+        test.x, pred, layout, predictor.x_scaler_.std_, predictor.eps, config.s_len
+    )
+    cert = predictor.certificate()
+    xs_pred = predictor.x_scaler_.transform(pred)
+    summary["certificates"][name] = {**cert.to_dict(), "rollout_check": check_rollout_bound(cert, xs_pred)}
+    summary["timings"][name] = {"select_s": t1 - t0, "fit_s": t2 - t1, "rollout_s": t3 - t2}
 
 
 def format_table(table1: dict) -> str:

@@ -216,6 +216,9 @@ def run_softtail(args: argparse.Namespace) -> int:
     rows = [[LABELS.get(name, name)] + [" / ".join(fmt(v, ".2f", "inf") for v in means[label][name]) for label in means]
             for name in next(iter(means.values()))]
     print(markdown_table(["predictor"] + list(means), rows))
+    for seed, res in results["seeds"].items():
+        for name, reason in res["study"].get("failed", {}).items():
+            print(f"  {LABELS.get(name, name)} ({'given data' if seed == 'given' else 'data seed ' + seed}): {reason}")
     for name, c in results["summary"]["claims"].items():
         per = ", ".join("n/a" if m is None else f"{100 * m:+.1f} %" for m in c["measured"])
         print(f"  {name}: at least {per} (holds on {c['holds']} of {c['n']}, reproduced on {c['reproduced']} of "

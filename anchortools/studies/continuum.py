@@ -32,15 +32,11 @@ import hashlib
 import json
 import sys
 import time
-import warnings
-import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
-
-from fmu_models.files import atomic_write
 
 from anchortools.models.baselines import N4SID, DMDc, EDMDKoopman, MLPDynamics, SINDYc
 from anchortools.data.dataset_files import Dataset, load_dataset
@@ -64,6 +60,8 @@ from anchortools.studies.continuum_diagnostics import (
     win_rates,
 )
 from anchortools.studies.continuum_report import write_figures, write_report
+from anchortools.studies.stages import Stages as _Stages
+from anchortools.studies.stages import data_fingerprint as _data_fingerprint
 
 __all__ = ["PAPER", "PRESETS", "ContinuumConfig", "reproduce_continuum", "run_data_set", "run_regime"]
 
@@ -210,55 +208,6 @@ PRESETS = {
     ),
     "paper": ContinuumConfig("paper"),
 }
-
-
-# ---------------------------------------------------------------------------- stage cache
-class _Stages:
-    """Results of finished stages in ``DIR/.stages/<name>.json`` (+ ``.npz`` for arrays),
-    valid only for the configuration and data fingerprints they were computed with."""
-
-    def __init__(self, out: Path, key: str):
-        self.dir = out / ".stages"
-        self.dir.mkdir(parents=True, exist_ok=True)
-        self.key = key
-
-    def get(self, name: str):
-        path = self.dir / f"{name}.json"
-        if not path.is_file():
-            return None
-        try:
-            stored = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            warnings.warn(f"{path} does not read back ({exc}); recomputing its stage", RuntimeWarning, stacklevel=2)
-            return None
-        if not isinstance(stored, dict) or stored.get("key") != self.key or "result" not in stored:
-            return None
-        return stored["result"]
-
-    def put(self, name: str, result: dict) -> dict:
-        write_json(self.dir / f"{name}.json", {"key": self.key, "result": result})
-        return json_safe(result)
-
-    def get_arrays(self, name: str) -> dict | None:
-        """The arrays stored by :meth:`put_arrays` for this key, or None (missing, stale or
-        unreadable: then the stage is recomputed)."""
-        path = self.dir / f"{name}.npz"
-        if not path.is_file():
-            return None
-        try:
-            with np.load(path, allow_pickle=False) as f:
-                arrays = {k: f[k] for k in f.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            warnings.warn(f"{path} does not read back ({exc}); recomputing its stage", RuntimeWarning, stacklevel=2)
-            return None
-        key = arrays.pop("_key", None)
-        return arrays if key is not None and str(key) == self.key else None
-
-    def put_arrays(self, name: str, arrays: dict) -> dict:
-        """Store ``arrays`` atomically (temporary sibling, then rename), tagged with the key."""
-        with atomic_write(self.dir / f"{name}.npz", what="stage file") as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, _key=np.array(self.key), **arrays)
-        return dict(arrays)
 
 
 def _log(msg: str) -> None:
@@ -455,13 +404,6 @@ def _dataset(out: Path, data_dir, regime: ArmRegime | None, config: ContinuumCon
         generate_dataset(data_dir, preset=regime.generation(config.data_preset), plant_factory=regime.plant,
                          workers=workers, seed=seed, progress=progress)  # prints its summary when progress is on
     return load_dataset(data_dir), data_dir
-
-
-def _data_fingerprint(ds) -> str:
-    h = hashlib.sha256()
-    for arr in (ds.equilibria.u, ds.equilibria.x, ds.train.x, ds.train.u, ds.test.x, ds.test.u):
-        h.update(np.ascontiguousarray(arr).tobytes())
-    return h.hexdigest()[:16]
 
 
 class _Plant:

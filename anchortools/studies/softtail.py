@@ -29,6 +29,8 @@ frequency estimated from their commands (:func:`switching_frequency`).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -47,6 +49,7 @@ from anchortools.analysis.study import StudyConfig, run_study
 from anchortools.versions import package_versions
 from anchortools.studies.softtail_protocol import PROTOCOLS, SwitchingProtocol, generate_softtail_dataset
 from anchortools.studies.softtail_report import write_report
+from anchortools.studies.stages import Stages, data_fingerprint
 
 __all__ = ["PAPER", "PRESETS", "SoftTailConfig", "check_data_set", "reproduce_softtail", "run_softtail_data_set",
            "switching_frequency"]
@@ -234,7 +237,8 @@ def _run_rmse(x_true: np.ndarray, x_pred: np.ndarray, scale: float) -> np.ndarra
     return np.where(np.isfinite(out), out, np.inf)
 
 
-def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, config: SoftTailConfig) -> dict:
+def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, config: SoftTailConfig,
+                     failed: dict | None = None) -> dict:
     """Per switching frequency and predictor: per-run RMSE (deg), its mean, completion, and
     how many rollouts leave the envelope.
 
@@ -248,12 +252,16 @@ def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, c
     envelope_deg : float
         Bending envelope (deg).
     config : SoftTailConfig
+    failed : dict of name -> str, optional
+        Predictors that could not be fitted and why: each is a row with infinite RMSE, no
+        completed run and its ``failed`` reason.
 
     Returns
     -------
     dict
         ``{label: {"hz", "in_distribution", "n_runs", "measured_peak_deg", "predictors": {name:
-        {"rmse_deg": [...], "mean_rmse_deg", "completed", "outside_envelope", "peak_deg"}}}}``.
+        {"rmse_deg": [...], "mean_rmse_deg", "completed", "outside_envelope", "peak_deg"}}}}``
+        (and ``"failed"`` in the rows of the predictors that could not be fitted).
     """
     scale = config.to_degrees
     out = {}
@@ -273,6 +281,9 @@ def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, c
                 "outside_envelope": int((peak > envelope_deg + config.envelope_margin_deg).sum()),
                 "peak_deg": float(np.max(peak)),
             }
+        for name, reason in (failed or {}).items():
+            rows[name] = {"rmse_deg": [np.inf] * len(idx), "mean_rmse_deg": np.inf, "completed": 0,
+                          "outside_envelope": 0, "peak_deg": None, "failed": reason}
         out[label] = {"hz": g["hz"], "in_distribution": g["in_distribution"], "label_source": g["source"],
                       "n_runs": int(len(idx)), "measured_peak_deg": float(np.max(np.abs(truth)) * scale),
                       "predictors": rows}
@@ -432,7 +443,8 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
     results : dict
         JSON-ready: ``dataset``, ``groups``, ``envelope_deg``, ``scores`` (:func:`frequency_scores`),
         ``claims``, ``study`` (hyper-parameters, Table I over all test runs, certificates,
-        timings), ``anchor_static_rmse_deg`` (:func:`anchor_static_errors`),
+        timings, ``failed``: the reason of each predictor that could not be fitted, whose
+        scores are rows with infinite RMSE), ``anchor_static_rmse_deg`` (:func:`anchor_static_errors`),
         ``quasi_static_error_deg`` (simulated plant only).
     predictions : dict of name -> array (n_test, T, 1)
     """
@@ -440,8 +452,9 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
     scale = config.to_degrees
     envelope = float(np.max(np.abs(ds.equilibria.x[:, 0])) * scale)
     say = _log if progress else None
-    study = run_study(ds.equilibria, ds.train, ds.test, _study_config(config), progress=say)
-    scores = frequency_scores(ds, study.predictions, groups, envelope, config)
+    study = run_study(ds.equilibria, ds.train, ds.test, _study_config(config), progress=say, keep_going=True)
+    failed = study.summary["failed"]
+    scores = frequency_scores(ds, study.predictions, groups, envelope, config, failed)
     noise = (ds.metadata.get("parameters") or {}).get("protocol", {}).get("noise_deg")  # generated data only
     results = {
         "dataset": study.summary["dataset"],
@@ -452,7 +465,7 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
         "noise_floor_deg": float(noise) if isinstance(noise, (int, float)) else None,
         "scores": scores,
         "claims": claims(scores),
-        "study": {k: study.summary[k] for k in ("hyperparameters", "table1", "certificates", "timings")},
+        "study": {k: study.summary[k] for k in ("hyperparameters", "table1", "certificates", "timings", "failed")},
         "anchor_static_rmse_deg": anchor_static_errors(study.predictors, ds.equilibria, scale),
     }
     if plant is not None:
@@ -490,6 +503,10 @@ def _dataset(out: Path, given, config: SoftTailConfig, seed: int, plant: SoftTai
     return load_dataset(target)
 
 
+def _config_fingerprint(config: SoftTailConfig) -> str:
+    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
 def _summary(per_seed: dict) -> dict:
     """Per claim, the measured values per seed and how many hold / reproduce; per frequency and
     predictor, the mean RMSE per seed."""
@@ -516,7 +533,9 @@ def reproduce_softtail(out_dir, preset: str = "quick", *, data_dir=None, config:
     Parameters
     ----------
     out_dir : path-like
-        Output folder (created): ``results.json``, ``report.md``, figures, ``seed<k>/data``.
+        Output folder (created): ``results.json``, ``report.md``, figures, ``seed<k>/data`` and
+        ``.stages`` (the study of each finished data seed, reused by a rerun with the same
+        configuration and data).
     preset : {"quick", "paper"}
         Used when ``config`` is not given.
     data_dir : path-like, optional
@@ -549,7 +568,16 @@ def reproduce_softtail(out_dir, preset: str = "quick", *, data_dir=None, config:
         if progress:
             _log(f"data seed {seed}: D2 {ds.equilibria.count_text()}, train {ds.train.count_text()}, "
                  f"test {ds.test.count_text()}")
-        res, predictions = run_softtail_data_set(ds, config, plant, progress)
+        # a finished data seed is reused (same configuration and data): a rerun after an interruption resumes
+        stages = Stages(out, f"{_config_fingerprint(config)}-{data_fingerprint(ds)}")
+        name = "given" if seed == "given" else f"seed{seed}"
+        res, predictions = stages.get(name), stages.get_arrays(name)
+        if res is None or predictions is None:
+            res, predictions = run_softtail_data_set(ds, config, plant, progress)
+            stages.put_arrays(name, predictions)
+            res = stages.put(name, res)
+        elif progress:
+            _log(f"data seed {seed}: reusing its finished study ({stages.dir / name}.json)")
         res["data_dir"] = str(ds.path)
         per_seed[str(seed)] = res
         if first_ds is None:

@@ -277,6 +277,8 @@ def write_report(out, results: dict, ds, predictions: dict, config) -> dict:
         sources += [f"{label} ({_source(g['source'])})" for label, g in res["groups"].items()]
         heading = "## The given data set" if key == "given" else f"## Data seed {key}"
         lines += [heading, "", counts + ".", "", "Switching frequencies: " + ", ".join(sources) + ".", ""]
+        for name, reason in res["study"].get("failed", {}).items():
+            lines += [f"**{LABELS.get(name, name)} could not be fitted** ({reason}); its rows below are infinite.", ""]
         if res.get("quasi_static_error_deg"):
             q = res["quasi_static_error_deg"]
             lines += ["Quasi-static error (RMSE of the measured angle against the static angle of the current "

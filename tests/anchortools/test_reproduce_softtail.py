@@ -3,6 +3,7 @@ against known answers, and the quick preset end to end (CLI, report, figures, ``
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -369,3 +370,60 @@ def test_seeds_with_given_data_are_refused(tiny_data, tmp_path, capsys):
     assert main(["reproduce", "softtail", "--data", str(tiny_data), "--seeds", "0,1", "--out", str(tmp_path / "o")]) == 2
     assert "--seeds chooses generated data sets" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+# ---------------------------------------------------------------------------- what could not be fitted; resuming
+def test_five_equilibria_give_rows_for_what_could_not_be_fitted(tiny_data, tmp_path, capsys):
+    """issue 26, item 8: with 5 equilibria the neural anchors' early stopping cannot split D2;
+    the study crashed (exit 2, scikit-learn's "validation set is too small", naming its option
+    validation_fraction) instead of reporting the predictors it could fit."""
+    ds = load_dataset(tiny_data)
+    five = tmp_path / "five"
+    five.mkdir()
+    write_equilibria_file(five / FILE_D2, ds.equilibria.u[::2][:5], ds.equilibria.x[::2][:5])
+    write_trajectories_file(five / FILE_TRAIN, ds.train.x, ds.train.u, ds.dt)
+    write_trajectories_file(five / FILE_TEST, ds.test.x, ds.test.u, ds.dt)
+    out = tmp_path / "out"
+    assert main(["reproduce", "softtail", "--data", str(five), "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    res = json.loads((out / "results.json").read_text())["seeds"]["given"]
+    failed = res["study"]["failed"]
+    assert set(failed) == {"neural_prior", "neural_hybrid"}
+    reason = ("cannot be fitted on 5 equilibria and 4 training trajectories (ValueError: The validation set is too "
+              "small)")
+    assert failed["neural_prior"] == reason and "validation_fraction" not in printed
+    assert f"  NEURAL PRIOR (given data): {reason}" in printed
+    for s in res["scores"].values():
+        assert s["predictors"]["neural_prior"]["failed"] == reason
+        assert s["predictors"]["neural_prior"]["completed"] == 0
+        assert s["predictors"]["hybrid"]["completed"] == s["n_runs"]
+    assert res["claims"]["hybrid_vs_residual"]["at_least"] is not None
+    assert "NEURAL PRIOR could not be fitted" in (out / "report.md").read_text()
+
+
+def test_a_rerun_reuses_the_finished_data_seeds(tmp_path, monkeypatch):
+    """issue 26, Poor: resuming refitted data seeds that had finished."""
+    from anchortools.studies import softtail
+
+    fits = []
+
+    def counting(*args, **kwargs):
+        fits.append(1)
+        if len(fits) == 2 and interrupt:
+            raise KeyboardInterrupt  # killed while fitting the second data seed
+        return real(*args, **kwargs)
+
+    real, interrupt = softtail.run_study, True
+    monkeypatch.setattr(softtail, "run_study", counting)
+    config = SoftTailConfig("tiny", protocol=TINY, data_seeds=(1, 2),
+                            predictors=("equilibrium_prior", "residual", "hybrid"))
+    with pytest.raises(KeyboardInterrupt):
+        reproduce_softtail(tmp_path, config=config, progress=False)
+    interrupt = False
+    first = reproduce_softtail(tmp_path, config=config, progress=False)
+    assert len(fits) == 3  # seed 1 once, seed 2 twice (interrupted, then finished)
+    again = reproduce_softtail(tmp_path, config=config, progress=False)
+    assert len(fits) == 3  # nothing refitted
+    assert again["seeds"] == first["seeds"]
+    reproduce_softtail(tmp_path, config=dataclasses.replace(config, seed=1), progress=False)
+    assert len(fits) == 5  # another configuration: both seeds fitted again
