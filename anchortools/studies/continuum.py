@@ -32,18 +32,14 @@ import hashlib
 import json
 import sys
 import time
-import warnings
-import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from fmu_models.files import atomic_write
-
 from anchortools.models.baselines import N4SID, DMDc, EDMDKoopman, MLPDynamics, SINDYc
-from anchortools.data.dataset_files import load_dataset
+from anchortools.data.dataset_files import Dataset, load_dataset
 from anchortools.models.features import IdentityLift
 from anchortools.data.generation import generate_dataset
 from anchortools.core.metrics import score_rollouts, tip_lag
@@ -64,6 +60,8 @@ from anchortools.studies.continuum_diagnostics import (
     win_rates,
 )
 from anchortools.studies.continuum_report import write_figures, write_report
+from anchortools.studies.stages import Stages as _Stages
+from anchortools.studies.stages import data_fingerprint as _data_fingerprint
 
 __all__ = ["PAPER", "PRESETS", "ContinuumConfig", "reproduce_continuum", "run_data_set", "run_regime"]
 
@@ -210,55 +208,6 @@ PRESETS = {
     ),
     "paper": ContinuumConfig("paper"),
 }
-
-
-# ---------------------------------------------------------------------------- stage cache
-class _Stages:
-    """Results of finished stages in ``DIR/.stages/<name>.json`` (+ ``.npz`` for arrays),
-    valid only for the configuration and data fingerprints they were computed with."""
-
-    def __init__(self, out: Path, key: str):
-        self.dir = out / ".stages"
-        self.dir.mkdir(parents=True, exist_ok=True)
-        self.key = key
-
-    def get(self, name: str):
-        path = self.dir / f"{name}.json"
-        if not path.is_file():
-            return None
-        try:
-            stored = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            warnings.warn(f"{path} does not read back ({exc}); recomputing its stage", RuntimeWarning, stacklevel=2)
-            return None
-        if not isinstance(stored, dict) or stored.get("key") != self.key or "result" not in stored:
-            return None
-        return stored["result"]
-
-    def put(self, name: str, result: dict) -> dict:
-        write_json(self.dir / f"{name}.json", {"key": self.key, "result": result})
-        return json_safe(result)
-
-    def get_arrays(self, name: str) -> dict | None:
-        """The arrays stored by :meth:`put_arrays` for this key, or None (missing, stale or
-        unreadable: then the stage is recomputed)."""
-        path = self.dir / f"{name}.npz"
-        if not path.is_file():
-            return None
-        try:
-            with np.load(path, allow_pickle=False) as f:
-                arrays = {k: f[k] for k in f.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            warnings.warn(f"{path} does not read back ({exc}); recomputing its stage", RuntimeWarning, stacklevel=2)
-            return None
-        key = arrays.pop("_key", None)
-        return arrays if key is not None and str(key) == self.key else None
-
-    def put_arrays(self, name: str, arrays: dict) -> dict:
-        """Store ``arrays`` atomically (temporary sibling, then rename), tagged with the key."""
-        with atomic_write(self.dir / f"{name}.npz", what="stage file") as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, _key=np.array(self.key), **arrays)
-        return dict(arrays)
 
 
 def _log(msg: str) -> None:
@@ -420,32 +369,41 @@ def run_baselines(ds, config, std, progress) -> dict:
 _FILES = ("D2_dataset.h5", "D1_train.h5", "D1_test.h5")
 
 
-def _check_data_dir(data_dir) -> None:
-    """A data set the user names must exist: a typo never triggers a generation."""
+def _given_dataset(data_dir) -> Dataset:
+    """The data set the user names, refused in one line when it is missing (a typo never
+    triggers a generation) or when its states are not a rod's: the study scores backbone
+    positions, so the layout needs the field ``p`` (e.g. ``StateLayout.cosserat``)."""
     missing = [f for f in _FILES if not (Path(data_dir) / f).is_file()]
     if missing:
         raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to generate one")
+    ds = load_dataset(data_dir)
+    layout = ds.layout
+    if not layout.has("p"):
+        names = f" ({', '.join(layout.state_names)})" if 0 < len(layout.state_names) <= 6 else ""
+        raise ValueError(f"{data_dir}: the continuum study needs backbone positions in the state (a layout with "
+                         f"the field 'p', as the continuum arm's); this data set has {layout.n_x} state(s){names} "
+                         f"with fields {list(layout.fields) or 'none'} and {ds.equilibria.u.shape[1]} input(s)"
+                         + ("; for the soft tail use `anchortools reproduce softtail --data`"
+                            if layout.n_x == 1 and ds.equilibria.u.shape[1] == 2 else ""))
+    if ds.test.n_traj == 0 or ds.train.n_traj < 2:
+        raise ValueError(f"{data_dir}: need at least 2 training and 1 test trajectory")
+    return ds
 
 
 def _dataset(out: Path, data_dir, regime: ArmRegime | None, config: ContinuumConfig, seed: int, workers, progress):
-    """The data set of one (regime, data seed): the user's (``data_dir``), or generated into
-    ``out / "data"`` if it is not there yet."""
+    """The data set of one (regime, data seed): the user's (``data_dir``, a path or the
+    :class:`Dataset` already read from it), or generated into ``out / "data"`` if it is not
+    there yet."""
+    if isinstance(data_dir, Dataset):
+        return data_dir, Path(data_dir.path)
     if data_dir is not None:
-        _check_data_dir(data_dir)
-        return load_dataset(data_dir), Path(data_dir)
+        return _given_dataset(data_dir), Path(data_dir)
     data_dir = out / "data"
     if not all((data_dir / f).is_file() for f in _FILES):
         _log(f"generating the '{regime.name}' arm data set (size '{config.data_preset}', seed {seed}) in {data_dir}")
         generate_dataset(data_dir, preset=regime.generation(config.data_preset), plant_factory=regime.plant,
                          workers=workers, seed=seed, progress=progress)  # prints its summary when progress is on
     return load_dataset(data_dir), data_dir
-
-
-def _data_fingerprint(ds) -> str:
-    h = hashlib.sha256()
-    for arr in (ds.equilibria.u, ds.equilibria.x, ds.train.x, ds.train.u, ds.test.x, ds.test.u):
-        h.update(np.ascontiguousarray(arr).tobytes())
-    return h.hexdigest()[:16]
 
 
 class _Plant:
@@ -679,8 +637,8 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
         The regime; None for the user's data set ``data_dir``.
     config : ContinuumConfig
         The protocol (its ``data_seeds``, sweeps, diagnostics and regime map).
-    data_dir : path-like, optional
-        The user's data set (one data set, no plant).
+    data_dir : path-like or Dataset, optional
+        The user's data set (one data set, no plant), or the :class:`Dataset` read from it.
     workers : int, optional
         Processes for data generation.
     progress, figures, record : bool
@@ -822,7 +780,7 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     if out.exists() and not out.is_dir():
         raise ValueError(f"output path {out} exists and is not a folder")
     if data_dir is not None:
-        _check_data_dir(data_dir)  # before the output folder is made
+        data_dir = _given_dataset(data_dir)  # checked before the output folder is made
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     if data_dir is not None:

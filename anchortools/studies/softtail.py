@@ -29,6 +29,8 @@ frequency estimated from their commands (:func:`switching_frequency`).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -47,8 +49,9 @@ from anchortools.analysis.study import StudyConfig, run_study
 from anchortools.versions import package_versions
 from anchortools.studies.softtail_protocol import PROTOCOLS, SwitchingProtocol, generate_softtail_dataset
 from anchortools.studies.softtail_report import write_report
+from anchortools.studies.stages import Stages, data_fingerprint
 
-__all__ = ["PAPER", "PRESETS", "SoftTailConfig", "reproduce_softtail", "run_softtail_data_set",
+__all__ = ["PAPER", "PRESETS", "SoftTailConfig", "check_data_set", "reproduce_softtail", "run_softtail_data_set",
            "switching_frequency"]
 
 #: The paper's soft-tail claims (Sec. IV-A): HYBRID's smallest reduction of the mean RMSE over
@@ -234,7 +237,8 @@ def _run_rmse(x_true: np.ndarray, x_pred: np.ndarray, scale: float) -> np.ndarra
     return np.where(np.isfinite(out), out, np.inf)
 
 
-def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, config: SoftTailConfig) -> dict:
+def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, config: SoftTailConfig,
+                     failed: dict | None = None) -> dict:
     """Per switching frequency and predictor: per-run RMSE (deg), its mean, completion, and
     how many rollouts leave the envelope.
 
@@ -248,12 +252,16 @@ def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, c
     envelope_deg : float
         Bending envelope (deg).
     config : SoftTailConfig
+    failed : dict of name -> str, optional
+        Predictors that could not be fitted and why: each is a row with infinite RMSE, no
+        completed run and its ``failed`` reason.
 
     Returns
     -------
     dict
         ``{label: {"hz", "in_distribution", "n_runs", "measured_peak_deg", "predictors": {name:
-        {"rmse_deg": [...], "mean_rmse_deg", "completed", "outside_envelope", "peak_deg"}}}}``.
+        {"rmse_deg": [...], "mean_rmse_deg", "completed", "outside_envelope", "peak_deg"}}}}``
+        (and ``"failed"`` in the rows of the predictors that could not be fitted).
     """
     scale = config.to_degrees
     out = {}
@@ -273,6 +281,9 @@ def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, c
                 "outside_envelope": int((peak > envelope_deg + config.envelope_margin_deg).sum()),
                 "peak_deg": float(np.max(peak)),
             }
+        for name, reason in (failed or {}).items():
+            rows[name] = {"rmse_deg": [np.inf] * len(idx), "mean_rmse_deg": np.inf, "completed": 0,
+                          "outside_envelope": 0, "peak_deg": None, "failed": reason}
         out[label] = {"hz": g["hz"], "in_distribution": g["in_distribution"], "label_source": g["source"],
                       "n_runs": int(len(idx)), "measured_peak_deg": float(np.max(np.abs(truth)) * scale),
                       "predictors": rows}
@@ -373,6 +384,47 @@ def _study_config(config: SoftTailConfig) -> StudyConfig:
     return study
 
 
+def check_data_set(ds, config: SoftTailConfig) -> tuple[float, str, dict]:
+    """Refuse, in one line, a data set the soft-tail study cannot run on.
+
+    Parameters
+    ----------
+    ds : Dataset
+    config : SoftTailConfig
+
+    Returns
+    -------
+    train_hz : float
+        The training runs' switching frequency (Hz), :func:`training_frequency`.
+    train_source : {"label", "estimated"}
+    groups : dict
+        :func:`group_test_runs`.
+
+    Raises
+    ------
+    ValueError
+        Not one state (the angle) and two pump inputs, training runs that never switch, an
+        angle over 2 pi stored as radians, or no test run at a shifted frequency.
+    """
+    n_u = ds.equilibria.u.shape[1]
+    if ds.layout.n_x != 1 or n_u != 2:
+        hint = "; for the continuum arm use `anchortools reproduce continuum --data`" if ds.layout.has("p") else ""
+        raise ValueError(f"{ds.path}: the soft-tail study needs one state (the measured angle) and two pump inputs, "
+                         f"got n_x = {ds.layout.n_x}, n_u = {n_u}{hint}")
+    train_hz, train_source = training_frequency(ds)
+    if not train_hz > 0:
+        raise ValueError(f"{ds.path}: the training runs never switch pumps (no switching frequency)")
+    peak = max(float(np.max(np.abs(part))) for part in (ds.equilibria.x, ds.train.x, ds.test.x))
+    if config.angle_unit == "rad" and peak > 2 * np.pi:
+        raise ValueError(f"{ds.path}: the angle reaches {peak:.4g}, more than 2 pi: it looks like degrees; "
+                         "use --angle-unit deg (angle_unit='deg')")
+    groups = group_test_runs(ds, train_hz)
+    if all(g["in_distribution"] for g in groups.values()):
+        raise ValueError(f"{ds.path}: every test run switches at the training frequency ({train_hz:g} Hz); the study "
+                         "needs shifted-frequency test runs (label them with switching_hz)")
+    return train_hz, train_source, groups
+
+
 def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = None,
                           progress: bool = True) -> tuple[dict, dict]:
     """The soft-tail protocol on one data set.
@@ -391,29 +443,18 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
     results : dict
         JSON-ready: ``dataset``, ``groups``, ``envelope_deg``, ``scores`` (:func:`frequency_scores`),
         ``claims``, ``study`` (hyper-parameters, Table I over all test runs, certificates,
-        timings), ``anchor_static_rmse_deg`` (:func:`anchor_static_errors`),
+        timings, ``failed``: the reason of each predictor that could not be fitted, whose
+        scores are rows with infinite RMSE), ``anchor_static_rmse_deg`` (:func:`anchor_static_errors`),
         ``quasi_static_error_deg`` (simulated plant only).
     predictions : dict of name -> array (n_test, T, 1)
     """
-    if ds.layout.n_x != 1 or ds.equilibria.u.shape[1] != 2:
-        raise ValueError(f"{ds.path}: the soft-tail study needs one state (the measured angle) and two pump inputs, "
-                         f"got n_x = {ds.layout.n_x}, n_u = {ds.equilibria.u.shape[1]}")
-    train_hz, train_source = training_frequency(ds)
-    if not train_hz > 0:
-        raise ValueError(f"{ds.path}: the training runs never switch pumps (no switching frequency)")
+    train_hz, train_source, groups = check_data_set(ds, config)
     scale = config.to_degrees
-    peak = max(float(np.max(np.abs(part))) for part in (ds.equilibria.x, ds.train.x, ds.test.x))
-    if config.angle_unit == "rad" and peak > 2 * np.pi:
-        raise ValueError(f"{ds.path}: the angle reaches {peak:.4g}, more than 2 pi: it looks like degrees; "
-                         "use --angle-unit deg (angle_unit='deg')")
-    groups = group_test_runs(ds, train_hz)
-    if all(g["in_distribution"] for g in groups.values()):
-        raise ValueError(f"{ds.path}: every test run switches at the training frequency ({train_hz:g} Hz); the study "
-                         "needs shifted-frequency test runs (label them with switching_hz)")
     envelope = float(np.max(np.abs(ds.equilibria.x[:, 0])) * scale)
     say = _log if progress else None
-    study = run_study(ds.equilibria, ds.train, ds.test, _study_config(config), progress=say)
-    scores = frequency_scores(ds, study.predictions, groups, envelope, config)
+    study = run_study(ds.equilibria, ds.train, ds.test, _study_config(config), progress=say, keep_going=True)
+    failed = study.summary["failed"]
+    scores = frequency_scores(ds, study.predictions, groups, envelope, config, failed)
     noise = (ds.metadata.get("parameters") or {}).get("protocol", {}).get("noise_deg")  # generated data only
     results = {
         "dataset": study.summary["dataset"],
@@ -424,7 +465,7 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
         "noise_floor_deg": float(noise) if isinstance(noise, (int, float)) else None,
         "scores": scores,
         "claims": claims(scores),
-        "study": {k: study.summary[k] for k in ("hyperparameters", "table1", "certificates", "timings")},
+        "study": {k: study.summary[k] for k in ("hyperparameters", "table1", "certificates", "timings", "failed")},
         "anchor_static_rmse_deg": anchor_static_errors(study.predictors, ds.equilibria, scale),
     }
     if plant is not None:
@@ -433,13 +474,20 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
 
 
 # ---------------------------------------------------------------------------- entry point
-def _dataset(out: Path, data_dir, config: SoftTailConfig, seed: int, plant: SoftTail, progress: bool):
-    if data_dir is not None:
-        missing = [f for f in _FILES if not (Path(data_dir) / f).is_file()]
-        if missing:
-            raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to "
-                                    "generate one")
-        return load_dataset(data_dir)
+def _given_dataset(data_dir, config: SoftTailConfig):
+    """The user's data set, read and checked (:func:`check_data_set`) before anything is written."""
+    missing = [f for f in _FILES if not (Path(data_dir) / f).is_file()]
+    if missing:
+        raise FileNotFoundError(f"no data set in {data_dir} (missing {', '.join(missing)}); omit --data to "
+                                "generate one")
+    ds = load_dataset(data_dir)
+    check_data_set(ds, config)
+    return ds
+
+
+def _dataset(out: Path, given, config: SoftTailConfig, seed: int, plant: SoftTail, progress: bool):
+    if given is not None:
+        return given
     target = out / f"seed{seed}" / "data"
     if all((target / f).is_file() for f in _FILES):
         try:
@@ -453,6 +501,10 @@ def _dataset(out: Path, data_dir, config: SoftTailConfig, seed: int, plant: Soft
         _log(f"generating the soft-tail data set (protocol '{config.protocol.name}', seed {seed}) in {target}")
     generate_softtail_dataset(target, config.protocol, seed, plant)
     return load_dataset(target)
+
+
+def _config_fingerprint(config: SoftTailConfig) -> str:
+    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _summary(per_seed: dict) -> dict:
@@ -481,7 +533,9 @@ def reproduce_softtail(out_dir, preset: str = "quick", *, data_dir=None, config:
     Parameters
     ----------
     out_dir : path-like
-        Output folder (created): ``results.json``, ``report.md``, figures, ``seed<k>/data``.
+        Output folder (created): ``results.json``, ``report.md``, figures, ``seed<k>/data`` and
+        ``.stages`` (the study of each finished data seed, reused by a rerun with the same
+        configuration and data).
     preset : {"quick", "paper"}
         Used when ``config`` is not given.
     data_dir : path-like, optional
@@ -503,17 +557,27 @@ def reproduce_softtail(out_dir, preset: str = "quick", *, data_dir=None, config:
             raise ValueError(f"unknown soft-tail preset {preset!r}; choose from {sorted(PRESETS)}")
         config = PRESETS[preset]
     out = Path(out_dir)
+    given = _given_dataset(data_dir, config) if data_dir is not None else None
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     plant = None if data_dir is not None else SoftTail()
     seeds = ("given",) if data_dir is not None else config.data_seeds
     per_seed, first_predictions, first_ds = {}, None, None
     for seed in seeds:
-        ds = _dataset(out, data_dir, config, seed, plant, progress)
+        ds = _dataset(out, given, config, seed, plant, progress)
         if progress:
             _log(f"data seed {seed}: D2 {ds.equilibria.count_text()}, train {ds.train.count_text()}, "
                  f"test {ds.test.count_text()}")
-        res, predictions = run_softtail_data_set(ds, config, plant, progress)
+        # a finished data seed is reused (same configuration and data): a rerun after an interruption resumes
+        stages = Stages(out, f"{_config_fingerprint(config)}-{data_fingerprint(ds)}")
+        name = "given" if seed == "given" else f"seed{seed}"
+        res, predictions = stages.get(name), stages.get_arrays(name)
+        if res is None or predictions is None:
+            res, predictions = run_softtail_data_set(ds, config, plant, progress)
+            stages.put_arrays(name, predictions)
+            res = stages.put(name, res)
+        elif progress:
+            _log(f"data seed {seed}: reusing its finished study ({stages.dir / name}.json)")
         res["data_dir"] = str(ds.path)
         per_seed[str(seed)] = res
         if first_ds is None:
