@@ -21,7 +21,11 @@ Warm start: CasADi 3.8.2's DAQP interface has no warm-start option and ignores `
 the benchmark checks that by solving the same QP sequence with and without the guesses
 (identical plans and times). qpOASES hot-starts from its own previous working set.
 
-Goals: HYBRID condensed QP median < 1 ms and p99 < 5 ms CPU time (the issue states them for
+The delay-embedded HYBRID (``history=3``, n_z = 4 x 144 + 3 x 3 = 585) runs as the controller's model against the
+memoryless HYBRID as the plant.
+
+Goals: HYBRID condensed QP median < 1 ms and p99 < 5 ms CPU time; the embedded HYBRID's QP p99
+< 2 ms CPU (the issue states them for
 wall time; on an idle machine the two agree, and the wall figures are printed beside them);
 NEURAL HYBRID SQP-RTI median < 30 ms; ipopt (the same cost) is printed for reference (for
 NEURAL HYBRID only with ``--neural-ipopt K``: about 140 s per call, at its iteration limit).
@@ -40,10 +44,14 @@ from anchortools.studies.synthetic import make_synthetic_dataset
 from export import ControllerConfig, DisturbanceEstimator, MPController, QPSolverConfig
 
 QP_MEDIAN_GOAL, QP_P99_GOAL, RTI_MEDIAN_GOAL = 1e-3, 5e-3, 30e-3
+#: Issue 22: the condensed QP of a delay-embedded affine model (HYBRID, history 3) at N = 20.
+EMBEDDED_P99_GOAL = 2e-3
 
 
-def closed_loop(predictor, outputs, u_min, u_max, cfg, x0, reference, n_calls):
-    """Run ``n_calls`` steps; per-call wall times (s), tracking RMS (m) and the status counts."""
+def closed_loop(predictor, outputs, u_min, u_max, cfg, x0, reference, n_calls, plant=None):
+    """Run ``n_calls`` steps on ``plant`` (default: the predictor itself); per-call wall times (s),
+    tracking RMS (m) and the status counts."""
+    plant = plant or predictor
     t0 = time.perf_counter()
     ctl = MPController(predictor, outputs, u_min, u_max, cfg)
     build = time.perf_counter() - t0
@@ -56,7 +64,7 @@ def closed_loop(predictor, outputs, u_min, u_max, cfg, x0, reference, n_calls):
         cpu.append(time.thread_time() - c)
         times.append(time.perf_counter() - t)
         failed += not res.status.solved
-        x = predictor.step(x[None], res.u[None])[0]
+        x = plant.step(x[None], res.u[None])[0]
         errors.append(x[outputs] - ref[0])
     return (np.asarray(times), np.asarray(cpu)), float(np.sqrt(np.mean(np.square(errors)))), failed, build, ctl.method
 
@@ -156,6 +164,12 @@ def main(argv=None) -> int:
           "its own exact model it tracks the moving reference more slowly than the plain one: the figure to read "
           "here is its time)")
     warm_start_check(hybrid, outputs, u_min, u_max, cfg, x0, reference)
+
+    embedded = make_predictor("hybrid", history=3, clip_x=None, residual__clip=None).fit(train, eq)
+    res = closed_loop(embedded, outputs, u_min, u_max, cfg, x0, reference, n_calls, plant=hybrid)
+    cpu = res[0][1]
+    ok &= report(f"HYBRID history=3 (n_z = {embedded.n_z_}), condensed QP", *res,
+                 goals=[("CPU p99", np.percentile(cpu, 99), EMBEDDED_P99_GOAL)])
 
     report("HYBRID, condensed QP (qpoases)", *closed_loop(hybrid, outputs, u_min, u_max,
                                                           replace(cfg, qp=QPSolverConfig("qpoases")), x0, reference, n_calls))
