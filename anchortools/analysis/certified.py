@@ -30,7 +30,13 @@ from anchortools.analysis.selection import rollout_rmse
 from anchortools.analysis.study import memory_params
 from anchortools.models.predictors import make_predictor
 
-__all__ = ["COMMON", "CertifiedGrid", "certify", "choose_certified", "evaluate_candidate", "fit_candidate"]
+__all__ = ["COMMON", "MIN_PROJECTION", "CertifiedGrid", "certify", "choose_certified", "evaluate_candidate",
+           "fit_candidate"]
+
+#: The smallest factor a model with memory may be scaled by to become certified: the projection
+#: removes spurious modes of a fit that is almost stable; a fit that needs more (an unstable
+#: plant, say) is reported as not certified rather than replaced by a stable model of something else.
+MIN_PROJECTION = 0.95
 
 #: Settings every candidate shares: the paper's beta and input saturation, no state or residual
 #: saturation (the Lyapunov certificate needs the map affine in the state).
@@ -95,8 +101,13 @@ def certify(predictor) -> dict:
     -------
     dict
         ``kind`` ``"lyapunov"`` (:meth:`LyapunovCertificate.to_dict` figures), ``"prop1"``
-        (condition (11) figures) or None (``refused`` says why: nothing covers it).
+        (condition (11) figures) or None (``refused`` says why: nothing covers it, or a model
+        with memory had to be scaled below :data:`MIN_PROJECTION` to be stable).
     """
+    shrink = float(getattr(predictor, "shrink_factor_", 1.0))
+    if getattr(predictor, "history", 0) and shrink < MIN_PROJECTION:
+        return {"kind": None, "holds": False, "refused": f"the fit had to be scaled by {shrink:.3g} (below "
+                f"{MIN_PROJECTION}) to be certified: the fit itself is not stable", "shrink_factor": shrink}
     try:
         lyapunov = lyapunov_certificate(predictor)
     except ValueError as refusal:
@@ -191,5 +202,5 @@ def choose_certified(rows: list, train, equilibria, memory=None, certified_only:
         cert = certify(final)
         if cert["holds"] or not certified_only:
             return r, final, cert, rejected
-        rejected.append({"preset": r["preset"], "params": r["params"], "certificate": cert})
+        rejected.append({"name": r.get("name"), "preset": r["preset"], "params": r["params"], "certificate": cert})
     return None, None, None, rejected

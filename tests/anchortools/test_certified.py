@@ -12,7 +12,7 @@ from anchortools.studies.continuum_certified import CertifiedGrid, beats, run_ce
 from anchortools.analysis.study import StudyConfig
 from fmu_models.layout import StateLayout
 
-GRID = CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(1e-6, 10.0))
+GRID = CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(1e-6, 10.0), histories=(0,))
 
 
 def _linear(A, B, seed=0, n=10, T=60):

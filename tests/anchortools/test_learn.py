@@ -187,6 +187,7 @@ def test_cli_warns_about_few_settled_runs_and_notes_the_uncertified_better(vdp, 
     settle; the certified anchor is exported although an uncertified predictor rolls out better."""
     monkeypatch.setitem(learn_mod.PRESETS, "quick", LearnPreset("quick", n_equilibria=8, n_train=3, n_test=2,
                                                                 n_steps=40, predictors=FAST))
+    monkeypatch.setattr(learn_mod, "LEARN_GRID", CertifiedGrid(presets=()))  # the Table I predictors alone
     out = tmp_path / "o"
     assert main(["learn", str(vdp), "--out", str(out), "--bounds=u=-0.8:2.4", "--dt", "0.1",
                  "--settle-time", "40", "--quiet"]) == 0
@@ -253,8 +254,9 @@ def test_van_der_pol_end_to_end_and_resume(vdp, tmp_path, monkeypatch):
     best = s["best"]
     rows = {c["name"]: c for c in best["candidates"]}
     assert best["certified"] and rows[best["name"]]["certified"]
+    passed_over = {r["name"] for r in best["rejected_after_refit"]}  # certified on the fit part only
     eligible = [c["validation_rollout_rmse"] for c in best["candidates"] if c["certified"]
-                and c["validation_rollout_rmse"] is not None]
+                and c["validation_rollout_rmse"] is not None and c["name"] not in passed_over]
     assert best["validation_rollout_rmse"] == min(eligible)
     assert best["casadi"]["max_abs_diff"] < 1e-10
     assert s["warnings"] == []  # 2/3 of the box is outside the limit cycle

@@ -26,7 +26,7 @@ SMOKE = ContinuumConfig(
     n_train_seeds=1,
     lifts=(),
     baselines=("dmdc", "edmdc"),
-    certified=CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(10.0,)),
+    certified=CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(10.0,), histories=(0, 2)),
 )
 
 #: Headline numbers of SMOKE on the quick data set (seed 0), pinned to catch silent changes.
@@ -119,7 +119,8 @@ def test_files_structure_and_sanity(smoke_run):
     assert dmdc_row.rstrip(" |").endswith("not reported")  # the artifact has no DMDc result (not "failed")
     # the certified predictor: chosen among certified candidates only, scored beside every other model
     cert = on_disk["certified"]
-    assert len(cert["candidates"]) == 2 and cert["chosen"]["preset"] == "hybrid"
+    assert len(cert["candidates"]) == 4 and cert["chosen"]["preset"] == "hybrid"
+    assert set(cert["memory"]) == {"0", "2"}  # the gain of memory: the best certified per history
     assert cert["certificate"]["lyapunov_holds"] and cert["certificate"]["M_c_exact"]
     best = min((c for c in cert["candidates"] if c["certified"]), key=lambda c: c["validation_rollout_rmse"])
     assert cert["chosen"]["validation_rollout_rmse"] == best["validation_rollout_rmse"]
