@@ -51,10 +51,12 @@ from fmu_models.packaging.cosim import FMUSimulator
 from fmu_models.rod import PlantStepError
 from fmu_models.rod.params import PARAM_NAMES
 
+from .adaptation import AdaptiveController, adaptive_copy
 from .affine import affine_form, is_affine
 from .closed_loop import InputSchedule, WithInputReference, circle_reference, point_reference, run_closed_loop
 from .controller import ControllerConfig, DisturbanceEstimator, MPController
 from .cost import TrackingWeights
+from .estimation import disturbance_filter_gain
 from .linearise import state_affine
 
 __all__ = ["ArmControlSettings", "Disturbance", "DisturbedArm", "arm_controller", "check_predictor_fits", "loop_metrics",
@@ -64,6 +66,7 @@ POINT_COMMAND = (0.012, -0.004, 0.0)  # m of tendon displacement: a reachable ti
 CIRCLE_AMPLITUDE, CIRCLE_PERIOD_S = 0.010, 6.0
 RECOVERY_BAND_M = 0.002  # "back within 0.2 cm"
 DISTURBANCE_KINDS = ("none", "bias", "tip-load", "modulus", "damping")
+VARIANTS = ("mpc", "mpc+ff", "mpc+adapt", "mpc+ff+adapt")
 
 
 @dataclass(frozen=True)
@@ -265,6 +268,12 @@ class ArmControlSettings:
         values (6.0, 5.6, 0.022) at the point command, so its common-mode direction is nearly
         empty; the learned models put 0.24-0.53 there (relative 0.02-0.12) and a target using it
         winds up. 0.15 keeps the two bending directions of every model and drops that one.
+    feedforward_error : bool, default=True
+        ``mpc+ff``: the model's static error along the feed-forward is the known change of the
+        output disturbance over the horizon (``ControllerConfig.feedforward_error``).
+    adapt_every : int, default=10
+        ``+adapt``: samples between the controller's model refreshes (the RLS sees every
+        transition; re-condensing the 144-state QP costs ~10 ms, so not every sample).
     """
 
     horizon: int = 20
@@ -275,9 +284,12 @@ class ArmControlSettings:
     r_feedforward: float = 10.0
     disturbance_gain: float = 0.05
     target_rank_tol: float = 0.15
+    feedforward_error: bool = True
+    adapt_every: int = 10
 
 
-def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = None, feedforward: bool = False):
+def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = None, feedforward: bool = False,
+                   gain: float | None = None):
     """The :class:`~export.controller.MPController` of the command for one predictor.
 
     Parameters
@@ -292,6 +304,9 @@ def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = No
     feedforward : bool, default=False
         True: the ``mpc+ff`` variant (the input reference, given per call, is also the
         target's centre; weight ``r_feedforward``).
+    gain : float, optional
+        The disturbance filter gain (default ``settings.disturbance_gain``; see
+        :func:`export.estimation.disturbance_filter_gain` for one chosen from data).
 
     Returns
     -------
@@ -306,8 +321,9 @@ def arm_controller(model, arm, outputs, settings: ArmControlSettings | None = No
             terminal = None
     r = st.r_feedforward if feedforward else (st.r if target else 0.0)
     config = ControllerConfig(horizon=st.horizon, du_max=st.du_max, weights=TrackingWeights(y_scale=st.y_scale, s=st.s, r=r),
-                              estimator=DisturbanceEstimator(model="parallel", gain=st.disturbance_gain),
-                              target=target, terminal=terminal, target_rank_tol=st.target_rank_tol)
+                              estimator=DisturbanceEstimator(model="parallel", gain=st.disturbance_gain if gain is None else gain),
+                              target=target, terminal=terminal, target_rank_tol=st.target_rank_tol,
+                              feedforward_error=bool(feedforward and target and st.feedforward_error))
     try:
         return MPController(model, outputs, arm.u_min, arm.u_max, config)
     except ValueError as exc:
@@ -431,7 +447,7 @@ def format_table(rows: list[dict]) -> str:
 
 def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None, variants=("mpc", "mpc+ff"),
                     settings: ArmControlSettings | None = None, record: bool = True, arm: str = "stiff",
-                    disturbance: Disturbance | str = "none", log=print) -> dict:
+                    disturbance: Disturbance | str = "none", data=None, log=print) -> dict:
     """Run every (target, predictor, variant) loop and the feed-forward baseline; write the results.
 
     Parameters
@@ -446,7 +462,9 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
     fmu : path, optional
         The arm FMU (FMI 2 or 3 co-simulation): the loops drive it through FMPy, and also the
         native arm, whose states must agree (the stiff arm, no disturbance).
-    variants : sequence of {"mpc", "mpc+ff"}
+    variants : sequence of {"mpc", "mpc+ff", "mpc+adapt", "mpc+ff+adapt"}
+        ``+adapt``: the residual adapts online by recursive least squares
+        (:class:`export.adaptation.AdaptiveController`; affine models only, the others skip it).
     settings : ArmControlSettings, optional
     record : bool, default=True
         Write ``loop.rrd``.
@@ -454,6 +472,10 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
         A regime of :data:`anchortools.studies.regimes.ARMS`.
     disturbance : Disturbance or str, default="none"
         What the plant does that the controllers do not know (:meth:`Disturbance.parse`).
+    data : tuple (x (n, T, n_x), u (n, T, n_u)), optional
+        Training trajectories of the arm (from rest): each predictor's disturbance filter gain is
+        then chosen from its error on them (:func:`export.estimation.disturbance_filter_gain`)
+        instead of ``settings.disturbance_gain``.
     log : callable
         Progress lines.
 
@@ -475,8 +497,8 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
     for name, model in models.items():
         check_predictor_fits(model, nominal, name, arm)
     for v in variants:
-        if v not in ("mpc", "mpc+ff"):
-            raise ValueError(f"variant must be 'mpc' or 'mpc+ff', got {v!r}")
+        if v not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {v!r}")
     if dist.kind == "tip-load" and not 0 <= dist.start < n_steps:
         raise ValueError(f"the tip load starts at sample {dist.start}, outside the {n_steps} samples")
     out = Path(out)
@@ -489,15 +511,32 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
             return lambda: FMUSimulator(fmu)
         return lambda: DisturbedArm(nominal.params, dist)
 
+    gains = {name: None for name in models}
+    if data is not None:
+        for name, model in models.items():
+            ctl = arm_controller(model, nominal, tip, st, False)
+            if ctl.target is not None:
+                gains[name], fir = disturbance_filter_gain(ctl, *data)
+                log(f"{name}: disturbance filter gain {gains[name]:.4f} from the data (parallel-model error RMS "
+                    f"{100 * fir.rms_error:.2f} cm)")
+
+    def controller(model, name, ff, adapt, u_ff):
+        m = adaptive_copy(model) if adapt else model
+        ctl = arm_controller(m, nominal, tip, st, ff, gains[name])
+        ctl = AdaptiveController(ctl, update_every=st.adapt_every) if adapt else ctl
+        return WithInputReference(ctl, u_ff[1:]) if ff else ctl
+
     rows, loops, fmu_diff = [], {}, {}
     for target in targets:
         ref, u_ff = references(nominal, target, n_steps, N, tip)
         cases = [("feed_forward", None, "feed_forward", lambda: InputSchedule(u_ff[1:]))]
         for name, model in models.items():
             for v in variants:
-                ff = v == "mpc+ff"
-                make = (lambda m=model, ff=ff: WithInputReference(arm_controller(m, nominal, tip, st, True), u_ff[1:])
-                        if ff else arm_controller(m, nominal, tip, st, False))
+                ff, adapt = v.startswith("mpc+ff"), v.endswith("+adapt")
+                if adapt and not is_affine(model):
+                    log(f"{name}: not affine, no online adaptation ({v} skipped)")
+                    continue
+                make = lambda m=model, n=name, ff=ff, a=adapt, u=u_ff: controller(m, n, ff, a, u)  # noqa: E731
                 cases.append((f"{name} {v}", name, None, make))
         for label, model_name, method, make in cases:
             t0 = time.perf_counter()
@@ -526,7 +565,7 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
         "anchortools": __version__, "samples": n_steps, "dt_s": nominal.dt, "targets": list(targets),
         "arm": arm, "arm_description": ARMS[arm].description, "disturbance": str(dist),
         "plant": "fmu" if fmu is not None else "native", "fmu": None if fmu is None else str(fmu),
-        "settings": asdict(st), "point_command": list(POINT_COMMAND),
+        "settings": asdict(st), "disturbance_gains": gains, "point_command": list(POINT_COMMAND),
         "circle": {"amplitude": CIRCLE_AMPLITUDE, "period_s": CIRCLE_PERIOD_S},
         "rows": rows, "fmu_vs_native": fmu_diff or None,
     }
@@ -547,8 +586,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fmu", type=Path, default=None, help="drive the arm FMU (FMPy) and compare with the native arm")
     parser.add_argument("--out", type=Path, required=True, help="folder for results.json, results.md, loop.rrd")
     parser.add_argument("--samples", type=int, default=200, help="closed-loop samples of 30 ms (default 200)")
-    parser.add_argument("--variant", choices=["mpc", "mpc+ff"], nargs="+", default=["mpc", "mpc+ff"],
-                        help="MPC alone and/or with the static-inverse input reference (default both)")
+    parser.add_argument("--variant", choices=list(VARIANTS), nargs="+", default=["mpc", "mpc+ff"],
+                        help="MPC alone and/or with the static-inverse input reference (default both); +adapt: "
+                             "with online RLS adaptation of the residual")
+    parser.add_argument("--adapt", action="store_true",
+                        help="also run each variant with online RLS adaptation of the residual (affine predictors)")
+    parser.add_argument("--data", type=Path, default=None, metavar="DIR",
+                        help="the predictors' data set (anchortools generate): choose each disturbance filter gain "
+                             "from the predictor's error on its training trajectories (default: the fixed 0.05)")
     parser.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
     parser.add_argument("--arm", choices=sorted(ARMS), default="stiff",
                         help="the arm regime controlled (anchortools.studies.regimes.ARMS; default stiff)")
@@ -570,8 +615,16 @@ def _run(args) -> int:
         models[name] = at.load_predictor(path)
     if args.fmu is not None and not Path(args.fmu).is_file():
         raise ValueError(f"no FMU at {args.fmu}")
-    result = run_arm_control(models, args.target, args.out, n_steps=args.samples, fmu=args.fmu, variants=args.variant,
-                             record=not args.no_record, arm=args.arm, disturbance=Disturbance.parse(args.disturbance))
+    variants = list(args.variant)
+    if args.adapt:
+        variants += [v + "+adapt" for v in args.variant if not v.endswith("+adapt") and v + "+adapt" not in variants]
+    data = None
+    if args.data is not None:
+        train = at.load_dataset(args.data).train
+        data = (train.x, train.u)
+    result = run_arm_control(models, args.target, args.out, n_steps=args.samples, fmu=args.fmu, variants=variants,
+                             record=not args.no_record, arm=args.arm, disturbance=Disturbance.parse(args.disturbance),
+                             data=data)
     print(format_table(result["rows"]), end="")
     failures = sum(r["plant_failures"] for r in result["rows"])
     unsolved = sum(r.get("unsolved", 0) for r in result["rows"])

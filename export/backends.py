@@ -217,23 +217,38 @@ class CondensedQP(_QPBackend):
     def __init__(self, horizon: Horizon, qp: QPSolverConfig):
         super().__init__(horizon, qp)
         A, B, c, C, e = horizon.affine
-        N, cost = horizon.N, horizon.cost
-        self.A, self.B, self.c, self.C, self.e = A, B, c, C, e
-        self._Phi, self._G, self._Psi = condense(A, B, c, C, N)
-        self._H, self._L = cost.hessian_terms(self._G)
+        self.A, self.C, self.e = A, C, e
         self._Pt = horizon.Pt
+        self._powers = None
         if self._Pt is not None:
             powers = [np.eye(A.shape[0])]
-            for _ in range(N):
+            for _ in range(horizon.N):
                 powers.append(A @ powers[-1])
-            GzN = np.hstack([powers[N - 1 - j] @ B for j in range(N)])  # d z_N / d U, (n_z, N n_u)
+            self._powers, self._power_sum = powers, np.sum(powers[:horizon.N], axis=0)
+        self.set_input_map(B, c)
+        mid = 0.5 * (horizon.lbx[:horizon.n_u] + horizon.ubx[:horizon.n_u])
+        self.qp.warm_up(self._H, horizon.lbx, horizon.ubx, *[v for v in horizon.rate_rows(mid) if v is not None])
+
+    def set_input_map(self, B, c) -> None:
+        """Re-condense for a new ``B`` (n_z, n_u) and ``c`` (n_z,) with ``A`` unchanged (online adaptation).
+
+        Parameters
+        ----------
+        B : array (n_z, n_u)
+        c : array (n_z,)
+        """
+        N, cost, A = self.horizon.N, self.horizon.cost, self.A
+        self.B, self.c = np.asarray(B, dtype=float), np.asarray(c, dtype=float)
+        self._Phi, self._G, self._Psi = condense(A, self.B, self.c, self.C, N)
+        self._H, self._L = cost.hessian_terms(self._G)
+        if self._Pt is not None:
+            powers = self._powers
+            GzN = np.hstack([powers[N - 1 - j] @ self.B for j in range(N)])  # d z_N / d U, (n_z, N n_u)
             self._GzPt = 2.0 * GzN.T @ self._Pt
             HzN = self._GzPt @ GzN
             self._H = self._H + 0.5 * (HzN + HzN.T)
             self._GzPt_AN = self._GzPt @ powers[N]
-            self._GzPt_SN = self._GzPt @ np.sum(powers[:N], axis=0)
-        mid = 0.5 * (horizon.lbx[:horizon.n_u] + horizon.ubx[:horizon.n_u])
-        self.qp.warm_up(self._H, horizon.lbx, horizon.ubx, *[v for v in horizon.rate_rows(mid) if v is not None])
+            self._GzPt_SN = self._GzPt @ self._power_sum
 
     def solve(self, step: StepData) -> BackendSolution:
         """One QP (module docstring).

@@ -189,6 +189,7 @@ class ControllerConfig:
     target_rank_tol: float = 1e-6
     target_regularisation: float = 0.0
     terminal: str | None = None
+    feedforward_error: bool = False
 
     def __post_init__(self):
         if self.blas_threads not in (1, None):
@@ -203,6 +204,8 @@ class ControllerConfig:
         if self.terminal is not None and self.target is None:
             raise ValueError("ControllerConfig.terminal='lyapunov' needs target='steady_state' (the terminal cost "
                              "penalises x_N - x_s)")
+        if self.feedforward_error and (self.target is None or self.estimator.model != "parallel"):
+            raise ValueError("ControllerConfig.feedforward_error needs target='steady_state' and the 'parallel' estimator")
         if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or int(self.horizon) < 1:
             raise ValueError(f"ControllerConfig.horizon must be an integer >= 1, got {self.horizon!r}")
         if self.linearisation not in ("auto", "stage", "rollout"):
@@ -432,6 +435,43 @@ class MPController:
             raise ValueError("steady_state needs ControllerConfig(target='steady_state')")
         return self.target.solve(_vector(r, self.n_y, "r"), d_out, d_state, u_centre)
 
+    # ------------------------------------------------------------------ online model changes
+    def set_input_map(self, B, c) -> None:
+        """Give the controller a new ``B`` (n_z, n_u) and ``c`` (n_z,) of its affine model with ``A``
+        unchanged (:class:`export.adaptation.AdaptiveController`): the condensed QP and the target
+        are updated; the estimator state, plan and multipliers are kept. ``"qp"`` only.
+
+        Parameters
+        ----------
+        B : array (n_z, n_u)
+        c : array (n_z,)
+        """
+        if self.method != "qp":
+            raise ValueError(f"set_input_map needs the condensed QP (method 'qp'), not {self.method!r}")
+        A, _, _, C, e = self._affine
+        self._affine = (A, np.asarray(B, float), np.asarray(c, float), C, e)
+        self.backend.set_input_map(B, c)
+        if self.target is not None:
+            self.target.set_input_map(B, c)
+
+    def refresh_model(self) -> None:
+        """Rebuild the affine maps, target, terminal weight and QP from the model as it is now (its
+        parameters changed in place); the estimator state and the last input are kept. ``"qp"`` only.
+        """
+        if self.method != "qp":
+            raise ValueError(f"refresh_model needs the condensed QP (method 'qp'), not {self.method!r}")
+        keep = (self._u_applied, self._plan, self._z_prev, self._z_hat, self._u_s, self._d, self._e_ff, self._e_ff_next)
+        z, u = ca.MX.sym("z", self.n_z), ca.MX.sym("u", self.n_u)
+        self._F = ca.Function("F", [z, u], [self.model.casadi_step(z, u)], ["z", "u"], ["z_next"])
+        A, B, c = affine_form(self.model)
+        self._affine = (A, B, c, *affine_output(self.model, self.outputs))
+        self.target, Pt = self._build_target(None)
+        horizon = Horizon(self._F, self._Hy, self.cost, np.tile(self.u_min, self.horizon), np.tile(self.u_max, self.horizon),
+                          self.du_min, self.du_max, affine=self._affine, Pt=Pt)
+        self.backend = CondensedQP(horizon, self.config.qp)
+        (self._u_applied, self._plan, self._z_prev, self._z_hat, self._u_s, self._d, self._e_ff,
+         self._e_ff_next) = keep
+
     # ------------------------------------------------------------------ state
     def reset(self, u_prev=None) -> None:
         """Forget the plan, multipliers and disturbance estimate; set the last applied input.
@@ -446,6 +486,7 @@ class MPController:
         self._z_prev = None
         self._z_hat = None
         self._u_s = None
+        self._e_ff = self._e_ff_next = None
         self.backend.reset()
         d_model = self.config.estimator.model
         self._d = None if d_model is None else np.zeros(self.n_z if d_model == "state" else self.n_y)
@@ -599,6 +640,8 @@ class MPController:
         d_out = self._d if d_model in ("output", "parallel") else np.zeros(self.n_y)
         u_s = z_s = None
         if self.target is not None:
+            if self.config.feedforward_error and u_ref is not None:
+                R = self._feedforward_reference(R, Uref)
             u_c = np.clip(Uref[-1], self.u_min, self.u_max)
             u_s, z_s = self.target.solve(R[-self.n_y:], d_out, d_state, u_c, u_start=self._u_s)
             self._u_s = u_s
@@ -618,6 +661,18 @@ class MPController:
                            solve_time=sol.solve_time, total_time=time.perf_counter() - t_start, method=self.method)
         return MPCResult(u=plan[0].copy(), plan=plan.copy(), outputs=outputs, disturbance=self.disturbance,
                          status=status, u_target=None if u_s is None else u_s.copy())
+
+    def _feedforward_reference(self, R, Uref):
+        """The reference rows ``r_j - (e_j - e_f)`` of ``feedforward_error`` (ControllerConfig)."""
+        N, n_y = self.horizon, self.n_y
+        E = R.reshape(N, n_y) - self.target.outputs(np.clip(Uref, self.u_min, self.u_max))
+        gain = float(self.config.estimator.gain)
+        if self._e_ff is None:  # the parallel model starts at the measurement: no error seen yet
+            self._e_ff = np.zeros(n_y)
+        elif self._e_ff_next is not None:  # the error at this sample (row 0 of the last call)
+            self._e_ff = self._e_ff + gain * (self._e_ff_next - self._e_ff)
+        self._e_ff_next = E[0].copy()
+        return (R.reshape(N, n_y) - (E - self._e_ff)).ravel()
 
     def cost_value(self, x, reference, plan, *, u_prev=None, u_ref=None) -> float:
         """The cost J of ``plan`` (N, n_u) from the measured state ``x`` (n_x,) on the model's

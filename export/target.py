@@ -82,12 +82,22 @@ class SteadyStateTarget:
         self.M = lu_solve(self._lu, self.C.T, trans=1).T  # C (I - A)^-1, (n_y, n_z)
         self.gain = None
         if B is not None:
-            self.B, self.c = np.asarray(B, float), np.asarray(c, float)
-            self.gain = self.M @ self.B
-            self._zB, self._zc = lu_solve(self._lu, self.B), lu_solve(self._lu, self.c)
+            self.set_input_map(B, c)
         self._qp_config = qp or QPSolverConfig()
         self._qps = {}
         self.singular_values, self.rank = None, 0
+
+    def set_input_map(self, B, c) -> None:
+        """A new ``B`` (n_z, n_u) and ``c`` (n_z,) of an affine model, ``A`` unchanged (online adaptation).
+
+        Parameters
+        ----------
+        B : array (n_z, n_u)
+        c : array (n_z,)
+        """
+        self.B, self.c = np.asarray(B, float), np.asarray(c, float)
+        self.gain = self.M @ self.B
+        self._zB, self._zc = lu_solve(self._lu, self.B), lu_solve(self._lu, self.c)
 
     def state(self, u, d_state=None) -> np.ndarray:
         """The model's steady state under ``u``.
@@ -108,6 +118,49 @@ class SteadyStateTarget:
             return self._zB @ u + self._zc + d
         h, _ = self.stage(np.asarray(u, float)[None])
         return lu_solve(self._lu, h[0] - self.A @ self.stage.x_bar) + d
+
+    def outputs(self, U) -> np.ndarray:
+        """The model's steady outputs ``y_s(u)`` (no disturbance) at the rows of ``U``.
+
+        Parameters
+        ----------
+        U : array (m, n_u)
+            Inputs, physical units.
+
+        Returns
+        -------
+        array (m, n_y)
+        """
+        U = np.atleast_2d(np.asarray(U, dtype=float))
+        if self.stage is None:
+            return U @ self.gain.T + (self.C @ self._zc + self.e)[None]
+        h, _ = self.stage(U)
+        Z = lu_solve(self._lu, (h - (self.A @ self.stage.x_bar)[None]).T)
+        return (self.C @ Z).T + self.e[None]
+
+    def disturbance_map(self, u=None) -> np.ndarray:
+        """``K = -du_s / dd_out`` (n_u, n_y) of the restricted, unconstrained target (box inactive).
+
+        Parameters
+        ----------
+        u : array (n_u,), optional
+            Linearisation point of a model affine in z only (default: the middle of the box).
+
+        Returns
+        -------
+        array (n_u, n_y)
+        """
+        u = (self.u_min + self.u_max) / 2 if u is None else np.asarray(u, float)
+        _, G = self._linear(u, np.zeros(self.A.shape[0]))
+        Gs = (self.w_half[:, None] * G) * self.s_u[None, :]
+        _, sv, Vt = np.linalg.svd(Gs, full_matrices=False)
+        k = int(np.sum(sv > self.rank_tol * sv[0])) if sv.size and sv[0] > 0 else 0
+        if k == 0:
+            return np.zeros((self.s_u.size, self.w_half.size))
+        T = self.s_u[:, None] * Vt[:k].T
+        Mk = self.w_half[:, None] * (G @ T)
+        H = Mk.T @ Mk + self.regularisation * sv[0] ** 2 * np.eye(k)
+        return T @ np.linalg.solve(H, Mk.T * self.w_half[None, :])
 
     def _linear(self, u, d_state):
         """(y_s(u), G(u)) of the steady outputs at u."""
