@@ -533,8 +533,8 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
         for name, model in models.items():
             for v in variants:
                 ff, adapt = v.startswith("mpc+ff"), v.endswith("+adapt")
-                if adapt and not is_affine(model):
-                    log(f"{name}: not affine, no online adaptation ({v} skipped)")
+                if adapt and (not is_affine(model) or getattr(model, "residual_", None) is None):
+                    log(f"{name}: not an affine model with a residual, no online adaptation ({v} skipped)")
                     continue
                 make = lambda m=model, n=name, ff=ff, a=adapt, u=u_ff: controller(m, n, ff, a, u)  # noqa: E731
                 cases.append((f"{name} {v}", name, None, make))
