@@ -172,6 +172,17 @@ class ControllerConfig:
         output-error cost of the infinite tail k > N when the input is held at the target
         ``u_s`` after the horizon (dual-mode with zero terminal control, Rawlings-Muske). Needs
         ``target="steady_state"`` and a model with spectral radius < 1.
+    feedforward_error : bool, default=False
+        With an input-reference preview ``u_ref`` (N, n_u) (a feed-forward, e.g. the exact static
+        inverse of the reference): the model's static error along it, ``e_j = r_j - y_s(u_ref_j)``,
+        is taken as the known change of the output disturbance over the horizon -- the reference
+        rows become ``r_j - (e_j - e_f)``, ``e_f`` the error at the current sample filtered like
+        the disturbance estimate. A learned model whose static gain is 20-40 % wrong then no
+        longer mistakes the lagged, constant ``d`` for the error at the end of a moving
+        reference's horizon (the cause of issue 24's circle regression: the target at row N was
+        corrected by an error measured about N + 1/gain samples earlier). For a constant target
+        ``e_j = e_f`` at steady state: still offset-free. Needs ``target="steady_state"`` and the
+        ``"parallel"`` estimator.
     """
 
     horizon: int = 20
