@@ -35,6 +35,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -44,10 +45,13 @@ from anchortools.data.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, load_
 from anchortools.models.predictors import TABLE1_PREDICTORS
 from anchortools.io.recording import record_state_trajectories
 from anchortools.core.files import json_safe, write_json
+from anchortools.core.rollouts import rollout_trajectories
 from anchortools.core.samples import Trajectories
 from anchortools.analysis.study import StudyConfig, run_study
 from anchortools.versions import package_versions
-from anchortools.studies.softtail_protocol import PROTOCOLS, SwitchingProtocol, generate_softtail_dataset
+from anchortools.studies.softtail_memory import LIFTS, memory_stage, mid_motion_rollouts
+from anchortools.studies.softtail_protocol import (PROTOCOLS, SwitchingProtocol, generate_softtail_dataset,
+                                                      plant_description)
 from anchortools.studies.softtail_report import write_report
 from anchortools.studies.stages import Stages, data_fingerprint
 
@@ -57,6 +61,21 @@ __all__ = ["PAPER", "PRESETS", "SoftTailConfig", "check_data_set", "reproduce_so
 #: The paper's soft-tail claims (Sec. IV-A): HYBRID's smallest reduction of the mean RMSE over
 #: the shifted-frequency tests.
 PAPER = {"hybrid_vs_equilibrium_prior": 0.51, "hybrid_vs_residual": 0.74}
+
+#: The claims per data seed: name -> (HYBRID's variant, the other predictor, the paper's figure).
+#: The first two are the paper's (memoryless predictors of the one-step stage); the others compare
+#: the rollout-selected predictors of :mod:`.softtail_memory`, memoryless (``_h0``) and with the
+#: chosen history (``_mem``), against both RESIDUAL forms. A claim whose predictors are missing is
+#: left out.
+CLAIMS = {
+    "hybrid_vs_equilibrium_prior": ("hybrid", "equilibrium_prior", 0.51),
+    "hybrid_vs_residual": ("hybrid", "residual", 0.74),
+    "hybrid_h0_vs_residual_h0": ("hybrid_h0", "residual_h0", 0.74),
+    "hybrid_h0_vs_residual_direct_h0": ("hybrid_h0", "residual_direct_h0", 0.74),
+    "hybrid_mem_vs_equilibrium_prior": ("hybrid_mem", "equilibrium_prior", 0.51),
+    "hybrid_mem_vs_residual_mem": ("hybrid_mem", "residual_mem", 0.74),
+    "hybrid_mem_vs_residual_direct_mem": ("hybrid_mem", "residual_direct_mem", 0.74),
+}
 
 _FILES = (FILE_D2, FILE_TRAIN, FILE_TEST)
 
@@ -101,6 +120,18 @@ class SoftTailConfig:
         Unit of the stored angle (generated data: rad; imported data as measured).
     seed : int
         Seed of the fit / validation split.
+    histories : tuple of int
+        Histories of the rollout-validated predictors (:mod:`.softtail_memory`); empty: no
+        memory stage.
+    memory_alphas : tuple of float
+        Their residual ridge weights.
+    memory_lifts : tuple
+        Their residual lifts (:data:`.softtail_memory.LIFTS`).
+    plant : {"paper", "hardware"}
+        The simulated tail: ``SoftTail()`` or ``SoftTail.hardware()`` (generated data only).
+    mid_motion_s : float or None
+        Also score every predictor on the test runs started this far (s) into each run, from
+        the measured angle (and, with memory, the measured past); None: not scored.
     """
 
     name: str = "paper"
@@ -112,8 +143,17 @@ class SoftTailConfig:
     envelope_margin_deg: float = 2.0
     angle_unit: str = "rad"
     seed: int = 0
+    histories: tuple = (0, 2, 5)
+    memory_alphas: tuple = (1.0, 10.0)
+    memory_lifts: tuple = LIFTS
+    plant: str = "paper"
+    mid_motion_s: float | None = None
 
     def __post_init__(self):
+        if self.plant not in ("paper", "hardware"):
+            raise ValueError(f"SoftTailConfig.plant must be 'paper' or 'hardware', got {self.plant!r}")
+        if self.histories and 0 not in self.histories:
+            raise ValueError(f"SoftTailConfig.histories must include 0 (the memoryless reference), got {self.histories!r}")
         if self.angle_unit not in ("rad", "deg"):
             raise ValueError(f"SoftTailConfig.angle_unit must be 'rad' or 'deg', got {self.angle_unit!r}")
         if not self.data_seeds or not all(isinstance(s, int) and s >= 0 for s in self.data_seeds):
@@ -130,11 +170,20 @@ class SoftTailConfig:
     def to_dict(self) -> dict:
         return json_safe(asdict(self))
 
+    def make_plant(self) -> SoftTail:
+        """The simulated tail of this configuration."""
+        return SoftTail.hardware() if self.plant == "hardware" else SoftTail()
+
 
 PRESETS = {
     "paper": SoftTailConfig("paper"),
-    "quick": SoftTailConfig("quick", protocol=PROTOCOLS["quick"], data_seeds=(0,),
+    "quick": SoftTailConfig("quick", protocol=PROTOCOLS["quick"], data_seeds=(0,), histories=(0, 2),
+                            memory_alphas=(10.0,), memory_lifts=(LIFTS[1],),
                             mlp={"anchor__hidden_layer_sizes": (32, 32), "anchor__max_iter": 400}),
+    # SoftTail.hardware() under the paper's test conditions (softtail_protocol.PROTOCOLS["hardware"]);
+    # the second table starts the test rollouts 8 s (half) into every run, from the measured past
+    "hardware": SoftTailConfig("hardware", protocol=PROTOCOLS["hardware"], plant="hardware", mid_motion_s=8.0,
+                               mlp={"anchor__hidden_layer_sizes": (32, 32), "anchor__max_iter": 400}),
 }
 
 
@@ -279,6 +328,7 @@ def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, c
                 "mean_rmse_deg": float(np.mean(rmse)),
                 "completed": int(np.isfinite(p).all(axis=(1, 2)).sum()),
                 "outside_envelope": int((peak > envelope_deg + config.envelope_margin_deg).sum()),
+                "outside_per_run": [bool(v) for v in peak > envelope_deg + config.envelope_margin_deg],
                 "peak_deg": float(np.max(peak)),
             }
         for name, reason in (failed or {}).items():
@@ -298,7 +348,8 @@ def _reduction(ours: float, other: float):
 
 def claims(scores: dict) -> dict:
     """HYBRID's reduction of the mean RMSE against EQUILIBRIUM PRIOR and RESIDUAL, per shifted
-    frequency and their minimum (the paper's "at least"), next to the paper's figures.
+    frequency and their minimum (the paper's "at least"), next to the paper's figures, for every
+    claim of :data:`CLAIMS` whose predictors were scored.
 
     Parameters
     ----------
@@ -314,15 +365,17 @@ def claims(scores: dict) -> dict:
     """
     out = {}
     shifted = {k: v for k, v in scores.items() if not v["in_distribution"]}
-    for other in ("equilibrium_prior", "residual"):
-        name = f"hybrid_vs_{other}"
-        per = {label: _reduction(s["predictors"]["hybrid"]["mean_rmse_deg"], s["predictors"][other]["mean_rmse_deg"])
+    present = set(next(iter(scores.values()))["predictors"]) if scores else set()
+    for name, (ours, other, paper) in CLAIMS.items():
+        if ours not in present or other not in present:
+            continue
+        per = {label: _reduction(s["predictors"][ours]["mean_rmse_deg"], s["predictors"][other]["mean_rmse_deg"])
                for label, s in shifted.items()}
         values = [v for v in per.values() if v is not None]
         least = min(values) if values and len(values) == len(per) else None
-        out[name] = {"per_frequency": per, "at_least": least, "paper": PAPER[name],
+        out[name] = {"per_frequency": per, "at_least": least, "paper": paper,
                      "holds": bool(least is not None and least > 0),
-                     "reproduced": bool(least is not None and least >= PAPER[name] - 0.10)}
+                     "reproduced": bool(least is not None and least >= paper - 0.10)}
     return out
 
 
@@ -373,6 +426,38 @@ def anchor_static_errors(predictors: dict, equilibria, scale: float) -> dict:
         static = p.x_scaler_.inverse_transform(p.anchor_.predict(p.u_scaler_.transform(equilibria.u)))
         out[name] = float(np.sqrt(np.mean((static - equilibria.x) ** 2)) * scale)
     return out
+
+
+def mid_motion_scores(ds, fitted: dict, groups: dict, envelope_deg: float, config: SoftTailConfig) -> dict:
+    """:func:`frequency_scores` of rollouts started ``config.mid_motion_s`` into every test run,
+    from the measured angle and (predictors with memory) the measured past.
+
+    Parameters
+    ----------
+    ds : Dataset
+    fitted : dict of name -> fitted predictor
+    groups : dict
+        :func:`group_test_runs`.
+    envelope_deg : float
+    config : SoftTailConfig
+
+    Returns
+    -------
+    dict
+        ``start_s``, ``start_sample`` and ``scores`` (:func:`frequency_scores` of the remainders).
+    """
+    start = int(round(config.mid_motion_s / ds.dt))
+    x, u = ds.test.x, ds.test.u
+    if not 0 < start < x.shape[1] - 1:
+        raise ValueError(f"mid_motion_s = {config.mid_motion_s} s is not inside the {x.shape[1] * ds.dt:g} s test runs")
+    rest = Trajectories(x[:, start:], u[:, start:], ds.dt, ds.test.layout)
+    preds = {}
+    for name, p in fitted.items():
+        preds[name] = (mid_motion_rollouts(p, x, u, start) if start >= int(getattr(p, "history", 0))
+                       else np.full(rest.x.shape, np.nan))
+    view = SimpleNamespace(test=rest)
+    return {"start_s": start * ds.dt, "start_sample": start,
+            "scores": frequency_scores(view, preds, groups, envelope_deg, config)}
 
 
 # ---------------------------------------------------------------------------- one data set
@@ -452,9 +537,23 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
     scale = config.to_degrees
     envelope = float(np.max(np.abs(ds.equilibria.x[:, 0])) * scale)
     say = _log if progress else None
-    study = run_study(ds.equilibria, ds.train, ds.test, _study_config(config), progress=say, keep_going=True)
+    study_config = _study_config(config)
+    study = run_study(ds.equilibria, ds.train, ds.test, study_config, progress=say, keep_going=True)
     failed = study.summary["failed"]
-    scores = frequency_scores(ds, study.predictions, groups, envelope, config, failed)
+    fitted, predictions = dict(study.predictors), dict(study.predictions)
+    memory = None
+    if config.histories:
+        # the same fit / validation split as the one-step stage; the test runs are never used to choose
+        fit_part, val_part = ds.train.split([1 - study_config.validation_fraction, study_config.validation_fraction],
+                                            seed=study_config.seed)
+        hybrid = study.summary["hyperparameters"].get("hybrid", {}).get("best_params", {})
+        anchor = {k: v for k, v in hybrid.items() if k == "anchor__lift"}
+        memory, extra = memory_stage(fit_part, val_part, ds.train, ds.equilibria, config.histories,
+                                     config.memory_alphas, anchor, progress=say, lifts=config.memory_lifts)
+        for name, p in extra.items():
+            fitted[name] = p
+            predictions[name] = rollout_trajectories(p, ds.test)
+    scores = frequency_scores(ds, predictions, groups, envelope, config, failed)
     noise = (ds.metadata.get("parameters") or {}).get("protocol", {}).get("noise_deg")  # generated data only
     results = {
         "dataset": study.summary["dataset"],
@@ -467,10 +566,14 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
         "claims": claims(scores),
         "study": {k: study.summary[k] for k in ("hyperparameters", "table1", "certificates", "timings", "failed")},
         "anchor_static_rmse_deg": anchor_static_errors(study.predictors, ds.equilibria, scale),
+        "memory": memory,
     }
+    if config.mid_motion_s is not None:
+        results["mid_motion"] = mid_motion_scores(ds, fitted, groups, envelope, config)
+        results["mid_motion_claims"] = claims(results["mid_motion"]["scores"])
     if plant is not None:
         results["quasi_static_error_deg"] = quasi_static_errors(ds, groups, plant, scale)
-    return json_safe(results), study.predictions
+    return json_safe(results), predictions
 
 
 # ---------------------------------------------------------------------------- entry point
@@ -493,7 +596,9 @@ def _dataset(out: Path, given, config: SoftTailConfig, seed: int, plant: SoftTai
         try:
             ds = load_dataset(target)
             stored = (ds.metadata.get("parameters") or {}).get("protocol")
-            if stored == json_safe(config.protocol.to_dict()) and ds.metadata.get("seeds", {}).get("data") == seed:
+            same_plant = (ds.metadata.get("plant") or {}).get("param_vector") == plant_description(plant)["param_vector"]
+            if (stored == json_safe(config.protocol.to_dict()) and ds.metadata.get("seeds", {}).get("data") == seed
+                    and same_plant):
                 return ds
         except (OSError, ValueError) as exc:
             _log(f"{target} does not read back ({exc}); generating it again")
@@ -514,10 +619,10 @@ def _summary(per_seed: dict) -> dict:
     first = per_seed[seeds[0]]
     out = {"claims": {}, "mean_rmse_deg": {}}
     for name in first["claims"]:
-        values = [per_seed[s]["claims"][name]["at_least"] for s in seeds]
-        out["claims"][name] = {"measured": values, "paper": PAPER[name], "n": len(seeds),
-                               "holds": sum(per_seed[s]["claims"][name]["holds"] for s in seeds),
-                               "reproduced": sum(per_seed[s]["claims"][name]["reproduced"] for s in seeds)}
+        got = [per_seed[s]["claims"].get(name, {}) for s in seeds]
+        out["claims"][name] = {"measured": [c.get("at_least") for c in got], "paper": first["claims"][name]["paper"],
+                               "n": len(seeds), "holds": sum(bool(c.get("holds")) for c in got),
+                               "reproduced": sum(bool(c.get("reproduced")) for c in got)}
     for label in first["scores"]:
         out["mean_rmse_deg"][label] = {
             name: [per_seed[s]["scores"].get(label, {}).get("predictors", {}).get(name, {}).get("mean_rmse_deg")
@@ -560,7 +665,7 @@ def reproduce_softtail(out_dir, preset: str = "quick", *, data_dir=None, config:
     given = _given_dataset(data_dir, config) if data_dir is not None else None
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    plant = None if data_dir is not None else SoftTail()
+    plant = None if data_dir is not None else config.make_plant()
     seeds = ("given",) if data_dir is not None else config.data_seeds
     per_seed, first_predictions, first_ds = {}, None, None
     for seed in seeds:
@@ -589,6 +694,8 @@ def reproduce_softtail(out_dir, preset: str = "quick", *, data_dir=None, config:
         "plant": plant_summary(plant, config.protocol.levels) if plant is not None else None,
         "seeds": per_seed,
         "summary": _summary(per_seed),
+        "mid_motion_summary": (_summary({k: {"claims": v["mid_motion_claims"], "scores": v["mid_motion"]["scores"]}
+                                         for k, v in per_seed.items()}) if config.mid_motion_s is not None else None),
         "software": package_versions("python", "anchortools", "numpy", "scipy", "scikit-learn", "casadi"),
     }
     results["figures"] = write_report(out, results, first_ds, first_predictions, config)

@@ -50,14 +50,15 @@ from pathlib import Path
 import numpy as np
 
 from fmu_models import SoftTail
+from fmu_models.soft_tail import tracking_error
 from fmu_models.layout import StateLayout
 
 from anchortools.data.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, write_equilibria_file, write_trajectories_file
 from anchortools.core.files import stable_repr
 from anchortools.versions import package_versions
 
-__all__ = ["PROTOCOLS", "SwitchingProtocol", "generate_softtail_dataset", "static_holds", "switching_inputs",
-           "trajectory_plan"]
+__all__ = ["PROTOCOLS", "SwitchingProtocol", "generate_softtail_dataset", "plant_description", "static_holds",
+           "switching_inputs", "trajectory_plan"]
 
 #: Name of the learned state (the measured bending angle, rad).
 STATE_NAME = "theta"
@@ -131,10 +132,22 @@ class SwitchingProtocol:
 
 
 #: The protocol presets: ``paper`` (three levels, two test runs per frequency as in the paper,
-#: three training runs per level) and ``quick`` (the same design, smaller).
+#: three training runs per level), ``quick`` (the same design, smaller) and ``hardware`` (for
+#: ``SoftTail.hardware()``, the paper's test conditions). ``hardware``'s values were fixed from the
+#: plant and the paper's text before any predictor was fitted: one PWM level (the paper holds it
+#: fixed; 0.75, the middle of the other presets' levels), two test runs per frequency, three
+#: training runs (one is left for validation); holds of 36 s, at least five creep retardation
+#: times ``tau_c / (1 - g)`` = 6.7 s (the slowest lag; 0.45 % of the creep left); runs twice as long
+#: (32 s training, 16 s test) so that creep and drift act within a run; no white noise (the
+#: tracking noise of the plant replaces it) and a settling tolerance of 3 deg, five standard
+#: errors of the difference of two 1 s means of the tracked angle (AR(1) 0.5 deg over 0.2 s:
+#: 0.32 deg per mean; drift 0.5 deg/sqrt(s): 0.41 deg between consecutive means).
 PROTOCOLS = {
     "paper": SwitchingProtocol("paper"),
     "quick": SwitchingProtocol("quick", train_runs=2, d2_levels=11, d2_repeats=1, in_distribution_runs=1),
+    "hardware": SwitchingProtocol("hardware", levels=(0.75,), train_runs=3, test_runs=2, in_distribution_runs=1,
+                                  train_s=32.0, test_s=16.0, d2_levels=11, d2_repeats=1, hold_s=36.0,
+                                  settle_tol_deg=3.0, noise_deg=0.0),
 }
 
 
@@ -205,9 +218,13 @@ def trajectory_plan(protocol: SwitchingProtocol, rng: np.random.Generator) -> di
 
 
 def _simulate(plant: SoftTail, u: np.ndarray, noise_std: float, rng: np.random.Generator):
-    """True states (n, T, 4) and measured angles (n, T) of runs from rest."""
+    """True states (n, T, n_x) and measured angles (n, T) of runs from rest: the angle plus white
+    noise and, for a plant with tracking noise (``SoftTail.hardware()``), its tracking error."""
     x = plant.simulate_batch(u, np.zeros((u.shape[0], plant.n_x)))
-    return x, x[:, :, 2] + noise_std * rng.standard_normal(u.shape[:2])
+    y = x[:, :, 2] + noise_std * rng.standard_normal(u.shape[:2])
+    if plant.tracking is not None:
+        y = y + tracking_error(plant.tracking, u.shape[:2], plant.dt, rng)
+    return x, y
 
 
 def static_holds(plant: SoftTail, protocol: SwitchingProtocol, rng: np.random.Generator) -> dict:
@@ -248,6 +265,28 @@ def _runs(plant: SoftTail, plan: list[dict], seconds: float, noise_std: float, r
     return y[:, :, None], u
 
 
+def plant_description(plant: SoftTail) -> dict:
+    """The plant entry of the data-set metadata: name, parameters (with the hardware effects'
+    when on) and, for a plant with tracking noise, its settings.
+
+    Parameters
+    ----------
+    plant : SoftTail
+
+    Returns
+    -------
+    dict
+    """
+    params = {k: float(v) for k, v in asdict(plant.params).items()}
+    description = {"name": plant.name, "class": type(plant).__name__, "n_x": 1, "n_u": plant.n_u, "dt": plant.dt,
+                   "factory": "fmu_models:SoftTail", "param_names": list(params), "param_vector": list(params.values()),
+                   "bending_envelope_rad": plant.bending_envelope,
+                   "state": "measured bending angle theta (rad); the plant's pressures and rate are hidden"}
+    if plant.tracking is not None:
+        description["tracking"] = {k: float(v) for k, v in asdict(plant.tracking).items()}
+    return description
+
+
 def generate_softtail_dataset(out_dir, protocol: SwitchingProtocol, seed: int = 0,
                               plant: SoftTail | None = None) -> Path:
     """Write the soft-tail data set (D2, D1 train, D1 test) into ``out_dir``.
@@ -279,11 +318,7 @@ def generate_softtail_dataset(out_dir, protocol: SwitchingProtocol, seed: int = 
     noise = float(np.deg2rad(protocol.noise_deg))
     train = _runs(plant, plan["train"], protocol.train_s, noise, rng)
     test = _runs(plant, plan["test"], protocol.test_s, noise, rng)
-    params = {k: float(v) for k, v in asdict(plant.params).items()}
-    description = {"name": plant.name, "class": type(plant).__name__, "n_x": 1, "n_u": plant.n_u, "dt": plant.dt,
-                   "factory": "fmu_models:SoftTail", "param_names": list(params), "param_vector": list(params.values()),
-                   "bending_envelope_rad": plant.bending_envelope,
-                   "state": "measured bending angle theta (rad); the plant's pressures and rate are hidden"}
+    description = plant_description(plant)
     generation = stable_repr({"protocol": protocol.to_dict(), "plant": description, "seed": int(seed)})
     versions = package_versions("python", "anchortools", "numpy", "h5py", "casadi")
     common = {"layout": StateLayout.flat(1, state_names=(STATE_NAME,)).to_dict(),

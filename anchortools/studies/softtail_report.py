@@ -56,7 +56,7 @@ def fig_mean_rmse(out: Path, results: dict) -> str:
         h = height[j]
         ok = np.isfinite(h) & np.isfinite(hi[j])
         err = np.where(ok, [h - lo[j], hi[j] - h], 0.0)
-        bars = ax.bar(x, np.minimum(h, top), width, color=COLORS.get(name), label=LABELS.get(name, name),
+        bars = ax.bar(x, np.minimum(h, top), width, color=COLORS.get(name), label=_name(name),
                       yerr=err, capsize=2, ecolor="0.2", error_kw={"lw": 0.8})
         for b, v in zip(bars, h, strict=True):
             if v > top:  # off the scale (or a failed rollout): say so instead of hiding it
@@ -134,12 +134,24 @@ def fig_rollouts(out: Path, ds, predictions: dict, results_seed: dict, scale: fl
 
 
 # ---------------------------------------------------------------------------- tables
-def _claims_table(results: dict) -> str:
+def _name(key: str) -> str:
+    """Display name of a predictor (``_h0`` / ``_mem``: the rollout-selected memoryless / memory ones)."""
+    base, suffix = (key[:-3], " (h=0, rollout-selected)") if key.endswith("_h0") else \
+        (key[:-4], " (memory)") if key.endswith("_mem") else (key, "")
+    label = "RESIDUAL (direct)" if base == "residual_direct" else LABELS.get(base, base.upper())
+    return label + suffix
+
+
+def _claim_name(key: str) -> str:
+    ours, other = key.split("_vs_")
+    return f"{_name(ours)} vs {_name(other)}"
+
+
+def _claims_table(results: dict, summary_key: str = "summary") -> str:
     rows = []
-    names = {"hybrid_vs_equilibrium_prior": "HYBRID vs EQUILIBRIUM PRIOR", "hybrid_vs_residual": "HYBRID vs RESIDUAL"}
-    for key, c in results["summary"]["claims"].items():
+    for key, c in results[summary_key]["claims"].items():
         per = " / ".join(fmt(None if v is None else 100 * v, "+.1f", "n/a") for v in c["measured"])
-        rows.append([names[key], f"at least {100 * c['paper']:.0f} %", per,
+        rows.append([_claim_name(key), f"at least {100 * c['paper']:.0f} %", per,
                      f"{c['holds']} of {c['n']}", f"{c['reproduced']} of {c['n']}"])
     seeds = "given data" if results["data"] == "given" else "seed " + " / ".join(results["seeds"])
     return markdown_table(["claim (smallest reduction over the shifted frequencies)", "paper",
@@ -151,18 +163,72 @@ def _per_frequency_table(res: dict) -> str:
     for label, s in res["scores"].items():
         for name, r in s["predictors"].items():
             runs = ", ".join(fmt(v, ".2f", "inf") for v in r["rmse_deg"])
-            rows.append([label + (" (ID)" if s["in_distribution"] else ""), LABELS.get(name, name),
+            flags = "".join("x" if v else "." for v in r.get("outside_per_run", []))
+            rows.append([label + (" (ID)" if s["in_distribution"] else ""), _name(name),
                          fmt(r["mean_rmse_deg"], ".2f", "inf"), runs, f"{r['completed']}/{s['n_runs']}",
-                         f"{r['outside_envelope']}/{s['n_runs']}", fmt(r["peak_deg"], ".1f", "inf")])
+                         f"{r['outside_envelope']}/{s['n_runs']} {flags}".strip(), fmt(r["peak_deg"], ".1f", "inf")])
     return markdown_table(["test", "predictor", "mean RMSE (deg)", "per run (deg)", "completed",
-                           "left envelope", "peak |theta| (deg)"], rows)
+                           "left envelope (per run: x left)", "peak |theta| (deg)"], rows)
+
+
+def _memory_table(res: dict) -> str:
+    """Per variant: validation rollout RMSE per history, the chosen history, and the test RMSE of
+    the memoryless and the chosen predictor at every shifted frequency."""
+    shifted = [k for k, v in res["scores"].items() if not v["in_distribution"]]
+    rows = []
+    for variant, m in (res.get("memory") or {}).items():
+        val = ", ".join(f"h={h}: {fmt(v, '.4f', 'n/a')}" for h, v in m["validation_by_history"].items())
+        tests = []
+        for label in shifted:
+            preds = res["scores"][label]["predictors"]
+            a, b = preds.get(f"{variant}_h0", {}), preds.get(f"{variant}_mem", {})
+            tests.append(f"{fmt(a.get('mean_rmse_deg'), '.2f', 'n/a')} -> {fmt(b.get('mean_rmse_deg'), '.2f', 'n/a')}")
+        cert = m.get("mem", {}).get("certified")
+        rows.append([_name(variant), val, str(m["chosen_history"]), "n/a" if cert is None else ("yes" if cert else "no")]
+                    + tests)
+    return markdown_table(["predictor", "validation rollout RMSE per history (normalised)", "chosen h",
+                           "certified"] + [f"{label}: RMSE h=0 -> chosen h (deg)" for label in shifted], rows)
+
+
+def _drift_verdict(results: dict) -> str:
+    """Which RESIDUAL form, memory and start condition (if any) left the envelope, and whether
+    the paper's "at least 74 %" then holds (item 3 of issue 27)."""
+    left, total = {}, {}
+    for res in results["seeds"].values():
+        tables = [("from rest", res["scores"])]
+        if res.get("mid_motion"):
+            tables.append(("mid-motion", res["mid_motion"]["scores"]))
+        for start, scores in tables:
+            for sc in scores.values():
+                if sc["in_distribution"]:
+                    continue
+                for name, r in sc["predictors"].items():
+                    if name.startswith("residual"):
+                        left[(name, start)] = left.get((name, start), 0) + r["outside_envelope"]
+                        total[(name, start)] = total.get((name, start), 0) + sc["n_runs"]
+    plant = "SoftTail.hardware() (all hardware effects on)" if results["config"].get("plant") == "hardware" else \
+        "the idealised SoftTail()" if results["data"] == "generated" else "the given data"
+    drifted = [f"{_name(n)} {start}: {left[(n, start)]} of {total[(n, start)]} runs" for n, start in left
+               if left[(n, start)]]
+    if not drifted:
+        return (f"On {plant}, no RESIDUAL variant (increment or direct form, memoryless or with memory, started from "
+                f"rest or mid-motion) left the bending envelope in any shifted-frequency run "
+                f"({sum(total.values())} rollouts): the paper's drift is not reproduced here, so its mechanism is "
+                "not the plant effects, RESIDUAL form, memory or start condition tested here.")
+    claims = {**results["summary"]["claims"], **{f"mid-motion {k}": v for k, v in
+                                                  (results.get("mid_motion_summary") or {}).get("claims", {}).items()}}
+    res74 = [f"{_claim_name(k.replace('mid-motion ', ''))}{' (mid-motion)' if k.startswith('mid') else ''}: "
+             + " / ".join(fmt(None if v is None else 100 * v, "+.1f", "n/a") for v in c["measured"]) + " %"
+             for k, c in claims.items() if c["paper"] == 0.74]
+    return (f"On {plant}, RESIDUAL left the bending envelope in: " + "; ".join(drifted) + ". HYBRID's reductions "
+            "against RESIDUAL (paper: at least 74 %) per data seed: " + "; ".join(res74) + ".")
 
 
 def _reduction_table(res: dict) -> str:
     rows = []
     for key, c in res["claims"].items():
         for label, v in c["per_frequency"].items():
-            rows.append([key.replace("hybrid_vs_", "HYBRID vs ").replace("_", " "), label,
+            rows.append([_claim_name(key), label,
                          fmt(None if v is None else 100 * v, "+.1f", "n/a")])
     return markdown_table(["claim", "test", "reduction of the mean RMSE (%)"], rows)
 
@@ -256,6 +322,11 @@ def write_report(out, results: dict, ds, predictions: dict, config) -> dict:
               "selected by one-step validation RMSE on a split of the training runs; the test runs are never used "
               "to choose.", ""]
     lines += ["## The paper's claims, per data seed", "", _claims_table(results), "", _verdict(results), ""]
+    if results.get("mid_motion_summary"):
+        start = next(iter(results["seeds"].values()))["mid_motion"]["start_s"]
+        lines += [f"### Runs started mid-motion ({start:g} s into every test run, from the measured angle and, "
+                  "with memory, the measured past)", "", _claims_table(results, "mid_motion_summary"), ""]
+    lines += ["## Does RESIDUAL drift past the envelope?", "", _drift_verdict(results), ""]
     lines += ["## Fig. 6 f: mean RMSE per switching frequency", "", f"![Fig. 6 f]({files['f']})", ""]
     lines += ["## Fig. 6 g-h: open-loop rollouts (first data seed)", "",
               "Shaded: the active pump; dashed: the bending envelope (largest static angle of D2). Predictions beyond "
@@ -284,7 +355,14 @@ def write_report(out, results: dict, ds, predictions: dict, config) -> dict:
             lines += ["Quasi-static error (RMSE of the measured angle against the static angle of the current "
                       "command; a property of the data): " + ", ".join(f"{k} {v:.2f} deg" for k, v in q.items()) + ".",
                       ""]
-        lines += [_per_frequency_table(res), "", _reduction_table(res), "", _hyper_table(res), "",
+        if res.get("memory"):
+            lines += ["Memory (history chosen by open-loop rollout validation on the training runs; HYBRID among "
+                      "certified candidates, RESIDUAL by the score alone):", "", _memory_table(res), ""]
+        lines += [_per_frequency_table(res), ""]
+        if res.get("mid_motion"):
+            lines += [f"Started mid-motion ({res['mid_motion']['start_s']:g} s into every test run):", "",
+                      _per_frequency_table({"scores": res["mid_motion"]["scores"]}), ""]
+        lines += [_reduction_table(res), "", _hyper_table(res), "",
                   "Certificates (Prop. 1, condition (11)):", "", _cert_table(res), ""]
     text = "\n".join(lines)
     write_text(out / "report.md", text, what="report")

@@ -36,6 +36,8 @@ from anchortools.studies.softtail_protocol import (
     static_holds,
     switching_inputs,
 )
+from anchortools.models.predictors import TABLE1_PREDICTORS, make_predictor
+from anchortools.studies.softtail_memory import candidates, mid_motion_rollouts
 from fmu_models import SoftTail
 
 TINY = SwitchingProtocol("tiny", levels=(0.6, 1.0), train_runs=2, test_runs=1, in_distribution_runs=1, train_s=8.0,
@@ -193,9 +195,20 @@ def test_quick_preset_end_to_end(quick_run, capsys):
     res = results["seeds"]["0"]
     assert set(res["scores"]) == {"0.25 Hz", "0.5 Hz", "1 Hz"}
     for s in res["scores"].values():
-        for row in s["predictors"].values():
-            assert row["completed"] == s["n_runs"]
+        for name, row in s["predictors"].items():
+            if name in TABLE1_PREDICTORS:  # the rollout-selected ones may diverge: that is what is measured
+                assert row["completed"] == s["n_runs"]
             assert row["mean_rmse_deg"] == pytest.approx(np.mean(row["rmse_deg"]))
+            assert len(row["outside_per_run"]) == s["n_runs"] and sum(row["outside_per_run"]) == row["outside_envelope"]
+    # memory: per variant the history chosen by rollout validation, and both kept predictors scored
+    histories = PRESETS["quick"].histories
+    assert set(res["memory"]) == {"hybrid", "residual", "residual_direct"}
+    for variant, m in res["memory"].items():
+        assert m["chosen_history"] in histories and set(m["validation_by_history"]) == {str(h) for h in histories}
+        assert m["h0"]["history"] == 0
+        assert {f"{variant}_h0", f"{variant}_mem"} <= set(res["scores"]["1 Hz"]["predictors"])
+    assert res["memory"]["hybrid"]["mem"]["certified"]  # HYBRID is chosen among certified candidates
+    assert {"hybrid_mem_vs_residual_mem", "hybrid_mem_vs_residual_direct_mem"} <= set(res["claims"])
     # the quasi-static error grows with the switching frequency (a property of the plant)
     q = res["quasi_static_error_deg"]
     assert q["0.25 Hz"] < q["0.5 Hz"] < q["1 Hz"]
@@ -204,7 +217,8 @@ def test_quick_preset_end_to_end(quick_run, capsys):
     for key in ("hybrid_vs_equilibrium_prior", "hybrid_vs_residual"):
         assert results["summary"]["claims"][key]["n"] == 1
     report = (quick_run / "report.md").read_text()
-    for needle in ("Fig. 6 f", "Fig. 6 g-h", "at least 51 %", "at least 74 %", "Quasi-static error"):
+    for needle in ("Fig. 6 f", "Fig. 6 g-h", "at least 51 %", "at least 74 %", "Quasi-static error",
+                   "Does RESIDUAL drift past the envelope?", "chosen h", "RESIDUAL (direct) (memory)"):
         assert needle in report
     for fig in results["figures"]["files"].values():
         assert (quick_run / fig).stat().st_size > 10_000
@@ -427,3 +441,54 @@ def test_a_rerun_reuses_the_finished_data_seeds(tmp_path, monkeypatch):
     assert again["seeds"] == first["seeds"]
     reproduce_softtail(tmp_path, config=dataclasses.replace(config, seed=1), progress=False)
     assert len(fits) == 5  # another configuration: both seeds fitted again
+
+
+# ---------------------------------------------------------------------------- memory and the hardware preset
+def test_memory_candidates_cover_both_forms_and_every_history():
+    for variant in ("residual", "residual_direct"):
+        rows = candidates(variant, (0, 2, 5), (10.0,))
+        assert sorted({p.get("history", 0) for _, p in rows}) == [0, 2, 5]
+        assert all(p.get("residual__form", "increment") == ("direct" if variant.endswith("direct") else "increment")
+                   for _, p in rows)
+        assert not any(p.get("enforce_stability") for _, p in rows)  # RESIDUAL is not projected: it may drift
+        # the Hermite lift only up to h = 2 (its cost grows as the cube of the regressor)
+        assert all(p["residual__lift"] == "identity" for _, p in rows if p.get("history", 0) == 5)
+    hybrid = candidates("hybrid", (0, 2), (10.0,), {"anchor__lift": "identity"})
+    assert any(p.get("enforce_stability") and p["history"] == 2 for _, p in hybrid)
+
+
+def test_mid_motion_rollouts_take_the_measured_past():
+    rng = np.random.default_rng(0)
+    x, u = rng.normal(size=(3, 30, 1)) * 0.1, rng.uniform(size=(3, 30, 2))
+    from anchortools.core.samples import Trajectories
+    from fmu_models.layout import StateLayout
+    train = Trajectories(x, u, 0.02, StateLayout.flat(1))
+    p = make_predictor("residual", history=2).fit(train)
+    out = mid_motion_rollouts(p, x, u, 10)
+    assert out.shape == (3, 20, 1) and np.allclose(out[:, 0], x[:, 10])
+    want = p.rollout(x[:, 10], u[:, 10:-1], past=(x[:, 8:10], u[:, 8:10]))
+    assert np.allclose(out, want)
+    with pytest.raises(ValueError, match="start"):
+        mid_motion_rollouts(p, x, u, 1)  # less past than the history
+
+
+def test_hardware_preset_at_a_tiny_size(tmp_path, monkeypatch, capsys):
+    from anchortools.studies import softtail
+
+    protocol = dataclasses.replace(PRESETS["hardware"].protocol, test_runs=1, train_s=8.0, test_s=4.0,
+                                   d2_levels=4, hold_s=8.0, settle_tol_deg=90.0)
+    tiny = dataclasses.replace(PRESETS["hardware"], protocol=protocol, data_seeds=(0,), mid_motion_s=2.0,
+                               predictors=("equilibrium_prior", "residual", "hybrid"), histories=(0, 2),
+                               memory_alphas=(10.0,), memory_lifts=("identity",))
+    monkeypatch.setitem(softtail.PRESETS, "hardware", tiny)
+    assert main(["reproduce", "softtail", "--preset", "hardware", "--out", str(tmp_path / "hw"), "--quiet"]) == 0
+    results = json.loads((tmp_path / "hw" / "results.json").read_text())
+    res = results["seeds"]["0"]
+    assert results["config"]["plant"] == "hardware" and results["plant"] is not None
+    assert load_dataset(tmp_path / "hw" / "seed0" / "data").metadata["plant"]["tracking"]["corr_time"] == 0.2
+    assert res["mid_motion"]["start_sample"] == 100
+    assert set(res["mid_motion"]["scores"]) == set(res["scores"])
+    assert "hybrid_mem_vs_residual_mem" in results["mid_motion_summary"]["claims"]
+    report = (tmp_path / "hw" / "report.md").read_text()
+    assert "Runs started mid-motion" in report and "SoftTail.hardware()" in report
+    assert "hybrid_mem_vs_residual_direct_mem" in capsys.readouterr().out
