@@ -335,6 +335,8 @@ def frequency_scores(ds, predictions: dict, groups: dict, envelope_deg: float, c
             rows[name] = {"rmse_deg": [np.inf] * len(idx), "mean_rmse_deg": np.inf, "completed": 0,
                           "outside_envelope": 0, "peak_deg": None, "failed": reason}
         out[label] = {"hz": g["hz"], "in_distribution": g["in_distribution"], "label_source": g["source"],
+                      "measured_range_per_run_deg": [[float(np.min(t) * scale), float(np.max(t) * scale)]
+                                                     for t in truth[..., 0]],
                       "n_runs": int(len(idx)), "measured_peak_deg": float(np.max(np.abs(truth)) * scale),
                       "predictors": rows}
     return out
@@ -561,6 +563,7 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
         "train_hz_source": train_source,
         "groups": groups,
         "envelope_deg": envelope,
+        "train_range_deg": [float(np.min(ds.train.x) * scale), float(np.max(ds.train.x) * scale)],
         "noise_floor_deg": float(noise) if isinstance(noise, (int, float)) else None,
         "scores": scores,
         "claims": claims(scores),

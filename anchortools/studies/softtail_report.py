@@ -190,6 +190,28 @@ def _memory_table(res: dict) -> str:
                            "certified"] + [f"{label}: RMSE h=0 -> chosen h (deg)" for label in shifted], rows)
 
 
+def _outside_training(results: dict) -> str:
+    """For the test runs on which a rollout left the envelope: how far their measured angle went
+    beyond the training runs' range, and the residual lifts of the predictors that left."""
+    notes = []
+    for key, res in results["seeds"].items():
+        lo, hi = res.get("train_range_deg", (None, None))
+        if lo is None:
+            continue
+        for label, sc in res["scores"].items():
+            for name, r in sc["predictors"].items():
+                for j, out in enumerate(r.get("outside_per_run", [])):
+                    if not out:
+                        continue
+                    mlo, mhi = sc["measured_range_per_run_deg"][j]
+                    beyond = max(lo - mlo, mhi - hi, 0.0)
+                    lift = res["study"]["hyperparameters"].get(name, {}).get("best_params", {}).get("residual__lift")
+                    notes.append(f"{_name(name)} seed {key} {label} run {j}: the measured angle spans "
+                                 f"{mlo:.1f} to {mhi:.1f} deg against {lo:.1f} to {hi:.1f} deg in training "
+                                 f"({beyond:.1f} deg beyond), residual lift {lift if lift is not None else 'n/a'}")
+    return (" " + "; ".join(notes) + ".") if notes else ""
+
+
 def _drift_verdict(results: dict) -> str:
     """Which RESIDUAL form, memory and start condition (if any) left the envelope, and whether
     the paper's "at least 74 %" then holds (item 3 of issue 27)."""
@@ -200,21 +222,24 @@ def _drift_verdict(results: dict) -> str:
             tables.append(("mid-motion", res["mid_motion"]["scores"]))
         for start, scores in tables:
             for sc in scores.values():
-                if sc["in_distribution"]:
-                    continue
+                where = start + (", in distribution" if sc["in_distribution"] else ", shifted frequency")
                 for name, r in sc["predictors"].items():
-                    if name.startswith("residual"):
-                        left[(name, start)] = left.get((name, start), 0) + r["outside_envelope"]
-                        total[(name, start)] = total.get((name, start), 0) + sc["n_runs"]
+                    left[(name, where)] = left.get((name, where), 0) + r["outside_envelope"]
+                    total[(name, where)] = total.get((name, where), 0) + sc["n_runs"]
     plant = "SoftTail.hardware() (all hardware effects on)" if results["config"].get("plant") == "hardware" else \
         "the idealised SoftTail()" if results["data"] == "generated" else "the given data"
-    drifted = [f"{_name(n)} {start}: {left[(n, start)]} of {total[(n, start)]} runs" for n, start in left
-               if left[(n, start)]]
-    if not drifted:
-        return (f"On {plant}, no RESIDUAL variant (increment or direct form, memoryless or with memory, started from "
-                f"rest or mid-motion) left the bending envelope in any shifted-frequency run "
-                f"({sum(total.values())} rollouts): the paper's drift is not reproduced here, so its mechanism is "
-                "not the plant effects, RESIDUAL form, memory or start condition tested here.")
+    drifted = [f"{_name(n)} ({where}): {left[(n, where)]} of {total[(n, where)]} runs" for n, where in left
+               if left[(n, where)]]
+    shifted_residual = sum(v for (n, where), v in left.items() if n.startswith("residual") and "shifted" in where)
+    n_shifted = sum(v for (n, where), v in total.items() if n.startswith("residual") and "shifted" in where)
+    if not shifted_residual:
+        text = (f"On {plant}, no RESIDUAL variant (increment or direct form, memoryless or with memory, started from "
+                f"rest or mid-motion) left the bending envelope in a shifted-frequency run ({n_shifted} rollouts): "
+                "the paper's drift at the shifted frequencies is not reproduced here, so none of the plant effects, "
+                "RESIDUAL forms, memories or start conditions tested here is its cause.")
+        if drifted:
+            text += " Rollouts that did leave the envelope: " + "; ".join(drifted) + "." + _outside_training(results)
+        return text
     claims = {**results["summary"]["claims"], **{f"mid-motion {k}": v for k, v in
                                                   (results.get("mid_motion_summary") or {}).get("claims", {}).items()}}
     res74 = [f"{_claim_name(k.replace('mid-motion ', ''))}{' (mid-motion)' if k.startswith('mid') else ''}: "
