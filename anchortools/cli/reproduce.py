@@ -162,8 +162,10 @@ def _add_softtail(studies) -> None:
         ),
         epilog="example: anchortools reproduce softtail --preset quick --out runs/softtail",
     )
-    p.add_argument("--preset", choices=("paper", "quick", "hardware"), default="quick",
-                   help="study size; hardware: SoftTail.hardware() under the paper's test conditions (default: quick)")
+    p.add_argument("--preset", choices=("paper", "quick", "hardware", "hardware-wall", "hardware-creep",
+                                        "hardware-hysteresis", "hardware-pump", "hardware-tracking"), default="quick",
+                   help="study size; hardware: SoftTail.hardware() under the paper's test conditions, "
+                        "hardware-EFFECT: one effect only (default: quick)")
     p.add_argument("--out", required=True, help="output folder (results.json, report.md, figures)")
     p.add_argument("--data", default=None,
                    help="an existing data set folder (one state: the bending angle; two pump inputs; test runs "

@@ -29,6 +29,7 @@ frequency estimated from their commands (:func:`switching_frequency`).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import sys
@@ -40,6 +41,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from fmu_models import SoftTail
+from fmu_models.soft_tail import HARDWARE_EFFECTS, HARDWARE_TRACKING, SoftTailHardwareParams
 
 from anchortools.data.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, load_dataset
 from anchortools.models.predictors import TABLE1_PREDICTORS
@@ -55,7 +57,7 @@ from anchortools.studies.softtail_protocol import (PROTOCOLS, SwitchingProtocol,
 from anchortools.studies.softtail_report import write_report
 from anchortools.studies.stages import Stages, data_fingerprint
 
-__all__ = ["PAPER", "PRESETS", "SoftTailConfig", "check_data_set", "reproduce_softtail", "run_softtail_data_set",
+__all__ = ["HARDWARE_EFFECT_GROUPS", "PAPER", "PRESETS", "SoftTailConfig", "check_data_set", "reproduce_softtail", "run_softtail_data_set",
            "switching_frequency"]
 
 #: The paper's soft-tail claims (Sec. IV-A): HYBRID's smallest reduction of the mean RMSE over
@@ -78,6 +80,14 @@ CLAIMS = {
 }
 
 _FILES = (FILE_D2, FILE_TRAIN, FILE_TEST)
+
+#: The hardware effects one at a time (``SoftTailConfig.effects``): name -> the parameters of
+#: :data:`fmu_models.soft_tail.HARDWARE_EFFECTS` it turns on ("tracking": the tracking noise).
+HARDWARE_EFFECT_GROUPS = {"wall": ("C_wall",), "creep": ("g_creep",), "hysteresis": ("r_hyst",),
+                          "pump": ("pump2_flow", "duty_deadzone"), "tracking": ()}
+#: The effect parameters with every effect off (the idealised plant).
+_IDEAL_EFFECTS = {"C_wall": 0.0, "g_creep": 0.0, "tau_creep": HARDWARE_EFFECTS["tau_creep"], "r_hyst": 0.0,
+                  "pump2_flow": 1.0, "duty_deadzone": 0.0}
 
 
 def _grids() -> dict:
@@ -132,6 +142,9 @@ class SoftTailConfig:
     mid_motion_s : float or None
         Also score every predictor on the test runs started this far (s) into each run, from
         the measured angle (and, with memory, the measured past); None: not scored.
+    effects : tuple of str or None
+        With ``plant="hardware"``, only these effects of :data:`HARDWARE_EFFECT_GROUPS` on (the
+        others at their idealised values); None: all of them (``SoftTail.hardware()``).
     """
 
     name: str = "paper"
@@ -148,8 +161,13 @@ class SoftTailConfig:
     memory_lifts: tuple = LIFTS
     plant: str = "paper"
     mid_motion_s: float | None = None
+    effects: tuple | None = None
 
     def __post_init__(self):
+        unknown = set(self.effects or ()) - set(HARDWARE_EFFECT_GROUPS)
+        if unknown or (self.effects is not None and self.plant != "hardware"):
+            raise ValueError(f"SoftTailConfig.effects must be names of {sorted(HARDWARE_EFFECT_GROUPS)} with "
+                             f"plant='hardware', got {self.effects!r}")
         if self.plant not in ("paper", "hardware"):
             raise ValueError(f"SoftTailConfig.plant must be 'paper' or 'hardware', got {self.plant!r}")
         if self.histories and 0 not in self.histories:
@@ -172,7 +190,15 @@ class SoftTailConfig:
 
     def make_plant(self) -> SoftTail:
         """The simulated tail of this configuration."""
-        return SoftTail.hardware() if self.plant == "hardware" else SoftTail()
+        if self.plant != "hardware":
+            return SoftTail()
+        if self.effects is None:
+            return SoftTail.hardware()
+        values = dict(_IDEAL_EFFECTS)
+        for name in self.effects:
+            values.update({k: HARDWARE_EFFECTS[k] for k in HARDWARE_EFFECT_GROUPS[name]})
+        return SoftTail(SoftTailHardwareParams(**values), tracking=HARDWARE_TRACKING if "tracking" in self.effects
+                        else None)
 
 
 PRESETS = {
@@ -185,6 +211,14 @@ PRESETS = {
     "hardware": SoftTailConfig("hardware", protocol=PROTOCOLS["hardware"], plant="hardware", mid_motion_s=8.0,
                                mlp={"anchor__hidden_layer_sizes": (32, 32), "anchor__max_iter": 400}),
 }
+# one effect at a time (the question of the report's drift section: which effect makes RESIDUAL drift);
+# without the tracking noise the protocol's white noise (0.5 deg) and settling tolerance (0.5 deg) are the paper's
+for _effect in HARDWARE_EFFECT_GROUPS:
+    _protocol = PROTOCOLS["hardware"] if _effect == "tracking" else dataclasses.replace(
+        PROTOCOLS["hardware"], name=f"hardware-{_effect}", noise_deg=0.5, settle_tol_deg=0.5)
+    PRESETS[f"hardware-{_effect}"] = dataclasses.replace(PRESETS["hardware"], name=f"hardware-{_effect}",
+                                                         protocol=_protocol, effects=(_effect,))
+
 
 
 def _log(msg: str) -> None:

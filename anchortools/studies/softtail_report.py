@@ -226,7 +226,9 @@ def _drift_verdict(results: dict) -> str:
                 for name, r in sc["predictors"].items():
                     left[(name, where)] = left.get((name, where), 0) + r["outside_envelope"]
                     total[(name, where)] = total.get((name, where), 0) + sc["n_runs"]
-    plant = "SoftTail.hardware() (all hardware effects on)" if results["config"].get("plant") == "hardware" else \
+    effects = results["config"].get("effects")
+    plant = (f"SoftTail with the {' and '.join(effects)} effect{'s' if len(effects) > 1 else ''} only" if effects else
+             "SoftTail.hardware() (all hardware effects on)") if results["config"].get("plant") == "hardware" else \
         "the idealised SoftTail()" if results["data"] == "generated" else "the given data"
     drifted = [f"{_name(n)} ({where}): {left[(n, where)]} of {total[(n, where)]} runs" for n, where in left
                if left[(n, where)]]

@@ -492,3 +492,16 @@ def test_hardware_preset_at_a_tiny_size(tmp_path, monkeypatch, capsys):
     report = (tmp_path / "hw" / "report.md").read_text()
     assert "Runs started mid-motion" in report and "SoftTail.hardware()" in report
     assert "hybrid_mem_vs_residual_direct_mem" in capsys.readouterr().out
+
+
+def test_hardware_effect_presets_turn_on_one_effect():
+    assert PRESETS["hardware"].make_plant().tracking is not None
+    hyst = PRESETS["hardware-hysteresis"].make_plant()
+    assert hyst.params.r_hyst > 0 and hyst.params.C_wall == 0 and hyst.params.g_creep == 0 and hyst.tracking is None
+    assert PRESETS["hardware-hysteresis"].protocol.noise_deg == 0.5
+    track = PRESETS["hardware-tracking"].make_plant()
+    assert track.tracking is not None and track.params.r_hyst == 0 and track.params.pump2_flow == 1.0
+    pump = PRESETS["hardware-pump"].make_plant()
+    assert pump.params.pump2_flow == 0.8 and pump.params.duty_deadzone == 0.15
+    with pytest.raises(ValueError, match="effects"):
+        SoftTailConfig(effects=("wall",))  # the idealised plant has no effects to choose
