@@ -247,8 +247,11 @@ def _drift_verdict(results: dict) -> str:
     res74 = [f"{_claim_name(k.replace('mid-motion ', ''))}{' (mid-motion)' if k.startswith('mid') else ''}: "
              + " / ".join(fmt(None if v is None else 100 * v, "+.1f", "n/a") for v in c["measured"]) + " %"
              for k, c in claims.items() if c["paper"] == 0.74]
+    none = any(v is None for c in claims.values() for v in c["measured"])
     return (f"On {plant}, RESIDUAL left the bending envelope in: " + "; ".join(drifted) + ". HYBRID's reductions "
-            "against RESIDUAL (paper: at least 74 %) per data seed: " + "; ".join(res74) + ".")
+            "against RESIDUAL (paper: at least 74 %) per data seed: " + "; ".join(res74) + "."
+            + (" n/a: a rollout of one of the pair did not stay finite at some shifted frequency, so there is no "
+               "mean RMSE to compare (a diverged RESIDUAL: HYBRID better by any margin)." if none else ""))
 
 
 def _reduction_table(res: dict) -> str:
