@@ -541,8 +541,9 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
 
     certified = None
     if config.certified is not None:
-        # keyed by its own grid too, so that changing the grid keeps every other finished stage
-        name = "certified-" + hashlib.sha256(json.dumps(json_safe(asdict(config.certified)), sort_keys=True)
+        # keyed by its own candidates' parameters too (not only the grid's fields, which do not
+        # change when a candidate's settings do), so that changing them keeps every other stage
+        name = "certified-" + hashlib.sha256(json.dumps(json_safe(config.certified.candidates()), sort_keys=True)
                                              .encode()).hexdigest()[:12]
         certified = stages.get(name)
         if certified is None:
