@@ -116,7 +116,6 @@ def main(argv=None) -> int:
 
     from fmu_models.catalog import make_plant
     from fmu_models.packaging import build_fmu
-    from fmu_models.packaging.testing import input_signal
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=200, help="samples per run (default 200 = 6 s)")
@@ -140,7 +139,11 @@ def main(argv=None) -> int:
         z.extractall(unz)
     md = fmpy.read_model_description(str(fmu))
     names = [v.name for v in md.modelVariables if v.name.startswith("point")]
-    sig = input_signal(["u1", "u2", "u3"], np.arange(T) * dt, U)
+    # FMPy's structured input signal: time plus one column per input
+    sig = np.zeros(T, dtype=[("time", float), ("u1", float), ("u2", float), ("u3", float)])
+    sig["time"] = np.arange(T) * dt
+    for i, name in enumerate(("u1", "u2", "u3")):
+        sig[name] = U[:, i]
 
     def native():
         res = arm.simulate(U)

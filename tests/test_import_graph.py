@@ -171,3 +171,19 @@ def test_anchortools_layers_import_downward_only():
     upward = sorted((m, t) for m, ts in _graph().items() if _top(m) == "anchortools" for t in ts
                     if _top(t) == "anchortools" and t != "anchortools" and _layer(t) > _layer(m))
     assert upward == []
+
+
+def test_the_packages_ship_no_test_helpers():
+    """Test helpers live in ``tests/`` (``fmu_testing``, ``strict_fmu``, ``conftest``): no module of
+    the installed packages is one, nor imports one, nor imports pytest."""
+    helpers = {"fmu_testing", "strict_fmu", "conftest", "_toy_plant", "pytest"}
+    modules = _modules()
+    assert sorted(m for m in modules if m.split(".")[-1] in {"testing", "conftest", *helpers}) == []
+    bad = []
+    for name, path in modules.items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                bad += [(name, a.name) for a in node.names if a.name.split(".")[0] in helpers]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module.split(".")[0] in helpers:
+                bad.append((name, node.module))
+    assert bad == []

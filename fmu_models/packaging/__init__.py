@@ -19,7 +19,6 @@ project's own FMI layer (``c/``: ``fmu_core`` + ``fmi2_api`` / ``fmi3_api``)::
 * :mod:`.extraction`        -- extracted FMU folders per process, removed on close, at exit and,
   after a kill, by the next process
 * :mod:`.importers`         -- second, independent FMU importers (C master, libcosim, FMU container)
-* :mod:`.testing`           -- helpers of the FMU tests (build cache, instances, native references)
 """
 
 from __future__ import annotations

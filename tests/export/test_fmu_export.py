@@ -17,7 +17,7 @@ from anchortools import Equilibria, Trajectories, make_predictor, save_predictor
 from conftest import LinearPlant
 from export.fmu_export import to_fmu
 from fmu_models.packaging.importers import libcosim_available, run_libcosim
-from fmu_models.packaging.testing import input_signal, open_instance
+from fmu_testing import input_signal, open_instance
 
 TOL = 1e-12  # the goal: the FMU equals predictor.rollout to round-off
 Y0 = np.array([0.1, 0.2, -0.3])

@@ -10,7 +10,7 @@ pytest.importorskip("fmpy")
 
 from fmu_models import ContinuumArm, PlantStepError  # noqa: E402
 from fmu_models.packaging.cosim import FMUSimulator  # noqa: E402
-from fmu_models.packaging.testing import cached_fmu  # noqa: E402
+from fmu_testing import cached_fmu  # noqa: E402
 from fmu_models.rod.params import U_MAX  # noqa: E402
 
 VERSIONS = (2, 3)

@@ -28,7 +28,7 @@ from fmu_models.catalog import make_plant, plant_names  # noqa: E402
 from fmu_models.fmu_interface import Variable  # noqa: E402
 from fmu_models.packaging.model_description import model_description_xml  # noqa: E402
 from fmu_models.packaging.spec import fmu_spec  # noqa: E402
-from fmu_models.packaging.testing import cached_fmu  # noqa: E402
+from fmu_testing import cached_fmu  # noqa: E402
 from fmu_models.packaging.units import UNITS  # noqa: E402
 
 #: The plants' real input ranges and units (what the issue asks for, written out once more).
@@ -137,7 +137,7 @@ def test_start_outside_bounds_or_unknown_unit_is_refused():
 
 def test_fmu_refuses_inputs_outside_the_declared_bounds():
     """The C core enforces the declared bounds (pendulum force: none, so any finite force runs)."""
-    from fmu_models.packaging.testing import open_instance, refused
+    from fmu_testing import open_instance, refused
 
     fmu = cached_fmu("soft_tail", 3, "cs")
     md = fmpy.read_model_description(str(fmu))

@@ -21,7 +21,7 @@ def test_fmu_list_prints_the_plants(capsys):
 
 
 def test_build_then_cosim_stores_a_trajectory_equal_to_the_native_run(tmp_path, capsys):
-    from fmu_models.packaging.testing import native_ode
+    from fmu_testing import native_ode
 
     assert main(["fmu", "build", "van_der_pol", "--out", str(tmp_path), "--fmi", "3", "--kind", "cs"]) == 0
     fmu = tmp_path / "van_der_pol_fmi3_cs.fmu"

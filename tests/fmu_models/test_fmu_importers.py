@@ -21,7 +21,7 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 
 from fmu_models.packaging.importers import libcosim_available, run_libcosim  # noqa: E402
-from fmu_models.packaging.testing import cached_fmu, input_signal  # noqa: E402
+from fmu_testing import cached_fmu, input_signal  # noqa: E402
 
 needs_libcosim = pytest.mark.skipif(not libcosim_available(), reason="libcosimpy not installed")
 CASES = {

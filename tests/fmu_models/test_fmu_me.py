@@ -19,7 +19,7 @@ integrate = pytest.importorskip("scipy.integrate")
 
 from fmpy.validation import validate_fmu  # noqa: E402
 
-from fmu_models.packaging.testing import (  # noqa: E402
+from fmu_testing import (  # noqa: E402
     cached_fmu,
     exported_symbols,
     fmi_function_names,
@@ -130,7 +130,7 @@ def test_low_level_derivatives_state_and_refusals(me_fmus, plant):
     from fmpy.fmi3 import FMU3Slave
 
     md = fmpy.read_model_description(str(fmu))
-    from fmu_models.packaging.testing import unzipped
+    from fmu_testing import unzipped
 
     s = FMU3Slave(guid=md.guid, unzipDirectory=str(unzipped(fmu)), modelIdentifier=md.modelExchange.modelIdentifier)
     with pytest.raises(Exception):  # a Model-Exchange FMU refuses Co-Simulation

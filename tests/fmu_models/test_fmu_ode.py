@@ -15,7 +15,7 @@ fmpy = pytest.importorskip("fmpy")
 from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
-from fmu_models.packaging.testing import (  # noqa: E402
+from fmu_testing import (  # noqa: E402
     cached_fmu,
     exported_symbols,
     fmi_function_names,

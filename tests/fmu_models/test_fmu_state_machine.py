@@ -20,7 +20,7 @@ from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLogge
 from fmpy.fmi3 import fmi3LogMessageCallback  # noqa: E402
 
 from fmu_models.packaging.build import fmi_headers_dir  # noqa: E402
-from fmu_models.packaging.testing import cached_fmu, unzipped  # noqa: E402
+from fmu_testing import cached_fmu, unzipped  # noqa: E402
 
 OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
 

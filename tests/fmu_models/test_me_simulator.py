@@ -12,7 +12,7 @@ pytest.importorskip("fmpy")
 
 from fmu_models.packaging.cosim import FMUSimulator  # noqa: E402
 from fmu_models.packaging.me_simulator import MESimulator  # noqa: E402
-from fmu_models.packaging.testing import cached_fmu  # noqa: E402
+from fmu_testing import cached_fmu  # noqa: E402
 
 
 @pytest.fixture(scope="module")

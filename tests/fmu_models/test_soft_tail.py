@@ -260,7 +260,7 @@ def test_input_bounds_and_bad_input_errors():
 @pytest.fixture(scope="module")
 def fmus():
     pytest.importorskip("fmpy")
-    from fmu_models.packaging.testing import cached_fmu
+    from fmu_testing import cached_fmu
 
     return {(v, k): cached_fmu("soft_tail", v, k) for v, k in ((2, "cs"), (3, "cs"), (3, "me"))}
 
@@ -273,7 +273,7 @@ def test_cs_fmu_matches_the_native_plant_over_a_switching_sequence(fmus, version
     import fmpy
     from fmpy.validation import validate_fmu
 
-    from fmu_models.packaging.testing import (
+    from fmu_testing import (
         exported_symbols,
         fmi_function_names,
         held_inputs,
@@ -307,7 +307,7 @@ def test_cs_fmu_matches_the_native_plant_over_a_switching_sequence(fmus, version
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_cs_fmu_refuses_duties_outside_the_range(fmus, version):
-    from fmu_models.packaging.testing import open_instance, refused
+    from fmu_testing import open_instance, refused
 
     log = []
     inst = open_instance(fmus[version, "cs"], log)
@@ -682,7 +682,7 @@ def test_hardware_cs_fmu_matches_the_native_plant(hardware_fmus, version):
     import fmpy
     from fmpy.validation import validate_fmu
 
-    from fmu_models.packaging.testing import held_inputs, input_signal
+    from fmu_testing import held_inputs, input_signal
 
     fmu = hardware_fmus[version, "cs"]
     assert validate_fmu(str(fmu)) == []

@@ -10,7 +10,7 @@ import pytest
 import anchortools.cli as cli
 from fmu_models.packaging.importers import fmucontainer_exe, libcosim_available
 from fmu_models.packaging.ssp import SSPError, read_ssp, run_ssp, side_by_side_ssp, write_ssp
-from fmu_models.packaging.testing import cached_fmu
+from fmu_testing import cached_fmu
 
 needs_engines = pytest.mark.skipif(not libcosim_available() or fmucontainer_exe() is None,
                                    reason="libcosimpy and fmu-manipulation-toolbox are needed")

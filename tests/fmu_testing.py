@@ -1,7 +1,9 @@
 """Helpers for testing built FMUs: per-process build cache, low-level instances with a captured
 log, exported-symbol listing, input signals and native references.
 
-Used by ``tests/fmu_models/test_fmu_*.py`` (session-scoped fixtures call :func:`cached_fmu`).
+Test code, not part of the installed package (it lived in ``fmu_models/packaging/testing.py``).
+Importable as ``fmu_testing`` from every test (pytest puts ``tests/`` on ``sys.path`` for its
+``conftest.py``). :func:`cached_fmu` builds each FMU once per test process (each xdist worker).
 """
 
 from __future__ import annotations
@@ -22,10 +24,10 @@ import numpy as np
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
-from ..catalog import make_plant
-from ..compile_cache import find_compiler
-from . import build_fmu
-from .build import fmi_headers_dir
+from fmu_models.catalog import make_plant
+from fmu_models.compile_cache import find_compiler
+from fmu_models.packaging import build_fmu
+from fmu_models.packaging.build import fmi_headers_dir
 
 __all__ = ["cached_fmu", "unzipped", "open_instance", "exported_symbols", "fmi_function_names",
            "input_signal", "held_inputs", "native_ode"]
