@@ -4,8 +4,6 @@ before the demo runs; a failed study leaves no empty output folder."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from anchortools.cli import build_parser, main
@@ -43,9 +41,14 @@ def test_every_command_reports_errors_alike(tmp_path, capsys):
 
 def test_demo_out_is_checked_before_the_demo_runs(tmp_path, capsys):
     (tmp_path / "results").write_text("a file")
-    t0 = time.perf_counter()
-    assert main(["demo", "--out", str(tmp_path / "results")]) == 2
-    assert time.perf_counter() - t0 < 2  # the demo itself takes far longer
+    def not_run(*args, **kwargs):
+        raise AssertionError("the demo started before --out was checked")
+
+    # the demo's first steps (data, study) are never reached: no timing, the property itself
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("anchortools.studies.synthetic.make_synthetic_dataset", not_run)
+        mp.setattr("anchortools.analysis.study.run_study", not_run)
+        assert main(["demo", "--out", str(tmp_path / "results")]) == 2
     line = _one_error_line(capsys, "demo")
     assert f"--out {tmp_path / 'results'} is a file, not a folder" in line
     assert main(["demo", "--out", str(tmp_path / "results" / "sub")]) == 2

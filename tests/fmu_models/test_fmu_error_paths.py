@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -276,7 +275,6 @@ def test_a_hung_call_is_visible_to_a_watchdog_thread_with_its_name_and_time(tmp_
     for how long (the GIL is released), says so in one line and ends the process; a job runner
     does the same from outside with the nominal step time."""
     fmu = strict_fmu(tmp_path, 2, "cs", hang="DoStep", nth=1, name="hangs")
-    t0 = time.monotonic()
     out = _python(f"""
         import os, sys, threading, time
         from fmu_models.packaging.cosim import FMUSimulator
@@ -294,7 +292,8 @@ def test_a_hung_call_is_visible_to_a_watchdog_thread_with_its_name_and_time(tmp_
         threading.Thread(target=watch, daemon=True).start()
         sim.step([1.0])
     """)
-    assert out.returncode == 3 and time.monotonic() - t0 < 60, (out.returncode, out.stderr[-2000:])
+    # _python's timeout (120 s) fails the test if the watchdog never ends the process
+    assert out.returncode == 3, (out.returncode, out.stderr[-2000:])
     line, = out.stdout.splitlines()
     assert line.startswith("hangs.fmu: fmi2DoStep did not return within 0.5 s (running for ") and "the process ends" in line
 
