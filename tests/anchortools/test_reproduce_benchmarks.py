@@ -1,7 +1,14 @@
-"""``anchortools reproduce benchmarks``: the quick preset end to end (through the CLI), the
-structure and sanity of what it writes, a regression pin of its headline numbers, the small
-protocol helpers and the argument errors."""
+"""``anchortools reproduce benchmarks``: a run end to end through the CLI, the structure and
+sanity of what it writes, a regression pin of the quick preset's headline numbers, the small
+protocol helpers and the argument errors.
 
+The structure tests run on a tiny protocol in the default run (``TINY``, monkeypatched in as
+the quick preset: the same code path, seconds of CPU) and on the real quick preset under
+``-m slow`` (through ``python -m anchortools`` in a subprocess, about 30 s on 2 cores), where
+the headline numbers are pinned."""
+
+import contextlib
+import io
 import json
 import math
 import subprocess
@@ -16,18 +23,59 @@ from anchortools.studies import benchmarks_config as cfgs
 from anchortools.studies import benchmarks_data as bdata
 from anchortools.studies import benchmarks_scoring as scoring
 
+#: The protocol shrunk to seconds: two forcing cases and two horizons (4 s: the paper comparison), two Van der Pol systems and
+#: two m values, a 2 x 2 HYBRID grid; every stage of the study runs (a reduction is listed, so the
+#: report's reduced-protocol note is written).
+TINY = cfgs.BenchmarkConfig(
+    pendulum=cfgs.PendulumProtocol(kp_samples=2000, horizons_s=(0.4, 4.0), n_train=3, train_duration_s=4.0, n_test=3,
+                                   hermite_degree=3),
+    van_der_pol=cfgs.VanDerPolProtocol(n_systems=2, n_train_traj=2, train_duration_s=2.0, m_values=(60, 120),
+                                       n_test=3, id_duration_s=1.0, ood_duration_s=2.0, kp_samples=2000),
+    hybrid_grid=cfgs.HybridGrid(lambda_r=(1e-2, 1.0), lift_z=("identity", "quadratic")),
+    reductions=("tiny protocol of the default test run",),
+)
 
-@pytest.fixture(scope="module")
-def quick_run(tmp_path_factory):
-    """One run of the quick preset through the command line (about 30 s on 2 cores)."""
-    out = tmp_path_factory.mktemp("benchmarks_quick")
-    proc = subprocess.run(
+
+def _tiny_run(out):
+    """The CLI in this process with the quick preset replaced by TINY."""
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        mp.setitem(cfgs.PRESETS, "quick", TINY)
+        code = main(["reproduce", "benchmarks", "--preset", "quick", "--out", str(out)])
+    return subprocess.CompletedProcess([], code, stdout.getvalue(), stderr.getvalue())
+
+
+def _quick_run(out):
+    """The real quick preset through ``python -m anchortools``."""
+    return subprocess.run(
         [sys.executable, "-m", "anchortools", "reproduce", "benchmarks", "--preset", "quick", "--out", str(out)],
         capture_output=True, text=True, timeout=600,
     )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    results = json.loads((out / "results.json").read_text(), parse_constant=_reject_constant)
-    return out, results, proc
+
+
+_RUNS = {}
+
+
+def _run(name, tmp_path_factory):
+    """One run per test process of the tiny or the real quick preset through the command line."""
+    if name not in _RUNS:
+        out = tmp_path_factory.mktemp(f"benchmarks_{name}")
+        proc = (_tiny_run if name == "tiny" else _quick_run)(out)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        results = json.loads((out / "results.json").read_text(), parse_constant=_reject_constant)
+        _RUNS[name] = out, results, proc
+    return _RUNS[name]
+
+
+@pytest.fixture(scope="module", params=["tiny", pytest.param("quick", marks=pytest.mark.slow)])
+def quick_run(request, tmp_path_factory):
+    """(out folder, results, CompletedProcess) of the tiny (default run) or the real quick preset (slow)."""
+    return _run(request.param, tmp_path_factory)
+
+
+def _config(results):
+    """The BenchmarkConfig a run's results come from."""
+    return TINY if results["config"]["reductions"] == list(TINY.reductions) else cfgs.PRESETS["quick"]
 
 
 def _reject_constant(name):
@@ -56,7 +104,8 @@ def test_quick_preset_writes_everything(quick_run):
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
     # progress lines on stderr, the tables on stdout
-    assert "[benchmarks" in proc.stderr and "Van der Pol system 3/3" in proc.stderr
+    n = results["config"]["van_der_pol"]["n_systems"]
+    assert "[benchmarks" in proc.stderr and f"Van der Pol system {n}/{n}" in proc.stderr
     assert "Table II" in proc.stdout and "Van der Pol OOD" in proc.stdout
 
 
@@ -146,13 +195,14 @@ def test_runs_are_logged(quick_run):
     _, results, _ = quick_run
     assert results["seeds"]["master"] == 0 and "SeedSequence" in results["seeds"]["derivation"]
     p, v = results["config"]["pendulum"], results["config"]["van_der_pol"]
-    assert p["kp_state_box"] == [-10.0, 10.0] and p["kp_samples"] == 100_000
-    assert v["kp_state_box"] == [-2.5, 2.5] and v["kp_samples"] == 10_000
+    config = _config(results)
+    assert p["kp_state_box"] == [-10.0, 10.0] and p["kp_samples"] == config.pendulum.kp_samples
+    assert v["kp_state_box"] == [-2.5, 2.5] and v["kp_samples"] == config.van_der_pol.kp_samples
     assert results["pendulum_cart"]["kp"]["spectral_radius"] > 0.9
     for case in results["pendulum_cart"]["cases"].values():
         assert {"gamma", "ridge", "spectral_radius_Kc", "spectral_radius_Kp"} <= set(case["koopman"]["faithful"])
         assert "residual__lift" in case["hybrid_selection"]["hybrid"]["best_params"]
-        grid = cfgs.HybridGrid()
+        grid = config.hybrid_grid
         assert len(case["hybrid_selection"]["hybrid"]["grid"]) == len(grid.lambda_r) * len(grid.lift_z)
         assert case["hybrid_selection"]["hybrid"]["best_params"]["clip_x"] == dict(grid.fixed)["clip_x"]
         assert "clip_x" not in case["hybrid_selection"]["hybrid_unclipped"]["best_params"]
@@ -196,8 +246,9 @@ QUICK_PIN = {
 }
 
 
-def test_quick_headline_numbers_regression(quick_run):
-    _, results, _ = quick_run
+@pytest.mark.slow
+def test_quick_headline_numbers_regression(tmp_path_factory):
+    _, results, _ = _run("quick", tmp_path_factory)
     n = results["config"]["pendulum"]["n_test"]
     for (case, hkey, side), (comp, cat, med) in QUICK_PIN["pendulum"].items():
         s = results["pendulum_cart"]["cases"][case]["horizons"][hkey]["pairs"]["hybrid"]["kc_paper_described"][side]
