@@ -16,11 +16,12 @@ from fmu_models.rod.params import U_MAX  # noqa: E402
 VERSIONS = (2, 3)
 
 
-@pytest.fixture(scope="module")
-def native():
-    """The native one-sample loop under 100 seeded bang-bang samples, from the FMU's seed."""
+@pytest.fixture(scope="module", params=[25, pytest.param(100, marks=pytest.mark.slow)], ids=lambda n: f"T{n}")
+def native(request):
+    """The native one-sample loop under seeded bang-bang samples (25 in the default run, the
+    rescue step needed from sample 9 on; 100 under -m slow), from the FMU's seed."""
     arm = ContinuumArm()
-    U = np.random.default_rng(0).choice([-U_MAX, U_MAX], size=(100, 3))
+    U = np.random.default_rng(0).choice([-U_MAX, U_MAX], size=(request.param, 3))
     u0 = np.zeros(3)
     seed = np.asarray(arm.seed_function()(u0, arm.param_vector())).ravel()
     xs = [arm.reset(x0=arm.equilibrium(u0, seed=seed, keep_state=True))]
@@ -36,7 +37,7 @@ def test_fmu_completes_bang_bang_as_native(native, version):
         assert np.array_equal(sim.u_max, np.full(3, U_MAX)) and np.array_equal(sim.u_min, np.full(3, -U_MAX))
         xs = [sim.reset(np.zeros(3))] + [sim.step(u) for u in U]
         Y = np.array(xs)
-        assert Y.shape == (101, 144)
+        assert Y.shape == (len(U) + 1, 144)
         assert np.abs(Y - X).max() <= 1e-9
         # reset starts over: the same run again
         assert np.array_equal(sim.reset(np.zeros(3)), Y[0])

@@ -25,9 +25,13 @@ def alternating(T):
     return np.array([a if k % 2 == 0 else -a for k in range(T)])
 
 
-@pytest.fixture(scope="module")
-def bb_sim(arm):
-    return arm.simulate(bang_bang(100))
+#: Bang-bang samples: 25 in the default run (the rescue is needed from sample 9 on), 100 under -m slow.
+BB_SAMPLES = [25, pytest.param(100, marks=pytest.mark.slow)]
+
+
+@pytest.fixture(scope="module", params=BB_SAMPLES, ids=lambda n: f"T{n}")
+def bb_sim(arm, request):
+    return arm.simulate(bang_bang(request.param))
 
 
 def test_random_bang_bang_completes_without_failures(arm, bb_sim):
@@ -46,13 +50,14 @@ def test_reset_and_step_equal_simulate(arm, bb_sim):
     assert np.array_equal(arm.u_max, np.full(3, U_MAX)) and np.array_equal(arm.u_min, np.full(3, -U_MAX))
 
 
-def test_full_range_alternating_steps(arm):
-    U = alternating(31)
+@pytest.mark.parametrize("T", [5, pytest.param(31, marks=pytest.mark.slow)])
+def test_full_range_alternating_steps(arm, T):
+    U = alternating(T)
     sim = arm.simulate(U)
     assert sim.ok and np.isfinite(sim.x).all()
     x0 = arm.reset(U[0])
     assert np.array_equal(x0, sim.x[0])
-    for k in range(30):
+    for k in range(T - 1):
         assert np.abs(arm.step(U[k]) - sim.x[k + 1]).max() <= 1e-12
 
 
