@@ -32,9 +32,9 @@ from anchortools.fmu.learn import (
     settle,
 )
 from anchortools.analysis.study import StudyConfig
-from fmu_models.packaging import build_fmu
 
 sys.path.append(str(Path(__file__).resolve().parents[1] / "fmu_models"))  # the misbehaving test FMU
+from fmu_testing import cached_fmu  # noqa: E402
 from strict_fmu import strict_fmu  # noqa: E402
 
 TINY = LearnPreset("tiny", n_equilibria=24, n_train=4, n_test=2, n_steps=60, equilibria_per_task=8)
@@ -49,8 +49,8 @@ def small_export_grid(monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def vdp(tmp_path_factory):
-    return build_fmu("van_der_pol", tmp_path_factory.mktemp("fmu"), fmi_version=2, kind="cs")  # dt = 0.02 s
+def vdp():
+    return cached_fmu("van_der_pol", 2, "cs")  # dt = 0.02 s; built once per test process, shared with the FMU tests
 
 
 # ---------------------------------------------------------------------------- settling criterion
@@ -588,7 +588,7 @@ def test_model_exchange_gives_the_co_simulation_data(vdp, tmp_path):
     Pol's limit cycle, where errors are not damped) roundoff differences may grow over the 60
     samples. With 20 RK4 steps the data differ (another integrator) by the RK4 error only.
     Inputs below -1 (outside the limit cycle) so that every settling run ends early."""
-    me = build_fmu("van_der_pol", tmp_path / "fmu", fmi_version=3, kind="me")
+    me = cached_fmu("van_der_pol", 3, "me")
     kw = {"bounds": {"u": (-3.0, -1.2)}, "dt": 0.1, "preset": TINY, "criterion": SettlingCriterion(t_max=30.0, window=1.0),
           "predictors": ("equilibrium_prior",), "progress": False}
     runs = {"cs": learn_fmu(vdp, tmp_path / "cs", **kw), "me": learn_fmu(me, tmp_path / "me", **kw),
@@ -607,7 +607,7 @@ def test_model_exchange_gives_the_co_simulation_data(vdp, tmp_path):
 
 
 def test_model_exchange_refusals(tmp_path, capsys):
-    me = build_fmu("van_der_pol", tmp_path, fmi_version=3, kind="me")
+    me = cached_fmu("van_der_pol", 3, "me")
     with pytest.raises(ValueError, match="has no Co-Simulation interface"):
         learn_mod.describe_fmu(me, bounds={"u": (-1, 1)}, interface="cs")
     with pytest.raises(ValueError, match="me_substeps"):
