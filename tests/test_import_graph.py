@@ -15,6 +15,7 @@ files on the way), so a package that re-exports its submodules is not a cycle by
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,7 +73,9 @@ def _targets(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
     return found
 
 
+@functools.lru_cache(maxsize=1)
 def _graph() -> dict[str, set[str]]:
+    """Parsed once per test process (the tests only read it)."""
     modules = _modules()
     return {name: _targets(name, path, modules) for name, path in modules.items()}
 
