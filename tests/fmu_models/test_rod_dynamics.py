@@ -192,9 +192,10 @@ def test_failed_step_is_flagged_and_nan_afterwards():
     assert not res.ok and not (res.residual[3] <= arm.params.tol)
 
 
-def test_substeps_equal_a_finer_sample_period():
+@pytest.mark.parametrize("T", [12, pytest.param(40, marks=pytest.mark.slow)])
+def test_substeps_equal_a_finer_sample_period(T):
     # n_substeps = 2 at dt = 0.03 is the same recursion as dt = 0.015 with each input held twice
-    t = np.arange(40) * 0.03
+    t = np.arange(T) * 0.03
     U = 0.015 * np.stack([np.sin(2 * np.pi * t), np.sin(2 * np.pi * 0.7 * t + 1), np.sin(2 * np.pi * 1.3 * t + 2)], 1)
     coarse = ContinuumArm(ContinuumArmParams(n_substeps=2)).simulate(U)
     fine = ContinuumArm(ContinuumArmParams(dt=0.015)).simulate(np.repeat(U, 2, axis=0))
