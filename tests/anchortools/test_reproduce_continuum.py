@@ -11,6 +11,7 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from anchortools import generate_dataset
+from anchortools.data.generation import PRESETS as GENERATION_PRESETS
 from anchortools.studies.continuum import PRESETS, ContinuumConfig, reproduce_continuum
 from anchortools.studies.continuum_certified import CertifiedGrid
 
@@ -29,6 +30,12 @@ SMOKE = ContinuumConfig(
     certified=CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(10.0,), histories=(0, 2)),
 )
 
+#: A small data set of the stiff arm for the default run: the whole study runs on it in every
+#: stage (the full quick data set, 452 equilibria and 10 trajectories of 200 samples, is the
+#: slow run's, where the pins below are checked).
+SMALL_DATA = dataclasses.replace(GENERATION_PRESETS["quick"], name="small", n_equilibria=60, n_train=8, n_test=3,
+                                 n_steps=100, equilibria_per_task=30)
+
 #: Headline numbers of SMOKE on the quick data set (seed 0), pinned to catch silent changes.
 #: Regenerate deliberately (and say why in the commit) if a change is meant to alter results.
 PINNED = {
@@ -40,8 +47,8 @@ PINNED = {
 
 @pytest.fixture(scope="module")
 def quick_data(tmp_path_factory):
-    out = tmp_path_factory.mktemp("quick_data")
-    generate_dataset(out, preset="quick", workers=1, seed=0, progress=False)
+    out = tmp_path_factory.mktemp("small_data")
+    generate_dataset(out, preset=SMALL_DATA, workers=1, seed=0, progress=False)
     return out
 
 
@@ -152,8 +159,11 @@ def test_a_truncated_stage_file_is_recomputed_with_a_warning(smoke_run, quick_da
     assert _given(again)["table1"] == _given(results)["table1"]
 
 
-def test_regression_pins(smoke_run):
-    _, results = smoke_run
+@pytest.mark.slow
+def test_regression_pins(tmp_path):
+    generate_dataset(tmp_path / "data", preset="quick", workers=2, seed=0, progress=False)
+    results = reproduce_continuum(tmp_path / "out", data_dir=tmp_path / "data", config=SMOKE, progress=False,
+                                  figures=False)
     for name, pins in PINNED.items():
         for key, value in pins.items():
             assert _given(results)["table1"][name][key] == pytest.approx(value, rel=0.02), (name, key)
