@@ -112,6 +112,47 @@ Generation of the dynamic arm's paper-size data set (4520 equilibria, 30 + 20 tr
 10000 samples). CPU time 10.4 s (D2) + 14.9 s (D1), i.e. a real-time factor of about 24
 (298.5 simulated seconds) on 2 uncontended workers, as the stiff arm (23); measured wall time
 51.4 s (RTF 5.8) while other jobs kept the load average at 5 on the 2 cores.
+
+The ``resonant`` regime (issue 23): the paper's shift as the paper words it
+---------------------------------------------------------------------------
+The rule above demands disjoint bands (R3a); the paper only says the OOD set comes "from a
+shifted distribution that produces larger amplitudes and higher dominant frequencies than in
+training" (Sec. III-A): a shift of the distribution, not disjoint supports. ``ARMS["resonant"]``
+is the dynamic arm (same plant, same OOD commands and D2) with a training distribution that
+reaches its first mode. Its rule was written down (and committed) before any predictor was
+fitted on ``resonant`` data, from the paper's text and predictor-independent quantities only.
+Disclosure: the candidate band (10-18 mm at 0.6-1.4 Hz) is the one proposed in issue 23, whose
+text already reports predictor results of an earlier run on that band; those results are not
+an input to the rule, and the rule below would admit or reject the band by the same figures
+whatever they were. Clauses (``RESONANT_RULE``; checked on each data seed):
+
+R1, R2, R4
+    As for ``dynamic``: the first actuated mode lies in the OOD band; the OOD set is at least
+    5 cm from statics; material, strain, sag, tension and no clipping as above.
+
+S1 OOD shifted up, not disjoint
+    Both ends of the OOD amplitude band lie above the corresponding ends of the training band,
+    and both ends of the OOD frequency band above the training ones (the text: "larger
+    amplitudes and higher dominant frequencies"). Overlap is allowed; a band that is not moved
+    up at both ends (e.g. a wider band about the same centre) is not a shift and fails.
+
+S2 training reaches the first mode
+    The top of the training frequency band reaches the lower half-power frequency of the first
+    actuated mode, ``f_train_max >= f_act (1 - zeta_act)`` (1.54 Hz x (1 - 0.113) = 1.37 Hz on
+    the dynamic arm): the training fundamentals enter the resonance peak, so the training data
+    contain the arm's first-mode dynamics that the OOD set excites.
+
+S3 training dynamic, but the milder set
+    The training set's quasi-static error must be at least **half** the OOD set's, and below
+    it: ``0.5 qs_OOD <= qs_train < qs_OOD``. Half: the training data are as far from statics as
+    the test data within a factor two (the same order of magnitude of the dynamics the residual
+    has to predict), while the OOD set stays the more aggressive one as the text requires.
+
+Choice
+    Candidates (``RESONANT_CANDIDATES``, declared with the rule): first the issue's band
+    10-18 mm at 0.6-1.4 Hz (the waveform peak 18 mm x P2_PEAK = 21.9 mm stays inside the
+    25 mm stroke); then 10-18 mm at 0.7-1.5 Hz. The first satisfying every clause on data seeds
+    0, 1 and 2 (paper-size D1 sets) becomes ``ARMS["resonant"]``.
 """
 
 from __future__ import annotations
@@ -129,7 +170,8 @@ from anchortools.data.dataset_files import load_dataset
 from anchortools.data.generation import PRESETS, GenerationPreset, PlantSpec, generate_dataset
 from anchortools.data.inputs import OOD, P2_PEAK, TRAIN, WaveformDistribution
 
-__all__ = ["ARMS", "CANDIDATES", "RULE", "ArmRegime", "candidate_regime", "check_rule", "continuum_arm", "regime_figures"]
+__all__ = ["ARMS", "CANDIDATES", "RESONANT_CANDIDATES", "RESONANT_RULE", "RULE", "RULES", "ArmRegime", "candidate_regime",
+           "check_rule", "continuum_arm", "describe_rule", "regime_figures"]
 
 
 def continuum_arm(**params):
@@ -162,6 +204,18 @@ RULE = {
 }
 
 
+#: The ``resonant`` regime's thresholds (module docstring, "The resonant regime"): R1, R2 and
+#: R4 as in :data:`RULE`, the shift (S1), the first mode reached (S2), the training data's distance
+#: from statics relative to the OOD data's (S3).
+RESONANT_RULE = {
+    **{k: v for k, v in RULE.items() if k not in ("train_amplitude_max", "train_frequency_max", "train_quasi_static_min_cm")},
+    "train_quasi_static_min_ratio": 0.5,  # S3: qs_train >= 0.5 qs_OOD
+}
+
+#: Rule name -> thresholds (an :class:`ArmRegime` names its rule).
+RULES = {"dynamic": RULE, "resonant": RESONANT_RULE}
+
+
 @dataclass(frozen=True)
 class ArmRegime:
     """A continuum-arm regime: the plant and its D1 command distributions.
@@ -174,6 +228,8 @@ class ArmRegime:
     train_inputs, test_inputs : WaveformDistribution
         Commands of the training and OOD test trajectories.
     description : str
+    rule : {"dynamic", "resonant"}
+        The rule (a key of :data:`RULES`) the regime is checked against on each data seed.
     """
 
     name: str
@@ -181,11 +237,12 @@ class ArmRegime:
     train_inputs: WaveformDistribution = TRAIN
     test_inputs: WaveformDistribution = OOD
     description: str = ""
+    rule: str = "dynamic"
 
     def to_dict(self) -> dict:
-        """JSON-ready description: name, plant factory, both command distributions, description."""
+        """JSON-ready description: name, plant factory, both command distributions, description, rule."""
         return {"name": self.name, "plant": self.plant.to_dict(), "train_inputs": self.train_inputs.to_dict(),
-                "test_inputs": self.test_inputs.to_dict(), "description": self.description}
+                "test_inputs": self.test_inputs.to_dict(), "description": self.description, "rule": self.rule}
 
     def generation(self, size: str = "quick") -> GenerationPreset:
         """The generation preset of ``size`` (a key of :data:`anchortools.data.generation.PRESETS`)
@@ -227,6 +284,13 @@ CANDIDATES: tuple[tuple[str, dict, WaveformDistribution], ...] = (
     ("L0.8-r1.6-tau30/fast", {"length": 0.8, "radius": 1.6e-3, "damping_time": 0.03}, _FAST_TRAIN),
 )
 
+
+#: Candidates of the ``resonant`` rule, in the declared order (label, training distribution); the
+#: arm is the dynamic arm's, the OOD commands :data:`~anchortools.data.inputs.OOD`.
+RESONANT_CANDIDATES: tuple[tuple[str, WaveformDistribution], ...] = (
+    ("resonant/issue", WaveformDistribution(amplitude=(0.010, 0.018), frequency=(0.6, 1.4), name="train-resonant")),
+    ("resonant/faster", WaveformDistribution(amplitude=(0.010, 0.018), frequency=(0.7, 1.5), name="train-resonant-faster")),
+)
 
 
 # ---------------------------------------------------------------------------- evaluation
@@ -288,46 +352,60 @@ def regime_figures(regime: ArmRegime, *, n_train: int = 30, n_test: int = 20, se
     return out
 
 
-def check_rule(figures: dict) -> dict[str, bool]:
-    """Each clause of the rule (module docstring) on :func:`regime_figures` output; clauses whose
+def check_rule(figures: dict, rule: str = "dynamic") -> dict[str, bool]:
+    """Each clause of a rule (module docstring) on :func:`regime_figures` output; clauses whose
     figures are missing (``data=False``) are left out.
 
     Parameters
     ----------
     figures : dict
+    rule : {"dynamic", "resonant"}, default "dynamic"
+        Which rule (:data:`RULES`).
 
     Returns
     -------
     dict
         Clause name -> satisfied.
     """
-    lo, hi = RULE["mode_band_hz"]
+    if rule not in RULES:
+        raise ValueError(f"unknown regime rule {rule!r}; known: {sorted(RULES)}")
+    th = RULES[rule]
+    lo, hi = th["mode_band_hz"]
     f = figures
-    ok = {
-        "R1 mode in OOD band": lo <= f["mode_actuated_hz"] <= hi,
-        "R3a train below OOD": (f["train_amplitude"][1] < RULE["train_amplitude_max"]
-                                and f["train_frequency"][1] < RULE["train_frequency_max"]
-                                and f["train_amplitude"][1] < f["ood_amplitude"][0]
-                                and f["train_frequency"][1] < f["ood_frequency"][0]),
-        "R4 strain": f["max_strain"] <= RULE["max_strain"],
-        "R4 sag": f["sag_fraction"] <= RULE["max_sag_fraction"],
-        "R4 tension": f["max_tension_N"] <= RULE["max_tension_N"],
+    ok = {"R1 mode in OOD band": lo <= f["mode_actuated_hz"] <= hi}
+    if rule == "dynamic":
+        ok["R3a train below OOD"] = (f["train_amplitude"][1] < th["train_amplitude_max"]
+                                     and f["train_frequency"][1] < th["train_frequency_max"]
+                                     and f["train_amplitude"][1] < f["ood_amplitude"][0]
+                                     and f["train_frequency"][1] < f["ood_frequency"][0])
+    else:
+        ok["S1 OOD shifted up"] = all(o > t for band in ("amplitude", "frequency")
+                                      for o, t in zip(f[f"ood_{band}"], f[f"train_{band}"], strict=True))
+        ok["S2 train reaches the first mode"] = f["train_frequency"][1] >= f["mode_actuated_hz"] * (1 - f["zeta_actuated"])
+    ok.update({
+        "R4 strain": f["max_strain"] <= th["max_strain"],
+        "R4 sag": f["sag_fraction"] <= th["max_sag_fraction"],
+        "R4 tension": f["max_tension_N"] <= th["max_tension_N"],
         "R4 no clipping": max(f["train_peak_mm"], f["ood_peak_mm"]) <= f["u_max_mm"],
         "R4 material": 30 <= f["material"]["E_GPa"] <= 90,
-    }
+    })
     if "qs_ood_cm" in f:
-        ok["R2 OOD quasi-static"] = f["qs_ood_cm"] >= RULE["ood_quasi_static_min_cm"]
-        ok["R3b train dynamic"] = RULE["train_quasi_static_min_cm"] <= f["qs_train_cm"] < f["qs_ood_cm"]
+        ok["R2 OOD quasi-static"] = f["qs_ood_cm"] >= th["ood_quasi_static_min_cm"]
+        if rule == "dynamic":
+            ok["R3b train dynamic"] = th["train_quasi_static_min_cm"] <= f["qs_train_cm"] < f["qs_ood_cm"]
+        else:
+            ok["S3 train dynamic, milder"] = th["train_quasi_static_min_ratio"] * f["qs_ood_cm"] <= f["qs_train_cm"] < f["qs_ood_cm"]
     return ok
 
 
-def describe_rule(figures: dict) -> list[dict]:
+def describe_rule(figures: dict, rule: str = "dynamic") -> list[dict]:
     """:func:`check_rule` with the measured figure and the requirement of each clause, for a report.
 
     Parameters
     ----------
     figures : dict
         :func:`regime_figures` output (with or without the data clauses).
+    rule : {"dynamic", "resonant"}, default "dynamic"
 
     Returns
     -------
@@ -349,9 +427,19 @@ def describe_rule(figures: dict) -> list[dict]:
         "R2 OOD quasi-static": (f"{f.get('qs_ood_cm', float('nan')):.2f} cm", f">= {RULE['ood_quasi_static_min_cm']:g} cm"),
         "R3b train dynamic": (f"{f.get('qs_train_cm', float('nan')):.2f} cm",
                               f">= {RULE['train_quasi_static_min_cm']:g} cm and below the OOD figure"),
+        "S1 OOD shifted up": (f"train {1e3 * f['train_amplitude'][0]:.1f}-{1e3 * f['train_amplitude'][1]:.1f} mm / "
+                              f"{f['train_frequency'][0]:g}-{f['train_frequency'][1]:g} Hz; OOD "
+                              f"{1e3 * f['ood_amplitude'][0]:.1f}-{1e3 * f['ood_amplitude'][1]:.1f} mm / "
+                              f"{f['ood_frequency'][0]:g}-{f['ood_frequency'][1]:g} Hz",
+                              "both ends of both OOD bands above the training ones (overlap allowed)"),
+        "S2 train reaches the first mode": (f"training top {f['train_frequency'][1]:g} Hz",
+                                            f">= f_act (1 - zeta_act) = "
+                                            f"{f['mode_actuated_hz'] * (1 - f['zeta_actuated']):.2f} Hz"),
+        "S3 train dynamic, milder": (f"{f.get('qs_train_cm', float('nan')):.2f} cm (OOD {f.get('qs_ood_cm', float('nan')):.2f} cm)",
+                                     f">= {RESONANT_RULE['train_quasi_static_min_ratio']:g} x the OOD figure and below it"),
     }
     return [{"name": name, "value": text[name][0], "threshold": text[name][1], "holds": bool(holds)}
-            for name, holds in check_rule(figures).items()]
+            for name, holds in check_rule(figures, rule).items()]
 
 
 def candidate_regime(label: str, arm: dict, train: WaveformDistribution) -> ArmRegime:
@@ -371,7 +459,8 @@ def candidate_regime(label: str, arm: dict, train: WaveformDistribution) -> ArmR
     return ArmRegime(label, PlantSpec(_ARM, dict(arm)), train, OOD, label)
 
 
-#: The named regimes: ``stiff`` (the original data) and ``dynamic`` (chosen by the rule).
+#: The named regimes: ``stiff`` (the original data), ``dynamic`` (chosen by the rule) and
+#: ``resonant`` (the dynamic arm, training that reaches its first mode; chosen by its own rule).
 ARMS: dict[str, ArmRegime] = {
     "stiff": ArmRegime(
         "stiff", PlantSpec(), TRAIN, OOD,
@@ -383,5 +472,14 @@ ARMS: dict[str, ArmRegime] = {
         description=("a 0.8 m nitinol arm (r = 1.4 mm, damping time 30 ms) whose first actuated bending mode "
                      "(1.54 Hz) lies in the OOD band; training commands 4-11 mm at 0.25-0.7 Hz, OOD commands "
                      "those of the stiff arm (14.5-20.5 mm, 0.8-1.6 Hz)"),
+    ),
+    # RESONANT_CANDIDATES[0], the first candidate satisfying every clause of the resonant rule on data seeds 0-2
+    "resonant": replace(
+        candidate_regime("resonant", CANDIDATES[2][1], RESONANT_CANDIDATES[0][1]),
+        rule="resonant",
+        description=("the dynamic arm (0.8 m nitinol, r = 1.4 mm, damping time 30 ms, first actuated mode 1.54 Hz) "
+                     "with training commands that reach its first mode (10-18 mm at 0.6-1.4 Hz) and the same OOD "
+                     "commands (14.5-20.5 mm, 0.8-1.6 Hz): a shift up in amplitude and frequency, overlapping bands, "
+                     "as the paper's text words it"),
     ),
 }
