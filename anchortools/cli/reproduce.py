@@ -55,12 +55,14 @@ def _add_continuum(studies) -> None:
         help="Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines).",
         description=(
             "Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines) per arm "
-            "regime (dynamic: the paper's regime; stiff: almost quasi-static) and data seed: generate the data set "
+            "regime (dynamic: the paper's arm with training below the OOD band; resonant: the same arm with training "
+            "that reaches its first mode; stiff: almost quasi-static) and data seed: generate the data set "
             "if it is missing, select hyper-parameters on a validation split, fit the five predictors, roll them out "
             "on the OOD test set, compare three hyper-parameter selections, compute the diagnostics (quasi-static "
             "error, frequency response, learned modes, win rates), run the sweeps and the extra baselines, and "
             "write OUT/results.json, OUT/report.md and the figures (OUT/<arm>/). The quick preset studies the "
-            "dynamic arm on one data seed; the paper preset both arms on three seeds and draws the regime map. "
+            "dynamic arm on one data seed; the paper preset the three arms on three seeds and draws the regime maps "
+            "(per arm, and the two-axis map of training band x test band). "
             "Finished stages are kept in .stages folders: rerun the same command after an interruption to resume."
         ),
     )
@@ -70,9 +72,13 @@ def _add_continuum(studies) -> None:
     p.add_argument("--data", default=None,
                    help="an existing data set folder, ours or the paper authors' (default: generate one per arm and seed into OUT/<arm>/seed<k>/data)")
     p.add_argument("--arms", default=None, metavar="NAME[,NAME]",
-                   help="arm regimes to study instead of the preset's (dynamic, stiff)")
+                   help="arm regimes to study instead of the preset's (dynamic, resonant, stiff)")
     p.add_argument("--seeds", default=None, metavar="K[,K]", help="data seeds instead of the preset's (e.g. 0,1,2)")
     p.add_argument("--workers", type=int, default=None, help="processes for data generation")
+    p.add_argument("--map", action="store_true",
+                   help="run the fine two-axis regime map (training band x test band, 7 x 7) instead of the preset's")
+    p.add_argument("--no-intercepts", action="store_true",
+                   help="fit the linear anchors and residuals without intercepts, as the authors' code does")
     add_progress_argument(p, "progress bars")
     p.add_argument("--record", action="store_true", help="also write Rerun recordings to OUT/<arm>/recordings")
     p.set_defaults(func=run_continuum)
@@ -124,6 +130,12 @@ def run_continuum(args: argparse.Namespace) -> int:
         return fail(f"--seeds must be non-negative integers separated by commas, got {args.seeds!r}")
     if seeds is not None:
         config = dataclasses.replace(config, data_seeds=seeds)
+    if args.map:
+        from anchortools.studies.continuum_map import BAND_MAPS
+
+        config = dataclasses.replace(config, band_map=BAND_MAPS["fine"])
+    if args.no_intercepts:
+        config = dataclasses.replace(config, intercepts=False)
     with _remove_if_left_empty(args.out):  # a bad --arms is a ValueError: one line from the CLI's handler
         results = reproduce_continuum(args.out, config=config, data_dir=args.data, workers=args.workers,
                                       progress=not args.no_progress, record=args.record)
@@ -143,6 +155,11 @@ def run_continuum(args: argparse.Namespace) -> int:
                                 for b, t in zip(cert["backbone_rmse_cm"], cert["tip_rmse_cm"], strict=True))
             print(f"  certified anchored predictor, backbone / tip cm: {figures}; beats every other model on "
                   f"{cert['beats_all']} of {cert['n']} data seed(s)")
+    bm = results.get("band_map")
+    if bm:
+        s = bm["summary"]
+        print(f"two-axis regime map: {s['n_cells']} cells; HYBRID beats both EQUILIBRIUM PRIOR and RESIDUAL in "
+              f"{s['n_hybrid_beats_both']}; {bm['seconds']:.0f} s")
     print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'report.md'} "
           f"in {results['timings']['total_s']:.0f} s")
     return 0
@@ -207,6 +224,12 @@ def run_softtail(args: argparse.Namespace) -> int:
         return fail(f"--seeds must be non-negative integers separated by commas, got {args.seeds!r}")
     if seeds is not None:
         config = dataclasses.replace(config, data_seeds=seeds)
+    if args.map:
+        from anchortools.studies.continuum_map import BAND_MAPS
+
+        config = dataclasses.replace(config, band_map=BAND_MAPS["fine"])
+    if args.no_intercepts:
+        config = dataclasses.replace(config, intercepts=False)
     with _remove_if_left_empty(args.out):
         results = reproduce_softtail(args.out, config=config, data_dir=args.data, progress=not args.no_progress,
                                      record=args.record)
@@ -220,6 +243,11 @@ def run_softtail(args: argparse.Namespace) -> int:
         per = ", ".join("n/a" if m is None else f"{100 * m:+.1f} %" for m in c["measured"])
         print(f"  {name}: at least {per} (holds on {c['holds']} of {c['n']}, reproduced on {c['reproduced']} of "
               f"{c['n']}), paper at least {100 * c['paper']:.0f} %")
+    bm = results.get("band_map")
+    if bm:
+        s = bm["summary"]
+        print(f"two-axis regime map: {s['n_cells']} cells; HYBRID beats both EQUILIBRIUM PRIOR and RESIDUAL in "
+              f"{s['n_hybrid_beats_both']}; {bm['seconds']:.0f} s")
     print(f"wrote {Path(args.out) / 'results.json'} and {Path(args.out) / 'report.md'} "
           f"in {results['timings']['total_s']:.0f} s")
     return 0

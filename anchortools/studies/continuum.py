@@ -57,7 +57,9 @@ from anchortools.core.samples import Trajectories
 from anchortools.analysis.study import StudyConfig, memory_params, run_study
 from anchortools.versions import package_versions
 from anchortools.studies.continuum_certified import CertifiedGrid, beats, run_certified
+from anchortools.studies.continuum_map import BAND_MAPS, BandMap, run_band_map
 from anchortools.studies.continuum_diagnostics import (
+    authors_code,
     dominant_modes,
     residual_forms,
     selection_modes,
@@ -65,7 +67,7 @@ from anchortools.studies.continuum_diagnostics import (
 )
 from anchortools.studies.continuum_report import write_figures, write_report
 
-__all__ = ["PAPER", "PRESETS", "ContinuumConfig", "reproduce_continuum", "run_data_set", "run_regime"]
+__all__ = ["PAPER", "PRESETS", "ContinuumConfig", "Persistence", "reproduce_continuum", "run_data_set", "run_regime"]
 
 #: The paper's Table I (OOD, N_test = 19): state RMSE, backbone cm, tip cm, tip orientation deg.
 #: Its "state RMSE" equals the authors' artifact's *raw* figure (see artifact notes).
@@ -150,6 +152,13 @@ class ContinuumConfig:
     certified : CertifiedGrid or None
         Candidates of the certified anchored predictor (issue 16, :mod:`.continuum_certified`);
         None: no such stage.
+    intercepts : bool
+        Fit the ridge regressions of the linear anchors and of the residuals with an
+        unpenalised intercept (the toolkit's default); False fits them without, as the authors'
+        code does (Table I, the selection and the selection modes; the sweeps keep the default).
+    band_map : BandMap or None
+        The two-axis regime map (training-band centre x test-band centre, :mod:`.continuum_map`),
+        run once per invocation on the dynamic arm's plant; None: no such map.
     """
 
     name: str
@@ -164,7 +173,7 @@ class ContinuumConfig:
     n_train_values: tuple = (3, 6, 12, 21)
     n_train_seeds: int = 5
     lifts: tuple = ("quadratic",)
-    baselines: tuple = ("dmdc", "edmdc", "n4sid", "sindyc", "mlp")
+    baselines: tuple = ("persistence", "dmdc", "edmdc", "n4sid", "sindyc", "mlp")
     baseline_params: dict = field(default_factory=dict)
     fit_fraction: float = 0.7
     seed: int = 0
@@ -174,6 +183,8 @@ class ContinuumConfig:
     map_scales: tuple = (0.15, 0.3, 0.5, 0.75, 1.0, 1.5)
     map_n_test: int = 8
     certified: CertifiedGrid | None = field(default_factory=CertifiedGrid)
+    intercepts: bool = True
+    band_map: BandMap | None = field(default_factory=lambda: BAND_MAPS["coarse"])
 
     def fingerprint(self, without: tuple = ()) -> str:
         """Hash of the settings, leaving out the fields named in ``without``.
@@ -194,21 +205,22 @@ class ContinuumConfig:
 
 #: Settings a data set's own stages do not depend on (which arms and seeds run, the regime map):
 #: changing them keeps every finished data-set stage.
-_NOT_PER_DATA_SET = ("arms", "data_seeds", "map_scales", "map_n_test", "certified")
+_NOT_PER_DATA_SET = ("arms", "data_seeds", "map_scales", "map_n_test", "certified", "band_map")
 #: Settings a regime's stages do not depend on.
-_NOT_PER_REGIME = ("arms", "data_seeds", "certified")
+_NOT_PER_REGIME = ("arms", "data_seeds", "certified", "band_map")
 
 
 #: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
-#: MLPs, no regime map. ``paper``: both arms, three data seeds, the paper's sweeps, the regime map.
+#: MLPs, no regime map. ``paper``: the three arms (``dynamic``, ``resonant``, ``stiff``), three data
+#: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map.
 PRESETS = {
     "quick": ContinuumConfig(
         "quick", arms=("dynamic",), data_seeds=(0,),
         mlp={"anchor__hidden_layer_sizes": (64, 128), "anchor__max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2,
         baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}}, map_scales=(),
-        certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)),
+        certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)), band_map=None,
     ),
-    "paper": ContinuumConfig("paper"),
+    "paper": ContinuumConfig("paper", arms=("dynamic", "resonant", "stiff")),
 }
 
 
@@ -379,8 +391,57 @@ def _group(rows: list[dict], key: str) -> dict:
     return groups
 
 
+class Persistence:
+    """The persistence baseline: the rollout repeats its initial state (x_k = x_0), nothing is fitted.
+
+    It is the error of predicting no motion at all; a model that does not beat it has learned
+    nothing usable open loop.
+    """
+
+    def fit(self, trajectories, equilibria=None):
+        """Nothing to fit.
+
+        Parameters
+        ----------
+        trajectories : Trajectories
+            Ignored.
+        equilibria : Equilibria, optional
+            Ignored.
+
+        Returns
+        -------
+        Persistence
+        """
+        return self
+
+    def get_params(self) -> dict:
+        """No hyper-parameters.
+
+        Returns
+        -------
+        dict
+        """
+        return {}
+
+    def rollout(self, x0, u):
+        """``x0`` repeated over the horizon of ``u``.
+
+        Parameters
+        ----------
+        x0 : array (n, n_x)
+        u : array (n, H, n_u)
+
+        Returns
+        -------
+        array (n, H + 1, n_x)
+        """
+        x0 = np.asarray(x0, dtype=float)
+        return np.repeat(x0[:, None, :], np.asarray(u).shape[1] + 1, axis=1)
+
+
 #: Extra baselines: name -> (class, constructor kwargs).
 BASELINES = {
+    "persistence": (Persistence, {}),
     "dmdc": (DMDc, {}),
     "edmdc": (EDMDKoopman, {"lift": IdentityLift()}),
     "n4sid": (N4SID, {}),
@@ -464,11 +525,31 @@ class _Plant:
 
 
 # ---------------------------------------------------------------------------- one data set
+def _no_intercepts(name: str) -> dict:
+    """The settings that fit predictor ``name``'s ridge regressions without an intercept."""
+    out = {}
+    if name in ("equilibrium_prior", "hybrid"):
+        out["anchor__fit_intercept"] = False
+    if name in ("residual", "hybrid", "neural_hybrid"):
+        out["residual__fit_intercept"] = False
+    return out
+
+
 def _study_config(config: ContinuumConfig, out: Path) -> StudyConfig:
     study = StudyConfig(seed=config.seed, memory=str(out / ".stages" / "mlp"))
     for name in ("neural_prior", "neural_hybrid"):
         study.fixed[name].update(config.mlp)
+    if not config.intercepts:
+        for name in study.fixed:
+            study.fixed[name].update(_no_intercepts(name))
     return study
+
+
+def _paper_fixed(config: ContinuumConfig) -> dict:
+    """:data:`PAPER_FIXED`, without intercepts when the configuration says so."""
+    if config.intercepts:
+        return PAPER_FIXED
+    return {name: {**params, **_no_intercepts(name)} for name, params in PAPER_FIXED.items()}
 
 
 def _fit_selected(ds, hyperparameters: dict, study: StudyConfig) -> dict:
@@ -537,7 +618,8 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         _log(f"{out}: diagnostics (selection modes, learned modes, win rates, quasi-static error)")
         t0 = time.perf_counter()
         diag = {
-            "selection_modes": selection_modes(ds.equilibria, ds.train, ds.test, study, PAPER_FIXED, main["hyperparameters"]),
+            "selection_modes": selection_modes(ds.equilibria, ds.train, ds.test, study, _paper_fixed(config),
+                                               main["hyperparameters"]),
             "residual_forms": residual_forms(ds.train, ds.test, {
                 "paper_fixed": PAPER_FIXED["residual"],
                 "one_step": main["hyperparameters"].get("residual", {}).get("best_params", PAPER_FIXED["residual"])}),
@@ -552,6 +634,14 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
             diag["frequency_response"] = response_table(plant.get(), predictors(), config)
         diag = stages.put("diagnostics", {**diag, "seconds": time.perf_counter() - t0})
     timings["diagnostics_s"] = diag["seconds"]
+
+    authors = stages.get("authors_code")
+    if authors is None:
+        _log(f"{out}: the two differences from the authors' code (intercepts, scoring clip)")
+        t0 = time.perf_counter()
+        authors = stages.put("authors_code", {**authors_code(ds.equilibria, ds.train, ds.test, PAPER_FIXED),
+                                              "seconds": time.perf_counter() - t0})
+    timings["authors_code_s"] = authors["seconds"]
 
     sweep_results = {}
     if sweeps:
@@ -605,7 +695,8 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         "claims": claims(main["table1"]),
         "in_distribution": main["in_distribution"],
         "tip_lag_s": {name: _median_or_none(tip_lag(ds.test.x, pred, ds.layout, ds.dt)) for name, pred in predictions.items()},
-        "diagnostics": {k: v for k, v in diag.items() if k != "seconds"},
+        "diagnostics": {**{k: v for k, v in diag.items() if k != "seconds"},
+                        "authors_code": {k: v for k, v in authors.items() if k != "seconds"}},
         "baselines": baselines["models"],
         "certificates": main["certificates"],
         "timings": {**timings, "per_predictor": main["timings"]},
@@ -721,7 +812,7 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
         if figures_ is None:
             _log(f"{out}: the regime's plant quantities (first mode, sag, tensions)")
             figures_ = stages.put("plant_figures", regime_figures(regime, data=False))
-        regime_results["plant"] = _rule_per_seed(figures_, per_seed)
+        regime_results["plant"] = _rule_per_seed(figures_, per_seed, regime.rule)
         if config.map_scales:
             regime_results["regime_map"] = _regime_map(out, regime, plant, first, config, workers, stages)
     seed_out, ds, predictions, res, _ = first
@@ -737,13 +828,14 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
     return regime_results
 
 
-def _rule_per_seed(figures: dict, per_seed: dict) -> dict:
+def _rule_per_seed(figures: dict, per_seed: dict, rule: str = "dynamic") -> dict:
     """The regime's rule (:mod:`anchortools.studies.regimes`) with the quasi-static errors of each data
     seed's own training and test sets: the data clauses are checked on every seed."""
-    out = {"figures": figures, "per_seed": {}}
+    out = {"figures": figures, "rule": rule, "per_seed": {}}
     for seed, res in per_seed.items():
         q = res["diagnostics"]["quasi_static_error"]
-        clauses = describe_rule({**figures, "qs_train_cm": q["train"]["backbone_cm"], "qs_ood_cm": q["test"]["backbone_cm"]})
+        clauses = describe_rule({**figures, "qs_train_cm": q["train"]["backbone_cm"], "qs_ood_cm": q["test"]["backbone_cm"]},
+                                rule)
         out["per_seed"][seed] = {"clauses": clauses, "holds": all(c["holds"] for c in clauses)}
     out["holds_on"] = sum(r["holds"] for r in out["per_seed"].values())
     return out
@@ -833,12 +925,22 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     for name, regime in plan.items():
         regimes[name] = run_regime(out / name, regime, config, data_dir=data_dir, workers=workers, progress=progress,
                                    figures=figures, record=record)
+    band_map = None
+    if config.band_map is not None and data_dir is None:
+        _log(f"two-axis regime map ({len(config.band_map.train_centres)} training x {len(config.band_map.test_centres)} "
+             f"test bands on the {config.band_map.arm} arm)")
+        band_map = run_band_map(out / "band_map", config.band_map, mlp=config.mlp, make_baseline=_make_baseline,
+                                stages=_Stages(out / "band_map", "band-map-v1"), workers=workers,
+                                log=_log if progress else None)
     results = {
         "preset": config.name,
         "config": asdict(config),
         "regimes": regimes,
-        "timings": {"total_s": time.perf_counter() - t_start, "stages_s": _stage_seconds(regimes)},
+        "timings": {"total_s": time.perf_counter() - t_start,
+                    "stages_s": _stage_seconds(regimes) + (band_map["seconds"] if band_map else 0.0),
+                    "band_map_s": band_map["seconds"] if band_map else None},
         "paper": PAPER,
+        "band_map": band_map,
         "software": package_versions("python", "anchortools", "numpy", "scipy", "scikit-learn", "casadi", "h5py"),
     }
     results = json_safe(results)

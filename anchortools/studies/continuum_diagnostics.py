@@ -9,6 +9,10 @@
   fitted on all training trajectories and scored on the OOD test set.
 * :func:`residual_forms`: RESIDUAL in the paper's form (Eq. 13, target ``x_{k+1} - x_k``) and in
   the authors' code's form (``x_{k+1}`` regressed directly), with the same hyper-parameters.
+* :func:`authors_code`: the two remaining differences from the authors' released code, each
+  measured: the unpenalised intercept of the ridge fits (their code has none) and their
+  scoring of the direct RESIDUAL rollout (the unclipped state fed forward, the prediction
+  stored and scored clipped at +/-8 normalised units), reproduced as a diagnostic only.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ from anchortools.analysis.selection import select_hyperparameters
 
 __all__ = [
     "SELECTION_PREDICTORS",
+    "authors_code",
+    "authors_scoring_clip",
     "dominant_modes",
     "per_trajectory_backbone_rmse",
     "residual_forms",
@@ -171,3 +177,80 @@ def residual_forms(train, test, settings: dict) -> dict:
             pred = rollout_trajectories(p, test)
             out[setting][form] = score_rollouts(test.x, pred, test.layout, p.x_scaler_.std_, p.eps)
     return out
+
+
+def authors_scoring_clip(predictor, test, bound: float = 8.0) -> np.ndarray:
+    """The authors' ``rollout_direct`` scoring, reproduced: the state is fed forward unclipped
+    (``predictor`` fitted with ``clip_x=None``), and the stored prediction is clipped at
+    ``+/- bound`` in normalised units before it is scored. A diagnostic, never the default: the
+    clip hides how far a drifting rollout has gone.
+
+    Parameters
+    ----------
+    predictor : AnchoredPredictor
+        Fitted, with ``clip_x=None``.
+    test : Trajectories
+    bound : float, default 8.0
+        The clip, normalised units (their ``clip_x``).
+
+    Returns
+    -------
+    array (n, T, n_x)
+        The clipped predictions, physical units.
+    """
+    pred = rollout_trajectories(predictor, test)
+    scaler = predictor.x_scaler_
+    z = scaler.transform(pred.reshape(-1, pred.shape[-1]))
+    return scaler.inverse_transform(np.clip(z, -bound, bound)).reshape(pred.shape)
+
+
+def authors_code(equilibria, train, test, fixed_params: dict) -> dict:
+    """The two differences from the authors' code that remain once the form and the settings
+    match (issue 23), each on the OOD test set with the paper's fixed setting, fitted on all
+    training trajectories.
+
+    Parameters
+    ----------
+    equilibria, train, test : Equilibria, Trajectories, Trajectories
+    fixed_params : dict
+        The paper's fixed setting per predictor (``"residual"``, ``"hybrid"``; the anchor of
+        EQUILIBRIUM PRIOR takes HYBRID's beta, ``anchor__alpha`` and saturations).
+
+    Returns
+    -------
+    dict
+        ``intercepts``: predictor (``equilibrium_prior``, ``hybrid``, ``residual_direct``) ->
+        ``{"with": scores, "without": scores}``; ``scoring_clip``: the direct RESIDUAL
+        (intercepts off, as theirs) scored as here (clipped state fed forward, ``clip_x = 8``) and
+        as their code does (:func:`authors_scoring_clip`).
+    """
+    hybrid = dict(fixed_params["hybrid"])
+    prior = {k: v for k, v in hybrid.items() if k in ("beta", "anchor__alpha", "clip_x", "clip_u")}
+    direct = {**fixed_params["residual"], "residual__form": "direct"}
+    settings = {
+        "equilibrium_prior": (prior, {"anchor__fit_intercept": False}),
+        "hybrid": (hybrid, {"anchor__fit_intercept": False, "residual__fit_intercept": False}),
+        "residual_direct": (direct, {"residual__fit_intercept": False}),
+    }
+    intercepts = {}
+    for label, (params, off) in settings.items():
+        name = "residual" if label == "residual_direct" else label
+        intercepts[label] = {}
+        for case, extra in (("with", {}), ("without", off)):
+            p = make_predictor(name, **params, **extra).fit(train, equilibria)
+            pred = rollout_trajectories(p, test)
+            intercepts[label][case] = {"params": json_safe({**params, **extra}),
+                                       **score_rollouts(test.x, pred, test.layout, p.x_scaler_.std_, p.eps)}
+    theirs = {**direct, "residual__fit_intercept": False}
+    ours = make_predictor("residual", **theirs).fit(train)
+    unclipped = make_predictor("residual", **{**theirs, "clip_x": None}).fit(train)
+    clip = float(theirs.get("clip_x") or 8.0)
+    scoring = {
+        "bound": clip,
+        "ours": score_rollouts(test.x, rollout_trajectories(ours, test), test.layout, ours.x_scaler_.std_, ours.eps),
+        "authors": score_rollouts(test.x, authors_scoring_clip(unclipped, test, clip), test.layout,
+                                  unclipped.x_scaler_.std_, unclipped.eps),
+        "unclipped": score_rollouts(test.x, rollout_trajectories(unclipped, test), test.layout,
+                                    unclipped.x_scaler_.std_, unclipped.eps),
+    }
+    return {"intercepts": intercepts, "scoring_clip": scoring}

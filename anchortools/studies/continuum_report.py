@@ -16,6 +16,7 @@ from anchortools.core.metrics import (
 from anchortools.core.files import write_text
 from anchortools.io.reports import fmt, markdown_table, new_figure, save_figure
 from anchortools.studies.continuum_certified_report import certified_section
+from anchortools.studies.continuum_map_report import authors_section, band_map_figures, band_map_section
 from anchortools.studies.styles import COLORS, LABELS, LINESTYLES, MARKERS
 
 __all__ = ["write_figures", "write_report"]
@@ -453,7 +454,7 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
         parts.append(regime["arm"].get("description", ""))
     if regime.get("plant"):
         plant = regime["plant"]
-        parts.append("### The arm against the dynamic-regime rule (predictor-independent; written before any predictor was fitted)\n\n"
+        parts.append(f"### The arm against the {plant.get('rule', 'dynamic')}-regime rule (predictor-independent; written before any predictor was fitted)\n\n"
                      + _rule_table(plant)
                      + f"\n\nThe rule holds on {plant['holds_on']} of {len(plant['per_seed'])} data seed(s) "
                      "(the data clauses R2 and R3b are measured on each seed's own data; the regime was chosen on a "
@@ -517,6 +518,7 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
     parts.append(f"### Extra baselines (data seed {seeds[0]}, same OOD protocol)\n\n"
                  + markdown_table(['baseline', 'backbone cm', 'tip cm', 'tip deg', 'completed',
                                    "authors' artifact backbone / tip cm"], _baseline_rows(first, paper["baselines_artifact"])))
+    parts.append(authors_section(regime))
     parts.append(certified_section(regime))
     cert_rows = [[LABELS.get(n, n), fmt(c["L_R"]), "exact" if c["L_R_exact"] else "bound", fmt(c["contraction_factor"]),
                   "holds" if c["condition_11_holds"] else "fails", fmt(c["bound_9"], ".1f", missing="none (no anchor)"),
@@ -616,6 +618,8 @@ def write_report(out, results) -> Path:
             "the error of a perfect static anchor. Below the dotted line a predictor beats a perfect static anchor.\n\n"
             f"![regime map]({map_fig})\n\n"
             + markdown_table(["regime", "f / f1", "band Hz", "quasi-static cm"] + [LABELS[m] + " cm" for m in MAP_ORDER], rows))
+    if results.get("band_map"):
+        parts.append(band_map_section(results["band_map"], band_map_figures(out, results["band_map"])))
     parts += [_regime_section(out, name, regime, results) for name, regime in regimes.items()]
     parts.append(f"## Timings\n\nThe stages took {results['timings']['stages_s']:.0f} s of computation (data generation "
                  f"not included); this invocation ran {results['timings']['total_s']:.0f} s (stages finished by an earlier "
