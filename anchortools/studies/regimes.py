@@ -153,6 +153,16 @@ Choice
     10-18 mm at 0.6-1.4 Hz (the waveform peak 18 mm x P2_PEAK = 21.9 mm stays inside the
     25 mm stroke); then 10-18 mm at 0.7-1.5 Hz. The first satisfying every clause on data seeds
     0, 1 and 2 (paper-size D1 sets) becomes ``ARMS["resonant"]``.
+
+Evaluation (measured, no predictor fitted)
+    ``python examples/arm_regimes/check_resonant.py`` (paper-size D1 sets, every sample; 53-87 s
+    per seed on the loaded 2-core machine): the first candidate, ``resonant/issue``, satisfies
+    every clause on each of seeds 0, 1, 2. f_act = 1.54 Hz, zeta 0.113, so S2 asks for a training
+    top of at least 1.37 Hz (1.4 Hz); training peak 21.9 mm, OOD 24.9 mm (R4 no clipping);
+    quasi-static error of training / OOD 6.20 / 8.88, 5.41 / 8.66, 5.76 / 9.65 cm (ratios 0.70,
+    0.62, 0.60 >= 0.5; R2 >= 5 cm); strain 0.40 %, sag 20 % of L, tension 34.6 N as ``dynamic``.
+    It becomes ``ARMS["resonant"]``; the second candidate was not evaluated. The reproduction
+    checks the data clauses again on each seed's own data (every second sample).
 """
 
 from __future__ import annotations

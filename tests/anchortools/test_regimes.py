@@ -84,3 +84,63 @@ def test_generate_dynamic_arm_from_the_command_line(tmp_path, monkeypatch, capsy
     assert main(["generate", "--preset", "quick", "--out", str(out_stiff), "--workers", "1", "--no-progress"]) == 0
     tip = load_dataset(out_stiff).layout.tip_position(load_dataset(out_stiff).equilibria.x)
     assert np.all(np.linalg.norm(tip, axis=1) < 0.41)
+
+
+# ---------------------------------------------------------------------------- the resonant regime (issue 23)
+@pytest.fixture(scope="module")
+def resonant_figures():
+    return regime_figures(ARMS["resonant"], data=False)
+
+
+def test_resonant_regime_is_the_dynamic_arm_with_training_on_its_first_mode(resonant_figures):
+    res, dyn = ARMS["resonant"], ARMS["dynamic"]
+    assert res.plant == dyn.plant and res.test_inputs == dyn.test_inputs == OOD and res.rule == "resonant"
+    assert res.train_inputs.amplitude == (0.010, 0.018) and res.train_inputs.frequency == (0.6, 1.4)
+    g = res.generation("paper")
+    assert (g.n_equilibria, g.n_train, g.n_test) == (PRESETS["paper"].n_equilibria, PRESETS["paper"].n_train,
+                                                     PRESETS["paper"].n_test)
+    ok = check_rule(resonant_figures, "resonant")
+    assert set(ok) == {"R1 mode in OOD band", "S1 OOD shifted up", "S2 train reaches the first mode", "R4 strain",
+                       "R4 sag", "R4 tension", "R4 no clipping", "R4 material"}
+    assert all(ok.values()), ok
+    # the bands overlap: the dynamic rule's R3a (disjoint bands) rejects it, the resonant rule does not ask for it
+    assert not check_rule(resonant_figures)["R3a train below OOD"]
+    assert res.train_inputs.amplitude[1] > OOD.amplitude[0] and res.train_inputs.frequency[1] > OOD.frequency[0]
+
+
+def test_resonant_rule_clauses_reject_what_they_should(resonant_figures):
+    f = dict(resonant_figures)
+    # S1: a band about the same centre but wider is not a shift up
+    wide = check_rule({**f, "ood_amplitude": (0.008, 0.020)}, "resonant")
+    assert not wide["S1 OOD shifted up"]
+    # S2: training that stops below the first mode's lower half-power frequency
+    slow = check_rule({**f, "train_frequency": (0.25, 0.7)}, "resonant")
+    assert not slow["S2 train reaches the first mode"]
+    # S3 on the data: at least half the OOD quasi-static error, and below it
+    assert check_rule({**f, "qs_train_cm": 5.0, "qs_ood_cm": 9.0}, "resonant")["S3 train dynamic, milder"]
+    assert not check_rule({**f, "qs_train_cm": 4.0, "qs_ood_cm": 9.0}, "resonant")["S3 train dynamic, milder"]
+    assert not check_rule({**f, "qs_train_cm": 9.5, "qs_ood_cm": 9.0}, "resonant")["S3 train dynamic, milder"]
+    with pytest.raises(ValueError, match="unknown regime rule"):
+        check_rule(f, "floppy")
+
+
+def test_the_reproduction_checks_the_resonant_rule_on_every_seed(resonant_figures):
+    """``continuum._rule_per_seed`` with the regime's own rule and each seed's quasi-static errors."""
+    from anchortools.studies.continuum import _rule_per_seed
+
+    def seed(train, test):
+        return {"diagnostics": {"quasi_static_error": {"train": {"backbone_cm": train}, "test": {"backbone_cm": test}}}}
+
+    out = _rule_per_seed(resonant_figures, {"0": seed(6.2, 8.9), "1": seed(5.4, 8.7), "2": seed(3.0, 9.6)}, "resonant")
+    assert out["rule"] == "resonant" and out["holds_on"] == 2
+    assert not out["per_seed"]["2"]["holds"]
+    assert {c["name"] for c in out["per_seed"]["0"]["clauses"]} >= {"S1 OOD shifted up", "S3 train dynamic, milder",
+                                                                   "R2 OOD quasi-static"}
+
+
+@pytest.mark.slow
+def test_resonant_regime_data_clauses_on_a_small_set():
+    """S3 and R2 with the rule's thresholds on a small data set (6 training, 4 OOD trajectories);
+    paper-size sets of seeds 0-2: see the module docstring."""
+    f = regime_figures(ARMS["resonant"], n_train=6, n_test=4, workers=1)
+    assert all(check_rule(f, "resonant").values()), check_rule(f, "resonant")
