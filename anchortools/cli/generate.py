@@ -28,10 +28,11 @@ def register(subparsers) -> None:
     p.add_argument("--preset", choices=("quick", "paper"), default="quick",
                    help="quick: 452 equilibria, 6 + 4 trajectories of T = 200; paper: 4520, 30 + 20 of T = 200 "
                         "(default: quick)")
-    p.add_argument("--arm", choices=("stiff", "dynamic"), default="stiff",
+    p.add_argument("--arm", choices=("stiff", "dynamic", "resonant"), default="stiff",
                    help="arm regime (anchortools.studies.regimes.ARMS): stiff, the L = 0.4 m arm with the original training "
                         "and OOD commands (nearly quasi-static data); dynamic, the L = 0.8 m arm whose first mode "
-                        "lies in the OOD band (default: stiff)")
+                        "lies in the OOD band; resonant, the same arm with training commands that reach its first mode "
+                        "(default: stiff)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes (default: number of CPUs; 1 runs in this process)")

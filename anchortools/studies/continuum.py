@@ -1,9 +1,10 @@
 """Reproduce the paper's continuum-arm study (Sec. III-IV, Table I, Figs. 4-5, sweeps, baselines)
-in two arm regimes and over several data seeds.
+in three arm regimes and over several data seeds.
 
 ``anchortools reproduce continuum --preset quick --out DIR``, for each arm regime of the preset
-(:data:`anchortools.studies.regimes.ARMS`: ``dynamic``, the paper's regime, and ``stiff``, an almost
-quasi-static one) and each data seed:
+(:data:`anchortools.studies.regimes.ARMS`: ``dynamic``, training below the OOD band; ``resonant``, the
+same arm with training that reaches its first mode, the paper's shift as its text words it; and
+``stiff``, an almost quasi-static one) and each data seed:
 
 1. generates the data set if it is missing (Cosserat-rod arm, :mod:`fmu_models.rod`);
 2. selects hyper-parameters on a validation split of the training trajectories, fits the five
@@ -17,8 +18,9 @@ quasi-static one) and each data seed:
 
 then, per regime, summarises Table I and the claims over the seeds ("holds on k of n"), checks
 the regime's rule (:func:`anchortools.studies.regimes.check_regime`) and, if the preset asks, draws the
-regime map (error against the quasi-static error of test sets at multiples of the first mode).
-It writes ``DIR/results.json``, ``DIR/report.md`` and the figures under ``DIR/<arm>/``.
+regime map (error against the quasi-static error of test sets at multiples of the first mode);
+with ``band_map``, it then runs the two-axis regime map (:mod:`.continuum_map`: training-band
+centre x test-band centre on the dynamic arm's plant). It writes ``DIR/results.json``, ``DIR/report.md`` and the figures under ``DIR/<arm>/``.
 
 Every stage stores its result in ``.stages/`` folders as soon as it finishes; a killed run
 restarted with the same command and preset recomputes only the unfinished stages (a stage file
