@@ -158,6 +158,9 @@ class ContinuumConfig:
         Fit the ridge regressions of the linear anchors and of the residuals with an
         unpenalised intercept (the toolkit's default); False fits them without, as the authors'
         code does (Table I, the selection and the selection modes; the sweeps keep the default).
+    authors_code : bool
+        Measure the two remaining differences from the authors' code per data set
+        (:func:`~anchortools.studies.continuum_diagnostics.authors_code`).
     band_map : BandMap or None
         The two-axis regime map (training-band centre x test-band centre, :mod:`.continuum_map`),
         run once per invocation on the dynamic arm's plant; None: no such map.
@@ -186,6 +189,7 @@ class ContinuumConfig:
     map_n_test: int = 8
     certified: CertifiedGrid | None = field(default_factory=CertifiedGrid)
     intercepts: bool = True
+    authors_code: bool = True
     band_map: BandMap | None = field(default_factory=lambda: BAND_MAPS["coarse"])
 
     def fingerprint(self, without: tuple = ()) -> str:
@@ -207,9 +211,9 @@ class ContinuumConfig:
 
 #: Settings a data set's own stages do not depend on (which arms and seeds run, the regime map):
 #: changing them keeps every finished data-set stage.
-_NOT_PER_DATA_SET = ("arms", "data_seeds", "map_scales", "map_n_test", "certified", "band_map")
+_NOT_PER_DATA_SET = ("arms", "data_seeds", "map_scales", "map_n_test", "certified", "band_map", "authors_code")
 #: Settings a regime's stages do not depend on.
-_NOT_PER_REGIME = ("arms", "data_seeds", "certified", "band_map")
+_NOT_PER_REGIME = ("arms", "data_seeds", "certified", "band_map", "authors_code")
 
 
 #: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
@@ -220,7 +224,7 @@ PRESETS = {
         "quick", arms=("dynamic",), data_seeds=(0,),
         mlp={"anchor__hidden_layer_sizes": (64, 128), "anchor__max_iter": 100}, d2_seeds=2, beta_seeds=3, n_train_seeds=2,
         baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}}, map_scales=(),
-        certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)), band_map=None,
+        certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)), band_map=None, authors_code=False,
     ),
     "paper": ContinuumConfig("paper", arms=("dynamic", "resonant", "stiff")),
 }
@@ -637,7 +641,7 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         diag = stages.put("diagnostics", {**diag, "seconds": time.perf_counter() - t0})
     timings["diagnostics_s"] = diag["seconds"]
 
-    authors = stages.get("authors_code")
+    authors = stages.get("authors_code") if config.authors_code else {"seconds": 0.0}
     if authors is None:
         _log(f"{out}: the two differences from the authors' code (intercepts, scoring clip)")
         t0 = time.perf_counter()
@@ -698,7 +702,7 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         "in_distribution": main["in_distribution"],
         "tip_lag_s": {name: _median_or_none(tip_lag(ds.test.x, pred, ds.layout, ds.dt)) for name, pred in predictions.items()},
         "diagnostics": {**{k: v for k, v in diag.items() if k != "seconds"},
-                        "authors_code": {k: v for k, v in authors.items() if k != "seconds"}},
+                        **({"authors_code": {k: v for k, v in authors.items() if k != "seconds"}} if config.authors_code else {})},
         "baselines": baselines["models"],
         "certificates": main["certificates"],
         "timings": {**timings, "per_predictor": main["timings"]},
