@@ -101,3 +101,35 @@ def test_authors_code_diagnostic(tiny_map):
     sc = a["scoring_clip"]
     assert sc["authors"]["backbone_rmse_cm"] <= sc["unclipped"]["backbone_rmse_cm"] + 1e-9
     assert generate_dataset is not None
+
+
+def test_resonant_arm_on_fresh_seeds_through_the_command_line(tmp_path, monkeypatch, capsys):
+    """``reproduce continuum --arms resonant --seeds 3,4`` on tiny data (generation presets and
+    protocol monkeypatched): both seeds run, the resonant rule is checked on each, and the
+    authors'-code comparison is in the report."""
+    import anchortools.studies.continuum as continuum
+    from anchortools.cli import main
+    from anchortools.studies.continuum_certified import CertifiedGrid
+
+    tiny = GenerationPreset("quick", n_equilibria=12, n_train=4, n_test=2, n_steps=12, equilibria_per_task=12)
+    monkeypatch.setitem(PRESETS, "quick", tiny)
+    small = continuum.ContinuumConfig(
+        "quick", arms=("dynamic",), data_seeds=(0,), data_preset="quick", mlp=MLP, d2_fractions=(1.0,), d2_seeds=1,
+        betas=(0.5,), beta_seeds=1, n_train_values=(2,), n_train_seeds=1, lifts=(), baselines=("persistence",),
+        response_frequencies=(1.0,), map_scales=(), certified=CertifiedGrid(presets=("hybrid",), multistep=((0, None),),
+                                                                            alphas=(10.0,)), band_map=None)
+    monkeypatch.setitem(continuum.PRESETS, "quick", small)
+    out = tmp_path / "run"
+    assert main(["reproduce", "continuum", "--arms", "resonant", "--seeds", "3,4", "--out", str(out), "--workers", "1",
+                 "--no-progress"]) == 0
+    import json
+
+    res = json.loads((out / "results.json").read_text())["regimes"]["resonant"]
+    assert list(res["seeds"]) == ["3", "4"] and res["plant"]["rule"] == "resonant"
+    assert set(res["plant"]["per_seed"]) == {"3", "4"}
+    names = {c["name"] for c in res["plant"]["per_seed"]["3"]["clauses"]}
+    assert {"S1 OOD shifted up", "S2 train reaches the first mode", "S3 train dynamic, milder"} <= names
+    assert res["seeds"]["3"]["baselines"]["persistence"]["status"] == "ok"
+    report = (out / "report.md").read_text()
+    assert "resonant-regime rule" in report and "remaining differences from the authors' code" in report
+    assert "resonant arm, data seed 4" in capsys.readouterr().out
