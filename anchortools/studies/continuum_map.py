@@ -38,8 +38,10 @@ from anchortools.data.inputs import P2_PEAK, WaveformDistribution
 from anchortools.models.predictors import TABLE1_PREDICTORS, make_predictor
 from anchortools.studies.plant_diagnostics import plant_first_mode, quasi_static_error
 
-__all__ = ["BAND_MAPS", "BandMap", "band", "map_models", "run_band_map", "summarise_band_map"]
+__all__ = ["BAND_MAPS", "CLEAR_MARGIN", "BandMap", "band", "map_models", "run_band_map", "summarise_band_map"]
 
+#: A relative margin below which HYBRID's lead over the better of PRIOR and RESIDUAL is called a tie.
+CLEAR_MARGIN = 0.05
 #: The presets' bands as (centre frequency Hz, centre amplitude m): the amplitude law of the map.
 _AMPLITUDE_LAW = ((0.475, 0.0075), (1.0, 0.014), (1.2, 0.0175))
 #: Largest amplitude whose waveform peak stays inside the 25 mm stroke (20.5 mm x P2_PEAK = 24.9 mm).
@@ -276,8 +278,9 @@ def summarise_band_map(result: dict) -> dict:
     -------
     dict
         ``cells``: list of per-cell dicts (``train``, ``test``, ``qs_train_cm``, ``qs_test_cm``,
-        ``ratio``, ``winner``, ``winner_paper3``, ``hybrid_beats_both``, ``anchored_beats_residual``,
-        ``best_anchor_beats_residual_family``), and counts.
+        ``ratio``, ``winner``, ``winner_rmse_cm``, ``winner_paper3``, ``hybrid_beats_both``,
+        ``hybrid_margin`` (relative lead over the better of PRIOR and RESIDUAL),
+        ``anchor_only_best_of_paper_family``, ``residual_family_beats_anchor``), and counts.
     """
     cells = []
     for ctr, row in result["cells"].items():
@@ -288,7 +291,9 @@ def summarise_band_map(result: dict) -> dict:
             paper3 = {m: scores[m] for m in ("equilibrium_prior", "residual", "hybrid") if m in scores}
             anchors = min(scores.get("equilibrium_prior", np.inf), scores.get("neural_prior", np.inf))
             hybrids = min(scores.get("hybrid", np.inf), scores.get("neural_hybrid", np.inf))
+            best_other = min(scores.get("equilibrium_prior", np.inf), scores.get("residual", np.inf))
             cells.append({
+                "hybrid_margin": float((best_other - scores["hybrid"]) / best_other) if np.isfinite(best_other) else None,
                 "train": float(ctr), "test": float(cte), "qs_train_cm": qs_tr, "qs_test_cm": qs_te,
                 "ratio": qs_tr / qs_te if qs_te else None,
                 "winner": min(scores, key=scores.get), "winner_rmse_cm": min(scores.values()),

@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from anchortools.io.reports import fmt, markdown_table, new_figure, save_figure
+from anchortools.studies.continuum_map import CLEAR_MARGIN, summarise_band_map
 from anchortools.studies.styles import LABELS
 
-__all__ = ["FAMILIES", "authors_section", "band_map_figures", "band_map_section"]
+__all__ = ["FAMILIES", "RULE_FROM_COARSE_MAP", "authors_section", "band_map_figures", "band_map_section"]
 
 #: Figure per predictor family: (file stem, title, models).
 FAMILIES = (
@@ -34,15 +35,18 @@ def _grid(band_map: dict, model: str) -> np.ndarray:
     return out
 
 
-def _axes_labels(ax, band_map: dict) -> None:
+def _axes_labels(ax, band_map: dict, y_labels: bool = True) -> None:
+    """Ticks: band centres with the quasi-static error of each set; training centres upward."""
     trains, tests = list(band_map["cells"]), list(band_map["test_bands"])
-    ax.set_xticks(range(len(tests)), [f"{c} f1\nqs {band_map['test_bands'][c]['quasi_static_error']['backbone_cm']:.1f}"
+    ax.set_xticks(range(len(tests)), [f"{c} f1\nqs {band_map['test_bands'][c]['quasi_static_error']['backbone_cm']:.1f} cm"
                                       for c in tests], fontsize=7)
-    ax.set_yticks(range(len(trains)), [f"{c} f1 (qs {band_map['train_bands'][c]['quasi_static_error']['backbone_cm']:.1f})"
-                                       for c in trains], fontsize=7)
-    ax.set_xlabel("test-band centre (x f1); quasi-static error of the test set, cm", fontsize=8)
-    ax.set_ylabel("training-band centre (x f1) (its quasi-static error, cm)", fontsize=8)
-    ax.invert_yaxis()
+    ax.set_xlabel("test-band centre (x f1)\nand quasi-static error of the test set", fontsize=8)
+    if y_labels:
+        ax.set_yticks(range(len(trains)), [f"{c} f1\nqs {band_map['train_bands'][c]['quasi_static_error']['backbone_cm']:.1f} cm"
+                                           for c in trains], fontsize=7)
+        ax.set_ylabel("training-band centre (x f1)\nand quasi-static error of the training set", fontsize=8)
+    else:
+        ax.set_yticks(range(len(trains)), [""] * len(trains))
 
 
 def band_map_figures(out, band_map: dict) -> dict:
@@ -73,24 +77,24 @@ def band_map_figures(out, band_map: dict) -> dict:
         shown = [m for m in family if m in grids]
         if not shown:
             continue
-        fig, axes = new_figure(1, len(shown), figsize=(4.6 * len(shown) + 1.0, 4.2), squeeze=False)
-        for ax, m in zip(axes[0], shown):
+        fig, axes = new_figure(1, len(shown), figsize=(4.0 * len(shown) + 2.2, 4.4), squeeze=False, layout="constrained")
+        for k, (ax, m) in enumerate(zip(axes[0], shown)):
             g = grids[m]
-            im = ax.imshow(np.where(np.isfinite(g), g, np.nan), norm=norm, cmap="viridis", aspect="auto")
+            im = ax.imshow(np.where(np.isfinite(g), g, np.nan), norm=norm, cmap="viridis", aspect="auto", origin="lower")
             for (i, j), v in np.ndenumerate(g):
                 ax.text(j, i, "failed" if not np.isfinite(v) else f"{v:.1f}", ha="center", va="center", fontsize=7,
                         color="white" if np.isfinite(v) and norm is not None and norm(v) < 0.6 else "black")
-            _axes_labels(ax, band_map)
+            _axes_labels(ax, band_map, y_labels=k == 0)
             ax.set_title(f"{_NAMES.get(m, m)}: OOD backbone RMSE (cm)", fontsize=9)
-        fig.colorbar(im, ax=list(axes[0]), label="backbone RMSE (cm, log scale)", shrink=0.85)
+        fig.colorbar(im, ax=list(axes[0]), label="backbone RMSE (cm, log scale; same scale in every figure)", shrink=0.85)
         fig.suptitle(f"two-axis regime map, {title} (dynamic arm, f1 = {band_map['f1_hz']:.2f} Hz)", fontsize=10)
         files[stem] = save_figure(fig, out, stem)
 
-    cells = band_map["summary"]["cells"]
+    cells = summarise_band_map(band_map)["cells"]
     trains, tests = [float(c) for c in band_map["cells"]], [float(c) for c in band_map["test_bands"]]
-    fig, axes = new_figure(1, 2, figsize=(12.5, 4.8), squeeze=False)
-    for ax, key, title in ((axes[0][0], "winner_paper3", "best of EQUILIBRIUM PRIOR / RESIDUAL / HYBRID"),
-                           (axes[0][1], "winner", "best of every predictor and baseline")):
+    fig, axes = new_figure(1, 2, figsize=(12.0, 5.8), squeeze=False, layout="constrained")
+    for k, (ax, key, title) in enumerate( ((axes[0][0], "winner_paper3", "best of EQUILIBRIUM PRIOR / RESIDUAL / HYBRID"),
+                           (axes[0][1], "winner", "best of every predictor and baseline"))):
         seen = {}
         for c in cells:
             i, j = trains.index(c["train"]), tests.index(c["test"])
@@ -100,17 +104,17 @@ def band_map_figures(out, band_map: dict) -> dict:
             if key == "winner":
                 text += f"\n{c['winner_rmse_cm']:.1f} cm"
             elif c["hybrid_beats_both"]:
-                text += "\n(beats both)"
+                text += f"\nbeats both by {100 * c['hybrid_margin']:.0f} %"
             ax.text(j, i, text, ha="center", va="center", fontsize=6.5, color="white" if w not in ("persistence",) else "black")
             seen[w] = _WIN_COLORS.get(w, "k")
         ax.set_xlim(-0.5, len(tests) - 0.5)
         ax.set_ylim(-0.5, len(trains) - 0.5)
-        _axes_labels(ax, band_map)
+        _axes_labels(ax, band_map, y_labels=k == 0)
         ax.set_title(title, fontsize=9)
         from matplotlib.patches import Patch
 
         ax.legend(handles=[Patch(color=c, label=_NAMES.get(w, w)) for w, c in seen.items()], fontsize=7,
-                  loc="upper left", bbox_to_anchor=(1.0, 1.0))
+                  loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=min(4, len(seen)))
     fig.suptitle("who wins (lowest OOD backbone RMSE) per training band x test band", fontsize=10)
     files["band_map_winner"] = save_figure(fig, out, "band_map_winner")
     return files
@@ -122,33 +126,51 @@ def _rect(j, i, color):
     return Rectangle((j - 0.5, i - 0.5), 1, 1, color=color, alpha=0.85)
 
 
+#: The rule read from the paper preset's coarse map (seed 0); the per-cell figures above it are the
+#: evidence of whichever map ran.
+RULE_FROM_COARSE_MAP = (
+    "The rule read from the paper preset's coarse map (seed 0), stated on r and on the test data's own "
+    "quasi-static error qs_test: (1) **qs_test below about 1.5 cm** (commands well below the first mode): use an "
+    "anchor alone (NEURAL PRIOR 0.9 cm, EQUILIBRIUM PRIOR 1.7 cm), a residual adds nothing unless trained on "
+    "equally slow data; (2) **r below about 0.3** (training far milder than the test): the residual learned from "
+    "near-static data hurts (RESIDUAL 14-17 cm, HYBRID 8-12 cm against the anchor's 4-9 cm): use the anchor alone; "
+    "(3) **r about 0.5** (training reaching about half the test's distance from statics, e.g. training at 0.6 f1, "
+    "tests at 0.9-1.2 f1): anchoring pays, HYBRID beats both EQUILIBRIUM PRIOR and RESIDUAL by 18-25 %: the "
+    "paper's regime (the `resonant` regime's r is 0.60-0.70); (4) **r about 1 or above** with dynamic test data: the "
+    "residual alone is as good, HYBRID and RESIDUAL are within 4 % and far below the anchor. In every cell with "
+    "dynamic test data and r of 0.5 or more the unanchored MLP baseline is the best model (1.2-3.4 cm), and with "
+    "r below 0.3 N4SID is (3.3-7.6 cm)."
+)
+
+
 def _user_rule(band_map: dict) -> str:
-    """The map's finding as a rule on the ratio of the training set's to the test set's
+    """The map's finding as a rule on r, the ratio of the training set's to the test set's
     quasi-static error (computable from a user's own data and equilibria)."""
-    cells = [c for c in band_map["summary"]["cells"] if c["ratio"] is not None]
+    cells = [c for c in summarise_band_map(band_map)["cells"] if c["ratio"] is not None]
     if not cells:
         return ""
 
     def span(sel):
         r = sorted(c["ratio"] for c in sel)
-        return f"{len(sel)} cell(s), ratio {r[0]:.2f}-{r[-1]:.2f}" if r else "no cell"
+        return f"{len(sel)} of {len(cells)} cells (r = {', '.join(f'{v:.2f}' for v in r)})" if r else f"0 of {len(cells)} cells"
 
-    anchor = [c for c in cells if c["anchor_only_best_of_paper_family"]]
-    residual = [c for c in cells if c["residual_family_beats_anchor"]]
-    both = [c for c in cells if c["hybrid_beats_both"]]
-    base = [c for c in cells if c["winner"] in ("persistence", "n4sid", "mlp")]
-    by_base = {}
-    for c in base:
-        by_base.setdefault(c["winner"], []).append(c)
+    clear = [c for c in cells if c["hybrid_beats_both"] and c["hybrid_margin"] >= CLEAR_MARGIN]
+    tie = [c for c in cells if c["hybrid_beats_both"] and c["hybrid_margin"] < CLEAR_MARGIN]
+    anchor = [c for c in cells if c["winner_paper3"] == "equilibrium_prior"]
+    residual = [c for c in cells if c["winner_paper3"] == "residual"]
     lines = [
-        "With r = (quasi-static error of the training data) / (quasi-static error of the test data), both measured "
-        "against the static equilibria at each sample's input (D2 or the plant's statics):",
-        f"* an anchor alone (EQUILIBRIUM or NEURAL PRIOR) beats every residual model in {span(anchor)};",
-        f"* some residual model (RESIDUAL, HYBRID or NEURAL HYBRID) beats both anchors in {span(residual)};",
-        f"* HYBRID beats both EQUILIBRIUM PRIOR and RESIDUAL (the paper's two claims at once) in {span(both)};",
+        "r = (quasi-static error of the training data) / (quasi-static error of the test data), both the backbone "
+        "RMSE between the data and the static equilibria at each sample's input (from D2 or the plant's statics). "
+        "Among the paper's three predictors, per cell:\n",
+        f"* HYBRID beats both EQUILIBRIUM PRIOR and RESIDUAL by at least {100 * CLEAR_MARGIN:.0f} % in {span(clear)}, "
+        f"and by less (a tie with RESIDUAL) in {span(tie)};",
+        f"* EQUILIBRIUM PRIOR is the best of the three in {span(anchor)};",
+        f"* RESIDUAL is the best of the three in {span(residual)}.",
     ]
-    for name, sel in by_base.items():
-        lines.append(f"* {_NAMES.get(name, name)} is the best model of all in {span(sel)}.")
+    by_base = {}
+    for c in cells:
+        by_base.setdefault(c["winner"], []).append(c)
+    lines.append("\nBest model of all: " + "; ".join(f"{_NAMES.get(w, w)} in {span(sel)}" for w, sel in by_base.items()) + ".")
     return "\n".join(lines)
 
 
@@ -168,15 +190,17 @@ def band_map_section(band_map: dict, files: dict) -> str:
         Markdown.
     """
     spec = band_map["spec"]
+    summary = summarise_band_map(band_map)["cells"]
     trains, tests = list(band_map["cells"]), list(band_map["test_bands"])
     rows = []
     for ctr in trains:
         for cte in tests:
             cell = band_map["cells"][ctr][cte]
-            s = next(c for c in band_map["summary"]["cells"] if f"{c['train']:g}" == ctr and f"{c['test']:g}" == cte)
+            s = next(c for c in summary if f"{c['train']:g}" == ctr and f"{c['test']:g}" == cte)
             rows.append([ctr, cte, fmt(s["qs_train_cm"], ".2f"), fmt(s["qs_test_cm"], ".2f"), fmt(s["ratio"], ".2f")]
                         + [fmt((cell.get(m) or {}).get("backbone_rmse_cm"), ".2f") for m in band_map["models"]]
-                        + [_NAMES.get(s["winner"], s["winner"]), "yes" if s["hybrid_beats_both"] else "no"])
+                        + [_NAMES.get(s["winner"], s["winner"]),
+                           f"yes, by {100 * s['hybrid_margin']:.1f} %" if s["hybrid_beats_both"] else "no"])
     bands = [[f"{c} f1", "training", f"{1e3 * b['band']['amplitude'][0]:.1f}-{1e3 * b['band']['amplitude'][1]:.1f}",
               f"{b['band']['frequency'][0]:.2f}-{b['band']['frequency'][1]:.2f}", fmt(b["quasi_static_error"]["backbone_cm"], ".2f")]
              for c, b in band_map["train_bands"].items()]
@@ -195,7 +219,8 @@ def band_map_section(band_map: dict, files: dict) -> str:
         "errors included).",
         markdown_table(["centre", "set", "amplitude mm", "frequency Hz", "quasi-static error cm"], bands),
         figs,
-        "### Where anchoring and the residual pay off (a rule to apply to your own data)\n\n" + _user_rule(band_map),
+        "### Where anchoring and the residual pay off (a rule to apply to your own data)\n\n" + _user_rule(band_map)
+        + "\n\n" + RULE_FROM_COARSE_MAP,
         markdown_table(["train c", "test c", "qs train cm", "qs test cm", "ratio r"]
                        + [_NAMES.get(m, m) + " cm" for m in band_map["models"]] + ["best", "HYBRID beats both"], rows),
     ])
