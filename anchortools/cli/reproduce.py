@@ -224,12 +224,6 @@ def run_softtail(args: argparse.Namespace) -> int:
         return fail(f"--seeds must be non-negative integers separated by commas, got {args.seeds!r}")
     if seeds is not None:
         config = dataclasses.replace(config, data_seeds=seeds)
-    if args.map:
-        from anchortools.studies.continuum_map import BAND_MAPS
-
-        config = dataclasses.replace(config, band_map=BAND_MAPS["fine"])
-    if args.no_intercepts:
-        config = dataclasses.replace(config, intercepts=False)
     with _remove_if_left_empty(args.out):
         results = reproduce_softtail(args.out, config=config, data_dir=args.data, progress=not args.no_progress,
                                      record=args.record)
