@@ -225,7 +225,7 @@ def _pinned_numbers(pins, results, path=""):
 
 #: The paper preset restricted to the stiff arm and its first data seed: the protocol the pins of
 #: ``data/paper_preset_pins.json`` were taken with.
-PAPER_STIFF_SEED0 = dataclasses.replace(PRESETS["paper"], arms=("stiff",), data_seeds=(0,), map_scales=())
+PAPER_STIFF_SEED0 = dataclasses.replace(PRESETS["paper"], arms=("stiff",), data_seeds=(0,), map_scales=(), band_map=None)
 
 
 @pytest.mark.slow
