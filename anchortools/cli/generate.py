@@ -28,10 +28,11 @@ def register(subparsers) -> None:
     p.add_argument("--preset", choices=("quick", "paper"), default="quick",
                    help="quick: 452 equilibria, 6 + 4 trajectories of T = 200; paper: 4520, 30 + 20 of T = 200 "
                         "(default: quick)")
-    p.add_argument("--arm", choices=("stiff", "dynamic"), default=None,
+    p.add_argument("--arm", choices=("stiff", "dynamic", "resonant"), default=None,
                    help="arm regime (anchortools.studies.regimes.ARMS): stiff, the L = 0.4 m arm with the original training "
                         "and OOD commands (nearly quasi-static data); dynamic, the L = 0.8 m arm whose first mode "
-                        "lies in the OOD band (default: dynamic, as for reproduce; stiff's sizes with --plant)")
+                        "lies in the OOD band; resonant, the same arm with training commands that reach its first mode "
+                        "(default: dynamic, as for reproduce; stiff's commands with --plant)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes (default: number of CPUs; 1 runs in this process)")
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         arm = args.arm or ("dynamic" if args.plant is None else "stiff")
         regime = ARMS[arm]
         if args.plant is not None and arm != "stiff":
-            raise ValueError(f"--plant cannot be combined with --arm {args.arm}: that regime has its own plant")
+            raise ValueError(f"--plant cannot be combined with --arm {arm}: that regime has its own plant")
         factory = regime.plant if args.plant is None else plant_factory_from_name(args.plant)
         preset = regime.generation(args.preset)
         with dask_executor(args.dask) as executor:
