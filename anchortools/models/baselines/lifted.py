@@ -18,6 +18,7 @@ import numpy as np
 from sklearn.base import clone
 from sklearn.utils.validation import check_is_fitted
 
+from anchortools.core.capabilities import MemorylessForm
 from anchortools.core._validation import InstanceOf, Optional
 from anchortools.core.estimator import Predictor
 from anchortools.models.features import HermiteLift, Lift, make_lift
@@ -74,7 +75,7 @@ def fit_state_lift(lift, n_x: int, owner: str) -> Lift:
     return fitted
 
 
-class LiftedLinearPredictor(Predictor):
+class LiftedLinearPredictor(MemorylessForm, Predictor):
     """Base class: one-step prediction ``x+ = (K [psi(x); u])[:n_x]`` of a fitted lifted operator
     (rollouts re-lift every step, through :class:`anchortools.core.estimator.Predictor`).
 
@@ -115,12 +116,6 @@ class LiftedLinearPredictor(Predictor):
             return np.hstack([self.lift_.transform(x), u]) @ self.koopman_[: self.n_x_].T
 
     # ------------------------------------------------------------------ state-space form (CasadiForm)
-    @property
-    def n_z_(self) -> int:
-        """Size of the internal state: the state itself (memoryless)."""
-        check_is_fitted(self, self._fitted_attr)
-        return self.n_x_
-
     def casadi_step(self, z, u):
         """The next state ``K[:n_x] [psi(x); u]`` as a CasADi expression.
 
@@ -137,37 +132,6 @@ class LiftedLinearPredictor(Predictor):
         """
         check_is_fitted(self, self._fitted_attr)
         return ca.mtimes(ca.DM(self.koopman_[: self.n_x_]), ca.vertcat(self.lift_.casadi(z), u))
-
-    def casadi_output(self, z):
-        """The output of an internal state: the state itself.
-
-        Parameters
-        ----------
-        z : casadi.SX or casadi.MX (n_x x 1)
-            State, physical units.
-
-        Returns
-        -------
-        casadi expression (n_x x 1)
-        """
-        return z
-
-    def encode(self, x, past=None) -> np.ndarray:
-        """The internal state of measured states: the states themselves.
-
-        Parameters
-        ----------
-        x : array (m, n_x)
-            Measured states, physical units.
-        past : tuple or None
-            Unused (memoryless).
-
-        Returns
-        -------
-        array (m, n_x)
-        """
-        check_is_fitted(self, self._fitted_attr)
-        return np.array(x, dtype=float, ndmin=2)
 
     # ------------------------------------------------------------------ saved arrays (helpers)
     def _operator_arrays(self) -> dict:

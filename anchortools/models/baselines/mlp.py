@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
+from anchortools.core.capabilities import MemorylessForm
 from anchortools.core._validation import InstanceOf, Interval, Sequence
 from anchortools.models.anchors import NeuralPrior
 from anchortools.core.normalization import DEFAULT_EPS, ZScore
@@ -40,7 +41,7 @@ from anchortools.models.baselines._normalised import NormalisedStatePredictor
 __all__ = ["MLPDynamics"]
 
 
-class MLPDynamics(NormalisedStatePredictor):
+class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
     """MLP one-step model ``x_{k+1} = F(x_k, u_k)`` (see the module docstring).
 
     Parameters
@@ -121,12 +122,6 @@ class MLPDynamics(NormalisedStatePredictor):
         return z + self.target_scaler_.inverse_transform(out)
 
     # ------------------------------------------------------------------ state-space form (CasadiForm)
-    @property
-    def n_z_(self) -> int:
-        """Size of the internal state: the state itself (memoryless)."""
-        check_is_fitted(self, self._fitted_attr)
-        return self.n_x_
-
     def casadi_step(self, z, u):
         """The next state ``F(x, u)`` as a CasADi expression (the network of :meth:`step`).
 
@@ -147,37 +142,6 @@ class MLPDynamics(NormalisedStatePredictor):
         if self.target_scaler_ is not None:
             out = zv + (out * ca.DM(self.target_scaler_.scale_) + ca.DM(self.target_scaler_.mean_))
         return self._casadi_to_physical(out)
-
-    def casadi_output(self, z):
-        """The output of an internal state: the state itself.
-
-        Parameters
-        ----------
-        z : casadi.SX or casadi.MX (n_x x 1)
-            State, physical units.
-
-        Returns
-        -------
-        casadi expression (n_x x 1)
-        """
-        return z
-
-    def encode(self, x, past=None) -> np.ndarray:
-        """The internal state of measured states: the states themselves.
-
-        Parameters
-        ----------
-        x : array (m, n_x)
-            Measured states, physical units.
-        past : tuple or None
-            Unused (memoryless).
-
-        Returns
-        -------
-        array (m, n_x)
-        """
-        check_is_fitted(self, self._fitted_attr)
-        return np.array(x, dtype=float, ndmin=2)
 
     # ------------------------------------------------------------------ saved arrays (SavesArrays)
     def get_arrays(self) -> dict:
