@@ -641,11 +641,11 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         diag = stages.put("diagnostics", {**diag, "seconds": time.perf_counter() - t0})
     timings["diagnostics_s"] = diag["seconds"]
 
-    authors = stages.get("authors_code") if config.authors_code else {"seconds": 0.0}
+    authors = stages.get("authors_code-v2") if config.authors_code else {"seconds": 0.0}
     if authors is None:
         _log(f"{out}: the two differences from the authors' code (intercepts, scoring clip)")
         t0 = time.perf_counter()
-        authors = stages.put("authors_code", {**authors_code(ds.equilibria, ds.train, ds.test, PAPER_FIXED),
+        authors = stages.put("authors_code-v2", {**authors_code(ds.equilibria, ds.train, ds.test, PAPER_FIXED),
                                               "seconds": time.perf_counter() - t0})
     timings["authors_code_s"] = authors["seconds"]
 

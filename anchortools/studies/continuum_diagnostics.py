@@ -220,13 +220,14 @@ def authors_code(equilibria, train, test, fixed_params: dict) -> dict:
     -------
     dict
         ``intercepts``: predictor (``equilibrium_prior``, ``hybrid``, ``residual_direct``) ->
-        ``{"with": scores, "without": scores}``; ``scoring_clip``: the direct RESIDUAL
-        (intercepts off, as theirs) scored as here (clipped state fed forward, ``clip_x = 8``) and
-        as their code does (:func:`authors_scoring_clip`).
+        ``{"with": scores, "without": scores}``; ``scoring_clip``: the direct RESIDUAL as
+        theirs (intercepts off, no residual clip) scored as here (clipped state fed forward,
+        ``clip_x = 8``), as their code does (:func:`authors_scoring_clip`) and unclipped.
     """
     hybrid = dict(fixed_params["hybrid"])
     prior = {k: v for k, v in hybrid.items() if k in ("beta", "anchor__alpha", "clip_x", "clip_u")}
-    direct = {**fixed_params["residual"], "residual__form": "direct"}
+    # the authors' direct RESIDUAL feeds its regression output forward unsaturated: no clip_r
+    direct = {**fixed_params["residual"], "residual__form": "direct", "residual__clip": None}
     settings = {
         "equilibrium_prior": (prior, {"anchor__fit_intercept": False}),
         "hybrid": (hybrid, {"anchor__fit_intercept": False, "residual__fit_intercept": False}),

@@ -253,12 +253,15 @@ def authors_section(regime: dict) -> str:
     if not rows:
         return ""
     return ("### The two remaining differences from the authors' code\n\n"
-            "With the paper's fixed setting, fitted on all training trajectories. (1) This toolkit fits an unpenalised "
+            "With the paper's fixed setting (the direct RESIDUAL without the residual clip, as the authors' rollout), "
+            "fitted on all training trajectories. (1) This toolkit fits an unpenalised "
             "intercept in every ridge regression; the authors' code has none (`ContinuumConfig(intercepts=False)`, "
             "`reproduce continuum --no-intercepts`, fits without). Backbone RMSE, cm:\n\n"
             + markdown_table(["seed", "model", "with intercepts (default)", "without (authors)"], rows)
             + "\n\n(2) The authors' `rollout_direct` feeds the unclipped state forward but stores and scores the prediction "
             f"clipped at +/-8 normalised units. Reproduced here as a diagnostic only (the clip hides how far a drifting "
-            "rollout went); RESIDUAL in the direct form, intercepts off, backbone RMSE cm:\n\n"
+            "rollout went); RESIDUAL in the direct form as theirs (intercepts off, no residual clip), all training "
+            "trajectories (with their 21-trajectory fit split on the dynamic arm's seed 0: 15.96 -> 13.59 cm, the "
+            "issue's figures), backbone RMSE cm:\n\n"
             + markdown_table(["seed", "ours (clipped state fed forward)", "authors' scoring (clip on the stored prediction)",
                               "no clip at all", "no clip: completed"], clip_rows))
