@@ -457,8 +457,9 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
         parts.append(f"### The arm against the {plant.get('rule', 'dynamic')}-regime rule (predictor-independent; written before any predictor was fitted)\n\n"
                      + _rule_table(plant)
                      + f"\n\nThe rule holds on {plant['holds_on']} of {len(plant['per_seed'])} data seed(s) "
-                     "(the data clauses R2 and R3b are measured on each seed's own data; the regime was chosen on a "
-                     "separate seed-0 evaluation, see `anchortools.studies.regimes`).")
+                     f"(the data clauses {'R2 and S3' if plant.get('rule') == 'resonant' else 'R2 and R3b'} are measured on "
+                     "each seed's own data; the regime was chosen on a separate evaluation, see "
+                     "`anchortools.studies.regimes`).")
         parts.append("### Quasi-static error of the data\n\nBackbone RMSE between the true states and the exact static "
                      f"equilibrium at each sample's input (every k-th sample, k = {config['quasi_static_stride']}): how far the data "
                      "are from what a perfect static anchor predicts.\n\n" + _quasi_static_rows(regime))
