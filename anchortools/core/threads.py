@@ -12,21 +12,17 @@ finds (OpenBLAS, MKL, BLIS: numpy's and scipy's): it is taken when the first cal
 any Python thread, and the previous limits come back when the last one leaves. Entering costs
 some 10-30 us; nested calls cost a counter increment. OpenMP pools are left alone: none of the
 kernels here uses one (a BLAS built on OpenMP is limited through its BLAS interface).
-
-:func:`blas_threads` is the same limit for any thread count (``blas_threads(1)`` is
-:data:`single_threaded`, ``blas_threads(None)`` no limit), for code whose thread count is a
-setting (an MPC's ``blas_threads``); it shares the cached library scan.
 """
 
 from __future__ import annotations
 
 import sys
 import threading
-from contextlib import ContextDecorator, nullcontext
+from contextlib import ContextDecorator
 
 from threadpoolctl import ThreadpoolController
 
-__all__ = ["blas_threads", "single_threaded"]
+__all__ = ["single_threaded"]
 
 
 class _SingleThreaded(ContextDecorator):
@@ -64,24 +60,3 @@ class _SingleThreaded(ContextDecorator):
 
 #: ``with single_threaded:`` or ``@single_threaded`` -- one BLAS thread meanwhile.
 single_threaded = _SingleThreaded()
-
-
-def blas_threads(n: int | None):
-    """A context manager limiting every BLAS to ``n`` threads meanwhile (module docstring).
-
-    Parameters
-    ----------
-    n : int or None
-        Threads (>= 1); 1 is :data:`single_threaded` (nesting-safe), None no limit.
-
-    Returns
-    -------
-    context manager
-    """
-    if n is None:
-        return nullcontext()
-    if int(n) < 1:
-        raise ValueError(f"blas_threads needs n >= 1 or None, got {n!r}")
-    if int(n) == 1:
-        return single_threaded
-    return single_threaded._pools().limit(limits=int(n), user_api="blas")
