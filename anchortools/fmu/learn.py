@@ -779,9 +779,10 @@ EXPORT_RULE = ("the certified candidate (Lyapunov on the embedded state, or cond
                "rollout RMSE on held-out training trajectories; without a certified one, the lowest overall (flagged)")
 
 
-def _best_summary(choice: dict, data, out: Path) -> dict:
+def _best_summary(choice: dict, data, out: Path, memory: str) -> dict:
     """Save and export the chosen model (and the best uncertified one when it validated better)
-    and describe them for ``results.json`` (:mod:`anchortools.fmu.export_choice`)."""
+    and describe them for ``results.json`` (:mod:`anchortools.fmu.export_choice`); ``memory`` is
+    the neural anchors' weight cache of the candidate fits."""
     predictor, certified = choice["predictor"], choice["certified"]
     stem = "best_predictor" if certified else "best_predictor_uncertified"
     save_predictor(predictor, out / "predictors" / f"{stem}.npz")
@@ -795,7 +796,7 @@ def _best_summary(choice: dict, data, out: Path) -> dict:
             "rejected_after_refit": choice["rejected_after_refit"]}
     other = choice["best_uncertified"]
     if certified and other is not None and other["validation_rollout_rmse"] < choice["validation_rollout_rmse"]:
-        q = fit_candidate(other["preset"], other["params"], data.train, data.equilibria, str(out / ".cache" / "anchor_weights"))
+        q = fit_candidate(other["preset"], other["params"], data.train, data.equilibria, memory)
         save_predictor(q, out / "predictors" / "best_uncertified.npz")
         ratio = choice["validation_rollout_rmse"] / other["validation_rollout_rmse"] \
             if other["validation_rollout_rmse"] > 0 else float("inf")
@@ -803,8 +804,7 @@ def _best_summary(choice: dict, data, out: Path) -> dict:
                                       "ratio": float(ratio), "file": "predictors/best_uncertified.npz"}
         best["fresh_inputs"]["best_uncertified"] = fresh_input_check(q, data.test)
     if choice["params"].get("history"):  # the gain of memory: the same configuration without it
-        q = fit_candidate(choice["preset"], {**choice["params"], "history": 0}, data.train, data.equilibria,
-                          str(out / ".cache" / "anchor_weights"))
+        q = fit_candidate(choice["preset"], {**choice["params"], "history": 0}, data.train, data.equilibria, memory)
         best["fresh_inputs"]["memoryless"] = fresh_input_check(q, data.test)
     for name, model in (("N4SID", N4SID()), ("MLP", MLPDynamics())):
         try:
@@ -939,9 +939,10 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     (out / "predictors").mkdir(parents=True, exist_ok=True)
     for name, p in fit.predictors.items():
         save_predictor(p, out / "predictors" / f"{name}.npz")
-    choice = choose_export(fit, data, study, export_grid or LEARN_GRID, memory=str(out / ".cache" / "anchor_weights"),
+    weights = str(out / ".cache" / "anchor_weights")  # the neural anchors' weight cache of every candidate fit
+    choice = choose_export(fit, data, study, export_grid or LEARN_GRID, memory=weights,
                            progress=say if progress else None)
-    best = _best_summary(choice, data, out)
+    best = _best_summary(choice, data, out, weights)
     t3 = time.perf_counter()
     warnings = [w for w in (settling_warning(gen["counts"][FILE_D2], criterion),) if w]
     ref = choice["predictor"]

@@ -290,9 +290,7 @@ class AnchoredPredictor(Predictor):
         res = self.residual_
         if res.lift_.linear_map_ is None:
             raise ValueError("AnchoredPredictor: enforce_stability with history > 0 needs a linear residual lift")
-        mask = np.ones(self.n_x_ * (self.history + 1) + self.n_u_ * (self.history + 1), bool)
-        mask[self.n_x_: self.n_x_ + self.n_u_] = False
-        rows = np.flatnonzero(np.abs(res.lift_.linear_map_[mask]).sum(axis=0) > 0)  # features of state entries
+        rows = np.flatnonzero(np.abs(res.lift_.linear_map_[self._state_mask()]).sum(axis=0) > 0)  # features of state entries
         coef = res.coef_.copy()
 
         def radius(scale):
@@ -361,9 +359,7 @@ class AnchoredPredictor(Predictor):
         if res is not None:
             if res.clip is not None:
                 raise ValueError(f"the residual's clip={res.clip} saturates it; fit with residual__clip=None")
-            mask = np.ones((n_x + n_u) * (h + 1), bool)
-            mask[n_x: n_x + n_u] = False  # u_k is the input, not part of the state
-            J = res.state_jacobian(mask)
+            J = res.state_jacobian(self._state_mask())  # u_k is the input, not part of the state
             if J is None:
                 raise ValueError("the residual's lift must be linear (the map must be affine)")
             M[:n_x, :n_x] += J[:n_x]
@@ -395,7 +391,11 @@ class AnchoredPredictor(Predictor):
         )
 
     def _state_mask(self):
-        return np.r_[np.ones(self.n_x_, bool), np.zeros(self.n_u_, bool)]
+        """True at the residual regressor's state entries: all but the input u_k (with h = 0,
+        ``[x_bar; u]`` -> the first n_x)."""
+        mask = np.ones((self.n_x_ + self.n_u_) * (int(self.history) + 1), bool)
+        mask[self.n_x_: self.n_x_ + self.n_u_] = False
+        return mask
 
     # ------------------------------------------------------------------ delay embedding (normalised)
     # The normalised embedded state is zs_k = [xs_k, xs_{k-1}, ..., xs_{k-h}, us_{k-1}, ..., us_{k-h}]
