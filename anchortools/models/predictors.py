@@ -432,7 +432,8 @@ class AnchoredPredictor(Predictor):
 
     def _regressor(self, xbar, us, zs):
         """The residual's regressor [x_bar; u_k; the past of zs]."""
-        return np.hstack([xbar, us, zs[:, self.n_x_:]])
+        parts = [xbar, us] if self.history == 0 else [xbar, us, zs[:, self.n_x_:]]
+        return np.concatenate(parts, axis=1)  # a rollout's hot path: no hstack, no empty piece
 
     # ------------------------------------------------------------------ normalised one-step map
     def _norm_u(self, u):
@@ -456,7 +457,7 @@ class AnchoredPredictor(Predictor):
         if h == 0:
             return x_next
         past_u = zs[:, n_x * (h + 1): n_x * (h + 1) + self.n_u_ * (h - 1)]
-        return np.hstack([x_next, zs[:, : n_x * h], us, past_u])
+        return np.concatenate([x_next, zs[:, : n_x * h], us, past_u], axis=1)
 
     # ------------------------------------------------------------------ physical-unit maps
     def _encode_normalised(self, x, past=None):
