@@ -116,6 +116,7 @@ def run_continuum(args: argparse.Namespace) -> int:
 
     from anchortools.studies.continuum import PRESETS, reproduce_continuum
     from anchortools.analysis.study import format_table
+    from anchortools.studies.styles import LABELS
 
     def fail(message: str) -> int:
         return report("reproduce continuum", message)
@@ -146,6 +147,8 @@ def run_continuum(args: argparse.Namespace) -> int:
                   f"train {d['train']['used']}/{d['train']['total']}, test {d['test']['used']}/{d['test']['total']}")
             print(format_table({k: {m: (np.nan if v is None else v) for m, v in row.items()}
                                 for k, row in res["table1"].items()}))
+            for name, reason in res.get("failed", {}).items():
+                print(f"  {LABELS.get(name, name)}: {reason}")
         for name, c in regime["summary"]["claims"].items():
             per = ", ".join("n/a" if m is None else f"{100 * m:+.1f} %" for m in c["measured"])
             print(f"  {name}: measured {per} (holds on {c['holds']} of {c['n']}), paper {100 * c['paper']:.0f} %")

@@ -564,10 +564,18 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
     if predictions is None:
         _log(f"{out}: Table I: selecting hyper-parameters on validation data and fitting the five predictors")
         t0 = time.perf_counter()
-        result = run_study(ds.equilibria, ds.train, ds.test, study, progress=_log if progress else None)
+        # a predictor that cannot be fitted on these data (a neural anchor on a handful of
+        # equilibria) is a row with its reason; the later stages use what could be fitted
+        result = run_study(ds.equilibria, ds.train, ds.test, study, progress=_log if progress else None,
+                           keep_going=True)
+        if not result.predictors:
+            raise ValueError(f"no Table I predictor can be fitted on {ds.metadata.get('source') or out}: "
+                             + "; ".join(f"{k}: {v}" for k, v in result.summary["failed"].items()))
         in_dist = in_distribution_scores(ds, result.summary["hyperparameters"], study)
+        # every Table I predictor z-scores with the same training statistics
+        std = next(iter(result.predictors.values())).x_scaler_.std_
         main = stages.put("main", {**result.summary, "in_distribution": in_dist,
-                                   "std": result.predictors["hybrid"].x_scaler_.std_, "seconds": time.perf_counter() - t0})
+                                   "std": std, "seconds": time.perf_counter() - t0})
         predictions = stages.put_arrays("main", result.predictions)
         fitted = result.predictors
     timings["main_s"] = main["seconds"]
@@ -657,6 +665,7 @@ def run_data_set(out: Path, ds, config: ContinuumConfig, *, sweeps: bool, plant:
         "dataset": {**main["dataset"], "source": ds.metadata.get("source"), "assumptions": ds.metadata.get("assumptions", [])},
         "hyperparameters": main["hyperparameters"],
         "table1": main["table1"],
+        "failed": main.get("failed", {}),
         "claims": claims(main["table1"]),
         "in_distribution": main["in_distribution"],
         "tip_lag_s": {name: _median_or_none(tip_lag(ds.test.x, pred, ds.layout, ds.dt)) for name, pred in predictions.items()},
@@ -691,12 +700,14 @@ def _summary(per_seed: dict) -> dict:
     on how many seeds HYBRID's reduction is positive ("holds") and within 10 points of the paper."""
     seeds = list(per_seed)
     table = {}
-    for name in per_seed[seeds[0]]["table1"]:
+    # a predictor that could not be fitted on some data set is absent from its Table I: counted as failed there
+    names = dict.fromkeys(name for s in seeds for name in (*per_seed[s]["table1"], *per_seed[s].get("failed", {})))
+    for name in names:
         table[name] = {}
         for metric in ("state_rmse", "state_rmse_raw", "backbone_rmse_cm", "tip_rmse_cm", "tip_orientation_rmse_deg",
                        "completion_rate"):
-            vals = np.array([np.nan if per_seed[s]["table1"][name].get(metric) is None else per_seed[s]["table1"][name][metric]
-                             for s in seeds], dtype=float)
+            vals = np.array([np.nan if per_seed[s]["table1"].get(name, {}).get(metric) is None
+                             else per_seed[s]["table1"][name][metric] for s in seeds], dtype=float)
             ok = vals[np.isfinite(vals)]
             table[name][metric] = {"mean": float(ok.mean()) if ok.size else None, "std": float(ok.std()) if ok.size else None,
                                    "min": float(ok.min()) if ok.size else None, "max": float(ok.max()) if ok.size else None,

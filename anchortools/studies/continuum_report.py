@@ -242,14 +242,23 @@ def _table1(res, paper) -> str:
             f"{fmt(row.get('tip_orientation_rmse_deg'), '.2f')} ({fmt(p.get('tip_orientation_rmse_deg'), '.2f')})",
             fmt(row.get("completion_rate"), ".0%"),
         ])
+    for name, reason in res.get("failed", {}).items():
+        rows.append([LABELS.get(name, name), reason, "", "", "", "", "0%"])
     return markdown_table(
         ["Model", "State RMSE (normalised)", "State RMSE raw (paper)", "Backbone cm (paper)", "Tip cm (paper)",
          "Tip orientation deg (paper)", "Completed"], rows)
 
 
+def _fitted(stats: dict) -> bool:
+    """Whether a predictor's seed summary has any data set it was fitted on (a fitted predictor
+    always has a completion rate, a failed rollout included)."""
+    return stats["completion_rate"]["mean"] is not None
+
+
 def _seed_summary_table(summary: dict) -> str:
-    rows = [[LABELS.get(n, n), _pm(t["backbone_rmse_cm"]), _pm(t["tip_rmse_cm"]), _pm(t["state_rmse"], ".3f"),
-             fmt(t["completion_rate"]["mean"], ".0%")] for n, t in summary["table1"].items()]
+    rows = [[LABELS.get(n, n), *(_pm(t[k], spec) if _fitted(t) else "not fitted" for k, spec in
+                                 (("backbone_rmse_cm", ".2f"), ("tip_rmse_cm", ".2f"), ("state_rmse", ".3f"))),
+             fmt(t["completion_rate"]["mean"], ".0%") if _fitted(t) else "not fitted"] for n, t in summary["table1"].items()]
     return markdown_table(["Model", "backbone cm: mean ± std (min-max)", "tip cm", "state RMSE (normalised)",
                            "completed (mean)"], rows)
 
@@ -285,7 +294,7 @@ def _quasi_static_rows(regime: dict) -> str:
         if q:
             rows.append([seed, fmt(q["train"]["backbone_cm"], ".2f"), fmt(q["train"]["tip_cm"], ".2f"),
                          fmt(q["test"]["backbone_cm"], ".2f"), fmt(q["test"]["tip_cm"], ".2f"),
-                         fmt(res["table1"]["equilibrium_prior"]["backbone_rmse_cm"], ".2f")])
+                         fmt(res["table1"].get("equilibrium_prior", {}).get("backbone_rmse_cm"), ".2f")])
     return markdown_table(["data seed", "train: backbone cm", "train: tip cm", "OOD test: backbone cm", "OOD test: tip cm",
                            "EQUILIBRIUM PRIOR OOD backbone cm"], rows) if rows else "(no plant: not computed)"
 
@@ -472,6 +481,11 @@ def _regime_section(out: Path, name: str, regime: dict, results: dict) -> str:
         + _seed_summary_table(regime["summary"])
         + f"\n\nThe first data set (seed {seeds[0]}) in the paper's format, the paper's figures in parentheses:\n\n"
         + _table1(first, paper["table1"]))
+    unfitted = [f"{LABELS.get(n, n)}, data set {seed}: {reason}."
+                for seed, res in regime["seeds"].items() for n, reason in res.get("failed", {}).items()]
+    if unfitted:
+        parts.append("\n".join(unfitted) + " The other predictors, the baselines and the later stages are reported "
+                     "without it.")
     parts.append("### The paper's claims, per data seed\n\n" + _claims_table(regime["summary"]))
     parts.append("### Why: analysis of the first data set\n\n" + _analysis(first) + _diagnosis(regime, first))
     parts.append("Per-trajectory wins (backbone RMSE over the whole horizon; a failed rollout loses):\n\n" + _win_table(regime))
@@ -591,7 +605,8 @@ def write_report(out, results) -> Path:
     for name, regime in regimes.items():
         s = regime["summary"]
         for model, t in s["table1"].items():
-            overview.append([name, LABELS.get(model, model), _pm(t["backbone_rmse_cm"]), _pm(t["tip_rmse_cm"])])
+            overview.append([name, LABELS.get(model, model), *(_pm(t[k]) if _fitted(t) else "not fitted"
+                                                                for k in ("backbone_rmse_cm", "tip_rmse_cm"))])
     claim_rows = [[name, c.replace("_", " "), f"{v['holds']} of {v['n']}", f"{100 * v['paper']:.0f} %"]
                   for name, regime in regimes.items() for c, v in regime["summary"]["claims"].items()]
     parts = [

@@ -7,13 +7,18 @@ import math
 import shutil
 from pathlib import Path
 
+import h5py
 import pytest
 from threadpoolctl import threadpool_limits
 
-from anchortools import generate_dataset
+from anchortools import generate_dataset, load_dataset
+from anchortools.cli import main
+from anchortools.data.dataset_files import FILE_D2
+from anchortools.studies import continuum
 from anchortools.data.generation import PRESETS as GENERATION_PRESETS
 from anchortools.studies.continuum import PRESETS, ContinuumConfig, reproduce_continuum
 from anchortools.studies.continuum_certified import CertifiedGrid
+from fmu_models.dataset_writers import write_equilibria_file
 
 SMOKE = ContinuumConfig(
     "smoke",
@@ -178,6 +183,36 @@ def test_bad_arguments(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing D2_dataset.h5, D1_train.h5, D1_test.h5"):
         reproduce_continuum(tmp_path / "out", data_dir=tmp_path / "partial", config=SMOKE)
     assert not (tmp_path / "partial" / ".parts").exists()  # nothing was generated there
+
+
+def test_five_equilibria_give_rows_for_what_could_not_be_fitted(quick_data, tmp_path, capsys, monkeypatch):
+    """issue 26, item 8: with 5 equilibria the neural anchors' early stopping cannot split D2;
+    the continuum study ended there (scikit-learn's "validation set is too small") instead of
+    reporting the predictors it could fit and running its later stages on them."""
+    five = tmp_path / "five"
+    shutil.copytree(quick_data, five)
+    with h5py.File(quick_data / FILE_D2) as f:  # the same generation attributes: one data set
+        attrs = {k: json.loads(v) for k, v in f.attrs.items() if k != "format"}
+    d2 = load_dataset(quick_data).equilibria
+    write_equilibria_file(five / FILE_D2, d2.u[:5], d2.x[:5], attrs=attrs)
+    monkeypatch.setitem(continuum.PRESETS, "quick", SMOKE)  # the command line with a small protocol
+    out = tmp_path / "out"
+    assert main(["reproduce", "continuum", "--data", str(five), "--out", str(out),
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    res = _given(json.loads((out / "results.json").read_text()))
+    reason = ("cannot be fitted on 5 equilibria and 8 training trajectories (ValueError: The validation set is too "
+              "small)")
+    assert res["failed"] == {"neural_prior": reason, "neural_hybrid": reason}
+    assert set(res["table1"]) == {"equilibrium_prior", "residual", "hybrid"}
+    assert f"  NEURAL PRIOR: {reason}" in printed and "validation_fraction" not in printed
+    # every later stage ran on what could be fitted
+    assert res["claims"]["hybrid_vs_residual_backbone"]["measured"] is not None
+    assert set(res["diagnostics"]["dominant_modes"]) == set(res["table1"])
+    assert all(b["status"] == "ok" for b in res["baselines"].values())
+    assert res["certified"]["candidates"]
+    report = (out / "report.md").read_text()
+    assert f"| NEURAL PRIOR | {reason} |" in report and "| given | NEURAL HYBRID | not fitted | not fitted |" in report
 
 
 #: Table I of `anchortools reproduce continuum --preset quick` (the README's main command: the
