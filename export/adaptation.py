@@ -68,6 +68,9 @@ class ResidualRLS:
         Updates scaled back (by the bound or the certificate).
     radius : float or None
         Spectral radius of the embedded map after the last update (``features="all"``).
+    last_error : array (n_x,) or None
+        The one-step prediction error of the last transition before its update, normalised
+        units (``x_next`` minus the model's prediction, over the state's training scale).
     """
 
     def __init__(self, model, forgetting: float = 0.98, features: str = "input", initial_covariance: float = 0.01,
@@ -95,7 +98,7 @@ class ResidualRLS:
         self.theta = self.theta0 = self._theta()
         self._theta_norm = max(float(np.linalg.norm(self.theta)), 1e-12)
         self.updates = self.rejected = self.scaled = 0
-        self.radius = None
+        self.radius = self.last_error = None
 
     def _theta(self):
         return np.vstack([self.res.coef_[self.columns], self.res.intercept_[None]])
@@ -131,6 +134,7 @@ class ResidualRLS:
         rest = phi @ self.res.coef_ - phi[self.columns] @ self.res.coef_[self.columns]
         v = np.r_[phi[self.columns], 1.0]
         err = y - rest - v @ self.theta
+        self.last_error = err
         self.updates += 1
         if not np.all(np.isfinite(err)):
             return False
@@ -233,10 +237,9 @@ class AdaptiveController:
         ctl = self.controller
         if self._last is not None:
             x_prev, u_prev = self._last
-            m = ctl.model
-            pred = m.step(x_prev[None], u_prev[None])[0]
-            self.prediction_errors.append(float(np.sqrt(np.mean(((pred - x) / m.x_scaler_.scale_) ** 2))))
             self._pending += int(self.rls.update(x_prev, u_prev, x))
+            self.prediction_errors.append(float(np.sqrt(np.mean(self.rls.last_error ** 2))))
+            m = ctl.model
             if self._pending and len(self.prediction_errors) % self.update_every == 0:
                 if self.rls.features == "input":
                     ctl.set_input_map(*_input_map(m, ctl.n_z, ctl.u_min, ctl.u_max))

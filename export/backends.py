@@ -217,14 +217,23 @@ class CondensedQP(_QPBackend):
     def __init__(self, horizon: Horizon, qp: QPSolverConfig):
         super().__init__(horizon, qp)
         A, B, c, C, e = horizon.affine
+        N = horizon.N
         self.A, self.C, self.e = A, C, e
+        # what depends on A alone, once: Phi and Psi, the blocks C A^m of Gamma and, with a
+        # terminal weight, the terminal terms' A factors; a new B (online adaptation) then costs
+        # products with B only
+        self._Phi, _, self._Psi = condense(A, B, c, C, N)
+        self._CA = np.stack([C, *self._Phi[:-C.shape[0]].reshape(N - 1, *C.shape)])  # C A^m, m = 0..N-1
         self._Pt = horizon.Pt
-        self._powers = None
         if self._Pt is not None:
             powers = [np.eye(A.shape[0])]
-            for _ in range(horizon.N):
+            for _ in range(N):
                 powers.append(A @ powers[-1])
-            self._powers, self._power_sum = powers, np.sum(powers[:horizon.N], axis=0)
+            self._A_rev = np.stack(powers[N - 1::-1])  # A^(N-1-j), j = 0..N-1
+            self._PtAN = self._Pt @ powers[N]
+            self._PtSN = self._Pt @ np.sum(powers[:N], axis=0)
+        j, k = np.meshgrid(np.arange(N), np.arange(N))
+        self._toeplitz = np.where(j <= k, k - j, N)  # block (k, j) of Gamma is C A^(k-j) B, zero above
         self.set_input_map(B, c)
         mid = 0.5 * (horizon.lbx[:horizon.n_u] + horizon.ubx[:horizon.n_u])
         self.qp.warm_up(self._H, horizon.lbx, horizon.ubx, *[v for v in horizon.rate_rows(mid) if v is not None])
@@ -237,18 +246,21 @@ class CondensedQP(_QPBackend):
         B : array (n_z, n_u)
         c : array (n_z,)
         """
-        N, cost, A = self.horizon.N, self.horizon.cost, self.A
+        N, n_u, n_y = self.horizon.N, self.horizon.n_u, self.C.shape[0]
         self.B, self.c = np.asarray(B, dtype=float), np.asarray(c, dtype=float)
-        self._Phi, self._G, self._Psi = condense(A, self.B, self.c, self.C, N)
-        self._H, self._L = cost.hessian_terms(self._G)
+        CAB = (self._CA.reshape(N * n_y, -1) @ self.B).reshape(N, n_y, n_u)
+        blocks = np.concatenate([CAB, np.zeros((1, n_y, n_u))])  # C A^m B, m = 0..N-1, then the zero block
+        self._G = blocks[self._toeplitz].transpose(0, 2, 1, 3).reshape(N * n_y, N * n_u)
+        self._H, self._L = self.horizon.cost.hessian_terms(self._G)
         if self._Pt is not None:
-            powers = self._powers
-            GzN = np.hstack([powers[N - 1 - j] @ self.B for j in range(N)])  # d z_N / d U, (n_z, N n_u)
+            n_z = self.B.shape[0]
+            # one GEMM (a stacked matmul of small matrices is several times slower)
+            GzN = (self._A_rev.reshape(N * n_z, n_z) @ self.B).reshape(N, n_z, n_u).transpose(1, 0, 2).reshape(n_z, N * n_u)
             self._GzPt = 2.0 * GzN.T @ self._Pt
             HzN = self._GzPt @ GzN
             self._H = self._H + 0.5 * (HzN + HzN.T)
-            self._GzPt_AN = self._GzPt @ powers[N]
-            self._GzPt_SN = self._GzPt @ self._power_sum
+            self._GzPt_AN = 2.0 * GzN.T @ self._PtAN
+            self._GzPt_SN = 2.0 * GzN.T @ self._PtSN
 
     def solve(self, step: StepData) -> BackendSolution:
         """One QP (module docstring).

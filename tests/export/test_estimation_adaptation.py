@@ -181,6 +181,18 @@ def test_rls_adaptation_removes_the_offset_of_a_gain_change(fitted_hybrid, linea
     np.testing.assert_array_equal(loop.rls.theta, loop2.rls.theta)
 
 
+def test_rls_error_is_the_models_one_step_prediction_error(fitted_hybrid):
+    """The error the RLS update computes is the model's one-step prediction error before the
+    update (what AdaptiveController.prediction_errors reports), to round-off."""
+    m = copy.deepcopy(fitted_hybrid)
+    rls = ResidualRLS(m)
+    rng = np.random.default_rng(0)
+    x, u, x_next = rng.normal(size=m.n_x_), rng.normal(size=m.n_u_), rng.normal(size=m.n_x_)
+    expected = (x_next - m.step(x[None], u[None])[0]) / m.x_scaler_.scale_
+    rls.update(x, u, x_next)
+    np.testing.assert_allclose(rls.last_error, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+
+
 def test_rls_keeps_the_spectral_radius_after_every_update(fitted_hybrid, linear_plant):
     """features='all' with a plant whose spectral radius (0.96) exceeds the bound 0.85: every
     update that would break the bound is scaled back or rejected."""

@@ -2,6 +2,7 @@
 status and fallback -- closed loops on the true linear plant of tests/conftest.py."""
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -367,6 +368,32 @@ def test_lyapunov_terminal_cost_is_the_tail_of_the_output_cost(exact_hybrid):
         e = A @ e
         tail += (ctl.C @ e) @ (ctl.cost.wy[:2] * (ctl.C @ e))
     assert abs(dx @ ctl.backend.horizon.Pt @ dx - tail) < 1e-9 * max(1.0, tail)
+
+
+def test_a_new_input_map_condenses_as_a_fresh_build(exact_hybrid):
+    """set_input_map (online adaptation: B and c change, A does not) reuses what depends on A
+    alone; its condensed QP equals one built from scratch with the new (B, c), and Gamma's
+    blocks are C A^(k-j) B."""
+    cfg = ControllerConfig(horizon=5, target="steady_state", terminal="lyapunov", du_max=0.2)
+    ctl = MPController(exact_hybrid, [0, 1], -1.0, 1.0, cfg)
+    A, B, c, C, e = ctl.backend.horizon.affine
+    rng = np.random.default_rng(4)
+    B2, c2 = B + 0.1 * rng.normal(size=B.shape), c + 0.1 * rng.normal(size=c.shape)
+    ctl.backend.set_input_map(B2, c2)
+    fresh = type(ctl.backend)(dataclasses.replace(ctl.backend.horizon, affine=(A, B2, c2, C, e)), QPSolverConfig())
+    Phi, G, Psi = condense(A, B2, c2, C, 5)
+    np.testing.assert_allclose(ctl.backend._G, G, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(ctl.backend._Phi, Phi, rtol=0, atol=1e-13)
+    for name in ("_H", "_L", "_GzPt", "_GzPt_AN", "_GzPt_SN"):
+        np.testing.assert_allclose(getattr(ctl.backend, name), getattr(fresh, name), rtol=1e-12, atol=1e-12, err_msg=name)
+    np.testing.assert_allclose(G[2 * 2:3 * 2, 0:2], C @ A @ A @ B2, atol=1e-13)  # block (2, 0)
+    # the terminal terms from their definition: z_N's sensitivity to u_j is A^(N-1-j) B
+    mp = np.linalg.matrix_power
+    GzN = np.hstack([mp(A, 4 - j) @ B2 for j in range(5)])
+    Pt = ctl.backend.horizon.Pt
+    np.testing.assert_allclose(ctl.backend._GzPt_AN, 2 * GzN.T @ Pt @ mp(A, 5), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ctl.backend._GzPt_SN, 2 * GzN.T @ Pt @ sum(mp(A, m) for m in range(5)), rtol=1e-12,
+                               atol=1e-12)
 
 
 def test_qp_sqp_rti_and_ipopt_agree_with_target_and_terminal(exact_hybrid, target):
