@@ -24,8 +24,9 @@ the benchmark checks that by solving the same QP sequence with and without the g
 The delay-embedded HYBRID (``history=3``, n_z = 4 x 144 + 3 x 3 = 585) runs as the controller's model against the
 memoryless HYBRID as the plant.
 
-Goals: HYBRID condensed QP median < 1 ms and p99 < 5 ms CPU time; the embedded HYBRID's QP p99
-< 2 ms CPU (the issue states them for
+Goals: HYBRID condensed QP median < 1 ms and p99 < 5 ms CPU time, also with online RLS
+adaptation (issue 24: against a plant whose input gain is 15 % higher, the QP re-condensed for the
+new input map every 10 calls); the embedded HYBRID's QP p99 < 2 ms CPU (the issue states them for
 wall time; on an idle machine the two agree, and the wall figures are printed beside them);
 NEURAL HYBRID SQP-RTI median < 30 ms; ipopt (the same cost) is printed for reference (for
 NEURAL HYBRID only with ``--neural-ipopt K``: about 140 s per call, at its iteration limit).
@@ -42,18 +43,31 @@ import numpy as np
 from anchortools import make_predictor
 from anchortools.studies.synthetic import make_synthetic_dataset
 from export import ControllerConfig, DisturbanceEstimator, MPController, QPSolverConfig
+from export.adaptation import AdaptiveController, adaptive_copy
 
 QP_MEDIAN_GOAL, QP_P99_GOAL, RTI_MEDIAN_GOAL = 1e-3, 5e-3, 30e-3
 #: Issue 22: the condensed QP of a delay-embedded affine model (HYBRID, history 3) at N = 20.
 EMBEDDED_P99_GOAL = 2e-3
 
 
-def closed_loop(predictor, outputs, u_min, u_max, cfg, x0, reference, n_calls, plant=None):
-    """Run ``n_calls`` steps on ``plant`` (default: the predictor itself); per-call wall times (s),
-    tracking RMS (m) and the status counts."""
+class InputGainChanged:
+    """A plant whose inputs act ``gain`` times as strongly as in ``model`` (a changed modulus)."""
+
+    def __init__(self, model, gain):
+        self.model, self.gain = model, gain
+
+    def step(self, x, u):
+        return self.model.step(x, self.gain * u)
+
+
+def closed_loop(predictor, outputs, u_min, u_max, cfg, x0, reference, n_calls, plant=None, wrap=None):
+    """Run ``n_calls`` steps on ``plant`` (default: the predictor itself) with the controller
+    ``wrap(MPController(...))`` (default: as is); per-call wall times (s), tracking RMS (m) and
+    the status counts."""
     plant = plant or predictor
     t0 = time.perf_counter()
     ctl = MPController(predictor, outputs, u_min, u_max, cfg)
+    ctl = wrap(ctl) if wrap is not None else ctl
     build = time.perf_counter() - t0
     N = cfg.horizon
     x, times, cpu, errors, failed = x0.copy(), [], [], [], 0
@@ -170,6 +184,14 @@ def main(argv=None) -> int:
     cpu = res[0][1]
     ok &= report(f"HYBRID history=3 (n_z = {embedded.n_z_}), condensed QP", *res,
                  goals=[("CPU p99", np.percentile(cpu, 99), EMBEDDED_P99_GOAL)])
+
+    # online RLS adaptation against a plant whose input gain changed by 15 %: every
+    # `update_every`-th call re-condenses the QP for the new (B, c); p99 is set by those calls
+    adaptive = make_predictor("hybrid", clip_x=None, clip_u=None).fit(train, eq)
+    res = closed_loop(adaptive_copy(adaptive), outputs, u_min, u_max, offset_free, x0, reference, n_calls,
+                      plant=InputGainChanged(adaptive, 1.15), wrap=lambda c: AdaptiveController(c, update_every=10))
+    ok &= report("HYBRID, QP, offset-free + RLS adaptation", *res,
+                 goals=[("CPU p99", np.percentile(res[0][1], 99), QP_P99_GOAL)])
 
     report("HYBRID, condensed QP (qpoases)", *closed_loop(hybrid, outputs, u_min, u_max,
                                                           replace(cfg, qp=QPSolverConfig("qpoases")), x0, reference, n_calls))
