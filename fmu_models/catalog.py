@@ -20,6 +20,7 @@ PLANTS: dict[str, str] = {
     "continuum_arm": "fmu_models:ContinuumArm",
     "pendulum_cart": "fmu_models:PendulumCart.true",
     "soft_tail": "fmu_models:SoftTail",
+    "soft_tail_hardware": "fmu_models:SoftTail.hardware",
     "van_der_pol": "fmu_models:VanDerPol",
 }
 

@@ -74,7 +74,16 @@ tail, each off by default (then the plant is the one above to the last bit, test
 moments, appended so that ``theta`` keeps index 2 (the learned and measured state):
 ``x = [p1, p2, theta, omega, m_creep, m_hyst]`` (kPa, kPa, rad, rad/s, N m, N m), both extra
 states 0 at rest; the parameter vector grows by the six effect parameters, appended in the
-order below, and the FMU of such a plant has the six states and 16 parameters.
+order below. Such a plant is named ``soft_tail_hardware`` (the catalogue entry, with the hardware
+values of :meth:`SoftTail.hardware` as defaults, and the FMU model identifier): its FMU has the
+six states and the 16 parameters with their units and ranges, so every effect can be switched
+off (or set) in the FMU by its parameter; the Co-Simulation FMUs equal the native simulation bit
+for bit, with the effects at the hardware values and off (tested). The tracking noise (item 5)
+is not in the FMU: it is the error of the angle measurement (a video tracker's), not of the
+tail, a random process whose realisation belongs to the data seed of a protocol; an FMU is
+deterministic, and a master stepping it at another communication interval would draw a
+different noise. A data set from the FMU adds :func:`tracking_error` to its ``theta`` output,
+as :func:`anchortools.studies.softtail_protocol.simulate_protocol` does to the native plant's.
 
 1. Wall compliance ``C_wall`` (mL/kPa): the elastomer walls swell with pressure, which adds
    to the air's compressibility: every ``C`` above becomes ``C + C_wall``. The steady
@@ -488,13 +497,16 @@ class SoftTail(ODEPlant):
     Notes
     -----
     Parameter vector order: ``(C, q_max, p_stall, c_v, p_eps, a, J, b, k1, k3)``, then with
-    hardware parameters ``(C_wall, g_creep, tau_creep, r_hyst, pump2_flow, duty_deadzone)``.
+    hardware parameters ``(C_wall, g_creep, tau_creep, r_hyst, pump2_flow, duty_deadzone)``;
+    the plant's :attr:`name` is then :attr:`hardware_name` (``"soft_tail_hardware"``).
     Inputs outside [0, 1] by more than :data:`BOUND_TOL` are refused (``ValueError`` natively,
     status Error in the FMU); NaN inputs make the samples from there on fail, as in the other
     ODE plants.
     """
 
     name = "soft_tail"
+    #: The name of the six-state model (hardware parameters): its catalogue entry and FMU model identifier.
+    hardware_name = "soft_tail_hardware"
     n_x = 4
     n_u = 2
     state_names = ("p1", "p2", "theta", "omega")
@@ -506,22 +518,31 @@ class SoftTail(ODEPlant):
     input_variables = tuple(Variable(f"u{i}", 0.0, f"PWM duty of pump {i} (-), in [0, 1]", unit="1",
                                      min=U_MIN, max=U_MAX) for i in (1, 2))
     parameter_variables = (
-        Variable("C", description="chamber compliance (mL/kPa)", min=0.0, min_open=True),
-        Variable("q_max", description="pump free-flow rate at full duty (mL/s)", min=0.0, min_open=True),
-        Variable("p_stall", description="pump stall pressure (kPa)", min=0.0, min_open=True),
-        Variable("c_v", description="vent orifice coefficient (mL/(s kPa^0.5))", min=0.0, min_open=True),
-        Variable("p_eps", description="smoothing pressure of the orifice law (kPa)", min=0.0, min_open=True),
-        Variable("a", description="bending moment per pressure difference (N m/kPa)", min=0.0, min_open=True),
-        Variable("J", description="bending moment of inertia (kg m^2)", min=0.0, min_open=True),
-        Variable("b", description="viscous bending damping (N m s/rad)", min=0.0),
-        Variable("k1", description="linear elastomer stiffness (N m/rad)", min=0.0, min_open=True),
-        Variable("k3", description="cubic elastomer stiffness (N m/rad^3)", min=0.0),
-        Variable("C_wall", description="elastomer wall compliance added to C (mL/kPa)", min=0.0),
-        Variable("g_creep", description="relaxing fraction of the elastic moment (-)", min=0.0, max=0.9),
-        Variable("tau_creep", description="relaxation time of the creep (s)", min=0.0, min_open=True),
-        Variable("r_hyst", description="Bouc-Wen hysteresis amplitude on the pressure moment (N m)", min=0.0),
-        Variable("pump2_flow", description="flow of pump 2 relative to pump 1 (-)", min=0.0, min_open=True),
-        Variable("duty_deadzone", description="PWM duty below which a pump gives no flow (-)", min=0.0, max=0.9),
+        Variable("C", description="chamber compliance (mL/kPa)", min=0.0, min_open=True, unit="ml/kPa"),
+        Variable("q_max", description="pump free-flow rate at full duty (mL/s)", min=0.0, min_open=True,
+                 unit="ml/s"),
+        Variable("p_stall", description="pump stall pressure (kPa)", min=0.0, min_open=True, unit="kPa"),
+        Variable("c_v", description="vent orifice coefficient (mL/(s kPa^0.5))", min=0.0, min_open=True,
+                 unit="ml/(s.kPa0.5)"),
+        Variable("p_eps", description="smoothing pressure of the orifice law (kPa)", min=0.0, min_open=True,
+                 unit="kPa"),
+        Variable("a", description="bending moment per pressure difference (N m/kPa)", min=0.0, min_open=True,
+                 unit="N.m/kPa"),
+        Variable("J", description="bending moment of inertia (kg m^2)", min=0.0, min_open=True, unit="kg.m2"),
+        Variable("b", description="viscous bending damping (N m s/rad)", min=0.0, unit="N.m.s/rad"),
+        Variable("k1", description="linear elastomer stiffness (N m/rad)", min=0.0, min_open=True, unit="N.m/rad"),
+        Variable("k3", description="cubic elastomer stiffness (N m/rad^3)", min=0.0, unit="N.m/rad3"),
+        Variable("C_wall", description="elastomer wall compliance added to C (mL/kPa); 0: off", min=0.0,
+                 unit="ml/kPa"),
+        Variable("g_creep", description="relaxing fraction of the elastic moment (-), in [0, 0.9]; 0: off", min=0.0,
+                 max=0.9, unit="1"),
+        Variable("tau_creep", description="relaxation time of the creep (s)", min=0.0, min_open=True, unit="s"),
+        Variable("r_hyst", description="Bouc-Wen hysteresis amplitude on the pressure moment (N m); 0: off", min=0.0,
+                 unit="N.m"),
+        Variable("pump2_flow", description="flow of pump 2 relative to pump 1 (-); 1: off", min=0.0, min_open=True,
+                 unit="1"),
+        Variable("duty_deadzone", description="PWM duty below which a pump gives no flow (-), in [0, 0.9]; 0: off",
+                 min=0.0, max=0.9, unit="1"),
     )
     #: The two states the hardware effects add (appended after omega).
     hardware_state_names = ("m_creep", "m_hyst")
@@ -539,6 +560,7 @@ class SoftTail(ODEPlant):
         self._fx = (self.params if self.has_hardware_effects
                     else SoftTailHardwareParams(**dataclasses.asdict(self.params)))
         if self.has_hardware_effects:
+            self.name = self.hardware_name
             self.n_x = 6
             self.state_names = type(self).state_names + self.hardware_state_names
             self.state_units = type(self).state_units + ("N.m", "N.m")

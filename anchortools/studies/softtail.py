@@ -496,6 +496,32 @@ def mid_motion_scores(ds, fitted: dict, groups: dict, envelope_deg: float, confi
             "scores": frequency_scores(view, preds, groups, envelope_deg, config)}
 
 
+def noise_floor(ds) -> float | None:
+    """RMS (deg) of the measurement error of a generated test run: the RMSE of a perfect predictor.
+
+    The error is the protocol's white noise (``noise_deg``) plus, for a plant with tracking noise
+    (``plant.tracking`` of the metadata), the AR(1) error (``std``) and the drift random walk
+    (``drift``, started at 0): over a run of ``T`` samples its mean square is
+    ``noise^2 + std^2 + drift^2 dt (T - 1) / 2``.
+
+    Parameters
+    ----------
+    ds : Dataset
+
+    Returns
+    -------
+    float or None
+        None for data that do not state their noise (imported recordings).
+    """
+    noise = (ds.metadata.get("parameters") or {}).get("protocol", {}).get("noise_deg")
+    if isinstance(noise, bool) or not isinstance(noise, (int, float)):
+        return None
+    tracking = (ds.metadata.get("plant") or {}).get("tracking") or {}
+    std, drift = np.rad2deg(float(tracking.get("std", 0.0))), np.rad2deg(float(tracking.get("drift", 0.0)))
+    T = ds.test.x.shape[1]
+    return float(np.sqrt(float(noise) ** 2 + std**2 + drift**2 * ds.dt * (T - 1) / 2))
+
+
 # ---------------------------------------------------------------------------- one data set
 def _study_config(config: SoftTailConfig) -> StudyConfig:
     study = StudyConfig(predictors=config.predictors, grids=config.grids, seed=config.seed, s_len=1.0)
@@ -566,7 +592,8 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
         ``claims``, ``study`` (hyper-parameters, Table I over all test runs, certificates,
         timings, ``failed``: the reason of each predictor that could not be fitted, whose
         scores are rows with infinite RMSE), ``anchor_static_rmse_deg`` (:func:`anchor_static_errors`),
-        ``quasi_static_error_deg`` (simulated plant only).
+        ``quasi_static_error_deg`` (simulated plant only), ``noise_floor_deg`` (:func:`noise_floor`,
+        generated data only).
     predictions : dict of name -> array (n_test, T, 1)
     """
     train_hz, train_source, groups = check_data_set(ds, config)
@@ -590,7 +617,6 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
             fitted[name] = p
             predictions[name] = rollout_trajectories(p, ds.test)
     scores = frequency_scores(ds, predictions, groups, envelope, config, failed)
-    noise = (ds.metadata.get("parameters") or {}).get("protocol", {}).get("noise_deg")  # generated data only
     results = {
         "dataset": study.summary["dataset"],
         "train_hz": train_hz,
@@ -598,7 +624,7 @@ def run_softtail_data_set(ds, config: SoftTailConfig, plant: SoftTail | None = N
         "groups": groups,
         "envelope_deg": envelope,
         "train_range_deg": [float(np.min(ds.train.x) * scale), float(np.max(ds.train.x) * scale)],
-        "noise_floor_deg": float(noise) if isinstance(noise, (int, float)) else None,
+        "noise_floor_deg": noise_floor(ds),
         "scores": scores,
         "claims": claims(scores),
         "study": {k: study.summary[k] for k in ("hyperparameters", "table1", "certificates", "timings", "failed")},
@@ -633,7 +659,8 @@ def _dataset(out: Path, given, config: SoftTailConfig, seed: int, plant: SoftTai
         try:
             ds = load_dataset(target)
             stored = (ds.metadata.get("parameters") or {}).get("protocol")
-            same_plant = (ds.metadata.get("plant") or {}).get("param_vector") == plant_description(plant)["param_vector"]
+            # the whole description: parameters and the tracking noise (an output-side effect, not a parameter)
+            same_plant = json_safe(ds.metadata.get("plant") or {}) == json_safe(plant_description(plant))
             if (stored == json_safe(config.protocol.to_dict()) and ds.metadata.get("seeds", {}).get("data") == seed
                     and same_plant):
                 return ds

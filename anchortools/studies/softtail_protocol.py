@@ -57,8 +57,8 @@ from anchortools.data.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN, write
 from anchortools.core.files import stable_repr
 from anchortools.versions import package_versions
 
-__all__ = ["PROTOCOLS", "SwitchingProtocol", "generate_softtail_dataset", "plant_description", "static_holds",
-           "switching_inputs", "trajectory_plan"]
+__all__ = ["PROTOCOLS", "STATE_NAME", "SwitchingProtocol", "generate_softtail_dataset", "plant_description",
+           "simulate_protocol", "static_holds", "switching_inputs", "trajectory_plan"]
 
 #: Name of the learned state (the measured bending angle, rad).
 STATE_NAME = "theta"
@@ -242,7 +242,9 @@ def static_holds(plant: SoftTail, protocol: SwitchingProtocol, rng: np.random.Ge
     dict
         ``u`` (N, 2) duties, ``x`` (N, 1) equilibria (rad, NaN where unsettled), ``settled`` (N,)
         bool, ``drift_deg`` (N,) the change of the windowed mean, ``true`` (N,) the plant's
-        static angle (rad, for checks).
+        static angle (rad, for checks), ``y`` (N, T) the measured angle of every hold from rest
+        (rad, ``T = hold_s / dt + 1`` samples, ``t_k = k dt``: the recordings the equilibria
+        are the means of, last ``average_s / dt`` samples).
     """
     levels = np.linspace(0.0, 1.0, int(protocol.d2_levels))
     one = [np.zeros(2)] + [np.array([v, 0.0]) for v in levels[1:]] + [np.array([0.0, v]) for v in levels[1:]]
@@ -254,7 +256,7 @@ def static_holds(plant: SoftTail, protocol: SwitchingProtocol, rng: np.random.Ge
     drift = np.rad2deg(np.abs(last - before))
     settled = drift <= protocol.settle_tol_deg
     x = np.where(settled, last, np.nan)[:, None]
-    return {"u": u, "x": x, "settled": settled, "drift_deg": drift, "true": plant.static_angle(u)}
+    return {"u": u, "x": x, "settled": settled, "drift_deg": drift, "true": plant.static_angle(u), "y": y}
 
 
 def _runs(plant: SoftTail, plan: list[dict], seconds: float, noise_std: float, rng: np.random.Generator):
@@ -287,12 +289,49 @@ def plant_description(plant: SoftTail) -> dict:
     return description
 
 
+def simulate_protocol(protocol: SwitchingProtocol, seed: int = 0, plant: SoftTail | None = None) -> dict:
+    """Every run of the protocol on the plant, measured: the one realisation of a data seed.
+
+    The random draws come from one generator, ``numpy.random.default_rng([seed, 14])``, in this
+    order: the trajectory plan (first pumps and phases), the static holds' white noise and then
+    their tracking error, the training runs' (white noise, tracking error), the test runs'.
+    :func:`generate_softtail_dataset` writes these arrays as the data set the study reads, and
+    :mod:`.softtail_recordings` the same arrays as CSV recordings, so both carry the same noise
+    realisation (including ``SoftTail.hardware()``'s AR(1) tracking error and drift).
+
+    Parameters
+    ----------
+    protocol : SwitchingProtocol
+    seed : int, default=0
+        Data seed.
+    plant : SoftTail, optional
+        Default ``SoftTail()``.
+
+    Returns
+    -------
+    dict
+        ``plant`` (the plant used), ``plan`` (:func:`trajectory_plan`), ``holds``
+        (:func:`static_holds`, with the hold recordings ``y``), ``train`` and ``test``: each
+        ``(y (n, T, 1) measured angle in rad, u (n, T, 2) duties)`` with ``t_k = k dt``.
+    """
+    plant = plant or SoftTail()
+    rng = np.random.default_rng([int(seed), 14])
+    plan = trajectory_plan(protocol, rng)
+    holds = static_holds(plant, protocol, rng)
+    noise = float(np.deg2rad(protocol.noise_deg))
+    train = _runs(plant, plan["train"], protocol.train_s, noise, rng)
+    test = _runs(plant, plan["test"], protocol.test_s, noise, rng)
+    return {"plant": plant, "plan": plan, "holds": holds, "train": train, "test": test}
+
+
 def generate_softtail_dataset(out_dir, protocol: SwitchingProtocol, seed: int = 0,
                               plant: SoftTail | None = None) -> Path:
-    """Write the soft-tail data set (D2, D1 train, D1 test) into ``out_dir``.
+    """Write the soft-tail data set (D2, D1 train, D1 test) into ``out_dir``: the runs of
+    :func:`simulate_protocol` (the equilibria of the settled holds, NaN rows for the others).
 
     Every file is written atomically; the three files share one ``generation`` hash (of the
-    protocol, the plant parameters and the seed), so a mixed directory is refused on loading.
+    protocol, the plant description (parameters and tracking noise) and the seed), so a mixed
+    directory is refused on loading.
 
     Parameters
     ----------
@@ -300,7 +339,7 @@ def generate_softtail_dataset(out_dir, protocol: SwitchingProtocol, seed: int = 
         Target folder (created).
     protocol : SwitchingProtocol
     seed : int, default=0
-        Data seed: the phases, first pumps and measurement noise.
+        Data seed: the phases, first pumps, measurement noise and tracking error.
     plant : SoftTail, optional
         Default ``SoftTail()`` (the documented parameters, dt = 0.02 s).
 
@@ -309,15 +348,10 @@ def generate_softtail_dataset(out_dir, protocol: SwitchingProtocol, seed: int = 
     Path
         ``out_dir``.
     """
-    plant = plant or SoftTail()
+    runs = simulate_protocol(protocol, seed, plant)
+    plant, plan, holds = runs["plant"], runs["plan"], runs["holds"]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng([int(seed), 14])
-    plan = trajectory_plan(protocol, rng)
-    holds = static_holds(plant, protocol, rng)
-    noise = float(np.deg2rad(protocol.noise_deg))
-    train = _runs(plant, plan["train"], protocol.train_s, noise, rng)
-    test = _runs(plant, plan["test"], protocol.test_s, noise, rng)
     description = plant_description(plant)
     generation = stable_repr({"protocol": protocol.to_dict(), "plant": description, "seed": int(seed)})
     versions = package_versions("python", "anchortools", "numpy", "h5py", "casadi")
@@ -329,7 +363,8 @@ def generate_softtail_dataset(out_dir, protocol: SwitchingProtocol, seed: int = 
                           dict(common, counts={"given": len(holds["u"]), "unsettled": n_unsettled,
                                                "max_drift_deg": float(holds["drift_deg"].max())}),
                           converged=holds["settled"])
-    for name, (y, u), kind in ((FILE_TRAIN, train, "train"), (FILE_TEST, test, "test")):
+    for name, kind in ((FILE_TRAIN, "train"), (FILE_TEST, "test")):
+        y, u = runs[kind]
         write_trajectories_file(out / name, y, u, plant.dt,
                                 dict(common, counts={"given": len(y)}, waveforms=plan[kind]))
     return out

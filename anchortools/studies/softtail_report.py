@@ -373,7 +373,8 @@ def write_report(out, results: dict, ds, predictions: dict, config) -> dict:
                   f"test {d['test']['used']}/{d['test']['total']} runs; bending envelope {res['envelope_deg']:.1f} deg "
                   "(the largest measured static angle of D2)")
         if res.get("noise_floor_deg") is not None:
-            counts += f"; measurement noise {res['noise_floor_deg']} deg (the RMSE floor of a perfect predictor)"
+            counts += (f"; measurement error {res['noise_floor_deg']:.2f} deg RMS over a test run (white noise, "
+                       "tracking error and drift: the RMSE floor of a perfect predictor)")
         sources = [f"training {res['train_hz']:g} Hz ({_source(res['train_hz_source'])})"]
         sources += [f"{label} ({_source(g['source'])})" for label, g in res["groups"].items()]
         heading = "## The given data set" if key == "given" else f"## Data seed {key}"

@@ -104,7 +104,8 @@ def _unit_sections(rows, fmi_version: int) -> str:
         base = "".join(f' {k}="{e}"' for k, e in (("kg", u.kg), ("m", u.m), ("s", u.s), ("rad", u.rad)) if e)
         if u.factor != 1.0:
             base += f' factor="{_num(u.factor)}"'
-        units.append(f"    <Unit name={quoteattr(u.name)}><BaseUnit{base}/></Unit>\n")
+        units.append(f"    <Unit name={quoteattr(u.name)}><BaseUnit{base}/></Unit>\n" if u.si
+                     else f"    <Unit name={quoteattr(u.name)}/>\n")
         q, n = quoteattr(u.quantity), quoteattr(u.name)
         types.append(f"    <SimpleType name={q}><Real quantity={q} unit={n}/></SimpleType>\n" if fmi_version == 2
                      else f"    <Float64Type name={q} quantity={q} unit={n}/>\n")

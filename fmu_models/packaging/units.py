@@ -9,7 +9,8 @@ the variables reference with ``declaredType``. Names follow the Modelica convent
 standard's examples (``"N.m"``, ``"rad/s2"``; ``"1"`` is dimensionless).
 
 The base unit relation is ``value_SI = factor * value`` (``offset`` 0 throughout), with the
-exponents of kg, m, s and rad.
+exponents of kg, m, s and rad; a unit without an SI form of integer exponents (``si=False``)
+is declared by its name only.
 """
 
 from __future__ import annotations
@@ -35,6 +36,10 @@ class Unit:
         ``value_SI = factor * value`` (1000 for kPa).
     derivative : str
         Name of the unit of the time derivative (Model Exchange ``der(...)``), or empty.
+    si : bool
+        The unit has an SI form with integer exponents (declared as ``<BaseUnit>``); False for
+        a unit without one (``ml/(s.kPa0.5)``, a square-root law's coefficient): declared by its
+        name only, as FMI allows.
     """
 
     name: str
@@ -45,6 +50,7 @@ class Unit:
     rad: int = 0
     factor: float = 1.0
     derivative: str = ""
+    si: bool = True
 
 
 _ALL = (
@@ -61,6 +67,15 @@ _ALL = (
     Unit("N.m", "Torque", kg=1, m=2, s=-2),
     Unit("kPa", "Pressure", kg=1, m=-1, s=-2, factor=1000.0, derivative="kPa/s"),
     Unit("kPa/s", "PressureRate", kg=1, m=-1, s=-3, factor=1000.0),
+    # the soft tail's parameters
+    Unit("ml/kPa", "PneumaticCompliance", kg=-1, m=4, s=2, factor=1e-9),
+    Unit("ml/s", "VolumeFlowRate", m=3, s=-1, factor=1e-6),
+    Unit("ml/(s.kPa0.5)", "OrificeCoefficient", si=False),
+    Unit("N.m/kPa", "MomentPerPressure", m=3, factor=1e-3),
+    Unit("kg.m2", "MomentOfInertia", kg=1, m=2),
+    Unit("N.m.s/rad", "RotationalDampingConstant", kg=1, m=2, s=-1, rad=-1),
+    Unit("N.m/rad", "RotationalSpringConstant", kg=1, m=2, s=-2, rad=-1),
+    Unit("N.m/rad3", "CubicRotationalSpringConstant", kg=1, m=2, s=-2, rad=-3),
 )
 
 #: Every unit a plant may declare, by name.

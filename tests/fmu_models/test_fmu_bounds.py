@@ -35,6 +35,7 @@ from fmu_models.packaging.units import UNITS  # noqa: E402
 EXPECTED = {
     "continuum_arm": ([-0.025] * 3, [0.025] * 3, "m"),   # tendon pull-in +-25 mm
     "soft_tail": ([0.0] * 2, [1.0] * 2, "1"),            # PWM duties
+    "soft_tail_hardware": ([0.0] * 2, [1.0] * 2, "1"),   # the same pumps
     "pendulum_cart": ([-math.inf], [math.inf], "N"),     # ideal force on a frictionless cart: unbounded
     "van_der_pol": ([-math.inf], [math.inf], ""),        # dimensionless, no actuator: unbounded
 }
@@ -52,7 +53,8 @@ def _unit(v):
 
 def test_every_catalogue_plant_is_covered():
     assert set(EXPECTED) == set(plant_names())
-    assert {p for p, _v, k in VARIANTS if k == "me"} == {"pendulum_cart", "soft_tail", "van_der_pol"}
+    assert {p for p, _v, k in VARIANTS if k == "me"} == {"pendulum_cart", "soft_tail", "soft_tail_hardware",
+                                                                 "van_der_pol"}
 
 
 @pytest.mark.parametrize("plant", sorted(EXPECTED))
@@ -90,6 +92,9 @@ def test_model_description_carries_bounds_and_units(plant, version, kind):
         assert v.unit in units, v.name
         assert v.declaredType is not None and v.declaredType.name in types and v.declaredType.unit == v.unit, v.name
         base, ref = units[v.unit].baseUnit, UNITS[v.unit]
+        if not ref.si:  # no SI form with integer exponents: declared by its name only
+            assert base is None, v.name
+            continue
         assert base is not None and (base.kg, base.m, base.s, base.rad, base.factor) == (ref.kg, ref.m, ref.s, ref.rad,
                                                                                          ref.factor), v.name
     # states and extra outputs carry the plant's units

@@ -17,7 +17,8 @@ from anchortools.data.dataset_files import read_trajectories_file  # noqa: E402
 
 def test_fmu_list_prints_the_plants(capsys):
     assert main(["fmu", "list"]) == 0
-    assert capsys.readouterr().out.split() == ["continuum_arm", "pendulum_cart", "soft_tail", "van_der_pol"]
+    assert capsys.readouterr().out.split() == ["continuum_arm", "pendulum_cart", "soft_tail", "soft_tail_hardware",
+                                                  "van_der_pol"]
 
 
 def test_build_then_cosim_stores_a_trajectory_equal_to_the_native_run(tmp_path, capsys):
@@ -139,7 +140,8 @@ def test_one_plant_naming_everywhere(tmp_path, capsys):
     for name in CATALOGUE:
         assert plant_factory_from_name(name)().name == make_plant(name).name == name
     with pytest.raises(ValueError, match=r"unknown plant 'continuum-arm' \(plant names use underscores: "
-                                         r"'continuum_arm'\); known plants: continuum_arm, pendulum_cart, soft_tail, van_der_pol"):
+                                         r"'continuum_arm'\); known plants: continuum_arm, pendulum_cart, soft_tail, "
+                                         r"soft_tail_hardware, van_der_pol"):
         plant_factory_from_name("continuum-arm")
     assert main(["generate", "--plant", "continuum-arm", "--out", str(tmp_path / "d"), "--no-progress"]) == 2
     err = capsys.readouterr().err

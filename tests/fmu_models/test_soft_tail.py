@@ -665,20 +665,37 @@ def test_hardware_plant_is_robust_to_admissible_inputs_and_refuses_unresolved_ef
 
 
 # ---------------------------------------------------------------------------- hardware FMUs
-@pytest.fixture(scope="module")
-def hardware_fmus(tmp_path_factory):
-    """FMUs of the six-state plant with every effect off (the start values): the hardware values
-    are set as FMU parameters in the tests."""
-    pytest.importorskip("fmpy")
-    from fmu_models.packaging import build_fmu
+#: Every effect off: the six-state model reduces to the paper's plant.
+EFFECTS_OFF = {"C_wall": 0.0, "g_creep": 0.0, "r_hyst": 0.0, "pump2_flow": 1.0, "duty_deadzone": 0.0}
+#: The units and ranges the hardware tail's FMU parameters declare (written out once more).
+PARAM_UNITS = {"C": "ml/kPa", "q_max": "ml/s", "p_stall": "kPa", "c_v": "ml/(s.kPa0.5)", "p_eps": "kPa",
+               "a": "N.m/kPa", "J": "kg.m2", "b": "N.m.s/rad", "k1": "N.m/rad", "k3": "N.m/rad3", "C_wall": "ml/kPa",
+               "g_creep": "1", "tau_creep": "s", "r_hyst": "N.m", "pump2_flow": "1", "duty_deadzone": "1"}
 
-    plant, out = effects(), tmp_path_factory.mktemp("soft_tail_hardware")
-    return {(v, k): build_fmu("soft_tail", out / f"{v}{k}", fmi_version=v, kind=k, plant=plant)
-            for v, k in ((2, "cs"), (3, "cs"), (3, "me"))}
+
+@pytest.fixture(scope="module")
+def hardware_fmus():
+    """The catalogue's ``soft_tail_hardware`` FMUs (parameter start values: SoftTail.hardware())."""
+    pytest.importorskip("fmpy")
+    from fmu_testing import cached_fmu
+
+    return {(v, k): cached_fmu("soft_tail_hardware", v, k) for v, k in ((2, "cs"), (3, "cs"), (3, "me"))}
+
+
+def test_the_hardware_tail_is_a_catalogue_plant():
+    from fmu_models.catalog import make_plant
+
+    plant = make_plant("soft_tail_hardware")
+    assert plant.name == "soft_tail_hardware" and effects().name == "soft_tail_hardware"
+    assert SoftTail().name == "soft_tail" and SoftTail.name == "soft_tail"
+    assert plant.params == HW and plant.tracking == HARDWARE_TRACKING and plant.n_x == 6
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_hardware_cs_fmu_matches_the_native_plant(hardware_fmus, version):
+def test_hardware_cs_fmu_declares_the_effects_and_matches_the_native_plant_bit_for_bit(hardware_fmus, version):
+    """The FMU at its defaults (every effect at the hardware value), with every effect off, and
+    with one effect at a time, against the native plant with the same parameters: equal bit for
+    bit at every communication point (at 0.02 s, the sample period, and 0.1 s)."""
     import fmpy
     from fmpy.validation import validate_fmu
 
@@ -687,14 +704,24 @@ def test_hardware_cs_fmu_matches_the_native_plant(hardware_fmus, version):
     fmu = hardware_fmus[version, "cs"]
     assert validate_fmu(str(fmu)) == []
     md = fmpy.read_model_description(str(fmu))
+    assert md.modelName == md.coSimulation.modelIdentifier == "soft_tail_hardware"
     params = {v.name: v for v in md.modelVariables if v.causality == "parameter"}
-    assert list(params) == list(SoftTail.hardware().param_names)
+    assert list(params) == list(SoftTail.hardware().param_names) == list(PARAM_UNITS)
+    assert {n: v.unit or v.declaredType.unit for n, v in params.items()} == PARAM_UNITS
+    assert {n: float(v.start) for n, v in params.items()} == dict(zip(params, SoftTail.hardware().param_vector()))
+    assert all(float(v.min) == 0.0 for v in params.values())
+    assert {n for n, v in params.items() if v.max is not None} == {"g_creep", "duty_deadzone"}
     assert float(params["g_creep"].max) == 0.9 and float(params["duty_deadzone"].max) == 0.9
     u, _ = square_wave(0.9, 1.0, 301)
     u[100:200] = square_wave(0.4, 0.5, 100)[0]
     u[200:250, 0] = 0.12  # inside the deadzone
     t = np.arange(301) * 0.02
-    for start, native in ((HARDWARE_EFFECTS, SoftTail.hardware()), ({}, SoftTail())):
+    cases = [({}, SoftTail.hardware()), (EFFECTS_OFF, effects())]
+    cases += [(dict(EFFECTS_OFF, **{k: HARDWARE_EFFECTS[k] for k in keys}), effects(**{k: HARDWARE_EFFECTS[k]
+                                                                                         for k in keys}))
+              for keys in (("C_wall",), ("g_creep", "tau_creep"), ("r_hyst",), ("pump2_flow", "duty_deadzone"))]
+    theta = []
+    for start, native in cases:
         for interval in (0.02, 0.1):
             res = fmpy.simulate_fmu(str(fmu), stop_time=6.0, output_interval=interval, start_values=start,
                                     input=input_signal(["u1", "u2"], t, u), output=HW_STATES)
@@ -702,9 +729,31 @@ def test_hardware_cs_fmu_matches_the_native_plant(hardware_fmus, version):
             k = np.rint(res["time"] / native.dt).astype(int)
             ref = native.simulate(held_inputs(u, native.dt, res["time"])).x[k]
             got = np.column_stack([res[n] for n in HW_STATES])
-            assert np.abs(got[:, :native.n_x] - ref).max() <= 1e-9, np.abs(got[:, :native.n_x] - ref).max()
-            if not start:
-                assert np.all(got[:, 4:] == 0.0)  # effects off: the moments stay 0
+            np.testing.assert_array_equal(got, ref, err_msg=f"start values {start}, interval {interval}")
+            if start == EFFECTS_OFF:  # the paper's plant, and the moments stay 0
+                np.testing.assert_array_equal(got[:, :4], SoftTail().simulate(held_inputs(u, 0.02, res["time"])).x[k])
+                assert np.all(got[:, 4:] == 0.0)
+        theta.append(got[:, 2])
+    # each effect moves the angle (by more than 0.5 deg somewhere): the comparisons above are not of idle effects
+    for i in (0, 2, 3, 4, 5):
+        assert np.abs(theta[i] - theta[1]).max() > np.deg2rad(0.5), cases[i][0]
+
+
+def test_a_data_set_from_the_fmu_is_the_native_one_plus_the_tracking_error(hardware_fmus):
+    """The tracking noise is not in the FMU (an FMU is deterministic; module docstring): the
+    measured angle of a run is the FMU's theta plus :func:`tracking_error` of the run's seed,
+    equal bit for bit to the native ``SoftTail.hardware().simulate(u, seed=...)``."""
+    import fmpy
+
+    from fmu_testing import input_signal
+
+    plant = SoftTail.hardware()
+    u, _ = square_wave(0.75, 0.5, 501)
+    t = np.arange(501) * plant.dt
+    res = fmpy.simulate_fmu(str(hardware_fmus[2, "cs"]), stop_time=t[-1], output_interval=plant.dt,
+                            input=input_signal(["u1", "u2"], t, u), output=["theta"])
+    measured = res["theta"] + tracking_error(HARDWARE_TRACKING, (501,), plant.dt, np.random.default_rng(7))
+    np.testing.assert_array_equal(measured, plant.simulate(u, seed=7).y[:, 0])
 
 
 def test_hardware_me_fmu_matches_a_reference_integrator(hardware_fmus):
