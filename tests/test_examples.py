@@ -8,8 +8,9 @@ import pytest
 EXAMPLES = sorted((Path(__file__).parents[1] / "examples").glob("*/example.py"))
 #: Examples that take more than a few seconds run in the slow step; the default run covers their
 #: code paths with cheaper tests (mpc_tip_tracking: MPController closing the loop on a plant in
-#: tests/export/test_casadi_export.py::test_mpc_tracks_a_reachable_output_on_the_true_plant).
-SLOW = {"mpc_tip_tracking", "arm_mpc", "surrogate_side_by_side", "pendulum_feedback"}
+#: tests/export/test_casadi_export.py::test_mpc_tracks_a_reachable_output_on_the_true_plant;
+#: softtail_recordings: two studies, 9 s; tests/anchortools/test_softtail_recordings.py runs the same path).
+SLOW = {"mpc_tip_tracking", "arm_mpc", "surrogate_side_by_side", "pendulum_feedback", "softtail_recordings"}
 
 
 @pytest.mark.parametrize("path", [pytest.param(p, id=p.parent.name, marks=[pytest.mark.slow] * (p.parent.name in SLOW))
