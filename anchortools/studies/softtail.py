@@ -22,6 +22,10 @@ between the measured angle and the static angle of the current command: how far 
 from a sequence of equilibria, a property of the data alone). Writes ``DIR/results.json``,
 ``DIR/report.md`` and the figures; ``--record`` adds Rerun recordings of the figure runs.
 
+:mod:`.softtail_recordings` writes a simulated data seed as the CSV recordings of a real tail,
+with the ``data import`` commands that make them a data set: the ``--data`` run on it gives the
+native run's scores and claims exactly (tested), without the plant's diagnostics.
+
 Test runs are grouped by their ``switching_hz`` label (``waveforms`` attribute of the D1 files;
 ``data import --label switching_hz=F`` sets it); runs without one are grouped by the
 frequency estimated from their commands (:func:`switching_frequency`).

@@ -8,7 +8,7 @@
 # on the imported data set gives the same table as the native `reproduce softtail --preset
 # hardware --seeds 0`, exactly.
 #
-#     python examples/softtail_recordings/example.py [--out DIR]     # full hardware preset, ~1 min
+#     python examples/softtail_recordings/example.py [--out DIR]     # full hardware preset, about 30 s
 #
 # With a real tail, write your recordings in the same format (one file per hold and per run,
 # columns t, pwm1, pwm2, theta or theta_deg) and run the same imports (see the README).
