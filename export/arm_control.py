@@ -59,9 +59,10 @@ from .controller import ControllerConfig, DisturbanceEstimator, MPController
 from .cost import TrackingWeights
 from .estimation import disturbance_filter_gain
 from .linearise import state_affine
+from .reachability import StaticFloor, box_starts, static_floor
 
 __all__ = ["ArmControlSettings", "Disturbance", "DisturbedArm", "arm_controller", "check_predictor_fits", "loop_metrics",
-           "register", "run_arm_control", "main"]
+           "point_floor", "register", "run_arm_control", "main"]
 
 POINT_COMMAND = (0.012, -0.004, 0.0)  # m of tendon displacement: a reachable tip about 12 cm off the axis
 CIRCLE_AMPLITUDE, CIRCLE_PERIOD_S = 0.010, 6.0
@@ -210,6 +211,44 @@ class DisturbedArm:
         return self.arm.step(u)
 
 
+def point_floor(params, disturbance: Disturbance, command=POINT_COMMAND) -> StaticFloor:
+    """The best steady tip error (m) any admissible tendon input reaches for the ``point`` target
+    once the disturbance acts (:func:`export.reachability.static_floor` on the rod's own static
+    equilibria): the floor under every controller's final error.
+
+    Parameters
+    ----------
+    params : ContinuumArmParams
+        The nominal arm; the target is its rest tip under ``command``.
+    disturbance : Disturbance
+        Its steady effect: the tip load, the input bias (clipped into the box), the modulus;
+        damping has none.
+    command : array (3,), default=POINT_COMMAND
+
+    Returns
+    -------
+    StaticFloor
+        From the nominal command, the box centre and the eight corners at 80 % of the box.
+    """
+    nominal = ContinuumArm(params)
+    tip = nominal.state_layout().field_index("p", nominal.state_layout().n_points - 1)
+    target = np.asarray(nominal.equilibrium(np.asarray(command, dtype=float)).x)[tip]
+    p = disturbance.plant_params(params)
+    if disturbance.kind == "tip-load":
+        p = replace(p, tip_force=tuple(disturbance.values))
+    plant = ContinuumArm(p)
+    bias = np.asarray(disturbance.values, dtype=float) if disturbance.kind == "bias" else np.zeros(3)
+    seed = [None]
+
+    def tip_at_rest(u):
+        res = plant.equilibrium(np.clip(u + bias, plant.u_min, plant.u_max), seed[0])
+        seed[0] = res  # the next solve starts from this one (least-squares steps are small)
+        return np.asarray(res.x)[tip]
+
+    starts = box_starts(plant.u_min, plant.u_max, extra=[np.asarray(command, dtype=float)])
+    return static_floor(tip_at_rest, target, plant.u_min, plant.u_max, starts)
+
+
 def check_predictor_fits(model, arm, name: str, arm_name: str) -> None:
     """Refuse (one-line ``ValueError``) a predictor of another plant than ``arm``: other state or
     input counts, another state layout (e.g. another arm length) or another sample period.
@@ -274,7 +313,8 @@ class ArmControlSettings:
         output disturbance over the horizon (``ControllerConfig.feedforward_error``).
     adapt_every : int, default=10
         ``+adapt``: samples between the controller's model refreshes (the RLS sees every
-        transition; re-condensing the 144-state QP costs ~10 ms, so not every sample).
+        transition; re-condensing the 144-state QP for a new input map costs ~2 ms of CPU, about
+        what the QP itself costs, so not every sample).
     """
 
     horizon: int = 20
@@ -353,7 +393,17 @@ def _loop(plant_factory, controller_factory, ref, outputs, n_steps, horizon):
         return None, str(exc)
 
 
-def loop_metrics(res, start: int = 0) -> dict:
+def _recovery(after, band, dt):
+    """Time (s) from the first of ``after`` until the error stays within ``band``; None if it never does."""
+    outside = np.flatnonzero(after > band)
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] == after.size - 1:
+        return None
+    return float((outside[-1] + 1) * dt)
+
+
+def loop_metrics(res, start: int = 0, floor: float | None = None) -> dict:
     """The figures of one loop (cm, s, ms).
 
     Parameters
@@ -362,6 +412,9 @@ def loop_metrics(res, start: int = 0) -> dict:
     start : int, default=0
         Sample from which the disturbance acts (the "after" figures and the recovery count
         from it).
+    floor : float, optional
+        The steady tip error no admissible input improves on (m, :func:`point_floor`): then
+        also ``recovery_to_floor_s``, the time until the error stays within 0.2 cm of it.
 
     Returns
     -------
@@ -374,14 +427,10 @@ def loop_metrics(res, start: int = 0) -> dict:
     n = err.size
     tail = max(1, n // 10)
     after = err[min(start, n - 1):]
-    outside = np.flatnonzero(after > RECOVERY_BAND_M)
-    if outside.size == 0:
-        recovery = 0.0
-    elif outside[-1] == after.size - 1:
-        recovery = None
-    else:
-        recovery = float((outside[-1] + 1) * (res.t[1] - res.t[0]))
+    dt = res.t[1] - res.t[0]
+    recovery = _recovery(after, RECOVERY_BAND_M, dt)
     ms = lambda v, q: None if v is None else 1e3 * float(np.quantile(v, q))  # noqa: E731
+    extra = {} if floor is None else {"recovery_to_floor_s": _recovery(after, floor + RECOVERY_BAND_M, dt)}
     return {
         "tip_rmse_cm": 100 * res.tracking_rmse(), "final_error_cm": 100 * res.final_error(),
         "last_10pct_mean_error_cm": 100 * float(err[-tail:].mean()), "max_error_cm": 100 * float(err.max()),
@@ -389,14 +438,15 @@ def loop_metrics(res, start: int = 0) -> dict:
         "recovery_s": recovery,
         "solve_median_ms": ms(res.solve_time_s, 0.5), "solve_p99_ms": ms(res.solve_time_s, 0.99),
         "solve_cpu_median_ms": ms(res.solve_cpu_s, 0.5), "solve_cpu_p99_ms": ms(res.solve_cpu_s, 0.99),
+        **extra,
     }
 
 
-def _row(res, target, name, model_name, method, n_steps, failure, start):
+def _row(res, target, name, model_name, method, n_steps, failure, start, floor=None):
     row = {"target": target, "controller": name, "model": model_name, "method": method, "samples": n_steps}
     if res is None:
         return {**row, "plant_failures": 1, "failure": failure}
-    row.update(loop_metrics(res, start))
+    row.update(loop_metrics(res, start, floor))
     if method == "feed_forward":
         row.update({k: None for k in row if k.startswith("solve_")})
     return {**row, "unsolved": int((~res.solved).sum()), "plant_failures": 0}
@@ -429,26 +479,32 @@ def _record(path: Path, loops: dict, dt: float) -> None:
 
 
 def format_table(rows: list[dict]) -> str:
-    """The markdown table of results.md (one row per loop)."""
+    """The markdown table of results.md (one row per loop; the column "recovery to floor s" when
+    a steady-state floor was computed)."""
+    floor = any("recovery_to_floor_s" in r for r in rows)
     lines = ["| target | controller | method | tip RMSE cm | final error cm | mean error last 10% cm | "
              "solve median ms (wall) | p99 ms (wall) | median ms (CPU) | p99 ms (CPU) | RMSE after cm | "
-             "peak after cm | recovery s | unsolved | plant failures |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "peak after cm | recovery s | " + ("recovery to floor s | " if floor else "") + "unsolved | plant failures |",
+             "| --- " * (16 if floor else 15) + "|"]
     fmt = lambda v, p=2: "--" if v is None else f"{v:.{p}f}"  # noqa: E731
+
+    def when(r, key):
+        return "never" if key in r and r[key] is None else fmt(r.get(key))
+
     for r in rows:
         tail = next((v for k, v in r.items() if k.startswith("last_")), None)
-        recovery = "never" if "recovery_s" in r and r["recovery_s"] is None else fmt(r.get("recovery_s"))
         lines.append(f"| {r['target']} | {r['controller']} | {r['method']} | {fmt(r.get('tip_rmse_cm'))} | "
                      f"{fmt(r.get('final_error_cm'), 3)} | {fmt(tail, 3)} | {fmt(r.get('solve_median_ms'))} | "
                      f"{fmt(r.get('solve_p99_ms'))} | {fmt(r.get('solve_cpu_median_ms'))} | "
                      f"{fmt(r.get('solve_cpu_p99_ms'))} | {fmt(r.get('rmse_after_cm'))} | {fmt(r.get('peak_after_cm'))} | "
-                     f"{recovery} | {r.get('unsolved', '--')} | {r['plant_failures']} |")
+                     f"{when(r, 'recovery_s')} | " + (f"{when(r, 'recovery_to_floor_s')} | " if floor else "")
+                     + f"{r.get('unsolved', '--')} | {r['plant_failures']} |")
     return "\n".join(lines) + "\n"
 
 
 def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None, variants=("mpc", "mpc+ff"),
                     settings: ArmControlSettings | None = None, record: bool = True, arm: str = "stiff",
-                    disturbance: Disturbance | str = "none", data=None, log=print) -> dict:
+                    disturbance: Disturbance | str = "none", data=None, floor: bool = False, log=print) -> dict:
     """Run every (target, predictor, variant) loop and the feed-forward baseline; write the results.
 
     Parameters
@@ -477,6 +533,10 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
         Training trajectories of the arm (from rest): each predictor's disturbance filter gain is
         then chosen from its error on them (:func:`export.estimation.disturbance_filter_gain`)
         instead of ``settings.disturbance_gain``.
+    floor : bool, default=False
+        For the ``point`` target, also compute the best steady tip error any admissible input
+        reaches under the disturbance (:func:`point_floor`; about ten least-squares searches on
+        the rod's equilibria, a minute or two).
     log : callable
         Progress lines.
 
@@ -484,7 +544,7 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
     -------
     dict
         What results.json holds: ``rows``, ``settings``, ``plant``, ``arm``, ``disturbance``,
-        ``fmu_vs_native``.
+        ``fmu_vs_native``, ``static_floor`` (None unless ``floor``).
     """
     st = settings or ArmControlSettings()
     if arm not in ARMS:
@@ -512,6 +572,13 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
             return lambda: FMUSimulator(fmu)
         return lambda: DisturbedArm(nominal.params, dist)
 
+    static = None
+    if floor and "point" in targets:  # before the loops: their recovery is also timed to it
+        t0 = time.perf_counter()
+        static = point_floor(nominal.params, dist)
+        log(f"point: the best steady tip error any admissible input reaches under {dist}: {100 * static.error:.3f} cm "
+            f"at u = {np.round(1e3 * static.u, 2).tolist()} mm ({len(static.per_start)} starts, {static.evaluations} "
+            f"equilibria, {time.perf_counter() - t0:.0f} s)")
     gains = {name: None for name in models}
     if data is not None:
         for name, model in models.items():
@@ -547,7 +614,8 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
                 method = getattr(ctl_probe, "controller", ctl_probe).method
             factory = (lambda c=ctl_probe: c) if ctl_probe is not None else make
             res, failure = _loop(plant_factory(fmu is not None), factory, ref, tip, n_steps, N)
-            row = _row(res, target, label, model_name, method, n_steps, failure, dist.start)
+            row = _row(res, target, label, model_name, method, n_steps, failure, dist.start,
+                       static.error if static is not None and target == "point" else None)
             if fmu is not None and res is not None:
                 native, _ = _loop(plant_factory(False), make, ref, tip, n_steps, N)
                 diff = float("inf") if native is None else float(np.abs(native.x - res.x).max())
@@ -569,9 +637,13 @@ def run_arm_control(models: dict, targets, out, *, n_steps: int = 200, fmu=None,
         "settings": asdict(st), "disturbance_gains": gains, "point_command": list(POINT_COMMAND),
         "circle": {"amplitude": CIRCLE_AMPLITUDE, "period_s": CIRCLE_PERIOD_S},
         "rows": rows, "fmu_vs_native": fmu_diff or None,
+        "static_floor": None if static is None else {"point": {**static.to_dict(), "error_cm": 100 * static.error}},
     }
     write_json(out / "results.json", result)
-    write_text(out / "results.md", format_table(rows), what="results table")
+    floor_line = ("" if result["static_floor"] is None else
+                  f"\nSteady-state floor (point): no admissible input brings the tip closer than "
+                  f"{result['static_floor']['point']['error_cm']:.3f} cm to the target under {dist}.\n")
+    write_text(out / "results.md", format_table(rows) + floor_line, what="results table")
     if record and loops:
         _record(out / "loop.rrd", loops, nominal.dt)
     return result
@@ -601,6 +673,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--disturbance", default="none", metavar="SPEC",
                         help="none | bias:U1,U2,U3 (m, added to the applied input) | tip-load:FX,FY,FZ@K (N, from "
                              "sample K) | modulus:SCALE | damping:SCALE (default none)")
+    parser.add_argument("--floor", action="store_true",
+                        help="also compute, for the point target, the best steady tip error any admissible input "
+                             "reaches under the disturbance (the rod's own equilibria; a minute or two)")
     add_allow_legacy_argument(parser)
 
 
@@ -626,8 +701,10 @@ def _run(args) -> int:
         data = (train.x, train.u)
     result = run_arm_control(models, args.target, args.out, n_steps=args.samples, fmu=args.fmu, variants=variants,
                              record=not args.no_record, arm=args.arm, disturbance=Disturbance.parse(args.disturbance),
-                             data=data)
+                             data=data, floor=args.floor)
     print(format_table(result["rows"]), end="")
+    if result["static_floor"] is not None:
+        print(f"steady-state floor (point): {result['static_floor']['point']['error_cm']:.3f} cm")
     failures = sum(r["plant_failures"] for r in result["rows"])
     unsolved = sum(r.get("unsolved", 0) for r in result["rows"])
     print(f"plant failures {failures}, unsolved {unsolved}"

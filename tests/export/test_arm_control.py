@@ -49,6 +49,10 @@ def test_results_table():
              "unsolved": 0, "plant_failures": 0}]
     table = format_table(rows)
     assert table.count("\n") == 3 and "| point | feed_forward | feed_forward | 1.00 | 0.000 | 0.000 | -- |" in table
+    with_floor = format_table([{**rows[0], "recovery_s": None, "recovery_to_floor_s": 1.5}])
+    head, rule, row = with_floor.splitlines()
+    assert "| recovery s | recovery to floor s |" in head and head.count("|") == rule.count("|") == row.count("|")
+    assert row.endswith("| never | 1.50 | 0 | 0 |")
 
 
 @pytest.mark.slow
@@ -138,5 +142,8 @@ def test_loop_metrics_of_a_known_error_sequence():
     assert m["recovery_s"] == pytest.approx(3 * 0.03)  # samples 2, 3, 4 above 0.2 cm, then within
     assert m["rmse_after_cm"] == pytest.approx(100 * np.sqrt(np.mean(err[2:] ** 2)))
     assert m["solve_cpu_median_ms"] == pytest.approx(0.5)
+    # with a floor of 0.2 cm (no input does better): back within 0.2 cm of it after sample 3
+    assert loop_metrics(res, start=2, floor=0.002)["recovery_to_floor_s"] == pytest.approx(2 * 0.03)
+    assert "recovery_to_floor_s" not in m
     y[-1, 0] = 0.01  # out of the band at the end: never recovered
     assert loop_metrics(res, start=2)["recovery_s"] is None
