@@ -61,6 +61,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
 from scipy.linalg import solve_discrete_lyapunov
 
 from anchortools.core.capabilities import CasadiForm
@@ -78,6 +79,18 @@ __all__ = ["ControllerConfig", "DisturbanceEstimator", "MPController", "MPCResul
 METHODS = ("auto", "qp", "sqp_rti", "ipopt")
 MODELS = ("parallel", "state", "output", None)
 
+
+#: A state matrix with at most this share of nonzeros is applied as a sparse matrix.
+SPARSE_STATE_MATRIX = 0.3
+
+
+def _state_product(A):
+    """``z -> A z``, through a CSR matrix when ``A`` is mostly zeros (a delay-embedded model's
+    shift blocks: at history 3 on the arm, a quarter of the products), else the dense one."""
+    A = np.asarray(A, dtype=float)
+    if np.count_nonzero(A) <= SPARSE_STATE_MATRIX * A.size:
+        return sparse.csr_array(A).dot
+    return A.dot
 
 @dataclass(frozen=True)
 class DisturbanceEstimator:
@@ -368,10 +381,11 @@ class MPController:
         self._Hy = ca.Function("Hy", [z], [y_full[self.outputs.tolist()]], ["z"], ["y"])
         self.cost = TrackingCost(cfg.weights, N, _scale(model, "x_scaler_", self.n_x, self.outputs),
                                  _scale(model, "u_scaler_", self.n_u))
-        self._affine = None
+        self._affine = self._A_times = None
         if affine:
             A, B, c = affine_form(model)
             self._affine = (A, B, c, *affine_output(model, self.outputs))
+            self._A_times = _state_product(A)
         in_z = affine or state_affine(model)  # affine in z with an affine output
         if cfg.linearisation == "stage" and method == "sqp_rti" and not in_z:
             raise ValueError("linearisation='stage' needs a model affine in the state; use 'rollout'")
@@ -476,6 +490,7 @@ class MPController:
         self._F = ca.Function("F", [z, u], [self.model.casadi_step(z, u)], ["z", "u"], ["z_next"])
         A, B, c = affine_form(self.model)
         self._affine = (A, B, c, *affine_output(self.model, self.outputs))
+        self._A_times = _state_product(A)
         self.target, Pt = self._build_target(None)
         horizon = Horizon(self._F, self._Hy, self.cost, np.tile(self.u_min, self.horizon), np.tile(self.u_max, self.horizon),
                           self.du_min, self.du_max, affine=self._affine, Pt=Pt)
@@ -529,8 +544,8 @@ class MPController:
             Next internal state (the affine form for "qp", the CasADi step otherwise).
         """
         if self.method == "qp":
-            A, B, c = self._affine[:3]
-            return A @ z + B @ u + c
+            _, B, c = self._affine[:3]
+            return self._A_times(z) + B @ u + c
         return np.asarray(self._F(z, u), dtype=float).ravel()
 
     def _y(self, z):
@@ -594,11 +609,14 @@ class MPController:
             steps = np.diff(np.vstack([u_prev, U]), axis=0)
             if np.all(steps >= self.du_min) and np.all(steps <= self.du_max):
                 return U
-            # sequential (each row's window depends on the clipped row before); plain floats
-            # are faster than NumPy calls on rows of n_u entries
-            rows, prev = U.tolist(), [float(v) for v in u_prev]
+            # sequential (each row's window depends on the clipped row before), from the first
+            # row out of its window (the rows before it are unchanged); plain floats are faster
+            # than NumPy calls on rows of n_u entries
+            first = int(np.flatnonzero(((steps < self.du_min) | (steps > self.du_max)).any(axis=1))[0])
+            rows = U.tolist()
+            prev = [float(v) for v in (u_prev if first == 0 else U[first - 1])]
             umin, umax, dmin, dmax = (v.tolist() for v in (self.u_min, self.u_max, self.du_min, self.du_max))
-            for row in rows:
+            for row in rows[first:]:
                 for i, v in enumerate(row):
                     lo, hi = max(umin[i], prev[i] + dmin[i]), min(umax[i], prev[i] + dmax[i])
                     if lo <= hi:  # else u_prev is outside the reach of the box: keep the box clip

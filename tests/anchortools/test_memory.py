@@ -17,6 +17,7 @@ import scipy.linalg
 from anchortools import Equilibria, Trajectories, load_predictor, make_predictor, save_predictor
 from anchortools.analysis.lyapunov import lyapunov_certificate
 from anchortools.analysis.selection import one_step_rmse
+from export import ControllerConfig, MPController
 
 DT = 0.05
 
@@ -190,3 +191,19 @@ def test_beta_as_a_time_constant_does_not_depend_on_the_sample_period(data):
     fine = Trajectories(x=train.x, u=train.u, dt=DT / 2)
     q = make_predictor("hybrid", anchor_time_constant=tau).fit(fine, equilibria)
     assert (1 - q.effective_beta) ** 2 == pytest.approx(1 - p.effective_beta, rel=1e-12)
+
+
+def test_the_controller_applies_the_embedded_state_matrix_as_a_sparse_one(data):
+    """A delay-embedded model's state matrix is mostly shift blocks: the MPC's model step goes
+    through a CSR matrix there, equal to the dense product to round-off (the memoryless
+    model's dense matrix stays dense)."""
+    equilibria, train, _ = data
+    p = _hybrid(3).fit(train, equilibria)
+    ctl = MPController(p, [0, 1], -2.0, 2.0, ControllerConfig(horizon=5))
+    A, B, c = ctl._affine[:3]
+    assert np.count_nonzero(A) < 0.3 * A.size
+    assert type(ctl._A_times.__self__).__name__ == "csr_array"
+    z, u = np.random.default_rng(1).normal(size=(2, p.n_z_))[0], np.array([0.4])
+    np.testing.assert_allclose(ctl.predict_next(z, u), A @ z + B @ u + c, rtol=0, atol=1e-13)
+    dense = MPController(_hybrid(0).fit(train, equilibria), [0, 1], -2.0, 2.0, ControllerConfig(horizon=5))
+    assert isinstance(dense._A_times.__self__, np.ndarray)
