@@ -36,6 +36,7 @@ import math
 from pathlib import Path
 
 import casadi as ca
+import fmpy
 import numpy as np
 
 from anchortools.core.capabilities import CasadiForm
@@ -66,8 +67,6 @@ def _affine_encode(model) -> tuple[np.ndarray, np.ndarray]:
 
 def _fmu_interface(like, n_u: int):
     """Inputs (names, units, bounds) and output units of the plant FMU ``like``."""
-    import fmpy
-
     md = fmpy.read_model_description(str(like))
     ins = [v for v in md.modelVariables if v.causality == "input" and v.type in ("Real", "Float64")]
     if len(ins) != n_u:
@@ -76,6 +75,21 @@ def _fmu_interface(like, n_u: int):
                float(v.max) if v.max is not None else math.inf) for v in ins]
     outs = {v.name: (v.unit or "") for v in md.modelVariables if v.causality == "output"}
     return inputs, outs
+
+
+def _initial_outputs(like, names) -> np.ndarray:
+    """The outputs ``names`` of the FMU ``like`` right after its initialisation (its start state;
+    for the project's plant FMUs the plant at rest at its start inputs)."""
+    md = fmpy.read_model_description(str(like))
+    have = {v.name for v in md.modelVariables if v.causality == "output"}
+    missing = [n for n in names if n not in have]
+    if missing:
+        raise ValueError(f"y_start='like': {like} has no outputs {missing[:3]}{' ...' if len(missing) > 3 else ''}")
+    step = md.defaultExperiment.stepSize if md.defaultExperiment and md.defaultExperiment.stepSize else None
+    if step is None:
+        raise ValueError(f"y_start='like': {like} gives no default step size to start it with")
+    res = fmpy.simulate_fmu(str(like), stop_time=float(step), output_interval=float(step), output=list(names))
+    return np.array([res[n][0] for n in names], dtype=float)
 
 
 def surrogate_spec(predictor, *, name: str = "surrogate", input_names=None, input_units=None, input_bounds=None,
@@ -97,8 +111,10 @@ def surrogate_spec(predictor, *, name: str = "surrogate", input_names=None, inpu
     output_names, output_units : sequence of str, optional
         One per predicted output (default names: ``layout_.state_names``, else ``y[1]`` ...;
         units: those of ``like``'s outputs of the same names, else none).
-    y_start : array (n_x,), optional
-        Default start output (the ``start.<output>`` parameters; default zeros).
+    y_start : array (n_x,) or "like", optional
+        Default start output (the ``start.<output>`` parameters; default zeros); ``"like"``:
+        the outputs of the same names of ``like`` after its initialisation (for a plant FMU of
+        the project, the plant at rest at its start inputs, e.g. the arm's 144-entry rest state).
     like : path, optional
         The plant's FMU: inputs (names, units, min/max) and output units are copied from it
         where not given.
@@ -143,6 +159,10 @@ def surrogate_spec(predictor, *, name: str = "surrogate", input_names=None, inpu
             raise ValueError(f"{what}: {len(seq)} entries, the predictor has {n}")
     if len(set(names_u + output_names)) != n_u + n_x:
         raise ValueError(f"input and output names must be distinct, got {names_u} and {output_names}")
+    if isinstance(y_start, str):
+        if y_start != "like" or like is None:
+            raise ValueError(f"y_start must be numbers, or 'like' with a plant FMU given as like=, got {y_start!r}")
+        y_start = _initial_outputs(like, output_names)
     y0 = np.zeros(n_x) if y_start is None else np.asarray(y_start, dtype=float).ravel()
     if y0.shape != (n_x,) or not np.isfinite(y0).all():
         raise ValueError(f"y_start must be {n_x} finite numbers, got {y_start!r}")
@@ -254,7 +274,9 @@ def run_cli(args) -> int:
         raise ValueError(f"{args.model}: a {type(predictor).__name__} has no state-space form (CasadiForm)")
     split = (lambda s: [v.strip() for v in s.split(",")] if s else None)
     y0 = None
-    if args.y_start:
+    if args.y_start == "like":
+        y0 = "like"
+    elif args.y_start:
         try:
             y0 = [float(v) for v in args.y_start.split(",")]
         except ValueError:

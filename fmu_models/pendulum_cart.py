@@ -94,9 +94,23 @@ class PendulumCart(ODEPlant):
     default_x0 = (0.0, 0.0)
     state_descriptions = ("pendulum angle from hanging down (rad)", "pendulum angular rate (rad/s)")
     state_units = ("rad", "rad/s")
-    #: The force is unbounded: an ideal force on a frictionless cart of unlimited travel (the
-    #: benchmark's |F| <= 1 N and <= 10 N are the bounds of its two forcing cases, not of the plant).
-    input_variables = (Variable("u", 0.0, "horizontal force on the cart (N)", unit="N"),)
+    #: The force is declared within [-10, 10] N, a protocol bound: the model's ideal force on a
+    #: frictionless cart has no physical limit, and 10 N is the larger of the two forcing cases of
+    #: the project's benchmark protocol (Bruder et al.'s |F| <= 1 N and <= 10 N,
+    #: :class:`~anchortools.studies.benchmarks_config.PendulumProtocol`), the range over which the
+    #: benchmark drives it. Every constant force in it has one stable equilibrium on the hanging
+    #: branch, ``phi = atan(-F / ((M + m) g))`` (|phi| <= 27 deg at 10 N for the true plant), so
+    #: ``anchortools learn`` needs no ``--bounds``. The FMU refuses forces outside (the native
+    #: plant does not check them).
+    input_variables = (Variable("u", 0.0, "horizontal force on the cart (N), within the benchmark's +-10 N",
+                                min=-10.0, max=10.0, unit="N"),)
+    #: Default stop time of the FMU (its default experiment and reference result): 80 s, long
+    #: enough to settle. The lightly damped swing (decay rate c / (2 m l^2 (1 - m / (M + m))) =
+    #: 0.2 /s, time constant 5 s, at 0.7 Hz for the true plant) meets ``anchortools learn``'s
+    #: settling criterion (rate <= 0.1 % of the output's size per second for 5 % of the limit)
+    #: 50 s after a 10 N step from rest (measured), so learn, whose settling limit is this stop
+    #: time, needs no --settle-time.
+    reference_stop_time = 80.0
     parameter_variables = (
         Variable("m", description="pendulum bob mass (kg)", min=0.0, min_open=True),
         Variable("M", description="cart mass (kg)", min=0.0, min_open=True),

@@ -71,7 +71,13 @@ class VanDerPol(ODEPlant):
     params_type = VanDerPolParams
     default_x0 = (1.0, 0.0)
     state_descriptions = ("position x1 (-)", "velocity x2 (-)")
-    #: Dimensionless oscillator: no units; the additive input has no bound (no actuator).
+    #: Dimensionless oscillator: no units, and no bound on the additive input. The fixed point
+    #: under a constant input, ``x = [b u, 0]``, is unstable for ``|b u| < 1`` (the origin of the
+    #: unforced benchmark is surrounded by the limit cycle) and stable only for ``|b u| > 1`` (a
+    #: Hopf bifurcation at ``|b u| = 1``): two rays, no interval around the start input 0, and
+    #: no actuator or protocol range to take a bound from (the benchmark runs it unforced).
+    #: ``anchortools learn`` therefore needs ``--bounds`` here (e.g. ``u=1.2:3`` for the stable
+    #: branch; over a box around 0 the settling runs in ``|b u| < 1`` do not settle).
     input_variables = (Variable("u", 0.0, "input u on x2' (-)"),)
     parameter_variables = (
         Variable("mu", description="nonlinear damping (-)", min=0.0),
@@ -99,8 +105,10 @@ class VanDerPol(ODEPlant):
         return ca.vertcat(x[1], mu * (1 - x[0] ** 2) * x[1] - x[0] + b * u[0])
 
     def equilibrium(self, u, seed=None) -> EquilibriumResult:
-        """Fixed point under a constant input: ``x = [b u, 0]`` (unstable for mu > 0; a centre for
-        mu = 0). ``seed`` is unused (closed form).
+        """Fixed point under a constant input: ``x = [b u, 0]``. Its linearisation has
+        determinant 1 and trace ``mu (1 - (b u)^2)``: asymptotically stable for mu > 0 and
+        ``|b u| > 1``, unstable for mu > 0 and ``|b u| < 1`` (the unforced origin, inside the
+        limit cycle), a centre for mu = 0. ``seed`` is unused (closed form).
 
         Parameters
         ----------
@@ -112,7 +120,7 @@ class VanDerPol(ODEPlant):
         Returns
         -------
         EquilibriumResult
-            ``x = [b u, 0]``; ``info["stable"]``.
+            ``x = [b u, 0]``; ``info["stable"]``: ``mu (1 - (b u)^2) < 0``.
         """
         u = np.asarray(u, dtype=float).reshape(-1)
         if u.shape != (1,) or not np.isfinite(u).all():
@@ -120,7 +128,7 @@ class VanDerPol(ODEPlant):
         x = np.array([self.params.input_gain * u[0], 0.0])
         residual = float(np.abs(self.rhs(x, u)).max())
         return EquilibriumResult(x=x, converged=True, residual=residual,
-                                 info={"stable": bool(self.params.mu < 0)})
+                                 info={"stable": bool(self.params.mu * (1.0 - x[0] ** 2) < 0)})
 
     def simulate(self, u_seq=None, x0=None, n_steps: int | None = None):
         """As :meth:`ODEPlant.simulate`; ``u_seq=None`` means zero input for ``n_steps`` samples.

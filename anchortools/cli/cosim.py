@@ -176,9 +176,26 @@ def _system_inputs(args, system, n: int, h: float) -> dict:
     return {}
 
 
+def _cosserat_layout(names):
+    """The rod layout when ``names`` are exactly the arm FMU's state outputs
+    (``point<k>.<field>[<i>]`` in storage order, 24 per point), else None."""
+    from fmu_models.layout import COSSERAT_FIELDS, StateLayout
+
+    n_points, rest = divmod(len(names), 24)
+    if rest or n_points < 2:
+        return None
+    expected = [f"point{k}.{f}[{i + 1}]" for k in range(n_points) for f, size in COSSERAT_FIELDS.items()
+                for i in range(size)]
+    if list(names) != expected:
+        return None
+    return StateLayout(n_x=len(names), n_points=n_points, fields=dict(COSSERAT_FIELDS), rotation_order="F")
+
+
 def record_system(result, out_dir) -> list:
-    """A Rerun recording of a system run: the ``plant`` outputs as the truth and the
-    ``surrogate`` outputs of the same names as its prediction, or every output as the truth.
+    """A Rerun recording of a system run: the ``plant`` outputs that the ``surrogate`` also has
+    (same names) as the truth and the surrogate's as its prediction -- drawn as the rod
+    (backbone, tip path, tip and shape errors) when they are the continuum arm's state outputs
+    -- or, without such pairs, every output as the truth.
 
     Parameters
     ----------
@@ -191,17 +208,22 @@ def record_system(result, out_dir) -> list:
     -------
     list of Path
     """
-    from anchortools.io.recording import record_state_trajectories
+    from anchortools.io.recording import record_rollouts, record_state_trajectories
 
-    plant = [m for m in result.names if m.startswith("plant.")]
-    twin = [m.replace("plant.", "surrogate.", 1) for m in plant]
+    names = set(result.names)
+    paired = [m[len("plant."):] for m in result.names
+              if m.startswith("plant.") and "surrogate." + m[len("plant."):] in names]
     dt = float(result.time[1] - result.time[0]) if result.time.size > 1 else 1.0
     u = result.u if result.u.shape[1] else np.zeros((result.time.size, 1))
-    if plant and all(m in result.names for m in twin):
-        x = np.column_stack([result[m] for m in plant])
-        pred = np.column_stack([result[m] for m in twin])
+    if paired:
+        x = np.column_stack([result["plant." + m] for m in paired])
+        pred = np.column_stack([result["surrogate." + m] for m in paired])
+        layout = _cosserat_layout(paired)
+        if layout is not None:
+            return record_rollouts(out_dir, (x[None], u[None]), {"surrogate": pred[None]}, layout=layout, dt=dt,
+                                   names=["system"])
         return record_state_trajectories(out_dir, (x[None], u[None]), {"surrogate": pred[None]}, dt=dt,
-                                         state_names=[m[len("plant."):] for m in plant], names=["system"])
+                                         state_names=paired, names=["system"])
     return record_state_trajectories(out_dir, (result.values[None], u[None]), dt=dt, state_names=list(result.names),
                                      names=["system"])
 

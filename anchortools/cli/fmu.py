@@ -54,7 +54,9 @@ def register(subparsers) -> None:
     e.add_argument("--inputs", metavar="NAMES", help="comma-separated input names (default: --like's, else u[1], ...)")
     e.add_argument("--outputs", metavar="NAMES", help="comma-separated output names (default: the model's state names)")
     e.add_argument("--bounds", metavar="LO:HI[,LO:HI...]", help="input bounds, one pair for all or one per input")
-    e.add_argument("--y-start", metavar="VALUES", help="comma-separated default start output (default: zeros)")
+    e.add_argument("--y-start", metavar="VALUES",
+                   help="comma-separated default start output (default: zeros), or 'like': the --like FMU's "
+                        "outputs after its initialisation (the plant at rest)")
     add_allow_legacy_argument(e)
     e.set_defaults(func=run_export)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

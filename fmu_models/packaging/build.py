@@ -62,12 +62,26 @@ class BuildOptions:
         Warning flags for the project's wrapper sources (warnings are errors).
     casadi_flags : tuple of str
         Flags for the generated CasADi source (``-ffp-contract=off`` as the native compiled step).
+    include_dirs : tuple of str
+        Extra header folders of the generated CasADi source (e.g. a QP solver's headers, when
+        the generated code calls a solver library).
+    static_libs : tuple of str
+        Static libraries (``.a``, position-independent) linked into the binary, their symbols
+        kept local (``--exclude-libs``), so the FMU stays self-contained and two FMUs in one
+        process do not share them.
+    licenses : tuple of str
+        Licence files of what ``static_libs`` brings in, copied to
+        ``documentation/licenses/`` of the FMU (the FMI 3 place for them; FMI 2 FMUs carry
+        the same folder).
     """
 
     cc: str | None = None
     opt: str = "-O2"
     wrapper_flags: tuple = ("-Wall", "-Wextra", "-Werror", "-Werror=implicit-function-declaration")
     casadi_flags: tuple = ("-Werror=implicit-function-declaration", "-Wno-unused-parameter", "-ffp-contract=off")
+    include_dirs: tuple = ()
+    static_libs: tuple = ()
+    licenses: tuple = ()
 
 
 def fmi_headers_dir() -> Path:
@@ -185,15 +199,18 @@ def compile_binary(src_dir: Path, out_so: Path, fmi_version: int, options: Build
         objs = []
         for f in (*C_SOURCES, f"fmi{fmi_version}_api.c"):
             flags = options.casadi_flags if f == "plant_casadi.c" else options.wrapper_flags
-            cmd = [cc, *common, *flags, *inc, "-c", str(src_dir / f), "-o"]
+            extra = [a for d in options.include_dirs for a in ("-I", str(d))] if f == "plant_casadi.c" else []
+            cmd = [cc, *common, *flags, *inc, *extra, "-c", str(src_dir / f), "-o"]
             o = Path(obj) / (f[:-2] + ".o")
             if f == "plant_casadi.c":  # large and independent of the FMI version and token: cached
-                _cached_object(cmd, [cc, *common, *flags], src_dir / f, o)
+                _cached_object(cmd, [cc, *common, *flags, *extra], src_dir / f, o)
             else:
                 compile_cache.run_compiler([*cmd, o], cwd=obj)
             objs.append(str(o))
         out_so.parent.mkdir(parents=True, exist_ok=True)
-        compile_cache.run_compiler([cc, "-shared", "-o", out_so, *objs, "-lm"], cwd=obj)
+        libs = [str(v) for v in options.static_libs]
+        hide = ["-Wl,--exclude-libs,ALL"] if libs else []
+        compile_cache.run_compiler([cc, "-shared", *hide, "-o", out_so, *objs, *libs, "-lm"], cwd=obj)
 
 
 def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kind: str = "cs",
@@ -258,6 +275,10 @@ def build_fmu_from_spec(spec: FMUSpec, plant, out_dir, fmi_version: int = 2, kin
         ref_csv, ref_opt = reference if reference is not None else _reference_result(spec, plant)
         ref = root / "resources" / "reference"
         ref.mkdir(parents=True)
+        for lic in options.licenses:
+            docs = root / "documentation" / "licenses"
+            docs.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(lic, docs / f"{Path(lic).parent.name}-{Path(lic).name}")
         (ref / f"{mid}_ref.csv").write_text(ref_csv)
         (ref / f"{mid}_ref.opt").write_text(ref_opt)
         target = out_dir / f"{spec.plant_name}_fmi{fmi_version}_{kind}.fmu"

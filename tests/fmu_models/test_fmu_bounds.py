@@ -35,8 +35,8 @@ from fmu_models.packaging.units import UNITS  # noqa: E402
 EXPECTED = {
     "continuum_arm": ([-0.025] * 3, [0.025] * 3, "m"),   # tendon pull-in +-25 mm
     "soft_tail": ([0.0] * 2, [1.0] * 2, "1"),            # PWM duties
-    "pendulum_cart": ([-math.inf], [math.inf], "N"),     # ideal force on a frictionless cart: unbounded
-    "van_der_pol": ([-math.inf], [math.inf], ""),        # dimensionless, no actuator: unbounded
+    "pendulum_cart": ([-10.0], [10.0], "N"),             # the benchmark protocol's larger forcing case
+    "van_der_pol": ([-math.inf], [math.inf], ""),        # dimensionless, no actuator, stable only for |b u| > 1
 }
 VARIANTS = [(p, 2, "cs") for p in plant_names()] + [(p, 3, "cs") for p in plant_names()] + \
            [(p, 3, "me") for p in plant_names() if fmu_spec(make_plant(p)).supports_me]
@@ -135,8 +135,13 @@ def test_start_outside_bounds_or_unknown_unit_is_refused():
         Variable("u", min=1.0, max=0.0)
 
 
+def _vr(fmu, name):
+    return next(v.valueReference for v in fmpy.read_model_description(str(fmu)).modelVariables if v.name == name)
+
+
 def test_fmu_refuses_inputs_outside_the_declared_bounds():
-    """The C core enforces the declared bounds (pendulum force: none, so any finite force runs)."""
+    """The C core enforces the declared bounds (soft tail: duties in [0, 1]; pendulum: +-10 N,
+    Van der Pol: none, so any finite input runs)."""
     from fmu_testing import open_instance, refused
 
     fmu = cached_fmu("soft_tail", 3, "cs")
@@ -154,5 +159,17 @@ def test_fmu_refuses_inputs_outside_the_declared_bounds():
     finally:
         inst.terminate()
         inst.freeInstance()
-    res = fmpy.simulate_fmu(str(cached_fmu("pendulum_cart", 2, "cs")), stop_time=0.2, start_values={"u": 1e3})
-    assert np.isfinite(res["phi"]).all()
+    res = fmpy.simulate_fmu(str(cached_fmu("pendulum_cart", 2, "cs")), stop_time=0.2, start_values={"u": 10.0})
+    assert np.isfinite(res["phi"]).all() and res["phi"][-1] < 0  # the bound itself is allowed
+    cart = cached_fmu("pendulum_cart", 3, "cs")
+    vr_u, log = _vr(cart, "u"), []
+    inst = open_instance(cart, log)
+    try:
+        inst.setFloat64([vr_u], [-10.0])
+        with refused(inst):
+            inst.setFloat64([vr_u], [10.000001])
+        assert any(f"input {vr_u} = 10.000001 is outside its range [-10, 10]" in m for _s, _c, m in log), log
+    finally:
+        inst.freeInstance()
+    res = fmpy.simulate_fmu(str(cached_fmu("van_der_pol", 2, "cs")), stop_time=0.2, start_values={"u": 1e3})
+    assert np.isfinite(res["x1"]).all()

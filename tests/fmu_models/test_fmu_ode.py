@@ -88,14 +88,15 @@ def test_matches_native_simulation(ode_fmus, plant, version, interval, stop):
 def test_reference_result_inside_fmu_equals_default_run(ode_fmus):
     import zipfile
 
+    stop = {"pendulum_cart": 80.0, "van_der_pol": 10.0}  # the pendulum's: long enough to settle (learn)
     for (plant, version), fmu in ode_fmus.items():
         with zipfile.ZipFile(fmu) as z:
             text = z.read(f"resources/reference/{plant}_ref.csv").decode()
-            assert "StopTime, 10.0" in z.read(f"resources/reference/{plant}_ref.opt").decode()
+            assert f"StopTime, {stop[plant]}" in z.read(f"resources/reference/{plant}_ref.opt").decode()
         header = [h.strip('"') for h in text.splitlines()[0].split(",")]
         ref = np.loadtxt(text.splitlines()[1:], delimiter=",")
-        res = fmpy.simulate_fmu(str(fmu), output=header[1:])
-        assert res["time"][-1] == pytest.approx(10.0)
+        res = fmpy.simulate_fmu(str(fmu), output=header[1:], output_interval=DT)  # FMPy's default thins long runs
+        assert res["time"][-1] == pytest.approx(stop[plant])
         got = np.column_stack([res["time"]] + [res[n] for n in header[1:]])
         assert got.shape == ref.shape and np.abs(got - ref).max() <= 1e-12
 

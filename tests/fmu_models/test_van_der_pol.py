@@ -123,5 +123,17 @@ def test_equilibrium():
     eq = plant.equilibrium([0.3])
     np.testing.assert_allclose(eq.x, [0.6, 0.0])
     assert eq.converged and eq.residual < 1e-15 and not eq.info["stable"]
+    assert not VanDerPol().equilibrium([0.0]).info["stable"]  # the unforced origin: inside the limit cycle
+
+
+@pytest.mark.parametrize("u,stable", [(0.9, False), (-0.9, False), (1.2, True), (-1.5, True), (3.0, True)])
+def test_equilibrium_stability_switches_at_unit_forcing(u, stable):
+    """Trace mu (1 - (b u)^2), determinant 1: stable exactly for |b u| > 1 (b = 1, mu = 1); a
+    simulation from (1, 0) ends at the fixed point when stable and keeps oscillating otherwise."""
+    plant = VanDerPol()
+    assert plant.equilibrium([u]).info["stable"] is stable
+    x = plant.simulate(np.full((3000, 1), u), np.array([1.0, 0.0])).x
+    swing = np.ptp(x[-500:, 0])
+    assert (swing < 1e-3) if stable else (swing > 1.0), swing
     with pytest.raises(ValueError, match="one finite number"):
         plant.equilibrium([np.nan])

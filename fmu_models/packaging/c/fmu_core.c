@@ -280,7 +280,7 @@ static int check_set(Core *c, unsigned int vr, double value)
     if (vr < VR_P) {
         int k = (int)(vr - VR_U);
         if (value < CFG_U_MIN[k] || value > CFG_U_MAX[k]) {
-            core_logf(c, ST_ERROR, "logStatusError", "set: input %u = %g is outside its range [%g, %g]", vr, value,
+            core_logf(c, ST_ERROR, "logStatusError", "set: input %u = %.15g is outside its range [%g, %g]", vr, value,
                       CFG_U_MIN[k], CFG_U_MAX[k]);
             return 0;
         }
@@ -294,7 +294,7 @@ static int check_set(Core *c, unsigned int vr, double value)
             return 0;
         }
         if (value < CFG_P_MIN[k] || value > CFG_P_MAX[k] || (CFG_P_MIN_OPEN[k] && value <= CFG_P_MIN[k])) {
-            core_logf(c, ST_ERROR, "logStatusError", "set: parameter %u = %g is outside its range %s%g, %g]", vr, value,
+            core_logf(c, ST_ERROR, "logStatusError", "set: parameter %u = %.15g is outside its range %s%g, %g]", vr, value,
                       CFG_P_MIN_OPEN[k] ? "(" : "[", CFG_P_MIN[k], CFG_P_MAX[k]);
             return 0;
         }
