@@ -16,16 +16,23 @@ FMU / native (goal <= 1.5). Run it alone on a quiet machine for clean numbers:
 
     /work/venv/bin/python benchmarks/bench_fmu.py [--steps 200] [--repeats 5] [--fmi 2]
 
-``--surrogate`` instead times a predictor's surrogate FMU (:func:`export.fmu_export.to_fmu`; a
-HYBRID with memory, history 2, of a 6-state 2-input linear plant): one ``doStep`` + ``getReal``
-of the outputs through FMPy's FMU2Slave against one call of the CasADi step Function it wraps
-(``F(z, u)`` then ``H(z)`` from Python), and prints the ratio (goal <= 2).
+``--surrogate [linear|arm]`` instead times a predictor's surrogate FMU
+(:func:`export.fmu_export.to_fmu`): ``linear`` (default) a HYBRID with memory, history 2, of a
+6-state 2-input linear plant; ``arm`` the stiff arm's HYBRID (144 outputs, 3 inputs) fitted on a
+small generated data set and exported with the arm FMU's interface. One ``setReal`` +
+``doStep`` + ``getReal`` of the outputs through FMPy's FMU2Slave against one call of the
+CasADi step Function it wraps (``F(z, u)`` then ``H(z)`` from Python), and the ratio (goal <= 2).
+
+``--controller`` times the MPC controller FMU of examples/pendulum_feedback
+(:func:`export.mpc_fmu.controller_fmu`, horizon 30, DAQP): one FMU step against one call of the
+CasADi step Function it wraps (the QP inside) and against ``MPController.solve``.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import tempfile
 import time
 import zipfile
@@ -42,19 +49,13 @@ def commands(T: int, dt: float, seed: int = 0) -> np.ndarray:
     return np.clip(u, -0.025, 0.025)
 
 
-def surrogate(steps: int, repeats: int) -> int:
-    """The ``--surrogate`` benchmark (module docstring)."""
-    import sys
-
-    import fmpy
-    from fmpy.fmi2 import FMU2Slave
-
+def _linear_hybrid():
+    """HYBRID with memory (history 2) of a 6-state 2-input linear plant: (predictor, like FMU (None),
+    input names, output names, input signal maker, start output (None: zeros))."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     from conftest import LinearPlant
 
     from anchortools import Equilibria, Trajectories, make_predictor
-    from export import output_function, to_casadi
-    from export.fmu_export import to_fmu
 
     plant = LinearPlant.random(6, 2, seed=42, radius=0.8)
     rng = np.random.default_rng(7)
@@ -62,19 +63,56 @@ def surrogate(steps: int, repeats: int) -> int:
     u = rng.uniform(-1, 1, size=(8, 60, 2))
     train = Trajectories(plant.simulate(rng.normal(size=(8, 6)), u[:, :-1]), u, dt=0.1)
     p = make_predictor("hybrid", history=2).fit(equilibria=Equilibria(u_eq, u_eq @ plant.M.T), trajectories=train)
+    return p, None, ["u[1]", "u[2]"], [f"y[{i + 1}]" for i in range(6)], lambda n: rng.uniform(-1, 1, (n, 2)), None
+
+
+def _arm_hybrid(tmp: Path):
+    """HYBRID (memoryless, residual alpha 1) of the stiff arm on a small data set (60 equilibria,
+    8 trajectories of 100 samples), exported with the arm FMU's interface."""
+    import dataclasses
+
+    import fmpy
+
+    import anchortools as at
+    from anchortools.data.generation import PRESETS
+    from fmu_models.packaging import build_fmu
+
+    small = dataclasses.replace(PRESETS["quick"], name="small", n_equilibria=60, n_train=8, n_test=3, n_steps=100,
+                                equilibria_per_task=30)
+    at.generate_dataset(tmp / "data", preset=small, workers=1, seed=0, progress=False)
+    ds = at.load_dataset(tmp / "data")
+    p = at.make_predictor("hybrid", residual__alpha=1.0).fit(ds.train, ds.equilibria)
+    like = build_fmu("continuum_arm", tmp, fmi_version=2)
+    names = [v.name for v in fmpy.read_model_description(str(like)).modelVariables if v.causality == "output"][:144]
+    y0 = ds.equilibria.x[0]
+    return p, like, ["u1", "u2", "u3"], names, lambda n: commands(n, 0.03), y0
+
+
+def surrogate(steps: int, repeats: int, which: str = "linear") -> int:
+    """The ``--surrogate`` benchmark (module docstring)."""
+    import fmpy
+    from fmpy.fmi2 import FMU2Slave
+
+    from export import output_function, to_casadi
+    from export.fmu_export import to_fmu
+
     tmp = Path(tempfile.mkdtemp(prefix="anchortools_bench_surrogate_"))
-    fmu = to_fmu(p, tmp, fmi_version=2, name="bench_surrogate")
+    p, like, in_names, out_names, make_u, y0 = _arm_hybrid(tmp) if which == "arm" else _linear_hybrid()
+    kw = {"like": like, "y_start": "like"} if like is not None else {}
+    fmu = to_fmu(p, tmp, fmi_version=2, name="bench_surrogate", **kw)
     unz = tmp / "unzipped"
     with zipfile.ZipFile(fmu) as z:
         z.extractall(unz)
     md = fmpy.read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    vr_u, vr_y = [vr["u[1]"], vr["u[2]"]], [vr[f"y[{i + 1}]"] for i in range(6)]
-    U = rng.uniform(-1, 1, (steps, 2))
+    vr_u, vr_y = [vr[n] for n in in_names], [vr[n] for n in out_names]
+    U = make_u(steps)
     F, H = to_casadi(p), output_function(p)
+    dt = float(p.dt_)
+    z0 = p.encode(np.zeros((1, p.n_x_)) if like is None else np.asarray(y0)[None])[0]
 
     def casadi_loop():
-        z = p.encode(np.zeros((1, 6)))[0]
+        z = z0
         for k in range(steps):
             z = F(z, U[k])
             H(z)
@@ -89,12 +127,12 @@ def surrogate(steps: int, repeats: int) -> int:
         t0 = time.perf_counter()
         for k in range(steps):
             s.setReal(vr_u, list(U[k]))
-            s.doStep(k * 0.1, 0.1)
+            s.doStep(k * dt, dt)
             s.getReal(vr_y)
-        dt = time.perf_counter() - t0
+        elapsed = time.perf_counter() - t0
         s.terminate()
         s.freeInstance()
-        return dt
+        return elapsed
 
     def timed(f):
         t0 = time.perf_counter()
@@ -103,10 +141,84 @@ def surrogate(steps: int, repeats: int) -> int:
 
     t_cas = statistics.median(timed(casadi_loop) for _ in range(repeats)) / steps
     t_fmu = statistics.median(fmu_loop() for _ in range(repeats)) / steps
-    print(f"surrogate FMU (HYBRID, history 2, n_z = {p.n_z_}), {steps} steps, median of {repeats}:")
+    what = "the stiff arm's HYBRID (144 outputs, 3 inputs)" if which == "arm" else "a linear plant's HYBRID, history 2"
+    print(f"surrogate FMU of {what}, n_z = {p.n_z_}, {steps} steps, median of {repeats}:")
     print(f"  CasADi F(z, u) + H(z) call  {1e6 * t_cas:8.2f} us per step")
     print(f"  FMU setReal+doStep+getReal  {1e6 * t_fmu:8.2f} us per step")
     print(f"  ratio FMU / CasADi call = {t_fmu / t_cas:.2f}  (goal <= 2)")
+    return 0
+
+
+def controller(steps: int, repeats: int) -> int:
+    """The ``--controller`` benchmark (module docstring)."""
+    import importlib.util
+
+    import fmpy
+    from fmpy.fmi2 import FMU2Slave
+
+    from export import to_casadi
+    from export.mpc_fmu import QPControllerStep, controller_fmu
+    from fmu_models.catalog import make_plant
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "pendulum_feedback" / "example.py"
+    spec = importlib.util.spec_from_file_location("pendulum_feedback", path)
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    plant = make_plant("pendulum_cart")
+    mpc = example.make_controller(plant)
+    tmp = Path(tempfile.mkdtemp(prefix="anchortools_bench_mpc_"))
+    fmu = controller_fmu(mpc, tmp, np.zeros(2), input_names=["phi", "phidot"], plant_inputs=["u"])
+    unz = tmp / "unzipped"
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(unz)
+    md = fmpy.read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    vr_in, vr_out = [vr["phi"], vr["phidot"]], [vr["u"]] + [vr[f"plan[{k}].u"] for k in range(1, example.HORIZON)]
+    rng = np.random.default_rng(0)
+    Y = np.column_stack([rng.uniform(-0.6, 0.6, steps), rng.uniform(-2, 2, steps)])
+    F = to_casadi(QPControllerStep(mpc, np.zeros(2)))
+
+    def timed(f):
+        t0 = time.perf_counter()
+        f()
+        return time.perf_counter() - t0
+
+    def function_loop():
+        z = np.zeros(2 * example.HORIZON)
+        for y in Y:
+            z = F(z, y)
+
+    def python_loop():
+        mpc.reset(u_prev=np.zeros(1))
+        u = np.zeros(1)
+        for y in Y:
+            u = mpc.solve(np.concatenate([y, u]), np.zeros(2)).u
+
+    def fmu_loop():
+        s = FMU2Slave(guid=md.guid, unzipDirectory=str(unz), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="bench")
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        t0 = time.perf_counter()
+        for k, y in enumerate(Y):
+            s.setReal(vr_in, list(y))
+            s.doStep(k * plant.dt, plant.dt)
+            s.getReal(vr_out)
+        elapsed = time.perf_counter() - t0
+        s.terminate()
+        s.freeInstance()
+        return elapsed
+
+    t_fun = statistics.median(timed(function_loop) for _ in range(repeats)) / steps
+    t_py = statistics.median(timed(python_loop) for _ in range(repeats)) / steps
+    t_fmu = statistics.median(fmu_loop() for _ in range(repeats)) / steps
+    print(f"MPC controller FMU (pendulum example: horizon {example.HORIZON}, DAQP), {steps} steps, median of {repeats}:")
+    print(f"  CasADi step Function (QP inside)  {1e6 * t_fun:8.2f} us per step")
+    print(f"  MPController.solve (Python)       {1e6 * t_py:8.2f} us per step")
+    print(f"  FMU setReal+doStep+getReal        {1e6 * t_fmu:8.2f} us per step")
+    print(f"  ratio FMU / CasADi Function = {t_fmu / t_fun:.2f}  (goal <= 2); FMU / MPController.solve = {t_fmu / t_py:.2f}")
     return 0
 
 
@@ -121,10 +233,16 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=200, help="samples per run (default 200 = 6 s)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--fmi", type=int, choices=(2, 3), default=2)
-    ap.add_argument("--surrogate", action="store_true", help="time a predictor's surrogate FMU instead (see above)")
+    ap.add_argument("--surrogate", nargs="?", const="linear", choices=("linear", "arm"), default=None,
+                    help="time a predictor's surrogate FMU instead (see above): a linear plant's HYBRID (default) "
+                         "or the stiff arm's")
+    ap.add_argument("--controller", action="store_true",
+                    help="time the pendulum example's MPC controller FMU instead (see above)")
     args = ap.parse_args(argv)
+    if args.controller:
+        return controller(max(args.steps, 1000), args.repeats)
     if args.surrogate:
-        return surrogate(max(args.steps, 1000), args.repeats)
+        return surrogate(max(args.steps, 1000), args.repeats, args.surrogate)
 
     arm = make_plant("continuum_arm")
     dt, T = arm.dt, args.steps

@@ -8,7 +8,7 @@
 # the pendulum's linearisation at the hanging rest with one sample of computation delay
 # (`DelayedLinearModel`): a co-simulation master passes the plant's outputs at t_k to the
 # controller, whose output acts from t_(k+1). The MPC brings the pendulum from 0.6 rad to rest
-# with the force limited to +-2 N (the plant FMU declares +-10 N), active over the first
+# with the force limited to +-3 N (the plant FMU declares +-10 N), active over the first
 # swings, where a clipped LQR would not be optimal.
 #
 # The loop runs on libcosim and in an fmucontainer (identical), and is checked against the
@@ -33,7 +33,7 @@ from fmu_models.catalog import make_plant
 from fmu_models.packaging import build_fmu
 from fmu_models.packaging.ssp import feedback_ssp, run_ssp
 
-HORIZON, U_MAX = 30, 2.0  # 0.6 s of 20 ms; N
+HORIZON, U_MAX = 30, 3.0  # 0.6 s of 20 ms; N
 
 
 def linearisation(plant, eps: float = 1e-6):

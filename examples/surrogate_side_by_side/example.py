@@ -49,8 +49,15 @@ TIP = [f"point5.p[{i}]" for i in (1, 2, 3)]  # the surrogate's tip: the last poi
 
 
 def main(quick: bool = False, out: Path | None = None) -> dict:
-    work = Path(tempfile.mkdtemp(prefix="arm_side_by_side_")) if out is None else Path(out)
-    work.mkdir(parents=True, exist_ok=True)
+    """Run the example in ``out`` (kept), or in a temporary folder (removed at the end)."""
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        return run(Path(out), quick)
+    with tempfile.TemporaryDirectory(prefix="arm_side_by_side_") as tmp:
+        return run(Path(tmp), quick)
+
+
+def run(work: Path, quick: bool) -> dict:
     # %% data and the HYBRID predictor (the stiff arm of anchortools.studies.regimes.ARMS)
     at.generate_dataset(work / "data", preset=SMALL if quick else "quick", workers=1 if quick else 2, seed=0,
                         progress=False)

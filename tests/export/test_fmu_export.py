@@ -138,3 +138,23 @@ def test_cli_fmu_export(predictor, tmp_path, monkeypatch, capsys):
     assert cli.main(["fmu", "export", str(tmp_path / "model.npz"), "--out", str(tmp_path), "--bounds", "1:0"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("anchortools fmu export: error:") and "--bounds" in err and "\n" not in err
+
+
+def test_start_output_from_the_plant_fmu(tmp_path):
+    """y_start='like': the start parameters are the plant FMU's outputs after its initialisation
+    (Van der Pol starts at its default_x0 = (1, 0); a set start state moves them)."""
+    from fmu_testing import cached_fmu
+
+    vdp = cached_fmu("van_der_pol", 2, "cs")
+    rng = np.random.default_rng(0)
+    u = rng.uniform(-0.5, 0.5, (3, 30, 1))
+    x = rng.normal(size=(3, 30, 2))
+    p = make_predictor("hybrid").fit(Trajectories(x, u, dt=0.02), Equilibria(np.zeros((4, 1)), np.zeros((4, 2))))
+    fmu = to_fmu(p, tmp_path, name="vdp_surrogate", like=vdp, y_start="like", output_names=["x1", "x2"])
+    md = fmpy.read_model_description(str(fmu))
+    starts = {v.name: float(v.start) for v in md.modelVariables if v.name.startswith("start.")}
+    assert starts == {"start.x1": 1.0, "start.x2": 0.0}
+    with pytest.raises(ValueError, match="y_start must be numbers, or 'like' with a plant FMU given as like="):
+        to_fmu(p, tmp_path, y_start="like")
+    with pytest.raises(ValueError, match=r"y_start='like': .* has no outputs \['y\[1\]', 'y\[2\]'\]"):
+        to_fmu(p, tmp_path, like=vdp, y_start="like", output_names=["y[1]", "y[2]"])
