@@ -15,10 +15,11 @@ The FMU's plan is then the Python controller's to round-off (same H, same solver
 same warm start). Solvers that were tried and not used (CasADi 3.8.2): ``qrqp`` generates
 self-contained C, but on these condensed QPs it reports success at points that violate the bounds
 (iteration log "Converged" with a primal infeasibility |pr| = 6.4 N on a +-2 N box): of 1000
-random states of the pendulum example's QP (N = 30), 224 cold-started and 588 warm-started
-solutions differed from DAQP's by more than 1e-8 (worst 36 N); scaling the objective changed
-the counts (1e-4: 0 and 1 of 1000) without removing them. ``ipqp`` refuses code generation
-("#error Code generation not supported for Ipqp").
+random states of the pendulum example's QP (N = 30, +-2 N), 224 cold-started and 588
+warm-started solutions differed from DAQP's by more than 1e-8 N (worst 44 N;
+``examples/pendulum_feedback/check_qrqp.py``); scaling the objective changed the counts (1e-4:
+0 and 1 of 1000) without removing them. ``ipqp`` refuses code generation ("#error Code
+generation not supported for Ipqp").
 
 Computation delay. A co-simulation master gives the controller the plant's outputs at t_k and
 the controller's output reaches the plant at t_(k+1) (a Jacobi step). The controller's model
@@ -198,7 +199,7 @@ class QPControllerStep:
             ("a target calculation", cfg.target is not None), ("a terminal cost", cfg.terminal is not None),
             ("rate bounds", controller.du_max is not None)) if bad]
         if refused:
-            raise ValueError(f"QPControllerStep: the controller FMU supports no {', '.join(refused)}")
+            raise ValueError(f"QPControllerStep: the controller FMU cannot carry {', '.join(refused)}")
         model, N, n_u = controller.model, controller.horizon, controller.n_u
         A, B, c = affine_form(model)
         n_m = controller.n_z - n_u

@@ -120,9 +120,9 @@ def test_fmutool_check_has_no_warning(fmus):
 
 
 @pytest.mark.parametrize("config,message", [
-    ({"estimator": DisturbanceEstimator(model="state")}, "supports no the 'state' disturbance estimator"),
+    ({"estimator": DisturbanceEstimator(model="state")}, "cannot carry the 'state' disturbance estimator"),
     ({"qp": QPSolverConfig("osqp")}, "QP plugin 'osqp' (only 'daqp')"),
-    ({"du_max": 0.1}, "supports no rate bounds"),
+    ({"du_max": 0.1}, "cannot carry rate bounds"),
     ({"method": "ipopt"}, "method 'ipopt'"),
 ])
 def test_what_the_fmu_cannot_carry_is_refused(config, message):
