@@ -92,6 +92,7 @@ def _state_product(A):
         return sparse.csr_array(A).dot
     return A.dot
 
+
 @dataclass(frozen=True)
 class DisturbanceEstimator:
     """Offset-free disturbance model and filter (see the module docstring).
