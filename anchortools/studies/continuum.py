@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import re
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -67,7 +68,8 @@ from anchortools.studies.continuum_report import write_figures, write_report
 from anchortools.studies.stages import Stages as _Stages
 from anchortools.studies.stages import data_fingerprint as _data_fingerprint
 
-__all__ = ["PAPER", "PRESETS", "ContinuumConfig", "Persistence", "reproduce_continuum", "run_data_set", "run_regime"]
+__all__ = ["BASELINES", "PAPER", "PRESETS", "ContinuumConfig", "Persistence", "baseline_overrides", "reproduce_continuum",
+           "run_data_set", "run_regime"]
 
 #: The paper's Table I (OOD, N_test = 19): state RMSE, backbone cm, tip cm, tip orientation deg.
 #: Its "state RMSE" equals the authors' artifact's *raw* figure (see artifact notes).
@@ -394,7 +396,9 @@ class Persistence:
         return np.repeat(x0[:, None, :], np.asarray(u).shape[1] + 1, axis=1)
 
 
-#: Extra baselines: name -> (class, constructor kwargs).
+#: Extra baselines: name -> (class, constructor kwargs). Those with a ``history`` parameter
+#: (dmdc, edmdc, sindyc, mlp) also come with memory as ``<name>_h<k>``, e.g. ``"dmdc_h2"``: the
+#: same baseline with ``history=k`` (delay embedding, :mod:`anchortools.models.baselines._embedding`).
 BASELINES = {
     "persistence": (Persistence, {}),
     "dmdc": (DMDc, {}),
@@ -404,10 +408,48 @@ BASELINES = {
     "mlp": (MLPDynamics, {}),
 }
 
+_WITH_HISTORY = re.compile(r"^(?P<family>[a-z0-9]+)_h(?P<history>[0-9]+)$")
+
+
+def _baseline_family(name: str) -> str:
+    """The :data:`BASELINES` key of a baseline name (``"mlp_h2"`` -> ``"mlp"``)."""
+    match = _WITH_HISTORY.match(name)
+    return match["family"] if match is not None and name not in BASELINES else name
+
 
 def _make_baseline(name: str, overrides: dict):
-    cls, kwargs = BASELINES[name]
+    """The unfitted baseline ``name`` (a :data:`BASELINES` key, or ``<key>_h<k>`` with history k)."""
+    match = None if name in BASELINES else _WITH_HISTORY.match(name)
+    if name not in BASELINES and (match is None or match["family"] not in BASELINES):
+        raise ValueError(f"unknown baseline {name!r}; choose one of {sorted(BASELINES)}, or <name>_h<k> for one with "
+                         "k past samples (history)")
+    cls, kwargs = BASELINES[name if match is None else match["family"]]
+    if match is not None:
+        if "history" not in cls().get_params():
+            why = " (a latent-state model: its state carries the past)" if cls is N4SID else ""
+            raise ValueError(f"baseline {name!r}: {match['family']} takes no history{why}")
+        kwargs = {**kwargs, "history": int(match["history"])}
     return cls(**{**kwargs, **overrides})
+
+
+def baseline_overrides(config, name: str) -> dict:
+    """The constructor overrides of the baseline ``name``: ``config.baseline_params`` of its
+    family (``"mlp"`` for ``"mlp_h2"``, so a variant with memory keeps the preset's network size),
+    updated with the name's own entry.
+
+    Parameters
+    ----------
+    config : ContinuumConfig or BandMap
+        Has ``baseline_params``.
+    name : str
+        A baseline name (:data:`BASELINES`).
+
+    Returns
+    -------
+    dict
+    """
+    params = config.baseline_params
+    return {**params.get(_baseline_family(name), {}), **params.get(name, {})}
 
 
 def run_baselines(ds, config, std, progress) -> dict:
@@ -415,7 +457,7 @@ def run_baselines(ds, config, std, progress) -> dict:
     a baseline whose optional library is missing is reported as skipped, with the reason."""
     out = {}
     for name in config.baselines:
-        model = _make_baseline(name, config.baseline_params.get(name, {}))
+        model = _make_baseline(name, baseline_overrides(config, name))
         t0 = time.perf_counter()
         try:
             model.fit(ds.train)

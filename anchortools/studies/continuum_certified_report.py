@@ -12,6 +12,9 @@ BASELINE_LABELS = {"dmdc": "DMDc", "edmdc": "EDMDc", "n4sid": "N4SID", "sindyc":
 
 
 def _name(key: str) -> str:
+    family, _, history = key.rpartition("_h")  # a baseline with memory, e.g. "dmdc_h2"
+    if family in BASELINE_LABELS and history.isdigit():
+        return f"{BASELINE_LABELS[family]} (h = {history})"
     return LABELS.get(key, BASELINE_LABELS.get(key, key))
 
 

@@ -81,6 +81,15 @@ ESTIMATORS: list[Spec] = [
     Spec("sindyc", lambda plant: SINDYc(threshold=0.0, ridge=0.0), False, False, ("max_iter", 0), "pysindy"),
     Spec("mlp", lambda plant: MLPDynamics(hidden_layer_sizes=(16,), max_iter=5, batch_size=64), False, True,
          ("hidden_layer_sizes", (16, 0))),
+    # with memory (history=h: the delay-embedded state of tests/anchortools/test_baseline_memory.py)
+    Spec("hybrid-history2", lambda plant: make_predictor("hybrid", history=2), True, True, ("history", -1)),
+    Spec("dmdc-history2", lambda plant: DMDc(history=2), False, True, ("history", -1)),
+    Spec("edmd-hermite2-history1", lambda plant: EDMDKoopman(lift=HermiteLift(2), ridge=1e-8, history=1), False, True,
+         ("history", 1.5)),
+    Spec("sindyc-history1", lambda plant: SINDYc(threshold=0.0, ridge=0.0, history=1), False, False, ("history", True),
+         "pysindy"),
+    Spec("mlp-history2", lambda plant: MLPDynamics(hidden_layer_sizes=(16,), max_iter=5, batch_size=64, history=2),
+         False, True, ("history", -2)),
 ]
 
 
@@ -197,14 +206,22 @@ def test_fit_needs_trajectories(spec, linear_plant, linear_data):
 
 # ---------------------------------------------------------------------------- prediction
 def test_rollout_iterates_step(fitted, test_data):
+    """The rollout iterates the one-step map; with memory (history h) the one step from the
+    predicted past (before x0: at rest with zero input)."""
     est, _ = fitted
     u = test_data.u[:, :25]
     pred = est.rollout(test_data.x[:, 0], u)
     assert pred.shape == (4, 26, 6)
     np.testing.assert_array_equal(pred[:, 0], test_data.x[:, 0])
     assert np.isfinite(pred).all()
+    h = getattr(est, "history", 0)
+    xs = np.concatenate([np.repeat(pred[:, :1], h, axis=1), pred], axis=1)  # x_{k-h} .. at index k
+    us = np.concatenate([np.zeros((4, h, 2)), u], axis=1)
     for k in range(u.shape[1]):
-        one = est.step(pred[:, k], u[:, k])
+        if h:
+            one = est.rollout(pred[:, k], u[:, k:k + 1], past=(xs[:, k:k + h], us[:, k:k + h]))[:, 1]
+        else:
+            one = est.step(pred[:, k], u[:, k])
         assert np.max(np.abs(one - pred[:, k + 1])) <= 1e-10 * np.max(np.abs(pred[:, k + 1])), k
 
 

@@ -7,6 +7,13 @@ data (spread of ``z`` at most ``CONSTANT_SPREAD``, e.g. the clamped base point o
 arm, or round-off noise on it) are left out of the model and predicted as their training mean.
 The model proper maps the *varying* coordinates ``z_v`` and ``v`` to the next ``z_v``.
 
+With a ``history`` h > 0 (MLP, SINDYc; :mod:`anchortools.models.baselines._embedding`) the model
+proper sees the normalised embedded state ``zeta_k = [z_k; z_{k-1}; ...; z_{k-h}; v_{k-1}; ...;
+v_{k-h}]`` (the varying coordinates of every past state, the normalised past inputs) beside
+``v_k``, and still predicts the next ``z_v``; the physical embedded state ``[x_k; ...; u_{k-h}]``
+of the CasADi form is normalised slot by slot. N4SID needs no history: its latent state carries
+the past.
+
 Users pass and receive physical units (:class:`anchortools.core.estimator.Predictor`'s ``step``,
 ``rollout`` and ``score``); the normalised-space helpers here are private. They come in numpy
 and CasADi versions (for the subclasses' state-space form,
@@ -25,6 +32,7 @@ import numpy as np
 from anchortools.core.estimator import Predictor
 from anchortools.core.normalization import DEFAULT_EPS, ZScore
 from anchortools.core.samples import Trajectories
+from anchortools.models.baselines._embedding import DelayEmbedding, embed_sequences
 
 __all__ = ["CONSTANT_SPREAD", "NormalisedStatePredictor", "require_optional"]
 
@@ -59,12 +67,14 @@ def require_optional(module: str, owner: str, package: str):
                           f"{EXTRA_HINT}  (or pip install {package!r})") from exc
 
 
-class NormalisedStatePredictor(Predictor):
+class NormalisedStatePredictor(DelayEmbedding, Predictor):
     """Base class: a one-step map on z-scored coordinates, used in physical units.
 
-    Subclasses call :meth:`_fit_normalisation` in ``_fit``, set the attribute named by
-    ``_fitted_attr`` last, and implement ``_step_normalised(z, v)``: z (m, n_varying),
-    v (m, n_u) -> (m, n_varying).
+    Subclasses call :meth:`_fit_normalisation` in ``_fit`` (then :meth:`_pairs` for the
+    regression pairs), set the attribute named by ``_fitted_attr`` last, and implement
+    ``_step_normalised(zeta, v)``: zeta (m, n_y (h + 1) + n_u h), the normalised embedded state
+    (the varying state coordinates z when memoryless), v (m, n_u) -> the next z (m, n_y); and,
+    for the CasADi form, ``_casadi_step_normalised(zeta, v)``, the same of CasADi columns.
 
     Attributes (after ``fit``)
     --------------------------
@@ -92,10 +102,13 @@ class NormalisedStatePredictor(Predictor):
         self.x_scaler_, self.u_scaler_, self.varying_ = x_scaler, u_scaler, varying
         return [(x_scaler.transform(s.x)[..., varying], u_scaler.transform(s.u)) for s in sets]
 
-    @staticmethod
-    def _pairs(normalised_sets):
-        """Stacked one-step pairs (z_k, v_k, z_{k+1}) of normalised sets."""
-        z0 = np.concatenate([z[:, :-1].reshape(-1, z.shape[2]) for z, _ in normalised_sets])
+    def _pairs(self, normalised_sets):
+        """Stacked one-step pairs (zeta_k, v_k, z_{k+1}) of normalised sets: zeta the normalised
+        embedded state (the past before each trajectory's first sample at rest at its first
+        state with zero input), z itself when memoryless."""
+        v_rest = self.u_scaler_.transform(np.zeros(self.u_scaler_.mean_.shape))
+        zetas = [embed_sequences(z, v, self._history, v_rest) for z, v in normalised_sets]
+        z0 = np.concatenate([zeta[:, :-1].reshape(-1, zeta.shape[2]) for zeta in zetas])
         v0 = np.concatenate([v[:, :-1].reshape(-1, v.shape[2]) for _, v in normalised_sets])
         z1 = np.concatenate([z[:, 1:].reshape(-1, z.shape[2]) for z, _ in normalised_sets])
         return z0, v0, z1
@@ -103,6 +116,30 @@ class NormalisedStatePredictor(Predictor):
     # ------------------------------------------------------------------ prediction
     def _step_normalised(self, z, v):  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def _casadi_step_normalised(self, zeta, v):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _normalised_embedding(self, z):
+        """zeta of physical embedded states z (m, n_z): each state slot by :meth:`_to_normalised`,
+        each input slot z-scored (:meth:`_to_normalised` of z when memoryless)."""
+        h = self._history
+        if h == 0:
+            return self._to_normalised(z)
+        m, n_x, n_u = z.shape[0], self.n_x_, self.n_u_
+        states = self._to_normalised(z[:, : n_x * (h + 1)].reshape(m, h + 1, n_x)).reshape(m, -1)
+        inputs = self.u_scaler_.transform(z[:, n_x * (h + 1):].reshape(m, h, n_u)).reshape(m, -1)
+        return np.concatenate([states, inputs], axis=1)
+
+    def _next_state(self, z, u):
+        """The next physical state from embedded states z (m, n_z) under u (m, n_u)."""
+        with np.errstate(all="ignore"):
+            return self._to_physical(self._step_normalised(self._normalised_embedding(z), self.u_scaler_.transform(u)))
+
+    def _casadi_next(self, z, u):
+        """:meth:`_next_state` of CasADi columns (n_z x 1), (n_u x 1)."""
+        return self._casadi_to_physical(self._casadi_step_normalised(self._casadi_normalised_embedding(z),
+                                                                     self._casadi_input(u)))
 
     def _to_normalised(self, x):
         """Varying z-scored state coordinates of physical states x (..., n_x) -> (..., n_y)."""
@@ -118,10 +155,6 @@ class NormalisedStatePredictor(Predictor):
         with np.errstate(all="ignore"):
             out[..., self.varying_] = z * sc.scale_[self.varying_] + sc.mean_[self.varying_]
         return out
-
-    def _step(self, x, u):
-        with np.errstate(all="ignore"):
-            return self._to_physical(self._step_normalised(self._to_normalised(x), self.u_scaler_.transform(u)))
 
     # ------------------------------------------------------------------ CasADi versions
     def _casadi_to_normalised(self, x):
@@ -143,6 +176,15 @@ class NormalisedStatePredictor(Predictor):
         """The normalised input of a CasADi column ``u`` (n_u x 1), physical units."""
         sc = self.u_scaler_
         return (u - ca.DM(sc.mean_)) / ca.DM(sc.scale_)
+
+    def _casadi_normalised_embedding(self, z):
+        """:meth:`_normalised_embedding` of a CasADi column ``z`` (n_z x 1)."""
+        h, n_x, n_u = self._history, self.n_x_, self.n_u_
+        if h == 0:
+            return self._casadi_to_normalised(z)
+        off = n_x * (h + 1)
+        return ca.vertcat(*(self._casadi_to_normalised(z[n_x * i: n_x * (i + 1)]) for i in range(h + 1)),
+                          *(self._casadi_input(z[off + n_u * j: off + n_u * (j + 1)]) for j in range(h)))
 
     # ------------------------------------------------------------------ saved arrays
     def _normalisation_arrays(self) -> dict:

@@ -20,6 +20,10 @@ total degree 1..3, each halved, so the first ``n_x`` features are the state) and
     lifted residual targets ``beta - K_p alpha`` on ``alpha``, ``gamma >= 0`` from a grid by the
     one-step validation RMSE of the state.
 
+``EDMDKoopman`` takes a ``history`` (delay EDMD on the embedded state, see its docstring);
+``DirectEncodingKoopman`` and ``ResidualKoopman`` are memoryless: the template's vector field, and
+so the prior's lifted space, is that of the state.
+
 The hyper-parameters follow scikit-learn conventions (stored as given, validated in ``fit``).
 """
 
@@ -38,6 +42,7 @@ from anchortools.core.threads import single_threaded
 from anchortools.core._validation import AnyOf, Callable, InstanceOf, Interval, Optional, Options, Sequence
 from anchortools.core.estimator import check_fit_data
 from anchortools.models.features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift, make_lift
+from anchortools.models.baselines._embedding import HISTORY_CONSTRAINT, embedded_size, set_delay_rows
 from anchortools.models.baselines.lifted import LIFT_CONSTRAINT, LiftedLinearPredictor, fit_state_lift, spectral_radius
 from anchortools.models.baselines.snapshots import snapshot_pairs, time_ordered_split
 
@@ -351,45 +356,56 @@ class DirectEncodingKoopman(LiftedLinearPredictor):
 class EDMDKoopman(LiftedLinearPredictor):
     """Data-driven Koopman operator K_d by EDMD with the input appended linearly.
 
-    Memoryless (the rollout re-lifts every step, so the internal state of the CasADi form is
-    the state). Saved arrays: ``operator/koopman`` (d, d), ``fit/n_pairs`` and ``state/std``;
-    the lift is saved as its spec among the parameters.
+    Memoryless by default (the rollout re-lifts every step, so the internal state of the CasADi
+    form is the state). With ``history=h`` > 0 the lift acts on the delay-embedded state
+    ``z_k = [x_k; ...; x_{k-h}; u_{k-1}; ...; u_{k-h}]`` (delay EDMD,
+    :mod:`anchortools.models.baselines._embedding`): ``K`` is fitted on the pairs
+    ``([psi(z_k); u_k], [psi(z_{k+1}); u_k])``, its delay rows are then set to the exact shift, and
+    the rollout predicts ``x_{k+1} = K[:n_x] [psi(z_k); u_k]`` and slides the past (with
+    ``IdentityLift`` this is DMDc's companion form, with ridge). Saved arrays:
+    ``operator/koopman`` (d, d), ``fit/n_pairs`` and ``state/std``; the lift is saved as its
+    spec among the parameters.
 
     Parameters
     ----------
     lift : Lift, str or dict, default "hermite"
-        State lift (or its name or spec) whose first n_x features are the state; the default
-        is ``HermiteLift(3)`` (None means the same). ``IdentityLift()`` gives identity EDMDc
-        (``[A B]`` by least squares).
+        State lift (or its name or spec) whose first n_x features are the state (n_z with a
+        history); the default is ``HermiteLift(3)`` (None means the same). ``IdentityLift()``
+        gives identity EDMDc (``[A B]`` by least squares).
     ridge : float, default 0.0
         0: plain least squares (pinv), as [17]. > 0: ridge on max-abs-scaled regressors
         (see :func:`edmd_operator`).
+    history : int, default 0
+        Past samples h the lift sees (0: memoryless).
 
     Attributes
     ----------
     koopman_ : array (d, d)
+        d = (features of the lift on n_z columns) + n_u.
     spectral_radius_ : float
     lift_ : Lift
-        The fitted state lift.
+        The fitted lift (of the state, or of the embedded state).
     n_pairs_ : int
         Snapshot pairs used.
     n_x_, n_u_, dt_, layout_, state_std_
         See :class:`anchortools.core.estimator.Predictor`.
     """
 
-    def __init__(self, lift="hermite", ridge=0.0):
+    def __init__(self, lift="hermite", ridge=0.0, history=0):
         self.lift = lift
         self.ridge = ridge
+        self.history = history
 
-    _parameter_constraints = {"lift": LIFT_CONSTRAINT, "ridge": Interval(0, None, "left")}
+    _parameter_constraints = {"lift": LIFT_CONSTRAINT, "ridge": Interval(0, None, "left"), "history": HISTORY_CONSTRAINT}
 
     def _fit(self, sets, equilibria):
         owner = type(self).__name__
-        x0, u0, x1, _ = snapshot_pairs(sets)
-        self.lift_ = fit_state_lift(self.lift, self.n_x_, owner)
-        alpha, beta = _lifted_pairs(self.lift_, x0, u0, x1)
-        K = edmd_operator(alpha, beta, float(self.ridge))
-        self.n_pairs_ = x0.shape[0]
+        z0, u0, _, z1 = self._embedded_pairs(sets)
+        self.lift_ = fit_state_lift(self.lift, z0.shape[1], owner)
+        alpha, beta = _lifted_pairs(self.lift_, z0, u0, z1)
+        K = set_delay_rows(edmd_operator(alpha, beta, float(self.ridge)), self.n_x_, self.n_u_, self._history,
+                           self.lift_.n_output_features_)
+        self.n_pairs_ = z0.shape[0]
         self.spectral_radius_ = spectral_radius(K)
         self.koopman_ = K
 
@@ -401,12 +417,12 @@ class EDMDKoopman(LiftedLinearPredictor):
 
     @classmethod
     def array_shapes(cls, params: dict, n_x: int, n_u: int) -> dict:
-        """Shapes of :meth:`get_arrays`: d = (features of the lift on n_x states) + n_u.
+        """Shapes of :meth:`get_arrays`: d = (features of the lift on n_z columns) + n_u.
 
         Parameters
         ----------
         params : dict
-            JSON parameters (``lift``: a lift spec).
+            JSON parameters (``lift``: a lift spec; ``history``).
         n_x, n_u : int
             State and input sizes.
 
@@ -415,7 +431,8 @@ class EDMDKoopman(LiftedLinearPredictor):
         dict
             name -> ``(*shape, dtype kind)``; ValueError for a lift that does not fit.
         """
-        lift = make_lift(params.get("lift", "hermite")).fit_width(n_x)
+        n_z = embedded_size(n_x, n_u, int(params.get("history", 0)))
+        lift = make_lift(params.get("lift", "hermite")).fit_width(n_z)
         return cls._operator_shapes(lift.n_output_features_ + n_u, n_x)
 
     def set_arrays(self, arrays: dict, n_x: int, n_u: int):
@@ -435,7 +452,8 @@ class EDMDKoopman(LiftedLinearPredictor):
         """
         # column-major, as edmd_operator returns it, so that the products round as in the fitted model
         arrays = {**arrays, "operator/koopman": np.asfortranarray(arrays["operator/koopman"], dtype=float)}
-        self._set_operator_arrays(arrays, fit_state_lift(self.lift, n_x, type(self).__name__), n_x, n_u)
+        n_z = embedded_size(n_x, n_u, self._history)
+        self._set_operator_arrays(arrays, fit_state_lift(self.lift, n_z, type(self).__name__), n_x, n_u)
         return self
 
 

@@ -5,10 +5,14 @@ identity lifts do), so the prediction is read back as ``x_{k+1} = (K z_k)[:n_x]`
 step re-lifts ``x_{k+1}`` with the next input (Bruder et al.'s rollout). Operators are stored in
 the column convention (``K`` of shape (d, d) acting on column vectors ``z``).
 
-Because the rollout re-lifts every step, these models are memoryless: their internal state
-(:class:`~anchortools.core.capabilities.CasadiForm`) is the state ``x`` itself, and
+Because the rollout re-lifts every step, these models are memoryless by default: their internal
+state (:class:`~anchortools.core.capabilities.CasadiForm`) is the state ``x`` itself, and
 :meth:`LiftedLinearPredictor.casadi_step` is ``K[:n_x] [psi(x); u]`` with the lift's own CasADi
-expression.
+expression. With a ``history`` h > 0 (DMDc, EDMDKoopman), the lift acts on the delay-embedded
+state ``z_k = [x_k; ...; x_{k-h}; u_{k-1}; ...; u_{k-h}]``
+(:mod:`anchortools.models.baselines._embedding`): ``x_{k+1} = K[:n_x] [psi(z_k); u_k]``, the past
+slides one slot, and the operator's delay rows are the exact shift. The physics-prior and
+residual Koopman models stay memoryless: the template's lifted space is that of the state.
 """
 
 from __future__ import annotations
@@ -18,9 +22,9 @@ import numpy as np
 from sklearn.base import clone
 from sklearn.utils.validation import check_is_fitted
 
-from anchortools.core.capabilities import MemorylessForm
 from anchortools.core._validation import InstanceOf, Optional
 from anchortools.core.estimator import Predictor
+from anchortools.models.baselines._embedding import DelayEmbedding
 from anchortools.models.features import HermiteLift, Lift, make_lift
 
 __all__ = ["LIFT_CONSTRAINT", "LiftedLinearPredictor", "fit_state_lift", "spectral_radius"]
@@ -75,24 +79,25 @@ def fit_state_lift(lift, n_x: int, owner: str) -> Lift:
     return fitted
 
 
-class LiftedLinearPredictor(MemorylessForm, Predictor):
-    """Base class: one-step prediction ``x+ = (K [psi(x); u])[:n_x]`` of a fitted lifted operator
-    (rollouts re-lift every step, through :class:`anchortools.core.estimator.Predictor`).
+class LiftedLinearPredictor(DelayEmbedding, Predictor):
+    """Base class: one-step prediction ``x+ = (K [psi(z); u])[:n_x]`` of a fitted lifted operator
+    (rollouts re-lift every step), ``z`` the state, or with a ``history`` the delay-embedded
+    state (:class:`~anchortools.models.baselines._embedding.DelayEmbedding`).
 
-    Subclasses set, in ``_fit``: ``lift_`` (fitted state lift), ``spectral_radius_`` and, last,
+    Subclasses set, in ``_fit``: ``lift_`` (fitted lift of ``z``), ``spectral_radius_`` and, last,
     ``koopman_`` (d, d). The state-space form (:class:`~anchortools.core.capabilities.CasadiForm`)
-    is ``z = x``, ``n_z_ = n_x_``.
+    is ``z = x``, ``n_z_ = n_x_`` when memoryless.
     """
 
     _fitted_attr = "koopman_"
 
     def lift_features(self, x, u) -> np.ndarray:
-        """Lifted vectors ``z = [psi(x); u]``.
+        """Lifted vectors ``[psi(x); u]``.
 
         Parameters
         ----------
-        x : array (N, n_x)
-            States, physical units.
+        x : array (N, n_z)
+            States (embedded states with a history, :meth:`encode`), physical units.
         u : array (N, n_u)
             Inputs.
 
@@ -111,26 +116,13 @@ class LiftedLinearPredictor(MemorylessForm, Predictor):
         check_is_fitted(self, self._fitted_attr)
         return self.koopman_.shape[0]
 
-    def _step(self, x, u):
+    def _next_state(self, z, u):
+        """``x_{k+1} = K[:n_x] [psi(z); u]``, physical units."""
         with np.errstate(all="ignore"):
-            return np.hstack([self.lift_.transform(x), u]) @ self.koopman_[: self.n_x_].T
+            return np.hstack([self.lift_.transform(z), u]) @ self.koopman_[: self.n_x_].T
 
-    # ------------------------------------------------------------------ state-space form (CasadiForm)
-    def casadi_step(self, z, u):
-        """The next state ``K[:n_x] [psi(x); u]`` as a CasADi expression.
-
-        Parameters
-        ----------
-        z : casadi.SX or casadi.MX (n_x x 1)
-            State, physical units.
-        u : casadi.SX or casadi.MX (n_u x 1)
-            Input, physical units.
-
-        Returns
-        -------
-        casadi expression (n_x x 1)
-        """
-        check_is_fitted(self, self._fitted_attr)
+    def _casadi_next(self, z, u):
+        """:meth:`_next_state` of CasADi columns (n_z x 1), (n_u x 1)."""
         return ca.mtimes(ca.DM(self.koopman_[: self.n_x_]), ca.vertcat(self.lift_.casadi(z), u))
 
     # ------------------------------------------------------------------ saved arrays (helpers)
@@ -145,7 +137,8 @@ class LiftedLinearPredictor(MemorylessForm, Predictor):
         return {"operator/koopman": (d, d, "f"), "fit/n_pairs": ("i",), "state/std": (n_x, "f")}
 
     def _set_operator_arrays(self, arrays: dict, lift: Lift, n_x: int, n_u: int) -> None:
-        """Restore ``lift_``, ``state_std_``, ``n_pairs_``, ``spectral_radius_`` and, last, ``koopman_``."""
+        """Restore ``lift_`` (the fitted lift of the state, or of the embedded state), ``state_std_``,
+        ``n_pairs_``, ``spectral_radius_`` and, last, ``koopman_``."""
         d = lift.n_output_features_ + n_u
         K = np.asarray(arrays["operator/koopman"], dtype=float)
         std = np.asarray(arrays["state/std"], dtype=float)

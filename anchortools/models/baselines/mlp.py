@@ -18,12 +18,23 @@ The network is trained by :class:`anchortools.models.anchors.NeuralPrior`, i.e. 
 seeded), and predicts by a plain numpy forward pass of its stored weights (no pickle).
 scikit-learn is a core dependency, so this baseline needs no extra.
 
-The model is memoryless: its internal state (:class:`~anchortools.core.capabilities.CasadiForm`)
-is the state itself, and :meth:`MLPDynamics.casadi_step` is the same network in CasADi. Its
-saved arrays are the normalisation, the layers ``network/W<i>``, ``network/b<i>`` (the first
-layer's weights split into the rows ``network/W0_state`` reading the state and
-``network/W0_input`` reading the input, so that every free size is the number of varying state
-dimensions) and, with ``residual=True``, the increment scaler ``target_scaler/*``.
+With ``history=h`` > 0 the network reads the normalised delay-embedded state instead of
+``z_k`` (:mod:`anchortools.models.baselines._normalised`),
+
+    z_{k+1} = f([z_k; z_{k-1}; ...; z_{k-h}; v_{k-1}; ...; v_{k-h}; v_k]),
+
+(the increment form adds ``z_k``), and its internal state is
+``[x_k; ...; x_{k-h}; u_{k-1}; ...; u_{k-h}]`` (:mod:`anchortools.models.baselines._embedding`).
+
+By default the model is memoryless: its internal state
+(:class:`~anchortools.core.capabilities.CasadiForm`) is the state itself, and
+:meth:`MLPDynamics.casadi_step` is the same network in CasADi. Its saved arrays are the
+normalisation, the layers ``network/W<i>``, ``network/b<i>`` (the first layer's weights split
+into the rows ``network/W0_state`` reading the newest state and ``network/W0_input`` reading the
+input ``v_k``, and with a history ``network/W0_past_state`` (h, n_y, width), the rows reading
+``z_{k-1} .. z_{k-h}``, and ``network/W0_past_input`` (h, n_u, width), those reading
+``v_{k-1} .. v_{k-h}``, so that every free size is the number of varying state dimensions) and,
+with ``residual=True``, the increment scaler ``target_scaler/*``.
 """
 
 from __future__ import annotations
@@ -32,17 +43,18 @@ import casadi as ca
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
-from anchortools.core.capabilities import MemorylessForm
 from anchortools.core._validation import InstanceOf, Interval, Sequence
 from anchortools.models.anchors import NeuralPrior
 from anchortools.core.normalization import DEFAULT_EPS, ZScore
+from anchortools.models.baselines._embedding import HISTORY_CONSTRAINT
 from anchortools.models.baselines._normalised import NormalisedStatePredictor
 
 __all__ = ["MLPDynamics"]
 
 
-class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
-    """MLP one-step model ``x_{k+1} = F(x_k, u_k)`` (see the module docstring).
+class MLPDynamics(NormalisedStatePredictor):
+    """MLP one-step model ``x_{k+1} = F(x_k, u_k)``, or ``F(z_k, u_k)`` of the embedded state
+    with a history (see the module docstring).
 
     Parameters
     ----------
@@ -61,12 +73,15 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
     n_iter_no_change : int, default 10
         Early-stopping patience (epochs).
     random_state : int, default 0
+    history : int, default 0
+        Past samples h the network reads (0: memoryless).
 
     Attributes
     ----------
     network_ : NeuralPrior
         The fitted network (``coefs_``, ``intercepts_``, ``n_iter_``, ``validation_score_``):
-        input ``[z; v]`` (n_y + n_u), output the normalised target (n_y).
+        input ``[zeta; v]`` (n_y (h + 1) + n_u (h + 1); ``[z; v]`` when memoryless), output the
+        normalised target (n_y).
     target_scaler_ : ZScore or None
         Normalisation of the increments (``residual=True``).
     n_iter_ : int
@@ -74,7 +89,7 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
     validation_score_ : float
         Best validation R^2 (on the normalised targets).
     n_z_ : int
-        Size of the internal state: ``n_x_`` (memoryless).
+        Size of the internal state: ``n_x (h + 1) + n_u h`` (``n_x_`` when memoryless).
     x_scaler_, u_scaler_, varying_, n_x_, n_u_, dt_, layout_, state_std_
         See :class:`~anchortools.models.baselines._normalised.NormalisedStatePredictor`.
     """
@@ -84,10 +99,12 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
         **NeuralPrior._parameter_constraints,
         "hidden_layer_sizes": Sequence(Interval(1, None, "left", integer=True)),
         "residual": InstanceOf((bool, np.bool_), "True or False"),
+        "history": HISTORY_CONSTRAINT,
     }
 
     def __init__(self, hidden_layer_sizes=(512, 512), residual=False, alpha=1e-4, learning_rate_init=1e-3,
-                 max_iter=200, batch_size=128, validation_fraction=0.1, n_iter_no_change=10, random_state=0):
+                 max_iter=200, batch_size=128, validation_fraction=0.1, n_iter_no_change=10, random_state=0,
+                 history=0):
         self.hidden_layer_sizes = hidden_layer_sizes
         self.residual = residual
         self.alpha = alpha
@@ -97,6 +114,7 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
         self.validation_fraction = validation_fraction
         self.n_iter_no_change = n_iter_no_change
         self.random_state = random_state
+        self.history = history
 
     def _fit(self, sets, equilibria):
         network = NeuralPrior(hidden_layer_sizes=tuple(self.hidden_layer_sizes), alpha=self.alpha,
@@ -104,10 +122,11 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
                               batch_size=self.batch_size, validation_fraction=self.validation_fraction,
                               n_iter_no_change=self.n_iter_no_change, random_state=self.random_state)
         sets = self._fit_normalisation(sets)
-        z0, v0, z1 = self._pairs(sets)
+        z0, v0, z1 = self._pairs(sets)  # z0: the normalised embedded state, its newest z first
         if self.residual:
-            self.target_scaler_ = ZScore(DEFAULT_EPS).fit(z1 - z0)
-            target = self.target_scaler_.transform(z1 - z0)
+            increment = z1 - z0[:, : z1.shape[1]]
+            self.target_scaler_ = ZScore(DEFAULT_EPS).fit(increment)
+            target = self.target_scaler_.transform(increment)
         else:
             self.target_scaler_ = None
             target = z1
@@ -119,41 +138,31 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
         out = self.network_.predict(np.hstack([z, v]))
         if self.target_scaler_ is None:
             return out
-        return z + self.target_scaler_.inverse_transform(out)
+        return z[:, : out.shape[1]] + self.target_scaler_.inverse_transform(out)
 
-    # ------------------------------------------------------------------ state-space form (CasadiForm)
-    def casadi_step(self, z, u):
-        """The next state ``F(x, u)`` as a CasADi expression (the network of :meth:`step`).
-
-        Parameters
-        ----------
-        z : casadi.SX or casadi.MX (n_x x 1)
-            State, physical units.
-        u : casadi.SX or casadi.MX (n_u x 1)
-            Input, physical units.
-
-        Returns
-        -------
-        casadi expression (n_x x 1), physical units
-        """
-        check_is_fitted(self, self._fitted_attr)
-        zv = self._casadi_to_normalised(z)
-        out = self.network_.casadi(ca.vertcat(zv, self._casadi_input(u)))
+    def _casadi_step_normalised(self, zeta, v):
+        """The network of :meth:`_step_normalised` on CasADi columns."""
+        out = self.network_.casadi(ca.vertcat(zeta, v))
         if self.target_scaler_ is not None:
-            out = zv + (out * ca.DM(self.target_scaler_.scale_) + ca.DM(self.target_scaler_.mean_))
-        return self._casadi_to_physical(out)
+            newest = zeta if self._history == 0 else zeta[: out.shape[0]]
+            out = newest + (out * ca.DM(self.target_scaler_.scale_) + ca.DM(self.target_scaler_.mean_))
+        return out
 
     # ------------------------------------------------------------------ saved arrays (SavesArrays)
     def get_arrays(self) -> dict:
         """The fit as named arrays (see the module docstring)."""
         check_is_fitted(self, self._fitted_attr)
         net = self.network_
-        n_y = int(self.varying_.sum())
+        n_y, n_u, h = int(self.varying_.sum()), self.n_u_, self._history
         arrays = self._normalisation_arrays()
         for i, (W, b) in enumerate(zip(net.coefs_, net.intercepts_)):
             arrays[f"network/W{i}"], arrays[f"network/b{i}"] = W, b
-        W0 = arrays.pop("network/W0")
-        arrays["network/W0_state"], arrays["network/W0_input"] = W0[:n_y], W0[n_y:]
+        W0 = arrays.pop("network/W0")  # rows: z_k, z_{k-1} .. z_{k-h}, v_{k-1} .. v_{k-h}, v_k
+        arrays["network/W0_state"], arrays["network/W0_input"] = W0[:n_y], W0[W0.shape[0] - n_u:]
+        if h:
+            width = W0.shape[1]
+            arrays["network/W0_past_state"] = W0[n_y: n_y * (h + 1)].reshape(h, n_y, width)
+            arrays["network/W0_past_input"] = W0[n_y * (h + 1): n_y * (h + 1) + n_u * h].reshape(h, n_u, width)
         last = len(net.coefs_) - 1
         if not net.varying_.all():  # outputs the network copies as constants: zero weights, the constant as bias
             W, b = np.zeros((net.coefs_[-1].shape[0], n_y)), net.constant_.copy()
@@ -173,7 +182,7 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
         Parameters
         ----------
         params : dict
-            JSON parameters (``hidden_layer_sizes`` a list, ``residual`` a boolean).
+            JSON parameters (``hidden_layer_sizes`` a list, ``residual`` a boolean, ``history``).
         n_x, n_u : int
             State and input sizes.
 
@@ -185,6 +194,9 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
         sizes = list(params.get("hidden_layer_sizes", cls().hidden_layer_sizes))
         out = {**cls._normalisation_shapes(n_x, n_u),
                "network/W0_state": (None, sizes[0], "f"), "network/W0_input": (n_u, sizes[0], "f")}
+        h = int(params.get("history", 0))
+        if h:
+            out.update({"network/W0_past_state": (h, None, sizes[0], "f"), "network/W0_past_input": (h, n_u, sizes[0], "f")})
         for i, (width, nxt) in enumerate(zip(sizes, [*sizes[1:], None]), start=1):
             out[f"network/W{i}"], out[f"network/b{i - 1}"] = (width, nxt, "f"), (width, "f")
         out[f"network/b{len(sizes)}"] = (None, "f")
@@ -211,10 +223,13 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
         n_y = self._set_normalisation_arrays(arrays)
         sizes = tuple(int(s) for s in self.hidden_layer_sizes)
         last = len(sizes)
+        h = self._history
         W0_state, W0_input = arrays["network/W0_state"], arrays["network/W0_input"]
-        if W0_state.shape[0] != n_y or arrays[f"network/b{last}"].shape != (n_y,):
+        past = [arrays["network/W0_past_state"], arrays["network/W0_past_input"]] if h else []
+        if W0_state.shape[0] != n_y or arrays[f"network/b{last}"].shape != (n_y,) or (h and past[0].shape[1] != n_y):
             raise ValueError(f"arrays 'network/*': the network does not map the {n_y} varying state dimensions of "
                              "'state/varying'")
+        past = [p.reshape(-1, p.shape[-1]) for p in past]
         mask = np.asarray(arrays["network/varying"])
         if not np.isin(mask, (0, 1)).all() or not mask.any():
             raise ValueError("array 'network/varying': a 0/1 mask with at least one varying output expected")
@@ -223,7 +238,7 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
         layers = {f"W{i}": arrays[f"network/W{i}"] for i in range(1, last)}
         layers.update({f"b{i}": arrays[f"network/b{i}"] for i in range(last)})
         # row-major layers, as scikit-learn trains them, so that the products round as in the fitted model
-        layers.update({"W0": np.vstack([W0_state, W0_input]), f"W{last}": np.ascontiguousarray(W_last[:, mask]),
+        layers.update({"W0": np.vstack([W0_state, *past, W0_input]), f"W{last}": np.ascontiguousarray(W_last[:, mask]),
                        f"b{last}": b_last[mask],
                        "varying": mask.astype(float), "constant": np.where(mask, 0.0, b_last),
                        "n_iter": arrays["network/n_iter"], "validation_score": arrays["network/validation_score"]})
@@ -231,7 +246,7 @@ class MLPDynamics(MemorylessForm, NormalisedStatePredictor):
                               max_iter=self.max_iter, batch_size=self.batch_size,
                               validation_fraction=self.validation_fraction, n_iter_no_change=self.n_iter_no_change,
                               random_state=self.random_state)
-        network.set_arrays(layers, n_y + n_u, n_y)
+        network.set_arrays(layers, (n_y + n_u) * (h + 1), n_y)
         self.target_scaler_ = None
         if self.residual:
             try:

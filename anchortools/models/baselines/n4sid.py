@@ -33,6 +33,10 @@ the measured ``x0`` itself, the output of ``encode(x0)`` its projection onto the
 In closed loop, re-encoding each new measurement restarts the latent state from it, as the
 open-loop protocol does at ``x0``.
 
+**No history.** N4SID takes no ``history`` parameter (unlike DMDc, EDMDc, SINDYc and the MLP,
+:mod:`anchortools.models.baselines._embedding`): it is itself a latent-state model, whose state
+``s`` carries the past; a delay embedding would only re-derive what the order already gives.
+
 **Algorithm.** Block Hankel matrices with ``i`` block rows are built *per trajectory* and their
 columns concatenated, so no column straddles two trajectories. The oblique projection
 ``O_i = Y_f /_{U_f} W_p`` (``W_p = [U_p; Y_p]``; least squares on row-centred data) gives, from
