@@ -1,7 +1,7 @@
 """Fitted models as CasADi Functions (for MPC, code generation, or any CasADi user).
 
 Any fitted model in state-space form (:class:`anchortools.core.capabilities.CasadiForm`: the
-anchored predictors, N4SID, DMDc, EDMDc, the Koopman baselines and the MLP direct model) is
+anchored predictors, N4SID, DMDc, EDMDc, the Koopman baselines, SINDYc and the MLP direct model) is
 exported from its own CasADi expressions, so the Functions equal the numpy model to round-off:
 
 * ``to_casadi(model)``: the step ``F(z, u) -> z_next`` of the internal state;

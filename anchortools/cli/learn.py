@@ -74,6 +74,9 @@ def register(subparsers) -> None:
                    help="longest one FMU call may take, in s (default: 50 nominal step times, at least 1 s)")
     p.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="longest the data (preflight and simulations) may take in total, in s (default: no limit)")
+    p.add_argument("--baselines", default=None, metavar="NAMES",
+                   help="comma-separated baselines compared with the export on fresh inputs; <name>_h<k> has k past "
+                        "samples (default: n4sid,mlp,dmdc_h2,mlp_h2; also dmdc, edmdc, sindyc)")
     add_progress_argument(p)
     p.set_defaults(func=run)
 
@@ -124,7 +127,8 @@ def run(args) -> int:
                                dt=args.dt, preset=args.preset, workers=args.workers, executor=executor,
                                seed=args.seed, bounds=_bounds(args.bounds), start_values=start_values(args.set),
                                criterion=criterion, interface=args.interface, me_substeps=args.me_substeps,
-                               step_timeout=args.step_timeout, timeout=args.timeout, progress=not args.no_progress)
+                               step_timeout=args.step_timeout, timeout=args.timeout,
+                               baselines=_list(args.baselines), progress=not args.no_progress)
     except (ValueError, RuntimeError, ImportError, OSError, KeyError) as exc:
         return report("learn", exc)
     s = result.summary

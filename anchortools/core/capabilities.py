@@ -2,8 +2,9 @@
 
 Code that saves, exports or controls a model asks for a capability, never for a class:
 ``isinstance(model, SavesArrays)``, ``isinstance(model, CasadiForm)``. Any estimator that
-implements the methods has the capability (the anchored predictors, N4SID, DMDc, EDMDc and the
-MLP direct model do).
+implements the methods has the capability (the anchored predictors, N4SID, DMDc, EDMDc, SINDYc
+and the MLP direct model have the state-space form, all but SINDYc the saved form; with a
+``history`` the baselines are delay-embedded, :mod:`anchortools.models.baselines._embedding`).
 
 **State-space form** (:class:`CasadiForm`). A model carries an internal state ``z`` (n_z,) that
 is not always the measured state ``x`` (n_x,):

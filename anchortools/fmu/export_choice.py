@@ -9,7 +9,9 @@ export is the best one whose certificate holds, refitted on all training traject
 candidate is certified, the export is the best one overall and says so (``certified`` False,
 the file ``best_predictor_uncertified.casadi``). The OOD test set chooses nothing: it only shows,
 in :func:`fresh_input_check`, how the export compares with repeating the last output and with
-predicting zero, and with the best uncertified candidate.
+predicting zero, with the best uncertified candidate and, in :func:`baseline_checks`, with the
+baselines of :data:`COMPARISON_BASELINES` (N4SID, the MLP direct model, and DMDc and the MLP with
+two past samples, the delay embedding of :mod:`anchortools.models.baselines._embedding`).
 
 The exported Function is the model's state-space form (:class:`~anchortools.core.capabilities.CasadiForm`):
 ``F(z, u) -> z_next`` with ``z_k = [y_k; ...; y_{k-h}; u_{k-1}; ...; u_{k-h}]`` and ``y_k = z_k[:n_y]``
@@ -27,8 +29,14 @@ from fmu_models.files import atomic_write
 
 from anchortools.analysis.certified import CertifiedGrid, choose_certified, evaluate_candidate
 from anchortools.core.rollouts import rollout_trajectories
+from anchortools.models.baselines.names import baseline_label, make_baseline
 
-__all__ = ["LEARN_GRID", "choose_export", "export_function", "fresh_input_check"]
+__all__ = ["COMPARISON_BASELINES", "LEARN_GRID", "baseline_checks", "choose_export", "export_function",
+           "fresh_input_check"]
+
+#: Baselines ``learn`` compares the export with on fresh inputs (names of
+#: :mod:`anchortools.models.baselines.names`; ``_h2``: with two past samples).
+COMPARISON_BASELINES = ("n4sid", "mlp", "dmdc_h2", "mlp_h2")
 
 #: The certified family with memory that ``learn`` adds to the Table I predictors.
 LEARN_GRID = CertifiedGrid(presets=("hybrid", "residual", "neural_hybrid"), multistep=((0, None), (4, 50)),
@@ -124,6 +132,32 @@ def fresh_input_check(predictor, test, horizon: int = 100) -> dict:
             "one_step": float(np.sqrt(np.mean((one - test.x[:, 1:]) ** 2))),
             "persistence_one_step": float(np.sqrt(np.mean((test.x[:, :-1] - test.x[:, 1:]) ** 2))),
             "rollout": rmse(roll), "zero": rmse(np.zeros_like(truth)), "hold": rmse(np.broadcast_to(test.x[:, :1], truth.shape))}
+
+
+def baseline_checks(names, train, test) -> dict:
+    """:func:`fresh_input_check` of each baseline fitted on ``train``.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Baseline names (:mod:`anchortools.models.baselines.names`, e.g. ``"mlp_h2"``).
+    train, test : Trajectories
+        Training and fresh trajectories.
+
+    Returns
+    -------
+    dict
+        Display name (``"N4SID"``, ``"MLP (h = 2)"``) -> the check, or ``{"refused": reason}``
+        when the baseline cannot be fitted on these data (e.g. too few of them).
+    """
+    models = [(baseline_label(name), make_baseline(name)) for name in names]  # a bad name: refused before fitting
+    out = {}
+    for label, model in models:
+        try:
+            out[label] = fresh_input_check(model.fit(train), test)
+        except ValueError as exc:
+            out[label] = {"refused": str(exc)}
+    return out
 
 
 def export_function(predictor, path, test) -> dict:

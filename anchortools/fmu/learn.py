@@ -139,13 +139,14 @@ from anchortools.data.dataset_files import (
 from anchortools.data.generation import PlantSpec, task_seed
 from anchortools.data.jobs import DataJob, JobTimeoutError, Task, TimeLimits, call_with_limits, run_job
 from anchortools.data.inputs import WaveformDistribution
-from anchortools.fmu.export_choice import LEARN_GRID, choose_export, export_function, fresh_input_check
+from anchortools.fmu.export_choice import (COMPARISON_BASELINES, LEARN_GRID, baseline_checks, choose_export,
+                                           export_function, fresh_input_check)
 from anchortools.fmu.learn_report import report_markdown, write_figures
 from anchortools.io.persistence import save_predictor
+from anchortools.models.baselines.names import make_baseline
 from anchortools.core.files import json_safe, write_json, write_text
 from anchortools.fmu.settling import SettlingCriterion, latin_hypercube, settle
 from anchortools.analysis.certified import CertifiedGrid, fit_candidate
-from anchortools.models.baselines import MLPDynamics, N4SID
 from anchortools.analysis.study import StudyConfig, format_table, run_study
 from anchortools.core.rollouts import rollout_trajectories
 from anchortools.versions import package_versions
@@ -779,10 +780,11 @@ EXPORT_RULE = ("the certified candidate (Lyapunov on the embedded state, or cond
                "rollout RMSE on held-out training trajectories; without a certified one, the lowest overall (flagged)")
 
 
-def _best_summary(choice: dict, data, out: Path, memory: str) -> dict:
+def _best_summary(choice: dict, data, out: Path, memory: str, baselines=COMPARISON_BASELINES) -> dict:
     """Save and export the chosen model (and the best uncertified one when it validated better)
     and describe them for ``results.json`` (:mod:`anchortools.fmu.export_choice`); ``memory`` is
-    the neural anchors' weight cache of the candidate fits."""
+    the neural anchors' weight cache of the candidate fits, ``baselines`` the names compared on
+    fresh inputs."""
     predictor, certified = choice["predictor"], choice["certified"]
     stem = "best_predictor" if certified else "best_predictor_uncertified"
     save_predictor(predictor, out / "predictors" / f"{stem}.npz")
@@ -806,11 +808,7 @@ def _best_summary(choice: dict, data, out: Path, memory: str) -> dict:
     if choice["params"].get("history"):  # the gain of memory: the same configuration without it
         q = fit_candidate(choice["preset"], {**choice["params"], "history": 0}, data.train, data.equilibria, memory)
         best["fresh_inputs"]["memoryless"] = fresh_input_check(q, data.test)
-    for name, model in (("N4SID", N4SID()), ("MLP", MLPDynamics())):
-        try:
-            best["fresh_inputs"][name] = fresh_input_check(model.fit(data.train), data.test)
-        except ValueError as exc:  # e.g. too few data for the baseline: a row with its reason
-            best["fresh_inputs"][name] = {"refused": str(exc)}
+    best["fresh_inputs"].update(baseline_checks(baselines, data.train, data.test))
     return best
 
 
@@ -839,7 +837,7 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
               start_values: dict | None = None, criterion: SettlingCriterion | None = None, predictors=None,
               study: StudyConfig | None = None, interface: str | None = None, me_substeps: int = 10,
               export_grid: CertifiedGrid | None = None, step_timeout: float | None = None,
-              timeout: float | None = None, progress: bool = True) -> LearnResult:
+              timeout: float | None = None, baselines=None, progress: bool = True) -> LearnResult:
     """Run ``anchortools learn`` (module docstring).
 
     Parameters
@@ -880,6 +878,11 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     export_grid : CertifiedGrid, optional
         The certified family with memory the export is also chosen from; default
         :data:`~anchortools.fmu.export_choice.LEARN_GRID`.
+    baselines : sequence of str, optional
+        Baselines compared with the export on fresh inputs (names of
+        :mod:`anchortools.models.baselines.names`, e.g. ``"mlp_h3"`` for the MLP with three past
+        samples); default :data:`~anchortools.fmu.export_choice.COMPARISON_BASELINES`. They choose
+        nothing.
     step_timeout : float, optional
         Longest one FMI call may take (s); default :data:`STEP_TIMEOUT_FACTOR` nominal step
         times, at least :data:`STEP_TIMEOUT_FLOOR` (module docstring).
@@ -911,6 +914,9 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     for name, value in (("--step-timeout", step_timeout), ("--timeout", timeout)):
         if value is not None and not (math.isfinite(float(value)) and float(value) > 0):
             raise ValueError(f"{name} must be a finite number > 0 s, got {_g(value)}")
+    baselines = COMPARISON_BASELINES if baselines is None else tuple(baselines)
+    for name in baselines:
+        make_baseline(name)  # an unknown name is refused before anything is simulated
     start_values = dict(start_values or {})
     info = describe_fmu(fmu, inputs=inputs, outputs=outputs, dt=dt, bounds=bounds, start_values=start_values,
                         interface=interface, me_substeps=me_substeps, preflight=False)
@@ -942,7 +948,7 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     weights = str(out / ".cache" / "anchor_weights")  # the neural anchors' weight cache of every candidate fit
     choice = choose_export(fit, data, study, export_grid or LEARN_GRID, memory=weights,
                            progress=say if progress else None)
-    best = _best_summary(choice, data, out, weights)
+    best = _best_summary(choice, data, out, weights, baselines)
     t3 = time.perf_counter()
     warnings = [w for w in (settling_warning(gen["counts"][FILE_D2], criterion),) if w]
     ref = choice["predictor"]

@@ -181,13 +181,15 @@ def fresh_inputs_markdown(best: dict) -> str:
     """
     labels = {"export": f"export ({best['name']})", "memoryless": "the same without memory (h = 0)",
               "best_uncertified": f"best uncertified ({(best.get('uncertified_better') or {}).get('name')})",
-              "N4SID": "N4SID (baseline)", "MLP": "MLP direct model (baseline)"}
+              "N4SID": "N4SID (baseline)", "MLP": "MLP direct model (baseline)",
+              "MLP (h = 2)": "MLP direct model, h = 2 (baseline)"}
     rows = []
     for who, f in best["fresh_inputs"].items():
+        label = labels.get(who, f"{who} (baseline)")
         if "refused" in f:
-            rows.append([labels[who], f"refused: {f['refused']}", "", "", "", ""])
+            rows.append([label, f"refused: {f['refused']}", "", "", "", ""])
             continue
-        rows.append([labels[who], _num(f["one_step"]), _num(f["persistence_one_step"]), _num(f["rollout"]),
+        rows.append([label, _num(f["one_step"]), _num(f["persistence_one_step"]), _num(f["rollout"]),
                      _num(f["zero"]), _num(f["hold"])])
     H = best["fresh_inputs"]["export"]["horizon"]
     return markdown_table(["model", "one-step RMSE", "persistence (repeat y_k)", f"{H}-step rollout RMSE",

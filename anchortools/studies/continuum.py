@@ -32,7 +32,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import re
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -41,9 +40,8 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from anchortools.models.baselines import N4SID, DMDc, EDMDKoopman, MLPDynamics, SINDYc
+from anchortools.models.baselines.names import BASELINES as MODEL_BASELINES, baseline_family, make_baseline
 from anchortools.data.dataset_files import Dataset, load_dataset
-from anchortools.models.features import IdentityLift
 from anchortools.data.generation import generate_dataset
 from anchortools.core.metrics import score_rollouts, tip_lag
 from anchortools.studies.plant_diagnostics import frequency_response, plant_rollout, quasi_static_error
@@ -396,40 +394,16 @@ class Persistence:
         return np.repeat(x0[:, None, :], np.asarray(u).shape[1] + 1, axis=1)
 
 
-#: Extra baselines: name -> (class, constructor kwargs). Those with a ``history`` parameter
-#: (dmdc, edmdc, sindyc, mlp) also come with memory as ``<name>_h<k>``, e.g. ``"dmdc_h2"``: the
-#: same baseline with ``history=k`` (delay embedding, :mod:`anchortools.models.baselines._embedding`).
-BASELINES = {
-    "persistence": (Persistence, {}),
-    "dmdc": (DMDc, {}),
-    "edmdc": (EDMDKoopman, {"lift": IdentityLift()}),
-    "n4sid": (N4SID, {}),
-    "sindyc": (SINDYc, {}),
-    "mlp": (MLPDynamics, {}),
-}
-
-_WITH_HISTORY = re.compile(r"^(?P<family>[a-z0-9]+)_h(?P<history>[0-9]+)$")
-
-
-def _baseline_family(name: str) -> str:
-    """The :data:`BASELINES` key of a baseline name (``"mlp_h2"`` -> ``"mlp"``)."""
-    match = _WITH_HISTORY.match(name)
-    return match["family"] if match is not None and name not in BASELINES else name
+#: Extra baselines: name -> (class, constructor kwargs): persistence and
+#: :data:`anchortools.models.baselines.names.BASELINES`. Those with a ``history`` parameter (dmdc,
+#: edmdc, sindyc, mlp) also come with memory as ``<name>_h<k>``, e.g. ``"dmdc_h2"``: the same
+#: baseline with ``history=k`` (delay embedding, :mod:`anchortools.models.baselines._embedding`).
+BASELINES = {"persistence": (Persistence, {}), **MODEL_BASELINES}
 
 
 def _make_baseline(name: str, overrides: dict):
     """The unfitted baseline ``name`` (a :data:`BASELINES` key, or ``<key>_h<k>`` with history k)."""
-    match = None if name in BASELINES else _WITH_HISTORY.match(name)
-    if name not in BASELINES and (match is None or match["family"] not in BASELINES):
-        raise ValueError(f"unknown baseline {name!r}; choose one of {sorted(BASELINES)}, or <name>_h<k> for one with "
-                         "k past samples (history)")
-    cls, kwargs = BASELINES[name if match is None else match["family"]]
-    if match is not None:
-        if "history" not in cls().get_params():
-            why = " (a latent-state model: its state carries the past)" if cls is N4SID else ""
-            raise ValueError(f"baseline {name!r}: {match['family']} takes no history{why}")
-        kwargs = {**kwargs, "history": int(match["history"])}
-    return cls(**{**kwargs, **overrides})
+    return make_baseline(name, overrides, BASELINES)
 
 
 def baseline_overrides(config, name: str) -> dict:
@@ -449,7 +423,7 @@ def baseline_overrides(config, name: str) -> dict:
     dict
     """
     params = config.baseline_params
-    return {**params.get(_baseline_family(name), {}), **params.get(name, {})}
+    return {**params.get(baseline_family(name, BASELINES), {}), **params.get(name, {})}
 
 
 def run_baselines(ds, config, std, progress) -> dict:

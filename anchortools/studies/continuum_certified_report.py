@@ -3,19 +3,16 @@
 from __future__ import annotations
 
 from anchortools.io.reports import fmt, markdown_table
+from anchortools.models.baselines.names import baseline_label
 from anchortools.studies.styles import LABELS
 
 __all__ = ["certified_section"]
 
 LABEL = "CERTIFIED ANCHORED"
-BASELINE_LABELS = {"dmdc": "DMDc", "edmdc": "EDMDc", "n4sid": "N4SID", "sindyc": "SINDYc", "mlp": "MLP"}
 
 
 def _name(key: str) -> str:
-    family, _, history = key.rpartition("_h")  # a baseline with memory, e.g. "dmdc_h2"
-    if family in BASELINE_LABELS and history.isdigit():
-        return f"{BASELINE_LABELS[family]} (h = {history})"
-    return LABELS.get(key, BASELINE_LABELS.get(key, key))
+    return LABELS.get(key, baseline_label(key))  # baselines with memory: "DMDc (h = 2)"
 
 
 def _configuration(chosen: dict) -> str:

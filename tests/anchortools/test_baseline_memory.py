@@ -19,6 +19,8 @@ from _spring_chain import DT, chain, trajectories
 from anchortools import Trajectories, load_predictor, save_predictor
 from anchortools.core._validation import InvalidParameterError
 from anchortools.core.capabilities import CasadiForm, SavesArrays
+from anchortools.fmu.export_choice import baseline_checks
+from anchortools.fmu.learn import learn_fmu
 from anchortools.io.persistence import describe_predictor
 from anchortools.models.baselines import DMDc, EDMDKoopman, MLPDynamics, N4SID, SINDYc
 from anchortools.models.features import HermiteLift, IdentityLift
@@ -273,3 +275,21 @@ def test_history_variants_of_the_study_baselines():
                      ("dmdc_hx", "unknown baseline 'dmdc_hx'"), ("nope", "unknown baseline 'nope'")):
         with pytest.raises(ValueError, match=why):
             _make_baseline(bad, {})
+
+
+def test_learn_compares_the_export_with_baselines_with_memory(data, tmp_path):
+    """``learn``'s fresh-input comparison takes baseline names with memory: DMDc with one past
+    sample predicts the chain to round-off where persistence and predicting zero do not; a
+    baseline that cannot be fitted on the data is a row with its reason; a bad name is refused
+    before anything is simulated."""
+    train, test = data
+    rows = baseline_checks(("dmdc_h1", "dmdc"), train, test)
+    assert set(rows) == {"DMDc (h = 1)", "DMDc"}
+    exact, memoryless = rows["DMDc (h = 1)"], rows["DMDc"]
+    assert exact["one_step"] < 1e-8 * exact["persistence_one_step"] and exact["rollout"] < 1e-8 * exact["zero"]
+    assert memoryless["rollout"] > 0.1 * memoryless["zero"]
+    short = Trajectories(train.x[:2, :2], train.u[:2, :2], train.dt)
+    assert "needs trajectories of >= 3 samples" in baseline_checks(("n4sid",), short, test)["N4SID"]["refused"]
+    with pytest.raises(ValueError, match=r"baseline 'n4sid_h2': n4sid takes no history"):
+        learn_fmu(tmp_path / "absent.fmu", tmp_path / "out", baselines=("n4sid_h2",))
+    assert not (tmp_path / "out").exists()

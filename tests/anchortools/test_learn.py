@@ -271,7 +271,7 @@ def test_van_der_pol_end_to_end_and_resume(vdp, tmp_path, monkeypatch):
     np.testing.assert_allclose(np.stack(ys, axis=1), exported.rollout(x0, U), rtol=1e-12, atol=1e-12)
     fresh = best["fresh_inputs"]["export"]
     assert set(fresh) == {"horizon", "one_step", "persistence_one_step", "rollout", "zero", "hold"}
-    assert {"N4SID", "MLP"} <= set(best["fresh_inputs"])
+    assert {"N4SID", "MLP", "DMDc (h = 2)", "MLP (h = 2)"} <= set(best["fresh_inputs"])  # COMPARISON_BASELINES
     # a complete run is not recomputed; another configuration is refused
     assert learn_fmu(vdp, out, **kw).summary["data"]["already_complete"]
     with pytest.raises(ValueError, match="another learn configuration"):

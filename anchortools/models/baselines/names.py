@@ -1,0 +1,110 @@
+"""The baselines by name, as the studies and ``anchortools learn`` list them, with or without memory.
+
+A name is a key of :data:`BASELINES` (``"dmdc"``, ``"edmdc"``, ``"n4sid"``, ``"sindyc"``,
+``"mlp"``), or ``<key>_h<k>`` for the same baseline with ``history=k`` past samples (the delay
+embedding of :mod:`anchortools.models.baselines._embedding`), e.g. ``"mlp_h2"``. A baseline
+without a ``history`` parameter (N4SID, whose latent state carries the past) has no such variant.
+"""
+
+from __future__ import annotations
+
+import re
+
+from anchortools.models.baselines.dmdc import DMDc
+from anchortools.models.baselines.koopman import EDMDKoopman
+from anchortools.models.baselines.mlp import MLPDynamics
+from anchortools.models.baselines.n4sid import N4SID
+from anchortools.models.baselines.sindy import SINDYc
+from anchortools.models.features import IdentityLift
+
+__all__ = ["BASELINES", "LABELS", "baseline_family", "baseline_label", "make_baseline"]
+
+#: name -> (class, constructor keyword arguments).
+BASELINES = {
+    "dmdc": (DMDc, {}),
+    "edmdc": (EDMDKoopman, {"lift": IdentityLift()}),
+    "n4sid": (N4SID, {}),
+    "sindyc": (SINDYc, {}),
+    "mlp": (MLPDynamics, {}),
+}
+
+#: Display names of the families.
+LABELS = {"dmdc": "DMDc", "edmdc": "EDMDc", "n4sid": "N4SID", "sindyc": "SINDYc", "mlp": "MLP", "persistence": "persistence"}
+
+_WITH_HISTORY = re.compile(r"^(?P<family>[a-z0-9]+)_h(?P<history>[0-9]+)$")
+
+
+def _split(name: str, registry: dict) -> tuple[str, int | None]:
+    """(family, history or None) of a name; ValueError for a name that is neither form."""
+    if not isinstance(name, str):
+        raise ValueError(f"a baseline name must be a string, got {name!r}")
+    if name in registry:
+        return name, None
+    match = _WITH_HISTORY.match(name)
+    if match is None or match["family"] not in registry:
+        raise ValueError(f"unknown baseline {name!r}; choose one of {sorted(registry)}, or <name>_h<k> for one with "
+                         "k past samples (history)")
+    return match["family"], int(match["history"])
+
+
+def baseline_family(name: str, registry: dict | None = None) -> str:
+    """The registry key of a baseline name (``"mlp_h2"`` -> ``"mlp"``).
+
+    Parameters
+    ----------
+    name : str
+        A baseline name (module docstring).
+    registry : dict, optional
+        name -> (class, kwargs); default :data:`BASELINES`.
+
+    Returns
+    -------
+    str
+    """
+    return _split(name, BASELINES if registry is None else registry)[0]
+
+
+def baseline_label(name: str) -> str:
+    """Display name: ``"DMDc"``, ``"MLP (h = 2)"``; an unknown name is returned as is.
+
+    Parameters
+    ----------
+    name : str
+        A baseline name.
+
+    Returns
+    -------
+    str
+    """
+    match = None if name in LABELS else _WITH_HISTORY.match(name)
+    if match is not None and match["family"] in LABELS:
+        return f"{LABELS[match['family']]} (h = {int(match['history'])})"
+    return LABELS.get(name, name)
+
+
+def make_baseline(name: str, overrides: dict | None = None, registry: dict | None = None):
+    """The unfitted baseline ``name``, with ``history=k`` for ``<key>_h<k>``.
+
+    Parameters
+    ----------
+    name : str
+        A baseline name (module docstring).
+    overrides : dict, optional
+        Constructor keyword arguments over the registry's (a ``history`` here wins over the name's).
+    registry : dict, optional
+        name -> (class, kwargs); default :data:`BASELINES` (a study adds its persistence baseline).
+
+    Returns
+    -------
+    estimator
+        Unfitted.
+    """
+    registry = BASELINES if registry is None else registry
+    family, history = _split(name, registry)
+    cls, kwargs = registry[family]
+    if history is not None:
+        if "history" not in cls().get_params():
+            why = " (a latent-state model: its state carries the past)" if cls is N4SID else ""
+            raise ValueError(f"baseline {name!r}: {family} takes no history{why}")
+        kwargs = {**kwargs, "history": history}
+    return cls(**{**kwargs, **(overrides or {})})
