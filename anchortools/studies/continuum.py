@@ -216,7 +216,9 @@ _NOT_PER_REGIME = ("arms", "data_seeds", "certified", "band_map", "authors_code"
 
 #: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
 #: MLPs, no regime map. ``paper``: the three arms (``dynamic``, ``resonant``, ``stiff``), three data
-#: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map.
+#: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map, and DMDc and the
+#: MLP with two past samples among the baselines (``dmdc_h2``, ``mlp_h2``: about 1 s and 55 s per
+#: data set on the dynamic arm's, against 97 s for the memoryless MLP).
 PRESETS = {
     "quick": ContinuumConfig(
         "quick", arms=("dynamic",), data_seeds=(0,),
@@ -224,7 +226,8 @@ PRESETS = {
         baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}}, map_scales=(),
         certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)), band_map=None, authors_code=False,
     ),
-    "paper": ContinuumConfig("paper", arms=("dynamic", "resonant", "stiff")),
+    "paper": ContinuumConfig("paper", arms=("dynamic", "resonant", "stiff"),
+                             baselines=(*ContinuumConfig.baselines, "dmdc_h2", "mlp_h2")),
 }
 
 

@@ -228,6 +228,17 @@ def test_a_saved_operator_must_shift_the_past(data):
         DMDc(history=1).set_arrays({**arrays, "operator/koopman": K}, 2, 1)
 
 
+def test_a_saved_history_is_bounded_before_any_array_is_built():
+    """The shapes of a saved model come from its header: a huge history is refused in one line
+    (an identity lift of 10^12 columns would otherwise allocate while computing them)."""
+    for cls, params in ((DMDc, {}), (EDMDKoopman, {"lift": {"name": "identity"}}), (MLPDynamics, {"hidden_layer_sizes": [4]})):
+        with pytest.raises(ValueError, match=r"^history=1000000000000 makes an embedded state of 4000000000002 entries "
+                                             r"\(at most 1000000\)$"):
+            cls.array_shapes({**params, "history": 10 ** 12}, 2, 2)
+        with pytest.raises(ValueError, match="history must be an integer >= 0"):
+            cls.array_shapes({**params, "history": -1}, 2, 2)
+
+
 class _ChainPlant:
     """The chain in closed loop: its measured state is the positions (run_closed_loop's plant)."""
 

@@ -31,7 +31,7 @@ SMOKE = ContinuumConfig(
     n_train_values=(2, 5),
     n_train_seeds=1,
     lifts=(),
-    baselines=("dmdc", "edmdc"),
+    baselines=("dmdc", "edmdc", "dmdc_h2"),
     certified=CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(10.0,), histories=(0, 2)),
 )
 
@@ -102,6 +102,7 @@ def test_files_structure_and_sanity(smoke_run):
     assert set(on_disk["sweeps"]) == {"d2_fraction", "beta", "n_train", "lift"}
     assert len(on_disk["sweeps"]["d2_fraction"]["runs"]) == 2
     assert on_disk["baselines"]["dmdc"]["status"] == "ok"
+    assert on_disk["baselines"]["dmdc_h2"]["status"] == "ok" and on_disk["baselines"]["dmdc_h2"]["params"]["history"] == 2
     diag = on_disk["diagnostics"]
     assert set(diag["selection_modes"]) == {"residual", "hybrid"}
     for name, modes in diag["selection_modes"].items():

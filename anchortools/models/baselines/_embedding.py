@@ -38,16 +38,45 @@ from anchortools.core.samples import Trajectories
 from anchortools.core.threads import single_threaded
 from anchortools.models.baselines.snapshots import snapshot_pairs
 
-__all__ = ["HISTORY_CONSTRAINT", "DelayEmbedding", "companion_operator", "embed_sequences", "embedded_size",
-           "set_delay_rows", "shift"]
+__all__ = ["HISTORY_CONSTRAINT", "MAX_EMBEDDED_SIZE", "DelayEmbedding", "companion_operator", "embed_sequences",
+           "embedded_size", "embedded_size_of", "set_delay_rows", "shift"]
 
 #: Constraint of a ``history`` hyper-parameter: past samples, an integer >= 0.
 HISTORY_CONSTRAINT = Interval(0, None, "left", integer=True)
+
+#: Largest embedded state the saved form describes (checked before any array is built: a
+#: file's header cannot make the shapes' computation allocate).
+MAX_EMBEDDED_SIZE = 1_000_000
 
 
 def embedded_size(n_x: int, n_u: int, history: int) -> int:
     """Size ``n_x (h + 1) + n_u h`` of the embedded state."""
     return n_x * (history + 1) + n_u * history
+
+
+def embedded_size_of(params: dict, n_x: int, n_u: int) -> int:
+    """:func:`embedded_size` for the JSON parameters of a saved model (``history``, default 0).
+
+    Parameters
+    ----------
+    params : dict
+        JSON parameters.
+    n_x, n_u : int
+        State and input sizes.
+
+    Returns
+    -------
+    int
+        ValueError when ``history`` is not an integer >= 0 or the embedded state exceeds
+        :data:`MAX_EMBEDDED_SIZE` entries.
+    """
+    h = params.get("history", 0)
+    if not HISTORY_CONSTRAINT.accepts(h):
+        raise ValueError(f"history must be an integer >= 0, got {h!r}")
+    n_z = embedded_size(n_x, n_u, int(h))
+    if n_z > MAX_EMBEDDED_SIZE:
+        raise ValueError(f"history={h} makes an embedded state of {n_z} entries (at most {MAX_EMBEDDED_SIZE})")
+    return n_z
 
 
 def embed_sequences(x, u, history: int, u_rest) -> np.ndarray:

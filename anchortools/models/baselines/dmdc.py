@@ -23,7 +23,8 @@ import numpy as np
 
 from anchortools.core._validation import Interval, Optional
 from anchortools.models.features import IdentityLift
-from anchortools.models.baselines._embedding import HISTORY_CONSTRAINT, companion_operator, embedded_size, set_delay_rows
+from anchortools.models.baselines._embedding import (HISTORY_CONSTRAINT, companion_operator, embedded_size,
+                                                     embedded_size_of, set_delay_rows)
 from anchortools.models.baselines.koopman import edmd_operator
 from anchortools.models.baselines.lifted import LiftedLinearPredictor, spectral_radius
 
@@ -114,7 +115,7 @@ class DMDc(LiftedLinearPredictor):
         dict
             name -> ``(*shape, dtype kind)``.
         """
-        return cls._operator_shapes(embedded_size(n_x, n_u, int(params.get("history", 0))) + n_u, n_x)
+        return cls._operator_shapes(embedded_size_of(params, n_x, n_u) + n_u, n_x)
 
     def set_arrays(self, arrays: dict, n_x: int, n_u: int):
         """Restore a fit from :meth:`get_arrays` output. Returns self.

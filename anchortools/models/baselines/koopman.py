@@ -42,7 +42,7 @@ from anchortools.core.threads import single_threaded
 from anchortools.core._validation import AnyOf, Callable, InstanceOf, Interval, Optional, Options, Sequence
 from anchortools.core.estimator import check_fit_data
 from anchortools.models.features import ConcatLift, HermiteLift, IdentityLift, QuadraticLift, make_lift
-from anchortools.models.baselines._embedding import HISTORY_CONSTRAINT, embedded_size, set_delay_rows
+from anchortools.models.baselines._embedding import HISTORY_CONSTRAINT, embedded_size, embedded_size_of, set_delay_rows
 from anchortools.models.baselines.lifted import LIFT_CONSTRAINT, LiftedLinearPredictor, fit_state_lift, spectral_radius
 from anchortools.models.baselines.snapshots import snapshot_pairs, time_ordered_split
 
@@ -431,7 +431,7 @@ class EDMDKoopman(LiftedLinearPredictor):
         dict
             name -> ``(*shape, dtype kind)``; ValueError for a lift that does not fit.
         """
-        n_z = embedded_size(n_x, n_u, int(params.get("history", 0)))
+        n_z = embedded_size_of(params, n_x, n_u)
         lift = make_lift(params.get("lift", "hermite")).fit_width(n_z)
         return cls._operator_shapes(lift.n_output_features_ + n_u, n_x)
 

@@ -46,7 +46,7 @@ from sklearn.utils.validation import check_is_fitted
 from anchortools.core._validation import InstanceOf, Interval, Sequence
 from anchortools.models.anchors import NeuralPrior
 from anchortools.core.normalization import DEFAULT_EPS, ZScore
-from anchortools.models.baselines._embedding import HISTORY_CONSTRAINT
+from anchortools.models.baselines._embedding import HISTORY_CONSTRAINT, embedded_size_of
 from anchortools.models.baselines._normalised import NormalisedStatePredictor
 
 __all__ = ["MLPDynamics"]
@@ -194,6 +194,7 @@ class MLPDynamics(NormalisedStatePredictor):
         sizes = list(params.get("hidden_layer_sizes", cls().hidden_layer_sizes))
         out = {**cls._normalisation_shapes(n_x, n_u),
                "network/W0_state": (None, sizes[0], "f"), "network/W0_input": (n_u, sizes[0], "f")}
+        embedded_size_of(params, n_x, n_u)  # history checked: an integer >= 0, a bounded embedded state
         h = int(params.get("history", 0))
         if h:
             out.update({"network/W0_past_state": (h, None, sizes[0], "f"), "network/W0_past_input": (h, n_u, sizes[0], "f")})
