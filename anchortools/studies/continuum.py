@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from anchortools.models.baselines.names import BASELINES as MODEL_BASELINES, baseline_family, make_baseline
+from anchortools.models.baselines.names import BASELINES as MODEL_BASELINES, baseline_params, make_baseline
 from anchortools.data.dataset_files import Dataset, load_dataset
 from anchortools.data.generation import generate_dataset
 from anchortools.core.metrics import score_rollouts, tip_lag
@@ -132,9 +132,10 @@ class ContinuumConfig:
     lifts : tuple of str
         Residual lifts of the lift ablation (besides identity).
     baselines : tuple of str
-        Extra baselines (see :data:`BASELINES`).
+        Extra baselines (see :data:`BASELINES`; ``<key>_h<k>``: with k past samples).
     baseline_params : dict
-        Per baseline, constructor overrides (e.g. a smaller MLP for the quick preset).
+        Per baseline, constructor overrides (e.g. a smaller MLP for the quick preset); a
+        ``<key>_h<k>`` also takes those of ``<key>`` (:func:`baseline_overrides`).
     fit_fraction : float
         Share of the training trajectories each seeded sweep run fits on (the artifact uses 70 %).
     seed : int
@@ -425,8 +426,7 @@ def baseline_overrides(config, name: str) -> dict:
     -------
     dict
     """
-    params = config.baseline_params
-    return {**params.get(baseline_family(name, BASELINES), {}), **params.get(name, {})}
+    return baseline_params(config.baseline_params, name)
 
 
 def run_baselines(ds, config, std, progress) -> dict:

@@ -35,6 +35,7 @@ from anchortools.core.rollouts import rollout_trajectories
 from anchortools.data.dataset_files import load_dataset
 from anchortools.data.generation import generate_dataset
 from anchortools.data.inputs import P2_PEAK, WaveformDistribution
+from anchortools.models.baselines.names import baseline_params
 from anchortools.models.predictors import TABLE1_PREDICTORS, make_predictor
 from anchortools.studies.plant_diagnostics import plant_first_mode, quasi_static_error
 
@@ -67,9 +68,10 @@ class BandMap:
     amplitude_half_width : float
         Amplitude band half-width (m).
     baselines : tuple of str
-        Baselines beside the five predictors (keys of ``continuum.BASELINES``).
+        Baselines beside the five predictors (keys of ``continuum.BASELINES``, or ``<key>_h<k>``
+        with k past samples).
     baseline_params : dict
-        Per baseline, constructor overrides.
+        Per baseline, constructor overrides (a ``<key>_h<k>`` also takes those of ``<key>``).
     """
 
     train_centres: tuple = (0.3, 0.6, 0.9, 1.2)
@@ -234,7 +236,7 @@ def run_band_map(out, spec: BandMap, *, mlp: dict, make_baseline, stages, worker
                 fitted[name] = make_predictor(name, **params, **extra).fit(train, equilibria)
             std = fitted["hybrid"].x_scaler_.std_
             for name in spec.baselines:
-                fitted[name] = make_baseline(name, spec.baseline_params.get(name, {})).fit(train)
+                fitted[name] = make_baseline(name, baseline_params(spec.baseline_params, name)).fit(train)
             cells = {}
             for ct, (_, test, _) in tests.items():
                 cells[f"{ct:g}"] = {}

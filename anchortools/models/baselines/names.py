@@ -17,7 +17,7 @@ from anchortools.models.baselines.n4sid import N4SID
 from anchortools.models.baselines.sindy import SINDYc
 from anchortools.models.features import IdentityLift
 
-__all__ = ["BASELINES", "LABELS", "baseline_family", "baseline_label", "make_baseline"]
+__all__ = ["BASELINES", "LABELS", "baseline_family", "baseline_label", "baseline_params", "make_baseline"]
 
 #: name -> (class, constructor keyword arguments).
 BASELINES = {
@@ -62,6 +62,27 @@ def baseline_family(name: str, registry: dict | None = None) -> str:
     str
     """
     return _split(name, BASELINES if registry is None else registry)[0]
+
+
+def baseline_params(params: dict, name: str) -> dict:
+    """The constructor overrides of ``name`` in a per-baseline table: for ``<key>_h<k>`` the
+    entry of ``<key>`` (so ``"mlp_h2"`` keeps the table's ``"mlp"`` network size) updated with
+    the name's own, else the name's entry.
+
+    Parameters
+    ----------
+    params : dict
+        Baseline name -> constructor overrides.
+    name : str
+        A baseline name (not checked here: :func:`make_baseline` does).
+
+    Returns
+    -------
+    dict
+    """
+    match = _WITH_HISTORY.match(name)
+    family = match["family"] if match is not None else name
+    return {**params.get(family, {}), **params.get(name, {})}
 
 
 def baseline_label(name: str) -> str:
