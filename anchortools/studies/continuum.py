@@ -40,9 +40,8 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from anchortools.models.baselines import N4SID, DMDc, EDMDKoopman, MLPDynamics, SINDYc
+from anchortools.models.baselines.names import BASELINES as MODEL_BASELINES, baseline_params, make_baseline
 from anchortools.data.dataset_files import Dataset, load_dataset
-from anchortools.models.features import IdentityLift
 from anchortools.data.generation import generate_dataset
 from anchortools.core.metrics import score_rollouts, tip_lag
 from anchortools.studies.plant_diagnostics import frequency_response, plant_rollout, quasi_static_error
@@ -67,7 +66,8 @@ from anchortools.studies.continuum_report import write_figures, write_report
 from anchortools.studies.stages import Stages as _Stages
 from anchortools.studies.stages import data_fingerprint as _data_fingerprint
 
-__all__ = ["PAPER", "PRESETS", "ContinuumConfig", "Persistence", "reproduce_continuum", "run_data_set", "run_regime"]
+__all__ = ["BASELINES", "PAPER", "PRESETS", "ContinuumConfig", "Persistence", "baseline_overrides", "reproduce_continuum",
+           "run_data_set", "run_regime"]
 
 #: The paper's Table I (OOD, N_test = 19): state RMSE, backbone cm, tip cm, tip orientation deg.
 #: Its "state RMSE" equals the authors' artifact's *raw* figure (see artifact notes).
@@ -132,9 +132,10 @@ class ContinuumConfig:
     lifts : tuple of str
         Residual lifts of the lift ablation (besides identity).
     baselines : tuple of str
-        Extra baselines (see :data:`BASELINES`).
+        Extra baselines (see :data:`BASELINES`; ``<key>_h<k>``: with k past samples).
     baseline_params : dict
-        Per baseline, constructor overrides (e.g. a smaller MLP for the quick preset).
+        Per baseline, constructor overrides (e.g. a smaller MLP for the quick preset); a
+        ``<key>_h<k>`` also takes those of ``<key>`` (:func:`baseline_overrides`).
     fit_fraction : float
         Share of the training trajectories each seeded sweep run fits on (the artifact uses 70 %).
     seed : int
@@ -216,7 +217,9 @@ _NOT_PER_REGIME = ("arms", "data_seeds", "certified", "band_map", "authors_code"
 
 #: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
 #: MLPs, no regime map. ``paper``: the three arms (``dynamic``, ``resonant``, ``stiff``), three data
-#: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map.
+#: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map, and DMDc and the
+#: MLP with two past samples among the baselines (``dmdc_h2``, ``mlp_h2``: about 1 s and 55 s per
+#: data set on the dynamic arm's, against 97 s for the memoryless MLP).
 PRESETS = {
     "quick": ContinuumConfig(
         "quick", arms=("dynamic",), data_seeds=(0,),
@@ -224,7 +227,8 @@ PRESETS = {
         baseline_params={"mlp": {"hidden_layer_sizes": (256, 256), "max_iter": 40}}, map_scales=(),
         certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)), band_map=None, authors_code=False,
     ),
-    "paper": ContinuumConfig("paper", arms=("dynamic", "resonant", "stiff")),
+    "paper": ContinuumConfig("paper", arms=("dynamic", "resonant", "stiff"),
+                             baselines=(*ContinuumConfig.baselines, "dmdc_h2", "mlp_h2")),
 }
 
 
@@ -394,20 +398,35 @@ class Persistence:
         return np.repeat(x0[:, None, :], np.asarray(u).shape[1] + 1, axis=1)
 
 
-#: Extra baselines: name -> (class, constructor kwargs).
-BASELINES = {
-    "persistence": (Persistence, {}),
-    "dmdc": (DMDc, {}),
-    "edmdc": (EDMDKoopman, {"lift": IdentityLift()}),
-    "n4sid": (N4SID, {}),
-    "sindyc": (SINDYc, {}),
-    "mlp": (MLPDynamics, {}),
-}
+#: Extra baselines: name -> (class, constructor kwargs): persistence and
+#: :data:`anchortools.models.baselines.names.BASELINES`. Those with a ``history`` parameter (dmdc,
+#: edmdc, sindyc, mlp) also come with memory as ``<name>_h<k>``, e.g. ``"dmdc_h2"``: the same
+#: baseline with ``history=k`` (delay embedding, :mod:`anchortools.models.baselines._embedding`).
+BASELINES = {"persistence": (Persistence, {}), **MODEL_BASELINES}
 
 
 def _make_baseline(name: str, overrides: dict):
-    cls, kwargs = BASELINES[name]
-    return cls(**{**kwargs, **overrides})
+    """The unfitted baseline ``name`` (a :data:`BASELINES` key, or ``<key>_h<k>`` with history k)."""
+    return make_baseline(name, overrides, BASELINES)
+
+
+def baseline_overrides(config, name: str) -> dict:
+    """The constructor overrides of the baseline ``name``: ``config.baseline_params`` of its
+    family (``"mlp"`` for ``"mlp_h2"``, so a variant with memory keeps the preset's network size),
+    updated with the name's own entry.
+
+    Parameters
+    ----------
+    config : ContinuumConfig or BandMap
+        Has ``baseline_params``.
+    name : str
+        A baseline name (:data:`BASELINES`).
+
+    Returns
+    -------
+    dict
+    """
+    return baseline_params(config.baseline_params, name)
 
 
 def run_baselines(ds, config, std, progress) -> dict:
@@ -415,7 +434,7 @@ def run_baselines(ds, config, std, progress) -> dict:
     a baseline whose optional library is missing is reported as skipped, with the reason."""
     out = {}
     for name in config.baselines:
-        model = _make_baseline(name, config.baseline_params.get(name, {}))
+        model = _make_baseline(name, baseline_overrides(config, name))
         t0 = time.perf_counter()
         try:
             model.fit(ds.train)

@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 from anchortools.io.reports import fmt, markdown_table
+from anchortools.models.baselines.names import baseline_label
 from anchortools.studies.styles import LABELS
 
 __all__ = ["certified_section"]
 
 LABEL = "CERTIFIED ANCHORED"
-BASELINE_LABELS = {"dmdc": "DMDc", "edmdc": "EDMDc", "n4sid": "N4SID", "sindyc": "SINDYc", "mlp": "MLP"}
 
 
 def _name(key: str) -> str:
-    return LABELS.get(key, BASELINE_LABELS.get(key, key))
+    return LABELS.get(key, baseline_label(key))  # baselines with memory: "DMDc (h = 2)"
 
 
 def _configuration(chosen: dict) -> str:
