@@ -40,9 +40,8 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from sklearn.utils.validation import check_is_fitted
 
-__all__ = ["CasadiForm", "MemorylessForm", "SavesArrays", "rest_history"]
+__all__ = ["CasadiForm", "SavesArrays", "rest_history"]
 
 
 @runtime_checkable
@@ -95,49 +94,6 @@ class CasadiForm(Protocol):
         -------
         array (m, n_z)
         """
-
-
-class MemorylessForm:
-    """The state-space form's bookkeeping of a memoryless model (z = x): ``n_z_``,
-    ``casadi_output`` and ``encode``; the model supplies ``casadi_step`` (a mixin of
-    :class:`~anchortools.core.estimator.Predictor` subclasses, which set ``_fitted_attr``)."""
-
-    @property
-    def n_z_(self) -> int:
-        """Size of the internal state: the state itself."""
-        check_is_fitted(self, self._fitted_attr)
-        return self.n_x_
-
-    def casadi_output(self, z):
-        """The output of an internal state: the state itself.
-
-        Parameters
-        ----------
-        z : casadi.SX or casadi.MX (n_x x 1)
-            State, physical units.
-
-        Returns
-        -------
-        casadi expression (n_x x 1)
-        """
-        return z
-
-    def encode(self, x, past=None) -> np.ndarray:
-        """The internal state of measured states: the states themselves.
-
-        Parameters
-        ----------
-        x : array (m, n_x)
-            Measured states, physical units.
-        past : tuple or None
-            Unused (memoryless).
-
-        Returns
-        -------
-        array (m, n_x)
-        """
-        check_is_fitted(self, self._fitted_attr)
-        return np.array(x, dtype=float, ndmin=2)
 
 
 @runtime_checkable

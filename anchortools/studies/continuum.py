@@ -217,9 +217,10 @@ _NOT_PER_REGIME = ("arms", "data_seeds", "certified", "band_map", "authors_code"
 
 #: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
 #: MLPs, no regime map. ``paper``: the three arms (``dynamic``, ``resonant``, ``stiff``), three data
-#: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map, and DMDc and the
-#: MLP with two past samples among the baselines (``dmdc_h2``, ``mlp_h2``: about 1 s and 55 s per
-#: data set on the dynamic arm's, against 97 s for the memoryless MLP).
+#: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map, and DMDc with two
+#: past samples among the baselines (``dmdc_h2``, about 1 s per data set). ``mlp_h2`` is left out:
+#: 55 s per data set (nine of them) on a preset over its time goal, and on the dynamic arm's
+#: seed-0 data the MLP with two past samples was worse than without (10.97 vs 6.70 cm backbone).
 PRESETS = {
     "quick": ContinuumConfig(
         "quick", arms=("dynamic",), data_seeds=(0,),
@@ -228,7 +229,7 @@ PRESETS = {
         certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)), band_map=None, authors_code=False,
     ),
     "paper": ContinuumConfig("paper", arms=("dynamic", "resonant", "stiff"),
-                             baselines=(*ContinuumConfig.baselines, "dmdc_h2", "mlp_h2")),
+                             baselines=(*ContinuumConfig.baselines, "dmdc_h2")),
 }
 
 
