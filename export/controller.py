@@ -97,7 +97,9 @@ class DisturbanceEstimator:
         all of this is in z: the parallel model starts at ``encode(x)`` and then carries
         ``z_hat`` itself (the recommended estimator for latent and delay-embedded models); the
         other estimators re-encode each measurement with ``encode(x)`` (no past: exact for
-        memoryless models).
+        memoryless models), or, for a model with its own state estimator (``correct(z, u, x)``,
+        the Kalman filter of :class:`~anchortools.models.latent.LatentAnchoredPredictor`), update
+        the previous estimate with it.
     gain : float in (0, 1], default=1.0
         First-order filter ``d <- d + gain (d_raw - d)``; 1 uses the latest residual as is
         (with ``"parallel"`` a gain < 1 is the IMC robustness filter).
@@ -341,6 +343,7 @@ class MPController:
         self.config = cfg = config or ControllerConfig()
         self.model = model
         self.n_z, self.n_u = int(model.n_z_), int(model.n_u_)
+        self._correct = getattr(model, "correct", None) if callable(getattr(model, "correct", None)) else None
         z, u = ca.MX.sym("z", self.n_z), ca.MX.sym("u", self.n_u)
         y_full = model.casadi_output(z)
         self.n_x = int(y_full.size1())
@@ -541,6 +544,12 @@ class MPController:
     def _encode(self, x):
         return np.asarray(self.model.encode(x[None]), dtype=float).reshape(self.n_z)
 
+    def _measured_state(self, x, u_applied):
+        """The model's own state estimator (``correct``: a latent model's Kalman filter) from the
+        previous state estimate, the input applied since and the new measurement."""
+        z = np.asarray(self._correct(self._z_prev[None], u_applied[None], x[None]), dtype=float).reshape(self.n_z)
+        return z if np.all(np.isfinite(z)) else self._encode(x)
+
     def _update_disturbance(self, x, u_applied):
         """Update the estimate from the measured x; return the z the prediction starts from."""
         est = self.config.estimator
@@ -556,7 +565,7 @@ class MPController:
             raw = x[self.outputs] - self._y(self._z_hat)
             self._d = self._d + float(est.gain) * (raw - self._d)
             return self._z_hat
-        z = self._encode(x)
+        z = self._encode(x) if self._z_prev is None or self._correct is None else self._measured_state(x, u_applied)
         if est.model is not None and self._z_prev is not None:
             pred = self.predict_next(self._z_prev, u_applied)
             raw = x[self.outputs] - self._y(pred) if est.model == "output" else z - pred

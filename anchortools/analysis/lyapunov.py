@@ -140,7 +140,11 @@ def _affine_offset(predictor) -> bool:
 def _offset_box(predictor, lo, hi) -> tuple[np.ndarray, np.ndarray]:
     """An enclosure of ``c(u)`` over the input box (module docstring): on the newest state
     ``beta P(u) N + g(u)`` with ``N = I + J``, on the embedded input slot ``u`` itself, zero on
-    the rest of the past."""
+    the rest of the past; a model with its own ``offset_box(lo, hi)`` (the latent anchored
+    predictor's joint state) gives it."""
+    own = getattr(predictor, "offset_box", None)
+    if callable(own):
+        return own(lo, hi)
     beta, n_x, n_u = predictor.effective_beta, predictor.n_x_, predictor.n_u_
     n_z = predictor.n_z_
     p_lo, p_hi = predictor.anchor_.output_box(lo, hi)
@@ -169,10 +173,11 @@ def lyapunov_certificate(predictor, rate: float | None = None) -> LyapunovCertif
 
     Parameters
     ----------
-    predictor : AnchoredPredictor
+    predictor : AnchoredPredictor or LatentAnchoredPredictor
         Fitted, with an equilibrium anchor (linear lift, or neural) or none, ``clip_x=None`` and
         a residual (if any) with a linear lift and ``clip=None``; ``clip_u`` is allowed. With
-        ``history`` > 0 the certificate is on the embedded (companion-form) state.
+        ``history`` > 0 the certificate is on the embedded (companion-form) state, for a
+        latent anchored predictor on the joint state ``[z; s]``.
     rate : float in (rho(A), 1), optional
         The r of the Lyapunov equation; default ``(1 + rho(A)) / 2``.
 

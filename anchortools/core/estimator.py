@@ -104,6 +104,12 @@ class Predictor(BaseEstimator):
         """Whether ``fit`` needs static equilibria (D2)."""
         return False
 
+    @property
+    def has_memory(self) -> bool:
+        """Whether predictions depend on samples before the newest measurement (a delay
+        embedding, ``history`` > 0, or a latent state); such a model's ``rollout`` takes ``past=``."""
+        return bool(getattr(self, "history", 0))
+
     # ------------------------------------------------------------------ fitting
     def _validate_params(self) -> None:
         validate_params(type(self).__name__, self.get_params(deep=False), self._parameter_constraints)
@@ -192,8 +198,9 @@ class Predictor(BaseEstimator):
         u : array (n, T, n_u)
             Inputs; ``u[:, k]`` is held from step k to k + 1.
         past : tuple (x_past (n, h, n_x), u_past (n, h, n_u)), optional
-            For a model with memory (``history`` h > 0): the measured past before ``x0``,
-            oldest first; by default the plant is taken at rest at ``x0`` with zero input.
+            For a model with memory (:attr:`has_memory`: ``history`` h > 0, or a latent state):
+            the measured past before ``x0``, oldest first; by default the plant is taken at rest
+            at ``x0`` (with zero input for a delay embedding).
 
         Returns
         -------
@@ -206,8 +213,9 @@ class Predictor(BaseEstimator):
             out = np.full((x0.shape[0], u.shape[1] + 1, self.n_x_), np.nan)
             out[:, 0] = x0
             return out
-        if past is not None and not getattr(self, "history", 0):
-            raise ValueError(f"{type(self).__name__}.rollout: past= is for models with memory (history > 0)")
+        if past is not None and not self.has_memory:
+            raise ValueError(f"{type(self).__name__}.rollout: past= is for models with memory (history > 0 or a "
+                             "latent state)")
         with np.errstate(all="ignore"):
             return self._rollout(x0, u) if past is None else self._rollout(x0, u, past=past)
 

@@ -11,7 +11,8 @@ The entry ``__header__`` is a uint8 array holding UTF-8 JSON::
      "sha256": "...", "hmac_sha256": "..." (only when saved with a key)}
 
 Any model with the :class:`~anchortools.core.capabilities.SavesArrays` capability that the
-toolkit ships (:data:`MODELS`: the anchored predictors and the linear and MLP baselines) is
+toolkit ships (:data:`MODELS`: the anchored predictors, the latent anchored predictor and the
+linear and MLP baselines) is
 saved this way: its hyper-parameters as JSON (components as ``{"type", "params"}``, lifts as
 their spec), its fit as numeric arrays named ``<part>/<field>`` (``x_scaler/mean``,
 ``anchor/coef``, ...), each listed in the header with its shape. A one-step anchor (a CasADi
@@ -62,6 +63,7 @@ from anchortools.core._validation import Optional
 from anchortools.core.capabilities import SavesArrays
 from anchortools.models.baselines import DMDc, EDMDKoopman, MLPDynamics, N4SID
 from anchortools.models.features import lift_from_spec, make_lift
+from anchortools.models.latent import LatentAnchoredPredictor
 from anchortools.models.predictors import AnchoredPredictor, preset_name
 from anchortools.versions import __version__
 
@@ -90,7 +92,7 @@ MAX_ARRAY_BYTES = 1 << 30
 
 #: The models a file can hold, by the class name its header stores: every shipped estimator
 #: with the :class:`~anchortools.core.capabilities.SavesArrays` capability.
-MODELS = {cls.__name__: cls for cls in (AnchoredPredictor, N4SID, DMDc, EDMDKoopman, MLPDynamics)
+MODELS = {cls.__name__: cls for cls in (AnchoredPredictor, LatentAnchoredPredictor, N4SID, DMDc, EDMDKoopman, MLPDynamics)
           if all(callable(getattr(cls, m, None)) for m in ("get_arrays", "array_shapes", "set_arrays"))}
 
 

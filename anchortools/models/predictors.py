@@ -21,6 +21,10 @@ name                   anchor, residual                                       pa
 ``physics_hybrid``     :class:`OneStepPrior`, :class:`Residual`                IV-B
 =====================  =====================================================  ==========
 
+and, with a linear latent-state residual (:class:`~anchortools.models.latent.LatentAnchoredPredictor`,
+:data:`LATENT_PRESETS`): ``latent_hybrid`` (:class:`EquilibriumPrior`) and
+``latent_neural_hybrid`` (:class:`NeuralPrior`).
+
 Component parameters are set with scikit-learn's nested names, e.g.
 ``make_predictor("hybrid", beta=0.75, residual__alpha=1.0, residual__clip=2.0)``.
 ``residual__form="direct"`` makes the ridge regress the next state instead of the residual
@@ -61,10 +65,11 @@ from anchortools.models.certificate import Certificate
 from anchortools.core.capabilities import rest_history
 from anchortools.core.estimator import Predictor
 from anchortools.core.normalization import DEFAULT_EPS, ZScore
+from anchortools.models.latent import LatentAnchoredPredictor
 from anchortools.models.residual import Residual
 from anchortools.core.rollouts import rollout_map
 
-__all__ = ["AnchoredPredictor", "PRESETS", "TABLE1_PREDICTORS", "make_predictor", "preset_name"]
+__all__ = ["AnchoredPredictor", "LATENT_PRESETS", "PRESETS", "TABLE1_PREDICTORS", "make_predictor", "preset_name"]
 
 _positive = Interval(0, None, "neither")
 
@@ -765,31 +770,42 @@ PRESETS: dict[str, tuple[type | None, bool]] = {
     "physics_hybrid": (OneStepPrior, True),
 }
 
+#: The presets of :func:`make_predictor` with a linear latent-state residual
+#: (:class:`~anchortools.models.latent.LatentAnchoredPredictor`): name -> anchor class.
+LATENT_PRESETS: dict[str, type] = {
+    "latent_hybrid": EquilibriumPrior,
+    "latent_neural_hybrid": NeuralPrior,
+}
+
 #: The five predictors of the paper's Table I.
 TABLE1_PREDICTORS = ("equilibrium_prior", "neural_prior", "residual", "hybrid", "neural_hybrid")
 
 
-def make_predictor(name: str, **params) -> AnchoredPredictor:
-    """A preset of :data:`PRESETS` with its default components, then ``set_params(**params)``.
+def make_predictor(name: str, **params):
+    """A preset of :data:`PRESETS` or :data:`LATENT_PRESETS` with its default components, then
+    ``set_params(**params)``.
 
     Parameters
     ----------
     name : str
-        One of :data:`PRESETS`.
+        One of :data:`PRESETS` or :data:`LATENT_PRESETS`.
     **params
         Parameters of the predictor (``beta``, ``clip_x``, ...) and of its components by
         nested name (``anchor__alpha``, ``residual__lift``, ``anchor__function``, ...).
 
     Returns
     -------
-    AnchoredPredictor
+    AnchoredPredictor or LatentAnchoredPredictor
         Unfitted.
     """
-    if name not in PRESETS:
-        raise ValueError(f"unknown predictor {name!r}; choose one of {list(PRESETS)}")
-    anchor_cls, has_residual = PRESETS[name]
-    predictor = AnchoredPredictor(anchor=None if anchor_cls is None else anchor_cls(),
-                                  residual=Residual() if has_residual else None)
+    if name in LATENT_PRESETS:
+        predictor = LatentAnchoredPredictor(anchor=LATENT_PRESETS[name]())
+    elif name in PRESETS:
+        anchor_cls, has_residual = PRESETS[name]
+        predictor = AnchoredPredictor(anchor=None if anchor_cls is None else anchor_cls(),
+                                      residual=Residual() if has_residual else None)
+    else:
+        raise ValueError(f"unknown predictor {name!r}; choose one of {list(PRESETS) + list(LATENT_PRESETS)}")
     valid = sorted(predictor.get_params(deep=True))
     unknown = sorted(set(params) - set(valid))
     if unknown:
@@ -798,7 +814,8 @@ def make_predictor(name: str, **params) -> AnchoredPredictor:
 
 
 def preset_name(predictor) -> str | None:
-    """The :data:`PRESETS` name whose structure ``predictor`` has (None for other estimators).
+    """The :data:`PRESETS` or :data:`LATENT_PRESETS` name whose structure ``predictor`` has (None
+    for other estimators).
 
     Parameters
     ----------
@@ -809,6 +826,8 @@ def preset_name(predictor) -> str | None:
     -------
     str or None
     """
+    if isinstance(predictor, LatentAnchoredPredictor):
+        return next((name for name, cls in LATENT_PRESETS.items() if type(predictor.anchor) is cls), None)
     if not isinstance(predictor, AnchoredPredictor):
         return None
     structure = (None if predictor.anchor is None else type(predictor.anchor), predictor.residual is not None)

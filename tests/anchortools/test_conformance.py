@@ -19,7 +19,7 @@ import pytest
 from sklearn.base import BaseEstimator, clone
 from sklearn.exceptions import NotFittedError
 
-from anchortools import PRESETS, Trajectories, make_predictor, save_predictor
+from anchortools import LATENT_PRESETS, PRESETS, Trajectories, make_predictor, save_predictor
 from anchortools.core._validation import InvalidParameterError
 from anchortools.models.baselines import DMDc, DirectEncodingKoopman, EDMDKoopman, MLPDynamics, N4SID, ResidualKoopman, SINDYc
 from anchortools.core.estimator import Predictor
@@ -38,6 +38,7 @@ class Spec(NamedTuple):
     supports_save: bool  # anchortools.save_predictor(model, path) / load_predictor(path)
     bad_param: tuple  # (name, value) that the parameter constraints reject
     requires: str | None = None  # optional library, skipped when missing
+    markov: bool = True  # the rollout iterates step (False: a latent state carried between steps)
 
 
 def _template_field(plant):
@@ -78,6 +79,13 @@ ESTIMATORS: list[Spec] = [
                                                                  ridge=[0.0, 1e-6]),
          False, False, ("gamma_grid", [0.5, -1.0])),
     Spec("n4sid", lambda plant: N4SID(), False, True, ("order", 0)),
+    *[Spec(name, lambda plant, name=name: make_predictor(name, order=3, **({"anchor__hidden_layer_sizes": (16,),
+                                                                           "anchor__max_iter": 20}
+                                                                          if "neural" in name else {})),
+           True, True, ("latent_input", "state"), markov=False) for name in LATENT_PRESETS],
+    Spec("latent-prior", lambda plant: make_predictor("latent_hybrid", order=2, latent_input="prior", prior_rank=2,
+                                                      clip_u=8.0, block_rows=2), True, True, ("noise_floor", 0.0),
+         markov=False),
     Spec("sindyc", lambda plant: SINDYc(threshold=0.0, ridge=0.0), False, False, ("max_iter", 0), "pysindy"),
     Spec("mlp", lambda plant: MLPDynamics(hidden_layer_sizes=(16,), max_iter=5, batch_size=64), False, True,
          ("hidden_layer_sizes", (16, 0))),
@@ -196,14 +204,16 @@ def test_fit_needs_trajectories(spec, linear_plant, linear_data):
 
 
 # ---------------------------------------------------------------------------- prediction
-def test_rollout_iterates_step(fitted, test_data):
+def test_rollout_iterates_step(spec, fitted, test_data):
+    """A model with a latent state steps from rest (its ``step``), and its rollout carries the
+    latent state on: only the first step is ``step``."""
     est, _ = fitted
     u = test_data.u[:, :25]
     pred = est.rollout(test_data.x[:, 0], u)
     assert pred.shape == (4, 26, 6)
     np.testing.assert_array_equal(pred[:, 0], test_data.x[:, 0])
     assert np.isfinite(pred).all()
-    for k in range(u.shape[1]):
+    for k in range(u.shape[1] if spec.markov else 1):
         one = est.step(pred[:, k], u[:, k])
         assert np.max(np.abs(one - pred[:, k + 1])) <= 1e-10 * np.max(np.abs(pred[:, k + 1])), k
 

@@ -33,16 +33,12 @@ the measured ``x0`` itself, the output of ``encode(x0)`` its projection onto the
 In closed loop, re-encoding each new measurement restarts the latent state from it, as the
 open-loop protocol does at ``x0``.
 
-**Algorithm.** Block Hankel matrices with ``i`` block rows are built *per trajectory* and their
-columns concatenated, so no column straddles two trajectories. The oblique projection
-``O_i = Y_f /_{U_f} W_p`` (``W_p = [U_p; Y_p]``; least squares on row-centred data) gives, from
-its SVD ``U_1 S_1 V_1^T`` truncated to the order, the extended observability matrix
-``Gamma_i = U_1 S_1^{1/2}`` and the state sequence ``X_i = Gamma_i^+ O_i = S_1^{1/2} V_1^T``.
-Consecutive columns of one trajectory are consecutive times, so ``[A B c]`` follows by least
-squares from the within-trajectory pairs ``(X_i[:, k], v, X_i[:, k+1])`` and ``[C e]`` from
-``Y_{i|i}`` on ``[X_i; 1]`` (one state sequence, as nfoursid does for a single record, rather
-than a second projection for ``X_{i+1}``). Noise-free data of an affine plant whose state is the
-output, with persistently exciting inputs, are recovered exactly.
+**Algorithm.** :mod:`anchortools.models.subspace` (the toolkit's one multi-experiment subspace
+routine, shared with :class:`~anchortools.models.latent.LatentAnchoredPredictor`): block Hankel
+matrices per trajectory, the oblique projection, the state sequence from its SVD, ``[A B c]``
+from the within-trajectory state pairs and ``[C e]`` from the outputs on ``[X_i; 1]``, without
+feedthrough. Noise-free data of an affine plant whose state is the output, with persistently
+exciting inputs, are recovered exactly.
 
 **Why not nfoursid.** ``nfoursid`` 1.0.2 (tested, works on numpy 2) identifies from a single
 record. Concatenating the training trajectories makes Hankel columns straddle the joins, which
@@ -61,34 +57,9 @@ from anchortools.core._validation import Interval, Optional
 from anchortools.core.rollouts import rollout_map
 from anchortools.models.baselines._normalised import NormalisedStatePredictor
 from anchortools.models.baselines.lifted import spectral_radius
+from anchortools.models.subspace import choose_block_rows, fit_output_equation, fit_state_equation, state_sequence
 
 __all__ = ["N4SID"]
-
-#: Upper end of the automatic choice of block rows.
-MAX_AUTO_BLOCK_ROWS = 10
-#: The automatic choice keeps at least this many Hankel windows per projection regressor.
-WINDOWS_PER_REGRESSOR = 5
-
-
-def _hankel(w: np.ndarray, start: int, rows: int, cols: int) -> np.ndarray:
-    """Block Hankel matrix of w (T, d) with block rows w[start + r : start + r + cols].T, r < rows."""
-    return np.vstack([w[start + r: start + r + cols].T for r in range(rows)]) if rows else np.zeros((0, cols))
-
-
-def _lstsq(regressors: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """Minimum-norm least-squares coefficients L with targets ~ L @ regressors (rows = channels)."""
-    return np.linalg.lstsq(regressors.T, targets.T, rcond=None)[0].T
-
-
-def _oblique(y_future, w_past, u_future):
-    """Oblique projection of the rows of y_future onto w_past along u_future (all row-centred)."""
-    coef = _lstsq(np.vstack([w_past, u_future]), y_future)
-    return coef[:, : w_past.shape[0]] @ w_past
-
-
-def _n_regressors(i: int, n_y: int, n_u: int) -> int:
-    """Rows of the projection regressor [U_p; Y_p; U_f]."""
-    return i * (2 * n_u + n_y)
 
 
 class N4SID(NormalisedStatePredictor):
@@ -156,59 +127,15 @@ class N4SID(NormalisedStatePredictor):
         if n > n_y:
             raise ValueError(f"{owner}: order={n} exceeds the {n_y} varying state dimensions; the rollout is "
                              f"initialised from x0 alone, which needs order <= n_y")
-        t_min = min(z.shape[1] for z, _ in sets)
-
-        def n_windows(i):
-            return sum(z.shape[0] * (z.shape[1] - 2 * i + 1) for z, _ in sets)
-
-        if block_rows is None:
-            ok = [i for i in range(1, MAX_AUTO_BLOCK_ROWS + 1)
-                  if 2 * i + 1 <= t_min and n_windows(i) >= WINDOWS_PER_REGRESSOR * _n_regressors(i, n_y, n_u)]
-            if not ok:
-                need = WINDOWS_PER_REGRESSOR * _n_regressors(1, n_y, n_u)
-                raise ValueError(f"{owner}: too little data: even block_rows=1 needs trajectories of >= 3 samples "
-                                 f"and >= {need} Hankel windows (have T_min={t_min}, {n_windows(1)} windows)")
-            i = ok[-1]
-        else:
-            i = block_rows
-            if 2 * i + 1 > t_min:
-                raise ValueError(f"{owner}: block_rows={i} needs trajectories of >= {2 * i + 1} samples, the "
-                                 f"shortest has {t_min}")
-            if n_windows(i) < _n_regressors(i, n_y, n_u):
-                raise ValueError(f"{owner}: block_rows={i} needs >= {_n_regressors(i, n_y, n_u)} Hankel windows, "
-                                 f"the data give {n_windows(i)}; use fewer block rows or more data")
-
-        names = ("up", "uf", "yp", "yf", "uii", "yii")
-        blocks = {k: [] for k in names}
-        same_traj = []  # column k and k + 1 are consecutive windows of one trajectory
-        for z, v in sets:
-            cols = z.shape[1] - 2 * i + 1
-            for zt, vt in zip(z, v):
-                for key, w, start, rows in (("up", vt, 0, i), ("uf", vt, i, i), ("yp", zt, 0, i),
-                                            ("yf", zt, i, i), ("uii", vt, i, 1), ("yii", zt, i, 1)):
-                    blocks[key].append(_hankel(w, start, rows, cols))
-                same_traj.append(np.r_[np.ones(cols - 1, bool), False])
-        H = {k: np.hstack(parts) for k, parts in blocks.items()}
-        same_traj = np.concatenate(same_traj)
-        u_ii, y_ii = H["uii"], H["yii"]
-        # Oblique projection on row-centred data: the offsets are left to the final regressions.
-        H = {k: h - h.mean(axis=1, keepdims=True) for k, h in H.items()}
-        O_i = _oblique(H["yf"], np.vstack([H["up"], H["yp"]]), H["uf"])
-        U, s, Vt = np.linalg.svd(O_i, full_matrices=False)
-        X = np.sqrt(s[:n])[:, None] * Vt[:n]       # = Gamma_i^+ O_i with Gamma_i = U_1 S_1^(1/2)
-        ones = np.ones((1, X.shape[1]))
-        k = np.flatnonzero(same_traj)
-        ABc = _lstsq(np.vstack([X[:, k], u_ii[:, k], ones[:, k]]), X[:, k + 1])
-        Ce = _lstsq(np.vstack([X, ones]), y_ii)
-        C, e = Ce[:, :n], Ce[:, -1]
-        C_pinv = np.linalg.pinv(C)
-
-        A, B, c = ABc[:, :n], ABc[:, n:n + n_u], ABc[:, -1]
+        i = choose_block_rows(owner, sets, n_y, n_u, block_rows)
+        seq = state_sequence(sets, n, i)
+        A, B, c = fit_state_equation(seq)
+        C, _, e = fit_output_equation(seq, feedthrough=False)
         self.A_, self.B_, self.c_, self.C_, self.e_ = A, B, c, C, e
-        self.singular_values_ = s
-        self.order_, self.block_rows_, self.n_windows_ = n, i, int(X.shape[1])
+        self.singular_values_ = seq.singular_values
+        self.order_, self.block_rows_, self.n_windows_ = n, i, seq.n_windows
         self.spectral_radius_ = spectral_radius(A)
-        self.C_pinv_ = C_pinv
+        self.C_pinv_ = np.linalg.pinv(C)
 
     # ------------------------------------------------------------------ prediction
     def _to_latent(self, z):
