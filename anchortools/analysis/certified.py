@@ -94,7 +94,7 @@ def certify(predictor) -> dict:
 
     Parameters
     ----------
-    predictor : AnchoredPredictor
+    predictor : AnchoredPredictor or LatentAnchoredPredictor
         Fitted.
 
     Returns
@@ -105,13 +105,14 @@ def certify(predictor) -> dict:
         with memory had to be scaled below :data:`MIN_PROJECTION` to be stable).
     """
     shrink = float(getattr(predictor, "shrink_factor_", 1.0))
-    if getattr(predictor, "history", 0) and shrink < MIN_PROJECTION:
+    memory = bool(getattr(predictor, "has_memory", False))  # a delay embedding or a latent state
+    if memory and shrink < MIN_PROJECTION:
         return {"kind": None, "holds": False, "refused": f"the fit had to be scaled by {shrink:.3g} (below "
                 f"{MIN_PROJECTION}) to be certified: the fit itself is not stable", "shrink_factor": shrink}
     try:
         lyapunov = lyapunov_certificate(predictor)
     except ValueError as refusal:
-        if getattr(predictor, "history", 0):
+        if memory:
             return {"kind": None, "holds": False, "refused": str(refusal)}
         try:
             prop1 = predictor.certificate().to_dict()

@@ -17,12 +17,27 @@ with feedthrough) on the per-trajectory sequences ``(w, r)``. The predictor's st
 
 **Equilibrium consistency.** At a constant input the residual must vanish, so that the model's
 equilibrium is exactly the anchor's ``P(v)``: the DC gain of the latent system is zero,
-``C (I - A)^-1 B + D = 0`` and ``C (I - A)^-1 c + e = 0``. It is enforced by constrained least
-squares: with ``s_ss(w) = (I - A)^-1 (B w + c)`` the latent steady state under ``w``, the
-output equation is ``r_k = C (s_k - s_ss(w_k))`` -- the residual is a linear map of the latent
-state's deviation from its steady state -- so ``C`` is the least-squares fit of ``r`` on that
-deviation and ``D = -C (I - A)^-1 B``, ``e = -C (I - A)^-1 c``. At rest under ``v`` the model
+``C (I - A)^-1 B + D = 0`` and ``C (I - A)^-1 c + e = 0``. With ``s_ss(w) = (I - A)^-1 (B w + c)``
+the latent steady state under ``w`` the output equation is therefore ``r_k = C (s_k - s_ss(w_k))``
+-- the residual is a linear map of the latent state's deviation from its steady state -- and
+``D = -C (I - A)^-1 B``, ``e = -C (I - A)^-1 c`` follow from ``C``. At rest under ``v`` the model
 sits at ``z = P(v)``, ``s = s_ss(w(v))``.
+
+**Output equation** (``output_fit``). ``[A B c]`` come from the subspace projection's state
+sequence (its eigenvalues beyond the margin projected, see below). ``C`` is then a linear least
+squares problem under the constraint above, fitted either
+
+* ``"rollout"`` (default): to the **open-loop rollouts** of the training trajectories from rest
+  at their first sample. With A, B, c fixed the latent states of a rollout are known, and the
+  rollout ``z_k = b_k + C phi_k`` is affine in C (``b_{k+1} = (1 - beta) b_k + beta p_k`` from
+  ``b_0 = z_0``, ``phi_{k+1} = (1 - beta) phi_k + s_k - s_ss(w_k)`` from 0), so the rollout
+  error is minimised exactly (the criterion the predictors are judged on; C = 0, the anchor's
+  pull alone, is one of the candidates, so the training rollouts are never worse than it);
+* ``"projection"``: one step ahead on the projection's state sequence (classical N4SID).
+
+On noise-free data of an LTI residual both give the exact model. ``output_rank`` lets the
+projection see the residual's leading principal directions only (a rod's 144 correlated state
+entries would otherwise swamp its regression); ``C`` is fitted on every varying dimension.
 
 **Certificate.** The joint state matrix is block triangular, ``[[(1 - beta) I, C], [0, A]]``, so
 the model is stable exactly when ``0 < beta <= 1`` and ``rho(A) < 1``. If the identified ``A`` is
@@ -154,6 +169,14 @@ class LatentAnchoredPredictor(Predictor):
         The largest admitted spectral radius of ``A`` (module docstring, "Certificate").
     noise_floor : float > 0, default=1e-6
         Relative floor of the Kalman filter's noise covariances (module docstring).
+    output_fit : {"rollout", "projection"}, default="rollout"
+        How ``C`` is fitted (module docstring, "Output equation"): to the open-loop rollouts of
+        the training trajectories (``"rollout"``), or to the subspace projection's state
+        sequence, one step ahead (``"projection"``, classical N4SID).
+    output_rank : int >= 1 or None, default=None
+        The subspace projection sees the residual's top ``output_rank`` principal directions
+        over D1 (None: every varying dimension): a rod's 144 correlated state entries would
+        otherwise swamp its regression (``i (2 n_w + n_r)`` regressors) and force one block row.
 
     Attributes
     ----------
@@ -199,6 +222,8 @@ class LatentAnchoredPredictor(Predictor):
         "eps": _positive,
         "stability_margin": Interval(0, 1, "neither"),
         "noise_floor": _positive,
+        "output_fit": Options(("rollout", "projection")),
+        "output_rank": Optional(Interval(1, None, "left", integer=True)),
     }
     _fitted_attr = "kalman_gain_"
     #: The component parameters and the classes each may hold (by the name a saved file stores).
@@ -206,7 +231,7 @@ class LatentAnchoredPredictor(Predictor):
 
     def __init__(self, anchor=None, *, beta=0.5, anchor_time_constant=None, order=4, block_rows=None,
                  latent_input="input", prior_rank=None, clip_u=None, eps=DEFAULT_EPS, stability_margin=0.99,
-                 noise_floor=1e-6):
+                 noise_floor=1e-6, output_fit="rollout", output_rank=None):
         self.anchor = anchor
         self.beta = beta
         self.anchor_time_constant = anchor_time_constant
@@ -218,6 +243,8 @@ class LatentAnchoredPredictor(Predictor):
         self.eps = eps
         self.stability_margin = stability_margin
         self.noise_floor = noise_floor
+        self.output_fit = output_fit
+        self.output_rank = output_rank
 
     # ------------------------------------------------------------------ structure
     @property
@@ -265,17 +292,20 @@ class LatentAnchoredPredictor(Predictor):
         seqs = [self._normalised_sequences(s) for s in sets]  # (zs, vs, ps) per set
         self._fit_latent_input(np.concatenate([p.reshape(-1, p.shape[2]) for _, _, p in seqs]))
         beta, var = self.effective_beta, self.varying_
+        seqs = [(zs, ps, self._latent_input(vs, ps)) for zs, vs, ps in seqs]
         records = []
-        for zs, vs, ps in seqs:
+        for zs, ps, ws in seqs:
             r = zs[:, 1:] - (1.0 - beta) * zs[:, :-1] - beta * ps[:, :-1]
-            records.append((r[..., var], self._latent_input(vs[:, :-1], ps[:, :-1])))
+            records.append((r[..., var], ws[:, :-1]))
         n_r, n_w = int(var.sum()), records[0][1].shape[2]
-        i = choose_block_rows(owner, records, n_r, n_w, None if self.block_rows is None else int(self.block_rows))
+        output_map = self._output_map(records)
+        n_q = n_r if output_map is None else output_map.shape[0]
+        i = choose_block_rows(owner, records, n_q, n_w, None if self.block_rows is None else int(self.block_rows))
         try:
-            seq = state_sequence(records, int(self.order), i)
+            seq = state_sequence(records, int(self.order), i, output_map)
         except ValueError as exc:
             raise ValueError(f"{owner}: {exc}") from None
-        self._identify(seq)
+        self._identify(seq, seqs)
         self.singular_values_, self.order_, self.block_rows_ = seq.singular_values, int(self.order), i
 
     def _normalised_sequences(self, s):
@@ -284,6 +314,17 @@ class LatentAnchoredPredictor(Predictor):
         vs = self._norm_u(s.u.reshape(-1, s.n_u)).reshape(s.u.shape)
         ps = self.anchor_.prior_values(vs.reshape(-1, s.n_u)).reshape(s.x.shape)
         return zs, vs, ps
+
+    def _output_map(self, records):
+        """The residual's top ``output_rank`` principal directions (q, n_r), or None (all outputs)."""
+        if self.output_rank is None:
+            return None
+        R = np.concatenate([r.reshape(-1, r.shape[2]) for r, _ in records])
+        q = int(self.output_rank)
+        if q > R.shape[1]:
+            raise ValueError(f"{type(self).__name__}: output_rank={q} exceeds the {R.shape[1]} varying state "
+                             "dimensions")
+        return np.linalg.svd(R - R.mean(axis=0), full_matrices=False)[2][:q]
 
     def _fit_latent_input(self, priors) -> None:
         """The principal coordinates of the prior over D1 (``latent_input="prior"``)."""
@@ -301,28 +342,47 @@ class LatentAnchoredPredictor(Predictor):
                              "of the prior on the training data")
         self.prior_mean_, self.prior_basis_ = mean, Vt[:rank].T
 
-    def _identify(self, seq) -> None:
-        """A, B, c (projected into the margin), the zero-DC-gain C, D, e and the Kalman gain."""
+    def _identify(self, seq, sequences) -> None:
+        """A, B, c (projected into the margin), the zero-DC-gain C, D, e and the Kalman gain;
+        ``sequences`` are (zs, ps, ws) per training set, for the rollout fit of C."""
         A, B, c = fit_state_equation(seq)
         self.spectral_radius_fit_ = float(np.abs(np.linalg.eigvals(A)).max())
         A_proj, self.shrink_factor_ = project_spectrum(A, float(self.stability_margin))
         if self.shrink_factor_ < 1.0:
             A, B, c = fit_state_equation(seq, A_proj)
-        n = A.shape[0]
-        I_A = np.eye(n) - A
-        M_B, m_c = np.linalg.solve(I_A, B), np.linalg.solve(I_A, c)
-        X, W, R = seq.states, seq.inputs, seq.outputs
-        deviation = X - M_B @ W - m_c[:, None]  # s - s_ss(w)
-        C_v = lstsq(deviation, R)
-        D_v, e_v = -C_v @ M_B, -C_v @ m_c
-        var = self.varying_
+        n, var = A.shape[0], self.varying_
         self.A_, self.B_, self.c_ = A, B, c
+        self._derive_state()
+        if self.output_fit == "projection":
+            X, W = seq.states, seq.inputs
+            C_v = lstsq(X - self._ss_B @ W - self._ss_c[:, None], seq.outputs)  # on s - s_ss(w)
+        else:
+            C_v = self._rollout_fit(sequences)
+        D_v, e_v = -C_v @ self._ss_B, -C_v @ self._ss_c
         self.C_, self.D_, self.e_ = (np.zeros((self.n_x_, n)), np.zeros((self.n_x_, B.shape[1])), np.zeros(self.n_x_))
         self.C_[var], self.D_[var], self.e_[var] = C_v, D_v, e_v
         gain = self._kalman_gain(seq, A, B, c, C_v, D_v, e_v)
         self.kalman_gain_ = np.zeros((n, self.n_x_))
         self.kalman_gain_[:, var] = gain
         self._derive()
+
+    def _rollout_fit(self, sequences) -> np.ndarray:
+        """C (n_r, n) minimising the open-loop rollout error of the training trajectories from
+        rest at their first sample: with A, B, c fixed the latent states are known, and the
+        rollout ``z_k = b_k + C phi_k`` is affine in C (``b_{k+1} = (1 - beta) b_k + beta p_k``
+        from ``b_0 = z_0``, ``phi_{k+1} = (1 - beta) phi_k + s_k - s_ss(w_k)`` from 0)."""
+        beta, var = self.effective_beta, self.varying_
+        rows, targets = [], []
+        for zs, ps, ws in sequences:
+            s = self._rest_latent(zs[:, 0])
+            b, phi = zs[:, 0], np.zeros_like(s)
+            for k in range(zs.shape[1] - 1):
+                dev = s - ws[:, k] @ self._ss_B.T - self._ss_c
+                b, phi = (1.0 - beta) * b + beta * ps[:, k], (1.0 - beta) * phi + dev
+                s = s @ self.A_.T + ws[:, k] @ self.B_.T + self.c_
+                rows.append(phi)
+                targets.append((zs[:, k + 1] - b)[:, var])
+        return lstsq(np.concatenate(rows).T, np.concatenate(targets).T)
 
     def _kalman_gain(self, seq, A, B, c, C, D, e) -> np.ndarray:
         """Steady-state predictor gain K (n, n_r) from the residual covariances (module docstring)."""
@@ -342,13 +402,11 @@ class LatentAnchoredPredictor(Predictor):
             raise ValueError(f"{type(self).__name__}: no steady-state Kalman gain ({exc})") from None
         return np.linalg.solve(C @ P @ C.T + Rn, (A @ P @ C.T + S).T).T
 
-    def _derive(self) -> None:
-        """Quantities computed from the fit (after fit and set_arrays): steady-state maps, the
-        anchor's affine form (when it has one) and the spectral radius."""
+    def _derive_state(self) -> None:
+        """The steady-state maps of the latent system and the anchor's inverse (module docstring)."""
         n = self.A_.shape[0]
         I_A = np.eye(n) - self.A_
         self._ss_B, self._ss_c = np.linalg.solve(I_A, self.B_), np.linalg.solve(I_A, self.c_)
-        self.spectral_radius_ = float(np.abs(np.linalg.eigvals(self.A_)).max())
         self._anchor_affine = None
         if getattr(getattr(self.anchor_, "lift_", None), "linear_map_", None) is not None:
             zero = np.zeros((1, self.n_u_))
@@ -359,6 +417,11 @@ class LatentAnchoredPredictor(Predictor):
             v = ca.MX.sym("v", self.n_u_)
             p = self.anchor_.casadi(v)
             self._anchor_jacobian = ca.Function("anchor_jacobian", [v], [p, ca.jacobian(p, v)])
+
+    def _derive(self) -> None:
+        """Quantities computed from the fit (after fit and set_arrays)."""
+        self._derive_state()
+        self.spectral_radius_ = float(np.abs(np.linalg.eigvals(self.A_)).max())
 
     # ------------------------------------------------------------------ normalised maps
     def _norm_u(self, u):

@@ -177,7 +177,7 @@ class StateSequence:
         return int(self.states.shape[1])
 
 
-def state_sequence(sets, order: int, block_rows: int) -> StateSequence:
+def state_sequence(sets, order: int, block_rows: int, output_map=None) -> StateSequence:
     """The state sequence of order ``order`` from the oblique projection (module docstring).
 
     Parameters
@@ -188,6 +188,10 @@ def state_sequence(sets, order: int, block_rows: int) -> StateSequence:
         Latent order ``n``, at most the ``i n_y`` rows of ``O_i``.
     block_rows : int
         ``i``.
+    output_map : array (q, n_y), optional
+        Project the outputs onto q combinations ``y @ output_map.T`` (e.g. their principal
+        directions) in the Hankel matrices, so that many correlated outputs do not swamp the
+        projection's regression; the returned ``outputs`` stay the full ``y``.
 
     Returns
     -------
@@ -200,8 +204,9 @@ def state_sequence(sets, order: int, block_rows: int) -> StateSequence:
     for y, u in sets:
         cols = y.shape[1] - 2 * i + 1
         for yt, ut in zip(y, u):
-            for key, w, start, rows in (("up", ut, 0, i), ("uf", ut, i, i), ("yp", yt, 0, i),
-                                        ("yf", yt, i, i), ("uii", ut, i, 1), ("yii", yt, i, 1)):
+            yq = yt if output_map is None else yt @ np.asarray(output_map).T
+            for key, w, start, rows in (("up", ut, 0, i), ("uf", ut, i, i), ("yp", yq, 0, i),
+                                        ("yf", yq, i, i), ("uii", ut, i, 1), ("yii", yt, i, 1)):
                 blocks[key].append(_hankel(w, start, rows, cols))
             same_traj.append(np.r_[np.ones(cols - 1, bool), False])
     H = {k: np.hstack(parts) for k, parts in blocks.items()}

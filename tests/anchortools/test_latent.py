@@ -22,6 +22,7 @@ import scipy.linalg
 
 from anchortools import (Equilibria, LatentAnchoredPredictor, LatentStateFilter, Trajectories, load_predictor,
                          make_predictor, preset_name, save_predictor)
+from anchortools.analysis.certified import MIN_PROJECTION, certify
 from anchortools.analysis.lyapunov import lyapunov_certificate
 from anchortools.analysis.selection import one_step_rmse, select_hyperparameters
 from anchortools.models.anchors import EquilibriumPrior, OneStepPrior
@@ -250,7 +251,30 @@ def test_an_unstable_fit_is_projected_into_the_margin(data):
     assert p.shrink_factor_ == pytest.approx(0.95 / p.spectral_radius_fit_, rel=1e-12)
     I = np.eye(4)
     assert np.abs(p.C_ @ np.linalg.solve(I - p.A_, p.B_) + p.D_).max() < 1e-12
-    assert lyapunov_certificate(p).holds
+    assert lyapunov_certificate(p).holds and certify(p)["holds"]
+    # scaled by more than MIN_PROJECTION allows (0.9 / 0.980): reported as not certified
+    q = _latent(stability_margin=0.9).fit(train, equilibria)
+    assert q.shrink_factor_ < MIN_PROJECTION and lyapunov_certificate(q).holds
+    assert not certify(q)["holds"] and "scaled by" in certify(q)["refused"]
+
+
+@pytest.mark.parametrize("settings", [{"output_fit": "projection"}, {"output_rank": 2}, {"output_rank": 2, "block_rows": 2}],
+                         ids=["projection", "output-rank", "output-rank-2-rows"])
+def test_other_fits_of_the_output_equation_are_exact_too(data, settings):
+    """Noise-free data: the one-step fit on the projection's states and a projection that sees
+    the residual's principal directions recover the plant as the rollout fit does."""
+    equilibria, train, test = data
+    p = _latent(**settings).fit(train, equilibria)
+    assert _relative_error(p.rollout(test.x[:, 0], test.u[:, :-1]), test) < 1e-8
+
+
+def test_a_saved_model_that_is_not_stable_is_refused(model):
+    arrays = model.get_arrays()
+    bad = make_predictor("latent_hybrid", order=4, block_rows=3)
+    with pytest.raises(ValueError, match="'latent/A': spectral radius >= 1"):
+        bad.set_arrays({**arrays, "latent/A": 1.5 * arrays["latent/A"]}, 2, 1)
+    with pytest.raises(ValueError, match="nonzero entries on constant"):
+        bad.set_arrays({**arrays, "state/varying": np.array([1, 0])}, 2, 1)
 
 
 def test_project_spectrum_keeps_the_stable_modes():
