@@ -54,10 +54,14 @@ affine anchor; Gauss-Newton with the anchor's exact Jacobian otherwise), the lat
 ``s_0 = s_ss(w(v*))``. With a measured past (``rollout(x0, u, past=(x_past, u_past))``,
 ``encode(x, past)``) a steady-state Kalman filter runs from rest at the oldest past sample
 through the past to ``x0``. Its gain comes from the discrete algebraic Riccati equation
-(``scipy.linalg.solve_discrete_are``) with the identification's residual covariances (state
-equation Q, output equation R, their cross-covariance S), each plus ``noise_floor`` times the
+(``scipy.linalg.solve_discrete_are``) with the identification's residual covariances: Q of the
+state equation on the projection's state sequence; R of the output equation -- on that state
+sequence, with the cross-covariance S, for ``output_fit="projection"``; along the training
+rollouts, with S = 0, for ``"rollout"`` (whose C is fitted to the simulated latent states, not
+to the projection's) -- each plus ``noise_floor`` times the
 mean variance of the latent states (Q) or of the residuals (R), so that the filter is defined,
-and converges, on noise-free data too. The filter's correction, after the input ``u_k`` and
+and converges, on noise-free data too (when the Schur method refuses a pencil with eigenvalues
+near the unit circle, the Riccati difference iteration gives the same solution). The filter's correction, after the input ``u_k`` and
 the new measurement ``x_{k+1}``, is
 
     s_{k+1} = A s_k + B w_k + c + K (z_{k+1} - zhat_{k+1}),    zhat_{k+1} from the measured z_k,
@@ -135,6 +139,22 @@ def project_spectrum(A, margin: float) -> tuple[np.ndarray, float]:
         if float(np.abs(np.linalg.eigvals(out)).max()) <= float(margin) * (1 + 1e-9):
             return out, shrink
     return A * shrink, shrink
+
+
+def _riccati_iteration(A, C, Q, R, S, iterations: int = 20000, rtol: float = 1e-12) -> np.ndarray:
+    """The filter Riccati equation's solution by its difference iteration from ``P = Q``: the
+    fallback when the Schur method of ``solve_discrete_are`` refuses a pencil with eigenvalues
+    near the unit circle (high orders, modes at the stability margin). With A stable and
+    Q, R positive definite the iteration converges; ValueError if it does not."""
+    P = Q.copy()
+    for _ in range(iterations):
+        G = A @ P @ C.T + S
+        nxt = A @ P @ A.T + Q - G @ np.linalg.solve(C @ P @ C.T + R, G.T)
+        nxt = (nxt + nxt.T) / 2.0
+        if np.abs(nxt - P).max() <= rtol * max(np.abs(nxt).max(), np.finfo(float).tiny):
+            return nxt
+        P = nxt
+    raise ValueError("LatentAnchoredPredictor: the Kalman filter's Riccati iteration did not converge")
 
 
 class LatentAnchoredPredictor(Predictor):
@@ -353,26 +373,29 @@ class LatentAnchoredPredictor(Predictor):
         n, var = A.shape[0], self.varying_
         self.A_, self.B_, self.c_ = A, B, c
         self._derive_state()
+        output_cov = None
         if self.output_fit == "projection":
             X, W = seq.states, seq.inputs
             C_v = lstsq(X - self._ss_B @ W - self._ss_c[:, None], seq.outputs)  # on s - s_ss(w)
         else:
-            C_v = self._rollout_fit(sequences)
+            C_v, output_cov = self._rollout_fit(sequences)
         D_v, e_v = -C_v @ self._ss_B, -C_v @ self._ss_c
         self.C_, self.D_, self.e_ = (np.zeros((self.n_x_, n)), np.zeros((self.n_x_, B.shape[1])), np.zeros(self.n_x_))
         self.C_[var], self.D_[var], self.e_[var] = C_v, D_v, e_v
-        gain = self._kalman_gain(seq, A, B, c, C_v, D_v, e_v)
+        gain = self._kalman_gain(seq, A, B, c, C_v, D_v, e_v, output_cov)
         self.kalman_gain_ = np.zeros((n, self.n_x_))
         self.kalman_gain_[:, var] = gain
         self._derive()
 
-    def _rollout_fit(self, sequences) -> np.ndarray:
+    def _rollout_fit(self, sequences) -> tuple[np.ndarray, np.ndarray]:
         """C (n_r, n) minimising the open-loop rollout error of the training trajectories from
         rest at their first sample: with A, B, c fixed the latent states are known, and the
         rollout ``z_k = b_k + C phi_k`` is affine in C (``b_{k+1} = (1 - beta) b_k + beta p_k``
-        from ``b_0 = z_0``, ``phi_{k+1} = (1 - beta) phi_k + s_k - s_ss(w_k)`` from 0)."""
+        from ``b_0 = z_0``, ``phi_{k+1} = (1 - beta) phi_k + s_k - s_ss(w_k)`` from 0). Also the
+        covariance (n_r, n_r) of the residual's error ``r_k - C (s_k - s_ss(w_k))`` along those
+        rollouts, the Kalman filter's output noise."""
         beta, var = self.effective_beta, self.varying_
-        rows, targets = [], []
+        rows, targets, devs, residuals = [], [], [], []
         for zs, ps, ws in sequences:
             s = self._rest_latent(zs[:, 0])
             b, phi = zs[:, 0], np.zeros_like(s)
@@ -382,24 +405,34 @@ class LatentAnchoredPredictor(Predictor):
                 s = s @ self.A_.T + ws[:, k] @ self.B_.T + self.c_
                 rows.append(phi)
                 targets.append((zs[:, k + 1] - b)[:, var])
-        return lstsq(np.concatenate(rows).T, np.concatenate(targets).T)
+                devs.append(dev)
+                residuals.append((zs[:, k + 1] - (1.0 - beta) * zs[:, k] - beta * ps[:, k])[:, var])
+        C = lstsq(np.concatenate(rows).T, np.concatenate(targets).T)
+        error = np.concatenate(residuals) - np.concatenate(devs) @ C.T
+        return C, error.T @ error / len(error)
 
-    def _kalman_gain(self, seq, A, B, c, C, D, e) -> np.ndarray:
-        """Steady-state predictor gain K (n, n_r) from the residual covariances (module docstring)."""
+    def _kalman_gain(self, seq, A, B, c, C, D, e, output_cov=None) -> np.ndarray:
+        """Steady-state predictor gain K (n, n_r) from the residual covariances (module docstring);
+        ``output_cov`` replaces the output equation's covariance (and the cross-covariance is
+        then 0) when C was not fitted on the projection's state sequence."""
         X, W, R = seq.states, seq.inputs, seq.outputs
         k = np.flatnonzero(seq.consecutive)
         w_res = X[:, k + 1] - A @ X[:, k] - B @ W[:, k] - c[:, None]
-        v_res = R[:, k] - C @ X[:, k] - D @ W[:, k] - e[:, None]
         N = max(k.size, 1)
-        Q, Rn, S = w_res @ w_res.T / N, v_res @ v_res.T / N, w_res @ v_res.T / N
+        Q = w_res @ w_res.T / N
+        if output_cov is None:
+            v_res = R[:, k] - C @ X[:, k] - D @ W[:, k] - e[:, None]
+            Rn, S = v_res @ v_res.T / N, w_res @ v_res.T / N
+        else:
+            Rn, S = output_cov, np.zeros((A.shape[0], R.shape[0]))
         floor = float(self.noise_floor)
         q0 = floor * max(float(np.var(X, axis=1).mean()), np.finfo(float).tiny)
         r0 = floor * max(float(np.var(R, axis=1).mean()), np.finfo(float).tiny)
         Q, Rn = Q + q0 * np.eye(Q.shape[0]), Rn + r0 * np.eye(Rn.shape[0])
         try:
             P = scipy.linalg.solve_discrete_are(A.T, C.T, Q, Rn, s=S)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise ValueError(f"{type(self).__name__}: no steady-state Kalman gain ({exc})") from None
+        except (np.linalg.LinAlgError, ValueError):
+            P = _riccati_iteration(A, C, Q, Rn, S)
         return np.linalg.solve(C @ P @ C.T + Rn, (A @ P @ C.T + S).T).T
 
     def _derive_state(self) -> None:
@@ -460,6 +493,8 @@ class LatentAnchoredPredictor(Predictor):
     def _rest_latent(self, zs) -> np.ndarray:
         """s_ss(w(v*)) of normalised states zs (m, n_x): at rest at zs before the first sample."""
         v = self._anchor_inverse(zs)
+        if self.clip_u is not None:  # an input of the model: saturated as every input is
+            v = np.clip(v, -self.clip_u, self.clip_u)
         w = self._latent_input(v, self.anchor_.prior_values(v) if self.latent_input == "prior" else None)
         return w @ self._ss_B.T + self._ss_c
 
