@@ -64,6 +64,12 @@ class CertifiedGrid:
         training data stays certified.
     betas : tuple of float
         Anchoring strengths (ignored by presets without an equilibrium anchor).
+    latent_presets : tuple of str
+        Presets of :class:`~anchortools.models.latent.LatentAnchoredPredictor`
+        (:data:`~anchortools.models.predictors.LATENT_PRESETS`) fitted with each of ``latent_orders``.
+    latent_orders : tuple of int
+        Latent-state orders (empty: no latent candidates). The subspace routine chooses its block
+        rows; the input saturation is :data:`COMMON`'s, beta each of ``betas``.
     """
 
     presets: tuple = ("hybrid", "neural_hybrid")
@@ -71,9 +77,12 @@ class CertifiedGrid:
     alphas: tuple = (10.0, 100.0)
     histories: tuple = (0, 2)
     betas: tuple = (0.5,)
+    latent_presets: tuple = ("latent_hybrid", "latent_neural_hybrid")
+    latent_orders: tuple = ()
 
     def candidates(self) -> list[tuple[str, dict]]:
-        """(preset, parameters) of every candidate, in a fixed order."""
+        """(preset, parameters) of every candidate, in a fixed order: the anchored family, then
+        the latent-state candidates."""
         out = []
         for preset, (iterations, horizon), alpha, history in itertools.product(
                 self.presets, self.multistep, self.alphas, self.histories):
@@ -86,6 +95,8 @@ class CertifiedGrid:
                 if history:  # memory adds modes: project onto the certified set (spectral radius margin)
                     params.update(history=int(history), enforce_stability=True)
                 out.append((preset, params))
+        for preset, order, beta in itertools.product(self.latent_presets, self.latent_orders, self.betas):
+            out.append((preset, {"beta": float(beta), "clip_u": COMMON["clip_u"], "order": int(order)}))
         return out
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from anchortools.models.anchors import NeuralPrior
 from anchortools.models.certificate import check_rollout_bound
 from anchortools.core.metrics import score_rollouts
-from anchortools.models.predictors import PRESETS, TABLE1_PREDICTORS, make_predictor
+from anchortools.models.predictors import LATENT_PRESETS, PRESETS, TABLE1_PREDICTORS, make_predictor
 from anchortools.core.rollouts import rollout_trajectories
 from anchortools.core.samples import Equilibria, Trajectories
 from anchortools.analysis.selection import select_hyperparameters
@@ -125,7 +125,8 @@ def memory_params(name: str, directory: str | None) -> dict:
     -------
     dict
     """
-    return {"anchor__memory": directory} if directory is not None and PRESETS[name][0] is NeuralPrior else {}
+    anchor = LATENT_PRESETS[name] if name in LATENT_PRESETS else PRESETS[name][0]
+    return {"anchor__memory": directory} if directory is not None and anchor is NeuralPrior else {}
 
 
 def run_study(

@@ -3,7 +3,8 @@
 The candidates are the study's Table I predictors (with the hyper-parameters the study chose)
 and the certified anchored family with memory (:data:`LEARN_GRID`: HYBRID, RESIDUAL and NEURAL
 HYBRID without saturation, with 0, 1 or 3 past samples, one-step or multi-step training, two
-ridge weights). Every candidate is fitted on the fit part of the training trajectories and scored
+ridge weights; the latent-state anchored predictors of :mod:`anchortools.models.latent`, linear
+and neural anchor, of order 2, 4 and 8). Every candidate is fitted on the fit part of the training trajectories and scored
 by its open-loop rollout RMSE on the held-out part (:mod:`anchortools.analysis.certified`); the
 export is the best one whose certificate holds, refitted on all training trajectories. When no
 candidate is certified, the export is the best one overall and says so (``certified`` False,
@@ -15,7 +16,8 @@ two past samples, the delay embedding of :mod:`anchortools.models.baselines._emb
 
 The exported Function is the model's state-space form (:class:`~anchortools.core.capabilities.CasadiForm`):
 ``F(z, u) -> z_next`` with ``z_k = [y_k; ...; y_{k-h}; u_{k-1}; ...; u_{k-h}]`` and ``y_k = z_k[:n_y]``
-(``z = y`` for a memoryless model); :meth:`encode` of the saved predictor builds ``z_0``.
+(``z = y`` for a memoryless model, ``z = [y; s]`` with the latent state ``s`` for a latent-state
+one); :meth:`encode` of the saved predictor builds ``z_0``.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from fmu_models.files import atomic_write
 from anchortools.analysis.certified import CertifiedGrid, choose_certified, evaluate_candidate
 from anchortools.core.rollouts import rollout_trajectories
 from anchortools.models.baselines.names import baseline_label, make_baseline
+from anchortools.models.predictors import LATENT_PRESETS
 
 __all__ = ["COMPARISON_BASELINES", "LEARN_GRID", "baseline_checks", "choose_export", "export_function",
            "fresh_input_check"]
@@ -40,7 +43,7 @@ COMPARISON_BASELINES = ("n4sid", "mlp", "dmdc_h2", "mlp_h2")
 
 #: The certified family with memory that ``learn`` adds to the Table I predictors.
 LEARN_GRID = CertifiedGrid(presets=("hybrid", "residual", "neural_hybrid"), multistep=((0, None), (4, 50)),
-                           alphas=(1e-4, 1.0), histories=(0, 1, 3))
+                           alphas=(1e-4, 1.0), histories=(0, 1, 3), latent_orders=(2, 4, 8))
 
 
 def choose_export(study_result, data, study, grid: CertifiedGrid = LEARN_GRID, memory=None, progress=None) -> dict:
@@ -93,6 +96,8 @@ def choose_export(study_result, data, study, grid: CertifiedGrid = LEARN_GRID, m
 
 
 def _label(preset: str, params: dict) -> str:
+    if preset in LATENT_PRESETS:
+        return f"{preset}+n{params['order']}"
     extras = [f"h{params['history']}"] if params.get("history") else []
     if params.get("multistep_iterations"):
         extras.append(f"ms{params['multistep_iterations']}x{params['multistep_horizon']}")

@@ -144,6 +144,7 @@ from anchortools.fmu.export_choice import (COMPARISON_BASELINES, LEARN_GRID, bas
 from anchortools.fmu.learn_report import report_markdown, write_figures
 from anchortools.io.persistence import save_predictor
 from anchortools.models.baselines.names import make_baseline
+from anchortools.models.predictors import LATENT_PRESETS
 from anchortools.core.files import json_safe, write_json, write_text
 from anchortools.fmu.settling import SettlingCriterion, latin_hypercube, settle
 from anchortools.analysis.certified import CertifiedGrid, fit_candidate
@@ -805,11 +806,30 @@ def _best_summary(choice: dict, data, out: Path, memory: str, baselines=COMPARIS
         best["uncertified_better"] = {"name": other["name"], "validation_rollout_rmse": other["validation_rollout_rmse"],
                                       "ratio": float(ratio), "file": "predictors/best_uncertified.npz"}
         best["fresh_inputs"]["best_uncertified"] = fresh_input_check(q, data.test)
-    if choice["params"].get("history"):  # the gain of memory: the same configuration without it
-        q = fit_candidate(choice["preset"], {**choice["params"], "history": 0}, data.train, data.equilibria, memory)
+    memoryless = _memoryless_counterpart(choice)
+    if memoryless is not None:  # the gain of memory on the same data
+        best["memoryless_name"] = memoryless[0]
+        q = fit_candidate(*memoryless[1:], data.train, data.equilibria, memory)
         best["fresh_inputs"]["memoryless"] = fresh_input_check(q, data.test)
     best["fresh_inputs"].update(baseline_checks(baselines, data.train, data.test))
     return best
+
+
+def _memoryless_counterpart(choice: dict):
+    """``(name, preset, params)`` of the export without memory, or None when it has none: the same
+    configuration with ``history=0`` for a delay-embedded export; for a latent-state export, the
+    best memoryless certified candidate by validation (the anchor's pull with a feature residual)."""
+    if choice["params"].get("history"):
+        params = {**choice["params"], "history": 0}
+        return f"{choice['name']} with h = 0", choice["preset"], params
+    if choice["preset"] not in LATENT_PRESETS:
+        return None
+    rows = [r for r in choice["candidates"] if r["certified"] and r["validation_rollout_rmse"] is not None
+            and r["preset"] not in LATENT_PRESETS and not r["params"].get("history")]
+    if not rows:
+        return None
+    r = min(rows, key=lambda r: r["validation_rollout_rmse"])
+    return r["name"], r["preset"], r["params"]
 
 
 def settling_warning(counts: dict, criterion: SettlingCriterion) -> str | None:

@@ -179,7 +179,8 @@ def fresh_inputs_markdown(best: dict) -> str:
     -------
     str
     """
-    labels = {"export": f"export ({best['name']})", "memoryless": "the same without memory (h = 0)",
+    labels = {"export": f"export ({best['name']})",
+              "memoryless": f"without memory, h = 0 ({best.get('memoryless_name', best['name'])})",
               "best_uncertified": f"best uncertified ({(best.get('uncertified_better') or {}).get('name')})",
               "N4SID": "N4SID (baseline)", "MLP": "MLP direct model (baseline)",
               "MLP (h = 2)": "MLP direct model, h = 2 (baseline)"}

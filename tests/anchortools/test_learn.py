@@ -39,7 +39,7 @@ from strict_fmu import strict_fmu  # noqa: E402
 
 TINY = LearnPreset("tiny", n_equilibria=24, n_train=4, n_test=2, n_steps=60, equilibria_per_task=8)
 FAST = ("equilibrium_prior", "residual", "hybrid")
-#: A two-candidate memory family for the tests (the default LEARN_GRID has 36).
+#: A two-candidate memory family for the tests (the default LEARN_GRID has 42).
 SMALL_GRID = CertifiedGrid(presets=("hybrid",), multistep=((0, None),), alphas=(1e-4,), histories=(0, 1))
 
 
@@ -672,7 +672,29 @@ def test_memory_makes_a_positions_only_fmu_learnable(tmp_path):
     assert fresh["export"]["rollout"] < fresh["export"]["zero"] / 2
     assert fresh["export"]["rollout"] < fresh["memoryless"]["rollout"] / 2  # the gain is the memory's
     assert best["casadi"]["n_z"] == 2 * 4 + 1 * 3 and best["casadi"]["max_abs_diff"] < 1e-10
-    assert "the same without memory (h = 0)" in (tmp_path / "out" / "report.md").read_text()
+    assert "without memory, h = 0 (" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_a_latent_state_makes_a_positions_only_fmu_learnable(tmp_path):
+    """The same chain with memoryless and latent-state candidates only: the export is a latent
+    anchored predictor (its state [q; s]), certified, saved and exported exactly, and its rollout
+    of fresh inputs beats the best memoryless candidate's (measured 0.088 vs 0.136 m; predicting
+    zero 0.127; one step ahead its Kalman filter, 0.048, does worse than persistence, 0.020)."""
+    fmu = _pythonfmu(tmp_path, "Chain", _CHAIN)
+    grid = CertifiedGrid(presets=("hybrid",), multistep=((0, None),), alphas=(1e-4,), histories=(0,),
+                         latent_presets=("latent_hybrid",), latent_orders=(2, 4))
+    res = learn_fmu(fmu, tmp_path / "out", preset=LearnPreset("c", n_equilibria=16, n_train=6, n_test=3, n_steps=160,
+                                                              equilibria_per_task=8, predictors=FAST),
+                    export_grid=grid, progress=False)
+    best = res.summary["best"]
+    assert best["certified"] and best["preset"] == "latent_hybrid", best["name"]
+    assert best["name"] == f"latent_hybrid+n{best['params']['order']}"
+    fresh = best["fresh_inputs"]
+    assert fresh["export"]["rollout"] < min(fresh["export"]["zero"], fresh["memoryless"]["rollout"] / 1.3)
+    assert best["casadi"]["n_z"] == 2 + best["params"]["order"] and best["casadi"]["max_abs_diff"] < 1e-9
+    loaded = load_predictor(tmp_path / "out" / best["file"])
+    assert type(loaded).__name__ == "LatentAnchoredPredictor"
+    assert f"without memory, h = 0 ({best['memoryless_name']})" in (tmp_path / "out" / "report.md").read_text()
 
 
 # ---------------------------------------------------------------------------- misbehaving FMUs, temporary folders
