@@ -28,10 +28,10 @@ import numpy as np
 from anchortools.analysis.lyapunov import lyapunov_certificate
 from anchortools.analysis.selection import rollout_rmse
 from anchortools.analysis.study import memory_params
-from anchortools.models.predictors import make_predictor
+from anchortools.models.predictors import LATENT_PRESETS, make_predictor
 
-__all__ = ["COMMON", "MIN_PROJECTION", "CertifiedGrid", "certify", "choose_certified", "evaluate_candidate",
-           "fit_candidate"]
+__all__ = ["COMMON", "MIN_PROJECTION", "CertifiedGrid", "candidate_label", "certify", "choose_certified",
+           "evaluate_candidate", "fit_candidate"]
 
 #: The smallest factor a model with memory may be scaled by to become certified: the projection
 #: removes spurious modes of a fit that is almost stable; a fit that needs more (an unstable
@@ -43,6 +43,8 @@ MIN_PROJECTION = 0.95
 COMMON = {"beta": 0.5, "clip_u": 8.0, "clip_x": None, "residual__clip": None}
 #: Fixed anchor settings per preset (HYBRID's lambda_P); presets not listed have none.
 ANCHOR = {"hybrid": {"anchor__alpha": 1e-3}}
+#: Presets whose anchor is the linear-in-parameters EquilibriumPrior (its lift is a grid axis).
+LINEAR_ANCHOR = ("hybrid", "latent_hybrid")
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,13 @@ class CertifiedGrid:
         training data stays certified.
     betas : tuple of float
         Anchoring strengths (ignored by presets without an equilibrium anchor).
+    time_constants : tuple of float
+        Anchoring time constants in seconds (``anchor_time_constant``: ``beta = 1 - exp(-dt / tau)``
+        at the data's sample period), candidates beside those of ``betas``; empty: none.
+    anchor_lifts : tuple of str or dict
+        Lifts of the linear equilibrium anchor (``anchor__lift`` of ``"hybrid"`` and
+        ``"latent_hybrid"``: ``"identity"``, ``{"name": "hermite", "degree": 2}``, ...). A lift
+        of the input leaves the map affine in the state, so the certificate is unchanged.
     latent_presets : tuple of str
         Presets of :class:`~anchortools.models.latent.LatentAnchoredPredictor`
         (:data:`~anchortools.models.predictors.LATENT_PRESETS`) fitted with each of ``latent_orders``.
@@ -77,8 +86,22 @@ class CertifiedGrid:
     alphas: tuple = (10.0, 100.0)
     histories: tuple = (0, 2)
     betas: tuple = (0.5,)
+    time_constants: tuple = ()
+    anchor_lifts: tuple = ("identity",)
     latent_presets: tuple = ("latent_hybrid", "latent_neural_hybrid")
     latent_orders: tuple = ()
+
+    def _pulls(self, preset: str) -> list[dict]:
+        """The anchoring settings of a preset: each beta, then each time constant, times each lift
+        of a linear anchor (one entry for a preset without an equilibrium anchor)."""
+        if preset == "residual":
+            return [{}]
+        pulls = [{} if b == COMMON["beta"] else {"beta": float(b)} for b in self.betas]
+        pulls += [{"anchor_time_constant": float(tau)} for tau in self.time_constants]
+        if preset not in LINEAR_ANCHOR:
+            return pulls
+        lifts = [{} if lift == "identity" else {"anchor__lift": lift} for lift in self.anchor_lifts]
+        return [{**p, **lift} for p in pulls for lift in lifts]
 
     def candidates(self) -> list[tuple[str, dict]]:
         """(preset, parameters) of every candidate, in a fixed order: the anchored family, then
@@ -86,18 +109,49 @@ class CertifiedGrid:
         out = []
         for preset, (iterations, horizon), alpha, history in itertools.product(
                 self.presets, self.multistep, self.alphas, self.histories):
-            for beta in self.betas if preset != "residual" else self.betas[:1]:
-                params = {**COMMON, **ANCHOR.get(preset, {}), "residual__alpha": float(alpha)}
-                if beta != COMMON["beta"]:
-                    params["beta"] = float(beta)
+            for pull in self._pulls(preset):
+                params = {**COMMON, **ANCHOR.get(preset, {}), "residual__alpha": float(alpha), **pull}
                 if iterations:
                     params.update(multistep_iterations=int(iterations), multistep_horizon=int(horizon))
                 if history:  # memory adds modes: project onto the certified set (spectral radius margin)
                     params.update(history=int(history), enforce_stability=True)
                 out.append((preset, params))
-        for preset, order, beta in itertools.product(self.latent_presets, self.latent_orders, self.betas):
-            out.append((preset, {"beta": float(beta), "clip_u": COMMON["clip_u"], "order": int(order)}))
+        for preset, order in itertools.product(self.latent_presets, self.latent_orders):
+            for pull in self._pulls(preset):
+                out.append((preset, {"beta": COMMON["beta"], "clip_u": COMMON["clip_u"], "order": int(order), **pull}))
         return out
+
+
+def candidate_label(preset: str, params: dict) -> str:
+    """A candidate's name: ``preset+option+...``, the options that differ from the preset's
+    (e.g. ``hybrid+h3+a0.0001``, ``latent_hybrid+n4``, ``hybrid+tau0.2s+hermite2``).
+
+    Parameters
+    ----------
+    preset : str
+    params : dict
+
+    Returns
+    -------
+    str
+    """
+    extras = [f"n{params['order']}"] if preset in LATENT_PRESETS else []
+    if params.get("history"):
+        extras.append(f"h{params['history']}")
+    if params.get("multistep_iterations"):
+        extras.append(f"ms{params['multistep_iterations']}x{params['multistep_horizon']}")
+    if "residual__alpha" in params and params.get("clip_x", 0) is None:
+        extras.append(f"a{params['residual__alpha']:g}")
+    if params.get("anchor_time_constant") is not None:
+        extras.append(f"tau{params['anchor_time_constant']:.3g}s")
+    elif params.get("beta", 0.5) != 0.5:
+        extras.append(f"b{params['beta']:g}")
+    lift = params.get("anchor__lift")
+    if isinstance(lift, dict):
+        extras.append(f"{lift['name']}{lift.get('degree', '')}")
+    elif isinstance(lift, str) and lift != "identity":
+        extras.append(lift)
+    return "+".join([preset, *extras])
 
 
 def certify(predictor) -> dict:

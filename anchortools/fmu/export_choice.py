@@ -29,10 +29,9 @@ import numpy as np
 
 from fmu_models.files import atomic_write
 
-from anchortools.analysis.certified import CertifiedGrid, choose_certified, evaluate_candidate
+from anchortools.analysis.certified import CertifiedGrid, candidate_label, choose_certified, evaluate_candidate
 from anchortools.core.rollouts import rollout_trajectories
 from anchortools.models.baselines.names import baseline_label, make_baseline
-from anchortools.models.predictors import LATENT_PRESETS
 
 __all__ = ["COMPARISON_BASELINES", "LEARN_GRID", "baseline_checks", "choose_export", "export_function",
            "fresh_input_check"]
@@ -78,7 +77,7 @@ def choose_export(study_result, data, study, grid: CertifiedGrid = LEARN_GRID, m
     rows = []
     for preset, params, origin in pool:
         row = evaluate_candidate(preset, params, fit, val, eq, memory)
-        rows.append({**row, "origin": origin, "name": _label(preset, params)})
+        rows.append({**row, "origin": origin, "name": candidate_label(preset, params)})
         say(f"export candidate {len(rows)}/{len(pool)}: {rows[-1]['name']}: validation rollout "
             f"{row['validation_rollout_rmse']}, certified {row['certified']}")
     chosen, final, cert, rejected = choose_certified(rows, data.train, eq, memory)
@@ -93,17 +92,6 @@ def choose_export(study_result, data, study, grid: CertifiedGrid = LEARN_GRID, m
             "validation_rollout_rmse": chosen["validation_rollout_rmse"], "certified": certified,
             "certificate": cert, "candidates": rows, "best_uncertified": best_uncertified,
             "rejected_after_refit": rejected}
-
-
-def _label(preset: str, params: dict) -> str:
-    if preset in LATENT_PRESETS:
-        return f"{preset}+n{params['order']}"
-    extras = [f"h{params['history']}"] if params.get("history") else []
-    if params.get("multistep_iterations"):
-        extras.append(f"ms{params['multistep_iterations']}x{params['multistep_horizon']}")
-    if "residual__alpha" in params and params.get("clip_x", 0) is None:
-        extras.append(f"a{params['residual__alpha']:g}")
-    return "+".join([preset, *extras])
 
 
 def fresh_input_check(predictor, test, horizon: int = 100) -> dict:

@@ -31,7 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from anchortools.analysis.certified import ANCHOR, CertifiedGrid, choose_certified, evaluate_candidate, fit_candidate
+from anchortools.analysis.certified import (ANCHOR, CertifiedGrid, candidate_label, choose_certified, evaluate_candidate,
+                                            fit_candidate)
 from anchortools.analysis.study import StudyConfig
 from anchortools.core.metrics import score_rollouts
 from anchortools.core.rollouts import rollout_trajectories
@@ -147,9 +148,7 @@ def run_certified(ds, study: StudyConfig, grid: CertifiedGrid, mlp: dict, progre
     for preset, params in grid.candidates():
         rows.append(_evaluate(preset, params, fit, val, eq, study, mlp))
         r = rows[-1]
-        say(f"certified candidate {len(rows)}: {preset} {params.get('multistep_iterations', 0)}x"
-            f"{params.get('multistep_horizon')} alpha {params['residual__alpha']} history {params.get('history', 0)}: "
-            f"validation "
+        say(f"certified candidate {len(rows)}: {candidate_label(preset, params)}: validation "
             f"{r['validation_rollout_rmse']}, certified {r['certified']}")
     chosen, final, cert, rejected = choose_certified(rows, ds.train, eq, study.memory)
     results = {"candidates": rows, "chosen": None, "rejected_after_refit": rejected}

@@ -67,3 +67,42 @@ def test_an_unstable_plant_gives_no_certified_choice():
                                                                  alphas=(1e-6,)), mlp={})
     assert res["chosen"] is None and pred is None
     assert not res["candidates"][0]["certified"]
+
+
+def _lag_to_a_quadratic_map(seed=0, n=10, T=60, a=0.7, dt=0.1):
+    """x+ = a x + (1 - a) g(u), g(u) = (u + 0.8 u^2, -u^2): a first-order lag (time constant
+    -dt / ln a) toward equilibria quadratic in the input; HYBRID with beta = 1 - a and a
+    quadratic anchor is exact (its residual zero)."""
+    g = lambda u: np.concatenate([u + 0.8 * u ** 2, -(u ** 2)], axis=-1)  # noqa: E731
+    rng = np.random.default_rng(seed)
+
+    def runs(m):
+        u = rng.uniform(-1, 1, size=(m, T, 1))
+        x = np.zeros((m, T, 2))
+        for k in range(T - 1):
+            x[:, k + 1] = a * x[:, k] + (1 - a) * g(u[:, k])
+        return Trajectories(x, u, dt=dt)
+
+    u_eq = rng.uniform(-1, 1, size=(200, 1))
+    return Dataset(Equilibria(u_eq, g(u_eq)), runs(n), runs(4), StateLayout.flat(2))
+
+
+def test_the_anchor_lift_and_the_pull_are_axes_of_the_grid():
+    """Beta, the anchoring time constant and the anchor's lift are candidates like the others: on
+    a lag toward a quadratic equilibrium map, validation rollouts choose the candidate that is
+    exact -- the plant's time constant with the quadratic (Hermite) anchor -- and it is certified
+    (the lift is of the input only, so the map stays affine in the state)."""
+    hermite = {"name": "hermite", "degree": 2}
+    tau = -0.1 / np.log(0.7)
+    grid = CertifiedGrid(presets=("hybrid",), multistep=((0, None),), alphas=(1e-8,), histories=(0,),
+                         betas=(0.5, 0.9), time_constants=(tau,), anchor_lifts=("identity", hermite))
+    pulls = [(c[1].get("beta"), c[1].get("anchor_time_constant"), c[1].get("anchor__lift")) for c in grid.candidates()]
+    assert pulls == [(0.5, None, None), (0.5, None, hermite), (0.9, None, None), (0.9, None, hermite),
+                     (0.5, tau, None), (0.5, tau, hermite)]
+    res, pred = run_certified(_lag_to_a_quadratic_map(), StudyConfig(), grid, mlp={})
+    assert all(c["certified"] for c in res["candidates"])
+    chosen = res["chosen"]["params"]
+    assert chosen.get("anchor__lift") == hermite and chosen.get("anchor_time_constant") == tau
+    assert res["test"]["state_rmse_raw"] < 1e-6  # the plant, recovered
+    others = [c["validation_rollout_rmse"] for c in res["candidates"] if c["params"] != chosen]
+    assert res["chosen"]["validation_rollout_rmse"] < min(others) / 100
