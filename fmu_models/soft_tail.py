@@ -561,6 +561,10 @@ class SoftTail(ODEPlant):
                     else SoftTailHardwareParams(**dataclasses.asdict(self.params)))
         if self.has_hardware_effects:
             self.name = self.hardware_name
+            # the FMU's default stop time bounds how long `anchortools learn` waits for a constant
+            # input to settle: nine retardation times of the creep, at least the tail's 10 s
+            creep = self.params.tau_creep / (1 - self.params.g_creep) if self.params.g_creep > 0 else 0.0
+            self.reference_stop_time = max(type(self).reference_stop_time, float(np.ceil(9 * creep)))
             self.n_x = 6
             self.state_names = type(self).state_names + self.hardware_state_names
             self.state_units = type(self).state_units + ("N.m", "N.m")

@@ -960,7 +960,11 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     if study is None:
         names = tuple(predictors) if predictors is not None else preset.predictors
         study = StudyConfig(predictors=names, s_len=1.0)
-    fit = run_study(data.equilibria, data.train, data.test, study, progress=say if progress else None)
+    settling = settling_warning(gen["counts"][FILE_D2], criterion)
+    try:
+        fit = run_study(data.equilibria, data.train, data.test, study, progress=say if progress else None)
+    except ValueError as exc:  # few settled equilibria are the likely cause: say so
+        raise ValueError(f"{exc}; {settling}" if settling else str(exc)) from None
     t2 = time.perf_counter()
     (out / "predictors").mkdir(parents=True, exist_ok=True)
     for name, p in fit.predictors.items():
@@ -970,7 +974,7 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
                            progress=say if progress else None)
     best = _best_summary(choice, data, out, weights, baselines)
     t3 = time.perf_counter()
-    warnings = [w for w in (settling_warning(gen["counts"][FILE_D2], criterion),) if w]
+    warnings = [w for w in (settling,) if w]
     ref = choice["predictor"]
     predictions = {**fit.predictions, f"export: {choice['name']}": rollout_trajectories(ref, data.test)}
     figures = write_figures(out / "figures", data.test, predictions, ref.x_scaler_.std_, ref.eps,

@@ -212,6 +212,25 @@ def test_cli_warns_about_few_settled_runs_and_notes_the_uncertified_better(vdp, 
     assert f"Note: {report_mod.uncertified_note(better)}." in report
 
 
+def test_a_fit_that_fails_after_few_settled_runs_names_the_settling(vdp, tmp_path, capsys, monkeypatch):
+    """The same 3 of 8 settled runs, and a predictor that cannot be fitted on them (as on the
+    hardware tail with a 10 s settle time, where only the runs inside the pumps' deadzone settle,
+    all at zero): the one-line error gives the fit's reason and the likely cause."""
+    monkeypatch.setitem(learn_mod.PRESETS, "quick", LearnPreset("quick", n_equilibria=8, n_train=3, n_test=2,
+                                                                n_steps=40, predictors=FAST))
+
+    def constant(*args, **kwargs):
+        raise ValueError("NeuralPrior.fit: every output is constant on the training data")
+
+    monkeypatch.setattr(learn_mod, "run_study", constant)
+    assert main(["learn", str(vdp), "--out", str(tmp_path / "o"), "--bounds=u=-0.8:2.4", "--dt", "0.1",
+                 "--settle-time", "40", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == ("anchortools learn: error: NeuralPrior.fit: every output is constant on the training data; "
+                       "only 3 of 8 constant-input runs settled within 40 s; the anchor sees a small part of the "
+                       "input box (a longer --settle-time may help)")
+
+
 # ---------------------------------------------------------------------------- the pipeline
 def test_van_der_pol_end_to_end_and_resume(vdp, tmp_path, monkeypatch):
     import casadi as ca

@@ -3,7 +3,7 @@
 Every plant with stable equilibria declares its inputs' min/max in its FMU: the arm's tendons
 +-25 mm, the soft tail's duties [0, 1], the pendulum's force +-10 N (the benchmark protocol's
 larger forcing case; its default stop time, 80 s, is long enough for the lightly damped swing to
-settle). Van der Pol declares none: its fixed points are stable only for |b u| > 1 (the origin
+settle; the hardware tail's, 60 s, for its 6.7 s creep). Van der Pol declares none: its fixed points are stable only for |b u| > 1 (the origin
 is inside the limit cycle), two rays and no interval around its start input, so learn refuses it
 without --bounds, in one line. The default run checks what learn reads from each model
 description; the slow run learns each FMU end to end through the CLI (a tiny preset; measured
@@ -30,6 +30,7 @@ from fmu_testing import cached_fmu  # noqa: E402
 DECLARED = {
     "continuum_arm": ({"u1": (-0.025, 0.025), "u2": (-0.025, 0.025), "u3": (-0.025, 0.025)}, None),
     "soft_tail": ({"u1": (0.0, 1.0), "u2": (0.0, 1.0)}, None),
+    "soft_tail_hardware": ({"u1": (0.0, 1.0), "u2": (0.0, 1.0)}, 60.0),
     "pendulum_cart": ({"u": (-10.0, 10.0)}, 80.0),
 }
 
