@@ -14,6 +14,7 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from anchortools import Equilibria, Trajectories, make_predictor, save_predictor
+from anchortools.models.baselines import DMDc, N4SID
 from conftest import LinearPlant
 from export.fmu_export import to_fmu
 from fmu_models.packaging.importers import libcosim_available, run_libcosim
@@ -59,6 +60,41 @@ def test_libcosim_run_equals_the_rollout(predictor, fmus):
     U = _inputs()
     _, Y = run_libcosim(fmus[2], 0.1, len(U), OUT, inputs={"u[1]": U[:, 0], "u[2]": U[:, 1]})
     assert np.abs(Y - predictor.rollout(Y0[None], U[None])[0, 1:]).max() <= TOL
+
+
+@pytest.fixture(scope="module")
+def linear_data():
+    plant = LinearPlant.random(3, 2, seed=1, radius=0.8)
+    rng = np.random.default_rng(7)
+    u_eq = rng.uniform(-1, 1, size=(50, 2))
+    u = rng.uniform(-1, 1, size=(6, 60, 2))
+    return Equilibria(u_eq, u_eq @ plant.M.T), Trajectories(plant.simulate(rng.normal(size=(6, 3)), u[:, :-1]), u,
+                                                            dt=0.1)
+
+
+#: Other models with the CasADi state-space form: an embedded baseline, latent-state models.
+OTHER_MODELS = {
+    "dmdc_h2": lambda eq, train: DMDc(history=2).fit(train),
+    "n4sid": lambda eq, train: N4SID(order=3).fit(train),
+    "latent_hybrid": lambda eq, train: make_predictor("latent_hybrid", order=2).fit(train, eq),
+    "residual_direct": lambda eq, train: make_predictor("residual", residual__form="direct").fit(train),
+}
+
+
+@pytest.mark.parametrize("name", sorted(OTHER_MODELS))
+def test_other_models_with_a_casadi_form_export_exactly(name, linear_data, tmp_path):
+    """Whatever the internal state (a delay embedding, N4SID's or the latent anchored model's
+    latent state started from the output, none), the FMU's outputs are ``rollout``'s."""
+    model = OTHER_MODELS[name](*linear_data)
+    fmu = to_fmu(model, tmp_path, fmi_version=2, name=name, input_bounds=(-2, 2), y_start=Y0)
+    assert validate_fmu(str(fmu)) == []
+    U = _inputs()
+    t = np.arange(len(U)) * 0.1
+    res = fmpy.simulate_fmu(str(fmu), stop_time=t[-1], output_interval=0.1,
+                            input=input_signal(["u[1]", "u[2]"], t, U), output=OUT)
+    Y = np.column_stack([res[n] for n in OUT])
+    ref = model.rollout(Y0[None], U[None, :-1])[0]
+    assert np.abs(Y - ref).max() <= TOL * max(1.0, np.abs(ref).max())
 
 
 @pytest.mark.parametrize("version", [2, 3])

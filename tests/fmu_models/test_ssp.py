@@ -10,6 +10,7 @@ import pytest
 import anchortools.cli as cli
 from fmu_models.packaging.importers import fmucontainer_exe, libcosim_available
 from fmu_models.packaging.ssp import SSPError, read_ssp, run_ssp, side_by_side_ssp, write_ssp
+from anchortools.data.dataset_files import read_trajectories_file
 from fmu_testing import cached_fmu
 
 needs_engines = pytest.mark.skipif(not libcosim_available() or fmucontainer_exe() is None,
@@ -55,6 +56,43 @@ def test_system_inputs_drive_both_components(tmp_path):
         assert np.array_equal(r["plant.x2"], r["surrogate.x2"]) and np.array_equal(r.u[:, 0], u[1:])
     with pytest.raises(ValueError, match="need signals"):
         run_ssp(path)
+
+
+@needs_engines
+def test_cosim_runs_an_ssp_file_from_the_command_line(system, tmp_path, capsys):
+    """``anchortools cosim SYSTEM.ssp --out F.h5``: the stored trajectory is the engine's run."""
+    out = tmp_path / "loop.h5"
+    assert cli.main(["cosim", str(system), "--out", str(out)]) == 0
+    assert capsys.readouterr().out.strip().splitlines()[-1] == (
+        f"{out}: 50 samples of 6 outputs of 2 FMUs, step 0.02 s, t = 0.02 .. 1 s (libcosim)")
+    x, _, dt, info = read_trajectories_file(out)
+    ref = run_ssp(system, engine="libcosim")
+    assert dt == pytest.approx(0.02) and np.array_equal(x[0], ref.values)
+    assert info["attrs"]["plant"]["state_names"] == list(ref.names) == info["attrs"]["layout"]["state_names"]
+
+
+@needs_engines
+def test_cosim_writes_the_ssp_file_it_runs(tmp_path, capsys):
+    """``--ssp-from side-by-side PLANT OTHER`` writes the system first; the same FMU twice under
+    the same waveform gives the same outputs on both engines."""
+    vdp = str(cached_fmu("van_der_pol", 2))
+    runs = {}
+    for engine in ("libcosim", "container"):
+        ssp, out = tmp_path / f"sbs_{engine}.ssp", tmp_path / f"sbs_{engine}.h5"
+        assert cli.main(["cosim", str(ssp), "--ssp-from", "side-by-side", vdp, vdp, "--waveform", "0.5,1,0,1",
+                         "--stop-time", "0.4", "--engine", engine, "--out", str(out)]) == 0, capsys.readouterr().err
+        assert read_ssp(ssp).components.keys() == {"plant", "surrogate"}
+        x, u, _, _ = read_trajectories_file(out)
+        names = read_ssp(ssp).outputs()
+        plant = x[0][:, [i for i, n in enumerate(names) if n.startswith("plant.")]]
+        surrogate = x[0][:, [i for i, n in enumerate(names) if n.startswith("surrogate.")]]
+        assert np.array_equal(plant, surrogate) and np.abs(u).max() > 0.1
+        runs[engine] = x[0]
+    assert np.array_equal(runs["libcosim"], runs["container"])
+    assert cli.main(["cosim", str(tmp_path / "x.ssp"), "--ssp-from", "sideways", vdp, vdp, "--out",
+                     str(tmp_path / "x.h5")]) == 2
+    assert capsys.readouterr().err.strip() == ("anchortools cosim: error: --ssp-from KIND must be side-by-side or "
+                                               "feedback, got 'sideways'")
 
 
 def _edit(good, tmp_path, old, new, name="bad.ssp", drop=None):
