@@ -4,7 +4,7 @@ The candidates are the study's Table I predictors (with the hyper-parameters the
 and the certified anchored family with memory (:data:`LEARN_GRID`: HYBRID, RESIDUAL and NEURAL
 HYBRID without saturation, with 0, 1 or 3 past samples, one-step or multi-step training, two
 ridge weights; the latent-state anchored predictors of :mod:`anchortools.models.latent`, linear
-and neural anchor, of order 2, 4 and 8). Every candidate is fitted on the fit part of the training trajectories and scored
+and neural anchor, of order 2, 4 and 8; each linear anchor also with a quadratic Hermite lift). Every candidate is fitted on the fit part of the training trajectories and scored
 by its open-loop rollout RMSE on the held-out part (:mod:`anchortools.analysis.certified`); the
 export is the best one whose certificate holds, refitted on all training trajectories. When no
 candidate is certified, the export is the best one overall and says so (``certified`` False,
@@ -42,7 +42,8 @@ COMPARISON_BASELINES = ("n4sid", "mlp", "dmdc_h2", "mlp_h2")
 
 #: The certified family with memory that ``learn`` adds to the Table I predictors.
 LEARN_GRID = CertifiedGrid(presets=("hybrid", "residual", "neural_hybrid"), multistep=((0, None), (4, 50)),
-                           alphas=(1e-4, 1.0), histories=(0, 1, 3), latent_orders=(2, 4, 8))
+                           alphas=(1e-4, 1.0), histories=(0, 1, 3), latent_orders=(2, 4, 8),
+                           anchor_lifts=("identity", {"name": "hermite", "degree": 2}))
 
 
 def choose_export(study_result, data, study, grid: CertifiedGrid = LEARN_GRID, memory=None, progress=None) -> dict:

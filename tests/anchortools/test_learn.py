@@ -39,7 +39,7 @@ from strict_fmu import strict_fmu  # noqa: E402
 
 TINY = LearnPreset("tiny", n_equilibria=24, n_train=4, n_test=2, n_steps=60, equilibria_per_task=8)
 FAST = ("equilibrium_prior", "residual", "hybrid")
-#: A two-candidate memory family for the tests (the default LEARN_GRID has 42).
+#: A two-candidate memory family for the tests (the default LEARN_GRID has 57).
 SMALL_GRID = CertifiedGrid(presets=("hybrid",), multistep=((0, None),), alphas=(1e-4,), histories=(0, 1))
 
 
