@@ -61,7 +61,11 @@ Trajectories (``target="train"`` or ``"test"``, a D1 file)
   file's intervals (gaps excepted) lie within :data:`REGULAR_TOLERANCE` of it; irregular
   recordings need ``dt``. ``dt`` may be at most :data:`MAX_UPSAMPLING` (10) times finer than
   each file's median sample interval (upsampling invents data), and a resampled piece may have
-  at most :data:`MAX_PIECE_SAMPLES` (10 million) samples, so no input can exhaust memory.
+  at most :data:`MAX_PIECE_SAMPLES` (10 million) samples, so that neither resampling nor one
+  long piece can exhaust memory. What is read is kept: peak memory grows with the output (the
+  used columns as float64; ``benchmarks/bench_import.py`` measures 5.4-6.2x the output at
+  50-300 MB of CSV), not with the file's unused columns, so a file whose used columns hold
+  more than about a sixth of the machine's memory cannot be imported in one go.
 * A window of ``window`` seconds is ``window / dt`` samples (a whole number). Each piece is cut
   into consecutive non-overlapping windows from its start; shorter pieces and the leftover
   end of each piece are dropped and counted. Without ``window`` (and not appending) each piece

@@ -75,6 +75,7 @@ from tqdm.auto import tqdm
 
 from fmu_models import compile_cache
 from fmu_models.files import atomic_write, remove_stale_temps
+from fmu_models.packaging.extraction import remove_process_folder
 
 from anchortools.core.files import stable_repr
 from anchortools.data.dataset_files import Counts, read_job_attrs
@@ -638,6 +639,9 @@ class TimeLimits:
         :func:`fmu_models.packaging.extraction.remove_stale_folders`).
     what : str, default="job"
         What the total limit bounds, for its message.
+    given_total : float, optional
+        The total limit as the user gave it, for the message, when ``total`` is what is left of
+        it (default ``total``).
     """
 
     step: float | None = None
@@ -646,6 +650,13 @@ class TimeLimits:
     error: Callable | None = None
     cleanup: Callable | None = None
     what: str = "job"
+    given_total: float | None = None
+
+    def total_error(self, done: int, n: int) -> JobTimeoutError:
+        """The error of the exceeded total limit, ``done`` of ``n`` tasks finished."""
+        limit = self.given_total if self.given_total is not None else self.total
+        return JobTimeoutError(f"the {self.what} did not finish within the time limit of {limit:g} s "
+                               f"({done} of {n} tasks done and kept: rerun to resume)")
 
     def exceeded(self, deadline: float | None, done: int, n: int, where: str) -> Exception | None:
         """The error for the first limit exceeded now, or None.
@@ -669,8 +680,7 @@ class TimeLimits:
                     make = self.error or _call_timeout
                     return make(name, call, elapsed, self.step, where)
         if deadline is not None and time.monotonic() > deadline:
-            return JobTimeoutError(f"the {self.what} did not finish within the time limit of {self.total:g} s "
-                                   f"({done} of {n} tasks done and kept: rerun to resume)")
+            return self.total_error(done, n)
         return None
 
 
@@ -731,6 +741,10 @@ def call_with_limits(fn, limits: TimeLimits | None, *, what: str = "the call was
 
 
 # ---------------------------------------------------------------------------- running tasks
+#: What a worker's watchdog reports when the job's total time is up.
+_TOTAL_EXCEEDED = "total time limit exceeded"
+
+
 def _exit_with_parent(parent_pid: int, period: float = 1.0) -> None:
     """End this worker within ``period`` seconds of its parent's death (a killed run must not
     leave idle workers behind)."""
@@ -738,6 +752,7 @@ def _exit_with_parent(parent_pid: int, period: float = 1.0) -> None:
     def watch():
         while True:
             if os.getppid() != parent_pid:
+                remove_process_folder()  # os._exit runs no finalizer: the extracted FMUs go now
                 os._exit(1)
             time.sleep(period)
 
@@ -758,8 +773,8 @@ def _worker_init(parent_pid: int, reports, limits: TimeLimits | None, deadline_s
         while True:
             time.sleep(_poll(limits))
             error = limits.exceeded(deadline, 0, 0, "the worker process was killed")
-            if error is not None:
-                reports.put(str(error) if isinstance(error, JobTimeoutError) else error)
+            if error is not None:  # the parent knows how many tasks are done: it words the total's error
+                reports.put(_TOTAL_EXCEEDED if isinstance(error, JobTimeoutError) else error)
                 time.sleep(0.05)  # the queue's feeder thread sends it
                 os.kill(os.getpid(), signal.SIGKILL)
 
@@ -823,6 +838,7 @@ def run_tasks(tasks, task_fn, factory, *, handle, plants: PlantScope | None = No
     else:
         plants.used_by(executor)
     futures = {}
+    done = 0
     try:
         for task in tasks:
             futures[executor.submit(_execute, work, task)] = task
@@ -834,11 +850,12 @@ def run_tasks(tasks, task_fn, factory, *, handle, plants: PlantScope | None = No
                 try:
                     result = fut.result()
                 except BrokenProcessPool:
-                    raise _killed_worker(reports, limits) from None
+                    raise _killed_worker(reports, limits, done, len(tasks)) from None
                 except Exception as exc:
                     raise RuntimeError(f"generation task {task.kind} {task.index} failed: "
                                        f"{type(exc).__name__}: {exc}") from exc
                 handle(task, result)
+                done += 1
     finally:
         for fut in futures:
             fut.cancel()
@@ -849,16 +866,17 @@ def run_tasks(tasks, task_fn, factory, *, handle, plants: PlantScope | None = No
             reports.close()
 
 
-def _killed_worker(reports, limits) -> Exception:
-    """The error of a worker process that died: the one its watchdog reported, if any."""
+def _killed_worker(reports, limits, done: int, n: int) -> Exception:
+    """The error of a worker process that died: the one its watchdog reported, if any (``done``
+    of ``n`` tasks finished, for the total limit's message)."""
     try:
         report = reports.get(timeout=1.0) if reports is not None else None
     except queue.Empty:
         report = None
     if isinstance(report, BaseException):
         return report
-    if isinstance(report, str):
-        return JobTimeoutError(report)
+    if report == _TOTAL_EXCEEDED:
+        return limits.total_error(done, n)
     return RuntimeError("a worker process died (killed by the system, out of memory, or a crash in the plant's "
                         "native code); finished tasks are kept: rerun to resume")
 

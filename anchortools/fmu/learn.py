@@ -770,10 +770,12 @@ def _assemble(out, info, preset, config, waves, criterion, parts, attrs) -> dict
     return counts
 
 
-def _limits(step: float | None, total: float | None) -> TimeLimits:
-    """The time limits of the FMU's calls (module docstring)."""
+def _limits(step: float | None, total: float | None, given_total: float | None = None) -> TimeLimits:
+    """The time limits of the FMU's calls (module docstring); ``total`` what is left of the
+    user's ``given_total``."""
     return TimeLimits(step=step, total=total, probe=calls_in_progress, error=FMUTimeoutError,
-                      cleanup=remove_stale_folders, what="learn data (preflight and simulations)")
+                      cleanup=remove_stale_folders, what="learn data (preflight and simulations)",
+                      given_total=given_total)
 
 
 #: How the export is chosen (results.json and report.md).
@@ -953,7 +955,7 @@ def learn_fmu(fmu, out_dir, *, inputs=None, outputs=None, dt: float | None = Non
     say = (lambda m: print(m, file=sys.stderr)) if progress else (lambda m: None)
     say(f"learn: {info.model_name}: inputs {list(info.input_names)}, outputs {list(info.output_names)}, dt {info.dt:g} s")
     gen = _generate(out / "data", info, preset, int(seed), start_values, criterion, progress, executor=executor,
-                    workers=int(workers), limits=_limits(step_timeout, left))
+                    workers=int(workers), limits=_limits(step_timeout, left, timeout))
     gen["limits_s"] = {"step_timeout": step_timeout, "timeout": timeout, "nominal_step": nominal}
     data = load_dataset(out / "data")
     t1 = time.perf_counter()

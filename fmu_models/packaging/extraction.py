@@ -31,7 +31,8 @@ from pathlib import Path
 
 from ..files import _pid_alive
 
-__all__ = ["PREFIX", "process_folder", "extract_fmu", "extracted", "remove_stale_folders", "register_for_exit"]
+__all__ = ["PREFIX", "process_folder", "extract_fmu", "extracted", "remove_process_folder", "remove_stale_folders",
+           "register_for_exit"]
 
 PREFIX = "anchortools-fmu-"
 _NAME = re.compile(rf"^{re.escape(PREFIX)}(\d+)-(\d*)$")
@@ -95,6 +96,16 @@ def _at_exit(pid: int, folder: Path) -> None:
         with contextlib.suppress(Exception):
             obj.close()
     shutil.rmtree(folder, ignore_errors=True)
+
+
+def remove_process_folder() -> None:
+    """Remove this process's folder now, without closing its instances (for a process about to
+    end abruptly, e.g. a worker whose parent was killed: an instance may be inside a call in
+    another thread, and a mapped library's file can be unlinked on POSIX)."""
+    with _lock:
+        own = _parent is not None and _parent[0] == os.getpid()
+    if own:
+        shutil.rmtree(_parent[1], ignore_errors=True)
 
 
 def process_folder() -> Path:

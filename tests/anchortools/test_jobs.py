@@ -193,3 +193,73 @@ def test_a_call_over_its_limit_is_one_line_and_abandoned():
     with pytest.raises(JobTimeoutError, match="within the time limit of 0.1 s"):
         call_with_limits(lambda: time.sleep(30), TimeLimits(total=0.1))
     assert call_with_limits(lambda: 7, TimeLimits(step=0.1, total=5, probe=list)) == 7
+
+
+_TOTAL_LIMIT = '''
+import sys, time
+import numpy as np
+from anchortools.data.jobs import JobTimeoutError, Task, TimeLimits, run_tasks
+
+
+def task_fn(plant, task):
+    time.sleep(0.05 if task.index < 4 else 60)  # four quick tasks, then two that outlast the limit
+    return task.index
+
+
+if __name__ == "__main__":
+    done = []
+    tasks = [Task("t", i, np.zeros(0)) for i in range(6)]
+    try:
+        run_tasks(tasks, task_fn, None, handle=lambda t, r: done.append(r), workers=2,
+                  limits=TimeLimits(total=float(sys.argv[1]), given_total=8.0, what="test job"))
+    except JobTimeoutError as exc:
+        print(len(done), exc)
+'''
+
+
+def test_the_total_limit_in_workers_counts_the_finished_tasks(tmp_path):
+    """Two workers, a total limit the last two tasks outlast: the one line counts the tasks the
+    parent kept (its workers' watchdogs cannot know them) and names the limit as it was given."""
+    script = tmp_path / "total.py"
+    script.write_text(_TOTAL_LIMIT)
+    res = subprocess.run([sys.executable, str(script), "3.0"], capture_output=True, text=True, timeout=120, env=_env())
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == ("4 the test job did not finish within the time limit of 8 s "
+                                  "(4 of 6 tasks done and kept: rerun to resume)")
+
+
+_ORPHAN = '''
+import os, sys, time
+import numpy as np
+from anchortools.data.jobs import Task, run_tasks
+from fmu_models.packaging.extraction import process_folder
+
+
+def task_fn(plant, task):
+    print(process_folder(), flush=True)  # a worker's folder of extracted FMUs
+    time.sleep(60)
+
+
+if __name__ == "__main__":
+    print(process_folder(), flush=True)
+    run_tasks([Task("t", i, np.zeros(0)) for i in range(2)], task_fn, None, handle=lambda t, r: None, workers=2)
+'''
+
+
+def test_workers_of_a_killed_parent_remove_their_folders(tmp_path):
+    """SIGKILL of the parent: it cannot clean up, but its workers notice within a second, remove
+    their extracted-FMU folders and end (the parent's own folder goes with the next run's
+    stale-folder sweep)."""
+    script = tmp_path / "orphan.py"
+    script.write_text(_ORPHAN)
+    env = _env(TMPDIR=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, env=env)
+    folders = [Path(proc.stdout.readline().strip()) for _ in range(3)]
+    assert len(set(folders)) == 3 and all(f.is_dir() for f in folders)
+    proc.kill()
+    proc.wait()
+    for _ in range(100):
+        if not any(f.exists() for f in folders[1:]):
+            break
+        time.sleep(0.1)
+    assert [f.exists() for f in folders] == [True, False, False]
