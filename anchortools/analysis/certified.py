@@ -75,10 +75,11 @@ class CertifiedGrid:
         of the input leaves the map affine in the state, so the certificate is unchanged.
     latent_presets : tuple of str
         Presets of :class:`~anchortools.models.latent.LatentAnchoredPredictor`
-        (:data:`~anchortools.models.predictors.LATENT_PRESETS`) fitted with each of ``latent_orders``.
-    latent_orders : tuple of int
-        Latent-state orders (empty: no latent candidates). The subspace routine chooses its block
-        rows; the input saturation is :data:`COMMON`'s, beta each of ``betas``.
+        (:data:`~anchortools.models.predictors.LATENT_PRESETS`) fitted with each of ``latent``.
+    latent : tuple of dict
+        Settings of the latent-state candidates, e.g. ``({"order": 4}, {"order": 16,
+        "block_rows": 8, "output_rank": 32})`` (empty: none); the input saturation is
+        :data:`COMMON`'s, the pull and the linear anchor's lift each of the grid's.
     """
 
     presets: tuple = ("hybrid", "neural_hybrid")
@@ -89,7 +90,7 @@ class CertifiedGrid:
     time_constants: tuple = ()
     anchor_lifts: tuple = ("identity",)
     latent_presets: tuple = ("latent_hybrid", "latent_neural_hybrid")
-    latent_orders: tuple = ()
+    latent: tuple = ()
 
     def _pulls(self, preset: str) -> list[dict]:
         """The anchoring settings of a preset: each beta, then each time constant, times each lift
@@ -116,15 +117,15 @@ class CertifiedGrid:
                 if history:  # memory adds modes: project onto the certified set (spectral radius margin)
                     params.update(history=int(history), enforce_stability=True)
                 out.append((preset, params))
-        for preset, order in itertools.product(self.latent_presets, self.latent_orders):
+        for preset, settings in itertools.product(self.latent_presets, self.latent):
             for pull in self._pulls(preset):
-                out.append((preset, {"beta": COMMON["beta"], "clip_u": COMMON["clip_u"], "order": int(order), **pull}))
+                out.append((preset, {"beta": COMMON["beta"], "clip_u": COMMON["clip_u"], **settings, **pull}))
         return out
 
 
 def candidate_label(preset: str, params: dict) -> str:
     """A candidate's name: ``preset+option+...``, the options that differ from the preset's
-    (e.g. ``hybrid+h3+a0.0001``, ``latent_hybrid+n4``, ``hybrid+tau0.2s+hermite2``).
+    (e.g. ``hybrid+h3+a0.0001``, ``latent_hybrid+n16+rows8+rank32``, ``hybrid+tau0.2s+hermite2``).
 
     Parameters
     ----------
@@ -135,7 +136,10 @@ def candidate_label(preset: str, params: dict) -> str:
     -------
     str
     """
-    extras = [f"n{params['order']}"] if preset in LATENT_PRESETS else []
+    extras = []
+    if preset in LATENT_PRESETS:
+        extras = [f"n{params['order']}"] + [f"{short}{params[key]}" for key, short in
+                                             (("block_rows", "rows"), ("output_rank", "rank")) if params.get(key)]
     if params.get("history"):
         extras.append(f"h{params['history']}")
     if params.get("multistep_iterations"):

@@ -42,7 +42,7 @@ COMPARISON_BASELINES = ("n4sid", "mlp", "dmdc_h2", "mlp_h2")
 
 #: The certified family with memory that ``learn`` adds to the Table I predictors.
 LEARN_GRID = CertifiedGrid(presets=("hybrid", "residual", "neural_hybrid"), multistep=((0, None), (4, 50)),
-                           alphas=(1e-4, 1.0), histories=(0, 1, 3), latent_orders=(2, 4, 8),
+                           alphas=(1e-4, 1.0), histories=(0, 1, 3), latent=({"order": 2}, {"order": 4}, {"order": 8}),
                            anchor_lifts=("identity", {"name": "hermite", "degree": 2}))
 
 

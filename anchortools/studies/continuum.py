@@ -215,10 +215,17 @@ _NOT_PER_DATA_SET = ("arms", "data_seeds", "map_scales", "map_n_test", "certifie
 _NOT_PER_REGIME = ("arms", "data_seeds", "certified", "band_map", "authors_code")
 
 
+#: The latent-state candidates of the paper preset's certified stage: order x block rows x
+#: output rank, the grid of ``examples/arm_regimes/latent_vs_baselines.py`` (fixed before any
+#: score was seen; about 60 s per paper-size data set for both anchors).
+PAPER_LATENT = tuple({"order": n, "block_rows": i, "output_rank": r} for n in (4, 8, 16, 32) for i in (4, 8)
+                     for r in (8, 32))
+
 #: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
 #: MLPs, no regime map. ``paper``: the three arms (``dynamic``, ``resonant``, ``stiff``), three data
-#: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map, and DMDc with two
-#: past samples among the baselines (``dmdc_h2``, about 1 s per data set). ``mlp_h2`` is left out:
+#: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map, DMDc with two
+#: past samples among the baselines (``dmdc_h2``, about 1 s per data set), and the latent-state
+#: anchored candidates of :data:`PAPER_LATENT` in the certified stage. ``mlp_h2`` is left out:
 #: 55 s per data set (nine of them) on a preset over its time goal, and on the dynamic arm's
 #: seed-0 data the MLP with two past samples was worse than without (10.97 vs 6.70 cm backbone).
 PRESETS = {
@@ -229,7 +236,8 @@ PRESETS = {
         certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)), band_map=None, authors_code=False,
     ),
     "paper": ContinuumConfig("paper", arms=("dynamic", "resonant", "stiff"),
-                             baselines=(*ContinuumConfig.baselines, "dmdc_h2")),
+                             baselines=(*ContinuumConfig.baselines, "dmdc_h2"),
+                             certified=CertifiedGrid(latent=PAPER_LATENT)),
 }
 
 

@@ -36,6 +36,7 @@ from anchortools.analysis.certified import (ANCHOR, CertifiedGrid, candidate_lab
 from anchortools.analysis.study import StudyConfig
 from anchortools.core.metrics import score_rollouts
 from anchortools.core.rollouts import rollout_trajectories
+from anchortools.models.predictors import LATENT_PRESETS
 
 __all__ = ["CertifiedGrid", "beats", "run_certified"]
 
@@ -48,7 +49,7 @@ ABLATIONS = {
 
 
 def _evaluate(preset, params, fit, val, equilibria, study, mlp) -> dict:
-    full = {**params, **(mlp if preset.startswith("neural") else {})}
+    full = {**params, **(mlp if "neural" in preset else {})}
     return evaluate_candidate(preset, full, fit, val, equilibria, study.memory)
 
 
@@ -56,8 +57,21 @@ def _variant(chosen: dict, change: dict) -> tuple[str, dict]:
     return chosen["preset"], {**chosen["params"], **change}
 
 
+def _latent_changes(chosen: dict) -> dict:
+    """The latent state's order halved and doubled, and the other anchor, from a latent choice."""
+    params, preset = chosen["params"], chosen["preset"]
+    other = "latent_hybrid" if preset == "latent_neural_hybrid" else "latent_neural_hybrid"
+    kept = {k: v for k, v in params.items() if not k.startswith("anchor__")}
+    return {f"latent order {params['order'] // 2}": (preset, {**params, "order": max(1, params["order"] // 2)}),
+            f"latent order {2 * params['order']}": (preset, {**params, "order": 2 * params["order"]}),
+            f"anchor: {other}": (other, kept)}
+
+
 def _ablation_changes(chosen: dict) -> dict:
-    """Issue 16's options 1-4 and the anchor, each changed alone from the chosen configuration."""
+    """Issue 16's options 1-4 and the anchor, each changed alone from the chosen configuration
+    (for a latent-state choice: its order and its anchor)."""
+    if chosen["preset"] in LATENT_PRESETS:
+        return _latent_changes(chosen)
     params = chosen["params"]
     changes = {name: (chosen["preset"], {**params, **c}) for name, c in ABLATIONS.items()}
     if params.get("multistep_iterations"):
@@ -72,18 +86,25 @@ def _ablation_changes(chosen: dict) -> dict:
     return changes
 
 
+def _memory_kind(row: dict) -> str:
+    """``"latent"`` for a latent-state candidate, else its history length as a string."""
+    return "latent" if row["preset"] in LATENT_PRESETS else str(row["params"].get("history", 0))
+
+
 def _memory_rows(rows: list, ds, eq, study, std, eps) -> dict:
-    """The gain of memory on the same data: per history length of the grid, the best certified
-    candidate with that history (by validation), its validation score and its test score."""
+    """The gain of memory on the same data: per history length of the grid (and for the
+    latent-state candidates), the best certified candidate (by validation), its validation
+    score and its test score."""
     out = {}
-    for h in sorted({r["params"].get("history", 0) for r in rows}):
-        same = [r for r in rows if r["params"].get("history", 0) == h]
+    kinds = sorted({_memory_kind(r) for r in rows}, key=lambda k: (k == "latent", int(k) if k.isdigit() else 0))
+    for h in kinds:
+        same = [r for r in rows if _memory_kind(r) == h]
         chosen, final, _, _ = choose_certified(same, ds.train, eq, study.memory)
         if chosen is None:
-            out[str(h)] = {"chosen": None}
+            out[h] = {"chosen": None}
             continue
         test = score_rollouts(ds.test.x, rollout_trajectories(final, ds.test), ds.layout, std, eps)
-        out[str(h)] = {"chosen": {"preset": chosen["preset"], "params": chosen["params"]},
+        out[h] = {"chosen": {"preset": chosen["preset"], "params": chosen["params"]},
                        "validation_rollout_rmse": chosen["validation_rollout_rmse"], "test": test}
     return out
 
@@ -162,7 +183,7 @@ def run_certified(ds, study: StudyConfig, grid: CertifiedGrid, mlp: dict, progre
                    "validation_rollout_rmse": chosen["validation_rollout_rmse"]},
         "test": score_rollouts(ds.test.x, pred, ds.layout, std, final.eps),
         "certificate": cert,
-        "prop1": None if final.history else final.certificate().to_dict(),  # Prop. 1 is memoryless
+        "prop1": None if final.has_memory else final.certificate().to_dict(),  # Prop. 1 is memoryless
     })
     ablation = {}
     for name, (preset, params) in _ablation_changes(chosen).items():

@@ -17,6 +17,10 @@ def _name(key: str) -> str:
 
 def _configuration(chosen: dict) -> str:
     p = chosen["params"]
+    if chosen["preset"].startswith("latent"):
+        anchor = "neural anchor" if "neural" in chosen["preset"] else "linear anchor"
+        rows = [f"{k.replace('_', ' ')} {p[k]}" for k in ("block_rows", "output_rank") if p.get(k)]
+        return ", ".join([anchor, f"latent state of order {p['order']}", *rows])
     steps = (f"multi-step {p['multistep_iterations']} x {p['multistep_horizon']}" if p.get("multistep_iterations")
              else "one-step")
     extra = [f"{k}={v}" for k, v in sorted(p.items()) if k in ("equilibrium_weight", "residual__rank",
@@ -96,8 +100,8 @@ def _memory_table(regime: dict) -> str:
                          fmt(t.get("backbone_rmse_cm"), ".2f"), fmt(t.get("tip_rmse_cm"), ".2f")])
     if not rows:
         return ""
-    return ("The gain of memory on the same data: per history length h, the best certified candidate with that h "
-            "(validation decides; the test figures are the same model's):\n\n"
+    return ("The gain of memory on the same data: per history length h (and for the latent-state candidates), the "
+            "best certified candidate with that memory (validation decides; the test figures are the same model's):\n\n"
             + markdown_table(["seed", "h", "best certified with this h", "validation RMSE", "test backbone cm",
                               "test tip cm"], rows))
 
@@ -120,7 +124,8 @@ def certified_section(regime: dict) -> str:
     summary = regime["summary"].get("certified", {})
     head = (f"### A certified anchored predictor (issue 16)\n\nCandidates (linear or neural anchor, with or without "
             "memory of past samples, one-step or multi-step training, two ridge weights; no state or residual saturation, so the map is affine in the "
-            "state) are fitted on the fit split and scored by open-loop rollout RMSE on the validation split. Only a "
+            "state; and, where the grid has them, latent-state anchored predictors: the anchor plus a linear latent "
+            "system identified on the anchored residuals, certified on the joint state) are fitted on the fit split and scored by open-loop rollout RMSE on the validation split. Only a "
             "candidate whose Lyapunov-norm contraction holds can be chosen (`anchortools.analysis.lyapunov`: ||A||_P < 1 and a "
             "bound M_c on the input-driven offset; exact for a linear anchor, an interval-enclosure bound for a neural "
             "one), and the test set scores only the chosen one. The candidate grid was set from a research run on "

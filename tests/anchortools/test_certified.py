@@ -11,6 +11,7 @@ from anchortools.data.dataset_files import Dataset
 from anchortools.studies.continuum_certified import CertifiedGrid, beats, run_certified
 from anchortools.analysis.study import StudyConfig
 from fmu_models.layout import StateLayout
+from test_latent import _data as _chain_data  # the positions-only spring chain
 
 GRID = CertifiedGrid(presets=("hybrid",), multistep=((0, None), (2, 10)), alphas=(1e-6, 10.0), histories=(0,))
 
@@ -106,3 +107,27 @@ def test_the_anchor_lift_and_the_pull_are_axes_of_the_grid():
     assert res["test"]["state_rmse_raw"] < 1e-6  # the plant, recovered
     others = [c["validation_rollout_rmse"] for c in res["candidates"] if c["params"] != chosen]
     assert res["chosen"]["validation_rollout_rmse"] < min(others) / 100
+
+
+def test_the_certified_stage_takes_latent_state_candidates():
+    """The positions-only spring chain of test_latent (an exactly recoverable latent residual):
+    beside the memoryless anchored candidates, the latent-state ones are certified on the joint
+    state, the exact one (order 4) is chosen, the ablation changes its order and anchor, and the
+    gain-of-memory rows give the latent row beside h = 0 (where the memoryless HYBRID's refit on
+    all the training data is not certified: no model in that row)."""
+    equilibria, train, test = _chain_data()
+    ds = Dataset(equilibria, train, test, StateLayout.flat(2))
+    grid = CertifiedGrid(presets=("hybrid",), multistep=((0, None),), alphas=(1e-6,), histories=(0,),
+                         latent_presets=("latent_hybrid",),
+                         latent=({"order": 2, "block_rows": 3}, {"order": 4, "block_rows": 3}))
+    res, pred = run_certified(ds, StudyConfig(), grid, mlp={})
+    names = [c["preset"] for c in res["candidates"]]
+    assert names == ["hybrid", "latent_hybrid", "latent_hybrid"] and all(c["certified"] for c in res["candidates"])
+    assert res["chosen"]["preset"] == "latent_hybrid" and res["chosen"]["params"]["order"] == 4
+    # the input-output map, recovered up to the anchor's ridge (lambda_P 1e-3; 1e-12 gives round-off, test_latent)
+    assert res["test"]["state_rmse_raw"] < 1e-5 * np.abs(test.x).max()
+    assert res["certificate"]["lyapunov_holds"] and res["prop1"] is None
+    assert set(res["ablation"]) == {"latent order 2", "latent order 8", "anchor: latent_neural_hybrid"}
+    assert list(res["memory"]) == ["0", "latent"]
+    hybrid = res["candidates"][0]["validation_rollout_rmse"]  # memoryless: its refit is not even certified here
+    assert res["memory"]["latent"]["validation_rollout_rmse"] < hybrid / 1e4

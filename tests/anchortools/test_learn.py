@@ -701,7 +701,7 @@ def test_a_latent_state_makes_a_positions_only_fmu_learnable(tmp_path):
     zero 0.127; one step ahead its Kalman filter, 0.048, does worse than persistence, 0.020)."""
     fmu = _pythonfmu(tmp_path, "Chain", _CHAIN)
     grid = CertifiedGrid(presets=("hybrid",), multistep=((0, None),), alphas=(1e-4,), histories=(0,),
-                         latent_presets=("latent_hybrid",), latent_orders=(2, 4))
+                         latent_presets=("latent_hybrid",), latent=({"order": 2}, {"order": 4}))
     res = learn_fmu(fmu, tmp_path / "out", preset=LearnPreset("c", n_equilibria=16, n_train=6, n_test=3, n_steps=160,
                                                               equilibria_per_task=8, predictors=FAST),
                     export_grid=grid, progress=False)
