@@ -249,6 +249,10 @@ def point_floor(params, disturbance: Disturbance, command=POINT_COMMAND) -> Stat
     return static_floor(tip_at_rest, target, plant.u_min, plant.u_max, starts)
 
 
+def _count(n, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def check_predictor_fits(model, arm, name: str, arm_name: str) -> None:
     """Refuse (one-line ``ValueError``) a predictor of another plant than ``arm``: other state or
     input counts, another state layout (e.g. another arm length) or another sample period.
@@ -265,8 +269,8 @@ def check_predictor_fits(model, arm, name: str, arm_name: str) -> None:
     """
     n_x, n_u = getattr(model, "n_x_", None), getattr(model, "n_u_", None)
     if n_x != arm.n_x or n_u != arm.n_u:
-        raise ValueError(f"{name}: a predictor of {n_x} states and {n_u} inputs, but the {arm_name} arm has "
-                         f"{arm.n_x} states and {arm.n_u} inputs: it is a predictor of another plant")
+        raise ValueError(f"{name}: a predictor of {_count(n_x, 'state')} and {_count(n_u, 'input')}, but the "
+                         f"{arm_name} arm has {arm.n_x} states and {arm.n_u} inputs: it is a predictor of another plant")
     layout = getattr(model, "layout_", None)
     mine = arm.state_layout()
     if layout is not None and layout.to_dict() != mine.to_dict():

@@ -489,7 +489,8 @@ def run_preflight(info: FMUInfo, start_values: dict | None = None, limits: TimeL
     except Exception as exc:  # noqa: BLE001 - FMPy and FMUs raise anything
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         msg = msg[len(name) + 2:] if msg.startswith(f"{name}: ") else msg
-        raise ValueError(f"{name} failed to instantiate and step: {msg}") from None
+        raise ValueError(f"{name} failed its preflight (instantiate, initialise, {PREFLIGHT_STEPS} steps at the "
+                         f"centre of the input box): {msg}") from None
 
 
 class FMUPlant(Plant):

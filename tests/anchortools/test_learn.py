@@ -121,7 +121,7 @@ def test_refusals_are_one_line(vdp, tmp_path, capsys):
                 zout.writestr(item, zin.read(item.filename))
     assert main(["learn", str(broken), "--out", out, "--bounds", "u=-1:1"]) == 2
     err = capsys.readouterr().err
-    assert "failed to instantiate" in err and len(err.strip().splitlines()) == 1
+    assert "failed its preflight (instantiate, initialise" in err and len(err.strip().splitlines()) == 1
     (tmp_path / "text.fmu").write_text("not an FMU")
     assert main(["learn", str(tmp_path / "text.fmu"), "--out", out, "--bounds", "u=-1:1"]) == 2
     assert "not an FMU" in capsys.readouterr().err
