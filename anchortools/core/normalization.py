@@ -6,7 +6,7 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
-__all__ = ["ZScore", "DEFAULT_EPS"]
+__all__ = ["ZScore", "DEFAULT_EPS", "saved_scalers"]
 
 #: The paper's epsilon in (x - mu) / (sigma + eps): keeps constant dimensions (e.g. the clamped
 #: base point of the rod) finite.
@@ -102,3 +102,32 @@ class ZScore(BaseEstimator):
         """
         check_is_fitted(self, "mean_")
         return np.asarray(Z, dtype=float) * self.scale_ + self.mean_
+
+
+def saved_scalers(arrays: dict, eps: float = DEFAULT_EPS) -> tuple[ZScore, ZScore]:
+    """The state and input normalisers of a saved fit (arrays ``x_scaler/mean``, ``x_scaler/std``,
+    ``u_scaler/mean``, ``u_scaler/std``).
+
+    Parameters
+    ----------
+    arrays : dict
+        A model's saved arrays.
+    eps : float, default=1e-8
+        The model's ``eps``.
+
+    Returns
+    -------
+    x_scaler, u_scaler : ZScore
+
+    Raises
+    ------
+    ValueError
+        Naming the array that does not fit.
+    """
+    out = []
+    for name in ("x_scaler", "u_scaler"):
+        try:
+            out.append(ZScore(eps).set_arrays(arrays[f"{name}/mean"], arrays[f"{name}/std"]))
+        except ValueError as exc:
+            raise ValueError(f"array '{name}/std': {exc}") from None
+    return out[0], out[1]

@@ -78,7 +78,7 @@ from fmu_models.files import atomic_write, remove_stale_temps
 from fmu_models.packaging.extraction import remove_process_folder
 
 from anchortools.core.files import stable_repr
-from anchortools.data.dataset_files import Counts, read_job_attrs
+from anchortools.data.dataset_files import read_job_attrs
 
 __all__ = [
     "Task",
@@ -653,7 +653,17 @@ class TimeLimits:
     given_total: float | None = None
 
     def total_error(self, done: int, n: int) -> JobTimeoutError:
-        """The error of the exceeded total limit, ``done`` of ``n`` tasks finished."""
+        """The error of the exceeded total limit.
+
+        Parameters
+        ----------
+        done, n : int
+            Tasks finished (and kept) and tasks in the job.
+
+        Returns
+        -------
+        JobTimeoutError
+        """
         limit = self.given_total if self.given_total is not None else self.total
         return JobTimeoutError(f"the {self.what} did not finish within the time limit of {limit:g} s "
                                f"({done} of {n} tasks done and kept: rerun to resume)")

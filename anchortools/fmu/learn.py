@@ -116,11 +116,9 @@ from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from fmu_models.base import EquilibriumResult, Plant, SimulationResult
-from fmu_models.files import atomic_write
 from fmu_models.layout import StateLayout
 from fmu_models.packaging.cosim import FMUSimulator, read_fmu_description
 from fmu_models.packaging.extraction import remove_stale_folders

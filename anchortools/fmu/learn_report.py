@@ -20,7 +20,6 @@ import numpy as np
 
 from anchortools.data.dataset_files import FILE_D2, FILE_TEST, FILE_TRAIN
 from anchortools.core.metrics import median_band
-from anchortools.core.files import write_text
 from anchortools.io.reports import markdown_table, new_figure, save_figure
 
 __all__ = ["MAX_OUTPUT_PANELS", "report_markdown", "state_error_over_time", "table_markdown",

@@ -53,7 +53,6 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from fmu_models.files import atomic_write

@@ -89,7 +89,7 @@ from sklearn.utils.validation import check_is_fitted
 from anchortools.core._validation import InstanceOf, Interval, Optional, Options
 from anchortools.core.estimator import Predictor
 from anchortools.core.intervals import affine_box
-from anchortools.core.normalization import DEFAULT_EPS, ZScore
+from anchortools.core.normalization import DEFAULT_EPS, ZScore, saved_scalers
 from anchortools.core.rollouts import rollout_map
 from anchortools.models.anchors import ANCHORS, Anchor
 from anchortools.models.baselines._normalised import CONSTANT_SPREAD
@@ -817,11 +817,7 @@ class LatentAnchoredPredictor(Predictor):
         ValueError
             Naming the array that does not fit.
         """
-        for name in ("x_scaler", "u_scaler"):
-            try:
-                setattr(self, f"{name}_", ZScore(self.eps).set_arrays(arrays[f"{name}/mean"], arrays[f"{name}/std"]))
-            except ValueError as exc:
-                raise ValueError(f"array '{name}/std': {exc}") from None
+        self.x_scaler_, self.u_scaler_ = saved_scalers(arrays, self.eps)
         self.state_std_ = self.x_scaler_.std_
         varying = np.asarray(arrays["state/varying"])
         if not np.isin(varying, (0, 1)).all() or not varying.any():

@@ -64,7 +64,7 @@ from anchortools.models.anchors import ANCHORS, Anchor, EquilibriumPrior, Neural
 from anchortools.models.certificate import Certificate
 from anchortools.core.capabilities import rest_history
 from anchortools.core.estimator import Predictor
-from anchortools.core.normalization import DEFAULT_EPS, ZScore
+from anchortools.core.normalization import DEFAULT_EPS, ZScore, saved_scalers
 from anchortools.models.latent import LatentAnchoredPredictor
 from anchortools.models.residual import Residual
 from anchortools.core.rollouts import rollout_map
@@ -696,11 +696,7 @@ class AnchoredPredictor(Predictor):
         ValueError
             Naming the array that does not fit.
         """
-        for name in ("x_scaler", "u_scaler"):
-            try:
-                setattr(self, f"{name}_", ZScore(self.eps).set_arrays(arrays[f"{name}/mean"], arrays[f"{name}/std"]))
-            except ValueError as exc:
-                raise ValueError(f"array '{name}/std': {exc}") from None
+        self.x_scaler_, self.u_scaler_ = saved_scalers(arrays, self.eps)
         self.state_std_ = self.x_scaler_.std_  # both are the deviations of the training states
         for part, component in (("anchor", self.anchor), ("residual", self.residual)):
             own = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith(part + "/")}

@@ -27,7 +27,6 @@ Protocol (the candidates are fixed in :class:`CertifiedGrid` before any test sco
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 

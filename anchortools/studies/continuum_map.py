@@ -36,7 +36,7 @@ from anchortools.data.dataset_files import load_dataset
 from anchortools.data.generation import generate_dataset
 from anchortools.data.inputs import P2_PEAK, WaveformDistribution
 from anchortools.models.baselines.names import baseline_params
-from anchortools.models.predictors import TABLE1_PREDICTORS, make_predictor
+from anchortools.models.predictors import make_predictor
 from anchortools.studies.plant_diagnostics import plant_first_mode, quasi_static_error
 
 __all__ = ["BAND_MAPS", "CLEAR_MARGIN", "BandMap", "band", "map_models", "run_band_map", "summarise_band_map"]

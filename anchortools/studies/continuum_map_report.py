@@ -259,7 +259,7 @@ def authors_section(regime: dict) -> str:
             "`reproduce continuum --no-intercepts`, fits without). Backbone RMSE, cm:\n\n"
             + markdown_table(["seed", "model", "with intercepts (default)", "without (authors)"], rows)
             + "\n\n(2) The authors' `rollout_direct` feeds the unclipped state forward but stores and scores the prediction "
-            f"clipped at +/-8 normalised units. Reproduced here as a diagnostic only (the clip hides how far a drifting "
+            "clipped at +/-8 normalised units. Reproduced here as a diagnostic only (the clip hides how far a drifting "
             "rollout went); RESIDUAL in the direct form as theirs (intercepts off, no residual clip), all training "
             "trajectories (with their 21-trajectory fit split on the dynamic arm's seed 0: 15.96 -> 13.59 cm, the "
             "issue's figures), backbone RMSE cm:\n\n"

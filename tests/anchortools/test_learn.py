@@ -572,7 +572,7 @@ def test_every_file_is_written_atomically_and_the_report_has_figures(vdp, tmp_pa
         with atomic_write(path, **kw) as tmp:
             yield tmp
 
-    for mod in (learn_mod, anchortools.core.files, anchortools.io.reports, anchortools.io.persistence,
+    for mod in (anchortools.core.files, anchortools.io.reports, anchortools.io.persistence,
                 fmu_models.dataset_writers, anchortools.data.jobs, anchortools.fmu.export_choice):
         monkeypatch.setattr(mod, "atomic_write", recorded)
     out = tmp_path / "o"

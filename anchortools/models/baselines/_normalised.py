@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from anchortools.core.estimator import Predictor
-from anchortools.core.normalization import DEFAULT_EPS, ZScore
+from anchortools.core.normalization import DEFAULT_EPS, ZScore, saved_scalers
 from anchortools.core.samples import Trajectories
 from anchortools.models.baselines._embedding import DelayEmbedding, embed_sequences
 
@@ -203,11 +203,7 @@ class NormalisedStatePredictor(DelayEmbedding, Predictor):
     def _set_normalisation_arrays(self, arrays: dict) -> int:
         """Restore the scalers, ``varying_`` and ``state_std_`` (the training deviations, equal
         to ``x_scaler_.std_``); returns the number n_y of varying dimensions."""
-        for name in ("x_scaler", "u_scaler"):
-            try:
-                setattr(self, f"{name}_", ZScore(DEFAULT_EPS).set_arrays(arrays[f"{name}/mean"], arrays[f"{name}/std"]))
-            except ValueError as exc:
-                raise ValueError(f"array '{name}/std': {exc}") from None
+        self.x_scaler_, self.u_scaler_ = saved_scalers(arrays, DEFAULT_EPS)
         varying = np.asarray(arrays["state/varying"])
         if not np.isin(varying, (0, 1)).all() or not varying.any():
             raise ValueError("array 'state/varying': a 0/1 mask with at least one varying dimension expected")
