@@ -104,7 +104,7 @@ def _memory_rows(rows: list, ds, eq, study, std, eps) -> dict:
             continue
         test = score_rollouts(ds.test.x, rollout_trajectories(final, ds.test), ds.layout, std, eps)
         out[h] = {"chosen": {"preset": chosen["preset"], "params": chosen["params"]},
-                       "validation_rollout_rmse": chosen["validation_rollout_rmse"], "test": test}
+                  "validation_rollout_rmse": chosen["validation_rollout_rmse"], "test": test}
     return out
 
 
