@@ -28,7 +28,7 @@ import numpy as np
 from anchortools.analysis.lyapunov import lyapunov_certificate
 from anchortools.analysis.selection import rollout_rmse
 from anchortools.analysis.study import memory_params
-from anchortools.models.predictors import LATENT_PRESETS, make_predictor
+from anchortools.models.predictors import LATENT_PRESETS, PRESETS, make_predictor
 
 __all__ = ["COMMON", "MIN_PROJECTION", "CertifiedGrid", "candidate_label", "certify", "choose_certified",
            "evaluate_candidate", "fit_candidate"]
@@ -43,7 +43,8 @@ MIN_PROJECTION = 0.95
 COMMON = {"beta": 0.5, "clip_u": 8.0, "clip_x": None, "residual__clip": None}
 #: Fixed anchor settings per preset (HYBRID's lambda_P); presets not listed have none.
 ANCHOR = {"hybrid": {"anchor__alpha": 1e-3}}
-#: Presets whose anchor is the linear-in-parameters EquilibriumPrior (its lift is a grid axis).
+#: Presets with a residual whose anchor is the linear-in-parameters EquilibriumPrior (its lift is
+#: a grid axis).
 LINEAR_ANCHOR = ("hybrid", "latent_hybrid")
 
 
@@ -92,10 +93,16 @@ class CertifiedGrid:
     latent_presets: tuple = ("latent_hybrid", "latent_neural_hybrid")
     latent: tuple = ()
 
+    def __post_init__(self):
+        for settings in self.latent:
+            if not isinstance(settings, dict) or not isinstance(settings.get("order"), int):
+                raise ValueError(f"CertifiedGrid.latent: each entry is a dict with an int 'order', got {settings!r}")
+
     def _pulls(self, preset: str) -> list[dict]:
         """The anchoring settings of a preset: each beta, then each time constant, times each lift
         of a linear anchor (one entry for a preset without an equilibrium anchor)."""
-        if preset == "residual":
+        anchor = LATENT_PRESETS[preset] if preset in LATENT_PRESETS else PRESETS[preset][0]
+        if anchor is None or not anchor.needs_equilibria:
             return [{}]
         pulls = [{} if b == COMMON["beta"] else {"beta": float(b)} for b in self.betas]
         pulls += [{"anchor_time_constant": float(tau)} for tau in self.time_constants]
@@ -125,7 +132,7 @@ class CertifiedGrid:
 
 def candidate_label(preset: str, params: dict) -> str:
     """A candidate's name: ``preset+option+...``, the options that differ from the preset's
-    (e.g. ``hybrid+h3+a0.0001``, ``latent_hybrid+n16+rows8+rank32``, ``hybrid+tau0.2s+hermite2``).
+    (e.g. ``hybrid+h3+a0.0001``, ``latent_hybrid+n16+rows8+rank32``, ``hybrid+a10+tau0.2s+hermite2``).
 
     Parameters
     ----------

@@ -658,7 +658,8 @@ class TimeLimits:
         Parameters
         ----------
         done, n : int
-            Tasks finished (and kept) and tasks in the job.
+            Tasks finished (and kept) and tasks this run had to compute (a resumed job's
+            reused tasks are not among them).
 
         Returns
         -------
@@ -666,7 +667,7 @@ class TimeLimits:
         """
         limit = self.given_total if self.given_total is not None else self.total
         return JobTimeoutError(f"the {self.what} did not finish within the time limit of {limit:g} s "
-                               f"({done} of {n} tasks done and kept: rerun to resume)")
+                               f"({done} of the {n} tasks of this run done and kept: rerun to resume)")
 
     def exceeded(self, deadline: float | None, done: int, n: int, where: str) -> Exception | None:
         """The error for the first limit exceeded now, or None.
@@ -762,8 +763,10 @@ def _exit_with_parent(parent_pid: int, period: float = 1.0) -> None:
     def watch():
         while True:
             if os.getppid() != parent_pid:
-                remove_process_folder()  # os._exit runs no finalizer: the extracted FMUs go now
-                os._exit(1)
+                try:
+                    remove_process_folder()  # os._exit runs no finalizer: the extracted FMUs go now
+                finally:
+                    os._exit(1)
             time.sleep(period)
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()

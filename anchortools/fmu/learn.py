@@ -145,7 +145,7 @@ from anchortools.models.baselines.names import make_baseline
 from anchortools.models.predictors import LATENT_PRESETS
 from anchortools.core.files import json_safe, write_json, write_text
 from anchortools.fmu.settling import SettlingCriterion, latin_hypercube, settle
-from anchortools.analysis.certified import CertifiedGrid, fit_candidate
+from anchortools.analysis.certified import CertifiedGrid, candidate_label, fit_candidate
 from anchortools.analysis.study import StudyConfig, format_table, run_study
 from anchortools.core.rollouts import rollout_trajectories
 from anchortools.versions import package_versions
@@ -818,11 +818,12 @@ def _best_summary(choice: dict, data, out: Path, memory: str, baselines=COMPARIS
 
 def _memoryless_counterpart(choice: dict):
     """``(name, preset, params)`` of the export without memory, or None when it has none: the same
-    configuration with ``history=0`` for a delay-embedded export; for a latent-state export, the
-    best memoryless certified candidate by validation (the anchor's pull with a feature residual)."""
+    configuration without its history (and without the stability projection memory brings) for
+    a delay-embedded export; for a latent-state export, the best memoryless certified candidate
+    by validation (a Table I predictor or one of the grid)."""
     if choice["params"].get("history"):
-        params = {**choice["params"], "history": 0}
-        return f"{choice['name']} with h = 0", choice["preset"], params
+        params = {k: v for k, v in choice["params"].items() if k not in ("history", "enforce_stability")}
+        return candidate_label(choice["preset"], params), choice["preset"], params
     if choice["preset"] not in LATENT_PRESETS:
         return None
     rows = [r for r in choice["candidates"] if r["certified"] and r["validation_rollout_rmse"] is not None

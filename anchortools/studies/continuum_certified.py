@@ -2,14 +2,16 @@
 
 The family: :class:`~anchortools.AnchoredPredictor` with an equilibrium anchor (linear, as in
 HYBRID, or neural, as in NEURAL HYBRID), a linear residual without saturation (so that the map is
-affine in the state and :func:`~anchortools.analysis.lyapunov.lyapunov_certificate` applies) and the
-default-off training options of issue 16.
+affine in the state and :func:`~anchortools.analysis.lyapunov.lyapunov_certificate` applies), the
+default-off training options of issue 16 and memory of past samples; and, where the grid has them,
+:class:`~anchortools.models.latent.LatentAnchoredPredictor` (certified on its joint state).
 
 Protocol (the candidates are fixed in :class:`CertifiedGrid` before any test score is seen):
 
 1. the training trajectories are split as in the study (``StudyConfig.validation_fraction`` and
    ``seed``);
-2. every candidate (anchor x multi-step training x ridge weight) is fitted on the fit part and
+2. every candidate (:meth:`CertifiedGrid.candidates`: anchor and its lift, pull, history,
+   training mode, ridge weight; latent-state settings) is fitted on the fit part and
    scored by its open-loop **rollout** RMSE on the validation part; its Lyapunov certificate is
    computed on that fit;
 3. the chosen one is the best-scoring candidate whose certificate holds (stability by selection:
@@ -18,10 +20,11 @@ Protocol (the candidates are fixed in :class:`CertifiedGrid` before any test sco
 4. the test set scores the chosen predictor only, next to every Table I predictor and baseline
    of the same data set;
 5. an ablation changes one option of the chosen configuration at a time (equilibrium rows, reduced
-   coordinates, stability enforcement, multi-step training, the anchor) and reports the validation
-   score, the certificate and, for information only, the test score of each variant;
-6. the gain of memory: per history length of the grid (``CertifiedGrid.histories``), the best
-   certified candidate with that history, its validation and its test score.
+   coordinates, stability enforcement, multi-step training, the anchor; for a latent-state choice
+   its order and its anchor) and reports the validation score, the certificate and, for
+   information only, the test score of each variant;
+6. the gain of memory: per history length of the grid (``CertifiedGrid.histories``) and for the
+   latent-state candidates, the best certified candidate, its validation and its test score.
 """
 
 from __future__ import annotations
@@ -57,13 +60,20 @@ def _variant(chosen: dict, change: dict) -> tuple[str, dict]:
 
 
 def _latent_changes(chosen: dict) -> dict:
-    """The latent state's order halved and doubled, and the other anchor, from a latent choice."""
+    """From a latent choice: its order halved (when at least 2) and doubled (with twice the
+    projection's block rows, when given, so that the order still fits them), and the other anchor."""
     params, preset = chosen["params"], chosen["preset"]
+    order = params["order"]
     other = "latent_hybrid" if preset == "latent_neural_hybrid" else "latent_neural_hybrid"
-    kept = {k: v for k, v in params.items() if not k.startswith("anchor__")}
-    return {f"latent order {params['order'] // 2}": (preset, {**params, "order": max(1, params["order"] // 2)}),
-            f"latent order {2 * params['order']}": (preset, {**params, "order": 2 * params["order"]}),
-            f"anchor: {other}": (other, kept)}
+    changes = {}
+    if order >= 2:
+        changes[f"latent order {order // 2}"] = (preset, {**params, "order": order // 2})
+    double = {**params, "order": 2 * order}
+    if params.get("block_rows"):
+        double["block_rows"] = 2 * params["block_rows"]
+    changes[f"latent order {2 * order}"] = (preset, double)
+    changes[f"anchor: {other}"] = (other, {k: v for k, v in params.items() if not k.startswith("anchor__")})
+    return changes
 
 
 def _ablation_changes(chosen: dict) -> dict:
@@ -187,9 +197,9 @@ def run_certified(ds, study: StudyConfig, grid: CertifiedGrid, mlp: dict, progre
     ablation = {}
     for name, (preset, params) in _ablation_changes(chosen).items():
         say(f"certified ablation: {name}")
-        row = _evaluate(preset, params, fit, val, eq, study, {})
+        row = _evaluate(preset, params, fit, val, eq, study, mlp)
         try:  # the test score of a variant is for information only: it chooses nothing
-            p = fit_candidate(preset, params, ds.train, eq, study.memory)
+            p = fit_candidate(preset, {**params, **(mlp if "neural" in preset else {})}, ds.train, eq, study.memory)
             row["test"] = score_rollouts(ds.test.x, rollout_trajectories(p, ds.test), ds.layout, std, final.eps)
         except (ValueError, np.linalg.LinAlgError) as exc:
             row["test"] = {"refused": str(exc)}

@@ -100,6 +100,11 @@ def test_the_anchor_lift_and_the_pull_are_axes_of_the_grid():
     pulls = [(c[1].get("beta"), c[1].get("anchor_time_constant"), c[1].get("anchor__lift")) for c in grid.candidates()]
     assert pulls == [(0.5, None, None), (0.5, None, hermite), (0.9, None, None), (0.9, None, hermite),
                      (0.5, tau, None), (0.5, tau, hermite)]
+    no_pull = CertifiedGrid(presets=("residual", "physics_hybrid"), multistep=((0, None),), alphas=(1.0,),
+                            histories=(0,), betas=(0.5, 0.9), time_constants=(tau,), anchor_lifts=("identity", hermite))
+    assert len(no_pull.candidates()) == 2  # without an equilibrium anchor the pull and the lift are no axes
+    with pytest.raises(ValueError, match="a dict with an int 'order'"):
+        CertifiedGrid(latent=({"block_rows": 4},))
     res, pred = run_certified(_lag_to_a_quadratic_map(), StudyConfig(), grid, mlp={})
     assert all(c["certified"] for c in res["candidates"])
     chosen = res["chosen"]["params"]
@@ -128,6 +133,9 @@ def test_the_certified_stage_takes_latent_state_candidates():
     assert res["test"]["state_rmse_raw"] < 1e-5 * np.abs(test.x).max()
     assert res["certificate"]["lyapunov_holds"] and res["prop1"] is None
     assert set(res["ablation"]) == {"latent order 2", "latent order 8", "anchor: latent_neural_hybrid"}
-    assert list(res["memory"]) == ["0", "latent"]
+    assert res["ablation"]["latent order 2"]["certified"]  # too small an order: certified, not exact
+    assert res["ablation"]["latent order 2"]["validation_rollout_rmse"] > 100 * res["chosen"]["validation_rollout_rmse"]
+    assert res["ablation"]["latent order 8"]["validation_rollout_rmse"] is not None  # fits twice the block rows
+    assert list(res["memory"]) == ["0", "latent"] and res["memory"]["0"]["chosen"] is None
     hybrid = res["candidates"][0]["validation_rollout_rmse"]  # memoryless: its refit is not even certified here
     assert res["memory"]["latent"]["validation_rollout_rmse"] < hybrid / 1e4

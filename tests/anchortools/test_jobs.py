@@ -225,7 +225,7 @@ def test_the_total_limit_in_workers_counts_the_finished_tasks(tmp_path):
     res = subprocess.run([sys.executable, str(script), "3.0"], capture_output=True, text=True, timeout=120, env=_env())
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == ("4 the test job did not finish within the time limit of 8 s "
-                                  "(4 of 6 tasks done and kept: rerun to resume)")
+                                  "(4 of the 6 tasks of this run done and kept: rerun to resume)")
 
 
 _ORPHAN = '''
