@@ -122,7 +122,7 @@ def certified_section(regime: dict) -> str:
     if not any("certified" in res for res in regime["seeds"].values()):
         return ""
     summary = regime["summary"].get("certified", {})
-    head = (f"### A certified anchored predictor (issue 16)\n\nCandidates (linear or neural anchor, with or without "
+    head = (f"### A certified anchored predictor with memory (issues 16, 22)\n\nCandidates (linear or neural anchor, with or without "
             "memory of past samples, one-step or multi-step training, two ridge weights; no state or residual saturation, so the map is affine in the "
             "state; and, where the grid has them, latent-state anchored predictors: the anchor plus a linear latent "
             "system identified on the anchored residuals, certified on the joint state) are fitted on the fit split and scored by open-loop rollout RMSE on the validation split. Only a "
