@@ -16,9 +16,10 @@ from anchortools import Trajectories
 DT = 0.05
 
 
-def chain():
-    """(A, B, C) of the sampled chain: masses 1, springs 4 (ground-1) and 2 (1-2), damping 0.3."""
-    k1, k2, c = 4.0, 2.0, 0.3
+def chain(damping: float = 0.3):
+    """(A, B, C) of the sampled chain: masses 1, springs 4 (ground-1) and 2 (1-2), dampers
+    ``damping`` N s/m on both masses."""
+    k1, k2, c = 4.0, 2.0, float(damping)
     K = np.array([[k1 + k2, -k2], [-k2, k2]])
     Ac = np.block([[np.zeros((2, 2)), np.eye(2)], [-K, -c * np.eye(2)]])
     Bc = np.array([[0.0], [0.0], [0.0], [1.0]])
@@ -26,15 +27,17 @@ def chain():
     return E[:4, :4], E[:4, 4:], np.hstack([np.eye(2), np.zeros((2, 2))])
 
 
-def simulate(u):
-    """Positions (n, T, 2) from rest at the origin under inputs u (n, T, 1)."""
-    A, B, C = chain()
+def simulate(u, damping: float = 0.3, nonlinearity=None):
+    """Positions (n, T, 2) from rest at the origin under inputs u (n, T, 1), the force
+    ``nonlinearity(u)`` when given (a Hammerstein plant)."""
+    A, B, C = chain(damping)
+    force = (lambda a: a) if nonlinearity is None else nonlinearity
     n, T = u.shape[:2]
     x = np.zeros((n, 4))
     y = np.empty((n, T, 2))
     for k in range(T):
         y[:, k] = x @ C.T
-        x = x @ A.T + u[:, k] @ B.T
+        x = x @ A.T + force(u[:, k]) @ B.T
     return y
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-import scipy.linalg
 
 from anchortools import (Equilibria, LatentAnchoredPredictor, LatentStateFilter, Trajectories, load_predictor,
                          make_predictor, preset_name, save_predictor)
@@ -30,54 +29,26 @@ from anchortools.models.features import HermiteLift
 from anchortools.models.latent import project_spectrum
 from export import MPController, is_affine, rollout_function, to_casadi
 
-DT = 0.05
+from _spring_chain import DT, chain, inputs, simulate  # the positions-only chain (tests/anchortools)
 
-
-def _chain():
-    """(A, B, C) of the sampled chain: masses 1, springs 4 (ground-1) and 2 (1-2), damping 0.8
-    (|eig| = 0.980)."""
-    k1, k2, c = 4.0, 2.0, 0.8
-    K = np.array([[k1 + k2, -k2], [-k2, k2]])
-    Ac = np.block([[np.zeros((2, 2)), np.eye(2)], [-K, -c * np.eye(2)]])
-    Bc = np.array([[0.0], [0.0], [0.0], [1.0]])
-    E = scipy.linalg.expm(np.block([[Ac, Bc], [np.zeros((1, 5))]]) * DT)
-    return E[:4, :4], E[:4, 4:], np.hstack([np.eye(2), np.zeros((2, 2))])
+#: The chain's damping here (|eig| = 0.980).
+DAMPING = 0.8
 
 
 def _f(u):
     return u + 0.8 * u**2
 
 
-def _simulate(u, nonlinearity=None):
-    """Positions (n, T, 2) from rest at the origin under inputs u (n, T, 1)."""
-    A, B, C = _chain()
-    g = (lambda a: a) if nonlinearity is None else nonlinearity
-    x = np.zeros((u.shape[0], 4))
-    y = np.empty(u.shape[:2] + (2,))
-    for k in range(u.shape[1]):
-        y[:, k] = x @ C.T
-        x = x @ A.T + g(u[:, k]) @ B.T
-    return y
-
-
-def _inputs(rng, n, T):
-    """Smooth random forces: a sum of sines of random frequency and phase."""
-    t = np.arange(T) * DT
-    f = rng.uniform(0.1, 1.5, size=(n, 3, 1))
-    ph = rng.uniform(0, 2 * np.pi, size=(n, 3, 1))
-    return np.sin(2 * np.pi * f * t + ph).sum(axis=1)[:, :, None] * 0.5
-
-
 def _data(nonlinearity=None, seed=0):
     rng = np.random.default_rng(seed)
-    A, B, C = _chain()
+    A, B, C = chain(DAMPING)
     g = (lambda a: a) if nonlinearity is None else nonlinearity
     u_eq = rng.uniform(-1.6, 1.6, size=(40, 1))
     x_eq = np.linalg.solve(np.eye(4) - A, B @ g(u_eq).T).T
     equilibria = Equilibria(u=u_eq, x=x_eq @ C.T)
-    u_train, u_test = _inputs(rng, 12, 200), _inputs(rng, 5, 200)
-    return (equilibria, Trajectories(x=_simulate(u_train, nonlinearity), u=u_train, dt=DT),
-            Trajectories(x=_simulate(u_test, nonlinearity), u=u_test, dt=DT))
+    u_train, u_test = inputs(rng, 12, 200), inputs(rng, 5, 200)
+    return (equilibria, Trajectories(x=simulate(u_train, DAMPING, nonlinearity), u=u_train, dt=DT),
+            Trajectories(x=simulate(u_test, DAMPING, nonlinearity), u=u_test, dt=DT))
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +79,7 @@ def test_latent_predictor_recovers_the_input_output_map_and_memoryless_hybrid_ca
     assert _relative_error(memoryless.rollout(x0, U), test) > 1e-2
     # the latent modes are the plant's
     np.testing.assert_allclose(np.sort(np.abs(np.linalg.eigvals(model.A_))),
-                               np.sort(np.abs(np.linalg.eigvals(_chain()[0]))), atol=1e-9)
+                               np.sort(np.abs(np.linalg.eigvals(chain(DAMPING)[0]))), atol=1e-9)
     assert model.shrink_factor_ == 1.0 and model.spectral_radius_ < model.stability_margin
     # the Kalman filter of the exact model predicts every next sample exactly
     assert one_step_rmse(model, test) < 1e-8 < 1e-3 < one_step_rmse(memoryless, test)
@@ -246,7 +217,7 @@ def test_an_unstable_fit_is_projected_into_the_margin(data):
     shrink, keeps the zero DC gain, and the certificate holds."""
     equilibria, train, _ = data
     p = _latent(stability_margin=0.95).fit(train, equilibria)
-    assert p.spectral_radius_fit_ == pytest.approx(np.abs(np.linalg.eigvals(_chain()[0])).max(), abs=1e-9)
+    assert p.spectral_radius_fit_ == pytest.approx(np.abs(np.linalg.eigvals(chain(DAMPING)[0])).max(), abs=1e-9)
     assert p.spectral_radius_ == pytest.approx(0.95, abs=1e-9)
     assert p.shrink_factor_ == pytest.approx(0.95 / p.spectral_radius_fit_, rel=1e-12)
     I = np.eye(4)
@@ -301,7 +272,7 @@ def test_the_mpc_drives_the_plant_with_the_latent_model(data, model):
     state with the model's Kalman filter (``correct``); the model being exact, the disturbance
     estimate stays zero and the loop settles on the target."""
     assert is_affine(model)
-    A, B, C = _chain()
+    A, B, C = chain(DAMPING)
     target = np.array([0.05])
     ctl = MPController(model, [0], -3.0, 3.0)
     assert ctl.method == "qp"

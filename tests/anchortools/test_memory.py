@@ -12,56 +12,25 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-import scipy.linalg
 
 from anchortools import Equilibria, Trajectories, load_predictor, make_predictor, save_predictor
 from anchortools.analysis.lyapunov import lyapunov_certificate
 from anchortools.analysis.selection import one_step_rmse
 from export import ControllerConfig, MPController
 
-DT = 0.05
-
-
-def _chain():
-    """(A, B, C) of the sampled chain: masses 1, springs 4 (ground-1) and 2 (1-2), light damping."""
-    k1, k2, c = 4.0, 2.0, 0.3
-    K = np.array([[k1 + k2, -k2], [-k2, k2]])
-    Ac = np.block([[np.zeros((2, 2)), np.eye(2)], [-K, -c * np.eye(2)]])
-    Bc = np.array([[0.0], [0.0], [0.0], [1.0]])
-    E = scipy.linalg.expm(np.block([[Ac, Bc], [np.zeros((1, 5))]]) * DT)
-    return E[:4, :4], E[:4, 4:], np.hstack([np.eye(2), np.zeros((2, 2))])
-
-
-def _simulate(u):
-    """Positions (n, T, 2) from rest at the origin under inputs u (n, T, 1)."""
-    A, B, C = _chain()
-    n, T = u.shape[:2]
-    x = np.zeros((n, 4))
-    y = np.empty((n, T, 2))
-    for k in range(T):
-        y[:, k] = x @ C.T
-        x = x @ A.T + u[:, k] @ B.T
-    return y
-
-
-def _inputs(rng, n, T):
-    """Smooth random forces: a sum of sines of random frequency and phase, held per sample."""
-    t = np.arange(T) * DT
-    f = rng.uniform(0.1, 1.5, size=(n, 3, 1))
-    ph = rng.uniform(0, 2 * np.pi, size=(n, 3, 1))
-    return np.sin(2 * np.pi * f * t + ph).sum(axis=1)[:, :, None] * 0.5
+from _spring_chain import DT, chain, inputs, simulate  # the positions-only chain (tests/anchortools)
 
 
 @pytest.fixture(scope="module")
 def data():
     rng = np.random.default_rng(0)
-    A, B, C = _chain()
+    A, B, C = chain()
     u_eq = rng.uniform(-1.5, 1.5, size=(40, 1))
     x_eq = np.linalg.solve(np.eye(4) - A, B @ u_eq.T).T  # at rest: x = A x + B u
     equilibria = Equilibria(u=u_eq, x=x_eq @ C.T)
-    u_train, u_test = _inputs(rng, 12, 200), _inputs(rng, 5, 200)
-    train = Trajectories(x=_simulate(u_train), u=u_train, dt=DT)
-    test = Trajectories(x=_simulate(u_test), u=u_test, dt=DT)
+    u_train, u_test = inputs(rng, 12, 200), inputs(rng, 5, 200)
+    train = Trajectories(x=simulate(u_train), u=u_train, dt=DT)
+    test = Trajectories(x=simulate(u_test), u=u_test, dt=DT)
     return equilibria, train, test
 
 
@@ -142,7 +111,7 @@ def test_the_lyapunov_certificate_is_on_the_companion_state(data):
     M = p.embedded_state_matrix()
     assert M.shape == (p.n_z_, p.n_z_)
     # the recovered model's modes are the plant's four plus one zero from the input delay slot
-    plant = np.sort(np.abs(np.linalg.eigvals(_chain()[0])))
+    plant = np.sort(np.abs(np.linalg.eigvals(chain()[0])))
     model = np.sort(np.abs(np.linalg.eigvals(M)))
     np.testing.assert_allclose(model[-4:], plant, atol=1e-7)
     assert model[0] < 1e-7
