@@ -15,7 +15,6 @@ system is driven by the anchor's prior (``latent_input="prior"``, a quadratic He
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 import pytest
 
