@@ -287,11 +287,14 @@ class AnchoredPredictor(Predictor):
             target = self.stability_margin * beta / (1 - beta)
             self.shrink_factor_ = self.residual_.enforce_lipschitz(target, *self._z_box(), self._state_mask())
 
-    def _shrink_to_spectral_margin(self, iterations: int = 40) -> float:
-        """Scale the residual's state coefficients by the largest s in [0, 1] (bisection) for which
-        the embedded map's spectral radius is at most ``stability_margin``; then the Lyapunov
-        certificate of the embedded state holds. Returns s (1: nothing changed). When even s = 0
-        exceeds the margin (no anchor: the state's own identity), nothing is changed."""
+    def _shrink_to_spectral_margin(self, iterations: int = 40, tol: float = 1e-12) -> float:
+        """Scale the residual's state coefficients by a factor s in [0, 1] at which the embedded
+        map's spectral radius reaches ``stability_margin`` from below (the boundary of the
+        feasible bracket [lo, hi], found to ``tol`` by the Illinois variant of regula falsi,
+        with a bisection step whenever a step fails to halve the bracket: each evaluation is an
+        eigenvalue problem of the embedded state); then the Lyapunov certificate of the embedded
+        state holds. Returns s (1: nothing changed). When even s = 0 exceeds the margin (no
+        anchor: the state's own identity), nothing is changed."""
         res = self.residual_
         if res.lift_.linear_map_ is None:
             raise ValueError("AnchoredPredictor: enforce_stability with history > 0 needs a linear residual lift")
@@ -304,15 +307,38 @@ class AnchoredPredictor(Predictor):
             return float(np.abs(np.linalg.eigvals(self.embedded_state_matrix())).max())
 
         margin = float(self.stability_margin)
-        if radius(1.0) <= margin:
+        f_hi = radius(1.0) - margin
+        if f_hi <= 0:
             return 1.0
-        if radius(0.0) > margin:
+        f_lo = radius(0.0) - margin
+        if f_lo > 0:
             res.coef_ = coef
             return 1.0
-        lo, hi = 0.0, 1.0
+        lo, hi, side = 0.0, 1.0, 0
         for _ in range(iterations):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if radius(mid) <= margin else (lo, mid)
+            if hi - lo <= tol:
+                break
+            width = hi - lo
+            mid = lo + width * f_lo / (f_lo - f_hi) if f_hi != f_lo else 0.5 * (lo + hi)
+            if not lo < mid < hi:
+                mid = 0.5 * (lo + hi)
+            f_mid = radius(mid) - margin
+            if f_mid <= 0:
+                lo, f_lo = mid, f_mid
+                f_hi = f_hi / 2 if side == -1 else f_hi  # Illinois: halve the end that stayed twice
+                side = -1
+            else:
+                hi, f_hi = mid, f_mid
+                f_lo = f_lo / 2 if side == 1 else f_lo
+                side = 1
+            if hi - lo > width / 2:  # too slow a step: bisect once
+                mid = 0.5 * (lo + hi)
+                f_mid = radius(mid) - margin
+                if f_mid <= 0:
+                    lo, f_lo = mid, f_mid
+                else:
+                    hi, f_hi = mid, f_mid
+                side = 0
         radius(lo)
         return lo
 
