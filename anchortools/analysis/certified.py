@@ -94,6 +94,11 @@ class CertifiedGrid:
     latent: tuple = ()
 
     def __post_init__(self):
+        for names, known, what in ((self.presets, PRESETS, "presets"), (self.latent_presets, LATENT_PRESETS,
+                                                                         "latent_presets")):
+            unknown = [n for n in names if n not in known]
+            if unknown:
+                raise ValueError(f"CertifiedGrid.{what}: unknown {unknown}; use some of {sorted(known)}")
         for settings in self.latent:
             if not isinstance(settings, dict) or not isinstance(settings.get("order"), int):
                 raise ValueError(f"CertifiedGrid.latent: each entry is a dict with an int 'order', got {settings!r}")

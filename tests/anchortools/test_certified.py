@@ -105,6 +105,8 @@ def test_the_anchor_lift_and_the_pull_are_axes_of_the_grid():
     assert len(no_pull.candidates()) == 2  # without an equilibrium anchor the pull and the lift are no axes
     with pytest.raises(ValueError, match="a dict with an int 'order'"):
         CertifiedGrid(latent=({"block_rows": 4},))
+    with pytest.raises(ValueError, match=r"CertifiedGrid.presets: unknown \['hybird'\]"):
+        CertifiedGrid(presets=("hybird",))
     res, pred = run_certified(_lag_to_a_quadratic_map(), StudyConfig(), grid, mlp={})
     assert all(c["certified"] for c in res["candidates"])
     chosen = res["chosen"]["params"]
