@@ -61,6 +61,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from anchortools.core._validation import InstanceOf, Interval, Optional, Options
 from anchortools.models.anchors import ANCHORS, Anchor, EquilibriumPrior, NeuralPrior, OneStepPrior
+from anchortools.models.baselines._embedding import casadi_shift, shift
 from anchortools.models.certificate import Certificate
 from anchortools.core.capabilities import rest_history
 from anchortools.core.estimator import Predictor
@@ -484,11 +485,7 @@ class AnchoredPredictor(Predictor):
         xbar = self._anchor(zs[:, :n_x], us, prior_values)
         if self.residual_ is not None:
             xbar = xbar + self.residual_.predict(self._regressor(xbar, us, zs))
-        x_next = self._clip_x(xbar)
-        if h == 0:
-            return x_next
-        past_u = zs[:, n_x * (h + 1): n_x * (h + 1) + self.n_u_ * (h - 1)]
-        return np.concatenate([x_next, zs[:, : n_x * h], us, past_u], axis=1)
+        return shift(zs, self._clip_x(xbar), us, n_x, self.n_u_, h)
 
     # ------------------------------------------------------------------ physical-unit maps
     def _encode_normalised(self, x, past=None):
@@ -585,10 +582,7 @@ class AnchoredPredictor(Predictor):
         xbar = xs if self.anchor_ is None else self.anchor_.pull_casadi(xs, us, self.effective_beta)
         if self.residual_ is not None:
             xbar = xbar + self.residual_.casadi(ca.vertcat(xbar, us, *past))
-        x_next = _clip_casadi(xbar, self.clip_x) * xsd + xm
-        if h == 0:
-            return x_next
-        return ca.vertcat(x_next, z[: n_x * h], u, z[n_x * (h + 1): n_x * (h + 1) + n_u * (h - 1)])
+        return casadi_shift(z, _clip_casadi(xbar, self.clip_x) * xsd + xm, u, n_x, n_u, h)
 
     def casadi_output(self, z):
         """The output of an internal state: its newest state ``z[:n_x]``.

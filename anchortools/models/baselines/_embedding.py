@@ -38,8 +38,8 @@ from anchortools.core.samples import Trajectories
 from anchortools.core.threads import single_threaded
 from anchortools.models.baselines.snapshots import snapshot_pairs
 
-__all__ = ["HISTORY_CONSTRAINT", "MAX_EMBEDDED_SIZE", "DelayEmbedding", "companion_operator", "embed_sequences",
-           "embedded_size", "embedded_size_of", "set_delay_rows", "shift"]
+__all__ = ["HISTORY_CONSTRAINT", "MAX_EMBEDDED_SIZE", "DelayEmbedding", "casadi_shift", "companion_operator",
+           "embed_sequences", "embedded_size", "embedded_size_of", "set_delay_rows", "shift"]
 
 #: Constraint of a ``history`` hyper-parameter: past samples, an integer >= 0.
 HISTORY_CONSTRAINT = Interval(0, None, "left", integer=True)
@@ -117,7 +117,9 @@ def shift(z, x_next, u, n_x: int, n_u: int, history: int) -> np.ndarray:
     return np.concatenate([x_next, z[:, : n_x * h], u, z[:, n_x * (h + 1): n_x * (h + 1) + n_u * (h - 1)]], axis=1)
 
 
-def _casadi_shift(z, x_next, u, n_x: int, n_u: int, h: int):
+def casadi_shift(z, x_next, u, n_x: int, n_u: int, history: int):
+    """:func:`shift` of CasADi column vectors: ``z`` (n_z x 1), ``x_next`` (n_x x 1), ``u`` (n_u x 1)."""
+    h = int(history)
     if h == 0:
         return x_next
     return ca.vertcat(x_next, z[: n_x * h], u, z[n_x * (h + 1): n_x * (h + 1) + n_u * (h - 1)])
@@ -284,7 +286,7 @@ class DelayEmbedding:
         casadi expression (n_z x 1)
         """
         check_is_fitted(self, self._fitted_attr)
-        return _casadi_shift(z, self._casadi_next(z, u), u, self.n_x_, self.n_u_, self._history)
+        return casadi_shift(z, self._casadi_next(z, u), u, self.n_x_, self.n_u_, self._history)
 
     def casadi_output(self, z):
         """The output of an internal state: its newest state ``z[:n_x]`` (``z`` itself when h = 0).
