@@ -50,9 +50,13 @@ ABLATIONS = {
 }
 
 
+def _with_mlp(preset: str, params: dict, mlp: dict) -> dict:
+    """``params`` with the study's MLP settings for a preset with a neural anchor."""
+    return {**params, **(mlp if "neural" in preset else {})}
+
+
 def _evaluate(preset, params, fit, val, equilibria, study, mlp) -> dict:
-    full = {**params, **(mlp if "neural" in preset else {})}
-    return evaluate_candidate(preset, full, fit, val, equilibria, study.memory)
+    return evaluate_candidate(preset, _with_mlp(preset, params, mlp), fit, val, equilibria, study.memory)
 
 
 def _variant(chosen: dict, change: dict) -> tuple[str, dict]:
@@ -199,7 +203,7 @@ def run_certified(ds, study: StudyConfig, grid: CertifiedGrid, mlp: dict, progre
         say(f"certified ablation: {name}")
         row = _evaluate(preset, params, fit, val, eq, study, mlp)
         try:  # the test score of a variant is for information only: it chooses nothing
-            p = fit_candidate(preset, {**params, **(mlp if "neural" in preset else {})}, ds.train, eq, study.memory)
+            p = fit_candidate(preset, _with_mlp(preset, params, mlp), ds.train, eq, study.memory)
             row["test"] = score_rollouts(ds.test.x, rollout_trajectories(p, ds.test), ds.layout, std, final.eps)
         except (ValueError, np.linalg.LinAlgError) as exc:
             row["test"] = {"refused": str(exc)}
