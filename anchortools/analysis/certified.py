@@ -30,8 +30,8 @@ from anchortools.analysis.selection import rollout_rmse
 from anchortools.analysis.study import memory_params
 from anchortools.models.predictors import LATENT_PRESETS, PRESETS, make_predictor
 
-__all__ = ["COMMON", "MIN_PROJECTION", "CertifiedGrid", "candidate_label", "certify", "choose_certified",
-           "evaluate_candidate", "fit_candidate"]
+__all__ = ["COMMON", "MEMORY_OPTIONS", "MIN_PROJECTION", "CertifiedGrid", "candidate_label", "certify",
+           "choose_certified", "evaluate_candidate", "fit_candidate"]
 
 #: The smallest factor a model with memory may be scaled by to become certified: the projection
 #: removes spurious modes of a fit that is almost stable; a fit that needs more (an unstable
@@ -43,6 +43,9 @@ MIN_PROJECTION = 0.95
 COMMON = {"beta": 0.5, "clip_u": 8.0, "clip_x": None, "residual__clip": None}
 #: Fixed anchor settings per preset (HYBRID's lambda_P); presets not listed have none.
 ANCHOR = {"hybrid": {"anchor__alpha": 1e-3}}
+#: What a candidate with memory adds to the same candidate without: its history and the
+#: spectral-margin projection that keeps it certified.
+MEMORY_OPTIONS = ("history", "enforce_stability")
 #: Presets with a residual whose anchor is the linear-in-parameters EquilibriumPrior (its lift is
 #: a grid axis).
 LINEAR_ANCHOR = ("hybrid", "latent_hybrid")
@@ -127,7 +130,7 @@ class CertifiedGrid:
                 if iterations:
                     params.update(multistep_iterations=int(iterations), multistep_horizon=int(horizon))
                 if history:  # memory adds modes: project onto the certified set (spectral radius margin)
-                    params.update(history=int(history), enforce_stability=True)
+                    params.update(history=int(history), enforce_stability=True)  # MEMORY_OPTIONS
                 out.append((preset, params))
         for preset, settings in itertools.product(self.latent_presets, self.latent):
             for pull in self._pulls(preset):

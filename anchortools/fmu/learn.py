@@ -145,7 +145,7 @@ from anchortools.models.baselines.names import make_baseline
 from anchortools.models.predictors import LATENT_PRESETS
 from anchortools.core.files import json_safe, write_json, write_text
 from anchortools.fmu.settling import SettlingCriterion, latin_hypercube, settle
-from anchortools.analysis.certified import CertifiedGrid, candidate_label, fit_candidate
+from anchortools.analysis.certified import MEMORY_OPTIONS, CertifiedGrid, candidate_label, fit_candidate
 from anchortools.analysis.study import StudyConfig, format_table, run_study
 from anchortools.core.rollouts import rollout_trajectories
 from anchortools.versions import package_versions
@@ -822,7 +822,7 @@ def _memoryless_counterpart(choice: dict):
     a delay-embedded export; for a latent-state export, the best memoryless certified candidate
     by validation (a Table I predictor or one of the grid)."""
     if choice["params"].get("history"):
-        params = {k: v for k, v in choice["params"].items() if k not in ("history", "enforce_stability")}
+        params = {k: v for k, v in choice["params"].items() if k not in MEMORY_OPTIONS}
         return candidate_label(choice["preset"], params), choice["preset"], params
     if choice["preset"] not in LATENT_PRESETS:
         return None
