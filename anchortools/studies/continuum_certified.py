@@ -104,19 +104,24 @@ def _memory_kind(row: dict) -> str:
     return "latent" if row["preset"] in LATENT_PRESETS else str(row["params"].get("history", 0))
 
 
-def _memory_rows(rows: list, ds, eq, study, std, eps) -> dict:
+def _memory_rows(rows: list, ds, eq, study, std, eps, overall: dict, overall_test: dict) -> dict:
     """The gain of memory on the same data: per history length of the grid (and for the
     latent-state candidates), the best certified candidate (by validation), its validation
-    score and its test score."""
+    score and its test score. The group of the overall choice ``overall`` (a row of ``rows``)
+    has it as its best too (every row that validated better was uncertified or failed its
+    refit), so its refit and test score ``overall_test`` are reused, not computed again."""
     out = {}
     kinds = sorted({_memory_kind(r) for r in rows}, key=lambda k: (k == "latent", int(k) if k.isdigit() else 0))
     for h in kinds:
         same = [r for r in rows if _memory_kind(r) == h]
-        chosen, final, _, _ = choose_certified(same, ds.train, eq, study.memory)
-        if chosen is None:
-            out[h] = {"chosen": None}
-            continue
-        test = score_rollouts(ds.test.x, rollout_trajectories(final, ds.test), ds.layout, std, eps)
+        if any(r is overall for r in same):
+            chosen, test = overall, overall_test
+        else:
+            chosen, final, _, _ = choose_certified(same, ds.train, eq, study.memory)
+            if chosen is None:
+                out[h] = {"chosen": None}
+                continue
+            test = score_rollouts(ds.test.x, rollout_trajectories(final, ds.test), ds.layout, std, eps)
         out[h] = {"chosen": {"preset": chosen["preset"], "params": chosen["params"]},
                   "validation_rollout_rmse": chosen["validation_rollout_rmse"], "test": test}
     return out
@@ -209,6 +214,6 @@ def run_certified(ds, study: StudyConfig, grid: CertifiedGrid, mlp: dict, progre
             row["test"] = {"refused": str(exc)}
         ablation[name] = row
     results["ablation"] = ablation
-    results["memory"] = _memory_rows(rows, ds, eq, study, std, final.eps)
+    results["memory"] = _memory_rows(rows, ds, eq, study, std, final.eps, chosen, results["test"])
     results["seconds"] = time.perf_counter() - t0
     return results, pred
