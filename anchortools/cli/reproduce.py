@@ -74,7 +74,8 @@ def _add_continuum(studies) -> None:
     p.add_argument("--arms", default=None, metavar="NAME[,NAME]",
                    help="arm regimes to study instead of the preset's (dynamic, resonant, stiff)")
     p.add_argument("--seeds", default=None, metavar="K[,K]", help="data seeds instead of the preset's (e.g. 0,1,2)")
-    p.add_argument("--workers", type=int, default=None, help="processes for data generation")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes (default: one per CPU): data sets and maps in parallel, or the data generation")
     p.add_argument("--map", action="store_true",
                    help="run the fine two-axis regime map (training band x test band, 7 x 7) instead of the preset's")
     p.add_argument("--no-intercepts", action="store_true",

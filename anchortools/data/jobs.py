@@ -865,7 +865,7 @@ def run_tasks(tasks, task_fn, factory, *, handle, plants: PlantScope | None = No
                 except BrokenProcessPool:
                     raise _killed_worker(reports, limits, done, len(tasks)) from None
                 except Exception as exc:
-                    raise RuntimeError(f"generation task {task.kind} {task.index} failed: "
+                    raise RuntimeError(f"task {task.kind} {task.index} failed: "
                                        f"{type(exc).__name__}: {exc}") from exc
                 handle(task, result)
                 done += 1

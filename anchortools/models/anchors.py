@@ -33,7 +33,7 @@ from sklearn.neural_network import MLPRegressor
 from sklearn.utils.validation import check_is_fitted
 
 from anchortools.core.threads import single_threaded
-from anchortools.core._validation import InstanceOf, Interval, Optional, require_fitted, validate_params
+from anchortools.core._validation import InstanceOf, Interval, Optional, Options, require_fitted, validate_params
 from anchortools.core.intervals import affine_box, box_norm, box_vertices
 from anchortools.models.ridge import LiftedRidge, check_xy
 
@@ -254,8 +254,8 @@ class EquilibriumPrior(LiftedRidge, Anchor):
         return LiftedRidge.array_shapes_of(params, n_u, n_x)
 
 
-def _relu(a):
-    return np.maximum(a, 0.0)
+#: Hidden-layer activations of :class:`NeuralPrior` (scikit-learn's names).
+_ACTIVATIONS = {"relu": lambda a: np.maximum(a, 0.0), "identity": lambda a: a}
 
 
 class _WeightMemory:
@@ -320,6 +320,9 @@ class NeuralPrior(Anchor):
     n_iter_no_change : int, default=10
         Early-stopping patience (epochs).
     random_state : int, default=0
+    activation : {"relu", "identity"}, default="relu"
+        Hidden-layer activation; ``"identity"`` makes the network an affine map trained the
+        same way (an ablation of the nonlinearity).
     memory : str, path or None, default=None
         Directory that keeps fitted weights (as ``.npz``), keyed by the other parameters and
         the training data: an identical fit is then read instead of trained (as NEURAL PRIOR,
@@ -345,6 +348,7 @@ class NeuralPrior(Anchor):
         "validation_fraction": Interval(0, 1, "neither"),
         "n_iter_no_change": Interval(1, None, "left", integer=True),
         "random_state": Interval(0, None, "left", integer=True),
+        "activation": Options(tuple(_ACTIVATIONS)),
         "memory": Optional(InstanceOf((str, os.PathLike))),
     }
 
@@ -358,6 +362,7 @@ class NeuralPrior(Anchor):
         validation_fraction=0.1,
         n_iter_no_change=10,
         random_state=0,
+        activation="relu",
         memory=None,
     ):
         self.hidden_layer_sizes = hidden_layer_sizes
@@ -368,6 +373,7 @@ class NeuralPrior(Anchor):
         self.validation_fraction = validation_fraction
         self.n_iter_no_change = n_iter_no_change
         self.random_state = random_state
+        self.activation = activation
         self.memory = memory
 
     def _validate_params(self) -> tuple:
@@ -413,7 +419,7 @@ class NeuralPrior(Anchor):
     def _train(self, U, X, sizes):
         mlp = MLPRegressor(
             hidden_layer_sizes=sizes,
-            activation="relu",
+            activation=self.activation,
             solver="adam",
             alpha=self.alpha,
             # early stopping trains on the samples left after its validation split
@@ -468,7 +474,7 @@ class NeuralPrior(Anchor):
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             a = a @ W + b
             if i < len(self.coefs_) - 1:
-                a = _relu(a)
+                a = _ACTIVATIONS[self.activation](a)
         return self._scatter(a, self.constant_)
 
     def casadi(self, u):
@@ -487,7 +493,7 @@ class NeuralPrior(Anchor):
         a = u
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             a = ca.mtimes(ca.DM(W).T, a) + ca.DM(b)
-            if i < len(self.coefs_) - 1:
+            if i < len(self.coefs_) - 1 and self.activation == "relu":
                 a = ca.fmax(a, 0)
         # scatter the varying outputs among the constant ones with one (sparse) product, not
         # one MX element access per output (which makes AD through the network slow)
@@ -517,8 +523,8 @@ class NeuralPrior(Anchor):
         lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             lo, hi = affine_box(W, b, lo, hi)
-            if i < len(self.coefs_) - 1:
-                lo, hi = _relu(lo), _relu(hi)
+            if i < len(self.coefs_) - 1:  # both activations are monotone
+                lo, hi = _ACTIVATIONS[self.activation](lo), _ACTIVATIONS[self.activation](hi)
         return self._scatter(lo, self.constant_), self._scatter(hi, self.constant_)
 
     def norm_bound(self, lo, hi) -> tuple[float, bool]:

@@ -23,6 +23,12 @@ __all__ = ["ridge_regression", "LiftedRidge", "check_xy"]
 
 #: Above this many samples *and* features the SVD is replaced by a Cholesky solve.
 _SVD_LIMIT = 1500
+#: ... and so it is when the SVD would cost more than this many multiply-adds (N d^2) while the
+#: ridge keeps the normal equations well conditioned: cond(X^T X + alpha I) <= (||X||_F^2 +
+#: alpha) / alpha at most _CHOLESKY_CONDITION, so that the solve loses at most about
+#: 1e7 * 2.2e-16 = 2e-9 in relative accuracy (the multi-step fits with memory: N ~ 5e4, d ~ 440).
+_SVD_WORK = 2e8
+_CHOLESKY_CONDITION = 1e7
 
 
 @single_threaded
@@ -42,7 +48,9 @@ def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method:
     method : {"auto", "svd", "cholesky"}
         ``"svd"`` is the most stable; ``"cholesky"`` solves the normal equations in the smaller
         of the primal (d x d) and dual (N x N) forms and needs ``alpha > 0``. ``"auto"`` uses
-        the SVD unless both N and d exceed 1500.
+        the SVD unless both N and d exceed 1500, or the SVD would cost more than 2e8
+        multiply-adds (N d^2) while ``(||X||_F^2 + alpha) / alpha`` (a bound on the normal
+        equations' condition number) is at most 1e7.
     sample_weight : array (N,) of finite numbers >= 0, optional
         Row weights w_i (None: all 1, the unweighted fit). The intercept is then the weighted
         mean offset, and the rows enter the solve scaled by ``sqrt(w_i)``.
@@ -84,7 +92,7 @@ def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method:
         X, Y = X * root, Y * root
     n, d = X.shape
     if method == "auto":
-        method = "svd" if min(n, d) <= _SVD_LIMIT or alpha == 0 else "cholesky"
+        method = "cholesky" if alpha > 0 and (min(n, d) > _SVD_LIMIT or _cholesky_is_accurate(X, alpha)) else "svd"
     if method == "cholesky" and alpha == 0:
         raise ValueError("ridge_regression: method='cholesky' needs alpha > 0")
 
@@ -107,6 +115,15 @@ def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method:
 
     b = (y_mean - x_mean @ W) if fit_intercept else np.zeros(Y.shape[1])
     return W, b
+
+
+def _cholesky_is_accurate(X: np.ndarray, alpha: float) -> bool:
+    """Whether the SVD of X (N, d) would be costly while the normal equations with ridge
+    ``alpha`` > 0 are well conditioned (see :data:`_SVD_WORK`)."""
+    n, d = X.shape
+    if n * d * min(n, d) <= _SVD_WORK:
+        return False
+    return (float(np.vdot(X, X)) + alpha) / alpha <= _CHOLESKY_CONDITION
 
 
 def check_xy(owner: str, X, Y) -> tuple[np.ndarray, np.ndarray]:

@@ -24,7 +24,9 @@ centre x test-band centre on the dynamic arm's plant). It writes ``DIR/results.j
 
 Every stage stores its result in ``.stages/`` folders as soon as it finishes; a killed run
 restarted with the same command and preset recomputes only the unfinished stages (a stage file
-that does not read back is recomputed, with a warning).
+that does not read back is recomputed, with a warning). With several data sets or maps to
+compute and several worker processes, they are computed in parallel into those stage files, and
+the results are assembled from them.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -43,6 +46,7 @@ from tqdm.auto import tqdm
 from anchortools.models.baselines.names import BASELINES as MODEL_BASELINES, baseline_params, make_baseline
 from anchortools.data.dataset_files import Dataset, load_dataset
 from anchortools.data.generation import generate_dataset
+from anchortools.data.jobs import run_tasks
 from anchortools.core.metrics import score_rollouts, tip_lag
 from anchortools.studies.plant_diagnostics import frequency_response, plant_rollout, quasi_static_error
 from anchortools.models.predictors import make_predictor
@@ -51,6 +55,7 @@ from anchortools.studies.regimes import ARMS, ArmRegime, describe_rule, regime_f
 from anchortools.core.files import json_safe, write_json
 from anchortools.core.rollouts import rollout_trajectories
 from anchortools.core.samples import Trajectories
+from anchortools.core.threads import single_threaded
 from anchortools.analysis.study import StudyConfig, memory_params, run_study
 from anchortools.versions import package_versions
 from anchortools.studies.continuum_certified import CertifiedGrid, beats, run_certified
@@ -808,17 +813,10 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
         "summary": _summary(per_seed),
     }
     if plant:
-        # the regime's stages depend on the protocol, on the regime's definition and (the map's
-        # predictors) on the first data set
-        regime_key = hashlib.sha256(json.dumps(json_safe(regime.to_dict()), sort_keys=True).encode()).hexdigest()[:16]
-        stages = _Stages(out, f"{config.fingerprint(without=_NOT_PER_REGIME)}-{regime_key}-{_data_fingerprint(first[1])}")
-        figures_ = stages.get("plant_figures")
-        if figures_ is None:
-            _log(f"{out}: the regime's plant quantities (first mode, sag, tensions)")
-            figures_ = stages.put("plant_figures", regime_figures(regime, data=False))
+        figures_, regime_map = _regime_stages(out, regime, config, plant, first, workers)
         regime_results["plant"] = _rule_per_seed(figures_, per_seed, regime.rule)
-        if config.map_scales:
-            regime_results["regime_map"] = _regime_map(out, regime, plant, first, config, workers, stages)
+        if regime_map is not None:
+            regime_results["regime_map"] = regime_map
     seed_out, ds, predictions, res, _ = first
     if figures:
         regime_results["figures"] = write_figures(out, res, ds, predictions)
@@ -830,6 +828,21 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
         )
         _log(f"wrote {len(paths)} Rerun recordings to {out / 'recordings'}")
     return regime_results
+
+
+def _regime_stages(out: Path, regime: ArmRegime, config: ContinuumConfig, plant: _Plant, first: tuple, workers):
+    """The regime's own stages: its plant quantities and, when the protocol has map scales, its
+    regime map (None otherwise); ``first`` is what :func:`run_data_set` gave on the regime's
+    first data seed, with its folder and data set in front."""
+    # keyed by the protocol, the regime's definition and (the map's predictors) the first data set
+    regime_key = hashlib.sha256(json.dumps(json_safe(regime.to_dict()), sort_keys=True).encode()).hexdigest()[:16]
+    stages = _Stages(out, f"{config.fingerprint(without=_NOT_PER_REGIME)}-{regime_key}-{_data_fingerprint(first[1])}")
+    figures_ = stages.get("plant_figures")
+    if figures_ is None:
+        _log(f"{out}: the regime's plant quantities (first mode, sag, tensions)")
+        figures_ = stages.put("plant_figures", regime_figures(regime, data=False))
+    regime_map = _regime_map(out, regime, plant, first, config, workers, stages) if config.map_scales else None
+    return figures_, regime_map
 
 
 def _rule_per_seed(figures: dict, per_seed: dict, rule: str = "dynamic") -> dict:
@@ -891,7 +904,9 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         An existing data set (ours or the authors'), studied instead of the preset's arms
         (one data set, no plant diagnostics); generated per arm and seed if omitted.
     workers : int, optional
-        Processes for data generation.
+        Processes (None: one per CPU). With more than one part to compute (data sets, maps),
+        the parts run in this many processes, each generating its data in one; otherwise the
+        data generation uses them.
     config : ContinuumConfig, optional
         A custom protocol (e.g. a reduced one for tests).
     progress : bool, default=True
@@ -925,17 +940,15 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
         plan = {"given": None}
     else:
         plan = {name: ARMS[name] for name in config.arms}
+    if data_dir is None:
+        _compute_in_parallel(out, config, workers)
     regimes = {}
     for name, regime in plan.items():
         regimes[name] = run_regime(out / name, regime, config, data_dir=data_dir, workers=workers, progress=progress,
                                    figures=figures, record=record)
     band_map = None
     if config.band_map is not None and data_dir is None:
-        _log(f"two-axis regime map ({len(config.band_map.train_centres)} training x {len(config.band_map.test_centres)} "
-             f"test bands on the {config.band_map.arm} arm)")
-        band_map = run_band_map(out / "band_map", config.band_map, mlp=config.mlp, make_baseline=_make_baseline,
-                                stages=_Stages(out / "band_map", "band-map-v1"), workers=workers,
-                                log=_log if progress else None)
+        band_map = _band_map(out, config, workers, progress)
     results = {
         "preset": config.name,
         "config": asdict(config),
@@ -952,6 +965,71 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     if figures:
         write_report(out, results)
     return results
+
+
+def _band_map(out: Path, config: ContinuumConfig, workers, progress: bool) -> dict:
+    spec = config.band_map
+    _log(f"two-axis regime map ({len(spec.train_centres)} training x {len(spec.test_centres)} test bands on the "
+         f"{spec.arm} arm)")
+    return run_band_map(out / "band_map", spec, mlp=config.mlp, make_baseline=_make_baseline,
+                        stages=_Stages(out / "band_map", "band-map-v1"), workers=workers, log=_log if progress else None)
+
+
+# ---------------------------------------------------------------------------- parallel parts
+@dataclass(frozen=True)
+class _Part:
+    """A part of a run that a worker process computes into its stage files: one generated data
+    set (for a regime's first data seed, with the regime's own stages: sweeps, plant quantities,
+    regime map) or the two-axis map. ``kind`` and ``index`` name it for the process pool."""
+
+    kind: str  # "data set" or "band map"
+    index: int
+    out: str
+    config: ContinuumConfig
+    arm: str = ""
+    seed: int = 0
+
+    def describe(self) -> str:
+        return "the two-axis map" if self.kind == "band map" else f"{self.arm} seed {self.seed}"
+
+
+@single_threaded
+def _compute_part(_plant, part: _Part) -> float:
+    """Compute one part's stages (module level: runs in a worker process); returns its wall time (s)."""
+    t0 = time.perf_counter()
+    out, config = Path(part.out), part.config
+    if part.kind == "band map":
+        _band_map(out, config, 1, progress=True)
+        return time.perf_counter() - t0
+    regime, first = ARMS[part.arm], part.seed == config.data_seeds[0]
+    plant, seed_out = _Plant(regime), out / part.arm / f"seed{part.seed}"
+    ds, _ = _dataset(seed_out, None, regime, config, part.seed, 1, progress=False)
+    res, predictions, predictors = run_data_set(seed_out, ds, config, sweeps=first, plant=plant, progress=False)
+    if first:
+        _regime_stages(out / part.arm, regime, config, plant, (seed_out, ds, predictions, res, predictors), 1)
+    return time.perf_counter() - t0
+
+
+def _compute_in_parallel(out: Path, config: ContinuumConfig, workers) -> None:
+    """With more than one worker process (``workers``; None: one per CPU) and more than one part,
+    compute the run's parts (:class:`_Part`) in a process pool, the longest first: the two-axis
+    map, then each regime's first data seed, then the others. Every result lands in its stage
+    files, which the serial pass that follows reads back: the results do not depend on the
+    number of processes, and a killed run resumes from the finished stages."""
+    parts = [_Part("band map", 0, str(out), config)] if config.band_map is not None else []
+    parts += [_Part("data set", 0, str(out), config, arm, seed) for seed in config.data_seeds for arm in config.arms]
+    parts = [dataclasses.replace(p, index=i) for i, p in enumerate(parts)]
+    n = min(int(workers or os.cpu_count() or 1), len(parts))
+    if n <= 1:
+        return
+    _log(f"computing the run's {len(parts)} parts (data sets with their stages, maps) in {n} processes")
+    done = []
+
+    def handle(part: _Part, seconds: float) -> None:
+        done.append(part)
+        _log(f"part {len(done)} of {len(parts)} done: {part.describe()} ({seconds:.0f} s)")
+
+    run_tasks(parts, _compute_part, None, handle=handle, workers=n)
 
 
 def _stage_seconds(regimes: dict) -> float:

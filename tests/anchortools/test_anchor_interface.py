@@ -48,12 +48,14 @@ def _plant_function():
 ANCHOR_CASES = {
     "EquilibriumPrior": lambda: EquilibriumPrior(alpha=1e-12),
     "NeuralPrior": lambda: NeuralPrior(hidden_layer_sizes=(16,), max_iter=400, random_state=0),
+    "NeuralPrior(identity)": lambda: NeuralPrior(hidden_layer_sizes=(16,), max_iter=400, random_state=0,
+                                                 activation="identity"),
     "OneStepPrior": lambda: OneStepPrior(_plant_function()),
 }
 
 
 def test_every_anchor_class_is_registered_and_implements_the_interface():
-    assert set(ANCHORS) == set(ANCHOR_CASES)
+    assert set(ANCHORS) == {name.split("(")[0] for name in ANCHOR_CASES}
     for cls in ANCHORS.values():
         assert issubclass(cls, Anchor)
         for name in ("set_coordinates", "fit_anchor", "prior_values", "pull", "pull_casadi", "output_box",
@@ -77,6 +79,10 @@ def test_each_anchor_fits_saves_loads_and_exports_through_the_interface(name, da
             np.testing.assert_allclose(P_eq, equilibria.x, rtol=0, atol=1e-8)
         else:  # a small ReLU network: close in RMS (5 % of the equilibria's range)
             assert np.sqrt(np.mean((P_eq - equilibria.x) ** 2)) < 0.05 * np.ptp(equilibria.x)
+        if name == "NeuralPrior(identity)":  # without its activation the network is affine in u
+            u1, u2 = us[:3], us[3:6]
+            np.testing.assert_allclose(anchor.prior_values((u1 + u2) / 2),
+                                       (anchor.prior_values(u1) + anchor.prior_values(u2)) / 2, rtol=0, atol=1e-12)
     else:  # the one-step anchor is the plant's one-step map
         assert anchor.prior_values(us) is None
         np.testing.assert_allclose(p.x_scaler_.inverse_transform(x_bar), train.x[:, 6], rtol=0, atol=1e-12)
@@ -87,7 +93,7 @@ def test_each_anchor_fits_saves_loads_and_exports_through_the_interface(name, da
     # saved and loaded through get_arrays / array_shapes / set_arrays_for: the same rollouts
     save_predictor(p, tmp_path / f"{name}.npz")
     q = load_predictor(tmp_path / f"{name}.npz")
-    assert type(q.anchor_) is type(anchor)
+    assert type(q.anchor_) is type(anchor) and getattr(q.anchor_, "activation", None) == getattr(anchor, "activation", None)
     x0, U = train.x[:, 0], train.u[:, :-1]
     np.testing.assert_array_equal(q.rollout(x0, U), p.rollout(x0, U))
     # exported: the state-space form reproduces the rollout

@@ -165,6 +165,35 @@ def test_a_truncated_stage_file_is_recomputed_with_a_warning(smoke_run, quick_da
     assert _given(again)["table1"] == _given(results)["table1"]
 
 
+def _without_timings(obj):
+    """``obj`` without the wall times (``seconds``, ``*_s`` and ``timings`` entries) and paths."""
+    if isinstance(obj, dict):
+        return {k: _without_timings(v) for k, v in obj.items()
+                if k not in ("seconds", "timings", "path") and not k.endswith("_s")}
+    if isinstance(obj, list):
+        return [_without_timings(v) for v in obj]
+    return obj
+
+
+@pytest.mark.slow
+def test_data_sets_computed_in_parallel_give_the_serial_results(quick_data, tmp_path, capfd):
+    """Two data seeds of the stiff arm computed in two worker processes (each into its stage
+    files, read back by the serial pass) give the results of the serial run, number for number."""
+    config = dataclasses.replace(SMOKE, arms=("stiff",), data_seeds=(0, 1), map_scales=(), band_map=None)
+    runs = {}
+    for workers in (1, 2):
+        out = tmp_path / f"workers{workers}"
+        for seed in config.data_seeds:  # the data sets are in place: the parts fit, they do not generate
+            shutil.copytree(quick_data, out / "stiff" / f"seed{seed}" / "data")
+        runs[workers] = reproduce_continuum(out, config=config, workers=workers, progress=False, figures=False)
+        log = capfd.readouterr().err
+        assert ("computing the run's 2 parts" in log) == (workers == 2), log
+    assert "part 2 of 2 done" in log
+    assert (tmp_path / "workers2" / "stiff" / "seed1" / ".stages" / "main.json").is_file()
+    assert _without_timings(runs[2]["regimes"]) == _without_timings(runs[1]["regimes"])
+    assert set(runs[2]["regimes"]["stiff"]["seeds"]) == {"0", "1"}
+
+
 @pytest.mark.slow
 def test_regression_pins(tmp_path):
     generate_dataset(tmp_path / "data", preset="quick", workers=2, seed=0, progress=False)

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from anchortools import ridge_regression
+from anchortools.models import ridge
 
 rng = np.random.default_rng(1)
 
@@ -48,3 +49,24 @@ def test_rank_deficient_zero_alpha_gives_minimum_norm_solution():
 def test_bad_input(X, Y, alpha, match):
     with pytest.raises(ValueError, match=match):
         ridge_regression(X, Y, alpha)
+
+
+def test_auto_takes_the_normal_equations_only_where_they_are_accurate(monkeypatch):
+    """A large regression (N d^2 = 2.7e8, above the SVD's budget) with a ridge that bounds the
+    normal equations' condition number by (||X||_F^2 + alpha) / alpha ~ 2e5 is solved by Cholesky
+    and agrees with the SVD to the bound's accuracy (2e5 * eps ~ 4e-11, asserted at 1e-9); the same
+    data with alpha = 1e-4 (bound 2e10) stay on the SVD, as does a small problem."""
+    calls = []
+    svd = ridge.scipy.linalg.svd
+    monkeypatch.setattr(ridge.scipy.linalg, "svd", lambda *a, **k: calls.append("svd") or svd(*a, **k))
+    X = rng.normal(size=(12000, 150)) @ np.diag(np.geomspace(1, 1e-3, 150))  # correlated scales, as embedded states
+    Y = X @ rng.normal(size=(150, 4)) + 0.1 * rng.normal(size=(12000, 4))
+    W_auto, b_auto = ridge_regression(X, Y, 10.0, fit_intercept=True)
+    assert calls == []
+    W_svd, b_svd = ridge_regression(X, Y, 10.0, fit_intercept=True, method="svd")
+    assert np.abs(W_auto - W_svd).max() <= 1e-9 * np.abs(W_svd).max()
+    assert np.abs(b_auto - b_svd).max() <= 1e-9 * np.abs(b_svd).max()
+    calls.clear()
+    ridge_regression(X, Y, 1e-4)
+    ridge_regression(X[:2000], Y[:2000], 10.0)  # N d^2 = 4.5e7: the SVD is cheap
+    assert calls == ["svd", "svd"]

@@ -75,6 +75,8 @@ class MLPDynamics(NormalisedStatePredictor):
     random_state : int, default 0
     history : int, default 0
         Past samples h the network reads (0: memoryless).
+    activation : {"relu", "identity"}, default "relu"
+        Hidden-layer activation (``"identity"``: an affine model trained the same way).
 
     Attributes
     ----------
@@ -104,7 +106,7 @@ class MLPDynamics(NormalisedStatePredictor):
 
     def __init__(self, hidden_layer_sizes=(512, 512), residual=False, alpha=1e-4, learning_rate_init=1e-3,
                  max_iter=200, batch_size=128, validation_fraction=0.1, n_iter_no_change=10, random_state=0,
-                 history=0):
+                 history=0, activation="relu"):
         self.hidden_layer_sizes = hidden_layer_sizes
         self.residual = residual
         self.alpha = alpha
@@ -115,12 +117,14 @@ class MLPDynamics(NormalisedStatePredictor):
         self.n_iter_no_change = n_iter_no_change
         self.random_state = random_state
         self.history = history
+        self.activation = activation
 
     def _fit(self, sets, equilibria):
         network = NeuralPrior(hidden_layer_sizes=tuple(self.hidden_layer_sizes), alpha=self.alpha,
                               learning_rate_init=self.learning_rate_init, max_iter=self.max_iter,
                               batch_size=self.batch_size, validation_fraction=self.validation_fraction,
-                              n_iter_no_change=self.n_iter_no_change, random_state=self.random_state)
+                              n_iter_no_change=self.n_iter_no_change, random_state=self.random_state,
+                              activation=self.activation)
         sets = self._fit_normalisation(sets)
         z0, v0, z1 = self._pairs(sets)  # z0: the normalised embedded state, its newest z first
         if self.residual:
@@ -246,7 +250,7 @@ class MLPDynamics(NormalisedStatePredictor):
         network = NeuralPrior(hidden_layer_sizes=sizes, alpha=self.alpha, learning_rate_init=self.learning_rate_init,
                               max_iter=self.max_iter, batch_size=self.batch_size,
                               validation_fraction=self.validation_fraction, n_iter_no_change=self.n_iter_no_change,
-                              random_state=self.random_state)
+                              random_state=self.random_state, activation=self.activation)
         network.set_arrays(layers, (n_y + n_u) * (h + 1), n_y)
         self.target_scaler_ = None
         if self.residual:
