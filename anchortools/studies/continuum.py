@@ -1010,15 +1010,20 @@ def _compute_part(_plant, part: _Part) -> float:
     return time.perf_counter() - t0
 
 
-def _compute_in_parallel(out: Path, config: ContinuumConfig, workers) -> None:
-    """With more than one worker process (``workers``; None: one per CPU) and more than one part,
-    compute the run's parts (:class:`_Part`) in a process pool, the longest first: the two-axis
-    map, then each regime's first data seed, then the others. Every result lands in its stage
-    files, which the serial pass that follows reads back: the results do not depend on the
-    number of processes, and a killed run resumes from the finished stages."""
+def _parts(out: Path, config: ContinuumConfig) -> list[_Part]:
+    """The run's parts, the longest first: the two-axis map, each regime's first data seed (with
+    the regime's own stages), then the other seeds."""
     parts = [_Part("band map", 0, str(out), config)] if config.band_map is not None else []
     parts += [_Part("data set", 0, str(out), config, arm, seed) for seed in config.data_seeds for arm in config.arms]
-    parts = [dataclasses.replace(p, index=i) for i, p in enumerate(parts)]
+    return [dataclasses.replace(p, index=i) for i, p in enumerate(parts)]
+
+
+def _compute_in_parallel(out: Path, config: ContinuumConfig, workers) -> None:
+    """With more than one worker process (``workers``; None: one per CPU) and more than one part,
+    compute the run's parts (:func:`_parts`) in a process pool. Every result lands in its stage
+    files, which the serial pass that follows reads back: the results do not depend on the
+    number of processes, and a killed run resumes from the finished stages."""
+    parts = _parts(out, config)
     n = min(int(workers or os.cpu_count() or 1), len(parts))
     if n <= 1:
         return

@@ -37,6 +37,8 @@ MODELS = [
     ("edmd-default-lift", lambda: EDMDKoopman(ridge=1e-6), False),
     ("mlp-constant-dim", lambda: MLPDynamics(hidden_layer_sizes=(16,), max_iter=5, batch_size=64), True),
     ("mlp-residual", lambda: MLPDynamics(hidden_layer_sizes=(16, 8), residual=True, max_iter=5, batch_size=64), False),
+    ("mlp-identity", lambda: MLPDynamics(hidden_layer_sizes=(16, 8), activation="identity", max_iter=5, batch_size=64),
+     False),
 ]
 IDS = [m[0] for m in MODELS]
 

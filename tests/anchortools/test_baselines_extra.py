@@ -184,6 +184,26 @@ def test_mlp_forms_and_architecture():
     assert MLPDynamics().hidden_layer_sizes == (512, 512)
 
 
+def test_mlp_with_identity_activation_is_affine_and_fits_a_linear_plant():
+    """``activation="identity"`` (the nonlinearity ablation): the one-step map is exactly affine
+    in (x, u) (midpoints map to midpoints to round-off), where the ReLU network's is not, and on
+    the linear plant, an affine system, it predicts one step within 2 % of the state range."""
+    train = linear_data(A, B, n_traj=8, T=200, seed=11)
+    fresh = linear_data(A, B, n_traj=3, T=51, seed=12)
+    x, u = fresh.x[:, :-1].reshape(-1, 2), fresh.u[:, :-1].reshape(-1, 1)
+    half = len(x) // 2
+    gaps = {}
+    for activation in ("identity", "relu"):
+        model = MLPDynamics(hidden_layer_sizes=(32, 32), max_iter=200, activation=activation).fit(trajectories=train)
+        mid = model.step((x[:half] + x[half:2 * half]) / 2, (u[:half] + u[half:2 * half]) / 2)
+        gaps[activation] = np.abs(mid - (model.step(x[:half], u[:half]) + model.step(x[half:2 * half], u[half:2 * half])) / 2).max()
+        if activation == "identity":
+            scale = np.ptp(train.x.reshape(-1, 2), axis=0)
+            one = model.step(x, u)
+            assert np.all(np.sqrt(np.mean((one - fresh.x[:, 1:].reshape(-1, 2)) ** 2, axis=0)) < 0.02 * scale)
+    assert gaps["identity"] < 1e-12 * np.abs(x).max() and gaps["relu"] > 1e-6, gaps
+
+
 # ---------------------------------------------------------------------------- divergence
 def test_divergence_is_marked_not_raised():
     pytest.importorskip("pysindy")

@@ -175,6 +175,17 @@ def _without_timings(obj):
     return obj
 
 
+def test_the_paper_preset_runs_in_parts_the_quick_one_in_one(tmp_path):
+    """The paper preset's ten parts, the longest first (the two-axis map, then each regime's first
+    seed, which also carries the regime's sweeps and map); the quick preset is one part, so it runs
+    as before, its data generation using the workers."""
+    parts = continuum._parts(tmp_path, PRESETS["paper"])
+    assert [p.describe() for p in parts] == ["the two-axis map"] + [
+        f"{arm} seed {seed}" for seed in (0, 1, 2) for arm in ("dynamic", "resonant", "stiff")]
+    assert [p.index for p in parts] == list(range(10))
+    assert [p.describe() for p in continuum._parts(tmp_path, PRESETS["quick"])] == ["dynamic seed 0"]
+
+
 @pytest.mark.slow
 def test_data_sets_computed_in_parallel_give_the_serial_results(quick_data, tmp_path, capfd):
     """Two data seeds of the stiff arm computed in two worker processes (each into its stage
