@@ -254,8 +254,12 @@ class EquilibriumPrior(LiftedRidge, Anchor):
         return LiftedRidge.array_shapes_of(params, n_u, n_x)
 
 
-#: Hidden-layer activations of :class:`NeuralPrior` (scikit-learn's names).
-_ACTIVATIONS = {"relu": lambda a: np.maximum(a, 0.0), "identity": lambda a: a}
+#: Hidden-layer activations of :class:`NeuralPrior` (scikit-learn's names): the numpy and the
+#: CasADi form of each, both monotone (so that interval bounds pass through them).
+_ACTIVATIONS = {
+    "relu": (lambda a: np.maximum(a, 0.0), lambda a: ca.fmax(a, 0)),
+    "identity": (lambda a: a, lambda a: a),
+}
 
 
 class _WeightMemory:
@@ -301,7 +305,7 @@ def _digest(*arrays) -> str:
 
 
 class NeuralPrior(Anchor):
-    """Neural equilibrium map ``f_theta(u)``: a ReLU MLP trained on D2 with scikit-learn's
+    """Neural equilibrium map ``f_theta(u)``: an MLP (ReLU by default) trained on D2 with scikit-learn's
     ``MLPRegressor`` (Adam, validation-based early stopping, seeded). Prediction is a plain
     numpy forward pass of the stored weights, so a saved model needs no pickle.
 
@@ -404,6 +408,8 @@ class NeuralPrior(Anchor):
         U, X = check_xy(type(self).__name__, U, X)
         memory = None if self.memory is None else _WeightMemory(self.memory)
         params = {k: v for k, v in self.get_params(deep=False).items() if k != "memory"}
+        if params["activation"] == "relu":  # the key of every network stored before the option existed
+            del params["activation"]
         key = _digest(np.frombuffer(repr(sorted(params.items())).encode(), dtype=np.uint8), U, X)
         stored = memory.load(key) if memory else None
         if stored is not None:
@@ -474,7 +480,7 @@ class NeuralPrior(Anchor):
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             a = a @ W + b
             if i < len(self.coefs_) - 1:
-                a = _ACTIVATIONS[self.activation](a)
+                a = _ACTIVATIONS[self.activation][0](a)
         return self._scatter(a, self.constant_)
 
     def casadi(self, u):
@@ -493,8 +499,8 @@ class NeuralPrior(Anchor):
         a = u
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             a = ca.mtimes(ca.DM(W).T, a) + ca.DM(b)
-            if i < len(self.coefs_) - 1 and self.activation == "relu":
-                a = ca.fmax(a, 0)
+            if i < len(self.coefs_) - 1:
+                a = _ACTIVATIONS[self.activation][1](a)
         # scatter the varying outputs among the constant ones with one (sparse) product, not
         # one MX element access per output (which makes AD through the network slow)
         varying = np.flatnonzero(self.varying_)
@@ -523,8 +529,8 @@ class NeuralPrior(Anchor):
         lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
         for i, (W, b) in enumerate(zip(self.coefs_, self.intercepts_)):
             lo, hi = affine_box(W, b, lo, hi)
-            if i < len(self.coefs_) - 1:  # both activations are monotone
-                lo, hi = _ACTIVATIONS[self.activation](lo), _ACTIVATIONS[self.activation](hi)
+            if i < len(self.coefs_) - 1:  # a monotone activation maps the interval's ends
+                lo, hi = _ACTIVATIONS[self.activation][0](lo), _ACTIVATIONS[self.activation][0](hi)
         return self._scatter(lo, self.constant_), self._scatter(hi, self.constant_)
 
     def norm_bound(self, lo, hi) -> tuple[float, bool]:

@@ -23,10 +23,14 @@ __all__ = ["ridge_regression", "LiftedRidge", "check_xy"]
 
 #: Above this many samples *and* features the SVD is replaced by a Cholesky solve.
 _SVD_LIMIT = 1500
-#: ... and so it is when the SVD would cost more than this many multiply-adds (N d^2) while the
-#: ridge keeps the normal equations well conditioned: cond(X^T X + alpha I) <= (||X||_F^2 +
-#: alpha) / alpha at most _CHOLESKY_CONDITION, so that the solve loses at most about
-#: 1e7 * 2.2e-16 = 2e-9 in relative accuracy (the multi-step fits with memory: N ~ 5e4, d ~ 440).
+#: ... and so it is when the SVD would cost more than this many multiply-adds (N d min(N, d))
+#: while the ridge keeps the normal equations well conditioned: cond(X^T X + alpha I) <=
+#: (||X||_F^2 + alpha) / alpha at most _CHOLESKY_CONDITION, an estimated loss of about
+#: 1e7 * 2.2e-16 = 2e-9 in relative accuracy (forming X^T X adds rounding of the same order).
+#: In the continuum study this takes the multi-step fits (N ~ 5e4, d = 147 or 441 with two past
+#: samples) and one-step fits with memory (N ~ 6e3, d = 441) to Cholesky; Table I's residual
+#: (N <= 5970, d = 147: N d^2 = 1.3e8) stays on the SVD, as would a data set of up to 46
+#: trajectories of 200 samples.
 _SVD_WORK = 2e8
 _CHOLESKY_CONDITION = 1e7
 
@@ -49,8 +53,8 @@ def ridge_regression(X, Y, alpha: float, *, fit_intercept: bool = False, method:
         ``"svd"`` is the most stable; ``"cholesky"`` solves the normal equations in the smaller
         of the primal (d x d) and dual (N x N) forms and needs ``alpha > 0``. ``"auto"`` uses
         the SVD unless both N and d exceed 1500, or the SVD would cost more than 2e8
-        multiply-adds (N d^2) while ``(||X||_F^2 + alpha) / alpha`` (a bound on the normal
-        equations' condition number) is at most 1e7.
+        multiply-adds (N d min(N, d)) while ``(||X||_F^2 + alpha) / alpha`` (a bound on the
+        normal equations' condition number) is at most 1e7.
     sample_weight : array (N,) of finite numbers >= 0, optional
         Row weights w_i (None: all 1, the unweighted fit). The intercept is then the weighted
         mean offset, and the rows enter the solve scaled by ``sqrt(w_i)``.

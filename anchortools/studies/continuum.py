@@ -55,7 +55,6 @@ from anchortools.studies.regimes import ARMS, ArmRegime, describe_rule, regime_f
 from anchortools.core.files import json_safe, write_json
 from anchortools.core.rollouts import rollout_trajectories
 from anchortools.core.samples import Trajectories
-from anchortools.core.threads import single_threaded
 from anchortools.analysis.study import StudyConfig, memory_params, run_study
 from anchortools.versions import package_versions
 from anchortools.studies.continuum_certified import CertifiedGrid, beats, run_certified
@@ -495,15 +494,19 @@ def _dataset(out: Path, data_dir, regime: ArmRegime | None, config: ContinuumCon
     :class:`Dataset` already read from it), or generated into ``out / "data"`` if it is not
     there yet."""
     if isinstance(data_dir, Dataset):
-        return data_dir, Path(data_dir.path)
-    if data_dir is not None:
-        return _given_dataset(data_dir), Path(data_dir)
-    data_dir = out / "data"
-    if not all((data_dir / f).is_file() for f in _FILES):
-        _log(f"generating the '{regime.name}' arm data set (size '{config.data_preset}', seed {seed}) in {data_dir}")
-        generate_dataset(data_dir, preset=regime.generation(config.data_preset), plant_factory=regime.plant,
-                         workers=workers, seed=seed, progress=progress)  # prints its summary when progress is on
-    return load_dataset(data_dir), data_dir
+        ds, path = data_dir, Path(data_dir.path)
+    elif data_dir is not None:
+        ds, path = _given_dataset(data_dir), Path(data_dir)
+    else:
+        path = out / "data"
+        if not all((path / f).is_file() for f in _FILES):
+            _log(f"generating the '{regime.name}' arm data set (size '{config.data_preset}', seed {seed}) in {path}")
+            generate_dataset(path, preset=regime.generation(config.data_preset), plant_factory=regime.plant,
+                             workers=workers, seed=seed, progress=progress)  # prints its summary when progress is on
+        ds = load_dataset(path)
+    if ds.test.n_traj == 0 or ds.train.n_traj < 2:
+        raise ValueError(f"{path}: need at least 2 training and 1 test trajectory")
+    return ds, path
 
 
 class _Plant:
@@ -799,10 +802,8 @@ def run_regime(out: Path, regime: ArmRegime | None, config: ContinuumConfig, *, 
     for seed in seeds:
         seed_out = out if seed is None else out / f"seed{seed}"
         ds, path = _dataset(seed_out, data_dir, regime, config, seed, workers, progress)
-        if ds.test.n_traj == 0 or ds.train.n_traj < 2:
-            raise ValueError(f"{path}: need at least 2 training and 1 test trajectory")
-        res, predictions, predictors = run_data_set(seed_out, ds, config, sweeps=first is None, plant=plant,
-                                                    progress=progress)
+        res, predictions, predictors = run_data_set(seed_out, ds, config, sweeps=seed == seeds[0], plant=plant,
+                                                    progress=progress)  # the sweeps on the first seed
         res["dataset"]["path"] = str(path)
         per_seed["given" if seed is None else str(seed)] = res
         if first is None:
@@ -903,10 +904,11 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     data_dir : path-like, optional
         An existing data set (ours or the authors'), studied instead of the preset's arms
         (one data set, no plant diagnostics); generated per arm and seed if omitted.
-    workers : int, optional
+    workers : int >= 1, optional
         Processes (None: one per CPU). With more than one part to compute (data sets, maps),
-        the parts run in this many processes, each generating its data in one; otherwise the
-        data generation uses them.
+        the parts run in this many processes (at most one per part; each generates its data in
+        one and needs up to about 2.4 GB on the paper preset); otherwise the data generation
+        uses them.
     config : ContinuumConfig, optional
         A custom protocol (e.g. a reduced one for tests).
     progress : bool, default=True
@@ -929,6 +931,11 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     unknown = [a for a in config.arms if a not in ARMS]
     if unknown:
         raise ValueError(f"unknown arm regime(s) {unknown}; choose from {sorted(ARMS)}")
+    for name, values in (("arms", config.arms), ("data seeds", config.data_seeds)):
+        if len(set(values)) < len(values):
+            raise ValueError(f"the {name} {list(values)} repeat an entry; give each once")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers must be a whole number of at least 1, got {workers!r}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"output path {out} exists and is not a folder")
@@ -941,7 +948,7 @@ def reproduce_continuum(out_dir, preset="quick", *, data_dir=None, workers=None,
     else:
         plan = {name: ARMS[name] for name in config.arms}
     if data_dir is None:
-        _compute_in_parallel(out, config, workers)
+        _compute_in_parallel(out, config, workers, progress)
     regimes = {}
     for name, regime in plan.items():
         regimes[name] = run_regime(out / name, regime, config, data_dir=data_dir, workers=workers, progress=progress,
@@ -988,43 +995,50 @@ class _Part:
     config: ContinuumConfig
     arm: str = ""
     seed: int = 0
+    progress: bool = True
 
     def describe(self) -> str:
         return "the two-axis map" if self.kind == "band map" else f"{self.arm} seed {self.seed}"
 
 
-@single_threaded
 def _compute_part(_plant, part: _Part) -> float:
-    """Compute one part's stages (module level: runs in a worker process); returns its wall time (s)."""
+    """Compute one part's stages (module level: runs in a worker process); returns its wall time
+    (s). A failure is logged at once, naming the part (the pool reports it only once the parts
+    already running have finished), and raised."""
     t0 = time.perf_counter()
     out, config = Path(part.out), part.config
-    if part.kind == "band map":
-        _band_map(out, config, 1, progress=True)
-        return time.perf_counter() - t0
-    regime, first = ARMS[part.arm], part.seed == config.data_seeds[0]
-    plant, seed_out = _Plant(regime), out / part.arm / f"seed{part.seed}"
-    ds, _ = _dataset(seed_out, None, regime, config, part.seed, 1, progress=False)
-    res, predictions, predictors = run_data_set(seed_out, ds, config, sweeps=first, plant=plant, progress=False)
-    if first:
-        _regime_stages(out / part.arm, regime, config, plant, (seed_out, ds, predictions, res, predictors), 1)
+    try:
+        if part.kind == "band map":
+            _band_map(out, config, 1, progress=part.progress)
+            return time.perf_counter() - t0
+        regime, first = ARMS[part.arm], part.seed == config.data_seeds[0]
+        plant, seed_out = _Plant(regime), out / part.arm / f"seed{part.seed}"
+        ds, _ = _dataset(seed_out, None, regime, config, part.seed, 1, progress=False)
+        res, predictions, predictors = run_data_set(seed_out, ds, config, sweeps=first, plant=plant, progress=False)
+        if first:
+            _regime_stages(out / part.arm, regime, config, plant, (seed_out, ds, predictions, res, predictors), 1)
+    except Exception as exc:
+        _log(f"{part.describe()} failed ({type(exc).__name__}: {exc}); the run stops once the running parts have "
+             "finished (their stages are kept)")
+        raise RuntimeError(f"{part.describe()}: {exc}") from exc
     return time.perf_counter() - t0
 
 
-def _parts(out: Path, config: ContinuumConfig) -> list[_Part]:
+def _parts(out: Path, config: ContinuumConfig, progress: bool = True) -> list[_Part]:
     """The run's parts, the longest first: the two-axis map, each regime's first data seed (with
     the regime's own stages), then the other seeds."""
     parts = [_Part("band map", 0, str(out), config)] if config.band_map is not None else []
     parts += [_Part("data set", 0, str(out), config, arm, seed) for seed in config.data_seeds for arm in config.arms]
-    return [dataclasses.replace(p, index=i) for i, p in enumerate(parts)]
+    return [dataclasses.replace(p, index=i, progress=progress) for i, p in enumerate(parts)]
 
 
-def _compute_in_parallel(out: Path, config: ContinuumConfig, workers) -> None:
+def _compute_in_parallel(out: Path, config: ContinuumConfig, workers, progress: bool) -> None:
     """With more than one worker process (``workers``; None: one per CPU) and more than one part,
     compute the run's parts (:func:`_parts`) in a process pool. Every result lands in its stage
     files, which the serial pass that follows reads back: the results do not depend on the
     number of processes, and a killed run resumes from the finished stages."""
-    parts = _parts(out, config)
-    n = min(int(workers or os.cpu_count() or 1), len(parts))
+    parts = _parts(out, config, progress)
+    n = min(workers or os.cpu_count() or 1, len(parts))
     if n <= 1:
         return
     _log(f"computing the run's {len(parts)} parts (data sets with their stages, maps) in {n} processes")

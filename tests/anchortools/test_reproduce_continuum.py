@@ -165,11 +165,14 @@ def test_a_truncated_stage_file_is_recomputed_with_a_warning(smoke_run, quick_da
     assert _given(again)["table1"] == _given(results)["table1"]
 
 
+#: The keys of wall times (and of the data set's path) in a study's results.
+_TIMING_KEYS = {"seconds", "timings", "path", "fit_s", "rollout_s", "select_s"}
+
+
 def _without_timings(obj):
-    """``obj`` without the wall times (``seconds``, ``*_s`` and ``timings`` entries) and paths."""
+    """``obj`` without the wall times and paths (:data:`_TIMING_KEYS`)."""
     if isinstance(obj, dict):
-        return {k: _without_timings(v) for k, v in obj.items()
-                if k not in ("seconds", "timings", "path") and not k.endswith("_s")}
+        return {k: _without_timings(v) for k, v in obj.items() if k not in _TIMING_KEYS}
     if isinstance(obj, list):
         return [_without_timings(v) for v in obj]
     return obj
@@ -191,18 +194,21 @@ def test_data_sets_computed_in_parallel_give_the_serial_results(quick_data, tmp_
     """Two data seeds of the stiff arm computed in two worker processes (each into its stage
     files, read back by the serial pass) give the results of the serial run, number for number."""
     config = dataclasses.replace(SMOKE, arms=("stiff",), data_seeds=(0, 1), map_scales=(), band_map=None)
+    data = {0: quick_data, 1: tmp_path / "seed1"}
+    generate_dataset(data[1], preset=SMALL_DATA, workers=1, seed=1, progress=False)
     runs = {}
     for workers in (1, 2):
         out = tmp_path / f"workers{workers}"
         for seed in config.data_seeds:  # the data sets are in place: the parts fit, they do not generate
-            shutil.copytree(quick_data, out / "stiff" / f"seed{seed}" / "data")
+            shutil.copytree(data[seed], out / "stiff" / f"seed{seed}" / "data")
         runs[workers] = reproduce_continuum(out, config=config, workers=workers, progress=False, figures=False)
         log = capfd.readouterr().err
         assert ("computing the run's 2 parts" in log) == (workers == 2), log
     assert "part 2 of 2 done" in log
     assert (tmp_path / "workers2" / "stiff" / "seed1" / ".stages" / "main.json").is_file()
     assert _without_timings(runs[2]["regimes"]) == _without_timings(runs[1]["regimes"])
-    assert set(runs[2]["regimes"]["stiff"]["seeds"]) == {"0", "1"}
+    seeds = runs[2]["regimes"]["stiff"]["seeds"]
+    assert set(seeds) == {"0", "1"} and seeds["0"]["table1"] != seeds["1"]["table1"]  # two data sets
 
 
 @pytest.mark.slow
@@ -220,6 +226,14 @@ def test_bad_arguments(tmp_path):
         reproduce_continuum(tmp_path, preset="huge")
     with pytest.raises(ValueError, match="unknown arm regime"):
         reproduce_continuum(tmp_path, config=dataclasses.replace(SMOKE, arms=("floppy",)))
+    # two parts of one run must not generate into the same folder
+    with pytest.raises(ValueError, match=r"the data seeds \[0, 0\] repeat an entry"):
+        reproduce_continuum(tmp_path, config=dataclasses.replace(SMOKE, arms=("stiff",), data_seeds=(0, 0)))
+    with pytest.raises(ValueError, match="the arms .* repeat an entry"):
+        reproduce_continuum(tmp_path, config=dataclasses.replace(SMOKE, arms=("stiff", "stiff")))
+    for workers in (0, -2, 1.5):
+        with pytest.raises(ValueError, match="workers must be a whole number of at least 1"):
+            reproduce_continuum(tmp_path, config=SMOKE, workers=workers)
     (tmp_path / "partial").mkdir()
     with pytest.raises(FileNotFoundError, match="missing D2_dataset.h5, D1_train.h5, D1_test.h5"):
         reproduce_continuum(tmp_path / "out", data_dir=tmp_path / "partial", config=SMOKE)

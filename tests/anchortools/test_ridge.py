@@ -53,9 +53,9 @@ def test_bad_input(X, Y, alpha, match):
 
 def test_auto_takes_the_normal_equations_only_where_they_are_accurate(monkeypatch):
     """A large regression (N d^2 = 2.7e8, above the SVD's budget) with a ridge that bounds the
-    normal equations' condition number by (||X||_F^2 + alpha) / alpha ~ 2e5 is solved by Cholesky
-    and agrees with the SVD to the bound's accuracy (2e5 * eps ~ 4e-11, asserted at 1e-9); the same
-    data with alpha = 1e-4 (bound 2e10) stay on the SVD, as does a small problem."""
+    normal equations' condition number by (||X||_F^2 + alpha) / alpha ~ 1.4e4 is solved by
+    Cholesky and agrees with the SVD to 1e-9 relative (the estimate: 1.4e4 * eps ~ 3e-12); the same
+    data with alpha = 1e-4 (bound 1.4e9) stay on the SVD, as does a small problem."""
     calls = []
     svd = ridge.scipy.linalg.svd
     monkeypatch.setattr(ridge.scipy.linalg, "svd", lambda *a, **k: calls.append("svd") or svd(*a, **k))

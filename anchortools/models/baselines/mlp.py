@@ -1,4 +1,4 @@
-"""MLP direct-dynamics baseline: a ReLU network of ``[x_k; u_k]`` predicts the next state.
+"""MLP direct-dynamics baseline: a network (ReLU by default) of ``[x_k; u_k]`` predicts the next state.
 
 The authors' artifact evaluates one (two hidden layers of 512) that the paper does not report.
 On z-scored coordinates (varying state dimensions ``z``, input ``v``; see
