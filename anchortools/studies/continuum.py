@@ -228,7 +228,9 @@ PAPER_LATENT = tuple({"order": n, "block_rows": i, "output_rank": r} for n in (4
 #: ``quick`` (the README's main command): the dynamic arm, one data seed, reduced sweeps and
 #: MLPs, no regime map. ``paper``: the three arms (``dynamic``, ``resonant``, ``stiff``), three data
 #: seeds, the paper's sweeps, the regime map per arm and the coarse two-axis map, DMDc with two
-#: past samples among the baselines (``dmdc_h2``, about 1 s per data set), and the latent-state
+#: past samples among the baselines (``dmdc_h2``, about 1 s per data set), the MLP with an identity
+#: activation (``mlpaffine``, the ablation of its nonlinearity: where the MLP leads, the report says
+#: whether its nonlinearity is why; 12-30 s per data set), and the latent-state
 #: anchored candidates of :data:`PAPER_LATENT` in the certified stage. ``mlp_h2`` is left out:
 #: 55 s per data set (nine of them) on a preset over its time goal, and on the dynamic arm's
 #: seed-0 data the MLP with two past samples was worse than without (10.97 vs 6.70 cm backbone).
@@ -240,7 +242,7 @@ PRESETS = {
         certified=CertifiedGrid(multistep=((4, 50),), alphas=(10.0,)), band_map=None, authors_code=False,
     ),
     "paper": ContinuumConfig("paper", arms=("dynamic", "resonant", "stiff"),
-                             baselines=(*ContinuumConfig.baselines, "dmdc_h2"),
+                             baselines=(*ContinuumConfig.baselines, "dmdc_h2", "mlpaffine"),
                              certified=CertifiedGrid(latent=PAPER_LATENT)),
 }
 

@@ -106,6 +106,26 @@ def _memory_table(regime: dict) -> str:
                               "test tip cm"], rows))
 
 
+def _nonlinearity_note(regime: dict) -> str:
+    """Per data seed where the MLP direct model is not beaten and its identity-activation
+    ablation (``mlpaffine``) ran: whether the MLP's lead is its nonlinearity in the state (the
+    affine network, trained the same way, scores worse than the certified predictor) or not."""
+    lines = []
+    for seed, res in regime["seeds"].items():
+        c = res.get("certified") or {}
+        affine = res["baselines"].get("mlpaffine") or {}
+        if "mlp" not in (c.get("beats") or {}).get("not_beaten", []) or affine.get("status") != "ok":
+            continue
+        mine, mlp = c["test"]["backbone_rmse_cm"], res["baselines"]["mlp"]["backbone_rmse_cm"]
+        cause = ("its lead is its nonlinearity in the state" if affine["backbone_rmse_cm"] > mine else
+                 "its lead does not come from its nonlinearity alone")
+        lines.append(f"* seed {seed}: MLP {mlp:.2f} cm backbone against the certified {mine:.2f} cm; the same network "
+                     f"with an identity activation, trained the same way, {affine['backbone_rmse_cm']:.2f} cm: {cause}.")
+    if not lines:
+        return ""
+    return "Where the MLP direct model leads, the ablation of its nonlinearity (`mlpaffine`):\n\n" + "\n".join(lines)
+
+
 def certified_section(regime: dict) -> str:
     """The report section of the certified predictor for one regime.
 
@@ -135,6 +155,7 @@ def certified_section(regime: dict) -> str:
             f"\n\nIt beats every Table I model and every baseline on backbone and tip RMSE on "
             f"{summary.get('beats_all', 0)} of {summary.get('n', 0)} data seed(s).")
     parts = [head, _per_seed_table(regime), "Beside every other model of the same data sets:", _beside_table(regime),
+             _nonlinearity_note(regime),
              "Ablation: one option changed at a time from the chosen configuration (validation decides; the test "
              "figure is shown for information and chose nothing). Options 1-3 and multi-step training are issue 16's "
              "items 1-4; richer lifts (item 5) make the map non-affine, outside this certificate.",

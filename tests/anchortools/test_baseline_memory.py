@@ -282,6 +282,11 @@ def test_history_variants_of_the_study_baselines():
     assert baseline_overrides(ContinuumConfig("t", baseline_params={"mlp": {"max_iter": 7}, "mlp_h2": {"max_iter": 9}}),
                               "mlp_h2") == {"max_iter": 9}
     assert _make_baseline("mlp_h2", baseline_overrides(config, "mlp_h2")).max_iter == 7
+    # the MLP's nonlinearity ablation takes the MLP's settings, with an identity activation
+    affine = _make_baseline("mlpaffine", baseline_overrides(config, "mlpaffine"))
+    assert isinstance(affine, MLPDynamics) and affine.activation == "identity" and affine.max_iter == 7
+    assert baseline_overrides(ContinuumConfig("t", baseline_params={"mlp": {"max_iter": 7}, "mlpaffine": {"max_iter": 3}}),
+                              "mlpaffine") == {"max_iter": 3}
     for bad, why in (("n4sid_h2", "n4sid takes no history"), ("persistence_h1", "persistence takes no history"),
                      ("dmdc_hx", "unknown baseline 'dmdc_hx'"), ("nope", "unknown baseline 'nope'")):
         with pytest.raises(ValueError, match=why):

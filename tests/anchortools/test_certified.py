@@ -9,6 +9,7 @@ import pytest
 from anchortools import Equilibria, Trajectories
 from anchortools.data.dataset_files import Dataset
 from anchortools.studies.continuum_certified import CertifiedGrid, beats, run_certified
+from anchortools.studies.continuum_certified_report import _nonlinearity_note
 from anchortools.analysis.study import StudyConfig
 from fmu_models.layout import StateLayout
 from test_latent import _data as _chain_data  # the positions-only spring chain
@@ -141,3 +142,23 @@ def test_the_certified_stage_takes_latent_state_candidates():
     assert list(res["memory"]) == ["0", "latent"] and res["memory"]["0"]["chosen"] is None
     hybrid = res["candidates"][0]["validation_rollout_rmse"]  # memoryless: its refit is not even certified here
     assert res["memory"]["latent"]["validation_rollout_rmse"] < hybrid / 1e4
+
+
+def test_the_report_says_where_the_mlp_leads_whether_its_nonlinearity_is_why():
+    """The certified section's note, on a regime of two seeds where the MLP is not beaten: on the
+    first the identity-activation MLP is worse than the certified predictor (its lead is its
+    nonlinearity), on the second better (not the nonlinearity alone); a seed the certified
+    predictor wins gets no line."""
+    def seed(mine, mlp, affine, not_beaten):
+        return {"certified": {"test": {"backbone_rmse_cm": mine}, "beats": {"not_beaten": not_beaten}},
+                "baselines": {"mlp": {"status": "ok", "backbone_rmse_cm": mlp},
+                              "mlpaffine": {"status": "ok", "backbone_rmse_cm": affine}}}
+
+    regime = {"seeds": {"0": seed(3.0, 2.3, 8.0, ["mlp"]), "1": seed(3.0, 2.3, 2.9, ["mlp"]), "2": seed(1.0, 2.0, 5.0, [])}}
+    note = _nonlinearity_note(regime)
+    assert "seed 0: MLP 2.30 cm backbone against the certified 3.00 cm" in note
+    assert "8.00 cm: its lead is its nonlinearity in the state" in note
+    assert "2.90 cm: its lead does not come from its nonlinearity alone" in note
+    assert "seed 2" not in note
+    del regime["seeds"]["0"]["baselines"]["mlpaffine"], regime["seeds"]["1"]["baselines"]["mlpaffine"]
+    assert _nonlinearity_note(regime) == ""  # no ablation ran: nothing is claimed

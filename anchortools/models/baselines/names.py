@@ -1,8 +1,10 @@
 """The baselines by name, as the studies and ``anchortools learn`` list them, with or without memory.
 
 A name is a key of :data:`BASELINES` (``"dmdc"``, ``"edmdc"``, ``"n4sid"``, ``"sindyc"``,
-``"mlp"``), or ``<key>_h<k>`` for the same baseline with ``history=k`` past samples (the delay
-embedding of :mod:`anchortools.models.baselines._embedding`), e.g. ``"mlp_h2"``. A baseline
+``"mlp"``, and ``"mlpaffine"``: the MLP with an identity activation, the ablation of its
+nonlinearity, which takes the MLP's settings), or ``<key>_h<k>`` for the same baseline with
+``history=k`` past samples (the delay embedding of :mod:`anchortools.models.baselines._embedding`),
+e.g. ``"mlp_h2"``. A baseline
 without a ``history`` parameter (N4SID, whose latent state carries the past) has no such variant.
 """
 
@@ -26,10 +28,14 @@ BASELINES = {
     "n4sid": (N4SID, {}),
     "sindyc": (SINDYc, {}),
     "mlp": (MLPDynamics, {}),
+    "mlpaffine": (MLPDynamics, {"activation": "identity"}),
 }
+#: Baselines that are variants of another and take its settings (:func:`baseline_params`) first.
+_VARIANT_OF = {"mlpaffine": "mlp"}
 
 #: Display names of the families.
-LABELS = {"dmdc": "DMDc", "edmdc": "EDMDc", "n4sid": "N4SID", "sindyc": "SINDYc", "mlp": "MLP", "persistence": "persistence"}
+LABELS = {"dmdc": "DMDc", "edmdc": "EDMDc", "n4sid": "N4SID", "sindyc": "SINDYc", "mlp": "MLP",
+          "mlpaffine": "MLP, identity activation", "persistence": "persistence"}
 
 _WITH_HISTORY = re.compile(r"^(?P<family>[a-z0-9]+)_h(?P<history>[0-9]+)$")
 
@@ -67,7 +73,8 @@ def baseline_family(name: str, registry: dict | None = None) -> str:
 def baseline_params(params: dict, name: str) -> dict:
     """The constructor overrides of ``name`` in a per-baseline table: for ``<key>_h<k>`` the
     entry of ``<key>`` (so ``"mlp_h2"`` keeps the table's ``"mlp"`` network size) updated with
-    the name's own, else the name's entry.
+    the name's own, else the name's entry; a variant (``"mlpaffine"``) starts from the entry of
+    the baseline it varies (``"mlp"``).
 
     Parameters
     ----------
@@ -82,7 +89,7 @@ def baseline_params(params: dict, name: str) -> dict:
     """
     match = _WITH_HISTORY.match(name)
     family = match["family"] if match is not None else name
-    return {**params.get(family, {}), **params.get(name, {})}
+    return {**params.get(_VARIANT_OF.get(family, family), {}), **params.get(family, {}), **params.get(name, {})}
 
 
 def baseline_label(name: str) -> str:
