@@ -117,10 +117,11 @@ def _nonlinearity_note(regime: dict) -> str:
         if "mlp" not in (c.get("beats") or {}).get("not_beaten", []) or affine.get("status") != "ok":
             continue
         mine, mlp = c["test"]["backbone_rmse_cm"], res["baselines"]["mlp"]["backbone_rmse_cm"]
-        cause = ("its lead is its nonlinearity in the state" if affine["backbone_rmse_cm"] > mine else
+        worse = affine.get("backbone_rmse_cm")  # None when its rollouts failed: worse than any figure
+        cause = ("its lead is its nonlinearity in the state" if worse is None or worse > mine else
                  "its lead does not come from its nonlinearity alone")
         lines.append(f"* seed {seed}: MLP {mlp:.2f} cm backbone against the certified {mine:.2f} cm; the same network "
-                     f"with an identity activation, trained the same way, {affine['backbone_rmse_cm']:.2f} cm: {cause}.")
+                     f"with an identity activation, trained the same way, {fmt(worse, '.2f', 'failed')} cm: {cause}.")
     if not lines:
         return ""
     return "Where the MLP direct model leads, the ablation of its nonlinearity (`mlpaffine`):\n\n" + "\n".join(lines)

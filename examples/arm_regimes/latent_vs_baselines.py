@@ -27,15 +27,16 @@ import argparse
 import time
 from pathlib import Path
 
-from anchortools import load_dataset, make_predictor
+from anchortools import make_predictor
 from anchortools.analysis.certified import certify
 from anchortools.analysis.selection import select_hyperparameters
 from anchortools.core.files import write_json
 from anchortools.core.metrics import score_rollouts
-from anchortools.data.generation import generate_dataset
 from anchortools.models.baselines import MLPDynamics, N4SID
 from anchortools.studies.continuum import PAPER_FIXED
 from anchortools.studies.regimes import ARMS
+
+from arm_data import arm_data_set
 
 #: The latent predictor's candidates (fixed before any score was seen).
 GRID = {"order": [4, 8, 16, 32], "block_rows": [4, 8], "output_rank": [8, 32]}
@@ -50,12 +51,7 @@ def _scores(model, test) -> dict:
 
 def run(regime: str, seed: int, out: Path, size: str = "quick") -> dict:
     """Fit, select and score every model on one data set; returns the results."""
-    data = (out if size == "quick" else out / size) / regime / f"seed{seed}"
-    if not (data / "D1_test.h5").is_file():
-        arm = ARMS[regime]
-        generate_dataset(data, preset=arm.generation(size), plant_factory=arm.plant, workers=1, seed=seed,
-                         progress=False)
-    ds = load_dataset(data)
+    ds = arm_data_set(regime, seed, out, size)
     train, test, eq = ds.train, ds.test, ds.equilibria
     fit, val = train.split([2 / 3, 1 / 3], seed=0)
     memory = str(out / ".mlp")

@@ -21,12 +21,12 @@ import argparse
 import time
 from pathlib import Path
 
-from anchortools import load_dataset
 from anchortools.core.files import write_json
 from anchortools.core.metrics import score_rollouts
-from anchortools.data.generation import generate_dataset
 from anchortools.models.baselines import DMDc, MLPDynamics
 from anchortools.studies.regimes import ARMS
+
+from arm_data import arm_data_set
 
 #: The models of the ablation (fixed settings: the study's baselines).
 MODELS = {
@@ -38,12 +38,7 @@ MODELS = {
 
 def run(regime: str, seed: int, out: Path, size: str = "quick") -> dict:
     """Fit and score every model of :data:`MODELS` on one data set; returns the results."""
-    data = (out if size == "quick" else out / size) / regime / f"seed{seed}"
-    if not (data / "D1_test.h5").is_file():
-        arm = ARMS[regime]
-        generate_dataset(data, preset=arm.generation(size), plant_factory=arm.plant, workers=1, seed=seed,
-                         progress=False)
-    ds = load_dataset(data)
+    ds = arm_data_set(regime, seed, out, size)
     results = {"regime": regime, "seed": seed, "size": size, "models": {}}
     for name, make in MODELS.items():
         t0 = time.perf_counter()

@@ -160,5 +160,7 @@ def test_the_report_says_where_the_mlp_leads_whether_its_nonlinearity_is_why():
     assert "8.00 cm: its lead is its nonlinearity in the state" in note
     assert "2.90 cm: its lead does not come from its nonlinearity alone" in note
     assert "seed 2" not in note
+    regime["seeds"]["1"]["baselines"]["mlpaffine"]["backbone_rmse_cm"] = None  # its rollouts failed
+    assert "failed cm: its lead is its nonlinearity in the state" in _nonlinearity_note(regime)
     del regime["seeds"]["0"]["baselines"]["mlpaffine"], regime["seeds"]["1"]["baselines"]["mlpaffine"]
     assert _nonlinearity_note(regime) == ""  # no ablation ran: nothing is claimed
