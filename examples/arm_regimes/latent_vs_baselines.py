@@ -23,7 +23,6 @@ Prints one line per model (backbone and tip RMSE, cm) and writes ``OUT/[paper_]R
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -31,22 +30,14 @@ from anchortools import make_predictor
 from anchortools.analysis.certified import certify
 from anchortools.analysis.selection import select_hyperparameters
 from anchortools.core.files import write_json
-from anchortools.core.metrics import score_rollouts
 from anchortools.models.baselines import MLPDynamics, N4SID
 from anchortools.studies.continuum import PAPER_FIXED
-from anchortools.studies.regimes import ARMS
 
-from arm_data import arm_data_set
+from arm_data import arm_arguments, arm_data_set, test_scores
 
 #: The latent predictor's candidates (fixed before any score was seen).
 GRID = {"order": [4, 8, 16, 32], "block_rows": [4, 8], "output_rank": [8, 32]}
 PRESETS = ("latent_hybrid", "latent_neural_hybrid")
-
-
-def _scores(model, test) -> dict:
-    pred = model.rollout(test.x[:, 0], test.u[:, :-1])
-    s = score_rollouts(test.x, pred, test.layout, model.state_std_)
-    return {k: float(s[k]) for k in ("backbone_rmse_cm", "tip_rmse_cm", "state_rmse")}
 
 
 def run(regime: str, seed: int, out: Path, size: str = "quick") -> dict:
@@ -71,23 +62,17 @@ def run(regime: str, seed: int, out: Path, size: str = "quick") -> dict:
     results["models"]["latent"] = {"preset": preset, "params": chosen.best_params,
                                    "validation_rollout_rmse": chosen.best_score, "certificate": certify(latent),
                                    "shrink_factor": latent.shrink_factor_, "seconds": time.perf_counter() - t0,
-                                   **_scores(latent, test)}
+                                   **test_scores(latent, test)}
     for name, model in (("n4sid", N4SID()), ("mlp", MLPDynamics()),
                         ("hybrid", make_predictor("hybrid", **PAPER_FIXED["hybrid"]))):
         t0 = time.perf_counter()
         model.fit(train, eq) if name == "hybrid" else model.fit(train)
-        results["models"][name] = {"seconds": time.perf_counter() - t0, **_scores(model, test)}
+        results["models"][name] = {"seconds": time.perf_counter() - t0, **test_scores(model, test)}
     return results
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("regime", choices=sorted(ARMS))
-    parser.add_argument("seed", type=int)
-    parser.add_argument("--out", type=Path, default=Path("latent_vs_baselines"))
-    parser.add_argument("--size", choices=("quick", "paper"), default="quick")
-    args = parser.parse_args()
-    args.out.mkdir(parents=True, exist_ok=True)
+    args = arm_arguments(__doc__.splitlines()[0], "latent_vs_baselines")
     res = run(args.regime, args.seed, args.out, args.size)
     for name, row in res["models"].items():
         extra = ""

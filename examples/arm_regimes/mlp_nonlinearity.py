@@ -17,16 +17,13 @@ Prints one line per model (backbone and tip RMSE, cm) and writes ``OUT/[SIZE_]ml
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
 from anchortools.core.files import write_json
-from anchortools.core.metrics import score_rollouts
 from anchortools.models.baselines import DMDc, MLPDynamics
-from anchortools.studies.regimes import ARMS
 
-from arm_data import arm_data_set
+from arm_data import arm_arguments, arm_data_set, test_scores
 
 #: The models of the ablation (fixed settings: the study's baselines).
 MODELS = {
@@ -43,22 +40,14 @@ def run(regime: str, seed: int, out: Path, size: str = "quick") -> dict:
     for name, make in MODELS.items():
         t0 = time.perf_counter()
         model = make().fit(ds.train)
-        pred = model.rollout(ds.test.x[:, 0], ds.test.u[:, :-1])
-        s = score_rollouts(ds.test.x, pred, ds.test.layout, model.state_std_)
+        scores = test_scores(model, ds.test, ("backbone_rmse_cm", "tip_rmse_cm", "state_rmse", "completion_rate"))
         results["models"][name] = {"seconds": time.perf_counter() - t0, "n_iter": getattr(model, "n_iter_", None),
-                                   **{k: float(s[k]) for k in ("backbone_rmse_cm", "tip_rmse_cm", "state_rmse",
-                                                               "completion_rate")}}
+                                   **scores}
     return results
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("regime", choices=sorted(ARMS))
-    parser.add_argument("seed", type=int)
-    parser.add_argument("--out", type=Path, default=Path("mlp_nonlinearity"))
-    parser.add_argument("--size", choices=("quick", "paper"), default="quick")
-    args = parser.parse_args()
-    args.out.mkdir(parents=True, exist_ok=True)
+    args = arm_arguments(__doc__.splitlines()[0], "mlp_nonlinearity")
     res = run(args.regime, args.seed, args.out, args.size)
     for name, row in res["models"].items():
         print(f"{args.size} {args.regime} seed {args.seed} {name:15s} backbone {row['backbone_rmse_cm']:6.2f} cm  "
